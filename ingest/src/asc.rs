@@ -1,0 +1,308 @@
+//! Vector ASC logs, as written by can-utils' `log2asc` and by CANalyzer/CANoe.
+//!
+//! Header (`date …`, `base hex|dec  timestamps absolute|relative`), trigger blocks and
+//! comments are understood and carry no frame; classic lines
+//! `0.001896 1  2BC  Rx  d 8 01 F7 …`, extended ids with an `x` suffix, remote `r`,
+//! `ErrorFrame`, and `CANFD` lines `0.002633 CANFD 2 Rx 600 [name] BRS ESI DLC LEN data…`.
+
+use crate::frame::{len_for_dlc, BusNames, CanFrame, MAX_DATA};
+use crate::record::{Record, Reject, RejectKind};
+use crate::text::{fields, hex_nibble, parse_dec_u32, parse_hex_u32, parse_seconds_ns, trim_start};
+
+/// Stateful: `base` and `timestamps` from the header govern the lines after it.
+#[derive(Clone, Debug)]
+pub struct AscParser {
+    base_hex: bool,
+    relative: bool,
+    /// Absolute start of the measurement (ns since the Unix epoch), from the `date` line.
+    start_ns: Option<i64>,
+    last_ns: i64,
+}
+
+impl Default for AscParser {
+    fn default() -> Self {
+        AscParser { base_hex: true, relative: false, start_ns: None, last_ns: 0 }
+    }
+}
+
+impl AscParser {
+    /// Measurement start from the header's `date` line, when it could be read.
+    pub fn start_ns(&self) -> Option<i64> {
+        self.start_ns
+    }
+
+    pub fn parse_line(&mut self, line: &[u8], lineno: u64, buses: &mut BusNames) -> Record {
+        let body = trim_start(line);
+        let mut f = fields(body);
+        let Some(first) = f.next() else { return Record::Meta };
+        if first.starts_with(b"//") {
+            return Record::Meta;
+        }
+        match first {
+            b"date" => {
+                self.start_ns = parse_asc_date(&body[4..]);
+                return Record::Meta;
+            }
+            b"base" => {
+                let toks: Vec<&[u8]> = fields(body).collect();
+                return match toks.as_slice() {
+                    [_, base, rest @ ..] => {
+                        self.base_hex = match *base {
+                            b"hex" => true,
+                            b"dec" => false,
+                            _ => return Record::Reject(Reject::new(lineno, RejectKind::BadSyntax, "expected 'base hex' or 'base dec'", line)),
+                        };
+                        if let [b"timestamps", mode, ..] = rest {
+                            self.relative = *mode == b"relative";
+                        }
+                        Record::Meta
+                    }
+                    _ => Record::Reject(Reject::new(lineno, RejectKind::BadSyntax, "expected 'base hex|dec timestamps absolute|relative'", line)),
+                };
+            }
+            b"no" | b"internal" | b"Begin" | b"End" | b"Start" | b"version" => return Record::Meta,
+            _ => {}
+        }
+        let Some(t_rel) = parse_seconds_ns(first) else {
+            return Record::Reject(Reject::new(lineno, RejectKind::BadTimestamp, "expected a timestamp in seconds or a header keyword", line));
+        };
+        let t_ns = if self.relative { self.last_ns + t_rel } else { self.start_ns.unwrap_or(0) + t_rel };
+        match self.parse_event(t_ns, f, lineno, buses) {
+            Ok(Some(frame)) => {
+                self.last_ns = t_ns;
+                Record::Frame(frame)
+            }
+            Ok(None) => {
+                self.last_ns = t_ns;
+                Record::Meta
+            }
+            Err((kind, detail)) => Record::Reject(Reject::new(lineno, kind, detail, line)),
+        }
+    }
+
+    fn parse_event<'a>(
+        &self,
+        t_ns: i64,
+        mut f: impl Iterator<Item = &'a [u8]>,
+        lineno: u64,
+        buses: &mut BusNames,
+    ) -> Result<Option<CanFrame>, (RejectKind, &'static str)> {
+        let chan = f.next().ok_or((RejectKind::BadSyntax, "expected a channel after the timestamp"))?;
+        let mut frame = CanFrame::new(t_ns, lineno);
+        if chan == b"CANFD" {
+            return self.parse_fd(frame, f, buses).map(Some);
+        }
+        if !chan.iter().all(u8::is_ascii_digit) {
+            return Err((RejectKind::BadSyntax, "expected a channel number or CANFD"));
+        }
+        frame.bus = buses.intern(chan);
+        let id_tok = f.next().ok_or((RejectKind::BadSyntax, "expected an id or event after the channel"))?;
+        if id_tok == b"ErrorFrame" {
+            frame.error = true;
+            return Ok(Some(frame));
+        }
+        if id_tok.ends_with(b":") || id_tok == b"Statistic:" || id_tok == b"Status:" {
+            return Ok(None); // bus statistics and chip status events
+        }
+        self.parse_id(id_tok, &mut frame)?;
+        let dir = f.next().ok_or((RejectKind::BadSyntax, "expected Rx or Tx after the id"))?;
+        if dir != b"Rx" && dir != b"Tx" && dir != b"TxRq" {
+            return Err((RejectKind::BadSyntax, "expected Rx or Tx after the id"));
+        }
+        let kind = f.next().ok_or((RejectKind::BadSyntax, "expected 'd' (data) or 'r' (remote)"))?;
+        match kind {
+            b"r" => {
+                frame.remote = true;
+                if let Some(d) = f.next() {
+                    frame.dlc = hex_nibble_field(d).filter(|&v| v <= 8).ok_or((RejectKind::BadLength, "remote DLC must be 0-8"))?;
+                }
+                Ok(Some(frame))
+            }
+            b"d" => {
+                let dlc = f.next().and_then(hex_nibble_field).ok_or((RejectKind::BadLength, "expected a DLC 0-F after 'd'"))?;
+                let len = len_for_dlc(dlc, false).expect("dlc is a nibble");
+                frame.dlc = dlc;
+                self.read_bytes(&mut f, &mut frame, len)?;
+                Ok(Some(frame))
+            }
+            _ => Err((RejectKind::BadSyntax, "expected 'd' (data) or 'r' (remote)")),
+        }
+    }
+
+    fn parse_fd<'a>(
+        &self,
+        mut frame: CanFrame,
+        mut f: impl Iterator<Item = &'a [u8]>,
+        buses: &mut BusNames,
+    ) -> Result<CanFrame, (RejectKind, &'static str)> {
+        frame.fd = true;
+        let chan = f.next().filter(|c| c.iter().all(u8::is_ascii_digit) && !c.is_empty()).ok_or((RejectKind::BadSyntax, "expected a channel number after CANFD"))?;
+        frame.bus = buses.intern(chan);
+        let dir = f.next().ok_or((RejectKind::BadSyntax, "expected Rx or Tx after the channel"))?;
+        if dir != b"Rx" && dir != b"Tx" {
+            return Err((RejectKind::BadSyntax, "expected Rx or Tx after the channel"));
+        }
+        let id_tok = f.next().ok_or((RejectKind::BadSyntax, "expected an id after the direction"))?;
+        self.parse_id(id_tok, &mut frame)?;
+        // An optional symbolic name stands before BRS; BRS and ESI are single digits 0/1.
+        let mut tok = f.next().ok_or((RejectKind::BadSyntax, "expected BRS ESI DLC LEN"))?;
+        if !(tok == b"0" || tok == b"1") {
+            tok = f.next().ok_or((RejectKind::BadSyntax, "expected BRS ESI DLC LEN"))?;
+        }
+        frame.brs = tok == b"1";
+        let esi = f.next().ok_or((RejectKind::BadSyntax, "expected ESI after BRS"))?;
+        frame.esi = esi == b"1";
+        let dlc = f.next().and_then(hex_nibble_field).ok_or((RejectKind::BadLength, "expected a DLC 0-F"))?;
+        let len = f.next().and_then(parse_dec_u32).ok_or((RejectKind::BadLength, "expected a data length"))? as usize;
+        if len_for_dlc(dlc, true) != Some(len) {
+            return Err((RejectKind::BadLength, "data length does not match the CAN FD DLC"));
+        }
+        frame.dlc = dlc;
+        self.read_bytes(&mut f, &mut frame, len)?;
+        Ok(frame)
+    }
+
+    fn parse_id(&self, tok: &[u8], frame: &mut CanFrame) -> Result<(), (RejectKind, &'static str)> {
+        let (digits, ext) = match tok.strip_suffix(b"x").or_else(|| tok.strip_suffix(b"X")) {
+            Some(d) => (d, true),
+            None => (tok, false),
+        };
+        let id = if self.base_hex { parse_hex_u32(digits) } else { parse_dec_u32(digits) };
+        let id = id.ok_or(if digits.len() > 8 { (RejectKind::IdTooWide, "id wider than 29 bits") } else { (RejectKind::BadId, "id is not a number in the header's base") })?;
+        let max = if ext { 0x1fff_ffff } else { 0x7ff };
+        if id > max {
+            return Err((RejectKind::IdTooWide, if ext { "extended id wider than 29 bits" } else { "standard id above 0x7FF (extended ids end in 'x')" }));
+        }
+        frame.id = id;
+        frame.extended = ext;
+        Ok(())
+    }
+
+    fn read_bytes<'a>(
+        &self,
+        f: &mut impl Iterator<Item = &'a [u8]>,
+        frame: &mut CanFrame,
+        len: usize,
+    ) -> Result<(), (RejectKind, &'static str)> {
+        debug_assert!(len <= MAX_DATA);
+        for i in 0..len {
+            let tok = f.next().ok_or((RejectKind::DlcExceedsData, "DLC larger than the data bytes on the line"))?;
+            let b = if self.base_hex {
+                match tok {
+                    [h, l] => hex_nibble(*h).zip(hex_nibble(*l)).map(|(h, l)| (h << 4) | l),
+                    [l] => hex_nibble(*l),
+                    _ => None,
+                }
+            } else {
+                parse_dec_u32(tok).filter(|&v| v <= 255).map(|v| v as u8)
+            };
+            frame.data[i] = b.ok_or(if tok.starts_with(b"Length") { (RejectKind::DlcExceedsData, "DLC larger than the data bytes on the line") } else { (RejectKind::BadHex, "data byte is not a number in the header's base") })?;
+        }
+        frame.len = len as u8;
+        Ok(())
+    }
+}
+
+fn hex_nibble_field(tok: &[u8]) -> Option<u8> {
+    match tok {
+        [c] => hex_nibble(*c),
+        _ => None,
+    }
+}
+
+/// `Tue Nov 14 22:13:20 2023` or CANalyzer's `Wed Jun 25 01:51:24.583 pm 2025`, read as UTC.
+pub fn parse_asc_date(text: &[u8]) -> Option<i64> {
+    let toks: Vec<&[u8]> = fields(text).collect();
+    let (month, day, time, rest) = match toks.as_slice() {
+        [_, m, d, t, rest @ ..] => (*m, *d, *t, rest),
+        _ => return None,
+    };
+    const MONTHS: [&[u8]; 12] = [b"Jan", b"Feb", b"Mar", b"Apr", b"May", b"Jun", b"Jul", b"Aug", b"Sep", b"Oct", b"Nov", b"Dec"];
+    let month = MONTHS.iter().position(|m| m.eq_ignore_ascii_case(month))? as i64 + 1;
+    let day = parse_dec_u32(day)? as i64;
+    let (pm, year) = match rest {
+        [ampm, y] => (ampm.eq_ignore_ascii_case(b"pm"), parse_dec_u32(y)? as i64),
+        [y] => (false, parse_dec_u32(y)? as i64),
+        _ => return None,
+    };
+    let mut hms = time.split(|&b| b == b':');
+    let mut h = parse_dec_u32(hms.next()?)? as i64;
+    let m = parse_dec_u32(hms.next()?)? as i64;
+    let s_ns = parse_seconds_ns(hms.next()?)?;
+    if rest.len() == 2 {
+        h = h % 12 + if pm { 12 } else { 0 };
+    }
+    let days = days_from_civil(year, month, day);
+    Some(((days * 24 + h) * 60 + m) * 60 * 1_000_000_000 + s_ns)
+}
+
+/// Days since 1970-01-01 of a proleptic Gregorian date (H. Hinnant's algorithm).
+fn days_from_civil(y: i64, m: i64, d: i64) -> i64 {
+    let y = if m <= 2 { y - 1 } else { y };
+    let era = y.div_euclid(400);
+    let yoe = y - era * 400;
+    let mp = (m + 9) % 12;
+    let doy = (153 * mp + 2) / 5 + d - 1;
+    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+    era * 146_097 + doe - 719_468
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frames(text: &str) -> Vec<Record> {
+        let mut p = AscParser::default();
+        let mut buses = BusNames::default();
+        text.lines().enumerate().map(|(i, l)| p.parse_line(l.as_bytes(), i as u64 + 1, &mut buses)).collect()
+    }
+
+    #[test]
+    fn header_date_is_the_unix_time_of_the_candump_log() {
+        assert_eq!(parse_asc_date(b" Tue Nov 14 22:13:20 2023"), Some(1_700_000_000_000_000_000));
+        assert_eq!(parse_asc_date(b" Tue Nov 14 10:13:20.500 pm 2023"), Some(1_700_000_000_500_000_000));
+        assert_eq!(parse_asc_date(b" Tue Nov 14 12:00:00.000 am 2023"), Some(1_699_920_000_000_000_000));
+    }
+
+    #[test]
+    fn classic_fd_remote_error_and_dec_base() {
+        let recs = frames(
+            "date Tue Nov 14 22:13:20 2023\nbase hex  timestamps absolute\n\
+             0.000000 1  D000000x        Rx   d 8 F0 F8 CF 43 FD B8 B2 94\n\
+             0.002633 CANFD   2 Rx        600                                   0 0 d 32 94 DF 1A CE 35 89 24 41 E4 F3 00 00 00 00 00 00 00 00 00 00 00 00 00 00 00 00 00 00 00 00 55 CB   130000  130     1000 0 0 0 0 0\n\
+             0.048739 1  281             Rx   r 0\n\
+             0.05 1 ErrorFrame\n\
+             base dec timestamps relative\n\
+             0.5 1 291 Rx d 2 255 1 Length = 1 BitCount = 2 ID = 291\n",
+        );
+        let Record::Frame(f) = &recs[2] else { panic!("{:?}", recs[2]) };
+        assert!(f.extended && f.id == 0x0d00_0000 && f.t_ns == 1_700_000_000_000_000_000 && f.len == 8);
+        let Record::Frame(f) = &recs[3] else { panic!("{:?}", recs[3]) };
+        assert!(f.fd && f.len == 32 && f.dlc == 13 && f.data[31] == 0xcb && f.id == 0x600);
+        let Record::Frame(f) = &recs[4] else { panic!() };
+        assert!(f.remote);
+        let Record::Frame(f) = &recs[5] else { panic!() };
+        assert!(f.error);
+        let Record::Frame(f) = &recs[7] else { panic!("{:?}", recs[7]) };
+        assert_eq!((f.id, f.payload()), (291, &[255u8, 1][..]));
+        assert_eq!(f.t_ns, 1_700_000_000_550_000_000);
+    }
+
+    #[test]
+    fn bad_asc_lines_name_the_reason() {
+        let recs = frames(
+            "0.1 1 123 Rx d 8 01 02\n0.1 1 123 Rx d 2 0G 01\n0.1 1 800 Rx d 1 00\nabc 1 123 Rx d 0\n0.1 1 123 Sideways d 0\n0.1 CANFD 1 Rx 600 0 0 9 16 00\n",
+        );
+        let kinds: Vec<RejectKind> = recs
+            .iter()
+            .map(|r| match r {
+                Record::Reject(r) => r.kind,
+                other => panic!("{other:?}"),
+            })
+            .collect();
+        assert_eq!(
+            kinds,
+            [RejectKind::DlcExceedsData, RejectKind::BadHex, RejectKind::IdTooWide, RejectKind::BadTimestamp, RejectKind::BadSyntax, RejectKind::BadLength]
+        );
+    }
+}

@@ -1,0 +1,248 @@
+//! `candump -l` log lines: `(1700000000.000866) can0 123#DEADBEEF`.
+//!
+//! Classic `ID#DATA` (3 hex digits standard, 8 extended), remote `ID#R[len]`, classic with a
+//! raw DLC above 8 `ID#DATA_D`, CAN FD `ID##<flags nibble><data>`, error frames (ids with
+//! `CAN_ERR_FLAG`, 0x20000000, set). Written as can-utils' `lib.c` writes them.
+
+use crate::frame::{dlc_for_len, BusNames, CanFrame, MAX_DATA};
+use crate::record::{Reject, RejectKind};
+use crate::text::{hex_nibble, parse_hex_u32, parse_seconds_ns};
+
+const CAN_ERR_FLAG: u32 = 0x2000_0000;
+const CANFD_BRS: u8 = 0x01;
+const CANFD_ESI: u8 = 0x02;
+
+/// Parses one non-blank line (without its line terminator).
+pub fn parse_line(line: &[u8], lineno: u64, buses: &mut BusNames) -> Result<CanFrame, Reject> {
+    let reject = |kind, detail: &str| Reject::new(lineno, kind, detail, line);
+
+    let rest = line
+        .strip_prefix(b"(")
+        .ok_or_else(|| reject(RejectKind::BadSyntax, "expected '(seconds.fraction)' at line start"))?;
+    let close = rest
+        .iter()
+        .position(|&b| b == b')')
+        .ok_or_else(|| reject(RejectKind::BadTimestamp, "timestamp has no closing ')'"))?;
+    let t_ns = parse_seconds_ns(&rest[..close])
+        .ok_or_else(|| reject(RejectKind::BadTimestamp, "timestamp is not 'seconds.fraction'"))?;
+    let rest = &rest[close + 1..];
+
+    let mut parts = rest.split(|&b| b == b' ' || b == b'\t').filter(|f| !f.is_empty());
+    let iface = parts
+        .next()
+        .ok_or_else(|| reject(RejectKind::BadSyntax, "expected interface name after timestamp"))?;
+    let body = parts
+        .next()
+        .ok_or_else(|| reject(RejectKind::BadSyntax, "expected 'ID#DATA' after interface"))?;
+    // candump -l may append ' R'/' T' direction markers (-x); anything else is unexpected.
+    if let Some(extra) = parts.next() {
+        if !(extra == b"R" || extra == b"T") || parts.next().is_some() {
+            return Err(reject(RejectKind::BadSyntax, "unexpected text after 'ID#DATA'"));
+        }
+    }
+
+    let hash = body
+        .iter()
+        .position(|&b| b == b'#')
+        .ok_or_else(|| reject(RejectKind::BadSyntax, "expected '#' between id and data"))?;
+    let id_text = &body[..hash];
+    let mut frame = CanFrame::new(t_ns, lineno);
+    let raw_id = parse_hex_u32(id_text).ok_or_else(|| {
+        if id_text.len() > 8 {
+            reject(RejectKind::IdTooWide, "id has more than 8 hex digits")
+        } else {
+            reject(RejectKind::BadId, "id is not hex")
+        }
+    })?;
+    match id_text.len() {
+        3 => {
+            if raw_id > 0x7ff {
+                return Err(reject(RejectKind::IdTooWide, "standard id above 0x7FF"));
+            }
+            frame.id = raw_id;
+        }
+        8 => {
+            if raw_id & CAN_ERR_FLAG != 0 && raw_id & !0x3fff_ffff == 0 {
+                frame.error = true;
+                frame.id = raw_id & 0x1fff_ffff;
+            } else if raw_id > 0x1fff_ffff {
+                return Err(reject(RejectKind::IdTooWide, "id wider than 29 bits"));
+            } else {
+                frame.id = raw_id;
+            }
+            frame.extended = true;
+        }
+        _ => return Err(reject(RejectKind::BadId, "id must have 3 (standard) or 8 (extended) hex digits")),
+    }
+    frame.bus = buses.intern(iface);
+
+    let mut data = &body[hash + 1..];
+    if let Some(fd) = data.strip_prefix(b"#") {
+        let (&flags, payload) = fd
+            .split_first()
+            .ok_or_else(|| reject(RejectKind::BadSyntax, "CAN FD frame needs a flags nibble after '##'"))?;
+        let flags = hex_nibble(flags).ok_or_else(|| reject(RejectKind::BadHex, "CAN FD flags are not a hex nibble"))?;
+        frame.fd = true;
+        frame.brs = flags & CANFD_BRS != 0;
+        frame.esi = flags & CANFD_ESI != 0;
+        data = payload;
+    } else if let Some(rtr) = data.strip_prefix(b"R") {
+        frame.remote = true;
+        frame.dlc = match rtr {
+            [] => 0,
+            [d] if d.is_ascii_digit() && *d <= b'8' => d - b'0',
+            _ => return Err(reject(RejectKind::BadLength, "remote frame length must be one digit 0-8")),
+        };
+        return Ok(frame);
+    }
+
+    // Classic frames may carry a raw DLC 9..15 after '_' (len8_dlc).
+    let mut raw_dlc = None;
+    if !frame.fd {
+        if let Some(p) = data.iter().position(|&b| b == b'_') {
+            let d = &data[p + 1..];
+            raw_dlc = match d {
+                [c] => hex_nibble(*c).filter(|&v| v > 8),
+                _ => None,
+            };
+            if raw_dlc.is_none() {
+                return Err(reject(RejectKind::BadLength, "'_' must be followed by one DLC nibble 9-F"));
+            }
+            data = &data[..p];
+        }
+    }
+    // '.' separators are allowed by canplayer's input syntax.
+    let mut n = 0usize;
+    let mut hi: Option<u8> = None;
+    let max = if frame.fd { MAX_DATA } else { 8 };
+    for &b in data {
+        if b == b'.' {
+            continue;
+        }
+        let v = hex_nibble(b).ok_or_else(|| reject(RejectKind::BadHex, "data is not hex"))?;
+        match hi.take() {
+            None => hi = Some(v),
+            Some(h) => {
+                if n == max {
+                    return Err(reject(RejectKind::BadLength, "payload longer than the frame type allows"));
+                }
+                frame.data[n] = (h << 4) | v;
+                n += 1;
+            }
+        }
+    }
+    if hi.is_some() {
+        return Err(reject(RejectKind::OddNibbles, "data has an odd number of hex digits"));
+    }
+    if raw_dlc.is_some() && n != 8 {
+        return Err(reject(RejectKind::BadLength, "a raw DLC above 8 needs 8 data bytes"));
+    }
+    frame.len = n as u8;
+    frame.dlc = match raw_dlc {
+        Some(d) => d,
+        None => dlc_for_len(n).ok_or_else(|| reject(RejectKind::BadLength, "CAN FD payload length is not 0-8, 12, 16, 20, 24, 32, 48 or 64"))?,
+    };
+    Ok(frame)
+}
+
+/// Writes a frame as a `candump -l` line (the inverse of [`parse_line`]).
+pub fn format_line(frame: &CanFrame, iface: &str, out: &mut String) {
+    use std::fmt::Write;
+    let secs = frame.t_ns.div_euclid(1_000_000_000);
+    let us = frame.t_ns.rem_euclid(1_000_000_000) / 1000;
+    let _ = write!(out, "({secs}.{us:06}) {iface} ");
+    if frame.error {
+        let _ = write!(out, "{:08X}", frame.id | CAN_ERR_FLAG);
+    } else if frame.extended {
+        let _ = write!(out, "{:08X}", frame.id);
+    } else {
+        let _ = write!(out, "{:03X}", frame.id);
+    }
+    out.push('#');
+    if frame.remote {
+        out.push('R');
+        if frame.dlc > 0 {
+            let _ = write!(out, "{}", frame.dlc);
+        }
+    } else {
+        if frame.fd {
+            let flags = (frame.brs as u8) * CANFD_BRS | (frame.esi as u8) * CANFD_ESI;
+            let _ = write!(out, "#{flags:X}");
+        }
+        for b in frame.payload() {
+            let _ = write!(out, "{b:02X}");
+        }
+        if !frame.fd && frame.dlc > 8 {
+            let _ = write!(out, "_{:X}", frame.dlc);
+        }
+    }
+    out.push('\n');
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(s: &str) -> Result<CanFrame, Reject> {
+        parse_line(s.as_bytes(), 1, &mut BusNames::default())
+    }
+
+    #[test]
+    fn classic_extended_remote_fd_error() {
+        let f = parse("(1700000000.000866) can0 123#DEADBEEF").unwrap();
+        assert_eq!((f.t_ns, f.id, f.extended, f.len, f.dlc), (1_700_000_000_000_866_000, 0x123, false, 4, 4));
+        assert_eq!(f.payload(), &[0xde, 0xad, 0xbe, 0xef]);
+        let f = parse("(1.0) can0 0D000000#F0F8").unwrap();
+        assert!(f.extended && f.id == 0x0d00_0000);
+        let f = parse("(1.0) can0 281#R").unwrap();
+        assert!(f.remote && f.len == 0);
+        let f = parse("(1.0) can0 281#R5").unwrap();
+        assert_eq!(f.dlc, 5);
+        let f = parse("(1.0) can1 600##30102030405060708090A0B0C").unwrap();
+        assert!(f.fd && f.brs && f.esi && f.len == 12 && f.dlc == 9);
+        let f = parse("(1.0) can0 20000004#0004000000000000").unwrap();
+        assert!(f.error && f.id == 4);
+        let f = parse("(1.0) can0 123#1122334455667788_C").unwrap();
+        assert_eq!((f.len, f.dlc), (8, 12));
+    }
+
+    #[test]
+    fn bad_lines_are_rejected_with_a_reason() {
+        let cases = [
+            ("garbage", RejectKind::BadSyntax),
+            ("(1700000000.5) can0 12#00", RejectKind::BadId),
+            ("(1700000000.5) can0 123#XYZ0", RejectKind::BadHex),
+            ("(1700000000.6) can0 280#0102030", RejectKind::OddNibbles),
+            ("(abc) can0 280#00", RejectKind::BadTimestamp),
+            ("(1.0) can0 GHI#00", RejectKind::BadId),
+            ("(1.0) can0 800#00", RejectKind::IdTooWide),
+            ("(1.0) can0 40000000#00", RejectKind::IdTooWide),
+            ("(1.0) can0 123456789#00", RejectKind::IdTooWide),
+            ("(1.0) can0 123#112233445566778899", RejectKind::BadLength),
+            ("(1.0) can1 600##0010203040506070809", RejectKind::BadLength),
+            ("(1.0) can0", RejectKind::BadSyntax),
+            ("(1.0", RejectKind::BadTimestamp),
+            ("(1.0) can0 123", RejectKind::BadSyntax),
+        ];
+        for (line, kind) in cases {
+            assert_eq!(parse(line).unwrap_err().kind, kind, "{line}");
+        }
+    }
+
+    #[test]
+    fn format_is_the_inverse_of_parse() {
+        let mut buses = BusNames::default();
+        for line in [
+            "(1700000000.000866) can0 123#DEADBEEF\n",
+            "(1700000000.100000) can0 0D000000#F0F8CF43FDB8B294\n",
+            "(1700000000.200000) can0 281#R\n",
+            "(1700000000.300000) can1 600##1000102030405060708090A0B\n",
+            "(1700000000.400000) can0 20000004#0004000000000000\n",
+        ] {
+            let f = parse_line(line.trim_end().as_bytes(), 1, &mut buses).unwrap();
+            let mut out = String::new();
+            format_line(&f, buses.name(f.bus), &mut out);
+            assert_eq!(out, line);
+        }
+    }
+}

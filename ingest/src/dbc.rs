@@ -1,0 +1,377 @@
+//! A DBC compiled for decoding: `can-dbc` parses the text; this module checks it and lays out
+//! every signal so that decoding a frame is a table lookup and a few shifts.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+/// Where a signal's bits sit, as DBC numbers them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ByteOrder {
+    /// `@1`: start bit is the least significant bit, counting up through the bytes.
+    Intel,
+    /// `@0`: start bit is the most significant bit, in DBC's sawtooth numbering.
+    Motorola,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ValueKind {
+    Unsigned,
+    Signed,
+    Float32,
+    Float64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MuxRole {
+    Plain,
+    Multiplexor,
+    /// Decoded only when the message's multiplexor has this value.
+    Page(u64),
+}
+
+#[derive(Clone, Debug)]
+pub struct SignalLayout {
+    pub name: String,
+    pub start_bit: u32,
+    pub size: u32,
+    pub order: ByteOrder,
+    pub kind: ValueKind,
+    pub factor: f64,
+    pub offset: f64,
+    pub unit: String,
+    pub mux: MuxRole,
+    /// Value table (`VAL_`), sorted by raw value.
+    pub labels: Vec<(i64, String)>,
+    /// First bit in the linear numbering the extraction uses (Intel: LSB, Motorola: MSB).
+    lin_start: u32,
+}
+
+#[derive(Clone, Debug)]
+pub struct MessageLayout {
+    pub name: String,
+    pub id: u32,
+    pub extended: bool,
+    /// Payload length in bytes (`BO_ … : size`).
+    pub size: usize,
+    pub signals: Vec<SignalLayout>,
+    pub multiplexor: Option<usize>,
+}
+
+/// Why a DBC could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum DbcLoadError {
+    #[error("{path}: cannot read: {source}")]
+    Io { path: String, source: std::io::Error },
+    #[error("{path}:{line}:{col}: DBC syntax error: {message}")]
+    Syntax { path: String, line: usize, col: usize, message: String },
+    #[error("{path}: {message}")]
+    Invalid { path: String, message: String },
+}
+
+/// Messages keyed by id; standard ids through a dense table (the hot path).
+#[derive(Clone, Debug)]
+pub struct Database {
+    pub messages: Vec<MessageLayout>,
+    standard: Vec<u16>,
+    extended: HashMap<u32, u16>,
+}
+
+const NONE: u16 = u16::MAX;
+
+impl Database {
+    pub fn load(path: &Path) -> Result<Self, DbcLoadError> {
+        let p = path.display().to_string();
+        let bytes = std::fs::read(path).map_err(|source| DbcLoadError::Io { path: p.clone(), source })?;
+        // DBC files are often cp1252; decode lossily rather than refuse a comment's umlaut.
+        let text = String::from_utf8(bytes).unwrap_or_else(|e| e.into_bytes().iter().map(|&b| b as char).collect());
+        Self::parse(&text, &p)
+    }
+
+    pub fn parse(text: &str, path: &str) -> Result<Self, DbcLoadError> {
+        let dbc = can_dbc::Dbc::try_from(text).map_err(|e| syntax_error(e, text, path))?;
+        let invalid = |message: String| DbcLoadError::Invalid { path: path.to_string(), message };
+        let mut messages = Vec::new();
+        for m in &dbc.messages {
+            let (id, extended) = match m.id {
+                can_dbc::MessageId::Standard(id) => (id as u32, false),
+                can_dbc::MessageId::Extended(id) => (id, true),
+            };
+            let size = m.size as usize;
+            if size > crate::frame::MAX_DATA {
+                return Err(invalid(format!("message {} is {} bytes, more than CAN FD's 64", m.name, size)));
+            }
+            let mut signals = Vec::new();
+            let mut multiplexor = None;
+            for s in &m.signals {
+                let order = match s.byte_order {
+                    can_dbc::ByteOrder::LittleEndian => ByteOrder::Intel,
+                    can_dbc::ByteOrder::BigEndian => ByteOrder::Motorola,
+                };
+                let kind = match dbc.extended_value_type_for_signal(m.id, &s.name) {
+                    Some(can_dbc::SignalExtendedValueType::IEEEfloat32Bit) => ValueKind::Float32,
+                    Some(can_dbc::SignalExtendedValueType::IEEEdouble64bit) => ValueKind::Float64,
+                    _ if s.value_type == can_dbc::ValueType::Signed => ValueKind::Signed,
+                    _ => ValueKind::Unsigned,
+                };
+                let size_bits = s.size as u32;
+                let expect = match kind {
+                    ValueKind::Float32 => Some(32),
+                    ValueKind::Float64 => Some(64),
+                    _ => None,
+                };
+                if size_bits == 0 || size_bits > 64 || expect.is_some_and(|e| e != size_bits) {
+                    return Err(invalid(format!("signal {}.{} has {} bits; integers take 1-64, float32 32, float64 64", m.name, s.name, size_bits)));
+                }
+                let start = s.start_bit as u32;
+                let lin_start = match order {
+                    ByteOrder::Intel => start,
+                    ByteOrder::Motorola => (start / 8) * 8 + 7 - start % 8,
+                };
+                if lin_start as u64 + size_bits as u64 > size as u64 * 8 {
+                    return Err(invalid(format!(
+                        "signal {}.{} (start bit {}, {} bits, {}) runs past the message's {} bytes",
+                        m.name, s.name, start, size_bits, if order == ByteOrder::Intel { "Intel" } else { "Motorola" }, size
+                    )));
+                }
+                let mux = match s.multiplexer_indicator {
+                    can_dbc::MultiplexIndicator::Plain => MuxRole::Plain,
+                    can_dbc::MultiplexIndicator::Multiplexor => {
+                        if multiplexor.is_some() {
+                            return Err(invalid(format!("message {} has more than one multiplexor (extended multiplexing is not supported)", m.name)));
+                        }
+                        multiplexor = Some(signals.len());
+                        MuxRole::Multiplexor
+                    }
+                    can_dbc::MultiplexIndicator::MultiplexedSignal(p) => MuxRole::Page(p),
+                    can_dbc::MultiplexIndicator::MultiplexorAndMultiplexedSignal(_) => {
+                        return Err(invalid(format!("signal {}.{}: extended multiplexing (mNM) is not supported", m.name, s.name)));
+                    }
+                };
+                let mut labels: Vec<(i64, String)> = dbc
+                    .value_descriptions_for_signal(m.id, &s.name)
+                    .map(|v| v.iter().map(|d| (d.id, d.description.clone())).collect())
+                    .unwrap_or_default();
+                labels.sort_by_key(|l| l.0);
+                signals.push(SignalLayout {
+                    name: s.name.clone(),
+                    start_bit: start,
+                    size: size_bits,
+                    order,
+                    kind,
+                    factor: s.factor,
+                    offset: s.offset,
+                    unit: s.unit.clone(),
+                    mux,
+                    labels,
+                    lin_start,
+                });
+            }
+            if multiplexor.is_none() && signals.iter().any(|s| matches!(s.mux, MuxRole::Page(_))) {
+                return Err(invalid(format!("message {} has multiplexed signals but no multiplexor (M)", m.name)));
+            }
+            messages.push(MessageLayout { name: m.name.clone(), id, extended, size, signals, multiplexor });
+        }
+        let mut standard = vec![NONE; 0x800];
+        let mut ext = HashMap::new();
+        for (i, m) in messages.iter().enumerate() {
+            let slot = if m.extended { ext.entry(m.id).or_insert(NONE) } else { &mut standard[m.id as usize] };
+            if *slot != NONE {
+                return Err(invalid(format!("message id 0x{:X} is defined twice", m.id)));
+            }
+            *slot = i as u16;
+        }
+        Ok(Database { messages, standard, extended: ext })
+    }
+
+    #[inline]
+    pub fn lookup(&self, id: u32, extended: bool) -> Option<usize> {
+        let i = if extended {
+            *self.extended.get(&id)?
+        } else {
+            *self.standard.get(id as usize)?
+        };
+        (i != NONE).then_some(i as usize)
+    }
+
+    pub fn message_by_name(&self, name: &str) -> Option<(usize, &MessageLayout)> {
+        self.messages.iter().enumerate().find(|(_, m)| m.name == name)
+    }
+}
+
+impl MessageLayout {
+    pub fn signal_index(&self, name: &str) -> Option<usize> {
+        self.signals.iter().position(|s| s.name == name)
+    }
+}
+
+fn syntax_error(e: can_dbc::DbcError, text: &str, path: &str) -> DbcLoadError {
+    if let can_dbc::DbcError::Pest(pe) = &e {
+        let (line, col) = match pe.line_col {
+            pest_line_col::Pos((l, c)) | pest_line_col::Span((l, c), _) => (l, c),
+        };
+        let message = pe.variant.message().to_string();
+        let src = text.lines().nth(line.saturating_sub(1)).unwrap_or("").trim();
+        return DbcLoadError::Syntax { path: path.to_string(), line, col, message: format!("{message} in `{src}`") };
+    }
+    DbcLoadError::Invalid { path: path.to_string(), message: e.to_string() }
+}
+
+use pest::error::LineColLocation as pest_line_col;
+
+impl SignalLayout {
+    /// The raw bit field as an unsigned integer (bits above `size` zero).
+    #[inline]
+    pub fn raw_bits(&self, data: &[u8]) -> u64 {
+        let lin = self.lin_start as usize;
+        let byte = lin / 8;
+        let mut window = [0u8; 16];
+        let n = (data.len() - byte).min(9);
+        let mask = if self.size == 64 { u64::MAX } else { (1u64 << self.size) - 1 };
+        match self.order {
+            ByteOrder::Intel => {
+                window[..n].copy_from_slice(&data[byte..byte + n]);
+                ((u128::from_le_bytes(window) >> (lin % 8)) as u64) & mask
+            }
+            ByteOrder::Motorola => {
+                window[..n].copy_from_slice(&data[byte..byte + n]);
+                let w = u128::from_be_bytes(window);
+                // bit 127 is the MSB of `byte`; the field's MSB sits (lin % 8) below it.
+                ((w >> (128 - (lin % 8) - self.size as usize)) as u64) & mask
+            }
+        }
+    }
+
+    /// Physical value (`raw * factor + offset`; floats reinterpreted first).
+    #[inline]
+    pub fn decode(&self, data: &[u8]) -> f64 {
+        let bits = self.raw_bits(data);
+        let raw = match self.kind {
+            ValueKind::Unsigned => bits as f64,
+            ValueKind::Signed => sign_extend(bits, self.size) as f64,
+            ValueKind::Float32 => f32::from_bits(bits as u32) as f64,
+            ValueKind::Float64 => f64::from_bits(bits),
+        };
+        raw * self.factor + self.offset
+    }
+
+    /// Integer raw value for value-table lookup (`None` for float signals).
+    pub fn raw_int(&self, data: &[u8]) -> Option<i64> {
+        let bits = self.raw_bits(data);
+        match self.kind {
+            ValueKind::Unsigned => Some(bits as i64),
+            ValueKind::Signed => Some(sign_extend(bits, self.size)),
+            _ => None,
+        }
+    }
+
+    pub fn label(&self, raw: i64) -> Option<&str> {
+        self.labels.binary_search_by_key(&raw, |l| l.0).ok().map(|i| self.labels[i].1.as_str())
+    }
+
+    /// Physical value to raw bits: rounded to the signal's resolution and saturated at its range.
+    pub fn raw_for(&self, value: f64) -> u64 {
+        let mask = if self.size == 64 { u64::MAX } else { (1u64 << self.size) - 1 };
+        match self.kind {
+            ValueKind::Float32 => (((value - self.offset) / self.factor) as f32).to_bits() as u64,
+            ValueKind::Float64 => ((value - self.offset) / self.factor).to_bits(),
+            ValueKind::Unsigned => {
+                let r = ((value - self.offset) / self.factor).round();
+                if r.is_nan() || r <= 0.0 {
+                    0
+                } else if r >= mask as f64 {
+                    mask
+                } else {
+                    r as u64
+                }
+            }
+            ValueKind::Signed => {
+                let r = ((value - self.offset) / self.factor).round();
+                let max = (mask >> 1) as i64;
+                let min = -max - 1;
+                let v = if r.is_nan() { 0 } else { (r.max(min as f64).min(max as f64)) as i64 };
+                (v as u64) & mask
+            }
+        }
+    }
+
+    /// Writes raw bits into a payload (the inverse of [`SignalLayout::raw_bits`]).
+    pub fn write_bits(&self, data: &mut [u8], bits: u64) {
+        let lin = self.lin_start as usize;
+        for k in 0..self.size as usize {
+            // k counts from the field's LSB.
+            let bit = (bits >> k) & 1;
+            let (byte, shift) = match self.order {
+                ByteOrder::Intel => ((lin + k) / 8, (lin + k) % 8),
+                ByteOrder::Motorola => {
+                    let pos = lin + self.size as usize - 1 - k; // linear, MSB-first
+                    (pos / 8, 7 - pos % 8)
+                }
+            };
+            data[byte] = (data[byte] & !(1 << shift)) | ((bit as u8) << shift);
+        }
+    }
+}
+
+#[inline]
+fn sign_extend(bits: u64, size: u32) -> i64 {
+    let shift = 64 - size;
+    ((bits << shift) as i64) >> shift
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const DBC: &str = r#"VERSION ""
+NS_ :
+BS_:
+BU_: A
+BO_ 256 M: 8 A
+ SG_ Intel12 : 4|12@1+ (1,0) [0|4095] "" A
+ SG_ Moto12 : 7|12@0+ (1,0) [0|4095] "" A
+ SG_ S3 : 61|3@1- (1,0) [-4|3] "" A
+"#;
+
+    #[test]
+    fn intel_and_motorola_bits_by_hand() {
+        let db = Database::parse(DBC, "t.dbc").unwrap();
+        let m = &db.messages[0];
+        // bytes: 0xAB 0xCD ...: Intel 4|12 = bits 4..16 little endian = 0xCDA
+        let data = [0xAB, 0xCD, 0, 0, 0, 0, 0, 0xE0];
+        assert_eq!(m.signals[0].raw_bits(&data), 0xCDA);
+        // Motorola 7|12: MSB at bit 7 of byte 0, 12 bits = 0xABC
+        assert_eq!(m.signals[1].raw_bits(&data), 0xABC);
+        // Intel 61|3 signed: bits 61..63 of byte 7 (0b111) = -1
+        assert_eq!(m.signals[2].decode(&data), -1.0);
+    }
+
+    #[test]
+    fn encode_is_the_inverse_of_decode() {
+        let db = Database::parse(DBC, "t.dbc").unwrap();
+        let m = &db.messages[0];
+        // The test signals overlap, so each gets its own payload (pre-filled with ones, so
+        // bits outside the field must survive).
+        for (s, v) in m.signals.iter().zip([0x5A5u64, 0x3C3, 0b101]) {
+            let mut data = [0xFFu8; 8];
+            s.write_bits(&mut data, v);
+            assert_eq!(s.raw_bits(&data), v, "{}", s.name);
+            assert_eq!(data.iter().map(|b| b.count_ones()).sum::<u32>(), 64 - s.size + v.count_ones(), "{}", s.name);
+        }
+    }
+
+    #[test]
+    fn syntax_error_names_the_dbc_line() {
+        let bad = DBC.replace("SG_ Moto12 : 7|12@0+", "SG_ Moto12 : 7|12@0+ (");
+        let e = Database::parse(&bad, "t.dbc").unwrap_err().to_string();
+        assert!(e.starts_with("t.dbc:7:"), "{e}");
+    }
+
+    #[test]
+    fn signal_past_message_end_is_an_error() {
+        let bad = DBC.replace("61|3@1-", "62|3@1-");
+        let e = Database::parse(&bad, "t.dbc").unwrap_err().to_string();
+        assert!(e.contains("S3") && e.contains("runs past"), "{e}");
+        let bad = DBC.replace("7|12@0+", "59|12@0+");
+        assert!(Database::parse(&bad, "t.dbc").is_err());
+    }
+}

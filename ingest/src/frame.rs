@@ -1,0 +1,114 @@
+//! One CAN frame as read from a log, independent of the log's format.
+
+/// Largest CAN FD payload.
+pub const MAX_DATA: usize = 64;
+
+/// Valid CAN FD payload lengths above 8 bytes, indexed by DLC code 9..=15.
+const FD_LENGTHS: [usize; 7] = [12, 16, 20, 24, 32, 48, 64];
+
+/// A frame as it appeared on the bus.
+///
+/// `t_ns` is nanoseconds on the log's own clock: since the Unix epoch for candump and MCAP,
+/// since the measurement start (plus the header date when known) for ASC.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CanFrame {
+    pub t_ns: i64,
+    /// Index into the reader's bus-name table (`can0`, `1`, …).
+    pub bus: u16,
+    /// 11- or 29-bit identifier, without flag bits.
+    pub id: u32,
+    pub extended: bool,
+    pub fd: bool,
+    pub brs: bool,
+    pub esi: bool,
+    pub remote: bool,
+    pub error: bool,
+    /// DLC code as on the wire (0..=15; for remote frames the requested length).
+    pub dlc: u8,
+    pub len: u8,
+    pub data: [u8; MAX_DATA],
+    /// 1-based line (text logs) or record ordinal (MCAP) in the source.
+    pub line: u64,
+}
+
+impl CanFrame {
+    pub fn new(t_ns: i64, line: u64) -> Self {
+        CanFrame {
+            t_ns,
+            bus: 0,
+            id: 0,
+            extended: false,
+            fd: false,
+            brs: false,
+            esi: false,
+            remote: false,
+            error: false,
+            dlc: 0,
+            len: 0,
+            data: [0; MAX_DATA],
+            line,
+        }
+    }
+
+    pub fn payload(&self) -> &[u8] {
+        &self.data[..self.len as usize]
+    }
+}
+
+/// DLC code for a payload length, `None` when no CAN (FD) frame has that length.
+pub fn dlc_for_len(len: usize) -> Option<u8> {
+    if len <= 8 {
+        return Some(len as u8);
+    }
+    FD_LENGTHS.iter().position(|&l| l == len).map(|i| 9 + i as u8)
+}
+
+/// Payload length for a DLC code (classic frames saturate at 8).
+pub fn len_for_dlc(dlc: u8, fd: bool) -> Option<usize> {
+    match dlc {
+        0..=8 => Some(dlc as usize),
+        9..=15 if fd => Some(FD_LENGTHS[dlc as usize - 9]),
+        9..=15 => Some(8),
+        _ => None,
+    }
+}
+
+/// Interned bus names: frames carry a small index, tables get the name.
+#[derive(Clone, Debug, Default)]
+pub struct BusNames {
+    names: Vec<String>,
+}
+
+impl BusNames {
+    pub fn intern(&mut self, name: &[u8]) -> u16 {
+        if let Some(i) = self.names.iter().position(|n| n.as_bytes() == name) {
+            return i as u16;
+        }
+        self.names.push(String::from_utf8_lossy(name).into_owned());
+        (self.names.len() - 1) as u16
+    }
+
+    pub fn name(&self, bus: u16) -> &str {
+        &self.names[bus as usize]
+    }
+
+    pub fn names(&self) -> &[String] {
+        &self.names
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fd_lengths_round_trip_through_dlc() {
+        for len in [0, 1, 8, 12, 16, 20, 24, 32, 48, 64] {
+            let dlc = dlc_for_len(len).unwrap();
+            assert_eq!(len_for_dlc(dlc, true), Some(len));
+        }
+        assert_eq!(dlc_for_len(9), None);
+        assert_eq!(dlc_for_len(65), None);
+        assert_eq!(len_for_dlc(15, false), Some(8));
+    }
+}

@@ -1,0 +1,589 @@
+//! A CAN log into a measured run directory: every line is a frame or a reject, every frame
+//! decodes or is counted undecoded, and the counts in the manifest add up.
+
+use crate::asc::AscParser;
+use crate::candump;
+use crate::dbc::Database;
+use crate::decode::{SignalValue, Undecoded};
+use crate::frame::{BusNames, CanFrame};
+use crate::mcap_ros2::McapItem;
+use crate::record::{Record, Reject, RejectKind};
+use crate::unit_map::UnitMap;
+use guidance_run::polars::prelude::*;
+use guidance_run::{files, InputFile, Manifest, RunDirError, RunDirWriter, SpeedSample, TableWriter, UnitSample};
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader, Read};
+use std::path::Path;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LogFormat {
+    Candump,
+    Asc,
+    Mcap,
+}
+
+impl LogFormat {
+    pub fn name(self) -> &'static str {
+        match self {
+            LogFormat::Candump => "candump",
+            LogFormat::Asc => "asc",
+            LogFormat::Mcap => "mcap",
+        }
+    }
+}
+
+impl std::str::FromStr for LogFormat {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "candump" => Ok(LogFormat::Candump),
+            "asc" => Ok(LogFormat::Asc),
+            "mcap" => Ok(LogFormat::Mcap),
+            _ => Err(format!("unknown log format \"{s}\" (expected candump, asc or mcap)")),
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum IngestError {
+    #[error("{path}: cannot read: {source}")]
+    Io { path: String, source: std::io::Error },
+    #[error("{path}: empty file: expected a candump, ASC or MCAP log")]
+    Empty { path: String },
+    #[error("{path}: unknown log format: {why}; expected candump (`(seconds) can0 123#DATA`), Vector ASC or MCAP (pass --format to force one)")]
+    UnknownFormat { path: String, why: String },
+    #[error("{path}: not a readable MCAP file: {message}")]
+    Mcap { path: String, message: String },
+    #[error(transparent)]
+    Output(#[from] RunDirError),
+}
+
+/// Guesses the format from the first bytes: MCAP magic, or the first non-blank text line.
+pub fn detect_format(path: &Path) -> Result<LogFormat, IngestError> {
+    let p = path.display().to_string();
+    let mut head = vec![0u8; 8192];
+    let mut f = std::fs::File::open(path).map_err(|source| IngestError::Io { path: p.clone(), source })?;
+    let mut n = 0;
+    while n < head.len() {
+        let k = f.read(&mut head[n..]).map_err(|source| IngestError::Io { path: p.clone(), source })?;
+        if k == 0 {
+            break;
+        }
+        n += k;
+    }
+    head.truncate(n);
+    if head.iter().all(|b| b.is_ascii_whitespace()) {
+        return Err(IngestError::Empty { path: p });
+    }
+    if head.starts_with(b"\x89MCAP") {
+        return Ok(LogFormat::Mcap);
+    }
+    for line in head.split(|&b| b == b'\n') {
+        let t = crate::text::trim_start(crate::text::trim_end(line));
+        if t.is_empty() {
+            continue;
+        }
+        if t.starts_with(b"(") {
+            return Ok(LogFormat::Candump);
+        }
+        let first = crate::text::fields(t).next().unwrap_or(b"");
+        if matches!(first, b"date" | b"base" | b"Begin" | b"//" | b"no" | b"internal")
+            || (crate::text::parse_seconds_ns(first).is_some() && crate::text::fields(t).count() >= 3)
+        {
+            return Ok(LogFormat::Asc);
+        }
+        let why = if std::str::from_utf8(t).is_err() || t.iter().any(|&b| b < 0x09) {
+            "the first line is binary, not text".to_string()
+        } else {
+            format!("the first line `{}` is neither candump nor ASC", String::from_utf8_lossy(&t[..t.len().min(60)]))
+        };
+        return Err(IngestError::UnknownFormat { path: p, why });
+    }
+    Err(IngestError::UnknownFormat { path: p, why: "no line found in the first 8 KiB".into() })
+}
+
+/// Every count that `manifest.json` reports; `lines = frames + rejected + meta` and
+/// `frames = decoded + Σ undecoded` hold by construction and are checked in tests.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct IngestCounts {
+    pub lines: u64,
+    pub frames: u64,
+    pub rejected: u64,
+    pub meta: u64,
+    pub decoded: u64,
+    pub undecoded: BTreeMap<&'static str, u64>,
+    pub rejects_by_reason: BTreeMap<&'static str, u64>,
+    pub signals: u64,
+    pub unit_samples: u64,
+    pub speed_samples: u64,
+    pub timestamps_backwards: u64,
+    pub lost_frames: u64,
+    pub lost_frames_per_unit: BTreeMap<String, u64>,
+}
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct IngestSummary {
+    pub log: String,
+    pub format: LogFormat,
+    pub out: String,
+    pub counts: IngestCounts,
+    pub t_first_s: f64,
+    pub t_last_s: f64,
+    pub start_unix_ns: Option<i64>,
+}
+
+const BATCH: usize = 1 << 18;
+
+/// Column buffers for one row group of `frames.parquet` and `signals.parquet`.
+struct Batches<'a> {
+    db: &'a Database,
+    buses: Vec<String>,
+    f_t_ns: Vec<i64>,
+    f_t_s: Vec<f64>,
+    f_bus: Vec<u16>,
+    f_id: Vec<u32>,
+    f_flags: [Vec<bool>; 6],
+    f_dlc: Vec<u8>,
+    f_data: Vec<u8>,
+    f_offsets: Vec<usize>,
+    f_line: Vec<u64>,
+    s_t_s: Vec<f64>,
+    s_sig: Vec<(u16, u16)>,
+    s_value: Vec<f64>,
+    s_label: Vec<Option<&'a str>>,
+}
+
+impl<'a> Batches<'a> {
+    fn new(db: &'a Database) -> Self {
+        Batches {
+            db,
+            buses: Vec::new(),
+            f_t_ns: Vec::new(),
+            f_t_s: Vec::new(),
+            f_bus: Vec::new(),
+            f_id: Vec::new(),
+            f_flags: Default::default(),
+            f_dlc: Vec::new(),
+            f_data: Vec::new(),
+            f_offsets: vec![0],
+            f_line: Vec::new(),
+            s_t_s: Vec::new(),
+            s_sig: Vec::new(),
+            s_value: Vec::new(),
+            s_label: Vec::new(),
+        }
+    }
+
+    fn push_frame(&mut self, f: &CanFrame, t_s: f64) {
+        self.f_t_ns.push(f.t_ns);
+        self.f_t_s.push(t_s);
+        self.f_bus.push(f.bus);
+        self.f_id.push(f.id);
+        for (col, v) in self.f_flags.iter_mut().zip([f.extended, f.fd, f.brs, f.esi, f.remote, f.error]) {
+            col.push(v);
+        }
+        self.f_dlc.push(f.dlc);
+        self.f_data.extend_from_slice(f.payload());
+        self.f_offsets.push(self.f_data.len());
+        self.f_line.push(f.line);
+    }
+
+    fn push_signal(&mut self, t_s: f64, s: &SignalValue) {
+        let layout = &self.db.messages[s.message as usize].signals[s.signal as usize];
+        self.s_t_s.push(t_s);
+        self.s_sig.push((s.message, s.signal));
+        self.s_value.push(s.value);
+        self.s_label.push(s.raw.and_then(|r| layout.label(r)));
+    }
+
+    fn frames_df(&mut self) -> PolarsResult<DataFrame> {
+        let n = self.f_t_ns.len();
+        let buses = &self.buses;
+        let data: Vec<&[u8]> = self.f_offsets.windows(2).map(|w| &self.f_data[w[0]..w[1]]).collect();
+        let [ext, fd, brs, esi, remote, error] = std::mem::take(&mut self.f_flags);
+        let flag = |name: &str, v: Vec<bool>| Column::new(name.into(), v);
+        let cols = vec![
+            Column::new("t_s".into(), std::mem::take(&mut self.f_t_s)),
+            Column::new("t_ns".into(), std::mem::take(&mut self.f_t_ns)),
+            Column::new("bus".into(), self.f_bus.iter().map(|&b| buses[b as usize].as_str()).collect::<Vec<_>>()),
+            Column::new("id".into(), std::mem::take(&mut self.f_id)),
+            flag("extended", ext),
+            flag("fd", fd),
+            flag("brs", brs),
+            flag("esi", esi),
+            flag("remote", remote),
+            flag("error", error),
+            Column::new("dlc".into(), std::mem::take(&mut self.f_dlc)),
+            Column::new("data".into(), data),
+            Column::new("line".into(), std::mem::take(&mut self.f_line)),
+        ];
+        self.f_bus.clear();
+        self.f_data.clear();
+        self.f_offsets.truncate(1);
+        DataFrame::new(n, cols)
+    }
+
+    fn signals_df(&mut self) -> PolarsResult<DataFrame> {
+        let n = self.s_t_s.len();
+        let db = self.db;
+        let cols = vec![
+            Column::new("t_s".into(), std::mem::take(&mut self.s_t_s)),
+            Column::new("message".into(), self.s_sig.iter().map(|&(m, _)| db.messages[m as usize].name.as_str()).collect::<Vec<_>>()),
+            Column::new(
+                "signal".into(),
+                self.s_sig.iter().map(|&(m, s)| db.messages[m as usize].signals[s as usize].name.as_str()).collect::<Vec<_>>(),
+            ),
+            Column::new("value".into(), std::mem::take(&mut self.s_value)),
+            Column::new("label".into(), std::mem::take(&mut self.s_label)),
+        ];
+        self.s_sig.clear();
+        DataFrame::new(n, cols)
+    }
+}
+
+fn rejects_df(rejects: &[Reject]) -> PolarsResult<DataFrame> {
+    DataFrame::new(
+        rejects.len(),
+        vec![
+            Column::new("line".into(), rejects.iter().map(|r| r.line).collect::<Vec<_>>()),
+            Column::new("reason".into(), rejects.iter().map(|r| r.kind.code()).collect::<Vec<_>>()),
+            Column::new("detail".into(), rejects.iter().map(|r| r.detail.as_str()).collect::<Vec<_>>()),
+            Column::new("raw".into(), rejects.iter().map(|r| r.raw.as_str()).collect::<Vec<_>>()),
+        ],
+    )
+}
+
+fn schema_of(df: PolarsResult<DataFrame>) -> Schema {
+    df.expect("empty batch builds").schema().as_ref().clone()
+}
+
+struct Collector<'a> {
+    db: &'a Database,
+    map: Option<&'a UnitMap>,
+    out_path: String,
+    batches: Batches<'a>,
+    buses: BusNames,
+    frames_w: TableWriter,
+    signals_w: TableWriter,
+    rejects: Vec<Reject>,
+    rejects_w: TableWriter,
+    units: Vec<UnitSample>,
+    speed: Vec<SpeedSample>,
+    last_counter: Vec<Option<u64>>,
+    lost: Vec<u64>,
+    decoded: Vec<SignalValue>,
+    counts: IngestCounts,
+    undecoded: [u64; 5],
+    t0_ns: Option<i64>,
+    prev_ns: i64,
+    t_last_ns: i64,
+    odometer0: Option<f64>,
+}
+
+fn pe(path: &str, e: PolarsError) -> RunDirError {
+    RunDirError::Parquet { path: path.to_string(), message: e.to_string() }
+}
+
+impl<'a> Collector<'a> {
+    fn new(db: &'a Database, map: Option<&'a UnitMap>, dir: &RunDirWriter) -> Result<Self, RunDirError> {
+        let mut probe = Batches::new(db);
+        let frames_w = TableWriter::create(&dir.path(files::FRAMES), &schema_of(probe.frames_df()))?;
+        let signals_w = TableWriter::create(&dir.path(files::SIGNALS), &schema_of(probe.signals_df()))?;
+        let rejects_w = TableWriter::create(&dir.path(files::REJECTS), &schema_of(rejects_df(&[])))?;
+        let n_units = map.map_or(0, |m| m.units.len());
+        Ok(Collector {
+            db,
+            map,
+            out_path: dir.target().display().to_string(),
+            batches: Batches::new(db),
+            buses: BusNames::default(),
+            frames_w,
+            signals_w,
+            rejects: Vec::new(),
+            rejects_w,
+            units: Vec::new(),
+            speed: Vec::new(),
+            last_counter: vec![None; n_units],
+            lost: vec![0; n_units],
+            decoded: Vec::with_capacity(64),
+            counts: IngestCounts::default(),
+            undecoded: [0; 5],
+            t0_ns: None,
+            prev_ns: i64::MIN,
+            t_last_ns: 0,
+            odometer0: None,
+        })
+    }
+
+    fn record(&mut self, rec: Record) -> Result<(), RunDirError> {
+        self.counts.lines += 1;
+        match rec {
+            Record::Meta => self.counts.meta += 1,
+            Record::Reject(r) => {
+                self.counts.rejected += 1;
+                *self.counts.rejects_by_reason.entry(r.kind.code()).or_default() += 1;
+                self.rejects.push(r);
+                if self.rejects.len() >= BATCH {
+                    self.flush_rejects()?;
+                }
+            }
+            Record::Frame(f) => self.frame(&f)?,
+        }
+        Ok(())
+    }
+
+    fn frame(&mut self, f: &CanFrame) -> Result<(), RunDirError> {
+        self.counts.frames += 1;
+        let t0 = *self.t0_ns.get_or_insert(f.t_ns);
+        if f.t_ns < self.prev_ns {
+            self.counts.timestamps_backwards += 1;
+        }
+        self.prev_ns = f.t_ns;
+        self.t_last_ns = self.t_last_ns.max(f.t_ns);
+        let t_s = (f.t_ns - t0) as f64 * 1e-9;
+        self.batches.push_frame(f, t_s);
+        self.decoded.clear();
+        match self.db.decode(f, &mut self.decoded) {
+            Ok(()) => {
+                self.counts.decoded += 1;
+                let decoded = std::mem::take(&mut self.decoded);
+                for s in &decoded {
+                    self.batches.push_signal(t_s, s);
+                }
+                self.counts.signals += decoded.len() as u64;
+                if let (Some(map), Some(first)) = (self.map, decoded.first()) {
+                    self.map_frame(map, first.message, t_s, &decoded);
+                }
+                self.decoded = decoded;
+            }
+            Err(why) => self.undecoded[why as usize] += 1,
+        }
+        if self.batches.f_t_s.len() >= BATCH {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    fn map_frame(&mut self, map: &UnitMap, message: u16, t_s: f64, decoded: &[SignalValue]) {
+        let value = |r: &crate::unit_map::SignalRef| decoded.iter().find(|s| s.signal == r.signal).map(|s| r.convert(s.value));
+        if let Some(u) = map.unit_of_message(message) {
+            let ch = &map.units[u];
+            if let Some(c) = ch.counter.as_ref().and_then(|c| value(c)) {
+                let c = c as u64;
+                if let Some(prev) = self.last_counter[u] {
+                    self.lost[u] += (c + ch.counter_modulus - prev - 1) % ch.counter_modulus;
+                }
+                self.last_counter[u] = Some(c);
+            }
+            self.units.push(UnitSample {
+                t_s,
+                unit: ch.unit.clone(),
+                gap_mm: value(&ch.gap_mm),
+                current_a: value(&ch.current_a),
+                voltage_v: ch.voltage_v.as_ref().and_then(|r| value(r)),
+                accel_mps2: ch.accel_mps2.as_ref().and_then(|r| value(r)),
+                status: ch.status.as_ref().and_then(|r| value(r)).map(|v| v.round() as i64),
+                force_n: None,
+            });
+        } else if message == map.speed.message {
+            if let Some(v) = value(&map.speed.speed_mps) {
+                let distance_m = map.speed.distance_m.as_ref().and_then(|r| value(r)).map(|d| d - *self.odometer0.get_or_insert(d));
+                self.speed.push(SpeedSample { t_s, speed_mps: v, distance_m });
+            }
+        }
+    }
+
+    fn flush(&mut self) -> Result<(), RunDirError> {
+        self.batches.buses = self.buses.names().to_vec();
+        let df = self.batches.frames_df().map_err(|e| pe(&self.out_path, e))?;
+        self.frames_w.write(&df)?;
+        let df = self.batches.signals_df().map_err(|e| pe(&self.out_path, e))?;
+        self.signals_w.write(&df)
+    }
+
+    fn flush_rejects(&mut self) -> Result<(), RunDirError> {
+        let df = rejects_df(&self.rejects).map_err(|e| pe(&self.out_path, e))?;
+        self.rejects.clear();
+        self.rejects_w.write(&df)
+    }
+}
+
+impl Collector<'_> {
+    fn finish(
+        mut self,
+        dir: RunDirWriter,
+        log: &Path,
+        format: LogFormat,
+        inputs: Vec<InputFile>,
+        asc_start_ns: Option<i64>,
+    ) -> Result<IngestSummary, IngestError> {
+        self.flush()?;
+        self.flush_rejects()?;
+        self.frames_w.finish()?;
+        self.signals_w.finish()?;
+        self.rejects_w.finish()?;
+        for (i, why) in Undecoded::ALL.iter().enumerate() {
+            self.counts.undecoded.insert(why.code(), self.undecoded[i]);
+        }
+        if let Some(map) = self.map {
+            self.counts.unit_samples = self.units.len() as u64;
+            self.counts.speed_samples = self.speed.len() as u64;
+            for (u, ch) in map.units.iter().enumerate() {
+                if ch.counter.is_some() {
+                    self.counts.lost_frames_per_unit.insert(ch.unit.clone(), self.lost[u]);
+                }
+            }
+            self.counts.lost_frames = self.lost.iter().sum();
+            let out = &self.out_path;
+            let mut units = guidance_run::units_frame(&self.units).map_err(|e| pe(out, e))?;
+            guidance_run::write_table(&dir.path(files::UNITS), &mut units)?;
+            let mut speed = guidance_run::speed_frame(&self.speed).map_err(|e| pe(out, e))?;
+            guidance_run::write_table(&dir.path(files::SPEED), &mut speed)?;
+        }
+        let t0 = self.t0_ns.unwrap_or(0);
+        let start_unix_ns = match format {
+            LogFormat::Candump | LogFormat::Mcap => self.t0_ns,
+            LogFormat::Asc => asc_start_ns.and(self.t0_ns),
+        };
+        let t_last_s = if self.t0_ns.is_some() { (self.t_last_ns - t0) as f64 * 1e-9 } else { 0.0 };
+        let c = &self.counts;
+        let mut m = Manifest::new("measured");
+        m.inputs = inputs;
+        m.start_unix_ns = start_unix_ns;
+        m.t_first_s = 0.0;
+        m.t_last_s = t_last_s;
+        for (k, v) in [
+            ("lines", c.lines),
+            ("frames", c.frames),
+            ("rejected", c.rejected),
+            ("meta_lines", c.meta),
+            ("decoded_frames", c.decoded),
+            ("undecoded_frames", c.undecoded.values().sum()),
+            ("signals", c.signals),
+            ("unit_samples", c.unit_samples),
+            ("speed_samples", c.speed_samples),
+            ("timestamps_backwards", c.timestamps_backwards),
+            ("lost_frames", c.lost_frames),
+        ] {
+            m.counts.insert(k.into(), v);
+        }
+        m.details = serde_json::json!({
+            "format": format.name(),
+            "buses": self.buses.names(),
+            "undecoded_by_reason": c.undecoded,
+            "rejects_by_reason": c.rejects_by_reason,
+            "lost_frames_per_unit": c.lost_frames_per_unit,
+        });
+        m.write(&dir.path(files::MANIFEST)).map_err(|e| RunDirError::io(&dir.path(files::MANIFEST), "cannot write manifest", e))?;
+        let out = dir.commit()?;
+        Ok(IngestSummary {
+            log: log.display().to_string(),
+            format,
+            out: out.display().to_string(),
+            counts: self.counts,
+            t_first_s: 0.0,
+            t_last_s,
+            start_unix_ns,
+        })
+    }
+}
+
+/// What to ingest and where; `progress` is told how many input bytes have been read.
+pub struct IngestJob<'a> {
+    pub log: &'a Path,
+    pub format: Option<LogFormat>,
+    pub db: &'a Database,
+    pub dbc_path: &'a Path,
+    pub map: Option<(&'a UnitMap, &'a Path)>,
+    pub out: &'a Path,
+}
+
+pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSummary, IngestError> {
+    let p = job.log.display().to_string();
+    let io = |source| IngestError::Io { path: p.clone(), source };
+    let format = match job.format {
+        Some(f) => f,
+        None => detect_format(job.log)?,
+    };
+    let mut inputs = vec![InputFile::hash(job.log).map_err(io)?, InputFile::hash(job.dbc_path).map_err(io)?];
+    if let Some((_, map_path)) = job.map {
+        inputs.push(InputFile::hash(map_path).map_err(io)?);
+    }
+    let dir = RunDirWriter::create(job.out)?;
+    let mut c = Collector::new(job.db, job.map.map(|m| m.0), &dir)?;
+    let mut asc_start = None;
+    match format {
+        LogFormat::Mcap => {
+            let file = std::fs::File::open(job.log).map_err(io)?;
+            // SAFETY: the map is read-only and dropped before the function returns; a log
+            // truncated underneath us shows up as an MCAP error, not undefined data we keep.
+            let buf = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
+            let mut out: Result<(), RunDirError> = Ok(());
+            crate::mcap_ros2::for_each_message(&buf, |item| {
+                if out.is_err() {
+                    return;
+                }
+                let rec = match item {
+                    McapItem::Frame { cdr, t_ns, ordinal } => match crate::mcap_ros2::decode_frame(cdr, t_ns, ordinal, &mut c.buses) {
+                        Ok(f) => Record::Frame(f),
+                        Err(r) => Record::Reject(r),
+                    },
+                    McapItem::Other => Record::Meta,
+                    McapItem::Broken { ordinal, message } => Record::Reject(Reject::new(ordinal, RejectKind::BadRecord, message, b"")),
+                };
+                out = c.record(rec);
+            })
+            .map_err(|e| IngestError::Mcap { path: p.clone(), message: e.to_string() })?;
+            out?;
+            progress(buf.len() as u64);
+        }
+        LogFormat::Candump | LogFormat::Asc => {
+            let file = std::fs::File::open(job.log).map_err(io)?;
+            let mut reader = BufReader::with_capacity(1 << 20, file);
+            let mut line = Vec::with_capacity(256);
+            let mut lineno = 0u64;
+            let mut bytes = 0u64;
+            let mut asc = AscParser::default();
+            loop {
+                line.clear();
+                let n = reader.read_until(b'\n', &mut line).map_err(io)?;
+                if n == 0 {
+                    break;
+                }
+                lineno += 1;
+                bytes += n as u64;
+                if lineno % 65536 == 0 {
+                    progress(bytes);
+                }
+                let text = crate::text::trim_end(&line);
+                if text.iter().all(|b| b.is_ascii_whitespace()) {
+                    continue;
+                }
+                let rec = match format {
+                    LogFormat::Candump => match candump::parse_line(text, lineno, &mut c.buses) {
+                        Ok(f) => Record::Frame(f),
+                        Err(r) => Record::Reject(utf8_reason(r, text)),
+                    },
+                    _ => match asc.parse_line(text, lineno, &mut c.buses) {
+                        Record::Reject(r) => Record::Reject(utf8_reason(r, text)),
+                        other => other,
+                    },
+                };
+                c.record(rec)?;
+            }
+            progress(bytes);
+            asc_start = asc.start_ns();
+        }
+    }
+    c.finish(dir, job.log, format, inputs, asc_start)
+}
+
+/// A line that fails to parse and is not UTF-8 is reported as such: the clearer reason.
+fn utf8_reason(mut r: Reject, text: &[u8]) -> Reject {
+    if std::str::from_utf8(text).is_err() {
+        r.kind = RejectKind::NotUtf8;
+        r.detail = "line is not UTF-8 text".into();
+    }
+    r
+}

@@ -1,0 +1,87 @@
+//! Ingest must agree with cantools on every decoded value, from candump, ASC and MCAP.
+
+use guidance_ingest::{ingest_log, Database, IngestJob};
+use std::path::{Path, PathBuf};
+
+fn data(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/peers").join(name)
+}
+
+struct Expected {
+    t: f64,
+    message: String,
+    signal: String,
+    value: f64,
+}
+
+fn expected(name: &str) -> Vec<Expected> {
+    let text = std::fs::read_to_string(data(name)).unwrap();
+    text.lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            Expected { t: f[0].parse().unwrap(), message: f[1].into(), signal: f[2].into(), value: f[3].parse().unwrap() }
+        })
+        .collect()
+}
+
+fn ingest(log: &str) -> (tempfile::TempDir, guidance_ingest::IngestSummary) {
+    let dbc = data("peer.dbc");
+    let db = Database::load(&dbc).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let job = IngestJob { log: &data(log), format: None, db: &db, dbc_path: &dbc, map: None, out: &out };
+    let s = ingest_log(&job, &|_| {}).unwrap();
+    (tmp, s)
+}
+
+fn assert_matches_peer(log: &str, expected_csv: &str) {
+    let (tmp, summary) = ingest(log);
+    let df = guidance_run::read_table(&tmp.path().join("run/signals.parquet")).unwrap();
+    let t = df.column("t_s").unwrap().f64().unwrap().clone();
+    let msg = df.column("message").unwrap().str().unwrap().clone();
+    let sig = df.column("signal").unwrap().str().unwrap().clone();
+    let val = df.column("value").unwrap().f64().unwrap().clone();
+    let exp = expected(expected_csv);
+    assert_eq!(df.height(), exp.len(), "{log}: signal count");
+    for (i, e) in exp.iter().enumerate() {
+        let (ti, mi, si, vi) = (t.get(i).unwrap(), msg.get(i).unwrap(), sig.get(i).unwrap(), val.get(i).unwrap());
+        assert_eq!((mi, si), (e.message.as_str(), e.signal.as_str()), "{log} row {i}");
+        assert!((ti - e.t).abs() < 1.5e-6, "{log} row {i}: t {ti} vs {}", e.t);
+        let tol = 1e-9 * e.value.abs().max(1e-300);
+        assert!((vi - e.value).abs() <= tol, "{log} row {i} {mi}.{si}: {vi} vs cantools {}", e.value);
+    }
+    let c = &summary.counts;
+    assert_eq!(c.lines, c.frames + c.rejected + c.meta, "{log}: every line is a frame, a reject or a header");
+    assert_eq!(c.frames, c.decoded + c.undecoded.values().sum::<u64>(), "{log}: every frame decodes or is counted");
+}
+
+#[test]
+fn candump_decodes_as_cantools_does() {
+    assert_matches_peer("peer.log", "peer.expected.csv");
+}
+
+#[test]
+fn asc_decodes_as_cantools_does() {
+    assert_matches_peer("peer.asc", "peer.expected.csv");
+}
+
+#[test]
+fn ros2_mcap_decodes_as_cantools_does() {
+    assert_matches_peer("peer.mcap", "peer.mcap.expected.csv");
+}
+
+#[test]
+fn candump_and_asc_give_the_same_frames() {
+    let (a, sa) = ingest("peer.log");
+    let (b, sb) = ingest("peer.asc");
+    assert_eq!(sa.counts.frames, sb.counts.frames);
+    assert_eq!(sa.start_unix_ns, sb.start_unix_ns.map(|s| s + 866_000), "ASC header date is the candump clock to the second");
+    let fa = guidance_run::read_table(&a.path().join("run/frames.parquet")).unwrap();
+    let fb = guidance_run::read_table(&b.path().join("run/frames.parquet")).unwrap();
+    for col in ["id", "extended", "fd", "remote", "dlc", "data"] {
+        assert!(fa.column(col).unwrap().equals(fb.column(col).unwrap()), "column {col} differs");
+    }
+    // The log's undecoded frames are the unknown id 0x7FF and remote frames of 0x281.
+    assert!(sa.counts.undecoded["unknown_id"] > 0 && sa.counts.undecoded["remote_frame"] > 0);
+}

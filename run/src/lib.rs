@@ -1,0 +1,26 @@
+//! The run directory: the one data contract between the stages of `guidance`.
+//!
+//! A measured run (from `ingest`) and a simulated run (from `simulate`) have the same shape,
+//! so any two runs can be compared. This crate is the only place that knows file names,
+//! column names and how a directory is written (under a temporary name, renamed when whole).
+
+pub mod dir;
+pub mod manifest;
+pub mod table;
+
+pub use dir::{RunDirError, RunDirWriter};
+pub use manifest::{InputFile, Manifest};
+pub use table::{read_speed, read_table, read_units, speed_frame, units_frame, write_table, SpeedSample, TableWriter, UnitSample};
+pub use polars;
+
+/// File names inside a run directory.
+pub mod files {
+    pub const UNITS: &str = "units.parquet";
+    pub const SPEED: &str = "speed.parquet";
+    pub const FRAMES: &str = "frames.parquet";
+    pub const SIGNALS: &str = "signals.parquet";
+    pub const REJECTS: &str = "rejects.parquet";
+    pub const BODIES: &str = "bodies.parquet";
+    pub const EDGES: &str = "edges.parquet";
+    pub const MANIFEST: &str = "manifest.json";
+}

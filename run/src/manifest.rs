@@ -1,0 +1,80 @@
+//! `manifest.json`: what made a run, from which inputs, and the counts that must add up.
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use std::collections::BTreeMap;
+use std::io::Read;
+use std::path::Path;
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct InputFile {
+    pub path: String,
+    pub sha256: String,
+    pub bytes: u64,
+}
+
+impl InputFile {
+    pub fn hash(path: &Path) -> std::io::Result<Self> {
+        let mut f = std::fs::File::open(path)?;
+        let mut h = Sha256::new();
+        let mut buf = vec![0u8; 1 << 16];
+        let mut bytes = 0u64;
+        loop {
+            let n = f.read(&mut buf)?;
+            if n == 0 {
+                break;
+            }
+            bytes += n as u64;
+            h.update(&buf[..n]);
+        }
+        let sha256 = h.finalize().iter().map(|b| format!("{b:02x}")).collect();
+        Ok(InputFile { path: path.display().to_string(), sha256, bytes })
+    }
+}
+
+/// `kind` is `measured` or `simulated`; `counts` and `parameters` are stage-specific but
+/// always flat enough for a person to read.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Manifest {
+    pub tool: String,
+    pub version: String,
+    pub kind: String,
+    pub inputs: Vec<InputFile>,
+    /// Absolute time of `t_s = 0`, ns since the Unix epoch, when the source knows it.
+    pub start_unix_ns: Option<i64>,
+    pub t_first_s: f64,
+    pub t_last_s: f64,
+    pub counts: BTreeMap<String, u64>,
+    #[serde(default)]
+    pub details: serde_json::Value,
+    #[serde(default)]
+    pub parameters: serde_json::Value,
+}
+
+impl Manifest {
+    pub fn new(kind: &str) -> Self {
+        Manifest {
+            tool: "guidance".into(),
+            version: env!("CARGO_PKG_VERSION").into(),
+            kind: kind.into(),
+            inputs: Vec::new(),
+            start_unix_ns: None,
+            t_first_s: 0.0,
+            t_last_s: 0.0,
+            counts: BTreeMap::new(),
+            details: serde_json::Value::Null,
+            parameters: serde_json::Value::Null,
+        }
+    }
+
+    pub fn write(&self, path: &Path) -> std::io::Result<()> {
+        let mut text = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
+        text.push('\n');
+        std::fs::write(path, text)
+    }
+
+    pub fn read(path: &Path) -> Result<Self, String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        serde_json::from_str(&text).map_err(|e| format!("{}: not a run manifest: {e}", path.display()))
+    }
+}

@@ -1,0 +1,188 @@
+//! Parquet tables of a run: a streaming writer (one row group per batch) and the typed
+//! rows of the unit and speed tables that every stage reads.
+
+use crate::dir::RunDirError;
+use polars::prelude::*;
+use std::fs::File;
+use std::path::Path;
+
+/// Writes a table batch by batch, so memory stays bounded by one batch.
+pub struct TableWriter {
+    path: String,
+    inner: polars::io::parquet::write::BatchedWriter<File>,
+    rows: u64,
+}
+
+fn pq_err(path: &str, e: PolarsError) -> RunDirError {
+    RunDirError::Parquet { path: path.to_string(), message: e.to_string() }
+}
+
+impl TableWriter {
+    pub fn create(path: &Path, schema: &Schema) -> Result<Self, RunDirError> {
+        let file = File::create(path).map_err(|e| RunDirError::io(path, "cannot create table", e))?;
+        let p = path.display().to_string();
+        let inner = ParquetWriter::new(file)
+            .with_compression(ParquetCompression::Zstd(None))
+            .set_parallel(false)
+            .batched(schema)
+            .map_err(|e| pq_err(&p, e))?;
+        Ok(TableWriter { path: p, inner, rows: 0 })
+    }
+
+    pub fn write(&mut self, df: &DataFrame) -> Result<(), RunDirError> {
+        if df.height() == 0 {
+            return Ok(());
+        }
+        self.rows += df.height() as u64;
+        self.inner.write_batch(df).map_err(|e| pq_err(&self.path, e))
+    }
+
+    pub fn finish(self) -> Result<u64, RunDirError> {
+        self.inner.finish().map_err(|e| pq_err(&self.path, e))?;
+        Ok(self.rows)
+    }
+}
+
+/// Writes a whole table at once.
+pub fn write_table(path: &Path, df: &mut DataFrame) -> Result<(), RunDirError> {
+    let mut w = TableWriter::create(path, df.schema())?;
+    w.write(df)?;
+    w.finish().map(|_| ())
+}
+
+pub fn read_table(path: &Path) -> Result<DataFrame, RunDirError> {
+    let file = File::open(path).map_err(|e| RunDirError::io(path, "cannot open table", e))?;
+    ParquetReader::new(file).finish().map_err(|e| pq_err(&path.display().to_string(), e))
+}
+
+/// One row of `units.parquet`: one control unit at one instant.
+#[derive(Clone, Debug, PartialEq)]
+pub struct UnitSample {
+    pub t_s: f64,
+    pub unit: String,
+    pub gap_mm: Option<f64>,
+    pub current_a: Option<f64>,
+    pub voltage_v: Option<f64>,
+    pub accel_mps2: Option<f64>,
+    pub status: Option<i64>,
+    /// Simulated runs only: the unit's attraction on its rail.
+    pub force_n: Option<f64>,
+}
+
+/// One row of `speed.parquet`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SpeedSample {
+    pub t_s: f64,
+    pub speed_mps: f64,
+    pub distance_m: Option<f64>,
+}
+
+pub fn units_frame(rows: &[UnitSample]) -> PolarsResult<DataFrame> {
+    let n = rows.len();
+    let opt = |f: fn(&UnitSample) -> Option<f64>| rows.iter().map(f).collect::<Vec<_>>();
+    DataFrame::new(
+        n,
+        vec![
+            Column::new("t_s".into(), rows.iter().map(|r| r.t_s).collect::<Vec<_>>()),
+            Column::new("unit".into(), rows.iter().map(|r| r.unit.as_str()).collect::<Vec<_>>()),
+            Column::new("gap_mm".into(), opt(|r| r.gap_mm)),
+            Column::new("current_a".into(), opt(|r| r.current_a)),
+            Column::new("voltage_v".into(), opt(|r| r.voltage_v)),
+            Column::new("accel_mps2".into(), opt(|r| r.accel_mps2)),
+            Column::new("status".into(), rows.iter().map(|r| r.status).collect::<Vec<_>>()),
+            Column::new("force_n".into(), opt(|r| r.force_n)),
+        ],
+    )
+}
+
+pub fn speed_frame(rows: &[SpeedSample]) -> PolarsResult<DataFrame> {
+    DataFrame::new(
+        rows.len(),
+        vec![
+            Column::new("t_s".into(), rows.iter().map(|r| r.t_s).collect::<Vec<_>>()),
+            Column::new("speed_mps".into(), rows.iter().map(|r| r.speed_mps).collect::<Vec<_>>()),
+            Column::new("distance_m".into(), rows.iter().map(|r| r.distance_m).collect::<Vec<_>>()),
+        ],
+    )
+}
+
+fn schema_err(path: &Path, e: PolarsError) -> RunDirError {
+    RunDirError::Schema { path: path.display().to_string(), message: e.to_string() }
+}
+
+fn f64_col(df: &DataFrame, name: &str) -> PolarsResult<Vec<Option<f64>>> {
+    Ok(df.column(name)?.cast(&DataType::Float64)?.f64()?.iter().collect())
+}
+
+fn opt_f64_col(df: &DataFrame, name: &str) -> PolarsResult<Vec<Option<f64>>> {
+    if df.column(name).is_err() {
+        return Ok(vec![None; df.height()]);
+    }
+    f64_col(df, name)
+}
+
+pub fn read_units(path: &Path) -> Result<Vec<UnitSample>, RunDirError> {
+    let df = read_table(path)?;
+    let read = || -> PolarsResult<Vec<UnitSample>> {
+        let t = f64_col(&df, "t_s")?;
+        let unit_col = df.column("unit")?.str()?.clone();
+        let gap = opt_f64_col(&df, "gap_mm")?;
+        let cur = opt_f64_col(&df, "current_a")?;
+        let volt = opt_f64_col(&df, "voltage_v")?;
+        let acc = opt_f64_col(&df, "accel_mps2")?;
+        let force = opt_f64_col(&df, "force_n")?;
+        let status: Vec<Option<i64>> = match df.column("status") {
+            Ok(c) => c.cast(&DataType::Int64)?.i64()?.iter().collect(),
+            Err(_) => vec![None; df.height()],
+        };
+        let mut out = Vec::with_capacity(df.height());
+        for (i, u) in unit_col.iter().enumerate() {
+            out.push(UnitSample {
+                t_s: t[i].unwrap_or(f64::NAN),
+                unit: u.unwrap_or("").to_string(),
+                gap_mm: gap[i],
+                current_a: cur[i],
+                voltage_v: volt[i],
+                accel_mps2: acc[i],
+                status: status[i],
+                force_n: force[i],
+            });
+        }
+        Ok(out)
+    };
+    read().map_err(|e| schema_err(path, e))
+}
+
+pub fn read_speed(path: &Path) -> Result<Vec<SpeedSample>, RunDirError> {
+    let df = read_table(path)?;
+    let read = || -> PolarsResult<Vec<SpeedSample>> {
+        let t = f64_col(&df, "t_s")?;
+        let v = f64_col(&df, "speed_mps")?;
+        let d = opt_f64_col(&df, "distance_m")?;
+        Ok((0..df.height())
+            .map(|i| SpeedSample { t_s: t[i].unwrap_or(f64::NAN), speed_mps: v[i].unwrap_or(f64::NAN), distance_m: d[i] })
+            .collect())
+    };
+    read().map_err(|e| schema_err(path, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn units_and_speed_round_trip_through_parquet() {
+        let dir = tempfile::tempdir().unwrap();
+        let rows = vec![
+            UnitSample { t_s: 0.5, unit: "t1-lf".into(), gap_mm: Some(10.01), current_a: Some(25.0), voltage_v: None, accel_mps2: Some(0.1), status: Some(2), force_n: None },
+            UnitSample { t_s: 0.6, unit: "j3-rb".into(), gap_mm: None, current_a: Some(-1.0), voltage_v: Some(12.0), accel_mps2: None, status: None, force_n: Some(3.5) },
+        ];
+        let p = dir.path().join("units.parquet");
+        write_table(&p, &mut units_frame(&rows).unwrap()).unwrap();
+        assert_eq!(read_units(&p).unwrap(), rows);
+        let speed = vec![SpeedSample { t_s: 0.0, speed_mps: 6.9, distance_m: Some(1.0) }];
+        let p = dir.path().join("speed.parquet");
+        write_table(&p, &mut speed_frame(&speed).unwrap()).unwrap();
+        assert_eq!(read_speed(&p).unwrap(), speed);
+    }
+}

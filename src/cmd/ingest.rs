@@ -1,0 +1,113 @@
+//! `guidance ingest LOG... --dbc FILE [--map FILE] --out DIR`
+
+use crate::exit::Failure;
+use crate::progress::Progress;
+use anyhow::Result;
+use guidance_ingest::{ingest_log, Database, IngestError, IngestJob, LogFormat, UnitMap};
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// CAN logs: candump -l, Vector ASC or MCAP (ROS 2 can_msgs/msg/Frame).
+    #[arg(required = true)]
+    logs: Vec<PathBuf>,
+    /// Signal database.
+    #[arg(long, default_value = "data/can/guidance.dbc")]
+    dbc: PathBuf,
+    /// Unit map (which message is which control unit and the speed); `none` to skip the
+    /// units and speed tables.
+    #[arg(long, default_value = "data/can/units.toml")]
+    map: String,
+    /// Force a log format instead of detecting it.
+    #[arg(long)]
+    format: Option<LogFormat>,
+    /// Run directory for one log; for several, the parent of one `run=NAME` directory each.
+    #[arg(long)]
+    out: PathBuf,
+    /// Print a JSON summary on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn load_dbc(path: &Path) -> Result<Database> {
+    Database::load(path).map_err(|e| match e {
+        guidance_ingest::dbc::DbcLoadError::Io { ref source, .. } if source.kind() == std::io::ErrorKind::NotFound => Failure::NoInput(e.to_string()).into(),
+        e => Failure::Data(e.to_string()).into(),
+    })
+}
+
+pub fn load_map(path: &Path, db: &Database) -> Result<UnitMap> {
+    UnitMap::load(path, db).map_err(|e| match e {
+        guidance_ingest::unit_map::UnitMapError::Io { ref source, .. } if source.kind() == std::io::ErrorKind::NotFound => Failure::NoInput(e.to_string()).into(),
+        e => Failure::Data(e.to_string()).into(),
+    })
+}
+
+fn classify(e: IngestError) -> anyhow::Error {
+    match e {
+        IngestError::Io { ref source, .. } if source.kind() == std::io::ErrorKind::NotFound => Failure::NoInput(e.to_string()).into(),
+        IngestError::Io { .. } | IngestError::Output(_) => Failure::Io(e.to_string()).into(),
+        e => Failure::Data(e.to_string()).into(),
+    }
+}
+
+/// Hive-style directory name for one of several logs: `run=<file stem>`.
+fn run_dir_name(log: &Path) -> String {
+    let stem = log.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "log".into());
+    let safe: String = stem.chars().map(|c| if c.is_ascii_alphanumeric() || "-_.".contains(c) { c } else { '_' }).collect();
+    format!("run={safe}")
+}
+
+pub fn run(args: Args, progress: &Progress) -> Result<i32> {
+    let db = load_dbc(&args.dbc)?;
+    let map_path = (args.map != "none").then(|| PathBuf::from(&args.map));
+    let map = map_path.as_deref().map(|p| load_map(p, &db)).transpose()?;
+    let several = args.logs.len() > 1;
+    let mut names: Vec<String> = args.logs.iter().map(|l| run_dir_name(l)).collect();
+    names.sort();
+    if several && names.windows(2).any(|w| w[0] == w[1]) {
+        return Err(Failure::Usage("several logs share a file name; their run directories would collide".into()).into());
+    }
+    let bars = indicatif::MultiProgress::new();
+    let results: Vec<Result<guidance_ingest::IngestSummary>> = args
+        .logs
+        .par_iter()
+        .map(|log| {
+            let out = if several { args.out.join(run_dir_name(log)) } else { args.out.clone() };
+            let size = std::fs::metadata(log).map(|m| m.len()).unwrap_or(0);
+            let bar = bars.add(progress.bytes(size, &log.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()));
+            let job = IngestJob { log, format: args.format, db: &db, dbc_path: &args.dbc, map: map.as_ref().zip(map_path.as_deref()), out: &out };
+            let r = ingest_log(&job, &|b| bar.set_position(b)).map_err(classify);
+            bar.finish_and_clear();
+            r
+        })
+        .collect();
+    let mut summaries = Vec::new();
+    let mut first_err = None;
+    for r in results {
+        match r {
+            Ok(s) => {
+                if !args.json {
+                    let c = &s.counts;
+                    eprintln!(
+                        "{} ({}): {} lines, {} frames ({} decoded, {} undecoded), {} rejected, {} signals, {} unit samples, {} lost frames -> {}",
+                        s.log, s.format.name(), c.lines, c.frames, c.decoded, c.frames - c.decoded, c.rejected, c.signals, c.unit_samples, c.lost_frames, s.out
+                    );
+                }
+                summaries.push(s);
+            }
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                first_err.get_or_insert(e);
+            }
+        }
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summaries)?);
+    }
+    match first_err {
+        Some(e) => Err(e),
+        None => Ok(crate::exit::OK),
+    }
+}

@@ -1,0 +1,43 @@
+//! One table of exit codes for every subcommand (sysexits.h where it has a word for it), so a
+//! verdict never reads as an error.
+
+/// Success, pass, ok.
+pub const OK: i32 = 0;
+/// Usage error (clap's 2 mapped here).
+pub const USAGE: i32 = 64;
+/// Input data is malformed.
+pub const DATA: i32 = 65;
+/// An input file is missing.
+pub const NO_INPUT: i32 = 66;
+/// Cannot write output or read a device.
+pub const IO: i32 = 74;
+
+/// Error kinds carried through `anyhow` so `main` can pick the exit code.
+#[derive(Debug, thiserror::Error)]
+pub enum Failure {
+    #[error("{0}")]
+    Usage(String),
+    #[error("{0}")]
+    Data(String),
+    #[error("{0}")]
+    NoInput(String),
+    #[error("{0}")]
+    Io(String),
+}
+
+pub fn code_for(e: &anyhow::Error) -> i32 {
+    for cause in e.chain() {
+        if let Some(f) = cause.downcast_ref::<Failure>() {
+            return match f {
+                Failure::Usage(_) => USAGE,
+                Failure::Data(_) => DATA,
+                Failure::NoInput(_) => NO_INPUT,
+                Failure::Io(_) => IO,
+            };
+        }
+        if let Some(io) = cause.downcast_ref::<std::io::Error>() {
+            return if io.kind() == std::io::ErrorKind::NotFound { NO_INPUT } else { IO };
+        }
+    }
+    DATA
+}

@@ -1,0 +1,55 @@
+//! `guidance`: the command line. Subcommands wire the library crates together; the domain
+//! logic lives in `ingest/`, `model/` and `run/`.
+
+mod cmd;
+mod exit;
+mod progress;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "guidance", version, about = "Maglev guidance control: CAN logs to Parquet runs, the dynamics model, validation")]
+struct Cli {
+    /// No progress bars.
+    #[arg(long, global = true)]
+    quiet: bool,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Decode CAN logs (candump, Vector ASC, MCAP) with a DBC into run directories.
+    Ingest(cmd::ingest::Args),
+    /// Record a live SocketCAN bus to a candump log.
+    Capture(cmd::live::CaptureArgs),
+    /// Send a log onto a SocketCAN bus with its original timing (like canplayer).
+    Replay(cmd::live::ReplayArgs),
+}
+
+fn main() {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let code = match e.kind() {
+                clap::error::ErrorKind::DisplayHelp | clap::error::ErrorKind::DisplayVersion => 0,
+                _ => exit::USAGE,
+            };
+            let _ = e.print();
+            std::process::exit(code);
+        }
+    };
+    let progress = progress::Progress::new(cli.quiet);
+    let result = match cli.command {
+        Command::Ingest(a) => cmd::ingest::run(a, &progress),
+        Command::Capture(a) => cmd::live::capture(a),
+        Command::Replay(a) => cmd::live::replay(a, &progress),
+    };
+    match result {
+        Ok(code) => std::process::exit(code),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::exit(exit::code_for(&e));
+        }
+    }
+}
