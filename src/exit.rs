@@ -36,7 +36,11 @@ pub fn code_for(e: &anyhow::Error) -> i32 {
             };
         }
         if let Some(io) = cause.downcast_ref::<std::io::Error>() {
-            return if io.kind() == std::io::ErrorKind::NotFound { NO_INPUT } else { IO };
+            return if io.kind() == std::io::ErrorKind::NotFound {
+                NO_INPUT
+            } else {
+                IO
+            };
         }
     }
     DATA

@@ -8,7 +8,11 @@ mod progress;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "guidance", version, about = "Maglev guidance control: CAN logs to Parquet runs, the dynamics model, validation")]
+#[command(
+    name = "guidance",
+    version,
+    about = "Maglev guidance control: CAN logs to Parquet runs, the dynamics model, validation"
+)]
 struct Cli {
     /// No progress bars.
     #[arg(long, global = true)]

@@ -9,7 +9,9 @@ pub struct Progress {
 
 impl Progress {
     pub fn new(quiet: bool) -> Self {
-        Progress { enabled: !quiet && std::io::stderr().is_terminal() }
+        Progress {
+            enabled: !quiet && std::io::stderr().is_terminal(),
+        }
     }
 
     pub fn bytes(&self, total: u64, label: &str) -> ProgressBar {
@@ -17,7 +19,13 @@ impl Progress {
             return ProgressBar::hidden();
         }
         let bar = ProgressBar::new(total);
-        bar.set_style(ProgressStyle::with_template("{prefix:>12} [{bar:30}] {bytes}/{total_bytes} {bytes_per_sec} {eta}").expect("valid template").progress_chars("=> "));
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{prefix:>12} [{bar:30}] {bytes}/{total_bytes} {bytes_per_sec} {eta}",
+            )
+            .expect("valid template")
+            .progress_chars("=> "),
+        );
         bar.set_prefix(label.to_string());
         bar
     }
@@ -27,7 +35,11 @@ impl Progress {
             return ProgressBar::hidden();
         }
         let bar = ProgressBar::new(total);
-        bar.set_style(ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} {msg}").expect("valid template").progress_chars("=> "));
+        bar.set_style(
+            ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} {msg}")
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
         bar.set_prefix(label.to_string());
         bar
     }

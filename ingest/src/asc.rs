@@ -21,7 +21,12 @@ pub struct AscParser {
 
 impl Default for AscParser {
     fn default() -> Self {
-        AscParser { base_hex: true, relative: false, start_ns: None, last_ns: 0 }
+        AscParser {
+            base_hex: true,
+            relative: false,
+            start_ns: None,
+            last_ns: 0,
+        }
     }
 }
 
@@ -34,7 +39,9 @@ impl AscParser {
     pub fn parse_line(&mut self, line: &[u8], lineno: u64, buses: &mut BusNames) -> Record {
         let body = trim_start(line);
         let mut f = fields(body);
-        let Some(first) = f.next() else { return Record::Meta };
+        let Some(first) = f.next() else {
+            return Record::Meta;
+        };
         if first.starts_with(b"//") {
             return Record::Meta;
         }
@@ -50,23 +57,44 @@ impl AscParser {
                         self.base_hex = match *base {
                             b"hex" => true,
                             b"dec" => false,
-                            _ => return Record::Reject(Reject::new(lineno, RejectKind::BadSyntax, "expected 'base hex' or 'base dec'", line)),
+                            _ => {
+                                return Record::Reject(Reject::new(
+                                    lineno,
+                                    RejectKind::BadSyntax,
+                                    "expected 'base hex' or 'base dec'",
+                                    line,
+                                ))
+                            }
                         };
                         if let [b"timestamps", mode, ..] = rest {
                             self.relative = *mode == b"relative";
                         }
                         Record::Meta
                     }
-                    _ => Record::Reject(Reject::new(lineno, RejectKind::BadSyntax, "expected 'base hex|dec timestamps absolute|relative'", line)),
+                    _ => Record::Reject(Reject::new(
+                        lineno,
+                        RejectKind::BadSyntax,
+                        "expected 'base hex|dec timestamps absolute|relative'",
+                        line,
+                    )),
                 };
             }
             b"no" | b"internal" | b"Begin" | b"End" | b"Start" | b"version" => return Record::Meta,
             _ => {}
         }
         let Some(t_rel) = parse_seconds_ns(first) else {
-            return Record::Reject(Reject::new(lineno, RejectKind::BadTimestamp, "expected a timestamp in seconds or a header keyword", line));
+            return Record::Reject(Reject::new(
+                lineno,
+                RejectKind::BadTimestamp,
+                "expected a timestamp in seconds or a header keyword",
+                line,
+            ));
         };
-        let t_ns = if self.relative { self.last_ns + t_rel } else { self.start_ns.unwrap_or(0) + t_rel };
+        let t_ns = if self.relative {
+            self.last_ns + t_rel
+        } else {
+            self.start_ns.unwrap_or(0) + t_rel
+        };
         match self.parse_event(t_ns, f, lineno, buses) {
             Ok(Some(frame)) => {
                 self.last_ns = t_ns;
@@ -87,7 +115,10 @@ impl AscParser {
         lineno: u64,
         buses: &mut BusNames,
     ) -> Result<Option<CanFrame>, (RejectKind, &'static str)> {
-        let chan = f.next().ok_or((RejectKind::BadSyntax, "expected a channel after the timestamp"))?;
+        let chan = f.next().ok_or((
+            RejectKind::BadSyntax,
+            "expected a channel after the timestamp",
+        ))?;
         let mut frame = CanFrame::new(t_ns, lineno);
         if chan == b"CANFD" {
             return self.parse_fd(frame, f, buses).map(Some);
@@ -96,7 +127,10 @@ impl AscParser {
             return Err((RejectKind::BadSyntax, "expected a channel number or CANFD"));
         }
         frame.bus = buses.intern(chan);
-        let id_tok = f.next().ok_or((RejectKind::BadSyntax, "expected an id or event after the channel"))?;
+        let id_tok = f.next().ok_or((
+            RejectKind::BadSyntax,
+            "expected an id or event after the channel",
+        ))?;
         if id_tok == b"ErrorFrame" {
             frame.error = true;
             return Ok(Some(frame));
@@ -105,21 +139,30 @@ impl AscParser {
             return Ok(None); // bus statistics and chip status events
         }
         self.parse_id(id_tok, &mut frame)?;
-        let dir = f.next().ok_or((RejectKind::BadSyntax, "expected Rx or Tx after the id"))?;
+        let dir = f
+            .next()
+            .ok_or((RejectKind::BadSyntax, "expected Rx or Tx after the id"))?;
         if dir != b"Rx" && dir != b"Tx" && dir != b"TxRq" {
             return Err((RejectKind::BadSyntax, "expected Rx or Tx after the id"));
         }
-        let kind = f.next().ok_or((RejectKind::BadSyntax, "expected 'd' (data) or 'r' (remote)"))?;
+        let kind = f
+            .next()
+            .ok_or((RejectKind::BadSyntax, "expected 'd' (data) or 'r' (remote)"))?;
         match kind {
             b"r" => {
                 frame.remote = true;
                 if let Some(d) = f.next() {
-                    frame.dlc = hex_nibble_field(d).filter(|&v| v <= 8).ok_or((RejectKind::BadLength, "remote DLC must be 0-8"))?;
+                    frame.dlc = hex_nibble_field(d)
+                        .filter(|&v| v <= 8)
+                        .ok_or((RejectKind::BadLength, "remote DLC must be 0-8"))?;
                 }
                 Ok(Some(frame))
             }
             b"d" => {
-                let dlc = f.next().and_then(hex_nibble_field).ok_or((RejectKind::BadLength, "expected a DLC 0-F after 'd'"))?;
+                let dlc = f
+                    .next()
+                    .and_then(hex_nibble_field)
+                    .ok_or((RejectKind::BadLength, "expected a DLC 0-F after 'd'"))?;
                 let len = len_for_dlc(dlc, false).expect("dlc is a nibble");
                 frame.dlc = dlc;
                 self.read_bytes(&mut f, &mut frame, len)?;
@@ -136,26 +179,51 @@ impl AscParser {
         buses: &mut BusNames,
     ) -> Result<CanFrame, (RejectKind, &'static str)> {
         frame.fd = true;
-        let chan = f.next().filter(|c| c.iter().all(u8::is_ascii_digit) && !c.is_empty()).ok_or((RejectKind::BadSyntax, "expected a channel number after CANFD"))?;
+        let chan = f
+            .next()
+            .filter(|c| c.iter().all(u8::is_ascii_digit) && !c.is_empty())
+            .ok_or((
+                RejectKind::BadSyntax,
+                "expected a channel number after CANFD",
+            ))?;
         frame.bus = buses.intern(chan);
-        let dir = f.next().ok_or((RejectKind::BadSyntax, "expected Rx or Tx after the channel"))?;
+        let dir = f
+            .next()
+            .ok_or((RejectKind::BadSyntax, "expected Rx or Tx after the channel"))?;
         if dir != b"Rx" && dir != b"Tx" {
             return Err((RejectKind::BadSyntax, "expected Rx or Tx after the channel"));
         }
-        let id_tok = f.next().ok_or((RejectKind::BadSyntax, "expected an id after the direction"))?;
+        let id_tok = f
+            .next()
+            .ok_or((RejectKind::BadSyntax, "expected an id after the direction"))?;
         self.parse_id(id_tok, &mut frame)?;
         // An optional symbolic name stands before BRS; BRS and ESI are single digits 0/1.
-        let mut tok = f.next().ok_or((RejectKind::BadSyntax, "expected BRS ESI DLC LEN"))?;
+        let mut tok = f
+            .next()
+            .ok_or((RejectKind::BadSyntax, "expected BRS ESI DLC LEN"))?;
         if !(tok == b"0" || tok == b"1") {
-            tok = f.next().ok_or((RejectKind::BadSyntax, "expected BRS ESI DLC LEN"))?;
+            tok = f
+                .next()
+                .ok_or((RejectKind::BadSyntax, "expected BRS ESI DLC LEN"))?;
         }
         frame.brs = tok == b"1";
-        let esi = f.next().ok_or((RejectKind::BadSyntax, "expected ESI after BRS"))?;
+        let esi = f
+            .next()
+            .ok_or((RejectKind::BadSyntax, "expected ESI after BRS"))?;
         frame.esi = esi == b"1";
-        let dlc = f.next().and_then(hex_nibble_field).ok_or((RejectKind::BadLength, "expected a DLC 0-F"))?;
-        let len = f.next().and_then(parse_dec_u32).ok_or((RejectKind::BadLength, "expected a data length"))? as usize;
+        let dlc = f
+            .next()
+            .and_then(hex_nibble_field)
+            .ok_or((RejectKind::BadLength, "expected a DLC 0-F"))?;
+        let len = f
+            .next()
+            .and_then(parse_dec_u32)
+            .ok_or((RejectKind::BadLength, "expected a data length"))? as usize;
         if len_for_dlc(dlc, true) != Some(len) {
-            return Err((RejectKind::BadLength, "data length does not match the CAN FD DLC"));
+            return Err((
+                RejectKind::BadLength,
+                "data length does not match the CAN FD DLC",
+            ));
         }
         frame.dlc = dlc;
         self.read_bytes(&mut f, &mut frame, len)?;
@@ -167,11 +235,26 @@ impl AscParser {
             Some(d) => (d, true),
             None => (tok, false),
         };
-        let id = if self.base_hex { parse_hex_u32(digits) } else { parse_dec_u32(digits) };
-        let id = id.ok_or(if digits.len() > 8 { (RejectKind::IdTooWide, "id wider than 29 bits") } else { (RejectKind::BadId, "id is not a number in the header's base") })?;
+        let id = if self.base_hex {
+            parse_hex_u32(digits)
+        } else {
+            parse_dec_u32(digits)
+        };
+        let id = id.ok_or(if digits.len() > 8 {
+            (RejectKind::IdTooWide, "id wider than 29 bits")
+        } else {
+            (RejectKind::BadId, "id is not a number in the header's base")
+        })?;
         let max = if ext { 0x1fff_ffff } else { 0x7ff };
         if id > max {
-            return Err((RejectKind::IdTooWide, if ext { "extended id wider than 29 bits" } else { "standard id above 0x7FF (extended ids end in 'x')" }));
+            return Err((
+                RejectKind::IdTooWide,
+                if ext {
+                    "extended id wider than 29 bits"
+                } else {
+                    "standard id above 0x7FF (extended ids end in 'x')"
+                },
+            ));
         }
         frame.id = id;
         frame.extended = ext;
@@ -186,17 +269,32 @@ impl AscParser {
     ) -> Result<(), (RejectKind, &'static str)> {
         debug_assert!(len <= MAX_DATA);
         for i in 0..len {
-            let tok = f.next().ok_or((RejectKind::DlcExceedsData, "DLC larger than the data bytes on the line"))?;
+            let tok = f.next().ok_or((
+                RejectKind::DlcExceedsData,
+                "DLC larger than the data bytes on the line",
+            ))?;
             let b = if self.base_hex {
                 match tok {
-                    [h, l] => hex_nibble(*h).zip(hex_nibble(*l)).map(|(h, l)| (h << 4) | l),
+                    [h, l] => hex_nibble(*h)
+                        .zip(hex_nibble(*l))
+                        .map(|(h, l)| (h << 4) | l),
                     [l] => hex_nibble(*l),
                     _ => None,
                 }
             } else {
                 parse_dec_u32(tok).filter(|&v| v <= 255).map(|v| v as u8)
             };
-            frame.data[i] = b.ok_or(if tok.starts_with(b"Length") { (RejectKind::DlcExceedsData, "DLC larger than the data bytes on the line") } else { (RejectKind::BadHex, "data byte is not a number in the header's base") })?;
+            frame.data[i] = b.ok_or(if tok.starts_with(b"Length") {
+                (
+                    RejectKind::DlcExceedsData,
+                    "DLC larger than the data bytes on the line",
+                )
+            } else {
+                (
+                    RejectKind::BadHex,
+                    "data byte is not a number in the header's base",
+                )
+            })?;
         }
         frame.len = len as u8;
         Ok(())
@@ -217,7 +315,10 @@ pub fn parse_asc_date(text: &[u8]) -> Option<i64> {
         [_, m, d, t, rest @ ..] => (*m, *d, *t, rest),
         _ => return None,
     };
-    const MONTHS: [&[u8]; 12] = [b"Jan", b"Feb", b"Mar", b"Apr", b"May", b"Jun", b"Jul", b"Aug", b"Sep", b"Oct", b"Nov", b"Dec"];
+    const MONTHS: [&[u8]; 12] = [
+        b"Jan", b"Feb", b"Mar", b"Apr", b"May", b"Jun", b"Jul", b"Aug", b"Sep", b"Oct", b"Nov",
+        b"Dec",
+    ];
     let month = MONTHS.iter().position(|m| m.eq_ignore_ascii_case(month))? as i64 + 1;
     let day = parse_dec_u32(day)? as i64;
     let (pm, year) = match rest {
@@ -254,14 +355,26 @@ mod tests {
     fn frames(text: &str) -> Vec<Record> {
         let mut p = AscParser::default();
         let mut buses = BusNames::default();
-        text.lines().enumerate().map(|(i, l)| p.parse_line(l.as_bytes(), i as u64 + 1, &mut buses)).collect()
+        text.lines()
+            .enumerate()
+            .map(|(i, l)| p.parse_line(l.as_bytes(), i as u64 + 1, &mut buses))
+            .collect()
     }
 
     #[test]
     fn header_date_is_the_unix_time_of_the_candump_log() {
-        assert_eq!(parse_asc_date(b" Tue Nov 14 22:13:20 2023"), Some(1_700_000_000_000_000_000));
-        assert_eq!(parse_asc_date(b" Tue Nov 14 10:13:20.500 pm 2023"), Some(1_700_000_000_500_000_000));
-        assert_eq!(parse_asc_date(b" Tue Nov 14 12:00:00.000 am 2023"), Some(1_699_920_000_000_000_000));
+        assert_eq!(
+            parse_asc_date(b" Tue Nov 14 22:13:20 2023"),
+            Some(1_700_000_000_000_000_000)
+        );
+        assert_eq!(
+            parse_asc_date(b" Tue Nov 14 10:13:20.500 pm 2023"),
+            Some(1_700_000_000_500_000_000)
+        );
+        assert_eq!(
+            parse_asc_date(b" Tue Nov 14 12:00:00.000 am 2023"),
+            Some(1_699_920_000_000_000_000)
+        );
     }
 
     #[test]
@@ -275,15 +388,23 @@ mod tests {
              base dec timestamps relative\n\
              0.5 1 291 Rx d 2 255 1 Length = 1 BitCount = 2 ID = 291\n",
         );
-        let Record::Frame(f) = &recs[2] else { panic!("{:?}", recs[2]) };
-        assert!(f.extended && f.id == 0x0d00_0000 && f.t_ns == 1_700_000_000_000_000_000 && f.len == 8);
-        let Record::Frame(f) = &recs[3] else { panic!("{:?}", recs[3]) };
+        let Record::Frame(f) = &recs[2] else {
+            panic!("{:?}", recs[2])
+        };
+        assert!(
+            f.extended && f.id == 0x0d00_0000 && f.t_ns == 1_700_000_000_000_000_000 && f.len == 8
+        );
+        let Record::Frame(f) = &recs[3] else {
+            panic!("{:?}", recs[3])
+        };
         assert!(f.fd && f.len == 32 && f.dlc == 13 && f.data[31] == 0xcb && f.id == 0x600);
         let Record::Frame(f) = &recs[4] else { panic!() };
         assert!(f.remote);
         let Record::Frame(f) = &recs[5] else { panic!() };
         assert!(f.error);
-        let Record::Frame(f) = &recs[7] else { panic!("{:?}", recs[7]) };
+        let Record::Frame(f) = &recs[7] else {
+            panic!("{:?}", recs[7])
+        };
         assert_eq!((f.id, f.payload()), (291, &[255u8, 1][..]));
         assert_eq!(f.t_ns, 1_700_000_000_550_000_000);
     }
@@ -302,7 +423,14 @@ mod tests {
             .collect();
         assert_eq!(
             kinds,
-            [RejectKind::DlcExceedsData, RejectKind::BadHex, RejectKind::IdTooWide, RejectKind::BadTimestamp, RejectKind::BadSyntax, RejectKind::BadLength]
+            [
+                RejectKind::DlcExceedsData,
+                RejectKind::BadHex,
+                RejectKind::IdTooWide,
+                RejectKind::BadTimestamp,
+                RejectKind::BadSyntax,
+                RejectKind::BadLength
+            ]
         );
     }
 }

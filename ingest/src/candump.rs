@@ -16,28 +16,43 @@ const CANFD_ESI: u8 = 0x02;
 pub fn parse_line(line: &[u8], lineno: u64, buses: &mut BusNames) -> Result<CanFrame, Reject> {
     let reject = |kind, detail: &str| Reject::new(lineno, kind, detail, line);
 
-    let rest = line
-        .strip_prefix(b"(")
-        .ok_or_else(|| reject(RejectKind::BadSyntax, "expected '(seconds.fraction)' at line start"))?;
+    let rest = line.strip_prefix(b"(").ok_or_else(|| {
+        reject(
+            RejectKind::BadSyntax,
+            "expected '(seconds.fraction)' at line start",
+        )
+    })?;
     let close = rest
         .iter()
         .position(|&b| b == b')')
         .ok_or_else(|| reject(RejectKind::BadTimestamp, "timestamp has no closing ')'"))?;
-    let t_ns = parse_seconds_ns(&rest[..close])
-        .ok_or_else(|| reject(RejectKind::BadTimestamp, "timestamp is not 'seconds.fraction'"))?;
+    let t_ns = parse_seconds_ns(&rest[..close]).ok_or_else(|| {
+        reject(
+            RejectKind::BadTimestamp,
+            "timestamp is not 'seconds.fraction'",
+        )
+    })?;
     let rest = &rest[close + 1..];
 
-    let mut parts = rest.split(|&b| b == b' ' || b == b'\t').filter(|f| !f.is_empty());
-    let iface = parts
-        .next()
-        .ok_or_else(|| reject(RejectKind::BadSyntax, "expected interface name after timestamp"))?;
+    let mut parts = rest
+        .split(|&b| b == b' ' || b == b'\t')
+        .filter(|f| !f.is_empty());
+    let iface = parts.next().ok_or_else(|| {
+        reject(
+            RejectKind::BadSyntax,
+            "expected interface name after timestamp",
+        )
+    })?;
     let body = parts
         .next()
         .ok_or_else(|| reject(RejectKind::BadSyntax, "expected 'ID#DATA' after interface"))?;
     // candump -l may append ' R'/' T' direction markers (-x); anything else is unexpected.
     if let Some(extra) = parts.next() {
         if !(extra == b"R" || extra == b"T") || parts.next().is_some() {
-            return Err(reject(RejectKind::BadSyntax, "unexpected text after 'ID#DATA'"));
+            return Err(reject(
+                RejectKind::BadSyntax,
+                "unexpected text after 'ID#DATA'",
+            ));
         }
     }
 
@@ -72,16 +87,25 @@ pub fn parse_line(line: &[u8], lineno: u64, buses: &mut BusNames) -> Result<CanF
             }
             frame.extended = true;
         }
-        _ => return Err(reject(RejectKind::BadId, "id must have 3 (standard) or 8 (extended) hex digits")),
+        _ => {
+            return Err(reject(
+                RejectKind::BadId,
+                "id must have 3 (standard) or 8 (extended) hex digits",
+            ))
+        }
     }
     frame.bus = buses.intern(iface);
 
     let mut data = &body[hash + 1..];
     if let Some(fd) = data.strip_prefix(b"#") {
-        let (&flags, payload) = fd
-            .split_first()
-            .ok_or_else(|| reject(RejectKind::BadSyntax, "CAN FD frame needs a flags nibble after '##'"))?;
-        let flags = hex_nibble(flags).ok_or_else(|| reject(RejectKind::BadHex, "CAN FD flags are not a hex nibble"))?;
+        let (&flags, payload) = fd.split_first().ok_or_else(|| {
+            reject(
+                RejectKind::BadSyntax,
+                "CAN FD frame needs a flags nibble after '##'",
+            )
+        })?;
+        let flags = hex_nibble(flags)
+            .ok_or_else(|| reject(RejectKind::BadHex, "CAN FD flags are not a hex nibble"))?;
         frame.fd = true;
         frame.brs = flags & CANFD_BRS != 0;
         frame.esi = flags & CANFD_ESI != 0;
@@ -91,7 +115,12 @@ pub fn parse_line(line: &[u8], lineno: u64, buses: &mut BusNames) -> Result<CanF
         frame.dlc = match rtr {
             [] => 0,
             [d] if d.is_ascii_digit() && *d <= b'8' => d - b'0',
-            _ => return Err(reject(RejectKind::BadLength, "remote frame length must be one digit 0-8")),
+            _ => {
+                return Err(reject(
+                    RejectKind::BadLength,
+                    "remote frame length must be one digit 0-8",
+                ))
+            }
         };
         return Ok(frame);
     }
@@ -106,7 +135,10 @@ pub fn parse_line(line: &[u8], lineno: u64, buses: &mut BusNames) -> Result<CanF
                 _ => None,
             };
             if raw_dlc.is_none() {
-                return Err(reject(RejectKind::BadLength, "'_' must be followed by one DLC nibble 9-F"));
+                return Err(reject(
+                    RejectKind::BadLength,
+                    "'_' must be followed by one DLC nibble 9-F",
+                ));
             }
             data = &data[..p];
         }
@@ -124,7 +156,10 @@ pub fn parse_line(line: &[u8], lineno: u64, buses: &mut BusNames) -> Result<CanF
             None => hi = Some(v),
             Some(h) => {
                 if n == max {
-                    return Err(reject(RejectKind::BadLength, "payload longer than the frame type allows"));
+                    return Err(reject(
+                        RejectKind::BadLength,
+                        "payload longer than the frame type allows",
+                    ));
                 }
                 frame.data[n] = (h << 4) | v;
                 n += 1;
@@ -132,15 +167,26 @@ pub fn parse_line(line: &[u8], lineno: u64, buses: &mut BusNames) -> Result<CanF
         }
     }
     if hi.is_some() {
-        return Err(reject(RejectKind::OddNibbles, "data has an odd number of hex digits"));
+        return Err(reject(
+            RejectKind::OddNibbles,
+            "data has an odd number of hex digits",
+        ));
     }
     if raw_dlc.is_some() && n != 8 {
-        return Err(reject(RejectKind::BadLength, "a raw DLC above 8 needs 8 data bytes"));
+        return Err(reject(
+            RejectKind::BadLength,
+            "a raw DLC above 8 needs 8 data bytes",
+        ));
     }
     frame.len = n as u8;
     frame.dlc = match raw_dlc {
         Some(d) => d,
-        None => dlc_for_len(n).ok_or_else(|| reject(RejectKind::BadLength, "CAN FD payload length is not 0-8, 12, 16, 20, 24, 32, 48 or 64"))?,
+        None => dlc_for_len(n).ok_or_else(|| {
+            reject(
+                RejectKind::BadLength,
+                "CAN FD payload length is not 0-8, 12, 16, 20, 24, 32, 48 or 64",
+            )
+        })?,
     };
     Ok(frame)
 }
@@ -190,7 +236,10 @@ mod tests {
     #[test]
     fn classic_extended_remote_fd_error() {
         let f = parse("(1700000000.000866) can0 123#DEADBEEF").unwrap();
-        assert_eq!((f.t_ns, f.id, f.extended, f.len, f.dlc), (1_700_000_000_000_866_000, 0x123, false, 4, 4));
+        assert_eq!(
+            (f.t_ns, f.id, f.extended, f.len, f.dlc),
+            (1_700_000_000_000_866_000, 0x123, false, 4, 4)
+        );
         assert_eq!(f.payload(), &[0xde, 0xad, 0xbe, 0xef]);
         let f = parse("(1.0) can0 0D000000#F0F8").unwrap();
         assert!(f.extended && f.id == 0x0d00_0000);

@@ -61,9 +61,17 @@ pub struct MessageLayout {
 #[derive(Debug, thiserror::Error)]
 pub enum DbcLoadError {
     #[error("{path}: cannot read: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path}:{line}:{col}: DBC syntax error: {message}")]
-    Syntax { path: String, line: usize, col: usize, message: String },
+    Syntax {
+        path: String,
+        line: usize,
+        col: usize,
+        message: String,
+    },
     #[error("{path}: {message}")]
     Invalid { path: String, message: String },
 }
@@ -81,15 +89,22 @@ const NONE: u16 = u16::MAX;
 impl Database {
     pub fn load(path: &Path) -> Result<Self, DbcLoadError> {
         let p = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|source| DbcLoadError::Io { path: p.clone(), source })?;
+        let bytes = std::fs::read(path).map_err(|source| DbcLoadError::Io {
+            path: p.clone(),
+            source,
+        })?;
         // DBC files are often cp1252; decode lossily rather than refuse a comment's umlaut.
-        let text = String::from_utf8(bytes).unwrap_or_else(|e| e.into_bytes().iter().map(|&b| b as char).collect());
+        let text = String::from_utf8(bytes)
+            .unwrap_or_else(|e| e.into_bytes().iter().map(|&b| b as char).collect());
         Self::parse(&text, &p)
     }
 
     pub fn parse(text: &str, path: &str) -> Result<Self, DbcLoadError> {
         let dbc = can_dbc::Dbc::try_from(text).map_err(|e| syntax_error(e, text, path))?;
-        let invalid = |message: String| DbcLoadError::Invalid { path: path.to_string(), message };
+        let invalid = |message: String| DbcLoadError::Invalid {
+            path: path.to_string(),
+            message,
+        };
         let mut messages = Vec::new();
         for m in &dbc.messages {
             let (id, extended) = match m.id {
@@ -98,7 +113,10 @@ impl Database {
             };
             let size = m.size as usize;
             if size > crate::frame::MAX_DATA {
-                return Err(invalid(format!("message {} is {} bytes, more than CAN FD's 64", m.name, size)));
+                return Err(invalid(format!(
+                    "message {} is {} bytes, more than CAN FD's 64",
+                    m.name, size
+                )));
             }
             let mut signals = Vec::new();
             let mut multiplexor = None;
@@ -120,7 +138,10 @@ impl Database {
                     _ => None,
                 };
                 if size_bits == 0 || size_bits > 64 || expect.is_some_and(|e| e != size_bits) {
-                    return Err(invalid(format!("signal {}.{} has {} bits; integers take 1-64, float32 32, float64 64", m.name, s.name, size_bits)));
+                    return Err(invalid(format!(
+                        "signal {}.{} has {} bits; integers take 1-64, float32 32, float64 64",
+                        m.name, s.name, size_bits
+                    )));
                 }
                 let start = s.start_bit as u32;
                 let lin_start = match order {
@@ -130,7 +151,16 @@ impl Database {
                 if lin_start as u64 + size_bits as u64 > size as u64 * 8 {
                     return Err(invalid(format!(
                         "signal {}.{} (start bit {}, {} bits, {}) runs past the message's {} bytes",
-                        m.name, s.name, start, size_bits, if order == ByteOrder::Intel { "Intel" } else { "Motorola" }, size
+                        m.name,
+                        s.name,
+                        start,
+                        size_bits,
+                        if order == ByteOrder::Intel {
+                            "Intel"
+                        } else {
+                            "Motorola"
+                        },
+                        size
                     )));
                 }
                 let mux = match s.multiplexer_indicator {
@@ -144,7 +174,10 @@ impl Database {
                     }
                     can_dbc::MultiplexIndicator::MultiplexedSignal(p) => MuxRole::Page(p),
                     can_dbc::MultiplexIndicator::MultiplexorAndMultiplexedSignal(_) => {
-                        return Err(invalid(format!("signal {}.{}: extended multiplexing (mNM) is not supported", m.name, s.name)));
+                        return Err(invalid(format!(
+                            "signal {}.{}: extended multiplexing (mNM) is not supported",
+                            m.name, s.name
+                        )));
                     }
                 };
                 let mut labels: Vec<(i64, String)> = dbc
@@ -167,20 +200,38 @@ impl Database {
                 });
             }
             if multiplexor.is_none() && signals.iter().any(|s| matches!(s.mux, MuxRole::Page(_))) {
-                return Err(invalid(format!("message {} has multiplexed signals but no multiplexor (M)", m.name)));
+                return Err(invalid(format!(
+                    "message {} has multiplexed signals but no multiplexor (M)",
+                    m.name
+                )));
             }
-            messages.push(MessageLayout { name: m.name.clone(), id, extended, size, signals, multiplexor });
+            messages.push(MessageLayout {
+                name: m.name.clone(),
+                id,
+                extended,
+                size,
+                signals,
+                multiplexor,
+            });
         }
         let mut standard = vec![NONE; 0x800];
         let mut ext = HashMap::new();
         for (i, m) in messages.iter().enumerate() {
-            let slot = if m.extended { ext.entry(m.id).or_insert(NONE) } else { &mut standard[m.id as usize] };
+            let slot = if m.extended {
+                ext.entry(m.id).or_insert(NONE)
+            } else {
+                &mut standard[m.id as usize]
+            };
             if *slot != NONE {
                 return Err(invalid(format!("message id 0x{:X} is defined twice", m.id)));
             }
             *slot = i as u16;
         }
-        Ok(Database { messages, standard, extended: ext })
+        Ok(Database {
+            messages,
+            standard,
+            extended: ext,
+        })
     }
 
     #[inline]
@@ -194,7 +245,10 @@ impl Database {
     }
 
     pub fn message_by_name(&self, name: &str) -> Option<(usize, &MessageLayout)> {
-        self.messages.iter().enumerate().find(|(_, m)| m.name == name)
+        self.messages
+            .iter()
+            .enumerate()
+            .find(|(_, m)| m.name == name)
     }
 }
 
@@ -210,10 +264,22 @@ fn syntax_error(e: can_dbc::DbcError, text: &str, path: &str) -> DbcLoadError {
             pest_line_col::Pos((l, c)) | pest_line_col::Span((l, c), _) => (l, c),
         };
         let message = pe.variant.message().to_string();
-        let src = text.lines().nth(line.saturating_sub(1)).unwrap_or("").trim();
-        return DbcLoadError::Syntax { path: path.to_string(), line, col, message: format!("{message} in `{src}`") };
+        let src = text
+            .lines()
+            .nth(line.saturating_sub(1))
+            .unwrap_or("")
+            .trim();
+        return DbcLoadError::Syntax {
+            path: path.to_string(),
+            line,
+            col,
+            message: format!("{message} in `{src}`"),
+        };
     }
-    DbcLoadError::Invalid { path: path.to_string(), message: e.to_string() }
+    DbcLoadError::Invalid {
+        path: path.to_string(),
+        message: e.to_string(),
+    }
 }
 
 use pest::error::LineColLocation as pest_line_col;
@@ -226,7 +292,11 @@ impl SignalLayout {
         let byte = lin / 8;
         let mut window = [0u8; 16];
         let n = (data.len() - byte).min(9);
-        let mask = if self.size == 64 { u64::MAX } else { (1u64 << self.size) - 1 };
+        let mask = if self.size == 64 {
+            u64::MAX
+        } else {
+            (1u64 << self.size) - 1
+        };
         match self.order {
             ByteOrder::Intel => {
                 window[..n].copy_from_slice(&data[byte..byte + n]);
@@ -265,12 +335,19 @@ impl SignalLayout {
     }
 
     pub fn label(&self, raw: i64) -> Option<&str> {
-        self.labels.binary_search_by_key(&raw, |l| l.0).ok().map(|i| self.labels[i].1.as_str())
+        self.labels
+            .binary_search_by_key(&raw, |l| l.0)
+            .ok()
+            .map(|i| self.labels[i].1.as_str())
     }
 
     /// Physical value to raw bits: rounded to the signal's resolution and saturated at its range.
     pub fn raw_for(&self, value: f64) -> u64 {
-        let mask = if self.size == 64 { u64::MAX } else { (1u64 << self.size) - 1 };
+        let mask = if self.size == 64 {
+            u64::MAX
+        } else {
+            (1u64 << self.size) - 1
+        };
         match self.kind {
             ValueKind::Float32 => (((value - self.offset) / self.factor) as f32).to_bits() as u64,
             ValueKind::Float64 => ((value - self.offset) / self.factor).to_bits(),
@@ -288,7 +365,11 @@ impl SignalLayout {
                 let r = ((value - self.offset) / self.factor).round();
                 let max = (mask >> 1) as i64;
                 let min = -max - 1;
-                let v = if r.is_nan() { 0 } else { (r.max(min as f64).min(max as f64)) as i64 };
+                let v = if r.is_nan() {
+                    0
+                } else {
+                    (r.max(min as f64).min(max as f64)) as i64
+                };
                 (v as u64) & mask
             }
         }
@@ -355,7 +436,12 @@ BO_ 256 M: 8 A
             let mut data = [0xFFu8; 8];
             s.write_bits(&mut data, v);
             assert_eq!(s.raw_bits(&data), v, "{}", s.name);
-            assert_eq!(data.iter().map(|b| b.count_ones()).sum::<u32>(), 64 - s.size + v.count_ones(), "{}", s.name);
+            assert_eq!(
+                data.iter().map(|b| b.count_ones()).sum::<u32>(),
+                64 - s.size + v.count_ones(),
+                "{}",
+                s.name
+            );
         }
     }
 

@@ -14,7 +14,13 @@ pub enum Undecoded {
 }
 
 impl Undecoded {
-    pub const ALL: [Undecoded; 5] = [Undecoded::UnknownId, Undecoded::TooShort, Undecoded::BadMuxPage, Undecoded::Remote, Undecoded::ErrorFrame];
+    pub const ALL: [Undecoded; 5] = [
+        Undecoded::UnknownId,
+        Undecoded::TooShort,
+        Undecoded::BadMuxPage,
+        Undecoded::Remote,
+        Undecoded::ErrorFrame,
+    ];
 
     pub fn code(self) -> &'static str {
         match self {
@@ -48,7 +54,9 @@ impl Database {
         if frame.remote {
             return Err(Undecoded::Remote);
         }
-        let mi = self.lookup(frame.id, frame.extended).ok_or(Undecoded::UnknownId)?;
+        let mi = self
+            .lookup(frame.id, frame.extended)
+            .ok_or(Undecoded::UnknownId)?;
         let msg = &self.messages[mi];
         let data = frame.payload();
         if data.len() < msg.size {
@@ -70,7 +78,12 @@ impl Database {
                     continue;
                 }
             }
-            out.push(SignalValue { message: mi as u16, signal: si as u16, value: s.decode(data), raw: s.raw_int(data) });
+            out.push(SignalValue {
+                message: mi as u16,
+                signal: si as u16,
+                value: s.decode(data),
+                raw: s.raw_int(data),
+            });
         }
         Ok(())
     }

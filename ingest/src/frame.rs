@@ -60,7 +60,10 @@ pub fn dlc_for_len(len: usize) -> Option<u8> {
     if len <= 8 {
         return Some(len as u8);
     }
-    FD_LENGTHS.iter().position(|&l| l == len).map(|i| 9 + i as u8)
+    FD_LENGTHS
+        .iter()
+        .position(|&l| l == len)
+        .map(|i| 9 + i as u8)
 }
 
 /// Payload length for a DLC code (classic frames saturate at 8).

@@ -10,7 +10,10 @@ use crate::mcap_ros2::McapItem;
 use crate::record::{Record, Reject, RejectKind};
 use crate::unit_map::UnitMap;
 use guidance_run::polars::prelude::*;
-use guidance_run::{files, InputFile, Manifest, RunDirError, RunDirWriter, SpeedSample, TableWriter, UnitSample};
+use guidance_run::{
+    dict_column, dict_column_opt, files, InputFile, Manifest, RunDirError, RunDirWriter,
+    SpeedSample, TableWriter, UnitColumns, UnitSample,
+};
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader, Read};
 use std::path::Path;
@@ -40,7 +43,9 @@ impl std::str::FromStr for LogFormat {
             "candump" => Ok(LogFormat::Candump),
             "asc" => Ok(LogFormat::Asc),
             "mcap" => Ok(LogFormat::Mcap),
-            _ => Err(format!("unknown log format \"{s}\" (expected candump, asc or mcap)")),
+            _ => Err(format!(
+                "unknown log format \"{s}\" (expected candump, asc or mcap)"
+            )),
         }
     }
 }
@@ -48,7 +53,10 @@ impl std::str::FromStr for LogFormat {
 #[derive(Debug, thiserror::Error)]
 pub enum IngestError {
     #[error("{path}: cannot read: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path}: empty file: expected a candump, ASC or MCAP log")]
     Empty { path: String },
     #[error("{path}: unknown log format: {why}; expected candump (`(seconds) can0 123#DATA`), Vector ASC or MCAP (pass --format to force one)")]
@@ -63,10 +71,16 @@ pub enum IngestError {
 pub fn detect_format(path: &Path) -> Result<LogFormat, IngestError> {
     let p = path.display().to_string();
     let mut head = vec![0u8; 8192];
-    let mut f = std::fs::File::open(path).map_err(|source| IngestError::Io { path: p.clone(), source })?;
+    let mut f = std::fs::File::open(path).map_err(|source| IngestError::Io {
+        path: p.clone(),
+        source,
+    })?;
     let mut n = 0;
     while n < head.len() {
-        let k = f.read(&mut head[n..]).map_err(|source| IngestError::Io { path: p.clone(), source })?;
+        let k = f.read(&mut head[n..]).map_err(|source| IngestError::Io {
+            path: p.clone(),
+            source,
+        })?;
         if k == 0 {
             break;
         }
@@ -88,19 +102,28 @@ pub fn detect_format(path: &Path) -> Result<LogFormat, IngestError> {
             return Ok(LogFormat::Candump);
         }
         let first = crate::text::fields(t).next().unwrap_or(b"");
-        if matches!(first, b"date" | b"base" | b"Begin" | b"//" | b"no" | b"internal")
-            || (crate::text::parse_seconds_ns(first).is_some() && crate::text::fields(t).count() >= 3)
+        if matches!(
+            first,
+            b"date" | b"base" | b"Begin" | b"//" | b"no" | b"internal"
+        ) || (crate::text::parse_seconds_ns(first).is_some()
+            && crate::text::fields(t).count() >= 3)
         {
             return Ok(LogFormat::Asc);
         }
         let why = if std::str::from_utf8(t).is_err() || t.iter().any(|&b| b < 0x09) {
             "the first line is binary, not text".to_string()
         } else {
-            format!("the first line `{}` is neither candump nor ASC", String::from_utf8_lossy(&t[..t.len().min(60)]))
+            format!(
+                "the first line `{}` is neither candump nor ASC",
+                String::from_utf8_lossy(&t[..t.len().min(60)])
+            )
         };
         return Err(IngestError::UnknownFormat { path: p, why });
     }
-    Err(IngestError::UnknownFormat { path: p, why: "no line found in the first 8 KiB".into() })
+    Err(IngestError::UnknownFormat {
+        path: p,
+        why: "no line found in the first 8 KiB".into(),
+    })
 }
 
 /// Every count that `manifest.json` reports; `lines = frames + rejected + meta` and
@@ -135,13 +158,69 @@ pub struct IngestSummary {
 
 const BATCH: usize = 1 << 18;
 
+/// Names of a DBC as small dictionaries, so string columns are built by index.
+struct Names {
+    messages: Vec<String>,
+    message_code: Vec<u32>,
+    signals: Vec<String>,
+    signal_code: Vec<Vec<u32>>,
+    labels: Vec<String>,
+    /// Per message and signal: dictionary code of each value-table entry (parallel to `labels`).
+    label_code: Vec<Vec<Vec<u32>>>,
+}
+
+fn intern(dict: &mut Vec<String>, name: &str) -> u32 {
+    match dict.iter().position(|n| n == name) {
+        Some(i) => i as u32,
+        None => {
+            dict.push(name.to_string());
+            dict.len() as u32 - 1
+        }
+    }
+}
+
+impl Names {
+    fn new(db: &Database) -> Self {
+        let mut n = Names {
+            messages: vec![],
+            message_code: vec![],
+            signals: vec![],
+            signal_code: vec![],
+            labels: vec![],
+            label_code: vec![],
+        };
+        for m in &db.messages {
+            n.message_code.push(intern(&mut n.messages, &m.name));
+            let mut sc = Vec::new();
+            let mut lc = Vec::new();
+            for s in &m.signals {
+                sc.push(intern(&mut n.signals, &s.name));
+                lc.push(
+                    s.labels
+                        .iter()
+                        .map(|(_, l)| intern(&mut n.labels, l))
+                        .collect(),
+                );
+            }
+            n.signal_code.push(sc);
+            n.label_code.push(lc);
+        }
+        n
+    }
+}
+
+fn strs(v: &[String]) -> Vec<&str> {
+    v.iter().map(String::as_str).collect()
+}
+
 /// Column buffers for one row group of `frames.parquet` and `signals.parquet`.
 struct Batches<'a> {
     db: &'a Database,
+    names: Names,
     buses: Vec<String>,
     f_t_ns: Vec<i64>,
     f_t_s: Vec<f64>,
-    f_bus: Vec<u16>,
+    f_bus: Vec<u32>,
     f_id: Vec<u32>,
     f_flags: [Vec<bool>; 6],
     f_dlc: Vec<u8>,
@@ -149,15 +228,17 @@ struct Batches<'a> {
     f_offsets: Vec<usize>,
     f_line: Vec<u64>,
     s_t_s: Vec<f64>,
-    s_sig: Vec<(u16, u16)>,
+    s_message: Vec<u32>,
+    s_signal: Vec<u32>,
     s_value: Vec<f64>,
-    s_label: Vec<Option<&'a str>>,
+    s_label: Vec<Option<u32>>,
 }
 
 impl<'a> Batches<'a> {
     fn new(db: &'a Database) -> Self {
         Batches {
             db,
+            names: Names::new(db),
             buses: Vec::new(),
             f_t_ns: Vec::new(),
             f_t_s: Vec::new(),
@@ -169,7 +250,8 @@ impl<'a> Batches<'a> {
             f_offsets: vec![0],
             f_line: Vec::new(),
             s_t_s: Vec::new(),
-            s_sig: Vec::new(),
+            s_message: Vec::new(),
+            s_signal: Vec::new(),
             s_value: Vec::new(),
             s_label: Vec::new(),
         }
@@ -178,9 +260,13 @@ impl<'a> Batches<'a> {
     fn push_frame(&mut self, f: &CanFrame, t_s: f64) {
         self.f_t_ns.push(f.t_ns);
         self.f_t_s.push(t_s);
-        self.f_bus.push(f.bus);
+        self.f_bus.push(f.bus as u32);
         self.f_id.push(f.id);
-        for (col, v) in self.f_flags.iter_mut().zip([f.extended, f.fd, f.brs, f.esi, f.remote, f.error]) {
+        for (col, v) in self
+            .f_flags
+            .iter_mut()
+            .zip([f.extended, f.fd, f.brs, f.esi, f.remote, f.error])
+        {
             col.push(v);
         }
         self.f_dlc.push(f.dlc);
@@ -190,23 +276,36 @@ impl<'a> Batches<'a> {
     }
 
     fn push_signal(&mut self, t_s: f64, s: &SignalValue) {
-        let layout = &self.db.messages[s.message as usize].signals[s.signal as usize];
+        let (m, si) = (s.message as usize, s.signal as usize);
+        let layout = &self.db.messages[m].signals[si];
         self.s_t_s.push(t_s);
-        self.s_sig.push((s.message, s.signal));
+        self.s_message.push(self.names.message_code[m]);
+        self.s_signal.push(self.names.signal_code[m][si]);
         self.s_value.push(s.value);
-        self.s_label.push(s.raw.and_then(|r| layout.label(r)));
+        let label = match s.raw {
+            Some(r) if !layout.labels.is_empty() => layout
+                .labels
+                .binary_search_by_key(&r, |l| l.0)
+                .ok()
+                .map(|i| self.names.label_code[m][si][i]),
+            _ => None,
+        };
+        self.s_label.push(label);
     }
 
     fn frames_df(&mut self) -> PolarsResult<DataFrame> {
         let n = self.f_t_ns.len();
-        let buses = &self.buses;
-        let data: Vec<&[u8]> = self.f_offsets.windows(2).map(|w| &self.f_data[w[0]..w[1]]).collect();
+        let data: Vec<&[u8]> = self
+            .f_offsets
+            .windows(2)
+            .map(|w| &self.f_data[w[0]..w[1]])
+            .collect();
         let [ext, fd, brs, esi, remote, error] = std::mem::take(&mut self.f_flags);
         let flag = |name: &str, v: Vec<bool>| Column::new(name.into(), v);
         let cols = vec![
             Column::new("t_s".into(), std::mem::take(&mut self.f_t_s)),
             Column::new("t_ns".into(), std::mem::take(&mut self.f_t_ns)),
-            Column::new("bus".into(), self.f_bus.iter().map(|&b| buses[b as usize].as_str()).collect::<Vec<_>>()),
+            dict_column("bus", &strs(&self.buses), std::mem::take(&mut self.f_bus))?,
             Column::new("id".into(), std::mem::take(&mut self.f_id)),
             flag("extended", ext),
             flag("fd", fd),
@@ -218,7 +317,6 @@ impl<'a> Batches<'a> {
             Column::new("data".into(), data),
             Column::new("line".into(), std::mem::take(&mut self.f_line)),
         ];
-        self.f_bus.clear();
         self.f_data.clear();
         self.f_offsets.truncate(1);
         DataFrame::new(n, cols)
@@ -226,18 +324,25 @@ impl<'a> Batches<'a> {
 
     fn signals_df(&mut self) -> PolarsResult<DataFrame> {
         let n = self.s_t_s.len();
-        let db = self.db;
         let cols = vec![
             Column::new("t_s".into(), std::mem::take(&mut self.s_t_s)),
-            Column::new("message".into(), self.s_sig.iter().map(|&(m, _)| db.messages[m as usize].name.as_str()).collect::<Vec<_>>()),
-            Column::new(
-                "signal".into(),
-                self.s_sig.iter().map(|&(m, s)| db.messages[m as usize].signals[s as usize].name.as_str()).collect::<Vec<_>>(),
-            ),
+            dict_column(
+                "message",
+                &strs(&self.names.messages),
+                std::mem::take(&mut self.s_message),
+            )?,
+            dict_column(
+                "signal",
+                &strs(&self.names.signals),
+                std::mem::take(&mut self.s_signal),
+            )?,
             Column::new("value".into(), std::mem::take(&mut self.s_value)),
-            Column::new("label".into(), std::mem::take(&mut self.s_label)),
+            dict_column_opt(
+                "label",
+                &strs(&self.names.labels),
+                std::mem::take(&mut self.s_label),
+            )?,
         ];
-        self.s_sig.clear();
         DataFrame::new(n, cols)
     }
 }
@@ -246,10 +351,25 @@ fn rejects_df(rejects: &[Reject]) -> PolarsResult<DataFrame> {
     DataFrame::new(
         rejects.len(),
         vec![
-            Column::new("line".into(), rejects.iter().map(|r| r.line).collect::<Vec<_>>()),
-            Column::new("reason".into(), rejects.iter().map(|r| r.kind.code()).collect::<Vec<_>>()),
-            Column::new("detail".into(), rejects.iter().map(|r| r.detail.as_str()).collect::<Vec<_>>()),
-            Column::new("raw".into(), rejects.iter().map(|r| r.raw.as_str()).collect::<Vec<_>>()),
+            Column::new(
+                "line".into(),
+                rejects.iter().map(|r| r.line).collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "reason".into(),
+                rejects.iter().map(|r| r.kind.code()).collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "detail".into(),
+                rejects
+                    .iter()
+                    .map(|r| r.detail.as_str())
+                    .collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "raw".into(),
+                rejects.iter().map(|r| r.raw.as_str()).collect::<Vec<_>>(),
+            ),
         ],
     )
 }
@@ -268,7 +388,8 @@ struct Collector<'a> {
     signals_w: TableWriter,
     rejects: Vec<Reject>,
     rejects_w: TableWriter,
-    units: Vec<UnitSample>,
+    units: UnitColumns,
+    units_w: Option<TableWriter>,
     speed: Vec<SpeedSample>,
     last_counter: Vec<Option<u64>>,
     lost: Vec<u64>,
@@ -282,16 +403,38 @@ struct Collector<'a> {
 }
 
 fn pe(path: &str, e: PolarsError) -> RunDirError {
-    RunDirError::Parquet { path: path.to_string(), message: e.to_string() }
+    RunDirError::Parquet {
+        path: path.to_string(),
+        message: e.to_string(),
+    }
 }
 
 impl<'a> Collector<'a> {
-    fn new(db: &'a Database, map: Option<&'a UnitMap>, dir: &RunDirWriter) -> Result<Self, RunDirError> {
+    fn new(
+        db: &'a Database,
+        map: Option<&'a UnitMap>,
+        dir: &RunDirWriter,
+    ) -> Result<Self, RunDirError> {
         let mut probe = Batches::new(db);
-        let frames_w = TableWriter::create(&dir.path(files::FRAMES), &schema_of(probe.frames_df()))?;
-        let signals_w = TableWriter::create(&dir.path(files::SIGNALS), &schema_of(probe.signals_df()))?;
-        let rejects_w = TableWriter::create(&dir.path(files::REJECTS), &schema_of(rejects_df(&[])))?;
+        let frames_w =
+            TableWriter::create(&dir.path(files::FRAMES), &schema_of(probe.frames_df()))?;
+        let signals_w =
+            TableWriter::create(&dir.path(files::SIGNALS), &schema_of(probe.signals_df()))?;
+        let rejects_w =
+            TableWriter::create(&dir.path(files::REJECTS), &schema_of(rejects_df(&[])))?;
         let n_units = map.map_or(0, |m| m.units.len());
+        let unit_names: Vec<String> =
+            map.map_or(vec![], |m| m.units.iter().map(|u| u.unit.clone()).collect());
+        let units_w = match map {
+            Some(_) => {
+                let probe = UnitColumns::new(unit_names.clone()).take_frame();
+                Some(TableWriter::create(
+                    &dir.path(files::UNITS),
+                    &schema_of(probe),
+                )?)
+            }
+            None => None,
+        };
         Ok(Collector {
             db,
             map,
@@ -302,7 +445,8 @@ impl<'a> Collector<'a> {
             signals_w,
             rejects: Vec::new(),
             rejects_w,
-            units: Vec::new(),
+            units: UnitColumns::new(unit_names),
+            units_w,
             speed: Vec::new(),
             last_counter: vec![None; n_units],
             lost: vec![0; n_units],
@@ -322,7 +466,11 @@ impl<'a> Collector<'a> {
             Record::Meta => self.counts.meta += 1,
             Record::Reject(r) => {
                 self.counts.rejected += 1;
-                *self.counts.rejects_by_reason.entry(r.kind.code()).or_default() += 1;
+                *self
+                    .counts
+                    .rejects_by_reason
+                    .entry(r.kind.code())
+                    .or_default() += 1;
                 self.rejects.push(r);
                 if self.rejects.len() >= BATCH {
                     self.flush_rejects()?;
@@ -366,7 +514,12 @@ impl<'a> Collector<'a> {
     }
 
     fn map_frame(&mut self, map: &UnitMap, message: u16, t_s: f64, decoded: &[SignalValue]) {
-        let value = |r: &crate::unit_map::SignalRef| decoded.iter().find(|s| s.signal == r.signal).map(|s| r.convert(s.value));
+        let value = |r: &crate::unit_map::SignalRef| {
+            decoded
+                .iter()
+                .find(|s| s.signal == r.signal)
+                .map(|s| r.convert(s.value))
+        };
         if let Some(u) = map.unit_of_message(message) {
             let ch = &map.units[u];
             if let Some(c) = ch.counter.as_ref().and_then(|c| value(c)) {
@@ -376,30 +529,58 @@ impl<'a> Collector<'a> {
                 }
                 self.last_counter[u] = Some(c);
             }
-            self.units.push(UnitSample {
-                t_s,
-                unit: ch.unit.clone(),
-                gap_mm: value(&ch.gap_mm),
-                current_a: value(&ch.current_a),
-                voltage_v: ch.voltage_v.as_ref().and_then(|r| value(r)),
-                accel_mps2: ch.accel_mps2.as_ref().and_then(|r| value(r)),
-                status: ch.status.as_ref().and_then(|r| value(r)).map(|v| v.round() as i64),
-                force_n: None,
-            });
+            self.counts.unit_samples += 1;
+            self.units.push(
+                u as u32,
+                &UnitSample {
+                    t_s,
+                    unit: String::new(),
+                    gap_mm: value(&ch.gap_mm),
+                    current_a: value(&ch.current_a),
+                    voltage_v: ch.voltage_v.as_ref().and_then(|r| value(r)),
+                    accel_mps2: ch.accel_mps2.as_ref().and_then(|r| value(r)),
+                    status: ch
+                        .status
+                        .as_ref()
+                        .and_then(|r| value(r))
+                        .map(|v| v.round() as i64),
+                    force_n: None,
+                },
+            );
         } else if message == map.speed.message {
             if let Some(v) = value(&map.speed.speed_mps) {
-                let distance_m = map.speed.distance_m.as_ref().and_then(|r| value(r)).map(|d| d - *self.odometer0.get_or_insert(d));
-                self.speed.push(SpeedSample { t_s, speed_mps: v, distance_m });
+                let distance_m = map
+                    .speed
+                    .distance_m
+                    .as_ref()
+                    .and_then(|r| value(r))
+                    .map(|d| d - *self.odometer0.get_or_insert(d));
+                self.speed.push(SpeedSample {
+                    t_s,
+                    speed_mps: v,
+                    distance_m,
+                });
             }
         }
     }
 
     fn flush(&mut self) -> Result<(), RunDirError> {
         self.batches.buses = self.buses.names().to_vec();
-        let df = self.batches.frames_df().map_err(|e| pe(&self.out_path, e))?;
+        let df = self
+            .batches
+            .frames_df()
+            .map_err(|e| pe(&self.out_path, e))?;
         self.frames_w.write(&df)?;
-        let df = self.batches.signals_df().map_err(|e| pe(&self.out_path, e))?;
-        self.signals_w.write(&df)
+        let df = self
+            .batches
+            .signals_df()
+            .map_err(|e| pe(&self.out_path, e))?;
+        self.signals_w.write(&df)?;
+        if let Some(w) = self.units_w.as_mut() {
+            let df = self.units.take_frame().map_err(|e| pe(&self.out_path, e))?;
+            w.write(&df)?;
+        }
+        Ok(())
     }
 
     fn flush_rejects(&mut self) -> Result<(), RunDirError> {
@@ -427,17 +608,20 @@ impl Collector<'_> {
             self.counts.undecoded.insert(why.code(), self.undecoded[i]);
         }
         if let Some(map) = self.map {
-            self.counts.unit_samples = self.units.len() as u64;
+            self.units_w
+                .take()
+                .expect("units writer with a map")
+                .finish()?;
             self.counts.speed_samples = self.speed.len() as u64;
             for (u, ch) in map.units.iter().enumerate() {
                 if ch.counter.is_some() {
-                    self.counts.lost_frames_per_unit.insert(ch.unit.clone(), self.lost[u]);
+                    self.counts
+                        .lost_frames_per_unit
+                        .insert(ch.unit.clone(), self.lost[u]);
                 }
             }
             self.counts.lost_frames = self.lost.iter().sum();
             let out = &self.out_path;
-            let mut units = guidance_run::units_frame(&self.units).map_err(|e| pe(out, e))?;
-            guidance_run::write_table(&dir.path(files::UNITS), &mut units)?;
             let mut speed = guidance_run::speed_frame(&self.speed).map_err(|e| pe(out, e))?;
             guidance_run::write_table(&dir.path(files::SPEED), &mut speed)?;
         }
@@ -446,7 +630,11 @@ impl Collector<'_> {
             LogFormat::Candump | LogFormat::Mcap => self.t0_ns,
             LogFormat::Asc => asc_start_ns.and(self.t0_ns),
         };
-        let t_last_s = if self.t0_ns.is_some() { (self.t_last_ns - t0) as f64 * 1e-9 } else { 0.0 };
+        let t_last_s = if self.t0_ns.is_some() {
+            (self.t_last_ns - t0) as f64 * 1e-9
+        } else {
+            0.0
+        };
         let c = &self.counts;
         let mut m = Manifest::new("measured");
         m.inputs = inputs;
@@ -475,7 +663,8 @@ impl Collector<'_> {
             "rejects_by_reason": c.rejects_by_reason,
             "lost_frames_per_unit": c.lost_frames_per_unit,
         });
-        m.write(&dir.path(files::MANIFEST)).map_err(|e| RunDirError::io(&dir.path(files::MANIFEST), "cannot write manifest", e))?;
+        m.write(&dir.path(files::MANIFEST))
+            .map_err(|e| RunDirError::io(&dir.path(files::MANIFEST), "cannot write manifest", e))?;
         let out = dir.commit()?;
         Ok(IngestSummary {
             log: log.display().to_string(),
@@ -501,12 +690,18 @@ pub struct IngestJob<'a> {
 
 pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSummary, IngestError> {
     let p = job.log.display().to_string();
-    let io = |source| IngestError::Io { path: p.clone(), source };
+    let io = |source| IngestError::Io {
+        path: p.clone(),
+        source,
+    };
     let format = match job.format {
         Some(f) => f,
         None => detect_format(job.log)?,
     };
-    let mut inputs = vec![InputFile::hash(job.log).map_err(io)?, InputFile::hash(job.dbc_path).map_err(io)?];
+    let mut inputs = vec![
+        InputFile::hash(job.log).map_err(io)?,
+        InputFile::hash(job.dbc_path).map_err(io)?,
+    ];
     if let Some((_, map_path)) = job.map {
         inputs.push(InputFile::hash(map_path).map_err(io)?);
     }
@@ -525,16 +720,23 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
                     return;
                 }
                 let rec = match item {
-                    McapItem::Frame { cdr, t_ns, ordinal } => match crate::mcap_ros2::decode_frame(cdr, t_ns, ordinal, &mut c.buses) {
-                        Ok(f) => Record::Frame(f),
-                        Err(r) => Record::Reject(r),
-                    },
+                    McapItem::Frame { cdr, t_ns, ordinal } => {
+                        match crate::mcap_ros2::decode_frame(cdr, t_ns, ordinal, &mut c.buses) {
+                            Ok(f) => Record::Frame(f),
+                            Err(r) => Record::Reject(r),
+                        }
+                    }
                     McapItem::Other => Record::Meta,
-                    McapItem::Broken { ordinal, message } => Record::Reject(Reject::new(ordinal, RejectKind::BadRecord, message, b"")),
+                    McapItem::Broken { ordinal, message } => {
+                        Record::Reject(Reject::new(ordinal, RejectKind::BadRecord, message, b""))
+                    }
                 };
                 out = c.record(rec);
             })
-            .map_err(|e| IngestError::Mcap { path: p.clone(), message: e.to_string() })?;
+            .map_err(|e| IngestError::Mcap {
+                path: p.clone(),
+                message: e.to_string(),
+            })?;
             out?;
             progress(buf.len() as u64);
         }

@@ -9,8 +9,20 @@ use crate::record::{Reject, RejectKind};
 pub const FRAME_SCHEMA: &str = "can_msgs/msg/Frame";
 
 /// Decodes one CDR-encoded `can_msgs/msg/Frame`.
-pub fn decode_frame(cdr: &[u8], t_ns: i64, ordinal: u64, buses: &mut BusNames) -> Result<CanFrame, Reject> {
-    let bad = |detail: &str| Reject::new(ordinal, RejectKind::BadRecord, detail, &cdr[..cdr.len().min(64)]);
+pub fn decode_frame(
+    cdr: &[u8],
+    t_ns: i64,
+    ordinal: u64,
+    buses: &mut BusNames,
+) -> Result<CanFrame, Reject> {
+    let bad = |detail: &str| {
+        Reject::new(
+            ordinal,
+            RejectKind::BadRecord,
+            detail,
+            &cdr[..cdr.len().min(64)],
+        )
+    };
     if cdr.len() < 4 {
         return Err(bad("CDR message shorter than its encapsulation header"));
     }
@@ -22,15 +34,24 @@ pub fn decode_frame(cdr: &[u8], t_ns: i64, ordinal: u64, buses: &mut BusNames) -
     let body = &cdr[4..];
     let u32_at = |off: usize| -> Option<u32> {
         let b: [u8; 4] = body.get(off..off + 4)?.try_into().ok()?;
-        Some(if little { u32::from_le_bytes(b) } else { u32::from_be_bytes(b) })
+        Some(if little {
+            u32::from_le_bytes(b)
+        } else {
+            u32::from_be_bytes(b)
+        })
     };
     let name_len = u32_at(8).ok_or_else(|| bad("truncated header.frame_id"))? as usize;
-    let name_end = 12usize.checked_add(name_len).filter(|&e| e <= body.len()).ok_or_else(|| bad("frame_id runs past the message"))?;
+    let name_end = 12usize
+        .checked_add(name_len)
+        .filter(|&e| e <= body.len())
+        .ok_or_else(|| bad("frame_id runs past the message"))?;
     let name = &body[12..name_end];
     let name = name.strip_suffix(b"\0").unwrap_or(name);
     let off = (name_end + 3) & !3;
     let id = u32_at(off).ok_or_else(|| bad("truncated id"))?;
-    let rest = body.get(off + 4..off + 4 + 12).ok_or_else(|| bad("truncated flags, dlc or data"))?;
+    let rest = body
+        .get(off + 4..off + 4 + 12)
+        .ok_or_else(|| bad("truncated flags, dlc or data"))?;
     let mut frame = CanFrame::new(t_ns, ordinal);
     frame.remote = rest[0] != 0;
     frame.extended = rest[1] != 0;
@@ -41,7 +62,12 @@ pub fn decode_frame(cdr: &[u8], t_ns: i64, ordinal: u64, buses: &mut BusNames) -
     }
     let max = if frame.extended { 0x1fff_ffff } else { 0x7ff };
     if id > max {
-        return Err(Reject::new(ordinal, RejectKind::IdTooWide, "id wider than its frame format allows", &cdr[..cdr.len().min(64)]));
+        return Err(Reject::new(
+            ordinal,
+            RejectKind::IdTooWide,
+            "id wider than its frame format allows",
+            &cdr[..cdr.len().min(64)],
+        ));
     }
     frame.id = id;
     if !frame.remote {
@@ -56,9 +82,16 @@ pub fn decode_frame(cdr: &[u8], t_ns: i64, ordinal: u64, buses: &mut BusNames) -
 /// One MCAP message, classified: a CAN frame's CDR payload, another channel's message, or a
 /// broken record after which the stream cannot resynchronise.
 pub enum McapItem<'a> {
-    Frame { cdr: &'a [u8], t_ns: i64, ordinal: u64 },
+    Frame {
+        cdr: &'a [u8],
+        t_ns: i64,
+        ordinal: u64,
+    },
     Other,
-    Broken { ordinal: u64, message: String },
+    Broken {
+        ordinal: u64,
+        message: String,
+    },
 }
 
 /// Every message of an MCAP file in file order; `Err` when the file is not MCAP at all.
@@ -69,13 +102,25 @@ pub fn for_each_message(buf: &[u8], mut f: impl FnMut(McapItem)) -> Result<(), m
         let msg = match msg {
             Ok(m) => m,
             Err(e) => {
-                f(McapItem::Broken { ordinal, message: format!("unreadable MCAP record: {e}") });
+                f(McapItem::Broken {
+                    ordinal,
+                    message: format!("unreadable MCAP record: {e}"),
+                });
                 return Ok(());
             }
         };
-        let is_frame = msg.channel.schema.as_ref().is_some_and(|s| s.name == FRAME_SCHEMA) && msg.channel.message_encoding == "cdr";
+        let is_frame = msg
+            .channel
+            .schema
+            .as_ref()
+            .is_some_and(|s| s.name == FRAME_SCHEMA)
+            && msg.channel.message_encoding == "cdr";
         if is_frame {
-            f(McapItem::Frame { cdr: &msg.data, t_ns: msg.log_time as i64, ordinal });
+            f(McapItem::Frame {
+                cdr: &msg.data,
+                t_ns: msg.log_time as i64,
+                ordinal,
+            });
         } else {
             f(McapItem::Other);
         }

@@ -48,13 +48,24 @@ pub struct Reject {
 
 impl fmt::Display for Reject {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "line {}: {}: {}", self.line, self.kind.code(), self.detail)
+        write!(
+            f,
+            "line {}: {}: {}",
+            self.line,
+            self.kind.code(),
+            self.detail
+        )
     }
 }
 
 impl Reject {
     pub fn new(line: u64, kind: RejectKind, detail: impl Into<String>, raw: &[u8]) -> Self {
-        Reject { line, kind, detail: detail.into(), raw: escape_raw(raw) }
+        Reject {
+            line,
+            kind,
+            detail: detail.into(),
+            raw: escape_raw(raw),
+        }
     }
 }
 

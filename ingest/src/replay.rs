@@ -24,7 +24,11 @@ pub struct Schedule {
 
 impl Schedule {
     pub fn new(rate: Rate) -> Self {
-        Schedule { rate, prev_ns: None, due: Duration::ZERO }
+        Schedule {
+            rate,
+            prev_ns: None,
+            due: Duration::ZERO,
+        }
     }
 
     /// Offset from the replay start at which this frame is due.
@@ -47,7 +51,15 @@ mod tests {
     #[test]
     fn schedule_scales_gaps_and_never_goes_back() {
         let mut s = Schedule::new(Rate::Factor(2.0));
-        let due: Vec<u128> = [1_000_000_000i64, 1_100_000_000, 1_050_000_000, 1_300_000_000].iter().map(|&t| s.due(t).as_millis()).collect();
+        let due: Vec<u128> = [
+            1_000_000_000i64,
+            1_100_000_000,
+            1_050_000_000,
+            1_300_000_000,
+        ]
+        .iter()
+        .map(|&t| s.due(t).as_millis())
+        .collect();
         // 100 ms gap at 2x is 50 ms; the backwards frame goes at once; then 200 ms from 1.1 s.
         assert_eq!(due, [0, 50, 50, 150]);
         let mut s = Schedule::new(Rate::Max);

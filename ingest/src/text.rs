@@ -72,7 +72,8 @@ pub fn parse_seconds_ns(s: &[u8]) -> Option<i64> {
 
 /// Splits on ASCII spaces and tabs, skipping empty fields.
 pub fn fields(line: &[u8]) -> impl Iterator<Item = &[u8]> {
-    line.split(|&b| b == b' ' || b == b'\t').filter(|f| !f.is_empty())
+    line.split(|&b| b == b' ' || b == b'\t')
+        .filter(|f| !f.is_empty())
 }
 
 /// Strips trailing `\r`, `\n`, spaces and tabs.
@@ -96,7 +97,10 @@ mod tests {
 
     #[test]
     fn seconds_parse_exactly() {
-        assert_eq!(parse_seconds_ns(b"1700000000.000866"), Some(1_700_000_000_000_866_000));
+        assert_eq!(
+            parse_seconds_ns(b"1700000000.000866"),
+            Some(1_700_000_000_000_866_000)
+        );
         assert_eq!(parse_seconds_ns(b"0.5"), Some(500_000_000));
         assert_eq!(parse_seconds_ns(b"12"), Some(12_000_000_000));
         assert_eq!(parse_seconds_ns(b"-1.25"), Some(-1_250_000_000));

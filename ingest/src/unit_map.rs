@@ -25,9 +25,16 @@ use toml::Spanned;
 #[derive(Debug, thiserror::Error)]
 pub enum UnitMapError {
     #[error("{path}: cannot read: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path}:{line}: {message}")]
-    At { path: String, line: usize, message: String },
+    At {
+        path: String,
+        line: usize,
+        message: String,
+    },
     #[error("{path}: {message}")]
     Invalid { path: String, message: String },
 }
@@ -125,45 +132,86 @@ pub struct UnitMap {
 impl UnitMap {
     pub fn load(path: &Path, db: &Database) -> Result<Self, UnitMapError> {
         let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| UnitMapError::Io { path: p.clone(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| UnitMapError::Io {
+            path: p.clone(),
+            source,
+        })?;
         Self::parse(&text, &p, db)
     }
 
     pub fn parse(text: &str, path: &str, db: &Database) -> Result<Self, UnitMapError> {
-        let line_of = |span: std::ops::Range<usize>| text[..span.start.min(text.len())].matches('\n').count() + 1;
-        let at = |span: std::ops::Range<usize>, message: String| UnitMapError::At { path: path.to_string(), line: line_of(span), message };
+        let line_of = |span: std::ops::Range<usize>| {
+            text[..span.start.min(text.len())].matches('\n').count() + 1
+        };
+        let at = |span: std::ops::Range<usize>, message: String| UnitMapError::At {
+            path: path.to_string(),
+            line: line_of(span),
+            message,
+        };
         let raw: UnitMapToml = toml::from_str(text).map_err(|e| match e.span() {
             Some(span) => at(span, e.message().to_string()),
-            None => UnitMapError::Invalid { path: path.to_string(), message: e.message().to_string() },
+            None => UnitMapError::Invalid {
+                path: path.to_string(),
+                message: e.message().to_string(),
+            },
         })?;
 
-        let message = |name: &Spanned<String>, what: &str| -> Result<(u16, &MessageLayout), UnitMapError> {
-            db.message_by_name(name.get_ref())
-                .map(|(i, m)| (i as u16, m))
-                .ok_or_else(|| at(name.span(), format!("{what}: message \"{}\" is not in the DBC", name.get_ref())))
-        };
-        let signal = |m: &MessageLayout, r: &SignalRefToml, what: &str| -> Result<SignalRef, UnitMapError> {
-            let s = m.signal_index(r.signal.get_ref()).ok_or_else(|| {
-                at(r.signal.span(), format!("{what}: signal \"{}\" is not in message {}", r.signal.get_ref(), m.name))
-            })?;
-            if !(r.scale.is_finite() && r.scale != 0.0 && r.offset.is_finite()) {
-                return Err(at(r.signal.span(), format!("{what}: scale must be finite and non-zero, offset finite")));
-            }
-            Ok(SignalRef { signal: s as u16, scale: r.scale, offset: r.offset })
-        };
+        let message =
+            |name: &Spanned<String>, what: &str| -> Result<(u16, &MessageLayout), UnitMapError> {
+                db.message_by_name(name.get_ref())
+                    .map(|(i, m)| (i as u16, m))
+                    .ok_or_else(|| {
+                        at(
+                            name.span(),
+                            format!("{what}: message \"{}\" is not in the DBC", name.get_ref()),
+                        )
+                    })
+            };
+        let signal =
+            |m: &MessageLayout, r: &SignalRefToml, what: &str| -> Result<SignalRef, UnitMapError> {
+                let s = m.signal_index(r.signal.get_ref()).ok_or_else(|| {
+                    at(
+                        r.signal.span(),
+                        format!(
+                            "{what}: signal \"{}\" is not in message {}",
+                            r.signal.get_ref(),
+                            m.name
+                        ),
+                    )
+                })?;
+                if !(r.scale.is_finite() && r.scale != 0.0 && r.offset.is_finite()) {
+                    return Err(at(
+                        r.signal.span(),
+                        format!("{what}: scale must be finite and non-zero, offset finite"),
+                    ));
+                }
+                Ok(SignalRef {
+                    signal: s as u16,
+                    scale: r.scale,
+                    offset: r.offset,
+                })
+            };
 
         let (sm, smsg) = message(&raw.speed.message, "speed")?;
         let speed = SpeedChannel {
             message: sm,
             speed_mps: signal(smsg, &raw.speed.speed, "speed")?,
-            distance_m: raw.speed.distance.as_ref().map(|d| signal(smsg, d, "distance")).transpose()?,
+            distance_m: raw
+                .speed
+                .distance
+                .as_ref()
+                .map(|d| signal(smsg, d, "distance"))
+                .transpose()?,
         };
 
         let us = &raw.unit_signals;
         let mut units = Vec::new();
         let mut by_message = vec![None; db.messages.len()];
         if raw.units.is_empty() {
-            return Err(UnitMapError::Invalid { path: path.to_string(), message: "[units] lists no control unit".into() });
+            return Err(UnitMapError::Invalid {
+                path: path.to_string(),
+                message: "[units] lists no control unit".into(),
+            });
         }
         for (name, msg_name) in &raw.units {
             if !is_unit_name(name.get_ref()) {
@@ -173,11 +221,20 @@ impl UnitMap {
             let (mi, m) = message(msg_name, &what)?;
             if let Some(other) = by_message[mi as usize] {
                 let other: &UnitChannel = &units[other as usize];
-                return Err(at(msg_name.span(), format!("{what}: message {} already belongs to unit {}", m.name, other.unit)));
+                return Err(at(
+                    msg_name.span(),
+                    format!(
+                        "{what}: message {} already belongs to unit {}",
+                        m.name, other.unit
+                    ),
+                ));
             }
-            let opt = |r: &Option<SignalRefToml>| r.as_ref().map(|r| signal(m, r, &what)).transpose();
+            let opt =
+                |r: &Option<SignalRefToml>| r.as_ref().map(|r| signal(m, r, &what)).transpose();
             let counter = opt(&us.counter)?;
-            let counter_modulus = counter.map(|c| 1u64 << m.signals[c.signal as usize].size.min(63)).unwrap_or(0);
+            let counter_modulus = counter
+                .map(|c| 1u64 << m.signals[c.signal as usize].size.min(63))
+                .unwrap_or(0);
             by_message[mi as usize] = Some(units.len() as u16);
             units.push(UnitChannel {
                 unit: name.get_ref().clone(),
@@ -191,12 +248,20 @@ impl UnitMap {
                 counter_modulus,
             });
         }
-        Ok(UnitMap { units, speed, by_message })
+        Ok(UnitMap {
+            units,
+            speed,
+            by_message,
+        })
     }
 
     #[inline]
     pub fn unit_of_message(&self, message: u16) -> Option<usize> {
-        self.by_message.get(message as usize).copied().flatten().map(|u| u as usize)
+        self.by_message
+            .get(message as usize)
+            .copied()
+            .flatten()
+            .map(|u| u as usize)
     }
 
     pub fn unit(&self, name: &str) -> Option<&UnitChannel> {
@@ -209,7 +274,9 @@ pub fn is_unit_name(name: &str) -> bool {
     match name.split_once('-') {
         Some((pos, side)) => {
             !pos.is_empty()
-                && pos.bytes().all(|b| b.is_ascii_lowercase() || b.is_ascii_digit())
+                && pos
+                    .bytes()
+                    .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit())
                 && matches!(side, "lf" | "lb" | "rf" | "rb")
         }
         None => false,

@@ -4,7 +4,9 @@ use guidance_ingest::{ingest_log, Database, IngestJob};
 use std::path::{Path, PathBuf};
 
 fn data(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/peers").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/peers")
+        .join(name)
 }
 
 struct Expected {
@@ -20,7 +22,12 @@ fn expected(name: &str) -> Vec<Expected> {
         .skip(1)
         .map(|l| {
             let f: Vec<&str> = l.split(',').collect();
-            Expected { t: f[0].parse().unwrap(), message: f[1].into(), signal: f[2].into(), value: f[3].parse().unwrap() }
+            Expected {
+                t: f[0].parse().unwrap(),
+                message: f[1].into(),
+                signal: f[2].into(),
+                value: f[3].parse().unwrap(),
+            }
         })
         .collect()
 }
@@ -30,7 +37,14 @@ fn ingest(log: &str) -> (tempfile::TempDir, guidance_ingest::IngestSummary) {
     let db = Database::load(&dbc).unwrap();
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("run");
-    let job = IngestJob { log: &data(log), format: None, db: &db, dbc_path: &dbc, map: None, out: &out };
+    let job = IngestJob {
+        log: &data(log),
+        format: None,
+        db: &db,
+        dbc_path: &dbc,
+        map: None,
+        out: &out,
+    };
     let s = ingest_log(&job, &|_| {}).unwrap();
     (tmp, s)
 }
@@ -39,21 +53,46 @@ fn assert_matches_peer(log: &str, expected_csv: &str) {
     let (tmp, summary) = ingest(log);
     let df = guidance_run::read_table(&tmp.path().join("run/signals.parquet")).unwrap();
     let t = df.column("t_s").unwrap().f64().unwrap().clone();
-    let msg = df.column("message").unwrap().str().unwrap().clone();
-    let sig = df.column("signal").unwrap().str().unwrap().clone();
+    let msg = guidance_run::str_values(&df, "message").unwrap();
+    let sig = guidance_run::str_values(&df, "signal").unwrap();
     let val = df.column("value").unwrap().f64().unwrap().clone();
     let exp = expected(expected_csv);
     assert_eq!(df.height(), exp.len(), "{log}: signal count");
     for (i, e) in exp.iter().enumerate() {
-        let (ti, mi, si, vi) = (t.get(i).unwrap(), msg.get(i).unwrap(), sig.get(i).unwrap(), val.get(i).unwrap());
-        assert_eq!((mi, si), (e.message.as_str(), e.signal.as_str()), "{log} row {i}");
-        assert!((ti - e.t).abs() < 1.5e-6, "{log} row {i}: t {ti} vs {}", e.t);
+        let (ti, mi, si, vi) = (
+            t.get(i).unwrap(),
+            msg[i].as_deref().unwrap(),
+            sig[i].as_deref().unwrap(),
+            val.get(i).unwrap(),
+        );
+        assert_eq!(
+            (mi, si),
+            (e.message.as_str(), e.signal.as_str()),
+            "{log} row {i}"
+        );
+        assert!(
+            (ti - e.t).abs() < 1.5e-6,
+            "{log} row {i}: t {ti} vs {}",
+            e.t
+        );
         let tol = 1e-9 * e.value.abs().max(1e-300);
-        assert!((vi - e.value).abs() <= tol, "{log} row {i} {mi}.{si}: {vi} vs cantools {}", e.value);
+        assert!(
+            (vi - e.value).abs() <= tol,
+            "{log} row {i} {mi}.{si}: {vi} vs cantools {}",
+            e.value
+        );
     }
     let c = &summary.counts;
-    assert_eq!(c.lines, c.frames + c.rejected + c.meta, "{log}: every line is a frame, a reject or a header");
-    assert_eq!(c.frames, c.decoded + c.undecoded.values().sum::<u64>(), "{log}: every frame decodes or is counted");
+    assert_eq!(
+        c.lines,
+        c.frames + c.rejected + c.meta,
+        "{log}: every line is a frame, a reject or a header"
+    );
+    assert_eq!(
+        c.frames,
+        c.decoded + c.undecoded.values().sum::<u64>(),
+        "{log}: every frame decodes or is counted"
+    );
 }
 
 #[test]
@@ -76,11 +115,18 @@ fn candump_and_asc_give_the_same_frames() {
     let (a, sa) = ingest("peer.log");
     let (b, sb) = ingest("peer.asc");
     assert_eq!(sa.counts.frames, sb.counts.frames);
-    assert_eq!(sa.start_unix_ns, sb.start_unix_ns.map(|s| s + 866_000), "ASC header date is the candump clock to the second");
+    assert_eq!(
+        sa.start_unix_ns,
+        sb.start_unix_ns.map(|s| s + 866_000),
+        "ASC header date is the candump clock to the second"
+    );
     let fa = guidance_run::read_table(&a.path().join("run/frames.parquet")).unwrap();
     let fb = guidance_run::read_table(&b.path().join("run/frames.parquet")).unwrap();
     for col in ["id", "extended", "fd", "remote", "dlc", "data"] {
-        assert!(fa.column(col).unwrap().equals(fb.column(col).unwrap()), "column {col} differs");
+        assert!(
+            fa.column(col).unwrap().equals(fb.column(col).unwrap()),
+            "column {col} differs"
+        );
     }
     // The log's undecoded frames are the unknown id 0x7FF and remote frames of 0x281.
     assert!(sa.counts.undecoded["unknown_id"] > 0 && sa.counts.undecoded["remote_frame"] > 0);

@@ -6,7 +6,11 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 pub enum RunDirError {
     #[error("{path}: {action}: {source}")]
-    Io { path: String, action: &'static str, source: std::io::Error },
+    Io {
+        path: String,
+        action: &'static str,
+        source: std::io::Error,
+    },
     #[error("{path}: {message}")]
     Parquet { path: String, message: String },
     #[error("{path}: {message}")]
@@ -15,7 +19,11 @@ pub enum RunDirError {
 
 impl RunDirError {
     pub fn io(path: &Path, action: &'static str, source: std::io::Error) -> Self {
-        RunDirError::Io { path: path.display().to_string(), action, source }
+        RunDirError::Io {
+            path: path.display().to_string(),
+            action,
+            source,
+        }
     }
 }
 
@@ -32,14 +40,24 @@ impl RunDirWriter {
             Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
             _ => PathBuf::from("."),
         };
-        std::fs::create_dir_all(&parent).map_err(|e| RunDirError::io(&parent, "cannot create directory", e))?;
-        let name = target.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "run".into());
+        std::fs::create_dir_all(&parent)
+            .map_err(|e| RunDirError::io(&parent, "cannot create directory", e))?;
+        let name = target
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "run".into());
         let partial = parent.join(format!(".{name}.partial-{}", std::process::id()));
         if partial.exists() {
-            std::fs::remove_dir_all(&partial).map_err(|e| RunDirError::io(&partial, "cannot remove stale partial run", e))?;
+            std::fs::remove_dir_all(&partial)
+                .map_err(|e| RunDirError::io(&partial, "cannot remove stale partial run", e))?;
         }
-        std::fs::create_dir(&partial).map_err(|e| RunDirError::io(&partial, "cannot create run directory", e))?;
-        Ok(RunDirWriter { target: target.to_path_buf(), partial, committed: false })
+        std::fs::create_dir(&partial)
+            .map_err(|e| RunDirError::io(&partial, "cannot create run directory", e))?;
+        Ok(RunDirWriter {
+            target: target.to_path_buf(),
+            partial,
+            committed: false,
+        })
     }
 
     /// Where files go until [`commit`](Self::commit).
@@ -53,9 +71,11 @@ impl RunDirWriter {
 
     pub fn commit(mut self) -> Result<PathBuf, RunDirError> {
         if self.target.exists() {
-            std::fs::remove_dir_all(&self.target).map_err(|e| RunDirError::io(&self.target, "cannot replace existing run", e))?;
+            std::fs::remove_dir_all(&self.target)
+                .map_err(|e| RunDirError::io(&self.target, "cannot replace existing run", e))?;
         }
-        std::fs::rename(&self.partial, &self.target).map_err(|e| RunDirError::io(&self.target, "cannot move run into place", e))?;
+        std::fs::rename(&self.partial, &self.target)
+            .map_err(|e| RunDirError::io(&self.target, "cannot move run into place", e))?;
         self.committed = true;
         Ok(self.target.clone())
     }

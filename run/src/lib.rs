@@ -10,8 +10,11 @@ pub mod table;
 
 pub use dir::{RunDirError, RunDirWriter};
 pub use manifest::{InputFile, Manifest};
-pub use table::{read_speed, read_table, read_units, speed_frame, units_frame, write_table, SpeedSample, TableWriter, UnitSample};
 pub use polars;
+pub use table::{
+    dict_column, dict_column_opt, read_speed, read_table, read_units, speed_frame, str_values,
+    units_frame, write_table, SpeedSample, TableWriter, UnitColumns, UnitSample,
+};
 
 /// File names inside a run directory.
 pub mod files {

@@ -28,7 +28,11 @@ impl InputFile {
             h.update(&buf[..n]);
         }
         let sha256 = h.finalize().iter().map(|b| format!("{b:02x}")).collect();
-        Ok(InputFile { path: path.display().to_string(), sha256, bytes })
+        Ok(InputFile {
+            path: path.display().to_string(),
+            sha256,
+            bytes,
+        })
     }
 }
 
@@ -75,6 +79,7 @@ impl Manifest {
 
     pub fn read(path: &Path) -> Result<Self, String> {
         let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        serde_json::from_str(&text).map_err(|e| format!("{}: not a run manifest: {e}", path.display()))
+        serde_json::from_str(&text)
+            .map_err(|e| format!("{}: not a run manifest: {e}", path.display()))
     }
 }

@@ -14,19 +14,27 @@ pub struct TableWriter {
 }
 
 fn pq_err(path: &str, e: PolarsError) -> RunDirError {
-    RunDirError::Parquet { path: path.to_string(), message: e.to_string() }
+    RunDirError::Parquet {
+        path: path.to_string(),
+        message: e.to_string(),
+    }
 }
 
 impl TableWriter {
     pub fn create(path: &Path, schema: &Schema) -> Result<Self, RunDirError> {
-        let file = File::create(path).map_err(|e| RunDirError::io(path, "cannot create table", e))?;
+        let file =
+            File::create(path).map_err(|e| RunDirError::io(path, "cannot create table", e))?;
         let p = path.display().to_string();
         let inner = ParquetWriter::new(file)
             .with_compression(ParquetCompression::Zstd(None))
             .set_parallel(false)
             .batched(schema)
             .map_err(|e| pq_err(&p, e))?;
-        Ok(TableWriter { path: p, inner, rows: 0 })
+        Ok(TableWriter {
+            path: p,
+            inner,
+            rows: 0,
+        })
     }
 
     pub fn write(&mut self, df: &DataFrame) -> Result<(), RunDirError> {
@@ -34,7 +42,9 @@ impl TableWriter {
             return Ok(());
         }
         self.rows += df.height() as u64;
-        self.inner.write_batch(df).map_err(|e| pq_err(&self.path, e))
+        self.inner
+            .write_batch(df)
+            .map_err(|e| pq_err(&self.path, e))
     }
 
     pub fn finish(self) -> Result<u64, RunDirError> {
@@ -52,7 +62,9 @@ pub fn write_table(path: &Path, df: &mut DataFrame) -> Result<(), RunDirError> {
 
 pub fn read_table(path: &Path) -> Result<DataFrame, RunDirError> {
     let file = File::open(path).map_err(|e| RunDirError::io(path, "cannot open table", e))?;
-    ParquetReader::new(file).finish().map_err(|e| pq_err(&path.display().to_string(), e))
+    ParquetReader::new(file)
+        .finish()
+        .map_err(|e| pq_err(&path.display().to_string(), e))
 }
 
 /// One row of `units.parquet`: one control unit at one instant.
@@ -77,22 +89,82 @@ pub struct SpeedSample {
     pub distance_m: Option<f64>,
 }
 
+/// Column buffers of `units.parquet`, filled row by row and drained into row groups; unit
+/// names are a dictionary (see [`dict_column`]).
+#[derive(Default)]
+pub struct UnitColumns {
+    names: Vec<String>,
+    t_s: Vec<f64>,
+    unit: Vec<u32>,
+    gap_mm: Vec<Option<f64>>,
+    current_a: Vec<Option<f64>>,
+    voltage_v: Vec<Option<f64>>,
+    accel_mps2: Vec<Option<f64>>,
+    status: Vec<Option<i64>>,
+    force_n: Vec<Option<f64>>,
+}
+
+impl UnitColumns {
+    /// `names` are the units the codes passed to [`push`](Self::push) index.
+    pub fn new(names: Vec<String>) -> Self {
+        UnitColumns {
+            names,
+            ..Default::default()
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.t_s.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.t_s.is_empty()
+    }
+
+    pub fn push(&mut self, unit: u32, r: &UnitSample) {
+        self.t_s.push(r.t_s);
+        self.unit.push(unit);
+        self.gap_mm.push(r.gap_mm);
+        self.current_a.push(r.current_a);
+        self.voltage_v.push(r.voltage_v);
+        self.accel_mps2.push(r.accel_mps2);
+        self.status.push(r.status);
+        self.force_n.push(r.force_n);
+    }
+
+    /// The buffered rows as a frame; the buffers are left empty.
+    pub fn take_frame(&mut self) -> PolarsResult<DataFrame> {
+        let n = self.t_s.len();
+        let names: Vec<&str> = self.names.iter().map(String::as_str).collect();
+        let cols = vec![
+            Column::new("t_s".into(), std::mem::take(&mut self.t_s)),
+            dict_column("unit", &names, std::mem::take(&mut self.unit))?,
+            Column::new("gap_mm".into(), std::mem::take(&mut self.gap_mm)),
+            Column::new("current_a".into(), std::mem::take(&mut self.current_a)),
+            Column::new("voltage_v".into(), std::mem::take(&mut self.voltage_v)),
+            Column::new("accel_mps2".into(), std::mem::take(&mut self.accel_mps2)),
+            Column::new("status".into(), std::mem::take(&mut self.status)),
+            Column::new("force_n".into(), std::mem::take(&mut self.force_n)),
+        ];
+        DataFrame::new(n, cols)
+    }
+}
+
 pub fn units_frame(rows: &[UnitSample]) -> PolarsResult<DataFrame> {
-    let n = rows.len();
-    let opt = |f: fn(&UnitSample) -> Option<f64>| rows.iter().map(f).collect::<Vec<_>>();
-    DataFrame::new(
-        n,
-        vec![
-            Column::new("t_s".into(), rows.iter().map(|r| r.t_s).collect::<Vec<_>>()),
-            Column::new("unit".into(), rows.iter().map(|r| r.unit.as_str()).collect::<Vec<_>>()),
-            Column::new("gap_mm".into(), opt(|r| r.gap_mm)),
-            Column::new("current_a".into(), opt(|r| r.current_a)),
-            Column::new("voltage_v".into(), opt(|r| r.voltage_v)),
-            Column::new("accel_mps2".into(), opt(|r| r.accel_mps2)),
-            Column::new("status".into(), rows.iter().map(|r| r.status).collect::<Vec<_>>()),
-            Column::new("force_n".into(), opt(|r| r.force_n)),
-        ],
-    )
+    let mut names: Vec<String> = Vec::new();
+    let mut cols = UnitColumns::default();
+    for r in rows {
+        let code = match names.iter().position(|n| *n == r.unit) {
+            Some(i) => i,
+            None => {
+                names.push(r.unit.clone());
+                names.len() - 1
+            }
+        };
+        cols.push(code as u32, r);
+    }
+    cols.names = names;
+    cols.take_frame()
 }
 
 pub fn speed_frame(rows: &[SpeedSample]) -> PolarsResult<DataFrame> {
@@ -100,18 +172,32 @@ pub fn speed_frame(rows: &[SpeedSample]) -> PolarsResult<DataFrame> {
         rows.len(),
         vec![
             Column::new("t_s".into(), rows.iter().map(|r| r.t_s).collect::<Vec<_>>()),
-            Column::new("speed_mps".into(), rows.iter().map(|r| r.speed_mps).collect::<Vec<_>>()),
-            Column::new("distance_m".into(), rows.iter().map(|r| r.distance_m).collect::<Vec<_>>()),
+            Column::new(
+                "speed_mps".into(),
+                rows.iter().map(|r| r.speed_mps).collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "distance_m".into(),
+                rows.iter().map(|r| r.distance_m).collect::<Vec<_>>(),
+            ),
         ],
     )
 }
 
 fn schema_err(path: &Path, e: PolarsError) -> RunDirError {
-    RunDirError::Schema { path: path.display().to_string(), message: e.to_string() }
+    RunDirError::Schema {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    }
 }
 
 fn f64_col(df: &DataFrame, name: &str) -> PolarsResult<Vec<Option<f64>>> {
-    Ok(df.column(name)?.cast(&DataType::Float64)?.f64()?.iter().collect())
+    Ok(df
+        .column(name)?
+        .cast(&DataType::Float64)?
+        .f64()?
+        .iter()
+        .collect())
 }
 
 fn opt_f64_col(df: &DataFrame, name: &str) -> PolarsResult<Vec<Option<f64>>> {
@@ -125,7 +211,7 @@ pub fn read_units(path: &Path) -> Result<Vec<UnitSample>, RunDirError> {
     let df = read_table(path)?;
     let read = || -> PolarsResult<Vec<UnitSample>> {
         let t = f64_col(&df, "t_s")?;
-        let unit_col = df.column("unit")?.str()?.clone();
+        let unit_col = df.column("unit")?.cast(&DataType::String)?.str()?.clone();
         let gap = opt_f64_col(&df, "gap_mm")?;
         let cur = opt_f64_col(&df, "current_a")?;
         let volt = opt_f64_col(&df, "voltage_v")?;
@@ -160,10 +246,20 @@ pub fn read_speed(path: &Path) -> Result<Vec<SpeedSample>, RunDirError> {
         let v = f64_col(&df, "speed_mps")?;
         let d = opt_f64_col(&df, "distance_m")?;
         Ok((0..df.height())
-            .map(|i| SpeedSample { t_s: t[i].unwrap_or(f64::NAN), speed_mps: v[i].unwrap_or(f64::NAN), distance_m: d[i] })
+            .map(|i| SpeedSample {
+                t_s: t[i].unwrap_or(f64::NAN),
+                speed_mps: v[i].unwrap_or(f64::NAN),
+                distance_m: d[i],
+            })
             .collect())
     };
     read().map_err(|e| schema_err(path, e))
+}
+
+/// A column as strings, whether stored plain or dictionary-encoded.
+pub fn str_values(df: &DataFrame, name: &str) -> PolarsResult<Vec<Option<String>>> {
+    let c = df.column(name)?.cast(&DataType::String)?;
+    Ok(c.str()?.iter().map(|v| v.map(str::to_string)).collect())
 }
 
 #[cfg(test)]
@@ -171,18 +267,78 @@ mod tests {
     use super::*;
 
     #[test]
+    fn dict_columns_are_strings_by_index_and_survive_parquet() {
+        let c = dict_column("unit", &["t1-lf", "t1-lb"], vec![1, 0, 1]).unwrap();
+        let mut df = DataFrame::new(3, vec![c]).unwrap();
+        assert_eq!(
+            str_values(&df, "unit").unwrap(),
+            ["t1-lb", "t1-lf", "t1-lb"].map(|s| Some(s.to_string()))
+        );
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("d.parquet");
+        write_table(&p, &mut df).unwrap();
+        let back = read_table(&p).unwrap();
+        assert_eq!(
+            str_values(&back, "unit").unwrap(),
+            ["t1-lb", "t1-lf", "t1-lb"].map(|s| Some(s.to_string()))
+        );
+    }
+
+    #[test]
     fn units_and_speed_round_trip_through_parquet() {
         let dir = tempfile::tempdir().unwrap();
         let rows = vec![
-            UnitSample { t_s: 0.5, unit: "t1-lf".into(), gap_mm: Some(10.01), current_a: Some(25.0), voltage_v: None, accel_mps2: Some(0.1), status: Some(2), force_n: None },
-            UnitSample { t_s: 0.6, unit: "j3-rb".into(), gap_mm: None, current_a: Some(-1.0), voltage_v: Some(12.0), accel_mps2: None, status: None, force_n: Some(3.5) },
+            UnitSample {
+                t_s: 0.5,
+                unit: "t1-lf".into(),
+                gap_mm: Some(10.01),
+                current_a: Some(25.0),
+                voltage_v: None,
+                accel_mps2: Some(0.1),
+                status: Some(2),
+                force_n: None,
+            },
+            UnitSample {
+                t_s: 0.6,
+                unit: "j3-rb".into(),
+                gap_mm: None,
+                current_a: Some(-1.0),
+                voltage_v: Some(12.0),
+                accel_mps2: None,
+                status: None,
+                force_n: Some(3.5),
+            },
         ];
         let p = dir.path().join("units.parquet");
         write_table(&p, &mut units_frame(&rows).unwrap()).unwrap();
         assert_eq!(read_units(&p).unwrap(), rows);
-        let speed = vec![SpeedSample { t_s: 0.0, speed_mps: 6.9, distance_m: Some(1.0) }];
+        let speed = vec![SpeedSample {
+            t_s: 0.0,
+            speed_mps: 6.9,
+            distance_m: Some(1.0),
+        }];
         let p = dir.path().join("speed.parquet");
         write_table(&p, &mut speed_frame(&speed).unwrap()).unwrap();
         assert_eq!(read_speed(&p).unwrap(), speed);
     }
+}
+
+/// A string column whose values come from a small dictionary (message, signal, unit and bus
+/// names): built as an Enum by index, so neither the build nor the Parquet dictionary
+/// encoding hashes every row. Parquet stores it as dictionary-encoded strings.
+pub fn dict_column(name: &str, dict: &[&str], idx: Vec<u32>) -> PolarsResult<Column> {
+    enum_from_codes(name, dict, Series::new(name.into(), idx))
+}
+
+/// As [`dict_column`], with nulls.
+pub fn dict_column_opt(name: &str, dict: &[&str], idx: Vec<Option<u32>>) -> PolarsResult<Column> {
+    enum_from_codes(name, dict, Series::new(name.into(), idx))
+}
+
+fn enum_from_codes(name: &str, dict: &[&str], codes: Series) -> PolarsResult<Column> {
+    polars_ensure!(codes.max::<u32>()?.is_none_or(|m| (m as usize) < dict.len()), ComputeError: "column {name}: code out of the dictionary");
+    let dtype = DataType::from_frozen_categories(FrozenCategories::new(dict.iter().copied())?);
+    let codes = codes.cast(&dtype.to_physical())?;
+    // SAFETY: every code indexes the dictionary (checked above) and has the Enum's physical type.
+    Ok(unsafe { codes.from_physical_unchecked(&dtype) }?.into())
 }

@@ -32,21 +32,31 @@ pub struct Args {
 
 pub fn load_dbc(path: &Path) -> Result<Database> {
     Database::load(path).map_err(|e| match e {
-        guidance_ingest::dbc::DbcLoadError::Io { ref source, .. } if source.kind() == std::io::ErrorKind::NotFound => Failure::NoInput(e.to_string()).into(),
+        guidance_ingest::dbc::DbcLoadError::Io { ref source, .. }
+            if source.kind() == std::io::ErrorKind::NotFound =>
+        {
+            Failure::NoInput(e.to_string()).into()
+        }
         e => Failure::Data(e.to_string()).into(),
     })
 }
 
 pub fn load_map(path: &Path, db: &Database) -> Result<UnitMap> {
     UnitMap::load(path, db).map_err(|e| match e {
-        guidance_ingest::unit_map::UnitMapError::Io { ref source, .. } if source.kind() == std::io::ErrorKind::NotFound => Failure::NoInput(e.to_string()).into(),
+        guidance_ingest::unit_map::UnitMapError::Io { ref source, .. }
+            if source.kind() == std::io::ErrorKind::NotFound =>
+        {
+            Failure::NoInput(e.to_string()).into()
+        }
         e => Failure::Data(e.to_string()).into(),
     })
 }
 
 fn classify(e: IngestError) -> anyhow::Error {
     match e {
-        IngestError::Io { ref source, .. } if source.kind() == std::io::ErrorKind::NotFound => Failure::NoInput(e.to_string()).into(),
+        IngestError::Io { ref source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
+            Failure::NoInput(e.to_string()).into()
+        }
         IngestError::Io { .. } | IngestError::Output(_) => Failure::Io(e.to_string()).into(),
         e => Failure::Data(e.to_string()).into(),
     }
@@ -54,8 +64,20 @@ fn classify(e: IngestError) -> anyhow::Error {
 
 /// Hive-style directory name for one of several logs: `run=<file stem>`.
 fn run_dir_name(log: &Path) -> String {
-    let stem = log.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "log".into());
-    let safe: String = stem.chars().map(|c| if c.is_ascii_alphanumeric() || "-_.".contains(c) { c } else { '_' }).collect();
+    let stem = log
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "log".into());
+    let safe: String = stem
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || "-_.".contains(c) {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
     format!("run={safe}")
 }
 
@@ -67,17 +89,38 @@ pub fn run(args: Args, progress: &Progress) -> Result<i32> {
     let mut names: Vec<String> = args.logs.iter().map(|l| run_dir_name(l)).collect();
     names.sort();
     if several && names.windows(2).any(|w| w[0] == w[1]) {
-        return Err(Failure::Usage("several logs share a file name; their run directories would collide".into()).into());
+        return Err(Failure::Usage(
+            "several logs share a file name; their run directories would collide".into(),
+        )
+        .into());
     }
     let bars = indicatif::MultiProgress::new();
     let results: Vec<Result<guidance_ingest::IngestSummary>> = args
         .logs
         .par_iter()
         .map(|log| {
-            let out = if several { args.out.join(run_dir_name(log)) } else { args.out.clone() };
+            let out = if several {
+                args.out.join(run_dir_name(log))
+            } else {
+                args.out.clone()
+            };
             let size = std::fs::metadata(log).map(|m| m.len()).unwrap_or(0);
-            let bar = bars.add(progress.bytes(size, &log.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()));
-            let job = IngestJob { log, format: args.format, db: &db, dbc_path: &args.dbc, map: map.as_ref().zip(map_path.as_deref()), out: &out };
+            let bar = bars.add(
+                progress.bytes(
+                    size,
+                    &log.file_name()
+                        .map(|n| n.to_string_lossy().into_owned())
+                        .unwrap_or_default(),
+                ),
+            );
+            let job = IngestJob {
+                log,
+                format: args.format,
+                db: &db,
+                dbc_path: &args.dbc,
+                map: map.as_ref().zip(map_path.as_deref()),
+                out: &out,
+            };
             let r = ingest_log(&job, &|b| bar.set_position(b)).map_err(classify);
             bar.finish_and_clear();
             r

@@ -41,17 +41,29 @@ pub struct ReplayArgs {
 }
 
 pub fn capture(args: CaptureArgs) -> Result<i32> {
-    let sock = CanFdSocket::open(&args.iface).map_err(|e| Failure::Io(format!("{}: cannot open SocketCAN interface: {e}", args.iface)))?;
-    let file = std::fs::File::create(&args.out).with_context(|| format!("{}: cannot create log", args.out.display()))?;
+    let sock = CanFdSocket::open(&args.iface).map_err(|e| {
+        Failure::Io(format!(
+            "{}: cannot open SocketCAN interface: {e}",
+            args.iface
+        ))
+    })?;
+    let file = std::fs::File::create(&args.out)
+        .with_context(|| format!("{}: cannot create log", args.out.display()))?;
     let mut out = std::io::BufWriter::new(file);
     let mut line = String::new();
     let mut n = 0u64;
     while args.count.is_none_or(|c| n < c) {
-        let frame = sock.read_frame().map_err(|e| Failure::Io(format!("{}: read failed: {e}", args.iface)))?;
-        let t_ns = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as i64).unwrap_or(0);
+        let frame = sock
+            .read_frame()
+            .map_err(|e| Failure::Io(format!("{}: read failed: {e}", args.iface)))?;
+        let t_ns = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map(|d| d.as_nanos() as i64)
+            .unwrap_or(0);
         line.clear();
         candump::format_line(&from_socket(&frame, t_ns), &args.iface, &mut line);
-        out.write_all(line.as_bytes()).with_context(|| format!("{}: write failed", args.out.display()))?;
+        out.write_all(line.as_bytes())
+            .with_context(|| format!("{}: write failed", args.out.display()))?;
         n += 1;
     }
     out.flush()?;
@@ -62,10 +74,20 @@ pub fn replay(args: ReplayArgs, progress: &Progress) -> Result<i32> {
     if !args.max && !(args.rate.is_finite() && args.rate > 0.0) {
         return Err(Failure::Usage("--rate must be a positive number".into()).into());
     }
-    let file = std::fs::File::open(&args.log).with_context(|| format!("{}: cannot open log", args.log.display()))?;
+    let file = std::fs::File::open(&args.log)
+        .with_context(|| format!("{}: cannot open log", args.log.display()))?;
     let size = file.metadata().map(|m| m.len()).unwrap_or(0);
-    let sock = CanFdSocket::open(&args.iface).map_err(|e| Failure::Io(format!("{}: cannot open SocketCAN interface: {e}", args.iface)))?;
-    let mut schedule = Schedule::new(if args.max { Rate::Max } else { Rate::Factor(args.rate) });
+    let sock = CanFdSocket::open(&args.iface).map_err(|e| {
+        Failure::Io(format!(
+            "{}: cannot open SocketCAN interface: {e}",
+            args.iface
+        ))
+    })?;
+    let mut schedule = Schedule::new(if args.max {
+        Rate::Max
+    } else {
+        Rate::Factor(args.rate)
+    });
     let bar = progress.bytes(size, "replay");
     let start = Instant::now();
     let mut buses = BusNames::default();
@@ -91,7 +113,8 @@ pub fn replay(args: ReplayArgs, progress: &Progress) -> Result<i32> {
         }
         match to_socket(&frame) {
             Some(f) => {
-                sock.write_frame(&f).map_err(|e| Failure::Io(format!("{}: write failed: {e}", args.iface)))?;
+                sock.write_frame(&f)
+                    .map_err(|e| Failure::Io(format!("{}: write failed: {e}", args.iface)))?;
                 sent += 1;
             }
             None => skipped += 1,

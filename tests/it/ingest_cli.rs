@@ -3,7 +3,13 @@
 use crate::{guidance, repo, stderr, write};
 
 fn ingest(log: &std::path::Path, out: &std::path::Path, extra: &[&str]) -> std::process::Output {
-    let mut args = vec!["ingest", log.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"];
+    let mut args = vec![
+        "ingest",
+        log.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ];
     args.extend_from_slice(extra);
     guidance(&args)
 }
@@ -22,13 +28,22 @@ fn whole_file_errors_name_the_file_and_exit_65_or_66() {
     let cases: [(&str, &[u8], i32, &str); 3] = [
         ("empty.log", b"", 65, "empty file"),
         ("blank.log", b"\n  \n", 65, "empty file"),
-        ("garbage.bin", b"\x00\x01\x02\x7fELF\xff\xfe binary", 65, "unknown log format"),
+        (
+            "garbage.bin",
+            b"\x00\x01\x02\x7fELF\xff\xfe binary",
+            65,
+            "unknown log format",
+        ),
     ];
     for (name, bytes, code, text) in cases {
         let p = write(tmp.path(), name, bytes);
         let o = ingest(&p, &out, &[]);
         assert_eq!(o.status.code(), Some(code), "{name}: {}", stderr(&o));
-        assert!(stderr(&o).contains(name) && stderr(&o).contains(text), "{name}: {}", stderr(&o));
+        assert!(
+            stderr(&o).contains(name) && stderr(&o).contains(text),
+            "{name}: {}",
+            stderr(&o)
+        );
         assert!(!out.exists(), "{name}: no partial run is left behind");
     }
     let o = ingest(&tmp.path().join("missing.log"), &out, &[]);
@@ -58,12 +73,40 @@ fn bad_lines_become_rejects_with_line_and_reason() {
     assert_eq!(c["frames"], 3);
     assert_eq!(c["rejected"], 9);
     assert_eq!(c["decoded_frames"], 2);
-    assert_eq!(m["details"]["undecoded_by_reason"]["too_short_for_message"], 1);
+    assert_eq!(
+        m["details"]["undecoded_by_reason"]["too_short_for_message"],
+        1
+    );
     let rej = guidance_run::read_table(&out.join("rejects.parquet")).unwrap();
-    let lines: Vec<u64> = rej.column("line").unwrap().u64().unwrap().iter().map(|v| v.unwrap()).collect();
+    let lines: Vec<u64> = rej
+        .column("line")
+        .unwrap()
+        .u64()
+        .unwrap()
+        .iter()
+        .map(|v| v.unwrap())
+        .collect();
     assert_eq!(lines, [2, 3, 4, 6, 8, 9, 10, 11, 12]);
-    let reasons: Vec<String> = rej.column("reason").unwrap().str().unwrap().iter().map(|v| v.unwrap().to_string()).collect();
-    assert_eq!(reasons, ["bad_timestamp", "bad_id", "odd_nibbles", "bad_timestamp", "bad_syntax", "bad_id", "id_too_wide", "not_utf8", "odd_nibbles"].map(String::from));
+    let reasons: Vec<String> = guidance_run::str_values(&rej, "reason")
+        .unwrap()
+        .into_iter()
+        .map(Option::unwrap)
+        .collect();
+    assert_eq!(
+        reasons,
+        [
+            "bad_timestamp",
+            "bad_id",
+            "odd_nibbles",
+            "bad_timestamp",
+            "bad_syntax",
+            "bad_id",
+            "id_too_wide",
+            "not_utf8",
+            "odd_nibbles"
+        ]
+        .map(String::from)
+    );
 }
 
 #[test]
@@ -72,26 +115,68 @@ fn dbc_and_map_errors_name_file_and_line() {
     let log = write(tmp.path(), "a.log", GOOD.as_bytes());
     let out = tmp.path().join("run");
     let dbc = std::fs::read_to_string(repo().join("data/can/guidance.dbc")).unwrap();
-    let bad = write(tmp.path(), "bad.dbc", dbc.replacen(" SG_ Gap : 0|16@1+ (0.01,0)", " SG_ Gap : 0|16@1+ (0.01,", 1).as_bytes());
+    let bad = write(
+        tmp.path(),
+        "bad.dbc",
+        dbc.replacen(
+            " SG_ Gap : 0|16@1+ (0.01,0)",
+            " SG_ Gap : 0|16@1+ (0.01,",
+            1,
+        )
+        .as_bytes(),
+    );
     let o = ingest(&log, &out, &["--dbc", bad.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(65));
     assert!(stderr(&o).contains("bad.dbc:15:"), "{}", stderr(&o));
-    let past = write(tmp.path(), "past.dbc", dbc.replacen("Counter : 56|4@1+", "Counter : 62|4@1+", 1).as_bytes());
+    let past = write(
+        tmp.path(),
+        "past.dbc",
+        dbc.replacen("Counter : 56|4@1+", "Counter : 62|4@1+", 1)
+            .as_bytes(),
+    );
     let o = ingest(&log, &out, &["--dbc", past.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(65));
     assert!(stderr(&o).contains("runs past"), "{}", stderr(&o));
     let map = std::fs::read_to_string(repo().join("data/can/units.toml")).unwrap();
-    let bad_map = write(tmp.path(), "units.toml", map.replace("t1-lf = \"GCU_T1_LF\"", "t1-lf = \"GCU_NOPE\"").as_bytes());
+    let bad_map = write(
+        tmp.path(),
+        "units.toml",
+        map.replace("t1-lf = \"GCU_T1_LF\"", "t1-lf = \"GCU_NOPE\"")
+            .as_bytes(),
+    );
     let o = ingest(&log, &out, &["--map", bad_map.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(65));
     let line = map.lines().position(|l| l.starts_with("t1-lf")).unwrap() + 1;
-    assert!(stderr(&o).contains(&format!("units.toml:{line}: unit \"t1-lf\": message \"GCU_NOPE\"")), "{}", stderr(&o));
-    let bad_unit = write(tmp.path(), "units2.toml", map.replace("t1-lf = ", "t1-lx = ").as_bytes());
+    assert!(
+        stderr(&o).contains(&format!(
+            "units.toml:{line}: unit \"t1-lf\": message \"GCU_NOPE\""
+        )),
+        "{}",
+        stderr(&o)
+    );
+    let bad_unit = write(
+        tmp.path(),
+        "units2.toml",
+        map.replace("t1-lf = ", "t1-lx = ").as_bytes(),
+    );
     let o = ingest(&log, &out, &["--map", bad_unit.to_str().unwrap()]);
-    assert!(stderr(&o).contains(&format!("units2.toml:{line}: unit \"t1-lx\"")), "{}", stderr(&o));
-    let bad_sig = write(tmp.path(), "units3.toml", map.replace("signal = \"Gap\"", "signal = \"Gapp\"").as_bytes());
+    assert!(
+        stderr(&o).contains(&format!("units2.toml:{line}: unit \"t1-lx\"")),
+        "{}",
+        stderr(&o)
+    );
+    let bad_sig = write(
+        tmp.path(),
+        "units3.toml",
+        map.replace("signal = \"Gap\"", "signal = \"Gapp\"")
+            .as_bytes(),
+    );
     let o = ingest(&log, &out, &["--map", bad_sig.to_str().unwrap()]);
-    assert!(stderr(&o).contains("signal \"Gapp\" is not in message GCU_"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("signal \"Gapp\" is not in message GCU_"),
+        "{}",
+        stderr(&o)
+    );
 }
 
 #[test]
@@ -135,10 +220,16 @@ fn units_speed_and_lost_frames_from_the_map() {
     let units = guidance_run::read_units(&out.join("units.parquet")).unwrap();
     assert_eq!(units.len(), 4);
     assert_eq!(units[0].unit, "t1-lf");
-    assert!((units[0].gap_mm.unwrap() - 10.0).abs() < 1e-12 && (units[2].gap_mm.unwrap() - 10.01).abs() < 1e-12);
+    assert!(
+        (units[0].gap_mm.unwrap() - 10.0).abs() < 1e-12
+            && (units[2].gap_mm.unwrap() - 10.01).abs() < 1e-12
+    );
     assert!((units[0].current_a.unwrap() - 25.0).abs() < 1e-12);
     assert_eq!(units[0].status, Some(2));
-    assert!((units[2].t_s - 0.15).abs() < 1e-12, "arrival order is kept, t_s as logged");
+    assert!(
+        (units[2].t_s - 0.15).abs() < 1e-12,
+        "arrival order is kept, t_s as logged"
+    );
     let speed = guidance_run::read_speed(&out.join("speed.parquet")).unwrap();
     assert_eq!(speed.len(), 2);
     assert!((speed[0].speed_mps - 25.0 / 3.6).abs() < 1e-9);
@@ -151,14 +242,27 @@ fn several_logs_make_a_hive_lake() {
     let a = write(tmp.path(), "day1.log", GOOD.as_bytes());
     let b = write(tmp.path(), "day2.log", GOOD.as_bytes());
     let lake = tmp.path().join("lake");
-    let o = guidance(&["ingest", a.to_str().unwrap(), b.to_str().unwrap(), "--out", lake.to_str().unwrap(), "--quiet"]);
+    let o = guidance(&[
+        "ingest",
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--out",
+        lake.to_str().unwrap(),
+        "--quiet",
+    ]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     for d in ["run=day1", "run=day2"] {
         let f = guidance_run::read_table(&lake.join(d).join("frames.parquet")).unwrap();
         assert_eq!(f.height(), 1);
-        assert_eq!(f.column("data").unwrap().binary().unwrap().get(0).unwrap(), &[0xE8, 0x03, 0xC4, 0x09, 0, 0, 0x20, 0]);
+        assert_eq!(
+            f.column("data").unwrap().binary().unwrap().get(0).unwrap(),
+            &[0xE8, 0x03, 0xC4, 0x09, 0, 0, 0x20, 0]
+        );
     }
-    let names: Vec<String> = std::fs::read_dir(&lake).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    let names: Vec<String> = std::fs::read_dir(&lake)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
     assert!(names.iter().all(|n| !n.contains("partial")), "{names:?}");
 }
 
@@ -169,9 +273,21 @@ fn identical_input_gives_byte_identical_tables() {
     let mut files = Vec::new();
     for k in 0..2 {
         let out = tmp.path().join(format!("r{k}"));
-        let o = ingest(&peer.join("peer.log"), &out, &["--dbc", peer.join("peer.dbc").to_str().unwrap(), "--map", "none"]);
+        let o = ingest(
+            &peer.join("peer.log"),
+            &out,
+            &[
+                "--dbc",
+                peer.join("peer.dbc").to_str().unwrap(),
+                "--map",
+                "none",
+            ],
+        );
         assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
-        files.push(["frames.parquet", "signals.parquet", "rejects.parquet"].map(|f| std::fs::read(out.join(f)).unwrap()));
+        files.push(
+            ["frames.parquet", "signals.parquet", "rejects.parquet"]
+                .map(|f| std::fs::read(out.join(f)).unwrap()),
+        );
     }
     assert!(files[0] == files[1]);
 }

@@ -10,7 +10,11 @@ pub fn repo() -> PathBuf {
 }
 
 pub fn guidance(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_guidance")).current_dir(repo()).args(args).output().expect("guidance runs")
+    Command::new(env!("CARGO_BIN_EXE_guidance"))
+        .current_dir(repo())
+        .args(args)
+        .output()
+        .expect("guidance runs")
 }
 
 pub fn stderr(o: &Output) -> String {
