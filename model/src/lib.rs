@@ -1,1 +1,23 @@
+//! Guidance dynamics of a whole maglev vehicle after Sun et al., IEEE Access 2020 (the paper in
+//! `shared/seed/`): line geometry, vehicle topology and parameters as data, the forces of
+//! each device, the controller, the equations of motion and the solver.
+//!
+//! Pure numerics: no polars, no file formats beyond the TOML inputs; the CLI turns a
+//! [`SimResult`] into run tables.
 
+pub mod controller;
+pub mod line;
+pub mod magnet;
+pub mod pendulum;
+pub mod primary_device;
+pub mod simulate;
+pub mod solver;
+pub mod speed;
+pub mod system;
+pub mod vehicle;
+
+pub use line::Line;
+pub use simulate::{simulate, SimConfig, SimError, SimResult};
+pub use speed::SpeedProfile;
+pub use system::{GuidanceSystem, Motion, Observation, StateLayout};
+pub use vehicle::Vehicle;

@@ -1,0 +1,15 @@
+#!/usr/bin/env bash
+# Runs every fuzz target for SECONDS (default 600) and prints execs and crashes per target.
+# Needs cargo-fuzz (`cargo install cargo-fuzz`); on a stable toolchain RUSTC_BOOTSTRAP=1 stands in for nightly.
+set -u
+cd "$(dirname "$0")"
+secs=${1:-600}
+export RUSTC_BOOTSTRAP=1
+for t in candump asc mcap decode; do
+  mkdir -p corpus/$t
+  cargo fuzz run "$t" -- -max_total_time="$secs" -print_final_stats=1 > "fuzz-$t.log" 2>&1
+  rc=$?
+  execs=$(grep -m1 "stat::number_of_executed_units" "fuzz-$t.log" | awk '{print $2}')
+  crashes=$(ls artifacts/$t 2>/dev/null | wc -l)
+  echo "$t: exit $rc, $execs execs in ${secs}s, $crashes crash artifacts"
+done

@@ -1,0 +1,181 @@
+//! A whole run: settle at the start, then drive the system along the line by the speed
+//! profile and sample it at a fixed rate.
+
+use crate::line::Line;
+use crate::solver::{integrate, SolverError, SolverStats, Tolerances};
+use crate::speed::SpeedProfile;
+use crate::system::{GuidanceSystem, Motion, Observation};
+use crate::vehicle::Vehicle;
+
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error("the line ({line_m:.1} m) is shorter than the run: the vehicle would need {needed_m:.1} m (start {start_m:.1} m + {distance_m:.1} m travelled + {front_m:.1} m ahead of the front frame)")]
+    LineTooShort {
+        line_m: f64,
+        needed_m: f64,
+        start_m: f64,
+        distance_m: f64,
+        front_m: f64,
+    },
+    #[error("the run starts with the vehicle's rear {rear_m:.1} m before the line's start; start at least {min_m:.1} m in")]
+    StartBeforeLine { rear_m: f64, min_m: f64 },
+    #[error("output rate must be positive and at most 10 kHz, got {0}")]
+    BadRate(f64),
+    #[error(transparent)]
+    Solver(#[from] SolverError),
+}
+
+#[derive(Clone, Debug)]
+pub struct SimConfig {
+    /// Output samples per second.
+    pub rate_hz: f64,
+    pub rtol: f64,
+    /// Seconds held still at the start before t = 0, so offsets and loads settle.
+    pub settle_s: f64,
+    /// Front frame's arc position at t = 0; `None`: as early as the vehicle fits on the line.
+    pub start_s_m: Option<f64>,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig {
+            rate_hz: 50.0,
+            rtol: 1e-6,
+            settle_s: 5.0,
+            start_s_m: None,
+        }
+    }
+}
+
+/// One output sample: the observation plus every body's state.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Sample {
+    pub t_s: f64,
+    pub obs: Observation,
+    pub y_m: Vec<f64>,
+    pub yaw_rad: Vec<f64>,
+    pub vy_mps: Vec<f64>,
+    pub yaw_rate_radps: Vec<f64>,
+}
+
+#[derive(Clone, Debug)]
+pub struct SimResult {
+    pub samples: Vec<Sample>,
+    pub stats: SolverStats,
+    pub start_s_m: f64,
+}
+
+/// Absolute tolerances per state, in the state's own units (m, rad, m/s, rad/s, A, m*s).
+pub fn tolerances(sys: &GuidanceSystem, rtol: f64) -> Tolerances {
+    let l = sys.layout;
+    let mut atol = vec![0.0; l.len()];
+    let scale = rtol / 1e-6;
+    for b in 0..l.bodies {
+        atol[l.y(b)] = 1e-8 * scale;
+        atol[l.phi(b)] = 1e-8 * scale;
+        atol[l.vy(b)] = 1e-6 * scale;
+        atol[l.vphi(b)] = 1e-6 * scale;
+    }
+    for u in 0..l.units {
+        atol[l.current(u)] = 1e-5 * scale;
+        atol[l.integral(u)] = 1e-9 * scale;
+    }
+    Tolerances {
+        rtol,
+        atol,
+        h_max: 0.05,
+        max_steps: 50_000_000,
+    }
+}
+
+pub fn simulate(
+    vehicle: &Vehicle,
+    line: &Line,
+    speed: &SpeedProfile,
+    cfg: &SimConfig,
+    mut progress: impl FnMut(f64),
+) -> Result<SimResult, SimError> {
+    if !(cfg.rate_hz > 0.0 && cfg.rate_hz <= 10_000.0) {
+        return Err(SimError::BadRate(cfg.rate_hz));
+    }
+    let (rear, front) = vehicle.extent_m();
+    let min_start = -rear;
+    let start = cfg.start_s_m.unwrap_or(min_start + 1.0);
+    if start < min_start {
+        return Err(SimError::StartBeforeLine {
+            rear_m: start + rear,
+            min_m: min_start,
+        });
+    }
+    let distance = speed.distance_total();
+    let needed = start + distance + front;
+    if needed > line.length() {
+        return Err(SimError::LineTooShort {
+            line_m: line.length(),
+            needed_m: needed,
+            start_m: start,
+            distance_m: distance,
+            front_m: front,
+        });
+    }
+    let t0 = speed.t_start();
+    let mut x = {
+        let hold = GuidanceSystem::new(vehicle, line, speed, Motion::Hold { s_front_m: start });
+        let mut x = hold.nominal_state();
+        if cfg.settle_s > 0.0 {
+            let tol = tolerances(&hold, cfg.rtol);
+            let mut end = x.clone();
+            integrate(
+                |t, y, d| hold.eval(t, y, d, None),
+                0.0,
+                &x,
+                &[cfg.settle_s],
+                &tol,
+                |_, y| end.copy_from_slice(y),
+            )?;
+            x = end;
+        }
+        x
+    };
+    let sys = GuidanceSystem::new(
+        vehicle,
+        line,
+        speed,
+        Motion::Profile {
+            s_front0_m: start - speed.at(t0).0,
+        },
+    );
+    let tol = tolerances(&sys, cfg.rtol);
+    let n = ((speed.t_end() - t0) * cfg.rate_hz).floor() as usize + 1;
+    let outputs: Vec<f64> = (0..n).map(|k| t0 + k as f64 / cfg.rate_hz).collect();
+    let l = sys.layout;
+    let mut samples = Vec::with_capacity(n);
+    let mut dx = vec![0.0; l.len()];
+    let span = (speed.t_end() - t0).max(1e-9);
+    let stats = integrate(
+        |t, y, d| sys.eval(t, y, d, None),
+        t0,
+        &x,
+        &outputs,
+        &tol,
+        |t, y| {
+            let mut obs = sys.new_observation();
+            sys.eval(t, y, &mut dx, Some(&mut obs));
+            samples.push(Sample {
+                t_s: t,
+                obs,
+                y_m: (0..l.bodies).map(|b| y[l.y(b)]).collect(),
+                yaw_rad: (0..l.bodies).map(|b| y[l.phi(b)]).collect(),
+                vy_mps: (0..l.bodies).map(|b| y[l.vy(b)]).collect(),
+                yaw_rate_radps: (0..l.bodies).map(|b| y[l.vphi(b)]).collect(),
+            });
+            progress((t - t0) / span);
+        },
+    )?;
+    x.clear();
+    Ok(SimResult {
+        samples,
+        stats,
+        start_s_m: start,
+    })
+}

@@ -1,0 +1,290 @@
+//! Dormand-Prince 5(4) with PI step control and 4th-order dense output (Hairer, Nørsett &
+//! Wanner, `dopri5`). Owned here: `ode_solvers` 0.6 has known defects (STYLE.md), and the
+//! guidance system is small enough that a direct implementation is the fastest measured.
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum SolverError {
+    #[error(
+        "step size underflow at t = {t} s (h = {h:e} s): the system is too stiff or singular here"
+    )]
+    StepUnderflow { t: f64, h: f64 },
+    #[error("state is not finite at t = {t} s")]
+    NotFinite { t: f64 },
+    #[error("more than {0} steps")]
+    TooManySteps(usize),
+}
+
+#[derive(Clone, Debug)]
+pub struct Tolerances {
+    pub rtol: f64,
+    /// Absolute tolerance per state component (mixed units: m, rad, A).
+    pub atol: Vec<f64>,
+    pub h_max: f64,
+    pub max_steps: usize,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SolverStats {
+    pub accepted: usize,
+    pub rejected: usize,
+    pub evaluations: usize,
+}
+
+const C2: f64 = 1.0 / 5.0;
+const C3: f64 = 3.0 / 10.0;
+const C4: f64 = 4.0 / 5.0;
+const C5: f64 = 8.0 / 9.0;
+const A21: f64 = 1.0 / 5.0;
+const A31: f64 = 3.0 / 40.0;
+const A32: f64 = 9.0 / 40.0;
+const A41: f64 = 44.0 / 45.0;
+const A42: f64 = -56.0 / 15.0;
+const A43: f64 = 32.0 / 9.0;
+const A51: f64 = 19372.0 / 6561.0;
+const A52: f64 = -25360.0 / 2187.0;
+const A53: f64 = 64448.0 / 6561.0;
+const A54: f64 = -212.0 / 729.0;
+const A61: f64 = 9017.0 / 3168.0;
+const A62: f64 = -355.0 / 33.0;
+const A63: f64 = 46732.0 / 5247.0;
+const A64: f64 = 49.0 / 176.0;
+const A65: f64 = -5103.0 / 18656.0;
+const A71: f64 = 35.0 / 384.0;
+const A73: f64 = 500.0 / 1113.0;
+const A74: f64 = 125.0 / 192.0;
+const A75: f64 = -2187.0 / 6784.0;
+const A76: f64 = 11.0 / 84.0;
+const E1: f64 = 71.0 / 57600.0;
+const E3: f64 = -71.0 / 16695.0;
+const E4: f64 = 71.0 / 1920.0;
+const E5: f64 = -17253.0 / 339200.0;
+const E6: f64 = 22.0 / 525.0;
+const E7: f64 = -1.0 / 40.0;
+const D1: f64 = -12715105075.0 / 11282082432.0;
+const D3: f64 = 87487479700.0 / 32700410799.0;
+const D4: f64 = -10690763975.0 / 1880347072.0;
+const D5: f64 = 701980252875.0 / 199316789632.0;
+const D6: f64 = -1453857185.0 / 822651844.0;
+const D7: f64 = 69997945.0 / 29380423.0;
+
+/// Integrates `y' = f(t, y)` from `t0` to the last of `outputs` (ascending, ≥ t0), calling
+/// `emit(t, y)` at each output time from the dense output.
+pub fn integrate(
+    mut f: impl FnMut(f64, &[f64], &mut [f64]),
+    t0: f64,
+    y0: &[f64],
+    outputs: &[f64],
+    tol: &Tolerances,
+    mut emit: impl FnMut(f64, &[f64]),
+) -> Result<SolverStats, SolverError> {
+    let n = y0.len();
+    assert_eq!(tol.atol.len(), n, "one absolute tolerance per state");
+    let mut stats = SolverStats::default();
+    let Some(&t_end) = outputs.last() else {
+        return Ok(stats);
+    };
+    let mut y = y0.to_vec();
+    let mut t = t0;
+    let mut k: Vec<Vec<f64>> = vec![vec![0.0; n]; 7];
+    let mut ytmp = vec![0.0; n];
+    let mut ynew = vec![0.0; n];
+    let mut rcont = vec![vec![0.0; n]; 5];
+    let mut next_out = 0;
+    while next_out < outputs.len() && outputs[next_out] <= t0 {
+        emit(outputs[next_out], &y);
+        next_out += 1;
+    }
+    f(t, &y, &mut k[0]);
+    stats.evaluations += 1;
+    // Initial step from the scaled derivative (Hairer's hinit, first estimate).
+    let (mut d0, mut d1) = (0.0f64, 0.0f64);
+    for i in 0..n {
+        let sk = tol.atol[i] + tol.rtol * y[i].abs();
+        d0 += (y[i] / sk).powi(2);
+        d1 += (k[0][i] / sk).powi(2);
+    }
+    let mut h = if d0 < 1e-10 || d1 < 1e-10 {
+        1e-6
+    } else {
+        0.01 * (d0 / d1).sqrt()
+    };
+    h = h.min(tol.h_max).min(t_end - t0).max(1e-12);
+    let mut facold = 1e-4f64;
+    let mut reject = false;
+    while t < t_end {
+        if stats.accepted + stats.rejected >= tol.max_steps {
+            return Err(SolverError::TooManySteps(tol.max_steps));
+        }
+        if h < 1e-12 * t.abs().max(1.0) {
+            return Err(SolverError::StepUnderflow { t, h });
+        }
+        if t + 1.01 * h >= t_end {
+            h = t_end - t;
+        }
+        let (k1, rest) = k.split_first_mut().unwrap();
+        let [k2, k3, k4, k5, k6, k7] = rest else {
+            unreachable!()
+        };
+        for i in 0..n {
+            ytmp[i] = y[i] + h * A21 * k1[i];
+        }
+        f(t + C2 * h, &ytmp, k2);
+        for i in 0..n {
+            ytmp[i] = y[i] + h * (A31 * k1[i] + A32 * k2[i]);
+        }
+        f(t + C3 * h, &ytmp, k3);
+        for i in 0..n {
+            ytmp[i] = y[i] + h * (A41 * k1[i] + A42 * k2[i] + A43 * k3[i]);
+        }
+        f(t + C4 * h, &ytmp, k4);
+        for i in 0..n {
+            ytmp[i] = y[i] + h * (A51 * k1[i] + A52 * k2[i] + A53 * k3[i] + A54 * k4[i]);
+        }
+        f(t + C5 * h, &ytmp, k5);
+        for i in 0..n {
+            ytmp[i] =
+                y[i] + h * (A61 * k1[i] + A62 * k2[i] + A63 * k3[i] + A64 * k4[i] + A65 * k5[i]);
+        }
+        f(t + h, &ytmp, k6);
+        for i in 0..n {
+            ynew[i] =
+                y[i] + h * (A71 * k1[i] + A73 * k3[i] + A74 * k4[i] + A75 * k5[i] + A76 * k6[i]);
+        }
+        f(t + h, &ynew, k7);
+        stats.evaluations += 6;
+        let mut err = 0.0;
+        for i in 0..n {
+            let e =
+                h * (E1 * k1[i] + E3 * k3[i] + E4 * k4[i] + E5 * k5[i] + E6 * k6[i] + E7 * k7[i]);
+            let sk = tol.atol[i] + tol.rtol * y[i].abs().max(ynew[i].abs());
+            err += (e / sk).powi(2);
+        }
+        let err = (err / n as f64).sqrt();
+        if !err.is_finite() {
+            if h < 1e-9 {
+                return Err(SolverError::NotFinite { t });
+            }
+            h *= 0.1;
+            reject = true;
+            stats.rejected += 1;
+            continue;
+        }
+        // PI control (beta = 0.04), safety 0.9, factor within [0.2, 10].
+        let fac11 = err.powf(0.2 - 0.04 * 0.75);
+        let mut fac = fac11 / facold.powf(0.04);
+        fac = (fac / 0.9).clamp(0.1, 5.0);
+        let hnew = h / fac;
+        if err <= 1.0 {
+            facold = err.max(1e-4);
+            stats.accepted += 1;
+            // dense output coefficients
+            for i in 0..n {
+                let ydiff = ynew[i] - y[i];
+                let bspl = h * k1[i] - ydiff;
+                rcont[0][i] = y[i];
+                rcont[1][i] = ydiff;
+                rcont[2][i] = bspl;
+                rcont[3][i] = ydiff - h * k7[i] - bspl;
+                rcont[4][i] = h
+                    * (D1 * k1[i] + D3 * k3[i] + D4 * k4[i] + D5 * k5[i] + D6 * k6[i] + D7 * k7[i]);
+            }
+            let t_new = t + h;
+            while next_out < outputs.len() && outputs[next_out] <= t_new {
+                let th = (outputs[next_out] - t) / h;
+                let th1 = 1.0 - th;
+                for i in 0..n {
+                    ytmp[i] = rcont[0][i]
+                        + th * (rcont[1][i]
+                            + th1 * (rcont[2][i] + th * (rcont[3][i] + th1 * rcont[4][i])));
+                }
+                emit(outputs[next_out], &ytmp);
+                next_out += 1;
+            }
+            std::mem::swap(&mut y, &mut ynew);
+            k.swap(0, 6);
+            t = t_new;
+            if y.iter().any(|v| !v.is_finite()) {
+                return Err(SolverError::NotFinite { t });
+            }
+            let hnew = hnew.min(tol.h_max);
+            h = if reject { hnew.min(h) } else { hnew };
+            reject = false;
+        } else {
+            h /= (fac11 / 0.9).min(5.0);
+            reject = true;
+            stats.rejected += 1;
+        }
+    }
+    Ok(stats)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tol(n: usize, rtol: f64) -> Tolerances {
+        Tolerances {
+            rtol,
+            atol: vec![rtol; n],
+            h_max: 1.0,
+            max_steps: 1_000_000,
+        }
+    }
+
+    #[test]
+    fn harmonic_oscillator_matches_the_known_solution_at_dense_outputs() {
+        let w = 3.0;
+        let outs: Vec<f64> = (0..=200).map(|k| k as f64 * 0.05).collect();
+        let mut worst: f64 = 0.0;
+        integrate(
+            |_, y, d| {
+                d[0] = y[1];
+                d[1] = -w * w * y[0];
+            },
+            0.0,
+            &[1.0, 0.0],
+            &outs,
+            &tol(2, 1e-9),
+            |t, y| {
+                worst = worst
+                    .max((y[0] - (w * t).cos()).abs())
+                    .max((y[1] + w * (w * t).sin()).abs() / w);
+            },
+        )
+        .unwrap();
+        assert!(worst < 1e-7, "worst error {worst}");
+    }
+
+    #[test]
+    fn agrees_with_fixed_step_rk4_on_a_nonlinear_system() {
+        // van der Pol, mu = 2: the RK4 reference at h = 1e-4 is accurate to ~1e-12.
+        let f = |_: f64, y: &[f64], d: &mut [f64]| {
+            d[0] = y[1];
+            d[1] = 2.0 * (1.0 - y[0] * y[0]) * y[1] - y[0];
+        };
+        let (mut y, h) = ([2.0f64, 0.0], 1e-4);
+        let mut d = [[0.0; 2]; 4];
+        for _ in 0..50_000 {
+            f(0.0, &y, &mut d[0]);
+            let y2 = [y[0] + h / 2.0 * d[0][0], y[1] + h / 2.0 * d[0][1]];
+            f(0.0, &y2, &mut d[1]);
+            let y3 = [y[0] + h / 2.0 * d[1][0], y[1] + h / 2.0 * d[1][1]];
+            f(0.0, &y3, &mut d[2]);
+            let y4 = [y[0] + h * d[2][0], y[1] + h * d[2][1]];
+            f(0.0, &y4, &mut d[3]);
+            for i in 0..2 {
+                y[i] += h / 6.0 * (d[0][i] + 2.0 * d[1][i] + 2.0 * d[2][i] + d[3][i]);
+            }
+        }
+        let mut end = [0.0; 2];
+        let stats = integrate(f, 0.0, &[2.0, 0.0], &[5.0], &tol(2, 1e-10), |_, v| {
+            end.copy_from_slice(v)
+        })
+        .unwrap();
+        assert!(
+            (end[0] - y[0]).abs() < 1e-7 && (end[1] - y[1]).abs() < 1e-7,
+            "{end:?} vs {y:?}"
+        );
+        assert!(stats.rejected < stats.accepted);
+    }
+}

@@ -1,0 +1,416 @@
+//! The guidance system's equations of motion: 17 rigid bodies (y, phi each) in their own track
+//! frames (paper eq. 26 with the inertial terms of eq. 18 and 25), primary devices, pendulums,
+//! magnet halves with their coils and controllers. 116 states for the TR08 section.
+//!
+//! Every connection is evaluated the way eq. 31-34 do it: attachment points are placed in the
+//! inertial frame from each body's track frame (`inertial_from_track`), the deformation is their
+//! difference, and the force goes back to each body as a lateral force and a yaw moment about
+//! its centre of mass. Gaps are measured against the rail at the point's own arc position, so
+//! the rail's curvature over the magnet length (the chord offset) is in every gap.
+
+use crate::controller::{self, ControllerGains};
+use crate::line::{Line, TrackPoint};
+use crate::speed::SpeedProfile;
+use crate::vehicle::{BodyKind, SecondarySpring, Vehicle};
+use crate::{magnet, pendulum, primary_device};
+
+/// Index arithmetic of the state vector: `[y; phi; y'; phi'; i; z]`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct StateLayout {
+    pub bodies: usize,
+    pub units: usize,
+}
+
+impl StateLayout {
+    pub fn len(&self) -> usize {
+        4 * self.bodies + 2 * self.units
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    pub fn y(&self, b: usize) -> usize {
+        b
+    }
+    pub fn phi(&self, b: usize) -> usize {
+        self.bodies + b
+    }
+    pub fn vy(&self, b: usize) -> usize {
+        2 * self.bodies + b
+    }
+    pub fn vphi(&self, b: usize) -> usize {
+        3 * self.bodies + b
+    }
+    pub fn current(&self, u: usize) -> usize {
+        4 * self.bodies + u
+    }
+    pub fn integral(&self, u: usize) -> usize {
+        4 * self.bodies + self.units + u
+    }
+}
+
+/// Everything observable at one instant (what the run tables hold).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Observation {
+    pub s_front_m: f64,
+    pub speed_mps: f64,
+    /// Gap the unit's sensor reads (true gap + installation offset), m.
+    pub sensor_gap_m: Vec<f64>,
+    pub true_gap_m: Vec<f64>,
+    pub current_a: Vec<f64>,
+    pub voltage_v: Vec<f64>,
+    /// Commanded voltage before the chopper's saturation.
+    pub voltage_cmd_v: Vec<f64>,
+    pub force_n: Vec<f64>,
+    /// Gap at the front and back end of every magnet, m.
+    pub edge_gap_m: Vec<[f64; 2]>,
+}
+
+#[derive(Clone, Copy)]
+struct Pose {
+    com: [f64; 2],
+    cos_h: f64,
+    sin_h: f64,
+    yaw_abs: f64,
+}
+
+impl Pose {
+    #[inline]
+    fn point(&self, x: f64, w: f64) -> [f64; 2] {
+        [
+            self.com[0] + x * self.cos_h - w * self.sin_h,
+            self.com[1] + x * self.sin_h + w * self.cos_h,
+        ]
+    }
+}
+
+#[inline]
+fn dot(a: [f64; 2], b: [f64; 2]) -> f64 {
+    a[0] * b[0] + a[1] * b[1]
+}
+
+#[inline]
+fn sub(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
+    [a[0] - b[0], a[1] - b[1]]
+}
+
+/// Lateral forces and yaw moments on every body, each in its own track frame.
+struct Loads {
+    fy: Vec<f64>,
+    mz: Vec<f64>,
+    normals: Vec<[f64; 2]>,
+}
+
+impl Loads {
+    /// A force (inertial vector) at an inertial point on body `b`.
+    #[inline]
+    fn apply(&mut self, b: usize, poses: &[Pose], at: [f64; 2], f: [f64; 2]) {
+        self.fy[b] += dot(f, self.normals[b]);
+        let r = sub(at, poses[b].com);
+        self.mz[b] += r[0] * f[1] - r[1] * f[0];
+    }
+}
+
+/// How the track frames move: along the speed profile, or held at one place (settling).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Motion {
+    Profile { s_front0_m: f64 },
+    Hold { s_front_m: f64 },
+}
+
+pub struct GuidanceSystem<'a> {
+    pub vehicle: &'a Vehicle,
+    pub line: &'a Line,
+    pub speed: &'a SpeedProfile,
+    pub motion: Motion,
+    pub layout: StateLayout,
+    gains: ControllerGains,
+    mass: Vec<f64>,
+    inertia: Vec<f64>,
+    /// Bogies in front of and behind the eddy-current brake's frame (torque +M, -M).
+    eddy: Option<(usize, usize, usize)>,
+    /// Static tension of each primary device at the nominal gap and bias current: one half
+    /// magnet's attraction (a magnet has two halves and two devices).
+    preload_n: f64,
+}
+
+impl<'a> GuidanceSystem<'a> {
+    pub fn new(
+        vehicle: &'a Vehicle,
+        line: &'a Line,
+        speed: &'a SpeedProfile,
+        motion: Motion,
+    ) -> Self {
+        let p = &vehicle.params;
+        let layout = StateLayout {
+            bodies: vehicle.bodies.len(),
+            units: vehicle.units.len(),
+        };
+        let gains = ControllerGains {
+            kp: p.kp,
+            ki: p.ki,
+            kv: p.kv,
+            kc: p.kc,
+            i0: p.bias_current_a,
+            u0: p.bias_current_a * p.coil_r,
+            u_max: p.chopper_limit_v,
+        };
+        let mass = (0..layout.bodies).map(|b| vehicle.mass(b)).collect();
+        let inertia = (0..layout.bodies).map(|b| vehicle.inertia(b)).collect();
+        // The brake sits on the one frame with neither bogie nor magnet (j2), between two bogies.
+        let used: Vec<usize> = vehicle
+            .bodies
+            .iter()
+            .filter(|b| b.kind != BodyKind::Carriage)
+            .map(|b| b.frame)
+            .collect();
+        let eddy = (1..vehicle.frame_names.len().saturating_sub(1))
+            .find(|f| !used.contains(f))
+            .and_then(|f| {
+                let front = vehicle
+                    .bodies
+                    .iter()
+                    .position(|b| b.kind == BodyKind::Bogie && b.frame == f - 1)?;
+                let back = vehicle
+                    .bodies
+                    .iter()
+                    .position(|b| b.kind == BodyKind::Bogie && b.frame == f + 1)?;
+                Some((f, front, back))
+            });
+        let preload_n = magnet::attraction_n(p.magnet_k, p.bias_current_a, p.nominal_gap_m);
+        GuidanceSystem {
+            vehicle,
+            line,
+            speed,
+            motion,
+            layout,
+            gains,
+            mass,
+            inertia,
+            eddy,
+            preload_n,
+        }
+    }
+
+    /// State at rest on the centre line: no offsets, bias currents, empty integrators.
+    pub fn nominal_state(&self) -> Vec<f64> {
+        let mut x = vec![0.0; self.layout.len()];
+        for u in 0..self.layout.units {
+            x[self.layout.current(u)] = self.vehicle.params.bias_current_a;
+        }
+        x
+    }
+
+    /// Front frame's arc position, speed and acceleration at `t`.
+    #[inline]
+    pub fn kinematics(&self, t: f64) -> (f64, f64, f64) {
+        match self.motion {
+            Motion::Profile { s_front0_m } => {
+                let (d, v, a) = self.speed.at(t);
+                (s_front0_m + d, v, a)
+            }
+            Motion::Hold { s_front_m } => (s_front_m, 0.0, 0.0),
+        }
+    }
+
+    /// `dx = f(t, x)`; with `obs`, also fills what the sensors and the edges see.
+    pub fn eval(&self, t: f64, x: &[f64], dx: &mut [f64], mut obs: Option<&mut Observation>) {
+        let v = self.vehicle;
+        let p = &v.params;
+        let l = self.layout;
+        let (s_front, speed, accel) = self.kinematics(t);
+        let nf = v.frame_names.len();
+        let mut frames = [TrackPoint {
+            s: 0.0,
+            x: 0.0,
+            y: 0.0,
+            psi: 0.0,
+            kappa: 0.0,
+            dkappa_ds: 0.0,
+            theta: 0.0,
+            dtheta_ds: 0.0,
+        }; 16];
+        for (n, fr) in frames.iter_mut().enumerate().take(nf) {
+            *fr = self.line.at(s_front + v.frame_x_m[n]);
+        }
+        let mut poses = Vec::with_capacity(l.bodies);
+        for (b, body) in v.bodies.iter().enumerate() {
+            let tp = &frames[body.frame];
+            let nrm = tp.normal();
+            let y = x[l.y(b)];
+            let h = tp.psi + x[l.phi(b)];
+            poses.push(Pose {
+                com: [tp.x + y * nrm[0], tp.y + y * nrm[1]],
+                cos_h: h.cos(),
+                sin_h: h.sin(),
+                yaw_abs: h,
+            });
+        }
+        let mut loads = Loads {
+            fy: vec![0.0; l.bodies],
+            mz: vec![0.0; l.bodies],
+            normals: v.bodies.iter().map(|b| frames[b.frame].normal()).collect(),
+        };
+        let rate_at = |b: usize, xb: f64| x[l.vy(b)] + xb * x[l.vphi(b)];
+
+        // Primary devices (eq. 27-28).
+        for site in &v.primaries {
+            let mag = &v.magnets[site.magnet];
+            let (bm, bb) = (mag.body, site.bogie_body);
+            let w = mag.side * p.magnet_lateral_m;
+            let pm = poses[bm].point(site.x_on_magnet_m, w);
+            let pb = poses[bb].point(site.x_on_bogie_m, w);
+            let axis = [-poses[bm].sin_h, poses[bm].cos_h];
+            let d = dot(sub(pb, pm), axis);
+            let rate = rate_at(bb, site.x_on_bogie_m) - rate_at(bm, site.x_on_magnet_m);
+            // The magnet's bias attraction is held by its two devices as a static preload.
+            let f = primary_device::radial_force_n(p.primary_cy, p.primary_damping, d, rate)
+                - mag.side * self.preload_n;
+            loads.apply(bm, &poses, pm, [f * axis[0], f * axis[1]]);
+            loads.apply(bb, &poses, pb, [-f * axis[0], -f * axis[1]]);
+            let m = primary_device::torsion_nm(
+                p.primary_cw1,
+                p.primary_cw2,
+                poses[bb].yaw_abs,
+                poses[bm].yaw_abs,
+            );
+            loads.mz[bm] += m;
+            loads.mz[bb] -= m;
+        }
+
+        // Pendulums with their y-springs (eq. 29-34).
+        let c = v.carriage;
+        for site in &v.pendulums {
+            let bb = site.bogie_body;
+            let w = site.side * p.pendulum_lateral_m;
+            let pb = poses[bb].point(site.x_on_bogie_m, w);
+            let pc = poses[c].point(site.x_on_carriage_m, w);
+            let r = sub(pc, pb);
+            let swing = dot(r, r).sqrt();
+            let head = if site.x_on_carriage_m > 0.0 {
+                1.0
+            } else {
+                -1.0
+            };
+            let load = site.load_share * p.carriage_mass * p.g * (1.0 + head * p.load_split);
+            let mut cb = pendulum::swing_stiffness(load, p.pendulum_length_m, swing);
+            if site.spring == SecondarySpring::Aux {
+                cb += p.aux_spring;
+            }
+            let fb = &frames[v.bodies[bb].frame];
+            let (nb, tb) = (fb.normal(), fb.tangent());
+            let mut f = [cb * r[0], cb * r[1]];
+            if site.spring == SecondarySpring::Limit {
+                let fl = pendulum::limit_force_n(p.limit_spring, p.limit_clearance_m, dot(r, nb));
+                f[0] += fl * nb[0];
+                f[1] += fl * nb[1];
+            }
+            let dvy = rate_at(c, site.x_on_carriage_m) - rate_at(bb, site.x_on_bogie_m);
+            let dvx = -w * (x[l.vphi(c)] - x[l.vphi(bb)]);
+            f[0] += p.secondary_damping * (dvx * tb[0] + dvy * nb[0]);
+            f[1] += p.secondary_damping * (dvx * tb[1] + dvy * nb[1]);
+            loads.apply(bb, &poses, pb, f);
+            loads.apply(c, &poses, pc, [-f[0], -f[1]]);
+        }
+
+        // Magnet halves: gap at the sensor, coil, controller (eq. 35).
+        let half_len = p.magnet_length_m / 4.0;
+        let mut gap = [0.0f64; 64];
+        let mut gap_rate = [0.0f64; 64];
+        let mut points = [[0.0f64; 2]; 64];
+        let mut normals = [[0.0f64; 2]; 64];
+        for (u, unit) in v.units.iter().enumerate() {
+            let mag = &v.magnets[unit.magnet];
+            let bm = mag.body;
+            let fr = &frames[v.bodies[bm].frame];
+            let xu = unit.half * half_len;
+            let w = mag.side * p.magnet_lateral_m;
+            let pt = poses[bm].point(xu, w);
+            let rail = self.line.at(fr.s + xu);
+            let nrm = rail.normal();
+            let e = dot(sub(pt, [rail.x, rail.y]), nrm) - w;
+            gap[u] = p.nominal_gap_m - mag.side * e;
+            gap_rate[u] = -mag.side * (rate_at(bm, xu) - speed * fr.dkappa_ds * xu * xu / 2.0);
+            points[u] = pt;
+            normals[u] = nrm;
+        }
+        for (u, unit) in v.units.iter().enumerate() {
+            let mag = &v.magnets[unit.magnet];
+            let i = x[l.current(u)];
+            let own = gap[u] + v.sensor_offset_m[u];
+            let partner = gap[unit.partner] + v.sensor_offset_m[unit.partner];
+            let (volt, e) =
+                controller::voltage(&self.gains, own, partner, x[l.integral(u)], gap_rate[u], i);
+            dx[l.current(u)] =
+                magnet::current_rate(p.magnet_k, p.coil_r, volt, i, gap[u], gap_rate[u]);
+            dx[l.integral(u)] = e;
+            let f = magnet::attraction_n(p.magnet_k, i, gap[u]) - magnet::contact_n(gap[u]);
+            let fv = [mag.side * f * normals[u][0], mag.side * f * normals[u][1]];
+            loads.apply(mag.body, &poses, points[u], fv);
+            if let Some(o) = obs.as_deref_mut() {
+                o.sensor_gap_m[u] = own;
+                o.true_gap_m[u] = gap[u];
+                o.current_a[u] = i;
+                o.voltage_v[u] = volt;
+                o.voltage_cmd_v[u] = self.gains.u0
+                    + self.gains.kp * e
+                    + self.gains.ki * x[l.integral(u)]
+                    + self.gains.kv * gap_rate[u]
+                    + self.gains.kc * (i - self.gains.i0);
+                o.force_n[u] = f;
+            }
+        }
+
+        if let Some((f, front, back)) = self.eddy {
+            let m = p.eddy_brake_yaw * frames[f].kappa;
+            loads.mz[front] += m;
+            loads.mz[back] -= m;
+        }
+
+        // Rigid bodies in their track frames (eq. 26 with eq. 18 and 25, general V(t)).
+        for b in 0..l.bodies {
+            let fr = &frames[v.bodies[b].frame];
+            let ct = fr.theta.cos();
+            let y = x[l.y(b)];
+            dx[l.y(b)] = x[l.vy(b)];
+            dx[l.phi(b)] = x[l.vphi(b)];
+            dx[l.vy(b)] = loads.fy[b] / self.mass[b] - speed * speed * fr.kappa * ct
+                + p.g * fr.theta.sin()
+                + speed * speed * fr.kappa * fr.kappa * y;
+            dx[l.vphi(b)] = loads.mz[b] / self.inertia[b]
+                - (speed * speed * fr.dkappa_ds + accel * fr.kappa) * ct;
+        }
+
+        if let Some(o) = obs {
+            o.s_front_m = s_front;
+            o.speed_mps = speed;
+            for (mi, mag) in v.magnets.iter().enumerate() {
+                let fr = &frames[v.bodies[mag.body].frame];
+                let w = mag.side * p.magnet_lateral_m;
+                for (k, xe) in [p.magnet_length_m / 2.0, -p.magnet_length_m / 2.0]
+                    .into_iter()
+                    .enumerate()
+                {
+                    let pt = poses[mag.body].point(xe, w);
+                    let rail = self.line.at(fr.s + xe);
+                    let e = dot(sub(pt, [rail.x, rail.y]), rail.normal()) - w;
+                    o.edge_gap_m[mi][k] = p.nominal_gap_m - mag.side * e;
+                }
+            }
+        }
+    }
+
+    pub fn new_observation(&self) -> Observation {
+        let nu = self.layout.units;
+        Observation {
+            s_front_m: 0.0,
+            speed_mps: 0.0,
+            sensor_gap_m: vec![0.0; nu],
+            true_gap_m: vec![0.0; nu],
+            current_a: vec![0.0; nu],
+            voltage_v: vec![0.0; nu],
+            voltage_cmd_v: vec![0.0; nu],
+            force_n: vec![0.0; nu],
+            edge_gap_m: vec![[0.0; 2]; self.vehicle.magnets.len()],
+        }
+    }
+}

@@ -1,0 +1,626 @@
+//! Vehicle topology and parameters as data (`data/vehicle/*.toml`): which bodies ride on which
+//! track frame, which magnet end hangs on which bogie, where the pendulums are, and every
+//! parameter with its unit and source. Another vehicle is another file.
+
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+#[derive(Debug, thiserror::Error)]
+pub enum VehicleError {
+    #[error("{path}: cannot read: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Invalid { path: String, message: String },
+    #[error("--set {key}: {message}")]
+    Set { key: String, message: String },
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Param {
+    pub value: f64,
+    pub unit: String,
+    pub source: String,
+    #[serde(default)]
+    pub note: String,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MagnetEndsToml {
+    front: String,
+    back: String,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PendulumToml {
+    position: u32,
+    bogie: String,
+    end: String,
+    spring: String,
+    load_denominator: f64,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TopologyToml {
+    frames: Vec<String>,
+    carriage_frame: String,
+    bogies: Vec<String>,
+    magnets: Vec<String>,
+    magnet_ends: BTreeMap<String, MagnetEndsToml>,
+    pendulums: Vec<PendulumToml>,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct VehicleToml {
+    name: String,
+    topology: TopologyToml,
+    parameters: BTreeMap<String, Param>,
+}
+
+/// Typed parameters in SI units (angles in rad).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Params {
+    pub frame_spacing_m: f64,
+    pub primary_cy: f64,
+    pub primary_cw1: f64,
+    pub primary_cw2: f64,
+    pub chopper_limit_v: f64,
+    pub limit_clearance_m: f64,
+    pub nominal_gap_m: f64,
+    pub g: f64,
+    pub carriage_mass: f64,
+    pub carriage_inertia: f64,
+    pub bogie_mass: f64,
+    pub bogie_inertia: f64,
+    pub magnet_mass: f64,
+    pub magnet_inertia: f64,
+    pub magnet_length_m: f64,
+    pub magnet_lateral_m: f64,
+    pub primary_attach_x_m: f64,
+    pub magnet_k: f64,
+    pub coil_r: f64,
+    pub bias_current_a: f64,
+    pub pendulum_length_m: f64,
+    pub pendulum_lateral_m: f64,
+    pub aux_spring: f64,
+    pub limit_spring: f64,
+    pub secondary_damping: f64,
+    pub primary_damping: f64,
+    pub kp: f64,
+    pub ki: f64,
+    pub kv: f64,
+    pub kc: f64,
+    pub load_split: f64,
+    pub eddy_brake_yaw: f64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BodyKind {
+    Carriage,
+    Bogie,
+    Magnet,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Body {
+    pub name: String,
+    pub kind: BodyKind,
+    /// Index of the track frame the body rides in.
+    pub frame: usize,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SecondarySpring {
+    /// y-direction auxiliary spring, always acting.
+    Aux,
+    /// Limit spring beyond the clearance only.
+    Limit,
+}
+
+/// One pendulum rod between a bogie and the carriage, on one side.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PendulumSite {
+    pub position: u32,
+    pub bogie_body: usize,
+    pub x_on_bogie_m: f64,
+    pub x_on_carriage_m: f64,
+    /// +1 left, -1 right.
+    pub side: f64,
+    pub spring: SecondarySpring,
+    pub load_share: f64,
+}
+
+/// One primary device: a magnet end and the bogie point it hangs on.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PrimarySite {
+    pub magnet: usize,
+    pub bogie_body: usize,
+    pub x_on_magnet_m: f64,
+    pub x_on_bogie_m: f64,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Magnet {
+    /// `t1-l`
+    pub name: String,
+    pub body: usize,
+    pub side: f64,
+    /// Unit indices of the front and back half.
+    pub units: [usize; 2],
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Unit {
+    /// `t1-lf`
+    pub name: String,
+    pub magnet: usize,
+    /// +1 front half, -1 back half.
+    pub half: f64,
+    /// The unit at the same position on the other side (differential control, eq. 35).
+    pub partner: usize,
+}
+
+#[derive(Clone, Debug)]
+pub struct Vehicle {
+    pub name: String,
+    pub params: Params,
+    /// Every parameter as written, after overrides (for manifests).
+    pub table: BTreeMap<String, Param>,
+    pub frame_names: Vec<String>,
+    /// Longitudinal position of each frame behind the front frame (0, -l_t, -2 l_t, …).
+    pub frame_x_m: Vec<f64>,
+    pub bodies: Vec<Body>,
+    pub magnets: Vec<Magnet>,
+    pub units: Vec<Unit>,
+    pub primaries: Vec<PrimarySite>,
+    pub pendulums: Vec<PendulumSite>,
+    pub carriage: usize,
+    /// Gap-sensor installation offset per unit (m): the sensor reads true gap + offset.
+    pub sensor_offset_m: Vec<f64>,
+    topo: TopologyToml,
+}
+
+fn take(map: &BTreeMap<String, Param>, key: &str, path: &str) -> Result<f64, VehicleError> {
+    let p = map.get(key).ok_or_else(|| VehicleError::Invalid {
+        path: path.into(),
+        message: format!("parameter {key} is missing"),
+    })?;
+    if !p.value.is_finite() {
+        return Err(VehicleError::Invalid {
+            path: path.into(),
+            message: format!("parameter {key} is not finite"),
+        });
+    }
+    if !matches!(p.source.as_str(), "paper" | "sourced" | "estimated") {
+        return Err(VehicleError::Invalid {
+            path: path.into(),
+            message: format!(
+                "parameter {key}: source must be paper, sourced or estimated, got \"{}\"",
+                p.source
+            ),
+        });
+    }
+    Ok(p.value)
+}
+
+impl Params {
+    fn from_table(t: &BTreeMap<String, Param>, path: &str) -> Result<Params, VehicleError> {
+        let g = |k: &str| take(t, k, path);
+        let deg = std::f64::consts::PI / 180.0;
+        let p = Params {
+            frame_spacing_m: g("frame_spacing_m")?,
+            primary_cy: g("primary_cy_n_per_m")?,
+            primary_cw1: g("primary_cw1_nm_per_deg")? / deg,
+            primary_cw2: g("primary_cw2_nm_per_deg")? / deg,
+            chopper_limit_v: g("chopper_limit_v")?,
+            limit_clearance_m: g("limit_spring_clearance_m")?,
+            nominal_gap_m: g("nominal_gap_m")?,
+            g: g("gravity_mps2")?,
+            carriage_mass: g("carriage_mass_kg")?,
+            carriage_inertia: g("carriage_inertia_kgm2")?,
+            bogie_mass: g("bogie_mass_kg")?,
+            bogie_inertia: g("bogie_inertia_kgm2")?,
+            magnet_mass: g("magnet_mass_kg")?,
+            magnet_inertia: g("magnet_inertia_kgm2")?,
+            magnet_length_m: g("magnet_length_m")?,
+            magnet_lateral_m: g("magnet_lateral_m")?,
+            primary_attach_x_m: g("primary_attach_x_m")?,
+            magnet_k: g("magnet_constant_nm2_per_a2")?,
+            coil_r: g("coil_resistance_ohm")?,
+            bias_current_a: g("bias_current_a")?,
+            pendulum_length_m: g("pendulum_length_m")?,
+            pendulum_lateral_m: g("pendulum_lateral_m")?,
+            aux_spring: g("aux_spring_n_per_m")?,
+            limit_spring: g("limit_spring_n_per_m")?,
+            secondary_damping: g("secondary_damping_ns_per_m")?,
+            primary_damping: g("primary_damping_ns_per_m")?,
+            kp: g("kp_v_per_m")?,
+            ki: g("ki_v_per_ms")?,
+            kv: g("kv_v_s_per_m")?,
+            kc: g("kc_v_per_a")?,
+            load_split: g("load_split")?,
+            eddy_brake_yaw: g("eddy_brake_yaw_nm_m")?,
+        };
+        let positive = [
+            ("frame_spacing_m", p.frame_spacing_m),
+            ("nominal_gap_m", p.nominal_gap_m),
+            ("carriage_mass_kg", p.carriage_mass),
+            ("carriage_inertia_kgm2", p.carriage_inertia),
+            ("bogie_mass_kg", p.bogie_mass),
+            ("bogie_inertia_kgm2", p.bogie_inertia),
+            ("magnet_mass_kg", p.magnet_mass),
+            ("magnet_inertia_kgm2", p.magnet_inertia),
+            ("magnet_length_m", p.magnet_length_m),
+            ("magnet_constant_nm2_per_a2", p.magnet_k),
+            ("coil_resistance_ohm", p.coil_r),
+            ("bias_current_a", p.bias_current_a),
+            ("pendulum_length_m", p.pendulum_length_m),
+            ("chopper_limit_v", p.chopper_limit_v),
+        ];
+        for (k, v) in positive {
+            if v <= 0.0 {
+                return Err(VehicleError::Invalid {
+                    path: path.into(),
+                    message: format!("parameter {k} must be positive, got {v}"),
+                });
+            }
+        }
+        if p.load_split.abs() >= 1.0 {
+            return Err(VehicleError::Invalid {
+                path: path.into(),
+                message: format!("load_split must be within (-1, 1), got {}", p.load_split),
+            });
+        }
+        Ok(p)
+    }
+}
+
+impl Vehicle {
+    pub fn load(path: &Path) -> Result<Vehicle, VehicleError> {
+        let p = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| VehicleError::Io {
+            path: p.clone(),
+            source,
+        })?;
+        Vehicle::parse(&text, &p)
+    }
+
+    pub fn parse(text: &str, path: &str) -> Result<Vehicle, VehicleError> {
+        let file: VehicleToml = toml::from_str(text).map_err(|e| VehicleError::Invalid {
+            path: path.into(),
+            message: e.to_string(),
+        })?;
+        Vehicle::build(file.name, file.topology, file.parameters, path)
+    }
+
+    fn build(
+        name: String,
+        topo: TopologyToml,
+        table: BTreeMap<String, Param>,
+        path: &str,
+    ) -> Result<Vehicle, VehicleError> {
+        let inv = |message: String| VehicleError::Invalid {
+            path: path.into(),
+            message,
+        };
+        let params = Params::from_table(&table, path)?;
+        let frame = |n: &str| {
+            topo.frames.iter().position(|f| f == n).ok_or_else(|| {
+                inv(format!(
+                    "\"{n}\" is not one of the track frames {:?}",
+                    topo.frames
+                ))
+            })
+        };
+        let frame_x_m: Vec<f64> = (0..topo.frames.len())
+            .map(|i| -(i as f64) * params.frame_spacing_m)
+            .collect();
+        let mut bodies = vec![Body {
+            name: "carriage".into(),
+            kind: BodyKind::Carriage,
+            frame: frame(&topo.carriage_frame)?,
+        }];
+        let mut bogie_body = BTreeMap::new();
+        for b in &topo.bogies {
+            bogie_body.insert(b.clone(), bodies.len());
+            bodies.push(Body {
+                name: b.clone(),
+                kind: BodyKind::Bogie,
+                frame: frame(b)?,
+            });
+        }
+        let mut magnets = Vec::new();
+        let mut units = Vec::new();
+        let mut primaries = Vec::new();
+        for m in &topo.magnets {
+            let f = frame(m)?;
+            let ends = topo
+                .magnet_ends
+                .get(m)
+                .ok_or_else(|| inv(format!("magnet {m} has no [topology.magnet_ends] entry")))?;
+            for (side_name, side) in [("l", 1.0), ("r", -1.0)] {
+                let body = bodies.len();
+                let mi = magnets.len();
+                bodies.push(Body {
+                    name: format!("{m}-{side_name}"),
+                    kind: BodyKind::Magnet,
+                    frame: f,
+                });
+                let ui = units.len();
+                for half in ["f", "b"] {
+                    units.push(Unit {
+                        name: format!("{m}-{side_name}{half}"),
+                        magnet: mi,
+                        half: if half == "f" { 1.0 } else { -1.0 },
+                        partner: usize::MAX,
+                    });
+                }
+                magnets.push(Magnet {
+                    name: format!("{m}-{side_name}"),
+                    body,
+                    side,
+                    units: [ui, ui + 1],
+                });
+                for (end, bogie, sign) in [("front", &ends.front, 1.0), ("back", &ends.back, -1.0)]
+                {
+                    let bb = *bogie_body.get(bogie).ok_or_else(|| {
+                        inv(format!(
+                            "magnet {m} {end} end hangs on \"{bogie}\", which is not a bogie"
+                        ))
+                    })?;
+                    let x_vehicle = frame_x_m[f] + sign * params.primary_attach_x_m;
+                    primaries.push(PrimarySite {
+                        magnet: mi,
+                        bogie_body: bb,
+                        x_on_magnet_m: sign * params.primary_attach_x_m,
+                        x_on_bogie_m: x_vehicle - frame_x_m[bodies[bb].frame],
+                    });
+                }
+            }
+        }
+        for u in 0..units.len() {
+            let m = units[u].magnet;
+            let partner_magnet = if magnets[m].side > 0.0 { m + 1 } else { m - 1 };
+            units[u].partner =
+                magnets[partner_magnet].units[if units[u].half > 0.0 { 0 } else { 1 }];
+        }
+        let carriage_x = frame_x_m[bodies[0].frame];
+        let mut pendulums = Vec::new();
+        let mut load_total = 0.0;
+        for p in &topo.pendulums {
+            let bb = *bogie_body.get(&p.bogie).ok_or_else(|| {
+                inv(format!(
+                    "pendulum {} is on \"{}\", which is not a bogie",
+                    p.position, p.bogie
+                ))
+            })?;
+            let sign = match p.end.as_str() {
+                "front" => 1.0,
+                "back" => -1.0,
+                e => {
+                    return Err(inv(format!(
+                        "pendulum {}: end \"{e}\" is not front or back",
+                        p.position
+                    )))
+                }
+            };
+            let spring = match p.spring.as_str() {
+                "aux" => SecondarySpring::Aux,
+                "limit" => SecondarySpring::Limit,
+                s => {
+                    return Err(inv(format!(
+                        "pendulum {}: spring \"{s}\" is not aux or limit",
+                        p.position
+                    )))
+                }
+            };
+            if p.load_denominator <= 0.0 {
+                return Err(inv(format!(
+                    "pendulum {}: load_denominator must be positive",
+                    p.position
+                )));
+            }
+            let x_bogie = sign * params.frame_spacing_m / 2.0;
+            let x_vehicle = frame_x_m[bodies[bb].frame] + x_bogie;
+            for side in [1.0, -1.0] {
+                load_total += 1.0 / p.load_denominator;
+                pendulums.push(PendulumSite {
+                    position: p.position,
+                    bogie_body: bb,
+                    x_on_bogie_m: x_bogie,
+                    x_on_carriage_m: x_vehicle - carriage_x,
+                    side,
+                    spring,
+                    load_share: 1.0 / p.load_denominator,
+                });
+            }
+        }
+        if (load_total - 1.0).abs() > 1e-9 {
+            return Err(inv(format!(
+                "pendulum loads add up to {load_total:.6} of m_c g, not 1"
+            )));
+        }
+        let sensor_offset_m = vec![0.0; units.len()];
+        let mut v = Vehicle {
+            name,
+            params,
+            table: BTreeMap::new(),
+            frame_names: topo.frames.clone(),
+            frame_x_m,
+            bodies,
+            magnets,
+            units,
+            primaries,
+            pendulums,
+            carriage: 0,
+            sensor_offset_m,
+            topo,
+        };
+        for (k, p) in table {
+            if let Some(unit) = k.strip_prefix("sensor_offset_mm.") {
+                let i = v
+                    .unit_index(unit)
+                    .ok_or_else(|| inv(format!("{k}: no unit {unit}")))?;
+                v.sensor_offset_m[i] = p.value * 1e-3;
+            }
+            v.table.insert(k, p);
+        }
+        Ok(v)
+    }
+
+    pub fn unit_index(&self, name: &str) -> Option<usize> {
+        self.units.iter().position(|u| u.name == name)
+    }
+
+    /// Overrides one parameter (`kp_v_per_m=2e5`, `load_split=0.03`, `sensor_offset_mm.t1-lf=0.4`),
+    /// with the same checks as the file.
+    pub fn set(&mut self, key: &str, value: f64) -> Result<(), VehicleError> {
+        let err = |message: String| VehicleError::Set {
+            key: key.into(),
+            message,
+        };
+        if let Some(unit) = key.strip_prefix("sensor_offset_mm.") {
+            let i = self
+                .unit_index(unit)
+                .ok_or_else(|| err(format!("no control unit named {unit}")))?;
+            self.sensor_offset_m[i] = value * 1e-3;
+            self.table.insert(
+                key.into(),
+                Param {
+                    value,
+                    unit: "mm".into(),
+                    source: "estimated".into(),
+                    note: "set on the command line".into(),
+                },
+            );
+            return Ok(());
+        }
+        let mut table = self.table.clone();
+        let p = table.get_mut(key).ok_or_else(|| {
+            err(format!(
+                "no parameter named {key} (see the vehicle file's [parameters])"
+            ))
+        })?;
+        p.value = value;
+        p.note = format!("{} (overridden by --set)", p.note);
+        let params = Params::from_table(&table, "--set").map_err(|e| err(e.to_string()))?;
+        if key == "frame_spacing_m" || key == "primary_attach_x_m" {
+            let offsets = self.sensor_offset_m.clone();
+            let mut v = Vehicle::build(self.name.clone(), self.topo.clone(), table, "--set")
+                .map_err(|e| err(e.to_string()))?;
+            v.sensor_offset_m = offsets;
+            *self = v;
+            return Ok(());
+        }
+        self.params = params;
+        self.table = table;
+        Ok(())
+    }
+
+    pub fn total_mass(&self) -> f64 {
+        let p = &self.params;
+        p.carriage_mass
+            + p.bogie_mass
+                * self
+                    .bodies
+                    .iter()
+                    .filter(|b| b.kind == BodyKind::Bogie)
+                    .count() as f64
+            + p.magnet_mass * self.magnets.len() as f64
+    }
+
+    pub fn mass(&self, body: usize) -> f64 {
+        match self.bodies[body].kind {
+            BodyKind::Carriage => self.params.carriage_mass,
+            BodyKind::Bogie => self.params.bogie_mass,
+            BodyKind::Magnet => self.params.magnet_mass,
+        }
+    }
+
+    pub fn inertia(&self, body: usize) -> f64 {
+        match self.bodies[body].kind {
+            BodyKind::Carriage => self.params.carriage_inertia,
+            BodyKind::Bogie => self.params.bogie_inertia,
+            BodyKind::Magnet => self.params.magnet_inertia,
+        }
+    }
+
+    /// Extent of the vehicle behind the front frame: the rearmost point (m, negative) and the
+    /// frontmost (positive), for checking that a run stays on the line.
+    pub fn extent_m(&self) -> (f64, f64) {
+        let half = self.params.frame_spacing_m / 2.0;
+        let last = *self.frame_x_m.last().unwrap_or(&0.0);
+        (last - half, half)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    pub fn tr08() -> Vehicle {
+        Vehicle::parse(include_str!("../../data/vehicle/tr08.toml"), "tr08.toml").unwrap()
+    }
+
+    #[test]
+    fn tr08_has_17_bodies_24_units_and_the_paper_topology() {
+        let v = tr08();
+        assert_eq!(v.bodies.len(), 17);
+        assert_eq!(v.units.len(), 24);
+        assert_eq!(v.primaries.len(), 24);
+        assert_eq!(v.pendulums.len(), 16);
+        let names: Vec<&str> = v.units.iter().map(|u| u.name.as_str()).collect();
+        assert_eq!(
+            &names[..6],
+            ["t1-lf", "t1-lb", "t1-rf", "t1-rb", "j1-lf", "j1-lb"]
+        );
+        assert_eq!(
+            v.units[v.unit_index("t1-lf").unwrap()].partner,
+            v.unit_index("t1-rf").unwrap()
+        );
+        // j1's front end hangs on t1 at its back end (x = -l_t/2 + attach offset), back end on t2.
+        let j1_front = v
+            .primaries
+            .iter()
+            .find(|p| v.magnets[p.magnet].name == "j1-l" && p.x_on_magnet_m > 0.0)
+            .unwrap();
+        assert_eq!(v.bodies[j1_front.bogie_body].name, "t1");
+        assert!((j1_front.x_on_bogie_m - (-3.096 / 2.0)).abs() < 1e-12);
+        // Pendulums evenly spaced at l_t: carriage positions +-0.5 .. +-3.5 l_t.
+        let mut xs: Vec<f64> = v
+            .pendulums
+            .iter()
+            .filter(|p| p.side > 0.0)
+            .map(|p| p.x_on_carriage_m / 3.096)
+            .collect();
+        xs.sort_by(f64::total_cmp);
+        for (x, e) in xs.iter().zip([-3.5, -2.5, -1.5, -0.5, 0.5, 1.5, 2.5, 3.5]) {
+            assert!((x - e).abs() < 1e-12);
+        }
+        assert!((v.params.primary_cw1 - 20.0 * 180.0 / std::f64::consts::PI).abs() < 1e-9);
+    }
+
+    #[test]
+    fn set_overrides_and_rejects() {
+        let mut v = tr08();
+        v.set("load_split", 0.03).unwrap();
+        assert_eq!(v.params.load_split, 0.03);
+        v.set("sensor_offset_mm.t4-rb", 1.2).unwrap();
+        assert!((v.sensor_offset_m[23] - 1.2e-3).abs() < 1e-15);
+        assert!(v
+            .set("no_such", 1.0)
+            .unwrap_err()
+            .to_string()
+            .contains("no parameter named no_such"));
+        assert!(v.set("carriage_mass_kg", -1.0).is_err());
+        assert!(v.set("sensor_offset_mm.t9-lf", 1.0).is_err());
+    }
+}
