@@ -4,6 +4,7 @@
 mod cmd;
 mod exit;
 mod progress;
+mod sim_tables;
 
 use clap::{Parser, Subcommand};
 
@@ -29,6 +30,10 @@ enum Command {
     Capture(cmd::live::CaptureArgs),
     /// Send a log onto a SocketCAN bus with its original timing (like canplayer).
     Replay(cmd::live::ReplayArgs),
+    /// Run the guidance dynamics model (17 bodies, 24 control units) into a run directory.
+    Simulate(cmd::simulate::Args),
+    /// Run the model at several constant speeds in parallel, one run directory each.
+    Sweep(cmd::simulate::SweepArgs),
 }
 
 fn main() {
@@ -48,6 +53,8 @@ fn main() {
         Command::Ingest(a) => cmd::ingest::run(a, &progress),
         Command::Capture(a) => cmd::live::capture(a),
         Command::Replay(a) => cmd::live::replay(a, &progress),
+        Command::Simulate(a) => cmd::simulate::run(a, &progress),
+        Command::Sweep(a) => cmd::simulate::sweep(a, &progress),
     };
     match result {
         Ok(code) => std::process::exit(code),

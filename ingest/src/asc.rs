@@ -333,8 +333,13 @@ pub fn parse_asc_date(text: &[u8]) -> Option<i64> {
     if rest.len() == 2 {
         h = h % 12 + if pm { 12 } else { 0 };
     }
+    if !(1970..=2200).contains(&year) || !(1..=31).contains(&day) || h > 23 || m > 59 {
+        return None;
+    }
     let days = days_from_civil(year, month, day);
-    Some(((days * 24 + h) * 60 + m) * 60 * 1_000_000_000 + s_ns)
+    (((days * 24 + h) * 60 + m) * 60)
+        .checked_mul(1_000_000_000)?
+        .checked_add(s_ns)
 }
 
 /// Days since 1970-01-01 of a proleptic Gregorian date (H. Hinnant's algorithm).

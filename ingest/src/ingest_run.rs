@@ -715,7 +715,7 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
             // truncated underneath us shows up as an MCAP error, not undefined data we keep.
             let buf = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
             let mut out: Result<(), RunDirError> = Ok(());
-            crate::mcap_ros2::for_each_message(&buf, |item| {
+            let scanned = crate::mcap_ros2::for_each_message_guarded(&buf, |item| {
                 if out.is_err() {
                     return;
                 }
@@ -732,10 +732,10 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
                     }
                 };
                 out = c.record(rec);
-            })
-            .map_err(|e| IngestError::Mcap {
+            });
+            scanned.map_err(|message| IngestError::Mcap {
                 path: p.clone(),
-                message: e.to_string(),
+                message,
             })?;
             out?;
             progress(buf.len() as u64);

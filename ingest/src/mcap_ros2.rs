@@ -94,8 +94,56 @@ pub enum McapItem<'a> {
     },
 }
 
+/// Chunk headers whose uncompressed size is absurd for their compressed length: the `mcap`
+/// crate (0.26) reserves that size up front and panics on capacity overflow (found by fuzzing),
+/// so such a file is refused before it is handed over.
+pub fn check_chunk_sizes(buf: &[u8]) -> Result<(), String> {
+    const CHUNK: u8 = 0x06;
+    const DATA_END: u8 = 0x0F;
+    let u64_at = |p: usize| {
+        buf.get(p..p + 8)
+            .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")))
+    };
+    let mut pos = 8usize;
+    while pos + 9 <= buf.len() {
+        let op = buf[pos];
+        let Some(len) = u64_at(pos + 1) else { break };
+        if op == CHUNK {
+            if let Some(uncompressed) = u64_at(pos + 9 + 16) {
+                if uncompressed > (1 << 32)
+                    || uncompressed > len.saturating_mul(1000).saturating_add(1 << 20)
+                {
+                    return Err(format!("chunk at byte {pos} claims {uncompressed} uncompressed bytes from a {len}-byte record"));
+                }
+            }
+        }
+        if op == DATA_END {
+            break;
+        }
+        match usize::try_from(len)
+            .ok()
+            .and_then(|l| pos.checked_add(9)?.checked_add(l))
+        {
+            Some(next) => pos = next,
+            None => {
+                return Err(format!(
+                    "record at byte {pos} claims {len} bytes, past the end of the file"
+                ))
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Every message of an MCAP file in file order; `Err` when the file is not MCAP at all.
 pub fn for_each_message(buf: &[u8], mut f: impl FnMut(McapItem)) -> Result<(), mcap::McapError> {
+    if let Err(message) = check_chunk_sizes(buf) {
+        f(McapItem::Broken {
+            ordinal: 1,
+            message,
+        });
+        return Ok(());
+    }
     let mut ordinal = 0u64;
     for msg in mcap::MessageStream::new(buf)? {
         ordinal += 1;
@@ -126,4 +174,13 @@ pub fn for_each_message(buf: &[u8], mut f: impl FnMut(McapItem)) -> Result<(), m
         }
     }
     Ok(())
+}
+
+/// [`for_each_message`], with a panic inside the `mcap` crate (it has one on some corrupt
+/// chunk contents, found by fuzzing) turned into an error.
+pub fn for_each_message_guarded(buf: &[u8], f: impl FnMut(McapItem)) -> Result<(), String> {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| for_each_message(buf, f))) {
+        Ok(r) => r.map_err(|e| e.to_string()),
+        Err(_) => Err("the MCAP reader failed on malformed chunk contents".into()),
+    }
 }

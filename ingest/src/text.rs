@@ -47,7 +47,8 @@ pub fn parse_seconds_ns(s: &[u8]) -> Option<i64> {
         Some(p) => (&s[..p], &s[p + 1..]),
         None => (s, &s[s.len()..]),
     };
-    if int.is_empty() || int.len() > 12 {
+    // Ten integer digits reach the year 2286 in ns as i64; more overflow.
+    if int.is_empty() || int.len() > 10 {
         return None;
     }
     let mut secs = 0i64;
@@ -66,7 +67,7 @@ pub fn parse_seconds_ns(s: &[u8]) -> Option<i64> {
         ns += (b - b'0') as i64 * scale;
         scale /= 10;
     }
-    let v = secs * 1_000_000_000 + ns;
+    let v = secs.checked_mul(1_000_000_000)?.checked_add(ns)?;
     Some(if neg { -v } else { v })
 }
 
@@ -106,6 +107,13 @@ mod tests {
         assert_eq!(parse_seconds_ns(b"-1.25"), Some(-1_250_000_000));
         assert_eq!(parse_seconds_ns(b"1.2x"), None);
         assert_eq!(parse_seconds_ns(b".5"), None);
+        // found by fuzzing: overflow on long integer parts
+        assert_eq!(parse_seconds_ns(b"999999999999.5"), None);
+        assert_eq!(parse_seconds_ns(b"9999999999.9"), None);
+        assert_eq!(
+            parse_seconds_ns(b"9000000000.5"),
+            Some(9_000_000_000_500_000_000)
+        );
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! End-to-end tests of the `guidance` command, one binary of modules (links once).
 
 mod ingest_cli;
+mod simulate_cli;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

@@ -1,0 +1,306 @@
+//! `guidance simulate` and `guidance sweep`: the guidance dynamics model into run directories.
+
+use crate::exit::Failure;
+use crate::progress::Progress;
+use anyhow::{Context, Result};
+use guidance_model::{simulate, Line, SimConfig, SimResult, SpeedProfile, Vehicle};
+use guidance_run::{files, InputFile, Manifest, RunDirWriter};
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Args, Clone)]
+pub struct ModelArgs {
+    /// Vehicle topology and parameters.
+    #[arg(long, default_value = "data/vehicle/tr08.toml")]
+    pub vehicle: PathBuf,
+    /// Line geometry.
+    #[arg(long, default_value = "data/line/jiading-curve.toml")]
+    pub line: PathBuf,
+    /// Override a parameter: `--set load_split=0.03 --set sensor_offset_mm.t1-lf=0.4`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Output samples per second.
+    #[arg(long, default_value_t = 50.0)]
+    pub rate: f64,
+    /// Front frame's arc position at t = 0 (m); default: as early as the vehicle fits.
+    #[arg(long)]
+    pub start_m: Option<f64>,
+}
+
+#[derive(clap::Args)]
+pub struct Args {
+    #[command(flatten)]
+    pub model: ModelArgs,
+    /// Constant speed (km/h); the run lasts until the vehicle reaches the line's end.
+    #[arg(long, conflicts_with = "speed_from")]
+    pub speed_kmh: Option<f64>,
+    /// Drive by the speed measured in a run directory (its speed.parquet).
+    #[arg(long)]
+    pub speed_from: Option<PathBuf>,
+    /// Longest gap between measured speed samples that is bridged (s).
+    #[arg(long, default_value_t = 2.0)]
+    pub max_speed_gap_s: f64,
+    /// Run length for --speed-kmh (s); default: to the line's end.
+    #[arg(long)]
+    pub duration_s: Option<f64>,
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(clap::Args)]
+pub struct SweepArgs {
+    #[command(flatten)]
+    pub model: ModelArgs,
+    /// Speeds in km/h, one run each, in parallel.
+    #[arg(long, value_delimiter = ',', required = true)]
+    pub speeds: Vec<f64>,
+    /// Parent directory: one `speed_kmh=V` run directory per speed.
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn load_model(a: &ModelArgs) -> Result<(Vehicle, Line)> {
+    let missing = |p: &Path| {
+        if p.exists() {
+            None
+        } else {
+            Some(Failure::NoInput(format!("{}: no such file", p.display())))
+        }
+    };
+    if let Some(f) = missing(&a.vehicle).or_else(|| missing(&a.line)) {
+        return Err(f.into());
+    }
+    let mut vehicle = Vehicle::load(&a.vehicle).map_err(|e| Failure::Data(e.to_string()))?;
+    for kv in &a.set {
+        let (k, v) = kv
+            .split_once('=')
+            .ok_or_else(|| Failure::Usage(format!("--set {kv}: expected KEY=VALUE")))?;
+        let v: f64 = v
+            .trim()
+            .parse()
+            .map_err(|_| Failure::Usage(format!("--set {kv}: value is not a number")))?;
+        vehicle
+            .set(k.trim(), v)
+            .map_err(|e| Failure::Usage(e.to_string()))?;
+    }
+    let line = Line::load(&a.line).map_err(|e| Failure::Data(e.to_string()))?;
+    Ok((vehicle, line))
+}
+
+/// The measured speed of a run directory as a profile.
+pub fn speed_from_run(run: &Path, max_gap_s: f64) -> Result<SpeedProfile> {
+    let path = run.join(files::SPEED);
+    if !path.exists() {
+        return Err(Failure::NoInput(format!(
+            "{}: no speed table (ingest with a unit map that names the speed message)",
+            path.display()
+        ))
+        .into());
+    }
+    let rows = guidance_run::read_speed(&path).map_err(|e| Failure::Data(e.to_string()))?;
+    let mut samples: Vec<(f64, f64)> = rows.iter().map(|r| (r.t_s, r.speed_mps)).collect();
+    // Arrival order may go backwards by a frame or two: the profile wants time order.
+    samples.sort_by(|a, b| a.0.total_cmp(&b.0));
+    SpeedProfile::from_samples(&samples, max_gap_s)
+        .map_err(|e| Failure::Data(format!("{}: {e}", path.display())).into())
+}
+
+pub fn run_model(
+    vehicle: &Vehicle,
+    line: &Line,
+    speed: &SpeedProfile,
+    a: &ModelArgs,
+    progress: &Progress,
+    label: &str,
+) -> Result<SimResult> {
+    let cfg = SimConfig {
+        rate_hz: a.rate,
+        start_s_m: a.start_m,
+        ..SimConfig::default()
+    };
+    let bar = progress.steps(1000, label);
+    let r = simulate(vehicle, line, speed, &cfg, |f| {
+        bar.set_position((f * 1000.0) as u64)
+    })
+    .map_err(|e| Failure::Data(e.to_string()));
+    bar.finish_and_clear();
+    Ok(r?)
+}
+
+pub fn write_run(
+    out: &Path,
+    vehicle: &Vehicle,
+    line: &Line,
+    a: &ModelArgs,
+    speed_source: serde_json::Value,
+    r: &SimResult,
+    extra_inputs: &[PathBuf],
+) -> Result<serde_json::Value> {
+    let dir = RunDirWriter::create(out).map_err(|e| Failure::Io(e.to_string()))?;
+    crate::sim_tables::write_tables(&dir, vehicle, r).map_err(|e| Failure::Io(e.to_string()))?;
+    let mut m = Manifest::new("simulated");
+    for p in [&a.vehicle, &a.line].into_iter().chain(extra_inputs) {
+        m.inputs.push(
+            InputFile::hash(p).with_context(|| format!("{}: cannot hash input", p.display()))?,
+        );
+    }
+    m.t_first_s = r.samples.first().map_or(0.0, |s| s.t_s);
+    m.t_last_s = r.samples.last().map_or(0.0, |s| s.t_s);
+    m.counts.insert("samples".into(), r.samples.len() as u64);
+    m.counts
+        .insert("solver_steps".into(), r.stats.accepted as u64);
+    m.counts
+        .insert("solver_rejected".into(), r.stats.rejected as u64);
+    m.counts
+        .insert("rhs_evaluations".into(), r.stats.evaluations as u64);
+    let segments: Vec<serde_json::Value> = line
+        .segments
+        .iter()
+        .map(|s| serde_json::json!({"name": s.name, "kind": s.kind, "s0_m": s.s0, "length_m": s.length, "curvature_start_per_m": s.kappa0, "curvature_end_per_m": s.kappa1, "cant_start_rad": s.theta0, "cant_end_rad": s.theta1}))
+        .collect();
+    m.details = serde_json::json!({
+        "vehicle": vehicle.name,
+        "line": line.name,
+        "line_length_m": line.length(),
+        "line_segments": segments,
+        "total_mass_kg": vehicle.total_mass(),
+        "speed": speed_source,
+        "start_s_m": r.start_s_m,
+        "rate_hz": a.rate,
+        "overrides": a.set,
+        "distance_m": r.samples.last().map_or(0.0, |s| s.obs.s_front_m - r.start_s_m),
+    });
+    m.parameters = serde_json::to_value(&vehicle.table)?;
+    m.write(&dir.path(files::MANIFEST))
+        .map_err(|e| Failure::Io(format!("{}: {e}", out.display())))?;
+    dir.commit().map_err(|e| Failure::Io(e.to_string()))?;
+    let (min_edge, where_) = min_edge(vehicle, r);
+    Ok(
+        serde_json::json!({"out": out.display().to_string(), "samples": r.samples.len(), "solver_steps": r.stats.accepted, "min_edge_gap_mm": min_edge * 1e3, "min_edge_at": where_}),
+    )
+}
+
+fn min_edge(vehicle: &Vehicle, r: &SimResult) -> (f64, String) {
+    let mut best = (f64::INFINITY, String::new());
+    for s in &r.samples {
+        for (m, e) in s.obs.edge_gap_m.iter().enumerate() {
+            for (k, g) in e.iter().enumerate() {
+                if *g < best.0 {
+                    best = (
+                        *g,
+                        format!(
+                            "{} {} end, t = {:.2} s",
+                            vehicle.magnets[m].name,
+                            ["front", "back"][k],
+                            s.t_s
+                        ),
+                    );
+                }
+            }
+        }
+    }
+    best
+}
+
+/// Constant-speed run to the line's end (or for `duration`).
+fn constant_profile(
+    vehicle: &Vehicle,
+    line: &Line,
+    kmh: f64,
+    duration: Option<f64>,
+    start: Option<f64>,
+) -> Result<SpeedProfile> {
+    if !(kmh.is_finite() && kmh > 0.0) {
+        return Err(Failure::Usage(format!("--speed-kmh must be positive, got {kmh}")).into());
+    }
+    let v = kmh / 3.6;
+    let (rear, front) = vehicle.extent_m();
+    let start = start.unwrap_or(-rear + 1.0);
+    let secs = duration.unwrap_or(((line.length() - start - front - 1.0) / v).max(0.0));
+    SpeedProfile::constant(v, secs).map_err(|e| Failure::Usage(e.to_string()).into())
+}
+
+pub fn run(a: Args, progress: &Progress) -> Result<i32> {
+    let (vehicle, line) = load_model(&a.model)?;
+    let (speed, source, extra) = match (&a.speed_kmh, &a.speed_from) {
+        (Some(kmh), None) => (
+            constant_profile(&vehicle, &line, *kmh, a.duration_s, a.model.start_m)?,
+            serde_json::json!({"constant_kmh": kmh}),
+            vec![],
+        ),
+        (None, Some(run)) => (
+            speed_from_run(run, a.max_speed_gap_s)?,
+            serde_json::json!({"from_run": run.display().to_string()}),
+            vec![run.join(files::SPEED)],
+        ),
+        _ => return Err(Failure::Usage("give --speed-kmh V or --speed-from RUN".into()).into()),
+    };
+    let r = run_model(&vehicle, &line, &speed, &a.model, progress, "simulate")?;
+    let summary = write_run(&a.out, &vehicle, &line, &a.model, source, &r, &extra)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        eprintln!(
+            "{} samples, {} solver steps, closest magnet end {:.3} mm ({}) -> {}",
+            summary["samples"],
+            summary["solver_steps"],
+            summary["min_edge_gap_mm"].as_f64().unwrap_or(f64::NAN),
+            summary["min_edge_at"].as_str().unwrap_or(""),
+            a.out.display()
+        );
+    }
+    Ok(crate::exit::OK)
+}
+
+pub fn sweep(a: SweepArgs, progress: &Progress) -> Result<i32> {
+    let (vehicle, line) = load_model(&a.model)?;
+    let results: Vec<Result<serde_json::Value>> = a
+        .speeds
+        .par_iter()
+        .map(|&kmh| {
+            let speed = constant_profile(&vehicle, &line, kmh, None, a.model.start_m)?;
+            let r = run_model(
+                &vehicle,
+                &line,
+                &speed,
+                &a.model,
+                progress,
+                &format!("{kmh} km/h"),
+            )?;
+            let out = a.out.join(format!("speed_kmh={kmh}"));
+            let mut s = write_run(
+                &out,
+                &vehicle,
+                &line,
+                &a.model,
+                serde_json::json!({"constant_kmh": kmh}),
+                &r,
+                &[],
+            )?;
+            s["speed_kmh"] = kmh.into();
+            Ok(s)
+        })
+        .collect();
+    let mut out = Vec::new();
+    for r in results {
+        out.push(r?);
+    }
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        for s in &out {
+            eprintln!(
+                "{} km/h: closest magnet end {:.3} mm ({}) -> {}",
+                s["speed_kmh"],
+                s["min_edge_gap_mm"].as_f64().unwrap_or(f64::NAN),
+                s["min_edge_at"].as_str().unwrap_or(""),
+                s["out"].as_str().unwrap_or("")
+            );
+        }
+    }
+    Ok(crate::exit::OK)
+}

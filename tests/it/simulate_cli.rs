@@ -1,0 +1,232 @@
+//! `guidance simulate` and `guidance sweep` from the command line.
+
+use crate::{guidance, stderr, write};
+
+fn read(dir: &std::path::Path, f: &str) -> guidance_run::polars::prelude::DataFrame {
+    guidance_run::read_table(&dir.join(f)).unwrap()
+}
+
+#[test]
+fn simulate_writes_the_run_contract() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("sim");
+    let o = guidance(&[
+        "simulate",
+        "--speed-kmh",
+        "25",
+        "--duration-s",
+        "10",
+        "--rate",
+        "10",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+        "--json",
+        "--set",
+        "load_split=0.02",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let units = guidance_run::read_units(&out.join("units.parquet")).unwrap();
+    assert_eq!(units.len(), 101 * 24);
+    assert!(units.iter().all(|u| u.gap_mm.is_some()
+        && u.current_a.is_some()
+        && u.voltage_v.is_some()
+        && u.force_n.is_some()));
+    let names: std::collections::BTreeSet<&str> = units.iter().map(|u| u.unit.as_str()).collect();
+    assert_eq!(names.len(), 24);
+    assert!(names.contains("t1-lf") && names.contains("j3-rb"));
+    assert_eq!(read(&out, "edges.parquet").height(), 101 * 12 * 2);
+    assert_eq!(read(&out, "bodies.parquet").height(), 101 * 17);
+    let speed = guidance_run::read_speed(&out.join("speed.parquet")).unwrap();
+    assert!((speed[100].distance_m.unwrap() - 25.0 / 3.6 * 10.0).abs() < 1e-6);
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(m["kind"], "simulated");
+    assert_eq!(m["parameters"]["load_split"]["value"], 0.02);
+    assert_eq!(m["parameters"]["primary_cy_n_per_m"]["source"], "paper");
+    assert!(
+        (m["details"]["total_mass_kg"].as_f64().unwrap() - (38000.0 + 4.0 * 3500.0 + 12.0 * 450.0))
+            .abs()
+            < 1e-9
+    );
+    assert_eq!(m["inputs"].as_array().unwrap().len(), 2);
+    let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(summary["min_edge_gap_mm"].as_f64().unwrap() > 5.0);
+}
+
+#[test]
+fn simulate_driven_by_a_measured_speed() {
+    let tmp = tempfile::tempdir().unwrap();
+    // 0x300 TrainSpeed (Motorola): 20.00 km/h = 2000 = 0x07D0, every 0.1 s for 8 s
+    let mut log = String::new();
+    for k in 0..=80 {
+        log.push_str(&format!(
+            "(1700000{:03}.{:06}) can0 300#07D0000000000000\n",
+            k / 10,
+            (k % 10) * 100_000
+        ));
+    }
+    let p = write(tmp.path(), "speed.log", log.as_bytes());
+    let run = tmp.path().join("measured");
+    let o = guidance(&[
+        "ingest",
+        p.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let out = tmp.path().join("sim");
+    let o = guidance(&[
+        "simulate",
+        "--speed-from",
+        run.to_str().unwrap(),
+        "--rate",
+        "5",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let speed = guidance_run::read_speed(&out.join("speed.parquet")).unwrap();
+    assert_eq!(speed.len(), 41);
+    assert!(speed
+        .iter()
+        .all(|s| (s.speed_mps - 20.0 / 3.6).abs() < 1e-9));
+    // a speed profile with a hole is refused, naming the gap
+    let holey: String = log
+        .lines()
+        .enumerate()
+        .filter(|(i, _)| !(20..60).contains(i))
+        .map(|(_, l)| format!("{l}\n"))
+        .collect();
+    let p = write(tmp.path(), "holey.log", holey.as_bytes());
+    let run2 = tmp.path().join("holey");
+    assert_eq!(
+        guidance(&[
+            "ingest",
+            p.to_str().unwrap(),
+            "--out",
+            run2.to_str().unwrap(),
+            "--quiet"
+        ])
+        .status
+        .code(),
+        Some(0)
+    );
+    let o = guidance(&[
+        "simulate",
+        "--speed-from",
+        run2.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(65), "{}", stderr(&o));
+    assert!(stderr(&o).contains("gap of 4.100 s"), "{}", stderr(&o));
+}
+
+#[test]
+fn simulate_bad_inputs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("sim");
+    let o = guidance(&[
+        "simulate",
+        "--speed-kmh",
+        "100",
+        "--duration-s",
+        "60",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(65));
+    assert!(
+        stderr(&o).contains("shorter than the run"),
+        "{}",
+        stderr(&o)
+    );
+    let o = guidance(&[
+        "simulate",
+        "--speed-kmh",
+        "25",
+        "--set",
+        "no_such=1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(64));
+    assert!(
+        stderr(&o).contains("no parameter named no_such"),
+        "{}",
+        stderr(&o)
+    );
+    let o = guidance(&[
+        "simulate",
+        "--speed-kmh",
+        "25",
+        "--vehicle",
+        "nope.toml",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(66));
+    let o = guidance(&["simulate", "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(64));
+    let bad = write(
+        tmp.path(),
+        "line.toml",
+        b"name = \"x\"\n[[segments]]\nname = \"L\"\nkind = \"straight\"\nlength_m = -5\n",
+    );
+    let o = guidance(&[
+        "simulate",
+        "--speed-kmh",
+        "25",
+        "--line",
+        bad.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(65));
+    assert!(
+        stderr(&o).contains("segment 1 (L)") && stderr(&o).contains("length_m must be positive"),
+        "{}",
+        stderr(&o)
+    );
+    let o = guidance(&[
+        "simulate",
+        "--speed-from",
+        tmp.path().to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(66), "{}", stderr(&o));
+}
+
+#[test]
+fn sweep_runs_each_speed_and_the_closest_end_shrinks() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("sweep");
+    let o = guidance(&[
+        "sweep",
+        "--speeds",
+        "25,75",
+        "--rate",
+        "5",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+        "--json",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let (a, b) = (
+        s[0]["min_edge_gap_mm"].as_f64().unwrap(),
+        s[1]["min_edge_gap_mm"].as_f64().unwrap(),
+    );
+    assert!(b < a, "75 km/h closest end {b} not below 25 km/h {a}");
+    assert!(
+        out.join("speed_kmh=25").join("units.parquet").exists()
+            && out.join("speed_kmh=75").join("edges.parquet").exists()
+    );
+}
