@@ -34,6 +34,8 @@ enum Command {
     Simulate(cmd::simulate::Args),
     /// Run the model at several constant speeds in parallel, one run directory each.
     Sweep(cmd::simulate::SweepArgs),
+    /// Make a synthetic field log with known truth (model + perturbations, encoded by the DBC).
+    Synth(cmd::synth::Args),
 }
 
 fn main() {
@@ -55,6 +57,7 @@ fn main() {
         Command::Replay(a) => cmd::live::replay(a, &progress),
         Command::Simulate(a) => cmd::simulate::run(a, &progress),
         Command::Sweep(a) => cmd::simulate::sweep(a, &progress),
+        Command::Synth(a) => cmd::synth::run(a, &progress),
     };
     match result {
         Ok(code) => std::process::exit(code),

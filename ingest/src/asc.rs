@@ -439,3 +439,123 @@ mod tests {
         );
     }
 }
+
+/// ASC header as can-utils' `log2asc` writes it (`base hex`, absolute timestamps).
+pub fn format_header(start_unix_ns: i64, out: &mut String) {
+    use std::fmt::Write;
+    let secs = start_unix_ns.div_euclid(1_000_000_000);
+    let days = secs.div_euclid(86_400);
+    let sod = secs.rem_euclid(86_400);
+    let (y, m, d) = civil_from_days(days);
+    const MONTHS: [&str; 12] = [
+        "Jan", "Feb", "Mar", "Apr", "May", "Jun", "Jul", "Aug", "Sep", "Oct", "Nov", "Dec",
+    ];
+    const WEEKDAYS: [&str; 7] = ["Thu", "Fri", "Sat", "Sun", "Mon", "Tue", "Wed"];
+    let wd = WEEKDAYS[days.rem_euclid(7) as usize];
+    let _ = writeln!(
+        out,
+        "date {wd} {} {d} {:02}:{:02}:{:02} {y}",
+        MONTHS[(m - 1) as usize],
+        sod / 3600,
+        sod % 3600 / 60,
+        sod % 60
+    );
+    out.push_str("base hex  timestamps absolute\nno internal events logged\n");
+}
+
+/// One frame as an ASC line, time relative to the header's start; `channel` is 1-based.
+pub fn format_line(frame: &CanFrame, t_rel_ns: i64, channel: u32, out: &mut String) {
+    use std::fmt::Write;
+    let secs = t_rel_ns.div_euclid(1_000_000_000);
+    let us = t_rel_ns.rem_euclid(1_000_000_000) / 1000;
+    let id = if frame.extended {
+        format!("{:X}x", frame.id)
+    } else {
+        format!("{:X}", frame.id)
+    };
+    if frame.fd {
+        let _ = write!(
+            out,
+            "{secs:4}.{us:06} CANFD {channel:3} Rx {id:>11} {} {} {:x} {}",
+            frame.brs as u8, frame.esi as u8, frame.dlc, frame.len
+        );
+    } else if frame.remote {
+        let _ = write!(
+            out,
+            "{secs:4}.{us:06} {channel}  {id:<15} Rx   r {:x}",
+            frame.dlc
+        );
+    } else {
+        let _ = write!(
+            out,
+            "{secs:4}.{us:06} {channel}  {id:<15} Rx   d {:x}",
+            frame.dlc
+        );
+    }
+    if !frame.remote {
+        for b in frame.payload() {
+            let _ = write!(out, " {b:02X}");
+        }
+    }
+    out.push('\n');
+}
+
+/// Inverse of `days_from_civil` (H. Hinnant's algorithm).
+fn civil_from_days(z: i64) -> (i64, i64, i64) {
+    let z = z + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let y = yoe + era * 400;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    (if m <= 2 { y + 1 } else { y }, m, d)
+}
+
+#[cfg(test)]
+mod writer_tests {
+    use super::*;
+
+    #[test]
+    fn written_asc_reads_back() {
+        let mut text = String::new();
+        format_header(1_700_000_000_000_000_000, &mut text);
+        assert!(
+            text.starts_with("date Tue Nov 14 22:13:20 2023\n"),
+            "{text}"
+        );
+        let mut f = CanFrame::new(0, 0);
+        f.id = 0x0d00_0000;
+        f.extended = true;
+        f.len = 3;
+        f.dlc = 3;
+        f.data[..3].copy_from_slice(&[1, 0xAB, 0xFF]);
+        format_line(&f, 1_500_000, 1, &mut text);
+        let mut fd = CanFrame::new(0, 0);
+        fd.id = 0x600;
+        fd.fd = true;
+        fd.len = 12;
+        fd.dlc = 9;
+        format_line(&fd, 2_000_000, 2, &mut text);
+        let mut p = AscParser::default();
+        let mut buses = BusNames::default();
+        let recs: Vec<Record> = text
+            .lines()
+            .enumerate()
+            .map(|(i, l)| p.parse_line(l.as_bytes(), i as u64 + 1, &mut buses))
+            .collect();
+        let Record::Frame(g) = &recs[3] else {
+            panic!("{:?}", recs[3])
+        };
+        assert_eq!(
+            (g.id, g.extended, g.payload(), g.t_ns),
+            (f.id, true, f.payload(), 1_700_000_000_001_500_000)
+        );
+        let Record::Frame(h) = &recs[4] else {
+            panic!("{:?}", recs[4])
+        };
+        assert!(h.fd && h.len == 12);
+    }
+}

@@ -1,0 +1,107 @@
+//! `guidance synth`: a synthetic field log with known truth.
+
+use crate::exit::Failure;
+use crate::progress::Progress;
+use anyhow::{Context, Result};
+use guidance_ingest::{asc, candump};
+use guidance_synth::{profile, synthesize, Truth};
+use std::io::Write;
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct Args {
+    #[command(flatten)]
+    pub model: crate::cmd::simulate::ModelArgs,
+    /// Speed profile: TOML of phases (hold, ramp, cruise) or CSV `t_s,speed_kmh`.
+    #[arg(long)]
+    pub profile: PathBuf,
+    /// How the run is perturbed (offsets, load split, noise, intervals, drops, spikes).
+    #[arg(long)]
+    pub truth: PathBuf,
+    #[arg(long, default_value = "data/can/guidance.dbc")]
+    pub dbc: PathBuf,
+    #[arg(long, default_value = "data/can/units.toml")]
+    pub map: PathBuf,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Log format to write: candump (-l) or asc.
+    #[arg(long, default_value = "candump", value_parser = ["candump", "asc"])]
+    pub format: String,
+    /// The log; `truth.json` is written beside it (`LOG.truth.json`).
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(a: Args, progress: &Progress) -> Result<i32> {
+    let (vehicle, line) = crate::cmd::simulate::load_model(&a.model)?;
+    let db = crate::cmd::ingest::load_dbc(&a.dbc)?;
+    let map = crate::cmd::ingest::load_map(&a.map, &db)?;
+    let samples = profile::load(&a.profile).map_err(|e| match e {
+        profile::ProfileError::Io { ref source, .. }
+            if source.kind() == std::io::ErrorKind::NotFound =>
+        {
+            Failure::NoInput(e.to_string())
+        }
+        e => Failure::Data(e.to_string()),
+    })?;
+    let speed = profile::profile(&samples)
+        .map_err(|e| Failure::Data(format!("{}: {e}", a.profile.display())))?;
+    let truth = Truth::load(&a.truth).map_err(|e| match e {
+        guidance_synth::truth::TruthError::Io { ref source, .. }
+            if source.kind() == std::io::ErrorKind::NotFound =>
+        {
+            Failure::NoInput(e.to_string())
+        }
+        e => Failure::Data(e.to_string()),
+    })?;
+    let bar = progress.steps(1000, "synth");
+    let s = synthesize(&vehicle, &line, &speed, &truth, &db, &map, a.seed, |f| {
+        bar.set_position((f * 1000.0) as u64)
+    })
+    .map_err(|e| Failure::Data(e.to_string()))?;
+    bar.finish_and_clear();
+    let mut text = String::with_capacity(s.frames.len() * 48);
+    let start = s.truth_json["bus_start_unix_ns"].as_i64().unwrap_or(0);
+    match a.format.as_str() {
+        "asc" => {
+            asc::format_header(start, &mut text);
+            for f in &s.frames {
+                asc::format_line(f, f.t_ns - start, 1, &mut text);
+            }
+        }
+        _ => {
+            for f in &s.frames {
+                candump::format_line(f, "can0", &mut text);
+            }
+        }
+    }
+    let write = |path: &PathBuf, bytes: &[u8]| -> Result<()> {
+        let tmp = path.with_extension("partial");
+        let mut file = std::fs::File::create(&tmp)
+            .map_err(|e| Failure::Io(format!("{}: {e}", tmp.display())))?;
+        file.write_all(bytes)
+            .with_context(|| format!("{}: write failed", tmp.display()))?;
+        std::fs::rename(&tmp, path).map_err(|e| Failure::Io(format!("{}: {e}", path.display())))?;
+        Ok(())
+    };
+    write(&a.out, text.as_bytes())?;
+    let truth_path = PathBuf::from(format!("{}.truth.json", a.out.display()));
+    let mut tj = serde_json::to_string_pretty(&s.truth_json)?;
+    tj.push('\n');
+    write(&truth_path, tj.as_bytes())?;
+    let summary = serde_json::json!({"log": a.out.display().to_string(), "truth": truth_path.display().to_string(), "frames": s.frames.len(), "duration_s": s.truth_json["duration_s"]});
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        eprintln!(
+            "{} frames over {:.1} s -> {} (truth: {})",
+            s.frames.len(),
+            s.truth_json["duration_s"].as_f64().unwrap_or(0.0),
+            a.out.display(),
+            truth_path.display()
+        );
+    }
+    Ok(crate::exit::OK)
+}
