@@ -36,6 +36,8 @@ enum Command {
     Sweep(cmd::simulate::SweepArgs),
     /// Make a synthetic field log with known truth (model + perturbations, encoded by the DBC).
     Synth(cmd::synth::Args),
+    /// Write measured and simulated runs into one MCAP file for replay in Foxglove.
+    ExportMcap(cmd::export::Args),
 }
 
 fn main() {
@@ -58,6 +60,7 @@ fn main() {
         Command::Simulate(a) => cmd::simulate::run(a, &progress),
         Command::Sweep(a) => cmd::simulate::sweep(a, &progress),
         Command::Synth(a) => cmd::synth::run(a, &progress),
+        Command::ExportMcap(a) => cmd::export::run(a),
     };
     match result {
         Ok(code) => std::process::exit(code),

@@ -13,6 +13,7 @@ pub mod decode;
 pub mod frame;
 pub mod ingest_run;
 pub mod live;
+pub mod mcap_export;
 pub mod mcap_ros2;
 pub mod record;
 pub mod replay;

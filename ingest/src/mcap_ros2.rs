@@ -184,3 +184,110 @@ pub fn for_each_message_guarded(buf: &[u8], f: impl FnMut(McapItem)) -> Result<(
         Err(_) => Err("the MCAP reader failed on malformed chunk contents".into()),
     }
 }
+
+/// The `ros2msg` schema text of `can_msgs/msg/Frame`, as ros2_socketcan registers it.
+pub const FRAME_MSGDEF: &str = "std_msgs/Header header\nuint32 id\nbool is_rtr\nbool is_extended\nbool is_error\nuint8 dlc\nuint8[8] data\n================================================================================\nMSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n================================================================================\nMSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n";
+
+/// A classic frame as CDR (little endian) `can_msgs/msg/Frame`; `None` for CAN FD frames,
+/// which that message cannot hold.
+pub fn encode_frame(frame: &CanFrame, frame_id: &str) -> Option<Vec<u8>> {
+    if frame.fd {
+        return None;
+    }
+    let mut b = vec![0x00, 0x01, 0x00, 0x00];
+    let sec = frame.t_ns.div_euclid(1_000_000_000) as i32;
+    let nsec = frame.t_ns.rem_euclid(1_000_000_000) as u32;
+    b.extend_from_slice(&sec.to_le_bytes());
+    b.extend_from_slice(&nsec.to_le_bytes());
+    b.extend_from_slice(&(frame_id.len() as u32 + 1).to_le_bytes());
+    b.extend_from_slice(frame_id.as_bytes());
+    b.push(0);
+    while (b.len() - 4) % 4 != 0 {
+        b.push(0);
+    }
+    b.extend_from_slice(&frame.id.to_le_bytes());
+    b.extend_from_slice(&[
+        frame.remote as u8,
+        frame.extended as u8,
+        frame.error as u8,
+        if frame.remote { frame.dlc } else { frame.len },
+    ]);
+    let mut data = [0u8; 8];
+    data[..frame.len.min(8) as usize].copy_from_slice(&frame.data[..frame.len.min(8) as usize]);
+    b.extend_from_slice(&data);
+    Some(b)
+}
+
+/// Writes classic frames as a ROS 2 MCAP (topic `/from_can_bus`); returns the CAN FD frames
+/// left out.
+pub fn write_frames_mcap<W: std::io::Write + std::io::Seek>(
+    w: W,
+    frames: &[CanFrame],
+    frame_id: &str,
+) -> Result<u64, mcap::McapError> {
+    let mut writer = mcap::WriteOptions::new().library("guidance").create(w)?;
+    let schema = writer.add_schema(FRAME_SCHEMA, "ros2msg", FRAME_MSGDEF.as_bytes())?;
+    let channel = writer.add_channel(schema, "/from_can_bus", "cdr", &Default::default())?;
+    let mut skipped = 0;
+    for (seq, f) in frames.iter().enumerate() {
+        match encode_frame(f, frame_id) {
+            Some(data) => {
+                let t = f.t_ns.max(0) as u64;
+                writer.write_to_known_channel(
+                    &mcap::records::MessageHeader {
+                        channel_id: channel,
+                        sequence: seq as u32,
+                        log_time: t,
+                        publish_time: t,
+                    },
+                    &data,
+                )?;
+            }
+            None => skipped += 1,
+        }
+    }
+    writer.finish()?;
+    Ok(skipped)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn written_frames_read_back_through_the_mcap_crate() {
+        let mut frames = Vec::new();
+        for k in 0..5u32 {
+            let mut f = CanFrame::new(1_700_000_000_000_000_000 + k as i64 * 1000, 0);
+            f.id = 0x100 + k;
+            f.len = (k + 1) as u8;
+            f.dlc = f.len;
+            f.data[0] = k as u8;
+            frames.push(f);
+        }
+        frames[3].extended = true;
+        frames[3].id = 0x0d00_0000;
+        let mut fd = frames[0];
+        fd.fd = true;
+        frames.push(fd);
+        let mut buf = std::io::Cursor::new(Vec::new());
+        assert_eq!(write_frames_mcap(&mut buf, &frames, "can0").unwrap(), 1);
+        let bytes = buf.into_inner();
+        let mut buses = BusNames::default();
+        let mut back = Vec::new();
+        for_each_message(&bytes, |item| {
+            if let McapItem::Frame { cdr, t_ns, ordinal } = item {
+                back.push(decode_frame(cdr, t_ns, ordinal, &mut buses).unwrap());
+            }
+        })
+        .unwrap();
+        assert_eq!(back.len(), 5);
+        for (a, b) in frames.iter().zip(&back) {
+            assert_eq!(
+                (a.t_ns, a.id, a.extended, a.payload()),
+                (b.t_ns, b.id, b.extended, b.payload())
+            );
+        }
+        assert_eq!(buses.name(0), "can0");
+    }
+}

@@ -24,8 +24,8 @@ pub struct Args {
     pub map: PathBuf,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Log format to write: candump (-l) or asc.
-    #[arg(long, default_value = "candump", value_parser = ["candump", "asc"])]
+    /// Log format to write: candump (-l), asc, or mcap (ROS 2 can_msgs/msg/Frame; classic frames).
+    #[arg(long, default_value = "candump", value_parser = ["candump", "asc", "mcap"])]
     pub format: String,
     /// The log; `truth.json` is written beside it (`LOG.truth.json`).
     #[arg(long)]
@@ -86,7 +86,21 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
         std::fs::rename(&tmp, path).map_err(|e| Failure::Io(format!("{}: {e}", path.display())))?;
         Ok(())
     };
-    write(&a.out, text.as_bytes())?;
+    if a.format == "mcap" {
+        let tmp = a.out.with_extension("partial");
+        let file = std::fs::File::create(&tmp)
+            .map_err(|e| Failure::Io(format!("{}: {e}", tmp.display())))?;
+        guidance_ingest::mcap_ros2::write_frames_mcap(
+            std::io::BufWriter::new(file),
+            &s.frames,
+            "can0",
+        )
+        .map_err(|e| Failure::Io(format!("{}: {e}", tmp.display())))?;
+        std::fs::rename(&tmp, &a.out)
+            .map_err(|e| Failure::Io(format!("{}: {e}", a.out.display())))?;
+    } else {
+        write(&a.out, text.as_bytes())?;
+    }
     let truth_path = PathBuf::from(format!("{}.truth.json", a.out.display()));
     let mut tj = serde_json::to_string_pretty(&s.truth_json)?;
     tj.push('\n');

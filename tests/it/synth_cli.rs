@@ -121,3 +121,116 @@ fn synth_bad_inputs() {
     assert_eq!(o.status.code(), Some(65));
     assert!(stderr(&o).contains("p.csv:3:"), "{}", stderr(&o));
 }
+
+#[test]
+fn mcap_output_ingests_to_the_same_units() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b) = (tmp.path().join("a.log"), tmp.path().join("b.mcap"));
+    assert_eq!(synth(&a, &[]).status.code(), Some(0));
+    let o = synth(&b, &["--format", "mcap"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let (ra, rb) = (tmp.path().join("ra"), tmp.path().join("rb"));
+    for (log, run) in [(&a, &ra), (&b, &rb)] {
+        let o = guidance(&[
+            "ingest",
+            log.to_str().unwrap(),
+            "--out",
+            run.to_str().unwrap(),
+            "--quiet",
+        ]);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    }
+    let (ua, ub) = (
+        guidance_run::read_units(&ra.join("units.parquet")).unwrap(),
+        guidance_run::read_units(&rb.join("units.parquet")).unwrap(),
+    );
+    assert_eq!(ua.len(), ub.len());
+    // candump keeps microseconds, MCAP nanoseconds: times agree to 1 µs, values exactly.
+    for (a, b) in ua.iter().zip(&ub) {
+        assert!(
+            (a.t_s - b.t_s).abs() < 1e-6
+                && a.unit == b.unit
+                && a.gap_mm == b.gap_mm
+                && a.current_a == b.current_a,
+            "{a:?} vs {b:?}"
+        );
+    }
+}
+
+#[test]
+fn export_mcap_reads_back_with_counts_and_values() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (m, s) = (tmp.path().join("measured"), tmp.path().join("simulated"));
+    let o = guidance(&[
+        "ingest",
+        "data/sample/fig20.log",
+        "--out",
+        m.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let o = guidance(&[
+        "simulate",
+        "--speed-from",
+        m.to_str().unwrap(),
+        "--rate",
+        "10",
+        "--out",
+        s.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let out = tmp.path().join("both.mcap");
+    let o = guidance(&[
+        "export-mcap",
+        m.to_str().unwrap(),
+        s.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let bytes = std::fs::read(&out).unwrap();
+    let mut counts = std::collections::BTreeMap::<String, u64>::new();
+    let mut first_gap: Option<(u64, f64)> = None;
+    let mut last_t = 0u64;
+    let mut can = 0u64;
+    for msg in mcap::MessageStream::new(&bytes).unwrap() {
+        let msg = msg.unwrap();
+        assert!(msg.log_time >= last_t, "time order");
+        last_t = msg.log_time;
+        *counts.entry(msg.channel.topic.clone()).or_default() += 1;
+        if msg.channel.topic == "/measured/t1-lf/gap_mm" && first_gap.is_none() {
+            let v: serde_json::Value = serde_json::from_slice(&msg.data).unwrap();
+            first_gap = Some((msg.log_time, v["value"].as_f64().unwrap()));
+        }
+        if msg.channel.topic == "/measured/can" {
+            assert_eq!(
+                msg.channel.schema.as_ref().unwrap().name,
+                "can_msgs/msg/Frame"
+            );
+            can += 1;
+        }
+    }
+    let units = guidance_run::read_units(&m.join("units.parquet")).unwrap();
+    let t1lf: Vec<_> = units.iter().filter(|u| u.unit == "t1-lf").collect();
+    assert_eq!(counts["/measured/t1-lf/gap_mm"], t1lf.len() as u64);
+    let (t, v) = first_gap.unwrap();
+    assert_eq!(v, t1lf[0].gap_mm.unwrap());
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(m.join("manifest.json")).unwrap()).unwrap();
+    let start = manifest["start_unix_ns"].as_i64().unwrap() as f64;
+    assert!(
+        (t as f64 - (start + t1lf[0].t_s * 1e9)).abs() < 1000.0,
+        "ns from the run's absolute start"
+    );
+    assert_eq!(can, 27000);
+    let sim_units = guidance_run::read_units(&s.join("units.parquet")).unwrap();
+    assert_eq!(
+        counts["/simulated/t4-rb/force_n"],
+        sim_units.iter().filter(|u| u.unit == "t4-rb").count() as u64
+    );
+    assert!(
+        counts.contains_key("/measured/speed_mps") && counts.contains_key("/simulated/speed_mps")
+    );
+}
