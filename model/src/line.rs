@@ -70,7 +70,7 @@ pub struct Segment {
 }
 
 /// The line's state at one arc position.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct TrackPoint {
     pub s: f64,
     pub x: f64,
@@ -80,15 +80,20 @@ pub struct TrackPoint {
     pub dkappa_ds: f64,
     pub theta: f64,
     pub dtheta_ds: f64,
+    /// cos and sin of `psi`, computed once (the hot path needs them for every point).
+    pub cos_psi: f64,
+    pub sin_psi: f64,
 }
 
 impl TrackPoint {
     /// Unit tangent and left normal in the inertial frame.
+    #[inline]
     pub fn tangent(&self) -> [f64; 2] {
-        [self.psi.cos(), self.psi.sin()]
+        [self.cos_psi, self.sin_psi]
     }
+    #[inline]
     pub fn normal(&self) -> [f64; 2] {
-        [-self.psi.sin(), self.psi.cos()]
+        [-self.sin_psi, self.cos_psi]
     }
 }
 
@@ -97,8 +102,8 @@ pub struct Line {
     pub name: String,
     pub source: Option<String>,
     pub segments: Vec<Segment>,
-    /// x, y at s = k * TABLE_STEP.
-    table: Vec<[f64; 2]>,
+    /// x, y, cos psi, sin psi at s = k * TABLE_STEP.
+    table: Vec<[f64; 4]>,
 }
 
 const TABLE_STEP: f64 = 0.5;
@@ -270,7 +275,7 @@ impl Line {
         let n = (self.length() / TABLE_STEP).ceil() as usize + 1;
         let mut table = Vec::with_capacity(n + 1);
         let (mut x, mut y) = (0.0f64, 0.0f64);
-        table.push([x, y]);
+        table.push([x, y, 1.0, 0.0]);
         let joints: Vec<f64> = self.segments.iter().map(|s| s.s0).collect();
         for k in 0..n {
             let (a, b) = (k as f64 * TABLE_STEP, (k + 1) as f64 * TABLE_STEP);
@@ -286,7 +291,8 @@ impl Line {
                     y += half * gw * psi.sin();
                 }
             }
-            table.push([x, y]);
+            let psi = self.local((b).min(self.length())).2;
+            table.push([x, y, psi.cos(), psi.sin()]);
         }
         self.table = table;
     }
@@ -304,43 +310,44 @@ impl Line {
     }
 
     /// The full track state at `s`; positions beyond the ends extend the end tangents.
+    #[inline]
     pub fn at(&self, s: f64) -> TrackPoint {
         let (kappa, dkappa_ds, psi, theta, dtheta_ds) = self.local(s);
         let len = self.length();
         let sc = s.clamp(0.0, len);
         let k = ((sc / TABLE_STEP) as usize).min(self.table.len() - 2);
-        let (s_a, s_b) = (k as f64 * TABLE_STEP, (k + 1) as f64 * TABLE_STEP);
         let (pa, pb) = (self.table[k], self.table[k + 1]);
-        let (ha, hb) = (self.local(s_a).2, self.local(s_b.min(len)).2);
         let h = TABLE_STEP;
-        let t = (sc - s_a) / h;
+        let t = (sc - k as f64 * TABLE_STEP) / h;
         let (h00, h10, h01, h11) = (
             2.0 * t * t * t - 3.0 * t * t + 1.0,
             t * t * t - 2.0 * t * t + t,
             -2.0 * t * t * t + 3.0 * t * t,
             t * t * t - t * t,
         );
-        let mut x = h00 * pa[0] + h10 * h * ha.cos() + h01 * pb[0] + h11 * h * hb.cos();
-        let mut y = h00 * pa[1] + h10 * h * ha.sin() + h01 * pb[1] + h11 * h * hb.sin();
+        // Cubic Hermite on position with the tabled unit tangents (cos, sin of psi).
+        let mut x = h00 * pa[0] + h10 * h * pa[2] + h01 * pb[0] + h11 * h * pb[2];
+        let mut y = h00 * pa[1] + h10 * h * pa[3] + h01 * pb[1] + h11 * h * pb[3];
+        let (sin_psi, cos_psi) = psi.sin_cos();
         let extra = s - sc;
-        if extra != 0.0 {
-            x += extra * psi.cos();
-            y += extra * psi.sin();
-        }
-        let (kappa, dkappa_ds) = if extra != 0.0 {
-            (kappa, 0.0)
+        let dkappa_ds = if extra != 0.0 {
+            x += extra * cos_psi;
+            y += extra * sin_psi;
+            0.0
         } else {
-            (kappa, dkappa_ds)
+            dkappa_ds
         };
         TrackPoint {
             s,
             x,
             y,
-            psi: if extra != 0.0 { self.local(sc).2 } else { psi },
+            psi,
             kappa,
             dkappa_ds,
             theta,
             dtheta_ds,
+            cos_psi,
+            sin_psi,
         }
     }
 

@@ -65,7 +65,7 @@ pub struct Observation {
     pub edge_gap_m: Vec<[f64; 2]>,
 }
 
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, Default)]
 struct Pose {
     com: [f64; 2],
     cos_h: f64,
@@ -95,10 +95,16 @@ fn sub(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
 
 /// Lateral forces and yaw moments on every body, each in its own track frame.
 struct Loads {
-    fy: Vec<f64>,
-    mz: Vec<f64>,
-    normals: Vec<[f64; 2]>,
+    fy: [f64; MAX_BODIES],
+    mz: [f64; MAX_BODIES],
+    normals: [[f64; 2]; MAX_BODIES],
 }
+
+/// Bodies and units a vehicle may have: the right-hand side keeps its work arrays on the stack
+/// (no allocation per evaluation; it runs ~10^5 times a run).
+pub const MAX_BODIES: usize = 64;
+pub const MAX_UNITS: usize = 64;
+pub const MAX_FRAMES: usize = 16;
 
 impl Loads {
     /// A force (inertial vector) at an inertial point on body `b`.
@@ -219,37 +225,32 @@ impl<'a> GuidanceSystem<'a> {
         let l = self.layout;
         let (s_front, speed, accel) = self.kinematics(t);
         let nf = v.frame_names.len();
-        let mut frames = [TrackPoint {
-            s: 0.0,
-            x: 0.0,
-            y: 0.0,
-            psi: 0.0,
-            kappa: 0.0,
-            dkappa_ds: 0.0,
-            theta: 0.0,
-            dtheta_ds: 0.0,
-        }; 16];
+        let mut frames = [TrackPoint::default(); MAX_FRAMES];
         for (n, fr) in frames.iter_mut().enumerate().take(nf) {
             *fr = self.line.at(s_front + v.frame_x_m[n]);
         }
-        let mut poses = Vec::with_capacity(l.bodies);
+        let mut poses = [Pose::default(); MAX_BODIES];
         for (b, body) in v.bodies.iter().enumerate() {
             let tp = &frames[body.frame];
             let nrm = tp.normal();
             let y = x[l.y(b)];
             let h = tp.psi + x[l.phi(b)];
-            poses.push(Pose {
+            let (sin_h, cos_h) = h.sin_cos();
+            poses[b] = Pose {
                 com: [tp.x + y * nrm[0], tp.y + y * nrm[1]],
-                cos_h: h.cos(),
-                sin_h: h.sin(),
+                cos_h,
+                sin_h,
                 yaw_abs: h,
-            });
+            };
         }
         let mut loads = Loads {
-            fy: vec![0.0; l.bodies],
-            mz: vec![0.0; l.bodies],
-            normals: v.bodies.iter().map(|b| frames[b.frame].normal()).collect(),
+            fy: [0.0; MAX_BODIES],
+            mz: [0.0; MAX_BODIES],
+            normals: [[0.0; 2]; MAX_BODIES],
         };
+        for (b, body) in v.bodies.iter().enumerate() {
+            loads.normals[b] = frames[body.frame].normal();
+        }
         let rate_at = |b: usize, xb: f64| x[l.vy(b)] + xb * x[l.vphi(b)];
 
         // Primary devices (eq. 27-28).
@@ -314,10 +315,10 @@ impl<'a> GuidanceSystem<'a> {
 
         // Magnet halves: gap at the sensor, coil, controller (eq. 35).
         let half_len = p.magnet_length_m / 4.0;
-        let mut gap = [0.0f64; 64];
-        let mut gap_rate = [0.0f64; 64];
-        let mut points = [[0.0f64; 2]; 64];
-        let mut normals = [[0.0f64; 2]; 64];
+        let mut gap = [0.0f64; MAX_UNITS];
+        let mut gap_rate = [0.0f64; MAX_UNITS];
+        let mut points = [[0.0f64; 2]; MAX_UNITS];
+        let mut normals = [[0.0f64; 2]; MAX_UNITS];
         for (u, unit) in v.units.iter().enumerate() {
             let mag = &v.magnets[unit.magnet];
             let bm = mag.body;

@@ -448,6 +448,16 @@ impl Vehicle {
                 "pendulum loads add up to {load_total:.6} of m_c g, not 1"
             )));
         }
+        let limits = [
+            ("track frames", topo.frames.len(), crate::system::MAX_FRAMES),
+            ("bodies", bodies.len(), crate::system::MAX_BODIES),
+            ("control units", units.len(), crate::system::MAX_UNITS),
+        ];
+        for (what, n, max) in limits {
+            if n > max {
+                return Err(inv(format!("{n} {what}: the model supports at most {max}")));
+            }
+        }
         let sensor_offset_m = vec![0.0; units.len()];
         let mut v = Vehicle {
             name,
