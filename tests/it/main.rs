@@ -28,3 +28,13 @@ pub fn write(dir: &Path, name: &str, bytes: &[u8]) -> PathBuf {
     std::fs::write(&p, bytes).unwrap();
     p
 }
+
+/// Runs `guidance ARGS`, expects exit `code` and every `texts` in stderr.
+pub fn expect_failure(args: &[&str], code: i32, texts: &[&str]) {
+    let o = guidance(args);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(code), "{args:?}: {err}");
+    for t in texts {
+        assert!(err.contains(t), "{args:?}: stderr lacks {t:?}: {err}");
+    }
+}

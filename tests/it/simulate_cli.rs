@@ -1,6 +1,6 @@
 //! `guidance simulate` and `guidance sweep` from the command line.
 
-use crate::{guidance, stderr, write};
+use crate::{expect_failure, guidance, stderr, write};
 
 fn read(dir: &std::path::Path, f: &str) -> guidance_run::polars::prelude::DataFrame {
     guidance_run::read_table(&dir.join(f)).unwrap()
@@ -130,77 +130,45 @@ fn simulate_driven_by_a_measured_speed() {
 fn simulate_bad_inputs() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("sim");
-    let o = guidance(&[
-        "simulate",
-        "--speed-kmh",
-        "100",
-        "--duration-s",
-        "60",
-        "--out",
-        out.to_str().unwrap(),
-        "--quiet",
-    ]);
-    assert_eq!(o.status.code(), Some(65));
-    assert!(
-        stderr(&o).contains("shorter than the run"),
-        "{}",
-        stderr(&o)
-    );
-    let o = guidance(&[
-        "simulate",
-        "--speed-kmh",
-        "25",
-        "--set",
-        "no_such=1",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(64));
-    assert!(
-        stderr(&o).contains("no parameter named no_such"),
-        "{}",
-        stderr(&o)
-    );
-    let o = guidance(&[
-        "simulate",
-        "--speed-kmh",
-        "25",
-        "--vehicle",
-        "nope.toml",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(66));
-    let o = guidance(&["simulate", "--out", out.to_str().unwrap()]);
-    assert_eq!(o.status.code(), Some(64));
+    let out = out.to_str().unwrap();
     let bad = write(
         tmp.path(),
         "line.toml",
         b"name = \"x\"\n[[segments]]\nname = \"L\"\nkind = \"straight\"\nlength_m = -5\n",
     );
-    let o = guidance(&[
-        "simulate",
-        "--speed-kmh",
-        "25",
-        "--line",
-        bad.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(65));
-    assert!(
-        stderr(&o).contains("segment 1 (L)") && stderr(&o).contains("length_m must be positive"),
-        "{}",
-        stderr(&o)
-    );
-    let o = guidance(&[
-        "simulate",
-        "--speed-from",
-        tmp.path().to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(66), "{}", stderr(&o));
+    let cases: [(&[&str], i32, &[&str]); 6] = [
+        (
+            &["--speed-kmh", "100", "--duration-s", "60"],
+            65,
+            &["shorter than the run"],
+        ),
+        (
+            &["--speed-kmh", "25", "--set", "no_such=1"],
+            64,
+            &["no parameter named no_such"],
+        ),
+        (
+            &["--speed-kmh", "25", "--vehicle", "nope.toml"],
+            66,
+            &["nope.toml"],
+        ),
+        (&[], 64, &["--speed-kmh"]),
+        (
+            &["--speed-kmh", "25", "--line", bad.to_str().unwrap()],
+            65,
+            &["segment 1 (L)", "length_m must be positive"],
+        ),
+        (
+            &["--speed-from", tmp.path().to_str().unwrap()],
+            66,
+            &["speed.parquet"],
+        ),
+    ];
+    for (extra, code, texts) in cases {
+        let mut args = vec!["simulate", "--quiet", "--out", out];
+        args.extend_from_slice(extra);
+        expect_failure(&args, code, texts);
+    }
 }
 
 #[test]

@@ -38,14 +38,21 @@ fn the_shipped_sample_is_what_its_recipe_makes() {
     assert_eq!(truth["parameters"]["load_split"]["value"], -0.04);
 }
 
-#[test]
-fn asc_output_ingests_to_the_same_units() {
+/// Synthesizes the sample as candump and as `format`, ingests both, returns their unit tables.
+fn units_via(
+    format: &str,
+    ext: &str,
+) -> (Vec<guidance_run::UnitSample>, Vec<guidance_run::UnitSample>) {
     let tmp = tempfile::tempdir().unwrap();
-    let (a, b) = (tmp.path().join("a.log"), tmp.path().join("b.asc"));
+    let (a, b) = (
+        tmp.path().join("a.log"),
+        tmp.path().join(format!("b.{ext}")),
+    );
     assert_eq!(synth(&a, &[]).status.code(), Some(0));
-    assert_eq!(synth(&b, &["--format", "asc"]).status.code(), Some(0));
-    let (ra, rb) = (tmp.path().join("ra"), tmp.path().join("rb"));
-    for (log, run) in [(&a, &ra), (&b, &rb)] {
+    let o = synth(&b, &["--format", format]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let mut units = Vec::new();
+    for (log, run) in [(&a, tmp.path().join("ra")), (&b, tmp.path().join("rb"))] {
         let o = guidance(&[
             "ingest",
             log.to_str().unwrap(),
@@ -54,12 +61,35 @@ fn asc_output_ingests_to_the_same_units() {
             "--quiet",
         ]);
         assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        units.push(guidance_run::read_units(&run.join("units.parquet")).unwrap());
     }
-    let (ua, ub) = (
-        guidance_run::read_units(&ra.join("units.parquet")).unwrap(),
-        guidance_run::read_units(&rb.join("units.parquet")).unwrap(),
+    let b = units.pop().unwrap();
+    (units.pop().unwrap(), b)
+}
+
+#[test]
+fn asc_output_ingests_to_the_same_units() {
+    let (ua, ub) = units_via("asc", "asc");
+    assert!(
+        ua == ub,
+        "ASC and candump both keep microseconds: identical tables"
     );
-    assert_eq!(ua, ub);
+}
+
+#[test]
+fn mcap_output_ingests_to_the_same_units() {
+    let (ua, ub) = units_via("mcap", "mcap");
+    assert_eq!(ua.len(), ub.len());
+    // candump keeps microseconds, MCAP nanoseconds: times agree to 1 µs, values exactly.
+    for (a, b) in ua.iter().zip(&ub) {
+        assert!(
+            (a.t_s - b.t_s).abs() < 1e-6
+                && a.unit == b.unit
+                && a.gap_mm == b.gap_mm
+                && a.current_a == b.current_a,
+            "{a:?} vs {b:?}"
+        );
+    }
 }
 
 #[test]
@@ -120,41 +150,6 @@ fn synth_bad_inputs() {
     ]);
     assert_eq!(o.status.code(), Some(65));
     assert!(stderr(&o).contains("p.csv:3:"), "{}", stderr(&o));
-}
-
-#[test]
-fn mcap_output_ingests_to_the_same_units() {
-    let tmp = tempfile::tempdir().unwrap();
-    let (a, b) = (tmp.path().join("a.log"), tmp.path().join("b.mcap"));
-    assert_eq!(synth(&a, &[]).status.code(), Some(0));
-    let o = synth(&b, &["--format", "mcap"]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
-    let (ra, rb) = (tmp.path().join("ra"), tmp.path().join("rb"));
-    for (log, run) in [(&a, &ra), (&b, &rb)] {
-        let o = guidance(&[
-            "ingest",
-            log.to_str().unwrap(),
-            "--out",
-            run.to_str().unwrap(),
-            "--quiet",
-        ]);
-        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
-    }
-    let (ua, ub) = (
-        guidance_run::read_units(&ra.join("units.parquet")).unwrap(),
-        guidance_run::read_units(&rb.join("units.parquet")).unwrap(),
-    );
-    assert_eq!(ua.len(), ub.len());
-    // candump keeps microseconds, MCAP nanoseconds: times agree to 1 µs, values exactly.
-    for (a, b) in ua.iter().zip(&ub) {
-        assert!(
-            (a.t_s - b.t_s).abs() < 1e-6
-                && a.unit == b.unit
-                && a.gap_mm == b.gap_mm
-                && a.current_a == b.current_a,
-            "{a:?} vs {b:?}"
-        );
-    }
 }
 
 #[test]
