@@ -94,46 +94,106 @@ pub enum McapItem<'a> {
     },
 }
 
-/// Chunk headers whose uncompressed size is absurd for their compressed length: the `mcap`
-/// crate (0.26) reserves that size up front and panics on capacity overflow (found by fuzzing),
-/// so such a file is refused before it is handed over.
+/// Refuses an MCAP whose records do not fit where they stand: top-level records past the end of
+/// the file, a chunk whose uncompressed size is absurd for its length, or a record inside a
+/// chunk that runs past the chunk's content. The `mcap` crate (0.26) reserves such sizes up
+/// front and panics or aborts on allocation (both found by fuzzing), so the file is checked
+/// before it is handed over. Chunks are decompressed here once for the check.
 pub fn check_chunk_sizes(buf: &[u8]) -> Result<(), String> {
     const CHUNK: u8 = 0x06;
     const DATA_END: u8 = 0x0F;
-    let u64_at = |p: usize| {
-        buf.get(p..p + 8)
+    let u64_at = |b: &[u8], p: usize| {
+        b.get(p..p + 8)
             .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")))
+    };
+    let u32_at = |b: &[u8], p: usize| {
+        b.get(p..p + 4)
+            .map(|b| u32::from_le_bytes(b.try_into().expect("4 bytes")))
     };
     let mut pos = 8usize;
     while pos + 9 <= buf.len() {
         let op = buf[pos];
-        let Some(len) = u64_at(pos + 1) else { break };
+        let Some(len) = u64_at(buf, pos + 1) else {
+            break;
+        };
+        let end = usize::try_from(len)
+            .ok()
+            .and_then(|l| pos.checked_add(9)?.checked_add(l))
+            .filter(|&e| e <= buf.len());
+        let Some(end) = end else {
+            return Err(format!(
+                "record at byte {pos} claims {len} bytes, past the end of the file"
+            ));
+        };
         if op == CHUNK {
-            if let Some(uncompressed) = u64_at(pos + 9 + 16) {
-                if uncompressed > (1 << 32)
-                    || uncompressed > len.saturating_mul(1000).saturating_add(1 << 20)
+            let body = &buf[pos + 9..end];
+            let bad = |what: &str| format!("chunk at byte {pos}: {what}");
+            let uncompressed = u64_at(body, 16).ok_or_else(|| bad("truncated header"))?;
+            if uncompressed > (1 << 32)
+                || uncompressed > len.saturating_mul(1000).saturating_add(1 << 20)
+            {
+                return Err(bad(&format!(
+                    "claims {uncompressed} uncompressed bytes from a {len}-byte record"
+                )));
+            }
+            let clen = u32_at(body, 28).ok_or_else(|| bad("truncated compression name"))? as usize;
+            let compression = body
+                .get(32..32 + clen)
+                .ok_or_else(|| bad("truncated compression name"))?;
+            let rlen = u64_at(body, 32 + clen).ok_or_else(|| bad("truncated records length"))?;
+            let records = usize::try_from(rlen)
+                .ok()
+                .and_then(|r| body.get(40 + clen..40 + clen + r))
+                .ok_or_else(|| bad("records run past the chunk"))?;
+            let content: std::borrow::Cow<[u8]> = match compression {
+                b"" => records.into(),
+                b"zstd" => zstd::bulk::decompress(records, uncompressed as usize)
+                    .map_err(|e| bad(&format!("zstd: {e}")))?
+                    .into(),
+                b"lz4" => {
+                    let mut out = Vec::with_capacity(uncompressed as usize);
+                    std::io::Read::read_to_end(
+                        &mut lz4::Decoder::new(records)
+                            .map_err(|e| bad(&format!("lz4: {e}")))?
+                            .take(uncompressed),
+                        &mut out,
+                    )
+                    .map_err(|e| bad(&format!("lz4: {e}")))?;
+                    out.into()
+                }
+                other => {
+                    return Err(bad(&format!(
+                        "unknown compression {:?}",
+                        String::from_utf8_lossy(other)
+                    )))
+                }
+            };
+            let mut p = 0usize;
+            while p < content.len() {
+                let l = u64_at(&content, p + 1)
+                    .ok_or_else(|| bad(&format!("truncated record at {p} of its content")))?;
+                match usize::try_from(l)
+                    .ok()
+                    .and_then(|l| p.checked_add(9)?.checked_add(l))
+                    .filter(|&e| e <= content.len())
                 {
-                    return Err(format!("chunk at byte {pos} claims {uncompressed} uncompressed bytes from a {len}-byte record"));
+                    Some(next) => p = next,
+                    None => return Err(bad(&format!(
+                        "record at {p} of its content claims {l} bytes, past the chunk's {} bytes",
+                        content.len()
+                    ))),
                 }
             }
         }
         if op == DATA_END {
             break;
         }
-        match usize::try_from(len)
-            .ok()
-            .and_then(|l| pos.checked_add(9)?.checked_add(l))
-        {
-            Some(next) => pos = next,
-            None => {
-                return Err(format!(
-                    "record at byte {pos} claims {len} bytes, past the end of the file"
-                ))
-            }
-        }
+        pos = end;
     }
     Ok(())
 }
+
+use std::io::Read as _;
 
 /// Every message of an MCAP file in file order; `Err` when the file is not MCAP at all.
 pub fn for_each_message(buf: &[u8], mut f: impl FnMut(McapItem)) -> Result<(), mcap::McapError> {

@@ -35,13 +35,20 @@ fn asc_overflowing_date_is_understood_or_rejected() {
 }
 
 #[test]
-fn mcap_with_an_absurd_chunk_size_is_broken_not_a_crash() {
-    let data = case("mcap-dffab62cd903");
-    let mut frames = 0;
-    let r = for_each_message_guarded(&data, |item| {
-        if let McapItem::Frame { .. } = item {
-            frames += 1;
-        }
-    });
-    assert!(r.is_err(), "a corrupt chunk is an error");
+fn corrupt_mcap_chunks_are_broken_not_a_crash() {
+    // the first made the mcap crate panic on capacity overflow, the second abort on an
+    // allocation of 3e18 bytes (a record length inside a compressed chunk)
+    for name in ["mcap-dffab62cd903", "mcap-4bf329792824"] {
+        let data = case(name);
+        let mut broken = Vec::new();
+        let r = for_each_message_guarded(&data, |item| {
+            if let McapItem::Broken { message, .. } = item {
+                broken.push(message);
+            }
+        });
+        assert!(
+            r.is_err() || broken.len() == 1,
+            "{name}: a corrupt chunk is reported: {r:?} {broken:?}"
+        );
+    }
 }
