@@ -26,7 +26,9 @@ impl TableWriter {
             File::create(path).map_err(|e| RunDirError::io(path, "cannot create table", e))?;
         let p = path.display().to_string();
         let inner = ParquetWriter::new(file)
-            .with_compression(ParquetCompression::Zstd(None))
+            // LZ4: 1.45x the ingest rate of zstd (0.96 vs 0.66 M frames/s in the ingest bench)
+            // for files ~1.5x larger; every Parquet reader (DuckDB, Spark, pyarrow) reads LZ4_RAW.
+            .with_compression(ParquetCompression::Lz4Raw)
             .set_parallel(false)
             .batched(schema)
             .map_err(|e| pq_err(&p, e))?;
