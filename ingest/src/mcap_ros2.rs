@@ -94,6 +94,35 @@ pub enum McapItem<'a> {
     },
 }
 
+/// Length-prefixed fields of the records the `mcap` crate reads with a pre-sized buffer (header,
+/// schema, channel): each must fit inside its record. `body` is the record's content.
+fn check_fields(op: u8, body: &[u8]) -> Result<(), String> {
+    // (fixed bytes before the first field, number of u32-prefixed fields that follow)
+    let layout: &[usize] = match op {
+        0x01 => &[0, 0],       // header: profile, library
+        0x03 => &[2, 0, 0],    // schema: id, then name, encoding, data
+        0x04 => &[4, 0, 0, 0], // channel: id, schema id, then topic, encoding, metadata
+        _ => return Ok(()),
+    };
+    let mut p = layout[0];
+    for _ in &layout[1..] {
+        let len = body
+            .get(p..p + 4)
+            .map(|b| u32::from_le_bytes(b.try_into().expect("4 bytes")) as usize)
+            .ok_or_else(|| format!("record 0x{op:02x} is truncated"))?;
+        p = p
+            .checked_add(4 + len)
+            .filter(|&e| e <= body.len())
+            .ok_or_else(|| {
+                format!(
+                    "record 0x{op:02x} has a {len}-byte field past its {} bytes",
+                    body.len()
+                )
+            })?;
+    }
+    Ok(())
+}
+
 /// Refuses an MCAP whose records do not fit where they stand: top-level records past the end of
 /// the file, a chunk whose uncompressed size is absurd for its length, or a record inside a
 /// chunk that runs past the chunk's content. The `mcap` crate (0.26) reserves such sizes up
@@ -178,10 +207,12 @@ pub fn check_chunk_sizes(buf: &[u8]) -> Result<(), String> {
                     .filter(|&e| e <= content.len())
                 {
                     Some(next) => p = next,
-                    None => return Err(bad(&format!(
+                    None => {
+                        return Err(bad(&format!(
                         "record at {p} of its content claims {l} bytes, past the chunk's {} bytes",
                         content.len()
-                    ))),
+                    )))
+                    }
                 }
             }
         }

@@ -37,8 +37,9 @@ fn asc_overflowing_date_is_understood_or_rejected() {
 #[test]
 fn corrupt_mcap_chunks_are_broken_not_a_crash() {
     // the first made the mcap crate panic on capacity overflow, the second abort on an
-    // allocation of 3e18 bytes (a record length inside a compressed chunk)
-    for name in ["mcap-dffab62cd903", "mcap-4bf329792824"] {
+    // allocation of 3e18 bytes (a record length inside a compressed chunk), the third
+    // allocate 3.3 GB for a header string longer than its record
+    for name in ["mcap-dffab62cd903", "mcap-4bf329792824", "mcap-oom-header"] {
         let data = case(name);
         let mut broken = Vec::new();
         let r = for_each_message_guarded(&data, |item| {
