@@ -94,28 +94,42 @@ pub enum McapItem<'a> {
     },
 }
 
-/// Length-prefixed fields of the records the `mcap` crate reads with a pre-sized buffer (header,
-/// schema, channel): each must fit inside its record. `body` is the record's content.
+/// Length-prefixed fields of the records the `mcap` crate reads into pre-sized buffers: each
+/// must fit inside its record (`body` is the record's content). Layouts from the MCAP spec:
+/// a positive number is that many fixed bytes, `STR` a u32-length-prefixed string, byte array
+/// or map.
 fn check_fields(op: u8, body: &[u8]) -> Result<(), String> {
-    // (fixed bytes before the first field, number of u32-prefixed fields that follow)
-    let layout: &[usize] = match op {
-        0x01 => &[0, 0],       // header: profile, library
-        0x03 => &[2, 0, 0],    // schema: id, then name, encoding, data
-        0x04 => &[4, 0, 0, 0], // channel: id, schema id, then topic, encoding, metadata
+    const STR: i32 = -1;
+    let layout: &[i32] = match op {
+        0x01 => &[STR, STR],         // header: profile, library
+        0x03 => &[2, STR, STR, STR], // schema: id, name, encoding, data
+        0x04 => &[4, STR, STR, STR], // channel: ids, topic, encoding, metadata
+        0x07 => &[2, STR],           // message index: channel, records
+        0x08 => &[32, STR, 8, STR],  // chunk index: .., offsets, length, compression
+        0x09 => &[16, STR, STR],     // attachment: times, name, media type
+        0x0A => &[40, STR, STR],     // attachment index
+        0x0B => &[42, STR],          // statistics: counts, channel message counts
+        0x0C => &[STR, STR],         // metadata: name, map
+        0x0D => &[16, STR],          // metadata index: offset, length, name
         _ => return Ok(()),
     };
-    let mut p = layout[0];
-    for _ in &layout[1..] {
-        let len = body
-            .get(p..p + 4)
-            .map(|b| u32::from_le_bytes(b.try_into().expect("4 bytes")) as usize)
-            .ok_or_else(|| format!("record 0x{op:02x} is truncated"))?;
+    let mut p = 0usize;
+    for &f in layout {
+        let len = if f == STR {
+            let l = body
+                .get(p..p + 4)
+                .map(|b| u32::from_le_bytes(b.try_into().expect("4 bytes")) as usize)
+                .ok_or_else(|| format!("record 0x{op:02x} is truncated"))?;
+            4 + l
+        } else {
+            f as usize
+        };
         p = p
-            .checked_add(4 + len)
+            .checked_add(len)
             .filter(|&e| e <= body.len())
             .ok_or_else(|| {
                 format!(
-                    "record 0x{op:02x} has a {len}-byte field past its {} bytes",
+                    "record 0x{op:02x} has a field past its {} bytes",
                     body.len()
                 )
             })?;
@@ -130,7 +144,6 @@ fn check_fields(op: u8, body: &[u8]) -> Result<(), String> {
 /// before it is handed over. Chunks are decompressed here once for the check.
 pub fn check_chunk_sizes(buf: &[u8]) -> Result<(), String> {
     const CHUNK: u8 = 0x06;
-    const DATA_END: u8 = 0x0F;
     let u64_at = |b: &[u8], p: usize| {
         b.get(p..p + 8)
             .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")))
@@ -215,9 +228,6 @@ pub fn check_chunk_sizes(buf: &[u8]) -> Result<(), String> {
                     }
                 }
             }
-        }
-        if op == DATA_END {
-            break;
         }
         pos = end;
     }

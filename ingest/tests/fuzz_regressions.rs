@@ -39,7 +39,12 @@ fn corrupt_mcap_chunks_are_broken_not_a_crash() {
     // the first made the mcap crate panic on capacity overflow, the second abort on an
     // allocation of 3e18 bytes (a record length inside a compressed chunk), the third
     // allocate 3.3 GB for a header string longer than its record
-    for name in ["mcap-dffab62cd903", "mcap-4bf329792824", "mcap-oom-header"] {
+    for name in [
+        "mcap-dffab62cd903",
+        "mcap-4bf329792824",
+        "mcap-oom-header",
+        "mcap-oom-summary-string",
+    ] {
         let data = case(name);
         let mut broken = Vec::new();
         let r = for_each_message_guarded(&data, |item| {
