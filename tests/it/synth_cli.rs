@@ -1,6 +1,6 @@
 //! `guidance synth` from the command line: determinism, ASC output, the shipped sample's recipe.
 
-use crate::{guidance, repo, stderr, write};
+use crate::{expect_failure, guidance, repo, stderr, write};
 
 fn synth(out: &std::path::Path, extra: &[&str]) -> std::process::Output {
     let mut args = vec![
@@ -96,60 +96,40 @@ fn mcap_output_ingests_to_the_same_units() {
 fn synth_bad_inputs() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("x.log");
-    let o = guidance(&[
-        "synth",
-        "--profile",
-        "nope.toml",
-        "--truth",
-        "data/sample/fig20-truth.toml",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(66), "{}", stderr(&o));
-    let bad = write(tmp.path(), "truth.toml", b"dropped_fraction = 0.9\n");
-    let o = guidance(&[
-        "synth",
-        "--profile",
-        "data/sample/fig20-profile.toml",
-        "--truth",
-        bad.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(65));
-    assert!(
-        stderr(&o).contains("truth.toml") && stderr(&o).contains("dropped_fraction"),
-        "{}",
-        stderr(&o)
-    );
-    let bad = write(
+    let drop = write(tmp.path(), "truth.toml", b"dropped_fraction = 0.9\n");
+    let unit = write(
         tmp.path(),
         "truth2.toml",
         b"[sensor_offset_mm]\nt9-lf = 1.0\n",
     );
-    let o = guidance(&[
-        "synth",
-        "--profile",
-        "data/sample/fig20-profile.toml",
-        "--truth",
-        bad.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(65));
-    assert!(stderr(&o).contains("t9-lf"), "{}", stderr(&o));
     let csv = write(tmp.path(), "p.csv", b"t_s,speed_kmh\n0,0\n1,x\n");
-    let o = guidance(&[
-        "synth",
-        "--profile",
-        csv.to_str().unwrap(),
-        "--truth",
-        "data/sample/fig20-truth.toml",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(65));
-    assert!(stderr(&o).contains("p.csv:3:"), "{}", stderr(&o));
+    let profile = "data/sample/fig20-profile.toml";
+    let truth = "data/sample/fig20-truth.toml";
+    let cases: [([&str; 2], i32, &[&str]); 4] = [
+        (["nope.toml", truth], 66, &["nope.toml"]),
+        (
+            [profile, drop.to_str().unwrap()],
+            65,
+            &["truth.toml", "dropped_fraction"],
+        ),
+        ([profile, unit.to_str().unwrap()], 65, &["t9-lf"]),
+        ([csv.to_str().unwrap(), truth], 65, &["p.csv:3:"]),
+    ];
+    for ([p, t], code, texts) in cases {
+        expect_failure(
+            &[
+                "synth",
+                "--profile",
+                p,
+                "--truth",
+                t,
+                "--out",
+                out.to_str().unwrap(),
+            ],
+            code,
+            texts,
+        );
+    }
 }
 
 #[test]
