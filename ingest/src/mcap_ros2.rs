@@ -100,6 +100,8 @@ pub enum McapItem<'a> {
 /// or map.
 fn check_fields(op: u8, body: &[u8]) -> Result<(), String> {
     const STR: i32 = -1;
+    // a u32-byte-length map of string keys to string values (channel and metadata records)
+    const MAP: i32 = -2;
     let layout: &[i32] = match op {
         0x01 => &[STR, STR],         // header: profile, library
         0x03 => &[2, STR, STR, STR], // schema: id, name, encoding, data
