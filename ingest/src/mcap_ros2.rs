@@ -105,36 +105,48 @@ fn check_fields(op: u8, body: &[u8]) -> Result<(), String> {
     let layout: &[i32] = match op {
         0x01 => &[STR, STR],         // header: profile, library
         0x03 => &[2, STR, STR, STR], // schema: id, name, encoding, data
-        0x04 => &[4, STR, STR, STR], // channel: ids, topic, encoding, metadata
+        0x04 => &[4, STR, STR, MAP], // channel: ids, topic, encoding, metadata
         0x07 => &[2, STR],           // message index: channel, records
         0x08 => &[32, STR, 8, STR],  // chunk index: .., offsets, length, compression
         0x09 => &[16, STR, STR],     // attachment: times, name, media type
         0x0A => &[40, STR, STR],     // attachment index
         0x0B => &[42, STR],          // statistics: counts, channel message counts
-        0x0C => &[STR, STR],         // metadata: name, map
+        0x0C => &[STR, MAP],         // metadata: name, map
         0x0D => &[16, STR],          // metadata index: offset, length, name
         _ => return Ok(()),
     };
+    let u32_at = |p: usize| {
+        body.get(p..p + 4)
+            .map(|b| u32::from_le_bytes(b.try_into().expect("4 bytes")) as usize)
+    };
+    let past = || {
+        format!(
+            "record 0x{op:02x} has a field past its {} bytes",
+            body.len()
+        )
+    };
     let mut p = 0usize;
     for &f in layout {
-        let len = if f == STR {
-            let l = body
-                .get(p..p + 4)
-                .map(|b| u32::from_le_bytes(b.try_into().expect("4 bytes")) as usize)
-                .ok_or_else(|| format!("record 0x{op:02x} is truncated"))?;
-            4 + l
-        } else {
-            f as usize
+        let len = match f {
+            STR | MAP => 4 + u32_at(p).ok_or_else(past)?,
+            n => n as usize,
         };
-        p = p
+        let end = p
             .checked_add(len)
             .filter(|&e| e <= body.len())
-            .ok_or_else(|| {
-                format!(
-                    "record 0x{op:02x} has a field past its {} bytes",
-                    body.len()
-                )
-            })?;
+            .ok_or_else(past)?;
+        if f == MAP {
+            let mut q = p + 4;
+            while q < end {
+                for _ in 0..2 {
+                    let l = u32_at(q).ok_or_else(past)?;
+                    q = q.checked_add(4 + l).filter(|&e| e <= end).ok_or_else(|| {
+                        format!("record 0x{op:02x}: a map entry runs past the map")
+                    })?;
+                }
+            }
+        }
+        p = end;
     }
     Ok(())
 }
@@ -169,6 +181,7 @@ pub fn check_chunk_sizes(buf: &[u8]) -> Result<(), String> {
                 "record at byte {pos} claims {len} bytes, past the end of the file"
             ));
         };
+        check_fields(op, &buf[pos + 9..end]).map_err(|e| format!("at byte {pos}: {e}"))?;
         if op == CHUNK {
             let body = &buf[pos + 9..end];
             let bad = |what: &str| format!("chunk at byte {pos}: {what}");
@@ -221,7 +234,10 @@ pub fn check_chunk_sizes(buf: &[u8]) -> Result<(), String> {
                     .and_then(|l| p.checked_add(9)?.checked_add(l))
                     .filter(|&e| e <= content.len())
                 {
-                    Some(next) => p = next,
+                    Some(next) => {
+                        check_fields(content[p], &content[p + 9..next]).map_err(|e| bad(&e))?;
+                        p = next
+                    }
                     None => {
                         return Err(bad(&format!(
                         "record at {p} of its content claims {l} bytes, past the chunk's {} bytes",

@@ -2,7 +2,7 @@
 //! size the mcap crate cannot allocate): each must now read as rejects or errors, never panic.
 
 use guidance_ingest::asc::AscParser;
-use guidance_ingest::mcap_ros2::{for_each_message_guarded, McapItem};
+use guidance_ingest::mcap_ros2::{check_chunk_sizes, for_each_message_guarded, McapItem};
 use guidance_ingest::{candump, BusNames};
 use std::path::Path;
 
@@ -35,26 +35,34 @@ fn asc_overflowing_date_is_understood_or_rejected() {
 }
 
 #[test]
-fn corrupt_mcap_chunks_are_broken_not_a_crash() {
-    // the first made the mcap crate panic on capacity overflow, the second abort on an
-    // allocation of 3e18 bytes (a record length inside a compressed chunk), the third
-    // allocate 3.3 GB for a header string longer than its record
-    for name in [
-        "mcap-dffab62cd903",
-        "mcap-4bf329792824",
-        "mcap-oom-header",
-        "mcap-oom-summary-string",
-    ] {
-        let data = case(name);
+fn corrupt_mcap_records_are_refused_before_the_mcap_crate_sees_them() {
+    // Each of these made the mcap crate (0.26) fail hard: a panic on capacity overflow, an
+    // abort on a 3e18-byte allocation (a record length inside a compressed chunk), and 3-4 GB
+    // allocations for strings longer than their record (header, summary record, channel map).
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/fuzz");
+    let mut names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with("mcap-"))
+        .collect();
+    names.sort();
+    assert!(names.len() >= 5);
+    for name in names {
+        let data = case(&name);
+        let why = check_chunk_sizes(&data).expect_err(&name);
         let mut broken = Vec::new();
-        let r = for_each_message_guarded(&data, |item| {
+        for_each_message_guarded(&data, |item| {
             if let McapItem::Broken { message, .. } = item {
                 broken.push(message);
             }
-        });
-        assert!(
-            r.is_err() || broken.len() == 1,
-            "{name}: a corrupt chunk is reported: {r:?} {broken:?}"
-        );
+        })
+        .unwrap();
+        assert_eq!(broken, [why], "{name}");
     }
+    // and a valid recording passes the same check
+    assert!(check_chunk_sizes(
+        &std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/peers/peer.mcap"))
+            .unwrap()
+    )
+    .is_ok());
 }
