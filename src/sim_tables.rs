@@ -4,7 +4,7 @@
 use guidance_model::{SimResult, Vehicle};
 use guidance_run::polars::prelude::*;
 use guidance_run::{
-    dict_column, files, RunDirError, RunDirWriter, SpeedSample, UnitColumns, UnitSample,
+    dict_column, files, RunDirError, RunDirWriter, SpeedSample, UnitColumns, UnitValues,
 };
 
 fn pe(e: PolarsError) -> RunDirError {
@@ -25,9 +25,8 @@ pub fn write_tables(
         for u in 0..vehicle.units.len() {
             units.push(
                 u as u32,
-                &UnitSample {
-                    t_s: s.t_s,
-                    unit: String::new(),
+                s.t_s,
+                &UnitValues {
                     gap_mm: Some(s.obs.sensor_gap_m[u] * 1e3),
                     current_a: Some(s.obs.current_a[u]),
                     voltage_v: Some(s.obs.voltage_v[u]),

@@ -12,7 +12,7 @@ use crate::unit_map::UnitMap;
 use guidance_run::polars::prelude::*;
 use guidance_run::{
     dict_column, dict_column_opt, files, InputFile, Manifest, RunDirError, RunDirWriter,
-    SpeedSample, TableWriter, UnitColumns, UnitSample,
+    SpeedSample, TableWriter, UnitColumns, UnitValues,
 };
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader, Read};
@@ -151,7 +151,6 @@ pub struct IngestSummary {
     pub format: LogFormat,
     pub out: String,
     pub counts: IngestCounts,
-    pub t_first_s: f64,
     pub t_last_s: f64,
     pub start_unix_ns: Option<i64>,
 }
@@ -532,9 +531,8 @@ impl<'a> Collector<'a> {
             self.counts.unit_samples += 1;
             self.units.push(
                 u as u32,
-                &UnitSample {
-                    t_s,
-                    unit: String::new(),
+                t_s,
+                &UnitValues {
                     gap_mm: value(&ch.gap_mm),
                     current_a: value(&ch.current_a),
                     voltage_v: ch.voltage_v.as_ref().and_then(|r| value(r)),
@@ -639,7 +637,6 @@ impl Collector<'_> {
         let mut m = Manifest::new("measured");
         m.inputs = inputs;
         m.start_unix_ns = start_unix_ns;
-        m.t_first_s = 0.0;
         m.t_last_s = t_last_s;
         for (k, v) in [
             ("lines", c.lines),
@@ -671,7 +668,6 @@ impl Collector<'_> {
             format,
             out: out.display().to_string(),
             counts: self.counts,
-            t_first_s: 0.0,
             t_last_s,
             start_unix_ns,
         })

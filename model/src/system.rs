@@ -58,8 +58,6 @@ pub struct Observation {
     pub true_gap_m: Vec<f64>,
     pub current_a: Vec<f64>,
     pub voltage_v: Vec<f64>,
-    /// Commanded voltage before the chopper's saturation.
-    pub voltage_cmd_v: Vec<f64>,
     pub force_n: Vec<f64>,
     /// Gap at the front and back end of every magnet, m.
     pub edge_gap_m: Vec<[f64; 2]>,
@@ -352,11 +350,6 @@ impl<'a> GuidanceSystem<'a> {
                 o.true_gap_m[u] = gap[u];
                 o.current_a[u] = i;
                 o.voltage_v[u] = volt;
-                o.voltage_cmd_v[u] = self.gains.u0
-                    + self.gains.kp * e
-                    + self.gains.ki * x[l.integral(u)]
-                    + self.gains.kv * gap_rate[u]
-                    + self.gains.kc * (i - self.gains.i0);
                 o.force_n[u] = f;
             }
         }
@@ -409,7 +402,6 @@ impl<'a> GuidanceSystem<'a> {
             true_gap_m: vec![0.0; nu],
             current_a: vec![0.0; nu],
             voltage_v: vec![0.0; nu],
-            voltage_cmd_v: vec![0.0; nu],
             force_n: vec![0.0; nu],
             edge_gap_m: vec![[0.0; 2]; self.vehicle.magnets.len()],
         }

@@ -69,6 +69,18 @@ pub fn read_table(path: &Path) -> Result<DataFrame, RunDirError> {
         .map_err(|e| pq_err(&path.display().to_string(), e))
 }
 
+/// One unit's quantities at one instant, without its name: what writers push (the name
+/// column holds a dictionary code).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct UnitValues {
+    pub gap_mm: Option<f64>,
+    pub current_a: Option<f64>,
+    pub voltage_v: Option<f64>,
+    pub accel_mps2: Option<f64>,
+    pub status: Option<i64>,
+    pub force_n: Option<f64>,
+}
+
 /// One row of `units.parquet`: one control unit at one instant.
 #[derive(Clone, Debug, PartialEq)]
 pub struct UnitSample {
@@ -123,15 +135,15 @@ impl UnitColumns {
         self.t_s.is_empty()
     }
 
-    pub fn push(&mut self, unit: u32, r: &UnitSample) {
-        self.t_s.push(r.t_s);
+    pub fn push(&mut self, unit: u32, t_s: f64, v: &UnitValues) {
+        self.t_s.push(t_s);
         self.unit.push(unit);
-        self.gap_mm.push(r.gap_mm);
-        self.current_a.push(r.current_a);
-        self.voltage_v.push(r.voltage_v);
-        self.accel_mps2.push(r.accel_mps2);
-        self.status.push(r.status);
-        self.force_n.push(r.force_n);
+        self.gap_mm.push(v.gap_mm);
+        self.current_a.push(v.current_a);
+        self.voltage_v.push(v.voltage_v);
+        self.accel_mps2.push(v.accel_mps2);
+        self.status.push(v.status);
+        self.force_n.push(v.force_n);
     }
 
     /// The buffered rows as a frame; the buffers are left empty.
@@ -163,7 +175,15 @@ pub fn units_frame(rows: &[UnitSample]) -> PolarsResult<DataFrame> {
                 names.len() - 1
             }
         };
-        cols.push(code as u32, r);
+        let v = UnitValues {
+            gap_mm: r.gap_mm,
+            current_a: r.current_a,
+            voltage_v: r.voltage_v,
+            accel_mps2: r.accel_mps2,
+            status: r.status,
+            force_n: r.force_n,
+        };
+        cols.push(code as u32, r.t_s, &v);
     }
     cols.names = names;
     cols.take_frame()

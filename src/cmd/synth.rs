@@ -62,21 +62,29 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
     })
     .map_err(|e| Failure::Data(e.to_string()))?;
     bar.finish_and_clear();
-    let mut text = String::with_capacity(s.frames.len() * 48);
     let start = s.truth_json["bus_start_unix_ns"].as_i64().unwrap_or(0);
-    match a.format.as_str() {
-        "asc" => {
-            asc::format_header(start, &mut text);
-            for f in &s.frames {
-                asc::format_line(f, f.t_ns - start, 1, &mut text);
-            }
+    let log: Vec<u8> = match a.format.as_str() {
+        "mcap" => {
+            let mut buf = std::io::Cursor::new(Vec::new());
+            guidance_ingest::mcap_ros2::write_frames_mcap(&mut buf, &s.frames, "can0")
+                .map_err(|e| Failure::Io(format!("{}: {e}", a.out.display())))?;
+            buf.into_inner()
         }
-        _ => {
-            for f in &s.frames {
-                candump::format_line(f, "can0", &mut text);
+        format => {
+            let mut text = String::with_capacity(s.frames.len() * 48);
+            if format == "asc" {
+                asc::format_header(start, &mut text);
             }
+            for f in &s.frames {
+                match format {
+                    "asc" => asc::format_line(f, f.t_ns - start, 1, &mut text),
+                    _ => candump::format_line(f, "can0", &mut text),
+                }
+            }
+            text.into_bytes()
         }
-    }
+    };
+    // Written under a temporary name and renamed, like every output.
     let write = |path: &PathBuf, bytes: &[u8]| -> Result<()> {
         let tmp = path.with_extension("partial");
         let mut file = std::fs::File::create(&tmp)
@@ -86,21 +94,7 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
         std::fs::rename(&tmp, path).map_err(|e| Failure::Io(format!("{}: {e}", path.display())))?;
         Ok(())
     };
-    if a.format == "mcap" {
-        let tmp = a.out.with_extension("partial");
-        let file = std::fs::File::create(&tmp)
-            .map_err(|e| Failure::Io(format!("{}: {e}", tmp.display())))?;
-        guidance_ingest::mcap_ros2::write_frames_mcap(
-            std::io::BufWriter::new(file),
-            &s.frames,
-            "can0",
-        )
-        .map_err(|e| Failure::Io(format!("{}: {e}", tmp.display())))?;
-        std::fs::rename(&tmp, &a.out)
-            .map_err(|e| Failure::Io(format!("{}: {e}", a.out.display())))?;
-    } else {
-        write(&a.out, text.as_bytes())?;
-    }
+    write(&a.out, &log)?;
     let truth_path = PathBuf::from(format!("{}.truth.json", a.out.display()));
     let mut tj = serde_json::to_string_pretty(&s.truth_json)?;
     tj.push('\n');
