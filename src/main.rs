@@ -36,6 +36,10 @@ enum Command {
     Sweep(cmd::simulate::SweepArgs),
     /// Make a synthetic field log with known truth (model + perturbations, encoded by the DBC).
     Synth(cmd::synth::Args),
+    /// Compare a measured run with a simulated one: align, sensor offsets, calibration, scores, report.
+    Compare(cmd::compare::Args),
+    /// Score one signal against another with every metric (RMSE, fit %, Theil, ISO 18571).
+    Score(cmd::compare::ScoreArgs),
     /// Write measured and simulated runs into one MCAP file for replay in Foxglove.
     ExportMcap(cmd::export::Args),
 }
@@ -61,6 +65,8 @@ fn main() {
         Command::Sweep(a) => cmd::simulate::sweep(a, &progress),
         Command::Synth(a) => cmd::synth::run(a, &progress),
         Command::ExportMcap(a) => cmd::export::run(a),
+        Command::Compare(a) => cmd::compare::run(a, &progress),
+        Command::Score(a) => cmd::compare::score(a),
     };
     match result {
         Ok(code) => std::process::exit(code),

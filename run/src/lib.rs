@@ -12,8 +12,9 @@ pub use dir::{RunDirError, RunDirWriter};
 pub use manifest::{InputFile, Manifest};
 pub use polars;
 pub use table::{
-    dict_column, dict_column_opt, read_speed, read_table, read_units, speed_frame, str_values,
-    units_frame, write_table, SpeedSample, TableWriter, UnitColumns, UnitSample, UnitValues,
+    dict_column, dict_column_opt, f64_col, read_speed, read_table, read_units, speed_frame,
+    str_values, units_frame, write_table, SpeedSample, TableWriter, UnitColumns, UnitSample,
+    UnitValues,
 };
 
 /// File names inside a run directory.

@@ -213,7 +213,8 @@ fn schema_err(path: &Path, e: PolarsError) -> RunDirError {
     }
 }
 
-fn f64_col(df: &DataFrame, name: &str) -> PolarsResult<Vec<Option<f64>>> {
+/// A column as f64 (cast from any numeric type), nulls as `None`.
+pub fn f64_col(df: &DataFrame, name: &str) -> PolarsResult<Vec<Option<f64>>> {
     Ok(df
         .column(name)?
         .cast(&DataType::Float64)?

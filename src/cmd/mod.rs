@@ -1,3 +1,4 @@
+pub mod compare;
 pub mod export;
 pub mod ingest;
 pub mod live;

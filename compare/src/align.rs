@@ -1,0 +1,255 @@
+//! Putting a simulated run onto a measured run's timestamps: first in distance (each run's
+//! integrated speed, so runs with different timing meet at the same place on the line), then by
+//! a residual lag between the units' signals and the speed, found by cross-correlation.
+//!
+//! Both runs describe the same vehicle, so a unit at x_k behind the front sees the track at
+//! s + x_k in both: aligning the front's distance aligns every unit.
+
+use crate::run_data::{RunData, UnitTraces};
+use crate::trace::Trace;
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+/// Measured time to simulated time through the distance travelled.
+pub struct TimeMap<'a> {
+    measured_distance: &'a Trace,
+    simulated_distance: &'a Trace,
+    /// Units' signals are this late against the speed (s).
+    pub lag_s: f64,
+}
+
+impl<'a> TimeMap<'a> {
+    pub fn new(measured: &'a RunData, simulated: &'a RunData, lag_s: f64) -> Self {
+        TimeMap {
+            measured_distance: &measured.distance_m,
+            simulated_distance: &simulated.distance_m,
+            lag_s,
+        }
+    }
+
+    /// The simulated instant a unit sample stamped `t_meas` shows; `None` off either run.
+    /// Moving, the instant the model reaches the same distance; standing, the time since the
+    /// vehicle stopped carries on (the controllers keep settling while the train stands).
+    pub fn sim_time(&self, t_meas: f64) -> Option<f64> {
+        let t = t_meas - self.lag_s;
+        let d = self.measured_distance.at(t)?;
+        let arrived_measured = self.measured_distance.first_time_at(d)?;
+        let arrived_model = self.simulated_distance.first_time_at(d)?;
+        Some(arrived_model + (t - arrived_measured))
+    }
+
+    /// The measured run's distance at `t_meas`, lag removed.
+    pub fn distance_m(&self, t_meas: f64) -> Option<f64> {
+        self.measured_distance.at(t_meas - self.lag_s)
+    }
+}
+
+/// Measured samples of one signal with the simulated value that belongs to each.
+#[derive(Clone, Debug, Default)]
+pub struct Paired {
+    pub t_s: Vec<f64>,
+    pub measured: Vec<f64>,
+    pub simulated: Vec<f64>,
+}
+
+impl Paired {
+    pub fn len(&self) -> usize {
+        self.t_s.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.t_s.is_empty()
+    }
+}
+
+/// Pairs every measured sample that falls inside the simulated run.
+pub fn pair(measured: &Trace, simulated: &Trace, map: &TimeMap) -> Paired {
+    let mut p = Paired::default();
+    for (t, m) in measured.t_s.iter().zip(&measured.value) {
+        if let Some(s) = map.sim_time(*t).and_then(|ts| simulated.at(ts)) {
+            p.t_s.push(*t);
+            p.measured.push(*m);
+            p.simulated.push(s);
+        }
+    }
+    p
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct LagEstimate {
+    /// Units' signals late against the speed (s), applied to every unit.
+    pub lag_s: f64,
+    /// Mean robust misfit per sample (in noise units, Huber loss) at that lag and at zero.
+    pub misfit: f64,
+    pub misfit_at_zero: f64,
+    /// The window searched, ± s, and its step.
+    pub window_s: f64,
+    pub step_s: f64,
+    /// Each unit's own best lag: a spread far beyond the step says the lag is not one bus delay.
+    pub per_unit_s: BTreeMap<String, f64>,
+    /// Whether the currents counted (the final estimate, against the calibrated model) or
+    /// the gaps alone.
+    pub with_current: bool,
+}
+
+/// Robust misfit of one unit at one lag: residuals less their mean, in units of the noise
+/// scale found at zero lag, under Huber's loss (CAN spikes count linearly, not squared).
+fn unit_misfit(
+    m: &UnitTraces,
+    s: &UnitTraces,
+    map: &TimeMap,
+    scales: &[f64; 2],
+    with_current: bool,
+) -> Option<(f64, usize)> {
+    let mut cost = 0.0;
+    let mut n = 0;
+    for (k, (mt, st)) in [(&m.gap_mm, &s.gap_mm), (&m.current_a, &s.current_a)]
+        .into_iter()
+        .enumerate()
+    {
+        if k == 1 && !with_current {
+            continue;
+        }
+        let p = pair(mt, st, map);
+        if p.len() < 3 || !(scales[k] > 0.0) {
+            continue;
+        }
+        let r: Vec<f64> = p
+            .measured
+            .iter()
+            .zip(&p.simulated)
+            .map(|(a, b)| a - b)
+            .collect();
+        let mean = r.iter().sum::<f64>() / r.len() as f64;
+        for v in r {
+            let z = ((v - mean) / scales[k]).abs();
+            cost += if z <= 3.0 { 0.5 * z * z } else { 3.0 * z - 4.5 };
+        }
+        n += p.len();
+    }
+    (n > 0).then_some((cost, n))
+}
+
+/// Noise scale (1.4826 MAD of sample-to-sample residual differences / sqrt 2) of a unit's gap
+/// and current at zero lag: what one sample's misfit is measured in.
+fn noise_scales(m: &UnitTraces, s: &UnitTraces, map: &TimeMap) -> [f64; 2] {
+    let mut out = [0.0; 2];
+    for (k, (mt, st)) in [(&m.gap_mm, &s.gap_mm), (&m.current_a, &s.current_a)]
+        .into_iter()
+        .enumerate()
+    {
+        let p = pair(mt, st, map);
+        let r: Vec<f64> = p
+            .measured
+            .iter()
+            .zip(&p.simulated)
+            .map(|(a, b)| a - b)
+            .collect();
+        let mut d: Vec<f64> = r.windows(2).map(|w| (w[1] - w[0]).abs()).collect();
+        if d.is_empty() {
+            continue;
+        }
+        d.sort_by(f64::total_cmp);
+        let floor = if k == 0 { 1e-3 } else { 1e-3 };
+        out[k] = (1.4826 * d[d.len() / 2] / std::f64::consts::SQRT_2).max(floor);
+    }
+    out
+}
+
+/// Vertex of the parabola through three equally spaced points, as an offset in steps.
+fn parabolic_peak(a: f64, b: f64, c: f64) -> f64 {
+    let den = a - 2.0 * b + c;
+    if den < 0.0 {
+        (0.5 * (a - c) / den).clamp(-0.5, 0.5)
+    } else {
+        0.0
+    }
+}
+
+fn refine(grid: &[f64], r: &[f64], step: f64) -> (f64, f64) {
+    let k = (0..r.len())
+        .filter(|&k| r[k].is_finite())
+        .max_by(|&a, &b| r[a].total_cmp(&r[b]))
+        .unwrap_or(r.len() / 2);
+    let lag = if k > 0 && k + 1 < r.len() && r[k - 1].is_finite() && r[k + 1].is_finite() {
+        grid[k] + step * parabolic_peak(r[k - 1], r[k], r[k + 1])
+    } else {
+        grid[k]
+    };
+    (lag, r[k])
+}
+
+/// The lag that best explains every unit's gap and current (least robust misfit, each
+/// residual series less its mean so constant offsets do not matter), searched over ±`window_s`.
+/// Against a model not yet calibrated use the gaps alone: offsets and load leave the gap
+/// residuals nearly constant but bend the current residuals, which would pull the lag.
+pub fn estimate_lag(
+    measured: &RunData,
+    simulated: &RunData,
+    units: &[String],
+    window_s: f64,
+    step_s: f64,
+    with_current: bool,
+) -> LagEstimate {
+    use rayon::prelude::*;
+    let steps = (window_s / step_s).round() as i64;
+    let grid: Vec<f64> = (-steps..=steps).map(|k| k as f64 * step_s).collect();
+    let map0 = TimeMap::new(measured, simulated, 0.0);
+    let scales: Vec<[f64; 2]> = units
+        .iter()
+        .map(|u| noise_scales(&measured.units[u], &simulated.units[u], &map0))
+        .collect();
+    // per_tau[k][u]: misfit of unit u at lag grid[k], per sample.
+    let per_tau: Vec<Vec<Option<(f64, usize)>>> = grid
+        .par_iter()
+        .map(|&lag| {
+            let map = TimeMap::new(measured, simulated, lag);
+            units
+                .iter()
+                .zip(&scales)
+                .map(|(u, sc)| {
+                    unit_misfit(
+                        &measured.units[u],
+                        &simulated.units[u],
+                        &map,
+                        sc,
+                        with_current,
+                    )
+                })
+                .collect()
+        })
+        .collect();
+    // Only the samples every lag pairs count, so the sums compare like with like.
+    let total: Vec<f64> = per_tau
+        .iter()
+        .map(|row| {
+            let v: Vec<(f64, usize)> = row.iter().flatten().copied().collect();
+            let n: usize = v.iter().map(|x| x.1).sum();
+            if n == 0 {
+                f64::NAN
+            } else {
+                -v.iter().map(|x| x.0).sum::<f64>() / n as f64
+            }
+        })
+        .collect();
+    let (lag_s, best) = refine(&grid, &total, step_s);
+    let mut per_unit_s = BTreeMap::new();
+    for (u, name) in units.iter().enumerate() {
+        let r: Vec<f64> = per_tau
+            .iter()
+            .map(|row| row[u].map_or(f64::NAN, |(c, n)| -c / n as f64))
+            .collect();
+        if r.iter().any(|v| v.is_finite()) {
+            per_unit_s.insert(name.clone(), refine(&grid, &r, step_s).0);
+        }
+    }
+    LagEstimate {
+        lag_s,
+        misfit: -best,
+        misfit_at_zero: -total[steps as usize],
+        window_s,
+        step_s,
+        per_unit_s,
+        with_current,
+    }
+}

@@ -1,0 +1,387 @@
+//! Calibration of named model parameters (the head/tail `load_split` above all) by
+//! re-simulating the run, driven by its measured speed, inside a Gauss-Newton least-squares
+//! loop. The residuals are whatever the caller measures (here: currents and offset-corrected
+//! gaps on the fit part of the run); the covariance of the estimate comes from the Jacobian.
+
+use crate::run_data::RunData;
+use crate::CompareError;
+use guidance_model::{simulate, Line, SimConfig, SpeedProfile, Vehicle};
+use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
+use serde::Serialize;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// What the calibration simulates: the vehicle (with its sensor offsets), the line, the
+/// measured speed and the solver settings of the run being compared.
+#[derive(Clone)]
+pub struct ModelSetup {
+    pub vehicle: Vehicle,
+    pub line: Line,
+    pub speed: SpeedProfile,
+    pub config: SimConfig,
+    simulations: std::sync::Arc<AtomicUsize>,
+}
+
+impl ModelSetup {
+    pub fn new(vehicle: Vehicle, line: Line, speed: SpeedProfile, config: SimConfig) -> Self {
+        ModelSetup {
+            vehicle,
+            line,
+            speed,
+            config,
+            simulations: Default::default(),
+        }
+    }
+
+    /// Simulations run so far through this setup (and its clones).
+    pub fn simulations(&self) -> usize {
+        self.simulations.load(Ordering::Relaxed)
+    }
+
+    pub fn parameter(&self, name: &str) -> Result<f64, CompareError> {
+        self.vehicle
+            .table
+            .get(name)
+            .map(|p| p.value)
+            .ok_or_else(|| {
+                CompareError::Usage(format!(
+                    "--calibrate {name}: the vehicle has no parameter of that name"
+                ))
+            })
+    }
+
+    /// Simulates with `overrides` applied on top of the setup's vehicle.
+    pub fn simulate(&self, overrides: &[(String, f64)]) -> Result<RunData, CompareError> {
+        let mut v = self.vehicle.clone();
+        for (k, x) in overrides {
+            v.set(k, *x)
+                .map_err(|e| CompareError::Usage(format!("{k}={x}: {e}")))?;
+        }
+        self.simulations.fetch_add(1, Ordering::Relaxed);
+        let r = simulate(&v, &self.line, &self.speed, &self.config, |_| {})
+            .map_err(|e| CompareError::Model(e.to_string()))?;
+        Ok(RunData::from_sim(&v, &r))
+    }
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct CalibratedParameter {
+    pub name: String,
+    pub initial: f64,
+    pub value: f64,
+    /// 1-sigma from the least-squares covariance, scaled by the residual variance; residuals
+    /// correlated in time make the true uncertainty larger.
+    pub sigma: f64,
+}
+
+/// One measured sample the fit explains: unit, signal, instant, value and the noise scale its
+/// residual is divided by.
+#[derive(Clone, Debug)]
+pub struct FitSample {
+    pub unit: String,
+    pub is_gap: bool,
+    pub t_s: f64,
+    pub value: f64,
+    pub scale: f64,
+}
+
+/// The measured samples of the fit window, and how a simulated run misses them.
+pub struct FitSamples<'a> {
+    pub samples: Vec<FitSample>,
+    pub measured: &'a RunData,
+    pub lag_s: f64,
+}
+
+impl FitSamples<'_> {
+    pub fn residuals(&self, run: &RunData) -> Vec<f64> {
+        let m = crate::align::TimeMap::new(self.measured, run, self.lag_s);
+        self.samples
+            .iter()
+            .map(|f| {
+                let tr = match run.units.get(&f.unit) {
+                    Some(u) if f.is_gap => &u.gap_mm,
+                    Some(u) => &u.current_a,
+                    None => return 0.0,
+                };
+                // A sample the model cannot place counts as explained (it is in no run).
+                let s = m.sim_time(f.t_s).and_then(|x| tr.at(x)).unwrap_or(f.value);
+                (f.value - s) / f.scale
+            })
+            .collect()
+    }
+}
+
+/// A left/right pair of gap sensors: their offsets as common part c (moves both readings,
+/// nothing else: the differential controller does not see it) and difference d = o_l - o_r
+/// (moves the magnets sideways, which the currents and the other units show).
+#[derive(Clone, Debug, Serialize)]
+pub struct PairOffsets {
+    pub left: String,
+    pub right: String,
+    pub common_mm: f64,
+    pub common_sigma_mm: f64,
+    pub difference_mm: f64,
+    pub difference_sigma_mm: f64,
+    /// 1-sigma of each sensor's offset c ± d/2, with the covariance of c and d.
+    pub left_sigma_mm: f64,
+    pub right_sigma_mm: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Calibration {
+    pub parameters: Vec<CalibratedParameter>,
+    pub pairs: Vec<PairOffsets>,
+    pub iterations: usize,
+    pub simulations: usize,
+    pub converged: bool,
+    /// Robust (Huber) cost of the scaled residuals before and after, and how many.
+    pub cost_initial: f64,
+    pub cost_final: f64,
+    pub residuals: usize,
+}
+
+/// Finite-difference step for a model parameter: 5 % of its size, or a fixed step where it
+/// is 0.
+fn fd_step(name: &str, value: f64) -> f64 {
+    match name {
+        "load_split" => 0.01,
+        _ if value != 0.0 => 0.05 * value.abs(),
+        _ => 1.0,
+    }
+}
+
+/// Step of a pair's offset difference (mm) for its Jacobian column.
+const DIFFERENCE_STEP_MM: f64 = 0.5;
+const HUBER_K: f64 = 3.0;
+
+fn huber_cost(r: &[f64]) -> f64 {
+    r.iter()
+        .map(|x| {
+            let a = x.abs();
+            if a <= HUBER_K {
+                0.5 * a * a
+            } else {
+                HUBER_K * a - 0.5 * HUBER_K * HUBER_K
+            }
+        })
+        .sum()
+}
+
+/// Iteratively reweighted least squares step for r + J delta under Huber's loss.
+fn irls_step(jac: &DMatrix<f64>, r: &[f64]) -> Option<(DVector<f64>, DMatrix<f64>)> {
+    let p = jac.ncols();
+    let mut delta = DVector::zeros(p);
+    let mut inv = DMatrix::zeros(p, p);
+    for _ in 0..10 {
+        let pred: Vec<f64> = (0..r.len())
+            .map(|i| r[i] + (jac.row(i) * &delta)[0])
+            .collect();
+        let w: Vec<f64> = pred
+            .iter()
+            .map(|x| {
+                if x.abs() <= HUBER_K {
+                    1.0
+                } else {
+                    HUBER_K / x.abs()
+                }
+            })
+            .collect();
+        let mut jtj = DMatrix::<f64>::zeros(p, p);
+        let mut jtr = DVector::<f64>::zeros(p);
+        for i in 0..r.len() {
+            let row = jac.row(i);
+            jtj += w[i] * row.transpose() * row;
+            jtr += w[i] * r[i] * row.transpose();
+        }
+        inv = jtj.try_inverse()?;
+        let next = -(&inv * jtr);
+        let done = (&next - &delta).amax() < 1e-9;
+        delta = next;
+        if done {
+            break;
+        }
+    }
+    Some((delta, inv))
+}
+
+/// Jointly fits every pair's offsets (common part and difference) and the named model
+/// parameters to the fit samples, by re-simulating. The Jacobian is taken once, by finite
+/// differences in parallel (one simulation per difference and parameter; the common parts
+/// are exact and cost none), then reused while the step is iterated (chord method).
+pub fn calibrate(
+    setup: &ModelSetup,
+    pairs: &[(String, String, f64, f64)],
+    names: &[String],
+    fit: &FitSamples,
+    mut progress: impl FnMut(&str),
+) -> Result<(Calibration, Vec<(String, f64)>, RunData), CompareError> {
+    let start = setup.simulations();
+    let np = pairs.len();
+    let initial_params: Vec<f64> = names
+        .iter()
+        .map(|n| setup.parameter(n))
+        .collect::<Result<_, _>>()?;
+    // theta = [c_1..c_np, d_1..d_np, params...]
+    let mut theta: Vec<f64> = pairs.iter().map(|p| p.2).collect();
+    theta.extend(pairs.iter().map(|p| p.3));
+    theta.extend(&initial_params);
+    let p = theta.len();
+    let overrides = |theta: &[f64]| -> Vec<(String, f64)> {
+        let mut o = Vec::new();
+        for (k, (l, r, _, _)) in pairs.iter().enumerate() {
+            let (c, d) = (theta[k], theta[np + k]);
+            o.push((format!("sensor_offset_mm.{l}"), c + d / 2.0));
+            o.push((format!("sensor_offset_mm.{r}"), c - d / 2.0));
+        }
+        for (j, n) in names.iter().enumerate() {
+            o.push((n.clone(), theta[2 * np + j]));
+        }
+        o
+    };
+    progress("calibration: model at the first estimate");
+    let mut run = setup.simulate(&overrides(&theta))?;
+    let mut r = fit.residuals(&run);
+    let n = r.len();
+    if n <= p {
+        return Err(CompareError::Data(format!(
+            "calibration has {n} residuals for {p} unknowns: too little overlap between the fit window and the model"
+        )));
+    }
+    let cost_initial = huber_cost(&r);
+    progress(&format!(
+        "calibration: Jacobian ({} simulations)",
+        np + names.len()
+    ));
+    let mut jac = DMatrix::<f64>::zeros(n, p);
+    // Common parts: exact, -1/scale on the pair's gap samples.
+    for (k, (l, rr, _, _)) in pairs.iter().enumerate() {
+        for (i, f) in fit.samples.iter().enumerate() {
+            if f.is_gap && (&f.unit == l || &f.unit == rr) {
+                jac[(i, k)] = -1.0 / f.scale;
+            }
+        }
+    }
+    let sim_cols: Vec<usize> = (np..p).collect();
+    let steps: Vec<f64> = sim_cols
+        .iter()
+        .map(|&j| {
+            if j < 2 * np {
+                DIFFERENCE_STEP_MM
+            } else {
+                fd_step(&names[j - 2 * np], theta[j])
+            }
+        })
+        .collect();
+    let cols: Vec<Result<Vec<f64>, CompareError>> = sim_cols
+        .par_iter()
+        .zip(&steps)
+        .map(|(&j, &h)| {
+            let mut t = theta.clone();
+            t[j] += h;
+            let rj = fit.residuals(&setup.simulate(&overrides(&t))?);
+            Ok(rj.iter().zip(&r).map(|(a, b)| (a - b) / h).collect())
+        })
+        .collect();
+    for (&j, c) in sim_cols.iter().zip(cols) {
+        for (i, v) in c?.into_iter().enumerate() {
+            jac[(i, j)] = v;
+        }
+    }
+    let mut converged = false;
+    let mut iterations = 0;
+    let mut cov_unscaled = DMatrix::<f64>::zeros(p, p);
+    for it in 0..5 {
+        iterations = it + 1;
+        let Some((delta, inv)) = irls_step(&jac, &r) else {
+            return Err(CompareError::Data(format!(
+                "calibration: the data do not determine the unknowns (singular normal matrix) for {}",
+                if names.is_empty() { "the sensor offsets".to_string() } else { names.join(", ") }
+            )));
+        };
+        cov_unscaled = inv;
+        let s2 = 2.0 * huber_cost(&r) / (n - p) as f64;
+        let sig: Vec<f64> = (0..p).map(|j| (s2 * cov_unscaled[(j, j)]).sqrt()).collect();
+        let small = (0..p).all(|j| delta[j].abs() <= 0.05 * sig[j].max(1e-9));
+        if small && it > 0 {
+            converged = true;
+            break;
+        }
+        progress(&format!("calibration: step {iterations}"));
+        let mut scale = 1.0;
+        let mut accepted = false;
+        for _ in 0..4 {
+            let cand: Vec<f64> = (0..p).map(|j| theta[j] + scale * delta[j]).collect();
+            let run_c = setup.simulate(&overrides(&cand))?;
+            let r_c = fit.residuals(&run_c);
+            if huber_cost(&r_c) <= huber_cost(&r) {
+                // Converged once a step buys less than 0.1 % of the cost.
+                if huber_cost(&r) - huber_cost(&r_c) < 1e-3 * huber_cost(&r) {
+                    converged = true;
+                }
+                theta = cand;
+                run = run_c;
+                r = r_c;
+                accepted = true;
+                break;
+            }
+            scale *= 0.5;
+        }
+        if !accepted {
+            converged = true;
+            break;
+        }
+        if small || converged {
+            converged = true;
+            break;
+        }
+    }
+    let s2 = 2.0 * huber_cost(&r) / (n - p) as f64;
+    let cov = cov_unscaled * s2;
+    let sd = |j: usize| cov[(j, j)].max(0.0).sqrt();
+    let pair_offsets = pairs
+        .iter()
+        .enumerate()
+        .map(|(k, (l, rr, _, _))| {
+            let (c, d) = (k, np + k);
+            let side = |sign: f64| {
+                (cov[(c, c)] + 0.25 * cov[(d, d)] + sign * cov[(c, d)])
+                    .max(0.0)
+                    .sqrt()
+            };
+            PairOffsets {
+                left: l.clone(),
+                right: rr.clone(),
+                common_mm: theta[c],
+                common_sigma_mm: sd(c),
+                difference_mm: theta[d],
+                difference_sigma_mm: sd(d),
+                left_sigma_mm: side(1.0),
+                right_sigma_mm: side(-1.0),
+            }
+        })
+        .collect();
+    let parameters = names
+        .iter()
+        .enumerate()
+        .map(|(j, name)| CalibratedParameter {
+            name: name.clone(),
+            initial: initial_params[j],
+            value: theta[2 * np + j],
+            sigma: sd(2 * np + j),
+        })
+        .collect();
+    Ok((
+        Calibration {
+            parameters,
+            pairs: pair_offsets,
+            iterations,
+            simulations: setup.simulations() - start,
+            converged,
+            cost_initial,
+            cost_final: huber_cost(&r),
+            residuals: n,
+        },
+        overrides(&theta),
+        run,
+    ))
+}

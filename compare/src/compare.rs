@@ -1,0 +1,592 @@
+//! The comparison pipeline: align, estimate sensor offsets, calibrate, score every unit and
+//! signal per window, and gate the scores into a verdict.
+
+use crate::align::{estimate_lag, pair, LagEstimate, Paired, TimeMap};
+use crate::calibrate::{calibrate, Calibration, ModelSetup};
+use crate::metrics::{score, Scores};
+use crate::offsets::{self, SensorOffset};
+use crate::robust::huber_location;
+use crate::run_data::RunData;
+use crate::thresholds::Thresholds;
+use crate::trace::{uniform_grid, Trace};
+use crate::windows::{event_windows, unit_x_m, EventWindow};
+use crate::CompareError;
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+#[derive(Clone, Debug)]
+pub struct CompareOptions {
+    /// Parameters to calibrate by re-simulation (empty: none).
+    pub calibrate: Vec<String>,
+    /// Lag search window ± and step (s).
+    pub max_lag_s: f64,
+    pub lag_step_s: f64,
+    pub thresholds: Thresholds,
+}
+
+impl Default for CompareOptions {
+    fn default() -> Self {
+        CompareOptions {
+            calibrate: vec!["load_split".into()],
+            max_lag_s: 2.0,
+            lag_step_s: 0.02,
+            thresholds: Thresholds::default(),
+        }
+    }
+}
+
+/// What a comparison needs to know of the model: the vehicle and line the simulated run used
+/// and where it started, plus the setup to re-simulate with.
+pub struct ModelContext {
+    pub setup: ModelSetup,
+    /// Front frame's arc position at t = 0 (m).
+    pub start_s_m: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Skipped {
+    pub unit: String,
+    pub reason: String,
+}
+
+/// Time span of one window for one unit (measured clock).
+#[derive(Clone, Debug, Serialize)]
+pub struct WindowSpan {
+    pub name: String,
+    pub t0_s: f64,
+    pub t1_s: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct SignalReport {
+    /// Standard deviation of the measured signal over the run (its own units).
+    pub measured_std: f64,
+    /// Scores by window: `run`, each event window, `fit` and `held_out`.
+    pub windows: BTreeMap<String, Scores>,
+    /// Samples whose residual exceeded 8 robust sigmas (CAN spikes): left out of the scores.
+    pub outliers: usize,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct UnitReport {
+    pub unit: String,
+    pub offset: Option<SensorOffset>,
+    pub lag_s: Option<f64>,
+    /// Smallest offset-corrected measured gap, outliers left out, and the model's (mm).
+    pub min_gap_measured_mm: f64,
+    pub min_gap_model_mm: f64,
+    /// `gap_mm_raw`, `current_a_raw` (against the simulated run as given), `gap_mm`,
+    /// `current_a` (offset-corrected, against the calibrated model).
+    pub signals: BTreeMap<String, SignalReport>,
+    pub windows: Vec<WindowSpan>,
+    pub pass: bool,
+    pub failures: Vec<String>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Verdict {
+    pub pass: bool,
+    pub units_passed: usize,
+    pub units_failed: usize,
+    pub units_skipped: usize,
+    pub reasons: Vec<String>,
+}
+
+/// Paired series kept for the plots.
+#[derive(Clone, Debug, Default)]
+pub struct UnitSeries {
+    pub gap_raw: Paired,
+    pub gap: Paired,
+    pub current: Paired,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Comparison {
+    /// Lag against the model as given, from the gaps alone (used to calibrate).
+    pub first_lag: LagEstimate,
+    /// Lag against the calibrated model, gaps and currents (used to score).
+    pub lag: LagEstimate,
+    pub offsets: Vec<SensorOffset>,
+    pub calibration: Calibration,
+    /// Parameters set in the calibrated model (calibrated ones and the sensor offsets).
+    pub calibrated_parameters: BTreeMap<String, f64>,
+    pub fit_window: String,
+    pub score_window: String,
+    pub event_windows: Vec<EventWindow>,
+    pub units: Vec<UnitReport>,
+    pub skipped: Vec<Skipped>,
+    pub dropped_samples: BTreeMap<String, usize>,
+    pub verdict: Verdict,
+    #[serde(skip)]
+    pub series: BTreeMap<String, UnitSeries>,
+    #[serde(skip)]
+    pub calibrated: Option<RunData>,
+}
+
+fn std_dev(v: &[f64]) -> f64 {
+    let n = v.len() as f64;
+    if v.is_empty() {
+        return 0.0;
+    }
+    let m = v.iter().sum::<f64>() / n;
+    (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt()
+}
+
+/// Scores one signal in one time window: error statistics on the measured instants, ISO on a
+/// uniform grid at the measured median interval.
+fn score_window(
+    measured: &Trace,
+    simulated: &Trace,
+    map: &TimeMap,
+    paired: &Paired,
+    shift: f64,
+    t0: f64,
+    t1: f64,
+) -> Option<Scores> {
+    let idx: Vec<usize> = (0..paired.len())
+        .filter(|&k| paired.t_s[k] >= t0 && paired.t_s[k] <= t1)
+        .collect();
+    if idx.len() < 3 {
+        return None;
+    }
+    let m: Vec<f64> = idx.iter().map(|&k| paired.measured[k] - shift).collect();
+    let s: Vec<f64> = idx.iter().map(|&k| paired.simulated[k] - shift).collect();
+    let mut out = score(&m, &s).ok()?;
+    let dt = measured.median_interval();
+    let (a, b) = (paired.t_s[idx[0]], paired.t_s[*idx.last().unwrap()]);
+    let mut gm = Vec::new();
+    let mut gs = Vec::new();
+    for t in uniform_grid(a, b, dt) {
+        if let (Some(x), Some(y)) = (
+            measured.at(t),
+            map.sim_time(t).and_then(|ts| simulated.at(ts)),
+        ) {
+            gm.push(x - shift);
+            gs.push(y - shift);
+        }
+    }
+    out.iso = crate::iso18571::rate(&gm, &gs).ok();
+    Some(out)
+}
+
+fn residuals(p: &Paired) -> Vec<f64> {
+    p.measured
+        .iter()
+        .zip(&p.simulated)
+        .map(|(a, b)| a - b)
+        .collect()
+}
+
+pub fn compare(
+    measured: &RunData,
+    simulated: &RunData,
+    model: &ModelContext,
+    opts: &CompareOptions,
+    mut progress: impl FnMut(&str),
+) -> Result<Comparison, CompareError> {
+    let vehicle = &model.setup.vehicle;
+    let line = &model.setup.line;
+    for (what, r) in [("measured", measured), ("simulated", simulated)] {
+        if r.units.values().all(|u| u.gap_mm.is_empty()) {
+            return Err(CompareError::Data(format!(
+                "{} run {}: no unit samples",
+                what,
+                r.dir.display()
+            )));
+        }
+        if r.speed_mps.len() < 2 {
+            return Err(CompareError::Data(format!(
+                "{} run {}: needs at least two speed samples to align in distance",
+                what,
+                r.dir.display()
+            )));
+        }
+    }
+    let mut skipped = Vec::new();
+    let mut names = Vec::new();
+    for u in &vehicle.units {
+        match (measured.units.get(&u.name), simulated.units.get(&u.name)) {
+            (Some(m), Some(s)) if m.gap_mm.len() >= 3 && s.gap_mm.len() >= 3 => {
+                names.push(u.name.clone())
+            }
+            (None, _) => skipped.push(Skipped {
+                unit: u.name.clone(),
+                reason: "no samples in the measured run".into(),
+            }),
+            (_, None) => skipped.push(Skipped {
+                unit: u.name.clone(),
+                reason: "no samples in the simulated run".into(),
+            }),
+            _ => skipped.push(Skipped {
+                unit: u.name.clone(),
+                reason: "fewer than 3 gap samples".into(),
+            }),
+        }
+    }
+    for name in measured.units.keys() {
+        if vehicle.unit_index(name).is_none() {
+            skipped.push(Skipped {
+                unit: name.clone(),
+                reason: format!("not a unit of vehicle {}", vehicle.name),
+            });
+        }
+    }
+    // Overlap in distance: the measured run must travel within the simulated one.
+    let map0 = TimeMap::new(measured, simulated, 0.0);
+    let overlap = names
+        .iter()
+        .any(|u| pair(&measured.units[u].gap_mm, &simulated.units[u].gap_mm, &map0).len() >= 3);
+    if !overlap {
+        return Err(CompareError::Data(format!(
+            "no overlap: the measured run ({:.1}-{:.1} s, {:.1} m) and the simulated run ({:.1}-{:.1} s, {:.1} m) share no unit samples",
+            measured.speed_mps.t_first(),
+            measured.speed_mps.t_last(),
+            measured.distance_m.value.last().copied().unwrap_or(0.0),
+            simulated.speed_mps.t_first(),
+            simulated.speed_mps.t_last(),
+            simulated.distance_m.value.last().copied().unwrap_or(0.0),
+        )));
+    }
+
+    progress("align");
+    let first_lag = estimate_lag(
+        measured,
+        simulated,
+        &names,
+        opts.max_lag_s,
+        opts.lag_step_s,
+        false,
+    );
+    let lag = &first_lag;
+    let map = TimeMap::new(measured, simulated, lag.lag_s);
+    let xs = unit_x_m(vehicle);
+    let x_of = |u: &str| xs[vehicle.unit_index(u).expect("vehicle unit")];
+    let pairs: Vec<(String, String)> = vehicle
+        .units
+        .iter()
+        .filter(|u| vehicle.magnets[u.magnet].side > 0.0)
+        .map(|u| (u.name.clone(), vehicle.units[u.partner].name.clone()))
+        .filter(|(l, r)| names.contains(l) && names.contains(r))
+        .collect();
+
+    progress("sensor offsets");
+    let sim_offset =
+        |u: &str| vehicle.sensor_offset_m[vehicle.unit_index(u).expect("vehicle unit")] * 1e3;
+    // First estimate per pair: the common part from the gap residuals, the difference the
+    // simulation already carries.
+    let mut pair_init = Vec::new();
+    for (l, r) in &pairs {
+        let (Some(gl), Some(gr)) = (
+            offsets::gap_residual(measured, simulated, &map, l),
+            offsets::gap_residual(measured, simulated, &map, r),
+        ) else {
+            continue;
+        };
+        let (ol, or) = (sim_offset(l), sim_offset(r));
+        pair_init.push((
+            l.clone(),
+            r.clone(),
+            0.5 * (gl.value + gr.value + ol + or),
+            ol - or,
+        ));
+    }
+
+    // Fit on the first half of the distance, score on the rest.
+    let total = measured.distance_m.value.last().copied().unwrap_or(0.0);
+    let t_split = measured
+        .distance_m
+        .first_time_at(0.5 * total)
+        .unwrap_or(measured.speed_mps.t_first())
+        + lag.lag_s;
+    let (t_lo, t_hi) = (
+        measured.speed_mps.t_first(),
+        measured.speed_mps.t_last() + lag.lag_s,
+    );
+
+    // Calibration samples: currents and gaps on the fit window, each scaled by its robust
+    // noise level against the model as given, CAN spikes left out.
+    let mut samples = Vec::new();
+    for u in &names {
+        for (is_gap, mt, st) in [
+            (true, &measured.units[u].gap_mm, &simulated.units[u].gap_mm),
+            (
+                false,
+                &measured.units[u].current_a,
+                &simulated.units[u].current_a,
+            ),
+        ] {
+            let p = pair(mt, st, &map);
+            let r = residuals(&p);
+            // Noise from sample-to-sample differences: model misfit varies slowly and
+            // must not inflate it.
+            let mut d: Vec<f64> = r.windows(2).map(|w| (w[1] - w[0]).abs()).collect();
+            if d.is_empty() {
+                continue;
+            }
+            d.sort_by(f64::total_cmp);
+            let scale = (1.4826 * d[d.len() / 2] / std::f64::consts::SQRT_2).max(if is_gap {
+                0.005
+            } else {
+                0.01
+            });
+            let Some(est) = huber_location(&r) else {
+                continue;
+            };
+            for k in 0..p.len() {
+                let spike = is_gap && ((r[k] - est.value) / est.scale.max(scale)).abs() > 8.0;
+                if p.t_s[k] < t_split && !spike {
+                    samples.push(crate::calibrate::FitSample {
+                        unit: u.clone(),
+                        is_gap,
+                        t_s: p.t_s[k],
+                        value: p.measured[k],
+                        scale,
+                    });
+                }
+            }
+        }
+    }
+    let fit = crate::calibrate::FitSamples {
+        samples,
+        measured,
+        lag_s: lag.lag_s,
+    };
+    let (calibration, calibrated_values, calibrated) = calibrate(
+        &model.setup,
+        &pair_init,
+        &opts.calibrate,
+        &fit,
+        &mut progress,
+    )?;
+
+    progress("align again");
+    // The lag again, now the model carries offsets and calibration: the currents count too.
+    let lag = estimate_lag(
+        measured,
+        &calibrated,
+        &names,
+        opts.max_lag_s,
+        opts.lag_step_s,
+        true,
+    );
+    let map = TimeMap::new(measured, simulated, lag.lag_s);
+    let map_cal = TimeMap::new(measured, &calibrated, lag.lag_s);
+
+    progress("score");
+    let final_offsets = offsets::from_pairs(&calibration.pairs);
+    let calibrated_parameters: BTreeMap<String, f64> = calibrated_values.into_iter().collect();
+    let cal_offsets: BTreeMap<String, f64> = calibrated_parameters
+        .iter()
+        .filter_map(|(k, v)| {
+            k.strip_prefix("sensor_offset_mm.")
+                .map(|u| (u.to_string(), *v))
+        })
+        .collect();
+
+    let windows_def = event_windows(line);
+    let mut units = Vec::new();
+    let mut series = BTreeMap::new();
+    for u in &names {
+        let (mu, su, cu) = (
+            &measured.units[u],
+            &simulated.units[u],
+            &calibrated.units[u],
+        );
+        let o_model = cal_offsets.get(u).copied().unwrap_or(0.0);
+        let mut spans = vec![WindowSpan {
+            name: "run".into(),
+            t0_s: t_lo,
+            t1_s: t_hi,
+        }];
+        for w in &windows_def {
+            let x = x_of(u);
+            let a = measured
+                .distance_m
+                .first_time_at(w.s0_m - model.start_s_m - x);
+            let b = measured
+                .distance_m
+                .first_time_at(w.s1_m - model.start_s_m - x);
+            if let (Some(a), Some(b)) = (a, b) {
+                spans.push(WindowSpan {
+                    name: w.name.clone(),
+                    t0_s: a + lag.lag_s,
+                    t1_s: b + lag.lag_s,
+                });
+            }
+        }
+        spans.push(WindowSpan {
+            name: "fit".into(),
+            t0_s: t_lo,
+            t1_s: t_split,
+        });
+        spans.push(WindowSpan {
+            name: "held_out".into(),
+            t0_s: t_split,
+            t1_s: t_hi,
+        });
+        let gap_raw = pair(&mu.gap_mm, &su.gap_mm, &map);
+        let gap = pair(&mu.gap_mm, &cu.gap_mm, &map_cal);
+        let current_raw = pair(&mu.current_a, &su.current_a, &map);
+        let current = pair(&mu.current_a, &cu.current_a, &map_cal);
+        let mut signals = BTreeMap::new();
+        let mut min_meas = f64::INFINITY;
+        for (key, mt, st, cal_map_run, p, shift) in [
+            (
+                "gap_mm_raw",
+                &mu.gap_mm,
+                &su.gap_mm,
+                simulated,
+                &gap_raw,
+                0.0,
+            ),
+            ("gap_mm", &mu.gap_mm, &cu.gap_mm, &calibrated, &gap, o_model),
+            (
+                "current_a_raw",
+                &mu.current_a,
+                &su.current_a,
+                simulated,
+                &current_raw,
+                0.0,
+            ),
+            (
+                "current_a",
+                &mu.current_a,
+                &cu.current_a,
+                &calibrated,
+                &current,
+                0.0,
+            ),
+        ] {
+            let m = TimeMap::new(measured, cal_map_run, lag.lag_s);
+            let r = residuals(p);
+            let est = huber_location(&r);
+            // Single-frame CAN spikes (beyond 8 robust sigmas) are counted and left out of
+            // the scores: one bad frame must not fail a unit.
+            let outlier =
+                |k: usize| est.is_some_and(|e| ((r[k] - e.value) / e.scale.max(1e-6)).abs() > 8.0);
+            let keep: Vec<usize> = (0..r.len()).filter(|&k| !outlier(k)).collect();
+            let outliers = r.len() - keep.len();
+            let clean = Paired {
+                t_s: keep.iter().map(|&k| p.t_s[k]).collect(),
+                measured: keep.iter().map(|&k| p.measured[k]).collect(),
+                simulated: keep.iter().map(|&k| p.simulated[k]).collect(),
+            };
+            let clean_trace = Trace {
+                t_s: clean.t_s.clone(),
+                value: clean.measured.clone(),
+            };
+            let _ = mt;
+            if key == "gap_mm" {
+                for v in &clean.measured {
+                    min_meas = min_meas.min(v - shift);
+                }
+            }
+            let mut w = BTreeMap::new();
+            for span in &spans {
+                if let Some(s) =
+                    score_window(&clean_trace, st, &m, &clean, shift, span.t0_s, span.t1_s)
+                {
+                    w.insert(span.name.clone(), s);
+                }
+            }
+            signals.insert(
+                key.to_string(),
+                SignalReport {
+                    measured_std: std_dev(&p.measured),
+                    windows: w,
+                    outliers,
+                },
+            );
+        }
+        let min_model = cu.gap_mm.value.iter().fold(f64::INFINITY, |a, b| a.min(*b)) - o_model;
+        let mut failures = Vec::new();
+        for (key, gates) in [
+            ("gap_mm", &opts.thresholds.gap_mm),
+            ("current_a", &opts.thresholds.current_a),
+        ] {
+            match signals
+                .get(key)
+                .and_then(|s| s.windows.get("run").map(|w| (s, w)))
+            {
+                Some((s, w)) => {
+                    for f in gates.failures(w, s.measured_std) {
+                        failures.push(format!("{key}: {f}"));
+                    }
+                }
+                None => failures.push(format!("{key}: not scored (no overlapping samples)")),
+            }
+        }
+        units.push(UnitReport {
+            unit: u.clone(),
+            offset: final_offsets.iter().find(|o| &o.unit == u).cloned(),
+            lag_s: lag.per_unit_s.get(u).copied(),
+            min_gap_measured_mm: min_meas,
+            min_gap_model_mm: min_model,
+            signals,
+            windows: spans,
+            pass: failures.is_empty(),
+            failures,
+        });
+        series.insert(
+            u.clone(),
+            UnitSeries {
+                gap_raw,
+                gap,
+                current,
+            },
+        );
+    }
+    let failed = units.iter().filter(|u| !u.pass).count();
+    let mut reasons = Vec::new();
+    if failed > 0 {
+        reasons.push(format!(
+            "{failed} of {} units fail their gates: {}",
+            units.len(),
+            units
+                .iter()
+                .filter(|u| !u.pass)
+                .map(|u| u.unit.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
+    let n_skipped = skipped.len();
+    if n_skipped > opts.thresholds.max_skipped_units {
+        reasons.push(format!(
+            "{n_skipped} units skipped (allowed: {})",
+            opts.thresholds.max_skipped_units
+        ));
+    }
+    let verdict = Verdict {
+        pass: reasons.is_empty(),
+        units_passed: units.len() - failed,
+        units_failed: failed,
+        units_skipped: n_skipped,
+        reasons,
+    };
+    let mut dropped_samples = measured.dropped.clone();
+    for (k, v) in &simulated.dropped {
+        dropped_samples.insert(format!("simulated {k}"), *v);
+    }
+    Ok(Comparison {
+        first_lag,
+        lag,
+        offsets: final_offsets,
+        calibration,
+        calibrated_parameters,
+        fit_window: format!(
+            "first half of the distance: t < {:.1} s ({:.0} m of {:.0} m)",
+            t_split,
+            0.5 * total,
+            total
+        ),
+        score_window: format!("held-out second half: t >= {t_split:.1} s"),
+        event_windows: windows_def,
+        units,
+        skipped,
+        dropped_samples,
+        verdict,
+        series,
+        calibrated: Some(calibrated),
+    })
+}

@@ -1,0 +1,94 @@
+//! `report.html`: the report's blocks as one self-contained HTML file, plots embedded as
+//! base64 PNG.
+
+use super::content::{build, Block};
+use super::RunFacts;
+use crate::compare::Comparison;
+use base64::Engine;
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+}
+
+/// Inline `code` spans as in the Markdown.
+fn inline(s: &str) -> String {
+    let mut out = String::new();
+    for (k, part) in esc(s).split('`').enumerate() {
+        if k % 2 == 1 {
+            out.push_str(&format!("<code>{part}</code>"));
+        } else {
+            out.push_str(part);
+        }
+    }
+    out
+}
+
+const STYLE: &str = "body{font-family:DejaVu Sans,Helvetica,Arial,sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}\
+table{border-collapse:collapse;font-size:0.85em;margin:1em 0}td,th{border:1px solid #ccc;padding:3px 6px;text-align:right}\
+td:first-child,th:first-child{text-align:left}tr.fail td{background:#fde8e8}h2{border-bottom:1px solid #ddd;margin-top:2em}\
+.verdict-pass{color:#126b12}.verdict-fail{color:#a11}img{max-width:100%;border:1px solid #eee}figure{margin:1em 0}";
+
+/// `plots`: (key, caption, PNG bytes).
+pub fn render(c: &Comparison, facts: &RunFacts, plots: &[(String, String, Vec<u8>)]) -> String {
+    let keys: Vec<(String, String)> = plots
+        .iter()
+        .map(|(k, t, _)| (k.clone(), t.clone()))
+        .collect();
+    let mut out = format!(
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>Guidance validation: {}</title><style>{STYLE}</style></head><body>\n",
+        esc(&facts.measured_dir)
+    );
+    for b in build(c, facts, &keys) {
+        match b {
+            Block::Heading(level, text) => {
+                let class = if text.starts_with("Verdict") {
+                    if c.verdict.pass {
+                        " class=\"verdict-pass\""
+                    } else {
+                        " class=\"verdict-fail\""
+                    }
+                } else {
+                    ""
+                };
+                out.push_str(&format!("<h{level}{class}>{}</h{level}>\n", inline(&text)))
+            }
+            Block::Para(t) => out.push_str(&format!("<p>{}</p>\n", inline(&t))),
+            Block::List(items) => {
+                out.push_str("<ul>\n");
+                for i in items {
+                    out.push_str(&format!("<li>{}</li>\n", inline(&i)));
+                }
+                out.push_str("</ul>\n");
+            }
+            Block::Table(h, rows) => {
+                out.push_str("<table><thead><tr>");
+                for x in &h {
+                    out.push_str(&format!("<th>{}</th>", esc(x)));
+                }
+                out.push_str("</tr></thead><tbody>\n");
+                for r in rows {
+                    let fail = r.last().is_some_and(|v| v.starts_with("FAIL"));
+                    out.push_str(if fail { "<tr class=\"fail\">" } else { "<tr>" });
+                    for x in r {
+                        out.push_str(&format!("<td>{}</td>", inline(&x)));
+                    }
+                    out.push_str("</tr>\n");
+                }
+                out.push_str("</tbody></table>\n");
+            }
+            Block::Image(key, caption) => {
+                if let Some((_, _, png)) = plots.iter().find(|(k, _, _)| *k == key) {
+                    out.push_str(&format!(
+                        "<figure><img alt=\"{0}\" src=\"data:image/png;base64,{1}\"><figcaption>{0}</figcaption></figure>\n",
+                        esc(&caption),
+                        base64::engine::general_purpose::STANDARD.encode(png)
+                    ));
+                }
+            }
+        }
+    }
+    out.push_str("</body></html>\n");
+    out
+}

@@ -1,0 +1,229 @@
+//! The validation report: `summary.json` (every number), `report.md` and a self-contained
+//! `report.html` (the same numbers, plots embedded), `plots/*.png`, and `calibration.json`
+//! (what `guidance risk` re-simulates with).
+
+mod content;
+mod html;
+mod markdown;
+pub mod plots;
+
+use crate::compare::Comparison;
+use crate::run_data::RunData;
+use crate::CompareError;
+use guidance_model::Vehicle;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// What the report says about the two runs beyond the comparison itself.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct RunFacts {
+    pub measured_dir: String,
+    pub simulated_dir: String,
+    pub source_log: Option<String>,
+    pub source_sha256: Option<String>,
+    pub duration_s: f64,
+    pub distance_m: f64,
+    pub speed_min_kmh: f64,
+    pub speed_max_kmh: f64,
+    /// Ingest counts of the measured run (frames, rejected, lost, ...).
+    pub counts: BTreeMap<String, u64>,
+    pub vehicle: String,
+    pub vehicle_sha256: Option<String>,
+    pub line: Option<String>,
+    /// Wall-clock seconds per stage, where the caller measured them (validate).
+    pub stage_seconds: BTreeMap<String, f64>,
+}
+
+impl RunFacts {
+    pub fn from_dirs(measured: &Path, simulated: &Path) -> RunFacts {
+        RunFacts {
+            measured_dir: measured.display().to_string(),
+            simulated_dir: simulated.display().to_string(),
+            ..RunFacts::default()
+        }
+    }
+
+    fn fill(&mut self, measured: &RunData, vehicle: &Vehicle, c: &Comparison) {
+        if let Some(m) = &measured.manifest {
+            if let Some(i) = m.inputs.first() {
+                self.source_log = Some(i.path.clone());
+                self.source_sha256 = Some(i.sha256.clone());
+            }
+            self.counts = m.counts.clone();
+        }
+        let v = &measured.speed_mps;
+        self.duration_s = v.t_last() - v.t_first();
+        self.distance_m = measured.distance_m.value.last().copied().unwrap_or(0.0);
+        self.speed_min_kmh = v.value.iter().fold(f64::INFINITY, |a, b| a.min(*b)) * 3.6;
+        self.speed_max_kmh = v.value.iter().fold(f64::NEG_INFINITY, |a, b| a.max(*b)) * 3.6;
+        self.vehicle = vehicle.name.clone();
+        if self.line.is_none() {
+            self.line = c.event_windows.first().map(|_| "see event windows".into());
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct Summary<'a> {
+    tool: &'static str,
+    version: &'static str,
+    facts: &'a RunFacts,
+    #[serde(flatten)]
+    comparison: &'a Comparison,
+}
+
+/// The magnet positions front to back with their units (lf, lb, rf, rb), for the fig. 21-24
+/// layout.
+fn positions(vehicle: &Vehicle) -> Vec<(String, Vec<String>)> {
+    let mut out: Vec<(String, Vec<String>)> = Vec::new();
+    for m in &vehicle.magnets {
+        let pos = m
+            .name
+            .rsplit_once('-')
+            .map_or(m.name.as_str(), |p| p.0)
+            .to_string();
+        let names = m.units.iter().map(|&u| vehicle.units[u].name.clone());
+        match out.iter_mut().find(|(p, _)| *p == pos) {
+            Some((_, v)) => v.extend(names),
+            None => out.push((pos, names.collect())),
+        }
+    }
+    out
+}
+
+fn io(path: &Path, e: std::io::Error) -> CompareError {
+    CompareError::Io {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    }
+}
+
+/// Writes every report file into `out` (created if needed) and returns the summary JSON.
+pub fn write(
+    out: &Path,
+    c: &Comparison,
+    facts: &RunFacts,
+    measured: &RunData,
+    vehicle: &Vehicle,
+) -> Result<serde_json::Value, CompareError> {
+    let mut facts = facts.clone();
+    facts.fill(measured, vehicle, c);
+    let plots_dir = out.join("plots");
+    std::fs::create_dir_all(&plots_dir).map_err(|e| io(&plots_dir, e))?;
+    let mut pngs: Vec<(String, String, PathBuf)> = Vec::new();
+    let p = plots_dir.join("speed.png");
+    plots::speed(&p, measured)?;
+    pngs.push(("speed".into(), "Measured speed (fig. 20)".into(), p));
+    for (pos, units) in positions(vehicle) {
+        let units: Vec<String> = units
+            .into_iter()
+            .filter(|u| c.series.contains_key(u))
+            .collect();
+        if units.is_empty() {
+            continue;
+        }
+        let p = plots_dir.join(format!("{pos}.png"));
+        plots::position(&p, c, &pos, &units)?;
+        pngs.push((
+            pos.clone(),
+            format!("{pos}: measured (red) and calibrated model (blue), gap and current"),
+            p,
+        ));
+    }
+    if let Some(model) = &c.calibrated {
+        let p = plots_dir.join("all-units.png");
+        let off = |u: &str| {
+            c.calibrated_parameters
+                .get(&format!("sensor_offset_mm.{u}"))
+                .copied()
+                .unwrap_or(0.0)
+        };
+        plots::all_units(&p, model, &off)?;
+        pngs.push(("all-units".into(), "Model, all units (fig. 18)".into(), p));
+    }
+    let summary = serde_json::to_value(Summary {
+        tool: "guidance",
+        version: env!("CARGO_PKG_VERSION"),
+        facts: &facts,
+        comparison: c,
+    })
+    .map_err(|e| CompareError::Data(e.to_string()))?;
+    let write_text = |name: &str, text: String| -> Result<(), CompareError> {
+        let p = out.join(name);
+        std::fs::write(&p, text).map_err(|e| io(&p, e))
+    };
+    write_text(
+        "summary.json",
+        serde_json::to_string_pretty(&summary).expect("JSON") + "\n",
+    )?;
+    write_text("calibration.json", calibration_json(c, &facts) + "\n")?;
+    let rel: Vec<(String, String, String)> = pngs
+        .iter()
+        .map(|(k, t, p)| {
+            (
+                k.clone(),
+                t.clone(),
+                format!("plots/{}", p.file_name().unwrap().to_string_lossy()),
+            )
+        })
+        .collect();
+    write_text("report.md", markdown::render(c, &facts, &rel))?;
+    let embedded: Vec<(String, String, Vec<u8>)> = pngs
+        .iter()
+        .map(|(k, t, p)| {
+            std::fs::read(p)
+                .map(|b| (k.clone(), t.clone(), b))
+                .map_err(|e| io(p, e))
+        })
+        .collect::<Result<_, _>>()?;
+    write_text("report.html", html::render(c, &facts, &embedded))?;
+    Ok(summary)
+}
+
+/// What `guidance risk` needs to re-simulate the calibrated model.
+fn calibration_json(c: &Comparison, facts: &RunFacts) -> String {
+    let offsets: BTreeMap<&str, serde_json::Value> = c
+        .offsets
+        .iter()
+        .map(|o| {
+            (
+                o.unit.as_str(),
+                serde_json::json!({"offset_mm": o.offset_mm, "sigma_mm": o.sigma_mm, "separated": o.separated}),
+            )
+        })
+        .collect();
+    serde_json::to_string_pretty(&serde_json::json!({
+        "vehicle": facts.vehicle,
+        "vehicle_sha256": facts.vehicle_sha256,
+        "source_log_sha256": facts.source_sha256,
+        "lag_s": c.lag.lag_s,
+        "parameters": c.calibrated_parameters,
+        "calibration": c.calibration,
+        "sensor_offsets": offsets,
+    }))
+    .expect("JSON")
+}
+
+/// The verdict and the unit table as plain text for the terminal.
+pub fn text_summary(c: &Comparison, out: &Path) -> String {
+    let mut s = format!(
+        "verdict: {} ({} passed, {} failed, {} skipped)\n",
+        if c.verdict.pass { "PASS" } else { "FAIL" },
+        c.verdict.units_passed,
+        c.verdict.units_failed,
+        c.verdict.units_skipped
+    );
+    for r in &c.verdict.reasons {
+        s.push_str(&format!("  {r}\n"));
+    }
+    s.push_str(&format!("lag {:+.3} s", c.lag.lag_s));
+    for p in &c.calibration.parameters {
+        s.push_str(&format!("; {} = {:.4} ± {:.4}", p.name, p.value, p.sigma));
+    }
+    s.push_str(&format!(" ({} simulations)", c.calibration.simulations));
+    s.push('\n');
+    s.push_str(&markdown::unit_table(c));
+    s.push_str(&format!("report: {}\n", out.join("report.html").display()));
+    s
+}

@@ -1,0 +1,240 @@
+//! The report's PNG plots (plotters, bitmap backend). Text uses the bundled DejaVu Sans, so a
+//! machine without fonts renders the same image.
+
+use crate::align::Paired;
+use crate::compare::Comparison;
+use crate::run_data::RunData;
+use crate::CompareError;
+use plotters::prelude::*;
+use std::path::Path;
+use std::sync::OnceLock;
+
+static FONT: &[u8] = include_bytes!("../../fonts/DejaVuSans.ttf");
+const FAMILY: &str = "sans-serif";
+
+fn register_font() {
+    static DONE: OnceLock<()> = OnceLock::new();
+    DONE.get_or_init(|| {
+        // The font is compiled in and parsed in a test: it cannot be invalid at run time.
+        if plotters::style::register_font(FAMILY, FontStyle::Normal, FONT).is_err() {
+            unreachable!("the bundled DejaVu Sans does not parse");
+        }
+    });
+}
+
+fn err(path: &Path, e: impl std::fmt::Display) -> CompareError {
+    CompareError::Io {
+        path: path.display().to_string(),
+        message: format!("plot: {e}"),
+    }
+}
+
+const MEASURED: RGBColor = RGBColor(200, 30, 30);
+const MODEL: RGBColor = RGBColor(20, 60, 180);
+
+fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (mut a, mut b) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in values.filter(|v| v.is_finite()) {
+        a = a.min(v);
+        b = b.max(v);
+    }
+    if !a.is_finite() {
+        return (0.0, 1.0);
+    }
+    let pad = ((b - a) * 0.05).max(1e-3);
+    (a - pad, b + pad)
+}
+
+/// One panel: measured and model against time.
+fn panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    y_label: &str,
+    p: &Paired,
+    shift: f64,
+) -> Result<(), String> {
+    let (x0, x1) = range(p.t_s.iter().copied());
+    let (y0, y1) = range(p.measured.iter().chain(&p.simulated).map(|v| v - shift));
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, (FAMILY, 15))
+        .margin(6)
+        .x_label_area_size(28)
+        .y_label_area_size(48)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc("t (s)")
+        .y_desc(y_label)
+        .label_style((FAMILY, 11))
+        .light_line_style(WHITE.mix(0.0))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    chart
+        .draw_series(LineSeries::new(
+            p.t_s.iter().zip(&p.measured).map(|(t, v)| (*t, v - shift)),
+            MEASURED.stroke_width(1),
+        ))
+        .map_err(|e| e.to_string())?
+        .label("measured")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], MEASURED));
+    chart
+        .draw_series(LineSeries::new(
+            p.t_s.iter().zip(&p.simulated).map(|(t, v)| (*t, v - shift)),
+            MODEL.stroke_width(2),
+        ))
+        .map_err(|e| e.to_string())?
+        .label("model")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], MODEL));
+    chart
+        .configure_series_labels()
+        .label_font((FAMILY, 11))
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| e.to_string())
+}
+
+/// The measured speed (fig. 20).
+pub fn speed(path: &Path, run: &RunData) -> Result<(), CompareError> {
+    register_font();
+    let root = BitMapBackend::new(path, (900, 260)).into_drawing_area();
+    let draw = || -> Result<(), String> {
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let kmh: Vec<(f64, f64)> = run
+            .speed_mps
+            .t_s
+            .iter()
+            .zip(&run.speed_mps.value)
+            .map(|(t, v)| (*t, v * 3.6))
+            .collect();
+        let (x0, x1) = range(kmh.iter().map(|p| p.0));
+        let (_, y1) = range(kmh.iter().map(|p| p.1));
+        let mut chart = ChartBuilder::on(&root)
+            .caption("Measured speed", (FAMILY, 16))
+            .margin(8)
+            .x_label_area_size(30)
+            .y_label_area_size(50)
+            .build_cartesian_2d(x0..x1, 0.0..y1.max(1.0))
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .x_desc("t (s)")
+            .y_desc("speed (km/h)")
+            .label_style((FAMILY, 12))
+            .draw()
+            .map_err(|e| e.to_string())?;
+        chart
+            .draw_series(LineSeries::new(kmh, MODEL.stroke_width(2)))
+            .map_err(|e| e.to_string())?;
+        root.present().map_err(|e| e.to_string())
+    };
+    draw().map_err(|e| err(path, e))
+}
+
+/// One magnet position (e.g. `t1`): gap and current of its four units, measured over model,
+/// in the layout of the paper's fig. 21-24 (gaps offset-corrected).
+pub fn position(
+    path: &Path,
+    c: &Comparison,
+    position: &str,
+    units: &[String],
+) -> Result<(), CompareError> {
+    register_font();
+    let rows = units.len().max(1);
+    let root = BitMapBackend::new(path, (1100, 210 * rows as u32)).into_drawing_area();
+    let draw = || -> Result<(), String> {
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let cells = root.split_evenly((rows, 2));
+        for (k, u) in units.iter().enumerate() {
+            let Some(s) = c.series.get(u) else { continue };
+            let shift = c
+                .units
+                .iter()
+                .find(|r| &r.unit == u)
+                .and_then(|r| r.offset.as_ref())
+                .map_or(0.0, |o| o.offset_mm);
+            panel(
+                &cells[2 * k],
+                &format!("{u} gap (offset {shift:+.2} mm removed)"),
+                "gap (mm)",
+                &s.gap,
+                shift,
+            )?;
+            panel(
+                &cells[2 * k + 1],
+                &format!("{u} current"),
+                "current (A)",
+                &s.current,
+                0.0,
+            )?;
+        }
+        root.present().map_err(|e| e.to_string())
+    };
+    draw().map_err(|e| err(&path.with_file_name(format!("{position}.png")), e))
+}
+
+/// Every unit's simulated gap (fig. 18), from the calibrated model.
+pub fn all_units(
+    path: &Path,
+    model: &RunData,
+    offsets_mm: &dyn Fn(&str) -> f64,
+) -> Result<(), CompareError> {
+    register_font();
+    let root = BitMapBackend::new(path, (1100, 420)).into_drawing_area();
+    let draw = || -> Result<(), String> {
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let (x0, x1) = range(model.speed_mps.t_s.iter().copied());
+        let (y0, y1) = range(model.units.iter().flat_map(|(n, u)| {
+            let o = offsets_mm(n);
+            u.gap_mm.value.iter().map(move |v| v - o)
+        }));
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                "Model: true gap at every unit's sensor (calibrated)",
+                (FAMILY, 16),
+            )
+            .margin(8)
+            .x_label_area_size(30)
+            .y_label_area_size(50)
+            .right_y_label_area_size(10)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .x_desc("t (s)")
+            .y_desc("gap (mm)")
+            .label_style((FAMILY, 12))
+            .draw()
+            .map_err(|e| e.to_string())?;
+        let n = model.units.len().max(1);
+        for (k, (name, u)) in model.units.iter().enumerate() {
+            let colour = HSLColor(k as f64 / n as f64 * 0.85, 0.7, 0.45);
+            let o = offsets_mm(name);
+            // Every 5th sample keeps the file small; the curves are smooth.
+            chart
+                .draw_series(LineSeries::new(
+                    u.gap_mm
+                        .t_s
+                        .iter()
+                        .zip(&u.gap_mm.value)
+                        .step_by(5)
+                        .map(|(t, v)| (*t, v - o)),
+                    colour.stroke_width(1),
+                ))
+                .map_err(|e| e.to_string())?
+                .label(name.as_str())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 12, y)], colour));
+        }
+        chart
+            .configure_series_labels()
+            .label_font((FAMILY, 9))
+            .position(SeriesLabelPosition::LowerRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| e.to_string())?;
+        root.present().map_err(|e| e.to_string())
+    };
+    draw().map_err(|e| err(path, e))
+}

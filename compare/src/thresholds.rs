@@ -1,0 +1,79 @@
+//! Pass/fail gates on the scores, from a TOML file (defaults: `data/compare/thresholds.toml`).
+
+use crate::metrics::Scores;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Gates for one signal; an absent gate is not checked.
+#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SignalGates {
+    pub max_rmse: Option<f64>,
+    pub max_abs_bias: Option<f64>,
+    pub min_fit_pct: Option<f64>,
+    /// Fit % says little where the measured signal barely moves: gate it only when the
+    /// reference's standard deviation is at least this (signal units).
+    pub fit_pct_min_std: Option<f64>,
+    pub min_pearson_r: Option<f64>,
+    pub min_iso_rating: Option<f64>,
+}
+
+#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Thresholds {
+    /// Gates on the offset-corrected gap against the calibrated model.
+    #[serde(default)]
+    pub gap_mm: SignalGates,
+    /// Gates on the current against the calibrated model.
+    #[serde(default)]
+    pub current_a: SignalGates,
+    /// Units missing from either run that still let the run pass.
+    #[serde(default)]
+    pub max_skipped_units: usize,
+}
+
+impl Thresholds {
+    pub fn load(path: &Path) -> Result<Thresholds, crate::CompareError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| crate::CompareError::Missing(format!("{}: {e}", path.display())))?;
+        toml::from_str(&text).map_err(|e| {
+            crate::CompareError::Data(format!("{}: {}", path.display(), e.to_string().trim()))
+        })
+    }
+}
+
+impl SignalGates {
+    /// The gates `s` fails, each as a readable sentence; `reference_std` for the fit % rule.
+    pub fn failures(&self, s: &Scores, reference_std: f64) -> Vec<String> {
+        let mut f = Vec::new();
+        let e = &s.error;
+        if let Some(x) = self.max_rmse {
+            if !(e.rmse <= x) {
+                f.push(format!("RMSE {:.3} > {x}", e.rmse));
+            }
+        }
+        if let Some(x) = self.max_abs_bias {
+            if !(e.bias.abs() <= x) {
+                f.push(format!("|bias| {:.3} > {x}", e.bias.abs()));
+            }
+        }
+        if let Some(x) = self.min_fit_pct {
+            if reference_std >= self.fit_pct_min_std.unwrap_or(0.0) && !(e.nrmse_fit_pct >= x) {
+                f.push(format!("fit {:.1} % < {x} %", e.nrmse_fit_pct));
+            }
+        }
+        if let Some(x) = self.min_pearson_r {
+            if reference_std >= self.fit_pct_min_std.unwrap_or(0.0) && !(e.pearson_r >= x) {
+                f.push(format!("r {:.3} < {x}", e.pearson_r));
+            }
+        }
+        if let Some(x) = self.min_iso_rating {
+            match s.iso {
+                Some(iso) if iso.overall >= x => {}
+                Some(iso) => f.push(format!("ISO 18571 R {:.3} < {x}", iso.overall)),
+                None => f.push("ISO 18571 R not computable (too few samples)".into()),
+            }
+        }
+        f
+    }
+}

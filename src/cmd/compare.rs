@@ -1,0 +1,222 @@
+//! `guidance compare`, `guidance score` and `guidance validate`: the model against a test run.
+
+use crate::cmd::simulate::{load_model, ModelArgs};
+use crate::exit::{self, Failure};
+use crate::progress::Progress;
+use anyhow::{Context, Result};
+use guidance_compare::{
+    compare, report, CompareError, CompareOptions, Comparison, ModelContext, ModelSetup, RunData,
+    Thresholds,
+};
+use guidance_model::SimConfig;
+use std::path::{Path, PathBuf};
+
+pub const DEFAULT_THRESHOLDS: &str = "data/compare/thresholds.toml";
+
+#[derive(clap::Args, Clone)]
+pub struct CompareFlags {
+    /// Pass/fail gates on the scores.
+    #[arg(long, default_value = DEFAULT_THRESHOLDS)]
+    pub thresholds: PathBuf,
+    /// Parameters to calibrate by re-simulation (repeatable).
+    #[arg(long = "calibrate", value_name = "NAME", default_values_t = vec!["load_split".to_string()])]
+    pub calibrate: Vec<String>,
+    /// Calibrate nothing (sensor offsets are still estimated and removed).
+    #[arg(long, conflicts_with = "calibrate")]
+    pub no_calibrate: bool,
+    /// Largest lag between the units' signals and the speed searched (s).
+    #[arg(long, default_value_t = 2.0)]
+    pub max_lag_s: f64,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// The measured run directory (from `guidance ingest`).
+    pub measured: PathBuf,
+    /// The simulated run directory (from `guidance simulate`); its manifest names the vehicle
+    /// and line, used again when calibrating.
+    pub simulated: PathBuf,
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Vehicle file for re-simulation; default: the one the simulated run used.
+    #[arg(long)]
+    pub vehicle: Option<PathBuf>,
+    /// Line file for re-simulation; default: the one the simulated run used.
+    #[arg(long)]
+    pub line: Option<PathBuf>,
+    #[command(flatten)]
+    pub flags: CompareFlags,
+}
+
+#[derive(clap::Args)]
+pub struct ScoreArgs {
+    /// Reference signal (CSV or Parquet with columns `t_s`, `value`).
+    pub reference: PathBuf,
+    /// Candidate signal, put onto the reference's instants by linear interpolation.
+    pub candidate: PathBuf,
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn classify(e: CompareError) -> anyhow::Error {
+    match e {
+        CompareError::Missing(m) => Failure::NoInput(m).into(),
+        CompareError::Usage(m) => Failure::Usage(m).into(),
+        CompareError::Io { .. } => Failure::Io(e.to_string()).into(),
+        e => Failure::Data(e.to_string()).into(),
+    }
+}
+
+fn options(f: &CompareFlags) -> Result<CompareOptions> {
+    let thresholds = Thresholds::load(&f.thresholds).map_err(classify)?;
+    if !(f.max_lag_s >= 0.0 && f.max_lag_s <= 30.0) {
+        return Err(Failure::Usage(format!("--max-lag-s {}: need 0..30 s", f.max_lag_s)).into());
+    }
+    Ok(CompareOptions {
+        calibrate: if f.no_calibrate {
+            Vec::new()
+        } else {
+            f.calibrate.clone()
+        },
+        max_lag_s: f.max_lag_s,
+        thresholds,
+        ..CompareOptions::default()
+    })
+}
+
+/// The model a simulated run came from: its manifest's vehicle and line (or the flags), its
+/// `--set` overrides, start position and rate; driven by the measured speed.
+fn model_context(
+    measured: &Path,
+    sim: &RunData,
+    vehicle: Option<&Path>,
+    line: Option<&Path>,
+) -> Result<(ModelContext, ModelArgs)> {
+    let m = sim.manifest.as_ref().ok_or_else(|| {
+        Failure::NoInput(format!(
+            "{}: no manifest.json, so the model it came from is unknown",
+            sim.dir.display()
+        ))
+    })?;
+    let input = |k: usize, what: &str| -> Result<PathBuf> {
+        m.inputs
+            .get(k)
+            .map(|i| PathBuf::from(&i.path))
+            .ok_or_else(|| {
+                Failure::Data(format!(
+                    "{}: the manifest names no {what} file; pass --{what}",
+                    sim.dir.display()
+                ))
+                .into()
+            })
+    };
+    let details = &m.details;
+    let args = ModelArgs {
+        vehicle: match vehicle {
+            Some(p) => p.to_path_buf(),
+            None => input(0, "vehicle")?,
+        },
+        line: match line {
+            Some(p) => p.to_path_buf(),
+            None => input(1, "line")?,
+        },
+        set: details["overrides"]
+            .as_array()
+            .map(|a| {
+                a.iter()
+                    .filter_map(|v| v.as_str().map(String::from))
+                    .collect()
+            })
+            .unwrap_or_default(),
+        rate: details["rate_hz"].as_f64().unwrap_or(50.0),
+        start_m: details["start_s_m"].as_f64(),
+    };
+    let (vehicle, line) = load_model(&args).with_context(|| {
+        format!(
+            "the model of simulated run {} (pass --vehicle/--line to choose another)",
+            sim.dir.display()
+        )
+    })?;
+    let speed = crate::cmd::simulate::speed_from_run(measured, 2.0)?;
+    let start = args.start_m.unwrap_or_else(|| -vehicle.extent_m().0 + 1.0);
+    let config = SimConfig {
+        rate_hz: args.rate,
+        start_s_m: Some(start),
+        ..SimConfig::default()
+    };
+    Ok((
+        ModelContext {
+            setup: ModelSetup::new(vehicle, line, speed, config),
+            start_s_m: start,
+        },
+        args,
+    ))
+}
+
+fn load_run(dir: &Path) -> Result<RunData> {
+    RunData::load(dir).map_err(classify)
+}
+
+/// Compares, writes the report, prints the summary; returns the verdict's exit code.
+pub fn compare_and_report(
+    measured_dir: &Path,
+    simulated_dir: &Path,
+    out: &Path,
+    vehicle: Option<&Path>,
+    line: Option<&Path>,
+    flags: &CompareFlags,
+    facts: report::RunFacts,
+    progress: &Progress,
+) -> Result<(i32, Comparison)> {
+    let opts = options(flags)?;
+    let measured = load_run(measured_dir)?;
+    let simulated = load_run(simulated_dir)?;
+    let (ctx, _) = model_context(measured_dir, &simulated, vehicle, line)?;
+    let bar = progress.steps(0, "compare");
+    let c = compare(&measured, &simulated, &ctx, &opts, |stage| {
+        bar.set_message(stage.to_string());
+        bar.tick();
+    })
+    .map_err(classify)?;
+    bar.finish_and_clear();
+    let bar = progress.steps(0, "report");
+    bar.tick();
+    let summary =
+        report::write(out, &c, &facts, &measured, &ctx.setup.vehicle).map_err(classify)?;
+    bar.finish_and_clear();
+    if flags.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        print!("{}", report::text_summary(&c, out));
+    }
+    Ok((if c.verdict.pass { exit::OK } else { exit::GATE }, c))
+}
+
+pub fn run(a: Args, progress: &Progress) -> Result<i32> {
+    let facts = report::RunFacts::from_dirs(&a.measured, &a.simulated);
+    let (code, _) = compare_and_report(
+        &a.measured,
+        &a.simulated,
+        &a.out,
+        a.vehicle.as_deref(),
+        a.line.as_deref(),
+        &a.flags,
+        facts,
+        progress,
+    )?;
+    Ok(code)
+}
+
+pub fn score(a: ScoreArgs) -> Result<i32> {
+    let r = guidance_compare::signal_file::read(&a.reference).map_err(classify)?;
+    let c = guidance_compare::signal_file::read(&a.candidate).map_err(classify)?;
+    let s = guidance_compare::signal_file::score_pair(&r, &c).map_err(classify)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&s)?);
+    } else {
+        print!("{}", guidance_compare::signal_file::text(&s));
+    }
+    Ok(exit::OK)
+}
