@@ -38,6 +38,8 @@ enum Command {
     Synth(cmd::synth::Args),
     /// Compare a measured run with a simulated one: align, sensor offsets, calibration, scores, report.
     Compare(cmd::compare::Args),
+    /// Ingest a log, simulate it by its measured speed, calibrate, compare, report: one command.
+    Validate(cmd::compare::ValidateArgs),
     /// Score one signal against another with every metric (RMSE, fit %, Theil, ISO 18571).
     Score(cmd::compare::ScoreArgs),
     /// Write measured and simulated runs into one MCAP file for replay in Foxglove.
@@ -67,6 +69,7 @@ fn main() {
         Command::ExportMcap(a) => cmd::export::run(a),
         Command::Compare(a) => cmd::compare::run(a, &progress),
         Command::Score(a) => cmd::compare::score(a),
+        Command::Validate(a) => cmd::compare::validate(a, &progress),
     };
     match result {
         Ok(code) => std::process::exit(code),

@@ -150,7 +150,8 @@ fn noise_scales(m: &UnitTraces, s: &UnitTraces, map: &TimeMap) -> [f64; 2] {
             continue;
         }
         d.sort_by(f64::total_cmp);
-        let floor = if k == 0 { 1e-3 } else { 1e-3 };
+        // Below a µm or a mA the noise is quantisation: floor it.
+        let floor = 1e-3;
         out[k] = (1.4826 * d[d.len() / 2] / std::f64::consts::SQRT_2).max(floor);
     }
     out
@@ -233,6 +234,9 @@ pub fn estimate_lag(
         })
         .collect();
     let (lag_s, best) = refine(&grid, &total, step_s);
+    // Resolved to 1 ms (a twentieth of a model sample): finer is below what the data say, and
+    // a perfect model then gets exactly zero.
+    let lag_s = (lag_s * 1e3).round() / 1e3;
     let mut per_unit_s = BTreeMap::new();
     for (u, name) in units.iter().enumerate() {
         let r: Vec<f64> = per_tau

@@ -266,7 +266,9 @@ pub fn compare(
         .iter()
         .filter(|u| vehicle.magnets[u.magnet].side > 0.0)
         .map(|u| (u.name.clone(), vehicle.units[u.partner].name.clone()))
-        .filter(|(l, r)| names.contains(l) && names.contains(r))
+        // A pair with one unit missing still has its offsets fitted: the missing sensor
+        // still steers the controller.
+        .filter(|(l, r)| names.contains(l) || names.contains(r))
         .collect();
 
     progress("sensor offsets");
@@ -276,19 +278,18 @@ pub fn compare(
     // simulation already carries.
     let mut pair_init = Vec::new();
     for (l, r) in &pairs {
-        let (Some(gl), Some(gr)) = (
-            offsets::gap_residual(measured, simulated, &map, l),
-            offsets::gap_residual(measured, simulated, &map, r),
-        ) else {
+        let g: Vec<f64> = [l, r]
+            .iter()
+            .filter_map(|u| offsets::gap_residual(measured, simulated, &map, u))
+            .map(|e| e.value)
+            .collect();
+        if g.is_empty() {
             continue;
-        };
+        }
         let (ol, or) = (sim_offset(l), sim_offset(r));
-        pair_init.push((
-            l.clone(),
-            r.clone(),
-            0.5 * (gl.value + gr.value + ol + or),
-            ol - or,
-        ));
+        // Either reading shows the common part: the controller balances them.
+        let g_mean = g.iter().sum::<f64>() / g.len() as f64;
+        pair_init.push((l.clone(), r.clone(), g_mean + 0.5 * (ol + or), ol - or));
     }
 
     // Fit on the first half of the distance, score on the rest.
@@ -373,7 +374,7 @@ pub fn compare(
     let map_cal = TimeMap::new(measured, &calibrated, lag.lag_s);
 
     progress("score");
-    let final_offsets = offsets::from_pairs(&calibration.pairs);
+    let final_offsets = offsets::from_pairs(&calibration.pairs, &names);
     let calibrated_parameters: BTreeMap<String, f64> = calibrated_values.into_iter().collect();
     let cal_offsets: BTreeMap<String, f64> = calibrated_parameters
         .iter()

@@ -51,7 +51,8 @@ pub fn gap_residual(
 }
 
 /// Per-sensor offsets from the fitted pairs.
-pub fn from_pairs(pairs: &[PairOffsets]) -> Vec<SensorOffset> {
+/// Units not in `present` (missing from a run) are fitted but not reported.
+pub fn from_pairs(pairs: &[PairOffsets], present: &[String]) -> Vec<SensorOffset> {
     let mut out = Vec::new();
     for p in pairs {
         let separated = p.difference_sigma_mm <= SEPARABLE_SIGMA_MM;
@@ -59,6 +60,9 @@ pub fn from_pairs(pairs: &[PairOffsets]) -> Vec<SensorOffset> {
             (&p.left, &p.right, 1.0, p.left_sigma_mm),
             (&p.right, &p.left, -1.0, p.right_sigma_mm),
         ] {
+            if !present.contains(unit) {
+                continue;
+            }
             out.push(SensorOffset {
                 unit: unit.clone(),
                 partner: partner.clone(),

@@ -1,3 +1,4 @@
+#![allow(clippy::neg_cmp_op_on_partial_ord)] // `!(x <= gate)` fails a NaN score, on purpose
 //! Pass/fail gates on the scores, from a TOML file (defaults: `data/compare/thresholds.toml`).
 
 use crate::metrics::Scores;

@@ -220,3 +220,85 @@ pub fn score(a: ScoreArgs) -> Result<i32> {
     }
     Ok(exit::OK)
 }
+
+#[derive(clap::Args)]
+pub struct ValidateArgs {
+    /// The field-test CAN log (candump, Vector ASC or MCAP).
+    pub log: PathBuf,
+    #[arg(long, default_value = "data/can/guidance.dbc")]
+    pub dbc: PathBuf,
+    #[arg(long, default_value = "data/can/units.toml")]
+    pub map: PathBuf,
+    /// Output: `measured/` and `simulated/` run directories, the report beside them.
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub model: ModelArgs,
+    #[command(flatten)]
+    pub flags: CompareFlags,
+}
+
+/// Ingest, simulate driven by the measured speed, calibrate, compare, report.
+pub fn validate(a: ValidateArgs, progress: &Progress) -> Result<i32> {
+    if !a.log.exists() {
+        return Err(Failure::NoInput(format!("{}: no such file", a.log.display())).into());
+    }
+    std::fs::create_dir_all(&a.out)
+        .map_err(|e| Failure::Io(format!("{}: cannot create: {e}", a.out.display())))?;
+    let measured = a.out.join("measured");
+    let simulated = a.out.join("simulated");
+    let clock = std::time::Instant::now();
+    if !a.flags.json {
+        eprintln!("[1/3] ingest {}", a.log.display());
+    }
+    let s = crate::cmd::ingest::ingest_one(&a.log, &a.dbc, &a.map, &measured, progress)?;
+    if !a.flags.json {
+        let c = &s.counts;
+        eprintln!(
+            "      {} frames ({} decoded), {} rejected, {} unit samples, {} lost frames",
+            c.frames, c.decoded, c.rejected, c.unit_samples, c.lost_frames
+        );
+        eprintln!("[2/3] simulate driven by the measured speed");
+    }
+    let t = std::time::Instant::now();
+    let (vehicle, line) = load_model(&a.model)?;
+    let speed = crate::cmd::simulate::speed_from_run(&measured, 2.0)?;
+    let r =
+        crate::cmd::simulate::run_model(&vehicle, &line, &speed, &a.model, progress, "simulate")?;
+    crate::cmd::simulate::write_run(
+        &simulated,
+        &vehicle,
+        &line,
+        &a.model,
+        serde_json::json!({"from_run": measured.display().to_string()}),
+        &r,
+        &[measured.join(guidance_run::files::SPEED)],
+    )?;
+    if !a.flags.json {
+        eprintln!("[3/3] calibrate, compare, report");
+    }
+    let t = std::time::Instant::now();
+    let mut facts = report::RunFacts::from_dirs(&measured, &simulated);
+    facts.vehicle_sha256 = guidance_run::InputFile::hash(&a.model.vehicle)
+        .ok()
+        .map(|i| i.sha256);
+    facts.line = Some(line.name.clone());
+    let (code, _) = compare_and_report(
+        &measured,
+        &simulated,
+        &a.out,
+        Some(&a.model.vehicle),
+        Some(&a.model.line),
+        &a.flags,
+        facts,
+        progress,
+    )?;
+    if !a.flags.json {
+        eprintln!(
+            "      {:.2} s (calibrate, compare, report); {:.2} s in all",
+            t.elapsed().as_secs_f64(),
+            clock.elapsed().as_secs_f64()
+        );
+    }
+    Ok(code)
+}

@@ -154,3 +154,28 @@ pub fn run(args: Args, progress: &Progress) -> Result<i32> {
         None => Ok(crate::exit::OK),
     }
 }
+
+/// One log into one run directory with the unit map (the first stage of `validate`).
+pub fn ingest_one(
+    log: &Path,
+    dbc: &Path,
+    map: &Path,
+    out: &Path,
+    progress: &Progress,
+) -> Result<guidance_ingest::IngestSummary> {
+    let db = load_dbc(dbc)?;
+    let unit_map = load_map(map, &db)?;
+    let size = std::fs::metadata(log).map(|m| m.len()).unwrap_or(0);
+    let bar = progress.bytes(size, "ingest");
+    let job = IngestJob {
+        log,
+        format: None,
+        db: &db,
+        dbc_path: dbc,
+        map: Some((&unit_map, map)),
+        out,
+    };
+    let r = ingest_log(&job, &|b| bar.set_position(b)).map_err(classify);
+    bar.finish_and_clear();
+    r
+}

@@ -188,7 +188,12 @@ pub fn synthesize(
         vals.extend(ch.accel_mps2.map(|r| (r, accel)));
         vals.extend(ch.status.map(|r| (r, 2.0)));
         vals.extend(ch.counter.map(|r| (r, tx.counter as f64)));
-        frames.push(encode(db, ch.message, &vals, to_ns(t)));
+        frames.push(encode(
+            db,
+            ch.message,
+            &vals,
+            to_ns(t + truth.unit_delay_s.unwrap_or(0.0)),
+        ));
     }
     // Train speed and odometer.
     let speed_dt = truth

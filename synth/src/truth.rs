@@ -26,6 +26,9 @@ pub struct Truth {
     pub speed_interval_ms: Option<f64>,
     /// Fraction of unit frames lost on the bus (their rolling counter still advances).
     pub dropped_fraction: Option<f64>,
+    /// How late the unit frames reach the bus after their values were sampled (s), while the
+    /// speed message is on time: the residual lag `compare` must find.
+    pub unit_delay_s: Option<f64>,
     /// Number of single-frame gap spikes and their size (mm, sign random).
     pub spikes: Option<u32>,
     pub spike_mm: Option<f64>,
@@ -76,6 +79,7 @@ impl Truth {
             ("current_noise_a", self.current_noise_a),
             ("spike_mm", self.spike_mm),
             ("speed_interval_ms", self.speed_interval_ms),
+            ("unit_delay_s", self.unit_delay_s),
         ] {
             if let Some(v) = v {
                 if !(v.is_finite() && v >= 0.0) {

@@ -3,6 +3,7 @@
 mod ingest_cli;
 mod simulate_cli;
 mod synth_cli;
+mod validate_cli;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

@@ -151,9 +151,6 @@ pub fn build(c: &Comparison, facts: &RunFacts, plots: &[(String, String)]) -> Ve
             g("frames"), g("decoded_frames"), g("undecoded_frames"), g("rejected"), g("lost_frames"), g("timestamps_backwards")
         ));
     }
-    for (stage, s) in &facts.stage_seconds {
-        facts_list.push(format!("{stage}: {s:.2} s"));
-    }
     b.push(List(facts_list));
     let img = |key: &str| plots.iter().find(|(k, _)| k == key);
     if let Some((k, cap)) = img("speed") {

@@ -31,8 +31,6 @@ pub struct RunFacts {
     pub vehicle: String,
     pub vehicle_sha256: Option<String>,
     pub line: Option<String>,
-    /// Wall-clock seconds per stage, where the caller measured them (validate).
-    pub stage_seconds: BTreeMap<String, f64>,
 }
 
 impl RunFacts {

@@ -1,0 +1,434 @@
+//! `guidance validate`, `compare` and `score` against known truth: synthetic runs with hidden
+//! sensor offsets, load splits and bus delays, and the shipped sample.
+
+use crate::{expect_failure, guidance, repo, stderr, write};
+use guidance_run::{read_units, units_frame, write_table, UnitSample};
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// `guidance synth` with the sample's profile and `truth`, then `guidance validate`.
+fn synth_and_validate(dir: &Path, truth: &str, seed: u64) -> (i32, PathBuf, serde_json::Value) {
+    let truth_path = write(dir, "truth.toml", truth.as_bytes());
+    let log = dir.join("run.log");
+    let o = guidance(&[
+        "synth",
+        "--profile",
+        "data/sample/fig20-profile.toml",
+        "--truth",
+        truth_path.to_str().unwrap(),
+        "--seed",
+        &seed.to_string(),
+        "--quiet",
+        "--out",
+        log.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "synth: {}", stderr(&o));
+    let out = dir.join("v");
+    let o = guidance(&[
+        "validate",
+        log.to_str().unwrap(),
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let code = o.status.code().unwrap();
+    assert!(code == 0 || code == 1, "validate: {}", stderr(&o));
+    let truth_json = json(&dir.join("run.log.truth.json"));
+    (code, out, truth_json)
+}
+
+/// Recovered against true: every sensor offset within ±0.1 mm, the load split within ±0.02,
+/// the lag within one model sample (20 ms).
+fn assert_recovered(out: &Path, truth: &serde_json::Value, delay_s: f64) {
+    let s = json(&out.join("summary.json"));
+    let offsets = s["offsets"].as_array().unwrap();
+    assert_eq!(offsets.len(), 24);
+    for o in offsets {
+        let unit = o["unit"].as_str().unwrap();
+        let est = o["offset_mm"].as_f64().unwrap();
+        let tru = truth["sensor_offset_mm"][unit].as_f64().unwrap();
+        assert!(
+            (est - tru).abs() <= 0.1,
+            "{unit}: offset {est:.3} mm, truth {tru}"
+        );
+        assert!(o["separated"].as_bool().unwrap(), "{unit}: not separated");
+    }
+    let p = &s["calibration"]["parameters"][0];
+    assert_eq!(p["name"], "load_split");
+    let (est, tru) = (
+        p["value"].as_f64().unwrap(),
+        truth["parameters"]["load_split"]["value"].as_f64().unwrap(),
+    );
+    assert!(
+        (est - tru).abs() <= 0.02,
+        "load_split {est:.4}, truth {tru}"
+    );
+    let lag = s["lag"]["lag_s"].as_f64().unwrap();
+    assert!(
+        (lag - delay_s).abs() <= 0.02,
+        "lag {lag:.4} s, truth {delay_s}"
+    );
+    for f in [
+        "report.html",
+        "report.md",
+        "calibration.json",
+        "plots/t1.png",
+        "plots/speed.png",
+    ] {
+        assert!(out.join(f).exists(), "{f} missing");
+    }
+}
+
+struct Base {
+    _dir: tempfile::TempDir,
+    out: PathBuf,
+    truth: serde_json::Value,
+    code: i32,
+}
+
+/// One synthetic run shared by the tests that perturb it.
+fn base() -> &'static Base {
+    static BASE: OnceLock<Base> = OnceLock::new();
+    BASE.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let (code, out, truth) = synth_and_validate(
+            dir.path(),
+            "bus_start_unix_s = 1766000000.0\nload_split = 0.03\ngap_noise_mm = 0.02\ncurrent_noise_a = 0.05\n\
+             update_interval_ms = [100.0, 200.0]\nspeed_interval_ms = 100.0\ndropped_fraction = 0.01\nspikes = 4\nspike_mm = 2.0\n\
+             [sensor_offset_mm]\nt1-lf = 0.6\nt2-rf = -0.9\nj3-lb = 0.3\nt4-rb = 1.1\nt4-lb = -0.45\n",
+            7,
+        );
+        Base {
+            _dir: dir,
+            out,
+            truth,
+            code,
+        }
+    })
+}
+
+#[test]
+fn validate_recovers_offsets_and_load_split() {
+    let b = base();
+    assert_eq!(b.code, 0, "a run made by the model itself passes");
+    assert_recovered(&b.out, &b.truth, 0.0);
+}
+
+#[test]
+fn validate_recovers_a_bus_delay_and_another_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_, out, truth) = synth_and_validate(
+        dir.path(),
+        "load_split = -0.06\ngap_noise_mm = 0.03\ncurrent_noise_a = 0.08\nupdate_interval_ms = [80.0, 160.0]\n\
+         speed_interval_ms = 100.0\nunit_delay_s = 0.5\nspikes = 3\n\
+         [sensor_offset_mm]\nt1-rb = -0.8\nj1-rf = 0.5\nt3-lb = -0.4\nt3-rb = 0.7\n",
+        11,
+    );
+    assert_recovered(&out, &truth, 0.5);
+}
+
+#[test]
+fn the_shipped_sample_recovers_its_hidden_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("v");
+    let o = guidance(&[
+        "validate",
+        "data/sample/fig20.log",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert_recovered(
+        &out,
+        &json(&repo().join("data/sample/fig20.log.truth.json")),
+        0.0,
+    );
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    // The same numbers in both: the t3-lf offset row.
+    let s = json(&out.join("summary.json"));
+    let o = s["offsets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|o| o["unit"] == "t3-lf")
+        .unwrap();
+    let cell = format!("{:+.3}", o["offset_mm"].as_f64().unwrap());
+    assert!(
+        md.contains(&cell) && html.contains(&cell),
+        "offset {cell} in both reports"
+    );
+    assert!(html.contains("data:image/png;base64,"), "plots embedded");
+}
+
+/// Rewrites a run's units table through `f`.
+fn edit_units(src: &Path, dst: &Path, f: impl Fn(Vec<UnitSample>) -> Vec<UnitSample>) {
+    std::fs::create_dir_all(dst).unwrap();
+    for e in std::fs::read_dir(src).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), dst.join(e.file_name())).unwrap();
+    }
+    let rows = f(read_units(&src.join("units.parquet")).unwrap());
+    write_table(&dst.join("units.parquet"), &mut units_frame(&rows).unwrap()).unwrap();
+}
+
+fn compare(measured: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    let sim = base().out.join("simulated");
+    let mut args = vec![
+        "compare",
+        measured.to_str().unwrap(),
+        sim.to_str().unwrap(),
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    guidance(&args)
+}
+
+#[test]
+fn a_whole_run_shifted_in_time_is_realigned() {
+    let dir = tempfile::tempdir().unwrap();
+    let shifted = dir.path().join("shifted");
+    let src = base().out.join("measured");
+    edit_units(&src, &shifted, |rows| {
+        rows.into_iter()
+            .map(|mut r| {
+                r.t_s += 0.5;
+                r
+            })
+            .collect()
+    });
+    let speed = guidance_run::read_speed(&src.join("speed.parquet")).unwrap();
+    let moved: Vec<_> = speed
+        .into_iter()
+        .map(|mut s| {
+            s.t_s += 0.5;
+            s
+        })
+        .collect();
+    write_table(
+        &shifted.join("speed.parquet"),
+        &mut guidance_run::speed_frame(&moved).unwrap(),
+    )
+    .unwrap();
+    let out = dir.path().join("r");
+    let o = compare(&shifted, &out, &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert_recovered(&out, &base().truth, 0.0);
+}
+
+#[test]
+fn the_report_is_byte_identical_for_identical_inputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = base().out.join("measured");
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    for out in [&a, &b] {
+        let o = compare(&m, out, &[]);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    }
+    for f in [
+        "summary.json",
+        "report.md",
+        "report.html",
+        "calibration.json",
+        "plots/t1.png",
+    ] {
+        assert!(
+            std::fs::read(a.join(f)).unwrap() == std::fs::read(b.join(f)).unwrap(),
+            "{f} differs between two identical runs"
+        );
+    }
+}
+
+#[test]
+fn a_model_compared_with_itself_scores_perfectly() {
+    let dir = tempfile::tempdir().unwrap();
+    let sim = dir.path().join("s");
+    let o = guidance(&[
+        "simulate",
+        "--speed-kmh",
+        "30",
+        "--duration-s",
+        "40",
+        "--quiet",
+        "--out",
+        sim.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let out = dir.path().join("r");
+    let s = sim.to_str().unwrap();
+    let o = guidance(&[
+        "compare",
+        s,
+        s,
+        "--no-calibrate",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let summary = json(&out.join("summary.json"));
+    for u in summary["units"].as_array().unwrap() {
+        // Against the run as given: the same samples (the lag resolves to exactly 0).
+        for signal in ["gap_mm_raw", "current_a_raw"] {
+            let w = &u["signals"][signal]["windows"]["run"];
+            let fit = w["nrmse_fit_pct"].as_f64().unwrap();
+            let r = w["iso"]["overall"].as_f64().unwrap();
+            assert!(fit > 100.0 - 1e-9, "{} {signal}: fit {fit}", u["unit"]);
+            assert!(r > 1.0 - 1e-12, "{} {signal}: ISO R {r}", u["unit"]);
+        }
+        // Against the re-simulation (offsets fitted, all ~0): the solver's own noise only.
+        for signal in ["gap_mm", "current_a"] {
+            let fit = u["signals"][signal]["windows"]["run"]["nrmse_fit_pct"]
+                .as_f64()
+                .unwrap();
+            assert!(fit > 99.9, "{} {signal}: fit {fit}", u["unit"]);
+        }
+        let o = u["offset"]["offset_mm"].as_f64().unwrap();
+        assert!(o.abs() < 1e-3, "{}: offset {o}", u["unit"]);
+    }
+}
+
+#[test]
+fn missing_units_and_nans_are_named_in_the_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = dir.path().join("m");
+    edit_units(&base().out.join("measured"), &m, |rows| {
+        rows.into_iter()
+            .filter(|r| r.unit != "t1-lf")
+            .enumerate()
+            .map(|(k, mut r)| {
+                if r.unit == "t2-lb" && k % 10 == 0 {
+                    r.gap_mm = Some(f64::NAN);
+                }
+                r
+            })
+            .collect()
+    });
+    let out = dir.path().join("r");
+    let o = compare(&m, &out, &[]);
+    // One unit skipped: the default gate allows none.
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        md.contains("unit t1-lf: no samples in the measured run"),
+        "{md}"
+    );
+    assert!(md.contains("t2-lb gap_mm:"), "NaN samples named");
+    let s = json(&out.join("summary.json"));
+    assert_eq!(s["verdict"]["units_skipped"], 1);
+    assert!(s["dropped_samples"]["t2-lb gap_mm"].as_u64().unwrap() > 10);
+    // With the gate relaxed the same run passes.
+    let t = write(
+        dir.path(),
+        "t.toml",
+        b"max_skipped_units = 1\n[gap_mm]\nmax_rmse = 0.25\n",
+    );
+    let out2 = dir.path().join("r2");
+    let o = compare(&m, &out2, &["--thresholds", t.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(0), "{}{text}", stderr(&o));
+}
+
+#[test]
+fn compare_bad_inputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let measured = base().out.join("measured");
+    // No overlap: unit samples long after the run's speed ends.
+    let late = dir.path().join("late");
+    edit_units(&measured, &late, |rows| {
+        rows.into_iter()
+            .map(|mut r| {
+                r.t_s += 10_000.0;
+                r
+            })
+            .collect()
+    });
+    let o = compare(&late, &dir.path().join("r1"), &[]);
+    assert_eq!(o.status.code(), Some(65), "{}", stderr(&o));
+    assert!(stderr(&o).contains("no overlap"), "{}", stderr(&o));
+    // Zero-length run.
+    let empty = dir.path().join("empty");
+    edit_units(&measured, &empty, |_| Vec::new());
+    let o = compare(&empty, &dir.path().join("r2"), &[]);
+    assert_eq!(o.status.code(), Some(65), "{}", stderr(&o));
+    assert!(stderr(&o).contains("no unit samples"), "{}", stderr(&o));
+    // Missing run directory, missing thresholds, bad thresholds, unknown parameter.
+    let sim = base().out.join("simulated");
+    let s = sim.to_str().unwrap();
+    expect_failure(
+        &["compare", "/nonexistent/run", s, "--out", "/tmp/x"],
+        66,
+        &["/nonexistent/run"],
+    );
+    let bad = write(dir.path(), "bad.toml", b"[gap_mm]\nmax_rmse = \"small\"\n");
+    let m = measured.to_str().unwrap();
+    expect_failure(
+        &[
+            "compare",
+            m,
+            s,
+            "--out",
+            "/tmp/x",
+            "--thresholds",
+            bad.to_str().unwrap(),
+        ],
+        65,
+        &["bad.toml"],
+    );
+    expect_failure(
+        &[
+            "compare",
+            m,
+            s,
+            "--out",
+            dir.path().join("r3").to_str().unwrap(),
+            "--calibrate",
+            "no_such_param",
+        ],
+        64,
+        &["no_such_param"],
+    );
+    expect_failure(
+        &["validate", "/nonexistent.log", "--out", "/tmp/x"],
+        66,
+        &["/nonexistent.log"],
+    );
+}
+
+#[test]
+fn score_two_signals_from_csv_and_refuse_bad_lines() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut a = String::from("t_s,value\n");
+    let mut b = String::from("t_s,value\n");
+    for k in 0..200 {
+        let t = k as f64 * 0.01;
+        a.push_str(&format!("{t},{}\n", (t * 3.0).sin()));
+        b.push_str(&format!("{t},{}\n", (t * 3.0).sin() + 0.1));
+    }
+    let pa = write(dir.path(), "a.csv", a.as_bytes());
+    let pb = write(dir.path(), "b.csv", b.as_bytes());
+    let o = guidance(&[
+        "score",
+        pa.to_str().unwrap(),
+        pb.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!((s["bias"].as_f64().unwrap() - 0.1).abs() < 1e-9);
+    assert!((s["rmse"].as_f64().unwrap() - 0.1).abs() < 1e-9);
+    assert!((s["theil_bias_share"].as_f64().unwrap() - 1.0).abs() < 1e-6);
+    let bad = write(dir.path(), "bad.csv", b"t_s,value\n0,1\n0.1,x\n");
+    expect_failure(
+        &["score", pa.to_str().unwrap(), bad.to_str().unwrap()],
+        65,
+        &["bad.csv:3:", "value"],
+    );
+}
