@@ -6,7 +6,6 @@ pub const OK: i32 = 0;
 /// A gate failed: `compare`/`validate` fail, `risk` watch.
 pub const GATE: i32 = 1;
 /// `risk` only: a magnet end within the clearance.
-#[allow(dead_code)]
 pub const RISK: i32 = 2;
 /// Usage error (clap's 2 mapped here).
 pub const USAGE: i32 = 64;

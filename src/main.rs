@@ -40,6 +40,8 @@ enum Command {
     Compare(cmd::compare::Args),
     /// Ingest a log, simulate it by its measured speed, calibrate, compare, report: one command.
     Validate(cmd::compare::ValidateArgs),
+    /// Friction risk: every magnet end's closest gap, measured, inferred and predicted at higher speeds.
+    Risk(cmd::risk::Args),
     /// Score one signal against another with every metric (RMSE, fit %, Theil, ISO 18571).
     Score(cmd::compare::ScoreArgs),
     /// Write measured and simulated runs into one MCAP file for replay in Foxglove.
@@ -69,6 +71,7 @@ fn main() {
         Command::ExportMcap(a) => cmd::export::run(a),
         Command::Compare(a) => cmd::compare::run(a, &progress),
         Command::Score(a) => cmd::compare::score(a),
+        Command::Risk(a) => cmd::risk::run(a, &progress),
         Command::Validate(a) => cmd::compare::validate(a, &progress),
     };
     match result {

@@ -52,15 +52,25 @@ impl ModelSetup {
 
     /// Simulates with `overrides` applied on top of the setup's vehicle.
     pub fn simulate(&self, overrides: &[(String, f64)]) -> Result<RunData, CompareError> {
+        let (v, r) = self.simulate_result(overrides, &self.speed)?;
+        Ok(RunData::from_sim(&v, &r))
+    }
+
+    /// The simulation itself (edges, bodies) and the vehicle it ran, at any speed profile.
+    pub fn simulate_result(
+        &self,
+        overrides: &[(String, f64)],
+        speed: &SpeedProfile,
+    ) -> Result<(Vehicle, guidance_model::SimResult), CompareError> {
         let mut v = self.vehicle.clone();
         for (k, x) in overrides {
             v.set(k, *x)
                 .map_err(|e| CompareError::Usage(format!("{k}={x}: {e}")))?;
         }
         self.simulations.fetch_add(1, Ordering::Relaxed);
-        let r = simulate(&v, &self.line, &self.speed, &self.config, |_| {})
+        let r = simulate(&v, &self.line, speed, &self.config, |_| {})
             .map_err(|e| CompareError::Model(e.to_string()))?;
-        Ok(RunData::from_sim(&v, &r))
+        Ok((v, r))
     }
 }
 

@@ -9,6 +9,7 @@ pub mod iso18571;
 pub mod metrics;
 pub mod offsets;
 pub mod report;
+pub mod risk;
 pub mod robust;
 pub mod run_data;
 pub mod signal_file;

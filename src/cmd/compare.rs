@@ -260,7 +260,6 @@ pub fn validate(a: ValidateArgs, progress: &Progress) -> Result<i32> {
         );
         eprintln!("[2/3] simulate driven by the measured speed");
     }
-    let t = std::time::Instant::now();
     let (vehicle, line) = load_model(&a.model)?;
     let speed = crate::cmd::simulate::speed_from_run(&measured, 2.0)?;
     let r =

@@ -93,6 +93,9 @@ pub fn synthesize(
         v.set("eddy_brake_yaw_nm_m", x)
             .map_err(|e| SynthError::Truth(e.to_string()))?;
     }
+    for (k, x) in &truth.parameters {
+        v.set(k, *x).map_err(|e| SynthError::Truth(e.to_string()))?;
+    }
     for (unit, mm) in &truth.sensor_offset_mm {
         v.set(&format!("sensor_offset_mm.{unit}"), *mm)
             .map_err(|e| SynthError::Truth(e.to_string()))?;

@@ -17,6 +17,9 @@ pub struct Truth {
     /// Gap-sensor installation offset per unit (mm): sensor reads true gap + offset.
     #[serde(default)]
     pub sensor_offset_mm: BTreeMap<String, f64>,
+    /// Any other vehicle parameter the run differs in (e.g. controller gains `kp_v_per_m`).
+    #[serde(default)]
+    pub parameters: BTreeMap<String, f64>,
     /// Gaussian noise (1 sigma) on the transmitted gap (mm) and current (A).
     pub gap_noise_mm: Option<f64>,
     pub current_noise_a: Option<f64>,

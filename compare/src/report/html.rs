@@ -36,15 +36,30 @@ pub fn render(c: &Comparison, facts: &RunFacts, plots: &[(String, String, Vec<u8
         .iter()
         .map(|(k, t, _)| (k.clone(), t.clone()))
         .collect();
+    render_blocks(
+        &format!("Guidance validation: {}", facts.measured_dir),
+        build(c, facts, &keys),
+        plots,
+        c.verdict.pass,
+    )
+}
+
+/// Any report's blocks as one HTML page; a heading starting `Verdict` is coloured by `good`.
+pub fn render_blocks(
+    title: &str,
+    blocks: Vec<Block>,
+    plots: &[(String, String, Vec<u8>)],
+    good: bool,
+) -> String {
     let mut out = format!(
-        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>Guidance validation: {}</title><style>{STYLE}</style></head><body>\n",
-        esc(&facts.measured_dir)
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{}</title><style>{STYLE}</style></head><body>\n",
+        esc(title)
     );
-    for b in build(c, facts, &keys) {
+    for b in blocks {
         match b {
             Block::Heading(level, text) => {
                 let class = if text.starts_with("Verdict") {
-                    if c.verdict.pass {
+                    if good {
                         " class=\"verdict-pass\""
                     } else {
                         " class=\"verdict-fail\""
@@ -69,7 +84,9 @@ pub fn render(c: &Comparison, facts: &RunFacts, plots: &[(String, String, Vec<u8
                 }
                 out.push_str("</tr></thead><tbody>\n");
                 for r in rows {
-                    let fail = r.last().is_some_and(|v| v.starts_with("FAIL"));
+                    let fail = r
+                        .last()
+                        .is_some_and(|v| v.starts_with("FAIL") || v == "risk");
                     out.push_str(if fail { "<tr class=\"fail\">" } else { "<tr>" });
                     for x in r {
                         out.push_str(&format!("<td>{}</td>", inline(&x)));

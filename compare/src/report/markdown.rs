@@ -32,8 +32,13 @@ pub fn render(c: &Comparison, facts: &RunFacts, plots: &[(String, String, String
         .iter()
         .map(|(k, t, _)| (k.clone(), t.clone()))
         .collect();
+    render_blocks(build(c, facts, &keys), plots)
+}
+
+/// Any report's blocks as Markdown; `plots`: (key, caption, relative path).
+pub fn render_blocks(blocks: Vec<Block>, plots: &[(String, String, String)]) -> String {
     let mut out = String::new();
-    for b in build(c, facts, &keys) {
+    for b in blocks {
         match b {
             Block::Heading(level, text) => {
                 out.push_str(&format!("{} {text}\n\n", "#".repeat(level as usize)))

@@ -6,6 +6,7 @@ mod content;
 mod html;
 mod markdown;
 pub mod plots;
+pub mod risk_report;
 
 use crate::compare::Comparison;
 use crate::run_data::RunData;

@@ -238,3 +238,144 @@ pub fn all_units(
     };
     draw().map_err(|e| err(path, e))
 }
+
+/// Fig. 19: the gap at the two closest magnet ends along the line, one curve per speed.
+pub fn closest_ends(
+    path: &Path,
+    r: &crate::risk::Risk,
+    which: &[usize],
+) -> Result<(), CompareError> {
+    register_font();
+    let rows = which.len().max(1);
+    let root = BitMapBackend::new(path, (1000, 300 * rows as u32)).into_drawing_area();
+    let draw = || -> Result<(), String> {
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let cells = root.split_evenly((rows, 1));
+        for (cell, &e) in cells.iter().zip(which) {
+            let end = &r.ends[e];
+            let pts = r.curves.iter().flat_map(|c| c.points[e].iter().copied());
+            let (x0, x1) = range(pts.clone().map(|p| p.0));
+            let (y0, y1) = range(pts.map(|p| p.1).chain([r.options.clearance_mm]));
+            let mut chart = ChartBuilder::on(cell)
+                .caption(
+                    format!("{} {} end: gap along the line", end.magnet, end.end),
+                    (FAMILY, 15),
+                )
+                .margin(8)
+                .x_label_area_size(30)
+                .y_label_area_size(50)
+                .build_cartesian_2d(x0..x1, y0..y1)
+                .map_err(|e| e.to_string())?;
+            chart
+                .configure_mesh()
+                .x_desc("arc position of the end (m)")
+                .y_desc("end gap (mm)")
+                .label_style((FAMILY, 11))
+                .draw()
+                .map_err(|e| e.to_string())?;
+            let n = r.curves.len().max(1);
+            for (k, c) in r.curves.iter().enumerate() {
+                let colour = if k == 0 {
+                    BLACK.to_rgba()
+                } else {
+                    HSLColor(0.62 - 0.62 * k as f64 / n as f64, 0.8, 0.45).to_rgba()
+                };
+                chart
+                    .draw_series(LineSeries::new(
+                        c.points[e].iter().copied(),
+                        colour.stroke_width(if k == 0 { 2 } else { 1 }),
+                    ))
+                    .map_err(|e| e.to_string())?
+                    .label(c.label.as_str())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], colour));
+            }
+            chart
+                .draw_series(LineSeries::new(
+                    [(x0, r.options.clearance_mm), (x1, r.options.clearance_mm)],
+                    RED.stroke_width(2),
+                ))
+                .map_err(|e| e.to_string())?
+                .label("clearance")
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], RED));
+            chart
+                .configure_series_labels()
+                .label_font((FAMILY, 11))
+                .position(SeriesLabelPosition::LowerLeft)
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .draw()
+                .map_err(|e| e.to_string())?;
+        }
+        root.present().map_err(|e| e.to_string())
+    };
+    draw().map_err(|e| err(path, e))
+}
+
+/// The vehicle from above, each magnet end coloured by its margin (red: risk, amber: watch).
+pub fn vehicle_map(path: &Path, r: &crate::risk::Risk) -> Result<(), CompareError> {
+    register_font();
+    let root = BitMapBackend::new(path, (1100, 300)).into_drawing_area();
+    let draw = || -> Result<(), String> {
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let xs: Vec<f64> = r.layout.iter().map(|l| l.1).collect();
+        let (x0, x1) = range(xs.iter().copied());
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                "Magnet ends by margin to the clearance (front of the vehicle on the right)",
+                (FAMILY, 15),
+            )
+            .margin(10)
+            .x_label_area_size(30)
+            .build_cartesian_2d((x0 - 2.0)..(x1 + 2.0), -1.6..1.6)
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .disable_y_mesh()
+            .disable_y_axis()
+            .x_desc("position behind the front frame (m)")
+            .label_style((FAMILY, 11))
+            .draw()
+            .map_err(|e| e.to_string())?;
+        for (m, (name, x, side)) in r.layout.iter().enumerate() {
+            for (k, (a, b)) in [(0.0, 1.2), (-1.2, 0.0)].into_iter().enumerate() {
+                let e = &r.ends[2 * m + k];
+                let colour = match e.status {
+                    crate::risk::Status::Risk => RGBColor(210, 40, 40),
+                    crate::risk::Status::Watch => RGBColor(240, 170, 30),
+                    crate::risk::Status::Ok => RGBColor(60, 160, 70),
+                };
+                let y = *side;
+                chart
+                    .draw_series([Rectangle::new(
+                        [(x + a, y * 0.5), (x + b, y * 1.3)],
+                        colour.filled(),
+                    )])
+                    .map_err(|e| e.to_string())?;
+                chart
+                    .draw_series([Text::new(
+                        format!("{:+.1}", e.margin_mm),
+                        (x + a + 0.15, y * 0.9 + 0.1),
+                        (FAMILY, 11).into_font().color(&WHITE),
+                    )])
+                    .map_err(|e| e.to_string())?;
+            }
+            chart
+                .draw_series([Text::new(
+                    name.clone(),
+                    (x - 0.5, y_label(*side)),
+                    (FAMILY, 12),
+                )])
+                .map_err(|e| e.to_string())?;
+        }
+        root.present().map_err(|e| e.to_string())
+    };
+    draw().map_err(|e| err(path, e))
+}
+
+fn y_label(side: f64) -> f64 {
+    if side > 0.0 {
+        0.35
+    } else {
+        -0.2
+    }
+}

@@ -1,0 +1,602 @@
+//! Friction risk: how close each magnet end comes to its rail, measured (the sensors, offsets
+//! removed), inferred (the calibrated model driven by the run's speed: the ends no sensor sees)
+//! and predicted (the same line at the planned speeds), against a clearance.
+
+use crate::align::{pair, TimeMap};
+use crate::calibrate::ModelSetup;
+use crate::robust::huber_location;
+use crate::run_data::RunData;
+use crate::windows::unit_x_m;
+use crate::CompareError;
+use guidance_model::{SimResult, SpeedProfile, Vehicle};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// Defaults of `guidance risk` (`data/risk/clearance.toml`).
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RiskOptions {
+    /// Smallest acceptable gap at a magnet end (mm).
+    pub clearance_mm: f64,
+    /// A margin below this (mm) is `watch`.
+    pub watch_mm: f64,
+    pub speeds_kmh: Vec<f64>,
+    /// A unit's new minimum gap this much below the baseline's (mm) counts as worse.
+    pub baseline_tolerance_mm: f64,
+}
+
+impl RiskOptions {
+    pub fn load(path: &Path) -> Result<RiskOptions, CompareError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| CompareError::Missing(format!("{}: {e}", path.display())))?;
+        let o: RiskOptions = toml::from_str(&text).map_err(|e| {
+            CompareError::Data(format!("{}: {}", path.display(), e.to_string().trim()))
+        })?;
+        o.check()
+            .map_err(|m| CompareError::Data(format!("{}: {m}", path.display())))?;
+        Ok(o)
+    }
+
+    pub fn check(&self) -> Result<(), String> {
+        if !(self.clearance_mm >= 0.0 && self.watch_mm >= 0.0) {
+            return Err("clearance_mm and watch_mm must be non-negative".into());
+        }
+        if self.speeds_kmh.is_empty() || self.speeds_kmh.iter().any(|v| !(*v > 0.0 && *v <= 600.0))
+        {
+            return Err(format!(
+                "speeds must be in (0, 600] km/h, got {:?}",
+                self.speeds_kmh
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// What `compare`/`validate` wrote to `calibration.json`, as far as risk needs it.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+pub struct CalibrationFile {
+    pub vehicle: String,
+    #[serde(default)]
+    pub vehicle_sha256: Option<String>,
+    /// Overrides: calibrated parameters and `sensor_offset_mm.UNIT`.
+    pub parameters: BTreeMap<String, f64>,
+    #[serde(default)]
+    pub lag_s: f64,
+}
+
+impl CalibrationFile {
+    pub fn load(path: &Path) -> Result<CalibrationFile, CompareError> {
+        let text = std::fs::read_to_string(path).map_err(|e| {
+            CompareError::Missing(format!(
+                "{}: cannot read the calibration: {e}",
+                path.display()
+            ))
+        })?;
+        serde_json::from_str(&text).map_err(|e| {
+            CompareError::Data(format!(
+                "{}: not a calibration.json of `guidance compare`: {e}",
+                path.display()
+            ))
+        })
+    }
+
+    pub fn offset_mm(&self, unit: &str) -> f64 {
+        self.parameters
+            .get(&format!("sensor_offset_mm.{unit}"))
+            .copied()
+            .unwrap_or(0.0)
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Status {
+    Ok,
+    Watch,
+    Risk,
+}
+
+impl Status {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Status::Ok => "ok",
+            Status::Watch => "watch",
+            Status::Risk => "risk",
+        }
+    }
+}
+
+/// The smallest gap of one magnet end over one run, and where.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Closest {
+    pub gap_mm: f64,
+    /// Arc position of the end on the line (m) and the speed then.
+    pub s_m: f64,
+    pub speed_kmh: f64,
+    pub t_s: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct EndRisk {
+    pub magnet: String,
+    pub end: String,
+    /// The calibrated model driven by the run's own speed.
+    pub inferred: Closest,
+    /// The calibrated model at each planned constant speed.
+    pub predicted: Vec<(f64, Closest)>,
+    /// The speed at which the end reaches the clearance, and how it was found:
+    /// `interpolated`, `extrapolated` (beyond the planned speeds) or `at_or_below_lowest`.
+    pub speed_at_clearance_kmh: Option<f64>,
+    pub speed_at_clearance_how: Option<String>,
+    pub margin_mm: f64,
+    pub status: Status,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct UnitMeasured {
+    pub unit: String,
+    pub offset_mm: f64,
+    /// Smallest offset-corrected sensor gap, spikes left out, where and at what speed.
+    pub min_gap_mm: f64,
+    pub at_s_m: f64,
+    pub at_speed_kmh: f64,
+    /// The calibrated model's smallest true gap at the same sensor, and the RMSE between them:
+    /// the measured and inferred pictures agree when this is at the noise level.
+    pub model_min_gap_mm: f64,
+    pub rmse_mm: f64,
+    pub spikes: usize,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct BaselineUnit {
+    pub unit: String,
+    /// The stretch of line both runs covered at this unit (m).
+    pub s0_m: f64,
+    pub s1_m: f64,
+    pub new_min_gap_mm: f64,
+    pub baseline_min_gap_mm: f64,
+    pub worse: bool,
+}
+
+/// End gap along the line for one run, for the fig. 19 plot.
+#[derive(Clone, Debug, Default)]
+pub struct EndCurve {
+    pub label: String,
+    /// (s of the end, gap) per magnet end, indexed like `Risk::ends`.
+    pub points: Vec<Vec<(f64, f64)>>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Risk {
+    pub options: RiskOptions,
+    pub calibrated: bool,
+    pub calibration_parameters: BTreeMap<String, f64>,
+    pub ends: Vec<EndRisk>,
+    pub units: Vec<UnitMeasured>,
+    pub baseline: Option<Vec<BaselineUnit>>,
+    pub status: Status,
+    pub notes: Vec<String>,
+    pub simulations: usize,
+    #[serde(skip)]
+    pub curves: Vec<EndCurve>,
+    /// Each magnet's longitudinal position behind the front (m) and side (+1 left).
+    #[serde(skip)]
+    pub layout: Vec<(String, f64, f64)>,
+}
+
+/// Arc position offset of each magnet end behind the front frame: [front, back].
+fn end_x_m(v: &Vehicle) -> Vec<[f64; 2]> {
+    v.magnets
+        .iter()
+        .map(|m| {
+            let x = v.frame_x_m[v.bodies[m.body].frame];
+            let h = v.params.magnet_length_m / 2.0;
+            [x + h, x - h]
+        })
+        .collect()
+}
+
+fn closest_points(v: &Vehicle, r: &SimResult) -> (Vec<[Closest; 2]>, Vec<Vec<(f64, f64)>>) {
+    let xs = end_x_m(v);
+    let none = Closest {
+        gap_mm: f64::INFINITY,
+        s_m: f64::NAN,
+        speed_kmh: f64::NAN,
+        t_s: f64::NAN,
+    };
+    let mut best = vec![[none; 2]; v.magnets.len()];
+    let mut curves = vec![Vec::new(); 2 * v.magnets.len()];
+    for (k, s) in r.samples.iter().enumerate() {
+        for (m, e) in s.obs.edge_gap_m.iter().enumerate() {
+            for end in 0..2 {
+                let g = e[end] * 1e3;
+                let pos = s.obs.s_front_m + xs[m][end];
+                if k % 5 == 0 {
+                    curves[2 * m + end].push((pos, g));
+                }
+                if g < best[m][end].gap_mm {
+                    best[m][end] = Closest {
+                        gap_mm: g,
+                        s_m: pos,
+                        speed_kmh: s.obs.speed_mps * 3.6,
+                        t_s: s.t_s,
+                    };
+                }
+            }
+        }
+    }
+    (best, curves)
+}
+
+/// Where the end's gap falls to the clearance, from the planned speeds' closest gaps.
+fn speed_at_clearance(points: &[(f64, f64)], clearance: f64) -> (Option<f64>, Option<String>) {
+    let mut p = points.to_vec();
+    p.sort_by(|a, b| a.0.total_cmp(&b.0));
+    if p.is_empty() {
+        return (None, None);
+    }
+    if p[0].1 <= clearance {
+        return (Some(p[0].0), Some("at_or_below_lowest".into()));
+    }
+    for w in p.windows(2) {
+        let ((v0, g0), (v1, g1)) = (w[0], w[1]);
+        if g1 <= clearance {
+            return (
+                Some(v0 + (clearance - g0) * (v1 - v0) / (g1 - g0)),
+                Some("interpolated".into()),
+            );
+        }
+    }
+    if p.len() >= 2 {
+        let ((v0, g0), (v1, g1)) = (p[p.len() - 2], p[p.len() - 1]);
+        let slope = (g1 - g0) / (v1 - v0);
+        let v = v1 + (clearance - g1) / slope;
+        // A straight line carried past twice the fastest planned speed says nothing.
+        if slope < 0.0 && v <= 2.0 * v1 {
+            return (Some(v), Some("extrapolated".into()));
+        }
+    }
+    (None, None)
+}
+
+/// Offset-corrected measured gaps of one unit with the arc position and speed of each, spikes
+/// (beyond 8 robust sigmas from the model) left out; and the residual RMSE.
+struct Corrected {
+    samples: Vec<(f64, f64, f64)>,
+    model_min: f64,
+    rmse: f64,
+    spikes: usize,
+}
+
+fn corrected_unit(
+    measured: &RunData,
+    model: &RunData,
+    unit: &str,
+    offset_mm: f64,
+    lag_s: f64,
+    start_s: f64,
+    x_unit: f64,
+) -> Option<Corrected> {
+    let mu = measured.units.get(unit)?;
+    let su = model.units.get(unit)?;
+    let map = TimeMap::new(measured, model, lag_s);
+    let p = pair(&mu.gap_mm, &su.gap_mm, &map);
+    if p.is_empty() {
+        return None;
+    }
+    let r: Vec<f64> = p
+        .measured
+        .iter()
+        .zip(&p.simulated)
+        .map(|(a, b)| a - b)
+        .collect();
+    let est = huber_location(&r)?;
+    let mut samples = Vec::new();
+    let (mut sse, mut n, mut spikes) = (0.0, 0usize, 0usize);
+    for k in 0..p.len() {
+        if ((r[k] - est.value) / est.scale.max(1e-6)).abs() > 8.0 {
+            spikes += 1;
+            continue;
+        }
+        let Some(d) = map.distance_m(p.t_s[k]) else {
+            continue;
+        };
+        let v = measured.speed_mps.at(p.t_s[k] - lag_s).unwrap_or(f64::NAN) * 3.6;
+        samples.push((start_s + d + x_unit, p.measured[k] - offset_mm, v));
+        sse += r[k] * r[k];
+        n += 1;
+    }
+    let model_min = su.gap_mm.value.iter().fold(f64::INFINITY, |a, b| a.min(*b)) - offset_mm;
+    Some(Corrected {
+        samples,
+        model_min,
+        rmse: (sse / n.max(1) as f64).sqrt(),
+        spikes,
+    })
+}
+
+fn constant_speed(
+    setup: &ModelSetup,
+    start_s: f64,
+    kmh: f64,
+) -> Result<SpeedProfile, CompareError> {
+    let (_, front) = setup.vehicle.extent_m();
+    let v = kmh / 3.6;
+    let secs = ((setup.line.length() - start_s - front - 1.0) / v).max(0.0);
+    SpeedProfile::constant(v, secs).map_err(|e| CompareError::Usage(e.to_string()))
+}
+
+fn status(margin: f64, watch: f64) -> Status {
+    if margin < 0.0 {
+        Status::Risk
+    } else if margin < watch {
+        Status::Watch
+    } else {
+        Status::Ok
+    }
+}
+
+/// `setup` is driven by the run's measured speed and starts where the run started.
+pub fn risk(
+    measured: &RunData,
+    setup: &ModelSetup,
+    calibration: Option<&CalibrationFile>,
+    opts: &RiskOptions,
+    baseline: Option<(&RunData, &ModelSetup)>,
+) -> Result<Risk, CompareError> {
+    opts.check().map_err(CompareError::Usage)?;
+    let vehicle = &setup.vehicle;
+    let mut notes = Vec::new();
+    if let Some(c) = calibration {
+        if c.vehicle != vehicle.name {
+            return Err(CompareError::Data(format!(
+                "the calibration is of vehicle {:?}, the model is {:?}: calibrate this vehicle first",
+                c.vehicle, vehicle.name
+            )));
+        }
+    } else {
+        notes.push("No calibration: sensor offsets and load split are the vehicle file's (run `guidance validate` and pass its calibration.json).".into());
+    }
+    let overrides: Vec<(String, f64)> = calibration
+        .map(|c| c.parameters.iter().map(|(k, v)| (k.clone(), *v)).collect())
+        .unwrap_or_default();
+    let lag = calibration.map_or(0.0, |c| c.lag_s);
+    let start_s = setup.config.start_s_m.unwrap_or(0.0);
+    if measured.speed_mps.len() < 2 {
+        return Err(CompareError::Data(format!(
+            "{}: the run needs a speed to place it on the line",
+            measured.dir.display()
+        )));
+    }
+    // The run must reach a curve, or nothing it measured says anything about friction there.
+    let travelled = measured.distance_m.value.last().copied().unwrap_or(0.0);
+    let (rear, front) = vehicle.extent_m();
+    let (lo, hi) = (start_s + rear, start_s + travelled + front);
+    let curved = setup
+        .line
+        .segments
+        .iter()
+        .any(|s| s.kind != "straight" && s.s0 < hi && s.s0 + s.length > lo);
+    if !curved {
+        return Err(CompareError::Data(format!(
+            "{}: the run covers {lo:.1}-{hi:.1} m of line {}, which has no curve there: no friction risk to check",
+            measured.dir.display(),
+            setup.line.name
+        )));
+    }
+
+    // Inferred (run speed) and predicted (planned speeds), in parallel.
+    let mut profiles: Vec<(String, Option<f64>, SpeedProfile)> =
+        vec![("run".into(), None, setup.speed.clone())];
+    for &v in &opts.speeds_kmh {
+        profiles.push((
+            format!("{v} km/h"),
+            Some(v),
+            constant_speed(setup, start_s, v)?,
+        ));
+    }
+    let sims: Vec<Result<(String, Option<f64>, Vehicle, SimResult), CompareError>> = profiles
+        .into_par_iter()
+        .map(|(label, v, sp)| {
+            let (veh, r) = setup.simulate_result(&overrides, &sp)?;
+            Ok((label, v, veh, r))
+        })
+        .collect();
+    let sims: Vec<_> = sims.into_iter().collect::<Result<_, _>>()?;
+    let (_, _, cal_vehicle, run_sim) = &sims[0];
+    let model_run = RunData::from_sim(cal_vehicle, run_sim);
+    let mut curves = Vec::new();
+    let mut per_sim = Vec::new();
+    for (label, v, veh, r) in &sims {
+        let (best, pts) = closest_points(veh, r);
+        curves.push(EndCurve {
+            label: label.clone(),
+            points: pts,
+        });
+        per_sim.push((*v, best));
+    }
+    let mut ends = Vec::new();
+    for (m, mag) in vehicle.magnets.iter().enumerate() {
+        for (k, end) in ["front", "back"].into_iter().enumerate() {
+            let inferred = per_sim[0].1[m][k];
+            let predicted: Vec<(f64, Closest)> = per_sim[1..]
+                .iter()
+                .map(|(v, b)| (v.expect("planned speed"), b[m][k]))
+                .collect();
+            let (speed_at, how) = speed_at_clearance(
+                &predicted
+                    .iter()
+                    .map(|(v, c)| (*v, c.gap_mm))
+                    .collect::<Vec<_>>(),
+                opts.clearance_mm,
+            );
+            let min = predicted
+                .iter()
+                .map(|p| p.1.gap_mm)
+                .fold(inferred.gap_mm, f64::min);
+            let margin = min - opts.clearance_mm;
+            ends.push(EndRisk {
+                magnet: mag.name.clone(),
+                end: end.into(),
+                inferred,
+                predicted,
+                speed_at_clearance_kmh: speed_at,
+                speed_at_clearance_how: how,
+                margin_mm: margin,
+                status: status(margin, opts.watch_mm),
+            });
+        }
+    }
+
+    // Measured, per unit, against the inferred picture.
+    let xs = unit_x_m(vehicle);
+    let offset = |u: &str| calibration.map_or(0.0, |c| c.offset_mm(u));
+    let mut units = Vec::new();
+    let mut corrected: BTreeMap<String, Vec<(f64, f64, f64)>> = BTreeMap::new();
+    for (k, u) in vehicle.units.iter().enumerate() {
+        let Some(c) = corrected_unit(
+            measured,
+            &model_run,
+            &u.name,
+            offset(&u.name),
+            lag,
+            start_s,
+            xs[k],
+        ) else {
+            notes.push(format!(
+                "unit {}: no measured gap samples on the model's span",
+                u.name
+            ));
+            continue;
+        };
+        let min = c
+            .samples
+            .iter()
+            .copied()
+            .fold((f64::INFINITY, f64::NAN, f64::NAN), |a, s| {
+                if s.1 < a.0 {
+                    (s.1, s.0, s.2)
+                } else {
+                    a
+                }
+            });
+        units.push(UnitMeasured {
+            unit: u.name.clone(),
+            offset_mm: offset(&u.name),
+            min_gap_mm: min.0,
+            at_s_m: min.1,
+            at_speed_kmh: min.2,
+            model_min_gap_mm: c.model_min,
+            rmse_mm: c.rmse,
+            spikes: c.spikes,
+        });
+        corrected.insert(u.name.clone(), c.samples);
+    }
+
+    let mut simulations = sims.len();
+    let baseline = match baseline {
+        None => None,
+        Some((b, b_setup)) => {
+            let (bv, br) = b_setup.simulate_result(&overrides, &b_setup.speed)?;
+            simulations += 1;
+            let b_model = RunData::from_sim(&bv, &br);
+            let b_start = b_setup.config.start_s_m.unwrap_or(0.0);
+            let mut rows = Vec::new();
+            for (k, u) in vehicle.units.iter().enumerate() {
+                let (Some(new), Some(old)) = (
+                    corrected.get(&u.name),
+                    corrected_unit(b, &b_model, &u.name, offset(&u.name), lag, b_start, xs[k]),
+                ) else {
+                    continue;
+                };
+                let span = |v: &[(f64, f64, f64)]| {
+                    v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |a, s| {
+                        (a.0.min(s.0), a.1.max(s.0))
+                    })
+                };
+                let (a0, a1) = span(new);
+                let (b0, b1) = span(&old.samples);
+                let (s0, s1) = (a0.max(b0), a1.min(b1));
+                if !(s1 > s0) {
+                    continue;
+                }
+                let min_in = |v: &[(f64, f64, f64)]| {
+                    v.iter()
+                        .filter(|s| s.0 >= s0 && s.0 <= s1)
+                        .map(|s| s.1)
+                        .fold(f64::INFINITY, f64::min)
+                };
+                let (nm, bm) = (min_in(new), min_in(&old.samples));
+                rows.push(BaselineUnit {
+                    unit: u.name.clone(),
+                    s0_m: s0,
+                    s1_m: s1,
+                    new_min_gap_mm: nm,
+                    baseline_min_gap_mm: bm,
+                    worse: nm < bm - opts.baseline_tolerance_mm,
+                });
+            }
+            Some(rows)
+        }
+    };
+    let status = ends.iter().map(|e| e.status).max().unwrap_or(Status::Ok);
+    let layout = vehicle
+        .magnets
+        .iter()
+        .map(|m| {
+            (
+                m.name.clone(),
+                vehicle.frame_x_m[vehicle.bodies[m.body].frame],
+                m.side,
+            )
+        })
+        .collect();
+    Ok(Risk {
+        options: opts.clone(),
+        calibrated: calibration.is_some(),
+        calibration_parameters: calibration
+            .map(|c| c.parameters.clone())
+            .unwrap_or_default(),
+        ends,
+        units,
+        baseline,
+        status,
+        notes,
+        simulations,
+        curves,
+        layout,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn speed_at_clearance_by_hand() {
+        let p = [(25.0, 7.0), (50.0, 5.0), (75.0, 3.0), (100.0, 1.0)];
+        assert_eq!(
+            speed_at_clearance(&p, 4.0),
+            (Some(62.5), Some("interpolated".into()))
+        );
+        assert_eq!(
+            speed_at_clearance(&p, 8.0),
+            (Some(25.0), Some("at_or_below_lowest".into()))
+        );
+        let (v, how) = speed_at_clearance(&p[..2], 4.0);
+        assert_eq!((v, how.as_deref()), (Some(62.5), Some("extrapolated")));
+        assert_eq!(
+            speed_at_clearance(&[(25.0, 7.0), (50.0, 7.5)], 3.0),
+            (None, None)
+        );
+    }
+
+    #[test]
+    fn status_bands() {
+        assert_eq!(status(-0.1, 1.0), Status::Risk);
+        assert_eq!(status(0.5, 1.0), Status::Watch);
+        assert_eq!(status(1.0, 1.0), Status::Ok);
+    }
+}

@@ -1,0 +1,128 @@
+//! `guidance risk`: new controller data against the friction risk the calibrated model predicts.
+
+use crate::cmd::compare::classify;
+use crate::cmd::simulate::{load_model, speed_from_run, ModelArgs};
+use crate::exit::{self, Failure};
+use crate::progress::Progress;
+use anyhow::Result;
+use guidance_compare::report::risk_report;
+use guidance_compare::risk::{self, CalibrationFile, RiskOptions, Status};
+use guidance_compare::{ModelSetup, RunData};
+use guidance_model::{Line, SimConfig, Vehicle};
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// The measured run directory (from `ingest`, or `validate`'s `measured/`).
+    pub run: PathBuf,
+    /// `calibration.json` from `compare`/`validate`; default: the one beside RUN, if any.
+    #[arg(long)]
+    pub calibration: Option<PathBuf>,
+    /// Planned speeds (km/h) to predict at; default from `--defaults`.
+    #[arg(long, value_delimiter = ',')]
+    pub speeds: Option<Vec<f64>>,
+    /// Smallest acceptable end gap (mm); default from `--defaults`.
+    #[arg(long)]
+    pub clearance_mm: Option<f64>,
+    /// Margin below which an end is `watch` (mm); default from `--defaults`.
+    #[arg(long)]
+    pub watch_mm: Option<f64>,
+    #[arg(long, default_value = "data/risk/clearance.toml")]
+    pub defaults: PathBuf,
+    /// An earlier run on the same line: per unit, is the new run's minimum gap worse?
+    #[arg(long)]
+    pub baseline: Option<PathBuf>,
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub model: ModelArgs,
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn setup_for(run: &Path, vehicle: &Vehicle, line: &Line, m: &ModelArgs) -> Result<ModelSetup> {
+    let speed = speed_from_run(run, 2.0)?;
+    let start = m.start_m.unwrap_or_else(|| -vehicle.extent_m().0 + 1.0);
+    let config = SimConfig {
+        rate_hz: m.rate,
+        start_s_m: Some(start),
+        ..SimConfig::default()
+    };
+    Ok(ModelSetup::new(
+        vehicle.clone(),
+        line.clone(),
+        speed,
+        config,
+    ))
+}
+
+pub fn run(a: Args, progress: &Progress) -> Result<i32> {
+    let mut opts = RiskOptions::load(&a.defaults).map_err(classify)?;
+    if let Some(s) = &a.speeds {
+        opts.speeds_kmh = s.clone();
+    }
+    if let Some(c) = a.clearance_mm {
+        opts.clearance_mm = c;
+    }
+    if let Some(w) = a.watch_mm {
+        opts.watch_mm = w;
+    }
+    opts.check().map_err(Failure::Usage)?;
+    let calibration_path = a.calibration.clone().or_else(|| {
+        let p = a.run.parent()?.join("calibration.json");
+        p.exists().then_some(p)
+    });
+    let calibration = calibration_path
+        .as_deref()
+        .map(CalibrationFile::load)
+        .transpose()
+        .map_err(classify)?;
+    let measured = RunData::load(&a.run).map_err(classify)?;
+    let (vehicle, line) = load_model(&a.model)?;
+    let setup = setup_for(&a.run, &vehicle, &line, &a.model)?;
+    let baseline = match &a.baseline {
+        Some(b) => Some((
+            RunData::load(b).map_err(classify)?,
+            setup_for(b, &vehicle, &line, &a.model)?,
+        )),
+        None => None,
+    };
+    let bar = progress.steps(0, "risk");
+    bar.set_message("simulating the run and the planned speeds");
+    bar.tick();
+    let mut r = risk::risk(
+        &measured,
+        &setup,
+        calibration.as_ref(),
+        &opts,
+        baseline.as_ref().map(|(b, s)| (b, s)),
+    )
+    .map_err(classify)?;
+    bar.finish_and_clear();
+    if r.baseline
+        .as_ref()
+        .is_some_and(|b| b.iter().any(|u| u.worse))
+        && r.status == Status::Ok
+    {
+        r.status = Status::Watch;
+        r.notes
+            .push("Watch: some units come closer to the rail than in the baseline run.".into());
+    }
+    if let Some(p) = &calibration_path {
+        r.notes.push(format!("calibration: {}", p.display()));
+    }
+    std::fs::create_dir_all(&a.out)
+        .map_err(|e| Failure::Io(format!("{}: cannot create: {e}", a.out.display())))?;
+    let summary = risk_report::write(&a.out, &r, &a.run.display().to_string()).map_err(classify)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        print!("{}", risk_report::text(&r));
+        println!("report: {}", a.out.join("report.html").display());
+    }
+    Ok(match r.status {
+        Status::Ok => exit::OK,
+        Status::Watch => exit::GATE,
+        Status::Risk => exit::RISK,
+    })
+}
