@@ -60,6 +60,15 @@ impl Paired {
     pub fn is_empty(&self) -> bool {
         self.t_s.is_empty()
     }
+
+    /// measured - simulated, sample by sample.
+    pub fn residuals(&self) -> Vec<f64> {
+        self.measured
+            .iter()
+            .zip(&self.simulated)
+            .map(|(a, b)| a - b)
+            .collect()
+    }
 }
 
 /// Pairs every measured sample that falls inside the simulated run.
@@ -114,12 +123,7 @@ fn unit_misfit(
         if p.len() < 3 || !(scales[k] > 0.0) {
             continue;
         }
-        let r: Vec<f64> = p
-            .measured
-            .iter()
-            .zip(&p.simulated)
-            .map(|(a, b)| a - b)
-            .collect();
+        let r = p.residuals();
         let mean = r.iter().sum::<f64>() / r.len() as f64;
         for v in r {
             let z = ((v - mean) / scales[k]).abs();
@@ -139,12 +143,7 @@ fn noise_scales(m: &UnitTraces, s: &UnitTraces, map: &TimeMap) -> [f64; 2] {
         .enumerate()
     {
         let p = pair(mt, st, map);
-        let r: Vec<f64> = p
-            .measured
-            .iter()
-            .zip(&p.simulated)
-            .map(|(a, b)| a - b)
-            .collect();
+        let r = p.residuals();
         let mut d: Vec<f64> = r.windows(2).map(|w| (w[1] - w[0]).abs()).collect();
         if d.is_empty() {
             continue;

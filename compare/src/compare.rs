@@ -169,14 +169,6 @@ fn score_window(
     Some(out)
 }
 
-fn residuals(p: &Paired) -> Vec<f64> {
-    p.measured
-        .iter()
-        .zip(&p.simulated)
-        .map(|(a, b)| a - b)
-        .collect()
-}
-
 pub fn compare(
     measured: &RunData,
     simulated: &RunData,
@@ -317,7 +309,7 @@ pub fn compare(
             ),
         ] {
             let p = pair(mt, st, &map);
-            let r = residuals(&p);
+            let r = p.residuals();
             // Noise from sample-to-sample differences: model misfit varies slowly and
             // must not inflate it.
             let mut d: Vec<f64> = r.windows(2).map(|w| (w[1] - w[0]).abs()).collect();
@@ -459,7 +451,7 @@ pub fn compare(
             ),
         ] {
             let m = TimeMap::new(measured, cal_map_run, lag.lag_s);
-            let r = residuals(p);
+            let r = p.residuals();
             let est = huber_location(&r);
             // Single-frame CAN spikes (beyond 8 robust sigmas) are counted and left out of
             // the scores: one bad frame must not fail a unit.

@@ -41,12 +41,7 @@ pub fn gap_residual(
 ) -> Option<Estimate> {
     let (m, s) = (measured.units.get(unit)?, simulated.units.get(unit)?);
     let p = pair(&m.gap_mm, &s.gap_mm, map);
-    let r: Vec<f64> = p
-        .measured
-        .iter()
-        .zip(&p.simulated)
-        .map(|(a, b)| a - b)
-        .collect();
+    let r = p.residuals();
     huber_location(&r)
 }
 

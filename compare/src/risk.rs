@@ -286,12 +286,7 @@ fn corrected_unit(
     if p.is_empty() {
         return None;
     }
-    let r: Vec<f64> = p
-        .measured
-        .iter()
-        .zip(&p.simulated)
-        .map(|(a, b)| a - b)
-        .collect();
+    let r = p.residuals();
     let est = huber_location(&r)?;
     let mut samples = Vec::new();
     let (mut sse, mut n, mut spikes) = (0.0, 0usize, 0usize);

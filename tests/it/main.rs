@@ -21,6 +21,10 @@ pub fn guidance(args: &[&str]) -> Output {
         .expect("guidance runs")
 }
 
+pub fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
 pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
@@ -39,4 +43,24 @@ pub fn expect_failure(args: &[&str], code: i32, texts: &[&str]) {
     for t in texts {
         assert!(err.contains(t), "{args:?}: stderr lacks {t:?}: {err}");
     }
+}
+
+/// `guidance synth` with `profile` and the truth text `truth` into `DIR/NAME.log`.
+pub fn synth_log(dir: &Path, name: &str, truth: &str, profile: &str, seed: u64) -> PathBuf {
+    let t = write(dir, &format!("{name}.toml"), truth.as_bytes());
+    let log = dir.join(format!("{name}.log"));
+    let o = guidance(&[
+        "synth",
+        "--profile",
+        profile,
+        "--truth",
+        t.to_str().unwrap(),
+        "--seed",
+        &seed.to_string(),
+        "--quiet",
+        "--out",
+        log.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "synth: {}", stderr(&o));
+    log
 }

@@ -1,31 +1,8 @@
 //! `guidance risk` against known truth: the sample's risk table, the model's own edge gaps,
 //! offsets that bring an end within the clearance, a worse controller against a baseline.
 
-use crate::{guidance, stderr, write};
-use std::path::{Path, PathBuf};
-
-fn json(path: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
-}
-
-fn synth(dir: &Path, name: &str, truth: &str, profile: &str, seed: u64) -> PathBuf {
-    let t = write(dir, &format!("{name}.toml"), truth.as_bytes());
-    let log = dir.join(format!("{name}.log"));
-    let o = guidance(&[
-        "synth",
-        "--profile",
-        profile,
-        "--truth",
-        t.to_str().unwrap(),
-        "--seed",
-        &seed.to_string(),
-        "--quiet",
-        "--out",
-        log.to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(0), "synth: {}", stderr(&o));
-    log
-}
+use crate::{guidance, json, stderr, synth_log, write};
+use std::path::Path;
 
 fn validate(log: &Path, out: &Path) {
     let o = guidance(&[
@@ -163,8 +140,8 @@ const TRUTH: &str = "gap_noise_mm = 0.02\ncurrent_noise_a = 0.05\nupdate_interva
 fn an_offset_that_brings_an_end_within_the_clearance_is_flagged() {
     let dir = tempfile::tempdir().unwrap();
     let profile = "data/sample/fig20-profile.toml";
-    let clean = synth(dir.path(), "clean", TRUTH, profile, 3);
-    let off = synth(
+    let clean = synth_log(dir.path(), "clean", TRUTH, profile, 3);
+    let off = synth_log(
         dir.path(),
         "off",
         &format!("{TRUTH}[sensor_offset_mm]\nt1-lf = -1.0\nt1-rf = 1.0\n"),
@@ -212,8 +189,8 @@ fn an_offset_that_brings_an_end_within_the_clearance_is_flagged() {
 fn a_worse_controller_is_flagged_against_its_baseline() {
     let dir = tempfile::tempdir().unwrap();
     let profile = "data/sample/fig20-profile.toml";
-    let good = synth(dir.path(), "good", TRUTH, profile, 5);
-    let soft = synth(
+    let good = synth_log(dir.path(), "good", TRUTH, profile, 5);
+    let soft = synth_log(
         dir.path(),
         "soft",
         &format!("{TRUTH}[parameters]\nkp_v_per_m = 1.0e5\n"),
@@ -278,7 +255,7 @@ fn risk_bad_inputs() {
         "short-profile.toml",
         b"[[phases]]\nkind = \"hold\"\nduration_s = 5.0\n[[phases]]\nkind = \"ramp\"\nto_kmh = 10.0\naccel_mps2 = 0.5\n[[phases]]\nkind = \"cruise\"\nduration_s = 10.0\n",
     );
-    let log = synth(dir.path(), "short", TRUTH, p.to_str().unwrap(), 1);
+    let log = synth_log(dir.path(), "short", TRUTH, p.to_str().unwrap(), 1);
     let run = dir.path().join("short-run");
     let o = guidance(&[
         "ingest",

@@ -1,32 +1,14 @@
 //! `guidance validate`, `compare` and `score` against known truth: synthetic runs with hidden
 //! sensor offsets, load splits and bus delays, and the shipped sample.
 
-use crate::{expect_failure, guidance, repo, stderr, write};
+use crate::{expect_failure, guidance, json, repo, stderr, synth_log, write};
 use guidance_run::{read_units, units_frame, write_table, UnitSample};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-fn json(path: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
-}
-
 /// `guidance synth` with the sample's profile and `truth`, then `guidance validate`.
 fn synth_and_validate(dir: &Path, truth: &str, seed: u64) -> (i32, PathBuf, serde_json::Value) {
-    let truth_path = write(dir, "truth.toml", truth.as_bytes());
-    let log = dir.join("run.log");
-    let o = guidance(&[
-        "synth",
-        "--profile",
-        "data/sample/fig20-profile.toml",
-        "--truth",
-        truth_path.to_str().unwrap(),
-        "--seed",
-        &seed.to_string(),
-        "--quiet",
-        "--out",
-        log.to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(0), "synth: {}", stderr(&o));
+    let log = synth_log(dir, "run", truth, "data/sample/fig20-profile.toml", seed);
     let out = dir.join("v");
     let o = guidance(&[
         "validate",
