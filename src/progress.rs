@@ -5,12 +5,15 @@ use std::io::IsTerminal;
 
 pub struct Progress {
     enabled: bool,
+    /// `--quiet`: no stage lines either.
+    pub quiet: bool,
 }
 
 impl Progress {
     pub fn new(quiet: bool) -> Self {
         Progress {
             enabled: !quiet && std::io::stderr().is_terminal(),
+            quiet,
         }
     }
 

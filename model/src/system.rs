@@ -317,14 +317,18 @@ impl<'a> GuidanceSystem<'a> {
         let mut gap_rate = [0.0f64; MAX_UNITS];
         let mut points = [[0.0f64; 2]; MAX_UNITS];
         let mut normals = [[0.0f64; 2]; MAX_UNITS];
+        // Left and right halves at one position see the same rail point: look it up once.
+        let mut rails: [[Option<TrackPoint>; 2]; MAX_FRAMES] = [[None; 2]; MAX_FRAMES];
         for (u, unit) in v.units.iter().enumerate() {
             let mag = &v.magnets[unit.magnet];
             let bm = mag.body;
-            let fr = &frames[v.bodies[bm].frame];
+            let frame = v.bodies[bm].frame;
+            let fr = &frames[frame];
             let xu = unit.half * half_len;
             let w = mag.side * p.magnet_lateral_m;
             let pt = poses[bm].point(xu, w);
-            let rail = self.line.at(fr.s + xu);
+            let rail = *rails[frame][usize::from(unit.half < 0.0)]
+                .get_or_insert_with(|| self.line.at(fr.s + xu));
             let nrm = rail.normal();
             let e = dot(sub(pt, [rail.x, rail.y]), nrm) - w;
             gap[u] = p.nominal_gap_m - mag.side * e;

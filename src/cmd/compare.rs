@@ -174,6 +174,10 @@ pub fn compare_and_report(
     let measured = load_run(measured_dir)?;
     let simulated = load_run(simulated_dir)?;
     let (ctx, _) = model_context(measured_dir, &simulated, vehicle, line)?;
+    let mut facts = facts;
+    facts
+        .line
+        .get_or_insert_with(|| ctx.setup.line.name.clone());
     let bar = progress.steps(0, "compare");
     let c = compare(&measured, &simulated, &ctx, &opts, |stage| {
         bar.set_message(stage.to_string());
@@ -195,7 +199,12 @@ pub fn compare_and_report(
 }
 
 pub fn run(a: Args, progress: &Progress) -> Result<i32> {
-    let facts = report::RunFacts::from_dirs(&a.measured, &a.simulated);
+    let mut facts = report::RunFacts::from_dirs(&a.measured, &a.simulated);
+    // The vehicle file the simulated run hashed, unless another one is passed.
+    if a.vehicle.is_none() {
+        let m = guidance_run::Manifest::read(&a.simulated.join(guidance_run::files::MANIFEST)).ok();
+        facts.vehicle_sha256 = m.and_then(|m| m.inputs.first().map(|i| i.sha256.clone()));
+    }
     let (code, _) = compare_and_report(
         &a.measured,
         &a.simulated,
@@ -248,11 +257,11 @@ pub fn validate(a: ValidateArgs, progress: &Progress) -> Result<i32> {
     let measured = a.out.join("measured");
     let simulated = a.out.join("simulated");
     let clock = std::time::Instant::now();
-    if !a.flags.json {
+    if !a.flags.json && !progress.quiet {
         eprintln!("[1/3] ingest {}", a.log.display());
     }
     let s = crate::cmd::ingest::ingest_one(&a.log, &a.dbc, &a.map, &measured, progress)?;
-    if !a.flags.json {
+    if !a.flags.json && !progress.quiet {
         let c = &s.counts;
         eprintln!(
             "      {} frames ({} decoded), {} rejected, {} unit samples, {} lost frames",
@@ -273,7 +282,7 @@ pub fn validate(a: ValidateArgs, progress: &Progress) -> Result<i32> {
         &r,
         &[measured.join(guidance_run::files::SPEED)],
     )?;
-    if !a.flags.json {
+    if !a.flags.json && !progress.quiet {
         eprintln!("[3/3] calibrate, compare, report");
     }
     let t = std::time::Instant::now();
@@ -292,7 +301,7 @@ pub fn validate(a: ValidateArgs, progress: &Progress) -> Result<i32> {
         facts,
         progress,
     )?;
-    if !a.flags.json {
+    if !a.flags.json && !progress.quiet {
         eprintln!(
             "      {:.2} s (calibrate, compare, report); {:.2} s in all",
             t.elapsed().as_secs_f64(),

@@ -111,6 +111,23 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
     if let Some(p) = &calibration_path {
         r.notes.push(format!("calibration: {}", p.display()));
     }
+    // New gains or firmware come as a new vehicle file: say the calibration predates it.
+    let hash = guidance_run::InputFile::hash(&a.model.vehicle)
+        .ok()
+        .map(|i| i.sha256);
+    if let (Some(c), Some(h)) = (
+        calibration.as_ref().and_then(|c| c.vehicle_sha256.as_ref()),
+        hash,
+    ) {
+        if *c != h {
+            r.notes.push(format!(
+                "{} has changed since the calibration (sha256 {} then, {} now): the calibrated parameters are applied to the new file",
+                a.model.vehicle.display(),
+                &c[..12.min(c.len())],
+                &h[..12]
+            ));
+        }
+    }
     std::fs::create_dir_all(&a.out)
         .map_err(|e| Failure::Io(format!("{}: cannot create: {e}", a.out.display())))?;
     let summary = risk_report::write(&a.out, &r, &a.run.display().to_string()).map_err(classify)?;

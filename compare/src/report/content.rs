@@ -133,8 +133,14 @@ pub fn build(c: &Comparison, facts: &RunFacts, plots: &[(String, String)]) -> Ve
     let mut facts_list = vec![
         format!("measured run: `{}`", facts.measured_dir),
         format!(
-            "simulated run: `{}` (vehicle {})",
-            facts.simulated_dir, facts.vehicle
+            "simulated run: `{}` (vehicle {}{}, line {})",
+            facts.simulated_dir,
+            facts.vehicle,
+            facts
+                .vehicle_sha256
+                .as_ref()
+                .map_or(String::new(), |h| format!(", file sha256 `{h}`")),
+            facts.line.as_deref().unwrap_or("?")
         ),
     ];
     if let (Some(l), Some(h)) = (&facts.source_log, &facts.source_sha256) {

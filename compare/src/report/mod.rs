@@ -43,7 +43,7 @@ impl RunFacts {
         }
     }
 
-    fn fill(&mut self, measured: &RunData, vehicle: &Vehicle, c: &Comparison) {
+    fn fill(&mut self, measured: &RunData, vehicle: &Vehicle) {
         if let Some(m) = &measured.manifest {
             if let Some(i) = m.inputs.first() {
                 self.source_log = Some(i.path.clone());
@@ -57,9 +57,6 @@ impl RunFacts {
         self.speed_min_kmh = v.value.iter().fold(f64::INFINITY, |a, b| a.min(*b)) * 3.6;
         self.speed_max_kmh = v.value.iter().fold(f64::NEG_INFINITY, |a, b| a.max(*b)) * 3.6;
         self.vehicle = vehicle.name.clone();
-        if self.line.is_none() {
-            self.line = c.event_windows.first().map(|_| "see event windows".into());
-        }
     }
 }
 
@@ -107,7 +104,7 @@ pub fn write(
     vehicle: &Vehicle,
 ) -> Result<serde_json::Value, CompareError> {
     let mut facts = facts.clone();
-    facts.fill(measured, vehicle, c);
+    facts.fill(measured, vehicle);
     let plots_dir = out.join("plots");
     std::fs::create_dir_all(&plots_dir).map_err(|e| io(&plots_dir, e))?;
     let mut pngs: Vec<(String, String, PathBuf)> = Vec::new();
