@@ -104,6 +104,8 @@ pub struct Line {
     pub segments: Vec<Segment>,
     /// x, y, cos psi, sin psi at s = k * TABLE_STEP.
     table: Vec<[f64; 4]>,
+    /// psi at the same nodes, so `at` turns the node's cos/sin into its own by a small rotation.
+    table_psi: Vec<f64>,
 }
 
 const TABLE_STEP: f64 = 0.5;
@@ -221,6 +223,7 @@ impl Line {
             source: None,
             segments,
             table: Vec::new(),
+            table_psi: Vec::new(),
         };
         line.build_table();
         Ok(line)
@@ -274,8 +277,11 @@ impl Line {
         ];
         let n = (self.length() / TABLE_STEP).ceil() as usize + 1;
         let mut table = Vec::with_capacity(n + 1);
+        let mut table_psi = Vec::with_capacity(n + 1);
         let (mut x, mut y) = (0.0f64, 0.0f64);
-        table.push([x, y, 1.0, 0.0]);
+        let psi0 = self.local(0.0).2;
+        table.push([x, y, psi0.cos(), psi0.sin()]);
+        table_psi.push(psi0);
         let joints: Vec<f64> = self.segments.iter().map(|s| s.s0).collect();
         for k in 0..n {
             let (a, b) = (k as f64 * TABLE_STEP, (k + 1) as f64 * TABLE_STEP);
@@ -293,8 +299,10 @@ impl Line {
             }
             let psi = self.local((b).min(self.length())).2;
             table.push([x, y, psi.cos(), psi.sin()]);
+            table_psi.push(psi);
         }
         self.table = table;
+        self.table_psi = table_psi;
     }
 
     /// Heading in the segment that contains `anchor`, extrapolated past the line's end.
@@ -328,7 +336,7 @@ impl Line {
         // Cubic Hermite on position with the tabled unit tangents (cos, sin of psi).
         let mut x = h00 * pa[0] + h10 * h * pa[2] + h01 * pb[0] + h11 * h * pb[2];
         let mut y = h00 * pa[1] + h10 * h * pa[3] + h01 * pb[1] + h11 * h * pb[3];
-        let (sin_psi, cos_psi) = psi.sin_cos();
+        let (sin_psi, cos_psi) = rotate(pa[3], pa[2], psi - self.table_psi[k]);
         let extra = s - sc;
         let dkappa_ds = if extra != 0.0 {
             x += extra * cos_psi;
@@ -373,9 +381,37 @@ impl Line {
     }
 }
 
+/// (sin, cos) of a + d from (sin a, cos a), for the small d of the rail and body angles: Taylor
+/// terms to d^7 are exact to rounding below 0.05 rad and far cheaper than `sin_cos` in the
+/// model's inner loop; larger d falls back to it.
+#[inline]
+pub fn rotate(sin_a: f64, cos_a: f64, d: f64) -> (f64, f64) {
+    if d.abs() > 0.05 {
+        let (sd, cd) = d.sin_cos();
+        return (sin_a * cd + cos_a * sd, cos_a * cd - sin_a * sd);
+    }
+    let d2 = d * d;
+    let sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0)));
+    let cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0)));
+    (sin_a * cd + cos_a * sd, cos_a * cd - sin_a * sd)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rotation_matches_sin_cos() {
+        for a in [-2.0f64, 0.0, 0.3, 1.7] {
+            for d in [-0.3, -0.049, -1e-3, 0.0, 2e-4, 0.01, 0.0499, 0.2] {
+                let (s, c) = rotate(a.sin(), a.cos(), d);
+                assert!(
+                    (s - (a + d).sin()).abs() < 4e-16 && (c - (a + d).cos()).abs() < 4e-16,
+                    "{a} {d}"
+                );
+            }
+        }
+    }
 
     fn curve() -> Line {
         let seg =

@@ -233,7 +233,7 @@ impl<'a> GuidanceSystem<'a> {
             let nrm = tp.normal();
             let y = x[l.y(b)];
             let h = tp.psi + x[l.phi(b)];
-            let (sin_h, cos_h) = h.sin_cos();
+            let (sin_h, cos_h) = crate::line::rotate(tp.sin_psi, tp.cos_psi, x[l.phi(b)]);
             poses[b] = Pose {
                 com: [tp.x + y * nrm[0], tp.y + y * nrm[1]],
                 cos_h,
@@ -365,14 +365,19 @@ impl<'a> GuidanceSystem<'a> {
         }
 
         // Rigid bodies in their track frames (eq. 26 with eq. 18 and 25, general V(t)).
+        let mut cant = [(0.0, 1.0); MAX_FRAMES];
+        for (c, fr) in cant.iter_mut().zip(&frames).take(nf) {
+            *c = crate::line::rotate(0.0, 1.0, fr.theta);
+        }
         for b in 0..l.bodies {
-            let fr = &frames[v.bodies[b].frame];
-            let ct = fr.theta.cos();
+            let frame = v.bodies[b].frame;
+            let fr = &frames[frame];
+            let (st, ct) = cant[frame];
             let y = x[l.y(b)];
             dx[l.y(b)] = x[l.vy(b)];
             dx[l.phi(b)] = x[l.vphi(b)];
             dx[l.vy(b)] = loads.fy[b] / self.mass[b] - speed * speed * fr.kappa * ct
-                + p.g * fr.theta.sin()
+                + p.g * st
                 + speed * speed * fr.kappa * fr.kappa * y;
             dx[l.vphi(b)] = loads.mz[b] / self.inertia[b]
                 - (speed * speed * fr.dkappa_ds + accel * fr.kappa) * ct;
