@@ -155,7 +155,7 @@ pub struct IngestSummary {
     pub start_unix_ns: Option<i64>,
 }
 
-const BATCH: usize = 1 << 18;
+const BATCH: usize = 1 << 16;
 
 /// Names of a DBC as small dictionaries, so string columns are built by index.
 struct Names {

@@ -6,10 +6,12 @@ use polars::prelude::*;
 use std::fs::File;
 use std::path::Path;
 
-/// Writes a table batch by batch, so memory stays bounded by one batch.
+/// Writes a table batch by batch on a thread of its own, so decoding and Parquet encoding
+/// overlap; one batch in flight at most keeps memory bounded.
 pub struct TableWriter {
     path: String,
-    inner: polars::io::parquet::write::BatchedWriter<File>,
+    tx: Option<std::sync::mpsc::SyncSender<DataFrame>>,
+    worker: Option<std::thread::JoinHandle<Result<(), RunDirError>>>,
     rows: u64,
 }
 
@@ -25,18 +27,43 @@ impl TableWriter {
         let file =
             File::create(path).map_err(|e| RunDirError::io(path, "cannot create table", e))?;
         let p = path.display().to_string();
-        let inner = ParquetWriter::new(file)
+        let mut inner = ParquetWriter::new(file)
             // LZ4: 1.45x the ingest rate of zstd (0.96 vs 0.66 M frames/s in the ingest bench)
             // for files ~1.5x larger; every Parquet reader (DuckDB, Spark, pyarrow) reads LZ4_RAW.
             .with_compression(ParquetCompression::Lz4Raw)
             .set_parallel(false)
             .batched(schema)
             .map_err(|e| pq_err(&p, e))?;
+        let (tx, rx) = std::sync::mpsc::sync_channel::<DataFrame>(1);
+        let wp = p.clone();
+        let worker = std::thread::Builder::new()
+            .name("parquet-writer".into())
+            .spawn(move || {
+                for df in rx {
+                    inner.write_batch(&df).map_err(|e| pq_err(&wp, e))?;
+                }
+                inner.finish().map_err(|e| pq_err(&wp, e)).map(|_| ())
+            })
+            .map_err(|e| RunDirError::io(path, "cannot start the table writer", e))?;
         Ok(TableWriter {
             path: p,
-            inner,
+            tx: Some(tx),
+            worker: Some(worker),
             rows: 0,
         })
+    }
+
+    /// The writer thread's own error, once it has stopped.
+    fn join(&mut self) -> Result<(), RunDirError> {
+        self.tx = None;
+        match self.worker.take().map(|w| w.join()) {
+            None | Some(Ok(Ok(()))) => Ok(()),
+            Some(Ok(Err(e))) => Err(e),
+            Some(Err(_)) => Err(RunDirError::Parquet {
+                path: self.path.clone(),
+                message: "the table writer panicked".into(),
+            }),
+        }
     }
 
     pub fn write(&mut self, df: &DataFrame) -> Result<(), RunDirError> {
@@ -44,14 +71,29 @@ impl TableWriter {
             return Ok(());
         }
         self.rows += df.height() as u64;
-        self.inner
-            .write_batch(df)
-            .map_err(|e| pq_err(&self.path, e))
+        // Columns are shared, so the clone is cheap. A closed channel means the thread stopped
+        // on an error: report that one.
+        let sent = self.tx.as_ref().map(|tx| tx.send(df.clone()).is_ok());
+        if sent != Some(true) {
+            self.join()?;
+            return Err(RunDirError::Parquet {
+                path: self.path.clone(),
+                message: "the table writer stopped".into(),
+            });
+        }
+        Ok(())
     }
 
-    pub fn finish(self) -> Result<u64, RunDirError> {
-        self.inner.finish().map_err(|e| pq_err(&self.path, e))?;
+    pub fn finish(mut self) -> Result<u64, RunDirError> {
+        self.join()?;
         Ok(self.rows)
+    }
+}
+
+impl Drop for TableWriter {
+    fn drop(&mut self) {
+        // The file must be closed before a failed run directory is removed.
+        let _ = self.join();
     }
 }
 
