@@ -79,9 +79,11 @@ pub struct CalibratedParameter {
     pub name: String,
     pub initial: f64,
     pub value: f64,
-    /// 1-sigma from the least-squares covariance, scaled by the residual variance; residuals
-    /// correlated in time make the true uncertainty larger.
+    /// 1-sigma: the larger of the least-squares one (scaled by the residual variance) and
+    /// the split-half one, |fit part - held-out part| / sqrt 2, which also sees model misfit.
     pub sigma: f64,
+    /// The same parameter re-estimated on the held-out part alone.
+    pub held_out_value: Option<f64>,
 }
 
 /// One measured sample the fit explains: unit, signal, instant, value and the noise scale its
@@ -93,6 +95,8 @@ pub struct FitSample {
     pub t_s: f64,
     pub value: f64,
     pub scale: f64,
+    /// Not fitted: kept to re-estimate on the other part of the run (split-half check).
+    pub held_out: bool,
 }
 
 /// The measured samples of the fit window, and how a simulated run misses them.
@@ -135,6 +139,9 @@ pub struct PairOffsets {
     /// 1-sigma of each sensor's offset c ± d/2, with the covariance of c and d.
     pub left_sigma_mm: f64,
     pub right_sigma_mm: f64,
+    /// Common part and difference re-estimated on the held-out part alone.
+    pub held_out_common_mm: Option<f64>,
+    pub held_out_difference_mm: Option<f64>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -148,6 +155,8 @@ pub struct Calibration {
     pub cost_initial: f64,
     pub cost_final: f64,
     pub residuals: usize,
+    /// Residuals of the held-out part, used only for the split-half check.
+    pub held_out_residuals: usize,
 }
 
 /// Finite-difference step for a model parameter: 5 % of its size, or a fixed step where it
@@ -249,8 +258,17 @@ pub fn calibrate(
         o
     };
     progress("calibration: model at the first estimate");
+    let fit_rows: Vec<usize> = (0..fit.samples.len())
+        .filter(|&i| !fit.samples[i].held_out)
+        .collect();
+    let held_rows: Vec<usize> = (0..fit.samples.len())
+        .filter(|&i| fit.samples[i].held_out)
+        .collect();
+    let rows =
+        |all: &[f64], which: &[usize]| -> Vec<f64> { which.iter().map(|&i| all[i]).collect() };
     let mut run = setup.simulate(&overrides(&theta))?;
-    let mut r = fit.residuals(&run);
+    let mut r_all = fit.residuals(&run);
+    let mut r = rows(&r_all, &fit_rows);
     let n = r.len();
     if n <= p {
         return Err(CompareError::Data(format!(
@@ -262,12 +280,13 @@ pub fn calibrate(
         "calibration: Jacobian ({} simulations)",
         np + names.len()
     ));
-    let mut jac = DMatrix::<f64>::zeros(n, p);
+    let n_all = r_all.len();
+    let mut jac_all = DMatrix::<f64>::zeros(n_all, p);
     // Common parts: exact, -1/scale on the pair's gap samples.
     for (k, (l, rr, _, _)) in pairs.iter().enumerate() {
         for (i, f) in fit.samples.iter().enumerate() {
             if f.is_gap && (&f.unit == l || &f.unit == rr) {
-                jac[(i, k)] = -1.0 / f.scale;
+                jac_all[(i, k)] = -1.0 / f.scale;
             }
         }
     }
@@ -289,14 +308,15 @@ pub fn calibrate(
             let mut t = theta.clone();
             t[j] += h;
             let rj = fit.residuals(&setup.simulate(&overrides(&t))?);
-            Ok(rj.iter().zip(&r).map(|(a, b)| (a - b) / h).collect())
+            Ok(rj.iter().zip(&r_all).map(|(a, b)| (a - b) / h).collect())
         })
         .collect();
     for (&j, c) in sim_cols.iter().zip(cols) {
         for (i, v) in c?.into_iter().enumerate() {
-            jac[(i, j)] = v;
+            jac_all[(i, j)] = v;
         }
     }
+    let jac = jac_all.select_rows(fit_rows.iter());
     let mut converged = false;
     let mut iterations = 0;
     let mut cov_unscaled = DMatrix::<f64>::zeros(p, p);
@@ -322,7 +342,8 @@ pub fn calibrate(
         for _ in 0..4 {
             let cand: Vec<f64> = (0..p).map(|j| theta[j] + scale * delta[j]).collect();
             let run_c = setup.simulate(&overrides(&cand))?;
-            let r_c = fit.residuals(&run_c);
+            let r_all_c = fit.residuals(&run_c);
+            let r_c = rows(&r_all_c, &fit_rows);
             if huber_cost(&r_c) <= huber_cost(&r) {
                 // Converged once a step buys less than 0.1 % of the cost.
                 if huber_cost(&r) - huber_cost(&r_c) < 1e-3 * huber_cost(&r) {
@@ -331,6 +352,7 @@ pub fn calibrate(
                 theta = cand;
                 run = run_c;
                 r = r_c;
+                r_all = r_all_c;
                 accepted = true;
                 break;
             }
@@ -346,7 +368,35 @@ pub fn calibrate(
         }
     }
     let s2 = 2.0 * huber_cost(&r) / (n - p) as f64;
-    let cov = cov_unscaled * s2;
+    let mut cov = cov_unscaled * s2;
+    // Split-half check: one linear step on the held-out part alone from the final estimate.
+    // The gap between the two halves' estimates sees what the covariance cannot (model misfit
+    // correlated in time); each sigma is widened to it, correlations kept.
+    let held = if held_rows.len() > p {
+        let jh = jac_all.select_rows(held_rows.iter());
+        irls_step(&jh, &rows(&r_all, &held_rows)).map(|(d, _)| d)
+    } else {
+        None
+    };
+    if let Some(dh) = &held {
+        let widen: Vec<f64> = (0..p)
+            .map(|j| {
+                let stat = cov[(j, j)].max(0.0).sqrt();
+                let split = dh[j].abs() / std::f64::consts::SQRT_2;
+                if stat > 0.0 {
+                    (split / stat).max(1.0)
+                } else {
+                    1.0
+                }
+            })
+            .collect();
+        for a in 0..p {
+            for b in 0..p {
+                cov[(a, b)] *= widen[a] * widen[b];
+            }
+        }
+    }
+    let held_value = |j: usize| held.as_ref().map(|d| theta[j] + d[j]);
     let sd = |j: usize| cov[(j, j)].max(0.0).sqrt();
     let pair_offsets = pairs
         .iter()
@@ -367,6 +417,8 @@ pub fn calibrate(
                 difference_sigma_mm: sd(d),
                 left_sigma_mm: side(1.0),
                 right_sigma_mm: side(-1.0),
+                held_out_common_mm: held_value(c),
+                held_out_difference_mm: held_value(d),
             }
         })
         .collect();
@@ -378,6 +430,7 @@ pub fn calibrate(
             initial: initial_params[j],
             value: theta[2 * np + j],
             sigma: sd(2 * np + j),
+            held_out_value: held_value(2 * np + j),
         })
         .collect();
     Ok((
@@ -390,6 +443,7 @@ pub fn calibrate(
             cost_initial,
             cost_final: huber_cost(&r),
             residuals: n,
+            held_out_residuals: held_rows.len(),
         },
         overrides(&theta),
         run,

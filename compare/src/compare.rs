@@ -327,13 +327,14 @@ pub fn compare(
             };
             for k in 0..p.len() {
                 let spike = is_gap && ((r[k] - est.value) / est.scale.max(scale)).abs() > 8.0;
-                if p.t_s[k] < t_split && !spike {
+                if !spike {
                     samples.push(crate::calibrate::FitSample {
                         unit: u.clone(),
                         is_gap,
                         t_s: p.t_s[k],
                         value: p.measured[k],
                         scale,
+                        held_out: p.t_s[k] >= t_split,
                     });
                 }
             }

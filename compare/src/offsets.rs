@@ -16,7 +16,7 @@ use crate::run_data::RunData;
 use serde::Serialize;
 
 /// A pair whose difference is known to worse than this (mm, 1 sigma) is not separated.
-pub const SEPARABLE_SIGMA_MM: f64 = 0.1;
+pub const SEPARABLE_SIGMA_MM: f64 = 0.05;
 
 #[derive(Clone, Debug, Serialize)]
 pub struct SensorOffset {

@@ -319,6 +319,50 @@ fn missing_units_and_nans_are_named_in_the_report() {
 }
 
 #[test]
+fn without_currents_left_and_right_are_not_split() {
+    // The gaps fix each pair's common offset; the split needs the currents.
+    let dir = tempfile::tempdir().unwrap();
+    let m = dir.path().join("m");
+    edit_units(&base().out.join("measured"), &m, |rows| {
+        rows.into_iter()
+            .map(|mut r| {
+                r.current_a = None;
+                r
+            })
+            .collect()
+    });
+    let out = dir.path().join("r");
+    let o = compare(&m, &out, &[]);
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", stderr(&o));
+    let s = json(&out.join("summary.json"));
+    let truth = &base().truth["sensor_offset_mm"];
+    let mut unsplit = 0;
+    for o in s["offsets"].as_array().unwrap() {
+        let (u, p) = (o["unit"].as_str().unwrap(), o["partner"].as_str().unwrap());
+        let sum = truth[u].as_f64().unwrap() + truth[p].as_f64().unwrap();
+        let common = o["pair_common_mm"].as_f64().unwrap();
+        assert!(
+            (2.0 * common - sum).abs() < 0.1,
+            "{u}: pair sum {} for {sum}",
+            2.0 * common
+        );
+        if !o["separated"].as_bool().unwrap() {
+            unsplit += 1;
+            assert_eq!(
+                o["offset_mm"], o["pair_common_mm"],
+                "{u}: sum only, split evenly"
+            );
+        }
+    }
+    assert!(
+        unsplit > 0,
+        "some pairs cannot be split from the gaps alone"
+    );
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("could not be separated"), "the report says so");
+}
+
+#[test]
 fn compare_bad_inputs() {
     let dir = tempfile::tempdir().unwrap();
     let measured = base().out.join("measured");

@@ -203,8 +203,13 @@ pub fn build(c: &Comparison, facts: &RunFacts, plots: &[(String, String)]) -> Ve
         let mut l = Vec::new();
         for p in &cal.parameters {
             l.push(format!(
-                "`{}` = {:.4} ± {:.4} (from {:.4})",
-                p.name, p.value, p.sigma, p.initial
+                "`{}` = {:.4} ± {:.4} (from {:.4}; the held-out part alone says {})",
+                p.name,
+                p.value,
+                p.sigma,
+                p.initial,
+                p.held_out_value
+                    .map_or("nothing: too few samples".into(), |v| format!("{v:.4}"))
             ));
         }
         if cal.parameters.is_empty() {
