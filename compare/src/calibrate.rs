@@ -164,6 +164,8 @@ pub struct Calibration {
 fn fd_step(name: &str, value: f64) -> f64 {
     match name {
         "load_split" => 0.01,
+        // 1e5 N m m is 250 N m on the bogies in the arc: about 0.1 A in their currents.
+        "eddy_brake_yaw_nm_m" => 1e5,
         _ if value != 0.0 => 0.05 * value.abs(),
         _ => 1.0,
     }

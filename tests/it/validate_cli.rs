@@ -114,6 +114,57 @@ fn validate_recovers_a_bus_delay_and_another_truth() {
 }
 
 #[test]
+fn validate_calibrates_the_eddy_brake_on_request() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = synth_log(
+        dir.path(),
+        "eddy",
+        "load_split = 0.02\neddy_brake_yaw_nm_m = 5.0e5\ngap_noise_mm = 0.02\ncurrent_noise_a = 0.05\n\
+         update_interval_ms = [100.0, 200.0]\nspeed_interval_ms = 100.0\nspikes = 2\n\
+         [sensor_offset_mm]\nt2-lf = 0.5\nt3-rb = -0.7\n",
+        "data/sample/fig20-profile.toml",
+        21,
+    );
+    let out = dir.path().join("v");
+    let o = guidance(&[
+        "validate",
+        log.to_str().unwrap(),
+        "--calibrate",
+        "load_split",
+        "--calibrate",
+        "eddy_brake_yaw_nm_m",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let truth = json(&dir.path().join("eddy.log.truth.json"));
+    // The load split and offsets as always; the eddy-brake torque within 5 %.
+    let s = json(&out.join("summary.json"));
+    let p = &s["calibration"]["parameters"];
+    assert_eq!(p[1]["name"], "eddy_brake_yaw_nm_m");
+    let eddy = p[1]["value"].as_f64().unwrap();
+    assert!(
+        (eddy / 5.0e5 - 1.0).abs() < 0.05,
+        "eddy brake {eddy:.0} for 5e5"
+    );
+    assert!((p[0]["value"].as_f64().unwrap() - 0.02).abs() <= 0.02);
+    for o in s["offsets"].as_array().unwrap() {
+        let u = o["unit"].as_str().unwrap();
+        let (est, tru) = (
+            o["offset_mm"].as_f64().unwrap(),
+            truth["sensor_offset_mm"][u].as_f64().unwrap(),
+        );
+        assert!((est - tru).abs() <= 0.1, "{u}: {est} for {tru}");
+    }
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        md.contains("Eddy-current brake yaw torque:"),
+        "the report names what was found"
+    );
+}
+
+#[test]
 fn the_shipped_sample_recovers_its_hidden_truth() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("v");
