@@ -125,38 +125,51 @@ pub fn integrate(
         let [k2, k3, k4, k5, k6, k7] = rest else {
             unreachable!()
         };
+        // Slices of one length up front, so the stage loops run without bounds checks.
+        let (y_, k1_) = (&y[..n], &k1[..n]);
         for i in 0..n {
-            ytmp[i] = y[i] + h * A21 * k1[i];
+            ytmp[i] = y_[i] + h * A21 * k1_[i];
         }
         f(t + C2 * h, &ytmp, k2);
+        let k2_ = &k2[..n];
         for i in 0..n {
-            ytmp[i] = y[i] + h * (A31 * k1[i] + A32 * k2[i]);
+            ytmp[i] = y_[i] + h * (A31 * k1_[i] + A32 * k2_[i]);
         }
         f(t + C3 * h, &ytmp, k3);
+        let k3_ = &k3[..n];
         for i in 0..n {
-            ytmp[i] = y[i] + h * (A41 * k1[i] + A42 * k2[i] + A43 * k3[i]);
+            ytmp[i] = y_[i] + h * (A41 * k1_[i] + A42 * k2_[i] + A43 * k3_[i]);
         }
         f(t + C4 * h, &ytmp, k4);
+        let k4_ = &k4[..n];
         for i in 0..n {
-            ytmp[i] = y[i] + h * (A51 * k1[i] + A52 * k2[i] + A53 * k3[i] + A54 * k4[i]);
+            ytmp[i] = y_[i] + h * (A51 * k1_[i] + A52 * k2_[i] + A53 * k3_[i] + A54 * k4_[i]);
         }
         f(t + C5 * h, &ytmp, k5);
+        let k5_ = &k5[..n];
         for i in 0..n {
-            ytmp[i] =
-                y[i] + h * (A61 * k1[i] + A62 * k2[i] + A63 * k3[i] + A64 * k4[i] + A65 * k5[i]);
+            ytmp[i] = y_[i]
+                + h * (A61 * k1_[i] + A62 * k2_[i] + A63 * k3_[i] + A64 * k4_[i] + A65 * k5_[i]);
         }
         f(t + h, &ytmp, k6);
+        let k6_ = &k6[..n];
         for i in 0..n {
-            ynew[i] =
-                y[i] + h * (A71 * k1[i] + A73 * k3[i] + A74 * k4[i] + A75 * k5[i] + A76 * k6[i]);
+            ynew[i] = y_[i]
+                + h * (A71 * k1_[i] + A73 * k3_[i] + A74 * k4_[i] + A75 * k5_[i] + A76 * k6_[i]);
         }
         f(t + h, &ynew, k7);
         stats.evaluations += 6;
         let mut err = 0.0;
+        let (k7_, ynew_, atol) = (&k7[..n], &ynew[..n], &tol.atol[..n]);
         for i in 0..n {
-            let e =
-                h * (E1 * k1[i] + E3 * k3[i] + E4 * k4[i] + E5 * k5[i] + E6 * k6[i] + E7 * k7[i]);
-            let sk = tol.atol[i] + tol.rtol * y[i].abs().max(ynew[i].abs());
+            let e = h
+                * (E1 * k1_[i]
+                    + E3 * k3_[i]
+                    + E4 * k4_[i]
+                    + E5 * k5_[i]
+                    + E6 * k6_[i]
+                    + E7 * k7_[i]);
+            let sk = atol[i] + tol.rtol * y_[i].abs().max(ynew_[i].abs());
             err += (e / sk).powi(2);
         }
         let err = (err / n as f64).sqrt();
@@ -177,18 +190,26 @@ pub fn integrate(
         if err <= 1.0 {
             facold = err.max(1e-4);
             stats.accepted += 1;
-            // dense output coefficients
-            for i in 0..n {
-                let ydiff = ynew[i] - y[i];
-                let bspl = h * k1[i] - ydiff;
-                rcont[0][i] = y[i];
-                rcont[1][i] = ydiff;
-                rcont[2][i] = bspl;
-                rcont[3][i] = ydiff - h * k7[i] - bspl;
-                rcont[4][i] = h
-                    * (D1 * k1[i] + D3 * k3[i] + D4 * k4[i] + D5 * k5[i] + D6 * k6[i] + D7 * k7[i]);
-            }
             let t_new = t + h;
+            // Dense output coefficients, only for steps that hold an output instant.
+            let emits = next_out < outputs.len() && outputs[next_out] <= t_new;
+            if emits {
+                for i in 0..n {
+                    let ydiff = ynew[i] - y[i];
+                    let bspl = h * k1[i] - ydiff;
+                    rcont[0][i] = y[i];
+                    rcont[1][i] = ydiff;
+                    rcont[2][i] = bspl;
+                    rcont[3][i] = ydiff - h * k7[i] - bspl;
+                    rcont[4][i] = h
+                        * (D1 * k1[i]
+                            + D3 * k3[i]
+                            + D4 * k4[i]
+                            + D5 * k5[i]
+                            + D6 * k6[i]
+                            + D7 * k7[i]);
+                }
+            }
             while next_out < outputs.len() && outputs[next_out] <= t_new {
                 let th = (outputs[next_out] - t) / h;
                 let th1 = 1.0 - th;

@@ -135,6 +135,22 @@ pub struct GuidanceSystem<'a> {
     /// Static tension of each primary device at the nominal gap and bias current: one half
     /// magnet's attraction (a magnet has two halves and two devices).
     preload_n: f64,
+    /// Per-evaluation work space, sized to the vehicle once (not re-initialised at the
+    /// maximum sizes on every call of the right-hand side).
+    scratch: std::cell::RefCell<Scratch>,
+}
+
+#[derive(Default)]
+struct Scratch {
+    frames: Vec<TrackPoint>,
+    poses: Vec<Pose>,
+    /// The rail under each frame's front and back halves, looked up once per evaluation.
+    rails: Vec<[Option<TrackPoint>; 2]>,
+    /// Per unit: true gap, its rate, the sensor point and the rail normal there.
+    gap: Vec<f64>,
+    gap_rate: Vec<f64>,
+    points: Vec<[f64; 2]>,
+    normals: Vec<[f64; 2]>,
 }
 
 impl<'a> GuidanceSystem<'a> {
@@ -192,6 +208,15 @@ impl<'a> GuidanceSystem<'a> {
             inertia,
             eddy,
             preload_n,
+            scratch: std::cell::RefCell::new(Scratch {
+                frames: vec![TrackPoint::default(); vehicle.frame_names.len()],
+                poses: vec![Pose::default(); vehicle.bodies.len()],
+                rails: vec![[None; 2]; vehicle.frame_names.len()],
+                gap: vec![0.0; vehicle.units.len()],
+                gap_rate: vec![0.0; vehicle.units.len()],
+                points: vec![[0.0; 2]; vehicle.units.len()],
+                normals: vec![[0.0; 2]; vehicle.units.len()],
+            }),
         }
     }
 
@@ -223,11 +248,19 @@ impl<'a> GuidanceSystem<'a> {
         let l = self.layout;
         let (s_front, speed, accel) = self.kinematics(t);
         let nf = v.frame_names.len();
-        let mut frames = [TrackPoint::default(); MAX_FRAMES];
-        for (n, fr) in frames.iter_mut().enumerate().take(nf) {
+        let mut scratch = self.scratch.borrow_mut();
+        let Scratch {
+            frames,
+            poses,
+            rails,
+            gap,
+            gap_rate,
+            points,
+            normals,
+        } = &mut *scratch;
+        for (n, fr) in frames.iter_mut().enumerate() {
             *fr = self.line.at(s_front + v.frame_x_m[n]);
         }
-        let mut poses = [Pose::default(); MAX_BODIES];
         for (b, body) in v.bodies.iter().enumerate() {
             let tp = &frames[body.frame];
             let nrm = tp.normal();
@@ -313,12 +346,8 @@ impl<'a> GuidanceSystem<'a> {
 
         // Magnet halves: gap at the sensor, coil, controller (eq. 35).
         let half_len = p.magnet_length_m / 4.0;
-        let mut gap = [0.0f64; MAX_UNITS];
-        let mut gap_rate = [0.0f64; MAX_UNITS];
-        let mut points = [[0.0f64; 2]; MAX_UNITS];
-        let mut normals = [[0.0f64; 2]; MAX_UNITS];
         // Left and right halves at one position see the same rail point: look it up once.
-        let mut rails: [[Option<TrackPoint>; 2]; MAX_FRAMES] = [[None; 2]; MAX_FRAMES];
+        rails.iter_mut().for_each(|r| *r = [None; 2]);
         for (u, unit) in v.units.iter().enumerate() {
             let mag = &v.magnets[unit.magnet];
             let bm = mag.body;
@@ -366,7 +395,7 @@ impl<'a> GuidanceSystem<'a> {
 
         // Rigid bodies in their track frames (eq. 26 with eq. 18 and 25, general V(t)).
         let mut cant = [(0.0, 1.0); MAX_FRAMES];
-        for (c, fr) in cant.iter_mut().zip(&frames).take(nf) {
+        for (c, fr) in cant.iter_mut().zip(frames.iter()).take(nf) {
             *c = crate::line::rotate(0.0, 1.0, fr.theta);
         }
         for b in 0..l.bodies {
