@@ -415,15 +415,18 @@ impl<'a> GuidanceSystem<'a> {
         if let Some(o) = obs {
             o.s_front_m = s_front;
             o.speed_mps = speed;
+            // Both magnets of a frame end at the same arc positions: one lookup per end.
+            rails.iter_mut().for_each(|r| *r = [None; 2]);
             for (mi, mag) in v.magnets.iter().enumerate() {
-                let fr = &frames[v.bodies[mag.body].frame];
+                let frame = v.bodies[mag.body].frame;
+                let fr = &frames[frame];
                 let w = mag.side * p.magnet_lateral_m;
                 for (k, xe) in [p.magnet_length_m / 2.0, -p.magnet_length_m / 2.0]
                     .into_iter()
                     .enumerate()
                 {
                     let pt = poses[mag.body].point(xe, w);
-                    let rail = self.line.at(fr.s + xe);
+                    let rail = *rails[frame][k].get_or_insert_with(|| self.line.at(fr.s + xe));
                     let e = dot(sub(pt, [rail.x, rail.y]), rail.normal()) - w;
                     o.edge_gap_m[mi][k] = p.nominal_gap_m - mag.side * e;
                 }
