@@ -27,6 +27,7 @@ pub struct CompareFlags {
     /// Largest lag between the units' signals and the speed searched (s).
     #[arg(long, default_value_t = 2.0)]
     pub max_lag_s: f64,
+    /// Print the summary as JSON on stdout.
     #[arg(long)]
     pub json: bool,
 }
@@ -38,6 +39,7 @@ pub struct Args {
     /// The simulated run directory (from `guidance simulate`); its manifest names the vehicle
     /// and line, used again when calibrating.
     pub simulated: PathBuf,
+    /// Output directory: report.html, report.md, summary.json, plots/.
     #[arg(long)]
     pub out: PathBuf,
     /// Vehicle file for re-simulation; default: the one the simulated run used.
@@ -56,6 +58,7 @@ pub struct ScoreArgs {
     pub reference: PathBuf,
     /// Candidate signal, put onto the reference's instants by linear interpolation.
     pub candidate: PathBuf,
+    /// Print the summary as JSON on stdout.
     #[arg(long)]
     pub json: bool,
 }
@@ -239,6 +242,7 @@ pub struct ValidateArgs {
     #[arg(long, default_value = "data/can/units.toml")]
     pub map: PathBuf,
     /// Output: `measured/` and `simulated/` run directories, the report beside them.
+    /// Output directory: report.html, report.md, summary.json, plots/.
     #[arg(long)]
     pub out: PathBuf,
     #[command(flatten)]

@@ -27,15 +27,18 @@ pub struct Args {
     /// Margin below which an end is `watch` (mm); default from `--defaults`.
     #[arg(long)]
     pub watch_mm: Option<f64>,
+    /// Clearance, watch band, planned speeds and baseline tolerance.
     #[arg(long, default_value = "data/risk/clearance.toml")]
     pub defaults: PathBuf,
     /// An earlier run on the same line: per unit, is the new run's minimum gap worse?
     #[arg(long)]
     pub baseline: Option<PathBuf>,
+    /// Output directory: report.html, report.md, summary.json, plots/.
     #[arg(long)]
     pub out: PathBuf,
     #[command(flatten)]
     pub model: ModelArgs,
+    /// Print the summary as JSON on stdout.
     #[arg(long)]
     pub json: bool,
 }
