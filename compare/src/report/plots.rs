@@ -45,6 +45,39 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (a - pad, b + pad)
 }
 
+type Chart<'a, DB> = ChartContext<
+    'a,
+    DB,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+/// A titled chart with labelled axes and a light grid: the house style of every plot here.
+fn axes<'a, DB: DrawingBackend>(
+    area: &'a DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    x: std::ops::Range<f64>,
+    y: std::ops::Range<f64>,
+    x_desc: &str,
+    y_desc: &str,
+) -> Result<Chart<'a, DB>, String> {
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, (FAMILY, 15))
+        .margin(8)
+        .x_label_area_size(30)
+        .y_label_area_size(50)
+        .build_cartesian_2d(x, y)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc(y_desc)
+        .label_style((FAMILY, 11))
+        .light_line_style(WHITE.mix(0.0))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    Ok(chart)
+}
+
 /// One panel: measured and model against time.
 fn panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, plotters::coord::Shift>,
@@ -55,21 +88,7 @@ fn panel<DB: DrawingBackend>(
 ) -> Result<(), String> {
     let (x0, x1) = range(p.t_s.iter().copied());
     let (y0, y1) = range(p.measured.iter().chain(&p.simulated).map(|v| v - shift));
-    let mut chart = ChartBuilder::on(area)
-        .caption(title, (FAMILY, 15))
-        .margin(6)
-        .x_label_area_size(28)
-        .y_label_area_size(48)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(|e| e.to_string())?;
-    chart
-        .configure_mesh()
-        .x_desc("t (s)")
-        .y_desc(y_label)
-        .label_style((FAMILY, 11))
-        .light_line_style(WHITE.mix(0.0))
-        .draw()
-        .map_err(|e| e.to_string())?;
+    let mut chart = axes(area, title, x0..x1, y0..y1, "t (s)", y_label)?;
     chart
         .draw_series(LineSeries::new(
             p.t_s.iter().zip(&p.measured).map(|(t, v)| (*t, v - shift)),
@@ -110,20 +129,14 @@ pub fn speed(path: &Path, run: &RunData) -> Result<(), CompareError> {
             .collect();
         let (x0, x1) = range(kmh.iter().map(|p| p.0));
         let (_, y1) = range(kmh.iter().map(|p| p.1));
-        let mut chart = ChartBuilder::on(&root)
-            .caption("Measured speed", (FAMILY, 16))
-            .margin(8)
-            .x_label_area_size(30)
-            .y_label_area_size(50)
-            .build_cartesian_2d(x0..x1, 0.0..y1.max(1.0))
-            .map_err(|e| e.to_string())?;
-        chart
-            .configure_mesh()
-            .x_desc("t (s)")
-            .y_desc("speed (km/h)")
-            .label_style((FAMILY, 12))
-            .draw()
-            .map_err(|e| e.to_string())?;
+        let mut chart = axes(
+            &root,
+            "Measured speed",
+            x0..x1,
+            0.0..y1.max(1.0),
+            "t (s)",
+            "speed (km/h)",
+        )?;
         chart
             .draw_series(LineSeries::new(kmh, MODEL.stroke_width(2)))
             .map_err(|e| e.to_string())?;
@@ -189,24 +202,14 @@ pub fn all_units(
             let o = offsets_mm(n);
             u.gap_mm.value.iter().map(move |v| v - o)
         }));
-        let mut chart = ChartBuilder::on(&root)
-            .caption(
-                "Model: true gap at every unit's sensor (calibrated)",
-                (FAMILY, 16),
-            )
-            .margin(8)
-            .x_label_area_size(30)
-            .y_label_area_size(50)
-            .right_y_label_area_size(10)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(|e| e.to_string())?;
-        chart
-            .configure_mesh()
-            .x_desc("t (s)")
-            .y_desc("gap (mm)")
-            .label_style((FAMILY, 12))
-            .draw()
-            .map_err(|e| e.to_string())?;
+        let mut chart = axes(
+            &root,
+            "Model: true gap at every unit's sensor (calibrated)",
+            x0..x1,
+            y0..y1,
+            "t (s)",
+            "gap (mm)",
+        )?;
         let n = model.units.len().max(1);
         for (k, (name, u)) in model.units.iter().enumerate() {
             let colour = HSLColor(k as f64 / n as f64 * 0.85, 0.7, 0.45);
@@ -256,23 +259,14 @@ pub fn closest_ends(
             let pts = r.curves.iter().flat_map(|c| c.points[e].iter().copied());
             let (x0, x1) = range(pts.clone().map(|p| p.0));
             let (y0, y1) = range(pts.map(|p| p.1).chain([r.options.clearance_mm]));
-            let mut chart = ChartBuilder::on(cell)
-                .caption(
-                    format!("{} {} end: gap along the line", end.magnet, end.end),
-                    (FAMILY, 15),
-                )
-                .margin(8)
-                .x_label_area_size(30)
-                .y_label_area_size(50)
-                .build_cartesian_2d(x0..x1, y0..y1)
-                .map_err(|e| e.to_string())?;
-            chart
-                .configure_mesh()
-                .x_desc("arc position of the end (m)")
-                .y_desc("end gap (mm)")
-                .label_style((FAMILY, 11))
-                .draw()
-                .map_err(|e| e.to_string())?;
+            let mut chart = axes(
+                cell,
+                &format!("{} {} end: gap along the line", end.magnet, end.end),
+                x0..x1,
+                y0..y1,
+                "arc position of the end (m)",
+                "end gap (mm)",
+            )?;
             let n = r.curves.len().max(1);
             for (k, c) in r.curves.iter().enumerate() {
                 let colour = if k == 0 {
