@@ -61,6 +61,22 @@ impl Paired {
         self.t_s.is_empty()
     }
 
+    /// The samples not flagged in `drop`.
+    pub fn without(&self, drop: &[bool]) -> Paired {
+        let keep = |v: &[f64]| -> Vec<f64> {
+            v.iter()
+                .zip(drop)
+                .filter(|(_, d)| !**d)
+                .map(|(x, _)| *x)
+                .collect()
+        };
+        Paired {
+            t_s: keep(&self.t_s),
+            measured: keep(&self.measured),
+            simulated: keep(&self.simulated),
+        }
+    }
+
     /// measured - simulated, sample by sample.
     pub fn residuals(&self) -> Vec<f64> {
         self.measured
@@ -142,16 +158,10 @@ fn noise_scales(m: &UnitTraces, s: &UnitTraces, map: &TimeMap) -> [f64; 2] {
         .into_iter()
         .enumerate()
     {
-        let p = pair(mt, st, map);
-        let r = p.residuals();
-        let mut d: Vec<f64> = r.windows(2).map(|w| (w[1] - w[0]).abs()).collect();
-        if d.is_empty() {
-            continue;
-        }
-        d.sort_by(f64::total_cmp);
         // Below a µm or a mA the noise is quantisation: floor it.
-        let floor = 1e-3;
-        out[k] = (1.4826 * d[d.len() / 2] / std::f64::consts::SQRT_2).max(floor);
+        if let Some(n) = crate::robust::difference_noise(&pair(mt, st, map).residuals()) {
+            out[k] = n.max(1e-3);
+        }
     }
     out
 }

@@ -33,6 +33,14 @@ impl ModelSetup {
         }
     }
 
+    /// Front frame's arc position at t = 0 (m): the configured one, else where `simulate`
+    /// starts by default (the vehicle's rear 1 m onto the line).
+    pub fn start_s_m(&self) -> f64 {
+        self.config
+            .start_s_m
+            .unwrap_or_else(|| -self.vehicle.extent_m().0 + 1.0)
+    }
+
     /// Simulations run so far through this setup (and its clones).
     pub fn simulations(&self) -> usize {
         self.simulations.load(Ordering::Relaxed)

@@ -5,7 +5,7 @@ use crate::align::{estimate_lag, pair, LagEstimate, Paired, TimeMap};
 use crate::calibrate::{calibrate, Calibration, ModelSetup};
 use crate::metrics::{score, Scores};
 use crate::offsets::{self, SensorOffset};
-use crate::robust::huber_location;
+use crate::robust::{difference_noise, spikes};
 use crate::run_data::RunData;
 use crate::thresholds::Thresholds;
 use crate::trace::{uniform_grid, Trace};
@@ -33,14 +33,6 @@ impl Default for CompareOptions {
             thresholds: Thresholds::default(),
         }
     }
-}
-
-/// What a comparison needs to know of the model: the vehicle and line the simulated run used
-/// and where it started, plus the setup to re-simulate with.
-pub struct ModelContext {
-    pub setup: ModelSetup,
-    /// Front frame's arc position at t = 0 (m).
-    pub start_s_m: f64,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -172,12 +164,12 @@ fn score_window(
 pub fn compare(
     measured: &RunData,
     simulated: &RunData,
-    model: &ModelContext,
+    model: &ModelSetup,
     opts: &CompareOptions,
     mut progress: impl FnMut(&str),
 ) -> Result<Comparison, CompareError> {
-    let vehicle = &model.setup.vehicle;
-    let line = &model.setup.line;
+    let vehicle = &model.vehicle;
+    let line = &model.line;
     for (what, r) in [("measured", measured), ("simulated", simulated)] {
         if r.units.values().all(|u| u.gap_mm.is_empty()) {
             return Err(CompareError::Data(format!(
@@ -310,24 +302,17 @@ pub fn compare(
         ] {
             let p = pair(mt, st, &map);
             let r = p.residuals();
-            // Noise from sample-to-sample differences: model misfit varies slowly and
-            // must not inflate it.
-            let mut d: Vec<f64> = r.windows(2).map(|w| (w[1] - w[0]).abs()).collect();
-            if d.is_empty() {
-                continue;
-            }
-            d.sort_by(f64::total_cmp);
-            let scale = (1.4826 * d[d.len() / 2] / std::f64::consts::SQRT_2).max(if is_gap {
-                0.005
-            } else {
-                0.01
-            });
-            let Some(est) = huber_location(&r) else {
+            let Some(noise) = difference_noise(&r) else {
                 continue;
             };
+            let scale = noise.max(if is_gap { 0.005 } else { 0.01 });
+            let spike = if is_gap {
+                spikes(&r, scale)
+            } else {
+                vec![false; r.len()]
+            };
             for k in 0..p.len() {
-                let spike = is_gap && ((r[k] - est.value) / est.scale.max(scale)).abs() > 8.0;
-                if !spike {
+                if !spike[k] {
                     samples.push(crate::calibrate::FitSample {
                         unit: u.clone(),
                         is_gap,
@@ -345,13 +330,8 @@ pub fn compare(
         measured,
         lag_s: lag.lag_s,
     };
-    let (calibration, calibrated_values, calibrated) = calibrate(
-        &model.setup,
-        &pair_init,
-        &opts.calibrate,
-        &fit,
-        &mut progress,
-    )?;
+    let (calibration, calibrated_values, calibrated) =
+        calibrate(model, &pair_init, &opts.calibrate, &fit, &mut progress)?;
 
     progress("align again");
     // The lag again, now the model carries offsets and calibration: the currents count too.
@@ -396,10 +376,10 @@ pub fn compare(
             let x = x_of(u);
             let a = measured
                 .distance_m
-                .first_time_at(w.s0_m - model.start_s_m - x);
+                .first_time_at(w.s0_m - model.start_s_m() - x);
             let b = measured
                 .distance_m
-                .first_time_at(w.s1_m - model.start_s_m - x);
+                .first_time_at(w.s1_m - model.start_s_m() - x);
             if let (Some(a), Some(b)) = (a, b) {
                 spans.push(WindowSpan {
                     name: w.name.clone(),
@@ -424,52 +404,22 @@ pub fn compare(
         let current = pair(&mu.current_a, &cu.current_a, &map_cal);
         let mut signals = BTreeMap::new();
         let mut min_meas = f64::INFINITY;
-        for (key, mt, st, cal_map_run, p, shift) in [
-            (
-                "gap_mm_raw",
-                &mu.gap_mm,
-                &su.gap_mm,
-                simulated,
-                &gap_raw,
-                0.0,
-            ),
-            ("gap_mm", &mu.gap_mm, &cu.gap_mm, &calibrated, &gap, o_model),
-            (
-                "current_a_raw",
-                &mu.current_a,
-                &su.current_a,
-                simulated,
-                &current_raw,
-                0.0,
-            ),
-            (
-                "current_a",
-                &mu.current_a,
-                &cu.current_a,
-                &calibrated,
-                &current,
-                0.0,
-            ),
+        for (key, st, cal_map_run, p, shift) in [
+            ("gap_mm_raw", &su.gap_mm, simulated, &gap_raw, 0.0),
+            ("gap_mm", &cu.gap_mm, &calibrated, &gap, o_model),
+            ("current_a_raw", &su.current_a, simulated, &current_raw, 0.0),
+            ("current_a", &cu.current_a, &calibrated, &current, 0.0),
         ] {
             let m = TimeMap::new(measured, cal_map_run, lag.lag_s);
-            let r = p.residuals();
-            let est = huber_location(&r);
-            // Single-frame CAN spikes (beyond 8 robust sigmas) are counted and left out of
-            // the scores: one bad frame must not fail a unit.
-            let outlier =
-                |k: usize| est.is_some_and(|e| ((r[k] - e.value) / e.scale.max(1e-6)).abs() > 8.0);
-            let keep: Vec<usize> = (0..r.len()).filter(|&k| !outlier(k)).collect();
-            let outliers = r.len() - keep.len();
-            let clean = Paired {
-                t_s: keep.iter().map(|&k| p.t_s[k]).collect(),
-                measured: keep.iter().map(|&k| p.measured[k]).collect(),
-                simulated: keep.iter().map(|&k| p.simulated[k]).collect(),
-            };
+            // Single-frame CAN spikes are counted and left out of the scores: one bad frame
+            // must not fail a unit.
+            let spike = spikes(&p.residuals(), 1e-6);
+            let outliers = spike.iter().filter(|s| **s).count();
+            let clean = p.without(&spike);
             let clean_trace = Trace {
                 t_s: clean.t_s.clone(),
                 value: clean.measured.clone(),
             };
-            let _ = mt;
             if key == "gap_mm" {
                 for v in &clean.measured {
                     min_meas = min_meas.min(v - shift);

@@ -18,7 +18,7 @@ pub mod trace;
 pub mod windows;
 
 pub use calibrate::ModelSetup;
-pub use compare::{compare, CompareOptions, Comparison, ModelContext};
+pub use compare::{compare, CompareOptions, Comparison};
 pub use run_data::RunData;
 pub use thresholds::Thresholds;
 

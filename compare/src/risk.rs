@@ -4,7 +4,6 @@
 
 use crate::align::{pair, TimeMap};
 use crate::calibrate::ModelSetup;
-use crate::robust::huber_location;
 use crate::run_data::RunData;
 use crate::windows::unit_x_m;
 use crate::CompareError;
@@ -287,12 +286,11 @@ fn corrected_unit(
         return None;
     }
     let r = p.residuals();
-    let est = huber_location(&r)?;
+    let spike = crate::robust::spikes(&r, 1e-6);
     let mut samples = Vec::new();
-    let (mut sse, mut n, mut spikes) = (0.0, 0usize, 0usize);
+    let (mut sse, mut n) = (0.0, 0usize);
     for k in 0..p.len() {
-        if ((r[k] - est.value) / est.scale.max(1e-6)).abs() > 8.0 {
-            spikes += 1;
+        if spike[k] {
             continue;
         }
         let Some(d) = map.distance_m(p.t_s[k]) else {
@@ -308,7 +306,7 @@ fn corrected_unit(
         samples,
         model_min,
         rmse: (sse / n.max(1) as f64).sqrt(),
-        spikes,
+        spikes: spike.iter().filter(|s| **s).count(),
     })
 }
 
@@ -358,7 +356,7 @@ pub fn risk(
         .map(|c| c.parameters.iter().map(|(k, v)| (k.clone(), *v)).collect())
         .unwrap_or_default();
     let lag = calibration.map_or(0.0, |c| c.lag_s);
-    let start_s = setup.config.start_s_m.unwrap_or(0.0);
+    let start_s = setup.start_s_m();
     if measured.speed_mps.len() < 2 {
         return Err(CompareError::Data(format!(
             "{}: the run needs a speed to place it on the line",
@@ -497,7 +495,7 @@ pub fn risk(
             let (bv, br) = b_setup.simulate_result(&overrides, &b_setup.speed)?;
             simulations += 1;
             let b_model = RunData::from_sim(&bv, &br);
-            let b_start = b_setup.config.start_s_m.unwrap_or(0.0);
+            let b_start = b_setup.start_s_m();
             let mut rows = Vec::new();
             for (k, u) in vehicle.units.iter().enumerate() {
                 let (Some(new), Some(old)) = (

@@ -74,6 +74,28 @@ pub fn huber_location(x: &[f64]) -> Option<Estimate> {
     })
 }
 
+/// Noise level of a residual series from its sample-to-sample differences (1.4826 MAD of the
+/// differences / sqrt 2): model misfit varies slowly and does not inflate it.
+pub fn difference_noise(r: &[f64]) -> Option<f64> {
+    let mut d: Vec<f64> = r.windows(2).map(|w| (w[1] - w[0]).abs()).collect();
+    if d.is_empty() {
+        return None;
+    }
+    Some(1.4826 * median(&mut d) / std::f64::consts::SQRT_2)
+}
+
+/// Single-frame CAN spikes: samples beyond 8 robust sigmas (at least `min_scale`) of the
+/// series' Huber location.
+pub fn spikes(r: &[f64], min_scale: f64) -> Vec<bool> {
+    match huber_location(r) {
+        Some(e) => r
+            .iter()
+            .map(|v| ((v - e.value) / e.scale.max(min_scale)).abs() > 8.0)
+            .collect(),
+        None => vec![false; r.len()],
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -112,6 +134,24 @@ mod tests {
         let expected = 0.5 / 100.0;
         assert!((e.sigma / expected - 1.0).abs() < 0.1, "sigma {}", e.sigma);
         assert!((e.value - 3.0).abs() < 4.0 * expected);
+    }
+
+    #[test]
+    fn spikes_are_flagged_and_slow_drift_is_not_noise() {
+        // A slow ramp with alternating ±0.01 noise and one 1.0 spike.
+        let mut r: Vec<f64> = (0..200)
+            .map(|k| k as f64 * 1e-3 + if k % 2 == 0 { 0.01 } else { -0.01 })
+            .collect();
+        r[50] += 1.0;
+        let s = spikes(&r, 1e-6);
+        assert_eq!(s.iter().filter(|x| **x).count(), 1);
+        assert!(s[50]);
+        // Differences of ±0.02 (plus the ramp's 1e-3): about 0.021 / sqrt 2 * 1.4826.
+        let n = difference_noise(&r).unwrap();
+        assert!(
+            (n - 1.4826 * 0.021 / std::f64::consts::SQRT_2).abs() < 2e-3,
+            "{n}"
+        );
     }
 
     #[test]

@@ -5,10 +5,9 @@ use crate::exit::{self, Failure};
 use crate::progress::Progress;
 use anyhow::{Context, Result};
 use guidance_compare::{
-    compare, report, CompareError, CompareOptions, Comparison, ModelContext, ModelSetup, RunData,
-    Thresholds,
+    compare, report, CompareError, CompareOptions, Comparison, ModelSetup, RunData, Thresholds,
 };
-use guidance_model::SimConfig;
+use guidance_model::{Line, SimConfig, Vehicle};
 use std::path::{Path, PathBuf};
 
 pub const DEFAULT_THRESHOLDS: &str = "data/compare/thresholds.toml";
@@ -89,14 +88,25 @@ fn options(f: &CompareFlags) -> Result<CompareOptions> {
     })
 }
 
+/// The model driven by a run's measured speed, at the rate and start `m` asks for.
+pub fn driven_by(run: &Path, vehicle: Vehicle, line: Line, m: &ModelArgs) -> Result<ModelSetup> {
+    let speed = crate::cmd::simulate::speed_from_run(run, 2.0)?;
+    let config = SimConfig {
+        rate_hz: m.rate,
+        start_s_m: m.start_m,
+        ..SimConfig::default()
+    };
+    Ok(ModelSetup::new(vehicle, line, speed, config))
+}
+
 /// The model a simulated run came from: its manifest's vehicle and line (or the flags), its
 /// `--set` overrides, start position and rate; driven by the measured speed.
-fn model_context(
+fn model_of(
     measured: &Path,
     sim: &RunData,
     vehicle: Option<&Path>,
     line: Option<&Path>,
-) -> Result<(ModelContext, ModelArgs)> {
+) -> Result<ModelSetup> {
     let m = sim.manifest.as_ref().ok_or_else(|| {
         Failure::NoInput(format!(
             "{}: no manifest.json, so the model it came from is unknown",
@@ -142,20 +152,7 @@ fn model_context(
             sim.dir.display()
         )
     })?;
-    let speed = crate::cmd::simulate::speed_from_run(measured, 2.0)?;
-    let start = args.start_m.unwrap_or_else(|| -vehicle.extent_m().0 + 1.0);
-    let config = SimConfig {
-        rate_hz: args.rate,
-        start_s_m: Some(start),
-        ..SimConfig::default()
-    };
-    Ok((
-        ModelContext {
-            setup: ModelSetup::new(vehicle, line, speed, config),
-            start_s_m: start,
-        },
-        args,
-    ))
+    driven_by(measured, vehicle, line, &args)
 }
 
 fn load_run(dir: &Path) -> Result<RunData> {
@@ -176,13 +173,11 @@ pub fn compare_and_report(
     let opts = options(flags)?;
     let measured = load_run(measured_dir)?;
     let simulated = load_run(simulated_dir)?;
-    let (ctx, _) = model_context(measured_dir, &simulated, vehicle, line)?;
+    let model = model_of(measured_dir, &simulated, vehicle, line)?;
     let mut facts = facts;
-    facts
-        .line
-        .get_or_insert_with(|| ctx.setup.line.name.clone());
+    facts.line.get_or_insert_with(|| model.line.name.clone());
     let bar = progress.steps(0, "compare");
-    let c = compare(&measured, &simulated, &ctx, &opts, |stage| {
+    let c = compare(&measured, &simulated, &model, &opts, |stage| {
         bar.set_message(stage.to_string());
         bar.tick();
     })
@@ -190,8 +185,7 @@ pub fn compare_and_report(
     bar.finish_and_clear();
     let bar = progress.steps(0, "report");
     bar.tick();
-    let summary =
-        report::write(out, &c, &facts, &measured, &ctx.setup.vehicle).map_err(classify)?;
+    let summary = report::write(out, &c, &facts, &measured, &model.vehicle).map_err(classify)?;
     bar.finish_and_clear();
     if flags.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);

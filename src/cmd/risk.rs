@@ -1,15 +1,14 @@
 //! `guidance risk`: new controller data against the friction risk the calibrated model predicts.
 
-use crate::cmd::compare::classify;
-use crate::cmd::simulate::{load_model, speed_from_run, ModelArgs};
+use crate::cmd::compare::{classify, driven_by};
+use crate::cmd::simulate::{load_model, ModelArgs};
 use crate::exit::{self, Failure};
 use crate::progress::Progress;
 use anyhow::Result;
 use guidance_compare::report::risk_report;
 use guidance_compare::risk::{self, CalibrationFile, RiskOptions, Status};
-use guidance_compare::{ModelSetup, RunData};
-use guidance_model::{Line, SimConfig, Vehicle};
-use std::path::{Path, PathBuf};
+use guidance_compare::RunData;
+use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -43,22 +42,6 @@ pub struct Args {
     pub json: bool,
 }
 
-fn setup_for(run: &Path, vehicle: &Vehicle, line: &Line, m: &ModelArgs) -> Result<ModelSetup> {
-    let speed = speed_from_run(run, 2.0)?;
-    let start = m.start_m.unwrap_or_else(|| -vehicle.extent_m().0 + 1.0);
-    let config = SimConfig {
-        rate_hz: m.rate,
-        start_s_m: Some(start),
-        ..SimConfig::default()
-    };
-    Ok(ModelSetup::new(
-        vehicle.clone(),
-        line.clone(),
-        speed,
-        config,
-    ))
-}
-
 pub fn run(a: Args, progress: &Progress) -> Result<i32> {
     let mut opts = RiskOptions::load(&a.defaults).map_err(classify)?;
     if let Some(s) = &a.speeds {
@@ -82,11 +65,11 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
         .map_err(classify)?;
     let measured = RunData::load(&a.run).map_err(classify)?;
     let (vehicle, line) = load_model(&a.model)?;
-    let setup = setup_for(&a.run, &vehicle, &line, &a.model)?;
+    let setup = driven_by(&a.run, vehicle.clone(), line.clone(), &a.model)?;
     let baseline = match &a.baseline {
         Some(b) => Some((
             RunData::load(b).map_err(classify)?,
-            setup_for(b, &vehicle, &line, &a.model)?,
+            driven_by(b, vehicle.clone(), line.clone(), &a.model)?,
         )),
         None => None,
     };

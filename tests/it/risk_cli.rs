@@ -270,6 +270,22 @@ fn risk_bad_inputs() {
     let o = guidance(&["risk", r, "--out", out.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(65), "{}", stderr(&o));
     assert!(stderr(&o).contains("no curve"), "{}", stderr(&o));
+    // A calibration that is not one, defaults that do not parse, a bad planned speed.
+    let junk = write(dir.path(), "junk.json", b"{\"vehicle\": 3");
+    let bad_defaults = write(dir.path(), "risk.toml", b"clearance_mm = \"close\"\n");
+    let (j, d) = (junk.to_str().unwrap(), bad_defaults.to_str().unwrap());
+    let o_s = out.to_str().unwrap();
+    crate::expect_failure(
+        &["risk", r, "--calibration", j, "--out", o_s],
+        65,
+        &["junk.json", "calibration"],
+    );
+    crate::expect_failure(
+        &["risk", r, "--defaults", d, "--out", o_s],
+        65,
+        &["risk.toml"],
+    );
+    crate::expect_failure(&["risk", r, "--speeds", "0", "--out", o_s], 64, &["speeds"]);
     // A calibration from another vehicle.
     let cal = write(
         dir.path(),

@@ -508,4 +508,15 @@ fn score_two_signals_from_csv_and_refuse_bad_lines() {
         65,
         &["bad.csv:3:", "value"],
     );
+    // A Parquet table without a `value` column (a speed table), and a missing file.
+    let speed = dir.path().join("speed.parquet");
+    let rows = [0.0, 0.1, 0.2].map(|t| guidance_run::SpeedSample {
+        t_s: t,
+        speed_mps: 1.0,
+        distance_m: None,
+    });
+    write_table(&speed, &mut guidance_run::speed_frame(&rows).unwrap()).unwrap();
+    let (a, sp) = (pa.to_str().unwrap(), speed.to_str().unwrap());
+    expect_failure(&["score", a, sp], 65, &["speed.parquet", "`value`"]);
+    expect_failure(&["score", a, "/nonexistent.csv"], 66, &["/nonexistent.csv"]);
 }

@@ -5,6 +5,7 @@ use super::RunFacts;
 use crate::compare::{Comparison, UnitReport};
 use crate::metrics::Scores;
 
+#[derive(Clone)]
 pub enum Block {
     Heading(u8, String),
     Para(String),

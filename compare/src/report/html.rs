@@ -1,9 +1,7 @@
 //! `report.html`: the report's blocks as one self-contained HTML file, plots embedded as
 //! base64 PNG.
 
-use super::content::{build, Block};
-use super::RunFacts;
-use crate::compare::Comparison;
+use super::content::Block;
 use base64::Engine;
 
 fn esc(s: &str) -> String {
@@ -29,20 +27,6 @@ const STYLE: &str = "body{font-family:DejaVu Sans,Helvetica,Arial,sans-serif;max
 table{border-collapse:collapse;font-size:0.85em;margin:1em 0}td,th{border:1px solid #ccc;padding:3px 6px;text-align:right}\
 td:first-child,th:first-child{text-align:left}tr.fail td{background:#fde8e8}h2{border-bottom:1px solid #ddd;margin-top:2em}\
 .verdict-pass{color:#126b12}.verdict-fail{color:#a11}img{max-width:100%;border:1px solid #eee}figure{margin:1em 0}";
-
-/// `plots`: (key, caption, PNG bytes).
-pub fn render(c: &Comparison, facts: &RunFacts, plots: &[(String, String, Vec<u8>)]) -> String {
-    let keys: Vec<(String, String)> = plots
-        .iter()
-        .map(|(k, t, _)| (k.clone(), t.clone()))
-        .collect();
-    render_blocks(
-        &format!("Guidance validation: {}", facts.measured_dir),
-        build(c, facts, &keys),
-        plots,
-        c.verdict.pass,
-    )
-}
 
 /// Any report's blocks as one HTML page; a heading starting `Verdict` is coloured by `good`.
 pub fn render_blocks(

@@ -1,7 +1,6 @@
 //! `report.md`: the report's blocks as Markdown, plots linked from `plots/`.
 
-use super::content::{build, unit_rows, Block};
-use super::RunFacts;
+use super::content::{unit_rows, Block};
 use crate::compare::Comparison;
 
 fn table(head: &[String], rows: &[Vec<String>]) -> String {
@@ -24,15 +23,6 @@ fn table(head: &[String], rows: &[Vec<String>]) -> String {
 pub fn unit_table(c: &Comparison) -> String {
     let (h, rows) = unit_rows(c);
     table(&h, &rows)
-}
-
-/// `plots`: (key, caption, relative path).
-pub fn render(c: &Comparison, facts: &RunFacts, plots: &[(String, String, String)]) -> String {
-    let keys: Vec<(String, String)> = plots
-        .iter()
-        .map(|(k, t, _)| (k.clone(), t.clone()))
-        .collect();
-    render_blocks(build(c, facts, &keys), plots)
 }
 
 /// Any report's blocks as Markdown; `plots`: (key, caption, relative path).

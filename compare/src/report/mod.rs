@@ -88,6 +88,52 @@ fn positions(vehicle: &Vehicle) -> Vec<(String, Vec<String>)> {
     out
 }
 
+/// Writes one text file of a report.
+fn write_text(out: &Path, name: &str, text: String) -> Result<(), CompareError> {
+    let p = out.join(name);
+    std::fs::write(&p, text).map_err(|e| io(&p, e))
+}
+
+/// `report.md` (plots linked from `plots/`) and `report.html` (plots embedded) from one set of
+/// blocks; `plots`: (key, caption, PNG path). `good` colours the verdict heading.
+fn write_documents(
+    out: &Path,
+    title: &str,
+    blocks: Vec<content::Block>,
+    plots: &[(String, String, PathBuf)],
+    good: bool,
+) -> Result<(), CompareError> {
+    let linked: Vec<(String, String, String)> = plots
+        .iter()
+        .map(|(k, t, p)| {
+            let name = p.file_name().map(|n| n.to_string_lossy().into_owned());
+            (
+                k.clone(),
+                t.clone(),
+                format!("plots/{}", name.unwrap_or_default()),
+            )
+        })
+        .collect();
+    write_text(
+        out,
+        "report.md",
+        markdown::render_blocks(blocks.clone(), &linked),
+    )?;
+    let embedded: Vec<(String, String, Vec<u8>)> = plots
+        .iter()
+        .map(|(k, t, p)| {
+            std::fs::read(p)
+                .map(|b| (k.clone(), t.clone(), b))
+                .map_err(|e| io(p, e))
+        })
+        .collect::<Result<_, _>>()?;
+    write_text(
+        out,
+        "report.html",
+        html::render_blocks(title, blocks, &embedded, good),
+    )
+}
+
 fn io(path: &Path, e: std::io::Error) -> CompareError {
     CompareError::Io {
         path: path.display().to_string(),
@@ -145,35 +191,23 @@ pub fn write(
         comparison: c,
     })
     .map_err(|e| CompareError::Data(e.to_string()))?;
-    let write_text = |name: &str, text: String| -> Result<(), CompareError> {
-        let p = out.join(name);
-        std::fs::write(&p, text).map_err(|e| io(&p, e))
-    };
     write_text(
+        out,
         "summary.json",
         serde_json::to_string_pretty(&summary).expect("JSON") + "\n",
     )?;
-    write_text("calibration.json", calibration_json(c, &facts) + "\n")?;
-    let rel: Vec<(String, String, String)> = pngs
+    write_text(out, "calibration.json", calibration_json(c, &facts) + "\n")?;
+    let keys: Vec<(String, String)> = pngs
         .iter()
-        .map(|(k, t, p)| {
-            (
-                k.clone(),
-                t.clone(),
-                format!("plots/{}", p.file_name().unwrap().to_string_lossy()),
-            )
-        })
+        .map(|(k, t, _)| (k.clone(), t.clone()))
         .collect();
-    write_text("report.md", markdown::render(c, &facts, &rel))?;
-    let embedded: Vec<(String, String, Vec<u8>)> = pngs
-        .iter()
-        .map(|(k, t, p)| {
-            std::fs::read(p)
-                .map(|b| (k.clone(), t.clone(), b))
-                .map_err(|e| io(p, e))
-        })
-        .collect::<Result<_, _>>()?;
-    write_text("report.html", html::render(c, &facts, &embedded))?;
+    write_documents(
+        out,
+        &format!("Guidance validation: {}", facts.measured_dir),
+        content::build(c, &facts, &keys),
+        &pngs,
+        c.verdict.pass,
+    )?;
     Ok(summary)
 }
 

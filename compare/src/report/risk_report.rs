@@ -1,7 +1,7 @@
 //! The risk report: `summary.json`, `report.md`, `report.html` and `plots/` for `guidance risk`.
 
 use super::content::Block;
-use super::{html, markdown, plots};
+use super::plots;
 use crate::risk::{Risk, Status};
 use crate::CompareError;
 use std::path::Path;
@@ -162,16 +162,9 @@ fn blocks(r: &Risk, run: &str) -> Vec<Block> {
     b
 }
 
-fn io(path: &Path, e: std::io::Error) -> CompareError {
-    CompareError::Io {
-        path: path.display().to_string(),
-        message: e.to_string(),
-    }
-}
-
 pub fn write(out: &Path, r: &Risk, run: &str) -> Result<serde_json::Value, CompareError> {
     let plots_dir = out.join("plots");
-    std::fs::create_dir_all(&plots_dir).map_err(|e| io(&plots_dir, e))?;
+    std::fs::create_dir_all(&plots_dir).map_err(|e| super::io(&plots_dir, e))?;
     let map = plots_dir.join("vehicle-map.png");
     plots::vehicle_map(&map, r)?;
     let mut order: Vec<usize> = (0..r.ends.len()).collect();
@@ -179,49 +172,26 @@ pub fn write(out: &Path, r: &Risk, run: &str) -> Result<serde_json::Value, Compa
     let closest = plots_dir.join("closest-ends.png");
     plots::closest_ends(&closest, r, &order[..order.len().min(2)])?;
     let pngs = [
-        ("vehicle-map", "Margin of every magnet end", &map),
+        ("vehicle-map", "Margin of every magnet end", map),
         (
             "closest-ends",
             "The closest ends along the line, per speed (fig. 19)",
-            &closest,
+            closest,
         ),
-    ];
+    ]
+    .map(|(k, t, p)| (k.to_string(), t.to_string(), p));
     let summary = serde_json::json!({"tool": "guidance", "version": env!("CARGO_PKG_VERSION"), "run": run, "risk": r});
-    let w = |name: &str, text: String| -> Result<(), CompareError> {
-        let p = out.join(name);
-        std::fs::write(&p, text).map_err(|e| io(&p, e))
-    };
-    w(
+    super::write_text(
+        out,
         "summary.json",
         serde_json::to_string_pretty(&summary).expect("JSON") + "\n",
     )?;
-    let rel: Vec<(String, String, String)> = pngs
-        .iter()
-        .map(|(k, t, p)| {
-            (
-                k.to_string(),
-                t.to_string(),
-                format!("plots/{}", p.file_name().unwrap().to_string_lossy()),
-            )
-        })
-        .collect();
-    w("report.md", markdown::render_blocks(blocks(r, run), &rel))?;
-    let embedded: Vec<(String, String, Vec<u8>)> = pngs
-        .iter()
-        .map(|(k, t, p)| {
-            std::fs::read(p)
-                .map(|b| (k.to_string(), t.to_string(), b))
-                .map_err(|e| io(p, e))
-        })
-        .collect::<Result<_, _>>()?;
-    w(
-        "report.html",
-        html::render_blocks(
-            &format!("Guidance friction risk: {run}"),
-            blocks(r, run),
-            &embedded,
-            r.status == Status::Ok,
-        ),
+    super::write_documents(
+        out,
+        &format!("Guidance friction risk: {run}"),
+        blocks(r, run),
+        &pngs,
+        r.status == Status::Ok,
     )?;
     Ok(summary)
 }
