@@ -4,6 +4,7 @@
 //!
 //! `cargo bench --bench simulate`
 
+use guidance_model::solver::Method;
 use guidance_model::{simulate, Line, SimConfig, SpeedProfile, Vehicle};
 use std::path::Path;
 use std::time::Instant;
@@ -18,16 +19,35 @@ fn main() {
     let vehicle = Vehicle::load(&root.join("data/vehicle/tr08.toml")).unwrap();
     let line = Line::load(&root.join("data/line/jiading-curve.toml")).unwrap();
     let speed = SpeedProfile::constant(25.0 / 3.6, 120.0).unwrap();
-    let cfg = SimConfig::default();
-    let mut times = Vec::new();
-    let mut steps = 0;
+    // Both solvers side by side, interleaved, so machine noise hits them alike.
+    let methods = [Method::Bs3, Method::Dopri5];
+    let mut times = vec![Vec::new(); methods.len()];
+    let mut stats = vec![Default::default(); methods.len()];
     for _ in 0..5 {
-        let t = Instant::now();
-        let r = simulate(&vehicle, &line, &speed, &cfg, |_| {}).unwrap();
-        times.push(t.elapsed().as_secs_f64());
-        steps = r.stats.accepted;
+        for (m, method) in methods.iter().enumerate() {
+            let cfg = SimConfig {
+                method: *method,
+                ..SimConfig::default()
+            };
+            let t = Instant::now();
+            let r = simulate(&vehicle, &line, &speed, &cfg, |_| {}).unwrap();
+            times[m].push(t.elapsed().as_secs_f64());
+            stats[m] = r.stats;
+        }
     }
-    let model = median(times);
+    for (m, method) in methods.iter().enumerate() {
+        let st: &guidance_model::solver::SolverStats = &stats[m];
+        println!(
+            "model, {}: {:.3} s ({} steps, {} rejected, {} evaluations, settle included)",
+            method.name(),
+            median(times[m].clone()),
+            st.accepted,
+            st.rejected,
+            st.evaluations
+        );
+    }
+    let model = median(times[0].clone());
+    let steps = stats[0].accepted;
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("sim");
     let mut times = Vec::new();
@@ -51,5 +71,5 @@ fn main() {
         times.push(t.elapsed().as_secs_f64());
     }
     let cli = median(times);
-    println!("simulate 120 s at 25 km/h: model {model:.3} s ({:.0}x real time, {steps} steps, settle included), `guidance simulate` with all tables written {cli:.3} s ({:.0}x real time)", 120.0 / model, 120.0 / cli);
+    println!("simulate 120 s at 25 km/h: model ({}) {model:.3} s ({:.0}x real time, {steps} steps, settle included), `guidance simulate` with all tables written {cli:.3} s ({:.0}x real time)", methods[0].name(), 120.0 / model, 120.0 / cli);
 }

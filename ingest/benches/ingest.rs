@@ -3,6 +3,7 @@
 //! with the unit map, and prints frames/s and peak RSS.
 //!
 //! `cargo bench -p guidance-ingest --bench ingest [-- FRAMES]` (default 1,000,000).
+//! `INGEST_BENCH_LOG=/tmp/bench.log` keeps the log it writes, for profiling the CLI on it.
 
 use guidance_ingest::{candump, ingest_log, CanFrame, Database, IngestJob, UnitMap};
 use std::io::Write;
@@ -30,7 +31,10 @@ fn main() {
     let db = Database::load(&dbc).unwrap();
     let map = UnitMap::load(&map_path, &db).unwrap();
     let tmp = tempfile::tempdir().unwrap();
-    let log = tmp.path().join("bench.log");
+    // INGEST_BENCH_LOG=path keeps the generated log, e.g. to profile `guidance ingest` on it
+    let log = std::env::var_os("INGEST_BENCH_LOG")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| tmp.path().join("bench.log"));
 
     let mut w = std::io::BufWriter::new(std::fs::File::create(&log).unwrap());
     let mut line = String::new();

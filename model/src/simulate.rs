@@ -2,7 +2,7 @@
 //! profile and sample it at a fixed rate.
 
 use crate::line::Line;
-use crate::solver::{integrate, SolverError, SolverStats, Tolerances};
+use crate::solver::{integrate, Method, SolverError, SolverStats, Tolerances};
 use crate::speed::SpeedProfile;
 use crate::system::{GuidanceSystem, Motion, Observation};
 use crate::vehicle::Vehicle;
@@ -29,6 +29,7 @@ pub enum SimError {
 pub struct SimConfig {
     /// Output samples per second.
     pub rate_hz: f64,
+    pub method: Method,
     pub rtol: f64,
     /// Seconds held still at the start before t = 0, so offsets and loads settle.
     pub settle_s: f64,
@@ -40,6 +41,7 @@ impl Default for SimConfig {
     fn default() -> Self {
         SimConfig {
             rate_hz: 50.0,
+            method: Method::default(),
             rtol: 1e-6,
             settle_s: 5.0,
             start_s_m: None,
@@ -66,7 +68,7 @@ pub struct SimResult {
 }
 
 /// Absolute tolerances per state, in the state's own units (m, rad, m/s, rad/s, A, m*s).
-pub fn tolerances(sys: &GuidanceSystem, rtol: f64) -> Tolerances {
+pub fn tolerances(sys: &GuidanceSystem, method: Method, rtol: f64) -> Tolerances {
     let l = sys.layout;
     let mut atol = vec![0.0; l.len()];
     let scale = rtol / 1e-6;
@@ -81,6 +83,7 @@ pub fn tolerances(sys: &GuidanceSystem, rtol: f64) -> Tolerances {
         atol[l.integral(u)] = 1e-9 * scale;
     }
     Tolerances {
+        method,
         rtol,
         atol,
         h_max: 0.05,
@@ -123,7 +126,7 @@ pub fn simulate(
         let hold = GuidanceSystem::new(vehicle, line, speed, Motion::Hold { s_front_m: start });
         let mut x = hold.nominal_state();
         if cfg.settle_s > 0.0 {
-            let tol = tolerances(&hold, cfg.rtol);
+            let tol = tolerances(&hold, cfg.method, cfg.rtol);
             let mut end = x.clone();
             integrate(
                 |t, y, d| hold.eval(t, y, d, None),
@@ -145,7 +148,7 @@ pub fn simulate(
             s_front0_m: start - speed.at(t0).0,
         },
     );
-    let tol = tolerances(&sys, cfg.rtol);
+    let tol = tolerances(&sys, cfg.method, cfg.rtol);
     let n = ((speed.t_end() - t0) * cfg.rate_hz).floor() as usize + 1;
     let outputs: Vec<f64> = (0..n).map(|k| t0 + k as f64 / cfg.rate_hz).collect();
     let l = sys.layout;

@@ -1,6 +1,12 @@
-//! Dormand-Prince 5(4) with PI step control and 4th-order dense output (Hairer, Nørsett &
-//! Wanner, `dopri5`). Owned here: `ode_solvers` 0.6 has known defects (STYLE.md), and the
-//! guidance system is small enough that a direct implementation is the fastest measured.
+//! Explicit embedded Runge-Kutta pairs with PI step control and dense output:
+//! Bogacki-Shampine 3(2) (the default) and Dormand-Prince 5(4) (Hairer, Nørsett & Wanner,
+//! `dopri5`). Owned here: `ode_solvers` 0.6 has known defects (STYLE.md), and the guidance
+//! system is small enough that a direct implementation is the fastest measured.
+//!
+//! Why 3(2) by default: the guidance system's step is set by stability, not accuracy. Its
+//! fastest modes (magnet on primary suspension, |λ| ≈ 540 1/s at 108° from the real axis)
+//! bound DP5 at h|λ| ≤ 3.25 with 6 evaluations a step and BS3 at h|λ| ≤ 2.51 with 3: BS3
+//! covers 1.54x the time per evaluation. Measured on the 120 s bench run: see the README.
 
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum SolverError {
@@ -14,8 +20,40 @@ pub enum SolverError {
     TooManySteps(usize),
 }
 
+/// Which Runge-Kutta pair steps the system.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// Bogacki-Shampine 3(2), FSAL, cubic Hermite dense output.
+    #[default]
+    Bs3,
+    /// Dormand-Prince 5(4), FSAL, 4th-order dense output.
+    Dopri5,
+}
+
+impl Method {
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Bs3 => "bs3",
+            Method::Dopri5 => "dopri5",
+        }
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "bs3" => Ok(Method::Bs3),
+            "dopri5" => Ok(Method::Dopri5),
+            _ => Err(format!("unknown solver \"{s}\" (expected bs3 or dopri5)")),
+        }
+    }
+}
+
 #[derive(Clone, Debug)]
 pub struct Tolerances {
+    pub method: Method,
     pub rtol: f64,
     /// Absolute tolerance per state component (mixed units: m, rad, A).
     pub atol: Vec<f64>,
@@ -70,6 +108,118 @@ const D7: f64 = 69997945.0 / 29380423.0;
 /// Integrates `y' = f(t, y)` from `t0` to the last of `outputs` (ascending, ≥ t0), calling
 /// `emit(t, y)` at each output time from the dense output.
 pub fn integrate(
+    f: impl FnMut(f64, &[f64], &mut [f64]),
+    t0: f64,
+    y0: &[f64],
+    outputs: &[f64],
+    tol: &Tolerances,
+    emit: impl FnMut(f64, &[f64]),
+) -> Result<SolverStats, SolverError> {
+    assert_eq!(tol.atol.len(), y0.len(), "one absolute tolerance per state");
+    match tol.method {
+        Method::Bs3 => bs3(f, t0, y0, outputs, tol, emit),
+        Method::Dopri5 => dopri5(f, t0, y0, outputs, tol, emit),
+    }
+}
+
+/// Emits the outputs at or before `t0`, evaluates `k1 = f(t0, y0)` and returns the first step
+/// (Hairer's hinit, first estimate) and the index of the next output.
+fn start(
+    f: &mut impl FnMut(f64, &[f64], &mut [f64]),
+    t0: f64,
+    y: &[f64],
+    k1: &mut [f64],
+    outputs: &[f64],
+    tol: &Tolerances,
+    emit: &mut impl FnMut(f64, &[f64]),
+) -> (f64, usize) {
+    let mut next_out = 0;
+    while next_out < outputs.len() && outputs[next_out] <= t0 {
+        emit(outputs[next_out], y);
+        next_out += 1;
+    }
+    f(t0, y, k1);
+    let (mut d0, mut d1) = (0.0f64, 0.0f64);
+    for i in 0..y.len() {
+        let sk = tol.atol[i] + tol.rtol * y[i].abs();
+        d0 += (y[i] / sk).powi(2);
+        d1 += (k1[i] / sk).powi(2);
+    }
+    let h = if d0 < 1e-10 || d1 < 1e-10 {
+        1e-6
+    } else {
+        0.01 * (d0 / d1).sqrt()
+    };
+    let t_end = *outputs.last().expect("outputs checked non-empty");
+    (h.min(tol.h_max).min(t_end - t0).max(1e-12), next_out)
+}
+
+/// PI step-size control (Hairer's, beta = 0.04, safety 0.9): the next step after one with
+/// scaled error `err` for a pair whose error is O(h^`order`).
+struct StepControl {
+    alpha: f64,
+    beta: f64,
+    facold: f64,
+}
+
+impl StepControl {
+    fn new(order: f64, beta: f64) -> Self {
+        StepControl {
+            alpha: 1.0 / order - beta * 0.75,
+            beta,
+            facold: 1e-4,
+        }
+    }
+
+    /// (accepted step's next h, rejected step's next h).
+    fn next(&mut self, h: f64, err: f64) -> (f64, f64) {
+        let fac11 = err.powf(self.alpha);
+        let fac = (fac11 / self.facold.powf(self.beta) / 0.9).clamp(0.1, 5.0);
+        (h / fac, h / (fac11 / 0.9).min(5.0))
+    }
+
+    fn accept(&mut self, err: f64) {
+        self.facold = err.max(1e-4);
+    }
+}
+
+/// The checks every step starts with; `h` shortened to land on `t_end`.
+fn check_step(
+    stats: &SolverStats,
+    tol: &Tolerances,
+    t: f64,
+    h: &mut f64,
+    t_end: f64,
+) -> Result<(), SolverError> {
+    if stats.accepted + stats.rejected >= tol.max_steps {
+        return Err(SolverError::TooManySteps(tol.max_steps));
+    }
+    if *h < 1e-12 * t.abs().max(1.0) {
+        return Err(SolverError::StepUnderflow { t, h: *h });
+    }
+    if t + 1.01 * *h >= t_end {
+        *h = t_end - t;
+    }
+    Ok(())
+}
+
+const BS_A21: f64 = 1.0 / 2.0;
+const BS_A32: f64 = 3.0 / 4.0;
+const BS_B1: f64 = 2.0 / 9.0;
+const BS_B2: f64 = 1.0 / 3.0;
+const BS_B3: f64 = 4.0 / 9.0;
+// 3rd-order minus embedded 2nd-order weights (7/24, 1/4, 1/3, 1/8).
+const BS_E1: f64 = 2.0 / 9.0 - 7.0 / 24.0;
+const BS_E2: f64 = 1.0 / 3.0 - 1.0 / 4.0;
+const BS_E3: f64 = 4.0 / 9.0 - 1.0 / 3.0;
+const BS_E4: f64 = -1.0 / 8.0;
+
+/// Gustafsson's PI gain 0.4/k (Hairer & Wanner II, IV.2). At the stability boundary, where this
+/// system runs, Hairer's 0.04 let BS3 reject 10,585 of 35,000 steps on the bench run; 0.4/3
+/// rejects 9 (0.11 to 0.15 all within 0.1 % of that).
+const BS_BETA: f64 = 0.4 / 3.0;
+
+fn bs3(
     mut f: impl FnMut(f64, &[f64], &mut [f64]),
     t0: f64,
     y0: &[f64],
@@ -78,7 +228,101 @@ pub fn integrate(
     mut emit: impl FnMut(f64, &[f64]),
 ) -> Result<SolverStats, SolverError> {
     let n = y0.len();
-    assert_eq!(tol.atol.len(), n, "one absolute tolerance per state");
+    let mut stats = SolverStats::default();
+    let Some(&t_end) = outputs.last() else {
+        return Ok(stats);
+    };
+    let mut y = y0.to_vec();
+    let mut t = t0;
+    let (mut k1, mut k2, mut k3, mut k4) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let mut ytmp = vec![0.0; n];
+    let mut ynew = vec![0.0; n];
+    let (mut h, mut next_out) = start(&mut f, t0, &y, &mut k1, outputs, tol, &mut emit);
+    stats.evaluations += 1;
+    let mut control = StepControl::new(3.0, BS_BETA);
+    let mut reject = false;
+    while t < t_end {
+        check_step(&stats, tol, t, &mut h, t_end)?;
+        let (y_, k1_) = (&y[..n], &k1[..n]);
+        for i in 0..n {
+            ytmp[i] = y_[i] + h * BS_A21 * k1_[i];
+        }
+        f(t + 0.5 * h, &ytmp, &mut k2);
+        let k2_ = &k2[..n];
+        for i in 0..n {
+            ytmp[i] = y_[i] + h * BS_A32 * k2_[i];
+        }
+        f(t + 0.75 * h, &ytmp, &mut k3);
+        let k3_ = &k3[..n];
+        for i in 0..n {
+            ynew[i] = y_[i] + h * (BS_B1 * k1_[i] + BS_B2 * k2_[i] + BS_B3 * k3_[i]);
+        }
+        f(t + h, &ynew, &mut k4);
+        stats.evaluations += 3;
+        let mut err = 0.0;
+        let (k4_, ynew_, atol) = (&k4[..n], &ynew[..n], &tol.atol[..n]);
+        for i in 0..n {
+            let e = h * (BS_E1 * k1_[i] + BS_E2 * k2_[i] + BS_E3 * k3_[i] + BS_E4 * k4_[i]);
+            let sk = atol[i] + tol.rtol * y_[i].abs().max(ynew_[i].abs());
+            err += (e / sk).powi(2);
+        }
+        let err = (err / n as f64).sqrt();
+        if !err.is_finite() {
+            if h < 1e-9 {
+                return Err(SolverError::NotFinite { t });
+            }
+            h *= 0.1;
+            reject = true;
+            stats.rejected += 1;
+            continue;
+        }
+        let (h_accept, h_reject) = control.next(h, err);
+        if err <= 1.0 {
+            control.accept(err);
+            stats.accepted += 1;
+            let t_new = t + h;
+            // Cubic Hermite through both ends and their slopes: 3rd order, as the step.
+            while next_out < outputs.len() && outputs[next_out] <= t_new {
+                let th = (outputs[next_out] - t) / h;
+                let (h00, h10, h01, h11) = (
+                    (1.0 + 2.0 * th) * (1.0 - th) * (1.0 - th),
+                    th * (1.0 - th) * (1.0 - th),
+                    th * th * (3.0 - 2.0 * th),
+                    th * th * (th - 1.0),
+                );
+                for i in 0..n {
+                    ytmp[i] = h00 * y_[i] + h10 * h * k1_[i] + h01 * ynew_[i] + h11 * h * k4_[i];
+                }
+                emit(outputs[next_out], &ytmp);
+                next_out += 1;
+            }
+            std::mem::swap(&mut y, &mut ynew);
+            std::mem::swap(&mut k1, &mut k4);
+            t = t_new;
+            if y.iter().any(|v| !v.is_finite()) {
+                return Err(SolverError::NotFinite { t });
+            }
+            let hnew = h_accept.min(tol.h_max);
+            h = if reject { hnew.min(h) } else { hnew };
+            reject = false;
+        } else {
+            h = h_reject;
+            reject = true;
+            stats.rejected += 1;
+        }
+    }
+    Ok(stats)
+}
+
+fn dopri5(
+    mut f: impl FnMut(f64, &[f64], &mut [f64]),
+    t0: f64,
+    y0: &[f64],
+    outputs: &[f64],
+    tol: &Tolerances,
+    mut emit: impl FnMut(f64, &[f64]),
+) -> Result<SolverStats, SolverError> {
+    let n = y0.len();
     let mut stats = SolverStats::default();
     let Some(&t_end) = outputs.last() else {
         return Ok(stats);
@@ -89,29 +333,12 @@ pub fn integrate(
     let mut ytmp = vec![0.0; n];
     let mut ynew = vec![0.0; n];
     let mut rcont = vec![vec![0.0; n]; 5];
-    let mut next_out = 0;
-    while next_out < outputs.len() && outputs[next_out] <= t0 {
-        emit(outputs[next_out], &y);
-        next_out += 1;
-    }
-    f(t, &y, &mut k[0]);
+    let (mut h, mut next_out) = start(&mut f, t0, &y, &mut k[0], outputs, tol, &mut emit);
     stats.evaluations += 1;
-    // Initial step from the scaled derivative (Hairer's hinit, first estimate).
-    let (mut d0, mut d1) = (0.0f64, 0.0f64);
-    for i in 0..n {
-        let sk = tol.atol[i] + tol.rtol * y[i].abs();
-        d0 += (y[i] / sk).powi(2);
-        d1 += (k[0][i] / sk).powi(2);
-    }
-    let mut h = if d0 < 1e-10 || d1 < 1e-10 {
-        1e-6
-    } else {
-        0.01 * (d0 / d1).sqrt()
-    };
-    h = h.min(tol.h_max).min(t_end - t0).max(1e-12);
-    let mut facold = 1e-4f64;
+    let mut control = StepControl::new(5.0, 0.04);
     let mut reject = false;
     while t < t_end {
+        check_step(&stats, tol, t, &mut h, t_end)?;
         if stats.accepted + stats.rejected >= tol.max_steps {
             return Err(SolverError::TooManySteps(tol.max_steps));
         }
@@ -182,13 +409,9 @@ pub fn integrate(
             stats.rejected += 1;
             continue;
         }
-        // PI control (beta = 0.04), safety 0.9, factor within [0.2, 10].
-        let fac11 = err.powf(0.2 - 0.04 * 0.75);
-        let mut fac = fac11 / facold.powf(0.04);
-        fac = (fac / 0.9).clamp(0.1, 5.0);
-        let hnew = h / fac;
+        let (hnew, h_reject) = control.next(h, err);
         if err <= 1.0 {
-            facold = err.max(1e-4);
+            control.accept(err);
             stats.accepted += 1;
             let t_new = t + h;
             // Dense output coefficients, only for steps that hold an output instant.
@@ -231,7 +454,7 @@ pub fn integrate(
             h = if reject { hnew.min(h) } else { hnew };
             reject = false;
         } else {
-            h /= (fac11 / 0.9).min(5.0);
+            h = h_reject;
             reject = true;
             stats.rejected += 1;
         }
@@ -244,7 +467,12 @@ mod tests {
     use super::*;
 
     fn tol(n: usize, rtol: f64) -> Tolerances {
+        tol_with(Method::Dopri5, n, rtol)
+    }
+
+    fn tol_with(method: Method, n: usize, rtol: f64) -> Tolerances {
         Tolerances {
+            method,
             rtol,
             atol: vec![rtol; n],
             h_max: 1.0,
@@ -307,5 +535,76 @@ mod tests {
             "{end:?} vs {y:?}"
         );
         assert!(stats.rejected < stats.accepted);
+    }
+
+    #[test]
+    fn bs3_converges_at_third_order_on_the_oscillator() {
+        // Fixed steps (tolerance loose, h_max binding): the error at t = 10 must fall by ~8x
+        // when the step halves, and the dense output must match the solution between steps.
+        let w = 3.0;
+        let outs: Vec<f64> = (0..=200).map(|k| k as f64 * 0.05).collect();
+        let error_at = |h: f64| {
+            let mut t = tol_with(Method::Bs3, 2, 1.0);
+            t.h_max = h;
+            let mut worst: f64 = 0.0;
+            integrate(
+                |_, y, d| {
+                    d[0] = y[1];
+                    d[1] = -w * w * y[0];
+                },
+                0.0,
+                &[1.0, 0.0],
+                &outs,
+                &t,
+                |t, y| worst = worst.max((y[0] - (w * t).cos()).abs()),
+            )
+            .unwrap();
+            worst
+        };
+        let (e1, e2) = (error_at(0.004), error_at(0.002));
+        let order = (e1 / e2).log2();
+        assert!(
+            (2.7..3.3).contains(&order),
+            "observed order {order} ({e1} → {e2})"
+        );
+        assert!(e2 < 1e-6, "{e2}");
+    }
+
+    #[test]
+    fn both_pairs_agree_on_van_der_pol() {
+        let f = |_: f64, y: &[f64], d: &mut [f64]| {
+            d[0] = y[1];
+            d[1] = 2.0 * (1.0 - y[0] * y[0]) * y[1] - y[0];
+        };
+        let outs: Vec<f64> = (0..=100).map(|k| k as f64 * 0.05).collect();
+        let mut ends = Vec::new();
+        for m in [Method::Bs3, Method::Dopri5] {
+            let mut ys = Vec::new();
+            let stats = integrate(
+                f,
+                0.0,
+                &[2.0, 0.0],
+                &outs,
+                &tol_with(m, 2, 1e-10),
+                |_, v| ys.push([v[0], v[1]]),
+            )
+            .unwrap();
+            assert!(stats.rejected < stats.accepted, "{m:?} {stats:?}");
+            ends.push(ys);
+        }
+        let worst = ends[0]
+            .iter()
+            .zip(&ends[1])
+            .map(|(a, b)| (a[0] - b[0]).abs().max((a[1] - b[1]).abs()))
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-7, "BS3 and DP5 differ by {worst}");
+    }
+
+    #[test]
+    fn solver_names_parse() {
+        for m in [Method::Bs3, Method::Dopri5] {
+            assert_eq!(m.name().parse::<Method>(), Ok(m));
+        }
+        assert!("rk4".parse::<Method>().is_err());
     }
 }

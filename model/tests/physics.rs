@@ -303,7 +303,37 @@ fn halving_the_tolerance_moves_no_gap_by_a_micrometre() {
                 .map(|(p, q)| (p - q).abs())
         })
         .fold(0.0, f64::max);
+    eprintln!("rtol halved: worst gap change {worst:e} m");
     assert!(worst < 1e-6, "gap moved {worst} m");
+}
+
+#[test]
+fn both_solvers_agree_on_every_gap_within_a_micrometre() {
+    // BS3 (the default) against DP5: different pairs, different steps, the same trajectory.
+    use guidance_model::solver::Method;
+    let v = tr08();
+    let line = jiading();
+    let speed = SpeedProfile::constant(50.0 / 3.6, 25.0).unwrap();
+    let run_with = |method| {
+        let cfg = SimConfig {
+            rate_hz: 10.0,
+            start_s_m: Some(120.0),
+            method,
+            ..SimConfig::default()
+        };
+        simulate(&v, &line, &speed, &cfg, |_| {}).unwrap()
+    };
+    let (a, b) = (run_with(Method::Bs3), run_with(Method::Dopri5));
+    let (mut worst_gap, mut worst_i) = (0.0f64, 0.0f64);
+    for (x, y) in a.samples.iter().zip(&b.samples) {
+        for u in 0..24 {
+            worst_gap = worst_gap.max((x.obs.sensor_gap_m[u] - y.obs.sensor_gap_m[u]).abs());
+            worst_i = worst_i.max((x.obs.current_a[u] - y.obs.current_a[u]).abs());
+        }
+    }
+    eprintln!("BS3 vs DP5: worst gap {worst_gap:e} m, current {worst_i:e} A");
+    assert!(worst_gap < 1e-6, "gaps differ by {worst_gap} m");
+    assert!(worst_i < 1e-2, "currents differ by {worst_i} A");
 }
 
 #[test]

@@ -7,7 +7,7 @@ use anyhow::{Context, Result};
 use guidance_compare::{
     compare, report, CompareError, CompareOptions, Comparison, ModelSetup, RunData, Thresholds,
 };
-use guidance_model::{Line, SimConfig, Vehicle};
+use guidance_model::{Line, Vehicle};
 use std::path::{Path, PathBuf};
 
 pub const DEFAULT_THRESHOLDS: &str = "data/compare/thresholds.toml";
@@ -91,12 +91,7 @@ fn options(f: &CompareFlags) -> Result<CompareOptions> {
 /// The model driven by a run's measured speed, at the rate and start `m` asks for.
 pub fn driven_by(run: &Path, vehicle: Vehicle, line: Line, m: &ModelArgs) -> Result<ModelSetup> {
     let speed = crate::cmd::simulate::speed_from_run(run, 2.0)?;
-    let config = SimConfig {
-        rate_hz: m.rate,
-        start_s_m: m.start_m,
-        ..SimConfig::default()
-    };
-    Ok(ModelSetup::new(vehicle, line, speed, config))
+    Ok(ModelSetup::new(vehicle, line, speed, m.sim_config()))
 }
 
 /// The model a simulated run came from: its manifest's vehicle and line (or the flags), its
@@ -145,6 +140,13 @@ fn model_of(
             .unwrap_or_default(),
         rate: details["rate_hz"].as_f64().unwrap_or(50.0),
         start_m: details["start_s_m"].as_f64(),
+        // runs written before the solver was recorded were all DP5
+        solver: match details["solver"].as_str() {
+            Some(name) => name.parse().map_err(|e: String| {
+                Failure::Data(format!("{}: manifest.json: {e}", sim.dir.display()))
+            })?,
+            None => guidance_model::solver::Method::Dopri5,
+        },
     };
     let (vehicle, line) = load_model(&args).with_context(|| {
         format!(

@@ -3,6 +3,7 @@
 use crate::exit::Failure;
 use crate::progress::Progress;
 use anyhow::{Context, Result};
+use guidance_model::solver::Method;
 use guidance_model::{simulate, Line, SimConfig, SimResult, SpeedProfile, Vehicle};
 use guidance_run::{files, InputFile, Manifest, RunDirWriter};
 use rayon::prelude::*;
@@ -25,6 +26,21 @@ pub struct ModelArgs {
     /// Front frame's arc position at t = 0 (m); default: as early as the vehicle fits.
     #[arg(long)]
     pub start_m: Option<f64>,
+    /// Runge-Kutta pair: bs3 (Bogacki-Shampine 3(2), fastest here) or dopri5 (Dormand-Prince 5(4)).
+    #[arg(long, default_value = "bs3")]
+    pub solver: Method,
+}
+
+impl ModelArgs {
+    /// The simulation settings these flags ask for.
+    pub fn sim_config(&self) -> SimConfig {
+        SimConfig {
+            rate_hz: self.rate,
+            start_s_m: self.start_m,
+            method: self.solver,
+            ..SimConfig::default()
+        }
+    }
 }
 
 #[derive(clap::Args)]
@@ -117,11 +133,7 @@ pub fn run_model(
     progress: &Progress,
     label: &str,
 ) -> Result<SimResult> {
-    let cfg = SimConfig {
-        rate_hz: a.rate,
-        start_s_m: a.start_m,
-        ..SimConfig::default()
-    };
+    let cfg = a.sim_config();
     let bar = progress.steps(1000, label);
     let r = simulate(vehicle, line, speed, &cfg, |f| {
         bar.set_position((f * 1000.0) as u64)
@@ -171,6 +183,7 @@ pub fn write_run(
         "speed": speed_source,
         "start_s_m": r.start_s_m,
         "rate_hz": a.rate,
+        "solver": a.solver.name(),
         "overrides": a.set,
         "distance_m": r.samples.last().map_or(0.0, |s| s.obs.s_front_m - r.start_s_m),
     });

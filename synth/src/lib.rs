@@ -101,16 +101,11 @@ pub fn synthesize(
             .map_err(|e| SynthError::Truth(e.to_string()))?;
     }
     let rate_hz = 100.0;
-    let sim = simulate(
-        &v,
-        line,
-        speed,
-        &SimConfig {
-            rate_hz,
-            ..SimConfig::default()
-        },
-        progress,
-    )?;
+    let config = SimConfig {
+        rate_hz,
+        ..SimConfig::default()
+    };
+    let sim = simulate(&v, line, speed, &config, progress)?;
     let (t_first, t_last) = (sim.samples[0].t_s, sim.samples.last().unwrap().t_s);
     let start_ns = (truth.bus_start_unix_s.unwrap_or(1_700_000_000.0) * 1e9).round() as i64;
     let to_ns = |t: f64| start_ns + ((t - t_first) * 1e9).round() as i64;
@@ -220,6 +215,8 @@ pub fn synthesize(
         "truth": truth,
         "bus_start_unix_ns": start_ns,
         "model_rate_hz": rate_hz,
+        "model_solver": config.method.name(),
+        "model_rtol": config.rtol,
         "vehicle": v.name,
         "parameters": v.table,
         "sensor_offset_mm": v.units.iter().map(|u| (u.name.clone(), v.sensor_offset_m[v.unit_index(&u.name).unwrap()] * 1e3)).collect::<std::collections::BTreeMap<_, _>>(),
