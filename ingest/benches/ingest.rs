@@ -5,7 +5,7 @@
 //! `cargo bench -p guidance-ingest --bench ingest [-- FRAMES]` (default 1,000,000).
 //! `INGEST_BENCH_LOG=/tmp/bench.log` keeps the log it writes, for profiling the CLI on it.
 
-use guidance_ingest::{candump, ingest_log, CanFrame, Database, IngestJob, UnitMap};
+use guidance_ingest::{candump, ingest_log, BusNames, CanFrame, Database, IngestJob, UnitMap};
 use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
@@ -18,6 +18,20 @@ fn peak_rss_mib() -> f64 {
         .and_then(|l| l.split_whitespace().nth(1))
         .and_then(|kb| kb.parse::<f64>().ok())
         .map_or(f64::NAN, |kb| kb / 1024.0)
+}
+
+/// CPU seconds this process has used, all threads (user + system), from /proc/self/stat.
+fn cpu_s() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    // fields after the parenthesised command name; utime and stime are the 12th and 13th
+    let rest = stat.rsplit(')').next().unwrap_or("");
+    let f: Vec<f64> = rest
+        .split_whitespace()
+        .skip(11)
+        .take(2)
+        .filter_map(|v| v.parse().ok())
+        .collect();
+    f.iter().sum::<f64>() / 100.0
 }
 
 fn main() {
@@ -83,6 +97,31 @@ fn main() {
     let bytes = std::fs::metadata(&log).unwrap().len();
     let rss_before = peak_rss_mib();
 
+    // The same log through the reader and the decoder alone (no tables), for the split.
+    let (start, cpu0) = (Instant::now(), cpu_s());
+    let (mut buses, mut decoded, mut signals, mut lineno) =
+        (BusNames::default(), Vec::new(), 0usize, 0u64);
+    guidance_ingest::text::for_each_line(
+        std::fs::File::open(&log).unwrap(),
+        |line, _| {
+            lineno += 1;
+            let f = candump::parse_line(guidance_ingest::text::trim_end(line), lineno, &mut buses)
+                .expect("the bench log parses");
+            decoded.clear();
+            db.decode(&f, &mut decoded).expect("the bench log decodes");
+            signals += decoded.len();
+            Ok::<(), std::io::Error>(())
+        },
+        |e| e,
+    )
+    .unwrap();
+    let (parse_s, parse_cpu) = (start.elapsed().as_secs_f64(), cpu_s() - cpu0);
+    assert_eq!(signals as u64, 5_880_000 * n / 1_000_000);
+    println!(
+        "read + parse + decode only: {parse_s:.3} s = {:.2} M frames/s (CPU {parse_cpu:.2} s)",
+        n as f64 / parse_s / 1e6
+    );
+
     let out = tmp.path().join("run");
     let job = IngestJob {
         log: &log,
@@ -92,16 +131,18 @@ fn main() {
         map: Some((&map, &map_path)),
         out: &out,
     };
-    let start = Instant::now();
+    let (start, cpu0) = (Instant::now(), cpu_s());
     let s = ingest_log(&job, &|_| {}).unwrap();
     let secs = start.elapsed().as_secs_f64();
+    let cpu = cpu_s() - cpu0;
     assert_eq!(s.counts.frames, n);
     assert_eq!(s.counts.decoded, n);
     println!(
-        "ingest: {n} frames ({:.1} MiB candump) in {secs:.3} s = {:.2} M frames/s, {:.1} MB/s; {} signals, {} unit samples; peak RSS {:.1} MiB (before ingest {:.1} MiB)",
+        "ingest: {n} frames ({:.1} MiB candump) in {secs:.3} s = {:.2} M frames/s, {:.1} MB/s; CPU {cpu:.2} s (all threads, {:.2} M frames per CPU-s); {} signals, {} unit samples; peak RSS {:.1} MiB (before ingest {:.1} MiB)",
         bytes as f64 / 1048576.0,
         n as f64 / secs / 1e6,
         bytes as f64 / secs / 1e6,
+        n as f64 / cpu / 1e6,
         s.counts.signals,
         s.counts.unit_samples,
         peak_rss_mib(),

@@ -288,22 +288,27 @@ impl SignalLayout {
     /// The raw bit field as an unsigned integer (bits above `size` zero).
     #[inline]
     pub fn raw_bits(&self, data: &[u8]) -> u64 {
+        self.raw_bits_padded(&Padded::new(data))
+    }
+
+    /// As [`raw_bits`](Self::raw_bits), from a payload already padded: two fixed 16-byte loads
+    /// per signal instead of a copy of its bytes.
+    #[inline]
+    pub fn raw_bits_padded(&self, data: &Padded) -> u64 {
         let lin = self.lin_start as usize;
         let byte = lin / 8;
-        let mut window = [0u8; 16];
-        let n = (data.len() - byte).min(9);
         let mask = if self.size == 64 {
             u64::MAX
         } else {
             (1u64 << self.size) - 1
         };
+        let window: [u8; 16] = data.0[byte..byte + 16]
+            .try_into()
+            .expect("a signal starts within 64 bytes");
         match self.order {
-            ByteOrder::Intel => {
-                window[..n].copy_from_slice(&data[byte..byte + n]);
-                ((u128::from_le_bytes(window) >> (lin % 8)) as u64) & mask
-            }
+            // Bytes past the field's 9th shift out of the u64 either way.
+            ByteOrder::Intel => ((u128::from_le_bytes(window) >> (lin % 8)) as u64) & mask,
             ByteOrder::Motorola => {
-                window[..n].copy_from_slice(&data[byte..byte + n]);
                 let w = u128::from_be_bytes(window);
                 // bit 127 is the MSB of `byte`; the field's MSB sits (lin % 8) below it.
                 ((w >> (128 - (lin % 8) - self.size as usize)) as u64) & mask
@@ -314,24 +319,27 @@ impl SignalLayout {
     /// Physical value (`raw * factor + offset`; floats reinterpreted first).
     #[inline]
     pub fn decode(&self, data: &[u8]) -> f64 {
-        let bits = self.raw_bits(data);
-        let raw = match self.kind {
-            ValueKind::Unsigned => bits as f64,
-            ValueKind::Signed => sign_extend(bits, self.size) as f64,
-            ValueKind::Float32 => f32::from_bits(bits as u32) as f64,
-            ValueKind::Float64 => f64::from_bits(bits),
+        self.value_of(self.raw_bits(data)).0
+    }
+
+    /// Physical value and, for integer signals, the raw integer (for value-table lookup).
+    #[inline]
+    pub fn value_of(&self, bits: u64) -> (f64, Option<i64>) {
+        let (raw, int) = match self.kind {
+            ValueKind::Unsigned => (bits as f64, Some(bits as i64)),
+            ValueKind::Signed => {
+                let v = sign_extend(bits, self.size);
+                (v as f64, Some(v))
+            }
+            ValueKind::Float32 => (f32::from_bits(bits as u32) as f64, None),
+            ValueKind::Float64 => (f64::from_bits(bits), None),
         };
-        raw * self.factor + self.offset
+        (raw * self.factor + self.offset, int)
     }
 
     /// Integer raw value for value-table lookup (`None` for float signals).
     pub fn raw_int(&self, data: &[u8]) -> Option<i64> {
-        let bits = self.raw_bits(data);
-        match self.kind {
-            ValueKind::Unsigned => Some(bits as i64),
-            ValueKind::Signed => Some(sign_extend(bits, self.size)),
-            _ => None,
-        }
+        self.value_of(self.raw_bits(data)).1
     }
 
     pub fn label(&self, raw: i64) -> Option<&str> {
@@ -390,6 +398,19 @@ impl SignalLayout {
             };
             data[byte] = (data[byte] & !(1 << shift)) | ((bit as u8) << shift);
         }
+    }
+}
+
+/// A payload of up to 64 bytes, zero-padded so that any signal's 16-byte window is in bounds.
+pub struct Padded(pub [u8; 80]);
+
+impl Padded {
+    #[inline]
+    pub fn new(data: &[u8]) -> Self {
+        let mut p = [0u8; 80];
+        let n = data.len().min(64);
+        p[..n].copy_from_slice(&data[..n]);
+        Padded(p)
     }
 }
 

@@ -1,6 +1,6 @@
 //! Frames to signal values through a [`Database`], and the reason when a frame does not decode.
 
-use crate::dbc::{Database, MuxRole};
+use crate::dbc::{Database, MuxRole, Padded};
 use crate::frame::CanFrame;
 
 /// Why a well-formed frame produced no signals.
@@ -62,9 +62,10 @@ impl Database {
         if data.len() < msg.size {
             return Err(Undecoded::TooShort);
         }
+        let data = Padded::new(data);
         let page = match msg.multiplexor {
             Some(m) => {
-                let p = msg.signals[m].raw_bits(data);
+                let p = msg.signals[m].raw_bits_padded(&data);
                 if !msg.signals.iter().any(|s| s.mux == MuxRole::Page(p)) {
                     return Err(Undecoded::BadMuxPage);
                 }
@@ -78,11 +79,12 @@ impl Database {
                     continue;
                 }
             }
+            let (value, raw) = s.value_of(s.raw_bits_padded(&data));
             out.push(SignalValue {
                 message: mi as u16,
                 signal: si as u16,
-                value: s.decode(data),
-                raw: s.raw_int(data),
+                value,
+                raw,
             });
         }
         Ok(())

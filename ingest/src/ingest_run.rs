@@ -10,12 +10,13 @@ use crate::mcap_ros2::McapItem;
 use crate::record::{Record, Reject, RejectKind};
 use crate::unit_map::UnitMap;
 use guidance_run::polars::prelude::*;
+use guidance_run::polars_arrow::bitmap::MutableBitmap;
 use guidance_run::{
-    dict_column, dict_column_opt, files, InputFile, Manifest, RunDirError, RunDirWriter,
+    dict_column, files, vec_column, InputFile, Manifest, NullableColumn, RunDirError, RunDirWriter,
     SpeedSample, TableWriter, UnitColumns, UnitValues,
 };
 use std::collections::BTreeMap;
-use std::io::{BufRead, BufReader, Read};
+use std::io::Read;
 use std::path::Path;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -208,6 +209,13 @@ impl Names {
     }
 }
 
+/// The buffer's contents, leaving an empty buffer of the same capacity: the next batch fills
+/// without growing.
+fn take_reserved<T>(v: &mut Vec<T>) -> Vec<T> {
+    let cap = v.capacity();
+    std::mem::replace(v, Vec::with_capacity(cap))
+}
+
 fn strs(v: &[String]) -> Vec<&str> {
     v.iter().map(String::as_str).collect()
 }
@@ -221,7 +229,7 @@ struct Batches<'a> {
     f_t_s: Vec<f64>,
     f_bus: Vec<u32>,
     f_id: Vec<u32>,
-    f_flags: [Vec<bool>; 6],
+    f_flags: [MutableBitmap; 6],
     f_dlc: Vec<u8>,
     f_data: Vec<u8>,
     f_offsets: Vec<usize>,
@@ -230,7 +238,7 @@ struct Batches<'a> {
     s_message: Vec<u32>,
     s_signal: Vec<u32>,
     s_value: Vec<f64>,
-    s_label: Vec<Option<u32>>,
+    s_label: NullableColumn<u32>,
 }
 
 impl<'a> Batches<'a> {
@@ -252,7 +260,7 @@ impl<'a> Batches<'a> {
             s_message: Vec::new(),
             s_signal: Vec::new(),
             s_value: Vec::new(),
-            s_label: Vec::new(),
+            s_label: NullableColumn::default(),
         }
     }
 
@@ -300,21 +308,25 @@ impl<'a> Batches<'a> {
             .map(|w| &self.f_data[w[0]..w[1]])
             .collect();
         let [ext, fd, brs, esi, remote, error] = std::mem::take(&mut self.f_flags);
-        let flag = |name: &str, v: Vec<bool>| Column::new(name.into(), v);
+        let flag = |name: &str, v: MutableBitmap| -> Column {
+            BooleanChunked::from_bitmap(name.into(), v.into())
+                .into_series()
+                .into()
+        };
         let cols = vec![
-            Column::new("t_s".into(), std::mem::take(&mut self.f_t_s)),
-            Column::new("t_ns".into(), std::mem::take(&mut self.f_t_ns)),
-            dict_column("bus", &strs(&self.buses), std::mem::take(&mut self.f_bus))?,
-            Column::new("id".into(), std::mem::take(&mut self.f_id)),
+            vec_column::<Float64Type>("t_s", take_reserved(&mut self.f_t_s)),
+            vec_column::<Int64Type>("t_ns", take_reserved(&mut self.f_t_ns)),
+            dict_column("bus", &strs(&self.buses), take_reserved(&mut self.f_bus))?,
+            vec_column::<UInt32Type>("id", take_reserved(&mut self.f_id)),
             flag("extended", ext),
             flag("fd", fd),
             flag("brs", brs),
             flag("esi", esi),
             flag("remote", remote),
             flag("error", error),
-            Column::new("dlc".into(), std::mem::take(&mut self.f_dlc)),
+            vec_column::<UInt8Type>("dlc", take_reserved(&mut self.f_dlc)),
             Column::new("data".into(), data),
-            Column::new("line".into(), std::mem::take(&mut self.f_line)),
+            vec_column::<UInt64Type>("line", take_reserved(&mut self.f_line)),
         ];
         self.f_data.clear();
         self.f_offsets.truncate(1);
@@ -324,23 +336,19 @@ impl<'a> Batches<'a> {
     fn signals_df(&mut self) -> PolarsResult<DataFrame> {
         let n = self.s_t_s.len();
         let cols = vec![
-            Column::new("t_s".into(), std::mem::take(&mut self.s_t_s)),
+            vec_column::<Float64Type>("t_s", take_reserved(&mut self.s_t_s)),
             dict_column(
                 "message",
                 &strs(&self.names.messages),
-                std::mem::take(&mut self.s_message),
+                take_reserved(&mut self.s_message),
             )?,
             dict_column(
                 "signal",
                 &strs(&self.names.signals),
-                std::mem::take(&mut self.s_signal),
+                take_reserved(&mut self.s_signal),
             )?,
-            Column::new("value".into(), std::mem::take(&mut self.s_value)),
-            dict_column_opt(
-                "label",
-                &strs(&self.names.labels),
-                std::mem::take(&mut self.s_label),
-            )?,
+            vec_column::<Float64Type>("value", take_reserved(&mut self.s_value)),
+            self.s_label.take_dict("label", &strs(&self.names.labels))?,
         ];
         DataFrame::new(n, cols)
     }
@@ -738,38 +746,35 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
         }
         LogFormat::Candump | LogFormat::Asc => {
             let file = std::fs::File::open(job.log).map_err(io)?;
-            let mut reader = BufReader::with_capacity(1 << 20, file);
-            let mut line = Vec::with_capacity(256);
             let mut lineno = 0u64;
-            let mut bytes = 0u64;
             let mut asc = AscParser::default();
-            loop {
-                line.clear();
-                let n = reader.read_until(b'\n', &mut line).map_err(io)?;
-                if n == 0 {
-                    break;
-                }
-                lineno += 1;
-                bytes += n as u64;
-                if lineno % 65536 == 0 {
-                    progress(bytes);
-                }
-                let text = crate::text::trim_end(&line);
-                if text.iter().all(|b| b.is_ascii_whitespace()) {
-                    continue;
-                }
-                let rec = match format {
-                    LogFormat::Candump => match candump::parse_line(text, lineno, &mut c.buses) {
-                        Ok(f) => Record::Frame(f),
-                        Err(r) => Record::Reject(utf8_reason(r, text)),
-                    },
-                    _ => match asc.parse_line(text, lineno, &mut c.buses) {
-                        Record::Reject(r) => Record::Reject(utf8_reason(r, text)),
-                        other => other,
-                    },
-                };
-                c.record(rec)?;
-            }
+            let bytes = crate::text::for_each_line(
+                file,
+                |line, bytes| {
+                    lineno += 1;
+                    if lineno % 65536 == 0 {
+                        progress(bytes);
+                    }
+                    let text = crate::text::trim_end(line);
+                    if text.iter().all(|b| b.is_ascii_whitespace()) {
+                        return Ok(());
+                    }
+                    let rec = match format {
+                        LogFormat::Candump => {
+                            match candump::parse_line(text, lineno, &mut c.buses) {
+                                Ok(f) => Record::Frame(f),
+                                Err(r) => Record::Reject(utf8_reason(r, text)),
+                            }
+                        }
+                        _ => match asc.parse_line(text, lineno, &mut c.buses) {
+                            Record::Reject(r) => Record::Reject(utf8_reason(r, text)),
+                            other => other,
+                        },
+                    };
+                    c.record(rec).map_err(IngestError::from)
+                },
+                io,
+            )?;
             progress(bytes);
             asc_start = asc.start_ns();
         }

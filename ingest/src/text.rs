@@ -92,6 +92,47 @@ pub fn trim_start(mut line: &[u8]) -> &[u8] {
     line
 }
 
+/// Calls `line(text)` for every line of `reader` (terminator stripped by the caller), in order,
+/// with the running count of bytes read. Reads 4 MiB blocks and hands out slices of them: no
+/// per-line copy, and only a line split by a block boundary moves.
+pub fn for_each_line<E>(
+    mut reader: impl std::io::Read,
+    mut line: impl FnMut(&[u8], u64) -> Result<(), E>,
+    io_error: impl Fn(std::io::Error) -> E,
+) -> Result<u64, E> {
+    const BLOCK: usize = 4 << 20;
+    let mut buf = vec![0u8; BLOCK];
+    let (mut filled, mut bytes) = (0usize, 0u64);
+    loop {
+        if filled == buf.len() {
+            // one line longer than the buffer: grow rather than split it
+            buf.resize(buf.len() * 2, 0);
+        }
+        let n = match reader.read(&mut buf[filled..]) {
+            Ok(n) => n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            Err(e) => return Err(io_error(e)),
+        };
+        if n == 0 {
+            if filled > 0 {
+                bytes += filled as u64;
+                line(&buf[..filled], bytes)?;
+            }
+            return Ok(bytes);
+        }
+        filled += n;
+        let mut start = 0;
+        while let Some(p) = memchr::memchr(b'\n', &buf[start..filled]) {
+            let end = start + p + 1;
+            bytes += (end - start) as u64;
+            line(&buf[start..end], bytes)?;
+            start = end;
+        }
+        buf.copy_within(start..filled, 0);
+        filled -= start;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -114,6 +155,46 @@ mod tests {
             parse_seconds_ns(b"9000000000.5"),
             Some(9_000_000_000_500_000_000)
         );
+    }
+
+    /// A reader that returns at most `chunk` bytes a call, so lines straddle the reads.
+    struct Trickle<'a> {
+        data: &'a [u8],
+        chunk: usize,
+    }
+
+    impl std::io::Read for Trickle<'_> {
+        fn read(&mut self, out: &mut [u8]) -> std::io::Result<usize> {
+            let n = self.chunk.min(out.len()).min(self.data.len());
+            out[..n].copy_from_slice(&self.data[..n]);
+            self.data = &self.data[n..];
+            Ok(n)
+        }
+    }
+
+    #[test]
+    fn lines_come_out_whole_and_in_order_whatever_the_reads() {
+        let text = b"a 1\n\nbb 22\r\nlast without newline";
+        for chunk in [1, 2, 3, 7, 1 << 20] {
+            let mut got: Vec<(Vec<u8>, u64)> = Vec::new();
+            let total = for_each_line(
+                Trickle { data: text, chunk },
+                |l, b| {
+                    got.push((l.to_vec(), b));
+                    Ok::<(), std::io::Error>(())
+                },
+                |e| e,
+            )
+            .unwrap();
+            assert_eq!(total, text.len() as u64);
+            let lines: Vec<&[u8]> = got.iter().map(|(l, _)| l.as_slice()).collect();
+            assert_eq!(
+                lines,
+                [&b"a 1\n"[..], b"\n", b"bb 22\r\n", b"last without newline"],
+                "chunk {chunk}"
+            );
+            assert_eq!(got.last().unwrap().1, text.len() as u64);
+        }
     }
 
     #[test]

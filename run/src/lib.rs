@@ -11,9 +11,10 @@ pub mod table;
 pub use dir::{RunDirError, RunDirWriter};
 pub use manifest::{InputFile, Manifest};
 pub use polars;
+pub use polars_arrow;
 pub use table::{
-    dict_column, dict_column_opt, f64_col, read_speed, read_table, read_units, speed_frame,
-    str_values, units_frame, write_table, SpeedSample, TableWriter, UnitColumns, UnitSample,
+    dict_column, f64_col, read_speed, read_table, read_units, speed_frame, str_values, units_frame,
+    vec_column, write_table, NullableColumn, SpeedSample, TableWriter, UnitColumns, UnitSample,
     UnitValues,
 };
 

@@ -152,12 +152,12 @@ pub struct UnitColumns {
     names: Vec<String>,
     t_s: Vec<f64>,
     unit: Vec<u32>,
-    gap_mm: Vec<Option<f64>>,
-    current_a: Vec<Option<f64>>,
-    voltage_v: Vec<Option<f64>>,
-    accel_mps2: Vec<Option<f64>>,
-    status: Vec<Option<i64>>,
-    force_n: Vec<Option<f64>>,
+    gap_mm: NullableColumn<f64>,
+    current_a: NullableColumn<f64>,
+    voltage_v: NullableColumn<f64>,
+    accel_mps2: NullableColumn<f64>,
+    status: NullableColumn<i64>,
+    force_n: NullableColumn<f64>,
 }
 
 impl UnitColumns {
@@ -193,14 +193,14 @@ impl UnitColumns {
         let n = self.t_s.len();
         let names: Vec<&str> = self.names.iter().map(String::as_str).collect();
         let cols = vec![
-            Column::new("t_s".into(), std::mem::take(&mut self.t_s)),
+            vec_column::<Float64Type>("t_s", std::mem::take(&mut self.t_s)),
             dict_column("unit", &names, std::mem::take(&mut self.unit))?,
-            Column::new("gap_mm".into(), std::mem::take(&mut self.gap_mm)),
-            Column::new("current_a".into(), std::mem::take(&mut self.current_a)),
-            Column::new("voltage_v".into(), std::mem::take(&mut self.voltage_v)),
-            Column::new("accel_mps2".into(), std::mem::take(&mut self.accel_mps2)),
-            Column::new("status".into(), std::mem::take(&mut self.status)),
-            Column::new("force_n".into(), std::mem::take(&mut self.force_n)),
+            self.gap_mm.take::<Float64Type>("gap_mm"),
+            self.current_a.take::<Float64Type>("current_a"),
+            self.voltage_v.take::<Float64Type>("voltage_v"),
+            self.accel_mps2.take::<Float64Type>("accel_mps2"),
+            self.status.take::<Int64Type>("status"),
+            self.force_n.take::<Float64Type>("force_n"),
         ];
         DataFrame::new(n, cols)
     }
@@ -332,6 +332,44 @@ mod tests {
     use super::*;
 
     #[test]
+    fn nullable_columns_keep_values_nulls_and_capacity() {
+        let mut c = NullableColumn::<f64>::default();
+        for v in [Some(1.5), None, Some(-2.0)] {
+            c.push(v);
+        }
+        let col = c.take::<Float64Type>("x");
+        let got: Vec<Option<f64>> = col.f64().unwrap().iter().collect();
+        assert_eq!(got, [Some(1.5), None, Some(-2.0)]);
+        assert!(
+            c.is_empty() && c.values.capacity() >= 3,
+            "emptied, capacity kept"
+        );
+        // no nulls: no validity bitmap at all
+        c.push(Some(4.0));
+        assert_eq!(c.take::<Float64Type>("x").null_count(), 0);
+
+        let mut codes = NullableColumn::<u32>::default();
+        for v in [Some(1), None, Some(0)] {
+            codes.push(v);
+        }
+        let labels = codes.take_dict("label", &["off", "on"]).unwrap();
+        let got: Vec<Option<String>> = labels
+            .cast(&DataType::String)
+            .unwrap()
+            .str()
+            .unwrap()
+            .iter()
+            .map(|v| v.map(String::from))
+            .collect();
+        assert_eq!(got, [Some("on".into()), None, Some("off".into())]);
+        // all null against an empty dictionary is fine; a real code outside it is an error
+        codes.push(None);
+        assert_eq!(codes.take_dict("label", &[]).unwrap().null_count(), 1);
+        codes.push(Some(2));
+        assert!(codes.take_dict("label", &["a", "b"]).is_err());
+    }
+
+    #[test]
     fn dict_columns_are_strings_by_index_and_survive_parquet() {
         let c = dict_column("unit", &["t1-lf", "t1-lb"], vec![1, 0, 1]).unwrap();
         let mut df = DataFrame::new(3, vec![c]).unwrap();
@@ -388,22 +426,101 @@ mod tests {
     }
 }
 
+/// A nullable column being filled row by row: a value and a validity bit a row, so it becomes a
+/// polars column without a pass over `Option`s.
+#[derive(Debug, Default)]
+pub struct NullableColumn<T> {
+    values: Vec<T>,
+    valid: polars_arrow::bitmap::MutableBitmap,
+}
+
+impl<T: Copy + Default> NullableColumn<T> {
+    #[inline]
+    pub fn push(&mut self, v: Option<T>) {
+        self.values.push(v.unwrap_or_default());
+        self.valid.push(v.is_some());
+    }
+
+    pub fn len(&self) -> usize {
+        self.values.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.values.is_empty()
+    }
+
+    /// The column so far, named `name`; the builder is left empty.
+    pub fn take<P: PolarsNumericType<Native = T>>(&mut self, name: &str) -> Column {
+        self.take_chunked::<P>(name).into_series().into()
+    }
+
+    fn take_chunked<P: PolarsNumericType<Native = T>>(&mut self, name: &str) -> ChunkedArray<P> {
+        let (values, valid) = self.take_parts();
+        ChunkedArray::<P>::from_vec_validity(name.into(), values, valid.into())
+    }
+
+    /// The contents, leaving buffers of the same capacity (the next batch fills without growing).
+    fn take_parts(&mut self) -> (Vec<T>, polars_arrow::bitmap::MutableBitmap) {
+        let cap = self.values.capacity();
+        (
+            std::mem::replace(&mut self.values, Vec::with_capacity(cap)),
+            std::mem::replace(
+                &mut self.valid,
+                polars_arrow::bitmap::MutableBitmap::with_capacity(cap),
+            ),
+        )
+    }
+}
+
+impl NullableColumn<u32> {
+    /// As [`dict_column`], for codes with nulls.
+    pub fn take_dict(&mut self, name: &str, dict: &[&str]) -> PolarsResult<Column> {
+        let (values, valid) = self.take_parts();
+        enum_from_codes(name, dict, values, valid.into())
+    }
+}
+
 /// A string column whose values come from a small dictionary (message, signal, unit and bus
 /// names): built as an Enum by index, so neither the build nor the Parquet dictionary
 /// encoding hashes every row. Parquet stores it as dictionary-encoded strings.
 pub fn dict_column(name: &str, dict: &[&str], idx: Vec<u32>) -> PolarsResult<Column> {
-    enum_from_codes(name, dict, Series::new(name.into(), idx))
+    enum_from_codes(name, dict, idx, None)
 }
 
-/// As [`dict_column`], with nulls.
-pub fn dict_column_opt(name: &str, dict: &[&str], idx: Vec<Option<u32>>) -> PolarsResult<Column> {
-    enum_from_codes(name, dict, Series::new(name.into(), idx))
+/// A numeric column that takes over `values` (`Column::new` from a `Vec` copies it).
+pub fn vec_column<P: PolarsNumericType>(name: &str, values: Vec<P::Native>) -> Column {
+    ChunkedArray::<P>::from_vec(name.into(), values)
+        .into_series()
+        .into()
 }
 
-fn enum_from_codes(name: &str, dict: &[&str], codes: Series) -> PolarsResult<Column> {
-    polars_ensure!(codes.max::<u32>()?.is_none_or(|m| (m as usize) < dict.len()), ComputeError: "column {name}: code out of the dictionary");
+fn enum_from_codes(
+    name: &str,
+    dict: &[&str],
+    codes: Vec<u32>,
+    valid: Option<polars_arrow::bitmap::Bitmap>,
+) -> PolarsResult<Column> {
+    let in_dict = |c: u32| (c as usize) < dict.len();
+    let all_in = match &valid {
+        None => codes.iter().all(|&c| in_dict(c)),
+        Some(v) => codes.iter().zip(v.iter()).all(|(&c, ok)| !ok || in_dict(c)),
+    };
+    polars_ensure!(all_in, ComputeError: "column {name}: code out of the dictionary");
     let dtype = DataType::from_frozen_categories(FrozenCategories::new(dict.iter().copied())?);
-    let codes = codes.cast(&dtype.to_physical())?;
+    // Narrowed by a plain loop: polars' cast goes element by element through the validity.
+    let physical = match dtype.to_physical() {
+        DataType::UInt8 => {
+            let v = codes.iter().map(|&c| c as u8).collect();
+            UInt8Chunked::from_vec_validity(name.into(), v, valid).into_series()
+        }
+        DataType::UInt16 => {
+            let v = codes.iter().map(|&c| c as u16).collect();
+            UInt16Chunked::from_vec_validity(name.into(), v, valid).into_series()
+        }
+        other => UInt32Chunked::from_vec_validity(name.into(), codes, valid)
+            .into_series()
+            .cast(&other)?,
+    };
     // SAFETY: every code indexes the dictionary (checked above) and has the Enum's physical type.
-    Ok(unsafe { codes.from_physical_unchecked(&dtype) }?.into())
+    Ok(unsafe { physical.from_physical_unchecked(&dtype) }?.into())
 }
