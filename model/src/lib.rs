@@ -17,7 +17,7 @@ pub mod system;
 pub mod vehicle;
 
 pub use line::Line;
-pub use simulate::{simulate, SimConfig, SimError, SimResult};
+pub use simulate::{simulate, simulate_observed, Sample, SimConfig, SimError, SimResult};
 pub use speed::SpeedProfile;
 pub use system::{GuidanceSystem, Motion, Observation, StateLayout};
 pub use vehicle::Vehicle;

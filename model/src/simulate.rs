@@ -96,7 +96,20 @@ pub fn simulate(
     line: &Line,
     speed: &SpeedProfile,
     cfg: &SimConfig,
+    progress: impl FnMut(f64),
+) -> Result<SimResult, SimError> {
+    simulate_observed(vehicle, line, speed, cfg, progress, |_| {})
+}
+
+/// As [`simulate`], showing each sample to `observe` as it is made (e.g. to write tables while
+/// the solver runs).
+pub fn simulate_observed(
+    vehicle: &Vehicle,
+    line: &Line,
+    speed: &SpeedProfile,
+    cfg: &SimConfig,
     mut progress: impl FnMut(f64),
+    mut observe: impl FnMut(&Sample),
 ) -> Result<SimResult, SimError> {
     if !(cfg.rate_hz > 0.0 && cfg.rate_hz <= 10_000.0) {
         return Err(SimError::BadRate(cfg.rate_hz));
@@ -172,6 +185,7 @@ pub fn simulate(
                 vy_mps: (0..l.bodies).map(|b| y[l.vy(b)]).collect(),
                 yaw_rate_radps: (0..l.bodies).map(|b| y[l.vphi(b)]).collect(),
             });
+            observe(samples.last().expect("just pushed"));
             progress((t - t0) / span);
         },
     )?;

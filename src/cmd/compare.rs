@@ -271,17 +271,16 @@ pub fn validate(a: ValidateArgs, progress: &Progress) -> Result<i32> {
     }
     let (vehicle, line) = load_model(&a.model)?;
     let speed = crate::cmd::simulate::speed_from_run(&measured, 2.0)?;
-    let r =
-        crate::cmd::simulate::run_model(&vehicle, &line, &speed, &a.model, progress, "simulate")?;
-    crate::cmd::simulate::write_run(
-        &simulated,
-        &vehicle,
-        &line,
-        &a.model,
-        serde_json::json!({"from_run": measured.display().to_string()}),
-        &r,
-        &[measured.join(guidance_run::files::SPEED)],
-    )?;
+    let job = crate::cmd::simulate::SimRun {
+        vehicle: &vehicle,
+        line: &line,
+        speed: &speed,
+        model: &a.model,
+        speed_source: serde_json::json!({"from_run": measured.display().to_string()}),
+        extra_inputs: vec![measured.join(guidance_run::files::SPEED)],
+        out: &simulated,
+    };
+    crate::cmd::simulate::simulate_run(&job, progress, "simulate")?;
     if !a.flags.json && !progress.quiet {
         eprintln!("[3/3] calibrate, compare, report");
     }

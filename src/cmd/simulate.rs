@@ -2,9 +2,10 @@
 
 use crate::exit::Failure;
 use crate::progress::Progress;
+use crate::sim_tables::SimTables;
 use anyhow::{Context, Result};
 use guidance_model::solver::Method;
-use guidance_model::{simulate, Line, SimConfig, SimResult, SpeedProfile, Vehicle};
+use guidance_model::{simulate_observed, Line, SimConfig, SimResult, SpeedProfile, Vehicle};
 use guidance_run::{files, InputFile, Manifest, RunDirWriter};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
@@ -125,37 +126,46 @@ pub fn speed_from_run(run: &Path, max_gap_s: f64) -> Result<SpeedProfile> {
         .map_err(|e| Failure::Data(format!("{}: {e}", path.display())).into())
 }
 
-pub fn run_model(
-    vehicle: &Vehicle,
-    line: &Line,
-    speed: &SpeedProfile,
-    a: &ModelArgs,
-    progress: &Progress,
-    label: &str,
-) -> Result<SimResult> {
-    let cfg = a.sim_config();
-    let bar = progress.steps(1000, label);
-    let r = simulate(vehicle, line, speed, &cfg, |f| {
-        bar.set_position((f * 1000.0) as u64)
-    })
-    .map_err(|e| Failure::Data(e.to_string()));
-    bar.finish_and_clear();
-    Ok(r?)
+/// One simulated run directory to make: the model, what drives it and where it goes.
+pub struct SimRun<'a> {
+    pub vehicle: &'a Vehicle,
+    pub line: &'a Line,
+    pub speed: &'a SpeedProfile,
+    pub model: &'a ModelArgs,
+    /// How the speed was given, for the manifest.
+    pub speed_source: serde_json::Value,
+    /// Inputs besides the vehicle and line files, hashed into the manifest.
+    pub extra_inputs: Vec<PathBuf>,
+    pub out: &'a Path,
 }
 
-pub fn write_run(
-    out: &Path,
-    vehicle: &Vehicle,
-    line: &Line,
-    a: &ModelArgs,
-    speed_source: serde_json::Value,
-    r: &SimResult,
-    extra_inputs: &[PathBuf],
-) -> Result<serde_json::Value> {
+/// Simulates and writes the run directory, the tables filled while the solver runs; returns
+/// the result and the summary the commands print.
+pub fn simulate_run(
+    job: &SimRun,
+    progress: &Progress,
+    label: &str,
+) -> Result<(SimResult, serde_json::Value)> {
+    let (vehicle, line, a, out) = (job.vehicle, job.line, job.model, job.out);
     let dir = RunDirWriter::create(out).map_err(|e| Failure::Io(e.to_string()))?;
-    crate::sim_tables::write_tables(&dir, vehicle, r).map_err(|e| Failure::Io(e.to_string()))?;
+    let mut tables = SimTables::create(&dir, vehicle).map_err(|e| Failure::Io(e.to_string()))?;
+    let bar = progress.steps(1000, label);
+    let r = simulate_observed(
+        vehicle,
+        line,
+        job.speed,
+        &a.sim_config(),
+        |f| bar.set_position((f * 1000.0) as u64),
+        |sample| tables.push(sample),
+    )
+    .map_err(|e| Failure::Data(e.to_string()));
+    bar.finish_and_clear();
+    let r = r?;
+    tables
+        .finish(&dir)
+        .map_err(|e| Failure::Io(e.to_string()))?;
     let mut m = Manifest::new("simulated");
-    for p in [&a.vehicle, &a.line].into_iter().chain(extra_inputs) {
+    for p in [&a.vehicle, &a.line].into_iter().chain(&job.extra_inputs) {
         m.inputs.push(
             InputFile::hash(p).with_context(|| format!("{}: cannot hash input", p.display()))?,
         );
@@ -180,7 +190,7 @@ pub fn write_run(
         "line_length_m": line.length(),
         "line_segments": segments,
         "total_mass_kg": vehicle.total_mass(),
-        "speed": speed_source,
+        "speed": job.speed_source,
         "start_s_m": r.start_s_m,
         "rate_hz": a.rate,
         "solver": a.solver.name(),
@@ -191,10 +201,9 @@ pub fn write_run(
     m.write(&dir.path(files::MANIFEST))
         .map_err(|e| Failure::Io(format!("{}: {e}", out.display())))?;
     dir.commit().map_err(|e| Failure::Io(e.to_string()))?;
-    let (min_edge, where_) = min_edge(vehicle, r);
-    Ok(
-        serde_json::json!({"out": out.display().to_string(), "samples": r.samples.len(), "solver_steps": r.stats.accepted, "min_edge_gap_mm": min_edge * 1e3, "min_edge_at": where_}),
-    )
+    let (min_edge, where_) = min_edge(vehicle, &r);
+    let summary = serde_json::json!({"out": out.display().to_string(), "samples": r.samples.len(), "solver_steps": r.stats.accepted, "min_edge_gap_mm": min_edge * 1e3, "min_edge_at": where_});
+    Ok((r, summary))
 }
 
 fn min_edge(vehicle: &Vehicle, r: &SimResult) -> (f64, String) {
@@ -252,8 +261,16 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
         ),
         _ => return Err(Failure::Usage("give --speed-kmh V or --speed-from RUN".into()).into()),
     };
-    let r = run_model(&vehicle, &line, &speed, &a.model, progress, "simulate")?;
-    let summary = write_run(&a.out, &vehicle, &line, &a.model, source, &r, &extra)?;
+    let job = SimRun {
+        vehicle: &vehicle,
+        line: &line,
+        speed: &speed,
+        model: &a.model,
+        speed_source: source,
+        extra_inputs: extra,
+        out: &a.out,
+    };
+    let (_, summary) = simulate_run(&job, progress, "simulate")?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
@@ -276,24 +293,17 @@ pub fn sweep(a: SweepArgs, progress: &Progress) -> Result<i32> {
         .par_iter()
         .map(|&kmh| {
             let speed = constant_profile(&vehicle, &line, kmh, None, a.model.start_m)?;
-            let r = run_model(
-                &vehicle,
-                &line,
-                &speed,
-                &a.model,
-                progress,
-                &format!("{kmh} km/h"),
-            )?;
             let out = a.out.join(format!("speed_kmh={kmh}"));
-            let mut s = write_run(
-                &out,
-                &vehicle,
-                &line,
-                &a.model,
-                serde_json::json!({"constant_kmh": kmh}),
-                &r,
-                &[],
-            )?;
+            let job = SimRun {
+                vehicle: &vehicle,
+                line: &line,
+                speed: &speed,
+                model: &a.model,
+                speed_source: serde_json::json!({"constant_kmh": kmh}),
+                extra_inputs: vec![],
+                out: &out,
+            };
+            let (_, mut s) = simulate_run(&job, progress, &format!("{kmh} km/h"))?;
             s["speed_kmh"] = kmh.into();
             Ok(s)
         })

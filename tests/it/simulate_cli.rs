@@ -55,6 +55,59 @@ fn simulate_writes_the_run_contract() {
 }
 
 #[test]
+fn tables_written_while_solving_hold_every_sample_in_order() {
+    // 2,501 samples: three row groups of the streaming writer, the last one partial.
+    use guidance_model::{simulate, Line, SimConfig, SpeedProfile, Vehicle};
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("sim");
+    let o = guidance(&[
+        "simulate",
+        "--speed-kmh",
+        "25",
+        "--duration-s",
+        "10",
+        "--rate",
+        "250",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let root = crate::repo();
+    let vehicle = Vehicle::load(&root.join("data/vehicle/tr08.toml")).unwrap();
+    let line = Line::load(&root.join("data/line/jiading-curve.toml")).unwrap();
+    let speed = SpeedProfile::constant(25.0 / 3.6, 10.0).unwrap();
+    let cfg = SimConfig {
+        rate_hz: 250.0,
+        ..SimConfig::default()
+    };
+    let r = simulate(&vehicle, &line, &speed, &cfg, |_| {}).unwrap();
+    assert_eq!(r.samples.len(), 2501);
+    let units = guidance_run::read_units(&out.join("units.parquet")).unwrap();
+    assert_eq!(units.len(), 2501 * 24);
+    for (k, row) in units.iter().enumerate() {
+        let (s, u) = (&r.samples[k / 24], k % 24);
+        assert_eq!(row.t_s, s.t_s);
+        assert_eq!(row.unit, vehicle.units[u].name);
+        assert_eq!(row.gap_mm, Some(s.obs.sensor_gap_m[u] * 1e3), "row {k}");
+        assert_eq!(row.current_a, Some(s.obs.current_a[u]));
+    }
+    let edges = read(&out, "edges.parquet");
+    let gap = guidance_run::f64_col(&edges, "gap_mm").unwrap();
+    assert_eq!(gap.len(), 2501 * 24);
+    let last = r.samples.last().unwrap();
+    assert_eq!(gap[gap.len() - 1], Some(last.obs.edge_gap_m[11][1] * 1e3));
+    let bodies = read(&out, "bodies.parquet");
+    let y = guidance_run::f64_col(&bodies, "y_m").unwrap();
+    assert_eq!(y.len(), 2501 * 17);
+    assert_eq!(
+        y[1024 * 17 + 3],
+        Some(r.samples[1024].y_m[3]),
+        "first row of group 2"
+    );
+}
+
+#[test]
 fn simulate_driven_by_a_measured_speed() {
     let tmp = tempfile::tempdir().unwrap();
     // 0x300 TrainSpeed (Motorola): 20.00 km/h = 2000 = 0x07D0, every 0.1 s for 8 s
