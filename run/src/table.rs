@@ -3,6 +3,10 @@
 
 use crate::dir::RunDirError;
 use polars::prelude::*;
+use polars_arrow::datatypes::ArrowDataType;
+use polars_parquet::write::{
+    CompressionOptions, Encoding, FileWriter, StatisticsOptions, Version, WriteOptions,
+};
 use std::fs::File;
 use std::path::Path;
 
@@ -22,27 +26,96 @@ fn pq_err(path: &str, e: PolarsError) -> RunDirError {
     }
 }
 
+/// A Parquet file written row group by row group, each column in the encoding chosen for its
+/// type (polars' DataFrame writer offers dictionary-or-plain only and decides per batch).
+struct ParquetTable {
+    file: FileWriter<File>,
+    encodings: Vec<Vec<Encoding>>,
+    fields: Vec<polars_parquet::write::ParquetType>,
+    options: WriteOptions,
+}
+
+/// The encoding of a column of this arrow type:
+/// - strings by dictionary (our names are Enums): keys run-length/bit-packed;
+/// - 64-bit integers (times in ns, line numbers, status codes) delta-packed: near-monotone
+///   columns shrink to a few bits a row;
+/// - narrower integers by dictionary (ids, DLCs: a handful of values);
+/// - floats plain: measured values rarely repeat, and deciding costs a cardinality estimate
+///   over every batch (8.6 % of all ingest CPU before this choice);
+/// - the rest (booleans, binary payloads) as polars encodes them.
+fn encoding_for(dtype: &ArrowDataType) -> Encoding {
+    use polars_arrow::datatypes::{PhysicalType as P, PrimitiveType as N};
+    match dtype.to_physical_type() {
+        P::Dictionary(_) => Encoding::RleDictionary,
+        P::Primitive(N::Int64 | N::UInt64) => Encoding::DeltaBinaryPacked,
+        P::Primitive(N::Float32 | N::Float64) => Encoding::Plain,
+        P::Primitive(_) => Encoding::RleDictionary,
+        _ => polars_parquet::write::get_dtype_encoding(dtype)
+            .into_iter()
+            .next()
+            .unwrap_or(Encoding::Plain),
+    }
+}
+
+impl ParquetTable {
+    fn create(file: File, schema: &Schema) -> PolarsResult<Self> {
+        let arrow = schema.to_arrow(CompatLevel::newest());
+        let encodings = arrow
+            .iter_values()
+            .map(|f| vec![encoding_for(&f.dtype)])
+            .collect();
+        let options = WriteOptions {
+            statistics: StatisticsOptions::default(),
+            version: Version::V1,
+            // LZ4: 1.45x the ingest rate of zstd (0.96 vs 0.66 M frames/s in the ingest bench)
+            // for files ~1.5x larger; every Parquet reader (DuckDB, Spark, pyarrow) reads LZ4_RAW.
+            compression: CompressionOptions::Lz4Raw,
+            data_page_size: None,
+        };
+        let file = FileWriter::try_new(file, arrow, options)?;
+        let fields = file.parquet_schema().fields().to_vec();
+        Ok(ParquetTable {
+            file,
+            encodings,
+            fields,
+            options,
+        })
+    }
+
+    fn write(&mut self, df: &DataFrame) -> PolarsResult<()> {
+        for batch in df.iter_chunks(CompatLevel::newest(), false) {
+            let rows = batch.len() as u64;
+            let group = polars_parquet::write::row_group_iter(
+                batch,
+                self.encodings.clone().into(),
+                self.fields.clone(),
+                self.options,
+            );
+            self.file.write(rows, group)?;
+        }
+        Ok(())
+    }
+
+    fn finish(mut self) -> PolarsResult<()> {
+        self.file.end(None).map(|_| ())
+    }
+}
+
 impl TableWriter {
     pub fn create(path: &Path, schema: &Schema) -> Result<Self, RunDirError> {
         let file =
             File::create(path).map_err(|e| RunDirError::io(path, "cannot create table", e))?;
         let p = path.display().to_string();
-        let mut inner = ParquetWriter::new(file)
-            // LZ4: 1.45x the ingest rate of zstd (0.96 vs 0.66 M frames/s in the ingest bench)
-            // for files ~1.5x larger; every Parquet reader (DuckDB, Spark, pyarrow) reads LZ4_RAW.
-            .with_compression(ParquetCompression::Lz4Raw)
-            .set_parallel(false)
-            .batched(schema)
-            .map_err(|e| pq_err(&p, e))?;
+        let mut inner = ParquetTable::create(file, schema).map_err(|e| pq_err(&p, e))?;
         let (tx, rx) = std::sync::mpsc::sync_channel::<DataFrame>(1);
         let wp = p.clone();
         let worker = std::thread::Builder::new()
             .name("parquet-writer".into())
             .spawn(move || {
                 for df in rx {
-                    inner.write_batch(&df).map_err(|e| pq_err(&wp, e))?;
+                    inner.write(&df).map_err(|e| pq_err(&wp, e))?;
                 }
-                inner.finish().map_err(|e| pq_err(&wp, e)).map(|_| ())
+                inner.finish().map_err(|e| pq_err(&wp, e))
             })
             .map_err(|e| RunDirError::io(path, "cannot start the table writer", e))?;
         Ok(TableWriter {
@@ -330,6 +403,45 @@ pub fn str_values(df: &DataFrame, name: &str) -> PolarsResult<Vec<Option<String>
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_encoding_round_trips_with_nulls_and_times_pack_small() {
+        // 100,000 rows: ns times 200 µs apart with jitter, a status with nulls, floats, flags.
+        let n = 100_000usize;
+        let t_ns: Vec<i64> = (0..n as i64)
+            .map(|k| 1_700_000_000_000_000_000 + k * 200_000 + (k * 7919) % 1000)
+            .collect();
+        let mut status = NullableColumn::<i64>::default();
+        let mut gap = NullableColumn::<f64>::default();
+        for k in 0..n {
+            status.push((k % 5 != 0).then_some((k / 1000 % 4) as i64));
+            gap.push((k % 7 != 0).then_some(10.0 + (k as f64 * 1e-3).sin()));
+        }
+        let flags: Vec<bool> = (0..n).map(|k| k % 3 == 0).collect();
+        let codes: Vec<u32> = (0..n).map(|k| (k % 3) as u32).collect();
+        let mut df = DataFrame::new(
+            n,
+            vec![
+                vec_column::<Int64Type>("t_ns", t_ns.clone()),
+                status.take::<Int64Type>("status"),
+                gap.take::<Float64Type>("gap_mm"),
+                Column::new("flag".into(), flags),
+                dict_column("unit", &["a", "b", "c"], codes).unwrap(),
+            ],
+        )
+        .unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("t.parquet");
+        write_table(&p, &mut df).unwrap();
+        let back = read_table(&p).unwrap();
+        assert!(back.equals_missing(&df), "{back:?}");
+        // Delta-packed times: a few bytes a row at most (plain would be 8, before compression).
+        let mut times = df.select(["t_ns"]).unwrap();
+        let q = dir.path().join("times.parquet");
+        write_table(&q, &mut times).unwrap();
+        let bytes = std::fs::metadata(&q).unwrap().len();
+        assert!(bytes < (n as u64) * 3 / 2, "{bytes} bytes for {n} times");
+    }
 
     #[test]
     fn nullable_columns_keep_values_nulls_and_capacity() {
