@@ -12,8 +12,8 @@ use crate::unit_map::UnitMap;
 use guidance_run::polars::prelude::*;
 use guidance_run::polars_arrow::bitmap::MutableBitmap;
 use guidance_run::{
-    dict_column, files, vec_column, InputFile, Manifest, NullableColumn, RunDirError, RunDirWriter,
-    SpeedSample, TableWriter, UnitColumns, UnitValues,
+    dict_column, files, vec_column, HashingReader, InputFile, Manifest, NullableColumn,
+    RunDirError, RunDirWriter, SpeedSample, TableWriter, UnitColumns, UnitValues,
 };
 use std::collections::BTreeMap;
 use std::io::Read;
@@ -702,10 +702,8 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
         Some(f) => f,
         None => detect_format(job.log)?,
     };
-    let mut inputs = vec![
-        InputFile::hash(job.log).map_err(io)?,
-        InputFile::hash(job.dbc_path).map_err(io)?,
-    ];
+    // The log's own entry comes from the pass that reads it.
+    let mut inputs = vec![InputFile::hash(job.dbc_path).map_err(io)?];
     if let Some((_, map_path)) = job.map {
         inputs.push(InputFile::hash(map_path).map_err(io)?);
     }
@@ -718,6 +716,9 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
             // SAFETY: the map is read-only and dropped before the function returns; a log
             // truncated underneath us shows up as an MCAP error, not undefined data we keep.
             let buf = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
+            let mut hashed = HashingReader::new(&buf[..]);
+            std::io::copy(&mut hashed, &mut std::io::sink()).map_err(io)?;
+            inputs.insert(0, hashed.finish(job.log));
             let mut out: Result<(), RunDirError> = Ok(());
             let scanned = crate::mcap_ros2::for_each_message_guarded(&buf, |item| {
                 if out.is_err() {
@@ -748,8 +749,9 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
             let file = std::fs::File::open(job.log).map_err(io)?;
             let mut lineno = 0u64;
             let mut asc = AscParser::default();
+            let mut reader = HashingReader::new(file);
             let bytes = crate::text::for_each_line(
-                file,
+                &mut reader,
                 |line, bytes| {
                     lineno += 1;
                     if lineno % 65536 == 0 {
@@ -776,6 +778,7 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
                 io,
             )?;
             progress(bytes);
+            inputs.insert(0, reader.finish(job.log));
             asc_start = asc.start_ns();
         }
     }

@@ -9,7 +9,7 @@ pub mod manifest;
 pub mod table;
 
 pub use dir::{RunDirError, RunDirWriter};
-pub use manifest::{InputFile, Manifest};
+pub use manifest::{HashingReader, InputFile, Manifest};
 pub use polars;
 pub use polars_arrow;
 pub use table::{

@@ -15,24 +15,50 @@ pub struct InputFile {
 
 impl InputFile {
     pub fn hash(path: &Path) -> std::io::Result<Self> {
-        let mut f = std::fs::File::open(path)?;
-        let mut h = Sha256::new();
-        let mut buf = vec![0u8; 1 << 16];
-        let mut bytes = 0u64;
-        loop {
-            let n = f.read(&mut buf)?;
-            if n == 0 {
-                break;
-            }
-            bytes += n as u64;
-            h.update(&buf[..n]);
+        let mut r = HashingReader::new(std::fs::File::open(path)?);
+        std::io::copy(&mut r, &mut std::io::sink())?;
+        Ok(r.finish(path))
+    }
+}
+
+/// A reader that hashes what passes through it, so a file read once is also its manifest
+/// entry (ingest reads each log once, not once to hash and once to parse).
+pub struct HashingReader<R> {
+    inner: R,
+    hasher: Sha256,
+    bytes: u64,
+}
+
+impl<R: Read> HashingReader<R> {
+    pub fn new(inner: R) -> Self {
+        HashingReader {
+            inner,
+            hasher: Sha256::new(),
+            bytes: 0,
         }
-        let sha256 = h.finalize().iter().map(|b| format!("{b:02x}")).collect();
-        Ok(InputFile {
+    }
+
+    /// The entry for `path`, covering every byte read so far.
+    pub fn finish(self, path: &Path) -> InputFile {
+        InputFile {
             path: path.display().to_string(),
-            sha256,
-            bytes,
-        })
+            sha256: self
+                .hasher
+                .finalize()
+                .iter()
+                .map(|b| format!("{b:02x}"))
+                .collect(),
+            bytes: self.bytes,
+        }
+    }
+}
+
+impl<R: Read> Read for HashingReader<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        self.hasher.update(&buf[..n]);
+        self.bytes += n as u64;
+        Ok(n)
     }
 }
 
