@@ -131,3 +131,37 @@ fn candump_and_asc_give_the_same_frames() {
     // The log's undecoded frames are the unknown id 0x7FF and remote frames of 0x281.
     assert!(sa.counts.undecoded["unknown_id"] > 0 && sa.counts.undecoded["remote_frame"] > 0);
 }
+
+#[test]
+fn the_manifest_hashes_each_input_as_sha256sum_does() {
+    // coreutils `sha256sum` of the peer files; the log's entry comes from the parsing pass.
+    let dbc_sha = "96b362b64854c851aa7ea1d03b396c6c71d562803b3f9bf2524a2d5d0afd3b05";
+    for (log, sha, bytes) in [
+        (
+            "peer.log",
+            "73f95ec78f38c22c3c0039f1466a27bc2decc9c7f1c648cc0ad199efc1a26e5f",
+            278_693,
+        ),
+        (
+            "peer.asc",
+            "b243fa0a0a61c817396890c9b3fd7c52aee1d5079e41654f2b3f5eb711ed9c9c",
+            448_402,
+        ),
+        (
+            "peer.mcap",
+            "cb079eb4c91033ca9c899b1ac0ea9a6e3c69dfce83588d65d8bb51182e8a8488",
+            150_184,
+        ),
+    ] {
+        let (tmp, _) = ingest(log);
+        let m: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(tmp.path().join("run/manifest.json")).unwrap())
+                .unwrap();
+        let inputs = m["inputs"].as_array().unwrap();
+        assert_eq!(inputs.len(), 2, "{log}: the log and the DBC");
+        assert!(inputs[0]["path"].as_str().unwrap().ends_with(log));
+        assert_eq!(inputs[0]["sha256"], sha, "{log}");
+        assert_eq!(inputs[0]["bytes"], bytes, "{log}");
+        assert_eq!(inputs[1]["sha256"], dbc_sha);
+    }
+}
