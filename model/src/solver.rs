@@ -160,6 +160,16 @@ struct StepControl {
     alpha: f64,
     beta: f64,
     facold: f64,
+    /// The last attempt was rejected: the next accepted step may not grow.
+    rejected: bool,
+}
+
+/// What becomes of an attempted step.
+enum Verdict {
+    /// Keep it; the step after it is `h_next`.
+    Accept { h_next: f64 },
+    /// Try again from the same point with the shortened `h`.
+    Retry,
 }
 
 impl StepControl {
@@ -168,19 +178,59 @@ impl StepControl {
             alpha: 1.0 / order - beta * 0.75,
             beta,
             facold: 1e-4,
+            rejected: false,
         }
     }
 
-    /// (accepted step's next h, rejected step's next h).
-    fn next(&mut self, h: f64, err: f64) -> (f64, f64) {
+    /// Judges a step of size `h` with scaled error `err`, counting it in `stats`; on a retry
+    /// `h` is shortened in place.
+    fn judge(
+        &mut self,
+        err: f64,
+        h: &mut f64,
+        t: f64,
+        tol: &Tolerances,
+        stats: &mut SolverStats,
+    ) -> Result<Verdict, SolverError> {
+        if !err.is_finite() {
+            if *h < 1e-9 {
+                return Err(SolverError::NotFinite { t });
+            }
+            *h *= 0.1;
+            self.rejected = true;
+            stats.rejected += 1;
+            return Ok(Verdict::Retry);
+        }
         let fac11 = err.powf(self.alpha);
-        let fac = (fac11 / self.facold.powf(self.beta) / 0.9).clamp(0.1, 5.0);
-        (h / fac, h / (fac11 / 0.9).min(5.0))
+        if err <= 1.0 {
+            let fac = (fac11 / self.facold.powf(self.beta) / 0.9).clamp(0.1, 5.0);
+            self.facold = err.max(1e-4);
+            stats.accepted += 1;
+            let grown = (*h / fac).min(tol.h_max);
+            let h_next = if self.rejected { grown.min(*h) } else { grown };
+            self.rejected = false;
+            Ok(Verdict::Accept { h_next })
+        } else {
+            *h /= (fac11 / 0.9).min(5.0);
+            self.rejected = true;
+            stats.rejected += 1;
+            Ok(Verdict::Retry)
+        }
     }
+}
 
-    fn accept(&mut self, err: f64) {
-        self.facold = err.max(1e-4);
+/// RMS of the error estimate `e(i)`, each component scaled by its tolerance at the larger of
+/// the step's two ends.
+#[inline]
+fn scaled_error(tol: &Tolerances, y: &[f64], ynew: &[f64], e: impl Fn(usize) -> f64) -> f64 {
+    let n = y.len();
+    let (ynew, atol) = (&ynew[..n], &tol.atol[..n]);
+    let mut err = 0.0;
+    for i in 0..n {
+        let sk = atol[i] + tol.rtol * y[i].abs().max(ynew[i].abs());
+        err += (e(i) / sk).powi(2);
     }
+    (err / n as f64).sqrt()
 }
 
 /// The checks every step starts with; `h` shortened to land on `t_end`.
@@ -240,7 +290,6 @@ fn bs3(
     let (mut h, mut next_out) = start(&mut f, t0, &y, &mut k1, outputs, tol, &mut emit);
     stats.evaluations += 1;
     let mut control = StepControl::new(3.0, BS_BETA);
-    let mut reject = false;
     while t < t_end {
         check_step(&stats, tol, t, &mut h, t_end)?;
         let (y_, k1_) = (&y[..n], &k1[..n]);
@@ -259,27 +308,11 @@ fn bs3(
         }
         f(t + h, &ynew, &mut k4);
         stats.evaluations += 3;
-        let mut err = 0.0;
-        let (k4_, ynew_, atol) = (&k4[..n], &ynew[..n], &tol.atol[..n]);
-        for i in 0..n {
-            let e = h * (BS_E1 * k1_[i] + BS_E2 * k2_[i] + BS_E3 * k3_[i] + BS_E4 * k4_[i]);
-            let sk = atol[i] + tol.rtol * y_[i].abs().max(ynew_[i].abs());
-            err += (e / sk).powi(2);
-        }
-        let err = (err / n as f64).sqrt();
-        if !err.is_finite() {
-            if h < 1e-9 {
-                return Err(SolverError::NotFinite { t });
-            }
-            h *= 0.1;
-            reject = true;
-            stats.rejected += 1;
-            continue;
-        }
-        let (h_accept, h_reject) = control.next(h, err);
-        if err <= 1.0 {
-            control.accept(err);
-            stats.accepted += 1;
+        let (k4_, ynew_) = (&k4[..n], &ynew[..n]);
+        let err = scaled_error(tol, y_, ynew_, |i| {
+            h * (BS_E1 * k1_[i] + BS_E2 * k2_[i] + BS_E3 * k3_[i] + BS_E4 * k4_[i])
+        });
+        if let Verdict::Accept { h_next } = control.judge(err, &mut h, t, tol, &mut stats)? {
             let t_new = t + h;
             // Cubic Hermite through both ends and their slopes: 3rd order, as the step.
             while next_out < outputs.len() && outputs[next_out] <= t_new {
@@ -302,13 +335,7 @@ fn bs3(
             if y.iter().any(|v| !v.is_finite()) {
                 return Err(SolverError::NotFinite { t });
             }
-            let hnew = h_accept.min(tol.h_max);
-            h = if reject { hnew.min(h) } else { hnew };
-            reject = false;
-        } else {
-            h = h_reject;
-            reject = true;
-            stats.rejected += 1;
+            h = h_next;
         }
     }
     Ok(stats)
@@ -336,7 +363,6 @@ fn dopri5(
     let (mut h, mut next_out) = start(&mut f, t0, &y, &mut k[0], outputs, tol, &mut emit);
     stats.evaluations += 1;
     let mut control = StepControl::new(5.0, 0.04);
-    let mut reject = false;
     while t < t_end {
         check_step(&stats, tol, t, &mut h, t_end)?;
         if stats.accepted + stats.rejected >= tol.max_steps {
@@ -386,33 +412,11 @@ fn dopri5(
         }
         f(t + h, &ynew, k7);
         stats.evaluations += 6;
-        let mut err = 0.0;
-        let (k7_, ynew_, atol) = (&k7[..n], &ynew[..n], &tol.atol[..n]);
-        for i in 0..n {
-            let e = h
-                * (E1 * k1_[i]
-                    + E3 * k3_[i]
-                    + E4 * k4_[i]
-                    + E5 * k5_[i]
-                    + E6 * k6_[i]
-                    + E7 * k7_[i]);
-            let sk = atol[i] + tol.rtol * y_[i].abs().max(ynew_[i].abs());
-            err += (e / sk).powi(2);
-        }
-        let err = (err / n as f64).sqrt();
-        if !err.is_finite() {
-            if h < 1e-9 {
-                return Err(SolverError::NotFinite { t });
-            }
-            h *= 0.1;
-            reject = true;
-            stats.rejected += 1;
-            continue;
-        }
-        let (hnew, h_reject) = control.next(h, err);
-        if err <= 1.0 {
-            control.accept(err);
-            stats.accepted += 1;
+        let (k7_, ynew_) = (&k7[..n], &ynew[..n]);
+        let err = scaled_error(tol, y_, ynew_, |i| {
+            h * (E1 * k1_[i] + E3 * k3_[i] + E4 * k4_[i] + E5 * k5_[i] + E6 * k6_[i] + E7 * k7_[i])
+        });
+        if let Verdict::Accept { h_next } = control.judge(err, &mut h, t, tol, &mut stats)? {
             let t_new = t + h;
             // Dense output coefficients, only for steps that hold an output instant.
             let emits = next_out < outputs.len() && outputs[next_out] <= t_new;
@@ -450,13 +454,7 @@ fn dopri5(
             if y.iter().any(|v| !v.is_finite()) {
                 return Err(SolverError::NotFinite { t });
             }
-            let hnew = hnew.min(tol.h_max);
-            h = if reject { hnew.min(h) } else { hnew };
-            reject = false;
-        } else {
-            h = h_reject;
-            reject = true;
-            stats.rejected += 1;
+            h = h_next;
         }
     }
     Ok(stats)
