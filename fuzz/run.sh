@@ -5,7 +5,7 @@ set -u
 cd "$(dirname "$0")"
 secs=${1:-600}
 export RUSTC_BOOTSTRAP=1
-for t in candump asc mcap decode; do
+for t in candump asc mcap decode lines; do
   mkdir -p corpus/$t
   cargo fuzz run "$t" -- -max_total_time="$secs" -print_final_stats=1 > "fuzz-$t.log" 2>&1
   rc=$?

@@ -198,6 +198,24 @@ mod tests {
     }
 
     #[test]
+    fn a_line_longer_than_a_block_comes_out_whole() {
+        let mut text = vec![b'x'; 9 << 20];
+        text.push(b'\n');
+        text.extend_from_slice(b"next");
+        let mut lens = Vec::new();
+        for_each_line(
+            &text[..],
+            |l, _| {
+                lens.push(l.len());
+                Ok::<(), std::io::Error>(())
+            },
+            |e| e,
+        )
+        .unwrap();
+        assert_eq!(lens, [(9 << 20) + 1, 4]);
+    }
+
+    #[test]
     fn hex_ids() {
         assert_eq!(parse_hex_u32(b"1aF"), Some(0x1af));
         assert_eq!(parse_hex_u32(b"123456789"), None);
