@@ -265,8 +265,8 @@ const BS_E3: f64 = 4.0 / 9.0 - 1.0 / 3.0;
 const BS_E4: f64 = -1.0 / 8.0;
 
 /// Gustafsson's PI gain 0.4/k (Hairer & Wanner II, IV.2). At the stability boundary, where this
-/// system runs, Hairer's 0.04 let BS3 reject 10,585 of 35,000 steps on the bench run; 0.4/3
-/// rejects 9 (0.11 to 0.15 all within 0.1 % of that).
+/// system runs, Hairer's 0.04 let BS3 reject 10,585 of 35,018 attempts on the bench run; 0.4/3
+/// rejects 9 (0.11 and 0.15: 19 and 11, the same time within 1 %; 0.2: 49 % more steps).
 const BS_BETA: f64 = 0.4 / 3.0;
 
 fn bs3(
