@@ -212,7 +212,7 @@ pub fn format_line(frame: &CanFrame, iface: &str, out: &mut String) {
         }
     } else {
         if frame.fd {
-            let flags = (frame.brs as u8) * CANFD_BRS | (frame.esi as u8) * CANFD_ESI;
+            let flags = ((frame.brs as u8) * CANFD_BRS) | ((frame.esi as u8) * CANFD_ESI);
             let _ = write!(out, "#{flags:X}");
         }
         for b in frame.payload() {

@@ -529,7 +529,7 @@ impl<'a> Collector<'a> {
         };
         if let Some(u) = map.unit_of_message(message) {
             let ch = &map.units[u];
-            if let Some(c) = ch.counter.as_ref().and_then(|c| value(c)) {
+            if let Some(c) = ch.counter.as_ref().and_then(&value) {
                 let c = c as u64;
                 if let Some(prev) = self.last_counter[u] {
                     self.lost[u] += (c + ch.counter_modulus - prev - 1) % ch.counter_modulus;
@@ -543,12 +543,12 @@ impl<'a> Collector<'a> {
                 &UnitValues {
                     gap_mm: value(&ch.gap_mm),
                     current_a: value(&ch.current_a),
-                    voltage_v: ch.voltage_v.as_ref().and_then(|r| value(r)),
-                    accel_mps2: ch.accel_mps2.as_ref().and_then(|r| value(r)),
+                    voltage_v: ch.voltage_v.as_ref().and_then(&value),
+                    accel_mps2: ch.accel_mps2.as_ref().and_then(&value),
                     status: ch
                         .status
                         .as_ref()
-                        .and_then(|r| value(r))
+                        .and_then(&value)
                         .map(|v| v.round() as i64),
                     force_n: None,
                 },
@@ -559,7 +559,7 @@ impl<'a> Collector<'a> {
                     .speed
                     .distance_m
                     .as_ref()
-                    .and_then(|r| value(r))
+                    .and_then(value)
                     .map(|d| d - *self.odometer0.get_or_insert(d));
                 self.speed.push(SpeedSample {
                     t_s,

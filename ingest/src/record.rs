@@ -86,7 +86,7 @@ fn escape_raw(raw: &[u8]) -> String {
         }
     }
     if raw.len() > MAX {
-        out.push_str("…");
+        out.push('…');
     }
     out
 }

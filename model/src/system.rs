@@ -297,8 +297,8 @@ impl<'a> GuidanceSystem<'a> {
             // The magnet's bias attraction is held by its two devices as a static preload.
             let f = primary_device::radial_force_n(p.primary_cy, p.primary_damping, d, rate)
                 - mag.side * self.preload_n;
-            loads.apply(bm, &poses, pm, [f * axis[0], f * axis[1]]);
-            loads.apply(bb, &poses, pb, [-f * axis[0], -f * axis[1]]);
+            loads.apply(bm, poses, pm, [f * axis[0], f * axis[1]]);
+            loads.apply(bb, poses, pb, [-f * axis[0], -f * axis[1]]);
             let m = primary_device::torsion_nm(
                 p.primary_cw1,
                 p.primary_cw2,
@@ -340,8 +340,8 @@ impl<'a> GuidanceSystem<'a> {
             let dvx = -w * (x[l.vphi(c)] - x[l.vphi(bb)]);
             f[0] += p.secondary_damping * (dvx * tb[0] + dvy * nb[0]);
             f[1] += p.secondary_damping * (dvx * tb[1] + dvy * nb[1]);
-            loads.apply(bb, &poses, pb, f);
-            loads.apply(c, &poses, pc, [-f[0], -f[1]]);
+            loads.apply(bb, poses, pb, f);
+            loads.apply(c, poses, pc, [-f[0], -f[1]]);
         }
 
         // Magnet halves: gap at the sensor, coil, controller (eq. 35).
@@ -377,7 +377,7 @@ impl<'a> GuidanceSystem<'a> {
             dx[l.integral(u)] = e;
             let f = magnet::attraction_n(p.magnet_k, i, gap[u]) - magnet::contact_n(gap[u]);
             let fv = [mag.side * f * normals[u][0], mag.side * f * normals[u][1]];
-            loads.apply(mag.body, &poses, points[u], fv);
+            loads.apply(mag.body, poses, points[u], fv);
             if let Some(o) = obs.as_deref_mut() {
                 o.sensor_gap_m[u] = own;
                 o.true_gap_m[u] = gap[u];
