@@ -7,8 +7,8 @@
 use guidance_model::{Sample, Vehicle};
 use guidance_run::polars::prelude::*;
 use guidance_run::{
-    dict_column, files, vec_column, RunDirError, RunDirWriter, SpeedSample, TableWriter,
-    UnitColumns, UnitValues,
+    dict_column, files, take_reserved, vec_column, RunDirError, RunDirWriter, SpeedSample,
+    TableWriter, UnitColumns, UnitValues,
 };
 
 /// Samples per row group: 20 s at the default 50 Hz, 24,576 unit rows.
@@ -46,16 +46,15 @@ impl BodyColumns {
 
     fn take_frame(&mut self, names: &[&str]) -> PolarsResult<DataFrame> {
         let n = self.t.len();
-        let c = std::mem::take(self);
         DataFrame::new(
             n,
             vec![
-                vec_column::<Float64Type>("t_s", c.t),
-                dict_column("body", names, c.body)?,
-                vec_column::<Float64Type>("y_m", c.y),
-                vec_column::<Float64Type>("yaw_rad", c.yaw),
-                vec_column::<Float64Type>("vy_mps", c.vy),
-                vec_column::<Float64Type>("yaw_rate_radps", c.vyaw),
+                vec_column::<Float64Type>("t_s", take_reserved(&mut self.t)),
+                dict_column("body", names, take_reserved(&mut self.body))?,
+                vec_column::<Float64Type>("y_m", take_reserved(&mut self.y)),
+                vec_column::<Float64Type>("yaw_rad", take_reserved(&mut self.yaw)),
+                vec_column::<Float64Type>("vy_mps", take_reserved(&mut self.vy)),
+                vec_column::<Float64Type>("yaw_rate_radps", take_reserved(&mut self.vyaw)),
             ],
         )
     }
@@ -84,14 +83,13 @@ impl EdgeColumns {
 
     fn take_frame(&mut self, names: &[&str]) -> PolarsResult<DataFrame> {
         let n = self.t.len();
-        let c = std::mem::take(self);
         DataFrame::new(
             n,
             vec![
-                vec_column::<Float64Type>("t_s", c.t),
-                dict_column("magnet", names, c.magnet)?,
-                dict_column("end", &["front", "back"], c.end)?,
-                vec_column::<Float64Type>("gap_mm", c.gap_mm),
+                vec_column::<Float64Type>("t_s", take_reserved(&mut self.t)),
+                dict_column("magnet", names, take_reserved(&mut self.magnet))?,
+                dict_column("end", &["front", "back"], take_reserved(&mut self.end))?,
+                vec_column::<Float64Type>("gap_mm", take_reserved(&mut self.gap_mm)),
             ],
         )
     }

@@ -12,8 +12,8 @@ use crate::unit_map::UnitMap;
 use guidance_run::polars::prelude::*;
 use guidance_run::polars_arrow::bitmap::MutableBitmap;
 use guidance_run::{
-    dict_column, files, vec_column, HashingReader, InputFile, Manifest, NullableColumn,
-    RunDirError, RunDirWriter, SpeedSample, TableWriter, UnitColumns, UnitValues,
+    dict_column, files, take_reserved, vec_column, HashingReader, InputFile, Manifest,
+    NullableColumn, RunDirError, RunDirWriter, SpeedSample, TableWriter, UnitColumns, UnitValues,
 };
 use std::collections::BTreeMap;
 use std::io::Read;
@@ -207,13 +207,6 @@ impl Names {
         }
         n
     }
-}
-
-/// The buffer's contents, leaving an empty buffer of the same capacity: the next batch fills
-/// without growing.
-fn take_reserved<T>(v: &mut Vec<T>) -> Vec<T> {
-    let cap = v.capacity();
-    std::mem::replace(v, Vec::with_capacity(cap))
 }
 
 fn strs(v: &[String]) -> Vec<&str> {

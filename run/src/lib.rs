@@ -13,9 +13,9 @@ pub use manifest::{HashingReader, InputFile, Manifest};
 pub use polars;
 pub use polars_arrow;
 pub use table::{
-    dict_column, f64_col, read_speed, read_table, read_units, speed_frame, str_values, units_frame,
-    vec_column, write_table, NullableColumn, SpeedSample, TableWriter, UnitColumns, UnitSample,
-    UnitValues,
+    dict_column, f64_col, read_speed, read_table, read_units, speed_frame, str_values,
+    take_reserved, units_frame, vec_column, write_table, NullableColumn, SpeedSample, TableWriter,
+    UnitColumns, UnitSample, UnitValues,
 };
 
 /// File names inside a run directory.

@@ -266,8 +266,8 @@ impl UnitColumns {
         let n = self.t_s.len();
         let names: Vec<&str> = self.names.iter().map(String::as_str).collect();
         let cols = vec![
-            vec_column::<Float64Type>("t_s", std::mem::take(&mut self.t_s)),
-            dict_column("unit", &names, std::mem::take(&mut self.unit))?,
+            vec_column::<Float64Type>("t_s", take_reserved(&mut self.t_s)),
+            dict_column("unit", &names, take_reserved(&mut self.unit))?,
             self.gap_mm.take::<Float64Type>("gap_mm"),
             self.current_a.take::<Float64Type>("current_a"),
             self.voltage_v.take::<Float64Type>("voltage_v"),
@@ -597,6 +597,13 @@ impl NullableColumn<u32> {
 /// encoding hashes every row. Parquet stores it as dictionary-encoded strings.
 pub fn dict_column(name: &str, dict: &[&str], idx: Vec<u32>) -> PolarsResult<Column> {
     enum_from_codes(name, dict, idx, None)
+}
+
+/// The buffer's contents, leaving an empty buffer of the same capacity: the next batch fills
+/// without growing.
+pub fn take_reserved<T>(v: &mut Vec<T>) -> Vec<T> {
+    let cap = v.capacity();
+    std::mem::replace(v, Vec::with_capacity(cap))
 }
 
 /// A numeric column that takes over `values` (`Column::new` from a `Vec` copies it).
