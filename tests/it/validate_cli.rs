@@ -439,6 +439,27 @@ fn compare_bad_inputs() {
     // Missing run directory, missing thresholds, bad thresholds, unknown parameter.
     let sim = base().out.join("simulated");
     let s = sim.to_str().unwrap();
+    // A simulated run whose manifest names a solver this build does not have.
+    let odd = dir.path().join("odd-solver");
+    std::fs::create_dir(&odd).unwrap();
+    for e in std::fs::read_dir(&sim).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), odd.join(e.file_name())).unwrap();
+    }
+    let mut manifest = json(&odd.join("manifest.json"));
+    manifest["details"]["solver"] = "rk4".into();
+    std::fs::write(odd.join("manifest.json"), manifest.to_string()).unwrap();
+    expect_failure(
+        &[
+            "compare",
+            measured.to_str().unwrap(),
+            odd.to_str().unwrap(),
+            "--out",
+            dir.path().join("r0").to_str().unwrap(),
+        ],
+        65,
+        &["manifest.json", "rk4"],
+    );
     expect_failure(
         &["compare", "/nonexistent/run", s, "--out", "/tmp/x"],
         66,
