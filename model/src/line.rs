@@ -390,9 +390,13 @@ pub fn rotate(sin_a: f64, cos_a: f64, d: f64) -> (f64, f64) {
         let (sd, cd) = d.sin_cos();
         return (sin_a * cd + cos_a * sd, cos_a * cd - sin_a * sd);
     }
+    // Reciprocal constants: a float division by 6.0 stays a division (~15 cycles, 45 calls a
+    // right-hand side); the products differ from it by an ulp of terms below 4e-4.
     let d2 = d * d;
-    let sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0)));
-    let cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0)));
+    let sd = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (1.0 - d2 * (1.0 / 42.0))));
+    let cd = 1.0
+        - d2 * 0.5
+            * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0) * (1.0 - d2 * (1.0 / 56.0))));
     (sin_a * cd + cos_a * sd, cos_a * cd - sin_a * sd)
 }
 
