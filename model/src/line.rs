@@ -67,6 +67,10 @@ pub struct Segment {
     pub theta0: f64,
     pub theta1: f64,
     pub psi0: f64,
+    /// Curvature and cant rates (constant over the segment), kept rather than divided out on
+    /// every lookup.
+    pub dkappa_ds: f64,
+    pub dtheta_ds: f64,
 }
 
 /// The line's state at one arc position.
@@ -212,6 +216,8 @@ impl Line {
                 theta0: t0,
                 theta1: t1,
                 psi0: psi,
+                dkappa_ds: (k1 - k0) / sp.length_m,
+                dtheta_ds: (t1 - t0) / sp.length_m,
             });
             psi += sp.length_m * (k0 + k1) / 2.0;
             s += sp.length_m;
@@ -246,8 +252,7 @@ impl Line {
     fn local(&self, s: f64) -> (f64, f64, f64, f64, f64) {
         let seg = self.segment_at(s);
         let u = (s - seg.s0).clamp(0.0, seg.length);
-        let dk = (seg.kappa1 - seg.kappa0) / seg.length;
-        let dt = (seg.theta1 - seg.theta0) / seg.length;
+        let (dk, dt) = (seg.dkappa_ds, seg.dtheta_ds);
         let kappa = seg.kappa0 + dk * u;
         let psi = seg.psi0 + seg.kappa0 * u + 0.5 * dk * u * u;
         (kappa, dk, psi, seg.theta0 + dt * u, dt)
@@ -309,7 +314,7 @@ impl Line {
     fn heading_unclamped(&self, s: f64, anchor: f64) -> f64 {
         let seg = self.segment_at(anchor);
         let u = s - seg.s0;
-        let dk = (seg.kappa1 - seg.kappa0) / seg.length;
+        let dk = seg.dkappa_ds;
         if u > seg.length {
             let end = seg.psi0 + seg.kappa0 * seg.length + 0.5 * dk * seg.length * seg.length;
             return end + seg.kappa1 * (u - seg.length);
