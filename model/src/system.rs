@@ -135,6 +135,9 @@ pub struct GuidanceSystem<'a> {
     /// Static tension of each primary device at the nominal gap and bias current: one half
     /// magnet's attraction (a magnet has two halves and two devices).
     preload_n: f64,
+    /// The (frame, half) rail points the units read: left and right halves at one position
+    /// see the same rail point, so each is looked up once per evaluation.
+    unit_rails: Vec<(usize, usize, f64)>,
     /// Per-evaluation work space, sized to the vehicle once (not re-initialised at the
     /// maximum sizes on every call of the right-hand side).
     scratch: std::cell::RefCell<Scratch>,
@@ -144,8 +147,10 @@ pub struct GuidanceSystem<'a> {
 struct Scratch {
     frames: Vec<TrackPoint>,
     poses: Vec<Pose>,
-    /// The rail under each frame's front and back halves, looked up once per evaluation.
-    rails: Vec<[Option<TrackPoint>; 2]>,
+    /// The rail under each frame's front and back halves (`unit_rails`).
+    rails: Vec<[TrackPoint; 2]>,
+    /// The rail under each frame's magnet ends, for the observation.
+    end_rails: Vec<[Option<TrackPoint>; 2]>,
     /// Per unit: true gap, its rate, the sensor point and the rail normal there.
     gap: Vec<f64>,
     gap_rate: Vec<f64>,
@@ -197,6 +202,14 @@ impl<'a> GuidanceSystem<'a> {
                 Some((f, front, back))
             });
         let preload_n = magnet::attraction_n(p.magnet_k, p.bias_current_a, p.nominal_gap_m);
+        let mut unit_rails: Vec<(usize, usize, f64)> = Vec::new();
+        for unit in &vehicle.units {
+            let frame = vehicle.bodies[vehicle.magnets[unit.magnet].body].frame;
+            let k = usize::from(unit.half < 0.0);
+            if !unit_rails.iter().any(|r| (r.0, r.1) == (frame, k)) {
+                unit_rails.push((frame, k, unit.half * (p.magnet_length_m / 4.0)));
+            }
+        }
         GuidanceSystem {
             vehicle,
             line,
@@ -208,10 +221,12 @@ impl<'a> GuidanceSystem<'a> {
             inertia,
             eddy,
             preload_n,
+            unit_rails,
             scratch: std::cell::RefCell::new(Scratch {
                 frames: vec![TrackPoint::default(); vehicle.frame_names.len()],
                 poses: vec![Pose::default(); vehicle.bodies.len()],
-                rails: vec![[None; 2]; vehicle.frame_names.len()],
+                rails: vec![[TrackPoint::default(); 2]; vehicle.frame_names.len()],
+                end_rails: vec![[None; 2]; vehicle.frame_names.len()],
                 gap: vec![0.0; vehicle.units.len()],
                 gap_rate: vec![0.0; vehicle.units.len()],
                 points: vec![[0.0; 2]; vehicle.units.len()],
@@ -253,6 +268,7 @@ impl<'a> GuidanceSystem<'a> {
             frames,
             poses,
             rails,
+            end_rails,
             gap,
             gap_rate,
             points,
@@ -346,8 +362,9 @@ impl<'a> GuidanceSystem<'a> {
 
         // Magnet halves: gap at the sensor, coil, controller (eq. 35).
         let half_len = p.magnet_length_m / 4.0;
-        // Left and right halves at one position see the same rail point: look it up once.
-        rails.iter_mut().for_each(|r| *r = [None; 2]);
+        for &(frame, k, xu) in &self.unit_rails {
+            rails[frame][k] = self.line.at(frames[frame].s + xu);
+        }
         for (u, unit) in v.units.iter().enumerate() {
             let mag = &v.magnets[unit.magnet];
             let bm = mag.body;
@@ -356,8 +373,7 @@ impl<'a> GuidanceSystem<'a> {
             let xu = unit.half * half_len;
             let w = mag.side * p.magnet_lateral_m;
             let pt = poses[bm].point(xu, w);
-            let rail = *rails[frame][usize::from(unit.half < 0.0)]
-                .get_or_insert_with(|| self.line.at(fr.s + xu));
+            let rail = &rails[frame][usize::from(unit.half < 0.0)];
             let nrm = rail.normal();
             let e = dot(sub(pt, [rail.x, rail.y]), nrm) - w;
             gap[u] = p.nominal_gap_m - mag.side * e;
@@ -416,7 +432,7 @@ impl<'a> GuidanceSystem<'a> {
             o.s_front_m = s_front;
             o.speed_mps = speed;
             // Both magnets of a frame end at the same arc positions: one lookup per end.
-            rails.iter_mut().for_each(|r| *r = [None; 2]);
+            end_rails.iter_mut().for_each(|r| *r = [None; 2]);
             for (mi, mag) in v.magnets.iter().enumerate() {
                 let frame = v.bodies[mag.body].frame;
                 let fr = &frames[frame];
@@ -426,7 +442,7 @@ impl<'a> GuidanceSystem<'a> {
                     .enumerate()
                 {
                     let pt = poses[mag.body].point(xe, w);
-                    let rail = *rails[frame][k].get_or_insert_with(|| self.line.at(fr.s + xe));
+                    let rail = *end_rails[frame][k].get_or_insert_with(|| self.line.at(fr.s + xe));
                     let e = dot(sub(pt, [rail.x, rail.y]), rail.normal()) - w;
                     o.edge_gap_m[mi][k] = p.nominal_gap_m - mag.side * e;
                 }
