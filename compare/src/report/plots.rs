@@ -78,6 +78,39 @@ fn axes<'a, DB: DrawingBackend>(
     Ok(chart)
 }
 
+/// A curve with its legend entry (a short stroke of its colour, `key_px` long).
+fn labelled_line<'a, DB: DrawingBackend + 'a>(
+    chart: &mut Chart<'a, DB>,
+    points: impl IntoIterator<Item = (f64, f64)>,
+    colour: RGBAColor,
+    width: u32,
+    label: &str,
+    key_px: i32,
+) -> Result<(), String> {
+    chart
+        .draw_series(LineSeries::new(points, colour.stroke_width(width)))
+        .map_err(|e| e.to_string())?
+        .label(label)
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + key_px, y)], colour));
+    Ok(())
+}
+
+/// The legend box of the house style.
+fn legend<'a, DB: DrawingBackend + 'a>(
+    chart: &mut Chart<'a, DB>,
+    font_px: u32,
+    at: SeriesLabelPosition,
+) -> Result<(), String> {
+    chart
+        .configure_series_labels()
+        .label_font((FAMILY, font_px))
+        .position(at)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| e.to_string())
+}
+
 /// One panel: measured and model against time.
 fn panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, plotters::coord::Shift>,
@@ -89,29 +122,26 @@ fn panel<DB: DrawingBackend>(
     let (x0, x1) = range(p.t_s.iter().copied());
     let (y0, y1) = range(p.measured.iter().chain(&p.simulated).map(|v| v - shift));
     let mut chart = axes(area, title, x0..x1, y0..y1, "t (s)", y_label)?;
-    chart
-        .draw_series(LineSeries::new(
-            p.t_s.iter().zip(&p.measured).map(|(t, v)| (*t, v - shift)),
-            MEASURED.stroke_width(1),
-        ))
-        .map_err(|e| e.to_string())?
-        .label("measured")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], MEASURED));
-    chart
-        .draw_series(LineSeries::new(
-            p.t_s.iter().zip(&p.simulated).map(|(t, v)| (*t, v - shift)),
-            MODEL.stroke_width(2),
-        ))
-        .map_err(|e| e.to_string())?
-        .label("model")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], MODEL));
-    chart
-        .configure_series_labels()
-        .label_font((FAMILY, 11))
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|e| e.to_string())
+    let shifted = |v: &[f64]| -> Vec<(f64, f64)> {
+        p.t_s.iter().zip(v).map(|(t, v)| (*t, v - shift)).collect()
+    };
+    labelled_line(
+        &mut chart,
+        shifted(&p.measured),
+        MEASURED.to_rgba(),
+        1,
+        "measured",
+        16,
+    )?;
+    labelled_line(
+        &mut chart,
+        shifted(&p.simulated),
+        MODEL.to_rgba(),
+        2,
+        "model",
+        16,
+    )?;
+    legend(&mut chart, 11, SeriesLabelPosition::MiddleRight)
 }
 
 /// The measured speed (fig. 20).
@@ -215,28 +245,17 @@ pub fn all_units(
             let colour = HSLColor(k as f64 / n as f64 * 0.85, 0.7, 0.45);
             let o = offsets_mm(name);
             // Every 5th sample keeps the file small; the curves are smooth.
-            chart
-                .draw_series(LineSeries::new(
-                    u.gap_mm
-                        .t_s
-                        .iter()
-                        .zip(&u.gap_mm.value)
-                        .step_by(5)
-                        .map(|(t, v)| (*t, v - o)),
-                    colour.stroke_width(1),
-                ))
-                .map_err(|e| e.to_string())?
-                .label(name.as_str())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 12, y)], colour));
+            let points = u.gap_mm.t_s.iter().zip(&u.gap_mm.value).step_by(5);
+            labelled_line(
+                &mut chart,
+                points.map(|(t, v)| (*t, v - o)),
+                colour.to_rgba(),
+                1,
+                name,
+                12,
+            )?;
         }
-        chart
-            .configure_series_labels()
-            .label_font((FAMILY, 9))
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|e| e.to_string())?;
+        legend(&mut chart, 9, SeriesLabelPosition::LowerRight)?;
         root.present().map_err(|e| e.to_string())
     };
     draw().map_err(|e| err(path, e))
@@ -274,31 +293,13 @@ pub fn closest_ends(
                 } else {
                     HSLColor(0.62 - 0.62 * k as f64 / n as f64, 0.8, 0.45).to_rgba()
                 };
-                chart
-                    .draw_series(LineSeries::new(
-                        c.points[e].iter().copied(),
-                        colour.stroke_width(if k == 0 { 2 } else { 1 }),
-                    ))
-                    .map_err(|e| e.to_string())?
-                    .label(c.label.as_str())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], colour));
+                let width = if k == 0 { 2 } else { 1 };
+                let points = c.points[e].iter().copied();
+                labelled_line(&mut chart, points, colour, width, &c.label, 16)?;
             }
-            chart
-                .draw_series(LineSeries::new(
-                    [(x0, r.options.clearance_mm), (x1, r.options.clearance_mm)],
-                    RED.stroke_width(2),
-                ))
-                .map_err(|e| e.to_string())?
-                .label("clearance")
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], RED));
-            chart
-                .configure_series_labels()
-                .label_font((FAMILY, 11))
-                .position(SeriesLabelPosition::LowerLeft)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .draw()
-                .map_err(|e| e.to_string())?;
+            let clearance = [(x0, r.options.clearance_mm), (x1, r.options.clearance_mm)];
+            labelled_line(&mut chart, clearance, RED.to_rgba(), 2, "clearance", 16)?;
+            legend(&mut chart, 11, SeriesLabelPosition::LowerLeft)?;
         }
         root.present().map_err(|e| e.to_string())
     };
