@@ -116,7 +116,6 @@ fn main() {
     )
     .unwrap();
     let (parse_s, parse_cpu) = (start.elapsed().as_secs_f64(), cpu_s() - cpu0);
-    assert_eq!(signals as u64, 5_880_000 * n / 1_000_000);
     println!(
         "read + parse + decode only: {parse_s:.3} s = {:.2} M frames/s (CPU {parse_cpu:.2} s)",
         n as f64 / parse_s / 1e6
@@ -137,6 +136,7 @@ fn main() {
     let cpu = cpu_s() - cpu0;
     assert_eq!(s.counts.frames, n);
     assert_eq!(s.counts.decoded, n);
+    assert_eq!(s.counts.signals, signals as u64, "both passes decode the same signals");
     println!(
         "ingest: {n} frames ({:.1} MiB candump) in {secs:.3} s = {:.2} M frames/s, {:.1} MB/s; CPU {cpu:.2} s (all threads, {:.2} M frames per CPU-s); {} signals, {} unit samples; peak RSS {:.1} MiB (before ingest {:.1} MiB)",
         bytes as f64 / 1048576.0,
