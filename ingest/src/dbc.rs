@@ -337,11 +337,6 @@ impl SignalLayout {
         (raw * self.factor + self.offset, int)
     }
 
-    /// Integer raw value for value-table lookup (`None` for float signals).
-    pub fn raw_int(&self, data: &[u8]) -> Option<i64> {
-        self.value_of(self.raw_bits(data)).1
-    }
-
     pub fn label(&self, raw: i64) -> Option<&str> {
         self.labels
             .binary_search_by_key(&raw, |l| l.0)
