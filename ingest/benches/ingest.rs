@@ -136,7 +136,10 @@ fn main() {
     let cpu = cpu_s() - cpu0;
     assert_eq!(s.counts.frames, n);
     assert_eq!(s.counts.decoded, n);
-    assert_eq!(s.counts.signals, signals as u64, "both passes decode the same signals");
+    assert_eq!(
+        s.counts.signals, signals as u64,
+        "both passes decode the same signals"
+    );
     println!(
         "ingest: {n} frames ({:.1} MiB candump) in {secs:.3} s = {:.2} M frames/s, {:.1} MB/s; CPU {cpu:.2} s (all threads, {:.2} M frames per CPU-s); {} signals, {} unit samples; peak RSS {:.1} MiB (before ingest {:.1} MiB)",
         bytes as f64 / 1048576.0,

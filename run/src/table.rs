@@ -210,6 +210,20 @@ pub struct UnitSample {
     pub force_n: Option<f64>,
 }
 
+impl UnitSample {
+    /// The row's quantities without its time and name.
+    pub fn values(&self) -> UnitValues {
+        UnitValues {
+            gap_mm: self.gap_mm,
+            current_a: self.current_a,
+            voltage_v: self.voltage_v,
+            accel_mps2: self.accel_mps2,
+            status: self.status,
+            force_n: self.force_n,
+        }
+    }
+}
+
 /// One row of `speed.parquet`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SpeedSample {
@@ -290,15 +304,7 @@ pub fn units_frame(rows: &[UnitSample]) -> PolarsResult<DataFrame> {
                 names.len() - 1
             }
         };
-        let v = UnitValues {
-            gap_mm: r.gap_mm,
-            current_a: r.current_a,
-            voltage_v: r.voltage_v,
-            accel_mps2: r.accel_mps2,
-            status: r.status,
-            force_n: r.force_n,
-        };
-        cols.push(code as u32, r.t_s, &v);
+        cols.push(code as u32, r.t_s, &r.values());
     }
     cols.names = names;
     cols.take_frame()

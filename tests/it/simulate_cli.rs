@@ -189,7 +189,7 @@ fn simulate_bad_inputs() {
         "line.toml",
         b"name = \"x\"\n[[segments]]\nname = \"L\"\nkind = \"straight\"\nlength_m = -5\n",
     );
-    let cases: [(&[&str], i32, &[&str]); 6] = [
+    let cases: [(&[&str], i32, &[&str]); 7] = [
         (
             &["--speed-kmh", "100", "--duration-s", "60"],
             65,
@@ -215,6 +215,11 @@ fn simulate_bad_inputs() {
             &["--speed-from", tmp.path().to_str().unwrap()],
             66,
             &["speed.parquet"],
+        ),
+        (
+            &["--speed-kmh", "25", "--solver", "rk4"],
+            64,
+            &["unknown solver \"rk4\"", "bs3 or dopri5"],
         ),
     ];
     for (extra, code, texts) in cases {
