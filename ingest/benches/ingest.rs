@@ -97,6 +97,16 @@ fn main() {
     let bytes = std::fs::metadata(&log).unwrap().len();
     let rss_before = peak_rss_mib();
 
+    // The manifest's sha256 alone: every byte of the log goes through it once.
+    let (start, cpu0) = (Instant::now(), cpu_s());
+    let hashed = guidance_run::InputFile::hash(&log).unwrap();
+    let (hash_s, hash_cpu) = (start.elapsed().as_secs_f64(), cpu_s() - cpu0);
+    assert_eq!(hashed.bytes, bytes);
+    println!(
+        "sha256 of the log only: {hash_s:.3} s = {:.0} MB/s (CPU {hash_cpu:.2} s)",
+        bytes as f64 / hash_s / 1e6
+    );
+
     // The same log through the reader and the decoder alone (no tables), for the split.
     let (start, cpu0) = (Instant::now(), cpu_s());
     let (mut buses, mut decoded, mut signals, mut lineno) =
@@ -119,6 +129,13 @@ fn main() {
     println!(
         "read + parse + decode only: {parse_s:.3} s = {:.2} M frames/s (CPU {parse_cpu:.2} s)",
         n as f64 / parse_s / 1e6
+    );
+    // What one core could reach if writing the tables cost nothing: the log must still be
+    // read, hashed, parsed and decoded.
+    println!(
+        "ceiling on one core with no tables written: {:.2} M frames/s (read + sha256 + parse + decode: {:.3} s on one thread)",
+        n as f64 / (parse_s + hash_s) / 1e6,
+        parse_s + hash_s
     );
 
     let out = tmp.path().join("run");
