@@ -165,8 +165,45 @@ struct Names {
     signals: Vec<String>,
     signal_code: Vec<Vec<u32>>,
     labels: Vec<String>,
-    /// Per message and signal: dictionary code of each value-table entry (parallel to `labels`).
-    label_code: Vec<Vec<Vec<u32>>>,
+    /// Per message and signal: the label code of each raw value in its value table.
+    label_code: Vec<Vec<LabelCodes>>,
+}
+
+/// Dictionary codes of one signal's value-table labels by raw value. Status enums span a few
+/// small raw values, so most signals index a dense table instead of searching on every frame.
+enum LabelCodes {
+    Dense(Vec<Option<u32>>),
+    Sparse(Vec<(i64, u32)>),
+}
+
+impl LabelCodes {
+    const DENSE_SPAN: i64 = 1024;
+
+    fn new(by_raw: Vec<(i64, u32)>) -> Self {
+        match by_raw.iter().map(|l| l.0).max() {
+            Some(max)
+                if (0..Self::DENSE_SPAN).contains(&max) && by_raw.iter().all(|l| l.0 >= 0) =>
+            {
+                let mut dense = vec![None; max as usize + 1];
+                for (raw, code) in by_raw {
+                    dense[raw as usize] = Some(code);
+                }
+                LabelCodes::Dense(dense)
+            }
+            _ => LabelCodes::Sparse(by_raw),
+        }
+    }
+
+    fn code(&self, raw: i64) -> Option<u32> {
+        match self {
+            LabelCodes::Dense(d) => usize::try_from(raw)
+                .ok()
+                .and_then(|i| d.get(i))
+                .copied()
+                .flatten(),
+            LabelCodes::Sparse(s) => s.binary_search_by_key(&raw, |l| l.0).ok().map(|i| s[i].1),
+        }
+    }
 }
 
 fn intern(dict: &mut Vec<String>, name: &str) -> u32 {
@@ -195,12 +232,12 @@ impl Names {
             let mut lc = Vec::new();
             for s in &m.signals {
                 sc.push(intern(&mut n.signals, &s.name));
-                lc.push(
+                lc.push(LabelCodes::new(
                     s.labels
                         .iter()
-                        .map(|(_, l)| intern(&mut n.labels, l))
+                        .map(|(raw, l)| (*raw, intern(&mut n.labels, l)))
                         .collect(),
-                );
+                ));
             }
             n.signal_code.push(sc);
             n.label_code.push(lc);
@@ -214,8 +251,7 @@ fn strs(v: &[String]) -> Vec<&str> {
 }
 
 /// Column buffers for one row group of `frames.parquet` and `signals.parquet`.
-struct Batches<'a> {
-    db: &'a Database,
+struct Batches {
     names: Names,
     buses: Vec<String>,
     f_t_ns: Vec<i64>,
@@ -234,10 +270,9 @@ struct Batches<'a> {
     s_label: NullableColumn<u32>,
 }
 
-impl<'a> Batches<'a> {
-    fn new(db: &'a Database) -> Self {
+impl Batches {
+    fn new(db: &Database) -> Self {
         Batches {
-            db,
             names: Names::new(db),
             buses: Vec::new(),
             f_t_ns: Vec::new(),
@@ -277,19 +312,11 @@ impl<'a> Batches<'a> {
 
     fn push_signal(&mut self, t_s: f64, s: &SignalValue) {
         let (m, si) = (s.message as usize, s.signal as usize);
-        let layout = &self.db.messages[m].signals[si];
         self.s_t_s.push(t_s);
         self.s_message.push(self.names.message_code[m]);
         self.s_signal.push(self.names.signal_code[m][si]);
         self.s_value.push(s.value);
-        let label = match s.raw {
-            Some(r) if !layout.labels.is_empty() => layout
-                .labels
-                .binary_search_by_key(&r, |l| l.0)
-                .ok()
-                .map(|i| self.names.label_code[m][si][i]),
-            _ => None,
-        };
+        let label = s.raw.and_then(|r| self.names.label_code[m][si].code(r));
         self.s_label.push(label);
     }
 
@@ -382,7 +409,7 @@ struct Collector<'a> {
     db: &'a Database,
     map: Option<&'a UnitMap>,
     out_path: String,
-    batches: Batches<'a>,
+    batches: Batches,
     buses: BusNames,
     frames_w: TableWriter,
     signals_w: TableWriter,
@@ -514,10 +541,12 @@ impl<'a> Collector<'a> {
     }
 
     fn map_frame(&mut self, map: &UnitMap, message: u16, t_s: f64, decoded: &[SignalValue]) {
+        // Without multiplexing a message decodes every signal in order: try that slot first.
         let value = |r: &crate::unit_map::SignalRef| {
             decoded
-                .iter()
-                .find(|s| s.signal == r.signal)
+                .get(r.signal as usize)
+                .filter(|s| s.signal == r.signal)
+                .or_else(|| decoded.iter().find(|s| s.signal == r.signal))
                 .map(|s| r.convert(s.value))
         };
         if let Some(u) = map.unit_of_message(message) {
@@ -785,4 +814,30 @@ fn utf8_reason(mut r: Reject, text: &[u8]) -> Reject {
         r.detail = "line is not UTF-8 text".into();
     }
     r
+}
+
+#[cfg(test)]
+mod tests {
+    use super::LabelCodes;
+
+    #[test]
+    fn label_codes_by_raw_value_dense_and_sparse() {
+        // a status enum: small raws, a gap in the table
+        let dense = LabelCodes::new(vec![(0, 7), (1, 8), (15, 9)]);
+        assert!(matches!(dense, LabelCodes::Dense(_)));
+        let got: Vec<_> = [-1, 0, 1, 2, 15, 16, i64::MAX]
+            .iter()
+            .map(|&r| dense.code(r))
+            .collect();
+        assert_eq!(got, [None, Some(7), Some(8), None, Some(9), None, None]);
+        // negative and wide raws (signed signals, sentinel values) are searched
+        let sparse = LabelCodes::new(vec![(-128, 1), (0, 2), (1 << 40, 3)]);
+        assert!(matches!(sparse, LabelCodes::Sparse(_)));
+        let got: Vec<_> = [-128, -1, 0, 1 << 40, 5]
+            .iter()
+            .map(|&r| sparse.code(r))
+            .collect();
+        assert_eq!(got, [Some(1), None, Some(2), Some(3), None]);
+        assert_eq!(LabelCodes::new(vec![]).code(0), None);
+    }
 }

@@ -110,6 +110,40 @@ fn ros2_mcap_decodes_as_cantools_does() {
     assert_matches_peer("peer.mcap", "peer.mcap.expected.csv");
 }
 
+/// The `label` column against cantools' `decode_choices=True` (peer.labels.csv, written by
+/// make_labels.py): the value table's name where the raw value has one, null elsewhere.
+fn assert_labels_match_peer(log: &str) {
+    let (tmp, _) = ingest(log);
+    let df = guidance_run::read_table(&tmp.path().join("run/signals.parquet")).unwrap();
+    let sig = guidance_run::str_values(&df, "signal").unwrap();
+    let label = guidance_run::str_values(&df, "label").unwrap();
+    let text = std::fs::read_to_string(data("peer.labels.csv")).unwrap();
+    let peer: Vec<Vec<&str>> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(df.height(), peer.len(), "{log}: signal count");
+    let mut labelled = 0;
+    for (i, p) in peer.iter().enumerate() {
+        assert_eq!(sig[i].as_deref(), Some(p[1]), "{log} row {i}");
+        let want = (!p[2].is_empty()).then_some(p[2]);
+        assert_eq!(label[i].as_deref(), want, "{log} row {i} {}: label", p[1]);
+        labelled += usize::from(want.is_some());
+    }
+    assert!(labelled > 100, "the peer log exercises the value table");
+}
+
+#[test]
+fn candump_labels_values_as_cantools_does() {
+    assert_labels_match_peer("peer.log");
+}
+
+#[test]
+fn asc_labels_values_as_cantools_does() {
+    assert_labels_match_peer("peer.asc");
+}
+
 #[test]
 fn candump_and_asc_give_the_same_frames() {
     let (a, sa) = ingest("peer.log");
