@@ -6,6 +6,7 @@
 
 pub mod dir;
 pub mod manifest;
+mod parquet_file;
 pub mod table;
 
 pub use dir::{RunDirError, RunDirWriter};

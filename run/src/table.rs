@@ -2,11 +2,8 @@
 //! rows of the unit and speed tables that every stage reads.
 
 use crate::dir::RunDirError;
+use crate::parquet_file::ParquetTable;
 use polars::prelude::*;
-use polars_arrow::datatypes::ArrowDataType;
-use polars_parquet::write::{
-    CompressionOptions, Encoding, FileWriter, StatisticsOptions, Version, WriteOptions,
-};
 use std::fs::File;
 use std::path::Path;
 
@@ -23,81 +20,6 @@ fn pq_err(path: &str, e: PolarsError) -> RunDirError {
     RunDirError::Parquet {
         path: path.to_string(),
         message: e.to_string(),
-    }
-}
-
-/// A Parquet file written row group by row group, each column in the encoding chosen for its
-/// type (polars' DataFrame writer offers dictionary-or-plain only and decides per batch).
-struct ParquetTable {
-    file: FileWriter<File>,
-    encodings: Vec<Vec<Encoding>>,
-    fields: Vec<polars_parquet::write::ParquetType>,
-    options: WriteOptions,
-}
-
-/// The encoding of a column of this arrow type:
-/// - strings by dictionary (our names are Enums): keys run-length/bit-packed;
-/// - 64-bit integers (times in ns, line numbers, status codes) delta-packed: near-monotone
-///   columns shrink to a few bits a row;
-/// - narrower integers by dictionary (ids, DLCs: a handful of values);
-/// - floats plain: measured values rarely repeat, and deciding costs a cardinality estimate
-///   over every batch (8.6 % of all ingest CPU before this choice);
-/// - the rest (booleans, binary payloads) as polars encodes them.
-fn encoding_for(dtype: &ArrowDataType) -> Encoding {
-    use polars_arrow::datatypes::{PhysicalType as P, PrimitiveType as N};
-    match dtype.to_physical_type() {
-        P::Dictionary(_) => Encoding::RleDictionary,
-        P::Primitive(N::Int64 | N::UInt64) => Encoding::DeltaBinaryPacked,
-        P::Primitive(N::Float32 | N::Float64) => Encoding::Plain,
-        P::Primitive(_) => Encoding::RleDictionary,
-        _ => polars_parquet::write::get_dtype_encoding(dtype)
-            .into_iter()
-            .next()
-            .unwrap_or(Encoding::Plain),
-    }
-}
-
-impl ParquetTable {
-    fn create(file: File, schema: &Schema) -> PolarsResult<Self> {
-        let arrow = schema.to_arrow(CompatLevel::newest());
-        let encodings = arrow
-            .iter_values()
-            .map(|f| vec![encoding_for(&f.dtype)])
-            .collect();
-        let options = WriteOptions {
-            statistics: StatisticsOptions::default(),
-            version: Version::V1,
-            // LZ4: 1.45x the ingest rate of zstd (0.96 vs 0.66 M frames/s in the ingest bench)
-            // for files ~1.5x larger; every Parquet reader (DuckDB, Spark, pyarrow) reads LZ4_RAW.
-            compression: CompressionOptions::Lz4Raw,
-            data_page_size: None,
-        };
-        let file = FileWriter::try_new(file, arrow, options)?;
-        let fields = file.parquet_schema().fields().to_vec();
-        Ok(ParquetTable {
-            file,
-            encodings,
-            fields,
-            options,
-        })
-    }
-
-    fn write(&mut self, df: &DataFrame) -> PolarsResult<()> {
-        for batch in df.iter_chunks(CompatLevel::newest(), false) {
-            let rows = batch.len() as u64;
-            let group = polars_parquet::write::row_group_iter(
-                batch,
-                self.encodings.clone().into(),
-                self.fields.clone(),
-                self.options,
-            );
-            self.file.write(rows, group)?;
-        }
-        Ok(())
-    }
-
-    fn finish(mut self) -> PolarsResult<()> {
-        self.file.end(None).map(|_| ())
     }
 }
 

@@ -1,0 +1,332 @@
+//! One Parquet file written row group by row group on polars-parquet's page encoders, with
+//! the encoding of each column chosen for its type and float statistics computed here.
+
+use polars::prelude::*;
+use polars_arrow::array::{Array, PrimitiveArray};
+use polars_arrow::bitmap::Bitmap;
+use polars_arrow::datatypes::ArrowDataType;
+use polars_parquet::parquet::error::ParquetError;
+use polars_parquet::parquet::page::{DataPage, DataPageHeader};
+use polars_parquet::parquet::statistics::PrimitiveStatistics;
+use polars_parquet::parquet::CowBuffer;
+use polars_parquet::write::{
+    array_to_columns, CompressedPage, CompressionOptions, Compressor, DynIter,
+    DynStreamingIterator, Encoding, FallibleStreamingIterator, FileWriter, Page, ParquetType,
+    StatisticsOptions, Version, WriteOptions,
+};
+use std::fs::File;
+
+/// A Parquet file written row group by row group, each column in the encoding chosen for its
+/// type (polars' DataFrame writer offers dictionary-or-plain only and decides per batch).
+pub(crate) struct ParquetTable {
+    file: FileWriter<File>,
+    encodings: Vec<Vec<Encoding>>,
+    fields: Vec<ParquetType>,
+    options: WriteOptions,
+}
+
+/// The encoding of a column of this arrow type:
+/// - strings by dictionary (our names are Enums): keys run-length/bit-packed;
+/// - 64-bit integers (times in ns, line numbers, status codes) delta-packed: near-monotone
+///   columns shrink to a few bits a row;
+/// - narrower integers by dictionary (ids, DLCs: a handful of values);
+/// - floats plain: measured values rarely repeat, and deciding costs a cardinality estimate
+///   over every batch (8.6 % of all ingest CPU before this choice);
+/// - the rest (booleans, binary payloads) as polars encodes them.
+fn encoding_for(dtype: &ArrowDataType) -> Encoding {
+    use polars_arrow::datatypes::{PhysicalType as P, PrimitiveType as N};
+    match dtype.to_physical_type() {
+        P::Dictionary(_) => Encoding::RleDictionary,
+        P::Primitive(N::Int64 | N::UInt64) => Encoding::DeltaBinaryPacked,
+        P::Primitive(N::Float32 | N::Float64) => Encoding::Plain,
+        P::Primitive(_) => Encoding::RleDictionary,
+        _ => polars_parquet::write::get_dtype_encoding(dtype)
+            .into_iter()
+            .next()
+            .unwrap_or(Encoding::Plain),
+    }
+}
+
+impl ParquetTable {
+    pub(crate) fn create(file: File, schema: &Schema) -> PolarsResult<Self> {
+        let arrow = schema.to_arrow(CompatLevel::newest());
+        let encodings = arrow
+            .iter_values()
+            .map(|f| vec![encoding_for(&f.dtype)])
+            .collect();
+        let options = WriteOptions {
+            statistics: StatisticsOptions::default(),
+            version: Version::V1,
+            // LZ4: 1.45x the ingest rate of zstd (0.96 vs 0.66 M frames/s in the ingest bench)
+            // for files ~1.5x larger; every Parquet reader (DuckDB, Spark, pyarrow) reads LZ4_RAW.
+            compression: CompressionOptions::Lz4Raw,
+            data_page_size: None,
+        };
+        let file = FileWriter::try_new(file, arrow, options)?;
+        let fields = file.parquet_schema().fields().to_vec();
+        Ok(ParquetTable {
+            file,
+            encodings,
+            fields,
+            options,
+        })
+    }
+
+    pub(crate) fn write(&mut self, df: &DataFrame) -> PolarsResult<()> {
+        for batch in df.iter_chunks(CompatLevel::newest(), false) {
+            let rows = batch.len() as u64;
+            let mut columns = Vec::with_capacity(self.fields.len());
+            for ((array, field), encoding) in batch
+                .into_arrays()
+                .into_iter()
+                .zip(&self.fields)
+                .zip(&self.encodings)
+            {
+                columns.extend(self.column_chunks(array, field.clone(), encoding)?);
+            }
+            self.file
+                .write(rows, DynIter::new(columns.into_iter().map(Ok)))?;
+        }
+        Ok(())
+    }
+
+    /// The compressed pages of one column of a row group. f64 columns get the statistics of
+    /// [`f64_statistics`] instead of polars' (a serial, NaN-propagating reduction that cost
+    /// 7.8 % of all ingest CPU on one core); other types keep polars' statistics.
+    fn column_chunks(
+        &self,
+        array: Box<dyn Array>,
+        field: ParquetType,
+        encoding: &[Encoding],
+    ) -> PolarsResult<Vec<DynStreamingIterator<'static, CompressedPage, PolarsError>>> {
+        let floats = array
+            .as_any()
+            .downcast_ref::<PrimitiveArray<f64>>()
+            .cloned();
+        let mut options = self.options;
+        if floats.is_some() {
+            options.statistics = StatisticsOptions::empty();
+        }
+        let compression = self.options.compression;
+        let leaves = array_to_columns(array, field, options, encoding)?;
+        Ok(leaves
+            .into_iter()
+            .map(|pages| {
+                let pages: DynIter<'static, PolarsResult<Page>> = match floats.clone() {
+                    Some(values) => {
+                        let mut offset = 0;
+                        DynIter::new(pages.map(move |page| {
+                            let page = page?;
+                            Ok(match page {
+                                Page::Data(d) => {
+                                    Page::Data(with_f64_statistics(d, &values, &mut offset))
+                                }
+                                dict => dict,
+                            })
+                        }))
+                    }
+                    None => pages,
+                };
+                let pages = DynIter::new(
+                    pages.map(|p| p.map_err(|e| ParquetError::OutOfSpec(e.to_string()))),
+                );
+                let compressed = Compressor::new(pages, compression, vec![])
+                    .map_err(|e| PolarsError::ComputeError(e.to_string().into()));
+                DynStreamingIterator::new(compressed)
+            })
+            .collect())
+    }
+
+    pub(crate) fn finish(mut self) -> PolarsResult<()> {
+        self.file.end(None).map(|_| ())
+    }
+}
+
+/// The page with the statistics of the rows it holds, `values[offset..]`; advances `offset`.
+fn with_f64_statistics(
+    mut page: DataPage,
+    values: &PrimitiveArray<f64>,
+    offset: &mut usize,
+) -> DataPage {
+    let rows = page.num_rows().unwrap_or_else(|| page.num_values());
+    let rows = rows.min(values.len().saturating_sub(*offset));
+    let slice = values.clone().sliced(*offset, rows);
+    *offset += rows;
+    let stats = f64_statistics(slice.values(), slice.validity());
+    let stats = PrimitiveStatistics::<f64> {
+        primitive_type: page.descriptor.primitive_type.clone(),
+        null_count: Some(stats.nulls as i64),
+        distinct_count: None,
+        min_value: stats.min_max.map(|m| m.0),
+        max_value: stats.min_max.map(|m| m.1),
+    }
+    .serialize();
+    let header = match page.header().clone() {
+        DataPageHeader::V1(mut h) => {
+            h.statistics = Some(stats);
+            DataPageHeader::V1(h)
+        }
+        DataPageHeader::V2(mut h) => {
+            h.statistics = Some(stats);
+            DataPageHeader::V2(h)
+        }
+    };
+    // page buffers are built owned, so this moves rather than copies
+    let buffer = CowBuffer::Owned(std::mem::take(page.buffer_mut()));
+    DataPage::new(header, buffer, page.descriptor.clone(), rows)
+}
+
+/// Statistics of a float page as the Parquet format asks for them.
+#[derive(Debug, PartialEq)]
+pub(crate) struct FloatStatistics {
+    pub nulls: usize,
+    /// Over the valid, non-NaN values: NaN is never written into min/max, a zero minimum is
+    /// written as -0.0 and a zero maximum as +0.0; `None` when no such value.
+    pub min_max: Option<(f64, f64)>,
+}
+
+pub(crate) fn f64_statistics(values: &[f64], validity: Option<&Bitmap>) -> FloatStatistics {
+    // Eight independent lanes so the loop vectorises; `f64::min`/`max` never pick a NaN.
+    const LANES: usize = 8;
+    let (mut lo, mut hi) = ([f64::INFINITY; LANES], [f64::NEG_INFINITY; LANES]);
+    let nulls = validity.map_or(0, |v| v.unset_bits());
+    match validity.filter(|_| nulls > 0) {
+        None => {
+            let chunks = values.chunks_exact(LANES);
+            let rest = chunks.remainder();
+            for c in chunks {
+                for k in 0..LANES {
+                    lo[k] = lo[k].min(c[k]);
+                    hi[k] = hi[k].max(c[k]);
+                }
+            }
+            for &v in rest {
+                lo[0] = lo[0].min(v);
+                hi[0] = hi[0].max(v);
+            }
+        }
+        Some(valid) => {
+            for (&v, ok) in values.iter().zip(valid.iter()) {
+                if ok {
+                    lo[0] = lo[0].min(v);
+                    hi[0] = hi[0].max(v);
+                }
+            }
+        }
+    }
+    let min = lo.iter().copied().fold(f64::INFINITY, f64::min);
+    let max = hi.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let min_max = (min <= max).then(|| {
+        let min = if min == 0.0 { -0.0 } else { min };
+        let max = if max == 0.0 { 0.0 } else { max };
+        (min, max)
+    });
+    FloatStatistics { nulls, min_max }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use polars_parquet::parquet::statistics::Statistics;
+
+    fn stats(values: &[f64], valid: Option<&[bool]>) -> FloatStatistics {
+        let bitmap = valid.map(|v| Bitmap::from_iter(v.iter().copied()));
+        f64_statistics(values, bitmap.as_ref())
+    }
+
+    fn bits(m: Option<(f64, f64)>) -> Option<(u64, u64)> {
+        m.map(|(a, b)| (a.to_bits(), b.to_bits()))
+    }
+
+    #[test]
+    fn float_statistics_follow_the_parquet_rules() {
+        let nan = f64::NAN;
+        assert_eq!(stats(&[3.0, -1.0, 2.0], None).min_max, Some((-1.0, 3.0)));
+        // NaN is never a bound; all NaN or nothing gives no bounds
+        assert_eq!(
+            stats(&[nan, 1.0, nan, -2.0], None).min_max,
+            Some((-2.0, 1.0))
+        );
+        assert_eq!(stats(&[nan, nan], None).min_max, None);
+        assert_eq!(stats(&[], None).min_max, None);
+        // a zero minimum is -0.0, a zero maximum +0.0
+        assert_eq!(
+            bits(stats(&[0.0, 0.0], None).min_max),
+            bits(Some((-0.0, 0.0)))
+        );
+        assert_eq!(
+            bits(stats(&[-0.0, -0.0], None).min_max),
+            bits(Some((-0.0, 0.0)))
+        );
+        // null slots hold whatever the buffer has: they are not values
+        let s = stats(&[100.0, 1.0, 2.0, -50.0], Some(&[false, true, true, false]));
+        assert_eq!((s.nulls, s.min_max), (2, Some((1.0, 2.0))));
+        let s = stats(&[1.0, 2.0], Some(&[false, false]));
+        assert_eq!((s.nulls, s.min_max), (2, None));
+        let inf = stats(&[f64::INFINITY, -7.0, f64::NEG_INFINITY], None);
+        assert_eq!(inf.min_max, Some((f64::NEG_INFINITY, f64::INFINITY)));
+        // every lane and the remainder: against a plain loop
+        let v: Vec<f64> = (0..1003)
+            .map(|k| ((k * 7919) % 1009) as f64 - 500.0)
+            .collect();
+        let (lo, hi) = v
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+        assert_eq!(stats(&v, None).min_max, Some((lo, hi)));
+        let mut tail = v.clone();
+        tail.push(-9999.0);
+        assert_eq!(stats(&tail, None).min_max, Some((-9999.0, hi)));
+    }
+
+    #[test]
+    fn float_pages_carry_the_statistics_of_their_own_rows() {
+        // 300,000 rising values with every 7th null: ~2.4 MB, so polars cuts several 1 MB
+        // pages, and each page's bounds are the first and last valid value of its rows.
+        let n = 300_000usize;
+        let values: Vec<f64> = (0..n).map(|k| k as f64 * 0.5).collect();
+        let valid: Vec<bool> = (0..n).map(|k| k % 7 != 3).collect();
+        let array = PrimitiveArray::<f64>::new(
+            ArrowDataType::Float64,
+            values.clone().into(),
+            Some(Bitmap::from_iter(valid.iter().copied())),
+        );
+        let schema = Schema::from_iter([Field::new("x".into(), DataType::Float64)]);
+        let dir = tempfile::tempdir().unwrap();
+        let table =
+            ParquetTable::create(File::create(dir.path().join("t.parquet")).unwrap(), &schema)
+                .unwrap();
+        let chunks = table
+            .column_chunks(
+                Box::new(array),
+                table.fields[0].clone(),
+                &table.encodings[0],
+            )
+            .unwrap();
+        assert_eq!(chunks.len(), 1);
+        let (mut offset, mut pages) = (0usize, 0);
+        for mut pages_of in chunks {
+            while let Some(page) = pages_of.next().unwrap() {
+                let CompressedPage::Data(d) = page else {
+                    continue;
+                };
+                let rows = d.num_rows().unwrap();
+                let range = offset..offset + rows;
+                let first = range.clone().find(|&k| valid[k]).unwrap();
+                let last = range.clone().rev().find(|&k| valid[k]).unwrap();
+                let nulls = range.filter(|&k| !valid[k]).count() as i64;
+                let Some(Ok(Statistics::Double(s))) = d.statistics() else {
+                    panic!("page at row {offset} has no f64 statistics")
+                };
+                assert_eq!(
+                    (s.min_value, s.max_value, s.null_count),
+                    (Some(values[first]), Some(values[last]), Some(nulls)),
+                    "page at row {offset}"
+                );
+                offset += rows;
+                pages += 1;
+            }
+        }
+        assert_eq!(offset, n);
+        assert!(pages >= 2, "{pages} page(s): the test needs several");
+    }
+}
