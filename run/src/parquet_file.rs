@@ -186,7 +186,10 @@ pub(crate) struct FloatStatistics {
 }
 
 pub(crate) fn f64_statistics(values: &[f64], validity: Option<&Bitmap>) -> FloatStatistics {
-    // Eight independent lanes so the loop vectorises; `f64::min`/`max` never pick a NaN.
+    // Eight independent lanes so the loop vectorises. A comparison with NaN is false, so NaN
+    // never replaces a bound, and the select compiles to plain minpd/maxpd.
+    let lower = |bound: &mut f64, v: f64| *bound = if v < *bound { v } else { *bound };
+    let upper = |bound: &mut f64, v: f64| *bound = if v > *bound { v } else { *bound };
     const LANES: usize = 8;
     let (mut lo, mut hi) = ([f64::INFINITY; LANES], [f64::NEG_INFINITY; LANES]);
     let nulls = validity.map_or(0, |v| v.unset_bits());
@@ -196,20 +199,20 @@ pub(crate) fn f64_statistics(values: &[f64], validity: Option<&Bitmap>) -> Float
             let rest = chunks.remainder();
             for c in chunks {
                 for k in 0..LANES {
-                    lo[k] = lo[k].min(c[k]);
-                    hi[k] = hi[k].max(c[k]);
+                    lower(&mut lo[k], c[k]);
+                    upper(&mut hi[k], c[k]);
                 }
             }
             for &v in rest {
-                lo[0] = lo[0].min(v);
-                hi[0] = hi[0].max(v);
+                lower(&mut lo[0], v);
+                upper(&mut hi[0], v);
             }
         }
         Some(valid) => {
             for (&v, ok) in values.iter().zip(valid.iter()) {
                 if ok {
-                    lo[0] = lo[0].min(v);
-                    hi[0] = hi[0].max(v);
+                    lower(&mut lo[0], v);
+                    upper(&mut hi[0], v);
                 }
             }
         }
