@@ -14,12 +14,17 @@ fuzz_target!(|data: &[u8]| {
     let hook = std::panic::take_hook();
     std::panic::set_hook(Box::new(|_| {}));
     let _ = for_each_message_guarded(data, |item| {
-        if let McapItem::Frame { cdr, t_ns, ordinal } = item {
-            cdrs.push((cdr.to_vec(), t_ns, ordinal));
+        if let McapItem::Frame {
+            cdr,
+            log_time_ns,
+            ordinal,
+        } = item
+        {
+            cdrs.push((cdr.to_vec(), log_time_ns, ordinal));
         }
     });
     std::panic::set_hook(hook);
-    for (cdr, t_ns, ordinal) in cdrs {
-        let _ = decode_frame(&cdr, t_ns, ordinal, &mut buses);
+    for (cdr, log_time_ns, ordinal) in cdrs {
+        let _ = decode_frame(&cdr, log_time_ns, ordinal, &mut buses);
     }
 });

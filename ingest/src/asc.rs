@@ -90,10 +90,18 @@ impl AscParser {
                 line,
             ));
         };
-        let t_ns = if self.relative {
-            self.last_ns + t_rel
+        let base = if self.relative {
+            self.last_ns
         } else {
-            self.start_ns.unwrap_or(0) + t_rel
+            self.start_ns.unwrap_or(0)
+        };
+        let Some(t_ns) = base.checked_add(t_rel) else {
+            return Record::Reject(Reject::new(
+                lineno,
+                RejectKind::BadTimestamp,
+                "timestamp out of range: the start date plus it is past what ns since 1970 hold in 64 bits (years 1677-2262)",
+                line,
+            ));
         };
         match self.parse_event(t_ns, f, lineno, buses) {
             Ok(Some(frame)) => {

@@ -429,6 +429,12 @@ struct Collector<'a> {
     odometer0: Option<f64>,
 }
 
+/// Seconds from `t0_ns` to `t_ns`. Any two readable timestamps (an MCAP log time past 2262
+/// reads as negative) are subtracted without overflow.
+fn seconds_since(t0_ns: i64, t_ns: i64) -> f64 {
+    (i128::from(t_ns) - i128::from(t0_ns)) as f64 * 1e-9
+}
+
 fn pe(path: &str, e: PolarsError) -> RunDirError {
     RunDirError::Parquet {
         path: path.to_string(),
@@ -482,7 +488,7 @@ impl<'a> Collector<'a> {
             undecoded: [0; 5],
             t0_ns: None,
             prev_ns: i64::MIN,
-            t_last_ns: 0,
+            t_last_ns: i64::MIN,
             odometer0: None,
         })
     }
@@ -516,7 +522,7 @@ impl<'a> Collector<'a> {
         }
         self.prev_ns = f.t_ns;
         self.t_last_ns = self.t_last_ns.max(f.t_ns);
-        let t_s = (f.t_ns - t0) as f64 * 1e-9;
+        let t_s = seconds_since(t0, f.t_ns);
         self.batches.push_frame(f, t_s);
         self.decoded.clear();
         match self.db.decode(f, &mut self.decoded) {
@@ -659,7 +665,7 @@ impl Collector<'_> {
             LogFormat::Asc => asc_start_ns.and(self.t0_ns),
         };
         let t_last_s = if self.t0_ns.is_some() {
-            (self.t_last_ns - t0) as f64 * 1e-9
+            seconds_since(t0, self.t_last_ns)
         } else {
             0.0
         };
@@ -747,8 +753,17 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
                     return;
                 }
                 let rec = match item {
-                    McapItem::Frame { cdr, t_ns, ordinal } => {
-                        match crate::mcap_ros2::decode_frame(cdr, t_ns, ordinal, &mut c.buses) {
+                    McapItem::Frame {
+                        cdr,
+                        log_time_ns,
+                        ordinal,
+                    } => {
+                        match crate::mcap_ros2::decode_frame(
+                            cdr,
+                            log_time_ns,
+                            ordinal,
+                            &mut c.buses,
+                        ) {
                             Ok(f) => Record::Frame(f),
                             Err(r) => Record::Reject(r),
                         }
@@ -818,7 +833,17 @@ fn utf8_reason(mut r: Reject, text: &[u8]) -> Reject {
 
 #[cfg(test)]
 mod tests {
-    use super::LabelCodes;
+    use super::{seconds_since, LabelCodes};
+
+    #[test]
+    fn seconds_between_any_two_timestamps_do_not_overflow() {
+        assert_eq!(seconds_since(1_000_000_000, 3_500_000_000), 2.5);
+        assert_eq!(seconds_since(5, 2), -3.0 * 1e-9);
+        // an MCAP log time past 2262 read as negative, against a 2023 start
+        let t0 = 1_700_000_000_000_000_000;
+        assert!((seconds_since(t0, i64::MIN) + 1.0923e10).abs() < 1e7);
+        assert_eq!(seconds_since(i64::MIN, i64::MAX), 18_446_744_073.709_553);
+    }
 
     #[test]
     fn label_codes_by_raw_value_dense_and_sparse() {

@@ -11,7 +11,7 @@ pub const FRAME_SCHEMA: &str = "can_msgs/msg/Frame";
 /// Decodes one CDR-encoded `can_msgs/msg/Frame`.
 pub fn decode_frame(
     cdr: &[u8],
-    t_ns: i64,
+    log_time_ns: u64,
     ordinal: u64,
     buses: &mut BusNames,
 ) -> Result<CanFrame, Reject> {
@@ -22,6 +22,14 @@ pub fn decode_frame(
             detail,
             &cdr[..cdr.len().min(64)],
         )
+    };
+    let Ok(t_ns) = i64::try_from(log_time_ns) else {
+        return Err(Reject::new(
+            ordinal,
+            RejectKind::BadTimestamp,
+            "log time past 2262 (more ns since 1970 than 64 signed bits hold)",
+            &cdr[..cdr.len().min(64)],
+        ));
     };
     if cdr.len() < 4 {
         return Err(bad("CDR message shorter than its encapsulation header"));
@@ -84,7 +92,8 @@ pub fn decode_frame(
 pub enum McapItem<'a> {
     Frame {
         cdr: &'a [u8],
-        t_ns: i64,
+        /// The message's log time, ns since 1970, as the file holds it.
+        log_time_ns: u64,
         ordinal: u64,
     },
     Other,
@@ -285,7 +294,7 @@ pub fn for_each_message(buf: &[u8], mut f: impl FnMut(McapItem)) -> Result<(), m
         if is_frame {
             f(McapItem::Frame {
                 cdr: &msg.data,
-                t_ns: msg.log_time as i64,
+                log_time_ns: msg.log_time,
                 ordinal,
             });
         } else {
@@ -395,8 +404,13 @@ mod tests {
         let mut buses = BusNames::default();
         let mut back = Vec::new();
         for_each_message(&bytes, |item| {
-            if let McapItem::Frame { cdr, t_ns, ordinal } = item {
-                back.push(decode_frame(cdr, t_ns, ordinal, &mut buses).unwrap());
+            if let McapItem::Frame {
+                cdr,
+                log_time_ns,
+                ordinal,
+            } = item
+            {
+                back.push(decode_frame(cdr, log_time_ns, ordinal, &mut buses).unwrap());
             }
         })
         .unwrap();
