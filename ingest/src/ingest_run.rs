@@ -429,6 +429,11 @@ struct Collector<'a> {
     odometer0: Option<f64>,
 }
 
+/// Frames lost between two readings of a rolling counter (`prev`, `now` < `modulus`).
+fn frames_skipped(prev: u64, now: u64, modulus: u64) -> u64 {
+    (now + modulus - prev - 1) % modulus
+}
+
 /// Seconds from `t0_ns` to `t_ns`. Any two readable timestamps (an MCAP log time past 2262
 /// reads as negative) are subtracted without overflow.
 fn seconds_since(t0_ns: i64, t_ns: i64) -> f64 {
@@ -557,12 +562,20 @@ impl<'a> Collector<'a> {
         };
         if let Some(u) = map.unit_of_message(message) {
             let ch = &map.units[u];
-            if let Some(c) = ch.counter.as_ref().and_then(&value) {
-                let c = c as u64;
+            // The counter's raw bits, not its scaled value: a DBC factor or offset on it must
+            // not push the count outside its modulus.
+            let counter = ch.counter.as_ref().and_then(|r| {
+                decoded
+                    .iter()
+                    .find(|s| s.signal == r.signal)
+                    .and_then(|s| s.raw)
+            });
+            if let Some(raw) = counter {
+                let now = raw.rem_euclid(ch.counter_modulus as i64) as u64;
                 if let Some(prev) = self.last_counter[u] {
-                    self.lost[u] += (c + ch.counter_modulus - prev - 1) % ch.counter_modulus;
+                    self.lost[u] += frames_skipped(prev, now, ch.counter_modulus);
                 }
-                self.last_counter[u] = Some(c);
+                self.last_counter[u] = Some(now);
             }
             self.counts.unit_samples += 1;
             self.units.push(
@@ -833,7 +846,19 @@ fn utf8_reason(mut r: Reject, text: &[u8]) -> Reject {
 
 #[cfg(test)]
 mod tests {
-    use super::{seconds_since, LabelCodes};
+    use super::{frames_skipped, seconds_since, LabelCodes};
+
+    #[test]
+    fn rolling_counter_gaps_wrap_at_the_modulus() {
+        assert_eq!(frames_skipped(3, 4, 16), 0);
+        assert_eq!(frames_skipped(15, 0, 16), 0);
+        assert_eq!(frames_skipped(14, 1, 16), 2);
+        // the same count again: a whole turn lost (or a repeat; a counter cannot tell)
+        assert_eq!(frames_skipped(5, 5, 16), 15);
+        let m = 1u64 << 63;
+        assert_eq!(frames_skipped(m - 1, 0, m), 0);
+        assert_eq!(frames_skipped(0, m - 1, m), m - 2);
+    }
 
     #[test]
     fn seconds_between_any_two_timestamps_do_not_overflow() {
