@@ -97,23 +97,14 @@ fn main() {
     let bytes = std::fs::metadata(&log).unwrap().len();
     let rss_before = peak_rss_mib();
 
-    // The manifest's sha256 alone: every byte of the log goes through it once.
-    let (start, cpu0) = (Instant::now(), cpu_s());
-    let hashed = guidance_run::InputFile::hash(&log).unwrap();
-    let (hash_s, hash_cpu) = (start.elapsed().as_secs_f64(), cpu_s() - cpu0);
-    assert_eq!(hashed.bytes, bytes);
-    println!(
-        "sha256 of the log only: {hash_s:.3} s = {:.0} MB/s (CPU {hash_cpu:.2} s)",
-        bytes as f64 / hash_s / 1e6
-    );
-
-    // The same log through the reader and the decoder alone (no tables), for the split.
-    let (start, cpu0) = (Instant::now(), cpu_s());
-    let (mut buses, mut decoded, mut signals, mut lineno) =
-        (BusNames::default(), Vec::new(), 0usize, 0u64);
-    guidance_ingest::text::for_each_line(
-        std::fs::File::open(&log).unwrap(),
-        |line, _| {
+    // The log through the reader and the decoder alone (no tables), without and then with the
+    // manifest's sha256 in the same pass, as ingest reads it: the second is what one core could
+    // reach if writing the tables cost nothing.
+    let parse_pass = |hash: bool| -> (f64, usize) {
+        let start = Instant::now();
+        let (mut buses, mut decoded, mut signals, mut lineno) =
+            (BusNames::default(), Vec::new(), 0usize, 0u64);
+        let mut each = |line: &[u8], _| {
             lineno += 1;
             let f = candump::parse_line(guidance_ingest::text::trim_end(line), lineno, &mut buses)
                 .expect("the bench log parses");
@@ -121,21 +112,26 @@ fn main() {
             db.decode(&f, &mut decoded).expect("the bench log decodes");
             signals += decoded.len();
             Ok::<(), std::io::Error>(())
-        },
-        |e| e,
-    )
-    .unwrap();
-    let (parse_s, parse_cpu) = (start.elapsed().as_secs_f64(), cpu_s() - cpu0);
+        };
+        let file = std::fs::File::open(&log).unwrap();
+        if hash {
+            let mut r = guidance_run::HashingReader::new(file);
+            guidance_ingest::text::for_each_line(&mut r, &mut each, |e| e).unwrap();
+            assert_eq!(r.finish(&log).bytes, bytes);
+        } else {
+            guidance_ingest::text::for_each_line(file, &mut each, |e| e).unwrap();
+        }
+        (start.elapsed().as_secs_f64(), signals)
+    };
+    let (parse_s, signals) = parse_pass(false);
     println!(
-        "read + parse + decode only: {parse_s:.3} s = {:.2} M frames/s (CPU {parse_cpu:.2} s)",
+        "read + parse + decode only: {parse_s:.3} s = {:.2} M frames/s",
         n as f64 / parse_s / 1e6
     );
-    // What one core could reach if writing the tables cost nothing: the log must still be
-    // read, hashed, parsed and decoded.
+    let (ceiling_s, _) = parse_pass(true);
     println!(
-        "ceiling on one core with no tables written: {:.2} M frames/s (read + sha256 + parse + decode: {:.3} s on one thread)",
-        n as f64 / (parse_s + hash_s) / 1e6,
-        parse_s + hash_s
+        "ceiling on one core with no tables written: {:.2} M frames/s (read + sha256 + parse + decode in one pass: {ceiling_s:.3} s on one thread)",
+        n as f64 / ceiling_s / 1e6
     );
 
     let out = tmp.path().join("run");
