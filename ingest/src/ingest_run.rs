@@ -553,23 +553,18 @@ impl<'a> Collector<'a> {
 
     fn map_frame(&mut self, map: &UnitMap, message: u16, t_s: f64, decoded: &[SignalValue]) {
         // Without multiplexing a message decodes every signal in order: try that slot first.
-        let value = |r: &crate::unit_map::SignalRef| {
+        let decoded_of = |r: &crate::unit_map::SignalRef| {
             decoded
                 .get(r.signal as usize)
                 .filter(|s| s.signal == r.signal)
                 .or_else(|| decoded.iter().find(|s| s.signal == r.signal))
-                .map(|s| r.convert(s.value))
         };
+        let value = |r: &crate::unit_map::SignalRef| decoded_of(r).map(|s| r.convert(s.value));
         if let Some(u) = map.unit_of_message(message) {
             let ch = &map.units[u];
             // The counter's raw bits, not its scaled value: a DBC factor or offset on it must
             // not push the count outside its modulus.
-            let counter = ch.counter.as_ref().and_then(|r| {
-                decoded
-                    .iter()
-                    .find(|s| s.signal == r.signal)
-                    .and_then(|s| s.raw)
-            });
+            let counter = ch.counter.as_ref().and_then(|r| decoded_of(r)?.raw);
             if let Some(raw) = counter {
                 let now = raw.rem_euclid(ch.counter_modulus as i64) as u64;
                 if let Some(prev) = self.last_counter[u] {
