@@ -29,6 +29,14 @@ pub enum Failure {
     Io(String),
 }
 
+/// An output that could not be written: a refused `--out` is a usage error, the rest I/O.
+pub fn output(e: guidance_run::RunDirError) -> Failure {
+    match e {
+        guidance_run::RunDirError::Refused { .. } => Failure::Usage(e.to_string()),
+        e => Failure::Io(e.to_string()),
+    }
+}
+
 pub fn code_for(e: &anyhow::Error) -> i32 {
     for cause in e.chain() {
         if let Some(f) = cause.downcast_ref::<Failure>() {

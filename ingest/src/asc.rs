@@ -48,6 +48,15 @@ impl AscParser {
         match first {
             b"date" => {
                 self.start_ns = parse_asc_date(&body[4..]);
+                if self.start_ns.is_none() {
+                    // Not silently dropped: the frames then count from 0, not from a date.
+                    return Record::Reject(Reject::new(
+                        lineno,
+                        RejectKind::BadTimestamp,
+                        "date line not understood (expected `date Www Mmm dd hh:mm:ss[.fff] [am|pm] yyyy`, year 1970-2200): frame times count from 0",
+                        line,
+                    ));
+                }
                 return Record::Meta;
             }
             b"base" => {

@@ -19,6 +19,8 @@ pub enum ExportError {
     Input(String),
     #[error("{path}: {message}")]
     Output { path: String, message: String },
+    #[error(transparent)]
+    Write(#[from] guidance_run::RunDirError),
 }
 
 #[derive(Clone, Debug, Default, serde::Serialize)]
@@ -147,48 +149,48 @@ pub fn export_runs(runs: &[&Path], out: &Path) -> Result<ExportSummary, ExportEr
         path: out.display().to_string(),
         message: e.to_string(),
     };
-    let file = std::fs::File::create(out).map_err(|e| ExportError::Output {
-        path: out.display().to_string(),
-        message: e.to_string(),
-    })?;
-    let mut w = mcap::WriteOptions::new()
-        .library("guidance")
-        .create(std::io::BufWriter::new(file))
-        .map_err(oerr)?;
-    let json_schema = w
-        .add_schema("value", "jsonschema", VALUE_SCHEMA.as_bytes())
-        .map_err(oerr)?;
-    let can_schema = w
-        .add_schema(FRAME_SCHEMA, "ros2msg", FRAME_MSGDEF.as_bytes())
-        .map_err(oerr)?;
-    let mut channels: BTreeMap<String, u16> = BTreeMap::new();
-    for (seq, p) in pending.iter().enumerate() {
-        let ch = match channels.get(&p.topic) {
-            Some(&c) => c,
-            None => {
-                let c = if p.json {
-                    w.add_channel(json_schema, &p.topic, "json", &Default::default())
-                } else {
-                    w.add_channel(can_schema, &p.topic, "cdr", &Default::default())
+    // Written under a temporary name and renamed when whole, like every output.
+    guidance_run::write_file_atomically::<ExportError>(out, |file| {
+        let mut w = mcap::WriteOptions::new()
+            .library("guidance")
+            .create(file)
+            .map_err(oerr)?;
+        let json_schema = w
+            .add_schema("value", "jsonschema", VALUE_SCHEMA.as_bytes())
+            .map_err(oerr)?;
+        let can_schema = w
+            .add_schema(FRAME_SCHEMA, "ros2msg", FRAME_MSGDEF.as_bytes())
+            .map_err(oerr)?;
+        let mut channels: BTreeMap<String, u16> = BTreeMap::new();
+        for (seq, p) in pending.iter().enumerate() {
+            let ch = match channels.get(&p.topic) {
+                Some(&c) => c,
+                None => {
+                    let c = if p.json {
+                        w.add_channel(json_schema, &p.topic, "json", &Default::default())
+                    } else {
+                        w.add_channel(can_schema, &p.topic, "cdr", &Default::default())
+                    }
+                    .map_err(oerr)?;
+                    channels.insert(p.topic.clone(), c);
+                    c
                 }
-                .map_err(oerr)?;
-                channels.insert(p.topic.clone(), c);
-                c
-            }
-        };
-        w.write_to_known_channel(
-            &mcap::records::MessageHeader {
-                channel_id: ch,
-                sequence: seq as u32,
-                log_time: p.log_time,
-                publish_time: p.log_time,
-            },
-            &p.data,
-        )
-        .map_err(oerr)?;
-        *summary.topics.entry(p.topic.clone()).or_default() += 1;
-        summary.messages += 1;
-    }
-    w.finish().map_err(oerr)?;
+            };
+            w.write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id: ch,
+                    sequence: seq as u32,
+                    log_time: p.log_time,
+                    publish_time: p.log_time,
+                },
+                &p.data,
+            )
+            .map_err(oerr)?;
+            *summary.topics.entry(p.topic.clone()).or_default() += 1;
+            summary.messages += 1;
+        }
+        w.finish().map_err(oerr)?;
+        Ok(())
+    })?;
     Ok(summary)
 }

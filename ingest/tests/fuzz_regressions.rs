@@ -22,18 +22,37 @@ fn case(name: &str) -> Vec<u8> {
 fn candump_overflowing_timestamp_is_a_reject() {
     let data = case("candump-c89d56759293");
     let mut buses = BusNames::default();
-    for (i, line) in data.split(|&b| b == b'\n').enumerate() {
-        let _ = candump::parse_line(line, i as u64 + 1, &mut buses);
-    }
+    let records: Vec<_> = data
+        .split(|&b| b == b'\n')
+        .enumerate()
+        .map(|(i, line)| candump::parse_line(line, i as u64 + 1, &mut buses))
+        .collect();
+    // Line 17: `(17000000700.034194)`, the year 2508, past what i64 nanoseconds hold (2262).
+    assert!(
+        matches!(&records[16], Err(j) if j.kind == RejectKind::BadTimestamp),
+        "{:?}",
+        records[16]
+    );
+    // The well-formed lines around it are still frames.
+    assert!(records[0].is_ok(), "{:?}", records[0]);
+    assert!(records[17].is_ok(), "{:?}", records[17]);
 }
 
 #[test]
 fn asc_overflowing_date_is_understood_or_rejected() {
     let data = case("asc-a55d8a3efde1");
-    let mut p = AscParser::default();
-    let mut buses = BusNames::default();
-    for (i, line) in data.split(|&b| b == b'\n').enumerate() {
-        let _ = p.parse_line(line, i as u64 + 1, &mut buses);
+    let records = asc_records(&data);
+    // `date ... 2723` is past what i64 nanoseconds since 1970 hold (2262): the date line is a
+    // bad_timestamp reject, and the frames keep their offsets from 0 (line 4 at 0.000000 s,
+    // line 5 at 0.001896 s), never a wrapped time.
+    assert!(is_bad_timestamp(&records[0]), "{:?}", records[0]);
+    assert!(records[0] != Record::Meta);
+    match (&records[3], &records[4]) {
+        (Record::Frame(a), Record::Frame(b)) => {
+            assert_eq!((a.t_ns, a.line), (0, 4));
+            assert_eq!((b.t_ns, b.line), (1_896_000, 5));
+        }
+        other => panic!("lines 4 and 5 are frames: {other:?}"),
     }
 }
 

@@ -9,7 +9,10 @@ pub mod manifest;
 mod parquet_file;
 pub mod table;
 
-pub use dir::{RunDirError, RunDirWriter};
+pub use dir::{
+    check_holds_no_input, check_replaceable, is_guidance_output, write_file_atomically,
+    RunDirError, RunDirWriter, MARKER,
+};
 pub use manifest::{HashingReader, InputFile, Manifest};
 pub use polars;
 pub use polars_arrow;

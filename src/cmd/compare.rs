@@ -8,6 +8,7 @@ use guidance_compare::{
     compare, report, CompareError, CompareOptions, Comparison, ModelSetup, RunData, Thresholds,
 };
 use guidance_model::{Line, Vehicle};
+use guidance_run::RunDirWriter;
 use std::path::{Path, PathBuf};
 
 pub const DEFAULT_THRESHOLDS: &str = "data/compare/thresholds.toml";
@@ -165,7 +166,7 @@ fn load_run(dir: &Path) -> Result<RunData> {
 pub fn compare_and_report(
     measured_dir: &Path,
     simulated_dir: &Path,
-    out: &Path,
+    out: &RunDirWriter,
     vehicle: Option<&Path>,
     line: Option<&Path>,
     flags: &CompareFlags,
@@ -187,12 +188,13 @@ pub fn compare_and_report(
     bar.finish_and_clear();
     let bar = progress.steps(0, "report");
     bar.tick();
-    let summary = report::write(out, &c, &facts, &measured, &model.vehicle).map_err(classify)?;
+    let summary =
+        report::write(out.partial(), &c, &facts, &measured, &model.vehicle).map_err(classify)?;
     bar.finish_and_clear();
     if flags.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
-        print!("{}", report::text_summary(&c, out));
+        print!("{}", report::text_summary(&c, out.target()));
     }
     Ok((if c.verdict.pass { exit::OK } else { exit::GATE }, c))
 }
@@ -204,16 +206,20 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
         let m = guidance_run::Manifest::read(&a.simulated.join(guidance_run::files::MANIFEST)).ok();
         facts.vehicle_sha256 = m.and_then(|m| m.inputs.first().map(|i| i.sha256.clone()));
     }
+    guidance_run::check_holds_no_input(&a.out, &[&a.measured, &a.simulated])
+        .map_err(crate::exit::output)?;
+    let out = RunDirWriter::create(&a.out).map_err(crate::exit::output)?;
     let (code, _) = compare_and_report(
         &a.measured,
         &a.simulated,
-        &a.out,
+        &out,
         a.vehicle.as_deref(),
         a.line.as_deref(),
         &a.flags,
         facts,
         progress,
     )?;
+    out.commit().map_err(crate::exit::output)?;
     Ok(code)
 }
 
@@ -252,10 +258,10 @@ pub fn validate(a: ValidateArgs, progress: &Progress) -> Result<i32> {
     if !a.log.exists() {
         return Err(Failure::NoInput(format!("{}: no such file", a.log.display())).into());
     }
-    std::fs::create_dir_all(&a.out)
-        .map_err(|e| Failure::Io(format!("{}: cannot create: {e}", a.out.display())))?;
-    let measured = a.out.join("measured");
-    let simulated = a.out.join("simulated");
+    // One output: the two runs and the report are swapped into place together.
+    let out = RunDirWriter::create(&a.out).map_err(crate::exit::output)?;
+    let measured = out.partial().join("measured");
+    let simulated = out.partial().join("simulated");
     let clock = std::time::Instant::now();
     if !a.flags.json && !progress.quiet {
         eprintln!("[1/3] ingest {}", a.log.display());
@@ -276,16 +282,17 @@ pub fn validate(a: ValidateArgs, progress: &Progress) -> Result<i32> {
         line: &line,
         speed: &speed,
         model: &a.model,
-        speed_source: serde_json::json!({"from_run": measured.display().to_string()}),
+        speed_source: serde_json::json!({"from_run": out.shown(&measured).display().to_string()}),
         extra_inputs: vec![measured.join(guidance_run::files::SPEED)],
         out: &simulated,
+        shown: Some(&out),
     };
     crate::cmd::simulate::simulate_run(&job, progress, "simulate")?;
     if !a.flags.json && !progress.quiet {
         eprintln!("[3/3] calibrate, compare, report");
     }
     let t = std::time::Instant::now();
-    let mut facts = report::RunFacts::from_dirs(&measured, &simulated);
+    let mut facts = report::RunFacts::from_dirs(&out.shown(&measured), &out.shown(&simulated));
     facts.vehicle_sha256 = guidance_run::InputFile::hash(&a.model.vehicle)
         .ok()
         .map(|i| i.sha256);
@@ -293,13 +300,14 @@ pub fn validate(a: ValidateArgs, progress: &Progress) -> Result<i32> {
     let (code, _) = compare_and_report(
         &measured,
         &simulated,
-        &a.out,
+        &out,
         Some(&a.model.vehicle),
         Some(&a.model.line),
         &a.flags,
         facts,
         progress,
     )?;
+    out.commit().map_err(crate::exit::output)?;
     if !a.flags.json && !progress.quiet {
         eprintln!(
             "      {:.2} s (calibrate, compare, report); {:.2} s in all",

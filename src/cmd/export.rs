@@ -30,6 +30,7 @@ pub fn run(a: Args) -> Result<i32> {
         guidance_ingest::mcap_export::ExportError::Input(m) => {
             anyhow::Error::from(Failure::Data(m))
         }
+        guidance_ingest::mcap_export::ExportError::Write(w) => crate::exit::output(w).into(),
         e => Failure::Io(e.to_string()).into(),
     })?;
     if a.json {

@@ -57,7 +57,8 @@ fn classify(e: IngestError) -> anyhow::Error {
         IngestError::Io { ref source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
             Failure::NoInput(e.to_string()).into()
         }
-        IngestError::Io { .. } | IngestError::Output(_) => Failure::Io(e.to_string()).into(),
+        IngestError::Output(o) => crate::exit::output(o).into(),
+        IngestError::Io { .. } => Failure::Io(e.to_string()).into(),
         e => Failure::Data(e.to_string()).into(),
     }
 }

@@ -54,6 +54,11 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
         opts.watch_mm = w;
     }
     opts.check().map_err(Failure::Usage)?;
+    let mut inputs = vec![a.run.as_path()];
+    inputs.extend(a.baseline.as_deref());
+    inputs.extend(a.calibration.as_deref());
+    guidance_run::check_holds_no_input(&a.out, &inputs).map_err(exit::output)?;
+    let out = guidance_run::RunDirWriter::create(&a.out).map_err(exit::output)?;
     let calibration_path = a.calibration.clone().or_else(|| {
         let p = a.run.parent()?.join("calibration.json");
         p.exists().then_some(p)
@@ -114,9 +119,9 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
             ));
         }
     }
-    std::fs::create_dir_all(&a.out)
-        .map_err(|e| Failure::Io(format!("{}: cannot create: {e}", a.out.display())))?;
-    let summary = risk_report::write(&a.out, &r, &a.run.display().to_string()).map_err(classify)?;
+    let summary =
+        risk_report::write(out.partial(), &r, &a.run.display().to_string()).map_err(classify)?;
+    out.commit().map_err(exit::output)?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {

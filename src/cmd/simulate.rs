@@ -137,6 +137,9 @@ pub struct SimRun<'a> {
     /// Inputs besides the vehicle and line files, hashed into the manifest.
     pub extra_inputs: Vec<PathBuf>,
     pub out: &'a Path,
+    /// The enclosing output being written (`validate`'s), so inputs under it are recorded by
+    /// their final names.
+    pub shown: Option<&'a RunDirWriter>,
 }
 
 /// Simulates and writes the run directory, the tables filled while the solver runs; returns
@@ -147,7 +150,7 @@ pub fn simulate_run(
     label: &str,
 ) -> Result<(SimResult, serde_json::Value)> {
     let (vehicle, line, a, out) = (job.vehicle, job.line, job.model, job.out);
-    let dir = RunDirWriter::create(out).map_err(|e| Failure::Io(e.to_string()))?;
+    let dir = RunDirWriter::create(out).map_err(crate::exit::output)?;
     let mut tables = SimTables::create(&dir, vehicle).map_err(|e| Failure::Io(e.to_string()))?;
     let bar = progress.steps(1000, label);
     let r = simulate_observed(
@@ -166,9 +169,12 @@ pub fn simulate_run(
         .map_err(|e| Failure::Io(e.to_string()))?;
     let mut m = Manifest::new("simulated");
     for p in [&a.vehicle, &a.line].into_iter().chain(&job.extra_inputs) {
-        m.inputs.push(
-            InputFile::hash(p).with_context(|| format!("{}: cannot hash input", p.display()))?,
-        );
+        let mut input =
+            InputFile::hash(p).with_context(|| format!("{}: cannot hash input", p.display()))?;
+        if let Some(shown) = &job.shown {
+            input.path = shown.shown(p).display().to_string();
+        }
+        m.inputs.push(input);
     }
     m.t_first_s = r.samples.first().map_or(0.0, |s| s.t_s);
     m.t_last_s = r.samples.last().map_or(0.0, |s| s.t_s);
@@ -200,7 +206,7 @@ pub fn simulate_run(
     m.parameters = serde_json::to_value(&vehicle.table)?;
     m.write(&dir.path(files::MANIFEST))
         .map_err(|e| Failure::Io(format!("{}: {e}", out.display())))?;
-    dir.commit().map_err(|e| Failure::Io(e.to_string()))?;
+    dir.commit().map_err(crate::exit::output)?;
     let (min_edge, where_) = min_edge(vehicle, &r);
     let summary = serde_json::json!({"out": out.display().to_string(), "samples": r.samples.len(), "solver_steps": r.stats.accepted, "min_edge_gap_mm": min_edge * 1e3, "min_edge_at": where_});
     Ok((r, summary))
@@ -255,7 +261,10 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
             vec![],
         ),
         (None, Some(run)) => (
-            speed_from_run(run, a.max_speed_gap_s)?,
+            {
+                guidance_run::check_holds_no_input(&a.out, &[run]).map_err(crate::exit::output)?;
+                speed_from_run(run, a.max_speed_gap_s)?
+            },
             serde_json::json!({"from_run": run.display().to_string()}),
             vec![run.join(files::SPEED)],
         ),
@@ -269,6 +278,7 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
         speed_source: source,
         extra_inputs: extra,
         out: &a.out,
+        shown: None,
     };
     let (_, summary) = simulate_run(&job, progress, "simulate")?;
     if a.json {
@@ -302,6 +312,7 @@ pub fn sweep(a: SweepArgs, progress: &Progress) -> Result<i32> {
                 speed_source: serde_json::json!({"constant_kmh": kmh}),
                 extra_inputs: vec![],
                 out: &out,
+                shown: None,
             };
             let (_, mut s) = simulate_run(&job, progress, &format!("{kmh} km/h"))?;
             s["speed_kmh"] = kmh.into();

@@ -2,7 +2,7 @@
 
 use crate::exit::Failure;
 use crate::progress::Progress;
-use anyhow::{Context, Result};
+use anyhow::Result;
 use guidance_ingest::{asc, candump};
 use guidance_synth::{profile, synthesize, Truth};
 use std::io::Write;
@@ -86,13 +86,11 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
     };
     // Written under a temporary name and renamed, like every output.
     let write = |path: &PathBuf, bytes: &[u8]| -> Result<()> {
-        let tmp = path.with_extension("partial");
-        let mut file = std::fs::File::create(&tmp)
-            .map_err(|e| Failure::Io(format!("{}: {e}", tmp.display())))?;
-        file.write_all(bytes)
-            .with_context(|| format!("{}: write failed", tmp.display()))?;
-        std::fs::rename(&tmp, path).map_err(|e| Failure::Io(format!("{}: {e}", path.display())))?;
-        Ok(())
+        guidance_run::write_file_atomically(path, |file| {
+            file.write_all(bytes)
+                .map_err(|e| guidance_run::RunDirError::io(path, "cannot write", e))
+        })
+        .map_err(|e| crate::exit::output(e).into())
     };
     write(&a.out, &log)?;
     let truth_path = PathBuf::from(format!("{}.truth.json", a.out.display()));

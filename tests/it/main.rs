@@ -1,6 +1,7 @@
 //! End-to-end tests of the `guidance` command, one binary of modules (links once).
 
 mod ingest_cli;
+mod output_safety;
 mod risk_cli;
 mod simulate_cli;
 mod synth_cli;

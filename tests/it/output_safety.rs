@@ -1,0 +1,282 @@
+//! `--out` never destroys what guidance did not write, and a killed or racing run never leaves
+//! half an output under the target name.
+
+use crate::{guidance, repo, stderr, write};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+const GOOD: &str = "(1700000000.000000) can0 100#E803C40900002000\n";
+
+fn names(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+/// A user's folder: two files of their own.
+fn users_folder(parent: &Path) -> PathBuf {
+    let d = parent.join("tests");
+    std::fs::create_dir(&d).unwrap();
+    write(&d, "notes.txt", b"mine");
+    write(&d, "results.csv", b"1,2,3\n");
+    d
+}
+
+fn assert_untouched(d: &Path) {
+    assert_eq!(names(d), vec!["notes.txt", "results.csv"]);
+    assert_eq!(std::fs::read(d.join("notes.txt")).unwrap(), b"mine");
+}
+
+#[test]
+fn every_writing_subcommand_refuses_a_users_folder() {
+    let tmp = tempfile::tempdir().unwrap();
+    let log = write(tmp.path(), "a.log", GOOD.as_bytes());
+    let user = users_folder(tmp.path());
+    let u = user.to_str().unwrap();
+    let sample = repo().join("data/sample/fig20.log");
+    // A real measured and simulated run for compare and risk to read.
+    let run = tmp.path().join("run");
+    let sim = tmp.path().join("sim");
+    let o = guidance(&[
+        "ingest",
+        sample.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let o = guidance(&[
+        "simulate",
+        "--speed-kmh",
+        "25",
+        "--duration-s",
+        "2",
+        "--out",
+        sim.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let (l, r, s) = (
+        log.to_str().unwrap(),
+        run.to_str().unwrap(),
+        sim.to_str().unwrap(),
+    );
+    let cases: Vec<Vec<&str>> = vec![
+        vec!["ingest", l, "--out", u],
+        vec![
+            "simulate",
+            "--speed-kmh",
+            "25",
+            "--duration-s",
+            "1",
+            "--out",
+            u,
+        ],
+        vec!["compare", r, s, "--out", u],
+        vec!["validate", sample.to_str().unwrap(), "--out", u],
+        vec!["risk", r, "--out", u],
+    ];
+    for args in cases {
+        let mut a = args.clone();
+        a.push("--quiet");
+        let o = guidance(&a);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(64), "{args:?}: {err}");
+        assert!(
+            err.contains("not replaced") && err.contains("notes.txt"),
+            "{args:?}: {err}"
+        );
+        assert_untouched(&user);
+    }
+    // A single-file output onto a folder, and a folder output onto a file.
+    let o = guidance(&["export-mcap", r, "--out", u]);
+    assert_eq!(o.status.code(), Some(64), "{}", stderr(&o));
+    assert_untouched(&user);
+    let o = guidance(&[
+        "ingest",
+        l,
+        "--out",
+        user.join("notes.txt").to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(64), "{}", stderr(&o));
+    assert!(stderr(&o).contains("is a file"), "{}", stderr(&o));
+    assert_untouched(&user);
+    // The working directory and the root.
+    for out in [".", "/"] {
+        let o = guidance(&["ingest", l, "--out", out, "--quiet"]);
+        assert_eq!(o.status.code(), Some(64), "{out}: {}", stderr(&o));
+    }
+    // Nothing was left beside the folder.
+    assert!(
+        names(tmp.path()).iter().all(|n| !n.starts_with('.')),
+        "{:?}",
+        names(tmp.path())
+    );
+}
+
+#[test]
+fn an_output_that_holds_the_input_is_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let v = tmp.path().join("v");
+    let run = v.join("measured");
+    let sample = repo().join("data/sample/fig20.log");
+    let o = guidance(&[
+        "ingest",
+        sample.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    write(&v, ".guidance-output", b"x");
+    let o = guidance(&[
+        "risk",
+        run.to_str().unwrap(),
+        "--out",
+        v.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(64), "{}", stderr(&o));
+    assert!(stderr(&o).contains("holds the input"), "{}", stderr(&o));
+    assert!(run.join("manifest.json").is_file());
+}
+
+#[test]
+fn a_guidance_output_is_replaced_and_an_empty_folder_used() {
+    let tmp = tempfile::tempdir().unwrap();
+    let a = write(tmp.path(), "a.log", GOOD.as_bytes());
+    let b = write(tmp.path(), "b.log", format!("{GOOD}{GOOD}").as_bytes());
+    let out = tmp.path().join("out");
+    std::fs::create_dir(&out).unwrap();
+    for (log, frames) in [(&a, 1), (&b, 2)] {
+        let o = guidance(&[
+            "ingest",
+            log.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ]);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        let f = guidance_run::read_table(&out.join("frames.parquet")).unwrap();
+        assert_eq!(f.height(), frames);
+    }
+    assert!(out.join(guidance_run::MARKER).is_file());
+    assert_eq!(names(tmp.path()), vec!["a.log", "b.log", "out"]);
+}
+
+/// Writes a candump log of `n` frames of the shipped DBC.
+fn big_log(dir: &Path, n: usize) -> PathBuf {
+    let mut s = String::with_capacity(n * 48);
+    for k in 0..n {
+        let t = 1_700_000_000.0 + k as f64 * 1e-4;
+        s.push_str(&format!("({t:.6}) can0 100#E803C409{:02X}002000\n", k % 16));
+    }
+    write(dir, "big.log", s.as_bytes())
+}
+
+fn frames_in(run: &Path) -> usize {
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(run.join("manifest.json")).unwrap()).unwrap();
+    let n = m["counts"]["frames"].as_u64().unwrap() as usize;
+    let f = guidance_run::read_table(&run.join("frames.parquet")).unwrap();
+    assert_eq!(f.height(), n, "frames.parquet and the manifest agree");
+    n
+}
+
+#[test]
+fn a_killed_ingest_leaves_the_previous_run_whole() {
+    let tmp = tempfile::tempdir().unwrap();
+    let small = write(
+        tmp.path(),
+        "small.log",
+        format!("{GOOD}{GOOD}{GOOD}").as_bytes(),
+    );
+    let big = big_log(tmp.path(), 400_000);
+    let out = tmp.path().join("out");
+    let o = guidance(&[
+        "ingest",
+        small.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let mut seen_new = false;
+    for delay_ms in [5u64, 40, 120, 250, 500, 2000] {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_guidance"))
+            .current_dir(repo())
+            .args([
+                "ingest",
+                big.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+                "--quiet",
+            ])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(delay_ms));
+        let _ = child.kill(); // SIGKILL
+        let _ = child.wait();
+        // Whatever the moment: the previous run or the new one, whole, under the target name.
+        let n = frames_in(&out);
+        assert!(n == 3 || n == 400_000, "after {delay_ms} ms: {n} frames");
+        seen_new |= n == 400_000;
+    }
+    // The next run sweeps the leftovers of the killed ones.
+    let o = guidance(&[
+        "ingest",
+        small.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert_eq!(frames_in(&out), 3);
+    assert_eq!(names(tmp.path()), vec!["big.log", "out", "small.log"]);
+    // The longest wait lets the run finish on any machine here; if not, say so.
+    assert!(
+        seen_new,
+        "no ingest finished within 2 s: raise the last delay"
+    );
+}
+
+#[test]
+fn two_runs_into_one_out_at_once_each_land_whole() {
+    let tmp = tempfile::tempdir().unwrap();
+    let big = big_log(tmp.path(), 100_000);
+    let out = tmp.path().join("out");
+    let spawn = || {
+        Command::new(env!("CARGO_BIN_EXE_guidance"))
+            .current_dir(repo())
+            .args([
+                "ingest",
+                big.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+                "--quiet",
+            ])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let (a, b) = (spawn(), spawn());
+    for c in [a, b] {
+        let o = c.wait_with_output().unwrap();
+        assert_eq!(
+            o.status.code(),
+            Some(0),
+            "{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+    assert_eq!(frames_in(&out), 100_000);
+    assert_eq!(names(tmp.path()), vec!["big.log", "out"]);
+}
