@@ -67,6 +67,7 @@ struct EdgeColumns {
     magnet: Vec<u32>,
     end: Vec<u32>,
     gap_mm: Vec<f64>,
+    contact_n: Vec<f64>,
 }
 
 impl EdgeColumns {
@@ -77,6 +78,7 @@ impl EdgeColumns {
                 self.magnet.push(m as u32);
                 self.end.push(k as u32);
                 self.gap_mm.push(gap_m * 1e3);
+                self.contact_n.push(s.obs.contact_n[m][k]);
             }
         }
     }
@@ -90,6 +92,7 @@ impl EdgeColumns {
                 dict_column("magnet", names, take_reserved(&mut self.magnet))?,
                 dict_column("end", &["front", "back"], take_reserved(&mut self.end))?,
                 vec_column::<Float64Type>("gap_mm", take_reserved(&mut self.gap_mm)),
+                vec_column::<Float64Type>("contact_n", take_reserved(&mut self.contact_n)),
             ],
         )
     }

@@ -115,6 +115,11 @@ pub struct Closest {
     pub s_m: f64,
     pub speed_kmh: f64,
     pub t_s: f64,
+    /// Where the end touches the rail in this run: times it started to, time in contact (s)
+    /// and the peak contact force (N); zero when it stays clear.
+    pub contact_events: u32,
+    pub contact_s: f64,
+    pub peak_contact_n: f64,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -204,10 +209,15 @@ fn closest_points(v: &Vehicle, r: &SimResult) -> (Vec<[Closest; 2]>, Vec<Vec<(f6
         s_m: f64::NAN,
         speed_kmh: f64::NAN,
         t_s: f64::NAN,
+        contact_events: 0,
+        contact_s: 0.0,
+        peak_contact_n: 0.0,
     };
     let mut best = vec![[none; 2]; v.magnets.len()];
     let mut curves = vec![Vec::new(); 2 * v.magnets.len()];
+    let mut tally = guidance_model::ContactTally::new(v);
     for (k, s) in r.samples.iter().enumerate() {
+        tally.push(s);
         for (m, e) in s.obs.edge_gap_m.iter().enumerate() {
             for end in 0..2 {
                 let g = e[end] * 1e3;
@@ -221,9 +231,16 @@ fn closest_points(v: &Vehicle, r: &SimResult) -> (Vec<[Closest; 2]>, Vec<Vec<(f6
                         s_m: pos,
                         speed_kmh: s.obs.speed_mps * 3.6,
                         t_s: s.t_s,
+                        ..none
                     };
                 }
             }
+        }
+    }
+    for (m, ends) in best.iter_mut().enumerate() {
+        for (k, b) in ends.iter_mut().enumerate() {
+            let c = tally.end(m, k);
+            (b.contact_events, b.contact_s, b.peak_contact_n) = (c.events, c.time_s, c.peak_n);
         }
     }
     (best, curves)

@@ -5,6 +5,7 @@
 //! Pure numerics: no polars, no file formats beyond the TOML inputs; the CLI turns a
 //! [`SimResult`] into run tables.
 
+pub mod contact;
 pub mod controller;
 pub mod line;
 pub mod magnet;
@@ -16,6 +17,7 @@ pub mod speed;
 pub mod system;
 pub mod vehicle;
 
+pub use contact::{contact_summary, ContactSummary, ContactTally, EndContact};
 pub use line::Line;
 pub use simulate::{simulate, simulate_observed, Sample, SimConfig, SimError, SimResult};
 pub use speed::SpeedProfile;

@@ -50,7 +50,7 @@ impl Default for SimConfig {
 }
 
 /// One output sample: the observation plus every body's state.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Sample {
     pub t_s: f64,
     pub obs: Observation,

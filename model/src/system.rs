@@ -11,7 +11,7 @@
 use crate::controller::{self, ControllerGains};
 use crate::line::{Line, TrackPoint};
 use crate::speed::SpeedProfile;
-use crate::vehicle::{BodyKind, SecondarySpring, Vehicle};
+use crate::vehicle::{BodyKind, SecondarySpring, SecondarySprings, Vehicle};
 use crate::{magnet, pendulum, primary_device};
 
 /// Index arithmetic of the state vector: `[y; phi; y'; phi'; i; z]`.
@@ -56,11 +56,21 @@ pub struct Observation {
     /// Gap the unit's sensor reads (true gap + installation offset), m.
     pub sensor_gap_m: Vec<f64>,
     pub true_gap_m: Vec<f64>,
+    /// d(true gap)/dt at the sensor, m/s (what the controller's rate feedback uses).
+    pub gap_rate_mps: Vec<f64>,
     pub current_a: Vec<f64>,
     pub voltage_v: Vec<f64>,
+    /// Each unit's PI integrator state (the integral of its differential gap error), m*s.
+    pub integral_m_s: Vec<f64>,
     pub force_n: Vec<f64>,
     /// Gap at the front and back end of every magnet, m.
     pub edge_gap_m: Vec<[f64; 2]>,
+    /// Contact force where a magnet end meets the rail (front, back), N; 0 when clear.
+    pub contact_n: Vec<[f64; 2]>,
+    /// Each pendulum's lateral deflection (carriage point minus bogie point along the bogie's
+    /// track normal), m, and its limit spring's force (0 within the clearance), N.
+    pub pendulum_lateral_m: Vec<f64>,
+    pub limit_spring_n: Vec<f64>,
 }
 
 #[derive(Clone, Copy, Default)]
@@ -151,10 +161,9 @@ struct Scratch {
     rails: Vec<[TrackPoint; 2]>,
     /// The rail under each frame's magnet ends, for the observation.
     end_rails: Vec<[Option<TrackPoint>; 2]>,
-    /// Per unit: true gap, its rate, the sensor point and the rail normal there.
+    /// Per unit: true gap at its sensor, its rate, and the rail normal there.
     gap: Vec<f64>,
     gap_rate: Vec<f64>,
-    points: Vec<[f64; 2]>,
     normals: Vec<[f64; 2]>,
 }
 
@@ -229,7 +238,6 @@ impl<'a> GuidanceSystem<'a> {
                 end_rails: vec![[None; 2]; vehicle.frame_names.len()],
                 gap: vec![0.0; vehicle.units.len()],
                 gap_rate: vec![0.0; vehicle.units.len()],
-                points: vec![[0.0; 2]; vehicle.units.len()],
                 normals: vec![[0.0; 2]; vehicle.units.len()],
             }),
         }
@@ -271,7 +279,6 @@ impl<'a> GuidanceSystem<'a> {
             end_rails,
             gap,
             gap_rate,
-            points,
             normals,
         } = &mut *scratch;
         for (n, fr) in frames.iter_mut().enumerate() {
@@ -312,7 +319,7 @@ impl<'a> GuidanceSystem<'a> {
             let rate = rate_at(bb, site.x_on_bogie_m) - rate_at(bm, site.x_on_magnet_m);
             // The magnet's bias attraction is held by its two devices as a static preload.
             let f = primary_device::radial_force_n(p.primary_cy, p.primary_damping, d, rate)
-                - mag.side * self.preload_n;
+                - mag.pull * self.preload_n;
             loads.apply(bm, poses, pm, [f * axis[0], f * axis[1]]);
             loads.apply(bb, poses, pb, [-f * axis[0], -f * axis[1]]);
             let m = primary_device::torsion_nm(
@@ -327,7 +334,7 @@ impl<'a> GuidanceSystem<'a> {
 
         // Pendulums with their y-springs (eq. 29-34).
         let c = v.carriage;
-        for site in &v.pendulums {
+        for (pi, site) in v.pendulums.iter().enumerate() {
             let bb = site.bogie_body;
             let w = site.side * p.pendulum_lateral_m;
             let pb = poses[bb].point(site.x_on_bogie_m, w);
@@ -341,16 +348,39 @@ impl<'a> GuidanceSystem<'a> {
             };
             let load = site.load_share * p.carriage_mass * p.g * (1.0 + head * p.load_split);
             let mut cb = pendulum::swing_stiffness(load, p.pendulum_length_m, swing);
-            if site.spring == SecondarySpring::Aux {
-                cb += p.aux_spring;
-            }
             let fb = &frames[v.bodies[bb].frame];
             let (nb, tb) = (fb.normal(), fb.tangent());
-            let mut f = [cb * r[0], cb * r[1]];
+            let aux = if site.spring == SecondarySpring::Aux {
+                p.aux_spring
+            } else {
+                0.0
+            };
+            let mut f = match v.secondary_springs {
+                // Eq. 33-34 as written: C_b (pendulum plus y-spring) along r12.
+                SecondarySprings::AlongRod => {
+                    cb += aux;
+                    [cb * r[0], cb * r[1]]
+                }
+                // The pendulum's gravity stiffness along r12, the y-spring along y only, the
+                // longitudinal rods' stiffness along x.
+                SecondarySprings::ByAxis => {
+                    let (ry, rx) = (aux * dot(r, nb), p.secondary_longitudinal * dot(r, tb));
+                    [
+                        cb * r[0] + ry * nb[0] + rx * tb[0],
+                        cb * r[1] + ry * nb[1] + rx * tb[1],
+                    ]
+                }
+            };
             if site.spring == SecondarySpring::Limit {
                 let fl = pendulum::limit_force_n(p.limit_spring, p.limit_clearance_m, dot(r, nb));
                 f[0] += fl * nb[0];
                 f[1] += fl * nb[1];
+                if let Some(o) = obs.as_deref_mut() {
+                    o.limit_spring_n[pi] = fl;
+                }
+            }
+            if let Some(o) = obs.as_deref_mut() {
+                o.pendulum_lateral_m[pi] = dot(r, nb);
             }
             let dvy = rate_at(c, site.x_on_carriage_m) - rate_at(bb, site.x_on_bogie_m);
             let dvx = -w * (x[l.vphi(c)] - x[l.vphi(bb)]);
@@ -376,30 +406,117 @@ impl<'a> GuidanceSystem<'a> {
             let rail = &rails[frame][usize::from(unit.half < 0.0)];
             let nrm = rail.normal();
             let e = dot(sub(pt, [rail.x, rail.y]), nrm) - w;
-            gap[u] = p.nominal_gap_m - mag.side * e;
-            gap_rate[u] = -mag.side * (rate_at(bm, xu) - speed * fr.dkappa_ds * xu * xu / 2.0);
-            points[u] = pt;
+            // A displacement along the pull closes the gap.
+            gap[u] = p.nominal_gap_m - mag.pull * e;
+            // d(e)/dt exactly: the sensor point's inertial velocity (the frame's motion, the
+            // body's offset rate and its absolute yaw rate) against the rail point, which
+            // runs along at V while its normal turns at V kappa.
+            let (tf, nf) = (fr.tangent(), fr.normal());
+            let (y, vy) = (x[l.y(bm)], x[l.vy(bm)]);
+            let omega = speed * fr.kappa + x[l.vphi(bm)];
+            let arm = sub(pt, poses[bm].com);
+            let v_pt = [
+                (speed - y * speed * fr.kappa) * tf[0] + vy * nf[0] - omega * arm[1],
+                (speed - y * speed * fr.kappa) * tf[1] + vy * nf[1] + omega * arm[0],
+            ];
+            let tr = rail.tangent();
+            let rel = sub(pt, [rail.x, rail.y]);
+            let de = dot(sub(v_pt, [speed * tr[0], speed * tr[1]]), nrm)
+                - speed * rail.kappa * dot(rel, tr);
+            gap_rate[u] = -mag.pull * de;
             normals[u] = nrm;
         }
+        let mut commands = [controller::Command {
+            voltage_v: 0.0,
+            error_m: 0.0,
+            winds_up: false,
+        }; MAX_UNITS];
         for (u, unit) in v.units.iter().enumerate() {
-            let mag = &v.magnets[unit.magnet];
-            let i = x[l.current(u)];
             let own = gap[u] + v.sensor_offset_m[u];
             let partner = gap[unit.partner] + v.sensor_offset_m[unit.partner];
-            let (volt, e) =
-                controller::voltage(&self.gains, own, partner, x[l.integral(u)], gap_rate[u], i);
+            let i = x[l.current(u)];
+            commands[u] =
+                controller::command(&self.gains, own, partner, x[l.integral(u)], gap_rate[u], i);
+        }
+        for (u, unit) in v.units.iter().enumerate() {
+            let i = x[l.current(u)];
+            let volt = commands[u].voltage_v;
             dx[l.current(u)] =
                 magnet::current_rate(p.magnet_k, p.coil_r, volt, i, gap[u], gap_rate[u]);
-            dx[l.integral(u)] = e;
-            let f = magnet::attraction_n(p.magnet_k, i, gap[u]) - magnet::contact_n(gap[u]);
-            let fv = [mag.side * f * normals[u][0], mag.side * f * normals[u][1]];
-            loads.apply(mag.body, poses, points[u], fv);
+            dx[l.integral(u)] = commands[u].integrator_rate(&commands[unit.partner]);
             if let Some(o) = obs.as_deref_mut() {
-                o.sensor_gap_m[u] = own;
+                o.sensor_gap_m[u] = gap[u] + v.sensor_offset_m[u];
                 o.true_gap_m[u] = gap[u];
-                o.current_a[u] = i;
+                // The coil's current cannot be negative; a step's overshoot below zero is a
+                // numerical excursion the current rate pulls back within a millisecond.
+                o.current_a[u] = i.max(0.0);
                 o.voltage_v[u] = volt;
-                o.force_n[u] = f;
+                o.gap_rate_mps[u] = gap_rate[u];
+                o.integral_m_s[u] = x[l.integral(u)];
+            }
+        }
+
+        // Each half magnet's attraction along its length, from the gap profile through its
+        // magnet's two sensors; contact and friction where an end reaches the rail.
+        let i_over_gap_max = p.bias_current_a / p.saturation_gap_m;
+        let half_span = p.magnet_length_m / 2.0;
+        for (mi, mag) in v.magnets.iter().enumerate() {
+            let bm = mag.body;
+            let fr = &frames[v.bodies[bm].frame];
+            let w = mag.side * p.magnet_lateral_m;
+            let [uf, ub] = mag.units;
+            let profile =
+                magnet::GapProfile::through_sensors(gap[uf], gap[ub], half_len, mag.pull * fr.kappa / 2.0);
+            for (k, (u, x0, x1)) in [(uf, 0.0, half_span), (ub, -half_span, 0.0)]
+                .into_iter()
+                .enumerate()
+            {
+                let (f, x_at) = magnet::distributed_attraction(
+                    p.magnet_k,
+                    x[l.current(u)],
+                    &profile,
+                    x0,
+                    x1,
+                    i_over_gap_max,
+                );
+                let nrm = normals[u];
+                let at = poses[bm].point(x_at, w);
+                loads.apply(bm, poses, at, [mag.pull * f * nrm[0], mag.pull * f * nrm[1]]);
+                // The end of this half: front half's front end, back half's back end.
+                let x_end = if k == 0 { x1 } else { x0 };
+                let gap_end = profile.at(x_end);
+                let n = if gap_end < p.skid_clearance_m {
+                    let rate_end = -mag.pull
+                        * (rate_at(bm, x_end) - speed * fr.dkappa_ds * x_end * x_end / 2.0);
+                    magnet::contact_n(
+                        gap_end,
+                        rate_end,
+                        p.skid_clearance_m,
+                        p.contact_stiffness,
+                        p.contact_damping,
+                    )
+                } else {
+                    0.0
+                };
+                if n > 0.0 {
+                    let end_at = poses[bm].point(x_end, w);
+                    // Pushes the magnet off the rail; friction drags it against the motion.
+                    let drag = p.friction_mu * n * speed / (speed.abs() + 0.01);
+                    let tangent = [nrm[1], -nrm[0]];
+                    loads.apply(
+                        bm,
+                        poses,
+                        end_at,
+                        [
+                            -mag.pull * n * nrm[0] - drag * tangent[0],
+                            -mag.pull * n * nrm[1] - drag * tangent[1],
+                        ],
+                    );
+                }
+                if let Some(o) = obs.as_deref_mut() {
+                    o.force_n[u] = f;
+                    o.contact_n[mi][k] = n;
+                }
             }
         }
 
@@ -444,7 +561,7 @@ impl<'a> GuidanceSystem<'a> {
                     let pt = poses[mag.body].point(xe, w);
                     let rail = *end_rails[frame][k].get_or_insert_with(|| self.line.at(fr.s + xe));
                     let e = dot(sub(pt, [rail.x, rail.y]), rail.normal()) - w;
-                    o.edge_gap_m[mi][k] = p.nominal_gap_m - mag.side * e;
+                    o.edge_gap_m[mi][k] = p.nominal_gap_m - mag.pull * e;
                 }
             }
         }
@@ -457,10 +574,15 @@ impl<'a> GuidanceSystem<'a> {
             speed_mps: 0.0,
             sensor_gap_m: vec![0.0; nu],
             true_gap_m: vec![0.0; nu],
+            gap_rate_mps: vec![0.0; nu],
+            integral_m_s: vec![0.0; nu],
             current_a: vec![0.0; nu],
             voltage_v: vec![0.0; nu],
             force_n: vec![0.0; nu],
             edge_gap_m: vec![[0.0; 2]; self.vehicle.magnets.len()],
+            contact_n: vec![[0.0; 2]; self.vehicle.magnets.len()],
+            pendulum_lateral_m: vec![0.0; self.vehicle.pendulums.len()],
+            limit_spring_n: vec![0.0; self.vehicle.pendulums.len()],
         }
     }
 }

@@ -46,9 +46,52 @@ struct PendulumToml {
     load_denominator: f64,
 }
 
+/// Where each guidance magnet sits against its rail, and so which way it pulls.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum Arrangement {
+    /// Transrapid/TR08: the rails are the side faces of the guideway beam and each magnet sits
+    /// outboard of its rail, so it attracts the vehicle inward, toward the beam (the left
+    /// magnet pulls right). A magnet moving outward opens its gap.
+    MagnetsOutboard,
+    /// The mirror: rails outboard of the magnets, each magnet pulls outward (the left magnet
+    /// pulls left). A magnet moving outward closes its gap.
+    MagnetsInboard,
+}
+
+impl Arrangement {
+    /// The direction of a magnet's attraction on the vehicle along the track frame's left
+    /// normal (+1 left, -1 right), for a magnet on `side` (+1 left, -1 right). The gap closes
+    /// as the magnet moves this way.
+    pub fn pull(self, side: f64) -> f64 {
+        match self {
+            Arrangement::MagnetsOutboard => -side,
+            Arrangement::MagnetsInboard => side,
+        }
+    }
+}
+
+/// How the secondary suspension's springs act between bogie and carriage (paper eq. 33-34).
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum SecondarySprings {
+    /// As the paper writes it: `C_b` (pendulum stiffness plus the y-spring) along the
+    /// deformation vector r12, so the y-spring also resists longitudinal motion.
+    #[default]
+    AlongRod,
+    /// The pendulum's gravity stiffness along r12 (it acts both ways), the y-spring along y
+    /// only, and `secondary_longitudinal_n_per_m` along x (the x-direction rods).
+    ByAxis,
+}
+
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct TopologyToml {
+    /// `magnets_outboard` (TR08) or `magnets_inboard`.
+    arrangement: Arrangement,
+    /// `along_rod` (the paper's eq. 33-34, the default) or `by_axis`.
+    #[serde(default)]
+    secondary_springs: SecondarySprings,
     frames: Vec<String>,
     carriage_frame: String,
     bogies: Vec<String>,
@@ -100,6 +143,17 @@ pub struct Params {
     pub kc: f64,
     pub load_split: f64,
     pub eddy_brake_yaw: f64,
+    /// Gap at which a magnet end's skid meets the rail (0: the face itself).
+    pub skid_clearance_m: f64,
+    pub contact_stiffness: f64,
+    pub contact_damping: f64,
+    /// Coulomb friction of a rubbing magnet end on the rail.
+    pub friction_mu: f64,
+    /// The gap below which the iron saturates at the bias current: `i/delta` is capped at
+    /// `i0 / saturation_gap_m`.
+    pub saturation_gap_m: f64,
+    /// Longitudinal stiffness per pendulum site in the `by_axis` secondary form, N/m.
+    pub secondary_longitudinal: f64,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -152,7 +206,11 @@ pub struct Magnet {
     /// `t1-l`
     pub name: String,
     pub body: usize,
+    /// +1 left, -1 right: where the magnet sits.
     pub side: f64,
+    /// +1 or -1: which way along the left normal its attraction acts on the vehicle, and the
+    /// direction in which a displacement closes its gap ([`Arrangement::pull`]).
+    pub pull: f64,
     /// Unit indices of the front and back half.
     pub units: [usize; 2],
 }
@@ -183,6 +241,8 @@ pub struct Vehicle {
     pub primaries: Vec<PrimarySite>,
     pub pendulums: Vec<PendulumSite>,
     pub carriage: usize,
+    pub arrangement: Arrangement,
+    pub secondary_springs: SecondarySprings,
     /// Gap-sensor installation offset per unit (m): the sensor reads true gap + offset.
     pub sensor_offset_m: Vec<f64>,
     topo: TopologyToml,
@@ -248,6 +308,12 @@ impl Params {
             kc: g("kc_v_per_a")?,
             load_split: g("load_split")?,
             eddy_brake_yaw: g("eddy_brake_yaw_nm_m")?,
+            skid_clearance_m: g("skid_clearance_m")?,
+            contact_stiffness: g("contact_stiffness_n_per_m")?,
+            contact_damping: g("contact_damping_ns_per_m")?,
+            friction_mu: g("friction_coefficient")?,
+            saturation_gap_m: g("saturation_gap_m")?,
+            secondary_longitudinal: g("secondary_longitudinal_n_per_m")?,
         };
         let positive = [
             ("frame_spacing_m", p.frame_spacing_m),
@@ -264,6 +330,8 @@ impl Params {
             ("bias_current_a", p.bias_current_a),
             ("pendulum_length_m", p.pendulum_length_m),
             ("chopper_limit_v", p.chopper_limit_v),
+            ("contact_stiffness_n_per_m", p.contact_stiffness),
+            ("saturation_gap_m", p.saturation_gap_m),
         ];
         for (k, v) in positive {
             if v <= 0.0 {
@@ -367,6 +435,7 @@ impl Vehicle {
                     name: format!("{m}-{side_name}"),
                     body,
                     side,
+                    pull: topo.arrangement.pull(side),
                     units: [ui, ui + 1],
                 });
                 for (end, bogie, sign) in [("front", &ends.front, 1.0), ("back", &ends.back, -1.0)]
@@ -471,6 +540,8 @@ impl Vehicle {
             primaries,
             pendulums,
             carriage: 0,
+            arrangement: topo.arrangement,
+            secondary_springs: topo.secondary_springs,
             sensor_offset_m,
             topo,
         };

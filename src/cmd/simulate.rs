@@ -167,6 +167,7 @@ pub fn simulate_run(
     tables
         .finish(&dir)
         .map_err(|e| Failure::Io(e.to_string()))?;
+    let contact = guidance_model::contact_summary(vehicle, &r.samples);
     let mut m = Manifest::new("simulated");
     for p in [&a.vehicle, &a.line].into_iter().chain(&job.extra_inputs) {
         let mut input =
@@ -202,13 +203,14 @@ pub fn simulate_run(
         "solver": a.solver.name(),
         "overrides": a.set,
         "distance_m": r.samples.last().map_or(0.0, |s| s.obs.s_front_m - r.start_s_m),
+        "contact": contact,
     });
     m.parameters = serde_json::to_value(&vehicle.table)?;
     m.write(&dir.path(files::MANIFEST))
         .map_err(|e| Failure::Io(format!("{}: {e}", out.display())))?;
     dir.commit().map_err(crate::exit::output)?;
     let (min_edge, where_) = min_edge(vehicle, &r);
-    let summary = serde_json::json!({"out": out.display().to_string(), "samples": r.samples.len(), "solver_steps": r.stats.accepted, "min_edge_gap_mm": min_edge * 1e3, "min_edge_at": where_});
+    let summary = serde_json::json!({"out": out.display().to_string(), "samples": r.samples.len(), "solver_steps": r.stats.accepted, "min_edge_gap_mm": min_edge * 1e3, "min_edge_at": where_, "contact": contact});
     Ok((r, summary))
 }
 
@@ -285,11 +287,12 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
         eprintln!(
-            "{} samples, {} solver steps, closest magnet end {:.3} mm ({}) -> {}",
+            "{} samples, {} solver steps, closest magnet end {:.3} mm ({}); {} -> {}",
             summary["samples"],
             summary["solver_steps"],
             summary["min_edge_gap_mm"].as_f64().unwrap_or(f64::NAN),
             summary["min_edge_at"].as_str().unwrap_or(""),
+            contact_text(&summary["contact"]),
             a.out.display()
         );
     }
@@ -328,13 +331,34 @@ pub fn sweep(a: SweepArgs, progress: &Progress) -> Result<i32> {
     } else {
         for s in &out {
             eprintln!(
-                "{} km/h: closest magnet end {:.3} mm ({}) -> {}",
+                "{} km/h: closest magnet end {:.3} mm ({}); {} -> {}",
                 s["speed_kmh"],
                 s["min_edge_gap_mm"].as_f64().unwrap_or(f64::NAN),
                 s["min_edge_at"].as_str().unwrap_or(""),
+                contact_text(&s["contact"]),
                 s["out"].as_str().unwrap_or("")
             );
         }
     }
     Ok(crate::exit::OK)
+}
+
+/// "no contact", or "contact: 2 events, 1.4 s, peak 13.4 kN (t1-l front, t4-l back)".
+fn contact_text(c: &serde_json::Value) -> String {
+    let events = c["events"].as_u64().unwrap_or(0);
+    if events == 0 {
+        return "no magnet end touches the rail".into();
+    }
+    let ends: Vec<String> = c["ends"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|e| format!("{} {}", e["magnet"].as_str().unwrap_or(""), e["end"].as_str().unwrap_or("")))
+        .collect();
+    format!(
+        "contact: {events} events, {:.2} s, peak {:.1} kN ({})",
+        c["time_s"].as_f64().unwrap_or(0.0),
+        c["peak_n"].as_f64().unwrap_or(0.0) / 1e3,
+        ends.join(", ")
+    )
 }

@@ -50,7 +50,8 @@ fn the_sample_at_25_to_100_kmh() {
     let v = dir.path().join("v");
     validate(Path::new("data/sample/fig20.log"), &v);
     let (code, s) = risk(&v.join("measured"), &dir.path().join("r"), &[]);
-    // The outer ends at the vehicle's front and back come within 3 mm by 100 km/h.
+    // The inner (left) ends at the vehicle's front and back come within 3 mm by 75 km/h
+    // (paper V-B: t1-lf and t4-lb) and rub the rail at 100 km/h.
     assert_eq!(code, 2, "risk");
     assert_eq!(s["risk"]["status"], "risk");
     assert!(
@@ -70,7 +71,18 @@ fn the_sample_at_25_to_100_kmh() {
             )
         })
         .collect();
-    assert_eq!(risky, ["t1-r front", "t4-r back"]);
+    assert_eq!(risky, ["t1-l front", "t4-l back"]);
+    // Contact is predicted where the gap closes, and nowhere else.
+    for e in s["risk"]["ends"].as_array().unwrap() {
+        let name = format!("{} {}", e["magnet"].as_str().unwrap(), e["end"].as_str().unwrap());
+        let at_100 = &e["predicted"][3][1];
+        let touches = at_100["contact_events"].as_u64().unwrap() > 0;
+        assert_eq!(touches, risky.contains(&name), "{name} at 100 km/h: {at_100}");
+        if touches {
+            assert!(at_100["peak_contact_n"].as_f64().unwrap() > 1000.0, "{name}: {at_100}");
+            assert!(at_100["contact_s"].as_f64().unwrap() > 1.0, "{name}: {at_100}");
+        }
+    }
     // Margins shrink with speed at the ends the curve loads.
     for (m, e) in [
         ("t1-r", "front"),
@@ -116,7 +128,16 @@ fn the_sample_at_25_to_100_kmh() {
     let magnet = guidance_run::str_values(&edges, "magnet").unwrap();
     let which = guidance_run::str_values(&edges, "end").unwrap();
     let gap = guidance_run::f64_col(&edges, "gap_mm").unwrap();
+    let contact = guidance_run::f64_col(&edges, "contact_n").unwrap();
     for e in s["risk"]["ends"].as_array().unwrap() {
+        let peak = (0..gap.len())
+            .filter(|&k| {
+                magnet[k].as_deref() == e["magnet"].as_str()
+                    && which[k].as_deref() == e["end"].as_str()
+            })
+            .map(|k| contact[k].unwrap())
+            .fold(0.0, f64::max);
+        assert_eq!(peak, e["predicted"][1][1]["peak_contact_n"].as_f64().unwrap());
         let min = (0..gap.len())
             .filter(|&k| {
                 magnet[k].as_deref() == e["magnet"].as_str()
@@ -144,7 +165,9 @@ fn an_offset_that_brings_an_end_within_the_clearance_is_flagged() {
     let off = synth_log(
         dir.path(),
         "off",
-        &format!("{TRUTH}[sensor_offset_mm]\nt1-lf = -1.0\nt1-rf = 1.0\n"),
+        // The left sensor reads 1 mm wide and the right 1 mm narrow: the pair balances the
+        // readings, so the true left gap, already the closest at t1's front end, closes 1 mm.
+        &format!("{TRUTH}[sensor_offset_mm]\nt1-lf = 1.0\nt1-rf = -1.0\n"),
         profile,
         3,
     );
@@ -152,7 +175,7 @@ fn an_offset_that_brings_an_end_within_the_clearance_is_flagged() {
         "--speeds",
         "25",
         "--clearance-mm",
-        "6.6",
+        "6.0",
         "--watch-mm",
         "0.2",
     ];
@@ -165,7 +188,7 @@ fn an_offset_that_brings_an_end_within_the_clearance_is_flagged() {
             &dir.path().join(format!("r-{name}")),
             &flags,
         );
-        let e = end(&s, "t1-r", "front");
+        let e = end(&s, "t1-l", "front");
         statuses.push((
             name,
             code,

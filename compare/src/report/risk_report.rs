@@ -89,6 +89,35 @@ fn blocks(r: &Risk, run: &str) -> Vec<Block> {
         })
         .collect();
     b.push(Table(head, rows));
+    b.push(Heading(2, "Predicted contact".into()));
+    let touching = contacts(r);
+    if touching.is_empty() {
+        b.push(Para("No magnet end touches the rail in the calibrated model, at the run's speed or at any planned speed.".into()));
+    } else {
+        b.push(Para("Magnet ends whose gap reaches the skid clearance in the calibrated model: the end rubs the rail (contact spring and Coulomb friction), at the run's speed or at a planned speed.".into()));
+        let rows = touching
+            .iter()
+            .map(|(end, run, c)| {
+                vec![
+                    end.clone(),
+                    run.clone(),
+                    c.contact_events.to_string(),
+                    f(c.contact_s, 2),
+                    f(c.peak_contact_n / 1e3, 2),
+                ]
+            })
+            .collect();
+        b.push(Table(
+            vec![
+                "magnet end".into(),
+                "speed".into(),
+                "events".into(),
+                "in contact s".into(),
+                "peak kN".into(),
+            ],
+            rows,
+        ));
+    }
     b.push(Image(
         "closest-ends".into(),
         "The closest ends along the line, per speed (fig. 19)".into(),
@@ -196,6 +225,23 @@ pub fn write(out: &Path, r: &Risk, run: &str) -> Result<serde_json::Value, Compa
     Ok(summary)
 }
 
+/// Every (end, run, closest) where the end touches the rail: the run's own speed first, then
+/// the planned speeds.
+fn contacts(r: &Risk) -> Vec<(String, String, crate::risk::Closest)> {
+    let mut out = Vec::new();
+    for e in &r.ends {
+        let name = format!("{} {}", e.magnet, e.end);
+        let runs = std::iter::once(("run".to_string(), e.inferred))
+            .chain(e.predicted.iter().map(|(v, c)| (format!("{v} km/h"), *c)));
+        for (label, c) in runs {
+            if c.contact_events > 0 || c.peak_contact_n > 0.0 {
+                out.push((name.clone(), label, c));
+            }
+        }
+    }
+    out
+}
+
 /// The table for the terminal.
 pub fn text(r: &Risk) -> String {
     let mut s = format!("risk verdict: {}\n", r.status.as_str().to_uppercase());
@@ -221,6 +267,14 @@ pub fn text(r: &Risk) -> String {
             at,
             e.margin_mm,
             e.status.as_str()
+        ));
+    }
+    for (end, run, c) in contacts(r) {
+        s.push_str(&format!(
+            "contact predicted: {end} at {run}: {} events, {:.2} s, peak {:.2} kN\n",
+            c.contact_events,
+            c.contact_s,
+            c.peak_contact_n / 1e3
         ));
     }
     s
