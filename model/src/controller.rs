@@ -90,7 +90,11 @@ mod tests {
         assert!((c.voltage_v - (30.0 + 75.0 + 8.0 + 2.0 - 20.0)).abs() < 1e-9);
         assert!(!c.winds_up);
         let high = command(&g, 0.02, 0.0, 0.0, 0.0, 25.0);
-        assert_eq!((high.voltage_v, high.winds_up), (440.0, true), "saturated: no wind-up");
+        assert_eq!(
+            (high.voltage_v, high.winds_up),
+            (440.0, true),
+            "saturated: no wind-up"
+        );
         let low = command(&g, 0.0, 0.02, 0.0, 0.0, 25.0);
         assert_eq!((low.voltage_v, low.winds_up), (-440.0, true));
         // saturated high but the error now pulls back down: integrate

@@ -176,7 +176,13 @@ mod tests {
         let h = (x1 - x0) / n as f64;
         (0..=n)
             .map(|j| {
-                let w = if j == 0 || j == n { 1.0 } else if j % 2 == 1 { 4.0 } else { 2.0 };
+                let w = if j == 0 || j == n {
+                    1.0
+                } else if j % 2 == 1 {
+                    4.0
+                } else {
+                    2.0
+                };
                 w * f(x0 + j as f64 * h)
             })
             .sum::<f64>()
@@ -186,7 +192,11 @@ mod tests {
 
     #[test]
     fn a_uniform_gap_gives_the_lumped_force_at_the_half_centre() {
-        let p = GapProfile { a: 0.010, b: 0.0, c: 0.0 };
+        let p = GapProfile {
+            a: 0.010,
+            b: 0.0,
+            c: 0.0,
+        };
         let (f, x) = distributed_attraction(1.28e-3, 25.0, &p, 0.0, 1.5, 1e9);
         assert!((f - 8000.0).abs() < 1e-9, "{f}");
         assert!((x - 0.75).abs() < 1e-12, "{x}");
@@ -208,7 +218,10 @@ mod tests {
         assert!((x - x_ref).abs() < 0.01, "{x} vs {x_ref}");
         // The concentration: far more than the lumped force at the half's centre gap.
         let lumped = k * (i / p.at(0.75)).powi(2);
-        assert!(f > 1.2 * lumped && x > 0.75, "{f} vs lumped {lumped}, at {x}");
+        assert!(
+            f > 1.2 * lumped && x > 0.75,
+            "{f} vs lumped {lumped}, at {x}"
+        );
         // The profile's ends lie 3 c L^2 / 16 from the sensors (L = 3 m) plus the slope.
         let sensors_mean = (p.at(0.75) + p.at(-0.75)) / 2.0;
         let ends_mean = (p.at(1.5) + p.at(-1.5)) / 2.0;
@@ -220,14 +233,22 @@ mod tests {
         let closed = |e: f64| ((1.0 + e).ln() + 1.0 / (1.0 + e) - 1.0) / (e * e);
         for e in [-0.199, -0.1, -0.01, 0.01, 0.1, 0.199] {
             let s = first_moment_factor(e);
-            assert!((s / closed(e) - 1.0).abs() < 6e-6, "e = {e}: {s} vs {}", closed(e));
+            assert!(
+                (s / closed(e) - 1.0).abs() < 6e-6,
+                "e = {e}: {s} vs {}",
+                closed(e)
+            );
         }
         assert_eq!(first_moment_factor(0.0), 0.5);
     }
 
     #[test]
     fn saturation_caps_the_force_density() {
-        let p = GapProfile { a: 0.0001, b: 0.0, c: 0.0 };
+        let p = GapProfile {
+            a: 0.0001,
+            b: 0.0,
+            c: 0.0,
+        };
         let cap = 25.0 / 0.002;
         let (f, _) = distributed_attraction(1.28e-3, 25.0, &p, 0.0, 1.5, cap);
         assert!((f - 1.28e-3 * cap * cap).abs() < 1e-6, "{f}");

@@ -465,8 +465,12 @@ impl<'a> GuidanceSystem<'a> {
             let fr = &frames[v.bodies[bm].frame];
             let w = mag.side * p.magnet_lateral_m;
             let [uf, ub] = mag.units;
-            let profile =
-                magnet::GapProfile::through_sensors(gap[uf], gap[ub], half_len, mag.pull * fr.kappa / 2.0);
+            let profile = magnet::GapProfile::through_sensors(
+                gap[uf],
+                gap[ub],
+                half_len,
+                mag.pull * fr.kappa / 2.0,
+            );
             for (k, (u, x0, x1)) in [(uf, 0.0, half_span), (ub, -half_span, 0.0)]
                 .into_iter()
                 .enumerate()
@@ -481,7 +485,12 @@ impl<'a> GuidanceSystem<'a> {
                 );
                 let nrm = normals[u];
                 let at = poses[bm].point(x_at, w);
-                loads.apply(bm, poses, at, [mag.pull * f * nrm[0], mag.pull * f * nrm[1]]);
+                loads.apply(
+                    bm,
+                    poses,
+                    at,
+                    [mag.pull * f * nrm[0], mag.pull * f * nrm[1]],
+                );
                 // The end of this half: front half's front end, back half's back end.
                 let x_end = if k == 0 { x1 } else { x0 };
                 let gap_end = profile.at(x_end);

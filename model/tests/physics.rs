@@ -132,12 +132,23 @@ fn steady_arc_force_balance() {
             .magnets
             .iter()
             .zip(&last.obs.contact_n)
-            .map(|(m, c)| if m.name.ends_with("-l") { c[0] + c[1] } else { -c[0] - c[1] })
+            .map(|(m, c)| {
+                if m.name.ends_with("-l") {
+                    c[0] + c[1]
+                } else {
+                    -c[0] - c[1]
+                }
+            })
             .sum();
         if kmh < 50.0 {
-            assert_eq!(contact, 0.0, "{kmh} km/h: no magnet end touches on this arc");
+            assert_eq!(
+                contact, 0.0,
+                "{kmh} km/h: no magnet end touches on this arc"
+            );
         }
-        eprintln!("{kmh} km/h: magnets {lateral:.1} N, contact {contact:.1} N, demand {expected:.1} N");
+        eprintln!(
+            "{kmh} km/h: magnets {lateral:.1} N, contact {contact:.1} N, demand {expected:.1} N"
+        );
         let lateral = lateral + contact;
         assert!(
             (lateral - expected).abs() < 0.01 * expected.abs(),
@@ -198,7 +209,11 @@ fn the_inner_magnets_ends_close_by_the_chord() {
         let [uf, ub] = mag.units;
         let sensors = (last.obs.true_gap_m[uf] + last.obs.true_gap_m[ub]) / 2.0;
         let ends = (last.obs.edge_gap_m[m][0] + last.obs.edge_gap_m[m][1]) / 2.0;
-        let expected = if mag.name.ends_with("-l") { -chord } else { chord };
+        let expected = if mag.name.ends_with("-l") {
+            -chord
+        } else {
+            chord
+        };
         assert!(
             (ends - sensors - expected).abs() < 0.05 * chord,
             "{}: ends minus sensors {:.3} mm, expected {:.3} mm",
@@ -478,7 +493,11 @@ fn default_run_25() -> &'static (Vehicle, SimResult) {
 fn at_front(r: &SimResult, s: f64) -> &guidance_model::Sample {
     r.samples
         .iter()
-        .min_by(|a, b| (a.obs.s_front_m - s).abs().total_cmp(&(b.obs.s_front_m - s).abs()))
+        .min_by(|a, b| {
+            (a.obs.s_front_m - s)
+                .abs()
+                .total_cmp(&(b.obs.s_front_m - s).abs())
+        })
         .unwrap()
 }
 
@@ -522,8 +541,15 @@ fn paper_b_the_inner_end_gaps_shrink_as_speed_rises() {
         let ends = ends_by_gap(&v, &r);
         let gap = |name: &str| ends.iter().find(|e| e.1 == name).unwrap().0;
         let now = [gap("t1-l front"), gap("t4-l back")];
-        eprintln!("{kmh} km/h: t1-l front {:.3} mm, t4-l back {:.3} mm", now[0] * 1e3, now[1] * 1e3);
-        assert!(now[0] < last[0] && now[1] < last[1], "{kmh} km/h: {now:?} after {last:?}");
+        eprintln!(
+            "{kmh} km/h: t1-l front {:.3} mm, t4-l back {:.3} mm",
+            now[0] * 1e3,
+            now[1] * 1e3
+        );
+        assert!(
+            now[0] < last[0] && now[1] < last[1],
+            "{kmh} km/h: {now:?} after {last:?}"
+        );
         last = now;
     }
 }
@@ -598,7 +624,10 @@ fn paper_e_left_currents_of_t2_and_t3_rise_most_next_to_the_brake() {
         assert!(*d > 0.5, "{n}: {d:+.2} A on the arc");
     }
     // t2-lb and t3-lf are the ends next to j2, where the eddy-current brake sits.
-    assert!(d[1] > d[0] && d[2] > d[3], "next to the brake rise more: {d:?}");
+    assert!(
+        d[1] > d[0] && d[2] > d[3],
+        "next to the brake rise more: {d:?}"
+    );
 }
 
 /// (e), the joints: "[the guidance current at the left] ends of joint structure 1 and 3 has
@@ -630,7 +659,12 @@ fn paper_f_symmetric_units_coincide() {
             .iter()
             .map(|s| (s.obs.sensor_gap_m[a] - s.obs.sensor_gap_m[b]).abs())
             .fold(0.0, f64::max);
-        assert!(worst < 0.1e-3, "{} vs {} differ by {worst} m", v.units[a].name, v.units[b].name);
+        assert!(
+            worst < 0.1e-3,
+            "{} vs {} differ by {worst} m",
+            v.units[a].name,
+            v.units[b].name
+        );
     }
 }
 
@@ -647,7 +681,10 @@ fn paper_g_the_limit_springs_act_on_entering_the_arc() {
         .expect("a limit spring engages on the default line at 25 km/h");
     // The arc C starts at 280 m; the vehicle is 21.7 m long.
     let s = first.obs.s_front_m;
-    assert!((270.0..310.0).contains(&s), "first limit-spring contact with the front at {s:.1} m");
+    assert!(
+        (270.0..310.0).contains(&s),
+        "first limit-spring contact with the front at {s:.1} m"
+    );
     let engaged: Vec<u32> = v
         .pendulums
         .iter()
@@ -655,7 +692,10 @@ fn paper_g_the_limit_springs_act_on_entering_the_arc() {
         .filter(|(_, f)| **f != 0.0)
         .map(|(p, _)| p.position)
         .collect();
-    assert!(engaged.iter().all(|p| [1, 8].contains(p)), "engaged first: {engaged:?}");
+    assert!(
+        engaged.iter().all(|p| [1, 8].contains(p)),
+        "engaged first: {engaged:?}"
+    );
 }
 
 #[test]
@@ -790,7 +830,11 @@ fn tr08_with_secondary(form: &str) -> Vehicle {
     let text = std::fs::read_to_string(&path).unwrap();
     let old = "secondary_springs = \"along_rod\"";
     assert!(text.contains(old));
-    Vehicle::parse(&text.replace(old, &format!("secondary_springs = \"{form}\"")), "tr08").unwrap()
+    Vehicle::parse(
+        &text.replace(old, &format!("secondary_springs = \"{form}\"")),
+        "tr08",
+    )
+    .unwrap()
 }
 
 /// Eq. 33-34 as written (the y-spring along r12, the default) against the y-spring along y
@@ -846,8 +890,16 @@ fn a_pairs_integrators_stay_balanced_through_a_saturation_episode_at_100_kmh() {
         let p = unit.partner;
         let z = last.obs.integral_m_s[u] + last.obs.integral_m_s[p];
         let scale = last.obs.integral_m_s[u].abs().max(1e-9);
-        assert!(z.abs() < 1e-9 * scale.max(1.0), "{}: z_l + z_r = {z:e}", unit.name);
+        assert!(
+            z.abs() < 1e-9 * scale.max(1.0),
+            "{}: z_l + z_r = {z:e}",
+            unit.name
+        );
         let i_sum = last.obs.current_a[u] + last.obs.current_a[p];
-        assert!((i_sum - 2.0 * i0).abs() < 1e-3, "{}: i_l + i_r = {i_sum} A", unit.name);
+        assert!(
+            (i_sum - 2.0 * i0).abs() < 1e-3,
+            "{}: i_l + i_r = {i_sum} A",
+            unit.name
+        );
     }
 }

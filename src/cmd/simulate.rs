@@ -353,7 +353,13 @@ fn contact_text(c: &serde_json::Value) -> String {
         .as_array()
         .into_iter()
         .flatten()
-        .map(|e| format!("{} {}", e["magnet"].as_str().unwrap_or(""), e["end"].as_str().unwrap_or("")))
+        .map(|e| {
+            format!(
+                "{} {}",
+                e["magnet"].as_str().unwrap_or(""),
+                e["end"].as_str().unwrap_or("")
+            )
+        })
         .collect();
     format!(
         "contact: {events} events, {:.2} s, peak {:.1} kN ({})",

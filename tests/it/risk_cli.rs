@@ -74,13 +74,27 @@ fn the_sample_at_25_to_100_kmh() {
     assert_eq!(risky, ["t1-l front", "t4-l back"]);
     // Contact is predicted where the gap closes, and nowhere else.
     for e in s["risk"]["ends"].as_array().unwrap() {
-        let name = format!("{} {}", e["magnet"].as_str().unwrap(), e["end"].as_str().unwrap());
+        let name = format!(
+            "{} {}",
+            e["magnet"].as_str().unwrap(),
+            e["end"].as_str().unwrap()
+        );
         let at_100 = &e["predicted"][3][1];
         let touches = at_100["contact_events"].as_u64().unwrap() > 0;
-        assert_eq!(touches, risky.contains(&name), "{name} at 100 km/h: {at_100}");
+        assert_eq!(
+            touches,
+            risky.contains(&name),
+            "{name} at 100 km/h: {at_100}"
+        );
         if touches {
-            assert!(at_100["peak_contact_n"].as_f64().unwrap() > 1000.0, "{name}: {at_100}");
-            assert!(at_100["contact_s"].as_f64().unwrap() > 1.0, "{name}: {at_100}");
+            assert!(
+                at_100["peak_contact_n"].as_f64().unwrap() > 1000.0,
+                "{name}: {at_100}"
+            );
+            assert!(
+                at_100["contact_s"].as_f64().unwrap() > 1.0,
+                "{name}: {at_100}"
+            );
         }
     }
     // Margins shrink with speed at the ends the curve loads.
@@ -137,7 +151,10 @@ fn the_sample_at_25_to_100_kmh() {
             })
             .map(|k| contact[k].unwrap())
             .fold(0.0, f64::max);
-        assert_eq!(peak, e["predicted"][1][1]["peak_contact_n"].as_f64().unwrap());
+        assert_eq!(
+            peak,
+            e["predicted"][1][1]["peak_contact_n"].as_f64().unwrap()
+        );
         let min = (0..gap.len())
             .filter(|&k| {
                 magnet[k].as_deref() == e["magnet"].as_str()

@@ -256,3 +256,74 @@ fn sweep_runs_each_speed_and_the_closest_end_shrinks() {
             && out.join("speed_kmh=75").join("edges.parquet").exists()
     );
 }
+
+#[test]
+fn contact_at_100_kmh_is_in_the_edges_and_the_manifest() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("sim");
+    let o = guidance(&[
+        "simulate",
+        "--speed-kmh",
+        "100",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+        "--json",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    let c = &m["details"]["contact"];
+    assert!(c["events"].as_u64().unwrap() >= 2, "{c}");
+    assert!(c["time_s"].as_f64().unwrap() > 1.0, "{c}");
+    let ends: Vec<String> = c["ends"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| {
+            format!(
+                "{} {}",
+                e["magnet"].as_str().unwrap(),
+                e["end"].as_str().unwrap()
+            )
+        })
+        .collect();
+    assert!(
+        ends.contains(&"t1-l front".into()) && ends.contains(&"t4-l back".into()),
+        "{ends:?}"
+    );
+    // The manifest's peak is the largest contact_n in edges.parquet, and a touching end's gap
+    // is at or below the skid clearance (0) exactly where its contact force is positive.
+    let edges = read(&out, "edges.parquet");
+    let gap = guidance_run::f64_col(&edges, "gap_mm").unwrap();
+    let contact = guidance_run::f64_col(&edges, "contact_n").unwrap();
+    let peak = contact.iter().map(|c| c.unwrap()).fold(0.0, f64::max);
+    assert_eq!(peak, c["peak_n"].as_f64().unwrap());
+    let touching = (0..gap.len())
+        .filter(|&k| contact[k].unwrap() > 0.0)
+        .count();
+    assert!(touching > 0);
+    assert!(
+        (0..gap.len()).all(|k| contact[k].unwrap() == 0.0 || gap[k].unwrap() < 0.05),
+        "contact only where the end gap is ~0"
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(summary["contact"]["events"], c["events"]);
+    // At 25 km/h nothing touches.
+    let out25 = tmp.path().join("sim25");
+    let o = guidance(&[
+        "simulate",
+        "--speed-kmh",
+        "25",
+        "--duration-s",
+        "60",
+        "--out",
+        out25.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out25.join("manifest.json")).unwrap())
+            .unwrap();
+    assert_eq!(m["details"]["contact"]["events"], 0);
+}
