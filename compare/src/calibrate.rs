@@ -233,6 +233,153 @@ fn irls_step(jac: &DMatrix<f64>, r: &[f64]) -> Option<(DVector<f64>, DMatrix<f64
     Some((delta, inv))
 }
 
+/// Blocks of the jackknife: eight stretches of the fit window.
+const JACKKNIFE_BLOCKS: usize = 8;
+
+/// Delete-one-block jackknife variance of each unknown: `(K-1)/K sum (d_k - mean d)^2`, with
+/// `d_k` the IRLS step on the rows outside block `k` (blocks: equal spans of time).
+fn jackknife_variance(
+    jac: &DMatrix<f64>,
+    r: &[f64],
+    fit_rows: &[usize],
+    fit: &FitSamples,
+    blocks: usize,
+) -> Option<Vec<f64>> {
+    let t: Vec<f64> = fit_rows.iter().map(|&i| fit.samples[i].t_s).collect();
+    let (t0, t1) = t
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+            (a.min(*x), b.max(*x))
+        });
+    if !(t1 > t0) {
+        return None;
+    }
+    let block = |x: f64| (((x - t0) / (t1 - t0) * blocks as f64) as usize).min(blocks - 1);
+    let steps: Vec<DVector<f64>> = (0..blocks)
+        .into_par_iter()
+        .filter_map(|k| {
+            let keep: Vec<usize> = (0..t.len()).filter(|&i| block(t[i]) != k).collect();
+            if keep.len() == t.len() {
+                return None;
+            }
+            let jk = jac.select_rows(keep.iter());
+            let rk: Vec<f64> = keep.iter().map(|&i| r[i]).collect();
+            irls_step(&jk, &rk).map(|(d, _)| d)
+        })
+        .collect();
+    let kk = steps.len();
+    if kk < 3 {
+        return None;
+    }
+    let p = jac.ncols();
+    let mean: Vec<f64> = (0..p)
+        .map(|j| steps.iter().map(|d| d[j]).sum::<f64>() / kk as f64)
+        .collect();
+    Some(
+        (0..p)
+            .map(|j| {
+                (kk - 1) as f64 / kk as f64
+                    * steps.iter().map(|d| (d[j] - mean[j]).powi(2)).sum::<f64>()
+            })
+            .collect(),
+    )
+}
+
+/// Per unknown: the misfit beyond the noise on the rows it moves (|J| at least a tenth of its
+/// largest), over its mean squared sensitivity there: `max(0, mean r^2 - 1) / mean J^2`.
+fn model_error_variance(jac: &DMatrix<f64>, r: &[f64], p: usize) -> Vec<f64> {
+    (0..p)
+        .map(|j| {
+            let col = jac.column(j);
+            let top = col.amax();
+            if top <= 0.0 {
+                return 0.0;
+            }
+            let (mut rr, mut jj, mut n) = (0.0, 0.0, 0usize);
+            for (i, x) in col.iter().enumerate() {
+                if x.abs() >= 0.1 * top {
+                    rr += r[i] * r[i];
+                    jj += x * x;
+                    n += 1;
+                }
+            }
+            if n == 0 {
+                return 0.0;
+            }
+            let excess = (rr / n as f64 - 1.0).max(0.0);
+            excess / (jj / n as f64)
+        })
+        .collect()
+}
+
+/// Autocorrelation of `r` at `lag`.
+fn autocorrelation(r: &[f64], lag: usize) -> f64 {
+    let n = r.len();
+    if lag >= n {
+        return 0.0;
+    }
+    let m = r.iter().sum::<f64>() / n as f64;
+    let var: f64 = r.iter().map(|x| (x - m) * (x - m)).sum();
+    if var <= 0.0 {
+        return 0.0;
+    }
+    (0..n - lag)
+        .map(|i| (r[i] - m) * (r[i + lag] - m))
+        .sum::<f64>()
+        / var
+}
+
+/// Newey-West (Bartlett) covariance of the IRLS estimate: `A^-1 M A^-1` with `A^-1 = inv`
+/// (`(J'WJ)^-1`) and `M` the score contributions `g_i = w_i r_i J_i` summed over lags within each
+/// series (one unit and signal, rows contiguous and in time order), up to the lag where that
+/// series' residual autocorrelation falls below 0.1 (at most half the series, at most 150).
+/// Scaled by `n / (n - p)` as the independent-sample form is.
+fn hac_covariance(
+    jac: &DMatrix<f64>,
+    r: &[f64],
+    series: &[(&str, bool)],
+    inv: &DMatrix<f64>,
+    n: usize,
+    p: usize,
+) -> DMatrix<f64> {
+    let w = |x: f64| {
+        if x.abs() <= HUBER_K {
+            1.0
+        } else {
+            HUBER_K / x.abs()
+        }
+    };
+    let mut meat = DMatrix::<f64>::zeros(p, p);
+    let mut start = 0;
+    while start < r.len() {
+        let mut end = start + 1;
+        while end < r.len() && series[end] == series[start] {
+            end += 1;
+        }
+        let rs = &r[start..end];
+        let ns = rs.len();
+        let mut g = DMatrix::<f64>::zeros(ns, p);
+        for i in 0..ns {
+            let k = w(rs[i]) * rs[i];
+            for j in 0..p {
+                g[(i, j)] = k * jac[(start + i, j)];
+            }
+        }
+        let max_lag = (ns / 2).min(150);
+        let bandwidth = (1..=max_lag)
+            .find(|&l| autocorrelation(rs, l) < 0.1)
+            .unwrap_or(max_lag);
+        meat += g.transpose() * &g;
+        for l in 1..=bandwidth {
+            let weight = 1.0 - l as f64 / (bandwidth + 1) as f64;
+            let c = g.rows(0, ns - l).transpose() * g.rows(l, ns - l);
+            meat += (&c + c.transpose()) * weight;
+        }
+        start = end;
+    }
+    inv * meat * inv * (n as f64 / (n - p) as f64)
+}
+
 /// Jointly fits every pair's offsets (common part and difference) and the named model
 /// parameters to the fit samples, by re-simulating. The Jacobian is taken once, by finite
 /// differences in parallel (one simulation per difference and parameter; the common parts
@@ -377,8 +524,52 @@ pub fn calibrate(
             break;
         }
     }
+    // Residuals of one unit and signal are correlated in time wherever the model misses
+    // smoothly (a slow bus samples smooth dynamics): the independent-sample covariance
+    // `s2 (J'WJ)^-1` then counts too many independent samples. The Newey-West form sums the
+    // score contributions over each series' correlation length.
+    let series: Vec<(&str, bool)> = fit_rows
+        .iter()
+        .map(|&i| (fit.samples[i].unit.as_str(), fit.samples[i].is_gap))
+        .collect();
     let s2 = 2.0 * huber_cost(&r) / (n - p) as f64;
-    let mut cov = cov_unscaled * s2;
+    let iid = &cov_unscaled * s2;
+    let hac = hac_covariance(&jac, &r, &series, &cov_unscaled, n, p);
+    let mut cov = hac;
+    // Model error: where the calibrated model still misses by more than the noise (residuals
+    // are in noise units, an exact model's mean square is 1), the unexplained part could be
+    // traded for a change of each unknown as large as that misfit over the unknown's own
+    // sensitivity on the samples it moves. It is added in quadrature: no correlation in time
+    // can show a bias that the whole run shares.
+    let model_var = model_error_variance(&jac, &r, p);
+    for (j, v) in model_var.iter().enumerate() {
+        cov[(j, j)] += v;
+    }
+    // Delete-one-block jackknife over the fit window cut in time into blocks (each block a
+    // stretch of line: straight, transition, arc): a model that misses differently along the
+    // line moves the estimate from block to block, which no single-block statistic shows.
+    // One linear step per deleted block from the final estimate; no new simulation.
+    if let Some(jack) = jackknife_variance(&jac, &r, &fit_rows, fit, JACKKNIFE_BLOCKS) {
+        for (j, v) in jack.iter().enumerate() {
+            if *v > cov[(j, j)] {
+                let w = (v / cov[(j, j)].max(1e-300)).sqrt();
+                for k in 0..p {
+                    cov[(j, k)] *= w;
+                    cov[(k, j)] *= w;
+                }
+            }
+        }
+    }
+    // Never below the independent-sample figure (a short series can under-count).
+    for j in 0..p {
+        if cov[(j, j)] < iid[(j, j)] {
+            let w = (iid[(j, j)] / cov[(j, j)].max(1e-300)).sqrt();
+            for k in 0..p {
+                cov[(j, k)] *= w;
+                cov[(k, j)] *= w;
+            }
+        }
+    }
     // Split-half check: one linear step on the held-out part alone from the final estimate.
     // The gap between the two halves' estimates sees what the covariance cannot (model misfit
     // correlated in time); each sigma is widened to it, correlations kept.
@@ -458,4 +649,82 @@ pub fn calibrate(
         overrides(&theta),
         run,
     ))
+}
+
+#[cfg(test)]
+mod hac_tests {
+    use super::*;
+
+    /// SplitMix64 to uniform, Box-Muller to normal: a fixed, dependency-free noise source.
+    struct Rng(u64);
+    impl Rng {
+        fn uniform(&mut self) -> f64 {
+            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+        }
+        fn normal(&mut self) -> f64 {
+            let (a, b) = (self.uniform().max(1e-300), self.uniform());
+            (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()
+        }
+    }
+
+    #[test]
+    fn correlated_residuals_widen_the_sigma_to_the_true_spread() {
+        // The mean of an AR(1) series (rho = 0.9, n = 400): its true variance is about
+        // sigma^2 / n (1 + rho) / (1 - rho), 19 times the independent-sample figure.
+        let (n, rho) = (400usize, 0.9f64);
+        let mut rng = Rng(7);
+        let (mut estimates, mut hac_var, mut iid_var) = (Vec::new(), 0.0, 0.0);
+        let reps = 300;
+        for _ in 0..reps {
+            let mut x = 0.0;
+            let e: Vec<f64> = (0..n)
+                .map(|_| {
+                    x = rho * x + (1.0 - rho * rho).sqrt() * rng.normal() * 0.1;
+                    x
+                })
+                .collect();
+            let mean = e.iter().sum::<f64>() / n as f64;
+            estimates.push(mean);
+            // r + J delta with J = -1: delta estimates the mean; residuals at the estimate.
+            let r: Vec<f64> = e.iter().map(|v| v - mean).collect();
+            let jac = DMatrix::from_element(n, 1, -1.0);
+            let inv = DMatrix::from_element(1, 1, 1.0 / n as f64);
+            let series = vec![("u", true); n];
+            hac_var += hac_covariance(&jac, &r, &series, &inv, n, 1)[(0, 0)] / reps as f64;
+            iid_var +=
+                r.iter().map(|v| v * v).sum::<f64>() / (n - 1) as f64 / n as f64 / reps as f64;
+        }
+        let m = estimates.iter().sum::<f64>() / reps as f64;
+        let true_var = estimates.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (reps - 1) as f64;
+        let (hac_ratio, iid_ratio) = ((hac_var / true_var).sqrt(), (iid_var / true_var).sqrt());
+        assert!(
+            iid_ratio < 0.35,
+            "independent-sample sigma {iid_ratio:.2} of the true spread"
+        );
+        assert!(
+            (0.7..1.3).contains(&hac_ratio),
+            "Newey-West sigma {hac_ratio:.2} of the true spread"
+        );
+    }
+
+    #[test]
+    fn independent_residuals_keep_the_least_squares_sigma() {
+        let n = 2000;
+        let mut rng = Rng(11);
+        let r: Vec<f64> = (0..n).map(|_| rng.normal()).collect();
+        let jac = DMatrix::from_element(n, 1, -1.0);
+        let inv = DMatrix::from_element(1, 1, 1.0 / n as f64);
+        let series = vec![("u", true); n];
+        let hac = hac_covariance(&jac, &r, &series, &inv, n, 1)[(0, 0)];
+        let iid = r.iter().map(|v| v * v).sum::<f64>() / (n - 1) as f64 / n as f64;
+        assert!(
+            ((hac / iid).sqrt() - 1.0).abs() < 0.15,
+            "{}",
+            (hac / iid).sqrt()
+        );
+    }
 }

@@ -5,7 +5,7 @@ use crate::align::{estimate_lag, pair, LagEstimate, Paired, TimeMap};
 use crate::calibrate::{calibrate, Calibration, ModelSetup};
 use crate::metrics::{score, Scores};
 use crate::offsets::{self, SensorOffset};
-use crate::robust::{difference_noise, spikes};
+use crate::robust::{difference_noise, spikes, NOISE_FLOOR_CURRENT_A, NOISE_FLOOR_GAP_MM};
 use crate::run_data::RunData;
 use crate::thresholds::Thresholds;
 use crate::trace::{uniform_grid, Trace};
@@ -51,8 +51,13 @@ pub struct WindowSpan {
 
 #[derive(Clone, Debug, Serialize)]
 pub struct SignalReport {
-    /// Standard deviation of the measured signal over the run (its own units).
+    /// Standard deviation of the measured signal over the run, spikes left out (its own units).
     pub measured_std: f64,
+    /// The measurement's noise level: the difference-based estimate on the residuals (spikes
+    /// left out), its own units; `None` with fewer than two samples.
+    pub noise: Option<f64>,
+    /// The run's RMSE over that noise level: about 1 for an exact model.
+    pub misfit_over_noise: Option<f64>,
     /// Scores by window: `run`, each event window, `fit` and `held_out`.
     pub windows: BTreeMap<String, Scores>,
     /// Samples whose residual exceeded 8 robust sigmas (CAN spikes): left out of the scores.
@@ -113,6 +118,23 @@ pub struct Comparison {
     pub series: BTreeMap<String, UnitSeries>,
     #[serde(skip)]
     pub calibrated: Option<RunData>,
+}
+
+/// The line's stretch (event window) where a signal misses most, RMSE against its noise:
+/// "T1 (RMSE 0.412, 8.3x noise)"; the run, fit and held-out windows are not stretches.
+fn worst_window(s: &SignalReport) -> Option<String> {
+    let noise = s.noise?;
+    s.windows
+        .iter()
+        .filter(|(name, _)| !["run", "fit", "held_out"].contains(&name.as_str()))
+        .max_by(|a, b| a.1.error.rmse.total_cmp(&b.1.error.rmse))
+        .map(|(name, w)| {
+            format!(
+                "{name} (RMSE {:.3}, {:.1}x noise)",
+                w.error.rmse,
+                w.error.rmse / noise
+            )
+        })
 }
 
 fn std_dev(v: &[f64]) -> f64 {
@@ -305,7 +327,11 @@ pub fn compare(
             let Some(noise) = difference_noise(&r) else {
                 continue;
             };
-            let scale = noise.max(if is_gap { 0.005 } else { 0.01 });
+            let scale = noise.max(if is_gap {
+                NOISE_FLOOR_GAP_MM
+            } else {
+                NOISE_FLOOR_CURRENT_A
+            });
             let spike = if is_gap {
                 spikes(&r, scale)
             } else {
@@ -433,10 +459,22 @@ pub fn compare(
                     w.insert(span.name.clone(), s);
                 }
             }
+            let floor = if key.starts_with("gap") {
+                NOISE_FLOOR_GAP_MM
+            } else {
+                NOISE_FLOOR_CURRENT_A
+            };
+            let noise = difference_noise(&clean.residuals()).map(|n| n.max(floor));
+            let misfit_over_noise = match (w.get("run"), noise) {
+                (Some(s), Some(n)) => Some(s.error.rmse / n),
+                _ => None,
+            };
             signals.insert(
                 key.to_string(),
                 SignalReport {
-                    measured_std: std_dev(&p.measured),
+                    measured_std: std_dev(&clean.measured),
+                    noise,
+                    misfit_over_noise,
                     windows: w,
                     outliers,
                 },
@@ -453,8 +491,16 @@ pub fn compare(
                 .and_then(|s| s.windows.get("run").map(|w| (s, w)))
             {
                 Some((s, w)) => {
-                    for f in gates.failures(w, s.measured_std) {
-                        failures.push(format!("{key}: {f}"));
+                    let level = crate::thresholds::SignalLevel {
+                        std: s.measured_std,
+                        noise: s.noise,
+                    };
+                    let worst = worst_window(s);
+                    for f in gates.failures(w, level) {
+                        failures.push(match &worst {
+                            Some(where_) => format!("{key}: {f}; worst on {where_}"),
+                            None => format!("{key}: {f}"),
+                        });
                     }
                 }
                 None => failures.push(format!("{key}: not scored (no overlapping samples)")),

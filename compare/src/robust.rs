@@ -76,6 +76,12 @@ pub fn huber_location(x: &[f64]) -> Option<Estimate> {
 
 /// Noise level of a residual series from its sample-to-sample differences (1.4826 MAD of the
 /// differences / sqrt 2): model misfit varies slowly and does not inflate it.
+/// The smallest noise level a signal is credited with, in its units: about the resolution a
+/// guidance unit reports (a model compared with a model has none, and a misfit over a zero
+/// noise would be infinite). The calibration scales its residuals by the same floors.
+pub const NOISE_FLOOR_GAP_MM: f64 = 0.005;
+pub const NOISE_FLOOR_CURRENT_A: f64 = 0.01;
+
 pub fn difference_noise(r: &[f64]) -> Option<f64> {
     let mut d: Vec<f64> = r.windows(2).map(|w| (w[1] - w[0]).abs()).collect();
     if d.is_empty() {

@@ -17,6 +17,22 @@ pub struct SignalGates {
     pub fit_pct_min_std: Option<f64>,
     pub min_pearson_r: Option<f64>,
     pub min_iso_rating: Option<f64>,
+    /// The misfit against the measurement noise: RMSE over the signal's noise level (the
+    /// difference-based estimate on the residuals). An exact model scores about 1.
+    pub max_rmse_over_noise: Option<f64>,
+    /// Fit % and r are gated only where the measured signal's standard deviation is at least
+    /// this many noise levels (k): with residuals at the noise, an exact model's best fit is
+    /// 100 (1 - 1/k) % and r = 1/sqrt(1 + 1/k^2); below k they measure the noise, not the model.
+    pub fit_min_std_over_noise: Option<f64>,
+}
+
+/// The measured side of one signal that the gates are read against.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SignalLevel {
+    /// Standard deviation of the measured signal (spikes left out), signal units.
+    pub std: f64,
+    /// Noise level of the measurement (difference-based, on the residuals), signal units.
+    pub noise: Option<f64>,
 }
 
 #[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
@@ -44,8 +60,8 @@ impl Thresholds {
 }
 
 impl SignalGates {
-    /// The gates `s` fails, each as a readable sentence; `reference_std` for the fit % rule.
-    pub fn failures(&self, s: &Scores, reference_std: f64) -> Vec<String> {
+    /// The gates `s` fails, each as a readable sentence, against the measured level.
+    pub fn failures(&self, s: &Scores, level: SignalLevel) -> Vec<String> {
         let mut f = Vec::new();
         let e = &s.error;
         if let Some(x) = self.max_rmse {
@@ -58,13 +74,27 @@ impl SignalGates {
                 f.push(format!("|bias| {:.3} > {x}", e.bias.abs()));
             }
         }
+        if let (Some(x), Some(noise)) = (self.max_rmse_over_noise, level.noise) {
+            let ratio = e.rmse / noise;
+            if !(ratio <= x) {
+                f.push(format!(
+                    "misfit {ratio:.1}x its noise {noise:.3} (RMSE {:.3}) > {x}x",
+                    e.rmse
+                ));
+            }
+        }
+        let moves = level.std >= self.fit_pct_min_std.unwrap_or(0.0)
+            && match (self.fit_min_std_over_noise, level.noise) {
+                (Some(k), Some(noise)) => level.std >= k * noise,
+                _ => true,
+            };
         if let Some(x) = self.min_fit_pct {
-            if reference_std >= self.fit_pct_min_std.unwrap_or(0.0) && !(e.nrmse_fit_pct >= x) {
+            if moves && !(e.nrmse_fit_pct >= x) {
                 f.push(format!("fit {:.1} % < {x} %", e.nrmse_fit_pct));
             }
         }
         if let Some(x) = self.min_pearson_r {
-            if reference_std >= self.fit_pct_min_std.unwrap_or(0.0) && !(e.pearson_r >= x) {
+            if moves && !(e.pearson_r >= x) {
                 f.push(format!("r {:.3} < {x}", e.pearson_r));
             }
         }

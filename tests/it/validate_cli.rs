@@ -541,3 +541,159 @@ fn score_two_signals_from_csv_and_refuse_bad_lines() {
     expect_failure(&["score", a, sp], 65, &["speed.parquet", "`value`"]);
     expect_failure(&["score", a, "/nonexistent.csv"], 66, &["/nonexistent.csv"]);
 }
+
+/// The units a report fails, and the failure texts of each.
+fn failing(summary: &serde_json::Value) -> std::collections::BTreeMap<String, String> {
+    summary["units"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|u| !u["pass"].as_bool().unwrap())
+        .map(|u| {
+            let f: Vec<&str> = u["failures"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_str().unwrap())
+                .collect();
+            (u["unit"].as_str().unwrap().to_string(), f.join("; "))
+        })
+        .collect()
+}
+
+/// A small discrimination grid on the shared synthetic run: the exact model passes (every
+/// unit's misfit near its noise), and each gross error fails and is named: a dead sensor, a
+/// left/right pair swapped in the unit map, currents scaled by a wrong DBC factor, a line of
+/// another radius. The whole confusion table is `cargo bench --bench discrimination`.
+#[test]
+fn gates_pass_the_exact_model_and_name_each_gross_error() {
+    let b = base();
+    let s = json(&b.out.join("summary.json"));
+    assert_eq!(b.code, 0, "exact model fails: {:?}", failing(&s));
+    for u in s["units"].as_array().unwrap() {
+        for k in ["gap_mm", "current_a"] {
+            let m = u["signals"][k]["misfit_over_noise"].as_f64().unwrap();
+            assert!(
+                m < 1.5,
+                "{} {k}: misfit {m:.2}x noise on the exact model",
+                u["unit"]
+            );
+        }
+        // The noise estimate finds the truth's 0.02 mm and 0.05 A within 15 %.
+        let gn = u["signals"]["gap_mm"]["noise"].as_f64().unwrap();
+        let cn = u["signals"]["current_a"]["noise"].as_f64().unwrap();
+        assert!(
+            (gn / 0.02 - 1.0).abs() < 0.15 && (cn / 0.05 - 1.0).abs() < 0.15,
+            "{gn} {cn}"
+        );
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let src = b.out.join("measured");
+    let run = |name: &str, f: &dyn Fn(Vec<UnitSample>) -> Vec<UnitSample>| {
+        let m = dir.path().join(format!("m-{name}"));
+        edit_units(&src, &m, f);
+        let out = dir.path().join(format!("c-{name}"));
+        let o = compare(&m, &out, &[]);
+        assert_eq!(o.status.code(), Some(1), "{name} must fail: {}", stderr(&o));
+        failing(&json(&out.join("summary.json")))
+    };
+    // A dead sensor: t2-lf's gap stuck at its first reading.
+    let f = run("dead", &|mut rows| {
+        let first = rows.iter().find(|r| r.unit == "t2-lf").unwrap().gap_mm;
+        rows.iter_mut()
+            .filter(|r| r.unit == "t2-lf")
+            .for_each(|r| r.gap_mm = first);
+        rows
+    });
+    assert!(
+        f.get("t2-lf").is_some_and(|t| t.contains("gap_mm")),
+        "dead t2-lf not named: {f:?}"
+    );
+    // A pair swapped in the unit map: t1-lf's frames read as t1-rf's and back.
+    let f = run("swapped", &|mut rows| {
+        for r in rows.iter_mut() {
+            r.unit = match r.unit.as_str() {
+                "t1-lf" => "t1-rf".into(),
+                "t1-rf" => "t1-lf".into(),
+                u => u.into(),
+            };
+        }
+        rows
+    });
+    assert!(
+        f.contains_key("t1-lf") && f.contains_key("t1-rf"),
+        "swapped pair not named: {f:?}"
+    );
+    // Every current 10 % high: a wrong factor in the DBC.
+    let f = run("scaled", &|mut rows| {
+        rows.iter_mut()
+            .for_each(|r| r.current_a = r.current_a.map(|i| 1.1 * i));
+        rows
+    });
+    let on_current = f.values().filter(|t| t.contains("current_a")).count();
+    assert!(
+        on_current >= 20,
+        "scaled currents named on {on_current} units: {f:?}"
+    );
+    // The line of 500 m radius where the run went through 400 m.
+    let line = std::fs::read_to_string(repo().join("data/line/jiading-curve.toml")).unwrap();
+    let r500 = write(
+        dir.path(),
+        "r500.toml",
+        line.replace("radius_m = 400.0", "radius_m = 500.0")
+            .as_bytes(),
+    );
+    let log = b.out.parent().unwrap().join("run.log");
+    let out = dir.path().join("v-r500");
+    let o = guidance(&[
+        "validate",
+        log.to_str().unwrap(),
+        "--line",
+        r500.to_str().unwrap(),
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let f = failing(&json(&out.join("summary.json")));
+    assert!(f.len() >= 8, "wrong radius fails {} units: {f:?}", f.len());
+    assert!(
+        f.values().any(|t| t.contains("worst on")),
+        "the failing stretch is named: {f:?}"
+    );
+}
+
+/// Honest uncertainty under model mismatch: springs, dampers, a gain and a mass 10 % off (not
+/// calibrated); at least 90 % of the separated offsets should lie within 2 sigma of the truth.
+/// Measured 2026-12-15: 14 of 24 (58 %; 2 of 24 before the Newey-West and jackknife sigmas),
+/// the worst j1-rb 0.059 mm off with sigma 0.018. At 30 % and 100 % off no pair is separated
+/// (every difference sigma above 0.05 mm), so only the pairs' common parts are reported.
+#[test]
+#[ignore = "not reached: 14 of 24 separated offsets within 2 sigma at 10 % parameter mismatch (target 90 %)"]
+fn offsets_sigmas_cover_the_truth_under_mismatch() {
+    let dir = tempfile::tempdir().unwrap();
+    let truth = "bus_start_unix_s = 1765000000.0\ngap_noise_mm = 0.02\ncurrent_noise_a = 0.05\n\
+        update_interval_ms = [100.0, 200.0]\nspeed_interval_ms = 100.0\ndropped_fraction = 0.02\n\
+        unit_delay_s = 0.3\nspikes = 8\nspike_mm = 2.0\nload_split = 0.03\n\
+        [parameters]\nsecondary_damping_ns_per_m = 8800\nkv_v_s_per_m = 2200\nmagnet_mass_kg = 495\n\
+        aux_spring_n_per_m = 165000\nprimary_damping_ns_per_m = 22000\n\
+        [sensor_offset_mm]\nt1-rb = -0.8\nj1-rf = 0.5\nt3-lb = -0.4\nt3-rb = 0.7\nt2-lf = 0.3\n";
+    let (_, out, truth) = synth_and_validate(dir.path(), truth, 41);
+    let s = json(&out.join("summary.json"));
+    let (mut sep, mut inside) = (0, 0);
+    for o in s["offsets"].as_array().unwrap() {
+        if !o["separated"].as_bool().unwrap() {
+            continue;
+        }
+        let u = o["unit"].as_str().unwrap();
+        let t = truth["sensor_offset_mm"][u].as_f64().unwrap_or(0.0);
+        sep += 1;
+        inside += usize::from(
+            (o["offset_mm"].as_f64().unwrap() - t).abs() <= 2.0 * o["sigma_mm"].as_f64().unwrap(),
+        );
+    }
+    assert!(
+        sep > 0 && inside * 10 >= sep * 9,
+        "{inside} of {sep} separated offsets within 2 sigma"
+    );
+}

@@ -35,6 +35,19 @@ fn iso_cell(s: Option<&Scores>) -> String {
     }
 }
 
+/// A signal's noise level or misfit over it, "–" where not estimated.
+fn noise_cell(
+    u: &crate::compare::UnitReport,
+    signal: &str,
+    pick: impl Fn(&crate::compare::SignalReport) -> Option<f64>,
+    digits: usize,
+) -> String {
+    u.signals
+        .get(signal)
+        .and_then(pick)
+        .map_or("–".into(), |v| f(v, digits))
+}
+
 fn fit_cell(s: Option<&Scores>) -> String {
     s.map_or("–".into(), |s| f(s.error.nrmse_fit_pct, 1))
 }
@@ -50,9 +63,13 @@ pub fn unit_rows(c: &Comparison) -> (Vec<String>, Vec<Vec<String>>) {
         "gap fit %",
         "gap ISO",
         "gap RMSE mm",
+        "gap noise mm",
+        "gap misfit ×noise",
         "current fit %",
         "current ISO",
         "current RMSE A",
+        "current noise A",
+        "current misfit ×noise",
         "min gap meas / model mm",
         "verdict",
     ]
@@ -77,9 +94,13 @@ pub fn unit_rows(c: &Comparison) -> (Vec<String>, Vec<Vec<String>>) {
                 fit_cell(g),
                 iso_cell(g),
                 g.map_or("–".into(), |s| f(s.error.rmse, 3)),
+                noise_cell(u, "gap_mm", |s| s.noise, 3),
+                noise_cell(u, "gap_mm", |s| s.misfit_over_noise, 2),
                 fit_cell(i),
                 iso_cell(i),
                 i.map_or("–".into(), |s| f(s.error.rmse, 3)),
+                noise_cell(u, "current_a", |s| s.noise, 3),
+                noise_cell(u, "current_a", |s| s.misfit_over_noise, 2),
                 format!(
                     "{} / {}",
                     f(u.min_gap_measured_mm, 2),
