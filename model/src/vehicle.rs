@@ -251,7 +251,15 @@ pub struct Vehicle {
 fn take(map: &BTreeMap<String, Param>, key: &str, path: &str) -> Result<f64, VehicleError> {
     let p = map.get(key).ok_or_else(|| VehicleError::Invalid {
         path: path.into(),
-        message: format!("parameter {key} is missing"),
+        message: match map
+            .keys()
+            .filter(|k| !k.starts_with("sensor_offset_mm."))
+            .min_by_key(|k| edit_distance(k, key))
+            .filter(|k| edit_distance(k, key) <= 3)
+        {
+            Some(near) => format!("parameter {key} is missing ({near} is in the file: a typo?)"),
+            None => format!("parameter {key} is missing"),
+        },
     })?;
     if !p.value.is_finite() {
         return Err(VehicleError::Invalid {
@@ -273,7 +281,12 @@ fn take(map: &BTreeMap<String, Param>, key: &str, path: &str) -> Result<f64, Veh
 
 impl Params {
     fn from_table(t: &BTreeMap<String, Param>, path: &str) -> Result<Params, VehicleError> {
-        let g = |k: &str| take(t, k, path);
+        // Every key must be one the model reads: a mistyped parameter is never ignored.
+        let known = std::cell::RefCell::new(Vec::<String>::new());
+        let g = |k: &str| {
+            known.borrow_mut().push(k.to_string());
+            take(t, k, path)
+        };
         let deg = std::f64::consts::PI / 180.0;
         let p = Params {
             frame_spacing_m: g("frame_spacing_m")?,
@@ -315,6 +328,21 @@ impl Params {
             saturation_gap_m: g("saturation_gap_m")?,
             secondary_longitudinal: g("secondary_longitudinal_n_per_m")?,
         };
+        let known = known.into_inner();
+        if let Some(k) = t
+            .keys()
+            .find(|k| !known.contains(k) && !k.starts_with("sensor_offset_mm."))
+        {
+            let near = known
+                .iter()
+                .min_by_key(|n| edit_distance(n, k))
+                .cloned()
+                .unwrap_or_default();
+            return Err(VehicleError::Invalid {
+                path: path.into(),
+                message: format!("parameter {k} is not one the model reads (did you mean {near}?)"),
+            });
+        }
         let positive = [
             ("frame_spacing_m", p.frame_spacing_m),
             ("nominal_gap_m", p.nominal_gap_m),
@@ -349,6 +377,24 @@ impl Params {
         }
         Ok(p)
     }
+}
+
+/// Levenshtein distance, for "did you mean" on a mistyped key.
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut prev = row[0];
+        row[0] = i + 1;
+        for (j, cb) in b.iter().enumerate() {
+            let cur = row[j + 1];
+            row[j + 1] = (prev + usize::from(ca != *cb))
+                .min(row[j] + 1)
+                .min(row[j + 1] + 1);
+            prev = cur;
+        }
+    }
+    row[b.len()]
 }
 
 impl Vehicle {
@@ -703,5 +749,27 @@ mod tests {
             .contains("no parameter named no_such"));
         assert!(v.set("carriage_mass_kg", -1.0).is_err());
         assert!(v.set("sensor_offset_mm.t9-lf", 1.0).is_err());
+    }
+
+    #[test]
+    fn a_mistyped_parameter_is_refused_with_the_nearest_name() {
+        let text =
+            include_str!("../../data/vehicle/tr08.toml").replace("kp_v_per_m =", "kp_v_per_mm =");
+        let e = Vehicle::parse(&text, "v.toml").unwrap_err().to_string();
+        assert!(
+            e.contains("v.toml")
+                && e.contains("kp_v_per_m is missing")
+                && e.contains("kp_v_per_mm is in the file"),
+            "{e}"
+        );
+        let text = include_str!("../../data/vehicle/tr08.toml").replace(
+            "[parameters]\n",
+            "[parameters]\nbogie_mas_kg = { value = 1.0, unit = \"kg\", source = \"x\" }\n",
+        );
+        let e = Vehicle::parse(&text, "v.toml").unwrap_err().to_string();
+        assert!(
+            e.contains("bogie_mas_kg") && e.contains("bogie_mass_kg"),
+            "{e}"
+        );
     }
 }
