@@ -2,6 +2,7 @@
 //! logic lives in `ingest/`, `model/` and `run/`.
 
 mod cmd;
+mod defaults;
 mod exit;
 mod progress;
 mod sim_tables;
@@ -46,6 +47,9 @@ enum Command {
     Score(cmd::compare::ScoreArgs),
     /// Write measured and simulated runs into one MCAP file for replay in Foxglove.
     ExportMcap(cmd::export::Args),
+    /// Write the defaults compiled into the binary (vehicle, line, DBC, unit map, thresholds,
+    /// clearance) out for editing.
+    Defaults(defaults::Args),
 }
 
 fn main() {
@@ -73,6 +77,7 @@ fn main() {
         Command::Score(a) => cmd::compare::score(a),
         Command::Risk(a) => cmd::risk::run(a, &progress),
         Command::Validate(a) => cmd::compare::validate(a, &progress),
+        Command::Defaults(a) => defaults::run(a),
     };
     match result {
         Ok(code) => std::process::exit(code),

@@ -30,11 +30,15 @@ impl RiskOptions {
     pub fn load(path: &Path) -> Result<RiskOptions, CompareError> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| CompareError::Missing(format!("{}: {e}", path.display())))?;
-        let o: RiskOptions = toml::from_str(&text).map_err(|e| {
-            CompareError::Data(format!("{}: {}", path.display(), e.to_string().trim()))
-        })?;
+        RiskOptions::parse(&text, &path.display().to_string())
+    }
+
+    /// A clearance file's text; `path` names it in errors.
+    pub fn parse(text: &str, path: &str) -> Result<RiskOptions, CompareError> {
+        let o: RiskOptions = toml::from_str(text)
+            .map_err(|e| CompareError::Data(format!("{path}: {}", e.to_string().trim())))?;
         o.check()
-            .map_err(|m| CompareError::Data(format!("{}: {m}", path.display())))?;
+            .map_err(|m| CompareError::Data(format!("{path}: {m}")))?;
         Ok(o)
     }
 

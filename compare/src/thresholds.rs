@@ -53,9 +53,13 @@ impl Thresholds {
     pub fn load(path: &Path) -> Result<Thresholds, crate::CompareError> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| crate::CompareError::Missing(format!("{}: {e}", path.display())))?;
-        toml::from_str(&text).map_err(|e| {
-            crate::CompareError::Data(format!("{}: {}", path.display(), e.to_string().trim()))
-        })
+        Thresholds::parse(&text, &path.display().to_string())
+    }
+
+    /// A thresholds file's text; `path` names it in errors.
+    pub fn parse(text: &str, path: &str) -> Result<Thresholds, crate::CompareError> {
+        toml::from_str(text)
+            .map_err(|e| crate::CompareError::Data(format!("{path}: {}", e.to_string().trim())))
     }
 }
 

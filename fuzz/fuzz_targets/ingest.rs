@@ -35,8 +35,8 @@ fuzz_target!(|data: &[u8]| {
         log: &log,
         format: None,
         db: &s.db,
-        dbc_path: &s.dbc,
-        map: Some((&s.units, &s.map)),
+        dbc_input: &guidance_run::InputFile::hash(&s.dbc).unwrap(),
+        map: Some((&s.units, &guidance_run::InputFile::hash(&s.map).unwrap())),
         out: &out,
     };
     if let Ok(summary) = ingest_log(&job, &|_| {}) {

@@ -139,8 +139,8 @@ fn main() {
         log: &log,
         format: None,
         db: &db,
-        dbc_path: &dbc,
-        map: Some((&map, &map_path)),
+        dbc_input: &guidance_run::InputFile::hash(&dbc).unwrap(),
+        map: Some((&map, &guidance_run::InputFile::hash(&map_path).unwrap())),
         out: &out,
     };
     let (start, cpu0) = (Instant::now(), cpu_s());

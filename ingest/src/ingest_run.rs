@@ -723,8 +723,9 @@ pub struct IngestJob<'a> {
     pub log: &'a Path,
     pub format: Option<LogFormat>,
     pub db: &'a Database,
-    pub dbc_path: &'a Path,
-    pub map: Option<(&'a UnitMap, &'a Path)>,
+    /// The DBC's manifest entry (a file, or an embedded default).
+    pub dbc_input: &'a InputFile,
+    pub map: Option<(&'a UnitMap, &'a InputFile)>,
     pub out: &'a Path,
 }
 
@@ -739,9 +740,9 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
         None => detect_format(job.log)?,
     };
     // The log's own entry comes from the pass that reads it.
-    let mut inputs = vec![InputFile::hash(job.dbc_path).map_err(io)?];
-    if let Some((_, map_path)) = job.map {
-        inputs.push(InputFile::hash(map_path).map_err(io)?);
+    let mut inputs = vec![job.dbc_input.clone()];
+    if let Some((_, map_input)) = job.map {
+        inputs.push(map_input.clone());
     }
     let dir = RunDirWriter::create(job.out)?;
     let mut c = Collector::new(job.db, job.map.map(|m| m.0), &dir)?;

@@ -41,7 +41,7 @@ fn ingest(log: &str) -> (tempfile::TempDir, guidance_ingest::IngestSummary) {
         log: &data(log),
         format: None,
         db: &db,
-        dbc_path: &dbc,
+        dbc_input: &guidance_run::InputFile::hash(&dbc).unwrap(),
         map: None,
         out: &out,
     };

@@ -121,7 +121,13 @@ impl Line {
             path: p.clone(),
             source,
         })?;
-        let file: LineFile = toml::from_str(&text).map_err(|e| LineError::Parse {
+        Line::parse(&text, &p)
+    }
+
+    /// A line file's text; `path` names it in errors.
+    pub fn parse(text: &str, path: &str) -> Result<Line, LineError> {
+        let p = path.to_string();
+        let file: LineFile = toml::from_str(text).map_err(|e| LineError::Parse {
             path: p.clone(),
             message: e.to_string(),
         })?;

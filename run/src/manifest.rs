@@ -14,6 +14,15 @@ pub struct InputFile {
 }
 
 impl InputFile {
+    /// The entry of an input read as a whole, named `path` (a file, or an embedded default).
+    pub fn of_bytes(path: &str, bytes: &[u8]) -> Self {
+        let mut r = HashingReader::new(bytes);
+        std::io::copy(&mut r, &mut std::io::sink()).expect("reading a slice");
+        let mut f = r.finish(Path::new(path));
+        f.path = path.to_string();
+        f
+    }
+
     pub fn hash(path: &Path) -> std::io::Result<Self> {
         let mut r = HashingReader::new(std::fs::File::open(path)?);
         std::io::copy(&mut r, &mut std::io::sink())?;

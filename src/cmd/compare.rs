@@ -11,7 +11,7 @@ use guidance_model::{Line, Vehicle};
 use guidance_run::RunDirWriter;
 use std::path::{Path, PathBuf};
 
-pub const DEFAULT_THRESHOLDS: &str = "data/compare/thresholds.toml";
+pub const DEFAULT_THRESHOLDS: &str = crate::defaults::THRESHOLDS;
 
 #[derive(clap::Args, Clone)]
 pub struct CompareFlags {
@@ -73,7 +73,8 @@ pub fn classify(e: CompareError) -> anyhow::Error {
 }
 
 fn options(f: &CompareFlags) -> Result<CompareOptions> {
-    let thresholds = Thresholds::load(&f.thresholds).map_err(classify)?;
+    let (text, entry) = crate::defaults::read(&f.thresholds)?;
+    let thresholds = Thresholds::parse(&text, &entry.path).map_err(classify)?;
     if !(f.max_lag_s >= 0.0 && f.max_lag_s <= 30.0) {
         return Err(Failure::Usage(format!("--max-lag-s {}: need 0..30 s", f.max_lag_s)).into());
     }
@@ -239,9 +240,9 @@ pub fn score(a: ScoreArgs) -> Result<i32> {
 pub struct ValidateArgs {
     /// The field-test CAN log (candump, Vector ASC or MCAP).
     pub log: PathBuf,
-    #[arg(long, default_value = "data/can/guidance.dbc")]
+    #[arg(long, default_value = crate::defaults::DBC)]
     pub dbc: PathBuf,
-    #[arg(long, default_value = "data/can/units.toml")]
+    #[arg(long, default_value = crate::defaults::UNIT_MAP)]
     pub map: PathBuf,
     /// Output: `measured/` and `simulated/` run directories, the report beside them.
     /// Output directory: report.html, report.md, summary.json, plots/.
@@ -293,9 +294,9 @@ pub fn validate(a: ValidateArgs, progress: &Progress) -> Result<i32> {
     }
     let t = std::time::Instant::now();
     let mut facts = report::RunFacts::from_dirs(&out.shown(&measured), &out.shown(&simulated));
-    facts.vehicle_sha256 = guidance_run::InputFile::hash(&a.model.vehicle)
+    facts.vehicle_sha256 = crate::defaults::read(&a.model.vehicle)
         .ok()
-        .map(|i| i.sha256);
+        .map(|(_, i)| i.sha256);
     facts.line = Some(line.name.clone());
     let (code, _) = compare_and_report(
         &measured,

@@ -4,6 +4,7 @@ use crate::exit::Failure;
 use crate::progress::Progress;
 use anyhow::Result;
 use guidance_ingest::{ingest_log, Database, IngestError, IngestJob, LogFormat, UnitMap};
+use guidance_run::InputFile;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -13,11 +14,11 @@ pub struct Args {
     #[arg(required = true)]
     logs: Vec<PathBuf>,
     /// Signal database.
-    #[arg(long, default_value = "data/can/guidance.dbc")]
+    #[arg(long, default_value = crate::defaults::DBC)]
     dbc: PathBuf,
     /// Unit map (which message is which control unit and the speed); `none` to skip the
     /// units and speed tables.
-    #[arg(long, default_value = "data/can/units.toml")]
+    #[arg(long, default_value = crate::defaults::UNIT_MAP)]
     map: String,
     /// Force a log format instead of detecting it.
     #[arg(long)]
@@ -30,26 +31,18 @@ pub struct Args {
     json: bool,
 }
 
-pub fn load_dbc(path: &Path) -> Result<Database> {
-    Database::load(path).map_err(|e| match e {
-        guidance_ingest::dbc::DbcLoadError::Io { ref source, .. }
-            if source.kind() == std::io::ErrorKind::NotFound =>
-        {
-            Failure::NoInput(e.to_string()).into()
-        }
-        e => Failure::Data(e.to_string()).into(),
-    })
+/// The DBC at `path` (or the embedded default) and its manifest entry.
+pub fn load_dbc(path: &Path) -> Result<(Database, InputFile)> {
+    let (text, entry) = crate::defaults::read(path)?;
+    let db = Database::parse(&text, &entry.path).map_err(|e| Failure::Data(e.to_string()))?;
+    Ok((db, entry))
 }
 
-pub fn load_map(path: &Path, db: &Database) -> Result<UnitMap> {
-    UnitMap::load(path, db).map_err(|e| match e {
-        guidance_ingest::unit_map::UnitMapError::Io { ref source, .. }
-            if source.kind() == std::io::ErrorKind::NotFound =>
-        {
-            Failure::NoInput(e.to_string()).into()
-        }
-        e => Failure::Data(e.to_string()).into(),
-    })
+/// The unit map at `path` (or the embedded default) against `db`, and its manifest entry.
+pub fn load_map(path: &Path, db: &Database) -> Result<(UnitMap, InputFile)> {
+    let (text, entry) = crate::defaults::read(path)?;
+    let map = UnitMap::parse(&text, &entry.path, db).map_err(|e| Failure::Data(e.to_string()))?;
+    Ok((map, entry))
 }
 
 fn classify(e: IngestError) -> anyhow::Error {
@@ -83,7 +76,7 @@ fn run_dir_name(log: &Path) -> String {
 }
 
 pub fn run(args: Args, progress: &Progress) -> Result<i32> {
-    let db = load_dbc(&args.dbc)?;
+    let (db, dbc_input) = load_dbc(&args.dbc)?;
     let map_path = (args.map != "none").then(|| PathBuf::from(&args.map));
     let map = map_path.as_deref().map(|p| load_map(p, &db)).transpose()?;
     let several = args.logs.len() > 1;
@@ -118,8 +111,8 @@ pub fn run(args: Args, progress: &Progress) -> Result<i32> {
                 log,
                 format: args.format,
                 db: &db,
-                dbc_path: &args.dbc,
-                map: map.as_ref().zip(map_path.as_deref()),
+                dbc_input: &dbc_input,
+                map: map.as_ref().map(|(m, e)| (m, e)),
                 out: &out,
             };
             let r = ingest_log(&job, &|b| bar.set_position(b)).map_err(classify);
@@ -164,16 +157,16 @@ pub fn ingest_one(
     out: &Path,
     progress: &Progress,
 ) -> Result<guidance_ingest::IngestSummary> {
-    let db = load_dbc(dbc)?;
-    let unit_map = load_map(map, &db)?;
+    let (db, dbc_input) = load_dbc(dbc)?;
+    let (unit_map, map_input) = load_map(map, &db)?;
     let size = std::fs::metadata(log).map(|m| m.len()).unwrap_or(0);
     let bar = progress.bytes(size, "ingest");
     let job = IngestJob {
         log,
         format: None,
         db: &db,
-        dbc_path: dbc,
-        map: Some((&unit_map, map)),
+        dbc_input: &dbc_input,
+        map: Some((&unit_map, &map_input)),
         out,
     };
     let r = ingest_log(&job, &|b| bar.set_position(b)).map_err(classify);

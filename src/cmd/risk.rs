@@ -27,7 +27,7 @@ pub struct Args {
     #[arg(long)]
     pub watch_mm: Option<f64>,
     /// Clearance, watch band, planned speeds and baseline tolerance.
-    #[arg(long, default_value = "data/risk/clearance.toml")]
+    #[arg(long, default_value = crate::defaults::CLEARANCE)]
     pub defaults: PathBuf,
     /// An earlier run on the same line: per unit, is the new run's minimum gap worse?
     #[arg(long)]
@@ -43,7 +43,8 @@ pub struct Args {
 }
 
 pub fn run(a: Args, progress: &Progress) -> Result<i32> {
-    let mut opts = RiskOptions::load(&a.defaults).map_err(classify)?;
+    let (text, entry) = crate::defaults::read(&a.defaults)?;
+    let mut opts = RiskOptions::parse(&text, &entry.path).map_err(classify)?;
     if let Some(s) = &a.speeds {
         opts.speeds_kmh = s.clone();
     }
@@ -103,9 +104,9 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
         r.notes.push(format!("calibration: {}", p.display()));
     }
     // New gains or firmware come as a new vehicle file: say the calibration predates it.
-    let hash = guidance_run::InputFile::hash(&a.model.vehicle)
+    let hash = crate::defaults::read(&a.model.vehicle)
         .ok()
-        .map(|i| i.sha256);
+        .map(|(_, i)| i.sha256);
     if let (Some(c), Some(h)) = (
         calibration.as_ref().and_then(|c| c.vehicle_sha256.as_ref()),
         hash,

@@ -13,10 +13,10 @@ use std::path::{Path, PathBuf};
 #[derive(clap::Args, Clone)]
 pub struct ModelArgs {
     /// Vehicle topology and parameters.
-    #[arg(long, default_value = "data/vehicle/tr08.toml")]
+    #[arg(long, default_value = crate::defaults::VEHICLE)]
     pub vehicle: PathBuf,
     /// Line geometry.
-    #[arg(long, default_value = "data/line/jiading-curve.toml")]
+    #[arg(long, default_value = crate::defaults::LINE)]
     pub line: PathBuf,
     /// Override a parameter: `--set load_split=0.03 --set sensor_offset_mm.t1-lf=0.4`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
@@ -81,17 +81,9 @@ pub struct SweepArgs {
 }
 
 pub fn load_model(a: &ModelArgs) -> Result<(Vehicle, Line)> {
-    let missing = |p: &Path| {
-        if p.exists() {
-            None
-        } else {
-            Some(Failure::NoInput(format!("{}: no such file", p.display())))
-        }
-    };
-    if let Some(f) = missing(&a.vehicle).or_else(|| missing(&a.line)) {
-        return Err(f.into());
-    }
-    let mut vehicle = Vehicle::load(&a.vehicle).map_err(|e| Failure::Data(e.to_string()))?;
+    let (text, entry) = crate::defaults::read(&a.vehicle)?;
+    let mut vehicle =
+        Vehicle::parse(&text, &entry.path).map_err(|e| Failure::Data(e.to_string()))?;
     for kv in &a.set {
         let (k, v) = kv
             .split_once('=')
@@ -104,7 +96,8 @@ pub fn load_model(a: &ModelArgs) -> Result<(Vehicle, Line)> {
             .set(k.trim(), v)
             .map_err(|e| Failure::Usage(e.to_string()))?;
     }
-    let line = Line::load(&a.line).map_err(|e| Failure::Data(e.to_string()))?;
+    let (text, entry) = crate::defaults::read(&a.line)?;
+    let line = Line::parse(&text, &entry.path).map_err(|e| Failure::Data(e.to_string()))?;
     Ok((vehicle, line))
 }
 
@@ -169,7 +162,11 @@ pub fn simulate_run(
         .map_err(|e| Failure::Io(e.to_string()))?;
     let contact = guidance_model::contact_summary(vehicle, &r.samples);
     let mut m = Manifest::new("simulated");
-    for p in [&a.vehicle, &a.line].into_iter().chain(&job.extra_inputs) {
+    // Vehicle and line as read (a file, or the embedded default), then the other inputs.
+    for p in [&a.vehicle, &a.line] {
+        m.inputs.push(crate::defaults::read(p)?.1);
+    }
+    for p in &job.extra_inputs {
         let mut input =
             InputFile::hash(p).with_context(|| format!("{}: cannot hash input", p.display()))?;
         if let Some(shown) = &job.shown {

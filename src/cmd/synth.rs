@@ -18,9 +18,9 @@ pub struct Args {
     /// How the run is perturbed (offsets, load split, noise, intervals, drops, spikes).
     #[arg(long)]
     pub truth: PathBuf,
-    #[arg(long, default_value = "data/can/guidance.dbc")]
+    #[arg(long, default_value = crate::defaults::DBC)]
     pub dbc: PathBuf,
-    #[arg(long, default_value = "data/can/units.toml")]
+    #[arg(long, default_value = crate::defaults::UNIT_MAP)]
     pub map: PathBuf,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -36,8 +36,8 @@ pub struct Args {
 
 pub fn run(a: Args, progress: &Progress) -> Result<i32> {
     let (vehicle, line) = crate::cmd::simulate::load_model(&a.model)?;
-    let db = crate::cmd::ingest::load_dbc(&a.dbc)?;
-    let map = crate::cmd::ingest::load_map(&a.map, &db)?;
+    let (db, _) = crate::cmd::ingest::load_dbc(&a.dbc)?;
+    let (map, _) = crate::cmd::ingest::load_map(&a.map, &db)?;
     let samples = profile::load(&a.profile).map_err(|e| match e {
         profile::ProfileError::Io { ref source, .. }
             if source.kind() == std::io::ErrorKind::NotFound =>

@@ -74,8 +74,8 @@ fn ingest(
         log: &log,
         format: None,
         db: &fx.db,
-        dbc_path: &dbc,
-        map: Some((&fx.map, &map_path)),
+        dbc_input: &guidance_run::InputFile::hash(&dbc).unwrap(),
+        map: Some((&fx.map, &guidance_run::InputFile::hash(&map_path).unwrap())),
         out: &out,
     };
     let summary = ingest_log(&job, &|_| {}).unwrap();

@@ -327,3 +327,96 @@ fn contact_at_100_kmh_is_in_the_edges_and_the_manifest() {
             .unwrap();
     assert_eq!(m["details"]["contact"]["events"], 0);
 }
+
+/// The binary carries its defaults: every subcommand runs from an empty folder, and the
+/// manifests name what was used (`embedded:data/...` with the data file's sha256).
+#[test]
+fn every_subcommand_runs_from_an_empty_folder() {
+    let tmp = tempfile::tempdir().unwrap();
+    let here = tmp.path();
+    std::fs::copy(
+        crate::repo().join("data/sample/fig20.log"),
+        here.join("fig20.log"),
+    )
+    .unwrap();
+    let run = |args: &[&str]| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_guidance"))
+            .current_dir(here)
+            .args(args)
+            .output()
+            .unwrap();
+        (
+            o.status.code().unwrap(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    let sha = |p: &str| {
+        let bytes = std::fs::read(crate::repo().join(p)).unwrap();
+        guidance_run::InputFile::of_bytes(p, &bytes).sha256
+    };
+    let (code, err) = run(&[
+        "simulate",
+        "--speed-kmh",
+        "25",
+        "--duration-s",
+        "5",
+        "--out",
+        "sim",
+        "--quiet",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(here.join("sim/manifest.json")).unwrap()).unwrap();
+    assert_eq!(m["inputs"][0]["path"], "embedded:data/vehicle/tr08.toml");
+    assert_eq!(
+        m["inputs"][0]["sha256"],
+        sha("data/vehicle/tr08.toml").as_str()
+    );
+    assert_eq!(
+        m["inputs"][1]["path"],
+        "embedded:data/line/jiading-curve.toml"
+    );
+    let (code, err) = run(&["ingest", "fig20.log", "--out", "run", "--quiet"]);
+    assert_eq!(code, 0, "{err}");
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(here.join("run/manifest.json")).unwrap()).unwrap();
+    assert_eq!(m["inputs"][1]["path"], "embedded:data/can/guidance.dbc");
+    assert_eq!(
+        m["inputs"][1]["sha256"],
+        sha("data/can/guidance.dbc").as_str()
+    );
+    let (code, err) = run(&["validate", "fig20.log", "--out", "v", "--quiet"]);
+    assert_eq!(code, 0, "{err}");
+    let (code, err) = run(&[
+        "risk",
+        "v/measured",
+        "--speeds",
+        "25",
+        "--out",
+        "r",
+        "--quiet",
+    ]);
+    assert!(code == 0 || code == 1, "{err}");
+    let (code, err) = run(&["defaults", "--out", "d"]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(
+        std::fs::read(here.join("d/data/vehicle/tr08.toml")).unwrap(),
+        std::fs::read(crate::repo().join("data/vehicle/tr08.toml")).unwrap()
+    );
+    // A path given that does not exist is an error, not the default.
+    let (code, err) = run(&[
+        "simulate",
+        "--speed-kmh",
+        "25",
+        "--vehicle",
+        "mine.toml",
+        "--out",
+        "x",
+        "--quiet",
+    ]);
+    assert_eq!(code, 66, "{err}");
+    assert!(err.contains("mine.toml"), "{err}");
+    // defaults does not overwrite.
+    let (code, _) = run(&["defaults", "--out", "d"]);
+    assert_eq!(code, 64);
+}
