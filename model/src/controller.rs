@@ -73,17 +73,20 @@ pub fn command(
 mod tests {
     use super::*;
 
+    /// The TR08 file's gains (u0 = i0 R with R = 1.2 Ohm).
+    const GAINS: ControllerGains = ControllerGains {
+        kp: 1.5e5,
+        ki: 8e4,
+        kv: 2e3,
+        kc: -20.0,
+        i0: 25.0,
+        u0: 30.0,
+        u_max: 440.0,
+    };
+
     #[test]
     fn eq35_by_hand_and_saturation() {
-        let g = ControllerGains {
-            kp: 1.5e5,
-            ki: 8e4,
-            kv: 2e3,
-            kc: -20.0,
-            i0: 25.0,
-            u0: 30.0,
-            u_max: 440.0,
-        };
+        let g = GAINS;
         // left gap 1 mm wider than right: e = 0.5 mm -> 75 V more; rate 1 mm/s -> 2 V; 1 A over -> -20 V
         let c = command(&g, 0.0105, 0.0095, 1e-4, 1e-3, 26.0);
         assert!((c.error_m - 0.0005).abs() < 1e-15);
@@ -104,15 +107,7 @@ mod tests {
 
     #[test]
     fn a_pair_holds_both_integrators_when_either_winds_up() {
-        let g = ControllerGains {
-            kp: 1.5e5,
-            ki: 8e4,
-            kv: 2e3,
-            kc: -20.0,
-            i0: 25.0,
-            u0: 30.0,
-            u_max: 440.0,
-        };
+        let g = GAINS;
         // The left saturates high; the right, driven the other way, does not saturate.
         let l = command(&g, 0.0110, 0.0090, 0.004, 0.0, 25.0);
         let r = command(&g, 0.0090, 0.0110, -0.004, 0.0, 10.0);

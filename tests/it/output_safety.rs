@@ -179,6 +179,23 @@ fn big_log(dir: &Path, n: usize) -> PathBuf {
     write(dir, "big.log", s.as_bytes())
 }
 
+/// `guidance ingest LOG --out OUT` started in the background.
+fn spawn_ingest(log: &Path, out: &Path, stderr: Stdio) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_guidance"))
+        .current_dir(repo())
+        .args([
+            "ingest",
+            log.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ])
+        .stdout(Stdio::null())
+        .stderr(stderr)
+        .spawn()
+        .unwrap()
+}
+
 fn frames_in(run: &Path) -> usize {
     let m: serde_json::Value =
         serde_json::from_slice(&std::fs::read(run.join("manifest.json")).unwrap()).unwrap();
@@ -208,19 +225,7 @@ fn a_killed_ingest_leaves_the_previous_run_whole() {
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let mut seen_new = false;
     for delay_ms in [5u64, 40, 120, 250, 500, 2000] {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_guidance"))
-            .current_dir(repo())
-            .args([
-                "ingest",
-                big.to_str().unwrap(),
-                "--out",
-                out.to_str().unwrap(),
-                "--quiet",
-            ])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
+        let mut child = spawn_ingest(&big, &out, Stdio::null());
         std::thread::sleep(Duration::from_millis(delay_ms));
         let _ = child.kill(); // SIGKILL
         let _ = child.wait();
@@ -252,21 +257,7 @@ fn two_runs_into_one_out_at_once_each_land_whole() {
     let tmp = tempfile::tempdir().unwrap();
     let big = big_log(tmp.path(), 100_000);
     let out = tmp.path().join("out");
-    let spawn = || {
-        Command::new(env!("CARGO_BIN_EXE_guidance"))
-            .current_dir(repo())
-            .args([
-                "ingest",
-                big.to_str().unwrap(),
-                "--out",
-                out.to_str().unwrap(),
-                "--quiet",
-            ])
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap()
-    };
+    let spawn = || spawn_ingest(&big, &out, Stdio::piped());
     let (a, b) = (spawn(), spawn());
     for c in [a, b] {
         let o = c.wait_with_output().unwrap();
