@@ -33,13 +33,22 @@ impl Progress {
         bar
     }
 
+    /// A bar over `total` steps; with `total` 0 (a count not known up front, such as the
+    /// calibration's simulations and steps) a spinner with the stage and the time spent, never
+    /// a full bar reading 0/0.
     pub fn steps(&self, total: u64, label: &str) -> ProgressBar {
         if !self.enabled {
             return ProgressBar::hidden();
         }
-        let bar = ProgressBar::new(total);
+        let (bar, template) = if total == 0 {
+            let bar = ProgressBar::new_spinner();
+            bar.enable_steady_tick(std::time::Duration::from_millis(120));
+            (bar, "{prefix:>12} {spinner} {elapsed} {msg}")
+        } else {
+            (ProgressBar::new(total), "{prefix:>12} [{bar:30}] {pos}/{len} {msg}")
+        };
         bar.set_style(
-            ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} {msg}")
+            ProgressStyle::with_template(template)
                 .expect("valid template")
                 .progress_chars("=> "),
         );
