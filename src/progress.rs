@@ -45,7 +45,10 @@ impl Progress {
             bar.enable_steady_tick(std::time::Duration::from_millis(120));
             (bar, "{prefix:>12} {spinner} {elapsed} {msg}")
         } else {
-            (ProgressBar::new(total), "{prefix:>12} [{bar:30}] {pos}/{len} {msg}")
+            (
+                ProgressBar::new(total),
+                "{prefix:>12} [{bar:30}] {pos}/{len} {msg}",
+            )
         };
         bar.set_style(
             ProgressStyle::with_template(template)

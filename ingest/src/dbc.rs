@@ -57,6 +57,54 @@ pub struct MessageLayout {
     pub multiplexor: Option<usize>,
 }
 
+/// The payload bits (byte * 8 + bit, bit 0 the LSB) a signal occupies.
+fn payload_bits(s: &SignalLayout) -> impl Iterator<Item = u32> + '_ {
+    (0..s.size).map(move |k| match s.order {
+        ByteOrder::Intel => s.lin_start + k,
+        ByteOrder::Motorola => {
+            let lin = s.lin_start + k;
+            (lin / 8) * 8 + 7 - lin % 8
+        }
+    })
+}
+
+/// Two signals that can be in one frame (not on different multiplexer pages) and share a
+/// bit, as cantools' strict loading refuses: "message M: signals A and B overlap (bits ...)".
+fn overlapping(message: &str, signals: &[SignalLayout]) -> Option<String> {
+    let masks: Vec<[u64; 8]> = signals
+        .iter()
+        .map(|s| {
+            let mut m = [0u64; 8];
+            for b in payload_bits(s) {
+                m[(b / 64) as usize] |= 1 << (b % 64);
+            }
+            m
+        })
+        .collect();
+    for i in 0..signals.len() {
+        for j in i + 1..signals.len() {
+            if let (MuxRole::Page(a), MuxRole::Page(b)) = (signals[i].mux, signals[j].mux) {
+                if a != b {
+                    continue;
+                }
+            }
+            let shared: Vec<u32> = (0..512u32)
+                .filter(|b| {
+                    let (w, bit) = ((b / 64) as usize, b % 64);
+                    masks[i][w] & masks[j][w] & (1 << bit) != 0
+                })
+                .collect();
+            if let (Some(lo), Some(hi)) = (shared.first(), shared.last()) {
+                return Some(format!(
+                    "message {message}: signals {} and {} overlap (payload bits {lo}-{hi}): a frame cannot carry both",
+                    signals[i].name, signals[j].name
+                ));
+            }
+        }
+    }
+    None
+}
+
 /// Why a DBC could not be used.
 #[derive(Debug, thiserror::Error)]
 pub enum DbcLoadError {
@@ -198,6 +246,9 @@ impl Database {
                     labels,
                     lin_start,
                 });
+            }
+            if let Some(msg) = overlapping(&m.name, &signals) {
+                return Err(invalid(msg));
             }
             if multiplexor.is_none() && signals.iter().any(|s| matches!(s.mux, MuxRole::Page(_))) {
                 return Err(invalid(format!(
@@ -425,30 +476,31 @@ BS_:
 BU_: A
 BO_ 256 M: 8 A
  SG_ Intel12 : 4|12@1+ (1,0) [0|4095] "" A
- SG_ Moto12 : 7|12@0+ (1,0) [0|4095] "" A
  SG_ S3 : 61|3@1- (1,0) [-4|3] "" A
+BO_ 257 N: 8 A
+ SG_ Moto12 : 7|12@0+ (1,0) [0|4095] "" A
 "#;
 
     #[test]
     fn intel_and_motorola_bits_by_hand() {
         let db = Database::parse(DBC, "t.dbc").unwrap();
-        let m = &db.messages[0];
+        let (m, n) = (&db.messages[0], &db.messages[1]);
         // bytes: 0xAB 0xCD ...: Intel 4|12 = bits 4..16 little endian = 0xCDA
         let data = [0xAB, 0xCD, 0, 0, 0, 0, 0, 0xE0];
         assert_eq!(m.signals[0].raw_bits(&data), 0xCDA);
         // Motorola 7|12: MSB at bit 7 of byte 0, 12 bits = 0xABC
-        assert_eq!(m.signals[1].raw_bits(&data), 0xABC);
+        assert_eq!(n.signals[0].raw_bits(&data), 0xABC);
         // Intel 61|3 signed: bits 61..63 of byte 7 (0b111) = -1
-        assert_eq!(m.signals[2].decode(&data), -1.0);
+        assert_eq!(m.signals[1].decode(&data), -1.0);
     }
 
     #[test]
     fn encode_is_the_inverse_of_decode() {
         let db = Database::parse(DBC, "t.dbc").unwrap();
-        let m = &db.messages[0];
-        // The test signals overlap, so each gets its own payload (pre-filled with ones, so
-        // bits outside the field must survive).
-        for (s, v) in m.signals.iter().zip([0x5A5u64, 0x3C3, 0b101]) {
+        let signals = db.messages.iter().flat_map(|m| &m.signals);
+        // Intel12 and Moto12 share bits, so each gets its own payload (pre-filled with ones,
+        // so bits outside the field must survive).
+        for (s, v) in signals.zip([0x5A5u64, 0b101, 0x3C3]) {
             let mut data = [0xFFu8; 8];
             s.write_bits(&mut data, v);
             assert_eq!(s.raw_bits(&data), v, "{}", s.name);
@@ -465,7 +517,7 @@ BO_ 256 M: 8 A
     fn syntax_error_names_the_dbc_line() {
         let bad = DBC.replace("SG_ Moto12 : 7|12@0+", "SG_ Moto12 : 7|12@0+ (");
         let e = Database::parse(&bad, "t.dbc").unwrap_err().to_string();
-        assert!(e.starts_with("t.dbc:7:"), "{e}");
+        assert!(e.starts_with("t.dbc:9:"), "{e}");
     }
 
     #[test]
@@ -475,5 +527,28 @@ BO_ 256 M: 8 A
         assert!(e.contains("S3") && e.contains("runs past"), "{e}");
         let bad = DBC.replace("7|12@0+", "59|12@0+");
         assert!(Database::parse(&bad, "t.dbc").is_err());
+    }
+
+    #[test]
+    fn overlapping_signals_are_refused_unless_on_other_pages() {
+        let head = "VERSION \"\"\n\nNS_ :\n\nBS_:\n\nBU_: GCU\n\n";
+        let bad = format!("{head}BO_ 256 M: 8 GCU\n SG_ Gap : 0|16@1+ (0.01,0) [0|100] \"mm\" Vector__XXX\n SG_ Current : 8|16@1+ (0.01,0) [0|100] \"A\" Vector__XXX\n\n");
+        let e = Database::parse(&bad, "t.dbc").unwrap_err().to_string();
+        assert!(
+            e.contains("t.dbc") && e.contains("Gap and Current overlap (payload bits 8-15)"),
+            "{e}"
+        );
+        // Motorola 16 bits from bit 7 take bytes 0-1; an Intel byte at bit 8 shares byte 1.
+        let bad = format!("{head}BO_ 256 M: 8 GCU\n SG_ A : 7|16@0+ (1,0) [0|0] \"\" Vector__XXX\n SG_ B : 8|8@1+ (1,0) [0|0] \"\" Vector__XXX\n\n");
+        assert!(Database::parse(&bad, "t.dbc")
+            .unwrap_err()
+            .to_string()
+            .contains("A and B overlap"));
+        // ... but not byte 2.
+        let ok = format!("{head}BO_ 256 M: 8 GCU\n SG_ A : 7|16@0+ (1,0) [0|0] \"\" Vector__XXX\n SG_ B : 16|8@1+ (1,0) [0|0] \"\" Vector__XXX\n\n");
+        assert!(Database::parse(&ok, "t.dbc").is_ok());
+        // Signals of different multiplexer pages may share bits.
+        let ok = format!("{head}BO_ 256 M: 8 GCU\n SG_ Page M : 0|8@1+ (1,0) [0|0] \"\" Vector__XXX\n SG_ X m0 : 8|16@1+ (1,0) [0|0] \"\" Vector__XXX\n SG_ Y m1 : 8|16@1+ (1,0) [0|0] \"\" Vector__XXX\n\n");
+        assert!(Database::parse(&ok, "t.dbc").is_ok());
     }
 }

@@ -257,13 +257,13 @@ fn schema_err(path: &Path, e: PolarsError) -> RunDirError {
 }
 
 /// A column as f64 (cast from any numeric type), nulls as `None`.
+/// A numeric column as f64; a column of another type (text, say) is an error, not a cast.
 pub fn f64_col(df: &DataFrame, name: &str) -> PolarsResult<Vec<Option<f64>>> {
-    Ok(df
-        .column(name)?
-        .cast(&DataType::Float64)?
-        .f64()?
-        .iter()
-        .collect())
+    let c = df.column(name)?;
+    if !c.dtype().is_primitive_numeric() {
+        polars_bail!(SchemaMismatch: "column {name} is {}, expected a number (f64)", c.dtype());
+    }
+    Ok(c.cast(&DataType::Float64)?.f64()?.iter().collect())
 }
 
 fn opt_f64_col(df: &DataFrame, name: &str) -> PolarsResult<Vec<Option<f64>>> {
@@ -278,8 +278,9 @@ pub fn read_units(path: &Path) -> Result<Vec<UnitSample>, RunDirError> {
     let read = || -> PolarsResult<Vec<UnitSample>> {
         let t = f64_col(&df, "t_s")?;
         let unit_col = df.column("unit")?.cast(&DataType::String)?.str()?.clone();
-        let gap = opt_f64_col(&df, "gap_mm")?;
-        let cur = opt_f64_col(&df, "current_a")?;
+        // Gap and current are the contract's columns (nullable); the rest may be absent.
+        let gap = f64_col(&df, "gap_mm")?;
+        let cur = f64_col(&df, "current_a")?;
         let volt = opt_f64_col(&df, "voltage_v")?;
         let acc = opt_f64_col(&df, "accel_mps2")?;
         let force = opt_f64_col(&df, "force_n")?;

@@ -132,10 +132,20 @@ pub fn run(args: Args, progress: &Progress) -> Result<i32> {
                         s.log, s.format.name(), c.lines, c.frames, c.decoded, c.frames - c.decoded, c.rejected, c.signals, c.unit_samples, c.lost_frames, s.out
                     );
                 }
+                let empty = no_frames(&s);
                 summaries.push(s);
+                if let Some(e) = empty {
+                    if several {
+                        eprintln!("error: {e:#}");
+                    }
+                    first_err.get_or_insert(e);
+                }
             }
             Err(e) => {
-                eprintln!("error: {e:#}");
+                // One log's error is the command's (main prints it); of several, each is said.
+                if several {
+                    eprintln!("error: {e:#}");
+                }
                 first_err.get_or_insert(e);
             }
         }
@@ -171,5 +181,22 @@ pub fn ingest_one(
     };
     let r = ingest_log(&job, &|b| bar.set_position(b)).map_err(classify);
     bar.finish_and_clear();
-    r
+    let s = r?;
+    match no_frames(&s) {
+        Some(e) => Err(e),
+        None => Ok(s),
+    }
+}
+
+/// A log of which not one line was a frame is bad input (exit 65), though its run directory
+/// is written: `rejects.parquet` says why each line was refused.
+fn no_frames(s: &guidance_ingest::IngestSummary) -> Option<anyhow::Error> {
+    let c = &s.counts;
+    (c.frames == 0).then(|| {
+        Failure::Data(format!(
+            "{}: no CAN frame in {} lines ({} rejected, {} header lines): see {}/rejects.parquet for each line's reason",
+            s.log, c.lines, c.rejected, c.meta, s.out
+        ))
+        .into()
+    })
 }

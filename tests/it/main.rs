@@ -1,5 +1,6 @@
 //! End-to-end tests of the `guidance` command, one binary of modules (links once).
 
+mod bad_input;
 mod docs;
 mod ingest_cli;
 mod output_safety;
