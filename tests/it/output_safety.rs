@@ -271,3 +271,53 @@ fn two_runs_into_one_out_at_once_each_land_whole() {
     assert_eq!(frames_in(&out), 100_000);
     assert_eq!(names(tmp.path()), vec!["big.log", "out"]);
 }
+
+/// A full disk, as the file-size limit makes it (RLIMIT_FSIZE with SIGXFSZ ignored, so a write
+/// past it fails with EFBIG as on a full filesystem): exit 74 naming the file being written,
+/// nothing half-written under the target, the previous run intact.
+#[test]
+fn a_full_disk_is_an_io_error_and_the_previous_run_survives() {
+    use std::os::unix::process::CommandExt;
+    let tmp = tempfile::tempdir().unwrap();
+    let small = write(tmp.path(), "small.log", format!("{GOOD}{GOOD}").as_bytes());
+    let big = big_log(tmp.path(), 300_000);
+    let out = tmp.path().join("out");
+    let o = guidance(&[
+        "ingest",
+        small.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_guidance"));
+    cmd.current_dir(repo()).args([
+        "ingest",
+        big.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    // SAFETY: only async-signal-safe calls between fork and exec.
+    unsafe {
+        cmd.pre_exec(|| {
+            let lim = libc::rlimit {
+                rlim_cur: 1 << 20,
+                rlim_max: 1 << 20,
+            };
+            libc::setrlimit(libc::RLIMIT_FSIZE, &lim);
+            libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+            Ok(())
+        });
+    }
+    let o = cmd.output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(74), "{err}");
+    assert!(err.contains(".parquet"), "names the file: {err}");
+    assert_eq!(frames_in(&out), 2, "the previous run is whole");
+    assert_eq!(
+        names(tmp.path()),
+        vec!["big.log", "out", "small.log"],
+        "nothing half-written left"
+    );
+}
