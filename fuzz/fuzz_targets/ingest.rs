@@ -37,6 +37,7 @@ fuzz_target!(|data: &[u8]| {
         db: &s.db,
         dbc_input: &guidance_run::InputFile::hash(&s.dbc).unwrap(),
         map: Some((&s.units, &guidance_run::InputFile::hash(&s.map).unwrap())),
+        unit_view_note: None,
         out: &out,
     };
     if let Ok(summary) = ingest_log(&job, &|_| {}) {

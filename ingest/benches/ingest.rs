@@ -141,6 +141,7 @@ fn main() {
         db: &db,
         dbc_input: &guidance_run::InputFile::hash(&dbc).unwrap(),
         map: Some((&map, &guidance_run::InputFile::hash(&map_path).unwrap())),
+        unit_view_note: None,
         out: &out,
     };
     let (start, cpu0) = (Instant::now(), cpu_s());

@@ -640,6 +640,7 @@ impl Collector<'_> {
         format: LogFormat,
         inputs: Vec<InputFile>,
         asc_start_ns: Option<i64>,
+        unit_view: Option<&str>,
     ) -> Result<IngestSummary, IngestError> {
         self.flush()?;
         self.flush_rejects()?;
@@ -704,6 +705,9 @@ impl Collector<'_> {
             "rejects_by_reason": c.rejects_by_reason,
             "lost_frames_per_unit": c.lost_frames_per_unit,
         });
+        if let Some(why) = unit_view {
+            m.details["unit_view"] = why.into();
+        }
         m.write(&dir.path(files::MANIFEST))
             .map_err(|e| RunDirError::io(&dir.path(files::MANIFEST), "cannot write manifest", e))?;
         let out = dir.commit()?;
@@ -726,6 +730,8 @@ pub struct IngestJob<'a> {
     /// The DBC's manifest entry (a file, or an embedded default).
     pub dbc_input: &'a InputFile,
     pub map: Option<(&'a UnitMap, &'a InputFile)>,
+    /// Why there is no unit view (no map), for the manifest's `details.unit_view`.
+    pub unit_view_note: Option<&'a str>,
     pub out: &'a Path,
 }
 
@@ -828,7 +834,7 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
             asc_start = asc.start_ns();
         }
     }
-    c.finish(dir, job.log, format, inputs, asc_start)
+    c.finish(dir, job.log, format, inputs, asc_start, job.unit_view_note)
 }
 
 /// A line that fails to parse and is not UTF-8 is reported as such: the clearer reason.

@@ -43,6 +43,7 @@ fn ingest(log: &str) -> (tempfile::TempDir, guidance_ingest::IngestSummary) {
         db: &db,
         dbc_input: &guidance_run::InputFile::hash(&dbc).unwrap(),
         map: None,
+        unit_view_note: None,
         out: &out,
     };
     let s = ingest_log(&job, &|_| {}).unwrap();

@@ -17,9 +17,10 @@ pub struct Args {
     #[arg(long, default_value = crate::defaults::DBC)]
     dbc: PathBuf,
     /// Unit map (which message is which control unit and the speed); `none` to skip the
-    /// units and speed tables.
-    #[arg(long, default_value = crate::defaults::UNIT_MAP)]
-    map: String,
+    /// units and speed tables. Default: the shipped map with the shipped DBC; with another
+    /// DBC, none (every frame is still decoded).
+    #[arg(long)]
+    map: Option<String>,
     /// Force a log format instead of detecting it.
     #[arg(long)]
     format: Option<LogFormat>,
@@ -77,7 +78,22 @@ fn run_dir_name(log: &Path) -> String {
 
 pub fn run(args: Args, progress: &Progress) -> Result<i32> {
     let (db, dbc_input) = load_dbc(&args.dbc)?;
-    let map_path = (args.map != "none").then(|| PathBuf::from(&args.map));
+    // The shipped map names the shipped DBC's messages: with a user's own DBC and no --map,
+    // decode everything and skip the unit view rather than fail on the map.
+    let own_dbc = args.dbc != Path::new(crate::defaults::DBC);
+    let note = "no unit map: --dbc is not the shipped DBC and no --map was given (pass --map FILE for units.parquet and speed.parquet)";
+    let (map_arg, unit_view_note) = match (&args.map, own_dbc) {
+        (Some(m), _) if m == "none" => (None, Some("no unit map: --map none")),
+        (Some(m), _) => (Some(m.clone()), None),
+        (None, false) => (Some(crate::defaults::UNIT_MAP.to_string()), None),
+        (None, true) => {
+            if !args.json && !progress.quiet {
+                eprintln!("note: {note}");
+            }
+            (None, Some(note))
+        }
+    };
+    let map_path = map_arg.map(PathBuf::from);
     let map = map_path.as_deref().map(|p| load_map(p, &db)).transpose()?;
     let several = args.logs.len() > 1;
     let mut names: Vec<String> = args.logs.iter().map(|l| run_dir_name(l)).collect();
@@ -113,6 +129,7 @@ pub fn run(args: Args, progress: &Progress) -> Result<i32> {
                 db: &db,
                 dbc_input: &dbc_input,
                 map: map.as_ref().map(|(m, e)| (m, e)),
+                unit_view_note,
                 out: &out,
             };
             let r = ingest_log(&job, &|b| bar.set_position(b)).map_err(classify);
@@ -177,6 +194,7 @@ pub fn ingest_one(
         db: &db,
         dbc_input: &dbc_input,
         map: Some((&unit_map, &map_input)),
+        unit_view_note: None,
         out,
     };
     let r = ingest_log(&job, &|b| bar.set_position(b)).map_err(classify);

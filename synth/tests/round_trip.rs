@@ -76,6 +76,7 @@ fn ingest(
         db: &fx.db,
         dbc_input: &guidance_run::InputFile::hash(&dbc).unwrap(),
         map: Some((&fx.map, &guidance_run::InputFile::hash(&map_path).unwrap())),
+        unit_view_note: None,
         out: &out,
     };
     let summary = ingest_log(&job, &|_| {}).unwrap();

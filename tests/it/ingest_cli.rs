@@ -291,3 +291,40 @@ fn identical_input_gives_byte_identical_tables() {
     }
     assert!(files[0] == files[1]);
 }
+
+#[test]
+fn a_users_own_dbc_without_a_map_decodes_everything_and_says_why_there_are_no_units() {
+    let tmp = tempfile::tempdir().unwrap();
+    let peer = repo().join("ingest/tests/data/peers");
+    let out = tmp.path().join("run");
+    let o = guidance(&[
+        "ingest",
+        peer.join("peer.log").to_str().unwrap(),
+        "--dbc",
+        peer.join("peer.dbc").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(stderr(&o).contains("note: no unit map"), "{}", stderr(&o));
+    assert!(!out.join("units.parquet").exists());
+    let m = manifest(&out);
+    assert!(m["details"]["unit_view"]
+        .as_str()
+        .unwrap()
+        .contains("not the shipped DBC"));
+    assert!(m["counts"]["decoded_frames"].as_u64().unwrap() > 0);
+    // With --map given, that map is used (and checked against the DBC).
+    let o = ingest(
+        &peer.join("peer.log"),
+        &tmp.path().join("run2"),
+        &[
+            "--dbc",
+            peer.join("peer.dbc").to_str().unwrap(),
+            "--map",
+            "data/can/units.toml",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(65), "{}", stderr(&o));
+    assert!(stderr(&o).contains("units.toml"), "{}", stderr(&o));
+}
