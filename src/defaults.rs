@@ -33,19 +33,17 @@ fn embedded(path: &Path) -> Option<(&'static str, &'static str)> {
     EMBEDDED.iter().copied().find(|(p, _)| *p == s)
 }
 
-/// An input's text and its manifest entry: the file at `path` if it exists, else the embedded
+/// An input's bytes and its manifest entry: the file at `path` if it exists, else the embedded
 /// default of that name (also as a manifest records it, `embedded:data/...`).
-pub fn read(path: &Path) -> Result<(String, InputFile), Failure> {
+pub fn read_bytes(path: &Path) -> Result<(Vec<u8>, InputFile), Failure> {
     match std::fs::read(path) {
         Ok(bytes) => {
             let entry = InputFile::of_bytes(&path.display().to_string(), &bytes);
-            let text = String::from_utf8(bytes)
-                .map_err(|_| Failure::Data(format!("{}: not UTF-8 text", path.display())))?;
-            Ok((text, entry))
+            Ok((bytes, entry))
         }
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => match embedded(path) {
             Some((name, text)) => Ok((
-                text.to_string(),
+                text.as_bytes().to_vec(),
                 InputFile::of_bytes(&format!("{PREFIX}{name}"), text.as_bytes()),
             )),
             None => Err(Failure::NoInput(format!(
@@ -55,6 +53,14 @@ pub fn read(path: &Path) -> Result<(String, InputFile), Failure> {
         },
         Err(e) => Err(Failure::Io(format!("{}: cannot read: {e}", path.display()))),
     }
+}
+
+/// As [`read_bytes`], for a text input (TOML): not UTF-8 is bad input.
+pub fn read(path: &Path) -> Result<(String, InputFile), Failure> {
+    let (bytes, entry) = read_bytes(path)?;
+    let text = String::from_utf8(bytes)
+        .map_err(|_| Failure::Data(format!("{}: not UTF-8 text", entry.path)))?;
+    Ok((text, entry))
 }
 
 /// `guidance defaults --out DIR`: the embedded defaults written out for editing, under their

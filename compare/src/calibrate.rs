@@ -196,6 +196,15 @@ fn huber_cost(r: &[f64]) -> f64 {
         .sum()
 }
 
+/// The IRLS weight of a residual under Huber's loss.
+fn huber_weight(x: f64) -> f64 {
+    if x.abs() <= HUBER_K {
+        1.0
+    } else {
+        HUBER_K / x.abs()
+    }
+}
+
 /// Iteratively reweighted least squares step for r + J delta under Huber's loss.
 fn irls_step(jac: &DMatrix<f64>, r: &[f64]) -> Option<(DVector<f64>, DMatrix<f64>)> {
     let p = jac.ncols();
@@ -205,16 +214,7 @@ fn irls_step(jac: &DMatrix<f64>, r: &[f64]) -> Option<(DVector<f64>, DMatrix<f64
         let pred: Vec<f64> = (0..r.len())
             .map(|i| r[i] + (jac.row(i) * &delta)[0])
             .collect();
-        let w: Vec<f64> = pred
-            .iter()
-            .map(|x| {
-                if x.abs() <= HUBER_K {
-                    1.0
-                } else {
-                    HUBER_K / x.abs()
-                }
-            })
-            .collect();
+        let w: Vec<f64> = pred.iter().map(|x| huber_weight(*x)).collect();
         let mut jtj = DMatrix::<f64>::zeros(p, p);
         let mut jtr = DVector::<f64>::zeros(p);
         for i in 0..r.len() {
@@ -342,13 +342,6 @@ fn hac_covariance(
     n: usize,
     p: usize,
 ) -> DMatrix<f64> {
-    let w = |x: f64| {
-        if x.abs() <= HUBER_K {
-            1.0
-        } else {
-            HUBER_K / x.abs()
-        }
-    };
     let mut meat = DMatrix::<f64>::zeros(p, p);
     let mut start = 0;
     while start < r.len() {
@@ -360,7 +353,7 @@ fn hac_covariance(
         let ns = rs.len();
         let mut g = DMatrix::<f64>::zeros(ns, p);
         for i in 0..ns {
-            let k = w(rs[i]) * rs[i];
+            let k = huber_weight(rs[i]) * rs[i];
             for j in 0..p {
                 g[(i, j)] = k * jac[(start + i, j)];
             }

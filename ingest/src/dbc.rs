@@ -141,10 +141,15 @@ impl Database {
             path: p.clone(),
             source,
         })?;
-        // DBC files are often cp1252; decode lossily rather than refuse a comment's umlaut.
+        Self::parse_bytes(bytes, &p)
+    }
+
+    /// A DBC file's bytes. DBC files are often cp1252: bytes that are not UTF-8 are read as
+    /// Latin-1 rather than refuse a comment's umlaut.
+    pub fn parse_bytes(bytes: Vec<u8>, path: &str) -> Result<Self, DbcLoadError> {
         let text = String::from_utf8(bytes)
             .unwrap_or_else(|e| e.into_bytes().iter().map(|&b| b as char).collect());
-        Self::parse(&text, &p)
+        Self::parse(&text, path)
     }
 
     pub fn parse(text: &str, path: &str) -> Result<Self, DbcLoadError> {

@@ -276,11 +276,12 @@ pub fn validate(a: ValidateArgs, progress: &Progress) -> Result<i32> {
         );
         eprintln!("[2/3] simulate driven by the measured speed");
     }
-    let (vehicle, line) = load_model(&a.model)?;
+    let (vehicle, line, model_inputs) = crate::cmd::simulate::load_model_with_inputs(&a.model)?;
     let speed = crate::cmd::simulate::speed_from_run(&measured, 2.0)?;
     let job = crate::cmd::simulate::SimRun {
         vehicle: &vehicle,
         line: &line,
+        model_inputs: &model_inputs,
         speed: &speed,
         model: &a.model,
         speed_source: serde_json::json!({"from_run": out.shown(&measured).display().to_string()}),
@@ -294,9 +295,7 @@ pub fn validate(a: ValidateArgs, progress: &Progress) -> Result<i32> {
     }
     let t = std::time::Instant::now();
     let mut facts = report::RunFacts::from_dirs(&out.shown(&measured), &out.shown(&simulated));
-    facts.vehicle_sha256 = crate::defaults::read(&a.model.vehicle)
-        .ok()
-        .map(|(_, i)| i.sha256);
+    facts.vehicle_sha256 = Some(model_inputs[0].sha256.clone());
     facts.line = Some(line.name.clone());
     let (code, _) = compare_and_report(
         &measured,

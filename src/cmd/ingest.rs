@@ -34,8 +34,8 @@ pub struct Args {
 
 /// The DBC at `path` (or the embedded default) and its manifest entry.
 pub fn load_dbc(path: &Path) -> Result<(Database, InputFile)> {
-    let (text, entry) = crate::defaults::read(path)?;
-    let db = Database::parse(&text, &entry.path).map_err(|e| Failure::Data(e.to_string()))?;
+    let (bytes, entry) = crate::defaults::read_bytes(path)?;
+    let db = Database::parse_bytes(bytes, &entry.path).map_err(|e| Failure::Data(e.to_string()))?;
     Ok((db, entry))
 }
 

@@ -1,7 +1,7 @@
 //! `guidance risk`: new controller data against the friction risk the calibrated model predicts.
 
 use crate::cmd::compare::{classify, driven_by};
-use crate::cmd::simulate::{load_model, ModelArgs};
+use crate::cmd::simulate::{load_model_with_inputs, ModelArgs};
 use crate::exit::{self, Failure};
 use crate::progress::Progress;
 use anyhow::Result;
@@ -70,7 +70,7 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
         .transpose()
         .map_err(classify)?;
     let measured = RunData::load(&a.run).map_err(classify)?;
-    let (vehicle, line) = load_model(&a.model)?;
+    let (vehicle, line, model_inputs) = load_model_with_inputs(&a.model)?;
     let setup = driven_by(&a.run, vehicle.clone(), line.clone(), &a.model)?;
     let baseline = match &a.baseline {
         Some(b) => Some((
@@ -104,9 +104,7 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
         r.notes.push(format!("calibration: {}", p.display()));
     }
     // New gains or firmware come as a new vehicle file: say the calibration predates it.
-    let hash = crate::defaults::read(&a.model.vehicle)
-        .ok()
-        .map(|(_, i)| i.sha256);
+    let hash = Some(model_inputs[0].sha256.clone());
     if let (Some(c), Some(h)) = (
         calibration.as_ref().and_then(|c| c.vehicle_sha256.as_ref()),
         hash,

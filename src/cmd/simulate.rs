@@ -81,9 +81,15 @@ pub struct SweepArgs {
 }
 
 pub fn load_model(a: &ModelArgs) -> Result<(Vehicle, Line)> {
-    let (text, entry) = crate::defaults::read(&a.vehicle)?;
+    load_model_with_inputs(a).map(|(v, l, _)| (v, l))
+}
+
+/// The model and the manifest entries of the vehicle and line files it was read from (each
+/// read once: what is hashed is what was parsed).
+pub fn load_model_with_inputs(a: &ModelArgs) -> Result<(Vehicle, Line, [InputFile; 2])> {
+    let (text, vehicle_input) = crate::defaults::read(&a.vehicle)?;
     let mut vehicle =
-        Vehicle::parse(&text, &entry.path).map_err(|e| Failure::Data(e.to_string()))?;
+        Vehicle::parse(&text, &vehicle_input.path).map_err(|e| Failure::Data(e.to_string()))?;
     for kv in &a.set {
         let (k, v) = kv
             .split_once('=')
@@ -96,9 +102,9 @@ pub fn load_model(a: &ModelArgs) -> Result<(Vehicle, Line)> {
             .set(k.trim(), v)
             .map_err(|e| Failure::Usage(e.to_string()))?;
     }
-    let (text, entry) = crate::defaults::read(&a.line)?;
-    let line = Line::parse(&text, &entry.path).map_err(|e| Failure::Data(e.to_string()))?;
-    Ok((vehicle, line))
+    let (text, line_input) = crate::defaults::read(&a.line)?;
+    let line = Line::parse(&text, &line_input.path).map_err(|e| Failure::Data(e.to_string()))?;
+    Ok((vehicle, line, [vehicle_input, line_input]))
 }
 
 /// The measured speed of a run directory as a profile.
@@ -123,6 +129,8 @@ pub fn speed_from_run(run: &Path, max_gap_s: f64) -> Result<SpeedProfile> {
 pub struct SimRun<'a> {
     pub vehicle: &'a Vehicle,
     pub line: &'a Line,
+    /// The vehicle and line files' manifest entries, as `load_model_with_inputs` read them.
+    pub model_inputs: &'a [InputFile; 2],
     pub speed: &'a SpeedProfile,
     pub model: &'a ModelArgs,
     /// How the speed was given, for the manifest.
@@ -163,9 +171,7 @@ pub fn simulate_run(
     let contact = guidance_model::contact_summary(vehicle, &r.samples);
     let mut m = Manifest::new("simulated");
     // Vehicle and line as read (a file, or the embedded default), then the other inputs.
-    for p in [&a.vehicle, &a.line] {
-        m.inputs.push(crate::defaults::read(p)?.1);
-    }
+    m.inputs.extend(job.model_inputs.iter().cloned());
     for p in &job.extra_inputs {
         let mut input =
             InputFile::hash(p).with_context(|| format!("{}: cannot hash input", p.display()))?;
@@ -252,7 +258,7 @@ fn constant_profile(
 }
 
 pub fn run(a: Args, progress: &Progress) -> Result<i32> {
-    let (vehicle, line) = load_model(&a.model)?;
+    let (vehicle, line, model_inputs) = load_model_with_inputs(&a.model)?;
     let (speed, source, extra) = match (&a.speed_kmh, &a.speed_from) {
         (Some(kmh), None) => (
             constant_profile(&vehicle, &line, *kmh, a.duration_s, a.model.start_m)?,
@@ -272,6 +278,7 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
     let job = SimRun {
         vehicle: &vehicle,
         line: &line,
+        model_inputs: &model_inputs,
         speed: &speed,
         model: &a.model,
         speed_source: source,
@@ -297,7 +304,7 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
 }
 
 pub fn sweep(a: SweepArgs, progress: &Progress) -> Result<i32> {
-    let (vehicle, line) = load_model(&a.model)?;
+    let (vehicle, line, model_inputs) = load_model_with_inputs(&a.model)?;
     let results: Vec<Result<serde_json::Value>> = a
         .speeds
         .par_iter()
@@ -307,6 +314,7 @@ pub fn sweep(a: SweepArgs, progress: &Progress) -> Result<i32> {
             let job = SimRun {
                 vehicle: &vehicle,
                 line: &line,
+                model_inputs: &model_inputs,
                 speed: &speed,
                 model: &a.model,
                 speed_source: serde_json::json!({"constant_kmh": kmh}),

@@ -328,3 +328,24 @@ fn a_users_own_dbc_without_a_map_decodes_everything_and_says_why_there_are_no_un
     assert_eq!(o.status.code(), Some(65), "{}", stderr(&o));
     assert!(stderr(&o).contains("units.toml"), "{}", stderr(&o));
 }
+
+#[test]
+fn a_cp1252_dbc_is_read_not_refused() {
+    // A comment with a Latin-1 umlaut (0xE4), as Windows tools write DBCs.
+    let tmp = tempfile::tempdir().unwrap();
+    let mut dbc = std::fs::read(repo().join("data/can/guidance.dbc")).unwrap();
+    dbc.extend_from_slice(b"\nCM_ \"Gleis\xe4nderung\";\n");
+    let dbc = write(tmp.path(), "cp1252.dbc", &dbc);
+    let log = write(tmp.path(), "a.log", GOOD.as_bytes());
+    let o = ingest(
+        &log,
+        &tmp.path().join("run"),
+        &[
+            "--dbc",
+            dbc.to_str().unwrap(),
+            "--map",
+            "data/can/units.toml",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+}
