@@ -31,7 +31,7 @@ pub(crate) struct ParquetTable {
 ///   columns shrink to a few bits a row;
 /// - narrower integers by dictionary (ids, DLCs: a handful of values);
 /// - floats plain: measured values rarely repeat, and deciding costs a cardinality estimate
-///   over every batch (8.6 % of all ingest CPU before this choice);
+///   over every batch (measured in benches/README.md);
 /// - the rest (booleans, binary payloads) as polars encodes them.
 fn encoding_for(dtype: &ArrowDataType) -> Encoding {
     use polars_arrow::datatypes::{PhysicalType as P, PrimitiveType as N};
@@ -57,8 +57,8 @@ impl ParquetTable {
         let options = WriteOptions {
             statistics: StatisticsOptions::default(),
             version: Version::V1,
-            // LZ4: 1.45x the ingest rate of zstd (0.96 vs 0.66 M frames/s in the ingest bench)
-            // for files ~1.5x larger; every Parquet reader (DuckDB, Spark, pyarrow) reads LZ4_RAW.
+            // LZ4 over zstd: a faster ingest for somewhat larger files (benches/README.md);
+            // every Parquet reader (DuckDB, Spark, pyarrow) reads LZ4_RAW.
             compression: CompressionOptions::Lz4Raw,
             data_page_size: None,
         };
@@ -91,8 +91,8 @@ impl ParquetTable {
     }
 
     /// The compressed pages of one column of a row group. f64 columns get the statistics of
-    /// [`f64_statistics`] instead of polars' (a serial, NaN-propagating reduction that cost
-    /// 7.8 % of all ingest CPU on one core); other types keep polars' statistics.
+    /// [`f64_statistics`] instead of polars' (a serial, NaN-propagating reduction, costly on
+    /// the ingest path: benches/README.md); other types keep polars' statistics.
     fn column_chunks(
         &self,
         array: Box<dyn Array>,
