@@ -25,6 +25,8 @@ pub enum LogFormat {
     Candump,
     Asc,
     Mcap,
+    Blf,
+    Mf4,
 }
 
 impl LogFormat {
@@ -33,6 +35,8 @@ impl LogFormat {
             LogFormat::Candump => "candump",
             LogFormat::Asc => "asc",
             LogFormat::Mcap => "mcap",
+            LogFormat::Blf => "blf",
+            LogFormat::Mf4 => "mf4",
         }
     }
 }
@@ -44,8 +48,10 @@ impl std::str::FromStr for LogFormat {
             "candump" => Ok(LogFormat::Candump),
             "asc" => Ok(LogFormat::Asc),
             "mcap" => Ok(LogFormat::Mcap),
+            "blf" => Ok(LogFormat::Blf),
+            "mf4" | "mdf" => Ok(LogFormat::Mf4),
             _ => Err(format!(
-                "unknown log format \"{s}\" (expected candump, asc or mcap)"
+                "unknown log format \"{s}\" (expected candump, asc, mcap, blf or mf4)"
             )),
         }
     }
@@ -58,12 +64,18 @@ pub enum IngestError {
         path: String,
         source: std::io::Error,
     },
-    #[error("{path}: empty file: expected a candump, ASC or MCAP log")]
+    #[error("{path}: empty file: expected a candump, ASC, MCAP, BLF or MF4 log")]
     Empty { path: String },
-    #[error("{path}: unknown log format: {why}; expected candump (`(seconds) can0 123#DATA`), Vector ASC or MCAP (pass --format to force one)")]
+    #[error("{path}: unknown log format: {why}; expected candump (`(seconds) can0 123#DATA`), Vector ASC, MCAP, Vector BLF or ASAM MF4 (pass --format to force one)")]
     UnknownFormat { path: String, why: String },
     #[error("{path}: not a readable MCAP file: {message}")]
     Mcap { path: String, message: String },
+    #[error("{path}: not a readable {format} file: {message}")]
+    Binary {
+        path: String,
+        format: &'static str,
+        message: String,
+    },
     #[error(transparent)]
     Output(#[from] RunDirError),
 }
@@ -93,6 +105,12 @@ pub fn detect_format(path: &Path) -> Result<LogFormat, IngestError> {
     }
     if head.starts_with(b"\x89MCAP") {
         return Ok(LogFormat::Mcap);
+    }
+    if head.starts_with(b"LOGG") {
+        return Ok(LogFormat::Blf);
+    }
+    if head.starts_with(b"MDF     ") || head.starts_with(b"UnFinMF ") {
+        return Ok(LogFormat::Mf4);
     }
     for line in head.split(|&b| b == b'\n') {
         let t = crate::text::trim_start(crate::text::trim_end(line));
@@ -336,7 +354,15 @@ impl Batches {
         let cols = vec![
             vec_column::<Float64Type>("t_s", take_reserved(&mut self.f_t_s)),
             vec_column::<Int64Type>("t_ns", take_reserved(&mut self.f_t_ns)),
-            dict_column("bus", &strs(&self.buses), take_reserved(&mut self.f_bus))?,
+            // Plain strings (Parquet dictionary-encodes them): the bus names are known only at
+            // the end, and an enum's categories are fixed in the schema when the file opens.
+            Column::new(
+                "bus".into(),
+                take_reserved(&mut self.f_bus)
+                    .iter()
+                    .map(|&b| self.buses[b as usize].as_str())
+                    .collect::<Vec<_>>(),
+            ),
             vec_column::<UInt32Type>("id", take_reserved(&mut self.f_id)),
             flag("extended", ext),
             flag("fd", fd),
@@ -496,6 +522,13 @@ impl<'a> Collector<'a> {
             t_last_ns: i64::MIN,
             odometer0: None,
         })
+    }
+
+    /// Takes a reader's bus names when it has met a new bus.
+    fn sync_buses(&mut self, buses: &BusNames) {
+        if buses.names().len() != self.buses.names().len() {
+            self.buses = buses.clone();
+        }
     }
 
     fn record(&mut self, rec: Record) -> Result<(), RunDirError> {
@@ -671,7 +704,7 @@ impl Collector<'_> {
         let t0 = self.t0_ns.unwrap_or(0);
         let start_unix_ns = match format {
             LogFormat::Candump | LogFormat::Mcap => self.t0_ns,
-            LogFormat::Asc => asc_start_ns.and(self.t0_ns),
+            LogFormat::Asc | LogFormat::Blf | LogFormat::Mf4 => asc_start_ns.and(self.t0_ns),
         };
         let t_last_s = if self.t0_ns.is_some() {
             seconds_since(t0, self.t_last_ns)
@@ -797,6 +830,69 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
             out?;
             progress(buf.len() as u64);
         }
+        LogFormat::Blf => {
+            let file = std::fs::File::open(job.log).map_err(io)?;
+            let read = std::cell::Cell::new(0u64);
+            let mut reader = std::io::BufReader::with_capacity(
+                1 << 16,
+                CountingReader {
+                    inner: HashingReader::new(file),
+                    read: &read,
+                },
+            );
+            let mut n = 0u64;
+            let mut buses = BusNames::default();
+            let header = crate::blf::for_each_record(&mut reader, &mut buses, |rec, buses| {
+                n += 1;
+                if n % 65536 == 0 {
+                    progress(read.get());
+                }
+                c.sync_buses(buses);
+                c.record(rec)
+            });
+            let header = match header {
+                Ok(h) => h,
+                Err(crate::blf::BlfError::Sink(e)) => return Err(e.into()),
+                Err(crate::blf::BlfError::Io(e)) => return Err(io(e)),
+                Err(e) => {
+                    return Err(IngestError::Binary {
+                        path: p.clone(),
+                        format: "BLF",
+                        message: e.to_string(),
+                    })
+                }
+            };
+            progress(read.get());
+            let mut hashed = reader.into_inner().inner;
+            std::io::copy(&mut hashed, &mut std::io::sink()).map_err(io)?;
+            inputs.insert(0, hashed.finish(job.log));
+            asc_start = header.start_unix_ns;
+        }
+        LogFormat::Mf4 => {
+            let file = std::fs::File::open(job.log).map_err(io)?;
+            // SAFETY: as for MCAP above: read-only, dropped before returning.
+            let buf = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
+            let mut hashed = HashingReader::new(&buf[..]);
+            std::io::copy(&mut hashed, &mut std::io::sink()).map_err(io)?;
+            inputs.insert(0, hashed.finish(job.log));
+            let mut buses = BusNames::default();
+            let header = match crate::mf4::for_each_record(&buf, &mut buses, |rec, buses| {
+                c.sync_buses(buses);
+                c.record(rec)
+            }) {
+                Ok(h) => h,
+                Err(crate::mf4::Mf4Error::Sink(e)) => return Err(e.into()),
+                Err(e) => {
+                    return Err(IngestError::Binary {
+                        path: p.clone(),
+                        format: "MF4",
+                        message: e.to_string(),
+                    })
+                }
+            };
+            progress(buf.len() as u64);
+            asc_start = header.start_unix_ns;
+        }
         LogFormat::Candump | LogFormat::Asc => {
             let file = std::fs::File::open(job.log).map_err(io)?;
             let mut lineno = 0u64;
@@ -835,6 +931,20 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
         }
     }
     c.finish(dir, job.log, format, inputs, asc_start, job.unit_view_note)
+}
+
+/// Counts the bytes read, for progress on a reader that is not line-based.
+struct CountingReader<'a, R> {
+    inner: R,
+    read: &'a std::cell::Cell<u64>,
+}
+
+impl<R: Read> Read for CountingReader<'_, R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        self.read.set(self.read.get() + n as u64);
+        Ok(n)
+    }
 }
 
 /// A line that fails to parse and is not UTF-8 is reported as such: the clearer reason.

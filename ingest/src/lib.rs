@@ -7,6 +7,7 @@
 //! unit. [`ingest_run`] streams all of that into the run directory.
 
 pub mod asc;
+pub mod blf;
 pub mod candump;
 pub mod dbc;
 pub mod decode;
@@ -15,6 +16,7 @@ pub mod ingest_run;
 pub mod live;
 pub mod mcap_export;
 pub mod mcap_ros2;
+pub mod mf4;
 pub mod record;
 pub mod replay;
 pub mod text;

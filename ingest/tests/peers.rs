@@ -1,4 +1,5 @@
-//! Ingest must agree with cantools on every decoded value, from candump, ASC and MCAP.
+//! Ingest must agree with cantools on every decoded value, from candump, ASC, MCAP, BLF and MF4,
+//! and with python-can on every frame of the binary logs.
 
 use guidance_ingest::{ingest_log, Database, IngestJob};
 use std::path::{Path, PathBuf};
@@ -106,6 +107,91 @@ fn asc_decodes_as_cantools_does() {
     assert_matches_peer("peer.asc", "peer.expected.csv");
 }
 
+/// python-can's BLFWriter and MF4Writer (through asammdf) output of peer.log.
+#[test]
+fn blf_decodes_as_cantools_does() {
+    assert_matches_peer("peer.blf", "peer.expected.csv");
+}
+
+#[test]
+fn mf4_decodes_as_cantools_does() {
+    assert_matches_peer("peer.mf4", "peer.expected.csv");
+}
+
+/// Every frame of a binary log against python-can's `LogReader` of the same file
+/// (`blf_mf4_frames.py`): time, channel, id, flags, length and bytes. python-can's channels are
+/// 0-based for BLF (its reader subtracts 1 from the stored channel, its writer adds 1); the bus
+/// column keeps the channel as stored, as CANalyzer shows it.
+fn assert_frames_match_python_can(log: &str, frames_csv: &str, channel_offset: u32) {
+    use guidance_run::polars::prelude::*;
+    let (tmp, summary) = ingest(log);
+    let df = guidance_run::read_table(&tmp.path().join("run/frames.parquet")).unwrap();
+    let text = std::fs::read_to_string(data(frames_csv)).unwrap();
+    let peer: Vec<Vec<&str>> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(df.height(), peer.len(), "{log}: frame count");
+    assert_eq!(summary.counts.frames, peer.len() as u64);
+    assert_eq!(summary.counts.rejected, 0, "{log}");
+    let t = df.column("t_s").unwrap().f64().unwrap().clone();
+    let bus = guidance_run::str_values(&df, "bus").unwrap();
+    let id = df.column("id").unwrap().u32().unwrap().clone();
+    let dlc = df.column("dlc").unwrap().u8().unwrap().clone();
+    let bytes = df.column("data").unwrap().binary().unwrap().clone();
+    let flag = |name: &str| df.column(name).unwrap().bool().unwrap().clone();
+    let flags: Vec<(usize, BooleanChunked)> = ["extended", "remote", "fd", "brs", "esi", "error"]
+        .iter()
+        .enumerate()
+        .map(|(k, n)| (3 + k, flag(n)))
+        .collect();
+    for (i, p) in peer.iter().enumerate() {
+        let ti = t.get(i).unwrap();
+        let tp: f64 = p[0].parse().unwrap();
+        assert!(
+            (ti - tp).abs() < 1.5e-6,
+            "{log} frame {i}: t {ti} vs python-can {tp}"
+        );
+        let channel = p[1].parse::<u32>().unwrap() + channel_offset;
+        assert_eq!(
+            bus[i].as_deref(),
+            Some(channel.to_string().as_str()),
+            "{log} frame {i}: channel"
+        );
+        assert_eq!(id.get(i).unwrap().to_string(), p[2], "{log} frame {i}: id");
+        for (col, f) in &flags {
+            assert_eq!(
+                f.get(i).unwrap(),
+                p[*col] == "1",
+                "{log} frame {i}: flag column {col}"
+            );
+        }
+        let fd = p[5] == "1";
+        let len = guidance_ingest::frame::len_for_dlc(dlc.get(i).unwrap(), fd).unwrap();
+        assert_eq!(len.to_string(), p[9], "{log} frame {i}: DLC");
+        let hex: String = bytes
+            .get(i)
+            .unwrap()
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect();
+        assert_eq!(hex, p[10], "{log} frame {i}: data");
+    }
+}
+
+#[test]
+fn blf_frames_are_python_cans() {
+    assert_frames_match_python_can("peer.blf", "peer.blf.frames.csv", 1);
+    assert_frames_match_python_can("kinds.blf", "kinds.blf.csv", 1);
+}
+
+#[test]
+fn mf4_frames_are_python_cans() {
+    assert_frames_match_python_can("peer.mf4", "peer.mf4.frames.csv", 0);
+    assert_frames_match_python_can("kinds.mf4", "kinds.mf4.csv", 0);
+}
+
 #[test]
 fn ros2_mcap_decodes_as_cantools_does() {
     assert_matches_peer("peer.mcap", "peer.mcap.expected.csv");
@@ -157,6 +243,11 @@ fn candump_and_asc_give_the_same_frames() {
     );
     let fa = guidance_run::read_table(&a.path().join("run/frames.parquet")).unwrap();
     let fb = guidance_run::read_table(&b.path().join("run/frames.parquet")).unwrap();
+    // The bus names read back (an enum column with its categories fixed before the first bus
+    // was seen read back as nulls).
+    let buses = guidance_run::str_values(&fa, "bus").unwrap();
+    assert_eq!(buses[0].as_deref(), Some("can0"));
+    assert!(buses.iter().any(|b| b.as_deref() == Some("can1")));
     for col in ["id", "extended", "fd", "remote", "dlc", "data"] {
         assert!(
             fa.column(col).unwrap().equals(fb.column(col).unwrap()),

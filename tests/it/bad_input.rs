@@ -340,3 +340,60 @@ fn ingest_refuses_overlapping_signals_and_a_log_of_only_rejects() {
     let r = guidance_run::read_table(&out.join("rejects.parquet")).unwrap();
     assert_eq!(r.height(), 2);
 }
+
+#[test]
+fn damaged_binary_logs_name_the_file_and_what_is_wrong() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let peers = Path::new("ingest/tests/data/peers");
+    let run = |log: &Path, out: &str| {
+        guidance(&[
+            "ingest",
+            log.to_str().unwrap(),
+            "--dbc",
+            "ingest/tests/data/peers/peer.dbc",
+            "--out",
+            d.join(out).to_str().unwrap(),
+            "--quiet",
+        ])
+    };
+    // A BLF or MF4 header alone, cut inside: exit 65 naming the file and the format.
+    let blf = std::fs::read(peers.join("peer.blf")).unwrap();
+    let cut = write(d, "cut.blf", &blf[..60]);
+    let o = run(&cut, "a");
+    assert_eq!(o.status.code(), Some(65), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("cut.blf") && stderr(&o).contains("BLF"),
+        "{}",
+        stderr(&o)
+    );
+    let mf4 = std::fs::read(peers.join("peer.mf4")).unwrap();
+    let cut = write(d, "cut.mf4", &mf4[..40]);
+    let o = run(&cut, "b");
+    assert_eq!(o.status.code(), Some(65), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("cut.mf4") && stderr(&o).contains("MF4"),
+        "{}",
+        stderr(&o)
+    );
+    // A BLF cut in its last container: the frames before the cut are kept, the loss is a
+    // reject, and the counts add up.
+    let cut = write(d, "tail.blf", &blf[..blf.len() - 1000]);
+    let o = run(&cut, "c");
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(d.join("c/manifest.json")).unwrap()).unwrap();
+    let c = &m["counts"];
+    assert_eq!(c["rejected"], 1, "{c}");
+    assert!(c["frames"].as_u64().unwrap() > 4000, "{c}");
+    assert_eq!(
+        c["lines"].as_u64().unwrap(),
+        c["frames"].as_u64().unwrap() + 1 + c["meta_lines"].as_u64().unwrap()
+    );
+    let r = guidance_run::read_table(&d.join("c/rejects.parquet")).unwrap();
+    let detail = guidance_run::str_values(&r, "detail").unwrap();
+    assert!(
+        detail[0].as_deref().unwrap().contains("file ends inside"),
+        "{detail:?}"
+    );
+}

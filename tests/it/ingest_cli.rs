@@ -193,7 +193,7 @@ fn unwritable_output_is_an_io_error() {
 fn usage_errors_exit_64() {
     let o = guidance(&["ingest"]);
     assert_eq!(o.status.code(), Some(64));
-    let o = guidance(&["ingest", "x.log", "--out", "/tmp/x", "--format", "blf"]);
+    let o = guidance(&["ingest", "x.log", "--out", "/tmp/x", "--format", "trc"]);
     assert_eq!(o.status.code(), Some(64));
 }
 

@@ -1,0 +1,771 @@
+//! Vector BLF (binary logging format), as CANalyzer/CANoe, Vector loggers and python-can write it.
+//!
+//! No official specification exists; the layout follows Toby Lorenz' `vector_blf` as python-can's
+//! reader documents it. A file is a 144-byte `LOGG` header (its start time a Windows SYSTEMTIME)
+//! and `LOBJ` objects, almost all of them `LOG_CONTAINER`s holding zlib-compressed inner
+//! objects. An inner object may continue in the next container, so the decompressed bytes are
+//! one stream that is parsed as it arrives: memory stays at about one container.
+//!
+//! Every inner object is a record with a 1-based ordinal: CAN_MESSAGE, CAN_MESSAGE2,
+//! CAN_FD_MESSAGE, CAN_FD_MESSAGE_64, CAN_ERROR and CAN_ERROR_EXT are frames; the other object
+//! types (markers, app text, statistics) are understood and carry no frame. A damaged container
+//! or an object that does not fit is a reject naming its byte offset.
+
+use crate::frame::{len_for_dlc, BusNames, CanFrame, MAX_DATA};
+use crate::record::{Record, Reject, RejectKind};
+use std::io::Read;
+
+const FILE_SIGNATURE: &[u8; 4] = b"LOGG";
+const OBJECT_SIGNATURE: &[u8; 4] = b"LOBJ";
+const BASE_HEADER: usize = 16;
+
+const CAN_MESSAGE: u32 = 1;
+const CAN_ERROR: u32 = 2;
+const LOG_CONTAINER: u32 = 10;
+const CAN_ERROR_EXT: u32 = 73;
+const CAN_MESSAGE2: u32 = 86;
+const CAN_FD_MESSAGE: u32 = 100;
+const CAN_FD_MESSAGE_64: u32 = 101;
+
+const EXTENDED_ID: u32 = 0x8000_0000;
+/// A decompressed container larger than this is damage, not data (writers use 128 KiB).
+const MAX_CONTAINER: usize = 64 << 20;
+
+#[derive(Debug, thiserror::Error)]
+pub enum BlfError<E> {
+    #[error("not a BLF file: {0}")]
+    NotBlf(String),
+    #[error(transparent)]
+    Io(std::io::Error),
+    /// The consumer of the records failed (writing the run directory).
+    #[error(transparent)]
+    Sink(E),
+}
+
+/// What the file header says.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct BlfHeader {
+    /// Measurement start (ns since the Unix epoch) when the header's SYSTEMTIME is a date.
+    pub start_unix_ns: Option<i64>,
+    pub object_count: u32,
+}
+
+/// Reads a whole BLF stream, handing each inner object to `each` as a [`Record`].
+pub fn for_each_record<R: Read, E>(
+    mut r: R,
+    buses: &mut BusNames,
+    mut each: impl FnMut(Record, &BusNames) -> Result<(), E>,
+) -> Result<BlfHeader, BlfError<E>> {
+    let header = read_file_header(&mut r)?;
+    let mut objects = InnerObjects {
+        start_ns: header.start_unix_ns.unwrap_or(0),
+        ordinal: 0,
+        pending: Vec::new(),
+        consumed: 0,
+    };
+    let mut offset = 0u64; // bytes of the file after the file header
+    let mut base = [0u8; BASE_HEADER];
+    loop {
+        let got = read_full(&mut r, &mut base).map_err(BlfError::Io)?;
+        if got == 0 {
+            break;
+        }
+        let at = offset;
+        if got < BASE_HEADER || &base[..4] != OBJECT_SIGNATURE {
+            let why = if got < BASE_HEADER {
+                format!("file ends inside an object header at byte {at} after the file header")
+            } else {
+                format!("no LOBJ signature at byte {at} after the file header; the rest of the file is not read")
+            };
+            objects.ordinal += 1;
+            each(reject(objects.ordinal, RejectKind::BadRecord, why), buses)
+                .map_err(BlfError::Sink)?;
+            skip_rest(&mut r).map_err(BlfError::Io)?;
+            break;
+        }
+        let object_size = u32_at(&base, 8) as usize;
+        let object_type = u32_at(&base, 12);
+        if object_size < BASE_HEADER {
+            objects.ordinal += 1;
+            let why = format!("object at byte {at} claims {object_size} bytes, less than its header; the rest of the file is not read");
+            each(reject(objects.ordinal, RejectKind::BadRecord, why), buses)
+                .map_err(BlfError::Sink)?;
+            skip_rest(&mut r).map_err(BlfError::Io)?;
+            break;
+        }
+        // Top-level objects are padded to 4 bytes.
+        let body_len = object_size - BASE_HEADER + object_size % 4;
+        let mut body = vec![0u8; body_len];
+        let got = read_full(&mut r, &mut body).map_err(BlfError::Io)?;
+        offset += (BASE_HEADER + got) as u64;
+        let body_len = object_size - BASE_HEADER;
+        if got < body_len {
+            objects.ordinal += 1;
+            // One loss, one reject: the cut container and the object begun before it.
+            let begun = objects.pending.len() - objects.consumed;
+            objects.pending.clear();
+            objects.consumed = 0;
+            let why = format!(
+                "file ends inside the {object_size}-byte object at byte {at} ({begun} bytes of an object begun before it are lost with it)"
+            );
+            each(reject(objects.ordinal, RejectKind::BadRecord, why), buses)
+                .map_err(BlfError::Sink)?;
+            break;
+        }
+        body.truncate(body_len);
+        if object_type == LOG_CONTAINER {
+            match unpack_container(&body) {
+                Ok(data) => objects.push(&data),
+                Err(why) => {
+                    objects.ordinal += 1;
+                    let why = format!("log container at byte {at}: {why}; its objects are lost");
+                    each(reject(objects.ordinal, RejectKind::BadRecord, why), buses)
+                        .map_err(BlfError::Sink)?;
+                    // The stream of inner objects breaks here: what was pending is unusable.
+                    objects.pending.clear();
+                    objects.consumed = 0;
+                    continue;
+                }
+            }
+        } else {
+            // An object outside any container is parsed as an inner one.
+            objects.push(&base);
+            objects.push(&body);
+        }
+        objects.drain(buses, &mut each).map_err(BlfError::Sink)?;
+    }
+    let left = objects.pending.len() - objects.consumed;
+    if left > 0 {
+        objects.ordinal += 1;
+        let why =
+            format!("{left} bytes after the last whole object: the file ends inside an object");
+        each(reject(objects.ordinal, RejectKind::BadRecord, why), buses).map_err(BlfError::Sink)?;
+    }
+    Ok(header)
+}
+
+fn read_file_header<R: Read, E>(r: &mut R) -> Result<BlfHeader, BlfError<E>> {
+    let mut head = [0u8; 144];
+    let got = read_full(r, &mut head).map_err(BlfError::Io)?;
+    if got < 4 || &head[..4] != FILE_SIGNATURE {
+        return Err(BlfError::NotBlf("the file does not start with LOGG".into()));
+    }
+    let header_size = u32_at(&head, 4) as usize;
+    if got < 72 || header_size < 72 {
+        return Err(BlfError::NotBlf(format!(
+            "the file header is {} bytes, expected at least 72",
+            got.min(header_size)
+        )));
+    }
+    if header_size > got {
+        let mut rest = vec![0u8; header_size - got];
+        if read_full(r, &mut rest).map_err(BlfError::Io)? < rest.len() {
+            return Err(BlfError::NotBlf("the file ends inside its header".into()));
+        }
+    } else if header_size < got {
+        // A header shorter than 144 bytes: what was read beyond it belongs to the objects.
+        return Err(BlfError::NotBlf(format!(
+            "a {header_size}-byte file header is not supported (expected 144)"
+        )));
+    }
+    let st: Vec<i64> = (0..8).map(|i| u16_at(&head, 40 + 2 * i) as i64).collect();
+    Ok(BlfHeader {
+        start_unix_ns: systemtime_ns(st[0], st[1], st[3], st[4], st[5], st[6], st[7]),
+        object_count: u32_at(&head, 32),
+    })
+}
+
+/// A SYSTEMTIME (year, month, day, hour, minute, second, ms), read as UTC as python-can does.
+fn systemtime_ns(y: i64, mo: i64, d: i64, h: i64, mi: i64, s: i64, ms: i64) -> Option<i64> {
+    if !(1970..=2200).contains(&y)
+        || !(1..=12).contains(&mo)
+        || !(1..=31).contains(&d)
+        || h > 23
+        || mi > 59
+        || s > 60
+        || ms > 999
+    {
+        return None;
+    }
+    let days = crate::asc::days_from_civil(y, mo, d);
+    Some((((days * 24 + h) * 60 + mi) * 60 + s) * 1_000_000_000 + ms * 1_000_000)
+}
+
+fn unpack_container(body: &[u8]) -> Result<Vec<u8>, String> {
+    if body.len() < 16 {
+        return Err(format!(
+            "{} bytes, too short for a container header",
+            body.len()
+        ));
+    }
+    let method = u16_at(body, 0);
+    let size = u32_at(body, 8) as usize;
+    let data = &body[16..];
+    match method {
+        0 => Ok(data.to_vec()),
+        2 => {
+            if size > MAX_CONTAINER {
+                return Err(format!("claims {size} uncompressed bytes"));
+            }
+            let mut out = Vec::with_capacity(size);
+            // Read to the stream's end, so its Adler-32 is checked.
+            flate2::read::ZlibDecoder::new(data)
+                .take(MAX_CONTAINER as u64 + 1)
+                .read_to_end(&mut out)
+                .map_err(|e| format!("zlib: {e}"))?;
+            if out.len() > MAX_CONTAINER {
+                return Err(format!("inflates beyond {MAX_CONTAINER} bytes"));
+            }
+            Ok(out)
+        }
+        m => Err(format!(
+            "unknown compression method {m} (expected 0 or 2, zlib)"
+        )),
+    }
+}
+
+/// The decompressed stream of inner objects, parsed as whole objects arrive.
+struct InnerObjects {
+    start_ns: i64,
+    ordinal: u64,
+    pending: Vec<u8>,
+    consumed: usize,
+}
+
+impl InnerObjects {
+    fn push(&mut self, data: &[u8]) {
+        if self.consumed > 0 {
+            self.pending.drain(..self.consumed);
+            self.consumed = 0;
+        }
+        self.pending.extend_from_slice(data);
+    }
+
+    fn drain<E>(
+        &mut self,
+        buses: &mut BusNames,
+        each: &mut impl FnMut(Record, &BusNames) -> Result<(), E>,
+    ) -> Result<(), E> {
+        loop {
+            let buf = &self.pending[self.consumed..];
+            if buf.len() < BASE_HEADER {
+                return Ok(());
+            }
+            // Inner objects are padded per type; the next one starts within a few bytes.
+            let Some(skip) = memchr::memmem::find(buf, OBJECT_SIGNATURE) else {
+                // Keep three bytes: a signature may straddle two containers.
+                let lost = buf.len() - 3;
+                if lost > 8 {
+                    self.ordinal += 1;
+                    each(
+                        reject(
+                            self.ordinal,
+                            RejectKind::BadRecord,
+                            format!("{lost} bytes without an object signature skipped"),
+                        ),
+                        buses,
+                    )?;
+                }
+                self.consumed += lost;
+                return Ok(());
+            };
+            if skip > 8 {
+                self.ordinal += 1;
+                each(
+                    reject(
+                        self.ordinal,
+                        RejectKind::BadRecord,
+                        format!("{skip} bytes without an object signature skipped"),
+                    ),
+                    buses,
+                )?;
+            }
+            let obj = &buf[skip..];
+            if obj.len() < BASE_HEADER {
+                self.consumed += skip;
+                return Ok(());
+            }
+            let object_size = u32_at(obj, 8) as usize;
+            if object_size < BASE_HEADER {
+                self.ordinal += 1;
+                self.consumed += skip + 4;
+                each(
+                    reject(
+                        self.ordinal,
+                        RejectKind::BadRecord,
+                        format!("object claims {object_size} bytes, less than its header"),
+                    ),
+                    buses,
+                )?;
+                continue;
+            }
+            if obj.len() < object_size {
+                self.consumed += skip;
+                if object_size > MAX_CONTAINER {
+                    self.ordinal += 1;
+                    self.consumed += 4;
+                    each(
+                        reject(
+                            self.ordinal,
+                            RejectKind::BadRecord,
+                            format!("object claims {object_size} bytes"),
+                        ),
+                        buses,
+                    )?;
+                    continue;
+                }
+                return Ok(()); // continues in the next container
+            }
+            self.ordinal += 1;
+            let rec = parse_object(&obj[..object_size], self.start_ns, self.ordinal, buses);
+            self.consumed += skip + object_size;
+            each(rec, buses)?;
+        }
+    }
+}
+
+/// One whole inner object (header and body).
+fn parse_object(obj: &[u8], start_ns: i64, ordinal: u64, buses: &mut BusNames) -> Record {
+    let header_size = u16_at(obj, 4) as usize;
+    let header_version = u16_at(obj, 6);
+    let object_type = u32_at(obj, 12);
+    let bad = |kind, why: String| reject(ordinal, kind, why);
+    let min_header = match header_version {
+        1 => 32,
+        2 => 40,
+        v => {
+            return bad(
+                RejectKind::Unsupported,
+                format!("object header version {v} (expected 1 or 2)"),
+            )
+        }
+    };
+    if header_size < min_header || header_size > obj.len() {
+        return bad(
+            RejectKind::BadRecord,
+            format!(
+                "object header of {header_size} bytes in a {}-byte object",
+                obj.len()
+            ),
+        );
+    }
+    let flags = u32_at(obj, 16);
+    let ticks = u64_at(obj, 24);
+    let body = &obj[header_size..];
+    let unit_ns: i64 = match flags {
+        1 => 10_000,
+        _ => 1, // 2 (one nanosecond); python-can reads anything but 1 so
+    };
+    let Some(t_ns) = i64::try_from(ticks)
+        .ok()
+        .and_then(|t| t.checked_mul(unit_ns))
+        .and_then(|t| t.checked_add(start_ns))
+    else {
+        return bad(
+            RejectKind::BadTimestamp,
+            format!("timestamp {ticks} does not fit the clock"),
+        );
+    };
+    let frame = match object_type {
+        CAN_MESSAGE | CAN_MESSAGE2 => can_message(body, t_ns, ordinal, buses),
+        CAN_FD_MESSAGE => can_fd_message(body, t_ns, ordinal, buses),
+        CAN_FD_MESSAGE_64 => {
+            // Where an extended-data offset (from the object's start) is given, the data ends
+            // there (python-can #1905).
+            let ext = body.get(35).copied().unwrap_or(0) as usize;
+            let end = if ext > header_size {
+                (ext - header_size).min(body.len())
+            } else {
+                body.len()
+            };
+            can_fd_message_64(&body[..end.max(40.min(body.len()))], t_ns, ordinal, buses)
+        }
+        CAN_ERROR | CAN_ERROR_EXT => can_error(object_type, body, t_ns, ordinal, buses),
+        _ => return Record::Meta,
+    };
+    match frame {
+        Ok(f) => Record::Frame(f),
+        Err(why) => bad(RejectKind::BadRecord, why),
+    }
+}
+
+fn need(body: &[u8], n: usize, what: &str) -> Result<(), String> {
+    if body.len() < n {
+        return Err(format!(
+            "{what} body of {} bytes, expected at least {n}",
+            body.len()
+        ));
+    }
+    Ok(())
+}
+
+fn frame_at(t_ns: i64, ordinal: u64, channel: u16, raw_id: u32, buses: &mut BusNames) -> CanFrame {
+    let mut f = CanFrame::new(t_ns, ordinal);
+    f.bus = buses.intern(channel.to_string().as_bytes());
+    f.extended = raw_id & EXTENDED_ID != 0;
+    f.id = raw_id & 0x1FFF_FFFF;
+    f
+}
+
+/// CAN_MESSAGE and CAN_MESSAGE2: channel u16, flags u8 (0x80 remote), dlc u8, id u32, data[8].
+fn can_message(
+    body: &[u8],
+    t_ns: i64,
+    ordinal: u64,
+    buses: &mut BusNames,
+) -> Result<CanFrame, String> {
+    need(body, 16, "CAN_MESSAGE")?;
+    let mut f = frame_at(t_ns, ordinal, u16_at(body, 0), u32_at(body, 4), buses);
+    f.remote = body[2] & 0x80 != 0;
+    f.dlc = body[3];
+    if f.dlc > 15 {
+        return Err(format!("DLC {} (expected 0..=15)", f.dlc));
+    }
+    if !f.remote {
+        let len = len_for_dlc(f.dlc, false).unwrap_or(8);
+        f.len = len as u8;
+        f.data[..len].copy_from_slice(&body[8..8 + len]);
+    }
+    Ok(f)
+}
+
+/// CAN_FD_MESSAGE: channel u16, flags u8, dlc u8, id u32, frame length u32, bit count u8,
+/// FD flags u8 (EDL 1, BRS 2, ESI 4), valid bytes u8, 5 reserved, data[64].
+fn can_fd_message(
+    body: &[u8],
+    t_ns: i64,
+    ordinal: u64,
+    buses: &mut BusNames,
+) -> Result<CanFrame, String> {
+    need(body, 20, "CAN_FD_MESSAGE")?;
+    let mut f = frame_at(t_ns, ordinal, u16_at(body, 0), u32_at(body, 4), buses);
+    let fd_flags = body[13];
+    f.fd = fd_flags & 0x1 != 0;
+    f.brs = fd_flags & 0x2 != 0;
+    f.esi = fd_flags & 0x4 != 0;
+    f.remote = body[2] & 0x80 != 0;
+    f.dlc = body[3];
+    let valid = body[14] as usize;
+    fd_payload(&mut f, valid, &body[20..])?;
+    Ok(f)
+}
+
+/// CAN_FD_MESSAGE_64: a 40-byte head (channel u8, dlc u8, valid bytes u8, tx count u8, id u32,
+/// frame length u32, flags u32 (0x10 remote, 0x1000 EDL, 0x2000 BRS, 0x4000 ESI), bit rates and
+/// offsets, bit count u16, dir u8, ext data offset u8, crc u32), then the data.
+fn can_fd_message_64(
+    body: &[u8],
+    t_ns: i64,
+    ordinal: u64,
+    buses: &mut BusNames,
+) -> Result<CanFrame, String> {
+    need(body, 40, "CAN_FD_MESSAGE_64")?;
+    let mut f = frame_at(t_ns, ordinal, body[0] as u16, u32_at(body, 4), buses);
+    let flags = u32_at(body, 12);
+    f.remote = flags & 0x0010 != 0;
+    f.fd = flags & 0x1000 != 0;
+    f.brs = flags & 0x2000 != 0;
+    f.esi = flags & 0x4000 != 0;
+    f.dlc = body[1];
+    let valid = body[2] as usize;
+    let mut data = [0u8; MAX_DATA];
+    let avail = &body[40..];
+    let n = avail.len().min(valid).min(MAX_DATA);
+    data[..n].copy_from_slice(&avail[..n]); // short data is zero-padded, as CANoe does
+    fd_payload(&mut f, valid, &data)?;
+    Ok(f)
+}
+
+fn fd_payload(f: &mut CanFrame, valid: usize, data: &[u8]) -> Result<(), String> {
+    if f.dlc > 15 {
+        return Err(format!("DLC {} (expected 0..=15)", f.dlc));
+    }
+    if f.remote {
+        return Ok(());
+    }
+    let len = len_for_dlc(f.dlc, f.fd).unwrap_or(8);
+    if valid != len {
+        return Err(format!(
+            "DLC {} means {len} data bytes, the object says {valid}",
+            f.dlc
+        ));
+    }
+    if len > data.len() {
+        return Err(format!("{len} data bytes, the object holds {}", data.len()));
+    }
+    f.len = len as u8;
+    f.data[..len].copy_from_slice(&data[..len]);
+    Ok(())
+}
+
+/// CAN_ERROR (channel u16, length u16) and CAN_ERROR_EXT (channel u16, length u16, flags u32,
+/// ecc u8, position u8, dlc u8, pad, frame length u32, id u32, ext flags u16, pad, data[8]).
+fn can_error(
+    kind: u32,
+    body: &[u8],
+    t_ns: i64,
+    ordinal: u64,
+    buses: &mut BusNames,
+) -> Result<CanFrame, String> {
+    need(body, 4, "CAN_ERROR")?;
+    let mut f = frame_at(t_ns, ordinal, u16_at(body, 0), 0, buses);
+    f.error = true;
+    if kind == CAN_ERROR_EXT && body.len() >= 32 {
+        let raw = u32_at(body, 16);
+        f.extended = raw & EXTENDED_ID != 0;
+        f.id = raw & 0x1FFF_FFFF;
+        f.dlc = body[10].min(15);
+        let len = len_for_dlc(f.dlc, false).unwrap_or(8);
+        f.len = len as u8;
+        f.data[..len].copy_from_slice(&body[24..24 + len]);
+    }
+    Ok(f)
+}
+
+fn reject(ordinal: u64, kind: RejectKind, why: String) -> Record {
+    Record::Reject(Reject::new(ordinal, kind, why, b""))
+}
+
+fn read_full(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut n = 0;
+    while n < buf.len() {
+        match r.read(&mut buf[n..]) {
+            Ok(0) => break,
+            Ok(k) => n += k,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(n)
+}
+
+/// Reads to the end, so the manifest's hash still covers the whole file.
+fn skip_rest(r: &mut impl Read) -> std::io::Result<()> {
+    std::io::copy(r, &mut std::io::sink()).map(|_| ())
+}
+
+fn u16_at(b: &[u8], i: usize) -> u16 {
+    u16::from_le_bytes([b[i], b[i + 1]])
+}
+fn u32_at(b: &[u8], i: usize) -> u32 {
+    u32::from_le_bytes(b[i..i + 4].try_into().unwrap())
+}
+fn u64_at(b: &[u8], i: usize) -> u64 {
+    u64::from_le_bytes(b[i..i + 8].try_into().unwrap())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Write;
+
+    /// An inner object: LOBJ header version 1 (ns clock) and `body`, padded to 4 bytes.
+    fn object(kind: u32, t_ns: u64, body: &[u8]) -> Vec<u8> {
+        let size = 32 + body.len();
+        let mut o = Vec::new();
+        o.extend_from_slice(b"LOBJ");
+        o.extend_from_slice(&32u16.to_le_bytes());
+        o.extend_from_slice(&1u16.to_le_bytes());
+        o.extend_from_slice(&(size as u32).to_le_bytes());
+        o.extend_from_slice(&kind.to_le_bytes());
+        o.extend_from_slice(&2u32.to_le_bytes()); // one-nanosecond clock
+        o.extend_from_slice(&[0; 4]);
+        o.extend_from_slice(&t_ns.to_le_bytes());
+        o.extend_from_slice(body);
+        while o.len() % 4 != 0 {
+            o.push(0);
+        }
+        o
+    }
+
+    fn container(inner: &[u8]) -> Vec<u8> {
+        let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::default());
+        z.write_all(inner).unwrap();
+        let z = z.finish().unwrap();
+        let mut body = Vec::new();
+        body.extend_from_slice(&2u16.to_le_bytes());
+        body.extend_from_slice(&[0; 6]);
+        body.extend_from_slice(&(inner.len() as u32).to_le_bytes());
+        body.extend_from_slice(&[0; 4]);
+        body.extend_from_slice(&z);
+        let size = 16 + body.len();
+        let mut o = Vec::new();
+        o.extend_from_slice(b"LOBJ");
+        o.extend_from_slice(&16u16.to_le_bytes());
+        o.extend_from_slice(&1u16.to_le_bytes());
+        o.extend_from_slice(&(size as u32).to_le_bytes());
+        o.extend_from_slice(&LOG_CONTAINER.to_le_bytes());
+        o.extend_from_slice(&body);
+        o.resize(o.len() + size % 4, 0);
+        o
+    }
+
+    /// A 144-byte file header starting 2023-11-14 22:13:20.000 UTC (1_700_000_000 s).
+    fn file(containers: &[Vec<u8>]) -> Vec<u8> {
+        let mut h = vec![0u8; 144];
+        h[..4].copy_from_slice(b"LOGG");
+        h[4..8].copy_from_slice(&144u32.to_le_bytes());
+        for (i, v) in [2023u16, 11, 2, 14, 22, 13, 20, 0].iter().enumerate() {
+            h[40 + 2 * i..42 + 2 * i].copy_from_slice(&v.to_le_bytes());
+        }
+        containers.iter().fold(h, |mut f, c| {
+            f.extend_from_slice(c);
+            f
+        })
+    }
+
+    fn read(bytes: &[u8]) -> (Vec<Record>, BusNames, BlfHeader) {
+        let mut buses = BusNames::default();
+        let mut out = Vec::new();
+        let h = for_each_record(bytes, &mut buses, |r, _| {
+            out.push(r);
+            Ok::<(), ()>(())
+        })
+        .unwrap();
+        (out, buses, h)
+    }
+
+    fn can_message2(channel: u16, id: u32, data: &[u8]) -> Vec<u8> {
+        let mut b = Vec::new();
+        b.extend_from_slice(&channel.to_le_bytes());
+        b.push(0);
+        b.push(data.len() as u8);
+        b.extend_from_slice(&id.to_le_bytes());
+        let mut d = [0u8; 8];
+        d[..data.len()].copy_from_slice(data);
+        b.extend_from_slice(&d);
+        b.extend_from_slice(&[0; 8]); // frame length, bit count, reserved
+        b
+    }
+
+    fn can_fd_64(channel: u8, id: u32, flags: u32, dlc: u8, data: &[u8]) -> Vec<u8> {
+        let mut b = vec![channel, dlc, data.len() as u8, 0];
+        b.extend_from_slice(&id.to_le_bytes());
+        b.extend_from_slice(&0u32.to_le_bytes()); // frame length
+        b.extend_from_slice(&flags.to_le_bytes());
+        b.extend_from_slice(&[0; 16]); // bit rates, offsets
+        b.extend_from_slice(&[0, 0, 0, 0]); // bit count, dir, ext data offset
+        b.extend_from_slice(&[0; 4]); // crc
+        b.extend_from_slice(data);
+        b
+    }
+
+    fn frames(recs: &[Record]) -> Vec<CanFrame> {
+        recs.iter()
+            .filter_map(|r| match r {
+                Record::Frame(f) => Some(*f),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn message2_fd64_error_and_text_objects_across_containers() {
+        let mut inner = object(CAN_MESSAGE2, 1_000, &can_message2(1, 0x123, &[1, 2, 3]));
+        let fd: Vec<u8> = (0..20).collect();
+        // DLC 11 = 20 bytes, EDL | BRS, extended id.
+        inner.extend(object(
+            CAN_FD_MESSAGE_64,
+            2_000,
+            &can_fd_64(2, 0x8000_0ABC, 0x3000, 11, &fd),
+        ));
+        let mut err = vec![0u8; 32];
+        err[..2].copy_from_slice(&1u16.to_le_bytes());
+        inner.extend(object(CAN_ERROR_EXT, 3_000, &err));
+        inner.extend(object(65, 4_000, b"app text\0\0\0\0"));
+        // One object straddles the two containers.
+        let cut = inner.len() / 2 + 5;
+        let bytes = file(&[container(&inner[..cut]), container(&inner[cut..])]);
+        let (recs, buses, h) = read(&bytes);
+        assert_eq!(h.start_unix_ns, Some(1_700_000_000_000_000_000));
+        assert_eq!(recs.len(), 4, "{recs:?}");
+        assert_eq!(recs[3], Record::Meta);
+        let f = frames(&recs);
+        assert_eq!(f.len(), 3);
+        assert_eq!(
+            (f[0].id, f[0].extended, f[0].payload()),
+            (0x123, false, &[1u8, 2, 3][..])
+        );
+        assert_eq!(f[0].t_ns, 1_700_000_000_000_001_000);
+        assert_eq!(buses.name(f[0].bus), "1");
+        assert_eq!(
+            (f[1].id, f[1].extended, f[1].fd, f[1].brs, f[1].esi),
+            (0xABC, true, true, true, false)
+        );
+        assert_eq!((f[1].dlc, f[1].payload()), (11, &fd[..]));
+        assert_eq!(buses.name(f[1].bus), "2");
+        assert!(f[2].error);
+        assert_eq!(f.iter().map(|f| f.line).collect::<Vec<_>>(), [1, 2, 3]);
+    }
+
+    #[test]
+    fn a_damaged_container_is_one_reject_and_the_next_one_reads() {
+        let a = object(CAN_MESSAGE, 10, &can_message2(1, 0x10, &[1])[..16]);
+        let b = object(CAN_MESSAGE, 20, &can_message2(1, 0x20, &[2])[..16]);
+        let mut bad = container(&b);
+        let n = bad.len();
+        bad[n - 12] ^= 0xFF; // inside the deflate stream
+        bad[n - 13] ^= 0xFF;
+        let c = object(CAN_MESSAGE, 30, &can_message2(1, 0x30, &[3])[..16]);
+        let bytes = file(&[container(&a), bad, container(&c)]);
+        let (recs, _, _) = read(&bytes);
+        assert_eq!(recs.len(), 3, "{recs:?}");
+        let Record::Reject(r) = &recs[1] else {
+            panic!("{:?}", recs[1])
+        };
+        assert_eq!(r.kind, RejectKind::BadRecord);
+        assert!(r.detail.contains("log container at byte"), "{}", r.detail);
+        assert_eq!(
+            frames(&recs).iter().map(|f| f.id).collect::<Vec<_>>(),
+            [0x10, 0x30]
+        );
+    }
+
+    #[test]
+    fn a_cut_file_ends_with_a_reject_not_silence() {
+        let mut inner = Vec::new();
+        for k in 0..50u32 {
+            inner.extend(object(
+                CAN_MESSAGE,
+                k as u64,
+                &can_message2(1, k, &[k as u8])[..16],
+            ));
+        }
+        let whole = file(&[container(&inner[..700]), container(&inner[700..])]);
+        let (all, _, _) = read(&whole);
+        assert_eq!(frames(&all).len(), 50);
+        // Cut inside the second container: the first one's objects stay, the loss is named.
+        let cut = &whole[..whole.len() - 20];
+        let (recs, _, _) = read(cut);
+        let last = recs.last().unwrap();
+        assert!(
+            matches!(last, Record::Reject(r) if r.detail.contains("file ends inside")),
+            "{last:?}"
+        );
+        assert_eq!(frames(&recs).len(), 700 / 48 + usize::from(700 % 48 >= 48));
+    }
+
+    #[test]
+    fn an_fd_object_whose_dlc_and_byte_count_disagree_is_a_reject() {
+        let data = [0u8; 12];
+        let bytes = file(&[container(&object(
+            CAN_FD_MESSAGE_64,
+            0,
+            &can_fd_64(1, 5, 0x1000, 10, &data),
+        ))]);
+        let (recs, _, _) = read(&bytes);
+        assert!(
+            matches!(&recs[0], Record::Reject(r) if r.detail.contains("DLC 10 means 16")),
+            "{recs:?}"
+        );
+    }
+
+    #[test]
+    fn not_blf_is_an_error() {
+        let mut buses = BusNames::default();
+        let e = for_each_record(&b"(1.0) can0 123#00\n"[..], &mut buses, |_, _| {
+            Ok::<(), ()>(())
+        });
+        assert!(matches!(e, Err(BlfError::NotBlf(_))));
+    }
+}

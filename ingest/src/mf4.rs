@@ -1,0 +1,1183 @@
+//! ASAM MDF 4 bus logging (`.mf4`), as CANedge, Vector and asammdf (python-can's MF4Writer) write it.
+//!
+//! The file is a graph of blocks: the header (`##HD`, the measurement start) links data groups
+//! (`##DG`), each with channel groups (`##CG`) of channels (`##CN`). A bus-logging channel group
+//! holds one composed channel, `CAN_DataFrame`, `CAN_RemoteFrame` or `CAN_ErrorFrame`, whose
+//! components (`.BusChannel`, `.ID`, `.IDE`, `.DLC`, `.DataLength`, `.DataBytes`, `.BRS`, `.ESI`,
+//! `.EDL`) are found by name; the master channel gives the time. A data group's records are a
+//! stream over `##DT` blocks, deflated `##DZ` blocks (plain or transposed) and `##DL`/`##HL`
+//! lists: sorted (one channel group) or unsorted (records prefixed by their group's record id).
+//! `DataBytes` is either fixed bytes in the record or variable-length (VLSD): an `##SD` stream
+//! (sorted) or a VLSD channel group's records (unsorted).
+//!
+//! Each data group is read as a stream, one block at a time, and the groups are merged by time,
+//! so the frames come out in time order with memory flat. Every record is a frame, a record of
+//! a group that carries no frame (counted as such), or a reject naming its group and record.
+
+use crate::frame::{len_for_dlc, BusNames, CanFrame, MAX_DATA};
+use crate::record::{Record, Reject, RejectKind};
+use std::borrow::Cow;
+use std::io::Read;
+
+/// A block that inflates beyond this is damage, not data (writers use a few MiB).
+const MAX_BLOCK: u64 = 256 << 20;
+/// A record or VLSD value beyond this is damage (a CAN record is under 100 bytes).
+const MAX_RECORD: usize = 1 << 20;
+
+#[derive(Debug, thiserror::Error)]
+pub enum Mf4Error<E> {
+    #[error("not an MDF 4 file: {0}")]
+    NotMf4(String),
+    #[error("MDF block structure: {0}")]
+    Structure(String),
+    #[error(transparent)]
+    Sink(E),
+}
+
+/// What the header says.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Mf4Header {
+    /// Measurement start, ns since the Unix epoch (UTC, or local time where the file says so).
+    pub start_unix_ns: Option<i64>,
+    pub version: u16,
+}
+
+/// Reads the whole file (mapped), handing each record to `each` in time order.
+pub fn for_each_record<E>(
+    buf: &[u8],
+    buses: &mut BusNames,
+    mut each: impl FnMut(Record, &BusNames) -> Result<(), E>,
+) -> Result<Mf4Header, Mf4Error<E>> {
+    let file = File { buf };
+    let header = file.header().map_err(Mf4Error::NotMf4)?;
+    let start = header.start_unix_ns.unwrap_or(0);
+    let mut cursors = Vec::new();
+    let mut dg_at = file.hd_first_dg().map_err(Mf4Error::Structure)?;
+    let mut seen = 0;
+    while dg_at != 0 {
+        seen += 1;
+        if seen > 1_000_000 {
+            return Err(Mf4Error::Structure("data group chain loops".into()));
+        }
+        let dg = file.block(dg_at, b"DG").map_err(Mf4Error::Structure)?;
+        let group = DataGroup::read(&file, &dg, cursors.len() + 1).map_err(Mf4Error::Structure)?;
+        cursors.push(Cursor::new(&file, group, start, buses).map_err(Mf4Error::Structure)?);
+        dg_at = dg.link(0);
+    }
+    let mut ordinal = 0u64;
+    for c in cursors.iter_mut() {
+        c.advance(&file, &mut ordinal, buses);
+    }
+    // Merge the groups by time; ties go to the earlier group, as asammdf concatenates them.
+    loop {
+        let next = cursors
+            .iter()
+            .enumerate()
+            .filter_map(|(i, c)| c.head.as_ref().map(|h| (h.0, i)))
+            .min();
+        let Some((_, i)) = next else { break };
+        let (_, rec) = cursors[i].head.take().expect("head");
+        each(rec, buses).map_err(Mf4Error::Sink)?;
+        cursors[i].advance(&file, &mut ordinal, buses);
+    }
+    Ok(header)
+}
+
+struct File<'a> {
+    buf: &'a [u8],
+}
+
+/// A block: its links and its data section.
+struct Block<'a> {
+    at: u64,
+    links: Vec<u64>,
+    data: &'a [u8],
+}
+
+impl Block<'_> {
+    fn link(&self, i: usize) -> u64 {
+        self.links.get(i).copied().unwrap_or(0)
+    }
+}
+
+impl<'a> File<'a> {
+    fn header(&self) -> Result<Mf4Header, String> {
+        let b = self.buf;
+        if b.len() < 64 {
+            return Err(format!(
+                "{} bytes, shorter than the 64-byte identification block",
+                b.len()
+            ));
+        }
+        if &b[..8] != b"MDF     " && &b[..8] != b"UnFinMF " {
+            return Err("the file does not start with `MDF     `".into());
+        }
+        let version = u16::from_le_bytes([b[28], b[29]]);
+        if !(400..500).contains(&version) {
+            return Err(format!(
+                "version {version} (expected 4.x; MDF 3 is not bus logging)"
+            ));
+        }
+        let hd = self.block(64, b"HD")?;
+        if hd.data.len() < 16 {
+            return Err("the header block is too short".into());
+        }
+        let ns = u64::from_le_bytes(hd.data[..8].try_into().unwrap());
+        Ok(Mf4Header {
+            start_unix_ns: i64::try_from(ns).ok().filter(|&n| n > 0),
+            version,
+        })
+    }
+
+    fn hd_first_dg(&self) -> Result<u64, String> {
+        Ok(self.block(64, b"HD")?.link(0))
+    }
+
+    /// The block at `at`, checked to be of kind `id` (`DG`, `CG`, …).
+    fn block(&self, at: u64, id: &[u8; 2]) -> Result<Block<'a>, String> {
+        let b = self.any_block(at)?;
+        let kind = &self.buf[at as usize + 2..at as usize + 4];
+        if kind != id {
+            return Err(format!(
+                "block at byte {at} is ##{}, expected ##{}",
+                String::from_utf8_lossy(kind),
+                String::from_utf8_lossy(id)
+            ));
+        }
+        Ok(b)
+    }
+
+    fn any_block(&self, at: u64) -> Result<Block<'a>, String> {
+        let len = self.buf.len() as u64;
+        if !at.is_multiple_of(8) || at.checked_add(24).is_none_or(|e| e > len) {
+            return Err(format!(
+                "a link to byte {at} points outside the {len}-byte file"
+            ));
+        }
+        let h = &self.buf[at as usize..at as usize + 24];
+        if &h[..2] != b"##" {
+            return Err(format!("no block at byte {at}"));
+        }
+        let size = u64::from_le_bytes(h[8..16].try_into().unwrap());
+        let nlinks = u64::from_le_bytes(h[16..24].try_into().unwrap());
+        let end = at.checked_add(size).filter(|&e| e <= len);
+        let links_end = nlinks.checked_mul(8).and_then(|l| l.checked_add(24));
+        let (Some(end), Some(links_end)) = (end, links_end) else {
+            return Err(format!(
+                "block at byte {at} claims {size} bytes, past the end of the file"
+            ));
+        };
+        if links_end > size {
+            return Err(format!(
+                "block at byte {at}: {nlinks} links do not fit its {size} bytes"
+            ));
+        }
+        let links = (0..nlinks as usize)
+            .map(|i| {
+                let o = at as usize + 24 + 8 * i;
+                u64::from_le_bytes(self.buf[o..o + 8].try_into().unwrap())
+            })
+            .collect();
+        Ok(Block {
+            at,
+            links,
+            data: &self.buf[(at + links_end) as usize..end as usize],
+        })
+    }
+
+    fn text(&self, at: u64) -> Result<String, String> {
+        if at == 0 {
+            return Ok(String::new());
+        }
+        let b = self.any_block(at)?;
+        let d = b.data;
+        let end = d.iter().position(|&c| c == 0).unwrap_or(d.len());
+        Ok(String::from_utf8_lossy(&d[..end]).into_owned())
+    }
+
+    /// The data blocks a `dg_data` or `cn_data` link leads to, in order.
+    fn data_blocks(&self, at: u64) -> Result<Vec<u64>, String> {
+        let mut out = Vec::new();
+        if at == 0 {
+            return Ok(out);
+        }
+        let b = self.any_block(at)?;
+        let kind = &self.buf[at as usize + 2..at as usize + 4];
+        match kind {
+            b"DT" | b"DZ" | b"SD" | b"RD" => out.push(at),
+            b"HL" => return self.data_blocks(b.link(0)),
+            b"DL" => {
+                let mut dl = Some(b);
+                let mut n = 0;
+                while let Some(list) = dl {
+                    n += 1;
+                    if n > 1_000_000 {
+                        return Err("data list chain loops".into());
+                    }
+                    out.extend(list.links.iter().skip(1).copied().filter(|&l| l != 0));
+                    dl = match list.link(0) {
+                        0 => None,
+                        next => Some(self.block(next, b"DL")?),
+                    };
+                }
+            }
+            other => {
+                return Err(format!(
+                    "data at byte {at} is ##{}: not supported (expected ##DT, ##DZ, ##DL or ##HL)",
+                    String::from_utf8_lossy(other)
+                ))
+            }
+        }
+        Ok(out)
+    }
+
+    /// One data block's bytes: as stored, or inflated (and untransposed) for `##DZ`.
+    fn block_bytes(&self, at: u64) -> Result<Cow<'a, [u8]>, String> {
+        let b = self.any_block(at)?;
+        if &self.buf[at as usize + 2..at as usize + 4] != b"DZ" {
+            return Ok(Cow::Borrowed(b.data));
+        }
+        let d = b.data;
+        if d.len() < 24 {
+            return Err(format!("##DZ at byte {at} is too short"));
+        }
+        let zip_type = d[2];
+        let columns = u32::from_le_bytes(d[4..8].try_into().unwrap()) as usize;
+        let org_len = u64::from_le_bytes(d[8..16].try_into().unwrap());
+        let zlen = u64::from_le_bytes(d[16..24].try_into().unwrap());
+        if org_len > MAX_BLOCK || zlen > (d.len() - 24) as u64 {
+            return Err(format!(
+                "##DZ at byte {at} claims {org_len} bytes from {zlen}"
+            ));
+        }
+        let mut out = Vec::with_capacity(org_len as usize);
+        // One byte past the promised length, so the decoder reaches the stream's end and checks
+        // its Adler-32: a damaged stream is an error, not garbage records.
+        flate2::read::ZlibDecoder::new(&d[24..24 + zlen as usize])
+            .take(org_len + 1)
+            .read_to_end(&mut out)
+            .map_err(|e| format!("##DZ at byte {at}: deflate: {e}"))?;
+        if out.len() as u64 != org_len {
+            return Err(format!(
+                "##DZ at byte {at} inflates to {} bytes, expected {org_len}",
+                out.len()
+            ));
+        }
+        match zip_type {
+            0 => {}
+            1 if columns > 0 => {
+                // Transposed: the first rows*columns bytes were stored column by column.
+                let rows = out.len() / columns;
+                let mut plain = out.clone();
+                for c in 0..columns {
+                    for r in 0..rows {
+                        plain[r * columns + c] = out[c * rows + r];
+                    }
+                }
+                out = plain;
+            }
+            z => return Err(format!("##DZ at byte {at}: zip type {z} (expected 0 or 1)")),
+        }
+        Ok(Cow::Owned(out))
+    }
+}
+
+/// Where a value sits in a record.
+#[derive(Clone, Copy, Debug)]
+struct Field {
+    byte: usize,
+    bit: u32,
+    bits: u32,
+    data_type: u8,
+    invalid_bit: Option<u32>,
+}
+
+impl Field {
+    fn read(cn: &Block) -> Result<Field, String> {
+        let d = cn.data;
+        if d.len() < 24 {
+            return Err(format!("channel block at byte {} is too short", cn.at));
+        }
+        let flags = u32::from_le_bytes(d[12..16].try_into().unwrap());
+        Ok(Field {
+            data_type: d[2],
+            bit: d[3] as u32,
+            byte: u32::from_le_bytes(d[4..8].try_into().unwrap()) as usize,
+            bits: u32::from_le_bytes(d[8..12].try_into().unwrap()),
+            invalid_bit: (flags & 0x2 != 0)
+                .then(|| u32::from_le_bytes(d[16..20].try_into().unwrap())),
+        })
+    }
+
+    /// An unsigned integer (little- or big-endian), `None` where the record is too short.
+    fn uint(&self, rec: &[u8]) -> Option<u64> {
+        let nbytes = ((self.bit + self.bits).div_ceil(8)) as usize;
+        if self.bits == 0 || self.bits > 64 || nbytes > 9 {
+            return None;
+        }
+        let raw = rec.get(self.byte..self.byte + nbytes)?;
+        let mut v: u128 = 0;
+        if self.data_type == 1 || self.data_type == 3 {
+            for &b in raw {
+                v = (v << 8) | b as u128;
+            }
+            v >>= (nbytes * 8) as u32 - self.bit - self.bits;
+        } else {
+            for (i, &b) in raw.iter().enumerate() {
+                v |= (b as u128) << (8 * i);
+            }
+            v >>= self.bit;
+        }
+        Some((v & ((1u128 << self.bits) - 1)) as u64)
+    }
+
+    /// A number as f64: integers (signed or not) and IEEE floats.
+    fn number(&self, rec: &[u8]) -> Option<f64> {
+        let raw = self.uint(rec)?;
+        Some(match (self.data_type, self.bits) {
+            (4 | 5, 64) => f64::from_bits(raw),
+            (4 | 5, 32) => f32::from_bits(raw as u32) as f64,
+            (2 | 3, n) => ((raw << (64 - n)) as i64 >> (64 - n)) as f64,
+            (0 | 1, _) => raw as f64,
+            _ => return None,
+        })
+    }
+
+    fn bytes<'r>(&self, rec: &'r [u8]) -> Option<&'r [u8]> {
+        rec.get(self.byte..self.byte + (self.bits / 8) as usize)
+    }
+
+    fn is_invalid(&self, rec: &[u8], inval_start: usize) -> bool {
+        self.invalid_bit.is_some_and(|b| {
+            rec.get(inval_start + (b / 8) as usize)
+                .is_some_and(|&byte| byte & (1 << (b % 8)) != 0)
+        })
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum FrameKind {
+    Data,
+    Remote,
+    Error,
+}
+
+/// Where the bytes of a variable-length `DataBytes` are.
+#[derive(Clone, Debug)]
+enum Vlsd {
+    /// Sorted: the record holds an offset into this `##SD` stream.
+    Stream(Vec<u64>),
+    /// Unsorted: the bytes come as records of this channel group (by its position).
+    Group(usize),
+}
+
+/// A bus-logging channel group's layout.
+#[derive(Clone, Debug, Default)]
+struct FrameLayout {
+    kind: Option<FrameKind>,
+    frame: Option<Field>,
+    bus: Option<Field>,
+    id: Option<Field>,
+    ide: Option<Field>,
+    dlc: Option<Field>,
+    data_length: Option<Field>,
+    data_bytes: Option<Field>,
+    vlsd: Option<Vlsd>,
+    brs: Option<Field>,
+    esi: Option<Field>,
+    edl: Option<Field>,
+}
+
+#[derive(Clone, Debug)]
+struct ChannelGroup {
+    record_id: u64,
+    /// Bytes after the record id: data bytes + invalidation bytes (for VLSD: none, length-prefixed).
+    data_bytes: usize,
+    inval_bytes: usize,
+    is_vlsd: bool,
+    address: u64,
+    time: Option<(Field, Conversion)>,
+    layout: FrameLayout,
+}
+
+#[derive(Clone, Copy, Debug)]
+enum Conversion {
+    Identity,
+    Linear { offset: f64, factor: f64 },
+}
+
+impl Conversion {
+    fn read(file: &File, at: u64) -> Result<Conversion, String> {
+        if at == 0 {
+            return Ok(Conversion::Identity);
+        }
+        let cc = file.block(at, b"CC")?;
+        let d = cc.data;
+        match d.first() {
+            Some(0) => Ok(Conversion::Identity),
+            Some(1) if d.len() >= 40 => Ok(Conversion::Linear {
+                offset: f64::from_le_bytes(d[24..32].try_into().unwrap()),
+                factor: f64::from_le_bytes(d[32..40].try_into().unwrap()),
+            }),
+            t => Err(format!(
+                "conversion at byte {at}: type {t:?} for the time channel (expected identity or linear)"
+            )),
+        }
+    }
+    fn apply(self, x: f64) -> f64 {
+        match self {
+            Conversion::Identity => x,
+            Conversion::Linear { offset, factor } => offset + factor * x,
+        }
+    }
+}
+
+struct DataGroup {
+    index: usize,
+    rec_id_size: usize,
+    groups: Vec<ChannelGroup>,
+    data: Vec<u64>,
+}
+
+impl DataGroup {
+    fn read(file: &File, dg: &Block, index: usize) -> Result<DataGroup, String> {
+        let rec_id_size = *dg.data.first().unwrap_or(&0) as usize;
+        if ![0, 1, 2, 4, 8].contains(&rec_id_size) {
+            return Err(format!("data group {index}: record id size {rec_id_size}"));
+        }
+        let mut groups = Vec::new();
+        let mut cg_at = dg.link(1);
+        while cg_at != 0 {
+            let cg = file.block(cg_at, b"CG")?;
+            groups.push(ChannelGroup::read(file, &cg, index)?);
+            cg_at = cg.link(0);
+            if groups.len() > 65536 {
+                return Err(format!("data group {index}: channel group chain loops"));
+            }
+        }
+        // Unsorted VLSD: the CN's data link names a channel group of this data group.
+        let addresses: Vec<u64> = groups.iter().map(|g| g.address).collect();
+        for g in groups.iter_mut() {
+            if let Some(Vlsd::Stream(blocks)) = &g.layout.vlsd {
+                if let [one] = blocks[..] {
+                    if let Some(pos) = addresses.iter().position(|&a| a == one) {
+                        g.layout.vlsd = Some(Vlsd::Group(pos));
+                    }
+                }
+            }
+        }
+        if rec_id_size == 0 && groups.iter().filter(|g| !g.is_vlsd).count() > 1 {
+            return Err(format!(
+                "data group {index}: several channel groups without record ids"
+            ));
+        }
+        Ok(DataGroup {
+            index,
+            rec_id_size,
+            groups,
+            data: file.data_blocks(dg.link(2))?,
+        })
+    }
+}
+
+impl ChannelGroup {
+    fn read(file: &File, cg: &Block, dg_index: usize) -> Result<ChannelGroup, String> {
+        let d = cg.data;
+        if d.len() < 32 {
+            return Err(format!("channel group at byte {} is too short", cg.at));
+        }
+        let flags = u16::from_le_bytes(d[16..18].try_into().unwrap());
+        let data_bytes = u32::from_le_bytes(d[24..28].try_into().unwrap()) as usize;
+        let inval_bytes = u32::from_le_bytes(d[28..32].try_into().unwrap()) as usize;
+        if data_bytes + inval_bytes > MAX_RECORD {
+            return Err(format!(
+                "data group {dg_index}: channel group at byte {} claims {} bytes a record",
+                cg.at,
+                data_bytes + inval_bytes
+            ));
+        }
+        let mut g = ChannelGroup {
+            record_id: u64::from_le_bytes(d[..8].try_into().unwrap()),
+            data_bytes,
+            inval_bytes,
+            is_vlsd: flags & 0x1 != 0,
+            address: cg.at,
+            time: None,
+            layout: FrameLayout::default(),
+        };
+        let mut cn_at = cg.link(1);
+        let mut n = 0;
+        while cn_at != 0 {
+            n += 1;
+            if n > 100_000 {
+                return Err(format!("data group {dg_index}: channel chain loops"));
+            }
+            let cn = file.block(cn_at, b"CN")?;
+            let name = file.text(cn.link(2))?;
+            let cn_type = cn.data.first().copied().unwrap_or(0);
+            let sync = cn.data.get(1).copied().unwrap_or(0);
+            if (cn_type == 2 || cn_type == 3) && sync == 1 {
+                g.time = Some((Field::read(&cn)?, Conversion::read(file, cn.link(4))?));
+            }
+            let kind = match name.as_str() {
+                "CAN_DataFrame" => Some(FrameKind::Data),
+                "CAN_RemoteFrame" => Some(FrameKind::Remote),
+                "CAN_ErrorFrame" => Some(FrameKind::Error),
+                _ => None,
+            };
+            if kind.is_some() {
+                g.layout.kind = kind;
+                g.layout.frame = Some(Field::read(&cn)?);
+                g.read_components(file, cn.link(1))?;
+            }
+            cn_at = cn.link(0);
+        }
+        Ok(g)
+    }
+
+    fn read_components(&mut self, file: &File, mut at: u64) -> Result<(), String> {
+        let mut n = 0;
+        while at != 0 {
+            n += 1;
+            if n > 1000 {
+                return Err("component chain loops".into());
+            }
+            let cn = file.block(at, b"CN")?;
+            let name = file.text(cn.link(2))?;
+            let short = name.rsplit('.').next().unwrap_or("");
+            let f = Some(Field::read(&cn)?);
+            let l = &mut self.layout;
+            match short {
+                "BusChannel" => l.bus = f,
+                "ID" => l.id = f,
+                "IDE" => l.ide = f,
+                "DLC" => l.dlc = f,
+                "DataLength" => l.data_length = f,
+                "DataBytes" => {
+                    l.data_bytes = f;
+                    if cn.data.first() == Some(&1) {
+                        l.vlsd = Some(Vlsd::Stream(file.data_blocks(cn.link(5)).or_else(
+                            // A link to a VLSD channel group is not a data block.
+                            |e| {
+                                if cn.link(5) != 0 {
+                                    Ok(vec![cn.link(5)])
+                                } else {
+                                    Err(e)
+                                }
+                            },
+                        )?));
+                    }
+                }
+                "BRS" => l.brs = f,
+                "ESI" => l.esi = f,
+                "EDL" => l.edl = f,
+                _ => {}
+            }
+            at = cn.link(0);
+        }
+        Ok(())
+    }
+}
+
+/// A forward-only byte stream over a list of data blocks.
+struct Stream<'a> {
+    blocks: Vec<u64>,
+    next: usize,
+    cur: Cow<'a, [u8]>,
+    pos: usize,
+    /// Bytes of the stream before `cur`.
+    base: u64,
+    scratch: Vec<u8>,
+}
+
+impl<'a> Stream<'a> {
+    fn new(blocks: Vec<u64>) -> Self {
+        Stream {
+            blocks,
+            next: 0,
+            cur: Cow::Borrowed(&[]),
+            pos: 0,
+            base: 0,
+            scratch: Vec::new(),
+        }
+    }
+
+    fn offset(&self) -> u64 {
+        self.base + self.pos as u64
+    }
+
+    /// The next `n` bytes; `Ok(None)` at the clean end, `Err` for a damaged block or a cut record.
+    fn take(&mut self, file: &File<'a>, n: usize) -> Result<Option<&[u8]>, String> {
+        if self.cur.len() - self.pos >= n {
+            self.pos += n;
+            return Ok(Some(&self.cur[self.pos - n..self.pos]));
+        }
+        self.scratch.clear();
+        self.scratch.extend_from_slice(&self.cur[self.pos..]);
+        while self.scratch.len() < n {
+            if self.next == self.blocks.len() {
+                self.base += self.cur.len() as u64;
+                self.cur = Cow::Borrowed(&[]);
+                self.pos = 0;
+                if self.scratch.is_empty() {
+                    return Ok(None);
+                }
+                return Err(format!(
+                    "the data ends {} bytes into a {n}-byte record",
+                    self.scratch.len()
+                ));
+            }
+            self.base += self.cur.len() as u64;
+            self.cur = file.block_bytes(self.blocks[self.next])?;
+            self.next += 1;
+            self.pos = 0;
+            let want = (n - self.scratch.len()).min(self.cur.len());
+            self.scratch.extend_from_slice(&self.cur[..want]);
+            self.pos = want;
+        }
+        Ok(Some(&self.scratch[..n]))
+    }
+
+    fn skip_to(&mut self, file: &File<'a>, offset: u64) -> Result<(), String> {
+        let here = self.offset();
+        if offset < here {
+            return Err(format!("VLSD offset {offset} goes back (stream at {here})"));
+        }
+        let mut gap = offset - here;
+        while gap > 0 {
+            let step = gap.min(1 << 20) as usize;
+            if self.take(file, step)?.is_none() {
+                return Err(format!("VLSD offset {offset} is past the end of its data"));
+            }
+            gap -= step as u64;
+        }
+        Ok(())
+    }
+}
+
+/// One data group being read: its stream and its next record, ready for the merge.
+struct Cursor<'a> {
+    group: DataGroup,
+    stream: Stream<'a>,
+    sd: Vec<Option<Stream<'a>>>,
+    /// Unsorted VLSD: the last bytes each VLSD channel group delivered.
+    vlsd_bytes: Vec<Vec<u8>>,
+    start_ns: i64,
+    record_in_group: u64,
+    done: bool,
+    head: Option<(i64, Record)>,
+    last_t: i64,
+}
+
+impl<'a> Cursor<'a> {
+    fn new(
+        file: &File<'a>,
+        group: DataGroup,
+        start_ns: i64,
+        buses: &mut BusNames,
+    ) -> Result<Self, String> {
+        let _ = (file, buses);
+        let sd = group
+            .groups
+            .iter()
+            .map(|g| match &g.layout.vlsd {
+                Some(Vlsd::Stream(b)) => Some(Stream::new(b.clone())),
+                _ => None,
+            })
+            .collect();
+        let n = group.groups.len();
+        Ok(Cursor {
+            stream: Stream::new(group.data.clone()),
+            group,
+            sd,
+            vlsd_bytes: vec![Vec::new(); n],
+            start_ns,
+            record_in_group: 0,
+            done: false,
+            head: None,
+            last_t: i64::MIN,
+        })
+    }
+
+    /// Reads up to the next record that is not a VLSD piece and puts it in `head`.
+    fn advance(&mut self, file: &File<'a>, ordinal: &mut u64, buses: &mut BusNames) {
+        while !self.done && self.head.is_none() {
+            match self.next_record(file, ordinal, buses) {
+                Ok(Some(r)) => self.head = Some(r),
+                Ok(None) => {}
+                Err(why) => {
+                    self.done = true;
+                    *ordinal += 1;
+                    let why = format!(
+                        "data group {}, after record {}: {why}; the rest of the group is not read",
+                        self.group.index, self.record_in_group
+                    );
+                    let t = self.last_t.max(i64::MIN + 1);
+                    self.head = Some((
+                        t,
+                        Record::Reject(Reject::new(*ordinal, RejectKind::BadRecord, why, b"")),
+                    ));
+                }
+            }
+        }
+    }
+
+    fn next_record(
+        &mut self,
+        file: &File<'a>,
+        ordinal: &mut u64,
+        buses: &mut BusNames,
+    ) -> Result<Option<(i64, Record)>, String> {
+        let idn = self.group.rec_id_size;
+        let gi = if idn == 0 {
+            match self.group.groups.iter().position(|g| !g.is_vlsd) {
+                Some(i) => i,
+                None => {
+                    self.done = true;
+                    return Ok(None);
+                }
+            }
+        } else {
+            let Some(raw) = self.stream.take(file, idn)? else {
+                self.done = true;
+                return Ok(None);
+            };
+            let mut id = 0u64;
+            for (i, &b) in raw.iter().enumerate() {
+                id |= (b as u64) << (8 * i);
+            }
+            self.group
+                .groups
+                .iter()
+                .position(|g| g.record_id == id)
+                .ok_or_else(|| format!("record id {id} names no channel group"))?
+        };
+        let g = &self.group.groups[gi];
+        if g.is_vlsd {
+            let Some(len) = self.stream.take(file, 4)? else {
+                return Err("the data ends inside a VLSD record".into());
+            };
+            let len = u32::from_le_bytes(len.try_into().unwrap()) as usize;
+            if len > MAX_RECORD {
+                return Err(format!("a VLSD record claims {len} bytes"));
+            }
+            let bytes = self
+                .stream
+                .take(file, len)?
+                .ok_or("the data ends inside a VLSD record")?
+                .to_vec();
+            self.vlsd_bytes[gi] = bytes;
+            return Ok(None);
+        }
+        let size = g.data_bytes + g.inval_bytes;
+        let Some(rec) = self.stream.take(file, size)? else {
+            if idn > 0 {
+                return Err("the data ends after a record id".into());
+            }
+            self.done = true;
+            return Ok(None);
+        };
+        let rec = rec.to_vec();
+        self.record_in_group += 1;
+        *ordinal += 1;
+        let g = &self.group.groups[gi];
+        let t_s = g
+            .time
+            .and_then(|(f, cc)| f.number(&rec).map(|x| cc.apply(x)));
+        let t_ns = match t_s {
+            Some(t) if t.is_finite() && (t * 1e9).abs() < 9.0e18 => {
+                self.start_ns.checked_add((t * 1e9).round() as i64)
+            }
+            _ => None,
+        };
+        let Some(t_ns) = t_ns else {
+            let why = format!(
+                "data group {}, record {}: time {t_s:?} is not a usable number",
+                self.group.index, self.record_in_group
+            );
+            return Ok(Some((
+                self.last_t.max(i64::MIN + 1),
+                Record::Reject(Reject::new(*ordinal, RejectKind::BadTimestamp, why, b"")),
+            )));
+        };
+        self.last_t = t_ns;
+        if g.layout.kind.is_none() {
+            return Ok(Some((t_ns, Record::Meta)));
+        }
+        let layout = g.layout.clone();
+        let rec_line = *ordinal;
+        let data_bytes = g.data_bytes;
+        let frame = self.frame(file, &layout, gi, &rec, data_bytes, t_ns, rec_line, buses);
+        Ok(Some((
+            t_ns,
+            match frame {
+                Ok(f) => Record::Frame(f),
+                Err(why) => Record::Reject(Reject::new(
+                    rec_line,
+                    RejectKind::BadRecord,
+                    format!(
+                        "data group {}, record {}: {why}",
+                        self.group.index, self.record_in_group
+                    ),
+                    b"",
+                )),
+            },
+        )))
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn frame(
+        &mut self,
+        file: &File<'a>,
+        l: &FrameLayout,
+        gi: usize,
+        rec: &[u8],
+        inval_start: usize,
+        t_ns: i64,
+        line: u64,
+        buses: &mut BusNames,
+    ) -> Result<CanFrame, String> {
+        if l.frame.is_some_and(|f| f.is_invalid(rec, inval_start)) {
+            return Err("the record is marked invalid".into());
+        }
+        let kind = l.kind.expect("a frame layout");
+        let mut f = CanFrame::new(t_ns, line);
+        let get = |fld: Option<Field>| fld.and_then(|x| x.uint(rec));
+        // Without a bus channel the group is one bus; loggers number buses from 1.
+        let bus = get(l.bus).unwrap_or(1);
+        f.bus = buses.intern(bus.to_string().as_bytes());
+        f.error = kind == FrameKind::Error;
+        f.remote = kind == FrameKind::Remote;
+        let raw_id = match get(l.id) {
+            Some(id) => id,
+            None if f.error => 0,
+            None => return Err("no ID".into()),
+        };
+        // Some writers keep the IDE flag in bit 31 of the ID.
+        f.extended = get(l.ide)
+            .map(|v| v != 0)
+            .unwrap_or(raw_id & 0x8000_0000 != 0);
+        f.id = (raw_id & 0x1FFF_FFFF) as u32;
+        if !f.extended && f.id > 0x7FF {
+            return Err(format!("standard id {:#x} wider than 11 bits", f.id));
+        }
+        f.fd = get(l.edl).is_some_and(|v| v != 0);
+        f.brs = get(l.brs).is_some_and(|v| v != 0);
+        f.esi = get(l.esi).is_some_and(|v| v != 0);
+        let dlc = get(l.dlc).unwrap_or(0);
+        if dlc > 15 {
+            return Err(format!("DLC {dlc} (expected 0..=15)"));
+        }
+        f.dlc = dlc as u8;
+        if f.remote || (f.error && l.data_bytes.is_none()) {
+            return Ok(f);
+        }
+        let len = match get(l.data_length) {
+            Some(n) => n as usize,
+            None => len_for_dlc(f.dlc, f.fd).unwrap_or(8),
+        };
+        if len > MAX_DATA || (!f.fd && len > 8) {
+            return Err(format!("data length {len} for DLC {}", f.dlc));
+        }
+        if l.data_length.is_some() && !f.error && len_for_dlc(f.dlc, f.fd) != Some(len) {
+            return Err(format!("DLC {} and data length {len} disagree", f.dlc));
+        }
+        let bytes: Vec<u8> = match &l.vlsd {
+            None => l
+                .data_bytes
+                .and_then(|d| d.bytes(rec))
+                .ok_or("no DataBytes in the record")?
+                .to_vec(),
+            Some(Vlsd::Group(v)) => std::mem::take(&mut self.vlsd_bytes[*v]),
+            Some(Vlsd::Stream(_)) => {
+                let off = get(l.data_bytes).ok_or("no DataBytes offset")?;
+                let sd = self.sd[gi].as_mut().expect("an SD stream");
+                sd.skip_to(file, off)?;
+                let n = sd
+                    .take(file, 4)?
+                    .ok_or("DataBytes offset past the end of its data")?;
+                let n = u32::from_le_bytes(n.try_into().unwrap()) as usize;
+                if n > MAX_RECORD {
+                    return Err(format!("a DataBytes value claims {n} bytes"));
+                }
+                sd.take(file, n)?.ok_or("DataBytes cut short")?.to_vec()
+            }
+        };
+        if bytes.len() < len {
+            return Err(format!(
+                "{len} data bytes expected, the record holds {}",
+                bytes.len()
+            ));
+        }
+        f.len = len as u8;
+        f.data[..len].copy_from_slice(&bytes[..len]);
+        Ok(f)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Write;
+
+    /// Builds a file block by block; each block is 8-byte aligned and returns its address.
+    struct Builder {
+        buf: Vec<u8>,
+    }
+
+    impl Builder {
+        fn new() -> Self {
+            let mut buf = vec![0u8; 64];
+            buf[..8].copy_from_slice(b"MDF     ");
+            buf[8..16].copy_from_slice(b"4.10    ");
+            buf[28..30].copy_from_slice(&410u16.to_le_bytes());
+            Builder { buf }
+        }
+        fn block(&mut self, id: &[u8; 2], links: &[u64], data: &[u8]) -> u64 {
+            let at = self.buf.len() as u64;
+            self.buf.extend_from_slice(b"##");
+            self.buf.extend_from_slice(id);
+            self.buf.extend_from_slice(&[0; 4]);
+            let size = 24 + 8 * links.len() + data.len();
+            self.buf.extend_from_slice(&(size as u64).to_le_bytes());
+            self.buf
+                .extend_from_slice(&(links.len() as u64).to_le_bytes());
+            for l in links {
+                self.buf.extend_from_slice(&l.to_le_bytes());
+            }
+            self.buf.extend_from_slice(data);
+            while self.buf.len() % 8 != 0 {
+                self.buf.push(0);
+            }
+            at
+        }
+        fn patch_link(&mut self, block: u64, i: usize, to: u64) {
+            let o = block as usize + 24 + 8 * i;
+            self.buf[o..o + 8].copy_from_slice(&to.to_le_bytes());
+        }
+        fn text(&mut self, s: &str) -> u64 {
+            let mut d = s.as_bytes().to_vec();
+            d.push(0);
+            self.block(b"TX", &[], &d)
+        }
+        /// A channel: type, sync, data type, bit offset, byte offset, bit count.
+        fn channel(
+            &mut self,
+            name: &str,
+            ty: u8,
+            sync: u8,
+            dt: u8,
+            byte: u32,
+            bits: u32,
+            data_link: u64,
+        ) -> u64 {
+            let tx = self.text(name);
+            let mut d = vec![ty, sync, dt, 0];
+            d.extend_from_slice(&byte.to_le_bytes());
+            d.extend_from_slice(&bits.to_le_bytes());
+            d.extend_from_slice(&[0; 4 + 4 + 4 + 48]);
+            self.block(b"CN", &[0, 0, tx, 0, 0, data_link, 0, 0], &d)
+        }
+        fn chain(&mut self, cns: &[u64]) {
+            for w in cns.windows(2) {
+                self.patch_link(w[0], 0, w[1]);
+            }
+        }
+    }
+
+    fn cg_data(record_id: u64, flags: u16, data_bytes: u32) -> Vec<u8> {
+        let mut d = Vec::new();
+        d.extend_from_slice(&record_id.to_le_bytes());
+        d.extend_from_slice(&0u64.to_le_bytes());
+        d.extend_from_slice(&flags.to_le_bytes());
+        d.extend_from_slice(&46u16.to_le_bytes());
+        d.extend_from_slice(&[0; 4]);
+        d.extend_from_slice(&data_bytes.to_le_bytes());
+        d.extend_from_slice(&0u32.to_le_bytes());
+        d
+    }
+
+    fn deflate(data: &[u8]) -> Vec<u8> {
+        let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::default());
+        z.write_all(data).unwrap();
+        z.finish().unwrap()
+    }
+
+    fn dz(org: &[u8; 2], zip_type: u8, columns: u32, data: &[u8]) -> Vec<u8> {
+        let stored = if zip_type == 1 {
+            let rows = data.len() / columns as usize;
+            let mut t = data.to_vec();
+            for r in 0..rows {
+                for c in 0..columns as usize {
+                    t[c * rows + r] = data[r * columns as usize + c];
+                }
+            }
+            t
+        } else {
+            data.to_vec()
+        };
+        let z = deflate(&stored);
+        let mut d = org.to_vec();
+        d.push(zip_type);
+        d.push(0);
+        d.extend_from_slice(&columns.to_le_bytes());
+        d.extend_from_slice(&(data.len() as u64).to_le_bytes());
+        d.extend_from_slice(&(z.len() as u64).to_le_bytes());
+        d.extend_from_slice(&z);
+        d
+    }
+
+    /// CANedge's layout: unsorted, 1-byte record ids, a VLSD group (id 1) carrying DataBytes
+    /// before each frame record (id 2); the time a u32 in 10 µs with a linear conversion; the
+    /// IDE flag in bit 31 of the ID; no IDE channel.
+    fn unsorted_vlsd_file(frames: &[(u32, u64, u8, &[u8])], compress: bool) -> Vec<u8> {
+        let mut b = Builder::new();
+        let hd = b.block(b"HD", &[0, 0, 0, 0, 0, 0], &{
+            let mut d = 1_700_000_000_000_000_000u64.to_le_bytes().to_vec();
+            d.extend_from_slice(&[0; 24]);
+            d
+        });
+        let vlsd_cg = b.block(b"CG", &[0, 0, 0, 0, 0, 0], &cg_data(1, 0x1, 0));
+        let mut cc = vec![1u8, 0, 0, 0, 0, 0, 2, 0];
+        cc.extend_from_slice(&[0; 16]);
+        cc.extend_from_slice(&0.0f64.to_le_bytes());
+        cc.extend_from_slice(&1e-5f64.to_le_bytes());
+        let cc = b.block(b"CC", &[0, 0, 0, 0], &cc);
+        let time = b.channel("Timestamp", 2, 1, 0, 0, 32, 0);
+        b.patch_link(time, 4, cc);
+        let frame = b.channel("CAN_DataFrame", 0, 0, 10, 4, 8 * 15, 0);
+        let bus = b.channel("CAN_DataFrame.BusChannel", 0, 0, 0, 4, 8, 0);
+        let id = b.channel("CAN_DataFrame.ID", 0, 0, 0, 5, 32, 0);
+        let dlc = b.channel("CAN_DataFrame.DLC", 0, 0, 0, 9, 4, 0);
+        let len = b.channel("CAN_DataFrame.DataLength", 0, 0, 0, 10, 8, 0);
+        let bytes = b.channel("CAN_DataFrame.DataBytes", 1, 0, 10, 11, 64, vlsd_cg);
+        b.chain(&[bus, id, dlc, len, bytes]);
+        b.patch_link(frame, 1, bus);
+        b.chain(&[time, frame]);
+        let cg = b.block(b"CG", &[0, time, 0, 0, 0, 0], &cg_data(2, 0x6, 19));
+        b.patch_link(vlsd_cg, 0, cg);
+        let mut data = Vec::new();
+        let mut offset = 0u64;
+        for &(raw_id, t_10us, dl, payload) in frames {
+            data.push(1);
+            data.extend_from_slice(&(payload.len() as u32).to_le_bytes());
+            data.extend_from_slice(payload);
+            data.push(2);
+            data.extend_from_slice(&(t_10us as u32).to_le_bytes());
+            data.push(1);
+            data.extend_from_slice(&raw_id.to_le_bytes());
+            data.push(dl);
+            data.push(payload.len() as u8);
+            data.extend_from_slice(&offset.to_le_bytes());
+            offset += 4 + payload.len() as u64;
+        }
+        let data_link = if compress {
+            // Two blocks in a list, the first deflated; a record straddles them.
+            let cut = data.len() / 2 + 3;
+            let a = b.block(b"DZ", &[], &dz(b"DT", 0, 0, &data[..cut]));
+            let c = b.block(b"DT", &[], &data[cut..]);
+            let mut dl = vec![0u8; 4];
+            dl.extend_from_slice(&2u32.to_le_bytes());
+            dl.extend_from_slice(&0u64.to_le_bytes());
+            dl.extend_from_slice(&(cut as u64).to_le_bytes());
+            b.block(b"DL", &[0, a, c], &dl)
+        } else {
+            b.block(b"DT", &[], &data)
+        };
+        let dg = b.block(
+            b"DG",
+            &[0, vlsd_cg, data_link, 0],
+            &[1, 0, 0, 0, 0, 0, 0, 0],
+        );
+        b.patch_link(hd, 0, dg);
+        b.buf
+    }
+
+    fn read(buf: &[u8]) -> Result<(Vec<Record>, BusNames), Mf4Error<()>> {
+        let mut buses = BusNames::default();
+        let mut out = Vec::new();
+        for_each_record(buf, &mut buses, |r, _| {
+            out.push(r);
+            Ok(())
+        })?;
+        Ok((out, buses))
+    }
+
+    fn frames(recs: &[Record]) -> Vec<CanFrame> {
+        recs.iter()
+            .filter_map(|r| match r {
+                Record::Frame(f) => Some(*f),
+                _ => None,
+            })
+            .collect()
+    }
+
+    const CASES: [(u32, u64, u8, &[u8]); 3] = [
+        (0x123, 100, 3, &[1, 2, 3]),
+        (0x8000_0000 | 0x1ABCDEF, 250, 8, &[9, 8, 7, 6, 5, 4, 3, 2]),
+        (0x7FF, 400, 0, &[]),
+    ];
+
+    #[test]
+    fn unsorted_records_with_vlsd_bytes_and_a_linear_time() {
+        for compress in [false, true] {
+            let (recs, buses) = read(&unsorted_vlsd_file(&CASES, compress)).unwrap();
+            let f = frames(&recs);
+            assert_eq!(recs.len(), 3, "compress {compress}: {recs:?}");
+            assert_eq!(f.len(), 3);
+            assert_eq!(
+                (f[0].id, f[0].extended, f[0].payload()),
+                (0x123, false, &[1u8, 2, 3][..])
+            );
+            assert_eq!(f[0].t_ns, 1_700_000_000_000_000_000 + 1_000_000);
+            assert_eq!((f[1].id, f[1].extended, f[1].dlc), (0x1ABCDEF, true, 8));
+            assert_eq!(f[1].payload(), CASES[1].3);
+            assert_eq!(f[1].t_ns - f[0].t_ns, 1_500_000);
+            assert_eq!((f[2].id, f[2].len), (0x7FF, 0));
+            assert_eq!(buses.name(f[0].bus), "1");
+            assert_eq!(f.iter().map(|f| f.line).collect::<Vec<_>>(), [1, 2, 3]);
+        }
+    }
+
+    #[test]
+    fn transposed_dz_inflates_to_the_records() {
+        let rows: Vec<u8> = (0..84 * 7 + 5).map(|i| (i * 31 % 251) as u8).collect();
+        let mut b = Builder::new();
+        let at = b.block(b"DZ", &[], &dz(b"DT", 1, 84, &rows));
+        let file = File { buf: &b.buf };
+        assert_eq!(&file.block_bytes(at).unwrap()[..], &rows[..]);
+    }
+
+    #[test]
+    fn a_damaged_block_is_a_reject_naming_its_group_and_record() {
+        let mut buf = unsorted_vlsd_file(&CASES, true);
+        // Damage the deflate stream of the first (DZ) block.
+        let dz_at = memchr::memmem::find(&buf, b"##DZ").unwrap();
+        buf[dz_at + 24 + 24 + 4] ^= 0xFF;
+        buf[dz_at + 24 + 24 + 5] ^= 0xFF;
+        let (recs, _) = read(&buf).unwrap();
+        let Some(Record::Reject(r)) = recs.last() else {
+            panic!("{recs:?}")
+        };
+        assert!(
+            r.detail.contains("data group 1") && r.detail.contains("##DZ"),
+            "{}",
+            r.detail
+        );
+    }
+
+    #[test]
+    fn a_file_cut_short_is_an_error_or_rejects_never_a_panic() {
+        let whole = unsorted_vlsd_file(&CASES, false);
+        for cut in (0..whole.len()).step_by(7) {
+            match read(&whole[..cut]) {
+                Ok((recs, _)) => assert!(recs.len() <= 3 + 1),
+                Err(e) => assert!(!format!("{e:?}").is_empty()),
+            }
+        }
+        assert!(matches!(
+            read(b"(1.0) can0 123#00"),
+            Err(Mf4Error::NotMf4(_))
+        ));
+    }
+}
