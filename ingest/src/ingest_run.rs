@@ -12,8 +12,9 @@ use crate::unit_map::UnitMap;
 use guidance_run::polars::prelude::*;
 use guidance_run::polars_arrow::bitmap::MutableBitmap;
 use guidance_run::{
-    dict_column, files, take_reserved, vec_column, HashingReader, InputFile, Manifest,
-    NullableColumn, RunDirError, RunDirWriter, SpeedSample, TableWriter, UnitColumns, UnitValues,
+    files, take_reserved, vec_column, HashingReader, InputFile, Manifest, MessageColumns,
+    MessageTables, RunDirError, RunDirWriter, SignalCell, SpeedSample, TableWriter, UnitColumns,
+    UnitValues,
 };
 use std::collections::BTreeMap;
 use std::io::Read;
@@ -145,6 +146,18 @@ pub fn detect_format(path: &Path) -> Result<LogFormat, IngestError> {
     })
 }
 
+/// The signal tables' layout, from the DBC.
+fn message_columns(db: &Database) -> Vec<MessageColumns> {
+    db.messages
+        .iter()
+        .map(|m| MessageColumns {
+            name: m.name.clone(),
+            signals: m.signals.iter().map(|s| s.name.clone()).collect(),
+            labels: m.signals.iter().map(|s| s.labels.clone()).collect(),
+        })
+        .collect()
+}
+
 /// Every count that `manifest.json` reports; `lines = frames + rejected + meta` and
 /// `frames = decoded + Σ undecoded` hold by construction and are checked in tests.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
@@ -176,101 +189,8 @@ pub struct IngestSummary {
 
 const BATCH: usize = 1 << 16;
 
-/// Names of a DBC as small dictionaries, so string columns are built by index.
-struct Names {
-    messages: Vec<String>,
-    message_code: Vec<u32>,
-    signals: Vec<String>,
-    signal_code: Vec<Vec<u32>>,
-    labels: Vec<String>,
-    /// Per message and signal: the label code of each raw value in its value table.
-    label_code: Vec<Vec<LabelCodes>>,
-}
-
-/// Dictionary codes of one signal's value-table labels by raw value. Status enums span a few
-/// small raw values, so most signals index a dense table instead of searching on every frame.
-enum LabelCodes {
-    Dense(Vec<Option<u32>>),
-    Sparse(Vec<(i64, u32)>),
-}
-
-impl LabelCodes {
-    const DENSE_SPAN: i64 = 1024;
-
-    fn new(by_raw: Vec<(i64, u32)>) -> Self {
-        match by_raw.iter().map(|l| l.0).max() {
-            Some(max)
-                if (0..Self::DENSE_SPAN).contains(&max) && by_raw.iter().all(|l| l.0 >= 0) =>
-            {
-                let mut dense = vec![None; max as usize + 1];
-                for (raw, code) in by_raw {
-                    dense[raw as usize] = Some(code);
-                }
-                LabelCodes::Dense(dense)
-            }
-            _ => LabelCodes::Sparse(by_raw),
-        }
-    }
-
-    fn code(&self, raw: i64) -> Option<u32> {
-        match self {
-            LabelCodes::Dense(d) => usize::try_from(raw)
-                .ok()
-                .and_then(|i| d.get(i))
-                .copied()
-                .flatten(),
-            LabelCodes::Sparse(s) => s.binary_search_by_key(&raw, |l| l.0).ok().map(|i| s[i].1),
-        }
-    }
-}
-
-fn intern(dict: &mut Vec<String>, name: &str) -> u32 {
-    match dict.iter().position(|n| n == name) {
-        Some(i) => i as u32,
-        None => {
-            dict.push(name.to_string());
-            dict.len() as u32 - 1
-        }
-    }
-}
-
-impl Names {
-    fn new(db: &Database) -> Self {
-        let mut n = Names {
-            messages: vec![],
-            message_code: vec![],
-            signals: vec![],
-            signal_code: vec![],
-            labels: vec![],
-            label_code: vec![],
-        };
-        for m in &db.messages {
-            n.message_code.push(intern(&mut n.messages, &m.name));
-            let mut sc = Vec::new();
-            let mut lc = Vec::new();
-            for s in &m.signals {
-                sc.push(intern(&mut n.signals, &s.name));
-                lc.push(LabelCodes::new(
-                    s.labels
-                        .iter()
-                        .map(|(raw, l)| (*raw, intern(&mut n.labels, l)))
-                        .collect(),
-                ));
-            }
-            n.signal_code.push(sc);
-            n.label_code.push(lc);
-        }
-        n
-    }
-}
-
-fn strs(v: &[String]) -> Vec<&str> {
-    v.iter().map(String::as_str).collect()
-}
-
-/// Column buffers for one row group of `frames.parquet` and `signals.parquet`.
+/// Column buffers for one row group of `frames.parquet`.
 struct Batches {
-    names: Names,
     buses: Vec<String>,
     f_t_ns: Vec<i64>,
     f_t_s: Vec<f64>,
@@ -281,17 +201,11 @@ struct Batches {
     f_data: Vec<u8>,
     f_offsets: Vec<usize>,
     f_line: Vec<u64>,
-    s_t_s: Vec<f64>,
-    s_message: Vec<u32>,
-    s_signal: Vec<u32>,
-    s_value: Vec<f64>,
-    s_label: NullableColumn<u32>,
 }
 
 impl Batches {
-    fn new(db: &Database) -> Self {
+    fn new() -> Self {
         Batches {
-            names: Names::new(db),
             buses: Vec::new(),
             f_t_ns: Vec::new(),
             f_t_s: Vec::new(),
@@ -302,11 +216,6 @@ impl Batches {
             f_data: Vec::new(),
             f_offsets: vec![0],
             f_line: Vec::new(),
-            s_t_s: Vec::new(),
-            s_message: Vec::new(),
-            s_signal: Vec::new(),
-            s_value: Vec::new(),
-            s_label: NullableColumn::default(),
         }
     }
 
@@ -326,16 +235,6 @@ impl Batches {
         self.f_data.extend_from_slice(f.payload());
         self.f_offsets.push(self.f_data.len());
         self.f_line.push(f.line);
-    }
-
-    fn push_signal(&mut self, t_s: f64, s: &SignalValue) {
-        let (m, si) = (s.message as usize, s.signal as usize);
-        self.s_t_s.push(t_s);
-        self.s_message.push(self.names.message_code[m]);
-        self.s_signal.push(self.names.signal_code[m][si]);
-        self.s_value.push(s.value);
-        let label = s.raw.and_then(|r| self.names.label_code[m][si].code(r));
-        self.s_label.push(label);
     }
 
     fn frames_df(&mut self) -> PolarsResult<DataFrame> {
@@ -378,26 +277,6 @@ impl Batches {
         self.f_offsets.truncate(1);
         DataFrame::new(n, cols)
     }
-
-    fn signals_df(&mut self) -> PolarsResult<DataFrame> {
-        let n = self.s_t_s.len();
-        let cols = vec![
-            vec_column::<Float64Type>("t_s", take_reserved(&mut self.s_t_s)),
-            dict_column(
-                "message",
-                &strs(&self.names.messages),
-                take_reserved(&mut self.s_message),
-            )?,
-            dict_column(
-                "signal",
-                &strs(&self.names.signals),
-                take_reserved(&mut self.s_signal),
-            )?,
-            vec_column::<Float64Type>("value", take_reserved(&mut self.s_value)),
-            self.s_label.take_dict("label", &strs(&self.names.labels))?,
-        ];
-        DataFrame::new(n, cols)
-    }
 }
 
 fn rejects_df(rejects: &[Reject]) -> PolarsResult<DataFrame> {
@@ -438,7 +317,7 @@ struct Collector<'a> {
     batches: Batches,
     buses: BusNames,
     frames_w: TableWriter,
-    signals_w: TableWriter,
+    signals: MessageTables,
     rejects: Vec<Reject>,
     rejects_w: TableWriter,
     units: UnitColumns,
@@ -479,11 +358,10 @@ impl<'a> Collector<'a> {
         map: Option<&'a UnitMap>,
         dir: &RunDirWriter,
     ) -> Result<Self, RunDirError> {
-        let mut probe = Batches::new(db);
+        let mut probe = Batches::new();
         let frames_w =
             TableWriter::create(&dir.path(files::FRAMES), &schema_of(probe.frames_df()))?;
-        let signals_w =
-            TableWriter::create(&dir.path(files::SIGNALS), &schema_of(probe.signals_df()))?;
+        let signals = MessageTables::create(dir.partial(), message_columns(db))?;
         let rejects_w =
             TableWriter::create(&dir.path(files::REJECTS), &schema_of(rejects_df(&[])))?;
         let n_units = map.map_or(0, |m| m.units.len());
@@ -503,10 +381,10 @@ impl<'a> Collector<'a> {
             db,
             map,
             out_path: dir.target().display().to_string(),
-            batches: Batches::new(db),
+            batches: Batches::new(),
             buses: BusNames::default(),
             frames_w,
-            signals_w,
+            signals,
             rejects: Vec::new(),
             rejects_w,
             units: UnitColumns::new(unit_names),
@@ -567,8 +445,20 @@ impl<'a> Collector<'a> {
             Ok(()) => {
                 self.counts.decoded += 1;
                 let decoded = std::mem::take(&mut self.decoded);
-                for s in &decoded {
-                    self.batches.push_signal(t_s, s);
+                if let Some(first) = decoded.first() {
+                    let cells = decoded.iter().map(|s| SignalCell {
+                        signal: s.signal as usize,
+                        value: s.value,
+                        raw: s.raw,
+                    });
+                    self.signals.push(
+                        first.message as usize,
+                        t_s,
+                        f.bus as u32,
+                        f.line,
+                        cells,
+                        self.buses.names(),
+                    )?;
                 }
                 self.counts.signals += decoded.len() as u64;
                 if let (Some(map), Some(first)) = (self.map, decoded.first()) {
@@ -646,11 +536,6 @@ impl<'a> Collector<'a> {
             .frames_df()
             .map_err(|e| pe(&self.out_path, e))?;
         self.frames_w.write(&df)?;
-        let df = self
-            .batches
-            .signals_df()
-            .map_err(|e| pe(&self.out_path, e))?;
-        self.signals_w.write(&df)?;
         if let Some(w) = self.units_w.as_mut() {
             let df = self.units.take_frame().map_err(|e| pe(&self.out_path, e))?;
             w.write(&df)?;
@@ -678,7 +563,7 @@ impl Collector<'_> {
         self.flush()?;
         self.flush_rejects()?;
         self.frames_w.finish()?;
-        self.signals_w.finish()?;
+        self.signals.finish(self.buses.names())?;
         self.rejects_w.finish()?;
         for (i, why) in Undecoded::ALL.iter().enumerate() {
             self.counts.undecoded.insert(why.code(), self.undecoded[i]);
@@ -958,7 +843,7 @@ fn utf8_reason(mut r: Reject, text: &[u8]) -> Reject {
 
 #[cfg(test)]
 mod tests {
-    use super::{frames_skipped, seconds_since, LabelCodes};
+    use super::{frames_skipped, seconds_since};
 
     #[test]
     fn rolling_counter_gaps_wrap_at_the_modulus() {
@@ -980,26 +865,5 @@ mod tests {
         let t0 = 1_700_000_000_000_000_000;
         assert!((seconds_since(t0, i64::MIN) + 1.0923e10).abs() < 1e7);
         assert_eq!(seconds_since(i64::MIN, i64::MAX), 18_446_744_073.709_553);
-    }
-
-    #[test]
-    fn label_codes_by_raw_value_dense_and_sparse() {
-        // a status enum: small raws, a gap in the table
-        let dense = LabelCodes::new(vec![(0, 7), (1, 8), (15, 9)]);
-        assert!(matches!(dense, LabelCodes::Dense(_)));
-        let got: Vec<_> = [-1, 0, 1, 2, 15, 16, i64::MAX]
-            .iter()
-            .map(|&r| dense.code(r))
-            .collect();
-        assert_eq!(got, [None, Some(7), Some(8), None, Some(9), None, None]);
-        // negative and wide raws (signed signals, sentinel values) are searched
-        let sparse = LabelCodes::new(vec![(-128, 1), (0, 2), (1 << 40, 3)]);
-        assert!(matches!(sparse, LabelCodes::Sparse(_)));
-        let got: Vec<_> = [-128, -1, 0, 1 << 40, 5]
-            .iter()
-            .map(|&r| sparse.code(r))
-            .collect();
-        assert_eq!(got, [Some(1), None, Some(2), Some(3), None]);
-        assert_eq!(LabelCodes::new(vec![]).code(0), None);
     }
 }

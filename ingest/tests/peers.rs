@@ -51,22 +51,74 @@ fn ingest(log: &str) -> (tempfile::TempDir, guidance_ingest::IngestSummary) {
     (tmp, s)
 }
 
+/// One decoded signal, read back from the per-message tables.
+struct Cell {
+    t: f64,
+    message: String,
+    signal: String,
+    value: f64,
+    label: Option<String>,
+}
+
+/// Every non-null signal of `run/signals/*.parquet` in frame order (by `line`), and within a
+/// frame in DBC order (the column order): the order cantools decodes in.
+fn signal_cells(run: &Path) -> Vec<Cell> {
+    let mut cells = Vec::new();
+    let mut files: Vec<_> = std::fs::read_dir(run.join("signals"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    files.sort();
+    for f in files {
+        let message = f.file_stem().unwrap().to_str().unwrap().to_string();
+        let df = guidance_run::read_table(&f).unwrap();
+        let names: Vec<String> = df
+            .get_column_names()
+            .iter()
+            .map(|n| n.to_string())
+            .collect();
+        assert_eq!(names[0], "t_s", "{f:?}: t_s first");
+        assert_eq!(&names[names.len() - 2..], ["bus", "line"], "{f:?}");
+        let t = df.column("t_s").unwrap().f64().unwrap().clone();
+        let line = df.column("line").unwrap().u64().unwrap().clone();
+        for (k, name) in names.iter().enumerate() {
+            if k == 0 || name == "bus" || name == "line" || name.ends_with("_label") {
+                continue;
+            }
+            let v = df.column(name).unwrap().f64().unwrap().clone();
+            let label_col = format!("{name}_label");
+            let labels = names
+                .contains(&label_col)
+                .then(|| guidance_run::str_values(&df, &label_col).unwrap());
+            for i in 0..df.height() {
+                if let Some(value) = v.get(i) {
+                    cells.push((
+                        (line.get(i).unwrap(), k),
+                        Cell {
+                            t: t.get(i).unwrap(),
+                            message: message.clone(),
+                            signal: name.clone(),
+                            value,
+                            label: labels.as_ref().and_then(|l| l[i].clone()),
+                        },
+                    ));
+                }
+            }
+        }
+    }
+    cells.sort_by_key(|c| c.0);
+    cells.into_iter().map(|c| c.1).collect()
+}
+
 fn assert_matches_peer(log: &str, expected_csv: &str) {
     let (tmp, summary) = ingest(log);
-    let df = guidance_run::read_table(&tmp.path().join("run/signals.parquet")).unwrap();
-    let t = df.column("t_s").unwrap().f64().unwrap().clone();
-    let msg = guidance_run::str_values(&df, "message").unwrap();
-    let sig = guidance_run::str_values(&df, "signal").unwrap();
-    let val = df.column("value").unwrap().f64().unwrap().clone();
+    let cells = signal_cells(&tmp.path().join("run"));
     let exp = expected(expected_csv);
-    assert_eq!(df.height(), exp.len(), "{log}: signal count");
+    assert_eq!(cells.len(), exp.len(), "{log}: signal count");
+    assert_eq!(summary.counts.signals, exp.len() as u64);
     for (i, e) in exp.iter().enumerate() {
-        let (ti, mi, si, vi) = (
-            t.get(i).unwrap(),
-            msg[i].as_deref().unwrap(),
-            sig[i].as_deref().unwrap(),
-            val.get(i).unwrap(),
-        );
+        let c = &cells[i];
+        let (ti, mi, si, vi) = (c.t, c.message.as_str(), c.signal.as_str(), c.value);
         assert_eq!(
             (mi, si),
             (e.message.as_str(), e.signal.as_str()),
@@ -201,21 +253,24 @@ fn ros2_mcap_decodes_as_cantools_does() {
 /// make_labels.py): the value table's name where the raw value has one, null elsewhere.
 fn assert_labels_match_peer(log: &str) {
     let (tmp, _) = ingest(log);
-    let df = guidance_run::read_table(&tmp.path().join("run/signals.parquet")).unwrap();
-    let sig = guidance_run::str_values(&df, "signal").unwrap();
-    let label = guidance_run::str_values(&df, "label").unwrap();
+    let cells = signal_cells(&tmp.path().join("run"));
     let text = std::fs::read_to_string(data("peer.labels.csv")).unwrap();
     let peer: Vec<Vec<&str>> = text
         .lines()
         .skip(1)
         .map(|l| l.split(',').collect())
         .collect();
-    assert_eq!(df.height(), peer.len(), "{log}: signal count");
+    assert_eq!(cells.len(), peer.len(), "{log}: signal count");
     let mut labelled = 0;
     for (i, p) in peer.iter().enumerate() {
-        assert_eq!(sig[i].as_deref(), Some(p[1]), "{log} row {i}");
+        assert_eq!(cells[i].signal, p[1], "{log} row {i}");
         let want = (!p[2].is_empty()).then_some(p[2]);
-        assert_eq!(label[i].as_deref(), want, "{log} row {i} {}: label", p[1]);
+        assert_eq!(
+            cells[i].label.as_deref(),
+            want,
+            "{log} row {i} {}: label",
+            p[1]
+        );
         labelled += usize::from(want.is_some());
     }
     assert!(labelled > 100, "the peer log exercises the value table");

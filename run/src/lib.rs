@@ -6,6 +6,7 @@
 
 pub mod dir;
 pub mod manifest;
+pub mod message_tables;
 mod parquet_file;
 pub mod table;
 
@@ -14,6 +15,7 @@ pub use dir::{
     RunDirError, RunDirWriter, MARKER,
 };
 pub use manifest::{HashingReader, InputFile, Manifest};
+pub use message_tables::{MessageColumns, MessageTables, SignalCell};
 pub use polars;
 pub use polars_arrow;
 pub use table::{
@@ -27,7 +29,8 @@ pub mod files {
     pub const UNITS: &str = "units.parquet";
     pub const SPEED: &str = "speed.parquet";
     pub const FRAMES: &str = "frames.parquet";
-    pub const SIGNALS: &str = "signals.parquet";
+    /// The folder of per-message signal tables (`signals/<MESSAGE>.parquet`).
+    pub const SIGNALS: &str = crate::message_tables::SIGNALS_DIR;
     pub const REJECTS: &str = "rejects.parquet";
     pub const BODIES: &str = "bodies.parquet";
     pub const EDGES: &str = "edges.parquet";

@@ -1,7 +1,7 @@
 //! Bad input to the later stages (compare, risk, simulate) and to ingest's edges: each case
 //! exits with its code and names the file, and the line where there is one.
 
-use crate::{guidance, stderr, write};
+use crate::{copy_run, guidance, stderr, write};
 use guidance_run::polars::prelude::*;
 use std::path::Path;
 
@@ -26,14 +26,6 @@ fn runs(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
     ]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     (m, s)
-}
-
-fn copy_run(src: &Path, dst: &Path) {
-    std::fs::create_dir_all(dst).unwrap();
-    for e in std::fs::read_dir(src).unwrap() {
-        let e = e.unwrap();
-        std::fs::copy(e.path(), dst.join(e.file_name())).unwrap();
-    }
 }
 
 fn expect(args: &[&str], code: i32, texts: &[&str]) {

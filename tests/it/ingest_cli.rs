@@ -284,9 +284,22 @@ fn identical_input_gives_byte_identical_tables() {
             ],
         );
         assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        let mut tables: Vec<String> = std::fs::read_dir(out.join("signals"))
+            .unwrap()
+            .map(|e| format!("signals/{}", e.unwrap().file_name().to_string_lossy()))
+            .collect();
+        tables.sort();
+        assert_eq!(
+            tables.len(),
+            5,
+            "one table per message the log carries: {tables:?}"
+        );
+        tables.extend(["frames.parquet".into(), "rejects.parquet".into()]);
         files.push(
-            ["frames.parquet", "signals.parquet", "rejects.parquet"]
-                .map(|f| std::fs::read(out.join(f)).unwrap()),
+            tables
+                .iter()
+                .map(|f| (f.clone(), std::fs::read(out.join(f)).unwrap()))
+                .collect::<Vec<_>>(),
         );
     }
     assert!(files[0] == files[1]);

@@ -201,11 +201,7 @@ fn the_shipped_sample_recovers_its_hidden_truth() {
 
 /// Rewrites a run's units table through `f`.
 fn edit_units(src: &Path, dst: &Path, f: impl Fn(Vec<UnitSample>) -> Vec<UnitSample>) {
-    std::fs::create_dir_all(dst).unwrap();
-    for e in std::fs::read_dir(src).unwrap() {
-        let e = e.unwrap();
-        std::fs::copy(e.path(), dst.join(e.file_name())).unwrap();
-    }
+    crate::copy_run(src, dst);
     let rows = f(read_units(&src.join("units.parquet")).unwrap());
     write_table(&dst.join("units.parquet"), &mut units_frame(&rows).unwrap()).unwrap();
 }
@@ -441,11 +437,7 @@ fn compare_bad_inputs() {
     let s = sim.to_str().unwrap();
     // A simulated run whose manifest names a solver this build does not have.
     let odd = dir.path().join("odd-solver");
-    std::fs::create_dir(&odd).unwrap();
-    for e in std::fs::read_dir(&sim).unwrap() {
-        let e = e.unwrap();
-        std::fs::copy(e.path(), odd.join(e.file_name())).unwrap();
-    }
+    crate::copy_run(&sim, &odd);
     let mut manifest = json(&odd.join("manifest.json"));
     manifest["details"]["solver"] = "rk4".into();
     std::fs::write(odd.join("manifest.json"), manifest.to_string()).unwrap();

@@ -1,0 +1,357 @@
+//! `signals/<MESSAGE>.parquet`: one table per DBC message, a column per signal.
+//!
+//! The layout of a CAN data lake (asammdf's channel groups, CANedge's lake): `t_s` first, then
+//! each signal as f64 (scaled, named as in the DBC) in DBC order, a `<signal>_label` enum column
+//! where the signal has a value table, multiplexed signals null off their page, and `bus` and
+//! `line` to join back to `frames.parquet`. A table is created when its message first decodes,
+//! so messages the log never carries leave no file. One writer thread serves every table.
+
+use crate::dir::RunDirError;
+use crate::parquet_file::ParquetTable;
+use crate::table::{take_reserved, vec_column, NullableColumn};
+use polars::prelude::*;
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::SyncSender;
+
+/// The folder inside a run directory.
+pub const SIGNALS_DIR: &str = "signals";
+
+/// Rows a table buffers before it becomes a row group.
+const TABLE_ROWS: usize = 65_536;
+/// Rows all tables together may buffer: past this every table is flushed, which bounds memory
+/// on a DBC of many messages.
+const ALL_ROWS: usize = 4 * TABLE_ROWS;
+
+/// What a message's table holds, from the DBC.
+#[derive(Clone, Debug)]
+pub struct MessageColumns {
+    pub name: String,
+    pub signals: Vec<String>,
+    /// Per signal, its value table sorted by raw value (empty where it has none).
+    pub labels: Vec<Vec<(i64, String)>>,
+}
+
+/// The file of a message's table: its DBC name, with anything but `[A-Za-z0-9_-]` as `_`.
+pub fn table_file(message: &str) -> String {
+    let safe: String = message
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '_' || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    format!("{safe}.parquet")
+}
+
+/// The path of a message's table in a run directory.
+pub fn table_path(run: &Path, message: &str) -> PathBuf {
+    run.join(SIGNALS_DIR).join(table_file(message))
+}
+
+/// Dictionary codes of one signal's value-table labels by raw value. Status enums span a few
+/// small raw values, so most signals index a dense table instead of searching on every frame.
+enum LabelCodes {
+    Dense(Vec<Option<u32>>),
+    Sparse(Vec<(i64, u32)>),
+}
+
+impl LabelCodes {
+    const DENSE_SPAN: i64 = 1024;
+
+    fn new(by_raw: Vec<(i64, u32)>) -> Self {
+        match by_raw.iter().map(|l| l.0).max() {
+            Some(max)
+                if (0..Self::DENSE_SPAN).contains(&max) && by_raw.iter().all(|l| l.0 >= 0) =>
+            {
+                let mut dense = vec![None; max as usize + 1];
+                for (raw, code) in by_raw {
+                    dense[raw as usize] = Some(code);
+                }
+                LabelCodes::Dense(dense)
+            }
+            _ => LabelCodes::Sparse(by_raw),
+        }
+    }
+
+    fn code(&self, raw: i64) -> Option<u32> {
+        match self {
+            LabelCodes::Dense(d) => usize::try_from(raw)
+                .ok()
+                .and_then(|i| d.get(i))
+                .copied()
+                .flatten(),
+            LabelCodes::Sparse(s) => s.binary_search_by_key(&raw, |l| l.0).ok().map(|i| s[i].1),
+        }
+    }
+}
+
+struct Table {
+    columns: MessageColumns,
+    /// Names of the label columns, built once.
+    label_names: Vec<Option<String>>,
+    t_s: Vec<f64>,
+    bus: Vec<u32>,
+    line: Vec<u64>,
+    values: Vec<NullableColumn<f64>>,
+    label_codes: Vec<NullableColumn<u32>>,
+    /// Per signal, the label code of each raw value.
+    label_of_raw: Vec<LabelCodes>,
+}
+
+impl Table {
+    fn new(columns: MessageColumns) -> Self {
+        let n = columns.signals.len();
+        let label_names = columns
+            .signals
+            .iter()
+            .zip(&columns.labels)
+            .map(|(s, l)| (!l.is_empty()).then(|| format!("{s}_label")))
+            .collect();
+        Table {
+            label_names,
+            t_s: Vec::new(),
+            bus: Vec::new(),
+            line: Vec::new(),
+            values: (0..n).map(|_| NullableColumn::default()).collect(),
+            label_codes: (0..n).map(|_| NullableColumn::default()).collect(),
+            label_of_raw: columns_labels_codes(&columns),
+            columns,
+        }
+    }
+
+    fn frame(&mut self, bus_names: &[String]) -> PolarsResult<DataFrame> {
+        let n = self.t_s.len();
+        let mut cols = vec![vec_column::<Float64Type>(
+            "t_s",
+            take_reserved(&mut self.t_s),
+        )];
+        for (i, name) in self.columns.signals.iter().enumerate() {
+            cols.push(self.values[i].take::<Float64Type>(name));
+            if let Some(label) = &self.label_names[i] {
+                let dict: Vec<&str> = self.columns.labels[i]
+                    .iter()
+                    .map(|l| l.1.as_str())
+                    .collect();
+                cols.push(self.label_codes[i].take_dict(label, &dict)?);
+            }
+        }
+        cols.push(Column::new(
+            "bus".into(),
+            take_reserved(&mut self.bus)
+                .iter()
+                .map(|&b| bus_names.get(b as usize).map_or("", String::as_str))
+                .collect::<Vec<_>>(),
+        ));
+        cols.push(vec_column::<UInt64Type>(
+            "line",
+            take_reserved(&mut self.line),
+        ));
+        DataFrame::new(n, cols)
+    }
+}
+
+fn columns_labels_codes(c: &MessageColumns) -> Vec<LabelCodes> {
+    c.labels
+        .iter()
+        .map(|l| {
+            LabelCodes::new(
+                l.iter()
+                    .enumerate()
+                    .map(|(k, (raw, _))| (*raw, k as u32))
+                    .collect(),
+            )
+        })
+        .collect()
+}
+
+/// One decoded signal of a frame: its position in the message, scaled value and raw integer.
+#[derive(Clone, Copy, Debug)]
+pub struct SignalCell {
+    pub signal: usize,
+    pub value: f64,
+    pub raw: Option<i64>,
+}
+
+/// The writer of every message table of one run.
+pub struct MessageTables {
+    dir: PathBuf,
+    tables: Vec<Table>,
+    buffered: usize,
+    tx: Option<SyncSender<(usize, DataFrame)>>,
+    worker: Option<std::thread::JoinHandle<Result<(), RunDirError>>>,
+    scratch: Vec<Option<(f64, Option<i64>)>>,
+}
+
+impl MessageTables {
+    /// Creates `run/signals/`; the tables appear as their messages decode.
+    pub fn create(run: &Path, messages: Vec<MessageColumns>) -> Result<Self, RunDirError> {
+        let dir = run.join(SIGNALS_DIR);
+        std::fs::create_dir_all(&dir)
+            .map_err(|e| RunDirError::io(&dir, "cannot create the signals folder", e))?;
+        let paths: Vec<PathBuf> = messages
+            .iter()
+            .map(|m| dir.join(table_file(&m.name)))
+            .collect();
+        let (tx, rx) = std::sync::mpsc::sync_channel::<(usize, DataFrame)>(2);
+        let worker = std::thread::Builder::new()
+            .name("signal-tables".into())
+            .spawn(move || {
+                let mut open: Vec<Option<ParquetTable>> = paths.iter().map(|_| None).collect();
+                let fail = |p: &Path, e: PolarsError| RunDirError::Parquet {
+                    path: p.display().to_string(),
+                    message: e.to_string(),
+                };
+                for (m, df) in rx {
+                    let p = &paths[m];
+                    if open[m].is_none() {
+                        let file = std::fs::File::create(p)
+                            .map_err(|e| RunDirError::io(p, "cannot create table", e))?;
+                        open[m] =
+                            Some(ParquetTable::create(file, df.schema()).map_err(|e| fail(p, e))?);
+                    }
+                    open[m]
+                        .as_mut()
+                        .expect("opened")
+                        .write(&df)
+                        .map_err(|e| fail(p, e))?;
+                }
+                for (m, t) in open.into_iter().enumerate() {
+                    if let Some(t) = t {
+                        t.finish().map_err(|e| fail(&paths[m], e))?;
+                    }
+                }
+                Ok(())
+            })
+            .map_err(|e| RunDirError::io(&dir, "cannot start the table writer", e))?;
+        Ok(MessageTables {
+            dir,
+            tables: messages.into_iter().map(Table::new).collect(),
+            buffered: 0,
+            tx: Some(tx),
+            worker: Some(worker),
+            scratch: Vec::new(),
+        })
+    }
+
+    /// One decoded frame of message `message` (its DBC index).
+    pub fn push(
+        &mut self,
+        message: usize,
+        t_s: f64,
+        bus: u32,
+        line: u64,
+        cells: impl IntoIterator<Item = SignalCell>,
+        bus_names: &[String],
+    ) -> Result<(), RunDirError> {
+        let t = &mut self.tables[message];
+        self.scratch.clear();
+        self.scratch.resize(t.columns.signals.len(), None);
+        for c in cells {
+            if let Some(slot) = self.scratch.get_mut(c.signal) {
+                *slot = Some((c.value, c.raw));
+            }
+        }
+        t.t_s.push(t_s);
+        t.bus.push(bus);
+        t.line.push(line);
+        for (i, cell) in self.scratch.iter().enumerate() {
+            t.values[i].push(cell.map(|c| c.0));
+            if t.label_names[i].is_some() {
+                let code = cell
+                    .and_then(|c| c.1)
+                    .and_then(|raw| t.label_of_raw[i].code(raw));
+                t.label_codes[i].push(code);
+            }
+        }
+        self.buffered += 1;
+        if t.t_s.len() >= TABLE_ROWS {
+            self.flush_one(message, bus_names)?;
+        } else if self.buffered >= ALL_ROWS {
+            self.flush_all(bus_names)?;
+        }
+        Ok(())
+    }
+
+    fn flush_one(&mut self, m: usize, bus_names: &[String]) -> Result<(), RunDirError> {
+        let t = &mut self.tables[m];
+        let rows = t.t_s.len();
+        if rows == 0 {
+            return Ok(());
+        }
+        let path = self.dir.join(table_file(&t.columns.name));
+        let df = t.frame(bus_names).map_err(|e| RunDirError::Parquet {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        self.buffered -= rows;
+        let sent = self.tx.as_ref().map(|tx| tx.send((m, df)).is_ok());
+        if sent != Some(true) {
+            self.join()?;
+            return Err(RunDirError::Parquet {
+                path: path.display().to_string(),
+                message: "the table writer stopped".into(),
+            });
+        }
+        Ok(())
+    }
+
+    fn flush_all(&mut self, bus_names: &[String]) -> Result<(), RunDirError> {
+        for m in 0..self.tables.len() {
+            self.flush_one(m, bus_names)?;
+        }
+        Ok(())
+    }
+
+    fn join(&mut self) -> Result<(), RunDirError> {
+        self.tx = None;
+        match self.worker.take().map(|w| w.join()) {
+            Some(Ok(r)) => r,
+            Some(Err(_)) => Err(RunDirError::Parquet {
+                path: self.dir.display().to_string(),
+                message: "the table writer panicked".into(),
+            }),
+            None => Ok(()),
+        }
+    }
+
+    pub fn finish(mut self, bus_names: &[String]) -> Result<(), RunDirError> {
+        self.flush_all(bus_names)?;
+        self.join()
+    }
+}
+
+impl Drop for MessageTables {
+    fn drop(&mut self) {
+        // The files must be closed before a failed run directory is removed.
+        let _ = self.join();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn label_codes_by_raw_value_dense_and_sparse() {
+        // a status enum: small raws, a gap in the table
+        let dense = LabelCodes::new(vec![(0, 7), (1, 8), (15, 9)]);
+        assert!(matches!(dense, LabelCodes::Dense(_)));
+        let got: Vec<_> = [-1, 0, 1, 2, 15, 16, i64::MAX]
+            .iter()
+            .map(|&r| dense.code(r))
+            .collect();
+        assert_eq!(got, [None, Some(7), Some(8), None, Some(9), None, None]);
+        // negative and wide raws (signed signals, sentinel values) are searched
+        let sparse = LabelCodes::new(vec![(-128, 1), (0, 2), (1 << 40, 3)]);
+        assert!(matches!(sparse, LabelCodes::Sparse(_)));
+        let got: Vec<_> = [-128, -1, 0, 1 << 40, 5]
+            .iter()
+            .map(|&r| sparse.code(r))
+            .collect();
+        assert_eq!(got, [Some(1), None, Some(2), Some(3), None]);
+        assert_eq!(LabelCodes::new(vec![]).code(0), None);
+    }
+}
