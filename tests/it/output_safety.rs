@@ -321,3 +321,119 @@ fn a_full_disk_is_an_io_error_and_the_previous_run_survives() {
         "nothing half-written left"
     );
 }
+
+/// A validate output is whole: its summary parses, its report is there, and the measured and
+/// simulated runs inside it read.
+fn validate_output_is_whole(out: &Path) -> String {
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    assert!(out.join("report.md").is_file() && out.join("report.html").is_file());
+    for run in ["measured", "simulated"] {
+        frames_or_units(&out.join(run));
+    }
+    summary["verdict"].to_string()
+}
+
+fn frames_or_units(run: &Path) {
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(run.join("manifest.json")).unwrap()).unwrap();
+    assert!(m["kind"].is_string(), "{run:?}: manifest");
+    let u = guidance_run::read_table(&run.join("units.parquet")).unwrap();
+    assert!(u.height() > 1000, "{run:?}: units");
+}
+
+#[test]
+fn a_killed_validate_leaves_the_previous_output_whole() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("v");
+    let args = [
+        "validate",
+        "data/sample/fig20.log",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ];
+    let o = guidance(&args);
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", stderr(&o));
+    let before = validate_output_is_whole(&out);
+    let report = std::fs::read(out.join("report.md")).unwrap();
+    // Killed while ingesting, simulating, calibrating and writing.
+    for delay_ms in [50u64, 400, 1500, 4000] {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_guidance"))
+            .current_dir(repo())
+            .args(args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(delay_ms));
+        let _ = child.kill();
+        let _ = child.wait();
+        // The previous output, whole, or (had it finished) the same output again: validate is
+        // deterministic, so the report is byte-identical either way.
+        assert_eq!(
+            validate_output_is_whole(&out),
+            before,
+            "after {delay_ms} ms"
+        );
+        assert_eq!(
+            std::fs::read(out.join("report.md")).unwrap(),
+            report,
+            "after {delay_ms} ms"
+        );
+    }
+    // The next run sweeps the killed runs' leftovers.
+    let o = guidance(&args);
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", stderr(&o));
+    assert_eq!(names(tmp.path()), vec!["v"]);
+}
+
+#[test]
+fn an_unreadable_input_names_its_path() {
+    let tmp = tempfile::tempdir().unwrap();
+    // A folder given as the log: reading it fails (EISDIR) for any user.
+    let dir = tmp.path().join("a-folder.log");
+    std::fs::create_dir(&dir).unwrap();
+    let o = guidance(&[
+        "ingest",
+        dir.to_str().unwrap(),
+        "--format",
+        "candump",
+        "--out",
+        tmp.path().join("o").to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(matches!(o.status.code(), Some(66 | 74)), "{}", stderr(&o));
+    assert!(stderr(&o).contains("a-folder.log"), "{}", stderr(&o));
+    // A file without read permission. Root reads it anyway (CAP_DAC_OVERRIDE), so there the
+    // case cannot be made; it is checked wherever the tests run as another user.
+    use std::os::unix::fs::PermissionsExt;
+    let log = write(tmp.path(), "locked.log", GOOD.as_bytes());
+    std::fs::set_permissions(&log, std::fs::Permissions::from_mode(0o000)).unwrap();
+    if std::fs::read(&log).is_ok() {
+        eprintln!("running as root: the permission case is not checkable here");
+        return;
+    }
+    for args in [
+        vec![
+            "ingest",
+            log.to_str().unwrap(),
+            "--out",
+            tmp.path().join("p").to_str().unwrap(),
+        ],
+        vec![
+            "validate",
+            log.to_str().unwrap(),
+            "--out",
+            tmp.path().join("q").to_str().unwrap(),
+        ],
+    ] {
+        let o = guidance(&args);
+        assert!(
+            matches!(o.status.code(), Some(66 | 74)),
+            "{args:?}: {}",
+            stderr(&o)
+        );
+        assert!(stderr(&o).contains("locked.log"), "{}", stderr(&o));
+    }
+}
