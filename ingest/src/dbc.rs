@@ -21,12 +21,26 @@ pub enum ValueKind {
     Float64,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum MuxRole {
-    Plain,
-    Multiplexor,
-    /// Decoded only when the message's multiplexor has this value.
-    Page(u64),
+/// When a signal is in a frame: always, or when its multiplexor (itself present) has a raw
+/// value in one of `pages` (simple `mN`, or the ranges of `SG_MUL_VAL_`; a multiplexor may
+/// itself be multiplexed, `mNM`, so pages cascade).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Presence {
+    Always,
+    When {
+        selector: usize,
+        /// Inclusive raw-value ranges.
+        pages: Vec<(u64, u64)>,
+    },
+}
+
+impl Presence {
+    pub fn selects(&self, raw: u64) -> bool {
+        match self {
+            Presence::Always => true,
+            Presence::When { pages, .. } => pages.iter().any(|&(lo, hi)| (lo..=hi).contains(&raw)),
+        }
+    }
 }
 
 #[derive(Clone, Debug)]
@@ -39,7 +53,9 @@ pub struct SignalLayout {
     pub factor: f64,
     pub offset: f64,
     pub unit: String,
-    pub mux: MuxRole,
+    pub presence: Presence,
+    /// `M` or `mNM`: its raw value selects other signals.
+    pub is_multiplexor: bool,
     /// Value table (`VAL_`), sorted by raw value.
     pub labels: Vec<(i64, String)>,
     /// First bit in the linear numbering the extraction uses (Intel: LSB, Motorola: MSB).
@@ -54,7 +70,9 @@ pub struct MessageLayout {
     /// Payload length in bytes (`BO_ … : size`).
     pub size: usize,
     pub signals: Vec<SignalLayout>,
-    pub multiplexor: Option<usize>,
+    /// The signals that select others, in an order where a selector comes after its own
+    /// selector (so presence is settled in one pass).
+    pub selectors: Vec<usize>,
 }
 
 /// The payload bits (byte * 8 + bit, bit 0 the LSB) a signal occupies.
@@ -66,6 +84,132 @@ fn payload_bits(s: &SignalLayout) -> impl Iterator<Item = u32> + '_ {
             (lin / 8) * 8 + 7 - lin % 8
         }
     })
+}
+
+/// cantools names messages and signals by their long names where the DBC gives them
+/// (`BA_ "SystemMessageLongSymbol"`, `"SystemSignalLongSymbol"`: DBC names stop at 32 characters).
+fn long_message_name(dbc: &can_dbc::Dbc, id: can_dbc::MessageId, short: &str) -> String {
+    dbc.attribute_values_message
+        .iter()
+        .find(|a| a.name == "SystemMessageLongSymbol" && a.message_id == id)
+        .and_then(|a| match &a.value {
+            can_dbc::AttributeValue::String(s) if !s.is_empty() => Some(s.clone()),
+            _ => None,
+        })
+        .unwrap_or_else(|| short.to_string())
+}
+
+fn long_signal_name(dbc: &can_dbc::Dbc, id: can_dbc::MessageId, short: &str) -> String {
+    dbc.attribute_values_signal
+        .iter()
+        .find(|a| {
+            a.name == "SystemSignalLongSymbol" && a.message_id == id && a.signal_name == short
+        })
+        .and_then(|a| match &a.value {
+            can_dbc::AttributeValue::String(s) if !s.is_empty() => Some(s.clone()),
+            _ => None,
+        })
+        .unwrap_or_else(|| short.to_string())
+}
+
+/// Each signal's presence from its `mN`/`M`/`mNM` indicator and the message's `SG_MUL_VAL_`
+/// lines (which name the selector and give page ranges), as cantools reads them: without
+/// `SG_MUL_VAL_` a multiplexed signal belongs to the message's one multiplexor. Returns the
+/// selectors, each after its own selector.
+fn resolve_multiplexing(
+    dbc: &can_dbc::Dbc,
+    m: &can_dbc::Message,
+    signals: &mut [SignalLayout],
+    pages: &[Option<u64>],
+) -> Result<Vec<usize>, String> {
+    let index_of = |short: &str| m.signals.iter().position(|s| s.name == short);
+    let muxes: Vec<usize> = (0..signals.len())
+        .filter(|&i| signals[i].is_multiplexor)
+        .collect();
+    let extended: Vec<&can_dbc::ExtendedMultiplex> = dbc
+        .extended_multiplex
+        .iter()
+        .filter(|e| e.message_id == m.id)
+        .collect();
+    for (i, page) in pages.iter().enumerate() {
+        let short = &m.signals[i].name;
+        let ext = extended.iter().find(|e| &e.signal_name == short);
+        signals[i].presence = match (ext, page) {
+            (Some(e), _) => {
+                let selector = index_of(&e.multiplexor_signal_name).ok_or_else(|| {
+                    format!(
+                        "SG_MUL_VAL_ of {short} names {}, not a signal",
+                        e.multiplexor_signal_name
+                    )
+                })?;
+                if !signals[selector].is_multiplexor {
+                    return Err(format!(
+                        "SG_MUL_VAL_ of {short} names {}, which is not a multiplexor",
+                        e.multiplexor_signal_name
+                    ));
+                }
+                let ranges: Vec<(u64, u64)> = e
+                    .mappings
+                    .iter()
+                    .map(|r| (r.min_value, r.max_value))
+                    .collect();
+                Presence::When {
+                    selector,
+                    pages: ranges,
+                }
+            }
+            (None, Some(p)) => match muxes[..] {
+                [only] if only != i => Presence::When {
+                    selector: only,
+                    pages: vec![(*p, *p)],
+                },
+                [] => {
+                    return Err(format!(
+                        "{short} is multiplexed (m{p}) but there is no multiplexor (M)"
+                    ))
+                }
+                _ => {
+                    return Err(format!(
+                        "{short} (m{p}): several multiplexors and no SG_MUL_VAL_ to say which"
+                    ))
+                }
+            },
+            (None, None) => Presence::Always,
+        };
+    }
+    // Selectors in dependency order; a cycle is an error.
+    let mut order = Vec::new();
+    let mut state = vec![0u8; signals.len()]; // 0 new, 1 visiting, 2 done
+    fn visit(
+        i: usize,
+        s: &[SignalLayout],
+        st: &mut [u8],
+        out: &mut Vec<usize>,
+    ) -> Result<(), String> {
+        match st[i] {
+            2 => return Ok(()),
+            1 => {
+                return Err(format!(
+                    "multiplexors select each other in a cycle through {}",
+                    s[i].name
+                ))
+            }
+            _ => {}
+        }
+        st[i] = 1;
+        if let Presence::When { selector, .. } = &s[i].presence {
+            visit(*selector, s, st, out)?;
+        }
+        st[i] = 2;
+        if s[i].is_multiplexor {
+            out.push(i);
+        }
+        Ok(())
+    }
+    for i in 0..signals.len() {
+        visit(i, signals, &mut state, &mut order)?;
+    }
+    Ok(order)
 }
 
 /// Two signals that can be in one frame (not on different multiplexer pages) and share a
@@ -81,12 +225,30 @@ fn overlapping(message: &str, signals: &[SignalLayout]) -> Option<String> {
             m
         })
         .collect();
+    // The conditions up a signal's chain of multiplexors.
+    let chain = |mut i: usize| {
+        let mut c = Vec::new();
+        while let Presence::When { selector, pages } = &signals[i].presence {
+            c.push((*selector, pages));
+            i = *selector;
+            if c.len() > signals.len() {
+                break;
+            }
+        }
+        c
+    };
+    let disjoint = |a: &[(u64, u64)], b: &[(u64, u64)]| {
+        a.iter()
+            .all(|&(l1, h1)| b.iter().all(|&(l2, h2)| h1 < l2 || h2 < l1))
+    };
     for i in 0..signals.len() {
         for j in i + 1..signals.len() {
-            if let (MuxRole::Page(a), MuxRole::Page(b)) = (signals[i].mux, signals[j].mux) {
-                if a != b {
-                    continue;
-                }
+            let (ci, cj) = (chain(i), chain(j));
+            let exclusive = ci
+                .iter()
+                .any(|(si, pi)| cj.iter().any(|(sj, pj)| si == sj && disjoint(pi, pj)));
+            if exclusive {
+                continue;
             }
             let shared: Vec<u32> = (0..512u32)
                 .filter(|b| {
@@ -172,7 +334,7 @@ impl Database {
                 )));
             }
             let mut signals = Vec::new();
-            let mut multiplexor = None;
+            let mut pending_pages = Vec::new();
             for s in &m.signals {
                 let order = match s.byte_order {
                     can_dbc::ByteOrder::LittleEndian => ByteOrder::Intel,
@@ -216,30 +378,24 @@ impl Database {
                         size
                     )));
                 }
-                let mux = match s.multiplexer_indicator {
-                    can_dbc::MultiplexIndicator::Plain => MuxRole::Plain,
-                    can_dbc::MultiplexIndicator::Multiplexor => {
-                        if multiplexor.is_some() {
-                            return Err(invalid(format!("message {} has more than one multiplexor (extended multiplexing is not supported)", m.name)));
-                        }
-                        multiplexor = Some(signals.len());
-                        MuxRole::Multiplexor
-                    }
-                    can_dbc::MultiplexIndicator::MultiplexedSignal(p) => MuxRole::Page(p),
-                    can_dbc::MultiplexIndicator::MultiplexorAndMultiplexedSignal(_) => {
-                        return Err(invalid(format!(
-                            "signal {}.{}: extended multiplexing (mNM) is not supported",
-                            m.name, s.name
-                        )));
+                // The page from the `SG_` line; `SG_MUL_VAL_` below may name the selector and
+                // widen the pages.
+                let (page, is_mux) = match s.multiplexer_indicator {
+                    can_dbc::MultiplexIndicator::Plain => (None, false),
+                    can_dbc::MultiplexIndicator::Multiplexor => (None, true),
+                    can_dbc::MultiplexIndicator::MultiplexedSignal(p) => (Some(p), false),
+                    can_dbc::MultiplexIndicator::MultiplexorAndMultiplexedSignal(p) => {
+                        (Some(p), true)
                     }
                 };
+                pending_pages.push(page);
                 let mut labels: Vec<(i64, String)> = dbc
                     .value_descriptions_for_signal(m.id, &s.name)
                     .map(|v| v.iter().map(|d| (d.id, d.description.clone())).collect())
                     .unwrap_or_default();
                 labels.sort_by_key(|l| l.0);
                 signals.push(SignalLayout {
-                    name: s.name.clone(),
+                    name: long_signal_name(&dbc, m.id, &s.name),
                     start_bit: start,
                     size: size_bits,
                     order,
@@ -247,27 +403,32 @@ impl Database {
                     factor: s.factor,
                     offset: s.offset,
                     unit: s.unit.clone(),
-                    mux,
+                    presence: Presence::Always,
+                    is_multiplexor: is_mux,
                     labels,
                     lin_start,
                 });
             }
-            if let Some(msg) = overlapping(&m.name, &signals) {
-                return Err(invalid(msg));
-            }
-            if multiplexor.is_none() && signals.iter().any(|s| matches!(s.mux, MuxRole::Page(_))) {
+            let selectors = resolve_multiplexing(&dbc, m, &mut signals, &pending_pages)
+                .map_err(|e| invalid(format!("message {}: {e}", m.name)))?;
+            if !selectors.is_empty() && signals.len() > 256 {
                 return Err(invalid(format!(
-                    "message {} has multiplexed signals but no multiplexor (M)",
-                    m.name
+                    "message {}: {} signals; a multiplexed message may have at most 256",
+                    m.name,
+                    signals.len()
                 )));
             }
+            let name = long_message_name(&dbc, m.id, &m.name);
+            if let Some(msg) = overlapping(&name, &signals) {
+                return Err(invalid(msg));
+            }
             messages.push(MessageLayout {
-                name: m.name.clone(),
+                name,
                 id,
                 extended,
                 size,
                 signals,
-                multiplexor,
+                selectors,
             });
         }
         let mut standard = vec![NONE; 0x800];
@@ -555,5 +716,32 @@ BO_ 257 N: 8 A
         // Signals of different multiplexer pages may share bits.
         let ok = format!("{head}BO_ 256 M: 8 GCU\n SG_ Page M : 0|8@1+ (1,0) [0|0] \"\" Vector__XXX\n SG_ X m0 : 8|16@1+ (1,0) [0|0] \"\" Vector__XXX\n SG_ Y m1 : 8|16@1+ (1,0) [0|0] \"\" Vector__XXX\n\n");
         assert!(Database::parse(&ok, "t.dbc").is_ok());
+    }
+
+    #[test]
+    fn extended_multiplexing_is_checked_when_loaded() {
+        let head = "VERSION \"\"\n\nNS_ :\n\nBS_:\n\nBU_: GCU\n\n";
+        let msg = "BO_ 256 M: 8 GCU\n SG_ A M : 0|8@1+ (1,0) [0|0] \"\" Vector__XXX\n SG_ B m1M : 8|8@1+ (1,0) [0|0] \"\" Vector__XXX\n SG_ C m2 : 16|8@1+ (1,0) [0|0] \"\" Vector__XXX\n\n";
+        // C names B as its selector on pages 2-4; B is on A's page 1.
+        let ok = format!("{head}{msg}SG_MUL_VAL_ 256 B A 1-1;\nSG_MUL_VAL_ 256 C B 2-4;\n");
+        let db = Database::parse(&ok, "t.dbc").unwrap();
+        let m = &db.messages[0];
+        assert_eq!(
+            m.signals[2].presence,
+            Presence::When {
+                selector: 1,
+                pages: vec![(2, 4)]
+            }
+        );
+        assert_eq!(m.selectors, vec![0, 1], "a selector after its own selector");
+        // Without SG_MUL_VAL_, two multiplexors leave C's selector unknown.
+        let e = Database::parse(&format!("{head}{msg}"), "t.dbc")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("several multiplexors"), "{e}");
+        // A selector that selects nothing else is not a multiplexor.
+        let bad = format!("{head}{msg}SG_MUL_VAL_ 256 B A 1-1;\nSG_MUL_VAL_ 256 C C 2-4;\n");
+        let e = Database::parse(&bad, "t.dbc").unwrap_err().to_string();
+        assert!(e.contains("not a multiplexor"), "{e}");
     }
 }

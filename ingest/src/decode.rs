@@ -1,6 +1,6 @@
 //! Frames to signal values through a [`Database`], and the reason when a frame does not decode.
 
-use crate::dbc::{Database, MuxRole, Padded};
+use crate::dbc::{Database, Padded, Presence};
 use crate::frame::CanFrame;
 
 /// Why a well-formed frame produced no signals.
@@ -45,6 +45,16 @@ pub struct SignalValue {
     pub raw: Option<i64>,
 }
 
+/// Whether a signal is in the frame, given its selectors' presence and raw values.
+fn carried(p: &Presence, present: &[bool; 256], raw: &[u64; 256]) -> bool {
+    match p {
+        Presence::Always => true,
+        Presence::When { selector, .. } => {
+            *selector < 256 && present[*selector] && p.selects(raw[*selector])
+        }
+    }
+}
+
 impl Database {
     /// Appends the frame's signals to `out`; the multiplexor's page selects which `mN` signals.
     pub fn decode(&self, frame: &CanFrame, out: &mut Vec<SignalValue>) -> Result<(), Undecoded> {
@@ -63,21 +73,45 @@ impl Database {
             return Err(Undecoded::TooShort);
         }
         let data = Padded::new(data);
-        let page = match msg.multiplexor {
-            Some(m) => {
-                let p = msg.signals[m].raw_bits_padded(&data);
-                if !msg.signals.iter().any(|s| s.mux == MuxRole::Page(p)) {
+        // Which signals the frame carries: a selector's pages open once it is itself present.
+        // A present multiplexor whose value opens none of its pages makes the frame
+        // undecodable, as cantools raises "expected multiplexer id …".
+        let mut present = [true; 256];
+        let n = msg.signals.len().min(256);
+        let multiplexed = !msg.selectors.is_empty();
+        if multiplexed {
+            let mut raw = [0u64; 256];
+            for &sel in &msg.selectors {
+                raw[sel] = msg.signals[sel].raw_bits_padded(&data);
+            }
+            // Selectors are ordered parent first, so one pass settles their presence.
+            for &sel in &msg.selectors {
+                present[sel] = self::carried(&msg.signals[sel].presence, &present, &raw);
+            }
+            for (i, s) in msg.signals.iter().enumerate().take(n) {
+                present[i] = carried(&s.presence, &present, &raw);
+            }
+            // cantools counts a multiplexor's value-table entries as pages too (a page that
+            // carries no signal), so those values decode.
+            for &sel in &msg.selectors {
+                let labels = &msg.signals[sel].labels;
+                let has_pages = !labels.is_empty()
+                    || msg.signals.iter().any(|s| {
+                        matches!(&s.presence, Presence::When { selector, .. } if *selector == sel)
+                    });
+                let opens = labels.iter().any(|l| l.0 as u64 == raw[sel])
+                    || msg.signals.iter().any(|s| {
+                        matches!(&s.presence, Presence::When { selector, .. } if *selector == sel)
+                            && s.presence.selects(raw[sel])
+                    });
+                if present[sel] && has_pages && !opens {
                     return Err(Undecoded::BadMuxPage);
                 }
-                Some(p)
             }
-            None => None,
-        };
+        }
         for (si, s) in msg.signals.iter().enumerate() {
-            if let MuxRole::Page(p) = s.mux {
-                if Some(p) != page {
-                    continue;
-                }
+            if multiplexed && !present[si] {
+                continue;
             }
             let (value, raw) = s.value_of(s.raw_bits_padded(&data));
             out.push(SignalValue {

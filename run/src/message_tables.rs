@@ -97,8 +97,10 @@ struct Table {
     line: Vec<u64>,
     values: Vec<NullableColumn<f64>>,
     label_codes: Vec<NullableColumn<u32>>,
-    /// Per signal, the label code of each raw value.
+    /// Per signal, the label code of each raw value, and the distinct labels (a value table
+    /// may give two raw values one label: `"unused"`).
     label_of_raw: Vec<LabelCodes>,
+    label_dicts: Vec<Vec<String>>,
 }
 
 impl Table {
@@ -110,6 +112,7 @@ impl Table {
             .zip(&columns.labels)
             .map(|(s, l)| (!l.is_empty()).then(|| format!("{s}_label")))
             .collect();
+        let dicts = label_dicts(&columns);
         Table {
             label_names,
             t_s: Vec::new(),
@@ -117,7 +120,8 @@ impl Table {
             line: Vec::new(),
             values: (0..n).map(|_| NullableColumn::default()).collect(),
             label_codes: (0..n).map(|_| NullableColumn::default()).collect(),
-            label_of_raw: columns_labels_codes(&columns),
+            label_of_raw: dicts.iter().map(|d| LabelCodes::new(d.0.clone())).collect(),
+            label_dicts: dicts.into_iter().map(|d| d.1).collect(),
             columns,
         }
     }
@@ -131,10 +135,7 @@ impl Table {
         for (i, name) in self.columns.signals.iter().enumerate() {
             cols.push(self.values[i].take::<Float64Type>(name));
             if let Some(label) = &self.label_names[i] {
-                let dict: Vec<&str> = self.columns.labels[i]
-                    .iter()
-                    .map(|l| l.1.as_str())
-                    .collect();
+                let dict: Vec<&str> = self.label_dicts[i].iter().map(String::as_str).collect();
                 cols.push(self.label_codes[i].take_dict(label, &dict)?);
             }
         }
@@ -153,16 +154,26 @@ impl Table {
     }
 }
 
-fn columns_labels_codes(c: &MessageColumns) -> Vec<LabelCodes> {
+/// Per signal: (raw value, label code) and the distinct labels the codes index.
+fn label_dicts(c: &MessageColumns) -> Vec<(Vec<(i64, u32)>, Vec<String>)> {
     c.labels
         .iter()
-        .map(|l| {
-            LabelCodes::new(
-                l.iter()
-                    .enumerate()
-                    .map(|(k, (raw, _))| (*raw, k as u32))
-                    .collect(),
-            )
+        .map(|table| {
+            let mut names: Vec<String> = Vec::new();
+            let codes = table
+                .iter()
+                .map(|(raw, label)| {
+                    let code = match names.iter().position(|n| n == label) {
+                        Some(k) => k,
+                        None => {
+                            names.push(label.clone());
+                            names.len() - 1
+                        }
+                    };
+                    (*raw, code as u32)
+                })
+                .collect();
+            (codes, names)
         })
         .collect()
 }
