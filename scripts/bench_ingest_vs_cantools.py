@@ -12,7 +12,7 @@ and prints both, their ratio, and the run directory's size against the log's.
 
 usage: python3 scripts/bench_ingest_vs_cantools.py [FRAMES=1000000] [REPEAT=3]
 needs: pip install cantools; a release build (cargo build --release)."""
-import os, resource, subprocess, sys, tempfile, time
+import os, subprocess, sys, tempfile, time
 
 import cantools
 
@@ -78,21 +78,24 @@ def cantools_logreader():
 def guidance_ingest():
     out = os.path.join(tmp, "run")
     t0 = time.perf_counter()
-    r = subprocess.run([exe, "ingest", log, "--dbc", os.path.join(peers, "peer.dbc"), "--map", "none",
+    # /usr/bin/time reports the ingest's own peak RSS (a forked Python child's would count
+    # the interpreter's pages before exec).
+    timer = ["/usr/bin/time", "-f", "%M", "-o", os.path.join(tmp, "rss")] if os.path.exists("/usr/bin/time") else []
+    r = subprocess.run(timer + [exe, "ingest", log, "--dbc", os.path.join(peers, "peer.dbc"), "--map", "none",
                         "--out", out, "--quiet"], capture_output=True, text=True)
     dt = time.perf_counter() - t0
     if r.returncode != 0:
         sys.exit(f"guidance ingest failed: {r.stderr}")
     size = sum(os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(out) for f in fs)
-    return dt, size
+    rss = float(open(os.path.join(tmp, "rss")).read().split()[-1]) / 1024 if timer else float("nan")
+    return dt, size, rss
 
 
 c = [cantools_decode() for _ in range(repeat)]
 cl = [cantools_logreader() for _ in range(repeat)]
 g = [guidance_ingest() for _ in range(repeat)]
-rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
 ct, signals = min(c)
-gt, size = min(g)
+gt, size, rss = min(g)
 print(f"{n} frames, log {log_bytes / 1e6:.1f} MB; cantools {signals} signals")
 print(f"cantools in-process decode: {ct:.2f} s (best of {repeat})")
 print(f"guidance ingest, whole run directory: {gt:.2f} s (best of {repeat}), peak RSS {rss:.0f} MiB")
