@@ -112,6 +112,11 @@ pub struct LagEstimate {
     pub step_s: f64,
     /// Each unit's own best lag: a spread far beyond the step says the lag is not one bus delay.
     pub per_unit_s: BTreeMap<String, f64>,
+    /// Each unit's lag uncertainty (1 sigma, s), and the run's: from the curvature of the
+    /// robust misfit (in noise units it is a negative log-likelihood), widened by the
+    /// residuals' lag-1 autocorrelation (correlated samples carry less information).
+    pub per_unit_sigma_s: BTreeMap<String, f64>,
+    pub sigma_s: f64,
     /// Whether the currents counted (the final estimate, against the calibrated model) or
     /// the gaps alone.
     pub with_current: bool,
@@ -148,6 +153,53 @@ fn unit_misfit(
         n += p.len();
     }
     (n > 0).then_some((cost, n))
+}
+
+/// Lag-1 autocorrelation of a unit's residuals (less their mean) at one lag, over its gap
+/// and, where counted, current series.
+fn residual_rho(m: &UnitTraces, s: &UnitTraces, map: &TimeMap, with_current: bool) -> Option<f64> {
+    let (mut num, mut den) = (0.0, 0.0);
+    for (k, (mt, st)) in [(&m.gap_mm, &s.gap_mm), (&m.current_a, &s.current_a)]
+        .into_iter()
+        .enumerate()
+    {
+        if k == 1 && !with_current {
+            continue;
+        }
+        let r = pair(mt, st, map).residuals();
+        if r.len() < 3 {
+            continue;
+        }
+        let mean = r.iter().sum::<f64>() / r.len() as f64;
+        let d: Vec<f64> = r.iter().map(|v| v - mean).collect();
+        let var: f64 = d.iter().map(|v| v * v).sum();
+        if var > 0.0 {
+            num += d.windows(2).map(|w| w[0] * w[1]).sum::<f64>() / var;
+            den += 1.0;
+        }
+    }
+    (den > 0.0).then(|| (num / den).clamp(0.0, 0.99))
+}
+
+/// One sigma of a lag from the robust cost `c` (total, noise units) on the grid around its
+/// minimum at `k`, widened for correlated residuals (AR(1): n / n_eff = (1 + rho) / (1 - rho)).
+fn lag_sigma(c: &[f64], k: usize, step: f64, rho: f64) -> f64 {
+    if k == 0 || k + 1 >= c.len() || !(c[k - 1].is_finite() && c[k + 1].is_finite()) {
+        return f64::INFINITY;
+    }
+    let curvature = (c[k - 1] - 2.0 * c[k] + c[k + 1]) / (step * step);
+    if !(curvature > 0.0) {
+        return f64::INFINITY;
+    }
+    ((1.0 + rho) / (1.0 - rho) / curvature).sqrt()
+}
+
+/// The grid index of the least finite cost.
+fn argmin(c: &[f64]) -> usize {
+    (0..c.len())
+        .filter(|&k| c[k].is_finite())
+        .min_by(|&a, &b| c[a].total_cmp(&c[b]))
+        .unwrap_or(c.len() / 2)
 }
 
 /// Noise scale (1.4826 MAD of sample-to-sample residual differences / sqrt 2) of a unit's gap
@@ -247,15 +299,43 @@ pub fn estimate_lag(
     // a perfect model then gets exactly zero.
     let lag_s = (lag_s * 1e3).round() / 1e3;
     let mut per_unit_s = BTreeMap::new();
+    let mut per_unit_sigma_s = BTreeMap::new();
+    let mut rhos = Vec::new();
+    let mut run_cost = vec![0.0; grid.len()];
     for (u, name) in units.iter().enumerate() {
         let r: Vec<f64> = per_tau
             .iter()
             .map(|row| row[u].map_or(f64::NAN, |(c, n)| -c / n as f64))
             .collect();
         if r.iter().any(|v| v.is_finite()) {
-            per_unit_s.insert(name.clone(), refine(&grid, &r, step_s).0);
+            let unit_lag = refine(&grid, &r, step_s).0;
+            per_unit_s.insert(name.clone(), unit_lag);
+            let cost: Vec<f64> = per_tau
+                .iter()
+                .map(|row| row[u].map_or(f64::NAN, |(c, _)| c))
+                .collect();
+            for (acc, c) in run_cost.iter_mut().zip(&cost) {
+                *acc += c;
+            }
+            let k = argmin(&cost);
+            let map = TimeMap::new(measured, simulated, grid[k]);
+            let rho = residual_rho(
+                &measured.units[name],
+                &simulated.units[name],
+                &map,
+                with_current,
+            )
+            .unwrap_or(0.0);
+            rhos.push(rho);
+            per_unit_sigma_s.insert(name.clone(), lag_sigma(&cost, k, step_s, rho));
         }
     }
+    let rho_run = if rhos.is_empty() {
+        0.0
+    } else {
+        rhos.iter().sum::<f64>() / rhos.len() as f64
+    };
+    let sigma_s = lag_sigma(&run_cost, argmin(&run_cost), step_s, rho_run);
     LagEstimate {
         lag_s,
         misfit: -best,
@@ -263,6 +343,8 @@ pub fn estimate_lag(
         window_s,
         step_s,
         per_unit_s,
+        per_unit_sigma_s,
+        sigma_s,
         with_current,
     }
 }

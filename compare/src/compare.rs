@@ -69,6 +69,12 @@ pub struct UnitReport {
     pub unit: String,
     pub offset: Option<SensorOffset>,
     pub lag_s: Option<f64>,
+    /// One sigma of the unit's own lag, and whether it differs from the run's lag by more than
+    /// four (combined) sigmas: a unit whose timing is not the bus's. Four, not two or three:
+    /// on exact synthetic runs the units' |z| reach 2.4-3.4 (the AR(1) widening is a little
+    /// short where the mismatch is smooth), and a flag must not fire on the right model.
+    pub lag_sigma_s: Option<f64>,
+    pub lag_differs: bool,
     /// Smallest offset-corrected measured gap, outliers left out, and the model's (mm).
     pub min_gap_measured_mm: f64,
     pub min_gap_model_mm: f64,
@@ -181,6 +187,17 @@ fn score_window(
     }
     out.iso = crate::iso18571::rate(&gm, &gs).ok();
     Some(out)
+}
+
+/// A unit's own lag against the run's, beyond four sigmas of both.
+fn lag_differs(lag: &LagEstimate, unit: &str) -> bool {
+    match (lag.per_unit_s.get(unit), lag.per_unit_sigma_s.get(unit)) {
+        (Some(l), Some(s)) if s.is_finite() => {
+            let both = (s * s + lag.sigma_s.min(1e3).powi(2)).sqrt();
+            (l - lag.lag_s).abs() > 4.0 * both
+        }
+        _ => false,
+    }
 }
 
 pub fn compare(
@@ -510,6 +527,12 @@ pub fn compare(
             unit: u.clone(),
             offset: final_offsets.iter().find(|o| &o.unit == u).cloned(),
             lag_s: lag.per_unit_s.get(u).copied(),
+            lag_sigma_s: lag
+                .per_unit_sigma_s
+                .get(u)
+                .copied()
+                .filter(|s| s.is_finite()),
+            lag_differs: lag_differs(&lag, u),
             min_gap_measured_mm: min_meas,
             min_gap_model_mm: min_model,
             signals,

@@ -253,6 +253,75 @@ fn a_whole_run_shifted_in_time_is_realigned() {
 }
 
 #[test]
+fn one_lag_per_run_and_a_unit_whose_timing_differs_is_flagged() {
+    // The exact model: no unit's own lag differs from the run's beyond its uncertainty.
+    let s = crate::json(&base().out.join("summary.json"));
+    let units = s["units"].as_array().unwrap();
+    let flagged: Vec<&str> = units
+        .iter()
+        .filter(|u| u["lag_differs"] == true)
+        .map(|u| u["unit"].as_str().unwrap())
+        .collect();
+    assert!(flagged.is_empty(), "exact model: {flagged:?}");
+    // The sigmas are honest for it: the units' lags scatter about as their sigmas say.
+    let z: Vec<f64> = units
+        .iter()
+        .map(|u| {
+            (u["lag_s"].as_f64().unwrap() - s["lag"]["lag_s"].as_f64().unwrap())
+                / u["lag_sigma_s"].as_f64().unwrap()
+        })
+        .collect();
+    let rms = (z.iter().map(|v| v * v).sum::<f64>() / z.len() as f64).sqrt();
+    assert!((0.4..2.0).contains(&rms), "lag z-scores RMS {rms} ({z:?})");
+    // One unit's readings 0.3 s late (its own timing, not the bus's): the run's lag stays,
+    // that unit is flagged, and no other.
+    let dir = tempfile::tempdir().unwrap();
+    let late = dir.path().join("late");
+    edit_units(&base().out.join("measured"), &late, |rows| {
+        rows.into_iter()
+            .map(|mut r| {
+                if r.unit == "t2-lb" {
+                    r.t_s += 0.3;
+                }
+                r
+            })
+            .collect()
+    });
+    let out = dir.path().join("r");
+    let o = compare(&late, &out, &[]);
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", stderr(&o));
+    let s = crate::json(&out.join("summary.json"));
+    assert!(
+        s["lag"]["lag_s"].as_f64().unwrap().abs() < 0.02,
+        "{}",
+        s["lag"]
+    );
+    let flagged: Vec<&str> = s["units"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|u| u["lag_differs"] == true)
+        .map(|u| u["unit"].as_str().unwrap())
+        .collect();
+    let detail: Vec<String> = s["units"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|u| {
+            format!(
+                "{} {:.3}±{:.4}",
+                u["unit"],
+                u["lag_s"].as_f64().unwrap(),
+                u["lag_sigma_s"].as_f64().unwrap_or(f64::NAN)
+            )
+        })
+        .collect();
+    assert_eq!(flagged, ["t2-lb"], "{detail:?} run {}", s["lag"]);
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("≠ run"), "the report marks it");
+}
+
+#[test]
 fn the_report_is_byte_identical_for_identical_inputs() {
     let dir = tempfile::tempdir().unwrap();
     let m = base().out.join("measured");

@@ -90,7 +90,13 @@ pub fn unit_rows(c: &Comparison) -> (Vec<String>, Vec<Vec<String>>) {
                 u.offset.as_ref().map_or("–".into(), |o| {
                     if o.separated { "separated" } else { "sum only" }.into()
                 }),
-                u.lag_s.map_or("–".into(), |l| format!("{l:+.3}")),
+                u.lag_s.map_or("–".into(), |l| {
+                    let sigma = u
+                        .lag_sigma_s
+                        .map_or(String::new(), |s| format!(" ± {s:.3}"));
+                    let flag = if u.lag_differs { " ≠ run" } else { "" };
+                    format!("{l:+.3}{sigma}{flag}")
+                }),
                 fit_cell(g),
                 iso_cell(g),
                 g.map_or("–".into(), |s| f(s.error.rmse, 3)),
@@ -189,8 +195,12 @@ pub fn build(c: &Comparison, facts: &RunFacts, plots: &[(String, String)]) -> Ve
     b.push(Para(format!(
         "Scores over the whole run: gaps offset-corrected against the calibrated model, currents against the calibrated model. \
          Fit % is MATLAB's NRMSE fit, 100 (1 − ‖y − ŷ‖ / ‖y − ȳ‖); ISO is the ISO/TS 18571 rating R with its grade. \
-         Lag: each unit's own best lag; the run applies one lag to all units, {:+.3} s.",
-        c.lag.lag_s
+         Lag: each unit's own best lag ± one sigma; the run applies one lag to all units, {:+.3} ± {:.3} s; \
+         \"≠ run\" marks a unit whose own lag differs from it by more than four sigmas ({} of {}).",
+        c.lag.lag_s,
+        c.lag.sigma_s,
+        c.units.iter().filter(|u| u.lag_differs).count(),
+        c.units.len()
     )));
     let (h, rows) = unit_rows(c);
     b.push(Table(h, rows));

@@ -228,6 +228,7 @@ fn calibration_json(c: &Comparison, facts: &RunFacts) -> String {
         "vehicle_sha256": facts.vehicle_sha256,
         "source_log_sha256": facts.source_sha256,
         "lag_s": c.lag.lag_s,
+        "lag_sigma_s": c.lag.sigma_s.is_finite().then_some(c.lag.sigma_s),
         "parameters": c.calibrated_parameters,
         "calibration": c.calibration,
         "sensor_offsets": offsets,
