@@ -169,7 +169,7 @@ pub struct Calibration {
 
 /// Finite-difference step for a model parameter: 5 % of its size, or a fixed step where it
 /// is 0.
-fn fd_step(name: &str, value: f64) -> f64 {
+pub(crate) fn fd_step(name: &str, value: f64) -> f64 {
     match name {
         "load_split" => 0.01,
         // 1e5 N m m is 250 N m on the bogies in the arc: about 0.1 A in their currents.
@@ -183,7 +183,7 @@ fn fd_step(name: &str, value: f64) -> f64 {
 const DIFFERENCE_STEP_MM: f64 = 0.5;
 const HUBER_K: f64 = 3.0;
 
-fn huber_cost(r: &[f64]) -> f64 {
+pub(crate) fn huber_cost(r: &[f64]) -> f64 {
     r.iter()
         .map(|x| {
             let a = x.abs();
@@ -197,7 +197,7 @@ fn huber_cost(r: &[f64]) -> f64 {
 }
 
 /// The IRLS weight of a residual under Huber's loss.
-fn huber_weight(x: f64) -> f64 {
+pub(crate) fn huber_weight(x: f64) -> f64 {
     if x.abs() <= HUBER_K {
         1.0
     } else {

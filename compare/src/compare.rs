@@ -22,6 +22,8 @@ pub struct CompareOptions {
     pub max_lag_s: f64,
     pub lag_step_s: f64,
     pub thresholds: Thresholds,
+    /// Run the sensitivity table of the uncalibrated parameters (one simulation each).
+    pub diagnose: bool,
 }
 
 impl Default for CompareOptions {
@@ -31,6 +33,7 @@ impl Default for CompareOptions {
             max_lag_s: 2.0,
             lag_step_s: 0.02,
             thresholds: Thresholds::default(),
+            diagnose: false,
         }
     }
 }
@@ -120,6 +123,8 @@ pub struct Comparison {
     pub skipped: Vec<Skipped>,
     pub dropped_samples: BTreeMap<String, usize>,
     pub verdict: Verdict,
+    /// Where the calibrated model could still move (`--diagnose`).
+    pub diagnosis: Option<crate::diagnosis::Diagnosis>,
     #[serde(skip)]
     pub series: BTreeMap<String, UnitSeries>,
     #[serde(skip)]
@@ -375,6 +380,18 @@ pub fn compare(
     };
     let (calibration, calibrated_values, calibrated) =
         calibrate(model, &pair_init, &opts.calibrate, &fit, &mut progress)?;
+    let diagnosis = if opts.diagnose {
+        progress("diagnosis: one simulation per uncalibrated parameter");
+        Some(crate::diagnosis::diagnose(
+            model,
+            &calibrated_values,
+            &opts.calibrate,
+            &fit,
+            &calibrated,
+        )?)
+    } else {
+        None
+    };
 
     progress("align again");
     // The lag again, now the model carries offsets and calibration: the currents count too.
@@ -601,5 +618,6 @@ pub fn compare(
         verdict,
         series,
         calibrated: Some(calibrated),
+        diagnosis,
     })
 }

@@ -5,6 +5,7 @@
 pub mod align;
 pub mod calibrate;
 pub mod compare;
+pub mod diagnosis;
 pub mod iso18571;
 pub mod metrics;
 pub mod offsets;

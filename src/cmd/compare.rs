@@ -24,6 +24,10 @@ pub struct CompareFlags {
     /// Calibrate nothing (sensor offsets are still estimated and removed).
     #[arg(long, conflicts_with = "calibrate")]
     pub no_calibrate: bool,
+    /// Rank the uncalibrated vehicle parameters by how much misfit each could explain (one
+    /// simulation each; a table in the report).
+    #[arg(long)]
+    pub diagnose: bool,
     /// Largest lag between the units' signals and the speed searched (s).
     #[arg(long, default_value_t = 2.0)]
     pub max_lag_s: f64,
@@ -86,6 +90,7 @@ fn options(f: &CompareFlags) -> Result<CompareOptions> {
         },
         max_lag_s: f.max_lag_s,
         thresholds,
+        diagnose: f.diagnose,
         ..CompareOptions::default()
     })
 }

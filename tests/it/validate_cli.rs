@@ -758,3 +758,66 @@ fn offsets_sigmas_cover_the_truth_under_mismatch() {
         "{inside} of {sep} separated offsets within 2 sigma"
     );
 }
+
+#[test]
+fn the_diagnosis_names_a_wrong_spring_and_calibrating_it_recovers_the_truth() {
+    // The auxiliary spring twice the vehicle file's: every unit misfits.
+    let dir = tempfile::tempdir().unwrap();
+    let truth = format!(
+        "{}\n[parameters]\naux_spring_n_per_m = 3.0e5\n",
+        std::fs::read_to_string(crate::repo().join("data/sample/fig20-truth.toml")).unwrap()
+    );
+    let log = crate::synth_log(
+        dir.path(),
+        "spring",
+        &truth,
+        "data/sample/fig20-profile.toml",
+        3,
+    );
+    let out = dir.path().join("d");
+    let o = crate::guidance(&[
+        "validate",
+        log.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--diagnose",
+        "--quiet",
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "the wrong spring fails: {}",
+        stderr(&o)
+    );
+    let s = crate::json(&out.join("summary.json"));
+    let ranked = s["diagnosis"]["parameters"].as_array().unwrap();
+    assert_eq!(
+        ranked[0]["parameter"],
+        "aux_spring_n_per_m",
+        "{:?}",
+        &ranked[..3]
+    );
+    // One linear step from 1.5e5 points the right way, short of the truth.
+    let suggested = ranked[0]["suggested"].as_f64().unwrap();
+    assert!(suggested > 1.6e5, "{suggested}");
+    assert!(std::fs::read_to_string(out.join("report.md"))
+        .unwrap()
+        .contains("Diagnosis"));
+    // What the table names, --calibrate fits: the run passes and the spring is recovered.
+    let out = dir.path().join("c");
+    let o = crate::guidance(&[
+        "validate",
+        log.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--calibrate",
+        "load_split",
+        "--calibrate",
+        "aux_spring_n_per_m",
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let cal = crate::json(&out.join("calibration.json"));
+    let k = cal["parameters"]["aux_spring_n_per_m"].as_f64().unwrap();
+    assert!((k - 3.0e5).abs() < 0.1 * 3.0e5, "aux spring {k}");
+}

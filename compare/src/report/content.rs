@@ -266,6 +266,59 @@ pub fn build(c: &Comparison, facts: &RunFacts, plots: &[(String, String)]) -> Ve
         ));
         b.push(List(l));
     }
+    match &c.diagnosis {
+        Some(d) => {
+            b.push(Heading(
+                2,
+                "Diagnosis: where the model could still move".into(),
+            ));
+            b.push(Para(format!(
+                "Each uncalibrated parameter of the vehicle file stepped once from the calibrated model ({} simulations): \
+                 the robust cost a one-parameter fit (one Gauss-Newton step) would remove, as a share of the calibrated cost {:.1}, \
+                 and the value it would set. Local and one at a time: a lead for `--calibrate NAME`, not a result.",
+                d.simulations, d.cost
+            )));
+            let rows = d
+                .parameters
+                .iter()
+                .take(12)
+                .map(|p| {
+                    vec![
+                        format!("`{}`", p.parameter),
+                        format!("{:.4e}", p.value),
+                        format!("{:.4e}", p.suggested),
+                        p.unit.clone(),
+                        format!("{:.1} %", 100.0 * p.cost_reduction),
+                    ]
+                })
+                .collect();
+            b.push(Table(
+                [
+                    "parameter",
+                    "value",
+                    "one-parameter fit",
+                    "unit",
+                    "cost removed",
+                ]
+                .map(String::from)
+                .to_vec(),
+                rows,
+            ));
+        }
+        None => {
+            let worst = c
+                .units
+                .iter()
+                .flat_map(|u| u.signals.iter().filter(|(k, _)| !k.ends_with("_raw")))
+                .filter_map(|(_, s)| s.misfit_over_noise)
+                .fold(0.0, f64::max);
+            if worst > 2.0 {
+                b.push(Para(format!(
+                    "The calibrated model misses by up to {worst:.1}x the noise: `--diagnose` ranks the uncalibrated parameters by how much of that they could explain."
+                )));
+            }
+        }
+    }
     let row = |name: &str, signal: &str| {
         let mut r = vec![name.to_string()];
         for w in ["fit", "held_out", "run"] {

@@ -1,0 +1,135 @@
+//! Where to look when the calibrated model still misfits: the local sensitivity of the robust
+//! cost to each parameter of the vehicle file that was not calibrated.
+//!
+//! One simulation per parameter (in parallel), a step from the calibrated model, gives the
+//! Jacobian column J of the fit residuals (noise units). With the Huber weights w of the
+//! calibrated residuals r, a one-parameter Gauss-Newton fit moves the parameter by
+//! -(J'Wr)/(J'WJ) and lowers the cost by (J'Wr)^2 / (2 J'WJ): the table ranks by that
+//! reduction. It is local (one linear step), so it says where to look, not what is true;
+//! `--calibrate NAME` then fits the parameter properly.
+
+use crate::calibrate::{fd_step, huber_cost, huber_weight, FitSamples, ModelSetup};
+use crate::CompareError;
+use rayon::prelude::*;
+use serde::Serialize;
+
+/// Parameters the diagnosis leaves alone: constants of nature and of the layout, not model
+/// properties a test could get wrong.
+const FIXED: [&str; 3] = ["gravity_mps2", "frame_spacing_m", "nominal_gap_m"];
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Sensitivity {
+    pub parameter: String,
+    pub unit: String,
+    pub value: f64,
+    /// The value a one-parameter fit (one Gauss-Newton step) would set.
+    pub suggested: f64,
+    /// The robust cost that step would remove, as a fraction of the calibrated cost.
+    pub cost_reduction: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Diagnosis {
+    /// Ranked, largest reduction first.
+    pub parameters: Vec<Sensitivity>,
+    pub cost: f64,
+    pub simulations: usize,
+}
+
+/// The sensitivity table around the calibrated model (`calibrated`: its overrides).
+pub fn diagnose(
+    setup: &ModelSetup,
+    calibrated: &[(String, f64)],
+    calibrated_names: &[String],
+    fit: &FitSamples,
+    calibrated_run: &crate::RunData,
+) -> Result<Diagnosis, CompareError> {
+    let r: Vec<f64> = fit
+        .residuals(calibrated_run)
+        .into_iter()
+        .zip(&fit.samples)
+        .filter(|(_, s)| !s.held_out)
+        .map(|(r, _)| r)
+        .collect();
+    let w: Vec<f64> = r.iter().map(|x| huber_weight(*x)).collect();
+    let cost = huber_cost(&r);
+    let candidates: Vec<(String, f64, String)> = setup
+        .vehicle
+        .table
+        .iter()
+        .filter(|(name, _)| {
+            !FIXED.contains(&name.as_str())
+                && !calibrated_names.contains(name)
+                && !name.starts_with("sensor_offset_mm.")
+        })
+        .map(|(name, p)| {
+            let value = calibrated
+                .iter()
+                .find(|(n, _)| n == name)
+                .map_or(p.value, |(_, v)| *v);
+            (name.clone(), value, p.unit.clone())
+        })
+        .collect();
+    let rows: Vec<Result<Option<Sensitivity>, CompareError>> = candidates
+        .par_iter()
+        .map(|(name, value, unit)| {
+            let h = fd_step(name, *value);
+            let mut o = calibrated.to_vec();
+            o.retain(|(n, _)| n != name);
+            o.push((name.clone(), value + h));
+            // A step the model refuses (a parameter that must stay positive, say) is no lead.
+            let Ok(run) = setup.simulate(&o) else {
+                return Ok(None);
+            };
+            let rp: Vec<f64> = fit
+                .residuals(&run)
+                .into_iter()
+                .zip(&fit.samples)
+                .filter(|(_, s)| !s.held_out)
+                .map(|(r, _)| r)
+                .collect();
+            let (mut g, mut hh) = (0.0, 0.0);
+            for i in 0..r.len() {
+                let j = (rp[i] - r[i]) / h;
+                g += w[i] * j * r[i];
+                hh += w[i] * j * j;
+            }
+            if !(hh > 0.0) {
+                return Ok(Some(Sensitivity {
+                    parameter: name.clone(),
+                    unit: unit.clone(),
+                    value: *value,
+                    suggested: *value,
+                    cost_reduction: 0.0,
+                }));
+            }
+            Ok(Some(Sensitivity {
+                parameter: name.clone(),
+                unit: unit.clone(),
+                value: *value,
+                suggested: value - g / hh,
+                cost_reduction: if cost > 0.0 {
+                    (g * g / (2.0 * hh) / cost).min(1.0)
+                } else {
+                    0.0
+                },
+            }))
+        })
+        .collect();
+    let mut parameters = Vec::new();
+    for row in rows {
+        if let Some(s) = row? {
+            parameters.push(s);
+        }
+    }
+    parameters.sort_by(|a, b| {
+        b.cost_reduction
+            .total_cmp(&a.cost_reduction)
+            .then_with(|| a.parameter.cmp(&b.parameter))
+    });
+    Ok(Diagnosis {
+        simulations: candidates.len(),
+        parameters,
+        cost,
+    })
+}
