@@ -38,7 +38,7 @@ impl ModelSetup {
     pub fn start_s_m(&self) -> f64 {
         self.config
             .start_s_m
-            .unwrap_or_else(|| -self.vehicle.extent_m().0 + 1.0)
+            .unwrap_or_else(|| self.vehicle.default_start_s_m())
     }
 
     /// Simulations run so far through this setup (and its clones).

@@ -336,10 +336,8 @@ fn constant_speed(
     start_s: f64,
     kmh: f64,
 ) -> Result<SpeedProfile, CompareError> {
-    let (_, front) = setup.vehicle.extent_m();
-    let v = kmh / 3.6;
-    let secs = ((setup.line.length() - start_s - front - 1.0) / v).max(0.0);
-    SpeedProfile::constant(v, secs).map_err(|e| CompareError::Usage(e.to_string()))
+    SpeedProfile::constant_to_line_end(&setup.vehicle, &setup.line, kmh / 3.6, start_s)
+        .map_err(|e| CompareError::Usage(e.to_string()))
 }
 
 fn status(margin: f64, watch: f64) -> Status {

@@ -167,3 +167,33 @@ mod tests {
         assert_eq!((none.events, none.time_s, none.ends.len()), (0, 0.0, 0));
     }
 }
+
+/// The magnet end that came closest to its rail over a run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ClosestEnd {
+    pub magnet: usize,
+    /// 0 front, 1 back.
+    pub end: usize,
+    pub gap_m: f64,
+    pub t_s: f64,
+}
+
+/// The smallest end gap of any magnet over `samples` (the first, where several tie).
+pub fn closest_end(samples: &[crate::Sample]) -> Option<ClosestEnd> {
+    let mut best: Option<ClosestEnd> = None;
+    for s in samples {
+        for (magnet, ends) in s.obs.edge_gap_m.iter().enumerate() {
+            for (end, &gap_m) in ends.iter().enumerate() {
+                if best.is_none_or(|b| gap_m < b.gap_m) {
+                    best = Some(ClosestEnd {
+                        magnet,
+                        end,
+                        gap_m,
+                        t_s: s.t_s,
+                    });
+                }
+            }
+        }
+    }
+    best
+}

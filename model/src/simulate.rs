@@ -116,7 +116,7 @@ pub fn simulate_observed(
     }
     let (rear, front) = vehicle.extent_m();
     let min_start = -rear;
-    let start = cfg.start_s_m.unwrap_or(min_start + 1.0);
+    let start = cfg.start_s_m.unwrap_or_else(|| vehicle.default_start_s_m());
     if start < min_start {
         return Err(SimError::StartBeforeLine {
             rear_m: start + rear,

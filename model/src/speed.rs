@@ -35,6 +35,19 @@ impl SpeedProfile {
         )
     }
 
+    /// A constant speed from `start_s_m` (the front frame's line position) until the vehicle's
+    /// front is 1 m before the line's end.
+    pub fn constant_to_line_end(
+        vehicle: &crate::Vehicle,
+        line: &crate::Line,
+        v_mps: f64,
+        start_s_m: f64,
+    ) -> Result<Self, SpeedError> {
+        let (_, front) = vehicle.extent_m();
+        let secs = ((line.length() - start_s_m - front - 1.0) / v_mps).max(0.0);
+        Self::constant(v_mps, secs)
+    }
+
     /// Samples in time order; repeated timestamps keep the last value. `max_gap_s` bounds the
     /// time between samples (a measured profile with holes is refused, not bridged).
     pub fn from_samples(samples: &[(f64, f64)], max_gap_s: f64) -> Result<Self, SpeedError> {

@@ -687,6 +687,12 @@ impl Vehicle {
         let last = *self.frame_x_m.last().unwrap_or(&0.0);
         (last - half, half)
     }
+
+    /// Where a run starts by default: the front frame's line position that puts the vehicle's
+    /// rear 1 m onto the line.
+    pub fn default_start_s_m(&self) -> f64 {
+        -self.extent_m().0 + 1.0
+    }
 }
 
 #[cfg(test)]

@@ -218,25 +218,18 @@ pub fn simulate_run(
 }
 
 fn min_edge(vehicle: &Vehicle, r: &SimResult) -> (f64, String) {
-    let mut best = (f64::INFINITY, String::new());
-    for s in &r.samples {
-        for (m, e) in s.obs.edge_gap_m.iter().enumerate() {
-            for (k, g) in e.iter().enumerate() {
-                if *g < best.0 {
-                    best = (
-                        *g,
-                        format!(
-                            "{} {} end, t = {:.2} s",
-                            vehicle.magnets[m].name,
-                            ["front", "back"][k],
-                            s.t_s
-                        ),
-                    );
-                }
-            }
-        }
+    match guidance_model::contact::closest_end(&r.samples) {
+        Some(c) => (
+            c.gap_m,
+            format!(
+                "{} {} end, t = {:.2} s",
+                vehicle.magnets[c.magnet].name,
+                ["front", "back"][c.end],
+                c.t_s
+            ),
+        ),
+        None => (f64::INFINITY, String::new()),
     }
-    best
 }
 
 /// Constant-speed run to the line's end (or for `duration`).
@@ -250,11 +243,12 @@ fn constant_profile(
     if !(kmh.is_finite() && kmh > 0.0) {
         return Err(Failure::Usage(format!("--speed-kmh must be positive, got {kmh}")).into());
     }
-    let v = kmh / 3.6;
-    let (rear, front) = vehicle.extent_m();
-    let start = start.unwrap_or(-rear + 1.0);
-    let secs = duration.unwrap_or(((line.length() - start - front - 1.0) / v).max(0.0));
-    SpeedProfile::constant(v, secs).map_err(|e| Failure::Usage(e.to_string()).into())
+    let start = start.unwrap_or_else(|| vehicle.default_start_s_m());
+    match duration {
+        Some(secs) => SpeedProfile::constant(kmh / 3.6, secs),
+        None => SpeedProfile::constant_to_line_end(vehicle, line, kmh / 3.6, start),
+    }
+    .map_err(|e| Failure::Usage(e.to_string()).into())
 }
 
 pub fn run(a: Args, progress: &Progress) -> Result<i32> {
