@@ -2,6 +2,7 @@
 # Runs every fuzz target (or those in $TARGETS) for SECONDS (default 600) and prints execs and
 # crashes per target.
 # Needs cargo-fuzz (`cargo install cargo-fuzz`); on a stable toolchain RUSTC_BOOTSTRAP=1 stands in for nightly.
+# FUZZ_FLAGS=-O builds without debug assertions (another build: each flag set compiles polars anew).
 set -u
 cd "$(dirname "$0")"
 secs=${1:-600}
@@ -10,7 +11,7 @@ for t in ${TARGETS:-candump asc mcap blf mf4 decode lines ingest toml_inputs run
   mkdir -p corpus/$t
   # seeds/<target> (committed) start the corpus where random bytes rarely reach, e.g. valid logs
   seeds=""; [ -d "seeds/$t" ] && seeds="seeds/$t"
-  cargo fuzz run "$t" corpus/$t $seeds -- -max_total_time="$secs" -print_final_stats=1 > "fuzz-$t.log" 2>&1
+  cargo fuzz run ${FUZZ_FLAGS:-} "$t" corpus/$t $seeds -- -max_total_time="$secs" -print_final_stats=1 > "fuzz-$t.log" 2>&1
   rc=$?
   execs=$(grep -m1 "stat::number_of_executed_units" "fuzz-$t.log" | awk '{print $2}')
   crashes=$(ls artifacts/$t 2>/dev/null | wc -l)

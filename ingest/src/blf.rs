@@ -93,10 +93,25 @@ pub fn for_each_record<R: Read, E>(
             skip_rest(&mut r).map_err(BlfError::Io)?;
             break;
         }
-        // Top-level objects are padded to 4 bytes.
+        if object_size > MAX_CONTAINER {
+            // Damage, not data (a container holds about 128 KiB): neither allocated nor read.
+            objects.ordinal += 1;
+            let why = format!(
+                "object at byte {at} claims {object_size} bytes; the rest of the file is not read"
+            );
+            each(reject(objects.ordinal, RejectKind::BadRecord, why), buses)
+                .map_err(BlfError::Sink)?;
+            skip_rest(&mut r).map_err(BlfError::Io)?;
+            break;
+        }
+        // Top-level objects are padded to 4 bytes. Read as far as the file goes, so a cut file
+        // costs what it holds, not what it claims.
         let body_len = object_size - BASE_HEADER + object_size % 4;
-        let mut body = vec![0u8; body_len];
-        let got = read_full(&mut r, &mut body).map_err(BlfError::Io)?;
+        let mut body = Vec::with_capacity(body_len.min(1 << 20));
+        let got = (&mut r)
+            .take(body_len as u64)
+            .read_to_end(&mut body)
+            .map_err(BlfError::Io)?;
         offset += (BASE_HEADER + got) as u64;
         let body_len = object_size - BASE_HEADER;
         if got < body_len {

@@ -250,7 +250,8 @@ impl<'a> File<'a> {
                 "##DZ at byte {at} claims {org_len} bytes from {zlen}"
             ));
         }
-        let mut out = Vec::with_capacity(org_len as usize);
+        // Grown as it inflates: a damaged header's claim is not allocated up front.
+        let mut out = Vec::with_capacity((org_len as usize).min(16 << 20));
         // One byte past the promised length, so the decoder reaches the stream's end and checks
         // its Adler-32: a damaged stream is an error, not garbage records.
         flate2::read::ZlibDecoder::new(&d[24..24 + zlen as usize])

@@ -151,3 +151,21 @@ fn corrupt_mcap_records_are_refused_before_the_mcap_crate_sees_them() {
     )
     .is_ok());
 }
+
+#[test]
+fn blf_object_claiming_two_gigabytes_is_a_reject_not_an_allocation() {
+    // A top-level object header claiming 0x8000041E bytes (cargo fuzz: out-of-memory).
+    let data = case("blf-oom-3767edf65fab");
+    let mut buses = BusNames::default();
+    let mut records = Vec::new();
+    guidance_ingest::blf::for_each_record(&data[..], &mut buses, |r, _| {
+        records.push(r);
+        Ok::<(), ()>(())
+    })
+    .unwrap();
+    let last = records.last().unwrap();
+    assert!(
+        matches!(last, Record::Reject(r) if r.kind == RejectKind::BadRecord && r.detail.contains("claims 2147484702 bytes")),
+        "{last:?}"
+    );
+}
