@@ -82,7 +82,7 @@ impl ModelSetup {
     }
 }
 
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
 pub struct CalibratedParameter {
     pub name: String,
     pub initial: f64,
@@ -136,7 +136,7 @@ impl FitSamples<'_> {
 /// A left/right pair of gap sensors: their offsets as common part c (moves both readings,
 /// nothing else: the differential controller does not see it) and difference d = o_l - o_r
 /// (moves the magnets sideways, which the currents and the other units show).
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
 pub struct PairOffsets {
     pub left: String,
     pub right: String,
@@ -152,7 +152,7 @@ pub struct PairOffsets {
     pub held_out_difference_mm: Option<f64>,
 }
 
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
 pub struct Calibration {
     pub parameters: Vec<CalibratedParameter>,
     pub pairs: Vec<PairOffsets>,

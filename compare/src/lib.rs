@@ -4,6 +4,7 @@
 
 pub mod align;
 pub mod calibrate;
+pub mod calibration_file;
 pub mod compare;
 pub mod diagnosis;
 pub mod iso18571;

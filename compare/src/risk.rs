@@ -57,41 +57,7 @@ impl RiskOptions {
     }
 }
 
-/// What `compare`/`validate` wrote to `calibration.json`, as far as risk needs it.
-#[derive(Clone, Debug, Deserialize, Serialize)]
-pub struct CalibrationFile {
-    pub vehicle: String,
-    #[serde(default)]
-    pub vehicle_sha256: Option<String>,
-    /// Overrides: calibrated parameters and `sensor_offset_mm.UNIT`.
-    pub parameters: BTreeMap<String, f64>,
-    #[serde(default)]
-    pub lag_s: f64,
-}
-
-impl CalibrationFile {
-    pub fn load(path: &Path) -> Result<CalibrationFile, CompareError> {
-        let text = std::fs::read_to_string(path).map_err(|e| {
-            CompareError::Missing(format!(
-                "{}: cannot read the calibration: {e}",
-                path.display()
-            ))
-        })?;
-        serde_json::from_str(&text).map_err(|e| {
-            CompareError::Data(format!(
-                "{}: not a calibration.json of `guidance compare`: {e}",
-                path.display()
-            ))
-        })
-    }
-
-    pub fn offset_mm(&self, unit: &str) -> f64 {
-        self.parameters
-            .get(&format!("sensor_offset_mm.{unit}"))
-            .copied()
-            .unwrap_or(0.0)
-    }
-}
+pub use crate::calibration_file::CalibrationFile;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize)]
 #[serde(rename_all = "lowercase")]

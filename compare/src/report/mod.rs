@@ -213,27 +213,31 @@ pub fn write(
 
 /// What `guidance risk` needs to re-simulate the calibrated model.
 fn calibration_json(c: &Comparison, facts: &RunFacts) -> String {
-    let offsets: BTreeMap<&str, serde_json::Value> = c
-        .offsets
-        .iter()
-        .map(|o| {
-            (
-                o.unit.as_str(),
-                serde_json::json!({"offset_mm": o.offset_mm, "sigma_mm": o.sigma_mm, "separated": o.separated}),
-            )
-        })
-        .collect();
-    serde_json::to_string_pretty(&serde_json::json!({
-        "vehicle": facts.vehicle,
-        "vehicle_sha256": facts.vehicle_sha256,
-        "source_log_sha256": facts.source_sha256,
-        "lag_s": c.lag.lag_s,
-        "lag_sigma_s": c.lag.sigma_s.is_finite().then_some(c.lag.sigma_s),
-        "parameters": c.calibrated_parameters,
-        "calibration": c.calibration,
-        "sensor_offsets": offsets,
-    }))
-    .expect("JSON")
+    use crate::calibration_file::{CalibrationFile, OffsetEntry};
+    CalibrationFile {
+        vehicle: facts.vehicle.clone(),
+        vehicle_sha256: facts.vehicle_sha256.clone(),
+        source_log_sha256: facts.source_sha256.clone(),
+        lag_s: c.lag.lag_s,
+        lag_sigma_s: c.lag.sigma_s.is_finite().then_some(c.lag.sigma_s),
+        parameters: c.calibrated_parameters.clone(),
+        calibration: Some(c.calibration.clone()),
+        sensor_offsets: c
+            .offsets
+            .iter()
+            .map(|o| {
+                (
+                    o.unit.clone(),
+                    OffsetEntry {
+                        offset_mm: o.offset_mm,
+                        sigma_mm: o.sigma_mm,
+                        separated: o.separated,
+                    },
+                )
+            })
+            .collect(),
+    }
+    .to_json()
 }
 
 /// The verdict and the unit table as plain text for the terminal.
