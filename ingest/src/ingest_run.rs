@@ -12,9 +12,9 @@ use crate::unit_map::UnitMap;
 use guidance_run::polars::prelude::*;
 use guidance_run::polars_arrow::bitmap::MutableBitmap;
 use guidance_run::{
-    files, take_reserved, vec_column, HashingReader, InputFile, Manifest, MessageColumns,
-    MessageTables, RunDirError, RunDirWriter, SignalCell, SpeedSample, TableWriter, UnitColumns,
-    UnitValues,
+    files, take_reserved, vec_column, HashingReader, InputFile, InputRole, Manifest,
+    MessageColumns, MessageTables, RunDirError, RunDirWriter, SignalCell, SpeedSample, TableWriter,
+    UnitColumns, UnitValues,
 };
 use std::collections::BTreeMap;
 use std::io::Read;
@@ -664,9 +664,9 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
         None => detect_format(job.log)?,
     };
     // The log's own entry comes from the pass that reads it.
-    let mut inputs = vec![job.dbc_input.clone()];
+    let mut inputs = vec![job.dbc_input.clone().with_role(InputRole::Dbc)];
     if let Some((_, map_input)) = job.map {
-        inputs.push(map_input.clone());
+        inputs.push(map_input.clone().with_role(InputRole::Map));
     }
     let dir = RunDirWriter::create(job.out)?;
     let mut c = Collector::new(job.db, job.map.map(|m| m.0), &dir)?;
@@ -679,7 +679,7 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
             let buf = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
             let mut hashed = HashingReader::new(&buf[..]);
             std::io::copy(&mut hashed, &mut std::io::sink()).map_err(io)?;
-            inputs.insert(0, hashed.finish(job.log));
+            inputs.insert(0, hashed.finish(job.log).with_role(InputRole::Log));
             let mut out: Result<(), RunDirError> = Ok(());
             let scanned = crate::mcap_ros2::for_each_message_guarded(&buf, |item| {
                 if out.is_err() {
@@ -750,7 +750,7 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
             progress(read.get());
             let mut hashed = reader.into_inner().inner;
             std::io::copy(&mut hashed, &mut std::io::sink()).map_err(io)?;
-            inputs.insert(0, hashed.finish(job.log));
+            inputs.insert(0, hashed.finish(job.log).with_role(InputRole::Log));
             asc_start = header.start_unix_ns;
         }
         LogFormat::Mf4 => {
@@ -759,7 +759,7 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
             let buf = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
             let mut hashed = HashingReader::new(&buf[..]);
             std::io::copy(&mut hashed, &mut std::io::sink()).map_err(io)?;
-            inputs.insert(0, hashed.finish(job.log));
+            inputs.insert(0, hashed.finish(job.log).with_role(InputRole::Log));
             let mut buses = BusNames::default();
             let header = match crate::mf4::for_each_record(&buf, &mut buses, |rec, buses| {
                 c.sync_buses(buses);
@@ -811,7 +811,7 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
                 io,
             )?;
             progress(bytes);
-            inputs.insert(0, reader.finish(job.log));
+            inputs.insert(0, reader.finish(job.log).with_role(InputRole::Log));
             asc_start = asc.start_ns();
         }
     }

@@ -273,5 +273,9 @@ fn the_manifest_hashes_each_input_as_sha256sum_does() {
         assert_eq!(inputs[0]["sha256"], sha, "{log}");
         assert_eq!(inputs[0]["bytes"], bytes, "{log}");
         assert_eq!(inputs[1]["sha256"], dbc_sha);
+        assert_eq!(
+            (&inputs[0]["role"], &inputs[1]["role"]),
+            (&"log".into(), &"dbc".into())
+        );
     }
 }

@@ -11,9 +11,30 @@ pub struct InputFile {
     pub path: String,
     pub sha256: String,
     pub bytes: u64,
+    /// What the input was to the command (absent in manifests written before roles were).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub role: Option<InputRole>,
+}
+
+/// The part an input plays, so a reader finds the vehicle by name, not by position.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum InputRole {
+    Log,
+    Dbc,
+    Map,
+    Vehicle,
+    Line,
+    /// The measured run whose speed drove a simulation.
+    Speed,
 }
 
 impl InputFile {
+    pub fn with_role(mut self, role: InputRole) -> Self {
+        self.role = Some(role);
+        self
+    }
+
     /// The entry of an input read as a whole, named `path` (a file, or an embedded default).
     pub fn of_bytes(path: &str, bytes: &[u8]) -> Self {
         let mut r = HashingReader::new(bytes);
@@ -58,6 +79,7 @@ impl<R: Read> HashingReader<R> {
                 .map(|b| format!("{b:02x}"))
                 .collect(),
             bytes: self.bytes,
+            role: None,
         }
     }
 }
@@ -91,6 +113,15 @@ pub struct Manifest {
 }
 
 impl Manifest {
+    /// The input of `role`; for manifests without roles, the one at `legacy_position`.
+    pub fn input(&self, role: InputRole, legacy_position: usize) -> Option<&InputFile> {
+        if self.inputs.iter().any(|i| i.role.is_some()) {
+            self.inputs.iter().find(|i| i.role == Some(role))
+        } else {
+            self.inputs.get(legacy_position)
+        }
+    }
+
     pub fn new(kind: &str) -> Self {
         Manifest {
             tool: "guidance".into(),
@@ -116,5 +147,30 @@ impl Manifest {
         let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
         serde_json::from_str(&text)
             .map_err(|e| format!("{}: not a run manifest: {e}", path.display()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn inputs_are_found_by_role_and_older_manifests_by_position() {
+        let f = |p: &str| InputFile::of_bytes(p, p.as_bytes());
+        let mut m = Manifest::new("simulated");
+        m.inputs = vec![
+            f("speed").with_role(InputRole::Speed),
+            f("line").with_role(InputRole::Line),
+            f("v").with_role(InputRole::Vehicle),
+        ];
+        assert_eq!(m.input(InputRole::Vehicle, 0).unwrap().path, "v");
+        assert!(m.input(InputRole::Log, 0).is_none());
+        // Written before roles: vehicle first, line second.
+        let old: Manifest = serde_json::from_str(
+            r#"{"tool":"guidance","version":"0","kind":"simulated","inputs":[{"path":"v","sha256":"x","bytes":1},{"path":"l","sha256":"y","bytes":1}],"start_unix_ns":null,"t_first_s":0,"t_last_s":0,"counts":{}}"#,
+        )
+        .unwrap();
+        assert_eq!(old.input(InputRole::Line, 1).unwrap().path, "l");
+        assert!(!serde_json::to_string(&old).unwrap().contains("role"));
     }
 }

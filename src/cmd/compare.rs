@@ -8,7 +8,7 @@ use guidance_compare::{
     compare, report, CompareError, CompareOptions, Comparison, ModelSetup, RunData, Thresholds,
 };
 use guidance_model::{Line, Vehicle};
-use guidance_run::RunDirWriter;
+use guidance_run::{InputRole, RunDirWriter};
 use std::path::{Path, PathBuf};
 
 pub const DEFAULT_THRESHOLDS: &str = crate::defaults::THRESHOLDS;
@@ -115,9 +115,8 @@ fn model_of(
             sim.dir.display()
         ))
     })?;
-    let input = |k: usize, what: &str| -> Result<PathBuf> {
-        m.inputs
-            .get(k)
+    let input = |role: InputRole, k: usize, what: &str| -> Result<PathBuf> {
+        m.input(role, k)
             .map(|i| PathBuf::from(&i.path))
             .ok_or_else(|| {
                 Failure::Data(format!(
@@ -131,11 +130,11 @@ fn model_of(
     let args = ModelArgs {
         vehicle: match vehicle {
             Some(p) => p.to_path_buf(),
-            None => input(0, "vehicle")?,
+            None => input(InputRole::Vehicle, 0, "vehicle")?,
         },
         line: match line {
             Some(p) => p.to_path_buf(),
-            None => input(1, "line")?,
+            None => input(InputRole::Line, 1, "line")?,
         },
         set: details["overrides"]
             .as_array()

@@ -6,7 +6,7 @@ use crate::sim_tables::SimTables;
 use anyhow::{Context, Result};
 use guidance_model::solver::Method;
 use guidance_model::{simulate_observed, Line, SimConfig, SimResult, SpeedProfile, Vehicle};
-use guidance_run::{files, InputFile, Manifest, RunDirWriter};
+use guidance_run::{files, InputFile, InputRole, Manifest, RunDirWriter};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -104,7 +104,14 @@ pub fn load_model_with_inputs(a: &ModelArgs) -> Result<(Vehicle, Line, [InputFil
     }
     let (text, line_input) = crate::defaults::read(&a.line)?;
     let line = Line::parse(&text, &line_input.path).map_err(|e| Failure::Data(e.to_string()))?;
-    Ok((vehicle, line, [vehicle_input, line_input]))
+    Ok((
+        vehicle,
+        line,
+        [
+            vehicle_input.with_role(InputRole::Vehicle),
+            line_input.with_role(InputRole::Line),
+        ],
+    ))
 }
 
 /// The measured speed of a run directory as a profile.
@@ -173,8 +180,10 @@ pub fn simulate_run(
     // Vehicle and line as read (a file, or the embedded default), then the other inputs.
     m.inputs.extend(job.model_inputs.iter().cloned());
     for p in &job.extra_inputs {
-        let mut input =
-            InputFile::hash(p).with_context(|| format!("{}: cannot hash input", p.display()))?;
+        // The inputs besides vehicle and line are the measured speed (`--speed-from`).
+        let mut input = InputFile::hash(p)
+            .with_context(|| format!("{}: cannot hash input", p.display()))?
+            .with_role(InputRole::Speed);
         if let Some(shown) = &job.shown {
             input.path = shown.shown(p).display().to_string();
         }
