@@ -53,12 +53,11 @@ pub fn for_each_record<E>(
     let start = header.start_unix_ns.unwrap_or(0);
     let mut cursors = Vec::new();
     let mut dg_at = file.hd_first_dg().map_err(Mf4Error::Structure)?;
-    let mut seen = 0;
+    let mut chain = Chain::default();
     while dg_at != 0 {
-        seen += 1;
-        if seen > 1_000_000 {
-            return Err(Mf4Error::Structure("data group chain loops".into()));
-        }
+        chain
+            .visit(dg_at, "data group")
+            .map_err(Mf4Error::Structure)?;
         let dg = file.block(dg_at, b"DG").map_err(Mf4Error::Structure)?;
         let group = DataGroup::read(&file, &dg, cursors.len() + 1).map_err(Mf4Error::Structure)?;
         cursors.push(Cursor::new(&file, group, start, buses).map_err(Mf4Error::Structure)?);
@@ -85,6 +84,20 @@ pub fn for_each_record<E>(
 
 struct File<'a> {
     buf: &'a [u8],
+}
+
+/// The blocks of one chain seen so far: a link back to one of them is a loop, refused.
+#[derive(Default)]
+struct Chain(std::collections::HashSet<u64>);
+
+impl Chain {
+    fn visit(&mut self, at: u64, what: &str) -> Result<(), String> {
+        if self.0.insert(at) {
+            Ok(())
+        } else {
+            Err(format!("the {what} chain loops back to byte {at}"))
+        }
+    }
 }
 
 /// A block: its links and its data section.
@@ -205,15 +218,17 @@ impl<'a> File<'a> {
         let kind = &self.buf[at as usize + 2..at as usize + 4];
         match kind {
             b"DT" | b"DZ" | b"SD" | b"RD" => out.push(at),
-            b"HL" => return self.data_blocks(b.link(0)),
-            b"DL" => {
-                let mut dl = Some(b);
-                let mut n = 0;
+            b"HL" | b"DL" => {
+                // A header list leads to one data list chain (not to another header list).
+                let first = if kind == b"HL" {
+                    self.block(b.link(0), b"DL")?
+                } else {
+                    b
+                };
+                let mut dl = Some(first);
+                let mut chain = Chain::default();
                 while let Some(list) = dl {
-                    n += 1;
-                    if n > 1_000_000 {
-                        return Err("data list chain loops".into());
-                    }
+                    chain.visit(list.at, "data list")?;
                     out.extend(list.links.iter().skip(1).copied().filter(|&l| l != 0));
                     dl = match list.link(0) {
                         0 => None,
@@ -448,13 +463,14 @@ impl DataGroup {
         }
         let mut groups = Vec::new();
         let mut cg_at = dg.link(1);
+        let mut chain = Chain::default();
         while cg_at != 0 {
+            chain
+                .visit(cg_at, "channel group")
+                .map_err(|e| format!("data group {index}: {e}"))?;
             let cg = file.block(cg_at, b"CG")?;
             groups.push(ChannelGroup::read(file, &cg, index)?);
             cg_at = cg.link(0);
-            if groups.len() > 65536 {
-                return Err(format!("data group {index}: channel group chain loops"));
-            }
         }
         // Unsorted VLSD: the CN's data link names a channel group of this data group.
         let addresses: Vec<u64> = groups.iter().map(|g| g.address).collect();
@@ -507,12 +523,11 @@ impl ChannelGroup {
             layout: FrameLayout::default(),
         };
         let mut cn_at = cg.link(1);
-        let mut n = 0;
+        let mut chain = Chain::default();
         while cn_at != 0 {
-            n += 1;
-            if n > 100_000 {
-                return Err(format!("data group {dg_index}: channel chain loops"));
-            }
+            chain
+                .visit(cn_at, "channel")
+                .map_err(|e| format!("data group {dg_index}: {e}"))?;
             let cn = file.block(cn_at, b"CN")?;
             let name = file.text(cn.link(2))?;
             let cn_type = cn.data.first().copied().unwrap_or(0);
@@ -537,12 +552,9 @@ impl ChannelGroup {
     }
 
     fn read_components(&mut self, file: &File, mut at: u64) -> Result<(), String> {
-        let mut n = 0;
+        let mut chain = Chain::default();
         while at != 0 {
-            n += 1;
-            if n > 1000 {
-                return Err("component chain loops".into());
-            }
+            chain.visit(at, "component")?;
             let cn = file.block(at, b"CN")?;
             let name = file.text(cn.link(2))?;
             let short = name.rsplit('.').next().unwrap_or("");
@@ -771,6 +783,14 @@ impl<'a> Cursor<'a> {
             return Ok(None);
         }
         let size = g.data_bytes + g.inval_bytes;
+        if size == 0 && idn == 0 {
+            // Records of no bytes would be read for ever from the same place.
+            self.done = true;
+            if self.group.data.is_empty() {
+                return Ok(None);
+            }
+            return Err("its channel group's records are 0 bytes long".into());
+        }
         let Some(rec) = self.stream.take(file, size)? else {
             if idn > 0 {
                 return Err("the data ends after a record id".into());
@@ -1180,5 +1200,30 @@ mod tests {
             read(b"(1.0) can0 123#00"),
             Err(Mf4Error::NotMf4(_))
         ));
+    }
+
+    #[test]
+    fn looping_chains_and_empty_records_end_instead_of_hanging() {
+        // A channel group whose next link is itself (cargo fuzz: a hang).
+        let mut buf = unsorted_vlsd_file(&CASES, false);
+        let cg_at = memchr::memmem::find_iter(&buf, b"##CG").nth(1).unwrap();
+        buf[cg_at + 24..cg_at + 32].copy_from_slice(&(cg_at as u64).to_le_bytes());
+        let e = read(&buf).unwrap_err();
+        assert!(format!("{e:?}").contains("chain loops back"), "{e:?}");
+        // A data list whose next list is itself.
+        let mut buf = unsorted_vlsd_file(&CASES, true);
+        let dl_at = memchr::memmem::find(&buf, b"##DL").unwrap();
+        buf[dl_at + 24..dl_at + 32].copy_from_slice(&(dl_at as u64).to_le_bytes());
+        assert!(format!("{:?}", read(&buf).unwrap_err()).contains("chain loops back"));
+        // A sorted group of 0-byte records over some data: one reject, not endless records.
+        let mut b = Builder::new();
+        let hd = b.block(b"HD", &[0, 0, 0, 0, 0, 0], &[0; 32]);
+        let cg = b.block(b"CG", &[0, 0, 0, 0, 0, 0], &cg_data(0, 0, 0));
+        let dt = b.block(b"DT", &[], &[1, 2, 3]);
+        let dg = b.block(b"DG", &[0, cg, dt, 0], &[0; 8]);
+        b.patch_link(hd, 0, dg);
+        let (recs, _) = read(&b.buf).unwrap();
+        assert_eq!(recs.len(), 1);
+        assert!(matches!(&recs[0], Record::Reject(r) if r.detail.contains("0 bytes long")));
     }
 }
