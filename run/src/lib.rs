@@ -14,7 +14,9 @@ pub use dir::{
     check_holds_no_input, check_replaceable, is_guidance_output, write_file_atomically,
     RunDirError, RunDirWriter, MARKER,
 };
-pub use manifest::{HashingReader, InputFile, InputRole, Manifest};
+pub use manifest::{
+    HashingReader, InputFile, InputRole, Manifest, SegmentRecord, SimulatedDetails, SpeedSource,
+};
 pub use message_tables::{MessageColumns, MessageTables, SignalCell};
 pub use polars;
 pub use polars_arrow;

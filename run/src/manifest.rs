@@ -51,6 +51,51 @@ impl InputFile {
     }
 }
 
+/// One segment of the line a simulated run ran on, as its manifest records it.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct SegmentRecord {
+    pub name: String,
+    pub kind: String,
+    pub s0_m: f64,
+    pub length_m: f64,
+    pub curvature_start_per_m: f64,
+    pub curvature_end_per_m: f64,
+    pub cant_start_rad: f64,
+    pub cant_end_rad: f64,
+}
+
+/// How a simulated run's speed was given.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(rename_all = "snake_case")]
+pub enum SpeedSource {
+    ConstantKmh(f64),
+    /// A measured run directory (its `speed.parquet`).
+    FromRun(String),
+}
+
+/// `details` of a simulated run's manifest: what compare needs to rebuild the model.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SimulatedDetails {
+    pub vehicle: String,
+    pub line: String,
+    pub line_length_m: f64,
+    pub line_segments: Vec<SegmentRecord>,
+    pub total_mass_kg: f64,
+    pub speed: SpeedSource,
+    pub start_s_m: f64,
+    pub rate_hz: f64,
+    /// The solver's name; runs written before it was recorded were all `dopri5`.
+    #[serde(default)]
+    pub solver: Option<String>,
+    /// `--set KEY=VALUE` overrides on top of the vehicle file.
+    #[serde(default)]
+    pub overrides: Vec<String>,
+    pub distance_m: f64,
+    /// The model's contact summary (events, time, peak force per magnet end).
+    #[serde(default)]
+    pub contact: serde_json::Value,
+}
+
 /// A reader that hashes what passes through it, so a file read once is also its manifest
 /// entry (ingest reads each log once, not once to hash and once to parse).
 pub struct HashingReader<R> {
@@ -113,6 +158,14 @@ pub struct Manifest {
 }
 
 impl Manifest {
+    /// The typed details of a simulated run.
+    pub fn simulated_details(&self) -> Result<SimulatedDetails, String> {
+        if self.kind != "simulated" {
+            return Err(format!("a {} run, not a simulated one", self.kind));
+        }
+        serde_json::from_value(self.details.clone()).map_err(|e| format!("details: {e}"))
+    }
+
     /// The input of `role`; for manifests without roles, the one at `legacy_position`.
     pub fn input(&self, role: InputRole, legacy_position: usize) -> Option<&InputFile> {
         if self.inputs.iter().any(|i| i.role.is_some()) {

@@ -126,7 +126,9 @@ fn model_of(
                 .into()
             })
     };
-    let details = &m.details;
+    let details = m
+        .simulated_details()
+        .map_err(|e| Failure::Data(format!("{}: manifest.json: {e}", sim.dir.display())))?;
     let args = ModelArgs {
         vehicle: match vehicle {
             Some(p) => p.to_path_buf(),
@@ -136,18 +138,11 @@ fn model_of(
             Some(p) => p.to_path_buf(),
             None => input(InputRole::Line, 1, "line")?,
         },
-        set: details["overrides"]
-            .as_array()
-            .map(|a| {
-                a.iter()
-                    .filter_map(|v| v.as_str().map(String::from))
-                    .collect()
-            })
-            .unwrap_or_default(),
-        rate: details["rate_hz"].as_f64().unwrap_or(50.0),
-        start_m: details["start_s_m"].as_f64(),
+        set: details.overrides,
+        rate: details.rate_hz,
+        start_m: Some(details.start_s_m),
         // runs written before the solver was recorded were all DP5
-        solver: match details["solver"].as_str() {
+        solver: match details.solver {
             Some(name) => name.parse().map_err(|e: String| {
                 Failure::Data(format!("{}: manifest.json: {e}", sim.dir.display()))
             })?,
@@ -288,7 +283,9 @@ pub fn validate(a: ValidateArgs, progress: &Progress) -> Result<i32> {
         model_inputs: &model_inputs,
         speed: &speed,
         model: &a.model,
-        speed_source: serde_json::json!({"from_run": out.shown(&measured).display().to_string()}),
+        speed_source: guidance_run::SpeedSource::FromRun(
+            out.shown(&measured).display().to_string(),
+        ),
         extra_inputs: vec![measured.join(guidance_run::files::SPEED)],
         out: &simulated,
         shown: Some(&out),

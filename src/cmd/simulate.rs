@@ -6,7 +6,10 @@ use crate::sim_tables::SimTables;
 use anyhow::{Context, Result};
 use guidance_model::solver::Method;
 use guidance_model::{simulate_observed, Line, SimConfig, SimResult, SpeedProfile, Vehicle};
-use guidance_run::{files, InputFile, InputRole, Manifest, RunDirWriter};
+use guidance_run::{
+    files, InputFile, InputRole, Manifest, RunDirWriter, SegmentRecord, SimulatedDetails,
+    SpeedSource,
+};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -141,7 +144,7 @@ pub struct SimRun<'a> {
     pub speed: &'a SpeedProfile,
     pub model: &'a ModelArgs,
     /// How the speed was given, for the manifest.
-    pub speed_source: serde_json::Value,
+    pub speed_source: SpeedSource,
     /// Inputs besides the vehicle and line files, hashed into the manifest.
     pub extra_inputs: Vec<PathBuf>,
     pub out: &'a Path,
@@ -198,25 +201,37 @@ pub fn simulate_run(
         .insert("solver_rejected".into(), r.stats.rejected as u64);
     m.counts
         .insert("rhs_evaluations".into(), r.stats.evaluations as u64);
-    let segments: Vec<serde_json::Value> = line
-        .segments
-        .iter()
-        .map(|s| serde_json::json!({"name": s.name, "kind": s.kind, "s0_m": s.s0, "length_m": s.length, "curvature_start_per_m": s.kappa0, "curvature_end_per_m": s.kappa1, "cant_start_rad": s.theta0, "cant_end_rad": s.theta1}))
-        .collect();
-    m.details = serde_json::json!({
-        "vehicle": vehicle.name,
-        "line": line.name,
-        "line_length_m": line.length(),
-        "line_segments": segments,
-        "total_mass_kg": vehicle.total_mass(),
-        "speed": job.speed_source,
-        "start_s_m": r.start_s_m,
-        "rate_hz": a.rate,
-        "solver": a.solver.name(),
-        "overrides": a.set,
-        "distance_m": r.samples.last().map_or(0.0, |s| s.obs.s_front_m - r.start_s_m),
-        "contact": contact,
-    });
+    let details = SimulatedDetails {
+        vehicle: vehicle.name.clone(),
+        line: line.name.clone(),
+        line_length_m: line.length(),
+        line_segments: line
+            .segments
+            .iter()
+            .map(|s| SegmentRecord {
+                name: s.name.clone(),
+                kind: s.kind.clone(),
+                s0_m: s.s0,
+                length_m: s.length,
+                curvature_start_per_m: s.kappa0,
+                curvature_end_per_m: s.kappa1,
+                cant_start_rad: s.theta0,
+                cant_end_rad: s.theta1,
+            })
+            .collect(),
+        total_mass_kg: vehicle.total_mass(),
+        speed: job.speed_source.clone(),
+        start_s_m: r.start_s_m,
+        rate_hz: a.rate,
+        solver: Some(a.solver.name().to_string()),
+        overrides: a.set.clone(),
+        distance_m: r
+            .samples
+            .last()
+            .map_or(0.0, |s| s.obs.s_front_m - r.start_s_m),
+        contact: serde_json::to_value(&contact)?,
+    };
+    m.details = serde_json::to_value(&details)?;
     m.parameters = serde_json::to_value(&vehicle.table)?;
     m.write(&dir.path(files::MANIFEST))
         .map_err(|e| Failure::Io(format!("{}: {e}", out.display())))?;
@@ -265,7 +280,7 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
     let (speed, source, extra) = match (&a.speed_kmh, &a.speed_from) {
         (Some(kmh), None) => (
             constant_profile(&vehicle, &line, *kmh, a.duration_s, a.model.start_m)?,
-            serde_json::json!({"constant_kmh": kmh}),
+            SpeedSource::ConstantKmh(*kmh),
             vec![],
         ),
         (None, Some(run)) => (
@@ -273,7 +288,7 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
                 guidance_run::check_holds_no_input(&a.out, &[run]).map_err(crate::exit::output)?;
                 speed_from_run(run, a.max_speed_gap_s)?
             },
-            serde_json::json!({"from_run": run.display().to_string()}),
+            SpeedSource::FromRun(run.display().to_string()),
             vec![run.join(files::SPEED)],
         ),
         _ => return Err(Failure::Usage("give --speed-kmh V or --speed-from RUN".into()).into()),
@@ -320,7 +335,7 @@ pub fn sweep(a: SweepArgs, progress: &Progress) -> Result<i32> {
                 model_inputs: &model_inputs,
                 speed: &speed,
                 model: &a.model,
-                speed_source: serde_json::json!({"constant_kmh": kmh}),
+                speed_source: SpeedSource::ConstantKmh(kmh),
                 extra_inputs: vec![],
                 out: &out,
                 shown: None,
