@@ -169,3 +169,22 @@ fn blf_object_claiming_two_gigabytes_is_a_reject_not_an_allocation() {
         "{last:?}"
     );
 }
+
+#[test]
+fn mf4_that_hung_the_reader_ends_with_an_answer() {
+    // cargo fuzz: a timeout (a block chain linking back into itself, or 0-byte records).
+    let data = case("mf4-timeout-71c9be56f3db");
+    let mut buses = BusNames::default();
+    let mut records = Vec::new();
+    let r = guidance_ingest::mf4::for_each_record(&data, &mut buses, |rec, _| {
+        records.push(rec);
+        assert!(records.len() < 1_000_000, "records without end");
+        Ok::<(), ()>(())
+    });
+    // Its second data group's records are 0 bytes long (read for ever before): one reject.
+    assert!(r.is_ok(), "{r:?}");
+    assert!(
+        records.iter().any(|r| matches!(r, Record::Reject(j) if j.detail.contains("data group 2") && j.detail.contains("0 bytes long"))),
+        "{records:?}"
+    );
+}
