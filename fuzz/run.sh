@@ -11,9 +11,11 @@ for t in ${TARGETS:-candump asc mcap blf mf4 decode lines ingest toml_inputs run
   mkdir -p corpus/$t
   # seeds/<target> (committed) start the corpus where random bytes rarely reach, e.g. valid logs
   seeds=""; [ -d "seeds/$t" ] && seeds="seeds/$t"
+  touch "fuzz-$t.start"
   cargo fuzz run ${FUZZ_FLAGS:-} "$t" corpus/$t $seeds -- -max_total_time="$secs" -print_final_stats=1 > "fuzz-$t.log" 2>&1
   rc=$?
-  execs=$(grep -m1 "stat::number_of_executed_units" "fuzz-$t.log" | awk '{print $2}')
-  crashes=$(ls artifacts/$t 2>/dev/null | wc -l)
+  execs=$(grep "stat::number_of_executed_units" "fuzz-$t.log" | tail -1 | awk '{print $2}')
+  # only this run's finds, not those of earlier runs still in artifacts/
+  crashes=$(find artifacts/$t -type f -newer "fuzz-$t.start" 2>/dev/null | wc -l)
   echo "$t: exit $rc, $execs execs in ${secs}s, $crashes crash artifacts"
 done
