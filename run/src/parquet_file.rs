@@ -108,6 +108,12 @@ impl ParquetTable {
             options.statistics = StatisticsOptions::empty();
         }
         let compression = self.options.compression;
+        // Whether the pages carry definition levels (the page descriptor's max level reads 0
+        // here even for an optional column, so the field says).
+        let optional = matches!(
+            field.get_field_info().repetition,
+            polars_parquet::parquet::schema::Repetition::Optional
+        );
         let leaves = array_to_columns(array, field, options, encoding)?;
         Ok(leaves
             .into_iter()
@@ -118,9 +124,12 @@ impl ParquetTable {
                         DynIter::new(pages.map(move |page| {
                             let page = page?;
                             Ok(match page {
-                                Page::Data(d) => {
-                                    Page::Data(with_f64_statistics(d, &values, &mut offset))
-                                }
+                                Page::Data(d) => Page::Data(with_f64_statistics(
+                                    d,
+                                    &values,
+                                    &mut offset,
+                                    optional,
+                                )),
                                 dict => dict,
                             })
                         }))
@@ -147,6 +156,7 @@ fn with_f64_statistics(
     mut page: DataPage,
     values: &PrimitiveArray<f64>,
     offset: &mut usize,
+    optional: bool,
 ) -> DataPage {
     let rows = page.num_rows().unwrap_or_else(|| page.num_values());
     let rows = rows.min(values.len().saturating_sub(*offset));
@@ -161,9 +171,14 @@ fn with_f64_statistics(
         max_value: stats.min_max.map(|m| m.1),
     }
     .serialize();
+    // page buffers are built owned, so this moves rather than copies
+    let mut buffer = std::mem::take(page.buffer_mut());
     let header = match page.header().clone() {
         DataPageHeader::V1(mut h) => {
             h.statistics = Some(stats);
+            if h.encoding == Encoding::Plain.into() && byte_stream_split(&mut buffer, optional) {
+                h.encoding = Encoding::ByteStreamSplit.into();
+            }
             DataPageHeader::V1(h)
         }
         DataPageHeader::V2(mut h) => {
@@ -171,9 +186,42 @@ fn with_f64_statistics(
             DataPageHeader::V2(h)
         }
     };
-    // page buffers are built owned, so this moves rather than copies
-    let buffer = CowBuffer::Owned(std::mem::take(page.buffer_mut()));
-    DataPage::new(header, buffer, page.descriptor.clone(), rows)
+    DataPage::new(
+        header,
+        CowBuffer::Owned(buffer),
+        page.descriptor.clone(),
+        rows,
+    )
+}
+
+/// A plain V1 page of f64 values rewritten as BYTE_STREAM_SPLIT: byte k of every value
+/// together, for k = 0..8. The sign and exponent bytes of quantised, slowly changing values
+/// then repeat, and LZ4 packs them: units.parquet 3.6x smaller (benches/README.md). The
+/// definition levels before the values (V1: a 4-byte length, then the levels) stay. `false`
+/// (the page left as it was) where the layout is not the expected one.
+fn byte_stream_split(buffer: &mut [u8], optional: bool) -> bool {
+    let start = if optional {
+        match buffer.get(..4) {
+            Some(l) => 4 + u32::from_le_bytes(l.try_into().expect("4 bytes")) as usize,
+            None => return false,
+        }
+    } else {
+        0
+    };
+    let Some(values) = buffer.get_mut(start..) else {
+        return false;
+    };
+    if values.len() % 8 != 0 {
+        return false;
+    }
+    let n = values.len() / 8;
+    let plain = values.to_vec();
+    for (i, v) in plain.chunks_exact(8).enumerate() {
+        for (k, &b) in v.iter().enumerate() {
+            values[k * n + i] = b;
+        }
+    }
+    true
 }
 
 /// Statistics of a float page as the Parquet format asks for them.
@@ -331,5 +379,29 @@ mod tests {
         }
         assert_eq!(offset, n);
         assert!(pages >= 2, "{pages} page(s): the test needs several");
+    }
+
+    #[test]
+    fn float_pages_are_byte_stream_split_and_read_back() {
+        // A required and an optional f64 column, nulls in the second, across two pages' worth.
+        let n = 3000;
+        let a: Vec<f64> = (0..n).map(|k| 10.0 + (k as f64 * 0.01).sin()).collect();
+        let b: Vec<Option<f64>> = (0..n)
+            .map(|k| (k % 7 != 0).then_some(k as f64 * 0.25))
+            .collect();
+        let mut df = DataFrame::new(
+            n,
+            vec![Column::new("a".into(), &a), Column::new("b".into(), &b)],
+        )
+        .unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.parquet");
+        crate::write_table(&path, &mut df).unwrap();
+        let back = crate::read_table(&path).unwrap();
+        assert!(back.equals_missing(&df));
+        // Smaller than the plain values: the sign/exponent byte streams repeat and LZ4 packs
+        // them (plain, the 8 * (3000 + 2571) value bytes barely compress).
+        let bytes = std::fs::metadata(&path).unwrap().len();
+        assert!(bytes < 8 * (3000 + 2571) / 2, "{bytes} bytes");
     }
 }

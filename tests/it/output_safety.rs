@@ -301,9 +301,10 @@ fn a_full_disk_is_an_io_error_and_the_previous_run_survives() {
     // SAFETY: only async-signal-safe calls between fork and exec.
     unsafe {
         cmd.pre_exec(|| {
+            // 64 KiB: well under what 300k frames take, even byte-stream-split.
             let lim = libc::rlimit {
-                rlim_cur: 1 << 20,
-                rlim_max: 1 << 20,
+                rlim_cur: 1 << 16,
+                rlim_max: 1 << 16,
             };
             libc::setrlimit(libc::RLIMIT_FSIZE, &lim);
             libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
