@@ -59,9 +59,25 @@ impl ModelSetup {
     }
 
     /// Simulates with `overrides` applied on top of the setup's vehicle.
+    /// Only the traces compare needs are kept, sample by sample.
     pub fn simulate(&self, overrides: &[(String, f64)]) -> Result<RunData, CompareError> {
-        let (v, r) = self.simulate_result(overrides, &self.speed)?;
-        Ok(RunData::from_sim(&v, &r))
+        let v = self.with_overrides(overrides)?;
+        let mut traces = crate::run_data::SimTraces::new(&v);
+        self.simulations.fetch_add(1, Ordering::Relaxed);
+        guidance_model::simulate_streamed(&v, &self.line, &self.speed, &self.config, |_| {}, |s| {
+            traces.push(&s)
+        })
+        .map_err(|e| CompareError::Model(e.to_string()))?;
+        Ok(traces.finish())
+    }
+
+    fn with_overrides(&self, overrides: &[(String, f64)]) -> Result<Vehicle, CompareError> {
+        let mut v = self.vehicle.clone();
+        for (k, x) in overrides {
+            v.set(k, *x)
+                .map_err(|e| CompareError::Usage(format!("{k}={x}: {e}")))?;
+        }
+        Ok(v)
     }
 
     /// The simulation itself (edges, bodies) and the vehicle it ran, at any speed profile.
@@ -70,11 +86,7 @@ impl ModelSetup {
         overrides: &[(String, f64)],
         speed: &SpeedProfile,
     ) -> Result<(Vehicle, guidance_model::SimResult), CompareError> {
-        let mut v = self.vehicle.clone();
-        for (k, x) in overrides {
-            v.set(k, *x)
-                .map_err(|e| CompareError::Usage(format!("{k}={x}: {e}")))?;
-        }
+        let v = self.with_overrides(overrides)?;
         self.simulations.fetch_add(1, Ordering::Relaxed);
         let r = simulate(&v, &self.line, speed, &self.config, |_| {})
             .map_err(|e| CompareError::Model(e.to_string()))?;

@@ -3,7 +3,7 @@
 
 use crate::align::{estimate_lag, pair, LagEstimate, Paired, TimeMap};
 use crate::calibrate::{calibrate, Calibration, ModelSetup};
-use crate::metrics::{score, Scores};
+use crate::metrics::Scores;
 use crate::offsets::{self, SensorOffset};
 use crate::robust::{difference_noise, spikes, NOISE_FLOOR_CURRENT_A, NOISE_FLOOR_GAP_MM};
 use crate::run_data::RunData;
@@ -176,9 +176,13 @@ fn score_window(
     }
     let m: Vec<f64> = idx.iter().map(|&k| paired.measured[k] - shift).collect();
     let s: Vec<f64> = idx.iter().map(|&k| paired.simulated[k] - shift).collect();
-    let mut out = score(&m, &s).ok()?;
-    let dt = measured.median_interval();
+    // The ISO rating is taken on the uniform grid below, not on these irregular instants.
+    let mut out = Scores {
+        error: crate::metrics::error_stats(&m, &s).ok()?,
+        iso: None,
+    };
     let (a, b) = (paired.t_s[idx[0]], paired.t_s[*idx.last().unwrap()]);
+    let dt = crate::iso18571::grid_interval(a, b, measured.median_interval());
     let mut gm = Vec::new();
     let mut gs = Vec::new();
     for t in uniform_grid(a, b, dt) {

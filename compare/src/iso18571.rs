@@ -21,6 +21,16 @@ const DTW_BAND: f64 = 0.1;
 const SLOPE_EPS: f64 = 2.0;
 /// Fewest samples the slope's 9-point moving average needs.
 pub const MIN_SAMPLES: usize = 10;
+/// Most grid samples a curve is rated on. The phase search and the banded time warping grow
+/// as N^2 in time and the warping also in memory (N = 24,000, an hour at 150 ms: 0.9 GB and
+/// minutes per rating); a longer window is rated on a coarser grid (an hour at 0.88 s).
+pub const MAX_GRID_SAMPLES: usize = 4096;
+
+/// The grid interval to rate `t0..t1` on: `dt`, or coarser where the window would need more
+/// than [`MAX_GRID_SAMPLES`] samples.
+pub fn grid_interval(t0: f64, t1: f64, dt: f64) -> f64 {
+    dt.max((t1 - t0) / (MAX_GRID_SAMPLES - 1) as f64)
+}
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -337,6 +347,15 @@ mod tests {
         let mut b = vec![1.0; 12];
         b[3] = f64::NAN;
         assert_eq!(rate(&[1.0; 12], &b), Err(IsoError::NotFinite(3)));
+    }
+
+    #[test]
+    fn a_long_window_is_rated_on_at_most_the_grid_cap() {
+        // Ten minutes at 150 ms is 4001 samples: kept. An hour would be 24,001: 0.879 s.
+        assert_eq!(grid_interval(0.0, 600.0, 0.15), 0.15);
+        let dt = grid_interval(0.0, 3600.0, 0.15);
+        assert!((dt - 3600.0 / 4095.0).abs() < 1e-12, "{dt}");
+        assert_eq!(crate::trace::uniform_grid(0.0, 3600.0, dt).len(), MAX_GRID_SAMPLES);
     }
 
     #[test]

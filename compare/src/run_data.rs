@@ -4,7 +4,7 @@
 
 use crate::trace::Trace;
 use crate::CompareError;
-use guidance_model::{SimResult, Vehicle};
+use guidance_model::{Sample, SimResult, Vehicle};
 use guidance_run::{files, Manifest};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -106,39 +106,9 @@ impl RunData {
 
     /// A simulation held in memory, as if written and read back.
     pub fn from_sim(vehicle: &Vehicle, r: &SimResult) -> RunData {
-        let mut units = BTreeMap::new();
-        for (u, unit) in vehicle.units.iter().enumerate() {
-            let t: Vec<f64> = r.samples.iter().map(|s| s.t_s).collect();
-            units.insert(
-                unit.name.clone(),
-                UnitTraces {
-                    gap_mm: Trace {
-                        t_s: t.clone(),
-                        value: r
-                            .samples
-                            .iter()
-                            .map(|s| s.obs.sensor_gap_m[u] * 1e3)
-                            .collect(),
-                    },
-                    current_a: Trace {
-                        t_s: t,
-                        value: r.samples.iter().map(|s| s.obs.current_a[u]).collect(),
-                    },
-                },
-            );
-        }
-        let speed_mps = Trace {
-            t_s: r.samples.iter().map(|s| s.t_s).collect(),
-            value: r.samples.iter().map(|s| s.obs.speed_mps).collect(),
-        };
-        RunData {
-            dir: PathBuf::new(),
-            distance_m: speed_mps.integral(),
-            units,
-            speed_mps,
-            manifest: None,
-            dropped: BTreeMap::new(),
-        }
+        let mut b = SimTraces::new(vehicle);
+        r.samples.iter().for_each(|s| b.push(s));
+        b.finish()
     }
 
     pub fn duration_s(&self) -> f64 {
@@ -151,6 +121,72 @@ impl RunData {
             b - a
         } else {
             0.0
+        }
+    }
+}
+
+/// A simulated run's traces gathered one sample at a time, the rest of each sample dropped:
+/// what calibration keeps of each re-simulation.
+pub struct SimTraces {
+    names: Vec<String>,
+    t_s: Vec<f64>,
+    gap_mm: Vec<Vec<f64>>,
+    current_a: Vec<Vec<f64>>,
+    speed_mps: Vec<f64>,
+}
+
+impl SimTraces {
+    pub fn new(vehicle: &Vehicle) -> Self {
+        let n = vehicle.units.len();
+        SimTraces {
+            names: vehicle.units.iter().map(|u| u.name.clone()).collect(),
+            t_s: Vec::new(),
+            gap_mm: vec![Vec::new(); n],
+            current_a: vec![Vec::new(); n],
+            speed_mps: Vec::new(),
+        }
+    }
+
+    pub fn push(&mut self, s: &Sample) {
+        self.t_s.push(s.t_s);
+        for u in 0..self.names.len() {
+            self.gap_mm[u].push(s.obs.sensor_gap_m[u] * 1e3);
+            self.current_a[u].push(s.obs.current_a[u]);
+        }
+        self.speed_mps.push(s.obs.speed_mps);
+    }
+
+    pub fn finish(self) -> RunData {
+        let t = self.t_s;
+        let units = self
+            .names
+            .into_iter()
+            .zip(self.gap_mm.into_iter().zip(self.current_a))
+            .map(|(name, (gap, current))| {
+                let traces = UnitTraces {
+                    gap_mm: Trace {
+                        t_s: t.clone(),
+                        value: gap,
+                    },
+                    current_a: Trace {
+                        t_s: t.clone(),
+                        value: current,
+                    },
+                };
+                (name, traces)
+            })
+            .collect();
+        let speed_mps = Trace {
+            t_s: t,
+            value: self.speed_mps,
+        };
+        RunData {
+            dir: PathBuf::new(),
+            distance_m: speed_mps.integral(),
+            units,
+            speed_mps,
+            manifest: None,
+            dropped: BTreeMap::new(),
         }
     }
 }

@@ -1,7 +1,7 @@
 //! `guidance score`: two signals from files (CSV or Parquet, columns `t_s` and `value`),
 //! scored with every metric.
 
-use crate::metrics::{score, Scores};
+use crate::metrics::Scores;
 use crate::trace::{uniform_grid, Trace};
 use crate::CompareError;
 use serde::Serialize;
@@ -119,8 +119,11 @@ pub fn score_pair(reference: &Trace, candidate: &Trace) -> Result<PairScore, Com
             candidate.t_last()
         )));
     }
-    let mut scores = score(&y, &c).map_err(|e| CompareError::Data(e.to_string()))?;
-    let dt = reference.median_interval();
+    let mut scores = Scores {
+        error: crate::metrics::error_stats(&y, &c).map_err(|e| CompareError::Data(e.to_string()))?,
+        iso: None,
+    };
+    let dt = crate::iso18571::grid_interval(ts[0], *ts.last().unwrap(), reference.median_interval());
     let grid = uniform_grid(ts[0], *ts.last().unwrap(), dt);
     let gy: Vec<f64> = grid.iter().filter_map(|t| reference.at(*t)).collect();
     let gc: Vec<f64> = grid.iter().filter_map(|t| candidate.at(*t)).collect();

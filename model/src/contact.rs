@@ -180,18 +180,21 @@ pub struct ClosestEnd {
 
 /// The smallest end gap of any magnet over `samples` (the first, where several tie).
 pub fn closest_end(samples: &[crate::Sample]) -> Option<ClosestEnd> {
-    let mut best: Option<ClosestEnd> = None;
-    for s in samples {
-        for (magnet, ends) in s.obs.edge_gap_m.iter().enumerate() {
-            for (end, &gap_m) in ends.iter().enumerate() {
-                if best.is_none_or(|b| gap_m < b.gap_m) {
-                    best = Some(ClosestEnd {
-                        magnet,
-                        end,
-                        gap_m,
-                        t_s: s.t_s,
-                    });
-                }
+    samples.iter().fold(None, closer_end)
+}
+
+/// `best` or, where `s` has an end gap below it, that end: [`closest_end`] one sample at a time.
+pub fn closer_end(best: Option<ClosestEnd>, s: &crate::Sample) -> Option<ClosestEnd> {
+    let mut best = best;
+    for (magnet, ends) in s.obs.edge_gap_m.iter().enumerate() {
+        for (end, &gap_m) in ends.iter().enumerate() {
+            if best.is_none_or(|b| gap_m < b.gap_m) {
+                best = Some(ClosestEnd {
+                    magnet,
+                    end,
+                    gap_m,
+                    t_s: s.t_s,
+                });
             }
         }
     }

@@ -19,7 +19,10 @@ pub mod vehicle;
 
 pub use contact::{contact_summary, ContactSummary, ContactTally, EndContact};
 pub use line::Line;
-pub use simulate::{simulate, simulate_observed, Sample, SimConfig, SimError, SimResult};
+pub use simulate::{
+    simulate, simulate_observed, simulate_streamed, Sample, SimConfig, SimError, SimResult,
+    StreamedRun,
+};
 pub use speed::SpeedProfile;
 pub use system::{GuidanceSystem, Motion, Observation, StateLayout};
 pub use vehicle::Vehicle;

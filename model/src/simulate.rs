@@ -108,9 +108,39 @@ pub fn simulate_observed(
     line: &Line,
     speed: &SpeedProfile,
     cfg: &SimConfig,
-    mut progress: impl FnMut(f64),
+    progress: impl FnMut(f64),
     mut observe: impl FnMut(&Sample),
 ) -> Result<SimResult, SimError> {
+    let mut samples =
+        Vec::with_capacity(((speed.t_end() - speed.t_start()) * cfg.rate_hz).max(0.0) as usize + 1);
+    let run = simulate_streamed(vehicle, line, speed, cfg, progress, |s| {
+        observe(&s);
+        samples.push(s);
+    })?;
+    Ok(SimResult {
+        samples,
+        stats: run.stats,
+        start_s_m: run.start_s_m,
+    })
+}
+
+/// A run whose samples went to the caller as they were made, none kept.
+#[derive(Clone, Debug)]
+pub struct StreamedRun {
+    pub stats: SolverStats,
+    pub start_s_m: f64,
+}
+
+/// As [`simulate`], handing each sample to `take` and keeping none: memory stays flat
+/// however long the run (an hour at 50 Hz is ~0.6 GB of samples).
+pub fn simulate_streamed(
+    vehicle: &Vehicle,
+    line: &Line,
+    speed: &SpeedProfile,
+    cfg: &SimConfig,
+    mut progress: impl FnMut(f64),
+    mut take: impl FnMut(Sample),
+) -> Result<StreamedRun, SimError> {
     if !(cfg.rate_hz > 0.0 && cfg.rate_hz <= 10_000.0) {
         return Err(SimError::BadRate(cfg.rate_hz));
     }
@@ -165,7 +195,6 @@ pub fn simulate_observed(
     let n = ((speed.t_end() - t0) * cfg.rate_hz).floor() as usize + 1;
     let outputs: Vec<f64> = (0..n).map(|k| t0 + k as f64 / cfg.rate_hz).collect();
     let l = sys.layout;
-    let mut samples = Vec::with_capacity(n);
     let mut dx = vec![0.0; l.len()];
     let span = (speed.t_end() - t0).max(1e-9);
     let stats = integrate(
@@ -177,7 +206,7 @@ pub fn simulate_observed(
         |t, y| {
             let mut obs = sys.new_observation();
             sys.eval(t, y, &mut dx, Some(&mut obs));
-            samples.push(Sample {
+            take(Sample {
                 t_s: t,
                 obs,
                 y_m: (0..l.bodies).map(|b| y[l.y(b)]).collect(),
@@ -185,13 +214,11 @@ pub fn simulate_observed(
                 vy_mps: (0..l.bodies).map(|b| y[l.vy(b)]).collect(),
                 yaw_rate_radps: (0..l.bodies).map(|b| y[l.vphi(b)]).collect(),
             });
-            observe(samples.last().expect("just pushed"));
             progress((t - t0) / span);
         },
     )?;
     x.clear();
-    Ok(SimResult {
-        samples,
+    Ok(StreamedRun {
         stats,
         start_s_m: start,
     })

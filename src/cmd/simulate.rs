@@ -5,7 +5,8 @@ use crate::progress::Progress;
 use crate::sim_tables::SimTables;
 use anyhow::{Context, Result};
 use guidance_model::solver::Method;
-use guidance_model::{simulate_observed, Line, SimConfig, SimResult, SpeedProfile, Vehicle};
+use guidance_model::contact::{closer_end, ClosestEnd, ContactTally};
+use guidance_model::{simulate_streamed, Line, SimConfig, SpeedProfile, Vehicle};
 use guidance_run::{
     files, InputFile, InputRole, Manifest, RunDirWriter, SegmentRecord, SimulatedDetails,
     SpeedSource,
@@ -153,24 +154,30 @@ pub struct SimRun<'a> {
     pub shown: Option<&'a RunDirWriter>,
 }
 
-/// Simulates and writes the run directory, the tables filled while the solver runs; returns
-/// the result and the summary the commands print.
-pub fn simulate_run(
-    job: &SimRun,
-    progress: &Progress,
-    label: &str,
-) -> Result<(SimResult, serde_json::Value)> {
+/// Simulates and writes the run directory, the tables filled while the solver runs and no
+/// sample kept (memory flat however long the run); returns the summary the commands print.
+pub fn simulate_run(job: &SimRun, progress: &Progress, label: &str) -> Result<serde_json::Value> {
     let (vehicle, line, a, out) = (job.vehicle, job.line, job.model, job.out);
     let dir = RunDirWriter::create(out).map_err(crate::exit::output)?;
     let mut tables = SimTables::create(&dir, vehicle).map_err(|e| Failure::Io(e.to_string()))?;
     let bar = progress.steps(1000, label);
-    let r = simulate_observed(
+    let mut tally = ContactTally::new(vehicle);
+    let mut closest = None;
+    let (mut count, mut first, mut last) = (0u64, None, None);
+    let r = simulate_streamed(
         vehicle,
         line,
         job.speed,
         &a.sim_config(),
         |f| bar.set_position((f * 1000.0) as u64),
-        |sample| tables.push(sample),
+        |sample| {
+            tables.push(&sample);
+            tally.push(&sample);
+            closest = closer_end(closest, &sample);
+            count += 1;
+            first.get_or_insert(sample.t_s);
+            last = Some((sample.t_s, sample.obs.s_front_m));
+        },
     )
     .map_err(|e| Failure::Data(e.to_string()));
     bar.finish_and_clear();
@@ -178,7 +185,7 @@ pub fn simulate_run(
     tables
         .finish(&dir)
         .map_err(|e| Failure::Io(e.to_string()))?;
-    let contact = guidance_model::contact_summary(vehicle, &r.samples);
+    let contact = tally.summary();
     let mut m = Manifest::new("simulated");
     // Vehicle and line as read (a file, or the embedded default), then the other inputs.
     m.inputs.extend(job.model_inputs.iter().cloned());
@@ -192,9 +199,9 @@ pub fn simulate_run(
         }
         m.inputs.push(input);
     }
-    m.t_first_s = r.samples.first().map_or(0.0, |s| s.t_s);
-    m.t_last_s = r.samples.last().map_or(0.0, |s| s.t_s);
-    m.counts.insert("samples".into(), r.samples.len() as u64);
+    m.t_first_s = first.unwrap_or(0.0);
+    m.t_last_s = last.map_or(0.0, |l| l.0);
+    m.counts.insert("samples".into(), count);
     m.counts
         .insert("solver_steps".into(), r.stats.accepted as u64);
     m.counts
@@ -225,10 +232,7 @@ pub fn simulate_run(
         rate_hz: a.rate,
         solver: Some(a.solver.name().to_string()),
         overrides: a.set.clone(),
-        distance_m: r
-            .samples
-            .last()
-            .map_or(0.0, |s| s.obs.s_front_m - r.start_s_m),
+        distance_m: last.map_or(0.0, |l| l.1 - r.start_s_m),
         contact: serde_json::to_value(&contact)?,
     };
     m.details = serde_json::to_value(&details)?;
@@ -236,13 +240,13 @@ pub fn simulate_run(
     m.write(&dir.path(files::MANIFEST))
         .map_err(|e| Failure::Io(format!("{}: {e}", out.display())))?;
     dir.commit().map_err(crate::exit::output)?;
-    let (min_edge, where_) = min_edge(vehicle, &r);
-    let summary = serde_json::json!({"out": out.display().to_string(), "samples": r.samples.len(), "solver_steps": r.stats.accepted, "min_edge_gap_mm": min_edge * 1e3, "min_edge_at": where_, "contact": contact});
-    Ok((r, summary))
+    let (min_edge, where_) = min_edge(vehicle, closest);
+    let summary = serde_json::json!({"out": out.display().to_string(), "samples": count, "solver_steps": r.stats.accepted, "min_edge_gap_mm": min_edge * 1e3, "min_edge_at": where_, "contact": contact});
+    Ok(summary)
 }
 
-fn min_edge(vehicle: &Vehicle, r: &SimResult) -> (f64, String) {
-    match guidance_model::contact::closest_end(&r.samples) {
+fn min_edge(vehicle: &Vehicle, closest: Option<ClosestEnd>) -> (f64, String) {
+    match closest {
         Some(c) => (
             c.gap_m,
             format!(
@@ -304,7 +308,7 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
         out: &a.out,
         shown: None,
     };
-    let (_, summary) = simulate_run(&job, progress, "simulate")?;
+    let summary = simulate_run(&job, progress, "simulate")?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
@@ -340,7 +344,7 @@ pub fn sweep(a: SweepArgs, progress: &Progress) -> Result<i32> {
                 out: &out,
                 shown: None,
             };
-            let (_, mut s) = simulate_run(&job, progress, &format!("{kmh} km/h"))?;
+            let mut s = simulate_run(&job, progress, &format!("{kmh} km/h"))?;
             s["speed_kmh"] = kmh.into();
             Ok(s)
         })
