@@ -194,6 +194,27 @@ fn lag_sigma(c: &[f64], k: usize, step: f64, rho: f64) -> f64 {
     ((1.0 + rho) / (1.0 - rho) / curvature).sqrt()
 }
 
+/// Lags tried on the coarse pass of the lag search: every COARSE-th step of the grid.
+const COARSE: i64 = 5;
+
+/// Per lag, the misfit per paired sample over every unit (NaN where none was evaluated).
+fn mean_cost(per_tau: &[Vec<Option<(f64, usize)>>]) -> Vec<f64> {
+    per_tau
+        .iter()
+        .map(|row| {
+            let (c, n) = row
+                .iter()
+                .flatten()
+                .fold((0.0, 0usize), |(c, n), x| (c + x.0, n + x.1));
+            if n == 0 {
+                f64::NAN
+            } else {
+                c / n as f64
+            }
+        })
+        .collect()
+}
+
 /// The grid index of the least finite cost.
 fn argmin(c: &[f64]) -> usize {
     (0..c.len())
@@ -261,39 +282,57 @@ pub fn estimate_lag(
         .iter()
         .map(|u| noise_scales(&measured.units[u], &simulated.units[u], &map0))
         .collect();
-    // per_tau[k][u]: misfit of unit u at lag grid[k], per sample.
-    let per_tau: Vec<Vec<Option<(f64, usize)>>> = grid
-        .par_iter()
-        .map(|&lag| {
-            let map = TimeMap::new(measured, simulated, lag);
-            units
-                .iter()
-                .zip(&scales)
-                .map(|(u, sc)| {
-                    unit_misfit(
-                        &measured.units[u],
-                        &simulated.units[u],
-                        &map,
-                        sc,
-                        with_current,
-                    )
-                })
-                .collect()
-        })
+    let misfits = |lag: f64| -> Vec<Option<(f64, usize)>> {
+        let map = TimeMap::new(measured, simulated, lag);
+        units
+            .iter()
+            .zip(&scales)
+            .map(|(u, sc)| {
+                unit_misfit(
+                    &measured.units[u],
+                    &simulated.units[u],
+                    &map,
+                    sc,
+                    with_current,
+                )
+            })
+            .collect()
+    };
+    // per_tau[k][u]: misfit of unit u at lag grid[k], per sample; all None where not
+    // evaluated. Coarse to fine: every COARSE-th lag first, then the full step around the
+    // run's and each unit's coarse minimum (the misfit is smooth over a coarse step: the
+    // dynamics the bus samples are slower than 0.1 s).
+    let mut per_tau: Vec<Vec<Option<(f64, usize)>>> = vec![vec![None; units.len()]; grid.len()];
+    let coarse: Vec<usize> = (0..grid.len())
+        .filter(|&k| (k as i64 - steps) % COARSE == 0 || k == 0 || k + 1 == grid.len())
         .collect();
-    // Only the samples every lag pairs count, so the sums compare like with like.
-    let total: Vec<f64> = per_tau
-        .iter()
-        .map(|row| {
-            let v: Vec<(f64, usize)> = row.iter().flatten().copied().collect();
-            let n: usize = v.iter().map(|x| x.1).sum();
-            if n == 0 {
-                f64::NAN
-            } else {
-                -v.iter().map(|x| x.0).sum::<f64>() / n as f64
+    let rows: Vec<_> = coarse.par_iter().map(|&k| misfits(grid[k])).collect();
+    for (&k, row) in coarse.iter().zip(rows) {
+        per_tau[k] = row;
+    }
+    let mut fine = std::collections::BTreeSet::new();
+    let mut around = |centre: usize| {
+        let reach = COARSE as usize + 1;
+        for k in centre.saturating_sub(reach)..=(centre + reach).min(grid.len() - 1) {
+            if per_tau[k].iter().all(Option::is_none) {
+                fine.insert(k);
             }
-        })
-        .collect();
+        }
+    };
+    around(argmin(&mean_cost(&per_tau)));
+    for u in 0..units.len() {
+        let c: Vec<f64> = per_tau
+            .iter()
+            .map(|row| row[u].map_or(f64::NAN, |(c, n)| c / n as f64))
+            .collect();
+        around(argmin(&c));
+    }
+    let fine: Vec<usize> = fine.into_iter().collect();
+    let rows: Vec<_> = fine.par_iter().map(|&k| misfits(grid[k])).collect();
+    for (&k, row) in fine.iter().zip(rows) {
+        per_tau[k] = row;
+    }
+    let total: Vec<f64> = mean_cost(&per_tau).iter().map(|c| -c).collect();
     let (lag_s, best) = refine(&grid, &total, step_s);
     // Resolved to 1 ms (a twentieth of a model sample): finer is below what the data say, and
     // a perfect model then gets exactly zero.

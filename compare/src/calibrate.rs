@@ -4,6 +4,7 @@
 //! gaps on the fit part of the run); the covariance of the estimate comes from the Jacobian.
 
 use crate::run_data::RunData;
+use crate::trace::Trace;
 use crate::CompareError;
 use guidance_model::{simulate, Line, SimConfig, SpeedProfile, Vehicle};
 use nalgebra::{DMatrix, DVector};
@@ -64,9 +65,14 @@ impl ModelSetup {
         let v = self.with_overrides(overrides)?;
         let mut traces = crate::run_data::SimTraces::new(&v);
         self.simulations.fetch_add(1, Ordering::Relaxed);
-        guidance_model::simulate_streamed(&v, &self.line, &self.speed, &self.config, |_| {}, |s| {
-            traces.push(&s)
-        })
+        guidance_model::simulate_streamed(
+            &v,
+            &self.line,
+            &self.speed,
+            &self.config,
+            |_| {},
+            |s| traces.push(&s),
+        )
         .map_err(|e| CompareError::Model(e.to_string()))?;
         Ok(traces.finish())
     }
@@ -124,21 +130,48 @@ pub struct FitSamples<'a> {
     pub samples: Vec<FitSample>,
     pub measured: &'a RunData,
     pub lag_s: f64,
+    /// Each sample's simulated instant, for runs of this distance trace: every re-simulation
+    /// of one setup travels the same profile, so the time map is found once, not per run.
+    sim_times: std::sync::OnceLock<(Trace, Vec<Option<f64>>)>,
 }
 
-impl FitSamples<'_> {
-    pub fn residuals(&self, run: &RunData) -> Vec<f64> {
+impl<'a> FitSamples<'a> {
+    pub fn new(samples: Vec<FitSample>, measured: &'a RunData, lag_s: f64) -> Self {
+        FitSamples {
+            samples,
+            measured,
+            lag_s,
+            sim_times: Default::default(),
+        }
+    }
+
+    fn times_for(&self, run: &RunData) -> Vec<Option<f64>> {
         let m = crate::align::TimeMap::new(self.measured, run, self.lag_s);
+        self.samples.iter().map(|f| m.sim_time(f.t_s)).collect()
+    }
+
+    pub fn residuals(&self, run: &RunData) -> Vec<f64> {
+        let (distance, cached) = self
+            .sim_times
+            .get_or_init(|| (run.distance_m.clone(), self.times_for(run)));
+        let own;
+        let times = if *distance == run.distance_m {
+            cached
+        } else {
+            own = self.times_for(run);
+            &own
+        };
         self.samples
             .iter()
-            .map(|f| {
+            .zip(times)
+            .map(|(f, t)| {
                 let tr = match run.units.get(&f.unit) {
                     Some(u) if f.is_gap => &u.gap_mm,
                     Some(u) => &u.current_a,
                     None => return 0.0,
                 };
                 // A sample the model cannot place counts as explained (it is in no run).
-                let s = m.sim_time(f.t_s).and_then(|x| tr.at(x)).unwrap_or(f.value);
+                let s = t.and_then(|x| tr.at(x)).unwrap_or(f.value);
                 (f.value - s) / f.scale
             })
             .collect()
@@ -222,18 +255,20 @@ fn irls_step(jac: &DMatrix<f64>, r: &[f64]) -> Option<(DVector<f64>, DMatrix<f64
     let p = jac.ncols();
     let mut delta = DVector::zeros(p);
     let mut inv = DMatrix::zeros(p, p);
+    let rv = DVector::from_column_slice(r);
+    let mut jw = jac.clone();
     for _ in 0..10 {
-        let pred: Vec<f64> = (0..r.len())
-            .map(|i| r[i] + (jac.row(i) * &delta)[0])
-            .collect();
-        let w: Vec<f64> = pred.iter().map(|x| huber_weight(*x)).collect();
-        let mut jtj = DMatrix::<f64>::zeros(p, p);
-        let mut jtr = DVector::<f64>::zeros(p);
-        for i in 0..r.len() {
-            let row = jac.row(i);
-            jtj += w[i] * row.transpose() * row;
-            jtr += w[i] * r[i] * row.transpose();
+        let pred = &rv + jac * &delta;
+        // Rows scaled by sqrt(w): J'WJ and J'Wr as whole-matrix products.
+        let sw: Vec<f64> = pred.iter().map(|x| huber_weight(*x).sqrt()).collect();
+        for (mut to, from) in jw.column_iter_mut().zip(jac.column_iter()) {
+            for ((t, f), w) in to.iter_mut().zip(from.iter()).zip(&sw) {
+                *t = f * w;
+            }
         }
+        let rw = DVector::from_iterator(r.len(), r.iter().zip(&sw).map(|(a, w)| a * w));
+        let jtj = jw.tr_mul(&jw);
+        let jtr = jw.tr_mul(&rw);
         inv = jtj.try_inverse()?;
         let next = -(&inv * jtr);
         let done = (&next - &delta).amax() < 1e-9;
@@ -389,11 +424,15 @@ fn hac_covariance(
 /// parameters to the fit samples, by re-simulating. The Jacobian is taken once, by finite
 /// differences in parallel (one simulation per difference and parameter; the common parts
 /// are exact and cost none), then reused while the step is iterated (chord method).
+///
+/// `first` is the model at the first estimate where the caller has it (validate's own
+/// simulation, its readings moved by each pair's common part); else it is simulated.
 pub fn calibrate(
     setup: &ModelSetup,
     pairs: &[(String, String, f64, f64)],
     names: &[String],
     fit: &FitSamples,
+    first: Option<RunData>,
     mut progress: impl FnMut(&str),
 ) -> Result<(Calibration, Vec<(String, f64)>, RunData), CompareError> {
     let start = setup.simulations();
@@ -428,7 +467,10 @@ pub fn calibrate(
         .collect();
     let rows =
         |all: &[f64], which: &[usize]| -> Vec<f64> { which.iter().map(|&i| all[i]).collect() };
-    let mut run = setup.simulate(&overrides(&theta))?;
+    let mut run = match first {
+        Some(run) => run,
+        None => setup.simulate(&overrides(&theta))?,
+    };
     let mut r_all = fit.residuals(&run);
     let mut r = rows(&r_all, &fit_rows);
     let n = r.len();

@@ -24,6 +24,11 @@ pub struct CompareOptions {
     pub thresholds: Thresholds,
     /// Run the sensitivity table of the uncalibrated parameters (one simulation each).
     pub diagnose: bool,
+    /// The simulated run is the setup's own simulation at the vehicle file's values (validate
+    /// just made it): calibration starts from it, each pair's readings moved by its first
+    /// common part (which changes nothing else: the controllers see only differences), and
+    /// saves that simulation.
+    pub simulated_by_setup: bool,
 }
 
 impl Default for CompareOptions {
@@ -34,6 +39,7 @@ impl Default for CompareOptions {
             lag_step_s: 0.02,
             thresholds: Thresholds::default(),
             diagnose: false,
+            simulated_by_setup: false,
         }
     }
 }
@@ -196,6 +202,25 @@ fn score_window(
     }
     out.iso = crate::iso18571::rate(&gm, &gs).ok();
     Some(out)
+}
+
+/// `simulated` as the model with each pair's sensor offsets at (common `c`, difference as
+/// simulated): both readings of the pair moved by `c` less the simulated common part.
+fn with_common_parts(
+    simulated: &RunData,
+    pairs: &[(String, String, f64, f64)],
+    sim_offset_mm: impl Fn(&str) -> f64,
+) -> RunData {
+    let mut run = simulated.clone();
+    for (l, r, c, _) in pairs {
+        let shift = c - 0.5 * (sim_offset_mm(l) + sim_offset_mm(r));
+        for u in [l, r] {
+            if let Some(t) = run.units.get_mut(u) {
+                t.gap_mm.value.iter_mut().for_each(|v| *v += shift);
+            }
+        }
+    }
+    run
 }
 
 /// A unit's own lag against the run's, beyond four sigmas of both.
@@ -377,13 +402,18 @@ pub fn compare(
             }
         }
     }
-    let fit = crate::calibrate::FitSamples {
-        samples,
-        measured,
-        lag_s: lag.lag_s,
-    };
-    let (calibration, calibrated_values, calibrated) =
-        calibrate(model, &pair_init, &opts.calibrate, &fit, &mut progress)?;
+    let fit = crate::calibrate::FitSamples::new(samples, measured, lag.lag_s);
+    let first = opts
+        .simulated_by_setup
+        .then(|| with_common_parts(simulated, &pair_init, sim_offset));
+    let (calibration, calibrated_values, calibrated) = calibrate(
+        model,
+        &pair_init,
+        &opts.calibrate,
+        &fit,
+        first,
+        &mut progress,
+    )?;
     let diagnosis = if opts.diagnose {
         progress("diagnosis: one simulation per uncalibrated parameter");
         Some(crate::diagnosis::diagnose(

@@ -355,7 +355,10 @@ mod tests {
         assert_eq!(grid_interval(0.0, 600.0, 0.15), 0.15);
         let dt = grid_interval(0.0, 3600.0, 0.15);
         assert!((dt - 3600.0 / 4095.0).abs() < 1e-12, "{dt}");
-        assert_eq!(crate::trace::uniform_grid(0.0, 3600.0, dt).len(), MAX_GRID_SAMPLES);
+        assert_eq!(
+            crate::trace::uniform_grid(0.0, 3600.0, dt).len(),
+            MAX_GRID_SAMPLES
+        );
     }
 
     #[test]

@@ -120,10 +120,12 @@ pub fn score_pair(reference: &Trace, candidate: &Trace) -> Result<PairScore, Com
         )));
     }
     let mut scores = Scores {
-        error: crate::metrics::error_stats(&y, &c).map_err(|e| CompareError::Data(e.to_string()))?,
+        error: crate::metrics::error_stats(&y, &c)
+            .map_err(|e| CompareError::Data(e.to_string()))?,
         iso: None,
     };
-    let dt = crate::iso18571::grid_interval(ts[0], *ts.last().unwrap(), reference.median_interval());
+    let dt =
+        crate::iso18571::grid_interval(ts[0], *ts.last().unwrap(), reference.median_interval());
     let grid = uniform_grid(ts[0], *ts.last().unwrap(), dt);
     let gy: Vec<f64> = grid.iter().filter_map(|t| reference.at(*t)).collect();
     let gc: Vec<f64> = grid.iter().filter_map(|t| candidate.at(*t)).collect();

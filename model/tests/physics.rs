@@ -903,3 +903,53 @@ fn a_pairs_integrators_stay_balanced_through_a_saturation_episode_at_100_kmh() {
         );
     }
 }
+
+/// A pair's common sensor offset moves both readings and nothing else: the controllers act on
+/// the left/right difference only. Calibration relies on it (the common parts' Jacobian is
+/// exact, and validate starts from its own simulation with the readings moved).
+#[test]
+fn a_common_sensor_offset_moves_only_the_readings() {
+    let base = {
+        let mut v = tr08();
+        v.set("sensor_offset_mm.t2-lf", 0.3).unwrap();
+        v.set("sensor_offset_mm.t2-rf", -0.5).unwrap();
+        v
+    };
+    let mut shifted = base.clone();
+    shifted.set("sensor_offset_mm.t2-lf", 0.3 + 0.7).unwrap();
+    shifted.set("sensor_offset_mm.t2-rf", -0.5 + 0.7).unwrap();
+    let line = jiading();
+    let (a, b) = (
+        run(&base, &line, 25.0, 40.0, 20.0),
+        run(&shifted, &line, 25.0, 40.0, 20.0),
+    );
+    let (l, r) = (unit(&base, "t2-lf"), unit(&base, "t2-rf"));
+    let mut worst = [0.0f64; 3];
+    for (sa, sb) in a.samples.iter().zip(&b.samples) {
+        for u in 0..sa.obs.current_a.len() {
+            let moved = if u == l || u == r { 0.7e-3 } else { 0.0 };
+            worst[0] =
+                worst[0].max((sb.obs.sensor_gap_m[u] - sa.obs.sensor_gap_m[u] - moved).abs());
+            worst[1] = worst[1].max((sb.obs.true_gap_m[u] - sa.obs.true_gap_m[u]).abs());
+            worst[2] = worst[2].max((sb.obs.current_a[u] - sa.obs.current_a[u]).abs());
+        }
+    }
+    // Rounding only, carried by the adaptive step control (measured: gaps under 1e-9 m,
+    // currents 3.9e-6 A): 1e-9 m is a micrometre's thousandth, 1e-4 A 500x below the
+    // current noise of a field log.
+    assert!(
+        worst[0] < 1e-9 && worst[1] < 1e-9,
+        "gaps moved by {worst:?}"
+    );
+    assert!(worst[2] < 1e-4, "currents moved by {:e} A", worst[2]);
+    // And a difference does move the magnets: the check can fail.
+    let mut apart = base.clone();
+    apart.set("sensor_offset_mm.t2-lf", 1.0).unwrap();
+    let c = run(&apart, &line, 25.0, 40.0, 20.0);
+    let moved =
+        c.samples.last().unwrap().obs.true_gap_m[l] - a.samples.last().unwrap().obs.true_gap_m[l];
+    assert!(
+        moved.abs() > 1e-4,
+        "a difference of 0.7 mm moved the true gap by {moved:e} m"
+    );
+}

@@ -171,9 +171,13 @@ pub fn compare_and_report(
     line: Option<&Path>,
     flags: &CompareFlags,
     facts: report::RunFacts,
+    simulated_by_setup: bool,
     progress: &Progress,
 ) -> Result<(i32, Comparison)> {
-    let opts = options(flags)?;
+    let opts = CompareOptions {
+        simulated_by_setup,
+        ..options(flags)?
+    };
     let measured = load_run(measured_dir)?;
     let simulated = load_run(simulated_dir)?;
     let model = model_of(measured_dir, &simulated, vehicle, line)?;
@@ -217,6 +221,8 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
         a.line.as_deref(),
         &a.flags,
         facts,
+        // A run made elsewhere: calibration simulates its own first estimate.
+        false,
         progress,
     )?;
     out.commit().map_err(crate::exit::output)?;
@@ -306,6 +312,8 @@ pub fn validate(a: ValidateArgs, progress: &Progress) -> Result<i32> {
         Some(&a.model.line),
         &a.flags,
         facts,
+        // The simulated run was made just above from the same vehicle, line and speed.
+        true,
         progress,
     )?;
     out.commit().map_err(crate::exit::output)?;

@@ -4,8 +4,8 @@ use crate::exit::Failure;
 use crate::progress::Progress;
 use crate::sim_tables::SimTables;
 use anyhow::{Context, Result};
-use guidance_model::solver::Method;
 use guidance_model::contact::{closer_end, ClosestEnd, ContactTally};
+use guidance_model::solver::Method;
 use guidance_model::{simulate_streamed, Line, SimConfig, SpeedProfile, Vehicle};
 use guidance_run::{
     files, InputFile, InputRole, Manifest, RunDirWriter, SegmentRecord, SimulatedDetails,
