@@ -376,6 +376,21 @@ fn autocorrelation(r: &[f64], lag: usize) -> f64 {
         / var
 }
 
+/// Scales row and column `j` of `cov` so its variance reaches `v_j` where that is larger
+/// (correlations kept).
+fn widen_to(cov: &mut DMatrix<f64>, v: impl Iterator<Item = f64>) {
+    let p = cov.ncols();
+    for (j, v) in v.enumerate() {
+        if v > cov[(j, j)] {
+            let w = (v / cov[(j, j)].max(1e-300)).sqrt();
+            for k in 0..p {
+                cov[(j, k)] *= w;
+                cov[(k, j)] *= w;
+            }
+        }
+    }
+}
+
 /// Newey-West (Bartlett) covariance of the IRLS estimate: `A^-1 M A^-1` with `A^-1 = inv`
 /// (`(J'WJ)^-1`) and `M` the score contributions `g_i = w_i r_i J_i` summed over lags within each
 /// series (one unit and signal, rows contiguous and in time order), up to the lag where that
@@ -597,26 +612,10 @@ pub fn calibrate(
     // line moves the estimate from block to block, which no single-block statistic shows.
     // One linear step per deleted block from the final estimate; no new simulation.
     if let Some(jack) = jackknife_variance(&jac, &r, &fit_rows, fit, JACKKNIFE_BLOCKS) {
-        for (j, v) in jack.iter().enumerate() {
-            if *v > cov[(j, j)] {
-                let w = (v / cov[(j, j)].max(1e-300)).sqrt();
-                for k in 0..p {
-                    cov[(j, k)] *= w;
-                    cov[(k, j)] *= w;
-                }
-            }
-        }
+        widen_to(&mut cov, jack.into_iter());
     }
     // Never below the independent-sample figure (a short series can under-count).
-    for j in 0..p {
-        if cov[(j, j)] < iid[(j, j)] {
-            let w = (iid[(j, j)] / cov[(j, j)].max(1e-300)).sqrt();
-            for k in 0..p {
-                cov[(j, k)] *= w;
-                cov[(k, j)] *= w;
-            }
-        }
-    }
+    widen_to(&mut cov, (0..p).map(|j| iid[(j, j)]));
     // Split-half check: one linear step on the held-out part alone from the final estimate.
     // The gap between the two halves' estimates sees what the covariance cannot (model misfit
     // correlated in time); each sigma is widened to it, correlations kept.
