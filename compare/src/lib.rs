@@ -15,6 +15,7 @@ pub mod risk;
 pub mod robust;
 pub mod run_data;
 pub mod signal_file;
+pub mod simulated_model;
 pub mod thresholds;
 pub mod trace;
 pub mod windows;
@@ -22,6 +23,7 @@ pub mod windows;
 pub use calibrate::ModelSetup;
 pub use compare::{compare, CompareOptions, Comparison};
 pub use run_data::RunData;
+pub use simulated_model::SimulatedModel;
 pub use thresholds::Thresholds;
 
 #[derive(Debug, thiserror::Error)]

@@ -8,7 +8,7 @@ use guidance_compare::{
     compare, report, CompareError, CompareOptions, Comparison, ModelSetup, RunData, Thresholds,
 };
 use guidance_model::{Line, Vehicle};
-use guidance_run::{InputRole, RunDirWriter};
+use guidance_run::RunDirWriter;
 use std::path::{Path, PathBuf};
 
 pub const DEFAULT_THRESHOLDS: &str = crate::defaults::THRESHOLDS;
@@ -101,53 +101,22 @@ pub fn driven_by(run: &Path, vehicle: Vehicle, line: Line, m: &ModelArgs) -> Res
     Ok(ModelSetup::new(vehicle, line, speed, m.sim_config()))
 }
 
-/// The model a simulated run came from: its manifest's vehicle and line (or the flags), its
-/// `--set` overrides, start position and rate; driven by the measured speed.
+/// The model a simulated run came from (`SimulatedModel::of_run`), loaded through the
+/// defaults and driven by the measured speed.
 fn model_of(
     measured: &Path,
     sim: &RunData,
     vehicle: Option<&Path>,
     line: Option<&Path>,
 ) -> Result<ModelSetup> {
-    let m = sim.manifest.as_ref().ok_or_else(|| {
-        Failure::NoInput(format!(
-            "{}: no manifest.json, so the model it came from is unknown",
-            sim.dir.display()
-        ))
-    })?;
-    let input = |role: InputRole, k: usize, what: &str| -> Result<PathBuf> {
-        m.input(role, k)
-            .map(|i| PathBuf::from(&i.path))
-            .ok_or_else(|| {
-                Failure::Data(format!(
-                    "{}: the manifest names no {what} file; pass --{what}",
-                    sim.dir.display()
-                ))
-                .into()
-            })
-    };
-    let details = m
-        .simulated_details()
-        .map_err(|e| Failure::Data(format!("{}: manifest.json: {e}", sim.dir.display())))?;
+    let source = guidance_compare::SimulatedModel::of_run(sim, vehicle, line).map_err(classify)?;
     let args = ModelArgs {
-        vehicle: match vehicle {
-            Some(p) => p.to_path_buf(),
-            None => input(InputRole::Vehicle, 0, "vehicle")?,
-        },
-        line: match line {
-            Some(p) => p.to_path_buf(),
-            None => input(InputRole::Line, 1, "line")?,
-        },
-        set: details.overrides,
-        rate: details.rate_hz,
-        start_m: Some(details.start_s_m),
-        // runs written before the solver was recorded were all DP5
-        solver: match details.solver {
-            Some(name) => name.parse().map_err(|e: String| {
-                Failure::Data(format!("{}: manifest.json: {e}", sim.dir.display()))
-            })?,
-            None => guidance_model::solver::Method::Dopri5,
-        },
+        vehicle: source.vehicle,
+        line: source.line,
+        set: source.overrides,
+        rate: source.config.rate_hz,
+        start_m: source.config.start_s_m,
+        solver: source.config.method,
     };
     let (vehicle, line) = load_model(&args).with_context(|| {
         format!(
