@@ -11,6 +11,7 @@ use crate::thresholds::Thresholds;
 use crate::trace::{uniform_grid, Trace};
 use crate::windows::{event_windows, unit_x_m, EventWindow};
 use crate::CompareError;
+use guidance_model::Vehicle;
 use serde::Serialize;
 use std::collections::BTreeMap;
 
@@ -234,6 +235,9 @@ fn lag_differs(lag: &LagEstimate, unit: &str) -> bool {
     }
 }
 
+/// The comparison, stage by stage: [`select_units`], [`check_overlap`], the first lag,
+/// [`first_pair_offsets`], [`fit_samples`], [`calibrate`] (and `--diagnose`), the lag again,
+/// [`score_unit`] for each unit, [`verdict`].
 pub fn compare(
     measured: &RunData,
     simulated: &RunData,
@@ -242,7 +246,6 @@ pub fn compare(
     mut progress: impl FnMut(&str),
 ) -> Result<Comparison, CompareError> {
     let vehicle = &model.vehicle;
-    let line = &model.line;
     for (what, r) in [("measured", measured), ("simulated", simulated)] {
         if r.units.values().all(|u| u.gap_mm.is_empty()) {
             return Err(CompareError::Data(format!(
@@ -259,51 +262,8 @@ pub fn compare(
             )));
         }
     }
-    let mut skipped = Vec::new();
-    let mut names = Vec::new();
-    for u in &vehicle.units {
-        match (measured.units.get(&u.name), simulated.units.get(&u.name)) {
-            (Some(m), Some(s)) if m.gap_mm.len() >= 3 && s.gap_mm.len() >= 3 => {
-                names.push(u.name.clone())
-            }
-            (None, _) => skipped.push(Skipped {
-                unit: u.name.clone(),
-                reason: "no samples in the measured run".into(),
-            }),
-            (_, None) => skipped.push(Skipped {
-                unit: u.name.clone(),
-                reason: "no samples in the simulated run".into(),
-            }),
-            _ => skipped.push(Skipped {
-                unit: u.name.clone(),
-                reason: "fewer than 3 gap samples".into(),
-            }),
-        }
-    }
-    for name in measured.units.keys() {
-        if vehicle.unit_index(name).is_none() {
-            skipped.push(Skipped {
-                unit: name.clone(),
-                reason: format!("not a unit of vehicle {}", vehicle.name),
-            });
-        }
-    }
-    // Overlap in distance: the measured run must travel within the simulated one.
-    let map0 = TimeMap::new(measured, simulated, 0.0);
-    let overlap = names
-        .iter()
-        .any(|u| pair(&measured.units[u].gap_mm, &simulated.units[u].gap_mm, &map0).len() >= 3);
-    if !overlap {
-        return Err(CompareError::Data(format!(
-            "no overlap: the measured run ({:.1}-{:.1} s, {:.1} m) and the simulated run ({:.1}-{:.1} s, {:.1} m) share no unit samples",
-            measured.speed_mps.t_first(),
-            measured.speed_mps.t_last(),
-            measured.distance_m.value.last().copied().unwrap_or(0.0),
-            simulated.speed_mps.t_first(),
-            simulated.speed_mps.t_last(),
-            simulated.distance_m.value.last().copied().unwrap_or(0.0),
-        )));
-    }
+    let (names, skipped) = select_units(measured, simulated, vehicle);
+    check_overlap(measured, simulated, &names)?;
 
     progress("align");
     let first_lag = estimate_lag(
@@ -314,40 +274,12 @@ pub fn compare(
         opts.lag_step_s,
         false,
     );
-    let lag = &first_lag;
-    let map = TimeMap::new(measured, simulated, lag.lag_s);
-    let xs = unit_x_m(vehicle);
-    let x_of = |u: &str| xs[vehicle.unit_index(u).expect("vehicle unit")];
-    let pairs: Vec<(String, String)> = vehicle
-        .units
-        .iter()
-        .filter(|u| vehicle.magnets[u.magnet].side > 0.0)
-        .map(|u| (u.name.clone(), vehicle.units[u.partner].name.clone()))
-        // A pair with one unit missing still has its offsets fitted: the missing sensor
-        // still steers the controller.
-        .filter(|(l, r)| names.contains(l) || names.contains(r))
-        .collect();
+    let map = TimeMap::new(measured, simulated, first_lag.lag_s);
 
     progress("sensor offsets");
     let sim_offset =
         |u: &str| vehicle.sensor_offset_m[vehicle.unit_index(u).expect("vehicle unit")] * 1e3;
-    // First estimate per pair: the common part from the gap residuals, the difference the
-    // simulation already carries.
-    let mut pair_init = Vec::new();
-    for (l, r) in &pairs {
-        let g: Vec<f64> = [l, r]
-            .iter()
-            .filter_map(|u| offsets::gap_residual(measured, simulated, &map, u))
-            .map(|e| e.value)
-            .collect();
-        if g.is_empty() {
-            continue;
-        }
-        let (ol, or) = (sim_offset(l), sim_offset(r));
-        // Either reading shows the common part: the controller balances them.
-        let g_mean = g.iter().sum::<f64>() / g.len() as f64;
-        pair_init.push((l.clone(), r.clone(), g_mean + 0.5 * (ol + or), ol - or));
-    }
+    let pair_init = first_pair_offsets(measured, simulated, &map, vehicle, &names);
 
     // Fit on the first half of the distance, score on the rest.
     let total = measured.distance_m.value.last().copied().unwrap_or(0.0);
@@ -355,54 +287,12 @@ pub fn compare(
         .distance_m
         .first_time_at(0.5 * total)
         .unwrap_or(measured.speed_mps.t_first())
-        + lag.lag_s;
-    let (t_lo, t_hi) = (
-        measured.speed_mps.t_first(),
-        measured.speed_mps.t_last() + lag.lag_s,
+        + first_lag.lag_s;
+    let fit = crate::calibrate::FitSamples::new(
+        fit_samples(measured, simulated, &map, &names, t_split),
+        measured,
+        first_lag.lag_s,
     );
-
-    // Calibration samples: currents and gaps on the fit window, each scaled by its robust
-    // noise level against the model as given, CAN spikes left out.
-    let mut samples = Vec::new();
-    for u in &names {
-        for (is_gap, mt, st) in [
-            (true, &measured.units[u].gap_mm, &simulated.units[u].gap_mm),
-            (
-                false,
-                &measured.units[u].current_a,
-                &simulated.units[u].current_a,
-            ),
-        ] {
-            let p = pair(mt, st, &map);
-            let r = p.residuals();
-            let Some(noise) = difference_noise(&r) else {
-                continue;
-            };
-            let scale = noise.max(if is_gap {
-                NOISE_FLOOR_GAP_MM
-            } else {
-                NOISE_FLOOR_CURRENT_A
-            });
-            let spike = if is_gap {
-                spikes(&r, scale)
-            } else {
-                vec![false; r.len()]
-            };
-            for k in 0..p.len() {
-                if !spike[k] {
-                    samples.push(crate::calibrate::FitSample {
-                        unit: u.clone(),
-                        is_gap,
-                        t_s: p.t_s[k],
-                        value: p.measured[k],
-                        scale,
-                        held_out: p.t_s[k] >= t_split,
-                    });
-                }
-            }
-        }
-    }
-    let fit = crate::calibrate::FitSamples::new(samples, measured, lag.lag_s);
     let first = opts
         .simulated_by_setup
         .then(|| with_common_parts(simulated, &pair_init, sim_offset));
@@ -437,197 +327,39 @@ pub fn compare(
         opts.lag_step_s,
         true,
     );
-    let map = TimeMap::new(measured, simulated, lag.lag_s);
-    let map_cal = TimeMap::new(measured, &calibrated, lag.lag_s);
 
     progress("score");
     let final_offsets = offsets::from_pairs(&calibration.pairs, &names);
     let calibrated_parameters: BTreeMap<String, f64> = calibrated_values.into_iter().collect();
-    let cal_offsets: BTreeMap<String, f64> = calibrated_parameters
-        .iter()
-        .filter_map(|(k, v)| {
-            k.strip_prefix("sensor_offset_mm.")
-                .map(|u| (u.to_string(), *v))
-        })
-        .collect();
-
-    let windows_def = event_windows(line);
+    let windows_def = event_windows(&model.line);
+    let scoring = Scoring {
+        measured,
+        simulated,
+        calibrated: &calibrated,
+        model,
+        map: TimeMap::new(measured, simulated, lag.lag_s),
+        map_cal: TimeMap::new(measured, &calibrated, lag.lag_s),
+        lag: &lag,
+        unit_x_m: unit_x_m(vehicle),
+        windows: &windows_def,
+        // The run's span as the fit window's: at the first lag.
+        t_run: (
+            measured.speed_mps.t_first(),
+            measured.speed_mps.t_last() + first_lag.lag_s,
+        ),
+        t_split,
+        offsets: &final_offsets,
+        calibrated_parameters: &calibrated_parameters,
+        thresholds: &opts.thresholds,
+    };
     let mut units = Vec::new();
     let mut series = BTreeMap::new();
     for u in &names {
-        let (mu, su, cu) = (
-            &measured.units[u],
-            &simulated.units[u],
-            &calibrated.units[u],
-        );
-        let o_model = cal_offsets.get(u).copied().unwrap_or(0.0);
-        let mut spans = vec![WindowSpan {
-            name: "run".into(),
-            t0_s: t_lo,
-            t1_s: t_hi,
-        }];
-        for w in &windows_def {
-            let x = x_of(u);
-            let a = measured
-                .distance_m
-                .first_time_at(w.s0_m - model.start_s_m() - x);
-            let b = measured
-                .distance_m
-                .first_time_at(w.s1_m - model.start_s_m() - x);
-            if let (Some(a), Some(b)) = (a, b) {
-                spans.push(WindowSpan {
-                    name: w.name.clone(),
-                    t0_s: a + lag.lag_s,
-                    t1_s: b + lag.lag_s,
-                });
-            }
-        }
-        spans.push(WindowSpan {
-            name: "fit".into(),
-            t0_s: t_lo,
-            t1_s: t_split,
-        });
-        spans.push(WindowSpan {
-            name: "held_out".into(),
-            t0_s: t_split,
-            t1_s: t_hi,
-        });
-        let gap_raw = pair(&mu.gap_mm, &su.gap_mm, &map);
-        let gap = pair(&mu.gap_mm, &cu.gap_mm, &map_cal);
-        let current_raw = pair(&mu.current_a, &su.current_a, &map);
-        let current = pair(&mu.current_a, &cu.current_a, &map_cal);
-        let mut signals = BTreeMap::new();
-        let mut min_meas = f64::INFINITY;
-        for (key, st, cal_map_run, p, shift) in [
-            ("gap_mm_raw", &su.gap_mm, simulated, &gap_raw, 0.0),
-            ("gap_mm", &cu.gap_mm, &calibrated, &gap, o_model),
-            ("current_a_raw", &su.current_a, simulated, &current_raw, 0.0),
-            ("current_a", &cu.current_a, &calibrated, &current, 0.0),
-        ] {
-            let m = TimeMap::new(measured, cal_map_run, lag.lag_s);
-            // Single-frame CAN spikes are counted and left out of the scores: one bad frame
-            // must not fail a unit.
-            let spike = spikes(&p.residuals(), 1e-6);
-            let outliers = spike.iter().filter(|s| **s).count();
-            let clean = p.without(&spike);
-            let clean_trace = Trace {
-                t_s: clean.t_s.clone(),
-                value: clean.measured.clone(),
-            };
-            if key == "gap_mm" {
-                for v in &clean.measured {
-                    min_meas = min_meas.min(v - shift);
-                }
-            }
-            let mut w = BTreeMap::new();
-            for span in &spans {
-                if let Some(s) =
-                    score_window(&clean_trace, st, &m, &clean, shift, span.t0_s, span.t1_s)
-                {
-                    w.insert(span.name.clone(), s);
-                }
-            }
-            let floor = if key.starts_with("gap") {
-                NOISE_FLOOR_GAP_MM
-            } else {
-                NOISE_FLOOR_CURRENT_A
-            };
-            let noise = difference_noise(&clean.residuals()).map(|n| n.max(floor));
-            let misfit_over_noise = match (w.get("run"), noise) {
-                (Some(s), Some(n)) => Some(s.error.rmse / n),
-                _ => None,
-            };
-            signals.insert(
-                key.to_string(),
-                SignalReport {
-                    measured_std: std_dev(&clean.measured),
-                    noise,
-                    misfit_over_noise,
-                    windows: w,
-                    outliers,
-                },
-            );
-        }
-        let min_model = cu.gap_mm.value.iter().fold(f64::INFINITY, |a, b| a.min(*b)) - o_model;
-        let mut failures = Vec::new();
-        for (key, gates) in [
-            ("gap_mm", &opts.thresholds.gap_mm),
-            ("current_a", &opts.thresholds.current_a),
-        ] {
-            match signals
-                .get(key)
-                .and_then(|s| s.windows.get("run").map(|w| (s, w)))
-            {
-                Some((s, w)) => {
-                    let level = crate::thresholds::SignalLevel {
-                        std: s.measured_std,
-                        noise: s.noise,
-                    };
-                    let worst = worst_window(s);
-                    for f in gates.failures(w, level) {
-                        failures.push(match &worst {
-                            Some(where_) => format!("{key}: {f}; worst on {where_}"),
-                            None => format!("{key}: {f}"),
-                        });
-                    }
-                }
-                None => failures.push(format!("{key}: not scored (no overlapping samples)")),
-            }
-        }
-        units.push(UnitReport {
-            unit: u.clone(),
-            offset: final_offsets.iter().find(|o| &o.unit == u).cloned(),
-            lag_s: lag.per_unit_s.get(u).copied(),
-            lag_sigma_s: lag
-                .per_unit_sigma_s
-                .get(u)
-                .copied()
-                .filter(|s| s.is_finite()),
-            lag_differs: lag_differs(&lag, u),
-            min_gap_measured_mm: min_meas,
-            min_gap_model_mm: min_model,
-            signals,
-            windows: spans,
-            pass: failures.is_empty(),
-            failures,
-        });
-        series.insert(
-            u.clone(),
-            UnitSeries {
-                gap_raw,
-                gap,
-                current,
-            },
-        );
+        let (report, s) = score_unit(&scoring, u);
+        units.push(report);
+        series.insert(u.clone(), s);
     }
-    let failed = units.iter().filter(|u| !u.pass).count();
-    let mut reasons = Vec::new();
-    if failed > 0 {
-        reasons.push(format!(
-            "{failed} of {} units fail their gates: {}",
-            units.len(),
-            units
-                .iter()
-                .filter(|u| !u.pass)
-                .map(|u| u.unit.as_str())
-                .collect::<Vec<_>>()
-                .join(", ")
-        ));
-    }
-    let n_skipped = skipped.len();
-    if n_skipped > opts.thresholds.max_skipped_units {
-        reasons.push(format!(
-            "{n_skipped} units skipped (allowed: {})",
-            opts.thresholds.max_skipped_units
-        ));
-    }
-    let verdict = Verdict {
-        pass: reasons.is_empty(),
-        units_passed: units.len() - failed,
-        units_failed: failed,
-        units_skipped: n_skipped,
-        reasons,
-    };
+    let verdict = verdict(&units, skipped.len(), &opts.thresholds);
     let mut dropped_samples = measured.dropped.clone();
     for (k, v) in &simulated.dropped {
         dropped_samples.insert(format!("simulated {k}"), *v);
@@ -654,4 +386,363 @@ pub fn compare(
         calibrated: Some(calibrated),
         diagnosis,
     })
+}
+
+/// The vehicle's units with at least 3 gap samples in both runs, in vehicle order; every other
+/// unit (and a measured unit the vehicle does not have) skipped with its reason.
+pub fn select_units(
+    measured: &RunData,
+    simulated: &RunData,
+    vehicle: &Vehicle,
+) -> (Vec<String>, Vec<Skipped>) {
+    let mut skipped = Vec::new();
+    let mut names = Vec::new();
+    for u in &vehicle.units {
+        let reason = match (measured.units.get(&u.name), simulated.units.get(&u.name)) {
+            (Some(m), Some(s)) if m.gap_mm.len() >= 3 && s.gap_mm.len() >= 3 => {
+                names.push(u.name.clone());
+                continue;
+            }
+            (None, _) => "no samples in the measured run".to_string(),
+            (_, None) => "no samples in the simulated run".to_string(),
+            _ => "fewer than 3 gap samples".to_string(),
+        };
+        skipped.push(Skipped {
+            unit: u.name.clone(),
+            reason,
+        });
+    }
+    for name in measured.units.keys() {
+        if vehicle.unit_index(name).is_none() {
+            skipped.push(Skipped {
+                unit: name.clone(),
+                reason: format!("not a unit of vehicle {}", vehicle.name),
+            });
+        }
+    }
+    (names, skipped)
+}
+
+/// The measured run must travel within the simulated one: some unit pairs samples at zero lag.
+fn check_overlap(
+    measured: &RunData,
+    simulated: &RunData,
+    names: &[String],
+) -> Result<(), CompareError> {
+    let map0 = TimeMap::new(measured, simulated, 0.0);
+    let overlap = names
+        .iter()
+        .any(|u| pair(&measured.units[u].gap_mm, &simulated.units[u].gap_mm, &map0).len() >= 3);
+    if overlap {
+        return Ok(());
+    }
+    Err(CompareError::Data(format!(
+        "no overlap: the measured run ({:.1}-{:.1} s, {:.1} m) and the simulated run ({:.1}-{:.1} s, {:.1} m) share no unit samples",
+        measured.speed_mps.t_first(),
+        measured.speed_mps.t_last(),
+        measured.distance_m.value.last().copied().unwrap_or(0.0),
+        simulated.speed_mps.t_first(),
+        simulated.speed_mps.t_last(),
+        simulated.distance_m.value.last().copied().unwrap_or(0.0),
+    )))
+}
+
+/// First estimate per left/right pair (left, right, common part, difference; mm): the common
+/// part from the gap residuals (either reading shows it: the controller balances them), the
+/// difference the simulation already carries. A pair with one unit missing still has its
+/// offsets fitted: the missing sensor still steers the controller.
+pub fn first_pair_offsets(
+    measured: &RunData,
+    simulated: &RunData,
+    map: &TimeMap,
+    vehicle: &Vehicle,
+    names: &[String],
+) -> Vec<(String, String, f64, f64)> {
+    let sim_offset =
+        |u: &str| vehicle.sensor_offset_m[vehicle.unit_index(u).expect("vehicle unit")] * 1e3;
+    let mut pair_init = Vec::new();
+    for u in vehicle
+        .units
+        .iter()
+        .filter(|u| vehicle.magnets[u.magnet].side > 0.0)
+    {
+        let (l, r) = (&u.name, &vehicle.units[u.partner].name);
+        if !(names.contains(l) || names.contains(r)) {
+            continue;
+        }
+        let g: Vec<f64> = [l, r]
+            .iter()
+            .filter_map(|u| offsets::gap_residual(measured, simulated, map, u))
+            .map(|e| e.value)
+            .collect();
+        if g.is_empty() {
+            continue;
+        }
+        let (ol, or) = (sim_offset(l), sim_offset(r));
+        let g_mean = g.iter().sum::<f64>() / g.len() as f64;
+        pair_init.push((l.clone(), r.clone(), g_mean + 0.5 * (ol + or), ol - or));
+    }
+    pair_init
+}
+
+/// The calibration's samples: every unit's gaps and currents, each scaled by its robust noise
+/// level against the model as given, CAN spikes left out; those from `t_split` on held out.
+pub fn fit_samples(
+    measured: &RunData,
+    simulated: &RunData,
+    map: &TimeMap,
+    names: &[String],
+    t_split: f64,
+) -> Vec<crate::calibrate::FitSample> {
+    let mut samples = Vec::new();
+    for u in names {
+        for (is_gap, mt, st) in [
+            (true, &measured.units[u].gap_mm, &simulated.units[u].gap_mm),
+            (
+                false,
+                &measured.units[u].current_a,
+                &simulated.units[u].current_a,
+            ),
+        ] {
+            let p = pair(mt, st, map);
+            let r = p.residuals();
+            let Some(noise) = difference_noise(&r) else {
+                continue;
+            };
+            let scale = noise.max(if is_gap {
+                NOISE_FLOOR_GAP_MM
+            } else {
+                NOISE_FLOOR_CURRENT_A
+            });
+            let spike = if is_gap {
+                spikes(&r, scale)
+            } else {
+                vec![false; r.len()]
+            };
+            for k in 0..p.len() {
+                if !spike[k] {
+                    samples.push(crate::calibrate::FitSample {
+                        unit: u.clone(),
+                        is_gap,
+                        t_s: p.t_s[k],
+                        value: p.measured[k],
+                        scale,
+                        held_out: p.t_s[k] >= t_split,
+                    });
+                }
+            }
+        }
+    }
+    samples
+}
+
+/// What scoring a unit needs: the runs, their time maps at the final lag, the windows and gates.
+pub struct Scoring<'a> {
+    pub measured: &'a RunData,
+    pub simulated: &'a RunData,
+    pub calibrated: &'a RunData,
+    pub model: &'a ModelSetup,
+    /// Measured to simulated, and to calibrated, at the final lag.
+    pub map: TimeMap<'a>,
+    pub map_cal: TimeMap<'a>,
+    pub lag: &'a LagEstimate,
+    /// Each unit's position along the vehicle (m), in vehicle order.
+    pub unit_x_m: Vec<f64>,
+    pub windows: &'a [EventWindow],
+    /// The run's span and the fit/held-out split (measured clock, lag added).
+    pub t_run: (f64, f64),
+    pub t_split: f64,
+    pub offsets: &'a [SensorOffset],
+    pub calibrated_parameters: &'a BTreeMap<String, f64>,
+    pub thresholds: &'a Thresholds,
+}
+
+/// One unit's scores in every window (raw and calibrated gap and current), its noise levels,
+/// its gates' failures, and the paired series for the plots.
+pub fn score_unit(c: &Scoring, u: &str) -> (UnitReport, UnitSeries) {
+    let (mu, su, cu) = (
+        &c.measured.units[u],
+        &c.simulated.units[u],
+        &c.calibrated.units[u],
+    );
+    let lag = c.lag;
+    let o_model = c
+        .calibrated_parameters
+        .get(&format!("sensor_offset_mm.{u}"))
+        .copied()
+        .unwrap_or(0.0);
+    let (t_lo, t_hi) = c.t_run;
+    let mut spans = vec![WindowSpan {
+        name: "run".into(),
+        t0_s: t_lo,
+        t1_s: t_hi,
+    }];
+    let x = c.unit_x_m[c.model.vehicle.unit_index(u).expect("vehicle unit")];
+    for w in c.windows {
+        let at = |s_m: f64| {
+            c.measured
+                .distance_m
+                .first_time_at(s_m - c.model.start_s_m() - x)
+        };
+        if let (Some(a), Some(b)) = (at(w.s0_m), at(w.s1_m)) {
+            spans.push(WindowSpan {
+                name: w.name.clone(),
+                t0_s: a + lag.lag_s,
+                t1_s: b + lag.lag_s,
+            });
+        }
+    }
+    spans.push(WindowSpan {
+        name: "fit".into(),
+        t0_s: t_lo,
+        t1_s: c.t_split,
+    });
+    spans.push(WindowSpan {
+        name: "held_out".into(),
+        t0_s: c.t_split,
+        t1_s: t_hi,
+    });
+    let gap_raw = pair(&mu.gap_mm, &su.gap_mm, &c.map);
+    let gap = pair(&mu.gap_mm, &cu.gap_mm, &c.map_cal);
+    let current_raw = pair(&mu.current_a, &su.current_a, &c.map);
+    let current = pair(&mu.current_a, &cu.current_a, &c.map_cal);
+    let mut signals = BTreeMap::new();
+    let mut min_meas = f64::INFINITY;
+    for (key, st, p, shift, m) in [
+        ("gap_mm_raw", &su.gap_mm, &gap_raw, 0.0, &c.map),
+        ("gap_mm", &cu.gap_mm, &gap, o_model, &c.map_cal),
+        ("current_a_raw", &su.current_a, &current_raw, 0.0, &c.map),
+        ("current_a", &cu.current_a, &current, 0.0, &c.map_cal),
+    ] {
+        // Single-frame CAN spikes are counted and left out of the scores: one bad frame
+        // must not fail a unit.
+        let spike = spikes(&p.residuals(), 1e-6);
+        let outliers = spike.iter().filter(|s| **s).count();
+        let clean = p.without(&spike);
+        let clean_trace = Trace {
+            t_s: clean.t_s.clone(),
+            value: clean.measured.clone(),
+        };
+        if key == "gap_mm" {
+            for v in &clean.measured {
+                min_meas = min_meas.min(v - shift);
+            }
+        }
+        let mut w = BTreeMap::new();
+        for span in &spans {
+            if let Some(s) = score_window(&clean_trace, st, m, &clean, shift, span.t0_s, span.t1_s)
+            {
+                w.insert(span.name.clone(), s);
+            }
+        }
+        let floor = if key.starts_with("gap") {
+            NOISE_FLOOR_GAP_MM
+        } else {
+            NOISE_FLOOR_CURRENT_A
+        };
+        let noise = difference_noise(&clean.residuals()).map(|n| n.max(floor));
+        let misfit_over_noise = match (w.get("run"), noise) {
+            (Some(s), Some(n)) => Some(s.error.rmse / n),
+            _ => None,
+        };
+        signals.insert(
+            key.to_string(),
+            SignalReport {
+                measured_std: std_dev(&clean.measured),
+                noise,
+                misfit_over_noise,
+                windows: w,
+                outliers,
+            },
+        );
+    }
+    let min_model = cu.gap_mm.value.iter().fold(f64::INFINITY, |a, b| a.min(*b)) - o_model;
+    let failures = gate_failures(&signals, c.thresholds);
+    let report = UnitReport {
+        unit: u.to_string(),
+        offset: c.offsets.iter().find(|o| o.unit == u).cloned(),
+        lag_s: lag.per_unit_s.get(u).copied(),
+        lag_sigma_s: lag
+            .per_unit_sigma_s
+            .get(u)
+            .copied()
+            .filter(|s| s.is_finite()),
+        lag_differs: lag_differs(lag, u),
+        min_gap_measured_mm: min_meas,
+        min_gap_model_mm: min_model,
+        signals,
+        windows: spans,
+        pass: failures.is_empty(),
+        failures,
+    };
+    (
+        report,
+        UnitSeries {
+            gap_raw,
+            gap,
+            current,
+        },
+    )
+}
+
+/// Each failed gate of a unit's calibrated gap and current over the run, with where the
+/// signal fits worst.
+fn gate_failures(signals: &BTreeMap<String, SignalReport>, thresholds: &Thresholds) -> Vec<String> {
+    let mut failures = Vec::new();
+    for (key, gates) in [
+        ("gap_mm", &thresholds.gap_mm),
+        ("current_a", &thresholds.current_a),
+    ] {
+        match signals
+            .get(key)
+            .and_then(|s| s.windows.get("run").map(|w| (s, w)))
+        {
+            Some((s, w)) => {
+                let level = crate::thresholds::SignalLevel {
+                    std: s.measured_std,
+                    noise: s.noise,
+                };
+                let worst = worst_window(s);
+                for f in gates.failures(w, level) {
+                    failures.push(match &worst {
+                        Some(where_) => format!("{key}: {f}; worst on {where_}"),
+                        None => format!("{key}: {f}"),
+                    });
+                }
+            }
+            None => failures.push(format!("{key}: not scored (no overlapping samples)")),
+        }
+    }
+    failures
+}
+
+/// The run passes when every scored unit passes and no more units were skipped than allowed.
+pub fn verdict(units: &[UnitReport], skipped: usize, thresholds: &Thresholds) -> Verdict {
+    let failed = units.iter().filter(|u| !u.pass).count();
+    let mut reasons = Vec::new();
+    if failed > 0 {
+        reasons.push(format!(
+            "{failed} of {} units fail their gates: {}",
+            units.len(),
+            units
+                .iter()
+                .filter(|u| !u.pass)
+                .map(|u| u.unit.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
+    if skipped > thresholds.max_skipped_units {
+        reasons.push(format!(
+            "{skipped} units skipped (allowed: {})",
+            thresholds.max_skipped_units
+        ));
+    }
+    Verdict {
+        pass: reasons.is_empty(),
+        units_passed: units.len() - failed,
+        units_failed: failed,
+        units_skipped: skipped,
+        reasons,
+    }
 }
