@@ -7,6 +7,7 @@ use crate::calibrate::ModelSetup;
 use crate::run_data::RunData;
 use crate::windows::unit_x_m;
 use crate::CompareError;
+use guidance_model::line::SegmentKind;
 use guidance_model::{SimResult, SpeedProfile, Vehicle};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -356,7 +357,7 @@ pub fn risk(
         .line
         .segments
         .iter()
-        .any(|s| s.kind != "straight" && s.s0 < hi && s.s0 + s.length > lo);
+        .any(|s| s.kind != SegmentKind::Straight && s.s0 < hi && s.s0 + s.length > lo);
     if !curved {
         return Err(CompareError::Data(format!(
             "{}: the run covers {lo:.1}-{hi:.1} m of line {}, which has no curve there: no friction risk to check",

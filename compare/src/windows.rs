@@ -1,6 +1,7 @@
 //! Where each unit is on the line at each measured instant, and the event windows scores are
 //! split into: each curved segment (entry transition, arc, exit transition) the unit passes.
 
+use guidance_model::line::SegmentKind;
 use guidance_model::{Line, Vehicle};
 use serde::Serialize;
 
@@ -31,10 +32,10 @@ pub struct EventWindow {
 pub fn event_windows(line: &Line) -> Vec<EventWindow> {
     line.segments
         .iter()
-        .filter(|s| s.kind != "straight")
+        .filter(|s| s.kind != SegmentKind::Straight)
         .map(|s| EventWindow {
             name: s.name.clone(),
-            kind: s.kind.clone(),
+            kind: s.kind.to_string(),
             s0_m: s.s0,
             s1_m: s.s0 + s.length,
         })
@@ -45,10 +46,14 @@ pub fn event_windows(line: &Line) -> Vec<EventWindow> {
 /// predicts no lateral load there.
 pub fn on_straight(line: &Line, s: f64, margin_m: f64) -> bool {
     line.segments.iter().any(|seg| {
-        seg.kind == "straight"
+        seg.kind == SegmentKind::Straight
             && seg.theta0 == 0.0
             && seg.theta1 == 0.0
             && s >= seg.s0 + margin_m
             && s <= seg.s0 + seg.length - margin_m
-    }) || s < 0.0 && line.segments.first().is_some_and(|f| f.kind == "straight")
+    }) || s < 0.0
+        && line
+            .segments
+            .first()
+            .is_some_and(|f| f.kind == SegmentKind::Straight)
 }

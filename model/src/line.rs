@@ -27,13 +27,54 @@ pub enum LineError {
     },
 }
 
+/// What a segment's curvature and cant do along it.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum SegmentKind {
+    /// Zero curvature; the cant as at the end.
+    Straight,
+    /// Clothoid: curvature and cant linear from the previous segment's end values to this
+    /// one's.
+    Transition,
+    /// Constant curvature and cant.
+    Arc,
+}
+
+impl SegmentKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SegmentKind::Straight => "straight",
+            SegmentKind::Transition => "transition",
+            SegmentKind::Arc => "arc",
+        }
+    }
+}
+
+impl std::fmt::Display for SegmentKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for SegmentKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "straight" => Ok(SegmentKind::Straight),
+            "transition" => Ok(SegmentKind::Transition),
+            "arc" => Ok(SegmentKind::Arc),
+            other => Err(format!(
+                "kind \"{other}\" is not straight, transition or arc"
+            )),
+        }
+    }
+}
+
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct SegmentSpec {
     pub name: String,
-    /// `straight`, `transition` (clothoid: curvature and cant linear from the previous
-    /// segment's end values to this one's) or `arc`.
-    pub kind: String,
+    pub kind: SegmentKind,
     pub length_m: f64,
     /// Curvature at the segment's end, 1/m (positive: curving left). Arcs: 1/radius.
     #[serde(default)]
@@ -59,7 +100,7 @@ struct LineFile {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Segment {
     pub name: String,
-    pub kind: String,
+    pub kind: SegmentKind,
     pub s0: f64,
     pub length: f64,
     pub kappa0: f64,
@@ -176,8 +217,8 @@ impl Line {
                     ))
                 }
             };
-            let (k0, k1, t0, t1) = match sp.kind.as_str() {
-                "straight" => {
+            let (k0, k1, t0, t1) = match sp.kind {
+                SegmentKind::Straight => {
                     if kappa_end != 0.0
                         || (sp.curvature_end_per_m.is_none()
                             && sp.radius_m.is_none()
@@ -189,7 +230,7 @@ impl Line {
                     }
                     (0.0, 0.0, theta_end, theta_end)
                 }
-                "arc" => {
+                SegmentKind::Arc => {
                     if (kappa_end - kappa).abs() > 1e-12 || (theta_end - theta).abs() > 1e-12 {
                         if segments.is_empty() {
                             (kappa_end, kappa_end, theta_end, theta_end)
@@ -200,12 +241,7 @@ impl Line {
                         (kappa_end, kappa_end, theta_end, theta_end)
                     }
                 }
-                "transition" => (kappa, kappa_end, theta, theta_end),
-                other => {
-                    return Err(err(format!(
-                        "kind \"{other}\" is not straight, transition or arc"
-                    )))
-                }
+                SegmentKind::Transition => (kappa, kappa_end, theta, theta_end),
             };
             if !(k1.is_finite() && t1.is_finite() && t1.abs() < 0.3) {
                 return Err(err(
@@ -214,7 +250,7 @@ impl Line {
             }
             segments.push(Segment {
                 name: sp.name.clone(),
-                kind: sp.kind.clone(),
+                kind: sp.kind,
                 s0: s,
                 length: sp.length_m,
                 kappa0: k0,
@@ -377,7 +413,7 @@ impl Line {
             .iter()
             .map(|s| SegmentSpec {
                 name: s.name.clone(),
-                kind: s.kind.clone(),
+                kind: s.kind,
                 length_m: s.length,
                 curvature_end_per_m: Some(-s.kappa1),
                 radius_m: None,
@@ -432,7 +468,7 @@ mod tests {
         let seg =
             |name: &str, kind: &str, len: f64, k: Option<f64>, cant: Option<f64>| SegmentSpec {
                 name: name.into(),
-                kind: kind.into(),
+                kind: kind.parse().unwrap(),
                 length_m: len,
                 curvature_end_per_m: k,
                 radius_m: None,
@@ -538,11 +574,21 @@ mod tests {
 
     #[test]
     fn bad_segments_are_named() {
+        let text = "name = \"b\"\n[[segments]]\nname = \"X\"\nkind = \"spiral\"\nlength_m = 10.0\n";
+        let e = Line::parse(text, "b.toml").unwrap_err().to_string();
+        assert!(
+            e.contains("b.toml") && e.contains("line 4") && e.contains("spiral"),
+            "{e}"
+        );
+        assert!(
+            e.contains("straight") && e.contains("transition") && e.contains("arc"),
+            "{e}"
+        );
         let bad = [SegmentSpec {
             name: "X".into(),
-            kind: "spiral".into(),
+            kind: SegmentKind::Straight,
             length_m: 10.0,
-            curvature_end_per_m: None,
+            curvature_end_per_m: Some(0.01),
             radius_m: None,
             cant_end_rad: None,
             cant_end_deg: None,
@@ -551,7 +597,7 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(
-            e.contains("b.toml: segment 1 (X)") && e.contains("spiral"),
+            e.contains("b.toml: segment 1 (X)") && e.contains("straight"),
             "{e}"
         );
     }

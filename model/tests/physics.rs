@@ -28,7 +28,7 @@ fn seg(
 ) -> SegmentSpec {
     SegmentSpec {
         name: name.into(),
-        kind: kind.into(),
+        kind: kind.parse().unwrap(),
         length_m: len,
         curvature_end_per_m: if kind == "transition" && radius.is_none() {
             Some(0.0)

@@ -217,7 +217,7 @@ pub fn simulate_run(job: &SimRun, progress: &Progress, label: &str) -> Result<se
             .iter()
             .map(|s| SegmentRecord {
                 name: s.name.clone(),
-                kind: s.kind.clone(),
+                kind: s.kind.to_string(),
                 s0_m: s.s0,
                 length_m: s.length,
                 curvature_start_per_m: s.kappa0,
