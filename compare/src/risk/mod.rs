@@ -2,7 +2,6 @@
 //! removed), inferred (the calibrated model driven by the run's speed: the ends no sensor sees)
 //! and predicted (the same line at the planned speeds), against a clearance.
 
-use crate::align::{pair, TimeMap};
 use crate::calibrate::ModelSetup;
 use crate::run_data::RunData;
 use crate::windows::unit_x_m;
@@ -10,55 +9,18 @@ use crate::CompareError;
 use guidance_model::line::SegmentKind;
 use guidance_model::{SimResult, SpeedProfile, Vehicle};
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use std::collections::BTreeMap;
-use std::path::Path;
-
-/// Defaults of `guidance risk` (`data/risk/clearance.toml`).
-#[derive(Clone, Debug, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct RiskOptions {
-    /// Smallest acceptable gap at a magnet end (mm).
-    pub clearance_mm: f64,
-    /// A margin below this (mm) is `watch`.
-    pub watch_mm: f64,
-    pub speeds_kmh: Vec<f64>,
-    /// A unit's new minimum gap this much below the baseline's (mm) counts as worse.
-    pub baseline_tolerance_mm: f64,
-}
-
-impl RiskOptions {
-    pub fn load(path: &Path) -> Result<RiskOptions, CompareError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| CompareError::Missing(format!("{}: {e}", path.display())))?;
-        RiskOptions::parse(&text, &path.display().to_string())
-    }
-
-    /// A clearance file's text; `path` names it in errors.
-    pub fn parse(text: &str, path: &str) -> Result<RiskOptions, CompareError> {
-        let o: RiskOptions = toml::from_str(text)
-            .map_err(|e| CompareError::Data(format!("{path}: {}", e.to_string().trim())))?;
-        o.check()
-            .map_err(|m| CompareError::Data(format!("{path}: {m}")))?;
-        Ok(o)
-    }
-
-    pub fn check(&self) -> Result<(), String> {
-        if !(self.clearance_mm >= 0.0 && self.watch_mm >= 0.0) {
-            return Err("clearance_mm and watch_mm must be non-negative".into());
-        }
-        if self.speeds_kmh.is_empty() || self.speeds_kmh.iter().any(|v| !(*v > 0.0 && *v <= 600.0))
-        {
-            return Err(format!(
-                "speeds must be in (0, 600] km/h, got {:?}",
-                self.speeds_kmh
-            ));
-        }
-        Ok(())
-    }
-}
 
 pub use crate::calibration_file::CalibrationFile;
+pub use options::RiskOptions;
+
+mod closest;
+mod measured;
+mod options;
+
+use closest::{closest_points, speed_at_clearance};
+use measured::corrected_unit;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -162,142 +124,6 @@ pub struct Risk {
 }
 
 /// Arc position offset of each magnet end behind the front frame: [front, back].
-fn end_x_m(v: &Vehicle) -> Vec<[f64; 2]> {
-    v.magnets
-        .iter()
-        .map(|m| {
-            let x = v.frame_x_m[v.bodies[m.body].frame];
-            let h = v.params.magnet_length_m / 2.0;
-            [x + h, x - h]
-        })
-        .collect()
-}
-
-fn closest_points(v: &Vehicle, r: &SimResult) -> (Vec<[Closest; 2]>, Vec<Vec<(f64, f64)>>) {
-    let xs = end_x_m(v);
-    let none = Closest {
-        gap_mm: f64::INFINITY,
-        s_m: f64::NAN,
-        speed_kmh: f64::NAN,
-        t_s: f64::NAN,
-        contact_events: 0,
-        contact_s: 0.0,
-        peak_contact_n: 0.0,
-    };
-    let mut best = vec![[none; 2]; v.magnets.len()];
-    let mut curves = vec![Vec::new(); 2 * v.magnets.len()];
-    let mut tally = guidance_model::ContactTally::new(v);
-    for (k, s) in r.samples.iter().enumerate() {
-        tally.push(s);
-        for (m, e) in s.obs.edge_gap_m.iter().enumerate() {
-            for end in 0..2 {
-                let g = e[end] * 1e3;
-                let pos = s.obs.s_front_m + xs[m][end];
-                if k % 5 == 0 {
-                    curves[2 * m + end].push((pos, g));
-                }
-                if g < best[m][end].gap_mm {
-                    best[m][end] = Closest {
-                        gap_mm: g,
-                        s_m: pos,
-                        speed_kmh: s.obs.speed_mps * 3.6,
-                        t_s: s.t_s,
-                        ..none
-                    };
-                }
-            }
-        }
-    }
-    for (m, ends) in best.iter_mut().enumerate() {
-        for (k, b) in ends.iter_mut().enumerate() {
-            let c = tally.end(m, k);
-            (b.contact_events, b.contact_s, b.peak_contact_n) = (c.events, c.time_s, c.peak_n);
-        }
-    }
-    (best, curves)
-}
-
-/// Where the end's gap falls to the clearance, from the planned speeds' closest gaps.
-fn speed_at_clearance(points: &[(f64, f64)], clearance: f64) -> (Option<f64>, Option<String>) {
-    let mut p = points.to_vec();
-    p.sort_by(|a, b| a.0.total_cmp(&b.0));
-    if p.is_empty() {
-        return (None, None);
-    }
-    if p[0].1 <= clearance {
-        return (Some(p[0].0), Some("at_or_below_lowest".into()));
-    }
-    for w in p.windows(2) {
-        let ((v0, g0), (v1, g1)) = (w[0], w[1]);
-        if g1 <= clearance {
-            return (
-                Some(v0 + (clearance - g0) * (v1 - v0) / (g1 - g0)),
-                Some("interpolated".into()),
-            );
-        }
-    }
-    if p.len() >= 2 {
-        let ((v0, g0), (v1, g1)) = (p[p.len() - 2], p[p.len() - 1]);
-        let slope = (g1 - g0) / (v1 - v0);
-        let v = v1 + (clearance - g1) / slope;
-        // A straight line carried past twice the fastest planned speed says nothing.
-        if slope < 0.0 && v <= 2.0 * v1 {
-            return (Some(v), Some("extrapolated".into()));
-        }
-    }
-    (None, None)
-}
-
-/// Offset-corrected measured gaps of one unit with the arc position and speed of each, spikes
-/// (beyond 8 robust sigmas from the model) left out; and the residual RMSE.
-struct Corrected {
-    samples: Vec<(f64, f64, f64)>,
-    model_min: f64,
-    rmse: f64,
-    spikes: usize,
-}
-
-fn corrected_unit(
-    measured: &RunData,
-    model: &RunData,
-    unit: &str,
-    offset_mm: f64,
-    lag_s: f64,
-    start_s: f64,
-    x_unit: f64,
-) -> Option<Corrected> {
-    let mu = measured.units.get(unit)?;
-    let su = model.units.get(unit)?;
-    let map = TimeMap::new(measured, model, lag_s);
-    let p = pair(&mu.gap_mm, &su.gap_mm, &map);
-    if p.is_empty() {
-        return None;
-    }
-    let r = p.residuals();
-    let spike = crate::robust::spikes(&r, 1e-6);
-    let mut samples = Vec::new();
-    let (mut sse, mut n) = (0.0, 0usize);
-    for k in 0..p.len() {
-        if spike[k] {
-            continue;
-        }
-        let Some(d) = map.distance_m(p.t_s[k]) else {
-            continue;
-        };
-        let v = measured.speed_mps.at(p.t_s[k] - lag_s).unwrap_or(f64::NAN) * 3.6;
-        samples.push((start_s + d + x_unit, p.measured[k] - offset_mm, v));
-        sse += r[k] * r[k];
-        n += 1;
-    }
-    let model_min = su.gap_mm.value.iter().fold(f64::INFINITY, |a, b| a.min(*b)) - offset_mm;
-    Some(Corrected {
-        samples,
-        model_min,
-        rmse: (sse / n.max(1) as f64).sqrt(),
-        spikes: spike.iter().filter(|s| **s).count(),
-    })
-}
-
 fn constant_speed(
     setup: &ModelSetup,
     start_s: f64,
@@ -396,38 +222,7 @@ pub fn risk(
         });
         per_sim.push((*v, best));
     }
-    let mut ends = Vec::new();
-    for (m, mag) in vehicle.magnets.iter().enumerate() {
-        for (k, end) in ["front", "back"].into_iter().enumerate() {
-            let inferred = per_sim[0].1[m][k];
-            let predicted: Vec<(f64, Closest)> = per_sim[1..]
-                .iter()
-                .map(|(v, b)| (v.expect("planned speed"), b[m][k]))
-                .collect();
-            let (speed_at, how) = speed_at_clearance(
-                &predicted
-                    .iter()
-                    .map(|(v, c)| (*v, c.gap_mm))
-                    .collect::<Vec<_>>(),
-                opts.clearance_mm,
-            );
-            let min = predicted
-                .iter()
-                .map(|p| p.1.gap_mm)
-                .fold(inferred.gap_mm, f64::min);
-            let margin = min - opts.clearance_mm;
-            ends.push(EndRisk {
-                magnet: mag.name.clone(),
-                end: end.into(),
-                inferred,
-                predicted,
-                speed_at_clearance_kmh: speed_at,
-                speed_at_clearance_how: how,
-                margin_mm: margin,
-                status: status(margin, opts.watch_mm),
-            });
-        }
-    }
+    let ends = end_risks(vehicle, &per_sim, opts);
 
     // Measured, per unit, against the inferred picture.
     let xs = unit_x_m(vehicle);
@@ -478,46 +273,18 @@ pub fn risk(
     let baseline = match baseline {
         None => None,
         Some((b, b_setup)) => {
-            let (bv, br) = b_setup.simulate_result(&overrides, &b_setup.speed)?;
             simulations += 1;
-            let b_model = RunData::from_sim(&bv, &br);
-            let b_start = b_setup.start_s_m();
-            let mut rows = Vec::new();
-            for (k, u) in vehicle.units.iter().enumerate() {
-                let (Some(new), Some(old)) = (
-                    corrected.get(&u.name),
-                    corrected_unit(b, &b_model, &u.name, offset(&u.name), lag, b_start, xs[k]),
-                ) else {
-                    continue;
-                };
-                let span = |v: &[(f64, f64, f64)]| {
-                    v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |a, s| {
-                        (a.0.min(s.0), a.1.max(s.0))
-                    })
-                };
-                let (a0, a1) = span(new);
-                let (b0, b1) = span(&old.samples);
-                let (s0, s1) = (a0.max(b0), a1.min(b1));
-                if !(s1 > s0) {
-                    continue;
-                }
-                let min_in = |v: &[(f64, f64, f64)]| {
-                    v.iter()
-                        .filter(|s| s.0 >= s0 && s.0 <= s1)
-                        .map(|s| s.1)
-                        .fold(f64::INFINITY, f64::min)
-                };
-                let (nm, bm) = (min_in(new), min_in(&old.samples));
-                rows.push(BaselineUnit {
-                    unit: u.name.clone(),
-                    s0_m: s0,
-                    s1_m: s1,
-                    new_min_gap_mm: nm,
-                    baseline_min_gap_mm: bm,
-                    worse: nm < bm - opts.baseline_tolerance_mm,
-                });
-            }
-            Some(rows)
+            Some(baseline_rows(
+                vehicle,
+                b,
+                b_setup,
+                &overrides,
+                &corrected,
+                |u: &str| offset(u),
+                lag,
+                &xs,
+                opts,
+            )?)
         }
     };
     let status = ends.iter().map(|e| e.status).max().unwrap_or(Status::Ok);
@@ -547,6 +314,105 @@ pub fn risk(
         curves,
         layout,
     })
+}
+
+/// Against an earlier run of the same vehicle: per unit, over the stretch of line both runs
+/// cover, the new and the old smallest offset-corrected gap, and whether the new is worse.
+#[allow(clippy::too_many_arguments)]
+fn baseline_rows(
+    vehicle: &Vehicle,
+    b: &RunData,
+    b_setup: &ModelSetup,
+    overrides: &[(String, f64)],
+    corrected: &BTreeMap<String, Vec<(f64, f64, f64)>>,
+    offset: impl Fn(&str) -> f64,
+    lag: f64,
+    xs: &[f64],
+    opts: &RiskOptions,
+) -> Result<Vec<BaselineUnit>, CompareError> {
+    let (bv, br) = b_setup.simulate_result(&overrides, &b_setup.speed)?;
+    let b_model = RunData::from_sim(&bv, &br);
+    let b_start = b_setup.start_s_m();
+    let mut rows = Vec::new();
+    for (k, u) in vehicle.units.iter().enumerate() {
+        let (Some(new), Some(old)) = (
+            corrected.get(&u.name),
+            corrected_unit(b, &b_model, &u.name, offset(&u.name), lag, b_start, xs[k]),
+        ) else {
+            continue;
+        };
+        let span = |v: &[(f64, f64, f64)]| {
+            v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |a, s| {
+                (a.0.min(s.0), a.1.max(s.0))
+            })
+        };
+        let (a0, a1) = span(new);
+        let (b0, b1) = span(&old.samples);
+        let (s0, s1) = (a0.max(b0), a1.min(b1));
+        if !(s1 > s0) {
+            continue;
+        }
+        let min_in = |v: &[(f64, f64, f64)]| {
+            v.iter()
+                .filter(|s| s.0 >= s0 && s.0 <= s1)
+                .map(|s| s.1)
+                .fold(f64::INFINITY, f64::min)
+        };
+        let (nm, bm) = (min_in(new), min_in(&old.samples));
+        rows.push(BaselineUnit {
+            unit: u.name.clone(),
+            s0_m: s0,
+            s1_m: s1,
+            new_min_gap_mm: nm,
+            baseline_min_gap_mm: bm,
+            worse: nm < bm - opts.baseline_tolerance_mm,
+        });
+    }
+    Ok(rows)
+}
+
+/// Each magnet end's risk: its closest approach at the run's speed (inferred) and at each
+/// planned speed (predicted, `per_sim[1..]`), the speed at which it reaches the clearance,
+/// its margin and status.
+fn end_risks(
+    vehicle: &Vehicle,
+    per_sim: &[(Option<f64>, Vec<[Closest; 2]>)],
+    opts: &RiskOptions,
+) -> Vec<EndRisk> {
+    let mut ends = Vec::new();
+    for (m, mag) in vehicle.magnets.iter().enumerate() {
+        for (k, end) in ["front", "back"].into_iter().enumerate() {
+            let inferred = per_sim[0].1[m][k];
+            let predicted: Vec<(f64, Closest)> = per_sim[1..]
+                .iter()
+                .map(|(v, b)| (v.expect("planned speed"), b[m][k]))
+                .collect();
+            let (speed_at, how) = speed_at_clearance(
+                &predicted
+                    .iter()
+                    .map(|(v, c)| (*v, c.gap_mm))
+                    .collect::<Vec<_>>(),
+                opts.clearance_mm,
+            );
+            let min = predicted
+                .iter()
+                .map(|p| p.1.gap_mm)
+                .fold(inferred.gap_mm, f64::min);
+            let margin = min - opts.clearance_mm;
+            ends.push(EndRisk {
+                magnet: mag.name.clone(),
+                end: end.into(),
+                inferred,
+                predicted,
+                speed_at_clearance_kmh: speed_at,
+                speed_at_clearance_how: how,
+                margin_mm: margin,
+                status: status(margin, opts.watch_mm),
+            });
+        }
+    }
+
+    ends
 }
 
 #[cfg(test)]
