@@ -100,10 +100,60 @@ pub fn write_table(path: &Path, df: &mut DataFrame) -> Result<(), RunDirError> {
 }
 
 pub fn read_table(path: &Path) -> Result<DataFrame, RunDirError> {
-    let file = File::open(path).map_err(|e| RunDirError::io(path, "cannot open table", e))?;
-    ParquetReader::new(file)
-        .finish()
-        .map_err(|e| pq_err(&path.display().to_string(), e))
+    let mut file = File::open(path).map_err(|e| RunDirError::io(path, "cannot open table", e))?;
+    check_chunks_inside(path, &mut file)?;
+    let shown = path.display().to_string();
+    // polars panics on some corrupt pages rather than answering (fuzz find, 2026-12-15, a
+    // column chunk past the file's end, now refused above); any other such panic becomes this
+    // file's error too.
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        ParquetReader::new(file).finish()
+    })) {
+        Ok(r) => r.map_err(|e| pq_err(&shown, e)),
+        Err(p) => Err(RunDirError::Parquet {
+            path: shown,
+            message: format!(
+                "corrupt Parquet data (the reader failed: {})",
+                p.downcast_ref::<String>()
+                    .map(String::as_str)
+                    .or_else(|| p.downcast_ref::<&str>().copied())
+                    .unwrap_or("no message")
+            ),
+        }),
+    }
+}
+
+/// Every column chunk the footer names must lie inside the file: polars slices by the
+/// footer's offsets unchecked, and a cut or corrupted file would make it panic.
+fn check_chunks_inside(path: &Path, file: &mut File) -> Result<(), RunDirError> {
+    use std::io::{Seek, SeekFrom};
+    let len = file
+        .metadata()
+        .map_err(|e| RunDirError::io(path, "cannot read table", e))?
+        .len();
+    let meta = polars_parquet::read::read_metadata(file).map_err(|e| RunDirError::Parquet {
+        path: path.display().to_string(),
+        message: format!("not a readable Parquet file: {e}"),
+    })?;
+    for (g, rg) in meta.row_groups.iter().enumerate() {
+        for c in rg.parquet_columns() {
+            let r = c.byte_range();
+            if r.start > r.end || r.end > len {
+                return Err(RunDirError::Parquet {
+                    path: path.display().to_string(),
+                    message: format!(
+                        "row group {g}, column {:?}: the footer places it at bytes {}..{}, past the file's {len} bytes (cut short or corrupt)",
+                        c.descriptor().path_in_schema.join("."),
+                        r.start,
+                        r.end
+                    ),
+                });
+            }
+        }
+    }
+    file.seek(SeekFrom::Start(0))
+        .map_err(|e| RunDirError::io(path, "cannot read table", e))?;
+    Ok(())
 }
 
 /// One unit's quantities at one instant, without its name: what writers push (the name
