@@ -197,6 +197,13 @@ fn the_shipped_sample_recovers_its_hidden_truth() {
         "offset {cell} in both reports"
     );
     assert!(html.contains("data:image/png;base64,"), "plots embedded");
+    // Every figure of the sample's verdict, offsets and scores, reviewed once by eye: a change
+    // to any of them shows as a snapshot diff (`cargo insta review`). The output folder is the
+    // only thing that differs between runs.
+    let at = out.to_str().unwrap();
+    let summary = std::fs::read_to_string(out.join("summary.json")).unwrap();
+    insta::assert_snapshot!("sample_summary_json", summary.replace(at, "<out>"));
+    insta::assert_snapshot!("sample_report_md", md.replace(at, "<out>"));
 }
 
 /// Rewrites a run's units table through `f`.
