@@ -180,12 +180,12 @@ impl<'a> GuidanceSystem<'a> {
             units: vehicle.units.len(),
         };
         let gains = ControllerGains {
-            kp: p.kp,
-            ki: p.ki,
-            kv: p.kv,
-            kc: p.kc,
+            kp: p.kp_v_per_m,
+            ki: p.ki_v_per_ms,
+            kv: p.kv_v_s_per_m,
+            kc: p.kc_v_per_a,
             i0: p.bias_current_a,
-            u0: p.bias_current_a * p.coil_r,
+            u0: p.bias_current_a * p.coil_resistance_ohm,
             u_max: p.chopper_limit_v,
         };
         let mass = (0..layout.bodies).map(|b| vehicle.mass(b)).collect();
@@ -210,7 +210,11 @@ impl<'a> GuidanceSystem<'a> {
                     .position(|b| b.kind == BodyKind::Bogie && b.frame == f + 1)?;
                 Some((f, front, back))
             });
-        let preload_n = magnet::attraction_n(p.magnet_k, p.bias_current_a, p.nominal_gap_m);
+        let preload_n = magnet::attraction_n(
+            p.magnet_constant_nm2_per_a2,
+            p.bias_current_a,
+            p.nominal_gap_m,
+        );
         let mut unit_rails: Vec<(usize, usize, f64)> = Vec::new();
         for unit in &vehicle.units {
             let frame = vehicle.bodies[vehicle.magnets[unit.magnet].body].frame;
@@ -318,13 +322,17 @@ impl<'a> GuidanceSystem<'a> {
             let d = dot(sub(pb, pm), axis);
             let rate = rate_at(bb, site.x_on_bogie_m) - rate_at(bm, site.x_on_magnet_m);
             // The magnet's bias attraction is held by its two devices as a static preload.
-            let f = primary_device::radial_force_n(p.primary_cy, p.primary_damping, d, rate)
-                - mag.pull * self.preload_n;
+            let f = primary_device::radial_force_n(
+                p.primary_cy_n_per_m,
+                p.primary_damping_ns_per_m,
+                d,
+                rate,
+            ) - mag.pull * self.preload_n;
             loads.apply(bm, poses, pm, [f * axis[0], f * axis[1]]);
             loads.apply(bb, poses, pb, [-f * axis[0], -f * axis[1]]);
             let m = primary_device::torsion_nm(
-                p.primary_cw1,
-                p.primary_cw2,
+                p.primary_cw1_nm_per_rad,
+                p.primary_cw2_nm_per_rad,
                 poses[bb].yaw_abs,
                 poses[bm].yaw_abs,
             );
@@ -346,12 +354,13 @@ impl<'a> GuidanceSystem<'a> {
             } else {
                 -1.0
             };
-            let load = site.load_share * p.carriage_mass * p.g * (1.0 + head * p.load_split);
+            let load =
+                site.load_share * p.carriage_mass_kg * p.gravity_mps2 * (1.0 + head * p.load_split);
             let mut cb = pendulum::swing_stiffness(load, p.pendulum_length_m, swing);
             let fb = &frames[v.bodies[bb].frame];
             let (nb, tb) = (fb.normal(), fb.tangent());
             let aux = if site.spring == SecondarySpring::Aux {
-                p.aux_spring
+                p.aux_spring_n_per_m
             } else {
                 0.0
             };
@@ -364,7 +373,10 @@ impl<'a> GuidanceSystem<'a> {
                 // The pendulum's gravity stiffness along r12, the y-spring along y only, the
                 // longitudinal rods' stiffness along x.
                 SecondarySprings::ByAxis => {
-                    let (ry, rx) = (aux * dot(r, nb), p.secondary_longitudinal * dot(r, tb));
+                    let (ry, rx) = (
+                        aux * dot(r, nb),
+                        p.secondary_longitudinal_n_per_m * dot(r, tb),
+                    );
                     [
                         cb * r[0] + ry * nb[0] + rx * tb[0],
                         cb * r[1] + ry * nb[1] + rx * tb[1],
@@ -372,7 +384,11 @@ impl<'a> GuidanceSystem<'a> {
                 }
             };
             if site.spring == SecondarySpring::Limit {
-                let fl = pendulum::limit_force_n(p.limit_spring, p.limit_clearance_m, dot(r, nb));
+                let fl = pendulum::limit_force_n(
+                    p.limit_spring_n_per_m,
+                    p.limit_clearance_m,
+                    dot(r, nb),
+                );
                 f[0] += fl * nb[0];
                 f[1] += fl * nb[1];
                 if let Some(o) = obs.as_deref_mut() {
@@ -384,8 +400,8 @@ impl<'a> GuidanceSystem<'a> {
             }
             let dvy = rate_at(c, site.x_on_carriage_m) - rate_at(bb, site.x_on_bogie_m);
             let dvx = -w * (x[l.vphi(c)] - x[l.vphi(bb)]);
-            f[0] += p.secondary_damping * (dvx * tb[0] + dvy * nb[0]);
-            f[1] += p.secondary_damping * (dvx * tb[1] + dvy * nb[1]);
+            f[0] += p.secondary_damping_ns_per_m * (dvx * tb[0] + dvy * nb[0]);
+            f[1] += p.secondary_damping_ns_per_m * (dvx * tb[1] + dvy * nb[1]);
             loads.apply(bb, poses, pb, f);
             loads.apply(c, poses, pc, [-f[0], -f[1]]);
         }
@@ -441,8 +457,14 @@ impl<'a> GuidanceSystem<'a> {
         for (u, unit) in v.units.iter().enumerate() {
             let i = x[l.current(u)];
             let volt = commands[u].voltage_v;
-            dx[l.current(u)] =
-                magnet::current_rate(p.magnet_k, p.coil_r, volt, i, gap[u], gap_rate[u]);
+            dx[l.current(u)] = magnet::current_rate(
+                p.magnet_constant_nm2_per_a2,
+                p.coil_resistance_ohm,
+                volt,
+                i,
+                gap[u],
+                gap_rate[u],
+            );
             dx[l.integral(u)] = commands[u].integrator_rate(&commands[unit.partner]);
             if let Some(o) = obs.as_deref_mut() {
                 o.sensor_gap_m[u] = gap[u] + v.sensor_offset_m[u];
@@ -476,7 +498,7 @@ impl<'a> GuidanceSystem<'a> {
                 .enumerate()
             {
                 let (f, x_at) = magnet::distributed_attraction(
-                    p.magnet_k,
+                    p.magnet_constant_nm2_per_a2,
                     x[l.current(u)],
                     &profile,
                     x0,
@@ -501,8 +523,8 @@ impl<'a> GuidanceSystem<'a> {
                         gap_end,
                         rate_end,
                         p.skid_clearance_m,
-                        p.contact_stiffness,
-                        p.contact_damping,
+                        p.contact_stiffness_n_per_m,
+                        p.contact_damping_ns_per_m,
                     )
                 } else {
                     0.0
@@ -530,7 +552,7 @@ impl<'a> GuidanceSystem<'a> {
         }
 
         if let Some((f, front, back)) = self.eddy {
-            let m = p.eddy_brake_yaw * frames[f].kappa;
+            let m = p.eddy_brake_yaw_nm_m * frames[f].kappa;
             loads.mz[front] += m;
             loads.mz[back] -= m;
         }
@@ -548,7 +570,7 @@ impl<'a> GuidanceSystem<'a> {
             dx[l.y(b)] = x[l.vy(b)];
             dx[l.phi(b)] = x[l.vphi(b)];
             dx[l.vy(b)] = loads.fy[b] / self.mass[b] - speed * speed * fr.kappa * ct
-                + p.g * st
+                + p.gravity_mps2 * st
                 + speed * speed * fr.kappa * fr.kappa * y;
             dx[l.vphi(b)] = loads.mz[b] / self.inertia[b]
                 - (speed * speed * fr.dkappa_ds + accel * fr.kappa) * ct;

@@ -112,48 +112,48 @@ struct VehicleToml {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Params {
     pub frame_spacing_m: f64,
-    pub primary_cy: f64,
-    pub primary_cw1: f64,
-    pub primary_cw2: f64,
+    pub primary_cy_n_per_m: f64,
+    pub primary_cw1_nm_per_rad: f64,
+    pub primary_cw2_nm_per_rad: f64,
     pub chopper_limit_v: f64,
     pub limit_clearance_m: f64,
     pub nominal_gap_m: f64,
-    pub g: f64,
-    pub carriage_mass: f64,
-    pub carriage_inertia: f64,
-    pub bogie_mass: f64,
-    pub bogie_inertia: f64,
-    pub magnet_mass: f64,
-    pub magnet_inertia: f64,
+    pub gravity_mps2: f64,
+    pub carriage_mass_kg: f64,
+    pub carriage_inertia_kgm2: f64,
+    pub bogie_mass_kg: f64,
+    pub bogie_inertia_kgm2: f64,
+    pub magnet_mass_kg: f64,
+    pub magnet_inertia_kgm2: f64,
     pub magnet_length_m: f64,
     pub magnet_lateral_m: f64,
     pub primary_attach_x_m: f64,
-    pub magnet_k: f64,
-    pub coil_r: f64,
+    pub magnet_constant_nm2_per_a2: f64,
+    pub coil_resistance_ohm: f64,
     pub bias_current_a: f64,
     pub pendulum_length_m: f64,
     pub pendulum_lateral_m: f64,
-    pub aux_spring: f64,
-    pub limit_spring: f64,
-    pub secondary_damping: f64,
-    pub primary_damping: f64,
-    pub kp: f64,
-    pub ki: f64,
-    pub kv: f64,
-    pub kc: f64,
+    pub aux_spring_n_per_m: f64,
+    pub limit_spring_n_per_m: f64,
+    pub secondary_damping_ns_per_m: f64,
+    pub primary_damping_ns_per_m: f64,
+    pub kp_v_per_m: f64,
+    pub ki_v_per_ms: f64,
+    pub kv_v_s_per_m: f64,
+    pub kc_v_per_a: f64,
     pub load_split: f64,
-    pub eddy_brake_yaw: f64,
+    pub eddy_brake_yaw_nm_m: f64,
     /// Gap at which a magnet end's skid meets the rail (0: the face itself).
     pub skid_clearance_m: f64,
-    pub contact_stiffness: f64,
-    pub contact_damping: f64,
+    pub contact_stiffness_n_per_m: f64,
+    pub contact_damping_ns_per_m: f64,
     /// Coulomb friction of a rubbing magnet end on the rail.
     pub friction_mu: f64,
     /// The gap below which the iron saturates at the bias current: `i/delta` is capped at
     /// `i0 / saturation_gap_m`.
     pub saturation_gap_m: f64,
     /// Longitudinal stiffness per pendulum site in the `by_axis` secondary form, N/m.
-    pub secondary_longitudinal: f64,
+    pub secondary_longitudinal_n_per_m: f64,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -290,43 +290,43 @@ impl Params {
         let deg = std::f64::consts::PI / 180.0;
         let p = Params {
             frame_spacing_m: g("frame_spacing_m")?,
-            primary_cy: g("primary_cy_n_per_m")?,
-            primary_cw1: g("primary_cw1_nm_per_deg")? / deg,
-            primary_cw2: g("primary_cw2_nm_per_deg")? / deg,
+            primary_cy_n_per_m: g("primary_cy_n_per_m")?,
+            primary_cw1_nm_per_rad: g("primary_cw1_nm_per_deg")? / deg,
+            primary_cw2_nm_per_rad: g("primary_cw2_nm_per_deg")? / deg,
             chopper_limit_v: g("chopper_limit_v")?,
             limit_clearance_m: g("limit_spring_clearance_m")?,
             nominal_gap_m: g("nominal_gap_m")?,
-            g: g("gravity_mps2")?,
-            carriage_mass: g("carriage_mass_kg")?,
-            carriage_inertia: g("carriage_inertia_kgm2")?,
-            bogie_mass: g("bogie_mass_kg")?,
-            bogie_inertia: g("bogie_inertia_kgm2")?,
-            magnet_mass: g("magnet_mass_kg")?,
-            magnet_inertia: g("magnet_inertia_kgm2")?,
+            gravity_mps2: g("gravity_mps2")?,
+            carriage_mass_kg: g("carriage_mass_kg")?,
+            carriage_inertia_kgm2: g("carriage_inertia_kgm2")?,
+            bogie_mass_kg: g("bogie_mass_kg")?,
+            bogie_inertia_kgm2: g("bogie_inertia_kgm2")?,
+            magnet_mass_kg: g("magnet_mass_kg")?,
+            magnet_inertia_kgm2: g("magnet_inertia_kgm2")?,
             magnet_length_m: g("magnet_length_m")?,
             magnet_lateral_m: g("magnet_lateral_m")?,
             primary_attach_x_m: g("primary_attach_x_m")?,
-            magnet_k: g("magnet_constant_nm2_per_a2")?,
-            coil_r: g("coil_resistance_ohm")?,
+            magnet_constant_nm2_per_a2: g("magnet_constant_nm2_per_a2")?,
+            coil_resistance_ohm: g("coil_resistance_ohm")?,
             bias_current_a: g("bias_current_a")?,
             pendulum_length_m: g("pendulum_length_m")?,
             pendulum_lateral_m: g("pendulum_lateral_m")?,
-            aux_spring: g("aux_spring_n_per_m")?,
-            limit_spring: g("limit_spring_n_per_m")?,
-            secondary_damping: g("secondary_damping_ns_per_m")?,
-            primary_damping: g("primary_damping_ns_per_m")?,
-            kp: g("kp_v_per_m")?,
-            ki: g("ki_v_per_ms")?,
-            kv: g("kv_v_s_per_m")?,
-            kc: g("kc_v_per_a")?,
+            aux_spring_n_per_m: g("aux_spring_n_per_m")?,
+            limit_spring_n_per_m: g("limit_spring_n_per_m")?,
+            secondary_damping_ns_per_m: g("secondary_damping_ns_per_m")?,
+            primary_damping_ns_per_m: g("primary_damping_ns_per_m")?,
+            kp_v_per_m: g("kp_v_per_m")?,
+            ki_v_per_ms: g("ki_v_per_ms")?,
+            kv_v_s_per_m: g("kv_v_s_per_m")?,
+            kc_v_per_a: g("kc_v_per_a")?,
             load_split: g("load_split")?,
-            eddy_brake_yaw: g("eddy_brake_yaw_nm_m")?,
+            eddy_brake_yaw_nm_m: g("eddy_brake_yaw_nm_m")?,
             skid_clearance_m: g("skid_clearance_m")?,
-            contact_stiffness: g("contact_stiffness_n_per_m")?,
-            contact_damping: g("contact_damping_ns_per_m")?,
+            contact_stiffness_n_per_m: g("contact_stiffness_n_per_m")?,
+            contact_damping_ns_per_m: g("contact_damping_ns_per_m")?,
             friction_mu: g("friction_coefficient")?,
             saturation_gap_m: g("saturation_gap_m")?,
-            secondary_longitudinal: g("secondary_longitudinal_n_per_m")?,
+            secondary_longitudinal_n_per_m: g("secondary_longitudinal_n_per_m")?,
         };
         let known = known.into_inner();
         if let Some(k) = t
@@ -346,19 +346,19 @@ impl Params {
         let positive = [
             ("frame_spacing_m", p.frame_spacing_m),
             ("nominal_gap_m", p.nominal_gap_m),
-            ("carriage_mass_kg", p.carriage_mass),
-            ("carriage_inertia_kgm2", p.carriage_inertia),
-            ("bogie_mass_kg", p.bogie_mass),
-            ("bogie_inertia_kgm2", p.bogie_inertia),
-            ("magnet_mass_kg", p.magnet_mass),
-            ("magnet_inertia_kgm2", p.magnet_inertia),
+            ("carriage_mass_kg", p.carriage_mass_kg),
+            ("carriage_inertia_kgm2", p.carriage_inertia_kgm2),
+            ("bogie_mass_kg", p.bogie_mass_kg),
+            ("bogie_inertia_kgm2", p.bogie_inertia_kgm2),
+            ("magnet_mass_kg", p.magnet_mass_kg),
+            ("magnet_inertia_kgm2", p.magnet_inertia_kgm2),
             ("magnet_length_m", p.magnet_length_m),
-            ("magnet_constant_nm2_per_a2", p.magnet_k),
-            ("coil_resistance_ohm", p.coil_r),
+            ("magnet_constant_nm2_per_a2", p.magnet_constant_nm2_per_a2),
+            ("coil_resistance_ohm", p.coil_resistance_ohm),
             ("bias_current_a", p.bias_current_a),
             ("pendulum_length_m", p.pendulum_length_m),
             ("chopper_limit_v", p.chopper_limit_v),
-            ("contact_stiffness_n_per_m", p.contact_stiffness),
+            ("contact_stiffness_n_per_m", p.contact_stiffness_n_per_m),
             ("saturation_gap_m", p.saturation_gap_m),
         ];
         for (k, v) in positive {
@@ -654,29 +654,29 @@ impl Vehicle {
 
     pub fn total_mass(&self) -> f64 {
         let p = &self.params;
-        p.carriage_mass
-            + p.bogie_mass
+        p.carriage_mass_kg
+            + p.bogie_mass_kg
                 * self
                     .bodies
                     .iter()
                     .filter(|b| b.kind == BodyKind::Bogie)
                     .count() as f64
-            + p.magnet_mass * self.magnets.len() as f64
+            + p.magnet_mass_kg * self.magnets.len() as f64
     }
 
     pub fn mass(&self, body: usize) -> f64 {
         match self.bodies[body].kind {
-            BodyKind::Carriage => self.params.carriage_mass,
-            BodyKind::Bogie => self.params.bogie_mass,
-            BodyKind::Magnet => self.params.magnet_mass,
+            BodyKind::Carriage => self.params.carriage_mass_kg,
+            BodyKind::Bogie => self.params.bogie_mass_kg,
+            BodyKind::Magnet => self.params.magnet_mass_kg,
         }
     }
 
     pub fn inertia(&self, body: usize) -> f64 {
         match self.bodies[body].kind {
-            BodyKind::Carriage => self.params.carriage_inertia,
-            BodyKind::Bogie => self.params.bogie_inertia,
-            BodyKind::Magnet => self.params.magnet_inertia,
+            BodyKind::Carriage => self.params.carriage_inertia_kgm2,
+            BodyKind::Bogie => self.params.bogie_inertia_kgm2,
+            BodyKind::Magnet => self.params.magnet_inertia_kgm2,
         }
     }
 
@@ -738,7 +738,9 @@ mod tests {
         for (x, e) in xs.iter().zip([-3.5, -2.5, -1.5, -0.5, 0.5, 1.5, 2.5, 3.5]) {
             assert!((x - e).abs() < 1e-12);
         }
-        assert!((v.params.primary_cw1 - 20.0 * 180.0 / std::f64::consts::PI).abs() < 1e-9);
+        assert!(
+            (v.params.primary_cw1_nm_per_rad - 20.0 * 180.0 / std::f64::consts::PI).abs() < 1e-9
+        );
     }
 
     #[test]

@@ -124,8 +124,8 @@ fn steady_arc_force_balance() {
         let r = run(&v, &line, kmh, secs, 2.0);
         let last = r.samples.last().unwrap();
         let theta = cant.to_radians();
-        let expected =
-            v.total_mass() * (vms * vms / radius * theta.cos() - v.params.g * theta.sin());
+        let expected = v.total_mass()
+            * (vms * vms / radius * theta.cos() - v.params.gravity_mps2 * theta.sin());
         let lateral = right_minus_left_n(&v, &last.obs.force_n);
         // A touching end is pushed off its rail: a left magnet's contact pushes left.
         let contact: f64 = v
@@ -175,7 +175,7 @@ fn standstill_on_a_canted_straight_the_low_side_pulls_harder() {
     let last = r.samples.last().unwrap();
     // The vehicle would slide toward the low (left) side: the left magnets, which pull right
     // toward the beam, carry the difference.
-    let weight_component = v.total_mass() * v.params.g * cant.to_radians().sin();
+    let weight_component = v.total_mass() * v.params.gravity_mps2 * cant.to_radians().sin();
     let left_minus_right = -right_minus_left_n(&v, &last.obs.force_n);
     assert!(
         (left_minus_right - weight_component).abs() < 0.01 * weight_component,
