@@ -464,7 +464,7 @@ pub fn first_pair_offsets(
     for u in vehicle
         .units
         .iter()
-        .filter(|u| vehicle.magnets[u.magnet].side > 0.0)
+        .filter(|u| vehicle.magnets[u.magnet].side == guidance_model::vehicle::Side::Left)
     {
         let (l, r) = (&u.name, &vehicle.units[u.partner].name);
         if !(names.contains(l) || names.contains(r)) {

@@ -13,7 +13,7 @@ pub fn unit_x_m(vehicle: &Vehicle) -> Vec<f64> {
         .map(|u| {
             let m = &vehicle.magnets[u.magnet];
             let frame = vehicle.bodies[m.body].frame;
-            vehicle.frame_x_m[frame] + u.half * vehicle.params.magnet_length_m / 4.0
+            vehicle.frame_x_m[frame] + u.half.sign() * vehicle.params.magnet_length_m / 4.0
         })
         .collect()
 }

@@ -218,9 +218,9 @@ impl<'a> GuidanceSystem<'a> {
         let mut unit_rails: Vec<(usize, usize, f64)> = Vec::new();
         for unit in &vehicle.units {
             let frame = vehicle.bodies[vehicle.magnets[unit.magnet].body].frame;
-            let k = usize::from(unit.half < 0.0);
+            let k = unit.half.index();
             if !unit_rails.iter().any(|r| (r.0, r.1) == (frame, k)) {
-                unit_rails.push((frame, k, unit.half * (p.magnet_length_m / 4.0)));
+                unit_rails.push((frame, k, unit.half.sign() * (p.magnet_length_m / 4.0)));
             }
         }
         GuidanceSystem {
@@ -315,7 +315,7 @@ impl<'a> GuidanceSystem<'a> {
         for site in &v.primaries {
             let mag = &v.magnets[site.magnet];
             let (bm, bb) = (mag.body, site.bogie_body);
-            let w = mag.side * p.magnet_lateral_m;
+            let w = mag.side.sign() * p.magnet_lateral_m;
             let pm = poses[bm].point(site.x_on_magnet_m, w);
             let pb = poses[bb].point(site.x_on_bogie_m, w);
             let axis = [-poses[bm].sin_h, poses[bm].cos_h];
@@ -344,7 +344,7 @@ impl<'a> GuidanceSystem<'a> {
         let c = v.carriage;
         for (pi, site) in v.pendulums.iter().enumerate() {
             let bb = site.bogie_body;
-            let w = site.side * p.pendulum_lateral_m;
+            let w = site.side.sign() * p.pendulum_lateral_m;
             let pb = poses[bb].point(site.x_on_bogie_m, w);
             let pc = poses[c].point(site.x_on_carriage_m, w);
             let r = sub(pc, pb);
@@ -416,10 +416,10 @@ impl<'a> GuidanceSystem<'a> {
             let bm = mag.body;
             let frame = v.bodies[bm].frame;
             let fr = &frames[frame];
-            let xu = unit.half * half_len;
-            let w = mag.side * p.magnet_lateral_m;
+            let xu = unit.half.sign() * half_len;
+            let w = mag.side.sign() * p.magnet_lateral_m;
             let pt = poses[bm].point(xu, w);
-            let rail = &rails[frame][usize::from(unit.half < 0.0)];
+            let rail = &rails[frame][unit.half.index()];
             let nrm = rail.normal();
             let e = dot(sub(pt, [rail.x, rail.y]), nrm) - w;
             // A displacement along the pull closes the gap.
@@ -485,7 +485,7 @@ impl<'a> GuidanceSystem<'a> {
         for (mi, mag) in v.magnets.iter().enumerate() {
             let bm = mag.body;
             let fr = &frames[v.bodies[bm].frame];
-            let w = mag.side * p.magnet_lateral_m;
+            let w = mag.side.sign() * p.magnet_lateral_m;
             let [uf, ub] = mag.units;
             let profile = magnet::GapProfile::through_sensors(
                 gap[uf],
@@ -584,7 +584,7 @@ impl<'a> GuidanceSystem<'a> {
             for (mi, mag) in v.magnets.iter().enumerate() {
                 let frame = v.bodies[mag.body].frame;
                 let fr = &frames[frame];
-                let w = mag.side * p.magnet_lateral_m;
+                let w = mag.side.sign() * p.magnet_lateral_m;
                 for (k, xe) in [p.magnet_length_m / 2.0, -p.magnet_length_m / 2.0]
                     .into_iter()
                     .enumerate()

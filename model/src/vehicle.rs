@@ -61,12 +61,54 @@ pub enum Arrangement {
 
 impl Arrangement {
     /// The direction of a magnet's attraction on the vehicle along the track frame's left
-    /// normal (+1 left, -1 right), for a magnet on `side` (+1 left, -1 right). The gap closes
-    /// as the magnet moves this way.
-    pub fn pull(self, side: f64) -> f64 {
+    /// normal (+1 left, -1 right), for a magnet on `side`. The gap closes as the magnet moves
+    /// this way.
+    pub fn pull(self, side: Side) -> f64 {
         match self {
-            Arrangement::MagnetsOutboard => -side,
-            Arrangement::MagnetsInboard => side,
+            Arrangement::MagnetsOutboard => -side.sign(),
+            Arrangement::MagnetsInboard => side.sign(),
+        }
+    }
+}
+
+/// Which side of the vehicle, looking forward.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Side {
+    Left,
+    Right,
+}
+
+impl Side {
+    /// +1 left, -1 right: the sign along the track frame's left normal.
+    pub fn sign(self) -> f64 {
+        match self {
+            Side::Left => 1.0,
+            Side::Right => -1.0,
+        }
+    }
+}
+
+/// Which half of a magnet a control unit drives.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Half {
+    Front,
+    Back,
+}
+
+impl Half {
+    /// +1 front, -1 back: the sign along the vehicle's x.
+    pub fn sign(self) -> f64 {
+        match self {
+            Half::Front => 1.0,
+            Half::Back => -1.0,
+        }
+    }
+
+    /// 0 front, 1 back: the index into a magnet's `units` and end arrays.
+    pub fn index(self) -> usize {
+        match self {
+            Half::Front => 0,
+            Half::Back => 1,
         }
     }
 }
@@ -186,8 +228,7 @@ pub struct PendulumSite {
     pub bogie_body: usize,
     pub x_on_bogie_m: f64,
     pub x_on_carriage_m: f64,
-    /// +1 left, -1 right.
-    pub side: f64,
+    pub side: Side,
     pub spring: SecondarySpring,
     pub load_share: f64,
 }
@@ -206,8 +247,8 @@ pub struct Magnet {
     /// `t1-l`
     pub name: String,
     pub body: usize,
-    /// +1 left, -1 right: where the magnet sits.
-    pub side: f64,
+    /// Where the magnet sits.
+    pub side: Side,
     /// +1 or -1: which way along the left normal its attraction acts on the vehicle, and the
     /// direction in which a displacement closes its gap ([`Arrangement::pull`]).
     pub pull: f64,
@@ -220,8 +261,7 @@ pub struct Unit {
     /// `t1-lf`
     pub name: String,
     pub magnet: usize,
-    /// +1 front half, -1 back half.
-    pub half: f64,
+    pub half: Half,
     /// The unit at the same position on the other side (differential control, eq. 35).
     pub partner: usize,
 }
@@ -460,7 +500,7 @@ impl Vehicle {
                 .magnet_ends
                 .get(m)
                 .ok_or_else(|| inv(format!("magnet {m} has no [topology.magnet_ends] entry")))?;
-            for (side_name, side) in [("l", 1.0), ("r", -1.0)] {
+            for (side_name, side) in [("l", Side::Left), ("r", Side::Right)] {
                 let body = bodies.len();
                 let mi = magnets.len();
                 bodies.push(Body {
@@ -473,7 +513,7 @@ impl Vehicle {
                     units.push(Unit {
                         name: format!("{m}-{side_name}{half}"),
                         magnet: mi,
-                        half: if half == "f" { 1.0 } else { -1.0 },
+                        half: if half == "f" { Half::Front } else { Half::Back },
                         partner: usize::MAX,
                     });
                 }
@@ -503,9 +543,12 @@ impl Vehicle {
         }
         for u in 0..units.len() {
             let m = units[u].magnet;
-            let partner_magnet = if magnets[m].side > 0.0 { m + 1 } else { m - 1 };
-            units[u].partner =
-                magnets[partner_magnet].units[if units[u].half > 0.0 { 0 } else { 1 }];
+            let partner_magnet = if magnets[m].side == Side::Left {
+                m + 1
+            } else {
+                m - 1
+            };
+            units[u].partner = magnets[partner_magnet].units[units[u].half.index()];
         }
         let carriage_x = frame_x_m[bodies[0].frame];
         let mut pendulums = Vec::new();
@@ -545,7 +588,7 @@ impl Vehicle {
             }
             let x_bogie = sign * params.frame_spacing_m / 2.0;
             let x_vehicle = frame_x_m[bodies[bb].frame] + x_bogie;
-            for side in [1.0, -1.0] {
+            for side in [Side::Left, Side::Right] {
                 load_total += 1.0 / p.load_denominator;
                 pendulums.push(PendulumSite {
                     position: p.position,
@@ -731,7 +774,7 @@ mod tests {
         let mut xs: Vec<f64> = v
             .pendulums
             .iter()
-            .filter(|p| p.side > 0.0)
+            .filter(|p| p.side == Side::Left)
             .map(|p| p.x_on_carriage_m / 3.096)
             .collect();
         xs.sort_by(f64::total_cmp);

@@ -335,7 +335,7 @@ fn pendulum_statics_on_the_arc_by_hand() {
             (model - hand).abs() < 4e-3,
             "position {} side {}: model {:.1} mm, hand {:.1} mm",
             site.position,
-            site.side,
+            site.side.sign(),
             model * 1e3,
             hand * 1e3
         );

@@ -295,7 +295,7 @@ pub fn risk(
             (
                 m.name.clone(),
                 vehicle.frame_x_m[vehicle.bodies[m.body].frame],
-                m.side,
+                m.side.sign(),
             )
         })
         .collect();
