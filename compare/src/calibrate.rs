@@ -6,6 +6,7 @@
 use crate::run_data::RunData;
 use crate::trace::Trace;
 use crate::CompareError;
+use guidance_model::vehicle::sensor_offset_key;
 use guidance_model::{simulate, Line, SimConfig, SpeedProfile, Vehicle};
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
@@ -465,8 +466,8 @@ pub fn calibrate(
         let mut o = Vec::new();
         for (k, (l, r, _, _)) in pairs.iter().enumerate() {
             let (c, d) = (theta[k], theta[np + k]);
-            o.push((format!("sensor_offset_mm.{l}"), c + d / 2.0));
-            o.push((format!("sensor_offset_mm.{r}"), c - d / 2.0));
+            o.push((sensor_offset_key(l), c + d / 2.0));
+            o.push((sensor_offset_key(r), c - d / 2.0));
         }
         for (j, n) in names.iter().enumerate() {
             o.push((n.clone(), theta[2 * np + j]));

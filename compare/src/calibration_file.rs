@@ -3,6 +3,7 @@
 
 use crate::calibrate::Calibration;
 use crate::CompareError;
+use guidance_model::vehicle::sensor_offset_key;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -59,7 +60,7 @@ impl CalibrationFile {
 
     pub fn offset_mm(&self, unit: &str) -> f64 {
         self.parameters
-            .get(&format!("sensor_offset_mm.{unit}"))
+            .get(&sensor_offset_key(unit))
             .copied()
             .unwrap_or(0.0)
     }

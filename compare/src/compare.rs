@@ -11,6 +11,7 @@ use crate::thresholds::Thresholds;
 use crate::trace::{uniform_grid, Trace};
 use crate::windows::{event_windows, unit_x_m, EventWindow};
 use crate::CompareError;
+use guidance_model::vehicle::sensor_offset_key;
 use guidance_model::Vehicle;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -568,7 +569,7 @@ pub fn score_unit(c: &Scoring, u: &str) -> (UnitReport, UnitSeries) {
     let lag = c.lag;
     let o_model = c
         .calibrated_parameters
-        .get(&format!("sensor_offset_mm.{u}"))
+        .get(&sensor_offset_key(u))
         .copied()
         .unwrap_or(0.0);
     let (t_lo, t_hi) = c.t_run;

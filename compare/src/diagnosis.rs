@@ -10,6 +10,7 @@
 
 use crate::calibrate::{fd_step, huber_cost, huber_weight, FitSamples, ModelSetup};
 use crate::CompareError;
+use guidance_model::vehicle::sensor_offset_unit;
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -60,7 +61,7 @@ pub fn diagnose(
         .filter(|(name, _)| {
             !FIXED.contains(&name.as_str())
                 && !calibrated_names.contains(name)
-                && !name.starts_with("sensor_offset_mm.")
+                && sensor_offset_unit(name).is_none()
         })
         .map(|(name, p)| {
             let value = calibrated

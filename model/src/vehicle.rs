@@ -88,6 +88,19 @@ impl Side {
     }
 }
 
+/// A unit's gap-sensor installation offset as a parameter key: `sensor_offset_mm.UNIT`, the
+/// one key family the vehicle file does not list (one per unit, 0 unless set).
+pub fn sensor_offset_key(unit: &str) -> String {
+    format!("{SENSOR_OFFSET_PREFIX}{unit}")
+}
+
+/// The unit a `sensor_offset_mm.UNIT` key names, or `None` for any other key.
+pub fn sensor_offset_unit(key: &str) -> Option<&str> {
+    key.strip_prefix(SENSOR_OFFSET_PREFIX)
+}
+
+const SENSOR_OFFSET_PREFIX: &str = "sensor_offset_mm.";
+
 /// Which half of a magnet a control unit drives.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Half {
@@ -293,7 +306,7 @@ fn take(map: &BTreeMap<String, Param>, key: &str, path: &str) -> Result<f64, Veh
         path: path.into(),
         message: match map
             .keys()
-            .filter(|k| !k.starts_with("sensor_offset_mm."))
+            .filter(|k| sensor_offset_unit(k).is_none())
             .min_by_key(|k| edit_distance(k, key))
             .filter(|k| edit_distance(k, key) <= 3)
         {
@@ -371,7 +384,7 @@ impl Params {
         let known = known.into_inner();
         if let Some(k) = t
             .keys()
-            .find(|k| !known.contains(k) && !k.starts_with("sensor_offset_mm."))
+            .find(|k| !known.contains(k) && sensor_offset_unit(k).is_none())
         {
             let near = known
                 .iter()
@@ -635,7 +648,7 @@ impl Vehicle {
             topo,
         };
         for (k, p) in table {
-            if let Some(unit) = k.strip_prefix("sensor_offset_mm.") {
+            if let Some(unit) = sensor_offset_unit(&k) {
                 let i = v
                     .unit_index(unit)
                     .ok_or_else(|| inv(format!("{k}: no unit {unit}")))?;
@@ -657,7 +670,7 @@ impl Vehicle {
             key: key.into(),
             message,
         };
-        if let Some(unit) = key.strip_prefix("sensor_offset_mm.") {
+        if let Some(unit) = sensor_offset_unit(key) {
             let i = self
                 .unit_index(unit)
                 .ok_or_else(|| err(format!("no control unit named {unit}")))?;
@@ -791,6 +804,9 @@ mod tests {
         let mut v = tr08();
         v.set("load_split", 0.03).unwrap();
         assert_eq!(v.params.load_split, 0.03);
+        assert_eq!(sensor_offset_key("t4-rb"), "sensor_offset_mm.t4-rb");
+        assert_eq!(sensor_offset_unit("sensor_offset_mm.t4-rb"), Some("t4-rb"));
+        assert_eq!(sensor_offset_unit("load_split"), None);
         v.set("sensor_offset_mm.t4-rb", 1.2).unwrap();
         assert!((v.sensor_offset_m[23] - 1.2e-3).abs() < 1e-15);
         assert!(v

@@ -12,6 +12,7 @@ pub mod truth;
 use guidance_ingest::dbc::Database;
 use guidance_ingest::unit_map::{SignalRef, UnitMap};
 use guidance_ingest::CanFrame;
+use guidance_model::vehicle::sensor_offset_key;
 use guidance_model::{simulate, Line, SimConfig, SimResult, SpeedProfile, Vehicle};
 pub use truth::Truth;
 
@@ -97,7 +98,7 @@ pub fn synthesize(
         v.set(k, *x).map_err(|e| SynthError::Truth(e.to_string()))?;
     }
     for (unit, mm) in &truth.sensor_offset_mm {
-        v.set(&format!("sensor_offset_mm.{unit}"), *mm)
+        v.set(&sensor_offset_key(unit), *mm)
             .map_err(|e| SynthError::Truth(e.to_string()))?;
     }
     let rate_hz = 100.0;

@@ -11,6 +11,7 @@ pub mod risk_report;
 use crate::compare::Comparison;
 use crate::run_data::RunData;
 use crate::CompareError;
+use guidance_model::vehicle::sensor_offset_key;
 use guidance_model::Vehicle;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -177,7 +178,7 @@ pub fn write(
         let p = plots_dir.join("all-units.png");
         let off = |u: &str| {
             c.calibrated_parameters
-                .get(&format!("sensor_offset_mm.{u}"))
+                .get(&sensor_offset_key(u))
                 .copied()
                 .unwrap_or(0.0)
         };
