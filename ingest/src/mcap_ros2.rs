@@ -111,17 +111,23 @@ fn check_fields(op: u8, body: &[u8]) -> Result<(), String> {
     const STR: i32 = -1;
     // a u32-byte-length map of string keys to string values (channel and metadata records)
     const MAP: i32 = -2;
+    // a u32-byte-length array of fixed-size entries: u16 -> u64 maps (10 bytes an entry) and
+    // message index records (u64, u64). The crate reads a whole entry even where the byte
+    // length ends inside one, and then reads every later field from the wrong place (a
+    // compression-name length of 2.7 GB, reserved at once: fuzz find).
+    const ENTRIES_10: i32 = -10;
+    const ENTRIES_16: i32 = -16;
     let layout: &[i32] = match op {
-        0x01 => &[STR, STR],         // header: profile, library
-        0x03 => &[2, STR, STR, STR], // schema: id, name, encoding, data
-        0x04 => &[4, STR, STR, MAP], // channel: ids, topic, encoding, metadata
-        0x07 => &[2, STR],           // message index: channel, records
-        0x08 => &[32, STR, 8, STR],  // chunk index: .., offsets, length, compression
-        0x09 => &[16, STR, STR],     // attachment: times, name, media type
-        0x0A => &[40, STR, STR],     // attachment index
-        0x0B => &[42, STR],          // statistics: counts, channel message counts
-        0x0C => &[STR, MAP],         // metadata: name, map
-        0x0D => &[16, STR],          // metadata index: offset, length, name
+        0x01 => &[STR, STR],               // header: profile, library
+        0x03 => &[2, STR, STR, STR],       // schema: id, name, encoding, data
+        0x04 => &[4, STR, STR, MAP],       // channel: ids, topic, encoding, metadata
+        0x07 => &[2, ENTRIES_16],          // message index: channel, records
+        0x08 => &[32, ENTRIES_10, 8, STR], // chunk index: .., offsets, length, compression
+        0x09 => &[16, STR, STR],           // attachment: times, name, media type
+        0x0A => &[40, STR, STR],           // attachment index
+        0x0B => &[42, ENTRIES_10],         // statistics: counts, channel message counts
+        0x0C => &[STR, MAP],               // metadata: name, map
+        0x0D => &[16, STR],                // metadata index: offset, length, name
         _ => return Ok(()),
     };
     let u32_at = |p: usize| {
@@ -138,6 +144,16 @@ fn check_fields(op: u8, body: &[u8]) -> Result<(), String> {
     for &f in layout {
         let len = match f {
             STR | MAP => 4 + u32_at(p).ok_or_else(past)?,
+            ENTRIES_10 | ENTRIES_16 => {
+                let bytes = u32_at(p).ok_or_else(past)?;
+                let entry = f.unsigned_abs() as usize;
+                if bytes % entry != 0 {
+                    return Err(format!(
+                        "record 0x{op:02x}: an array of {bytes} bytes is not whole {entry}-byte entries"
+                    ));
+                }
+                4 + bytes
+            }
             n => n as usize,
         };
         let end = p

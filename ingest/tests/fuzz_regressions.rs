@@ -123,7 +123,10 @@ fn mcap_log_time_past_2262_is_a_reject() {
 fn corrupt_mcap_records_are_refused_before_the_mcap_crate_sees_them() {
     // Each of these made the mcap crate (0.26) fail hard: a panic on capacity overflow, an
     // abort on a 3e18-byte allocation (a record length inside a compressed chunk), and 3-4 GB
-    // allocations for strings longer than their record (header, summary record, channel map).
+    // allocations for strings longer than their record (header, summary record, channel map),
+    // and (2026-12-15) a 2.7 GB one after a chunk index whose u16->u64 map ends inside an
+    // entry (the crate read the whole entry, then the compression name's length from the
+    // wrong place).
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/fuzz");
     let mut names: Vec<String> = std::fs::read_dir(&dir)
         .unwrap()
