@@ -33,6 +33,17 @@ fn a_column_chunk_past_the_end_of_the_file_is_an_error() {
     assert!(e.contains("past the file's 42884 bytes"), "{e}");
 }
 
+/// 2026-12-15: a speed.parquet whose footer's thrift holds a malformed bool made polars'
+/// metadata decoder panic (`thrift bool field`).
+#[test]
+fn a_footer_polars_cannot_decode_is_an_error() {
+    let (dir, r) = run_with("speed.parquet", "speed-footer-bad-thrift-bool.parquet");
+    let e = r.err().expect("refused");
+    let path = dir.path().join("speed.parquet");
+    assert!(e.contains(path.to_str().unwrap()), "{e}");
+    assert!(e.contains("corrupt Parquet data"), "{e}");
+}
+
 /// The fixture itself reads: the case above fails for its bytes, not for the fixture.
 #[test]
 fn the_fixture_run_reads() {

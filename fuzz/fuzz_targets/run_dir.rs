@@ -15,7 +15,14 @@ fuzz_target!(|data: &[u8]| {
         let _ = std::fs::copy(seed.join(f), tmp.path().join(f));
     }
     std::fs::write(tmp.path().join(FILES[which as usize % 3]), rest).unwrap();
-    if let Err(e) = guidance_compare::run_data::RunData::load(tmp.path()) {
+    // polars panics on some corrupt footers; the table reader catches it and answers with the
+    // file's error. libFuzzer's panic hook would abort before the catch, so it is silenced
+    // around the load only: what is checked is the answer.
+    let hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(|_| {}));
+    let r = guidance_compare::run_data::RunData::load(tmp.path());
+    std::panic::set_hook(hook);
+    if let Err(e) = r {
         assert!(e.to_string().contains(tmp.path().to_str().unwrap()), "{e}");
     }
 });

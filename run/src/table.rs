@@ -101,15 +101,17 @@ pub fn write_table(path: &Path, df: &mut DataFrame) -> Result<(), RunDirError> {
 
 pub fn read_table(path: &Path) -> Result<DataFrame, RunDirError> {
     let mut file = File::open(path).map_err(|e| RunDirError::io(path, "cannot open table", e))?;
-    check_chunks_inside(path, &mut file)?;
     let shown = path.display().to_string();
-    // polars panics on some corrupt pages rather than answering (fuzz find, 2026-12-15, a
-    // column chunk past the file's end, now refused above); any other such panic becomes this
-    // file's error too.
+    // polars panics on some corrupt files rather than answering (fuzz finds, 2026-12-15: a
+    // column chunk past the file's end, now refused by the check; a footer whose thrift has a
+    // malformed bool, inside its metadata decoder): any such panic becomes this file's error.
     match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        ParquetReader::new(file).finish()
+        check_chunks_inside(path, &mut file)?;
+        ParquetReader::new(file)
+            .finish()
+            .map_err(|e| pq_err(&shown, e))
     })) {
-        Ok(r) => r.map_err(|e| pq_err(&shown, e)),
+        Ok(r) => r,
         Err(p) => Err(RunDirError::Parquet {
             path: shown,
             message: format!(
