@@ -206,16 +206,21 @@ fn score_window(
     Some(out)
 }
 
+/// A unit's sensor offset in the model as simulated (mm).
+fn simulated_offset_mm(vehicle: &Vehicle, unit: &str) -> f64 {
+    vehicle.sensor_offset_m[vehicle.unit_index(unit).expect("vehicle unit")] * 1e3
+}
+
 /// `simulated` as the model with each pair's sensor offsets at (common `c`, difference as
 /// simulated): both readings of the pair moved by `c` less the simulated common part.
 fn with_common_parts(
     simulated: &RunData,
     pairs: &[(String, String, f64, f64)],
-    sim_offset_mm: impl Fn(&str) -> f64,
+    vehicle: &Vehicle,
 ) -> RunData {
     let mut run = simulated.clone();
     for (l, r, c, _) in pairs {
-        let shift = c - 0.5 * (sim_offset_mm(l) + sim_offset_mm(r));
+        let shift = c - 0.5 * (simulated_offset_mm(vehicle, l) + simulated_offset_mm(vehicle, r));
         for u in [l, r] {
             if let Some(t) = run.units.get_mut(u) {
                 t.gap_mm.value.iter_mut().for_each(|v| *v += shift);
@@ -278,8 +283,6 @@ pub fn compare(
     let map = TimeMap::new(measured, simulated, first_lag.lag_s);
 
     progress("sensor offsets");
-    let sim_offset =
-        |u: &str| vehicle.sensor_offset_m[vehicle.unit_index(u).expect("vehicle unit")] * 1e3;
     let pair_init = first_pair_offsets(measured, simulated, &map, vehicle, &names);
 
     // Fit on the first half of the distance, score on the rest.
@@ -296,7 +299,7 @@ pub fn compare(
     );
     let first = opts
         .simulated_by_setup
-        .then(|| with_common_parts(simulated, &pair_init, sim_offset));
+        .then(|| with_common_parts(simulated, &pair_init, vehicle));
     let (calibration, calibrated_values, calibrated) = calibrate(
         model,
         &pair_init,
@@ -459,8 +462,6 @@ pub fn first_pair_offsets(
     vehicle: &Vehicle,
     names: &[String],
 ) -> Vec<(String, String, f64, f64)> {
-    let sim_offset =
-        |u: &str| vehicle.sensor_offset_m[vehicle.unit_index(u).expect("vehicle unit")] * 1e3;
     let mut pair_init = Vec::new();
     for u in vehicle
         .units
@@ -479,7 +480,10 @@ pub fn first_pair_offsets(
         if g.is_empty() {
             continue;
         }
-        let (ol, or) = (sim_offset(l), sim_offset(r));
+        let (ol, or) = (
+            simulated_offset_mm(vehicle, l),
+            simulated_offset_mm(vehicle, r),
+        );
         let g_mean = g.iter().sum::<f64>() / g.len() as f64;
         pair_init.push((l.clone(), r.clone(), g_mean + 0.5 * (ol + or), ol - or));
     }

@@ -4,8 +4,9 @@
 use guidance_compare::RunData;
 use std::path::Path;
 
-/// A run directory of the fuzz fixture with `file` replaced by the case's bytes.
-fn run_with(file: &str, case: &str) -> (tempfile::TempDir, Result<RunData, String>) {
+/// A run directory of the fuzz fixture with `file` replaced by the case's bytes must be
+/// refused with an error naming that file and saying `what`.
+fn refused(file: &str, case: &str, what: &str) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let fixture = root.join("../fuzz/fixtures/run");
     let dir = tempfile::tempdir().unwrap();
@@ -17,8 +18,13 @@ fn run_with(file: &str, case: &str) -> (tempfile::TempDir, Result<RunData, Strin
         dir.path().join(file),
     )
     .unwrap();
-    let r = RunData::load(dir.path()).map_err(|e| e.to_string());
-    (dir, r)
+    let e = RunData::load(dir.path())
+        .err()
+        .expect("refused")
+        .to_string();
+    let path = dir.path().join(file);
+    assert!(e.contains(path.to_str().unwrap()), "{e}");
+    assert!(e.contains(what), "{e}");
 }
 
 /// 2026-12-15: a units.parquet whose footer places a column chunk past the file's end made
@@ -26,22 +32,22 @@ fn run_with(file: &str, case: &str) -> (tempfile::TempDir, Result<RunData, Strin
 /// 42884`) on one of its threads.
 #[test]
 fn a_column_chunk_past_the_end_of_the_file_is_an_error() {
-    let (dir, r) = run_with("units.parquet", "units-chunk-past-the-end.parquet");
-    let e = r.err().expect("refused");
-    let path = dir.path().join("units.parquet");
-    assert!(e.contains(path.to_str().unwrap()), "{e}");
-    assert!(e.contains("past the file's 42884 bytes"), "{e}");
+    refused(
+        "units.parquet",
+        "units-chunk-past-the-end.parquet",
+        "past the file's 42884 bytes",
+    );
 }
 
 /// 2026-12-15: a speed.parquet whose footer's thrift holds a malformed bool made polars'
 /// metadata decoder panic (`thrift bool field`).
 #[test]
 fn a_footer_polars_cannot_decode_is_an_error() {
-    let (dir, r) = run_with("speed.parquet", "speed-footer-bad-thrift-bool.parquet");
-    let e = r.err().expect("refused");
-    let path = dir.path().join("speed.parquet");
-    assert!(e.contains(path.to_str().unwrap()), "{e}");
-    assert!(e.contains("corrupt Parquet data"), "{e}");
+    refused(
+        "speed.parquet",
+        "speed-footer-bad-thrift-bool.parquet",
+        "corrupt Parquet data",
+    );
 }
 
 /// The fixture itself reads: the case above fails for its bytes, not for the fixture.

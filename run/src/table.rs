@@ -100,16 +100,20 @@ pub fn write_table(path: &Path, df: &mut DataFrame) -> Result<(), RunDirError> {
 }
 
 pub fn read_table(path: &Path) -> Result<DataFrame, RunDirError> {
-    let mut file = File::open(path).map_err(|e| RunDirError::io(path, "cannot open table", e))?;
+    let file = File::open(path).map_err(|e| RunDirError::io(path, "cannot open table", e))?;
+    let len = file
+        .metadata()
+        .map_err(|e| RunDirError::io(path, "cannot read table", e))?
+        .len();
     let shown = path.display().to_string();
     // polars panics on some corrupt files rather than answering (fuzz finds, 2026-12-15: a
     // column chunk past the file's end, now refused by the check; a footer whose thrift has a
     // malformed bool, inside its metadata decoder): any such panic becomes this file's error.
     match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        check_chunks_inside(path, &mut file)?;
-        ParquetReader::new(file)
-            .finish()
-            .map_err(|e| pq_err(&shown, e))
+        let mut reader = ParquetReader::new(file);
+        let meta = reader.get_metadata().map_err(|e| pq_err(&shown, e))?;
+        check_chunks_inside(path, meta, len)?;
+        reader.finish().map_err(|e| pq_err(&shown, e))
     })) {
         Ok(r) => r,
         Err(p) => Err(RunDirError::Parquet {
@@ -125,18 +129,13 @@ pub fn read_table(path: &Path) -> Result<DataFrame, RunDirError> {
     }
 }
 
-/// Every column chunk the footer names must lie inside the file: polars slices by the
-/// footer's offsets unchecked, and a cut or corrupted file would make it panic.
-fn check_chunks_inside(path: &Path, file: &mut File) -> Result<(), RunDirError> {
-    use std::io::{Seek, SeekFrom};
-    let len = file
-        .metadata()
-        .map_err(|e| RunDirError::io(path, "cannot read table", e))?
-        .len();
-    let meta = polars_parquet::read::read_metadata(file).map_err(|e| RunDirError::Parquet {
-        path: path.display().to_string(),
-        message: format!("not a readable Parquet file: {e}"),
-    })?;
+/// Every column chunk the footer names must lie inside the file's `len` bytes: polars slices
+/// by the footer's offsets unchecked, and a cut or corrupted file would make it panic.
+fn check_chunks_inside(
+    path: &Path,
+    meta: &polars_parquet::read::FileMetadata,
+    len: u64,
+) -> Result<(), RunDirError> {
     for (g, rg) in meta.row_groups.iter().enumerate() {
         for c in rg.parquet_columns() {
             let r = c.byte_range();
@@ -153,8 +152,6 @@ fn check_chunks_inside(path: &Path, file: &mut File) -> Result<(), RunDirError> 
             }
         }
     }
-    file.seek(SeekFrom::Start(0))
-        .map_err(|e| RunDirError::io(path, "cannot read table", e))?;
     Ok(())
 }
 
