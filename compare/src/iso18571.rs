@@ -22,8 +22,8 @@ const SLOPE_EPS: f64 = 2.0;
 /// Fewest samples the slope's 9-point moving average needs.
 pub const MIN_SAMPLES: usize = 10;
 /// Most grid samples a curve is rated on. The phase search and the banded time warping grow
-/// as N^2 in time and the warping also in memory (N = 24,000, an hour at 150 ms: 0.9 GB and
-/// minutes per rating); a longer window is rated on a coarser grid (an hour at 0.88 s).
+/// as N^2 in time and the warping also in memory, so a longer window is rated on a coarser
+/// grid (figures: benches/README.md, the one-hour validate).
 pub const MAX_GRID_SAMPLES: usize = 4096;
 
 /// The grid interval to rate `t0..t1` on: `dt`, or coarser where the window would need more
