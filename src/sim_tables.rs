@@ -5,109 +5,19 @@
 //! writer thread every [`ROW_GROUP_SAMPLES`] samples, so Parquet encoding overlaps the solver.
 
 use guidance_model::{Sample, Vehicle};
-use guidance_run::polars::prelude::*;
 use guidance_run::{
-    dict_column, files, take_reserved, vec_column, RunDirError, RunDirWriter, SpeedSample,
-    TableWriter, UnitColumns, UnitValues,
+    files, BodyColumns, BodyRow, EdgeColumns, EdgeRow, MagnetEnd, RunDirError, RunDirWriter,
+    SpeedSample, Table, UnitColumns, UnitValues,
 };
 
 /// Samples per row group: 20 s at the default 50 Hz, 24,576 unit rows.
 const ROW_GROUP_SAMPLES: usize = 1024;
 
-fn pe(e: PolarsError) -> RunDirError {
-    RunDirError::Parquet {
-        path: "simulated run".into(),
-        message: e.to_string(),
-    }
-}
-
-/// Column buffers of `bodies.parquet`.
-#[derive(Default)]
-struct BodyColumns {
-    t: Vec<f64>,
-    body: Vec<u32>,
-    y: Vec<f64>,
-    yaw: Vec<f64>,
-    vy: Vec<f64>,
-    vyaw: Vec<f64>,
-}
-
-impl BodyColumns {
-    fn push(&mut self, s: &Sample) {
-        for b in 0..s.y_m.len() {
-            self.t.push(s.t_s);
-            self.body.push(b as u32);
-            self.y.push(s.y_m[b]);
-            self.yaw.push(s.yaw_rad[b]);
-            self.vy.push(s.vy_mps[b]);
-            self.vyaw.push(s.yaw_rate_radps[b]);
-        }
-    }
-
-    fn take_frame(&mut self, names: &[&str]) -> PolarsResult<DataFrame> {
-        let n = self.t.len();
-        DataFrame::new(
-            n,
-            vec![
-                vec_column::<Float64Type>("t_s", take_reserved(&mut self.t)),
-                dict_column("body", names, take_reserved(&mut self.body))?,
-                vec_column::<Float64Type>("y_m", take_reserved(&mut self.y)),
-                vec_column::<Float64Type>("yaw_rad", take_reserved(&mut self.yaw)),
-                vec_column::<Float64Type>("vy_mps", take_reserved(&mut self.vy)),
-                vec_column::<Float64Type>("yaw_rate_radps", take_reserved(&mut self.vyaw)),
-            ],
-        )
-    }
-}
-
-/// Column buffers of `edges.parquet`: both ends of every magnet.
-#[derive(Default)]
-struct EdgeColumns {
-    t: Vec<f64>,
-    magnet: Vec<u32>,
-    end: Vec<u32>,
-    gap_mm: Vec<f64>,
-    contact_n: Vec<f64>,
-}
-
-impl EdgeColumns {
-    fn push(&mut self, s: &Sample) {
-        for (m, ends) in s.obs.edge_gap_m.iter().enumerate() {
-            for (k, gap_m) in ends.iter().enumerate() {
-                self.t.push(s.t_s);
-                self.magnet.push(m as u32);
-                self.end.push(k as u32);
-                self.gap_mm.push(gap_m * 1e3);
-                self.contact_n.push(s.obs.contact_n[m][k]);
-            }
-        }
-    }
-
-    fn take_frame(&mut self, names: &[&str]) -> PolarsResult<DataFrame> {
-        let n = self.t.len();
-        DataFrame::new(
-            n,
-            vec![
-                vec_column::<Float64Type>("t_s", take_reserved(&mut self.t)),
-                dict_column("magnet", names, take_reserved(&mut self.magnet))?,
-                dict_column("end", &["front", "back"], take_reserved(&mut self.end))?,
-                vec_column::<Float64Type>("gap_mm", take_reserved(&mut self.gap_mm)),
-                vec_column::<Float64Type>("contact_n", take_reserved(&mut self.contact_n)),
-            ],
-        )
-    }
-}
-
 /// The four tables of a simulated run, filled sample by sample.
-pub struct SimTables<'v> {
-    units_w: TableWriter,
-    bodies_w: TableWriter,
-    edges_w: TableWriter,
-    body_names: Vec<&'v str>,
-    magnet_names: Vec<&'v str>,
-    units: UnitColumns,
-    bodies: BodyColumns,
-    edges: EdgeColumns,
+pub struct SimTables {
+    units: Table<UnitColumns>,
+    bodies: Table<BodyColumns>,
+    edges: Table<EdgeColumns>,
     speed: Vec<SpeedSample>,
     pending: usize,
     s_front0_m: Option<f64>,
@@ -115,31 +25,15 @@ pub struct SimTables<'v> {
     failed: Option<RunDirError>,
 }
 
-impl<'v> SimTables<'v> {
-    pub fn create(dir: &RunDirWriter, vehicle: &'v Vehicle) -> Result<Self, RunDirError> {
-        let unit_names: Vec<String> = vehicle.units.iter().map(|u| u.name.clone()).collect();
-        let body_names: Vec<&str> = vehicle.bodies.iter().map(|b| b.name.as_str()).collect();
-        let magnet_names: Vec<&str> = vehicle.magnets.iter().map(|m| m.name.as_str()).collect();
-        let schema = |df: PolarsResult<DataFrame>| -> Result<Schema, RunDirError> {
-            Ok(df.map_err(pe)?.schema().as_ref().clone())
-        };
-        let mut units = UnitColumns::new(unit_names);
-        let (mut bodies, mut edges) = (BodyColumns::default(), EdgeColumns::default());
+impl SimTables {
+    pub fn create(dir: &RunDirWriter, vehicle: &Vehicle) -> Result<Self, RunDirError> {
+        let unit_names = vehicle.units.iter().map(|u| u.name.clone()).collect();
+        let body_names = vehicle.bodies.iter().map(|b| b.name.clone()).collect();
+        let magnet_names = vehicle.magnets.iter().map(|m| m.name.clone()).collect();
         Ok(SimTables {
-            units_w: TableWriter::create(&dir.path(files::UNITS), &schema(units.take_frame())?)?,
-            bodies_w: TableWriter::create(
-                &dir.path(files::BODIES),
-                &schema(bodies.take_frame(&body_names))?,
-            )?,
-            edges_w: TableWriter::create(
-                &dir.path(files::EDGES),
-                &schema(edges.take_frame(&magnet_names))?,
-            )?,
-            body_names,
-            magnet_names,
-            units,
-            bodies,
-            edges,
+            units: Table::create(&dir.path(files::UNITS), UnitColumns::new(unit_names))?,
+            bodies: Table::create(&dir.path(files::BODIES), BodyColumns::new(body_names))?,
+            edges: Table::create(&dir.path(files::EDGES), EdgeColumns::new(magnet_names))?,
             speed: Vec::new(),
             pending: 0,
             s_front0_m: None,
@@ -152,7 +46,7 @@ impl<'v> SimTables<'v> {
             return;
         }
         for u in 0..s.obs.sensor_gap_m.len() {
-            self.units.push(
+            self.units.columns().push(
                 u as u32,
                 s.t_s,
                 &UnitValues {
@@ -165,8 +59,27 @@ impl<'v> SimTables<'v> {
                 },
             );
         }
-        self.bodies.push(s);
-        self.edges.push(s);
+        for b in 0..s.y_m.len() {
+            self.bodies.columns().push(&BodyRow {
+                t_s: s.t_s,
+                body: b as u32,
+                y_m: s.y_m[b],
+                yaw_rad: s.yaw_rad[b],
+                vy_mps: s.vy_mps[b],
+                yaw_rate_radps: s.yaw_rate_radps[b],
+            });
+        }
+        for (m, ends) in s.obs.edge_gap_m.iter().enumerate() {
+            for (k, gap_m) in ends.iter().enumerate() {
+                self.edges.columns().push(&EdgeRow {
+                    t_s: s.t_s,
+                    magnet: m as u32,
+                    end: MagnetEnd::of_index(k),
+                    gap_mm: gap_m * 1e3,
+                    contact_n: s.obs.contact_n[m][k],
+                });
+            }
+        }
         let d0 = *self.s_front0_m.get_or_insert(s.obs.s_front_m);
         self.speed.push(SpeedSample {
             t_s: s.t_s,
@@ -183,11 +96,9 @@ impl<'v> SimTables<'v> {
 
     fn flush(&mut self) -> Result<(), RunDirError> {
         self.pending = 0;
-        self.units_w.write(&self.units.take_frame().map_err(pe)?)?;
-        self.bodies_w
-            .write(&self.bodies.take_frame(&self.body_names).map_err(pe)?)?;
-        self.edges_w
-            .write(&self.edges.take_frame(&self.magnet_names).map_err(pe)?)
+        self.units.flush()?;
+        self.bodies.flush()?;
+        self.edges.flush()
     }
 
     /// Writes what is left and closes every table.
@@ -195,12 +106,16 @@ impl<'v> SimTables<'v> {
         if let Some(e) = self.failed.take() {
             return Err(e);
         }
-        self.flush()?;
-        let mut speed = guidance_run::speed_frame(&self.speed).map_err(pe)?;
-        guidance_run::write_table(&dir.path(files::SPEED), &mut speed)?;
-        self.units_w.finish()?;
-        self.bodies_w.finish()?;
-        self.edges_w.finish()?;
+        let path = dir.path(files::SPEED);
+        let mut speed =
+            guidance_run::speed_frame(&self.speed).map_err(|e| RunDirError::Parquet {
+                path: path.display().to_string(),
+                message: e.to_string(),
+            })?;
+        guidance_run::write_table(&path, &mut speed)?;
+        self.units.finish()?;
+        self.bodies.finish()?;
+        self.edges.finish()?;
         Ok(())
     }
 }

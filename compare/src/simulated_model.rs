@@ -73,7 +73,7 @@ mod tests {
     use guidance_run::{InputFile, Manifest, SimulatedDetails, SpeedSource};
 
     fn run_with(details: SimulatedDetails) -> RunData {
-        let mut m = Manifest::new("simulated");
+        let mut m = Manifest::new(guidance_run::RunKind::Simulated);
         m.inputs
             .push(InputFile::of_bytes("v.toml", b"v").with_role(InputRole::Vehicle));
         m.inputs

@@ -8,8 +8,7 @@
 
 use crate::frame::CanFrame;
 use crate::mcap_ros2::{encode_frame, FRAME_MSGDEF, FRAME_SCHEMA};
-use guidance_run::polars::prelude::*;
-use guidance_run::{files, Manifest};
+use guidance_run::{files, Manifest, RunKind};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -53,7 +52,7 @@ pub fn export_runs(runs: &[&Path], out: &Path) -> Result<ExportSummary, ExportEr
     }
     let shared_start = manifests
         .iter()
-        .find(|m| m.kind == "measured")
+        .find(|m| m.kind == RunKind::Measured)
         .and_then(|m| m.start_unix_ns)
         .unwrap_or(0);
     let mut kinds_seen: BTreeMap<String, usize> = BTreeMap::new();
@@ -63,7 +62,7 @@ pub fn export_runs(runs: &[&Path], out: &Path) -> Result<ExportSummary, ExportEr
         ..Default::default()
     };
     for (run, m) in runs.iter().zip(&manifests) {
-        let n = kinds_seen.entry(m.kind.clone()).or_insert(0);
+        let n = kinds_seen.entry(m.kind.name().to_string()).or_insert(0);
         *n += 1;
         let prefix = if *n == 1 {
             format!("/{}", m.kind)
@@ -107,40 +106,28 @@ pub fn export_runs(runs: &[&Path], out: &Path) -> Result<ExportSummary, ExportEr
         }
         let frames_path = run.join(files::FRAMES);
         if frames_path.exists() {
-            let df = guidance_run::read_table(&frames_path).map_err(|e| input(&frames_path, e))?;
-            let mut get = || -> PolarsResult<()> {
-                let t_ns = df.column("t_ns")?.i64()?.clone();
-                let id = df.column("id")?.u32()?.clone();
-                let [ext, fd, remote, error] = ["extended", "fd", "remote", "error"]
-                    .map(|c| df.column(c).and_then(|c| c.bool().cloned()));
-                let (ext, fd, remote, error) = (ext?, fd?, remote?, error?);
-                let dlc = df.column("dlc")?.u8()?.clone();
-                let data = df.column("data")?.binary()?.clone();
-                let bus = guidance_run::str_values(&df, "bus")?;
-                for i in 0..df.height() {
-                    let mut f = CanFrame::new(t_ns.get(i).unwrap_or(0), 0);
-                    f.id = id.get(i).unwrap_or(0);
-                    f.extended = ext.get(i).unwrap_or(false);
-                    f.fd = fd.get(i).unwrap_or(false);
-                    f.remote = remote.get(i).unwrap_or(false);
-                    f.error = error.get(i).unwrap_or(false);
-                    f.dlc = dlc.get(i).unwrap_or(0);
-                    let d = data.get(i).unwrap_or(&[]);
-                    f.len = d.len().min(64) as u8;
-                    f.data[..f.len as usize].copy_from_slice(&d[..f.len as usize]);
-                    match encode_frame(&f, bus[i].as_deref().unwrap_or("can")) {
-                        Some(cdr) => pending.push(Pending {
-                            log_time: f.t_ns.max(0) as u64,
-                            topic: format!("{prefix}/can"),
-                            json: false,
-                            data: cdr,
-                        }),
-                        None => summary.can_fd_left_out += 1,
-                    }
+            let frames =
+                guidance_run::read_frames(&frames_path).map_err(|e| input(&frames_path, e))?;
+            for stored in &frames {
+                let mut f = CanFrame::new(stored.t_ns, 0);
+                f.id = stored.id;
+                f.extended = stored.extended;
+                f.fd = stored.fd;
+                f.remote = stored.remote;
+                f.error = stored.error;
+                f.dlc = stored.dlc;
+                f.len = stored.data.len().min(64) as u8;
+                f.data[..f.len as usize].copy_from_slice(&stored.data[..f.len as usize]);
+                match encode_frame(&f, &stored.bus) {
+                    Some(cdr) => pending.push(Pending {
+                        log_time: f.t_ns.max(0) as u64,
+                        topic: format!("{prefix}/can"),
+                        json: false,
+                        data: cdr,
+                    }),
+                    None => summary.can_fd_left_out += 1,
                 }
-                Ok(())
-            };
-            get().map_err(|e| input(&frames_path, e))?;
+            }
         }
     }
     // Replay wants time order; ties keep the runs' order.

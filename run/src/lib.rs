@@ -5,21 +5,30 @@
 //! column names and how a directory is written (under a temporary name, renamed when whole).
 
 pub mod dir;
+pub mod frames_table;
 pub mod manifest;
 pub mod message_tables;
+pub mod model_tables;
 mod parquet_file;
+pub mod rejects_table;
+pub mod row_group;
 pub mod table;
 
 pub use dir::{
     check_holds_no_input, check_replaceable, is_guidance_output, write_file_atomically,
     RunDirError, RunDirWriter, MARKER,
 };
+pub use frames_table::{read_frames, FrameColumns, FrameRow, StoredFrame};
 pub use manifest::{
-    HashingReader, InputFile, InputRole, Manifest, SegmentRecord, SimulatedDetails, SpeedSource,
+    HashingReader, InputFile, InputRole, Manifest, RunKind, SegmentRecord, SimulatedDetails,
+    SpeedSource,
 };
 pub use message_tables::{MessageColumns, MessageTables, SignalCell};
+pub use model_tables::{BodyColumns, BodyRow, EdgeColumns, EdgeRow, MagnetEnd};
 pub use polars;
 pub use polars_arrow;
+pub use rejects_table::RejectColumns;
+pub use row_group::{RowGroup, Table};
 pub use table::{
     dict_column, f64_col, read_speed, read_table, read_units, speed_frame, str_values,
     take_reserved, units_frame, vec_column, write_table, NullableColumn, SpeedSample, TableWriter,

@@ -138,13 +138,37 @@ impl<R: Read> Read for HashingReader<R> {
     }
 }
 
-/// `kind` is `measured` or `simulated`; `counts` and `parameters` are stage-specific but
-/// always flat enough for a person to read.
+/// What made a run directory.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum RunKind {
+    /// `ingest` of a field log.
+    Measured,
+    /// `simulate` (or validate's re-simulation) of the model.
+    Simulated,
+}
+
+impl RunKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            RunKind::Measured => "measured",
+            RunKind::Simulated => "simulated",
+        }
+    }
+}
+
+impl std::fmt::Display for RunKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// `counts` and `parameters` are stage-specific but always flat enough for a person to read.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct Manifest {
     pub tool: String,
     pub version: String,
-    pub kind: String,
+    pub kind: RunKind,
     pub inputs: Vec<InputFile>,
     /// Absolute time of `t_s = 0`, ns since the Unix epoch, when the source knows it.
     pub start_unix_ns: Option<i64>,
@@ -160,7 +184,7 @@ pub struct Manifest {
 impl Manifest {
     /// The typed details of a simulated run.
     pub fn simulated_details(&self) -> Result<SimulatedDetails, String> {
-        if self.kind != "simulated" {
+        if self.kind != RunKind::Simulated {
             return Err(format!("a {} run, not a simulated one", self.kind));
         }
         serde_json::from_value(self.details.clone()).map_err(|e| format!("details: {e}"))
@@ -175,11 +199,11 @@ impl Manifest {
         }
     }
 
-    pub fn new(kind: &str) -> Self {
+    pub fn new(kind: RunKind) -> Self {
         Manifest {
             tool: "guidance".into(),
             version: env!("CARGO_PKG_VERSION").into(),
-            kind: kind.into(),
+            kind,
             inputs: Vec::new(),
             start_unix_ns: None,
             t_first_s: 0.0,
@@ -210,7 +234,7 @@ mod tests {
     #[test]
     fn inputs_are_found_by_role_and_older_manifests_by_position() {
         let f = |p: &str| InputFile::of_bytes(p, p.as_bytes());
-        let mut m = Manifest::new("simulated");
+        let mut m = Manifest::new(RunKind::Simulated);
         m.inputs = vec![
             f("speed").with_role(InputRole::Speed),
             f("line").with_role(InputRole::Line),

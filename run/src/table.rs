@@ -3,6 +3,7 @@
 
 use crate::dir::RunDirError;
 use crate::parquet_file::ParquetTable;
+use crate::row_group::RowGroup;
 use polars::prelude::*;
 use std::fs::File;
 use std::path::Path;
@@ -248,6 +249,16 @@ impl UnitColumns {
 
     /// The buffered rows as a frame; the buffers are left empty.
     pub fn take_frame(&mut self) -> PolarsResult<DataFrame> {
+        RowGroup::take_frame(self)
+    }
+}
+
+impl RowGroup for UnitColumns {
+    fn rows(&self) -> usize {
+        self.t_s.len()
+    }
+
+    fn take_frame(&mut self) -> PolarsResult<DataFrame> {
         let n = self.t_s.len();
         let names: Vec<&str> = self.names.iter().map(String::as_str).collect();
         let cols = vec![

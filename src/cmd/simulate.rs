@@ -186,7 +186,7 @@ pub fn simulate_run(job: &SimRun, progress: &Progress, label: &str) -> Result<se
         .finish(&dir)
         .map_err(|e| Failure::Io(e.to_string()))?;
     let contact = tally.summary();
-    let mut m = Manifest::new("simulated");
+    let mut m = Manifest::new(guidance_run::RunKind::Simulated);
     // Vehicle and line as read (a file, or the embedded default), then the other inputs.
     m.inputs.extend(job.model_inputs.iter().cloned());
     for p in &job.extra_inputs {

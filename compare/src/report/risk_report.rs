@@ -2,6 +2,7 @@
 
 use super::content::Block;
 use super::plots;
+use crate::risk::ClearanceSpeedMethod;
 use crate::risk::{Risk, Status};
 use crate::CompareError;
 use std::path::Path;
@@ -72,17 +73,14 @@ fn blocks(r: &Risk, run: &str) -> Vec<Block> {
                 f(e.inferred.speed_kmh, 1),
             ];
             row.extend(e.predicted.iter().map(|p| f(p.1.gap_mm, 3)));
-            row.push(
-                match (
-                    e.speed_at_clearance_kmh,
-                    e.speed_at_clearance_how.as_deref(),
-                ) {
-                    (Some(v), Some("extrapolated")) => format!("≈{v:.0} (extrapolated)"),
-                    (Some(v), Some("at_or_below_lowest")) => format!("≤{v:.0}"),
-                    (Some(v), _) => format!("{v:.0}"),
-                    _ => "–".into(),
-                },
-            );
+            row.push(match (e.speed_at_clearance_kmh, e.speed_at_clearance_how) {
+                (Some(v), Some(ClearanceSpeedMethod::Extrapolated)) => {
+                    format!("≈{v:.0} (extrapolated)")
+                }
+                (Some(v), Some(ClearanceSpeedMethod::AtOrBelowLowest)) => format!("≤{v:.0}"),
+                (Some(v), _) => format!("{v:.0}"),
+                _ => "–".into(),
+            });
             row.push(format!("{:+.3}", e.margin_mm));
             row.push(e.status.as_str().into());
             row

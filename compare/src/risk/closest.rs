@@ -62,25 +62,37 @@ pub(super) fn closest_points(
     (best, curves)
 }
 
+/// How the speed at which an end reaches the clearance was found.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ClearanceSpeedMethod {
+    /// Between two planned speeds.
+    Interpolated,
+    /// Beyond the fastest planned speed, along the last two (at most twice that speed).
+    Extrapolated,
+    /// Already at the slowest planned speed: the speed is an upper bound.
+    AtOrBelowLowest,
+}
+
 /// Where the end's gap falls to the clearance, from the planned speeds' closest gaps.
 pub(super) fn speed_at_clearance(
     points: &[(f64, f64)],
     clearance: f64,
-) -> (Option<f64>, Option<String>) {
+) -> (Option<f64>, Option<ClearanceSpeedMethod>) {
     let mut p = points.to_vec();
     p.sort_by(|a, b| a.0.total_cmp(&b.0));
     if p.is_empty() {
         return (None, None);
     }
     if p[0].1 <= clearance {
-        return (Some(p[0].0), Some("at_or_below_lowest".into()));
+        return (Some(p[0].0), Some(ClearanceSpeedMethod::AtOrBelowLowest));
     }
     for w in p.windows(2) {
         let ((v0, g0), (v1, g1)) = (w[0], w[1]);
         if g1 <= clearance {
             return (
                 Some(v0 + (clearance - g0) * (v1 - v0) / (g1 - g0)),
-                Some("interpolated".into()),
+                Some(ClearanceSpeedMethod::Interpolated),
             );
         }
     }
@@ -90,7 +102,7 @@ pub(super) fn speed_at_clearance(
         let v = v1 + (clearance - g1) / slope;
         // A straight line carried past twice the fastest planned speed says nothing.
         if slope < 0.0 && v <= 2.0 * v1 {
-            return (Some(v), Some("extrapolated".into()));
+            return (Some(v), Some(ClearanceSpeedMethod::Extrapolated));
         }
     }
     (None, None)

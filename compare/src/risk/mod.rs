@@ -19,6 +19,7 @@ mod closest;
 mod measured;
 mod options;
 
+pub use closest::ClearanceSpeedMethod;
 use closest::{closest_points, speed_at_clearance};
 use measured::corrected_unit;
 
@@ -63,10 +64,9 @@ pub struct EndRisk {
     pub inferred: Closest,
     /// The calibrated model at each planned constant speed.
     pub predicted: Vec<(f64, Closest)>,
-    /// The speed at which the end reaches the clearance, and how it was found:
-    /// `interpolated`, `extrapolated` (beyond the planned speeds) or `at_or_below_lowest`.
+    /// The speed at which the end reaches the clearance, and how it was found.
     pub speed_at_clearance_kmh: Option<f64>,
-    pub speed_at_clearance_how: Option<String>,
+    pub speed_at_clearance_how: Option<ClearanceSpeedMethod>,
     pub margin_mm: f64,
     pub status: Status,
 }
@@ -424,14 +424,17 @@ mod tests {
         let p = [(25.0, 7.0), (50.0, 5.0), (75.0, 3.0), (100.0, 1.0)];
         assert_eq!(
             speed_at_clearance(&p, 4.0),
-            (Some(62.5), Some("interpolated".into()))
+            (Some(62.5), Some(ClearanceSpeedMethod::Interpolated))
         );
         assert_eq!(
             speed_at_clearance(&p, 8.0),
-            (Some(25.0), Some("at_or_below_lowest".into()))
+            (Some(25.0), Some(ClearanceSpeedMethod::AtOrBelowLowest))
         );
         let (v, how) = speed_at_clearance(&p[..2], 4.0);
-        assert_eq!((v, how.as_deref()), (Some(62.5), Some("extrapolated")));
+        assert_eq!(
+            (v, how),
+            (Some(62.5), Some(ClearanceSpeedMethod::Extrapolated))
+        );
         assert_eq!(
             speed_at_clearance(&[(25.0, 7.0), (50.0, 7.5)], 3.0),
             (None, None)

@@ -1,0 +1,262 @@
+//! `frames.parquet`: every CAN frame of a measured run as the log held it, decoded or not.
+
+use crate::dir::RunDirError;
+use crate::row_group::RowGroup;
+use crate::table::{read_table, str_values, take_reserved, vec_column};
+use polars::prelude::*;
+use polars_arrow::bitmap::MutableBitmap;
+use std::path::Path;
+
+/// One frame as `frames.parquet` stores it.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FrameRow<'a> {
+    pub t_ns: i64,
+    /// Seconds since the run's first frame.
+    pub t_s: f64,
+    /// Index into the bus names given at [`FrameColumns::set_bus_names`].
+    pub bus: u32,
+    pub id: u32,
+    pub extended: bool,
+    pub fd: bool,
+    pub brs: bool,
+    pub esi: bool,
+    pub remote: bool,
+    pub error: bool,
+    pub dlc: u8,
+    pub data: &'a [u8],
+    /// The log line (or record index) the frame came from.
+    pub line: u64,
+}
+
+/// A frame read back from `frames.parquet`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StoredFrame {
+    pub t_ns: i64,
+    pub bus: String,
+    pub id: u32,
+    pub extended: bool,
+    pub fd: bool,
+    pub remote: bool,
+    pub error: bool,
+    pub dlc: u8,
+    pub data: Vec<u8>,
+}
+
+/// Column buffers of `frames.parquet`.
+pub struct FrameColumns {
+    bus_names: Vec<String>,
+    t_ns: Vec<i64>,
+    t_s: Vec<f64>,
+    bus: Vec<u32>,
+    id: Vec<u32>,
+    flags: [MutableBitmap; 6],
+    dlc: Vec<u8>,
+    data: Vec<u8>,
+    offsets: Vec<usize>,
+    line: Vec<u64>,
+}
+
+impl Default for FrameColumns {
+    fn default() -> Self {
+        FrameColumns {
+            bus_names: Vec::new(),
+            t_ns: Vec::new(),
+            t_s: Vec::new(),
+            bus: Vec::new(),
+            id: Vec::new(),
+            flags: Default::default(),
+            dlc: Vec::new(),
+            data: Vec::new(),
+            offsets: vec![0],
+            line: Vec::new(),
+        }
+    }
+}
+
+impl FrameColumns {
+    /// The names the rows' bus codes index; a reader learns buses as it goes, so the names
+    /// are given before each drain.
+    pub fn set_bus_names(&mut self, names: &[String]) {
+        if names.len() != self.bus_names.len() {
+            self.bus_names = names.to_vec();
+        }
+    }
+
+    pub fn push(&mut self, f: &FrameRow) {
+        self.t_ns.push(f.t_ns);
+        self.t_s.push(f.t_s);
+        self.bus.push(f.bus);
+        self.id.push(f.id);
+        for (col, v) in self
+            .flags
+            .iter_mut()
+            .zip([f.extended, f.fd, f.brs, f.esi, f.remote, f.error])
+        {
+            col.push(v);
+        }
+        self.dlc.push(f.dlc);
+        self.data.extend_from_slice(f.data);
+        self.offsets.push(self.data.len());
+        self.line.push(f.line);
+    }
+}
+
+impl RowGroup for FrameColumns {
+    fn rows(&self) -> usize {
+        self.t_s.len()
+    }
+
+    fn take_frame(&mut self) -> PolarsResult<DataFrame> {
+        let n = self.t_ns.len();
+        let data: Vec<&[u8]> = self
+            .offsets
+            .windows(2)
+            .map(|w| &self.data[w[0]..w[1]])
+            .collect();
+        let [ext, fd, brs, esi, remote, error] = std::mem::take(&mut self.flags);
+        let flag = |name: &str, v: MutableBitmap| -> Column {
+            BooleanChunked::from_bitmap(name.into(), v.into())
+                .into_series()
+                .into()
+        };
+        let mut bus_of = Vec::with_capacity(n);
+        for &b in &take_reserved(&mut self.bus) {
+            let name = self.bus_names.get(b as usize);
+            polars_ensure!(name.is_some(), ComputeError: "frames: bus code {b} has no name");
+            bus_of.push(name.map_or("", String::as_str));
+        }
+        let cols = vec![
+            vec_column::<Float64Type>("t_s", take_reserved(&mut self.t_s)),
+            vec_column::<Int64Type>("t_ns", take_reserved(&mut self.t_ns)),
+            // Plain strings (Parquet dictionary-encodes them): the bus names are known only at
+            // the end, and an enum's categories are fixed in the schema when the file opens.
+            Column::new("bus".into(), bus_of),
+            vec_column::<UInt32Type>("id", take_reserved(&mut self.id)),
+            flag("extended", ext),
+            flag("fd", fd),
+            flag("brs", brs),
+            flag("esi", esi),
+            flag("remote", remote),
+            flag("error", error),
+            vec_column::<UInt8Type>("dlc", take_reserved(&mut self.dlc)),
+            Column::new("data".into(), data),
+            vec_column::<UInt64Type>("line", take_reserved(&mut self.line)),
+        ];
+        self.data.clear();
+        self.offsets.truncate(1);
+        DataFrame::new(n, cols)
+    }
+}
+
+/// Every frame of a `frames.parquet`, in file order.
+pub fn read_frames(path: &Path) -> Result<Vec<StoredFrame>, RunDirError> {
+    let df = read_table(path)?;
+    let read = || -> PolarsResult<Vec<StoredFrame>> {
+        let t_ns = df.column("t_ns")?.i64()?.clone();
+        let id = df.column("id")?.u32()?.clone();
+        let [ext, fd, remote, error] = ["extended", "fd", "remote", "error"]
+            .map(|c| df.column(c).and_then(|c| c.bool().cloned()));
+        let (ext, fd, remote, error) = (ext?, fd?, remote?, error?);
+        let dlc = df.column("dlc")?.u8()?.clone();
+        let data = df.column("data")?.binary()?.clone();
+        let bus = str_values(&df, "bus")?;
+        Ok((0..df.height())
+            .map(|i| StoredFrame {
+                t_ns: t_ns.get(i).unwrap_or(0),
+                bus: bus[i].clone().unwrap_or_else(|| "can".into()),
+                id: id.get(i).unwrap_or(0),
+                extended: ext.get(i).unwrap_or(false),
+                fd: fd.get(i).unwrap_or(false),
+                remote: remote.get(i).unwrap_or(false),
+                error: error.get(i).unwrap_or(false),
+                dlc: dlc.get(i).unwrap_or(0),
+                data: data.get(i).unwrap_or(&[]).to_vec(),
+            })
+            .collect())
+    };
+    read().map_err(|e| RunDirError::Schema {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::row_group::Table;
+
+    #[test]
+    fn frames_round_trip_with_their_flags_payloads_and_bus_names() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("frames.parquet");
+        let mut t = Table::create(&p, FrameColumns::default()).unwrap();
+        let rows = [
+            FrameRow {
+                t_ns: 10,
+                t_s: 0.0,
+                bus: 0,
+                id: 0x123,
+                dlc: 2,
+                data: &[0xde, 0xad],
+                line: 1,
+                ..Default::default()
+            },
+            FrameRow {
+                t_ns: 25,
+                t_s: 15e-9,
+                bus: 1,
+                id: 0x1abcdef,
+                extended: true,
+                fd: true,
+                brs: true,
+                dlc: 9,
+                data: &[7; 12],
+                line: 3,
+                ..Default::default()
+            },
+            FrameRow {
+                t_ns: 30,
+                bus: 0,
+                id: 0x7ff,
+                remote: true,
+                dlc: 8,
+                line: 4,
+                ..Default::default()
+            },
+        ];
+        t.columns().push(&rows[0]);
+        t.columns().set_bus_names(&["can0".into()]);
+        t.flush().unwrap();
+        t.columns().push(&rows[1]);
+        t.columns().push(&rows[2]);
+        t.columns().set_bus_names(&["can0".into(), "vcan1".into()]);
+        assert_eq!(t.finish().unwrap(), 3);
+        let back = read_frames(&p).unwrap();
+        assert_eq!(back.len(), 3);
+        assert_eq!(
+            (back[0].bus.as_str(), back[0].id, back[0].data.as_slice()),
+            ("can0", 0x123, &[0xde, 0xad][..])
+        );
+        assert_eq!(
+            (
+                back[1].bus.as_str(),
+                back[1].extended,
+                back[1].fd,
+                back[1].dlc
+            ),
+            ("vcan1", true, true, 9)
+        );
+        assert_eq!(back[1].data, vec![7; 12]);
+        assert!(back[2].remote && back[2].data.is_empty());
+    }
+
+    #[test]
+    fn a_bus_code_without_a_name_is_an_error_not_a_panic() {
+        let mut c = FrameColumns::default();
+        c.push(&FrameRow {
+            bus: 2,
+            ..Default::default()
+        });
+        assert!(c.take_frame().is_err());
+    }
+}
