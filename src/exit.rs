@@ -37,6 +37,20 @@ pub fn output(e: guidance_run::RunDirError) -> Failure {
     }
 }
 
+/// A simulation into a run directory that failed: where the fault lies decides the code.
+pub fn simulation(e: guidance_simrun::SimRunError) -> Failure {
+    use guidance_simrun::SimRunError as E;
+    match e {
+        E::Output(e) => output(e),
+        E::NoSpeed { .. } => Failure::NoInput(e.to_string()),
+        E::Input { ref source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
+            Failure::NoInput(e.to_string())
+        }
+        E::Input { .. } => Failure::Io(e.to_string()),
+        E::Model(_) | E::BadSpeed { .. } => Failure::Data(e.to_string()),
+    }
+}
+
 pub fn code_for(e: &anyhow::Error) -> i32 {
     for cause in e.chain() {
         if let Some(f) = cause.downcast_ref::<Failure>() {

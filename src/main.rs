@@ -5,7 +5,6 @@ mod cmd;
 mod defaults;
 mod exit;
 mod progress;
-mod sim_tables;
 
 use clap::{Parser, Subcommand};
 

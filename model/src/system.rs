@@ -73,17 +73,21 @@ pub struct Observation {
     pub limit_spring_n: Vec<f64>,
 }
 
+/// Where a body is (eq. 31): its centre in the inertial plane and its absolute heading (the
+/// track frame's psi plus the body's yaw), so a point given in the body's own frame (x along
+/// the body, w across it) can be placed in the inertial plane.
 #[derive(Clone, Copy, Default)]
-struct Pose {
+struct BodyPose {
     com: [f64; 2],
     cos_h: f64,
     sin_h: f64,
     yaw_abs: f64,
 }
 
-impl Pose {
+impl BodyPose {
+    /// The body-frame point (x along, w across) in the inertial plane.
     #[inline]
-    fn point(&self, x: f64, w: f64) -> [f64; 2] {
+    fn inertial_from_body(&self, x: f64, w: f64) -> [f64; 2] {
         [
             self.com[0] + x * self.cos_h - w * self.sin_h,
             self.com[1] + x * self.sin_h + w * self.cos_h,
@@ -117,7 +121,7 @@ pub const MAX_FRAMES: usize = 16;
 impl Loads {
     /// A force (inertial vector) at an inertial point on body `b`.
     #[inline]
-    fn apply(&mut self, b: usize, poses: &[Pose], at: [f64; 2], f: [f64; 2]) {
+    fn apply(&mut self, b: usize, poses: &[BodyPose], at: [f64; 2], f: [f64; 2]) {
         self.fy[b] += dot(f, self.normals[b]);
         let r = sub(at, poses[b].com);
         self.mz[b] += r[0] * f[1] - r[1] * f[0];
@@ -156,7 +160,7 @@ pub struct GuidanceSystem<'a> {
 #[derive(Default)]
 struct Scratch {
     frames: Vec<TrackPoint>,
-    poses: Vec<Pose>,
+    poses: Vec<BodyPose>,
     /// The rail under each frame's front and back halves (`unit_rails`).
     rails: Vec<[TrackPoint; 2]>,
     /// The rail under each frame's magnet ends, for the observation.
@@ -237,7 +241,7 @@ impl<'a> GuidanceSystem<'a> {
             unit_rails,
             scratch: std::cell::RefCell::new(Scratch {
                 frames: vec![TrackPoint::default(); vehicle.frame_names.len()],
-                poses: vec![Pose::default(); vehicle.bodies.len()],
+                poses: vec![BodyPose::default(); vehicle.bodies.len()],
                 rails: vec![[TrackPoint::default(); 2]; vehicle.frame_names.len()],
                 end_rails: vec![[None; 2]; vehicle.frame_names.len()],
                 gap: vec![0.0; vehicle.units.len()],
@@ -294,7 +298,7 @@ impl<'a> GuidanceSystem<'a> {
             let y = x[l.y(b)];
             let h = tp.psi + x[l.phi(b)];
             let (sin_h, cos_h) = crate::line::rotate(tp.sin_psi, tp.cos_psi, x[l.phi(b)]);
-            poses[b] = Pose {
+            poses[b] = BodyPose {
                 com: [tp.x + y * nrm[0], tp.y + y * nrm[1]],
                 cos_h,
                 sin_h,
@@ -315,21 +319,34 @@ impl<'a> GuidanceSystem<'a> {
         for site in &v.primaries {
             let mag = &v.magnets[site.magnet];
             let (bm, bb) = (mag.body, site.bogie_body);
-            let w = mag.side.sign() * p.magnet_lateral_m;
-            let pm = poses[bm].point(site.x_on_magnet_m, w);
-            let pb = poses[bb].point(site.x_on_bogie_m, w);
+            let w_in_body = mag.side.sign() * p.magnet_lateral_m;
+            let magnet_joint_in_inertial =
+                poses[bm].inertial_from_body(site.x_on_magnet_m, w_in_body);
+            let bogie_joint_in_inertial =
+                poses[bb].inertial_from_body(site.x_on_bogie_m, w_in_body);
+            // The device acts across the magnet: along its body-frame w axis.
             let axis = [-poses[bm].sin_h, poses[bm].cos_h];
-            let d = dot(sub(pb, pm), axis);
+            let deflection_m = dot(sub(bogie_joint_in_inertial, magnet_joint_in_inertial), axis);
             let rate = rate_at(bb, site.x_on_bogie_m) - rate_at(bm, site.x_on_magnet_m);
             // The magnet's bias attraction is held by its two devices as a static preload.
             let f = primary_device::radial_force_n(
                 p.primary_cy_n_per_m,
                 p.primary_damping_ns_per_m,
-                d,
+                deflection_m,
                 rate,
             ) - mag.pull * self.preload_n;
-            loads.apply(bm, poses, pm, [f * axis[0], f * axis[1]]);
-            loads.apply(bb, poses, pb, [-f * axis[0], -f * axis[1]]);
+            loads.apply(
+                bm,
+                poses,
+                magnet_joint_in_inertial,
+                [f * axis[0], f * axis[1]],
+            );
+            loads.apply(
+                bb,
+                poses,
+                bogie_joint_in_inertial,
+                [-f * axis[0], -f * axis[1]],
+            );
             let m = primary_device::torsion_nm(
                 p.primary_cw1_nm_per_rad,
                 p.primary_cw2_nm_per_rad,
@@ -344,11 +361,13 @@ impl<'a> GuidanceSystem<'a> {
         let c = v.carriage;
         for (pi, site) in v.pendulums.iter().enumerate() {
             let bb = site.bogie_body;
-            let w = site.side.sign() * p.pendulum_lateral_m;
-            let pb = poses[bb].point(site.x_on_bogie_m, w);
-            let pc = poses[c].point(site.x_on_carriage_m, w);
-            let r = sub(pc, pb);
-            let swing = dot(r, r).sqrt();
+            let w_in_body = site.side.sign() * p.pendulum_lateral_m;
+            let bogie_pivot_in_inertial =
+                poses[bb].inertial_from_body(site.x_on_bogie_m, w_in_body);
+            let carriage_pivot_in_inertial =
+                poses[c].inertial_from_body(site.x_on_carriage_m, w_in_body);
+            let rod = sub(carriage_pivot_in_inertial, bogie_pivot_in_inertial);
+            let swing = dot(rod, rod).sqrt();
             let head = if site.x_on_carriage_m > 0.0 {
                 1.0
             } else {
@@ -368,18 +387,18 @@ impl<'a> GuidanceSystem<'a> {
                 // Eq. 33-34 as written: C_b (pendulum plus y-spring) along r12.
                 SecondarySprings::AlongRod => {
                     cb += aux;
-                    [cb * r[0], cb * r[1]]
+                    [cb * rod[0], cb * rod[1]]
                 }
                 // The pendulum's gravity stiffness along r12, the y-spring along y only, the
                 // longitudinal rods' stiffness along x.
                 SecondarySprings::ByAxis => {
                     let (ry, rx) = (
-                        aux * dot(r, nb),
-                        p.secondary_longitudinal_n_per_m * dot(r, tb),
+                        aux * dot(rod, nb),
+                        p.secondary_longitudinal_n_per_m * dot(rod, tb),
                     );
                     [
-                        cb * r[0] + ry * nb[0] + rx * tb[0],
-                        cb * r[1] + ry * nb[1] + rx * tb[1],
+                        cb * rod[0] + ry * nb[0] + rx * tb[0],
+                        cb * rod[1] + ry * nb[1] + rx * tb[1],
                     ]
                 }
             };
@@ -387,7 +406,7 @@ impl<'a> GuidanceSystem<'a> {
                 let fl = pendulum::limit_force_n(
                     p.limit_spring_n_per_m,
                     p.limit_clearance_m,
-                    dot(r, nb),
+                    dot(rod, nb),
                 );
                 f[0] += fl * nb[0];
                 f[1] += fl * nb[1];
@@ -396,14 +415,14 @@ impl<'a> GuidanceSystem<'a> {
                 }
             }
             if let Some(o) = obs.as_deref_mut() {
-                o.pendulum_lateral_m[pi] = dot(r, nb);
+                o.pendulum_lateral_m[pi] = dot(rod, nb);
             }
             let dvy = rate_at(c, site.x_on_carriage_m) - rate_at(bb, site.x_on_bogie_m);
-            let dvx = -w * (x[l.vphi(c)] - x[l.vphi(bb)]);
+            let dvx = -w_in_body * (x[l.vphi(c)] - x[l.vphi(bb)]);
             f[0] += p.secondary_damping_ns_per_m * (dvx * tb[0] + dvy * nb[0]);
             f[1] += p.secondary_damping_ns_per_m * (dvx * tb[1] + dvy * nb[1]);
-            loads.apply(bb, poses, pb, f);
-            loads.apply(c, poses, pc, [-f[0], -f[1]]);
+            loads.apply(bb, poses, bogie_pivot_in_inertial, f);
+            loads.apply(c, poses, carriage_pivot_in_inertial, [-f[0], -f[1]]);
         }
 
         // Magnet halves: gap at the sensor, coil, controller (eq. 35).
@@ -417,29 +436,30 @@ impl<'a> GuidanceSystem<'a> {
             let frame = v.bodies[bm].frame;
             let fr = &frames[frame];
             let xu = unit.half.sign() * half_len;
-            let w = mag.side.sign() * p.magnet_lateral_m;
-            let pt = poses[bm].point(xu, w);
+            let w_in_body = mag.side.sign() * p.magnet_lateral_m;
+            let sensor_in_inertial = poses[bm].inertial_from_body(xu, w_in_body);
             let rail = &rails[frame][unit.half.index()];
             let nrm = rail.normal();
-            let e = dot(sub(pt, [rail.x, rail.y]), nrm) - w;
+            let offset_in_track_m = dot(sub(sensor_in_inertial, [rail.x, rail.y]), nrm) - w_in_body;
             // A displacement along the pull closes the gap.
-            gap[u] = p.nominal_gap_m - mag.pull * e;
-            // d(e)/dt exactly: the sensor point's inertial velocity (the frame's motion, the
+            gap[u] = p.nominal_gap_m - mag.pull * offset_in_track_m;
+            // Its rate exactly: the sensor point's inertial velocity (the frame's motion, the
             // body's offset rate and its absolute yaw rate) against the rail point, which
             // runs along at V while its normal turns at V kappa.
             let (tf, nf) = (fr.tangent(), fr.normal());
             let (y, vy) = (x[l.y(bm)], x[l.vy(bm)]);
             let omega = speed * fr.kappa + x[l.vphi(bm)];
-            let arm = sub(pt, poses[bm].com);
-            let v_pt = [
+            let arm = sub(sensor_in_inertial, poses[bm].com);
+            let sensor_velocity = [
                 (speed - y * speed * fr.kappa) * tf[0] + vy * nf[0] - omega * arm[1],
                 (speed - y * speed * fr.kappa) * tf[1] + vy * nf[1] + omega * arm[0],
             ];
             let tr = rail.tangent();
-            let rel = sub(pt, [rail.x, rail.y]);
-            let de = dot(sub(v_pt, [speed * tr[0], speed * tr[1]]), nrm)
-                - speed * rail.kappa * dot(rel, tr);
-            gap_rate[u] = -mag.pull * de;
+            let rel = sub(sensor_in_inertial, [rail.x, rail.y]);
+            let offset_rate_in_track =
+                dot(sub(sensor_velocity, [speed * tr[0], speed * tr[1]]), nrm)
+                    - speed * rail.kappa * dot(rel, tr);
+            gap_rate[u] = -mag.pull * offset_rate_in_track;
             normals[u] = nrm;
         }
         let mut commands = [controller::Command {
@@ -506,7 +526,7 @@ impl<'a> GuidanceSystem<'a> {
                     i_over_gap_max,
                 );
                 let nrm = normals[u];
-                let at = poses[bm].point(x_at, w);
+                let at = poses[bm].inertial_from_body(x_at, w);
                 loads.apply(
                     bm,
                     poses,
@@ -530,7 +550,7 @@ impl<'a> GuidanceSystem<'a> {
                     0.0
                 };
                 if n > 0.0 {
-                    let end_at = poses[bm].point(x_end, w);
+                    let end_at = poses[bm].inertial_from_body(x_end, w);
                     // Pushes the magnet off the rail; friction drags it against the motion.
                     let drag = p.friction_mu * n * speed / (speed.abs() + 0.01);
                     let tangent = [nrm[1], -nrm[0]];
@@ -589,10 +609,13 @@ impl<'a> GuidanceSystem<'a> {
                     .into_iter()
                     .enumerate()
                 {
-                    let pt = poses[mag.body].point(xe, w);
+                    let end_in_inertial = poses[mag.body].inertial_from_body(xe, w);
                     let rail = *end_rails[frame][k].get_or_insert_with(|| self.line.at(fr.s + xe));
-                    let e = dot(sub(pt, [rail.x, rail.y]), rail.normal()) - w;
-                    o.edge_gap_m[mi][k] = p.nominal_gap_m - mag.pull * e;
+                    // The end's lateral offset in the rail's track frame, from where it sits
+                    // at the nominal gap.
+                    let offset_in_track_m =
+                        dot(sub(end_in_inertial, [rail.x, rail.y]), rail.normal()) - w;
+                    o.edge_gap_m[mi][k] = p.nominal_gap_m - mag.pull * offset_in_track_m;
                 }
             }
         }

@@ -97,7 +97,7 @@ fn options(f: &CompareFlags) -> Result<CompareOptions> {
 
 /// The model driven by a run's measured speed, at the rate and start `m` asks for.
 pub fn driven_by(run: &Path, vehicle: Vehicle, line: Line, m: &ModelArgs) -> Result<ModelSetup> {
-    let speed = crate::cmd::simulate::speed_from_run(run, 2.0)?;
+    let speed = guidance_simrun::speed_from_run(run, 2.0).map_err(crate::exit::simulation)?;
     Ok(ModelSetup::new(vehicle, line, speed, m.sim_config()))
 }
 
@@ -251,17 +251,18 @@ pub fn validate(a: ValidateArgs, progress: &Progress) -> Result<i32> {
         eprintln!("[2/3] simulate driven by the measured speed");
     }
     let (vehicle, line, model_inputs) = crate::cmd::simulate::load_model_with_inputs(&a.model)?;
-    let speed = crate::cmd::simulate::speed_from_run(&measured, 2.0)?;
-    let job = crate::cmd::simulate::SimRun {
+    let speed = guidance_simrun::speed_from_run(&measured, 2.0).map_err(crate::exit::simulation)?;
+    let job = guidance_simrun::SimRunJob {
         vehicle: &vehicle,
         line: &line,
         model_inputs: &model_inputs,
         speed: &speed,
-        model: &a.model,
+        config: a.model.sim_config(),
+        overrides: &a.model.set,
         speed_source: guidance_run::SpeedSource::FromRun(
             out.shown(&measured).display().to_string(),
         ),
-        extra_inputs: vec![measured.join(guidance_run::files::SPEED)],
+        speed_table: Some(measured.join(guidance_run::files::SPEED)),
         out: &simulated,
         shown: Some(&out),
     };
