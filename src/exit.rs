@@ -37,6 +37,15 @@ pub fn output(e: guidance_run::RunDirError) -> Failure {
     }
 }
 
+/// An input file that could not be used: missing (66) or malformed (65).
+pub fn input(e: guidance_input::FileError) -> Failure {
+    if e.is_not_found() {
+        Failure::NoInput(e.to_string())
+    } else {
+        Failure::Data(e.to_string())
+    }
+}
+
 /// A simulation into a run directory that failed: where the fault lies decides the code.
 pub fn simulation(e: guidance_simrun::SimRunError) -> Failure {
     use guidance_simrun::SimRunError as E;

@@ -1,6 +1,7 @@
 //! A DBC compiled for decoding: `can-dbc` parses the text; this module checks it and lays out
 //! every signal so that decoding a frame is a table lookup and a few shifts.
 
+use guidance_input::FileError;
 use std::collections::HashMap;
 use std::path::Path;
 
@@ -270,11 +271,8 @@ fn overlapping(message: &str, signals: &[SignalLayout]) -> Option<String> {
 /// Why a DBC could not be used.
 #[derive(Debug, thiserror::Error)]
 pub enum DbcLoadError {
-    #[error("{path}: cannot read: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    File(#[from] FileError),
     #[error("{path}:{line}:{col}: DBC syntax error: {message}")]
     Syntax {
         path: String,
@@ -282,8 +280,6 @@ pub enum DbcLoadError {
         col: usize,
         message: String,
     },
-    #[error("{path}: {message}")]
-    Invalid { path: String, message: String },
 }
 
 /// Messages keyed by id; standard ids through a dense table (the hot path).
@@ -299,9 +295,11 @@ const NONE: u16 = u16::MAX;
 impl Database {
     pub fn load(path: &Path) -> Result<Self, DbcLoadError> {
         let p = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|source| DbcLoadError::Io {
-            path: p.clone(),
-            source,
+        let bytes = std::fs::read(path).map_err(|source| {
+            DbcLoadError::File(FileError::Io {
+                path: p.clone(),
+                source,
+            })
         })?;
         Self::parse_bytes(bytes, &p)
     }
@@ -316,9 +314,11 @@ impl Database {
 
     pub fn parse(text: &str, path: &str) -> Result<Self, DbcLoadError> {
         let dbc = can_dbc::Dbc::try_from(text).map_err(|e| syntax_error(e, text, path))?;
-        let invalid = |message: String| DbcLoadError::Invalid {
-            path: path.to_string(),
-            message,
+        let invalid = |message: String| {
+            DbcLoadError::File(FileError::Invalid {
+                path: path.to_string(),
+                message,
+            })
         };
         let mut messages = Vec::new();
         for m in &dbc.messages {
@@ -493,10 +493,10 @@ fn syntax_error(e: can_dbc::DbcError, text: &str, path: &str) -> DbcLoadError {
             message: format!("{message} in `{src}`"),
         };
     }
-    DbcLoadError::Invalid {
+    DbcLoadError::File(FileError::Invalid {
         path: path.to_string(),
         message: e.to_string(),
-    }
+    })
 }
 
 use pest::error::LineColLocation as pest_line_col;

@@ -22,22 +22,8 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use toml::Spanned;
 
-#[derive(Debug, thiserror::Error)]
-pub enum UnitMapError {
-    #[error("{path}: cannot read: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
-    #[error("{path}:{line}: {message}")]
-    At {
-        path: String,
-        line: usize,
-        message: String,
-    },
-    #[error("{path}: {message}")]
-    Invalid { path: String, message: String },
-}
+/// A unit map's faults are those of any input file, at its TOML line where known.
+pub type UnitMapError = guidance_input::FileError;
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -132,21 +118,13 @@ pub struct UnitMap {
 impl UnitMap {
     pub fn load(path: &Path, db: &Database) -> Result<Self, UnitMapError> {
         let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| UnitMapError::Io {
-            path: p.clone(),
-            source,
-        })?;
+        let text = guidance_input::read_text(path)?;
         Self::parse(&text, &p, db)
     }
 
     pub fn parse(text: &str, path: &str, db: &Database) -> Result<Self, UnitMapError> {
-        let line_of = |span: std::ops::Range<usize>| {
-            text[..span.start.min(text.len())].matches('\n').count() + 1
-        };
-        let at = |span: std::ops::Range<usize>, message: String| UnitMapError::At {
-            path: path.to_string(),
-            line: line_of(span),
-            message,
+        let at = |span: std::ops::Range<usize>, message: String| {
+            UnitMapError::at_offset(path, text, span.start, message)
         };
         let raw: UnitMapToml = toml::from_str(text).map_err(|e| match e.span() {
             Some(span) => at(span, e.message().to_string()),

@@ -6,18 +6,14 @@
 //! are closed-form; x, y come from a table integrated once (Gauss-Legendre per cell) and
 //! interpolated with cubic Hermite on (x, y, psi), which is exact to ~1e-10 m here.
 
+use guidance_input::FileError;
 use serde::Deserialize;
 use std::path::Path;
 
 #[derive(Debug, thiserror::Error)]
 pub enum LineError {
-    #[error("{path}: cannot read: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
-    #[error("{path}: {message}")]
-    Parse { path: String, message: String },
+    #[error(transparent)]
+    File(#[from] FileError),
     #[error("{path}: segment {index} ({name}): {message}")]
     Segment {
         path: String,
@@ -158,20 +154,14 @@ const TABLE_STEP: f64 = 0.5;
 impl Line {
     pub fn load(path: &Path) -> Result<Line, LineError> {
         let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| LineError::Io {
-            path: p.clone(),
-            source,
-        })?;
+        let text = guidance_input::read_text(path)?;
         Line::parse(&text, &p)
     }
 
     /// A line file's text; `path` names it in errors.
     pub fn parse(text: &str, path: &str) -> Result<Line, LineError> {
         let p = path.to_string();
-        let file: LineFile = toml::from_str(text).map_err(|e| LineError::Parse {
-            path: p.clone(),
-            message: e.to_string(),
-        })?;
+        let file: LineFile = guidance_input::parse_toml(text, &p)?;
         let mut line = Line::from_segments(&file.name, &file.segments, &p)?;
         line.source = file.source;
         Ok(line)
@@ -179,10 +169,10 @@ impl Line {
 
     pub fn from_segments(name: &str, specs: &[SegmentSpec], path: &str) -> Result<Line, LineError> {
         if specs.is_empty() {
-            return Err(LineError::Parse {
+            return Err(LineError::File(FileError::Invalid {
                 path: path.into(),
                 message: "a line needs at least one segment".into(),
-            });
+            }));
         }
         let mut segments: Vec<Segment> = Vec::new();
         let (mut s, mut kappa, mut theta, mut psi) = (0.0, 0.0, 0.0, 0.0);

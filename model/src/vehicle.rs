@@ -2,19 +2,15 @@
 //! track frame, which magnet end hangs on which bogie, where the pendulums are, and every
 //! parameter with its unit and source. Another vehicle is another file.
 
+use guidance_input::FileError;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
 
 #[derive(Debug, thiserror::Error)]
 pub enum VehicleError {
-    #[error("{path}: cannot read: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
-    #[error("{path}: {message}")]
-    Invalid { path: String, message: String },
+    #[error(transparent)]
+    File(#[from] FileError),
     #[error("--set {key}: {message}")]
     Set { key: String, message: String },
 }
@@ -302,32 +298,36 @@ pub struct Vehicle {
 }
 
 fn take(map: &BTreeMap<String, Param>, key: &str, path: &str) -> Result<f64, VehicleError> {
-    let p = map.get(key).ok_or_else(|| VehicleError::Invalid {
-        path: path.into(),
-        message: match map
-            .keys()
-            .filter(|k| sensor_offset_unit(k).is_none())
-            .min_by_key(|k| edit_distance(k, key))
-            .filter(|k| edit_distance(k, key) <= 3)
-        {
-            Some(near) => format!("parameter {key} is missing ({near} is in the file: a typo?)"),
-            None => format!("parameter {key} is missing"),
-        },
+    let p = map.get(key).ok_or_else(|| {
+        VehicleError::File(FileError::Invalid {
+            path: path.into(),
+            message: match map
+                .keys()
+                .filter(|k| sensor_offset_unit(k).is_none())
+                .min_by_key(|k| edit_distance(k, key))
+                .filter(|k| edit_distance(k, key) <= 3)
+            {
+                Some(near) => {
+                    format!("parameter {key} is missing ({near} is in the file: a typo?)")
+                }
+                None => format!("parameter {key} is missing"),
+            },
+        })
     })?;
     if !p.value.is_finite() {
-        return Err(VehicleError::Invalid {
+        return Err(VehicleError::File(FileError::Invalid {
             path: path.into(),
             message: format!("parameter {key} is not finite"),
-        });
+        }));
     }
     if !matches!(p.source.as_str(), "paper" | "sourced" | "estimated") {
-        return Err(VehicleError::Invalid {
+        return Err(VehicleError::File(FileError::Invalid {
             path: path.into(),
             message: format!(
                 "parameter {key}: source must be paper, sourced or estimated, got \"{}\"",
                 p.source
             ),
-        });
+        }));
     }
     Ok(p.value)
 }
@@ -391,10 +391,10 @@ impl Params {
                 .min_by_key(|n| edit_distance(n, k))
                 .cloned()
                 .unwrap_or_default();
-            return Err(VehicleError::Invalid {
+            return Err(VehicleError::File(FileError::Invalid {
                 path: path.into(),
                 message: format!("parameter {k} is not one the model reads (did you mean {near}?)"),
-            });
+            }));
         }
         let positive = [
             ("frame_spacing_m", p.frame_spacing_m),
@@ -416,17 +416,17 @@ impl Params {
         ];
         for (k, v) in positive {
             if v <= 0.0 {
-                return Err(VehicleError::Invalid {
+                return Err(VehicleError::File(FileError::Invalid {
                     path: path.into(),
                     message: format!("parameter {k} must be positive, got {v}"),
-                });
+                }));
             }
         }
         if p.load_split.abs() >= 1.0 {
-            return Err(VehicleError::Invalid {
+            return Err(VehicleError::File(FileError::Invalid {
                 path: path.into(),
                 message: format!("load_split must be within (-1, 1), got {}", p.load_split),
-            });
+            }));
         }
         Ok(p)
     }
@@ -453,18 +453,12 @@ fn edit_distance(a: &str, b: &str) -> usize {
 impl Vehicle {
     pub fn load(path: &Path) -> Result<Vehicle, VehicleError> {
         let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| VehicleError::Io {
-            path: p.clone(),
-            source,
-        })?;
+        let text = guidance_input::read_text(path)?;
         Vehicle::parse(&text, &p)
     }
 
     pub fn parse(text: &str, path: &str) -> Result<Vehicle, VehicleError> {
-        let file: VehicleToml = toml::from_str(text).map_err(|e| VehicleError::Invalid {
-            path: path.into(),
-            message: e.to_string(),
-        })?;
+        let file: VehicleToml = guidance_input::parse_toml(text, path)?;
         Vehicle::build(file.name, file.topology, file.parameters, path)
     }
 
@@ -474,9 +468,11 @@ impl Vehicle {
         table: BTreeMap<String, Param>,
         path: &str,
     ) -> Result<Vehicle, VehicleError> {
-        let inv = |message: String| VehicleError::Invalid {
-            path: path.into(),
-            message,
+        let inv = |message: String| {
+            VehicleError::File(FileError::Invalid {
+                path: path.into(),
+                message,
+            })
         };
         let params = Params::from_table(&table, path)?;
         let frame = |n: &str| {

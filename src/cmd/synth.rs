@@ -38,24 +38,10 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
     let (vehicle, line) = crate::cmd::simulate::load_model(&a.model)?;
     let (db, _) = crate::cmd::ingest::load_dbc(&a.dbc)?;
     let (map, _) = crate::cmd::ingest::load_map(&a.map, &db)?;
-    let samples = profile::load(&a.profile).map_err(|e| match e {
-        profile::ProfileError::Io { ref source, .. }
-            if source.kind() == std::io::ErrorKind::NotFound =>
-        {
-            Failure::NoInput(e.to_string())
-        }
-        e => Failure::Data(e.to_string()),
-    })?;
+    let samples = profile::load(&a.profile).map_err(crate::exit::input)?;
     let speed = profile::profile(&samples)
         .map_err(|e| Failure::Data(format!("{}: {e}", a.profile.display())))?;
-    let truth = Truth::load(&a.truth).map_err(|e| match e {
-        guidance_synth::truth::TruthError::Io { ref source, .. }
-            if source.kind() == std::io::ErrorKind::NotFound =>
-        {
-            Failure::NoInput(e.to_string())
-        }
-        e => Failure::Data(e.to_string()),
-    })?;
+    let truth = Truth::load(&a.truth).map_err(crate::exit::input)?;
     let bar = progress.steps(1000, "synth");
     let s = synthesize(&vehicle, &line, &speed, &truth, &db, &map, a.seed, |f| {
         bar.set_position((f * 1000.0) as u64)

@@ -5,22 +5,8 @@ use guidance_model::SpeedProfile;
 use serde::Deserialize;
 use std::path::Path;
 
-#[derive(Debug, thiserror::Error)]
-pub enum ProfileError {
-    #[error("{path}: cannot read: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
-    #[error("{path}:{line}: {message}")]
-    At {
-        path: String,
-        line: usize,
-        message: String,
-    },
-    #[error("{path}: {message}")]
-    Invalid { path: String, message: String },
-}
+/// A profile's faults are those of any input file, at its CSV line where known.
+pub type ProfileError = guidance_input::FileError;
 
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, tag = "kind", rename_all = "lowercase")]
@@ -76,10 +62,7 @@ pub fn samples_from_phases(phases: &[Phase]) -> Result<Vec<(f64, f64)>, String> 
 
 pub fn load(path: &Path) -> Result<Vec<(f64, f64)>, ProfileError> {
     let p = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| ProfileError::Io {
-        path: p.clone(),
-        source,
-    })?;
+    let text = guidance_input::read_text(path)?;
     if path.extension().is_some_and(|e| e == "csv") {
         let mut out = Vec::new();
         for (i, line) in text.lines().enumerate() {
@@ -107,10 +90,7 @@ pub fn load(path: &Path) -> Result<Vec<(f64, f64)>, ProfileError> {
         }
         return Ok(out);
     }
-    let file: ProfileToml = toml::from_str(&text).map_err(|e| ProfileError::Invalid {
-        path: p.clone(),
-        message: e.to_string(),
-    })?;
+    let file: ProfileToml = guidance_input::parse_toml(&text, &p)?;
     samples_from_phases(&file.phases).map_err(|message| ProfileError::Invalid { path: p, message })
 }
 

@@ -37,28 +37,14 @@ pub struct Truth {
     pub spike_mm: Option<f64>,
 }
 
-#[derive(Debug, thiserror::Error)]
-pub enum TruthError {
-    #[error("{path}: cannot read: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
-    #[error("{path}: {message}")]
-    Invalid { path: String, message: String },
-}
+/// A truth file's faults are those of any input file.
+pub type TruthError = guidance_input::FileError;
 
 impl Truth {
     pub fn load(path: &Path) -> Result<Truth, TruthError> {
         let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| TruthError::Io {
-            path: p.clone(),
-            source,
-        })?;
-        let t: Truth = toml::from_str(&text).map_err(|e| TruthError::Invalid {
-            path: p.clone(),
-            message: e.to_string(),
-        })?;
+        let text = guidance_input::read_text(path)?;
+        let t: Truth = guidance_input::parse_toml(&text, &p)?;
         t.check()
             .map_err(|message| TruthError::Invalid { path: p, message })?;
         Ok(t)
