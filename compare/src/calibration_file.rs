@@ -8,6 +8,22 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
 
+impl CalibrationFile {
+    /// New gains or firmware come as a new vehicle file: a note that the calibration predates
+    /// `vehicle_file` (whose contents hash to `sha256`), or `None` if it is the same file or the
+    /// calibration does not record one.
+    pub fn vehicle_changed(&self, vehicle_file: &str, sha256: &str) -> Option<String> {
+        let then = self.vehicle_sha256.as_deref()?;
+        (then != sha256).then(|| {
+            format!(
+                "{vehicle_file} has changed since the calibration (sha256 {} then, {} now): the calibrated parameters are applied to the new file",
+                &then[..12.min(then.len())],
+                &sha256[..12.min(sha256.len())]
+            )
+        })
+    }
+}
+
 /// A sensor's installation offset as the calibration found it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct OffsetEntry {
@@ -82,5 +98,19 @@ mod tests {
         let back: CalibrationFile = serde_json::from_str(&f.to_json()).unwrap();
         assert_eq!(back.parameters, f.parameters);
         assert_eq!(back.lag_s, 0.01);
+    }
+
+    #[test]
+    fn a_calibration_of_an_older_vehicle_file_says_so() {
+        let mut f: CalibrationFile =
+            serde_json::from_str(r#"{"vehicle": "tr08", "parameters": {}}"#).unwrap();
+        assert_eq!(f.vehicle_changed("v.toml", "abc"), None);
+        f.vehicle_sha256 = Some("0123456789abcdef".into());
+        assert_eq!(f.vehicle_changed("v.toml", "0123456789abcdef"), None);
+        let note = f.vehicle_changed("v.toml", "fedcba9876543210").unwrap();
+        assert!(
+            note.starts_with("v.toml has changed since the calibration (sha256 0123456789ab then, fedcba987654 now)"),
+            "{note}"
+        );
     }
 }

@@ -10,8 +10,8 @@ use crate::record::{Record, Reject};
 use crate::unit_channels::UnitChannels;
 use crate::unit_map::UnitMap;
 use guidance_run::{
-    files, FrameColumns, FrameRow, InputFile, Manifest, MessageColumns, MessageTables,
-    RejectColumns, RunDirError, RunDirWriter, RunKind, SignalCell, Table,
+    files, FrameColumns, FrameRow, InputFile, Manifest, MeasuredDetails, MessageColumns,
+    MessageTables, RejectColumns, RunDirError, RunDirWriter, RunKind, SignalCell, Table,
 };
 use std::collections::BTreeMap;
 
@@ -268,16 +268,17 @@ impl<'a> MeasuredRun<'a> {
         ] {
             m.counts.insert(k.into(), v);
         }
-        m.details = serde_json::json!({
-            "format": facts.format.name(),
-            "buses": self.buses.names(),
-            "undecoded_by_reason": c.undecoded,
-            "rejects_by_reason": c.rejects_by_reason,
-            "lost_frames_per_unit": c.lost_frames_per_unit,
-        });
-        if let Some(why) = facts.unit_view_note {
-            m.details["unit_view"] = why.into();
-        }
+        let by_code =
+            |m: &BTreeMap<&'static str, u64>| m.iter().map(|(k, v)| (k.to_string(), *v)).collect();
+        let details = MeasuredDetails {
+            buses: self.buses.names().to_vec(),
+            format: facts.format.name().into(),
+            lost_frames_per_unit: c.lost_frames_per_unit.clone(),
+            rejects_by_reason: by_code(&c.rejects_by_reason),
+            undecoded_by_reason: by_code(&c.undecoded),
+            unit_view: facts.unit_view_note.map(str::to_string),
+        };
+        m.details = serde_json::to_value(&details).expect("measured details are plain data");
         m.write(&dir.path(files::MANIFEST))
             .map_err(|e| RunDirError::io(&dir.path(files::MANIFEST), "cannot write manifest", e))?;
         let out = dir.commit()?;

@@ -20,8 +20,8 @@ pub use dir::{
 };
 pub use frames_table::{read_frames, FrameColumns, FrameRow, StoredFrame};
 pub use manifest::{
-    HashingReader, InputFile, InputRole, Manifest, RunKind, SegmentRecord, SimulatedDetails,
-    SpeedSource,
+    HashingReader, InputFile, InputRole, Manifest, MeasuredDetails, RunKind, SegmentRecord,
+    SimulatedDetails, SpeedSource,
 };
 pub use message_tables::{MessageColumns, MessageTables, SignalCell};
 pub use model_tables::{BodyColumns, BodyRow, EdgeColumns, EdgeRow, MagnetEnd};

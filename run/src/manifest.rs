@@ -138,6 +138,22 @@ impl<R: Read> Read for HashingReader<R> {
     }
 }
 
+/// The `details` of a measured run: what the log held besides its counts.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct MeasuredDetails {
+    /// The bus names, in the order the log met them.
+    pub buses: Vec<String>,
+    /// The log's format (`candump`, `asc`, `mcap`, `blf`, `mf4`).
+    pub format: String,
+    /// Frames each unit's rolling counter says were lost (units with a counter only).
+    pub lost_frames_per_unit: BTreeMap<String, u64>,
+    pub rejects_by_reason: BTreeMap<String, u64>,
+    pub undecoded_by_reason: BTreeMap<String, u64>,
+    /// Why there is no unit view (a DBC without a unit map), if there is none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub unit_view: Option<String>,
+}
+
 /// What made a run directory.
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "lowercase")]
@@ -186,6 +202,14 @@ impl Manifest {
     pub fn simulated_details(&self) -> Result<SimulatedDetails, String> {
         if self.kind != RunKind::Simulated {
             return Err(format!("a {} run, not a simulated one", self.kind));
+        }
+        serde_json::from_value(self.details.clone()).map_err(|e| format!("details: {e}"))
+    }
+
+    /// The typed details of a measured run.
+    pub fn measured_details(&self) -> Result<MeasuredDetails, String> {
+        if self.kind != RunKind::Measured {
+            return Err(format!("a {} run, not a measured one", self.kind));
         }
         serde_json::from_value(self.details.clone()).map_err(|e| format!("details: {e}"))
     }
@@ -249,5 +273,30 @@ mod tests {
         .unwrap();
         assert_eq!(old.input(InputRole::Line, 1).unwrap().path, "l");
         assert!(!serde_json::to_string(&old).unwrap().contains("role"));
+    }
+
+    #[test]
+    fn a_measured_manifest_reads_its_typed_details() {
+        // As ingest wrote them before the type (a json! literal), with a unit view note.
+        let text = r#"{"tool":"guidance","version":"0","kind":"measured","inputs":[],"start_unix_ns":null,"t_first_s":0,"t_last_s":1,"counts":{},
+            "details":{"buses":["can0"],"format":"candump","lost_frames_per_unit":{"t1-lf":2},"rejects_by_reason":{"bad_id":1},"undecoded_by_reason":{"unknown_id":3},"unit_view":"no map"}}"#;
+        let m: Manifest = serde_json::from_str(text).unwrap();
+        let d = m.measured_details().unwrap();
+        assert_eq!((d.format.as_str(), d.buses.len()), ("candump", 1));
+        assert_eq!(d.lost_frames_per_unit["t1-lf"], 2);
+        assert_eq!(d.undecoded_by_reason["unknown_id"], 3);
+        assert_eq!(d.unit_view.as_deref(), Some("no map"));
+        // Written back, the same JSON (a unit view is left out where there is none).
+        assert_eq!(serde_json::to_value(&d).unwrap(), m.details);
+        let plain = MeasuredDetails {
+            unit_view: None,
+            ..d
+        };
+        assert!(serde_json::to_value(&plain)
+            .unwrap()
+            .get("unit_view")
+            .is_none());
+        let sim = Manifest::new(RunKind::Simulated);
+        assert!(sim.measured_details().unwrap_err().contains("simulated"));
     }
 }

@@ -91,32 +91,15 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
     )
     .map_err(classify)?;
     bar.finish_and_clear();
-    if r.baseline
-        .as_ref()
-        .is_some_and(|b| b.iter().any(|u| u.worse))
-        && r.status == Status::Ok
-    {
-        r.status = Status::Watch;
-        r.notes
-            .push("Watch: some units come closer to the rail than in the baseline run.".into());
-    }
     if let Some(p) = &calibration_path {
         r.notes.push(format!("calibration: {}", p.display()));
     }
-    // New gains or firmware come as a new vehicle file: say the calibration predates it.
-    let hash = Some(model_inputs[0].sha256.clone());
-    if let (Some(c), Some(h)) = (
-        calibration.as_ref().and_then(|c| c.vehicle_sha256.as_ref()),
-        hash,
-    ) {
-        if *c != h {
-            r.notes.push(format!(
-                "{} has changed since the calibration (sha256 {} then, {} now): the calibrated parameters are applied to the new file",
-                a.model.vehicle.display(),
-                &c[..12.min(c.len())],
-                &h[..12]
-            ));
-        }
+    let vehicle_file = a.model.vehicle.display().to_string();
+    if let Some(note) = calibration
+        .as_ref()
+        .and_then(|c| c.vehicle_changed(&vehicle_file, &model_inputs[0].sha256))
+    {
+        r.notes.push(note);
     }
     let summary =
         risk_report::write(out.partial(), &r, &a.run.display().to_string()).map_err(classify)?;

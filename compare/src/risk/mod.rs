@@ -287,7 +287,13 @@ pub fn risk(
             )?)
         }
     };
-    let status = ends.iter().map(|e| e.status).max().unwrap_or(Status::Ok);
+    let mut status = ends.iter().map(|e| e.status).max().unwrap_or(Status::Ok);
+    // A unit closer to the rail than in the baseline run is worth a look even where every
+    // end keeps its margin.
+    if status == Status::Ok && baseline.as_ref().is_some_and(|b| b.iter().any(|u| u.worse)) {
+        status = Status::Watch;
+        notes.push("Watch: some units come closer to the rail than in the baseline run.".into());
+    }
     let layout = vehicle
         .magnets
         .iter()
