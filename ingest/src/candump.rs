@@ -6,7 +6,7 @@
 
 use crate::frame::{dlc_for_len, BusNames, CanFrame, MAX_DATA};
 use crate::record::{Reject, RejectKind};
-use crate::text::{hex_nibble, parse_hex_u32, parse_seconds_ns};
+use crate::text::{decode_hex_bytes, hex_nibble, next_field, parse_hex_u32, parse_seconds_ns};
 
 const CAN_ERR_FLAG: u32 = 0x2000_0000;
 const CANFD_BRS: u8 = 0x01;
@@ -34,9 +34,8 @@ pub fn parse_line(line: &[u8], lineno: u64, buses: &mut BusNames) -> Result<CanF
     })?;
     let rest = &rest[close + 1..];
 
-    let mut parts = rest
-        .split(|&b| b == b' ' || b == b'\t')
-        .filter(|f| !f.is_empty());
+    let mut at = 0;
+    let mut parts = std::iter::from_fn(|| next_field(rest, &mut at));
     let iface = parts.next().ok_or_else(|| {
         reject(
             RejectKind::BadSyntax,
@@ -143,35 +142,16 @@ pub fn parse_line(line: &[u8], lineno: u64, buses: &mut BusNames) -> Result<CanF
             data = &data[..p];
         }
     }
-    // '.' separators are allowed by canplayer's input syntax.
-    let mut n = 0usize;
-    let mut hi: Option<u8> = None;
     let max = if frame.fd { MAX_DATA } else { 8 };
-    for &b in data {
-        if b == b'.' {
-            continue;
+    let n = match decode_hex_bytes(data, &mut frame.data[..max]) {
+        Some(n) => n,
+        None => {
+            // Not plain hex that fits: '.' separators, or a fault to name.
+            frame.data = [0; MAX_DATA];
+            payload_with_separators(data, &mut frame.data[..max])
+                .map_err(|(kind, detail)| reject(kind, detail))?
         }
-        let v = hex_nibble(b).ok_or_else(|| reject(RejectKind::BadHex, "data is not hex"))?;
-        match hi.take() {
-            None => hi = Some(v),
-            Some(h) => {
-                if n == max {
-                    return Err(reject(
-                        RejectKind::BadLength,
-                        "payload longer than the frame type allows",
-                    ));
-                }
-                frame.data[n] = (h << 4) | v;
-                n += 1;
-            }
-        }
-    }
-    if hi.is_some() {
-        return Err(reject(
-            RejectKind::OddNibbles,
-            "data has an odd number of hex digits",
-        ));
-    }
+    };
     if raw_dlc.is_some() && n != 8 {
         return Err(reject(
             RejectKind::BadLength,
@@ -189,6 +169,42 @@ pub fn parse_line(line: &[u8], lineno: u64, buses: &mut BusNames) -> Result<CanF
         })?,
     };
     Ok(frame)
+}
+
+/// A payload that may carry '.' separators (canplayer's input syntax allows them), byte by
+/// byte, with the first fault found.
+fn payload_with_separators(
+    data: &[u8],
+    out: &mut [u8],
+) -> Result<usize, (RejectKind, &'static str)> {
+    let mut n = 0usize;
+    let mut hi: Option<u8> = None;
+    for &b in data {
+        if b == b'.' {
+            continue;
+        }
+        let v = hex_nibble(b).ok_or((RejectKind::BadHex, "data is not hex"))?;
+        match hi.take() {
+            None => hi = Some(v),
+            Some(h) => {
+                if n == out.len() {
+                    return Err((
+                        RejectKind::BadLength,
+                        "payload longer than the frame type allows",
+                    ));
+                }
+                out[n] = (h << 4) | v;
+                n += 1;
+            }
+        }
+    }
+    if hi.is_some() {
+        return Err((
+            RejectKind::OddNibbles,
+            "data has an odd number of hex digits",
+        ));
+    }
+    Ok(n)
 }
 
 /// Writes a frame as a `candump -l` line (the inverse of [`parse_line`]).

@@ -80,15 +80,29 @@ pub fn len_for_dlc(dlc: u8, fd: bool) -> Option<usize> {
 #[derive(Clone, Debug, Default)]
 pub struct BusNames {
     names: Vec<String>,
+    /// The names as the log spelled them: a name that is not UTF-8 is shown lossily but must
+    /// still be found again.
+    raw: Vec<Vec<u8>>,
+    /// The last bus interned: consecutive frames are mostly on one bus.
+    last: usize,
 }
 
 impl BusNames {
+    #[inline]
     pub fn intern(&mut self, name: &[u8]) -> u16 {
-        if let Some(i) = self.names.iter().position(|n| n.as_bytes() == name) {
-            return i as u16;
+        if self.raw.get(self.last).is_some_and(|n| n == name) {
+            return self.last as u16;
         }
-        self.names.push(String::from_utf8_lossy(name).into_owned());
-        (self.names.len() - 1) as u16
+        let i = match self.raw.iter().position(|n| n == name) {
+            Some(i) => i,
+            None => {
+                self.names.push(String::from_utf8_lossy(name).into_owned());
+                self.raw.push(name.to_vec());
+                self.raw.len() - 1
+            }
+        };
+        self.last = i;
+        i as u16
     }
 
     pub fn name(&self, bus: u16) -> &str {
@@ -103,6 +117,17 @@ impl BusNames {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_bus_is_interned_once_even_when_its_name_is_not_utf8() {
+        let mut b = BusNames::default();
+        assert_eq!(b.intern(b"can0"), 0);
+        assert_eq!(b.intern(b"can\xff"), 1);
+        assert_eq!(b.intern(b"can0"), 0);
+        assert_eq!(b.intern(b"can\xff"), 1);
+        assert_eq!(b.names().len(), 2);
+        assert_eq!(b.name(1), "can\u{fffd}");
+    }
 
     #[test]
     fn fd_lengths_round_trip_through_dlc() {

@@ -119,7 +119,7 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
             let mut reader = std::io::BufReader::with_capacity(
                 1 << 16,
                 CountingReader {
-                    inner: HashingReader::new(file),
+                    inner: HashingReader::on_thread(file),
                     read: &read,
                 },
             );
@@ -180,7 +180,7 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
             let file = std::fs::File::open(job.log).map_err(io)?;
             let mut lineno = 0u64;
             let mut asc = AscParser::default();
-            let mut reader = HashingReader::new(file);
+            let mut reader = HashingReader::on_thread(file);
             let bytes = crate::text::for_each_line(
                 &mut reader,
                 |line, bytes| {

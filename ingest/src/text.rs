@@ -1,13 +1,46 @@
 //! Byte-level helpers shared by the text log readers (no allocation on the hot path).
 
+/// Each byte's value as a hex digit, or `NOT_HEX`.
+static HEX_VALUE: [u8; 256] = {
+    let mut t = [NOT_HEX; 256];
+    let mut i = 0;
+    while i < 10 {
+        t[b'0' as usize + i] = i as u8;
+        i += 1;
+    }
+    let mut i = 0;
+    while i < 6 {
+        t[b'a' as usize + i] = 10 + i as u8;
+        t[b'A' as usize + i] = 10 + i as u8;
+        i += 1;
+    }
+    t
+};
+const NOT_HEX: u8 = 0xff;
+
 #[inline]
 pub fn hex_nibble(b: u8) -> Option<u8> {
-    match b {
-        b'0'..=b'9' => Some(b - b'0'),
-        b'a'..=b'f' => Some(b - b'a' + 10),
-        b'A'..=b'F' => Some(b - b'A' + 10),
-        _ => None,
+    let v = HEX_VALUE[b as usize];
+    (v != NOT_HEX).then_some(v)
+}
+
+/// An even run of hex digits into `out`, two digits a byte: the number of bytes, or `None`
+/// if a byte is not a hex digit, the count is odd or `out` is too short (`out` may then hold
+/// part of the bytes). The line readers' fast path; they explain a `None` with a slower pass.
+#[inline]
+pub fn decode_hex_bytes(hex: &[u8], out: &mut [u8]) -> Option<usize> {
+    let n = hex.len() / 2;
+    if hex.len() % 2 != 0 || n > out.len() {
+        return None;
     }
+    let mut seen = 0u8;
+    for (o, pair) in out.iter_mut().zip(hex.chunks_exact(2)) {
+        let (hi, lo) = (HEX_VALUE[pair[0] as usize], HEX_VALUE[pair[1] as usize]);
+        // A digit is at most 0x0f: any high bit marks a byte that is not one.
+        seen |= hi | lo;
+        *o = (hi << 4) | (lo & 0x0f);
+    }
+    (seen & 0xf0 == 0).then_some(n)
 }
 
 /// Hex digits to an integer; `None` on an empty field, a non-hex digit or overflow past 32 bits.
@@ -69,6 +102,23 @@ pub fn parse_seconds_ns(s: &[u8]) -> Option<i64> {
     }
     let v = secs.checked_mul(1_000_000_000)?.checked_add(ns)?;
     Some(if neg { -v } else { v })
+}
+
+/// The field of `s` that starts at or after `*at` (fields split by spaces and tabs), moving
+/// `*at` past it; `None` when only blanks are left.
+#[inline]
+pub fn next_field<'a>(s: &'a [u8], at: &mut usize) -> Option<&'a [u8]> {
+    let blank = |b: u8| b == b' ' || b == b'\t';
+    let mut i = *at;
+    while i < s.len() && blank(s[i]) {
+        i += 1;
+    }
+    let start = i;
+    while i < s.len() && !blank(s[i]) {
+        i += 1;
+    }
+    *at = i;
+    (i > start).then(|| &s[start..i])
 }
 
 /// Splits on ASCII spaces and tabs, skipping empty fields.
@@ -136,6 +186,44 @@ pub fn for_each_line<E>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn hex_bytes_agree_with_the_digits_one_by_one() {
+        // Every byte as each digit of a pair: only the 22 hex digits decode, to their value.
+        for a in 0..=255u8 {
+            for b in [b'0', b'f', b'G', a] {
+                let mut out = [0u8; 1];
+                let want = match (hex_nibble(a), hex_nibble(b)) {
+                    (Some(h), Some(l)) => Some(h * 16 + l),
+                    _ => None,
+                };
+                let got = decode_hex_bytes(&[a, b], &mut out).map(|_| out[0]);
+                assert_eq!(got, want, "{a:#x} {b:#x}");
+            }
+        }
+        assert_eq!(hex_nibble(b'a'), Some(10));
+        assert_eq!(hex_nibble(b'F'), Some(15));
+        assert_eq!(hex_nibble(b'g'), None);
+        let mut out = [0u8; 8];
+        assert_eq!(decode_hex_bytes(b"DEADbeef0102", &mut out), Some(6));
+        assert_eq!(&out[..6], &[0xde, 0xad, 0xbe, 0xef, 1, 2]);
+        assert_eq!(decode_hex_bytes(b"ABC", &mut out), None);
+        assert_eq!(decode_hex_bytes(&[b'0'; 18], &mut out), None);
+        assert_eq!(decode_hex_bytes(b"", &mut out), Some(0));
+    }
+
+    #[test]
+    fn fields_split_on_runs_of_blanks() {
+        let s = b"  can0\t 123#00  R ";
+        let mut at = 0;
+        assert_eq!(next_field(s, &mut at), Some(&b"can0"[..]));
+        assert_eq!(next_field(s, &mut at), Some(&b"123#00"[..]));
+        assert_eq!(next_field(s, &mut at), Some(&b"R"[..]));
+        assert_eq!(next_field(s, &mut at), None);
+        assert_eq!(next_field(s, &mut at), None);
+        let collected: Vec<&[u8]> = fields(s).collect();
+        assert_eq!(collected, [&b"can0"[..], b"123#00", b"R"]);
+    }
 
     #[test]
     fn seconds_parse_exactly() {

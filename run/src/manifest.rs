@@ -100,29 +100,68 @@ pub struct SimulatedDetails {
 /// entry (ingest reads each log once, not once to hash and once to parse).
 pub struct HashingReader<R> {
     inner: R,
-    hasher: Sha256,
+    hasher: Hasher,
     bytes: u64,
+}
+
+enum Hasher {
+    Inline(Sha256),
+    /// Blocks go to a thread of their own, which hashes while the reader's caller parses
+    /// (sha256 was 8 % of a text ingest's main thread).
+    Thread {
+        tx: std::sync::mpsc::SyncSender<Vec<u8>>,
+        worker: std::thread::JoinHandle<Sha256>,
+    },
 }
 
 impl<R: Read> HashingReader<R> {
     pub fn new(inner: R) -> Self {
         HashingReader {
             inner,
-            hasher: Sha256::new(),
+            hasher: Hasher::Inline(Sha256::new()),
+            bytes: 0,
+        }
+    }
+
+    /// As [`new`](Self::new), hashing on a thread of its own; for large reads (each read is
+    /// copied once to the thread). Falls back to hashing inline if no thread can start.
+    pub fn on_thread(inner: R) -> Self {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<u8>>(4);
+        let worker = std::thread::Builder::new()
+            .name("sha256".into())
+            .spawn(move || {
+                let mut h = Sha256::new();
+                for block in rx {
+                    h.update(&block);
+                }
+                h
+            });
+        let hasher = match worker {
+            Ok(worker) => Hasher::Thread { tx, worker },
+            Err(_) => Hasher::Inline(Sha256::new()),
+        };
+        HashingReader {
+            inner,
+            hasher,
             bytes: 0,
         }
     }
 
     /// The entry for `path`, covering every byte read so far.
     pub fn finish(self, path: &Path) -> InputFile {
+        let digest = match self.hasher {
+            Hasher::Inline(h) => h.finalize(),
+            Hasher::Thread { tx, worker } => {
+                drop(tx);
+                worker
+                    .join()
+                    .expect("the sha256 thread only hashes")
+                    .finalize()
+            }
+        };
         InputFile {
             path: path.display().to_string(),
-            sha256: self
-                .hasher
-                .finalize()
-                .iter()
-                .map(|b| format!("{b:02x}"))
-                .collect(),
+            sha256: digest.iter().map(|b| format!("{b:02x}")).collect(),
             bytes: self.bytes,
             role: None,
         }
@@ -132,7 +171,15 @@ impl<R: Read> HashingReader<R> {
 impl<R: Read> Read for HashingReader<R> {
     fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
         let n = self.inner.read(buf)?;
-        self.hasher.update(&buf[..n]);
+        match &mut self.hasher {
+            Hasher::Inline(h) => h.update(&buf[..n]),
+            Hasher::Thread { tx, .. } => {
+                if n > 0 {
+                    // The thread lives until `finish`, so the send cannot fail before it.
+                    let _ = tx.send(buf[..n].to_vec());
+                }
+            }
+        }
         self.bytes += n as u64;
         Ok(n)
     }
@@ -254,6 +301,26 @@ impl Manifest {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn hashing_on_a_thread_gives_the_inline_digest() {
+        // 3 MB in reads of odd sizes; the known digest of the empty input as a fixed point.
+        let data: Vec<u8> = (0..3_000_000u32).map(|k| (k * 7 + k / 251) as u8).collect();
+        let read_all = |mut r: HashingReader<&[u8]>| {
+            let mut buf = [0u8; 7919];
+            while r.read(&mut buf).unwrap() > 0 {}
+            r.finish(Path::new("x"))
+        };
+        let inline = read_all(HashingReader::new(&data[..]));
+        let threaded = read_all(HashingReader::on_thread(&data[..]));
+        assert_eq!(inline, threaded);
+        assert_eq!(threaded.bytes, 3_000_000);
+        let empty = read_all(HashingReader::on_thread(&[][..]));
+        assert_eq!(
+            empty.sha256,
+            "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855"
+        );
+    }
 
     #[test]
     fn inputs_are_found_by_role_and_older_manifests_by_position() {
