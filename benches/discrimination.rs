@@ -91,6 +91,14 @@ fn main() {
         });
     }
     cases.push(Case {
+        name: "t3-rb reading drifts 0.5 mm".into(),
+        truth: format!("{NOISE}{OFFSETS}[reported_gap_drift_mm]\nt3-rb = 0.5\n"),
+        profile: p1.clone(),
+        seed: 53,
+        line: None,
+        gross: true,
+    });
+    cases.push(Case {
         name: "radius 500 for 400 m".into(),
         truth: format!("{NOISE}{OFFSETS}"),
         profile: p1.clone(),

@@ -101,6 +101,13 @@ pub fn synthesize(
         v.set(&sensor_offset_key(unit), *mm)
             .map_err(|e| SynthError::Truth(e.to_string()))?;
     }
+    for (unit, mm) in &truth.reported_gap_drift_mm {
+        if v.unit_index(unit).is_none() || !mm.is_finite() {
+            return Err(SynthError::Truth(format!(
+                "reported_gap_drift_mm.{unit} = {mm}: need a control unit of the vehicle and a finite drift"
+            )));
+        }
+    }
     let rate_hz = 100.0;
     let config = SimConfig {
         rate_hz,
@@ -133,9 +140,16 @@ pub fn synthesize(
             };
         let mut counter = 0u64;
         let modulus = ch.counter_modulus.max(1);
+        let drift_mm = truth
+            .reported_gap_drift_mm
+            .get(&unit.name)
+            .copied()
+            .unwrap_or(0.0);
+        let run_s = (t_last - t_first).max(f64::MIN_POSITIVE);
         while t <= t_last + 1e-9 {
             let gap = interp(&sim, t, |s| s.obs.sensor_gap_m[u]) * 1e3
-                + truth.gap_noise_mm.unwrap_or(0.0) * r.normal();
+                + truth.gap_noise_mm.unwrap_or(0.0) * r.normal()
+                + drift_mm * (t - t_first) / run_s;
             let current = interp(&sim, t, |s| s.obs.current_a[u])
                 + truth.current_noise_a.unwrap_or(0.0) * r.normal();
             let voltage = interp(&sim, t, |s| s.obs.voltage_v[u]);

@@ -17,6 +17,11 @@ pub struct Truth {
     /// Gap-sensor installation offset per unit (mm): sensor reads true gap + offset.
     #[serde(default)]
     pub sensor_offset_mm: BTreeMap<String, f64>,
+    /// A gap reading that drifts (mm at the run's end, linear from 0 at its start) in the
+    /// reporting path only: the controller still sees the true reading, so only the logged gap
+    /// moves, as a failing sensor converter or a drifting telemetry scale would.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub reported_gap_drift_mm: BTreeMap<String, f64>,
     /// Any other vehicle parameter the run differs in (e.g. controller gains `kp_v_per_m`).
     #[serde(default)]
     pub parameters: BTreeMap<String, f64>,

@@ -190,3 +190,49 @@ fn the_same_seed_gives_the_same_frames_and_another_seed_does_not() {
     assert!(a.frames == b.frames);
     assert!(a.frames != c.frames);
 }
+
+#[test]
+fn a_reported_drift_moves_only_that_units_logged_gap_linearly() {
+    let fx = fixture();
+    let base = Truth {
+        gap_noise_mm: Some(0.02),
+        update_interval_ms: Some([100.0, 200.0]),
+        ..Truth::default()
+    };
+    let mut drifting = base.clone();
+    drifting.reported_gap_drift_mm.insert("t3-rb".into(), 0.5);
+    let (a, b) = (short_run(&fx, &base, 7), short_run(&fx, &drifting, 7));
+    assert_eq!(a.transmitted.len(), b.transmitted.len());
+    let t_end = a.sim.samples.last().unwrap().t_s - a.sim.samples[0].t_s;
+    for (x, y) in a.transmitted.iter().zip(&b.transmitted) {
+        // Same seed, same noise: the difference is the drift alone, by hand 0.5 mm * t / T.
+        let want = if x.unit == "t3-rb" {
+            0.5 * x.t_s / t_end
+        } else {
+            0.0
+        };
+        assert!(
+            (y.gap_mm - x.gap_mm - want).abs() < 1e-9,
+            "{} at {}",
+            x.unit,
+            x.t_s
+        );
+        assert_eq!(x.current_a, y.current_a);
+    }
+    let mut bad = base.clone();
+    bad.reported_gap_drift_mm.insert("t9-lf".into(), 0.5);
+    let speed = profile(&samples_from_phases(&[Phase::Hold { duration_s: 1.0 }]).unwrap()).unwrap();
+    let e = synthesize(
+        &fx.vehicle,
+        &fx.line,
+        &speed,
+        &bad,
+        &fx.db,
+        &fx.map,
+        1,
+        |_| {},
+    )
+    .err()
+    .unwrap();
+    assert!(e.to_string().contains("t9-lf"), "{e}");
+}

@@ -631,7 +631,7 @@ fn failing(summary: &serde_json::Value) -> std::collections::BTreeMap<String, St
 
 /// A small discrimination grid on the shared synthetic run: the exact model passes (every
 /// unit's misfit near its noise), and each gross error fails and is named: a dead sensor, a
-/// left/right pair swapped in the unit map, currents scaled by a wrong DBC factor, a line of
+/// sensor drifting linearly, a left/right pair swapped in the unit map, currents scaled by a wrong DBC factor, a line of
 /// another radius. The whole confusion table is `cargo bench --bench discrimination`.
 #[test]
 fn gates_pass_the_exact_model_and_name_each_gross_error() {
@@ -676,6 +676,19 @@ fn gates_pass_the_exact_model_and_name_each_gross_error() {
     assert!(
         f.get("t2-lf").is_some_and(|t| t.contains("gap_mm")),
         "dead t2-lf not named: {f:?}"
+    );
+    // One sensor drifting: t3-rb's logged gap 0.5 mm high by the run's end, linearly from 0
+    // (in the reporting path: the controller and its current do not see it).
+    let f = run("drift", &|mut rows| {
+        let t_end = rows.iter().map(|r| r.t_s).fold(0.0, f64::max);
+        rows.iter_mut()
+            .filter(|r| r.unit == "t3-rb")
+            .for_each(|r| r.gap_mm = r.gap_mm.map(|g| g + 0.5 * r.t_s / t_end));
+        rows
+    });
+    assert!(
+        f.get("t3-rb").is_some_and(|t| t.contains("gap_mm")),
+        "drifting t3-rb not named: {f:?}"
     );
     // A pair swapped in the unit map: t1-lf's frames read as t1-rf's and back.
     let f = run("swapped", &|mut rows| {
