@@ -227,6 +227,53 @@ pub(crate) fn fd_step(name: &str, value: f64) -> f64 {
 
 /// Step of a pair's offset difference (mm) for its Jacobian column.
 const DIFFERENCE_STEP_MM: f64 = 0.5;
+
+/// How far along the vehicle, in unit positions, a pair's difference offset moves the residuals:
+/// a magnet's ends hang on neighbouring bogies, so the magnets of the next pairs follow. On the
+/// sample, 99.5 % or more of each difference column's squared norm lies within 3 positions
+/// (benches/README.md, session 8). Pairs at least `2 * DIFFERENCE_REACH + 1` positions apart
+/// share one Jacobian simulation, each taking the rows within its reach (Curtis-Powell-Reid
+/// column grouping).
+const DIFFERENCE_REACH: usize = 3;
+
+/// Each unit's position along the vehicle, front first, as a rank (a left unit and its right
+/// partner share one).
+fn unit_positions(vehicle: &Vehicle) -> std::collections::HashMap<&str, usize> {
+    let p = &vehicle.params;
+    let x_of = |u: &guidance_model::vehicle::Unit| {
+        let m = &vehicle.magnets[u.magnet];
+        vehicle.frame_x_m[vehicle.bodies[m.body].frame] + u.half.sign() * p.magnet_length_m / 4.0
+    };
+    let mut xs: Vec<f64> = vehicle.units.iter().map(x_of).collect();
+    xs.sort_by(|a, b| b.total_cmp(a));
+    xs.dedup_by(|a, b| (*a - *b).abs() < 1e-6);
+    vehicle
+        .units
+        .iter()
+        .map(|u| {
+            let x = x_of(u);
+            let rank = xs.iter().position(|v| (v - x).abs() < 1e-6).unwrap_or(0);
+            (u.name.as_str(), rank)
+        })
+        .collect()
+}
+
+/// Pairs (by index) whose difference columns can share a simulation: greedily, each pair into
+/// the first group whose members are all far enough away.
+fn difference_groups(positions: &[usize]) -> Vec<Vec<usize>> {
+    let mut groups: Vec<Vec<usize>> = Vec::new();
+    for (k, &x) in positions.iter().enumerate() {
+        let apart = |g: &Vec<usize>| {
+            g.iter()
+                .all(|&j| positions[j].abs_diff(x) > 2 * DIFFERENCE_REACH)
+        };
+        match groups.iter_mut().find(|g| apart(g)) {
+            Some(g) => g.push(k),
+            None => groups.push(vec![k]),
+        }
+    }
+    groups
+}
 const HUBER_K: f64 = 3.0;
 
 pub(crate) fn huber_cost(r: &[f64]) -> f64 {
@@ -496,10 +543,6 @@ pub fn calibrate(
         )));
     }
     let cost_initial = huber_cost(&r);
-    progress(&format!(
-        "calibration: Jacobian ({} simulations)",
-        np + names.len()
-    ));
     let n_all = r_all.len();
     let mut jac_all = DMatrix::<f64>::zeros(n_all, p);
     // Common parts: exact, -1/scale on the pair's gap samples.
@@ -510,30 +553,60 @@ pub fn calibrate(
             }
         }
     }
-    let sim_cols: Vec<usize> = (np..p).collect();
-    let steps: Vec<f64> = sim_cols
+    // Difference columns by groups of distant pairs, then one column per named parameter.
+    let positions = unit_positions(&setup.vehicle);
+    let pair_at: Vec<usize> = pairs
         .iter()
-        .map(|&j| {
-            if j < 2 * np {
-                DIFFERENCE_STEP_MM
-            } else {
-                fd_step(&names[j - 2 * np], theta[j])
-            }
+        .map(|p| positions.get(p.0.as_str()).copied().unwrap_or(0))
+        .collect();
+    let row_at: Vec<Option<usize>> = fit
+        .samples
+        .iter()
+        .map(|f| positions.get(f.unit.as_str()).copied())
+        .collect();
+    let mut jobs: Vec<Vec<(usize, f64)>> = difference_groups(&pair_at)
+        .into_iter()
+        .map(|g| {
+            g.into_iter()
+                .map(|k| (np + k, DIFFERENCE_STEP_MM))
+                .collect()
         })
         .collect();
-    let cols: Vec<Result<Vec<f64>, CompareError>> = sim_cols
+    jobs.extend((2 * np..p).map(|j| vec![(j, fd_step(&names[j - 2 * np], theta[j]))]));
+    progress(&format!(
+        "calibration: Jacobian ({} simulations)",
+        jobs.len()
+    ));
+    let cols: Vec<Result<Vec<f64>, CompareError>> = jobs
         .par_iter()
-        .zip(&steps)
-        .map(|(&j, &h)| {
+        .map(|job| {
             let mut t = theta.clone();
-            t[j] += h;
+            for &(j, h) in job {
+                t[j] += h;
+            }
             let rj = fit.residuals(&setup.simulate(&overrides(&t))?);
-            Ok(rj.iter().zip(&r_all).map(|(a, b)| (a - b) / h).collect())
+            Ok(rj.iter().zip(&r_all).map(|(a, b)| a - b).collect())
         })
         .collect();
-    for (&j, c) in sim_cols.iter().zip(cols) {
-        for (i, v) in c?.into_iter().enumerate() {
-            jac_all[(i, j)] = v;
+    for (job, c) in jobs.iter().zip(cols) {
+        let c = c?;
+        if let [(j, h)] = job[..] {
+            if j >= 2 * np {
+                for (i, v) in c.iter().enumerate() {
+                    jac_all[(i, j)] = v / h;
+                }
+                continue;
+            }
+        }
+        // A group of differences: each row to the pair within reach of it (at most one is).
+        for (i, v) in c.iter().enumerate() {
+            let Some(x) = row_at[i] else { continue };
+            if let Some(&(j, h)) = job
+                .iter()
+                .find(|(j, _)| pair_at[j - np].abs_diff(x) <= DIFFERENCE_REACH)
+            {
+                jac_all[(i, j)] = v / h;
+            }
         }
     }
     let jac = jac_all.select_rows(fit_rows.iter());
@@ -773,5 +846,65 @@ mod hac_tests {
             "{}",
             (hac / iid).sqrt()
         );
+    }
+}
+
+#[cfg(test)]
+mod grouping_tests {
+    use super::*;
+
+    #[test]
+    fn units_are_ranked_front_to_back_and_partners_share_a_position() {
+        let v = Vehicle::parse(include_str!("../../data/vehicle/tr08.toml"), "tr08.toml").unwrap();
+        let pos = unit_positions(&v);
+        // TR08 by hand: six magnets a side, two halves each, front first.
+        let order = ["t1", "j1", "t2", "t3", "j3", "t4"];
+        for (m, name) in order.iter().enumerate() {
+            for (h, half) in ["f", "b"].iter().enumerate() {
+                let want = 2 * m + h;
+                assert_eq!(
+                    pos[format!("{name}-l{half}").as_str()],
+                    want,
+                    "{name}-l{half}"
+                );
+                assert_eq!(
+                    pos[format!("{name}-r{half}").as_str()],
+                    want,
+                    "{name}-r{half}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn grouped_pairs_are_out_of_each_others_reach() {
+        let positions: Vec<usize> = (0..12).collect();
+        let groups = difference_groups(&positions);
+        // Twelve pairs one position apart, reach 3: by hand {0,7} {1,8} {2,9} {3,10} {4,11} {5} {6}.
+        assert_eq!(
+            groups,
+            vec![
+                vec![0, 7],
+                vec![1, 8],
+                vec![2, 9],
+                vec![3, 10],
+                vec![4, 11],
+                vec![5],
+                vec![6]
+            ]
+        );
+        // Any order, gaps included: every pair once, members more than twice the reach apart.
+        let positions = [11, 0, 5, 9, 3, 20, 14, 7];
+        let groups = difference_groups(&positions);
+        let mut seen: Vec<usize> = groups.iter().flatten().copied().collect();
+        seen.sort();
+        assert_eq!(seen, (0..positions.len()).collect::<Vec<_>>());
+        for g in &groups {
+            for &a in g {
+                for &b in g {
+                    assert!(a == b || positions[a].abs_diff(positions[b]) > 2 * DIFFERENCE_REACH);
+                }
+            }
+        }
     }
 }
