@@ -117,13 +117,7 @@ impl<'a> UnitChannels<'a> {
                 lost_frames_per_unit.insert(ch.unit.clone(), self.lost[u]);
             }
         }
-        let path = dir.path(files::SPEED);
-        let mut speed =
-            guidance_run::speed_frame(&self.speed).map_err(|e| RunDirError::Parquet {
-                path: path.display().to_string(),
-                message: e.to_string(),
-            })?;
-        guidance_run::write_table(&path, &mut speed)?;
+        guidance_run::write_speed(&dir.path(files::SPEED), &self.speed)?;
         Ok(UnitViewCounts {
             unit_samples: self.unit_samples,
             speed_samples: self.speed.len() as u64,

@@ -31,8 +31,8 @@ pub use rejects_table::RejectColumns;
 pub use row_group::{RowGroup, Table};
 pub use table::{
     dict_column, f64_col, read_speed, read_table, read_units, speed_frame, str_values,
-    take_reserved, units_frame, vec_column, write_table, NullableColumn, SpeedSample, TableWriter,
-    UnitColumns, UnitSample, UnitValues,
+    take_reserved, units_frame, vec_column, write_speed, write_table, NullableColumn, SpeedSample,
+    TableWriter, UnitColumns, UnitSample, UnitValues,
 };
 
 /// File names inside a run directory.

@@ -18,10 +18,7 @@ pub struct TableWriter {
 }
 
 fn pq_err(path: &str, e: PolarsError) -> RunDirError {
-    RunDirError::Parquet {
-        path: path.to_string(),
-        message: e.to_string(),
-    }
+    crate::row_group::parquet_error(path, e)
 }
 
 impl TableWriter {
@@ -307,6 +304,13 @@ pub fn speed_frame(rows: &[SpeedSample]) -> PolarsResult<DataFrame> {
             ),
         ],
     )
+}
+
+/// Writes `speed.parquet` whole (a run's speed is small: one row per speed message).
+pub fn write_speed(path: &Path, rows: &[SpeedSample]) -> Result<(), RunDirError> {
+    let mut df = speed_frame(rows)
+        .map_err(|e| crate::row_group::parquet_error(&path.display().to_string(), e))?;
+    write_table(path, &mut df)
 }
 
 fn schema_err(path: &Path, e: PolarsError) -> RunDirError {

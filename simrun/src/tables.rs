@@ -106,13 +106,7 @@ impl SimTables {
         if let Some(e) = self.failed.take() {
             return Err(e);
         }
-        let path = dir.path(files::SPEED);
-        let mut speed =
-            guidance_run::speed_frame(&self.speed).map_err(|e| RunDirError::Parquet {
-                path: path.display().to_string(),
-                message: e.to_string(),
-            })?;
-        guidance_run::write_table(&path, &mut speed)?;
+        guidance_run::write_speed(&dir.path(files::SPEED), &self.speed)?;
         self.units.finish()?;
         self.bodies.finish()?;
         self.edges.finish()?;
