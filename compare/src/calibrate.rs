@@ -625,7 +625,14 @@ pub fn calibrate(
         let s2 = 2.0 * huber_cost(&r) / (n - p) as f64;
         let sig: Vec<f64> = (0..p).map(|j| (s2 * cov_unscaled[(j, j)]).sqrt()).collect();
         let small = (0..p).all(|j| delta[j].abs() <= 0.05 * sig[j].max(1e-9));
-        if small && it > 0 {
+        // The linear model's own forecast of the step's gain: below the 0.1 % that ends the
+        // search after a step, it is not worth the simulation that would confirm it.
+        let forecast = {
+            let moved = &jac * &delta;
+            let r_lin: Vec<f64> = r.iter().zip(moved.iter()).map(|(a, b)| a + b).collect();
+            huber_cost(&r) - huber_cost(&r_lin)
+        };
+        if it > 0 && (small || forecast < 1e-3 * huber_cost(&r)) {
             converged = true;
             break;
         }
