@@ -299,24 +299,53 @@ pub(crate) fn huber_weight(x: f64) -> f64 {
 }
 
 /// Iteratively reweighted least squares step for r + J delta under Huber's loss.
+///
+/// Most rows keep weight 1 (a residual within `HUBER_K` noise units), so `J'WJ` is `J'J` less
+/// the down-weighted rows' share, `(1 - w_i) J_i' J_i`: one full product per call instead of one
+/// per iteration (the full product was 8 % of validate's CPU).
 fn irls_step(jac: &DMatrix<f64>, r: &[f64]) -> Option<(DVector<f64>, DMatrix<f64>)> {
-    let p = jac.ncols();
+    let (n, p) = jac.shape();
     let mut delta = DVector::zeros(p);
     let mut inv = DMatrix::zeros(p, p);
     let rv = DVector::from_column_slice(r);
-    let mut jw = jac.clone();
+    let jtj_all = jac.tr_mul(jac);
+    let jtr_all = jac.tr_mul(&rv);
     for _ in 0..10 {
         let pred = &rv + jac * &delta;
-        // Rows scaled by sqrt(w): J'WJ and J'Wr as whole-matrix products.
-        let sw: Vec<f64> = pred.iter().map(|x| huber_weight(*x).sqrt()).collect();
-        for (mut to, from) in jw.column_iter_mut().zip(jac.column_iter()) {
-            for ((t, f), w) in to.iter_mut().zip(from.iter()).zip(&sw) {
-                *t = f * w;
+        let light: Vec<(usize, f64)> = pred
+            .iter()
+            .enumerate()
+            .map(|(i, x)| (i, 1.0 - huber_weight(*x)))
+            .filter(|&(_, c)| c > 0.0)
+            .collect();
+        let (jtj, jtr) = if light.len() * 4 <= n {
+            let (mut jtj, mut jtr) = (jtj_all.clone(), jtr_all.clone());
+            for &(i, c) in &light {
+                let row = jac.row(i);
+                for a in 0..p {
+                    let ca = c * row[a];
+                    if ca == 0.0 {
+                        continue;
+                    }
+                    jtr[a] -= ca * r[i];
+                    for b in 0..p {
+                        jtj[(a, b)] -= ca * row[b];
+                    }
+                }
             }
-        }
-        let rw = DVector::from_iterator(r.len(), r.iter().zip(&sw).map(|(a, w)| a * w));
-        let jtj = jw.tr_mul(&jw);
-        let jtr = jw.tr_mul(&rw);
+            (jtj, jtr)
+        } else {
+            // Mostly down-weighted: rows scaled by sqrt(w), whole-matrix products.
+            let sw: Vec<f64> = pred.iter().map(|x| huber_weight(*x).sqrt()).collect();
+            let mut jw = jac.clone();
+            for (mut to, from) in jw.column_iter_mut().zip(jac.column_iter()) {
+                for ((t, f), w) in to.iter_mut().zip(from.iter()).zip(&sw) {
+                    *t = f * w;
+                }
+            }
+            let rw = DVector::from_iterator(n, r.iter().zip(&sw).map(|(a, w)| a * w));
+            (jw.tr_mul(&jw), jw.tr_mul(&rw))
+        };
         inv = jtj.try_inverse()?;
         let next = -(&inv * jtr);
         let done = (&next - &delta).amax() < 1e-9;
@@ -795,6 +824,45 @@ mod hac_tests {
         fn normal(&mut self) -> f64 {
             let (a, b) = (self.uniform().max(1e-300), self.uniform());
             (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()
+        }
+    }
+
+    /// Huber IRLS by the book: every iteration the weighted normal equations from scratch.
+    fn irls_by_the_book(jac: &DMatrix<f64>, r: &[f64]) -> DVector<f64> {
+        let mut delta = DVector::zeros(jac.ncols());
+        for _ in 0..10 {
+            let pred = DVector::from_column_slice(r) + jac * &delta;
+            let w = DMatrix::from_diagonal(&pred.map(huber_weight));
+            let a = jac.transpose() * &w * jac;
+            let b = jac.transpose() * &w * DVector::from_column_slice(r);
+            delta = -(a.try_inverse().unwrap() * b);
+        }
+        delta
+    }
+
+    #[test]
+    fn irls_with_few_or_many_outliers_is_the_textbook_step() {
+        let mut rng = Rng(3);
+        let (n, p) = (400, 5);
+        let jac = DMatrix::from_fn(n, p, |_, _| rng.normal());
+        for share in [0.02, 0.6] {
+            // Residuals of noise size, a share of them gross (beyond Huber's k).
+            let r: Vec<f64> = (0..n)
+                .map(|i| {
+                    rng.normal()
+                        + if (i as f64) < share * n as f64 {
+                            40.0
+                        } else {
+                            0.0
+                        }
+                })
+                .collect();
+            let (d, _) = irls_step(&jac, &r).unwrap();
+            let want = irls_by_the_book(&jac, &r);
+            assert!(
+                (d - &want).amax() < 1e-8 * want.amax().max(1.0),
+                "share {share}"
+            );
         }
     }
 
