@@ -436,6 +436,30 @@ fn model_error_variance(jac: &DMatrix<f64>, r: &[f64], p: usize) -> Vec<f64> {
         .collect()
 }
 
+/// Per unknown: the RMS of the Huber-bounded residuals (noise units) on the rows it moves
+/// (|J| at least a tenth of its largest): 1 where the model fits those rows to their noise.
+fn local_misfit_ratio(jac: &DMatrix<f64>, r: &[f64]) -> Vec<f64> {
+    (0..jac.ncols())
+        .map(|j| {
+            let col = jac.column(j);
+            let top = col.amax();
+            let (mut ss, mut n) = (0.0, 0usize);
+            for (i, x) in col.iter().enumerate() {
+                if top > 0.0 && x.abs() >= 0.1 * top {
+                    let psi = huber_weight(r[i]) * r[i];
+                    ss += psi * psi;
+                    n += 1;
+                }
+            }
+            if n == 0 {
+                1.0
+            } else {
+                (ss / n as f64).sqrt()
+            }
+        })
+        .collect()
+}
+
 /// Autocorrelation of `r` at `lag`.
 fn autocorrelation(r: &[f64], lag: usize) -> f64 {
     let n = r.len();
@@ -726,6 +750,17 @@ pub fn calibrate(
     }
     // Never below the independent-sample figure (a short series can under-count).
     widen_to(&mut cov, (0..p).map(|j| iid[(j, j)]));
+    // Where the calibrated model still misses the rows an unknown moves by more than their
+    // noise, the fit is inconsistent there and its sigma is scaled by the misfit ratio (the
+    // Birge ratio, the Particle Data Group's scale factor, taken per unknown on its own rows).
+    // A bias that the model error projects onto the unknown shows in no resampling; under a
+    // 10 % parameter mismatch the pair differences were 2.3-3.0 sigma off without it
+    // (benches/README.md, session 8).
+    let ratio = local_misfit_ratio(&jac, &r);
+    let scaled: Vec<f64> = (0..p)
+        .map(|j| cov[(j, j)] * ratio[j].max(1.0).powi(2))
+        .collect();
+    widen_to(&mut cov, scaled.into_iter());
     // Split-half check: one linear step on the held-out part alone from the final estimate.
     // The gap between the two halves' estimates sees what the covariance cannot (model misfit
     // correlated in time); each sigma is widened to it, correlations kept.
@@ -838,6 +873,23 @@ mod hac_tests {
             delta = -(a.try_inverse().unwrap() * b);
         }
         delta
+    }
+
+    #[test]
+    fn the_misfit_ratio_is_the_bounded_rms_on_the_rows_an_unknown_moves() {
+        // Column 0 moves rows 0-3 (row 4 at 5 % of its largest entry is left out); column 1
+        // moves rows 2-4. Residuals in noise units; Huber bounds 10 to k = 3.
+        let jac =
+            DMatrix::from_row_slice(5, 2, &[1.0, 0.0, -2.0, 0.0, 1.0, 1.0, 0.5, 1.0, 0.1, 1.0]);
+        let r = [2.0, -2.0, 2.0, 2.0, 10.0];
+        let m = local_misfit_ratio(&jac, &r);
+        assert!((m[0] - 2.0).abs() < 1e-12, "{m:?}");
+        // sqrt((4 + 4 + 9) / 3) by hand
+        assert!((m[1] - (17.0f64 / 3.0).sqrt()).abs() < 1e-12, "{m:?}");
+        // A fit to the noise: ratio at most 1, so no sigma is scaled.
+        assert!(local_misfit_ratio(&jac, &[0.5, -1.0, 0.2, 0.9, 0.0])
+            .iter()
+            .all(|&x| x <= 1.0));
     }
 
     #[test]

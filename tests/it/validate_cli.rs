@@ -746,11 +746,10 @@ fn gates_pass_the_exact_model_and_name_each_gross_error() {
 
 /// Honest uncertainty under model mismatch: springs, dampers, a gain and a mass 10 % off (not
 /// calibrated); at least 90 % of the separated offsets should lie within 2 sigma of the truth.
-/// Measured 2026-12-15: 14 of 24 (58 %; 2 of 24 before the Newey-West and jackknife sigmas),
-/// the worst j1-rb 0.059 mm off with sigma 0.018. At 30 % and 100 % off no pair is separated
-/// (every difference sigma above 0.05 mm), so only the pairs' common parts are reported.
+/// Measured 2026-12-15: 14 of 24 before each sigma was scaled by its rows' misfit ratio (the
+/// pair differences 2.3-3.0 sigma off); with it 6 of 6 (the other pairs' difference sigmas
+/// grow past the separation limit, as they should: they were 0.03-0.11 mm off).
 #[test]
-#[ignore = "not reached: 14 of 24 separated offsets within 2 sigma at 10 % parameter mismatch (target 90 %)"]
 fn offsets_sigmas_cover_the_truth_under_mismatch() {
     let dir = tempfile::tempdir().unwrap();
     let truth = "bus_start_unix_s = 1765000000.0\ngap_noise_mm = 0.02\ncurrent_noise_a = 0.05\n\
@@ -773,8 +772,10 @@ fn offsets_sigmas_cover_the_truth_under_mismatch() {
             (o["offset_mm"].as_f64().unwrap() - t).abs() <= 2.0 * o["sigma_mm"].as_f64().unwrap(),
         );
     }
+    // Honest, not empty: some pairs stay separated (6 measured).
+    assert!(sep >= 4, "only {sep} offsets separated");
     assert!(
-        sep > 0 && inside * 10 >= sep * 9,
+        inside * 10 >= sep * 9,
         "{inside} of {sep} separated offsets within 2 sigma"
     );
 }
