@@ -601,7 +601,7 @@ fn paper_d_t1_rf_t1_lb_t4_rb_t4_lf_currents_rise_on_the_arc() {
 /// pair's differential loop holds left and right sensor gaps equal, and the higher attraction
 /// on the arc compresses the primary devices, so every sensor gap closes a little.
 #[test]
-#[ignore = "not reproduced: the sensor gaps of t1-rf, t1-lb, t4-rb, t4-lf fall 0.12-0.18 mm on the arc (ARCHITECTURE.md, fidelity table)"]
+#[ignore = "not reproduced: the sensor gaps of t1-rf, t1-lb, t4-rb, t4-lf fall 0.12-0.18 mm on the arc (model/README.md, fidelity table)"]
 fn paper_d_t1_rf_t1_lb_t4_rb_t4_lf_gaps_rise_on_the_arc() {
     let (v, r) = default_run_25();
     let (st, arc) = (at_front(r, 100.0), at_front(r, 450.0));
@@ -635,7 +635,7 @@ fn paper_e_left_currents_of_t2_and_t3_rise_most_next_to_the_brake() {
 /// is larger" (VI-B). Measured at 25 km/h: j1-lf -4.0 A, j1-lb +4.9 A, j3-lf +4.5 A, j3-lb
 /// -3.7 A: the ends next to t2/t3 rise, those next to t1/t4 fall.
 #[test]
-#[ignore = "not reproduced: j1-lf (-4.0 A) and j3-lb (-3.7 A) fall on the arc where VI-B says the joints' left currents rise, most next to t1/t4 (ARCHITECTURE.md, fidelity table)"]
+#[ignore = "not reproduced: j1-lf (-4.0 A) and j3-lb (-3.7 A) fall on the arc where VI-B says the joints' left currents rise, most next to t1/t4 (model/README.md, fidelity table)"]
 fn paper_e_left_currents_of_j1_and_j3_rise_most_next_to_t1_and_t4() {
     let (v, r) = default_run_25();
     let names = ["j1-lf", "j1-lb", "j3-lf", "j3-lb"];
