@@ -37,6 +37,30 @@ pub fn output(e: guidance_run::RunDirError) -> Failure {
     }
 }
 
+/// An ingest that failed: a missing log (66), an output problem, a read error (74), or data.
+pub fn ingest(e: guidance_ingest::IngestError) -> Failure {
+    use guidance_ingest::IngestError as E;
+    match e {
+        E::Io { ref source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
+            Failure::NoInput(e.to_string())
+        }
+        E::Output(o) => output(o),
+        E::Io { .. } => Failure::Io(e.to_string()),
+        e => Failure::Data(e.to_string()),
+    }
+}
+
+/// A compare, validate or risk that failed, by the kind the library gives it.
+pub fn compare(e: guidance_compare::CompareError) -> Failure {
+    use guidance_compare::CompareError as E;
+    match e {
+        E::Missing(m) => Failure::NoInput(m),
+        E::Usage(m) => Failure::Usage(m),
+        E::Io { .. } => Failure::Io(e.to_string()),
+        e => Failure::Data(e.to_string()),
+    }
+}
+
 /// An input file that could not be used: missing (66) or malformed (65).
 pub fn input(e: guidance_input::FileError) -> Failure {
     if e.is_not_found() {

@@ -229,10 +229,9 @@ pub(crate) fn fd_step(name: &str, value: f64) -> f64 {
 const DIFFERENCE_STEP_MM: f64 = 0.5;
 
 /// How far along the vehicle, in unit positions, a pair's difference offset moves the residuals:
-/// a magnet's ends hang on neighbouring bogies, so the magnets of the next pairs follow. On the
-/// sample, 99.5 % or more of each difference column's squared norm lies within 3 positions
-/// (benches/README.md, session 8). Pairs at least `2 * DIFFERENCE_REACH + 1` positions apart
-/// share one Jacobian simulation, each taking the rows within its reach (Curtis-Powell-Reid
+/// a magnet's ends hang on neighbouring bogies, so the magnets of the next pairs follow (the
+/// measured reach is in benches/README.md). Pairs at least `2 * DIFFERENCE_REACH + 1` positions
+/// apart share one Jacobian simulation, each taking the rows within its reach (Curtis-Powell-Reid
 /// column grouping).
 const DIFFERENCE_REACH: usize = 3;
 
@@ -256,6 +255,13 @@ fn unit_positions(vehicle: &Vehicle) -> std::collections::HashMap<&str, usize> {
             (u.name.as_str(), rank)
         })
         .collect()
+}
+
+/// One simulation of the Jacobian: the differences of a group of distant pairs stepped
+/// together, or one named parameter.
+enum JacobianRun {
+    Differences(Vec<usize>),
+    Parameter(usize),
 }
 
 /// Pairs (by index) whose difference columns can share a simulation: greedily, each pair into
@@ -302,7 +308,7 @@ pub(crate) fn huber_weight(x: f64) -> f64 {
 ///
 /// Most rows keep weight 1 (a residual within `HUBER_K` noise units), so `J'WJ` is `J'J` less
 /// the down-weighted rows' share, `(1 - w_i) J_i' J_i`: one full product per call instead of one
-/// per iteration (the full product was 8 % of validate's CPU).
+/// per iteration.
 fn irls_step(jac: &DMatrix<f64>, r: &[f64]) -> Option<(DVector<f64>, DMatrix<f64>)> {
     let (n, p) = jac.shape();
     let mut delta = DVector::zeros(p);
@@ -409,23 +415,27 @@ fn jackknife_variance(
     )
 }
 
-/// Per unknown: the misfit beyond the noise on the rows it moves (|J| at least a tenth of its
-/// largest), over its mean squared sensitivity there: `max(0, mean r^2 - 1) / mean J^2`.
+/// The rows unknown `j` moves: where its Jacobian column is at least a tenth of its largest
+/// entry, with that entry.
+fn moved_rows(jac: &DMatrix<f64>, j: usize) -> impl Iterator<Item = (usize, f64)> + '_ {
+    let col = jac.column(j);
+    let top = col.amax();
+    col.into_iter()
+        .copied()
+        .enumerate()
+        .filter(move |&(_, x)| top > 0.0 && x.abs() >= 0.1 * top)
+}
+
+/// Per unknown: the misfit beyond the noise on the rows it moves, over its mean squared
+/// sensitivity there: `max(0, mean r^2 - 1) / mean J^2`.
 fn model_error_variance(jac: &DMatrix<f64>, r: &[f64], p: usize) -> Vec<f64> {
     (0..p)
         .map(|j| {
-            let col = jac.column(j);
-            let top = col.amax();
-            if top <= 0.0 {
-                return 0.0;
-            }
             let (mut rr, mut jj, mut n) = (0.0, 0.0, 0usize);
-            for (i, x) in col.iter().enumerate() {
-                if x.abs() >= 0.1 * top {
-                    rr += r[i] * r[i];
-                    jj += x * x;
-                    n += 1;
-                }
+            for (i, x) in moved_rows(jac, j) {
+                rr += r[i] * r[i];
+                jj += x * x;
+                n += 1;
             }
             if n == 0 {
                 return 0.0;
@@ -436,20 +446,16 @@ fn model_error_variance(jac: &DMatrix<f64>, r: &[f64], p: usize) -> Vec<f64> {
         .collect()
 }
 
-/// Per unknown: the RMS of the Huber-bounded residuals (noise units) on the rows it moves
-/// (|J| at least a tenth of its largest): 1 where the model fits those rows to their noise.
+/// Per unknown: the RMS of the Huber-bounded residuals (noise units) on the rows it moves:
+/// 1 where the model fits those rows to their noise.
 fn local_misfit_ratio(jac: &DMatrix<f64>, r: &[f64]) -> Vec<f64> {
     (0..jac.ncols())
         .map(|j| {
-            let col = jac.column(j);
-            let top = col.amax();
             let (mut ss, mut n) = (0.0, 0usize);
-            for (i, x) in col.iter().enumerate() {
-                if top > 0.0 && x.abs() >= 0.1 * top {
-                    let psi = huber_weight(r[i]) * r[i];
-                    ss += psi * psi;
-                    n += 1;
-                }
+            for (i, _) in moved_rows(jac, j) {
+                let psi = huber_weight(r[i]) * r[i];
+                ss += psi * psi;
+                n += 1;
             }
             if n == 0 {
                 1.0
@@ -617,48 +623,51 @@ pub fn calibrate(
         .iter()
         .map(|f| positions.get(f.unit.as_str()).copied())
         .collect();
-    let mut jobs: Vec<Vec<(usize, f64)>> = difference_groups(&pair_at)
+    // One simulation per group of distant pairs' differences, one per named parameter.
+    let mut runs: Vec<JacobianRun> = difference_groups(&pair_at)
         .into_iter()
-        .map(|g| {
-            g.into_iter()
-                .map(|k| (np + k, DIFFERENCE_STEP_MM))
-                .collect()
-        })
+        .map(JacobianRun::Differences)
         .collect();
-    jobs.extend((2 * np..p).map(|j| vec![(j, fd_step(&names[j - 2 * np], theta[j]))]));
+    runs.extend((0..names.len()).map(JacobianRun::Parameter));
     progress(&format!(
         "calibration: Jacobian ({} simulations)",
-        jobs.len()
+        runs.len()
     ));
-    let cols: Vec<Result<Vec<f64>, CompareError>> = jobs
+    let step_of = |j: usize| fd_step(&names[j], theta[2 * np + j]);
+    let changes: Vec<Result<Vec<f64>, CompareError>> = runs
         .par_iter()
-        .map(|job| {
+        .map(|run| {
             let mut t = theta.clone();
-            for &(j, h) in job {
-                t[j] += h;
+            match run {
+                JacobianRun::Differences(g) => {
+                    g.iter().for_each(|&k| t[np + k] += DIFFERENCE_STEP_MM)
+                }
+                JacobianRun::Parameter(j) => t[2 * np + j] += step_of(*j),
             }
             let rj = fit.residuals(&setup.simulate(&overrides(&t))?);
             Ok(rj.iter().zip(&r_all).map(|(a, b)| a - b).collect())
         })
         .collect();
-    for (job, c) in jobs.iter().zip(cols) {
-        let c = c?;
-        if let [(j, h)] = job[..] {
-            if j >= 2 * np {
-                for (i, v) in c.iter().enumerate() {
-                    jac_all[(i, j)] = v / h;
+    for (run, change) in runs.iter().zip(changes) {
+        let change = change?;
+        match run {
+            JacobianRun::Parameter(j) => {
+                let h = step_of(*j);
+                for (i, v) in change.iter().enumerate() {
+                    jac_all[(i, 2 * np + j)] = v / h;
                 }
-                continue;
             }
-        }
-        // A group of differences: each row to the pair within reach of it (at most one is).
-        for (i, v) in c.iter().enumerate() {
-            let Some(x) = row_at[i] else { continue };
-            if let Some(&(j, h)) = job
-                .iter()
-                .find(|(j, _)| pair_at[j - np].abs_diff(x) <= DIFFERENCE_REACH)
-            {
-                jac_all[(i, j)] = v / h;
+            // Each row to the pair within reach of it (at most one is).
+            JacobianRun::Differences(g) => {
+                for (i, v) in change.iter().enumerate() {
+                    let Some(x) = row_at[i] else { continue };
+                    if let Some(&k) = g
+                        .iter()
+                        .find(|&&k| pair_at[k].abs_diff(x) <= DIFFERENCE_REACH)
+                    {
+                        jac_all[(i, np + k)] = v / DIFFERENCE_STEP_MM;
+                    }
+                }
             }
         }
     }
@@ -752,10 +761,8 @@ pub fn calibrate(
     widen_to(&mut cov, (0..p).map(|j| iid[(j, j)]));
     // Where the calibrated model still misses the rows an unknown moves by more than their
     // noise, the fit is inconsistent there and its sigma is scaled by the misfit ratio (the
-    // Birge ratio, the Particle Data Group's scale factor, taken per unknown on its own rows).
-    // A bias that the model error projects onto the unknown shows in no resampling; under a
-    // 10 % parameter mismatch the pair differences were 2.3-3.0 sigma off without it
-    // (benches/README.md, session 8).
+    // Birge ratio, the Particle Data Group's scale factor, taken per unknown on its own rows):
+    // a bias that the model error projects onto the unknown shows in no resampling.
     let ratio = local_misfit_ratio(&jac, &r);
     let scaled: Vec<f64> = (0..p)
         .map(|j| cov[(j, j)] * ratio[j].max(1.0).powi(2))

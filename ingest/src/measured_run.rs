@@ -279,8 +279,7 @@ impl<'a> MeasuredRun<'a> {
             unit_view: facts.unit_view_note.map(str::to_string),
         };
         m.details = serde_json::to_value(&details).expect("measured details are plain data");
-        m.write(&dir.path(files::MANIFEST))
-            .map_err(|e| RunDirError::io(&dir.path(files::MANIFEST), "cannot write manifest", e))?;
+        dir.write_manifest(&m)?;
         let out = dir.commit()?;
         Ok(IngestSummary {
             log: facts.log.display().to_string(),

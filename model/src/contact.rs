@@ -45,7 +45,7 @@ impl ContactTally {
             .magnets
             .iter()
             .map(|m| {
-                ["front", "back"].map(|end| EndContact {
+                crate::magnet::END_NAMES.map(|end| EndContact {
                     magnet: m.name.clone(),
                     end,
                     ..EndContact::default()

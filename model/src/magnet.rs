@@ -5,6 +5,9 @@
 /// separate stiff spring), and `1/delta` must not blow up.
 pub const MIN_GAP_M: f64 = 1e-3;
 
+/// A magnet's two ends, in the order of every `[front, back]` pair the model keeps.
+pub const END_NAMES: [&str; 2] = ["front", "back"];
+
 /// Attraction of one half magnet on its rail (N), current never negative.
 #[inline]
 pub fn attraction_n(k: f64, current_a: f64, gap_m: f64) -> f64 {

@@ -83,6 +83,13 @@ impl RunDirWriter {
         self.partial.join(file)
     }
 
+    /// Writes the run's `manifest.json`.
+    pub fn write_manifest(&self, m: &crate::Manifest) -> Result<(), RunDirError> {
+        let path = self.path(crate::files::MANIFEST);
+        m.write(&path)
+            .map_err(|e| RunDirError::io(&path, "cannot write manifest", e))
+    }
+
     /// The directory being written (beside the target, under a temporary name).
     pub fn partial(&self) -> &Path {
         &self.partial

@@ -106,8 +106,7 @@ pub struct HashingReader<R> {
 
 enum Hasher {
     Inline(Sha256),
-    /// Blocks go to a thread of their own, which hashes while the reader's caller parses
-    /// (sha256 was 8 % of a text ingest's main thread).
+    /// Blocks go to a thread of their own, which hashes while the reader's caller parses.
     Thread {
         tx: std::sync::mpsc::SyncSender<Vec<u8>>,
         worker: std::thread::JoinHandle<Sha256>,

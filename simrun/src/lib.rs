@@ -153,9 +153,7 @@ pub fn simulate_run(
     tables.finish(&dir)?;
     let contact = facts.tally.summary();
     let manifest = simulated_manifest(job, &r, &facts, &contact)?;
-    manifest
-        .write(&dir.path(files::MANIFEST))
-        .map_err(|e| RunDirError::io(&dir.path(files::MANIFEST), "cannot write manifest", e))?;
+    dir.write_manifest(&manifest)?;
     dir.commit()?;
     let (min_edge_gap_mm, min_edge_at) = match facts.closest {
         Some(c) => (
@@ -163,7 +161,7 @@ pub fn simulate_run(
             format!(
                 "{} {} end, t = {:.2} s",
                 vehicle.magnets[c.magnet].name,
-                ["front", "back"][c.end],
+                guidance_model::magnet::END_NAMES[c.end],
                 c.t_s
             ),
         ),

@@ -5,7 +5,7 @@ use crate::exit::{self, Failure};
 use crate::progress::Progress;
 use anyhow::{Context, Result};
 use guidance_compare::{
-    compare, report, CompareError, CompareOptions, Comparison, ModelSetup, RunData, Thresholds,
+    compare, report, CompareOptions, Comparison, ModelSetup, RunData, Thresholds,
 };
 use guidance_model::{Line, Vehicle};
 use guidance_run::RunDirWriter;
@@ -67,18 +67,9 @@ pub struct ScoreArgs {
     pub json: bool,
 }
 
-pub fn classify(e: CompareError) -> anyhow::Error {
-    match e {
-        CompareError::Missing(m) => Failure::NoInput(m).into(),
-        CompareError::Usage(m) => Failure::Usage(m).into(),
-        CompareError::Io { .. } => Failure::Io(e.to_string()).into(),
-        e => Failure::Data(e.to_string()).into(),
-    }
-}
-
 fn options(f: &CompareFlags) -> Result<CompareOptions> {
     let (text, entry) = crate::defaults::read(&f.thresholds)?;
-    let thresholds = Thresholds::parse(&text, &entry.path).map_err(classify)?;
+    let thresholds = Thresholds::parse(&text, &entry.path).map_err(crate::exit::compare)?;
     if !(f.max_lag_s >= 0.0 && f.max_lag_s <= 30.0) {
         return Err(Failure::Usage(format!("--max-lag-s {}: need 0..30 s", f.max_lag_s)).into());
     }
@@ -109,7 +100,8 @@ fn model_of(
     vehicle: Option<&Path>,
     line: Option<&Path>,
 ) -> Result<ModelSetup> {
-    let source = guidance_compare::SimulatedModel::of_run(sim, vehicle, line).map_err(classify)?;
+    let source = guidance_compare::SimulatedModel::of_run(sim, vehicle, line)
+        .map_err(crate::exit::compare)?;
     let args = ModelArgs {
         vehicle: source.vehicle,
         line: source.line,
@@ -128,7 +120,7 @@ fn model_of(
 }
 
 fn load_run(dir: &Path) -> Result<RunData> {
-    RunData::load(dir).map_err(classify)
+    Ok(RunData::load(dir).map_err(crate::exit::compare)?)
 }
 
 /// Compares, writes the report, prints the summary; returns the verdict's exit code.
@@ -157,12 +149,12 @@ pub fn compare_and_report(
         bar.set_message(stage.to_string());
         bar.tick();
     })
-    .map_err(classify)?;
+    .map_err(crate::exit::compare)?;
     bar.finish_and_clear();
     let bar = progress.steps(0, "report");
     bar.tick();
-    let summary =
-        report::write(out.partial(), &c, &facts, &measured, &model.vehicle).map_err(classify)?;
+    let summary = report::write(out.partial(), &c, &facts, &measured, &model.vehicle)
+        .map_err(crate::exit::compare)?;
     bar.finish_and_clear();
     if flags.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
@@ -199,9 +191,9 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
 }
 
 pub fn score(a: ScoreArgs) -> Result<i32> {
-    let r = guidance_compare::signal_file::read(&a.reference).map_err(classify)?;
-    let c = guidance_compare::signal_file::read(&a.candidate).map_err(classify)?;
-    let s = guidance_compare::signal_file::score_pair(&r, &c).map_err(classify)?;
+    let r = guidance_compare::signal_file::read(&a.reference).map_err(crate::exit::compare)?;
+    let c = guidance_compare::signal_file::read(&a.candidate).map_err(crate::exit::compare)?;
+    let s = guidance_compare::signal_file::score_pair(&r, &c).map_err(crate::exit::compare)?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&s)?);
     } else {

@@ -3,7 +3,7 @@
 use crate::exit::Failure;
 use crate::progress::Progress;
 use anyhow::Result;
-use guidance_ingest::{ingest_log, Database, IngestError, IngestJob, LogFormat, UnitMap};
+use guidance_ingest::{ingest_log, Database, IngestJob, LogFormat, UnitMap};
 use guidance_run::InputFile;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
@@ -44,17 +44,6 @@ pub fn load_map(path: &Path, db: &Database) -> Result<(UnitMap, InputFile)> {
     let (text, entry) = crate::defaults::read(path)?;
     let map = UnitMap::parse(&text, &entry.path, db).map_err(|e| Failure::Data(e.to_string()))?;
     Ok((map, entry))
-}
-
-fn classify(e: IngestError) -> anyhow::Error {
-    match e {
-        IngestError::Io { ref source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
-            Failure::NoInput(e.to_string()).into()
-        }
-        IngestError::Output(o) => crate::exit::output(o).into(),
-        IngestError::Io { .. } => Failure::Io(e.to_string()).into(),
-        e => Failure::Data(e.to_string()).into(),
-    }
 }
 
 /// Hive-style directory name for one of several logs: `run=<file stem>`.
@@ -132,9 +121,9 @@ pub fn run(args: Args, progress: &Progress) -> Result<i32> {
                 unit_view_note,
                 out: &out,
             };
-            let r = ingest_log(&job, &|b| bar.set_position(b)).map_err(classify);
+            let r = ingest_log(&job, &|b| bar.set_position(b)).map_err(crate::exit::ingest);
             bar.finish_and_clear();
-            r
+            Ok(r?)
         })
         .collect();
     let mut summaries = Vec::new();
@@ -197,7 +186,7 @@ pub fn ingest_one(
         unit_view_note: None,
         out,
     };
-    let r = ingest_log(&job, &|b| bar.set_position(b)).map_err(classify);
+    let r = ingest_log(&job, &|b| bar.set_position(b)).map_err(crate::exit::ingest);
     bar.finish_and_clear();
     let s = r?;
     match no_frames(&s) {

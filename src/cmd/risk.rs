@@ -1,6 +1,6 @@
 //! `guidance risk`: new controller data against the friction risk the calibrated model predicts.
 
-use crate::cmd::compare::{classify, driven_by};
+use crate::cmd::compare::driven_by;
 use crate::cmd::simulate::{load_model_with_inputs, ModelArgs};
 use crate::exit::{self, Failure};
 use crate::progress::Progress;
@@ -44,7 +44,7 @@ pub struct Args {
 
 pub fn run(a: Args, progress: &Progress) -> Result<i32> {
     let (text, entry) = crate::defaults::read(&a.defaults)?;
-    let mut opts = RiskOptions::parse(&text, &entry.path).map_err(classify)?;
+    let mut opts = RiskOptions::parse(&text, &entry.path).map_err(crate::exit::compare)?;
     if let Some(s) = &a.speeds {
         opts.speeds_kmh = s.clone();
     }
@@ -68,13 +68,13 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
         .as_deref()
         .map(CalibrationFile::load)
         .transpose()
-        .map_err(classify)?;
-    let measured = RunData::load(&a.run).map_err(classify)?;
+        .map_err(crate::exit::compare)?;
+    let measured = RunData::load(&a.run).map_err(crate::exit::compare)?;
     let (vehicle, line, model_inputs) = load_model_with_inputs(&a.model)?;
     let setup = driven_by(&a.run, vehicle.clone(), line.clone(), &a.model)?;
     let baseline = match &a.baseline {
         Some(b) => Some((
-            RunData::load(b).map_err(classify)?,
+            RunData::load(b).map_err(crate::exit::compare)?,
             driven_by(b, vehicle.clone(), line.clone(), &a.model)?,
         )),
         None => None,
@@ -89,7 +89,7 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
         &opts,
         baseline.as_ref().map(|(b, s)| (b, s)),
     )
-    .map_err(classify)?;
+    .map_err(crate::exit::compare)?;
     bar.finish_and_clear();
     if let Some(p) = &calibration_path {
         r.notes.push(format!("calibration: {}", p.display()));
@@ -101,8 +101,8 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
     {
         r.notes.push(note);
     }
-    let summary =
-        risk_report::write(out.partial(), &r, &a.run.display().to_string()).map_err(classify)?;
+    let summary = risk_report::write(out.partial(), &r, &a.run.display().to_string())
+        .map_err(crate::exit::compare)?;
     out.commit().map_err(exit::output)?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);

@@ -387,7 +387,7 @@ fn end_risks(
 ) -> Vec<EndRisk> {
     let mut ends = Vec::new();
     for (m, mag) in vehicle.magnets.iter().enumerate() {
-        for (k, end) in ["front", "back"].into_iter().enumerate() {
+        for (k, end) in guidance_model::magnet::END_NAMES.into_iter().enumerate() {
             let inferred = per_sim[0].1[m][k];
             let predicted: Vec<(f64, Closest)> = per_sim[1..]
                 .iter()
