@@ -1,6 +1,7 @@
-//! Guidance dynamics of a whole maglev vehicle after Sun et al., IEEE Access 2020 (the paper in
-//! `shared/seed/`): line geometry, vehicle topology and parameters as data, the forces of
-//! each device, the controller, the equations of motion and the solver.
+//! Guidance dynamics of a whole maglev vehicle after the paper (IEEE Access 2020,
+//! doi:10.1109/ACCESS.2020.3038252; cited in full in model/README.md): line geometry, vehicle
+//! topology and parameters as data, the forces of each device, the controller, the equations of
+//! motion and the solver.
 //!
 //! Pure numerics: no polars, no file formats beyond the TOML inputs; the CLI turns a
 //! [`SimResult`] into run tables.
