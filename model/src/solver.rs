@@ -1,7 +1,8 @@
 //! Explicit embedded Runge-Kutta pairs with PI step control and dense output:
 //! Bogacki-Shampine 3(2) (the default) and Dormand-Prince 5(4) (Hairer, Nørsett & Wanner,
-//! `dopri5`). Owned here: `ode_solvers` 0.6 has known defects (STYLE.md), and the guidance
-//! system is small enough that a direct implementation is the fastest measured.
+//! `dopri5`). Owned here: `ode_solvers` 0.6.2 has wrong DOP853 coefficients and extrapolates its
+//! last dense sample (its PR #42, issue #35), and the guidance system is small enough that a
+//! direct implementation is the fastest measured.
 //!
 //! Why 3(2) by default: the guidance system's step is set by stability, not accuracy. Its
 //! fastest modes (magnet on primary suspension, |λ| ≈ 540 1/s at 108° from the real axis)
