@@ -137,7 +137,7 @@ pub fn export_runs(runs: &[&Path], out: &Path) -> Result<ExportSummary, ExportEr
         message: e.to_string(),
     };
     // Written under a temporary name and renamed when whole, like every output.
-    guidance_run::write_file_atomically::<ExportError>(out, |file| {
+    guidance_run::write_file_atomically::<ExportError>(out, is_guidance_mcap, |file| {
         let mut w = mcap::WriteOptions::new()
             .library("guidance")
             .create(file)
@@ -181,3 +181,27 @@ pub fn export_runs(runs: &[&Path], out: &Path) -> Result<ExportSummary, ExportEr
     })?;
     Ok(summary)
 }
+
+/// An MCAP file guidance wrote: its Header record (the first after the magic) names
+/// `guidance` as its library. Anything else, or a file too short to tell, is not.
+pub fn is_guidance_mcap(path: &Path) -> bool {
+    use std::io::Read;
+    let mut head = [0u8; 512];
+    let Ok(n) = std::fs::File::open(path).and_then(|mut f| f.read(&mut head)) else {
+        return false;
+    };
+    let b = &head[..n];
+    // magic (8), opcode 0x01, record length u64, profile (u32 length + bytes), library.
+    let field = |at: usize| -> Option<(&[u8], usize)> {
+        let len = u32::from_le_bytes(b.get(at..at + 4)?.try_into().ok()?) as usize;
+        Some((b.get(at + 4..at + 4 + len)?, at + 4 + len))
+    };
+    if b.get(..8) != Some(&b"\x89MCAP0\r\n"[..]) || b.get(8) != Some(&0x01) {
+        return false;
+    }
+    let Some((_, at)) = field(17) else {
+        return false;
+    };
+    field(at).is_some_and(|(library, _)| library == b"guidance")
+}
+

@@ -146,20 +146,51 @@ impl Drop for RunDirWriter {
     }
 }
 
+/// Whether a single output file may be written at `target`: absent, empty, or a file that
+/// `written_by_guidance` recognises (its format's signature, or a sidecar guidance wrote with
+/// it). A directory, a link or a user's file is refused, as a user's folder is.
+pub fn check_file_replaceable(
+    target: &Path,
+    written_by_guidance: impl FnOnce(&Path) -> bool,
+) -> Result<(), RunDirError> {
+    let meta = match std::fs::symlink_metadata(target) {
+        Ok(m) => m,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(RunDirError::io(target, "cannot inspect", e)),
+    };
+    if meta.file_type().is_symlink() {
+        return Err(RunDirError::refused(target, "it is a symbolic link"));
+    }
+    if meta.is_dir() {
+        return Err(RunDirError::refused(
+            target,
+            "it is a directory, and the output is a file",
+        ));
+    }
+    if meta.len() == 0 || written_by_guidance(target) {
+        return Ok(());
+    }
+    Err(RunDirError::refused(
+        target,
+        format!(
+            "it is a file of {} bytes that guidance did not write",
+            meta.len()
+        ),
+    ))
+}
+
 /// Writes one output file under a temporary name beside `target` and renames it into place
 /// when `write` has finished and the data is flushed; on any error the target is untouched.
+/// An existing `target` is replaced only as [`check_file_replaceable`] allows.
 pub fn write_file_atomically<E>(
     target: &Path,
+    written_by_guidance: impl FnOnce(&Path) -> bool,
     write: impl FnOnce(&mut std::io::BufWriter<std::fs::File>) -> Result<(), E>,
 ) -> Result<(), E>
 where
     E: From<RunDirError>,
 {
-    if target.is_dir() {
-        return Err(
-            RunDirError::refused(target, "it is a directory, and the output is a file").into(),
-        );
-    }
+    check_file_replaceable(target, written_by_guidance)?;
     let (parent, name) = split(target);
     std::fs::create_dir_all(&parent)
         .map_err(|e| RunDirError::io(&parent, "cannot create directory", e))?;
@@ -180,6 +211,14 @@ where
         let _ = std::fs::remove_file(&tmp);
     }
     done
+}
+
+/// A JSON file guidance wrote: an object whose `tool` is guidance.
+pub fn is_guidance_json(path: &Path) -> bool {
+    std::fs::read(path)
+        .ok()
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+        .is_some_and(|v| v.get("tool").and_then(|t| t.as_str()) == Some("guidance"))
 }
 
 fn marker_text() -> String {
@@ -283,12 +322,9 @@ pub fn is_guidance_output(dir: &Path) -> bool {
     if dir.join(MARKER).is_file() {
         return true;
     }
-    ["manifest.json", "summary.json"].iter().any(|f| {
-        std::fs::read(dir.join(f))
-            .ok()
-            .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
-            .is_some_and(|v| v.get("tool").and_then(|t| t.as_str()) == Some("guidance"))
-    })
+    ["manifest.json", "summary.json"]
+        .iter()
+        .any(|f| is_guidance_json(&dir.join(f)))
 }
 
 enum Installed {
@@ -621,7 +657,8 @@ mod tests {
         let d = tempfile::tempdir().unwrap();
         let f = d.path().join("x.log");
         std::fs::write(&f, "old").unwrap();
-        let r: Result<(), RunDirError> = write_file_atomically(&f, |w| {
+        let ours = |_: &Path| true;
+        let r: Result<(), RunDirError> = write_file_atomically(&f, ours, |w| {
             w.write_all(b"half").unwrap();
             Err(RunDirError::io(
                 &f,
@@ -631,15 +668,57 @@ mod tests {
         });
         assert!(r.is_err());
         assert_eq!(std::fs::read_to_string(&f).unwrap(), "old");
-        write_file_atomically::<RunDirError>(&f, |w| {
+        write_file_atomically::<RunDirError>(&f, ours, |w| {
             w.write_all(b"new").map_err(|e| RunDirError::io(&f, "w", e))
         })
         .unwrap();
         assert_eq!(std::fs::read_to_string(&f).unwrap(), "new");
         assert_eq!(tree(d.path()), vec!["x.log"]);
         assert!(matches!(
-            write_file_atomically::<RunDirError>(d.path(), |_| Ok(())),
+            write_file_atomically::<RunDirError>(d.path(), ours, |_| Ok(())),
             Err(RunDirError::Refused { .. })
         ));
+    }
+
+    #[test]
+    fn a_users_file_is_refused_and_kept_and_an_empty_one_used() {
+        let d = tempfile::tempdir().unwrap();
+        let f = d.path().join("precious.txt");
+        std::fs::write(&f, "mine").unwrap();
+        let mut asked = false;
+        let r = write_file_atomically::<RunDirError>(
+            &f,
+            |p| {
+                asked = p == f.as_path();
+                false
+            },
+            |w| w.write_all(b"new").map_err(|e| RunDirError::io(&f, "w", e)),
+        );
+        assert!(asked, "the recogniser is asked about the target");
+        let e = r.unwrap_err();
+        assert!(matches!(e, RunDirError::Refused { .. }), "{e}");
+        assert!(e.to_string().contains("4 bytes that guidance did not write"), "{e}");
+        assert_eq!(std::fs::read_to_string(&f).unwrap(), "mine");
+        assert_eq!(tree(d.path()), vec!["precious.txt"]);
+        std::fs::write(&f, "").unwrap();
+        write_file_atomically::<RunDirError>(&f, |_| false, |w| {
+            w.write_all(b"new").map_err(|e| RunDirError::io(&f, "w", e))
+        })
+        .unwrap();
+        assert_eq!(std::fs::read_to_string(&f).unwrap(), "new");
+        #[cfg(unix)]
+        {
+            let link = d.path().join("link");
+            std::os::unix::fs::symlink(&f, &link).unwrap();
+            assert!(matches!(
+                check_file_replaceable(&link, |_| true),
+                Err(RunDirError::Refused { .. })
+            ));
+        }
+        let json = d.path().join("x.json");
+        std::fs::write(&json, r#"{"tool":"guidance"}"#).unwrap();
+        assert!(is_guidance_json(&json));
+        std::fs::write(&json, r#"{"tool":"other"}"#).unwrap();
+        assert!(!is_guidance_json(&json));
     }
 }

@@ -15,7 +15,8 @@ pub mod row_group;
 pub mod table;
 
 pub use dir::{
-    check_holds_no_input, check_replaceable, is_guidance_output, write_file_atomically,
+    check_file_replaceable, check_holds_no_input, check_replaceable, is_guidance_json,
+    is_guidance_output, write_file_atomically,
     RunDirError, RunDirWriter, MARKER,
 };
 pub use frames_table::{read_frames, FrameColumns, FrameRow, StoredFrame};

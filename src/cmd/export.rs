@@ -9,13 +9,17 @@ pub struct Args {
     /// Run directories (measured and/or simulated).
     #[arg(required = true)]
     runs: Vec<PathBuf>,
+    /// The MCAP file; an existing one is replaced only when guidance wrote it.
     #[arg(long)]
     out: PathBuf,
+    /// Print a JSON summary on stdout.
     #[arg(long)]
     json: bool,
 }
 
 pub fn run(a: Args) -> Result<i32> {
+    guidance_run::check_file_replaceable(&a.out, guidance_ingest::mcap_export::is_guidance_mcap)
+        .map_err(crate::exit::output)?;
     for r in &a.runs {
         if !r.join("manifest.json").exists() {
             return Err(Failure::NoInput(format!(

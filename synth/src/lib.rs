@@ -226,6 +226,8 @@ pub fn synthesize(
     }
     frames.sort_by_key(|f| (f.t_ns, f.id));
     let truth_json = serde_json::json!({
+        // So a later `synth --out` knows it may replace this file and the log beside it.
+        "tool": "guidance",
         "seed": seed,
         "truth": truth,
         "bus_start_unix_ns": start_ns,
