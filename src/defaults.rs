@@ -1,58 +1,81 @@
-//! The default inputs compiled into the binary, so every subcommand works from any folder:
-//! the files in `data/` are their source. A path given on the command line is read as a file;
-//! a default path that is not there (the binary runs outside the repository) falls back to the
-//! embedded copy, and manifests name it `embedded:data/...` with its sha256.
+//! The default inputs compiled into the binary, so every subcommand gives the same answer from
+//! any folder: the files in `data/` are their source. A flag's default is the embedded copy,
+//! spelled `embedded:data/...` (as manifests name it, with its sha256); a path given on the
+//! command line is read as a file, and only then: a `data/` folder where the user happens to
+//! stand is never read implicitly.
 
 use crate::exit::Failure;
 use guidance_run::InputFile;
 use std::path::Path;
 
-pub const VEHICLE: &str = "data/vehicle/tr08.toml";
-pub const LINE: &str = "data/line/jiading-curve.toml";
-pub const DBC: &str = "data/can/guidance.dbc";
-pub const UNIT_MAP: &str = "data/can/units.toml";
-pub const THRESHOLDS: &str = "data/compare/thresholds.toml";
-pub const CLEARANCE: &str = "data/risk/clearance.toml";
+/// The flags' defaults: the embedded copies, by the names manifests give them.
+pub const VEHICLE: &str = "embedded:data/vehicle/tr08.toml";
+pub const LINE: &str = "embedded:data/line/jiading-curve.toml";
+pub const DBC: &str = "embedded:data/can/guidance.dbc";
+pub const UNIT_MAP: &str = "embedded:data/can/units.toml";
+pub const THRESHOLDS: &str = "embedded:data/compare/thresholds.toml";
+pub const CLEARANCE: &str = "embedded:data/risk/clearance.toml";
 
 /// Every embedded default: its path in the repository and its text.
 pub const EMBEDDED: [(&str, &str); 6] = [
-    (VEHICLE, include_str!("../data/vehicle/tr08.toml")),
-    (LINE, include_str!("../data/line/jiading-curve.toml")),
-    (DBC, include_str!("../data/can/guidance.dbc")),
-    (UNIT_MAP, include_str!("../data/can/units.toml")),
-    (THRESHOLDS, include_str!("../data/compare/thresholds.toml")),
-    (CLEARANCE, include_str!("../data/risk/clearance.toml")),
+    ("data/vehicle/tr08.toml", include_str!("../data/vehicle/tr08.toml")),
+    ("data/line/jiading-curve.toml", include_str!("../data/line/jiading-curve.toml")),
+    ("data/can/guidance.dbc", include_str!("../data/can/guidance.dbc")),
+    ("data/can/units.toml", include_str!("../data/can/units.toml")),
+    ("data/compare/thresholds.toml", include_str!("../data/compare/thresholds.toml")),
+    ("data/risk/clearance.toml", include_str!("../data/risk/clearance.toml")),
 ];
 
 const PREFIX: &str = "embedded:";
 
-fn embedded(path: &Path) -> Option<(&'static str, &'static str)> {
-    let s = path.to_str()?;
-    let s = s.strip_prefix(PREFIX).unwrap_or(s);
-    let s = s.strip_prefix("./").unwrap_or(s);
-    EMBEDDED.iter().copied().find(|(p, _)| *p == s)
+/// The embedded default a flag names (`embedded:data/...`), if it names one.
+fn embedded(path: &Path) -> Option<Result<(&'static str, &'static str), Failure>> {
+    let name = path.to_str()?.strip_prefix(PREFIX)?;
+    Some(
+        EMBEDDED
+            .iter()
+            .copied()
+            .find(|(p, _)| *p == name)
+            .ok_or_else(|| {
+                let known: Vec<&str> = EMBEDDED.iter().map(|(p, _)| *p).collect();
+                Failure::NoInput(format!(
+                    "{}: no such embedded default (there are {PREFIX}{})",
+                    path.display(),
+                    known.join(&format!(", {PREFIX}"))
+                ))
+            }),
+    )
 }
 
-/// An input's bytes and its manifest entry: the file at `path` if it exists, else the embedded
-/// default of that name (also as a manifest records it, `embedded:data/...`).
+/// An input's bytes and its manifest entry: the embedded default for `embedded:data/...`, else
+/// the file at `path`.
 pub fn read_bytes(path: &Path) -> Result<(Vec<u8>, InputFile), Failure> {
+    if let Some(found) = embedded(path) {
+        let (name, text) = found?;
+        return Ok((
+            text.as_bytes().to_vec(),
+            InputFile::of_bytes(&format!("{PREFIX}{name}"), text.as_bytes()),
+        ));
+    }
     match std::fs::read(path) {
         Ok(bytes) => {
             let entry = InputFile::of_bytes(&path.display().to_string(), &bytes);
             Ok((bytes, entry))
         }
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => match embedded(path) {
-            Some((name, text)) => Ok((
-                text.as_bytes().to_vec(),
-                InputFile::of_bytes(&format!("{PREFIX}{name}"), text.as_bytes()),
-            )),
-            None => Err(Failure::NoInput(format!(
-                "{}: no such file",
-                path.display()
-            ))),
-        },
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(Failure::NoInput(format!(
+            "{}: no such file",
+            path.display()
+        ))),
         Err(e) => Err(Failure::Io(format!("{}: cannot read: {e}", path.display()))),
     }
+}
+
+/// Whether an input is, byte for byte, the embedded default `flag_default` names (the shipped
+/// DBC given by any path is still the shipped DBC).
+pub fn is_shipped(entry: &InputFile, flag_default: &str) -> bool {
+    embedded(Path::new(flag_default))
+        .and_then(Result::ok)
+        .is_some_and(|(_, text)| InputFile::of_bytes("", text.as_bytes()).sha256 == entry.sha256)
 }
 
 /// As [`read_bytes`], for a text input (TOML): not UTF-8 is bad input.
@@ -67,30 +90,28 @@ pub fn read(path: &Path) -> Result<(String, InputFile), Failure> {
 /// repository paths.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Folder to write `data/...` into (created; existing files are not overwritten).
+    /// Folder to write `data/...` into: a new or empty folder, or one an earlier
+    /// `guidance defaults` wrote (replaced whole, as every output is).
     #[arg(long)]
     pub out: std::path::PathBuf,
 }
 
 pub fn run(a: Args) -> anyhow::Result<i32> {
-    for (name, _) in EMBEDDED {
-        let target = a.out.join(name);
-        if target.exists() {
-            return Err(Failure::Usage(format!(
-                "{}: exists; not overwritten (choose another --out)",
-                target.display()
-            ))
-            .into());
-        }
-    }
+    let out = guidance_run::RunDirWriter::create(&a.out).map_err(crate::exit::output)?;
     for (name, text) in EMBEDDED {
-        let target = a.out.join(name);
-        guidance_run::write_file_atomically(&target, |w| {
-            std::io::Write::write_all(w, text.as_bytes())
-                .map_err(|e| guidance_run::RunDirError::io(&target, "cannot write", e))
-        })
-        .map_err(crate::exit::output)?;
-        eprintln!("{}", target.display());
+        let target = out.path(name);
+        if let Some(dir) = target.parent() {
+            std::fs::create_dir_all(dir)
+                .map_err(|e| guidance_run::RunDirError::io(dir, "cannot create directory", e))
+                .map_err(crate::exit::output)?;
+        }
+        std::fs::write(&target, text.as_bytes())
+            .map_err(|e| guidance_run::RunDirError::io(&out.shown(&target), "cannot write", e))
+            .map_err(crate::exit::output)?;
+    }
+    let dir = out.commit().map_err(crate::exit::output)?;
+    for (name, _) in EMBEDDED {
+        eprintln!("{}", dir.join(name).display());
     }
     Ok(crate::exit::OK)
 }
@@ -112,13 +133,35 @@ mod tests {
     }
 
     #[test]
-    fn a_missing_default_falls_back_and_a_missing_file_does_not() {
-        let (text, entry) = read(Path::new("embedded:data/vehicle/tr08.toml")).unwrap();
+    fn the_embedded_default_is_read_by_its_name_and_a_path_only_from_disk() {
+        let (text, entry) = read(Path::new(VEHICLE)).unwrap();
         assert_eq!(entry.path, "embedded:data/vehicle/tr08.toml");
         assert_eq!(entry.bytes as usize, text.len());
+        assert!(matches!(
+            read(Path::new("embedded:data/vehicle/nope.toml")),
+            Err(Failure::NoInput(_))
+        ));
         assert!(matches!(
             read(Path::new("/no/such/vehicle.toml")),
             Err(Failure::NoInput(_))
         ));
+        // A plain relative path is a file where the command runs, never the embedded copy.
+        let d = tempfile::tempdir().unwrap();
+        let edited = d.path().join("data/vehicle/tr08.toml");
+        std::fs::create_dir_all(edited.parent().unwrap()).unwrap();
+        std::fs::write(&edited, "edited").unwrap();
+        let (text, entry) = read(&edited).unwrap();
+        assert_eq!((text.as_str(), entry.path), ("edited", edited.display().to_string()));
+    }
+
+    #[test]
+    fn the_shipped_dbc_is_known_by_its_bytes() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let (_, by_path) = read_bytes(&root.join("data/can/guidance.dbc")).unwrap();
+        assert!(is_shipped(&by_path, DBC));
+        let (_, embedded) = read_bytes(Path::new(DBC)).unwrap();
+        assert!(is_shipped(&embedded, DBC));
+        let (_, other) = read_bytes(&root.join("data/vehicle/tr08.toml")).unwrap();
+        assert!(!is_shipped(&other, DBC));
     }
 }

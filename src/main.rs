@@ -24,7 +24,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Decode CAN logs (candump, Vector ASC, MCAP) with a DBC into run directories.
+    /// Decode CAN logs (candump, Vector ASC, BLF, MF4, MCAP) with a DBC into run directories.
     Ingest(cmd::ingest::Args),
     /// Record a live SocketCAN bus to a candump log.
     Capture(cmd::live::CaptureArgs),
@@ -83,6 +83,51 @@ fn main() {
         Err(e) => {
             eprintln!("error: {e:#}");
             std::process::exit(exit::code_for(&e));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Cli;
+    use clap::CommandFactory;
+
+    /// Every option and argument of every subcommand says what it is in `--help`.
+    #[test]
+    fn every_option_has_help() {
+        let cli = Cli::command();
+        let mut missing = Vec::new();
+        for sub in cli.get_subcommands() {
+            for arg in sub.get_arguments() {
+                let builtin = matches!(arg.get_id().as_str(), "help" | "version");
+                if !builtin && arg.get_help().is_none() && arg.get_long_help().is_none() {
+                    missing.push(format!("{} {}", sub.get_name(), arg.get_id()));
+                }
+            }
+        }
+        assert!(missing.is_empty(), "options without help: {missing:?}");
+    }
+
+    /// The defaults are shown as what they are: the copies compiled into the binary.
+    #[test]
+    fn help_names_the_embedded_defaults() {
+        let mut cli = Cli::command();
+        let help = cli
+            .find_subcommand_mut("simulate")
+            .unwrap()
+            .render_long_help()
+            .to_string();
+        assert!(
+            help.contains("[default: embedded:data/vehicle/tr08.toml]"),
+            "{help}"
+        );
+        let help = cli
+            .find_subcommand_mut("ingest")
+            .unwrap()
+            .render_long_help()
+            .to_string();
+        for format in ["candump", "ASC", "BLF", "MDF 4", "MCAP"] {
+            assert!(help.contains(format), "ingest --help names {format}");
         }
     }
 }

@@ -10,10 +10,11 @@ use std::path::{Path, PathBuf};
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// CAN logs: candump -l, Vector ASC or MCAP (ROS 2 can_msgs/msg/Frame).
+    /// CAN logs, the format detected by content: candump -l, Vector ASC, Vector BLF, ASAM MDF 4
+    /// bus logging (.mf4) or MCAP (ROS 2 can_msgs/msg/Frame).
     #[arg(required = true)]
     logs: Vec<PathBuf>,
-    /// Signal database.
+    /// Signal database (DBC).
     #[arg(long, default_value = crate::defaults::DBC)]
     dbc: PathBuf,
     /// Unit map (which message is which control unit and the speed); `none` to skip the
@@ -24,7 +25,8 @@ pub struct Args {
     /// Force a log format instead of detecting it.
     #[arg(long)]
     format: Option<LogFormat>,
-    /// Run directory for one log; for several, the parent of one `run=NAME` directory each.
+    /// Run directory for one log; for several, the parent of one `run=NAME` directory each
+    /// (replaced only where guidance wrote it).
     #[arg(long)]
     out: PathBuf,
     /// Print a JSON summary on stdout.
@@ -68,8 +70,9 @@ fn run_dir_name(log: &Path) -> String {
 pub fn run(args: Args, progress: &Progress) -> Result<i32> {
     let (db, dbc_input) = load_dbc(&args.dbc)?;
     // The shipped map names the shipped DBC's messages: with a user's own DBC and no --map,
-    // decode everything and skip the unit view rather than fail on the map.
-    let own_dbc = args.dbc != Path::new(crate::defaults::DBC);
+    // decode everything and skip the unit view rather than fail on the map. The shipped DBC
+    // is known by its bytes, however its path is spelled.
+    let own_dbc = !crate::defaults::is_shipped(&dbc_input, crate::defaults::DBC);
     let note = "no unit map: --dbc is not the shipped DBC and no --map was given (pass --map FILE for units.parquet and speed.parquet)";
     let (map_arg, unit_view_note) = match (&args.map, own_dbc) {
         (Some(m), _) if m == "none" => (None, Some("no unit map: --map none")),

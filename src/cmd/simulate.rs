@@ -12,10 +12,10 @@ use std::path::PathBuf;
 
 #[derive(clap::Args, Clone)]
 pub struct ModelArgs {
-    /// Vehicle topology and parameters.
+    /// Vehicle topology and parameters (TOML).
     #[arg(long, default_value = crate::defaults::VEHICLE)]
     pub vehicle: PathBuf,
-    /// Line geometry.
+    /// Line geometry (TOML).
     #[arg(long, default_value = crate::defaults::LINE)]
     pub line: PathBuf,
     /// Override a parameter: `--set load_split=0.03 --set sensor_offset_mm.t1-lf=0.4`.
@@ -60,8 +60,11 @@ pub struct Args {
     /// Run length for --speed-kmh (s); default: to the line's end.
     #[arg(long)]
     pub duration_s: Option<f64>,
+    /// Run directory: units, speed, bodies, edges, manifest (replaced only where guidance
+    /// wrote it).
     #[arg(long)]
     pub out: PathBuf,
+    /// Print a JSON summary on stdout.
     #[arg(long)]
     pub json: bool,
 }
@@ -76,6 +79,7 @@ pub struct SweepArgs {
     /// Parent directory: one `speed_kmh=V` run directory per speed.
     #[arg(long)]
     pub out: PathBuf,
+    /// Print a JSON summary on stdout.
     #[arg(long)]
     pub json: bool,
 }
