@@ -15,14 +15,17 @@ pub const DEFAULT_THRESHOLDS: &str = crate::defaults::THRESHOLDS;
 
 #[derive(clap::Args, Clone)]
 pub struct CompareFlags {
-    /// Pass/fail gates on the scores.
+    /// Pass/fail gates on the scores (TOML).
     #[arg(long, default_value = DEFAULT_THRESHOLDS)]
     pub thresholds: PathBuf,
-    /// Parameters to calibrate by re-simulation (repeatable).
-    #[arg(long = "calibrate", value_name = "NAME", default_values_t = vec!["load_split".to_string()])]
+    /// A vehicle parameter to calibrate by re-simulation, besides `load_split` (repeatable).
+    #[arg(long = "calibrate", value_name = "NAME")]
     pub calibrate: Vec<String>,
+    /// Leave `load_split` at the vehicle file's value: calibrate only the `--calibrate` names.
+    #[arg(long)]
+    pub no_load_split: bool,
     /// Calibrate nothing (sensor offsets are still estimated and removed).
-    #[arg(long, conflicts_with = "calibrate")]
+    #[arg(long, conflicts_with_all = ["calibrate", "no_load_split"])]
     pub no_calibrate: bool,
     /// Rank the uncalibrated vehicle parameters by how much misfit each could explain (one
     /// simulation each; a table in the report).
@@ -43,7 +46,7 @@ pub struct Args {
     /// The simulated run directory (from `guidance simulate`); its manifest names the vehicle
     /// and line, used again when calibrating.
     pub simulated: PathBuf,
-    /// Output directory: report.html, report.md, summary.json, plots/.
+    /// Output directory: report.html, report.md, summary.json, calibration.json, plots/.
     #[arg(long)]
     pub out: PathBuf,
     /// Vehicle file for re-simulation; default: the one the simulated run used.
@@ -74,16 +77,29 @@ fn options(f: &CompareFlags) -> Result<CompareOptions> {
         return Err(Failure::Usage(format!("--max-lag-s {}: need 0..30 s", f.max_lag_s)).into());
     }
     Ok(CompareOptions {
-        calibrate: if f.no_calibrate {
-            Vec::new()
-        } else {
-            f.calibrate.clone()
-        },
+        calibrate: calibrated_parameters(f),
+
         max_lag_s: f.max_lag_s,
         thresholds,
         diagnose: f.diagnose,
         ..CompareOptions::default()
     })
+}
+
+/// What the calibration fits: `load_split` unless `--no-load-split`, then each `--calibrate`
+/// name once, in the order given.
+fn calibrated_parameters(f: &CompareFlags) -> Vec<String> {
+    if f.no_calibrate {
+        return Vec::new();
+    }
+    let mut names: Vec<String> = Vec::new();
+    let default = (!f.no_load_split).then(|| "load_split".to_string());
+    for name in default.into_iter().chain(f.calibrate.iter().cloned()) {
+        if !names.contains(&name) {
+            names.push(name);
+        }
+    }
+    names
 }
 
 /// The model driven by a run's measured speed, at the rate and start `m` asks for.
@@ -202,16 +218,55 @@ pub fn score(a: ScoreArgs) -> Result<i32> {
     Ok(exit::OK)
 }
 
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        flags: CompareFlags,
+    }
+
+    fn calibrated(args: &[&str]) -> Vec<String> {
+        let cli = Cli::try_parse_from(std::iter::once("t").chain(args.iter().copied())).unwrap();
+        calibrated_parameters(&cli.flags)
+    }
+
+    #[test]
+    fn calibrate_adds_to_the_load_split_unless_told_otherwise() {
+        assert_eq!(calibrated(&[]), ["load_split"]);
+        assert_eq!(
+            calibrated(&["--calibrate", "aux_spring_n_per_m"]),
+            ["load_split", "aux_spring_n_per_m"]
+        );
+        assert_eq!(
+            calibrated(&["--calibrate", "load_split", "--calibrate", "kv_v_s_per_m"]),
+            ["load_split", "kv_v_s_per_m"]
+        );
+        assert_eq!(
+            calibrated(&["--no-load-split", "--calibrate", "aux_spring_n_per_m"]),
+            ["aux_spring_n_per_m"]
+        );
+        assert!(calibrated(&["--no-calibrate"]).is_empty());
+        assert!(Cli::try_parse_from(["t", "--no-calibrate", "--calibrate", "x"]).is_err());
+    }
+}
+
 #[derive(clap::Args)]
 pub struct ValidateArgs {
-    /// The field-test CAN log (candump, Vector ASC or MCAP).
+    /// The field-test CAN log, the format detected by content: candump -l, Vector ASC, Vector
+    /// BLF, ASAM MDF 4 bus logging (.mf4) or MCAP (ROS 2 can_msgs/msg/Frame).
     pub log: PathBuf,
+    /// Signal database (DBC).
     #[arg(long, default_value = crate::defaults::DBC)]
     pub dbc: PathBuf,
+    /// Unit map: which message is which control unit, and the speed.
     #[arg(long, default_value = crate::defaults::UNIT_MAP)]
     pub map: PathBuf,
-    /// Output: `measured/` and `simulated/` run directories, the report beside them.
-    /// Output directory: report.html, report.md, summary.json, plots/.
+    /// Output directory: `measured/` and `simulated/` run directories, and beside them
+    /// report.html, report.md, summary.json, calibration.json, plots/.
     #[arg(long)]
     pub out: PathBuf,
     #[command(flatten)]
