@@ -269,6 +269,11 @@ fn a_worse_controller_is_flagged_against_its_baseline() {
         "worse: {worse:?}"
     );
     assert_eq!(code, 1, "a worse run is `watch`");
+    // The verdict says which units made it `watch`.
+    let notes = s["risk"]["notes"].to_string();
+    for u in &worse {
+        assert!(notes.contains(&format!("{u} (")), "{u} named in {notes}");
+    }
     let back = ["--baseline", runs[1].to_str().unwrap()];
     let (code, s) = risk(
         &runs[0],

@@ -267,6 +267,20 @@ pub fn text(r: &Risk) -> String {
             e.status.as_str()
         ));
     }
+    if let Some(rows) = &r.baseline {
+        let worse = crate::risk::worse_than_baseline(rows);
+        if worse.is_empty() {
+            s.push_str(&format!(
+                "baseline: no unit of {} closer to the rail than in the baseline run\n",
+                rows.len()
+            ));
+        } else {
+            s.push_str(&format!(
+                "baseline: closer to the rail than in the baseline run: {}\n",
+                worse.join(", ")
+            ));
+        }
+    }
     for (end, run, c) in contacts(r) {
         s.push_str(&format!(
             "contact predicted: {end} at {run}: {} events, {:.2} s, peak {:.2} kN\n",

@@ -290,9 +290,18 @@ pub fn risk(
     let mut status = ends.iter().map(|e| e.status).max().unwrap_or(Status::Ok);
     // A unit closer to the rail than in the baseline run is worth a look even where every
     // end keeps its margin.
-    if status == Status::Ok && baseline.as_ref().is_some_and(|b| b.iter().any(|u| u.worse)) {
-        status = Status::Watch;
-        notes.push("Watch: some units come closer to the rail than in the baseline run.".into());
+    let worse = baseline.as_deref().map(worse_than_baseline).unwrap_or_default();
+    if !worse.is_empty() {
+        let said = if status == Status::Ok {
+            status = Status::Watch;
+            "Watch"
+        } else {
+            "Also"
+        };
+        notes.push(format!(
+            "{said}: closer to the rail than in the baseline run: {}.",
+            worse.join(", ")
+        ));
     }
     let layout = vehicle
         .magnets
@@ -320,6 +329,26 @@ pub fn risk(
         curves,
         layout,
     })
+}
+
+/// The units that came closer to the rail than in the baseline, each with by how much,
+/// closest first: `t1-lf (0.120 mm closer)`.
+pub fn worse_than_baseline(rows: &[BaselineUnit]) -> Vec<String> {
+    let mut worse: Vec<&BaselineUnit> = rows.iter().filter(|u| u.worse).collect();
+    worse.sort_by(|a, b| {
+        let closer = |u: &BaselineUnit| u.baseline_min_gap_mm - u.new_min_gap_mm;
+        closer(b).total_cmp(&closer(a))
+    });
+    worse
+        .iter()
+        .map(|u| {
+            format!(
+                "{} ({:.3} mm closer)",
+                u.unit,
+                u.baseline_min_gap_mm - u.new_min_gap_mm
+            )
+        })
+        .collect()
 }
 
 /// Against an earlier run of the same vehicle: per unit, over the stretch of line both runs
@@ -424,6 +453,28 @@ fn end_risks(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_units_worse_than_the_baseline_are_named_closest_first() {
+        let row = |unit: &str, new, old, worse| BaselineUnit {
+            unit: unit.into(),
+            s0_m: 0.0,
+            s1_m: 1.0,
+            new_min_gap_mm: new,
+            baseline_min_gap_mm: old,
+            worse,
+        };
+        let rows = [
+            row("t1-lf", 9.9, 10.0, true),
+            row("t2-rb", 9.0, 10.0, false),
+            row("t4-lb", 9.5, 10.0, true),
+        ];
+        assert_eq!(
+            worse_than_baseline(&rows),
+            ["t4-lb (0.500 mm closer)", "t1-lf (0.100 mm closer)"]
+        );
+        assert!(worse_than_baseline(&rows[1..2]).is_empty());
+    }
 
     #[test]
     fn speed_at_clearance_by_hand() {
