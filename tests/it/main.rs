@@ -4,6 +4,7 @@ mod bad_input;
 mod docs;
 mod ingest_cli;
 mod output_safety;
+mod readme;
 mod risk_cli;
 mod simulate_cli;
 mod synth_cli;

@@ -119,6 +119,72 @@ fn every_writing_subcommand_refuses_a_users_folder() {
     );
 }
 
+/// A single output file replaces only what guidance wrote: a user's file of that name is
+/// refused with exit 64 and kept, byte for byte; guidance's own earlier output is replaced.
+#[test]
+fn every_single_file_output_refuses_a_users_file_and_replaces_its_own() {
+    let tmp = tempfile::tempdir().unwrap();
+    let t = |n: &str| tmp.path().join(n);
+    let precious = b"my notes, not a CAN log\n";
+    let run = t("run");
+    let o = guidance(&[
+        "ingest",
+        repo().join("data/sample/fig20.log").to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let synth = |out: &Path, format: &str| {
+        guidance(&[
+            "synth",
+            "--profile",
+            "data/sample/fig20-profile.toml",
+            "--truth",
+            "data/sample/fig20-truth.toml",
+            "--format",
+            format,
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    let export = |out: &Path| {
+        guidance(&["export-mcap", run.to_str().unwrap(), "--out", out.to_str().unwrap()])
+    };
+    let refused = |o: std::process::Output, file: &Path| {
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(64), "{}: {err}", file.display());
+        assert!(err.contains("not replaced") && err.contains("guidance did not write"), "{err}");
+        assert_eq!(std::fs::read(file).unwrap(), precious, "{} kept", file.display());
+    };
+    // synth onto a user's file, and onto a log whose truth beside it is the user's.
+    std::fs::write(t("precious.txt"), precious).unwrap();
+    refused(synth(&t("precious.txt"), "candump"), &t("precious.txt"));
+    assert!(!t("precious.txt.truth.json").exists(), "nothing written beside it");
+    std::fs::write(t("theirs.log.truth.json"), precious).unwrap();
+    refused(synth(&t("theirs.log"), "candump"), &t("theirs.log.truth.json"));
+    assert!(!t("theirs.log").exists());
+    // export-mcap onto a user's file.
+    std::fs::write(t("precious.mcap"), precious).unwrap();
+    refused(export(&t("precious.mcap")), &t("precious.mcap"));
+    // Guidance's own outputs are replaced, in every format, and an empty file is used.
+    for format in ["candump", "asc", "mcap"] {
+        let log = t(&format!("mine-{format}.log"));
+        for _ in 0..2 {
+            let o = synth(&log, format);
+            assert_eq!(o.status.code(), Some(0), "{format}: {}", stderr(&o));
+        }
+    }
+    std::fs::write(t("empty.mcap"), b"").unwrap();
+    for out in ["mine.mcap", "mine.mcap", "empty.mcap"] {
+        let o = export(&t(out));
+        assert_eq!(o.status.code(), Some(0), "{out}: {}", stderr(&o));
+    }
+    // Not even a temporary file was left beside them.
+    assert!(names(tmp.path()).iter().all(|n| !n.starts_with('.')), "{:?}", names(tmp.path()));
+}
+
 #[test]
 fn an_output_that_holds_the_input_is_refused() {
     let tmp = tempfile::tempdir().unwrap();
@@ -359,6 +425,7 @@ fn a_killed_validate_leaves_the_previous_output_whole() {
     let before = validate_output_is_whole(&out);
     let report = std::fs::read(out.join("report.md")).unwrap();
     // Killed while ingesting, simulating, calibrating and writing.
+    let (mut landed, mut mid_write) = (0, 0);
     for delay_ms in [50u64, 400, 1500, 4000] {
         let mut child = Command::new(env!("CARGO_BIN_EXE_guidance"))
             .current_dir(repo())
@@ -368,8 +435,16 @@ fn a_killed_validate_leaves_the_previous_output_whole() {
             .spawn()
             .unwrap();
         std::thread::sleep(Duration::from_millis(delay_ms));
+        // Still running when killed: the kill landed mid-run, not after the swap.
+        let running = child.try_wait().unwrap().is_none();
         let _ = child.kill();
         let _ = child.wait();
+        if running {
+            landed += 1;
+            // Its half-written output is still beside the target (the next run sweeps it).
+            let partial = format!(".v.partial-{}", child.id());
+            mid_write += usize::from(names(tmp.path()).contains(&partial));
+        }
         // The previous output, whole, or (had it finished) the same output again: validate is
         // deterministic, so the report is byte-identical either way.
         assert_eq!(
@@ -383,6 +458,11 @@ fn a_killed_validate_leaves_the_previous_output_whole() {
             "after {delay_ms} ms"
         );
     }
+    assert!(
+        landed >= 3 && mid_write >= 2,
+        "{landed} of 4 kills landed mid-run, {mid_write} with a half-written output: \
+         validate finished too fast to test here"
+    );
     // The next run sweeps the killed runs' leftovers.
     let o = guidance(&args);
     assert!(matches!(o.status.code(), Some(0 | 1)), "{}", stderr(&o));
@@ -406,14 +486,38 @@ fn an_unreadable_input_names_its_path() {
     ]);
     assert!(matches!(o.status.code(), Some(66 | 74)), "{}", stderr(&o));
     assert!(stderr(&o).contains("a-folder.log"), "{}", stderr(&o));
-    // A file without read permission. Root reads it anyway (CAP_DAC_OVERRIDE), so there the
-    // case cannot be made; it is checked wherever the tests run as another user.
+    // A file without read permission. Root reads it anyway (CAP_DAC_OVERRIDE), so as root the
+    // command runs as `nobody` (setpriv), from a copy of the binary that user can reach.
     use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(tmp.path(), std::fs::Permissions::from_mode(0o777)).unwrap();
     let log = write(tmp.path(), "locked.log", GOOD.as_bytes());
     std::fs::set_permissions(&log, std::fs::Permissions::from_mode(0o000)).unwrap();
-    if std::fs::read(&log).is_ok() {
-        eprintln!("running as root: the permission case is not checkable here");
-        return;
+    let as_root = std::fs::read(&log).is_ok();
+    let bin = tmp.path().join("guidance");
+    std::fs::copy(env!("CARGO_BIN_EXE_guidance"), &bin).unwrap();
+    let run = |args: &[&str]| {
+        let mut c = if as_root {
+            let mut c = Command::new("setpriv");
+            c.args(["--reuid=65534", "--regid=65534", "--clear-groups", "--"])
+                .arg(&bin);
+            c
+        } else {
+            Command::new(&bin)
+        };
+        c.args(args).current_dir(tmp.path()).output().unwrap()
+    };
+    if as_root {
+        // The case can be made only if `nobody` really cannot read the file.
+        let probe = Command::new("setpriv")
+            .args(["--reuid=65534", "--regid=65534", "--clear-groups", "--", "cat"])
+            .arg(&log)
+            .output();
+        match probe {
+            Ok(o) if !o.status.success() => {}
+            other => panic!(
+                "as root, the unreadable-file case needs setpriv to run as nobody: {other:?}"
+            ),
+        }
     }
     for args in [
         vec![
@@ -429,12 +533,17 @@ fn an_unreadable_input_names_its_path() {
             tmp.path().join("q").to_str().unwrap(),
         ],
     ] {
-        let o = guidance(&args);
+        let o = run(&args);
         assert!(
             matches!(o.status.code(), Some(66 | 74)),
             "{args:?}: {}",
             stderr(&o)
         );
         assert!(stderr(&o).contains("locked.log"), "{}", stderr(&o));
+        assert!(
+            stderr(&o).contains("ermission denied"),
+            "the reason is said: {}",
+            stderr(&o)
+        );
     }
 }

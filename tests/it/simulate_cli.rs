@@ -416,7 +416,72 @@ fn every_subcommand_runs_from_an_empty_folder() {
     ]);
     assert_eq!(code, 66, "{err}");
     assert!(err.contains("mine.toml"), "{err}");
-    // defaults does not overwrite.
-    let (code, _) = run(&["defaults", "--out", "d"]);
-    assert_eq!(code, 64);
+    // A second `defaults` into its own earlier output replaces it whole, an edit included;
+    // a folder of the user's is refused.
+    std::fs::write(here.join("d/data/vehicle/tr08.toml"), "edited").unwrap();
+    let (code, err) = run(&["defaults", "--out", "d"]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(
+        std::fs::read(here.join("d/data/vehicle/tr08.toml")).unwrap(),
+        std::fs::read(crate::repo().join("data/vehicle/tr08.toml")).unwrap()
+    );
+    std::fs::create_dir(here.join("mine")).unwrap();
+    std::fs::write(here.join("mine/notes.txt"), "mine").unwrap();
+    let (code, err) = run(&["defaults", "--out", "mine"]);
+    assert_eq!(code, 64, "{err}");
+    assert_eq!(std::fs::read_to_string(here.join("mine/notes.txt")).unwrap(), "mine");
+}
+
+/// The same command gives the same answer wherever it runs: an edited `data/` folder in the
+/// working directory is not read unless named, and the shipped DBC keeps its unit view by
+/// whatever path it is given.
+#[test]
+fn a_data_folder_where_the_user_stands_changes_nothing_unless_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let here = dir.path();
+    let clearance = here.join("data/risk/clearance.toml");
+    std::fs::create_dir_all(clearance.parent().unwrap()).unwrap();
+    let shipped = std::fs::read_to_string(crate::repo().join("data/risk/clearance.toml")).unwrap();
+    let edited = shipped.replace("clearance_mm = 3.0", "clearance_mm = 5.6");
+    assert_ne!(edited, shipped, "the shipped file sets clearance_mm = 3.0");
+    std::fs::write(&clearance, edited).unwrap();
+    std::fs::copy(
+        crate::repo().join("data/sample/fig20.log"),
+        here.join("fig20.log"),
+    )
+    .unwrap();
+    let run = |args: &[&str]| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_guidance"))
+            .current_dir(here)
+            .args(args)
+            .output()
+            .unwrap();
+        let out = String::from_utf8_lossy(&o.stdout).into_owned();
+        (o.status.code().unwrap(), out, String::from_utf8_lossy(&o.stderr).into_owned())
+    };
+    let (code, _, err) = run(&["ingest", "fig20.log", "--out", "run", "--quiet"]);
+    assert_eq!(code, 0, "{err}");
+    let risk = |extra: &[&str], out: &str| {
+        let mut args = vec!["risk", "run", "--speeds", "25", "--json", "--quiet", "--out", out];
+        args.extend_from_slice(extra);
+        let (code, stdout, err) = run(&args);
+        assert!(code <= 2, "{err}");
+        serde_json::from_str::<serde_json::Value>(&stdout).unwrap()
+    };
+    let s = risk(&[], "r1");
+    assert_eq!(s["risk"]["options"]["clearance_mm"], 3.0, "the embedded default");
+    let s = risk(&["--defaults", "data/risk/clearance.toml"], "r2");
+    assert_eq!(s["risk"]["options"]["clearance_mm"], 5.6, "the file, when named");
+    // The shipped DBC by other spellings of its path: still the unit view.
+    let dbc = crate::repo().join("data/can/guidance.dbc");
+    std::fs::create_dir_all(here.join("data/can")).unwrap();
+    std::fs::copy(&dbc, here.join("data/can/guidance.dbc")).unwrap();
+    let by_default = crate::json(&here.join("run/manifest.json"))["counts"]["unit_samples"].clone();
+    assert!(by_default.as_u64().unwrap() > 20_000, "{by_default}");
+    for given in [dbc.to_str().unwrap(), "./data/can/guidance.dbc"] {
+        let (code, _, err) = run(&["ingest", "fig20.log", "--dbc", given, "--out", "run2", "--quiet"]);
+        assert_eq!(code, 0, "{err}");
+        let m = crate::json(&here.join("run2/manifest.json"));
+        assert_eq!(m["counts"]["unit_samples"], by_default, "{given}");
+    }
 }
