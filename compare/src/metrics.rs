@@ -126,6 +126,24 @@ mod tests {
         assert_eq!(s.max_abs_error, 1.0);
         assert!((s.bias - 0.25).abs() < 1e-15);
         assert!((s.nrmse_fit_pct - 100.0 * (1.0 - (1.5f64 / 5.0).sqrt())).abs() < 1e-12);
+        // Means 2.5 and 2.75; deviations (-1.5, -0.5, 0.5, 1.5) and (-1.25, -0.75, -0.25,
+        // 2.25): sums of squares 5 and 7.25, cross products 5.5.
+        let r = 5.5 / (5.0f64 * 7.25).sqrt();
+        assert!((s.pearson_r - r).abs() < 1e-15, "r {} for {r}", s.pearson_r);
+        // U1 = RMSE / (rms y + rms c): sum y^2 = 30, sum c^2 = 37.5.
+        let u = (1.5f64 / 4.0).sqrt() / ((30.0f64 / 4.0).sqrt() + (37.5f64 / 4.0).sqrt());
+        assert!((s.theil_u - u).abs() < 1e-15);
+        // The mean squared error 0.375 splits into bias 0.25^2, unequal spread
+        // (sigma_c - sigma_y)^2 and the covariance rest 2 (1 - r) sigma_c sigma_y, with the
+        // population sigmas sqrt(5 / 4) and sqrt(7.25 / 4).
+        let (sy, sc) = ((5.0f64 / 4.0).sqrt(), (7.25f64 / 4.0).sqrt());
+        let mse = 0.375;
+        assert!((s.theil_bias_share - 0.0625 / mse).abs() < 1e-15);
+        assert!((s.theil_variance_share - (sc - sy).powi(2) / mse).abs() < 1e-15);
+        assert!((s.theil_covariance_share - 2.0 * (1.0 - r) * sc * sy / mse).abs() < 1e-14);
+        // Which are 1/6, 0.1389 and 0.6944 of it: an identity of the three, checked last.
+        assert!((s.theil_bias_share - 1.0 / 6.0).abs() < 1e-15);
+        assert!((s.theil_variance_share - 0.138937).abs() < 1e-6);
         let sum = s.theil_bias_share + s.theil_variance_share + s.theil_covariance_share;
         assert!((sum - 1.0).abs() < 1e-12, "Theil shares add to {sum}");
     }

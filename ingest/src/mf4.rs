@@ -1189,12 +1189,45 @@ mod tests {
 
     #[test]
     fn a_file_cut_short_is_an_error_or_rejects_never_a_panic() {
-        let whole = unsorted_vlsd_file(&CASES, false);
-        for cut in (0..whole.len()).step_by(7) {
-            match read(&whole[..cut]) {
-                Ok((recs, _)) => assert!(recs.len() <= 3 + 1),
-                Err(e) => assert!(!format!("{e:?}").is_empty()),
+        // Every cut is an error that says what is wrong with the structure, or records in
+        // which every frame read is one of the file's and every frame lost is a reject.
+        for compress in [false, true] {
+            let whole = unsorted_vlsd_file(&CASES, compress);
+            let (mut errors, mut with_rejects) = (0, 0);
+            for cut in 0..whole.len() {
+                match read(&whole[..cut]) {
+                    Ok((recs, _)) => {
+                        let got = frames(&recs);
+                        let rejects = recs.iter().filter(|r| matches!(r, Record::Reject(_))).count();
+                        for f in &got {
+                            assert!(
+                                CASES.iter().any(|c| f.payload() == c.3 && f.id == c.0 & 0x1FFF_FFFF),
+                                "cut at {cut}: a frame the file does not hold: {f:?}"
+                            );
+                        }
+                        assert!(
+                            got.len() == CASES.len() || rejects >= 1,
+                            "cut at {cut} of {}: {} of {} frames and no reject",
+                            whole.len(),
+                            got.len(),
+                            CASES.len()
+                        );
+                        with_rejects += usize::from(rejects >= 1);
+                    }
+                    // Past the 64-byte identification block, the error says where.
+                    Err(Mf4Error::Structure(m) | Mf4Error::NotMf4(m)) if cut >= 64 => {
+                        assert!(m.contains("byte "), "cut at {cut}: where? {m:?}");
+                        errors += 1;
+                    }
+                    Err(Mf4Error::NotMf4(m)) => {
+                        assert!(m.len() > 10, "cut at {cut}: a message that explains: {m:?}");
+                        errors += 1;
+                    }
+                    Err(e) => panic!("cut at {cut}: {e:?}"),
+                }
             }
+            eprintln!("compress {compress}: {} cuts, {errors} errors, {with_rejects} with rejects", whole.len());
+            assert!(errors > 0, "some cuts break the block structure");
         }
         assert!(matches!(
             read(b"(1.0) can0 123#00"),

@@ -173,6 +173,29 @@ mod tests {
         assert_eq!(current_rate(1.28e-3, 1.2, -400.0, 0.0, 0.010, 0.0), 0.0);
     }
 
+    /// The coil cannot carry negative current: driven down at -440 V from 0.2 A, an explicit
+    /// integration at 0.1 ms stops at zero, and a step's overshoot below zero is pulled back
+    /// within a millisecond (the rate `-i / 1 ms`), even while the chopper still drives down.
+    #[test]
+    fn a_coil_driven_down_stops_at_zero_and_an_overshoot_is_pulled_back() {
+        let (k, r, gap) = (1.28e-3, 1.2, 0.010);
+        let (mut i, dt) = (0.2, 1e-4);
+        let mut lowest = i;
+        for _ in 0..200 {
+            i += dt * current_rate(k, r, -440.0, i, gap, 0.0);
+            lowest = lowest.min(i);
+        }
+        // The first steps overshoot (L = 0.256 H: -1719 A/s), then the rate pulls back.
+        assert!(lowest > -0.2, "lowest {lowest} A");
+        assert!(i.abs() < 1e-3, "after 20 ms: {i} A");
+        let mut i = -0.05;
+        for _ in 0..10 {
+            i += dt * current_rate(k, r, -440.0, i, gap, 0.0);
+        }
+        assert!(i > -0.05 * 0.9f64.powi(10) * 1.01, "pulled back: {i} A after 1 ms");
+        assert!(i <= 0.0, "and no further than zero: {i} A");
+    }
+
     /// Simpson's rule on 20,000 intervals: the reference the closed form must meet.
     fn simpson(f: impl Fn(f64) -> f64, x0: f64, x1: f64) -> f64 {
         let n = 20_000;

@@ -649,22 +649,41 @@ fn paper_e_left_currents_of_j1_and_j3_rise_most_next_to_t1_and_t4() {
 /// (f) "the guidance control unit, distributes along the horizontal axis of the middle of the
 /// car symmetrically, corresponds to the similar gap and current change rules ... For
 /// instance, the curve of t1-lb and t4-lf in Fig.18(a) are coincide almostly" (V-B).
+/// The scale is the contrast: a pair mirrored about the car's middle must differ, in gap and
+/// in current, by at most a fifth of what the same-end pair differs (t1-lb against t4-lb,
+/// which do not coincide: one leads into the curve, the other trails). Measured 2026-12-17:
+/// the paper's pairs differ by 3-12 % of their same-end pair's worst difference; with a load
+/// split of -0.04 (tail heavier, not symmetric) t2-lb and t3-lf part by 28 %.
 #[test]
 fn paper_f_symmetric_units_coincide() {
     let (v, r) = default_run_25();
-    for (a, b) in [("t1-lb", "t4-lf"), ("t2-lb", "t3-lf"), ("t1-rb", "t4-rf")] {
-        let (a, b) = (unit(v, a), unit(v, b));
-        let worst = r
-            .samples
-            .iter()
-            .map(|s| (s.obs.sensor_gap_m[a] - s.obs.sensor_gap_m[b]).abs())
-            .fold(0.0, f64::max);
-        assert!(
-            worst < 0.1e-3,
-            "{} vs {} differ by {worst} m",
-            v.units[a].name,
-            v.units[b].name
-        );
+    assert_mirrored_units_coincide(v, r);
+}
+
+fn assert_mirrored_units_coincide(v: &Vehicle, r: &SimResult) {
+    for (a, mirrored, same_end) in [
+        ("t1-lb", "t4-lf", "t4-lb"),
+        ("t2-lb", "t3-lf", "t3-lb"),
+        ("t1-rb", "t4-rf", "t4-rb"),
+    ] {
+        let (ia, im, is) = (unit(v, a), unit(v, mirrored), unit(v, same_end));
+        for what in ["gap", "current"] {
+            let of = |o: &guidance_model::Observation, u: usize| match what {
+                "gap" => o.sensor_gap_m[u],
+                _ => o.current_a[u],
+            };
+            let worst = |x: usize, y: usize| {
+                r.samples
+                    .iter()
+                    .map(|s| (of(&s.obs, x) - of(&s.obs, y)).abs())
+                    .fold(0.0, f64::max)
+            };
+            let (m, s) = (worst(ia, im), worst(ia, is));
+            assert!(
+                m < 0.2 * s,
+                "{a} {what}: {m:.3e} from {mirrored}, against {s:.3e} from {same_end}"
+            );
+        }
     }
 }
 
@@ -746,19 +765,69 @@ fn halving_the_tolerance_at(kmh: f64) {
     assert!(worst < 1e-6, "gap moved {worst} m");
 }
 
+/// The closest end gap, which `risk` reads for contact, converges at the speeds where ends
+/// come near the rail: halving the tolerance moves no magnet end's closest approach by more
+/// than `bound_m`. Returns the worst move.
+fn closest_end_gap_converges_at(kmh: f64, seconds: f64, bound_m: f64) -> f64 {
+    let v = tr08();
+    let line = jiading();
+    let speed = SpeedProfile::constant(kmh / 3.6, seconds).unwrap();
+    let cfg = SimConfig {
+        rate_hz: 200.0,
+        start_s_m: Some(120.0),
+        ..SimConfig::default()
+    };
+    let closest = |cfg: &SimConfig| {
+        let r = simulate(&v, &line, &speed, cfg, |_| {}).unwrap();
+        let mut m = vec![[f64::INFINITY; 2]; v.magnets.len()];
+        for s in &r.samples {
+            for (k, e) in s.obs.edge_gap_m.iter().enumerate() {
+                m[k] = [m[k][0].min(e[0]), m[k][1].min(e[1])];
+            }
+        }
+        m
+    };
+    let a = closest(&cfg);
+    let b = closest(&SimConfig {
+        rtol: cfg.rtol / 2.0,
+        ..cfg.clone()
+    });
+    let (mut worst, mut nearest) = (0.0f64, f64::INFINITY);
+    for (x, y) in a.iter().zip(&b) {
+        for end in 0..2 {
+            worst = worst.max((x[end] - y[end]).abs());
+            nearest = nearest.min(x[end]);
+        }
+    }
+    eprintln!(
+        "{kmh} km/h: closest end {:.3} mm; rtol halved moves a closest end gap by {:.2} um",
+        nearest * 1e3,
+        worst * 1e6
+    );
+    assert!(
+        worst < bound_m,
+        "{kmh} km/h: closest end gap moved {:.2} um (bound {:.1} um)",
+        worst * 1e6,
+        bound_m * 1e6
+    );
+    worst
+}
+
 #[test]
 fn both_solvers_agree_on_every_gap_within_a_micrometre() {
-    both_solvers_agree_at(25.0);
+    both_solvers_agree_at(25.0, 1e-6, 1e-2);
 }
 
 #[test]
-#[ignore = "measured 2026-12-15: at 50 km/h BS3 and DP5 part by 25.3 um after t1-lf's current clamps at 0 A (a non-smooth switch each pair crosses at its own step); 25 km/h, where no coil reaches 0 A, holds"]
+#[ignore = "measured 2026-12-17: at 50 km/h BS3 and DP5 part by 29.4 um after t1-lf's current clamps at 0 A (a non-smooth switch each pair crosses at its own step); 25, 75 and 100 km/h hold (model/README.md)"]
 fn both_solvers_agree_on_every_gap_within_a_micrometre_at_50_kmh() {
-    both_solvers_agree_at(50.0);
+    both_solvers_agree_at(50.0, 1e-6, 1e-2);
 }
 
-fn both_solvers_agree_at(kmh: f64) {
-    // BS3 (the default) against DP5: different pairs, different steps, the same trajectory.
+/// BS3 (the default) against DP5 with a gap bound of `gap_m` and a current bound of
+/// `current_a`; returns the worst gap difference.
+fn both_solvers_agree_at(kmh: f64, gap_m: f64, current_a: f64) -> f64 {
+    // Different pairs, different steps, the same trajectory.
     use guidance_model::solver::Method;
     let v = tr08();
     let line = jiading();
@@ -780,27 +849,113 @@ fn both_solvers_agree_at(kmh: f64) {
             worst_i = worst_i.max((x.obs.current_a[u] - y.obs.current_a[u]).abs());
         }
     }
-    eprintln!("BS3 vs DP5: worst gap {worst_gap:e} m, current {worst_i:e} A");
-    assert!(worst_gap < 1e-6, "gaps differ by {worst_gap} m");
-    assert!(worst_i < 1e-2, "currents differ by {worst_i} A");
+    eprintln!("{kmh} km/h: BS3 vs DP5: worst gap {worst_gap:e} m, current {worst_i:e} A");
+    assert!(worst_gap < gap_m, "gaps differ by {worst_gap} m");
+    assert!(worst_i < current_a, "currents differ by {worst_i} A");
+    worst_gap
+}
+
+/// At the speeds where `risk` finds contact, BS3 and DP5 agree on every sensor gap within
+/// 10 um, half the 20 um noise of the sample's gap sensors (measured 2026-12-17: 2.6 um at
+/// 75 km/h, 2.1 um at 100 km/h; 29 um at 50 km/h, where t1-lf's current sits at its 0 A
+/// clamp longest).
+#[test]
+fn both_solvers_agree_within_half_the_sensor_noise_at_75_and_100_kmh() {
+    both_solvers_agree_at(75.0, 10e-6, 0.1);
+    both_solvers_agree_at(100.0, 10e-6, 0.1);
+}
+
+/// Halving the tolerance moves no magnet end's closest approach by 2 um at 75 and 100 km/h,
+/// 1 % of the 0.2 mm by which the closest end clears the rail at 75 km/h (measured
+/// 2026-12-17: 0.67 um and 0.51 um; the closest end is in contact at 100 km/h, -0.28 mm). The
+/// coil's zero-current clamp is crossed on the way and does not spoil it.
+#[test]
+fn the_closest_end_gap_converges_at_75_and_100_kmh() {
+    closest_end_gap_converges_at(75.0, 25.0, 2e-6);
+    closest_end_gap_converges_at(100.0, 25.0, 2e-6);
 }
 
 #[test]
-fn no_nan_and_chopper_limits_hold_at_100_kmh() {
-    let v = tr08();
+#[ignore = "measurement: prints BS3 against DP5 at 25-100 km/h (cargo test --release -p guidance-model --test physics -- --ignored --nocapture solver_agreement_by_speed)"]
+fn solver_agreement_by_speed() {
+    for kmh in [25.0, 50.0, 75.0, 100.0] {
+        both_solvers_agree_at(kmh, 1.0, 1e3);
+    }
+}
+
+#[test]
+#[ignore = "measurement: prints the closest end gap's convergence at 25-100 km/h (cargo test --release -p guidance-model --test physics -- --ignored --nocapture closest_end_convergence_by_speed)"]
+fn closest_end_convergence_by_speed() {
+    for kmh in [25.0, 50.0, 75.0, 100.0] {
+        closest_end_gap_converges_at(kmh, 25.0, 1.0);
+    }
+}
+
+/// The chopper's limit holds where it matters, in the coil: the voltage the coil sees, from
+/// its own equation `u = R i + d(L(delta) i)/dt` with `L = 2k / delta` and the current and gap
+/// trajectories alone, never exceeds the limit, and the reported voltage is what the coil
+/// gets. With the TR08 file's 440 V the chopper saturates at 100 km/h only on coils already
+/// at 0 A (t1-lf and t4-lb driven down on the arc), where the current clamp rules; so the
+/// limit is also lowered to `LOW_CHOPPER_V`, which the controllers then hit with current
+/// flowing. Returns the samples saturated with current flowing and the largest coil voltage.
+fn coils_see_no_more_than(limit_v: f64) -> (usize, f64) {
+    let mut v = tr08();
+    v.set("chopper_limit_v", limit_v).unwrap();
     let line = jiading();
-    let r = run(&v, &line, 100.0, 28.0, 20.0);
-    for s in &r.samples {
+    let p = &v.params;
+    let (k, r_ohm) = (p.magnet_constant_nm2_per_a2, p.coil_resistance_ohm);
+    let rate = 4000.0;
+    let r = run(&v, &line, 100.0, 28.0, rate);
+    let h = 1.0 / rate;
+    let (mut saturated_with_current, mut checked, mut worst) = (0usize, 0usize, 0.0f64);
+    let mut mismatch = Vec::new();
+    for w in r.samples.windows(3) {
+        let (a, s, b) = (&w[0].obs, &w[1].obs, &w[2].obs);
         for u in 0..24 {
-            assert!(s.obs.sensor_gap_m[u].is_finite() && s.obs.current_a[u].is_finite());
-            assert!(s.obs.voltage_v[u].abs() <= 440.0 + 1e-9);
-            assert!(
-                s.obs.current_a[u] >= -1e-6,
-                "current never negative: {}",
-                s.obs.current_a[u]
-            );
+            assert!(s.sensor_gap_m[u].is_finite() && s.current_a[u].is_finite());
+            let (i, d) = (s.current_a[u], s.true_gap_m[u]);
+            // Away from the zero-current clamp and from contact (where the gap is clamped).
+            if a.current_a[u] < 1.0 || i < 1.0 || b.current_a[u] < 1.0 || d < 2e-3 {
+                continue;
+            }
+            saturated_with_current += usize::from(s.voltage_v[u].abs() >= limit_v - 1e-6);
+            let di_dt = (b.current_a[u] - a.current_a[u]) / (2.0 * h);
+            let u_coil =
+                r_ohm * i + 2.0 * k / d * di_dt - 2.0 * k * i * s.gap_rate_mps[u] / (d * d);
+            worst = worst.max(u_coil.abs());
+            mismatch.push((u_coil - s.voltage_v[u]).abs());
+            checked += 1;
         }
     }
+    mismatch.sort_by(f64::total_cmp);
+    let median = mismatch[mismatch.len() / 2];
+    eprintln!(
+        "limit {limit_v} V: {checked} coil samples, worst |u_coil| {worst:.2} V, median |u_coil - u_reported| {median:.4} V, {saturated_with_current} saturated with current flowing"
+    );
+    assert!(checked > 100_000);
+    // Central differences at 0.25 ms blur a saturation onset by a fraction of a volt.
+    assert!(
+        worst <= limit_v * 1.01,
+        "the coil saw {worst:.1} V against a {limit_v} V chopper"
+    );
+    assert!(
+        median < 0.01,
+        "reported voltage is not the coil's: median misfit {median} V"
+    );
+    (saturated_with_current, worst)
+}
+
+/// A chopper limit the controllers reach at 100 km/h with current flowing.
+const LOW_CHOPPER_V: f64 = 60.0;
+
+#[test]
+fn no_nan_and_the_coils_see_no_more_than_the_chopper_limit_at_100_kmh() {
+    coils_see_no_more_than(440.0);
+    let (saturated, worst) = coils_see_no_more_than(LOW_CHOPPER_V);
+    assert!(
+        saturated > 1000 && worst > 0.98 * LOW_CHOPPER_V,
+        "the lowered limit is reached with current flowing ({saturated} samples, {worst:.1} V)"
+    );
 }
 
 #[test]

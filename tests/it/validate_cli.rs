@@ -23,36 +23,50 @@ fn synth_and_validate(dir: &Path, truth: &str, seed: u64) -> (i32, PathBuf, serd
     (code, out, truth_json)
 }
 
-/// Recovered against true: every sensor offset within ±0.1 mm, the load split within ±0.02,
-/// the lag within one model sample (20 ms).
+/// Recovered against true, each within three of its reported sigmas: every sensor offset (and
+/// within 0.1 mm), the load split (three sigmas less than the truth, so the band tells the
+/// split from none), the
+/// lag (plus the 5 ms of its 1 ms reporting and 20 ms search grid, and within one model
+/// sample, 20 ms).
 fn assert_recovered(out: &Path, truth: &serde_json::Value, delay_s: f64) {
     let s = json(&out.join("summary.json"));
     let offsets = s["offsets"].as_array().unwrap();
     assert_eq!(offsets.len(), 24);
+    let mut worst_z = 0.0f64;
     for o in offsets {
         let unit = o["unit"].as_str().unwrap();
         let est = o["offset_mm"].as_f64().unwrap();
+        let sigma = o["sigma_mm"].as_f64().unwrap();
         let tru = truth["sensor_offset_mm"][unit].as_f64().unwrap();
+        worst_z = worst_z.max((est - tru).abs() / sigma);
         assert!(
-            (est - tru).abs() <= 0.1,
-            "{unit}: offset {est:.3} mm, truth {tru}"
+            (est - tru).abs() <= (3.0 * sigma).min(0.1),
+            "{unit}: offset {est:.4} ± {sigma:.4} mm, truth {tru}"
         );
         assert!(o["separated"].as_bool().unwrap(), "{unit}: not separated");
     }
     let p = &s["calibration"]["parameters"][0];
     assert_eq!(p["name"], "load_split");
-    let (est, tru) = (
+    let (est, sigma, tru) = (
         p["value"].as_f64().unwrap(),
+        p["sigma"].as_f64().unwrap(),
         truth["parameters"]["load_split"]["value"].as_f64().unwrap(),
     );
+    assert!(3.0 * sigma < tru.abs(), "load_split {est:.4} ± {sigma:.4}: not told from 0");
     assert!(
-        (est - tru).abs() <= 0.02,
-        "load_split {est:.4}, truth {tru}"
+        (est - tru).abs() <= 3.0 * sigma,
+        "load_split {est:.4} ± {sigma:.4}, truth {tru}"
     );
     let lag = s["lag"]["lag_s"].as_f64().unwrap();
+    let lag_sigma = s["lag"]["sigma_s"].as_f64().unwrap();
     assert!(
-        (lag - delay_s).abs() <= 0.02,
-        "lag {lag:.4} s, truth {delay_s}"
+        (lag - delay_s).abs() <= (3.0 * lag_sigma + 0.005).min(0.02),
+        "lag {lag:.4} ± {lag_sigma:.4} s, truth {delay_s}"
+    );
+    eprintln!(
+        "recovered: worst offset z {worst_z:.2}, load split z {:.2}, lag z {:.2}",
+        (est - tru).abs() / sigma,
+        (lag - delay_s).abs() / lag_sigma
     );
     for f in [
         "report.html",
@@ -148,7 +162,11 @@ fn validate_calibrates_the_eddy_brake_on_request() {
         (eddy / 5.0e5 - 1.0).abs() < 0.05,
         "eddy brake {eddy:.0} for 5e5"
     );
-    assert!((p[0]["value"].as_f64().unwrap() - 0.02).abs() <= 0.02);
+    let (split, sigma) = (p[0]["value"].as_f64().unwrap(), p[0]["sigma"].as_f64().unwrap());
+    assert!(
+        3.0 * sigma < 0.02 && (split - 0.02).abs() <= 3.0 * sigma,
+        "load split {split:.4} ± {sigma:.4} for 0.02"
+    );
     for o in s["offsets"].as_array().unwrap() {
         let u = o["unit"].as_str().unwrap();
         let (est, tru) = (
@@ -278,8 +296,13 @@ fn one_lag_per_run_and_a_unit_whose_timing_differs_is_flagged() {
                 / u["lag_sigma_s"].as_f64().unwrap()
         })
         .collect();
+    // For 24 honest z-scores the RMS is sqrt(chi2(24) / 24): 0.58-1.46 holds 99.8 % of it
+    // (chi2(24) from 8.0 to 51.3, Wilson-Hilferty), and sigmas off by 2x either way give 0.5
+    // or 2.
     let rms = (z.iter().map(|v| v * v).sum::<f64>() / z.len() as f64).sqrt();
-    assert!((0.4..2.0).contains(&rms), "lag z-scores RMS {rms} ({z:?})");
+    eprintln!("lag z-scores RMS {rms:.3} over {} units", z.len());
+    assert_eq!(z.len(), 24);
+    assert!((0.58..1.46).contains(&rms), "lag z-scores RMS {rms} ({z:?})");
     // One unit's readings 0.3 s late (its own timing, not the bus's): the run's lag stays,
     // that unit is flagged, and no other.
     let dir = tempfile::tempdir().unwrap();
