@@ -59,7 +59,7 @@ pub fn read_bytes(path: &Path) -> Result<(Vec<u8>, InputFile), Failure> {
     }
     match std::fs::read(path) {
         Ok(bytes) => {
-            let entry = InputFile::of_bytes(&path.display().to_string(), &bytes);
+            let entry = InputFile::of_bytes(&guidance_run::portable_path(path), &bytes);
             Ok((bytes, entry))
         }
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(Failure::NoInput(format!(

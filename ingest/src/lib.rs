@@ -15,6 +15,7 @@ pub mod decode;
 pub mod format;
 pub mod frame;
 pub mod ingest_run;
+#[cfg(target_os = "linux")]
 pub mod live;
 pub mod mcap_export;
 pub mod mcap_ros2;

@@ -327,6 +327,7 @@ pub fn is_guidance_output(dir: &Path) -> bool {
         .any(|f| is_guidance_json(&dir.join(f)))
 }
 
+#[cfg_attr(not(any(target_os = "linux", target_os = "macos")), allow(dead_code))]
 enum Installed {
     /// The target did not exist; the new output is in place.
     New,
@@ -376,7 +377,39 @@ fn install(partial: &Path, target: &Path) -> Result<Installed, RunDirError> {
     }
 }
 
-#[cfg(not(target_os = "linux"))]
+/// macOS: `renamex_np`, exclusive first, then `RENAME_SWAP`, the same exchange as Linux's.
+#[cfg(target_os = "macos")]
+fn install(partial: &Path, target: &Path) -> Result<Installed, RunDirError> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = |p: &Path| std::ffi::CString::new(p.as_os_str().as_bytes()).expect("no NUL in paths");
+    let (from, to) = (c(partial), c(target));
+    let rename = |flags: libc::c_uint| {
+        // SAFETY: both paths are valid NUL-terminated strings that outlive the call.
+        if unsafe { libc::renamex_np(from.as_ptr(), to.as_ptr(), flags) } == 0 {
+            Ok(())
+        } else {
+            Err(std::io::Error::last_os_error())
+        }
+    };
+    match rename(libc::RENAME_EXCL) {
+        Ok(()) => return Ok(Installed::New),
+        Err(e) if e.raw_os_error() == Some(libc::EEXIST) => {}
+        Err(e) if e.raw_os_error() == Some(libc::ENOTSUP) => {
+            // A filesystem without the swap (not APFS or HFS+): the three-step swap.
+            return install_by_renames(partial, target);
+        }
+        Err(e) => return Err(RunDirError::io(target, "cannot move output into place", e)),
+    }
+    match rename(libc::RENAME_SWAP) {
+        Ok(()) => Ok(Installed::Exchanged),
+        Err(e) if e.raw_os_error() == Some(libc::ENOENT) => Ok(Installed::Retry),
+        Err(e) => Err(RunDirError::io(target, "cannot move output into place", e)),
+    }
+}
+
+/// Elsewhere (Windows): no call exchanges two directories, so the old output is moved aside
+/// first; a kill between the renames leaves it aside, and the next run puts it back.
+#[cfg(not(any(target_os = "linux", target_os = "macos")))]
 fn install(partial: &Path, target: &Path) -> Result<Installed, RunDirError> {
     install_by_renames(partial, target)
 }
@@ -470,7 +503,26 @@ fn process_alive(pid: u32) -> bool {
         let r = unsafe { libc::kill(pid as libc::pid_t, 0) };
         r == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
     }
-    #[cfg(not(unix))]
+    #[cfg(windows)]
+    {
+        use windows_sys::Win32::Foundation::{CloseHandle, STILL_ACTIVE};
+        use windows_sys::Win32::System::Threading::{
+            GetExitCodeProcess, OpenProcess, PROCESS_QUERY_LIMITED_INFORMATION,
+        };
+        // SAFETY: the handle is checked before use and closed once.
+        unsafe {
+            let h = OpenProcess(PROCESS_QUERY_LIMITED_INFORMATION, 0, pid);
+            if h.is_null() {
+                // No such process, or one we may not ask about (then it is alive).
+                return std::io::Error::last_os_error().raw_os_error() == Some(5);
+            }
+            let mut code = 0u32;
+            let ok = GetExitCodeProcess(h, &mut code) != 0;
+            CloseHandle(h);
+            !ok || code == STILL_ACTIVE as u32
+        }
+    }
+    #[cfg(not(any(unix, windows)))]
     {
         let _ = pid;
         true
@@ -614,11 +666,8 @@ mod tests {
         let foreign = d.path().join(format!(".c.partial-{dead}"));
         std::fs::create_dir(&foreign).unwrap();
         std::fs::write(foreign.join("x"), "y").unwrap();
-        // A live process's partial (our parent's PID is alive): left alone.
-        let live = d.path().join(format!(
-            ".d.partial-{}",
-            std::os::unix::process::parent_id()
-        ));
+        // A live process's partial (this test's own PID): left alone.
+        let live = d.path().join(format!(".d.partial-{}", std::process::id()));
         std::fs::create_dir(&live).unwrap();
         let w = RunDirWriter::create(&d.path().join("e")).unwrap();
         drop(w);

@@ -21,7 +21,8 @@ pub use dir::{
 };
 pub use frames_table::{read_frames, FrameColumns, FrameRow, StoredFrame};
 pub use manifest::{
-    HashingReader, InputFile, InputRole, Manifest, MeasuredDetails, RunKind, SegmentRecord,
+    portable_path, HashingReader, InputFile, InputRole, Manifest, MeasuredDetails, RunKind,
+    SegmentRecord,
     SimulatedDetails, SpeedSource,
 };
 pub use message_tables::{MessageColumns, MessageTables, SignalCell};

@@ -29,6 +29,20 @@ pub enum InputRole {
     Speed,
 }
 
+/// A path as manifests record it: `/` between components on every system, so a manifest
+/// written on Windows reads the same on Linux (and `embedded:data/...` stays as it is).
+pub fn portable_path(path: &Path) -> String {
+    with_slashes(&path.to_string_lossy(), std::path::MAIN_SEPARATOR)
+}
+
+fn with_slashes(path: &str, separator: char) -> String {
+    if separator == '/' {
+        path.to_string()
+    } else {
+        path.replace(separator, "/")
+    }
+}
+
 impl InputFile {
     pub fn with_role(mut self, role: InputRole) -> Self {
         self.role = Some(role);
@@ -159,7 +173,7 @@ impl<R: Read> HashingReader<R> {
             }
         };
         InputFile {
-            path: path.display().to_string(),
+            path: portable_path(path),
             sha256: digest.iter().map(|b| format!("{b:02x}")).collect(),
             bytes: self.bytes,
             role: None,
@@ -300,6 +314,16 @@ impl Manifest {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn paths_are_recorded_with_slashes_on_every_system() {
+        assert_eq!(with_slashes(r"C:\logs\run-0412.log", '\\'), "C:/logs/run-0412.log");
+        assert_eq!(with_slashes("logs/run.log", '/'), "logs/run.log");
+        assert_eq!(
+            portable_path(Path::new("embedded:data/vehicle/tr08.toml")),
+            "embedded:data/vehicle/tr08.toml"
+        );
+    }
 
     #[test]
     fn hashing_on_a_thread_gives_the_inline_digest() {

@@ -3,16 +3,21 @@
 
 use crate::exit::Failure;
 use crate::progress::Progress;
-use anyhow::{Context, Result};
-use guidance_ingest::live::{from_socket, to_socket};
-use guidance_ingest::replay::{Rate, Schedule};
-use guidance_ingest::{candump, BusNames};
-use socketcan::{CanFdSocket, Socket};
-use std::io::{BufRead, Write};
+use anyhow::Result;
 use std::path::PathBuf;
-use std::time::{Instant, SystemTime, UNIX_EPOCH};
+#[cfg(target_os = "linux")]
+use {
+    anyhow::Context,
+    guidance_ingest::live::{from_socket, to_socket},
+    guidance_ingest::replay::{Rate, Schedule},
+    guidance_ingest::{candump, BusNames},
+    socketcan::{CanFdSocket, Socket},
+    std::io::{BufRead, Write},
+    std::time::{Instant, SystemTime, UNIX_EPOCH},
+};
 
 #[derive(clap::Args)]
+#[cfg_attr(not(target_os = "linux"), allow(dead_code))]
 pub struct CaptureArgs {
     /// SocketCAN interface, e.g. can0.
     #[arg(long)]
@@ -26,6 +31,7 @@ pub struct CaptureArgs {
 }
 
 #[derive(clap::Args)]
+#[cfg_attr(not(target_os = "linux"), allow(dead_code))]
 pub struct ReplayArgs {
     /// candump -l log to send.
     log: PathBuf,
@@ -40,6 +46,7 @@ pub struct ReplayArgs {
     max: bool,
 }
 
+#[cfg(target_os = "linux")]
 pub fn capture(args: CaptureArgs) -> Result<i32> {
     let sock = CanFdSocket::open(&args.iface).map_err(|e| {
         Failure::Io(format!(
@@ -70,6 +77,7 @@ pub fn capture(args: CaptureArgs) -> Result<i32> {
     Ok(crate::exit::OK)
 }
 
+#[cfg(target_os = "linux")]
 pub fn replay(args: ReplayArgs, progress: &Progress) -> Result<i32> {
     if !args.max && !(args.rate.is_finite() && args.rate > 0.0) {
         return Err(Failure::Usage("--rate must be a positive number".into()).into());
@@ -123,4 +131,25 @@ pub fn replay(args: ReplayArgs, progress: &Progress) -> Result<i32> {
     bar.finish_and_clear();
     eprintln!("{sent} frames sent, {skipped} lines skipped");
     Ok(crate::exit::OK)
+}
+
+/// Elsewhere the subcommands exist, and say why they cannot run.
+#[cfg(not(target_os = "linux"))]
+pub fn capture(args: CaptureArgs) -> Result<i32> {
+    Err(linux_only("capture", &args.iface))
+}
+
+#[cfg(not(target_os = "linux"))]
+pub fn replay(args: ReplayArgs, _progress: &Progress) -> Result<i32> {
+    Err(linux_only("replay", &args.iface))
+}
+
+#[cfg(not(target_os = "linux"))]
+fn linux_only(command: &str, iface: &str) -> anyhow::Error {
+    Failure::Usage(format!(
+        "{iface}: `guidance {command}` needs Linux SocketCAN, and this build is for {}; \
+         record with the bus vendor's tool and `guidance ingest` the log",
+        std::env::consts::OS
+    ))
+    .into()
 }

@@ -4,6 +4,8 @@ mod bad_input;
 mod docs;
 mod ingest_cli;
 mod output_safety;
+// The README's examples are sh: run where a POSIX shell is.
+#[cfg(unix)]
 mod readme;
 mod risk_cli;
 mod simulate_cli;

@@ -342,6 +342,7 @@ fn two_runs_into_one_out_at_once_each_land_whole() {
 /// past it fails with EFBIG as on a full filesystem): exit 74 naming the file being written,
 /// nothing half-written under the target, the previous run intact.
 #[test]
+#[cfg(unix)]
 fn a_full_disk_is_an_io_error_and_the_previous_run_survives() {
     use std::os::unix::process::CommandExt;
     let tmp = tempfile::tempdir().unwrap();
@@ -470,6 +471,7 @@ fn a_killed_validate_leaves_the_previous_output_whole() {
 }
 
 #[test]
+#[cfg(unix)]
 fn an_unreadable_input_names_its_path() {
     let tmp = tempfile::tempdir().unwrap();
     // A folder given as the log: reading it fails (EISDIR) for any user.
