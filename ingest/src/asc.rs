@@ -1,9 +1,17 @@
-//! Vector ASC logs, as written by can-utils' `log2asc` and by CANalyzer/CANoe.
+//! Vector ASC logs, as written by can-utils' `log2asc`, python-can and CANalyzer/CANoe.
 //!
 //! Header (`date …`, `base hex|dec  timestamps absolute|relative`), trigger blocks and
 //! comments are understood and carry no frame; classic lines
-//! `0.001896 1  2BC  Rx  d 8 01 F7 …`, extended ids with an `x` suffix, remote `r`,
-//! `ErrorFrame`, and `CANFD` lines `0.002633 CANFD 2 Rx 600 [name] BRS ESI DLC LEN data…`.
+//! `0.001896 1  2BC  Rx  d 8 01 F7 …`, extended ids with an `x` suffix, remote `r` (its DLC
+//! and CANalyzer's `Length = … BitCount = …` attributes optional), `ErrorFrame`, and `CANFD`
+//! lines `0.002633 CANFD 2 Rx 600 [name] BRS ESI DLC LEN data…` (a remote frame there has
+//! length 0; `CANFD n Tx ErrorFrame …` is an error frame). Events of other kinds (`Start of
+//! measurement`, `CAN 1 Status:…`, `1 Statistic:`, `1 J1939TP …`, system variables) are meta
+//! lines.
+//!
+//! Times: `timestamps absolute` counts from the measurement start, `relative` from the previous
+//! event; the start is the `date` header or, when one follows, the `Begin Triggerblock` date
+//! (as python-can and PEAK's converter read it), in UTC.
 
 use crate::frame::{len_for_dlc, BusNames, CanFrame, MAX_DATA};
 use crate::record::{Record, Reject, RejectKind};
@@ -16,7 +24,8 @@ pub struct AscParser {
     relative: bool,
     /// Absolute start of the measurement (ns since the Unix epoch), from the `date` line.
     start_ns: Option<i64>,
-    last_ns: i64,
+    /// The previous event's time, the base of `timestamps relative`; none before the first.
+    last_ns: Option<i64>,
 }
 
 impl Default for AscParser {
@@ -25,7 +34,7 @@ impl Default for AscParser {
             base_hex: true,
             relative: false,
             start_ns: None,
-            last_ns: 0,
+            last_ns: None,
         }
     }
 }
@@ -88,7 +97,19 @@ impl AscParser {
                     )),
                 };
             }
-            b"no" | b"internal" | b"Begin" | b"End" | b"Start" | b"version" => return Record::Meta,
+            b"Begin" => {
+                // `Begin Triggerblock Sat Sep 30 10:06:13.191 PM 2017`: the block's start.
+                let rest = trim_start(&body[5..]);
+                let is_block = rest.len() >= 12 && rest[..12].eq_ignore_ascii_case(b"triggerblock");
+                if is_block {
+                    if let Some(t) = parse_asc_date(&rest[12..]) {
+                        self.start_ns = Some(t);
+                        self.last_ns = None;
+                    }
+                }
+                return Record::Meta;
+            }
+            b"no" | b"internal" | b"End" | b"Start" | b"version" => return Record::Meta,
             _ => {}
         }
         let Some(t_rel) = parse_seconds_ns(first) else {
@@ -99,10 +120,11 @@ impl AscParser {
                 line,
             ));
         };
+        let start = self.start_ns.unwrap_or(0);
         let base = if self.relative {
-            self.last_ns
+            self.last_ns.unwrap_or(start)
         } else {
-            self.start_ns.unwrap_or(0)
+            start
         };
         let Some(t_ns) = base.checked_add(t_rel) else {
             return Record::Reject(Reject::new(
@@ -114,11 +136,11 @@ impl AscParser {
         };
         match self.parse_event(t_ns, f, lineno, buses) {
             Ok(Some(frame)) => {
-                self.last_ns = t_ns;
+                self.last_ns = Some(t_ns);
                 Record::Frame(frame)
             }
             Ok(None) => {
-                self.last_ns = t_ns;
+                self.last_ns = Some(t_ns);
                 Record::Meta
             }
             Err((kind, detail)) => Record::Reject(Reject::new(lineno, kind, detail, line)),
@@ -140,6 +162,10 @@ impl AscParser {
         if chan == b"CANFD" {
             return self.parse_fd(frame, f, buses).map(Some);
         }
+        if chan[0].is_ascii_alphabetic() {
+            // An event of another kind: `Start of measurement`, `CAN 1 Status:…`, `SV: …`.
+            return Ok(None);
+        }
         if !chan.iter().all(u8::is_ascii_digit) {
             return Err((RejectKind::BadSyntax, "expected a channel number or CANFD"));
         }
@@ -152,8 +178,8 @@ impl AscParser {
             frame.error = true;
             return Ok(Some(frame));
         }
-        if id_tok.ends_with(b":") || id_tok == b"Statistic:" || id_tok == b"Status:" {
-            return Ok(None); // bus statistics and chip status events
+        if id_tok.ends_with(b":") || id_tok == b"J1939TP" {
+            return Ok(None); // bus statistics, chip status and J1939 transport events
         }
         self.parse_id(id_tok, &mut frame)?;
         let dir = f
@@ -168,7 +194,8 @@ impl AscParser {
         match kind {
             b"r" => {
                 frame.remote = true;
-                if let Some(d) = f.next() {
+                // The DLC is optional; CANalyzer's `Length = … BitCount = …` may follow.
+                if let Some(d) = f.next().filter(|d| d != b"Length") {
                     frame.dlc = hex_nibble_field(d)
                         .filter(|&v| v <= 8)
                         .ok_or((RejectKind::BadLength, "remote DLC must be 0-8"))?;
@@ -176,9 +203,16 @@ impl AscParser {
                 Ok(Some(frame))
             }
             b"d" => {
+                // One hex digit; two (`d 40`) are read as a DLC above 15, which on a classic
+                // line means 8 bytes, as python-can reads it.
                 let dlc = f
                     .next()
-                    .and_then(hex_nibble_field)
+                    .and_then(|d| match d {
+                        [_] => hex_nibble_field(d),
+                        [_, _] if self.base_hex => parse_hex_u32(d).map(|v| v.min(15) as u8),
+                        [_, _] => parse_dec_u32(d).map(|v| v.min(15) as u8),
+                        _ => None,
+                    })
                     .ok_or((RejectKind::BadLength, "expected a DLC 0-F after 'd'"))?;
                 let len = len_for_dlc(dlc, false).expect("dlc is a nibble");
                 frame.dlc = dlc;
@@ -213,6 +247,11 @@ impl AscParser {
         let id_tok = f
             .next()
             .ok_or((RejectKind::BadSyntax, "expected an id after the direction"))?;
+        if id_tok == b"ErrorFrame" {
+            // `CANFD 5 Tx ErrorFrame Not Acknowledge error, …`: what follows is its description.
+            frame.error = true;
+            return Ok(frame);
+        }
         self.parse_id(id_tok, &mut frame)?;
         // An optional symbolic name stands before BRS; BRS and ESI are single digits 0/1.
         let mut tok = f
@@ -236,13 +275,19 @@ impl AscParser {
             .next()
             .and_then(parse_dec_u32)
             .ok_or((RejectKind::BadLength, "expected a data length"))? as usize;
+        frame.dlc = dlc;
+        if len == 0 && dlc != 0 {
+            // A remote frame, as python-can reads length 0 (CANalyzer's flags field, after
+            // the duration and bit count, then has 0x10).
+            frame.remote = true;
+            return Ok(frame);
+        }
         if len_for_dlc(dlc, true) != Some(len) {
             return Err((
                 RejectKind::BadLength,
                 "data length does not match the CAN FD DLC",
             ));
         }
-        frame.dlc = dlc;
         self.read_bytes(&mut f, &mut frame, len)?;
         Ok(frame)
     }
@@ -429,6 +474,60 @@ mod tests {
         };
         assert_eq!((f.id, f.payload()), (291, &[255u8, 1][..]));
         assert_eq!(f.t_ns, 1_700_000_000_550_000_000);
+    }
+
+    #[test]
+    fn canalyzer_events_are_meta_and_its_odd_frames_read() {
+        let recs = frames(
+            "date Sam Sep 30 15:06:13.191 2017\nbase hex  timestamps absolute\n\
+             Begin Triggerblock Sat Sep 30 10:06:13.191 PM 2017\n\
+             0.000000 Start of measurement\n\
+             0.015991 CAN 1 Status:chip status error passive - TxErr: 132 RxErr: 0\n\
+             1.015991 2  Statistic: D 0 R 0 XD 0 XR 0 E 0 O 0 B 0.00%\n\
+             3.297743 1  J1939TP FEE3p        6    0  0   -   Rx   d 23 A0 0F\n\
+             2.520002 3 200 Tx r Length = 1704000 BitCount = 145 ID = 88888888x\n\
+             30.300981 CANFD   3 Tx     50005x          0 1 5 0 140000 73 200050 7a60 46500250\n\
+             30.806898 CANFD   5 Tx ErrorFrame Not Acknowledge error, dominant error flag fffe\n\
+             0.000000 1  123x            Rx   d 40 00 01 02 03 04 05 06 07 08 09 0A\n\
+             End TriggerBlock\n",
+        );
+        assert!(recs[..7].iter().all(|r| *r == Record::Meta), "{recs:?}");
+        assert_eq!(recs[11], Record::Meta);
+        // The trigger block's date (22:06:13.191 UTC) is the start.
+        let start = 1_506_809_173_191_000_000;
+        let Record::Frame(f) = &recs[7] else {
+            panic!("{:?}", recs[7])
+        };
+        assert!(f.remote && f.dlc == 0 && f.id == 0x200);
+        assert_eq!(f.t_ns, start + 2_520_002_000);
+        let Record::Frame(f) = &recs[8] else {
+            panic!("{:?}", recs[8])
+        };
+        assert!(f.fd && f.remote && f.esi && f.extended && f.dlc == 5 && f.len == 0);
+        let Record::Frame(f) = &recs[9] else {
+            panic!("{:?}", recs[9])
+        };
+        assert!(f.fd && f.error);
+        let Record::Frame(f) = &recs[10] else {
+            panic!("{:?}", recs[10])
+        };
+        assert_eq!((f.dlc, f.payload()), (15, &[0, 1, 2, 3, 4, 5, 6, 7][..]));
+    }
+
+    #[test]
+    fn relative_times_count_from_the_date_then_the_previous_event() {
+        let recs = frames(
+            "date Tue Nov 14 22:13:20 2023\nbase hex  timestamps relative\n\
+             0.001500 1 123 Rx d 1 01\n0.002000 1 123 Rx d 1 02\n",
+        );
+        let t: Vec<i64> = recs[2..]
+            .iter()
+            .map(|r| match r {
+                Record::Frame(f) => f.t_ns,
+                other => panic!("{other:?}"),
+            })
+            .collect();
+        assert_eq!(t, [1_700_000_000_001_500_000, 1_700_000_000_003_500_000]);
     }
 
     #[test]

@@ -432,10 +432,7 @@ fn can_message(
     need(body, 16, "CAN_MESSAGE")?;
     let mut f = frame_at(t_ns, ordinal, u16_at(body, 0), u32_at(body, 4), buses);
     f.remote = body[2] & 0x80 != 0;
-    f.dlc = body[3];
-    if f.dlc > 15 {
-        return Err(format!("DLC {} (expected 0..=15)", f.dlc));
-    }
+    f.dlc = wire_dlc(body[3]);
     if !f.remote {
         let len = len_for_dlc(f.dlc, false).unwrap_or(8);
         f.len = len as u8;
@@ -459,7 +456,7 @@ fn can_fd_message(
     f.brs = fd_flags & 0x2 != 0;
     f.esi = fd_flags & 0x4 != 0;
     f.remote = body[2] & 0x80 != 0;
-    f.dlc = body[3];
+    f.dlc = wire_dlc(body[3]);
     let valid = body[14] as usize;
     fd_payload(&mut f, valid, &body[20..])?;
     Ok(f)
@@ -481,7 +478,7 @@ fn can_fd_message_64(
     f.fd = flags & 0x1000 != 0;
     f.brs = flags & 0x2000 != 0;
     f.esi = flags & 0x4000 != 0;
-    f.dlc = body[1];
+    f.dlc = wire_dlc(body[1]);
     let valid = body[2] as usize;
     let mut data = [0u8; MAX_DATA];
     let avail = &body[40..];
@@ -491,10 +488,14 @@ fn can_fd_message_64(
     Ok(f)
 }
 
+/// A DLC byte as the 4-bit code it stands for: a stored value above 15 (python-can's and
+/// vector_blf's test objects fill fields with patterns such as 0x33) is read as 15, the largest
+/// code (8 bytes classic, 64 FD), as python-can reads it.
+fn wire_dlc(stored: u8) -> u8 {
+    stored.min(15)
+}
+
 fn fd_payload(f: &mut CanFrame, valid: usize, data: &[u8]) -> Result<(), String> {
-    if f.dlc > 15 {
-        return Err(format!("DLC {} (expected 0..=15)", f.dlc));
-    }
     if f.remote {
         return Ok(());
     }

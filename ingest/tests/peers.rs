@@ -279,3 +279,23 @@ fn the_manifest_hashes_each_input_as_sha256sum_does() {
         );
     }
 }
+
+/// `timestamps relative` counts from the previous event, the first from the `date` header
+/// (#22): 2023-11-14 22:13:20 UTC is 1_700_000_000 s, the first frame 1.5 ms after it.
+#[test]
+fn relative_asc_times_start_at_the_date_header() {
+    let tmp = tempfile::tempdir().unwrap();
+    let log = tmp.path().join("rel.asc");
+    std::fs::write(
+        &log,
+        "date Tue Nov 14 22:13:20.000 2023\nbase hex  timestamps relative\n\
+         no internal events logged\n\
+         0.001500 1  123 Rx d 1 01\n0.002000 1  123 Rx d 1 02\n",
+    )
+    .unwrap();
+    let (run, s) = common::ingest_with(&log, &data("peer.dbc"));
+    assert_eq!(s.start_unix_ns, Some(1_700_000_000_001_500_000));
+    let f = guidance_run::read_frames(&run.path().join("run/frames.parquet")).unwrap();
+    let t: Vec<i64> = f.iter().map(|f| f.t_ns).collect();
+    assert_eq!(t, [1_700_000_000_001_500_000, 1_700_000_000_003_500_000]);
+}
