@@ -7,7 +7,7 @@ set -u
 cd "$(dirname "$0")"
 secs=${1:-600}
 export RUSTC_BOOTSTRAP=1
-for t in ${TARGETS:-candump asc mcap blf mf4 decode lines ingest toml_inputs run_dir}; do
+for t in ${TARGETS:-candump asc trc mcap blf mf4 decode lines ingest toml_inputs run_dir}; do
   mkdir -p corpus/$t
   # seeds/<target> (committed) start the corpus where random bytes rarely reach, e.g. valid logs
   seeds=""; [ -d "seeds/$t" ] && seeds="seeds/$t"

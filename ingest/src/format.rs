@@ -1,7 +1,8 @@
-//! Which log format a file is: by its magic bytes, or by its first text line.
+//! Which log format a file is: by its magic bytes, or by its first text line; under gzip,
+//! zstd, xz or bzip2 (known by their own magic bytes) the same test on the decompressed head.
 
+use crate::compress::Compression;
 use crate::ingest_run::IngestError;
-use std::io::Read;
 use std::path::Path;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -12,6 +13,7 @@ pub enum LogFormat {
     Mcap,
     Blf,
     Mf4,
+    Trc,
 }
 
 impl LogFormat {
@@ -22,6 +24,7 @@ impl LogFormat {
             LogFormat::Mcap => "mcap",
             LogFormat::Blf => "blf",
             LogFormat::Mf4 => "mf4",
+            LogFormat::Trc => "trc",
         }
     }
 }
@@ -35,33 +38,76 @@ impl std::str::FromStr for LogFormat {
             "mcap" => Ok(LogFormat::Mcap),
             "blf" => Ok(LogFormat::Blf),
             "mf4" | "mdf" => Ok(LogFormat::Mf4),
+            "trc" => Ok(LogFormat::Trc),
             _ => Err(format!(
-                "unknown log format \"{s}\" (expected candump, asc, mcap, blf or mf4)"
+                "unknown log format \"{s}\" (expected candump, asc, mcap, blf, mf4 or trc)"
             )),
         }
     }
 }
 
+/// A log's format and the compression around it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Detected {
+    pub format: LogFormat,
+    pub compression: Option<Compression>,
+}
+
 /// Guesses the format from the first bytes: MCAP magic, or the first non-blank text line.
 pub fn detect_format(path: &Path) -> Result<LogFormat, IngestError> {
+    detect(path).map(|d| d.format)
+}
+
+/// The compression by its magic bytes, then the format of what it holds.
+pub fn detect(path: &Path) -> Result<Detected, IngestError> {
     let p = path.display().to_string();
-    let mut head = vec![0u8; 8192];
-    let mut f = std::fs::File::open(path).map_err(|source| IngestError::Io {
+    let compression = detect_compression(path)?;
+    let head = read_log_head(path, compression)?;
+    Ok(Detected {
+        format: detect_head(&head, &p)?,
+        compression,
+    })
+}
+
+/// The compression of the file at `path`, by its magic bytes.
+pub fn detect_compression(path: &Path) -> Result<Option<Compression>, IngestError> {
+    let io = |source| IngestError::Io {
+        path: path.display().to_string(),
+        source,
+    };
+    let mut f = std::fs::File::open(path).map_err(io)?;
+    let head = crate::compress::read_head(&mut f, 8).map_err(io)?;
+    Ok(Compression::sniff(&head))
+}
+
+/// The first 8 KiB of the log, decompressed when it is compressed.
+fn read_log_head(path: &Path, compression: Option<Compression>) -> Result<Vec<u8>, IngestError> {
+    let p = path.display().to_string();
+    let io = |source| IngestError::Io {
         path: p.clone(),
         source,
-    })?;
-    let mut n = 0;
-    while n < head.len() {
-        let k = f.read(&mut head[n..]).map_err(|source| IngestError::Io {
-            path: p.clone(),
-            source,
-        })?;
-        if k == 0 {
-            break;
+    };
+    let f = std::fs::File::open(path).map_err(io)?;
+    let Some(c) = compression else {
+        let mut f = f;
+        return crate::compress::read_head(&mut f, 8192).map_err(io);
+    };
+    let mut r = crate::compress::LogStream::new(f, Some(c)).map_err(io)?;
+    let head = crate::compress::read_head(&mut r, 8192).map_err(io)?;
+    if head.is_empty() {
+        if let Some(why) = r.damage() {
+            return Err(IngestError::Compressed {
+                path: p,
+                compression: c.name(),
+                message: why.to_string(),
+            });
         }
-        n += k;
     }
-    head.truncate(n);
+    Ok(head)
+}
+
+fn detect_head(head: &[u8], p: &str) -> Result<LogFormat, IngestError> {
+    let p = p.to_string();
     if head.iter().all(|b| b.is_ascii_whitespace()) {
         return Err(IngestError::Empty { path: p });
     }
@@ -82,6 +128,10 @@ pub fn detect_format(path: &Path) -> Result<LogFormat, IngestError> {
         if t.starts_with(b"(") {
             return Ok(LogFormat::Candump);
         }
+        // PEAK TRC: `;$FILEVERSION=2.1` (1.1 on), or version 1.0's `;#####…` banner.
+        if t.starts_with(b";$FILEVERSION=") || t.starts_with(b";##########") {
+            return Ok(LogFormat::Trc);
+        }
         let first = crate::text::fields(t).next().unwrap_or(b"");
         if matches!(
             first,
@@ -95,7 +145,7 @@ pub fn detect_format(path: &Path) -> Result<LogFormat, IngestError> {
             "the first line is binary, not text".to_string()
         } else {
             format!(
-                "the first line `{}` is neither candump nor ASC",
+                "the first line `{}` is neither candump, ASC nor TRC",
                 String::from_utf8_lossy(&t[..t.len().min(60)])
             )
         };

@@ -4,12 +4,14 @@
 
 use crate::asc::AscParser;
 use crate::candump;
+use crate::compress::{Compression, LogStream};
 use crate::dbc::Database;
-use crate::format::{detect_format, LogFormat};
+use crate::format::{detect, detect_compression, LogFormat};
 use crate::frame::BusNames;
 use crate::mcap_ros2::McapItem;
 use crate::measured_run::{IngestSummary, LogFacts, MeasuredRun};
 use crate::record::{Record, Reject, RejectKind};
+use crate::trc::TrcParser;
 use crate::unit_map::UnitMap;
 use guidance_run::{HashingReader, InputFile, InputRole, RunDirError, RunDirWriter};
 use std::io::Read;
@@ -22,10 +24,22 @@ pub enum IngestError {
         path: String,
         source: std::io::Error,
     },
-    #[error("{path}: empty file: expected a candump, ASC, MCAP, BLF or MF4 log")]
+    #[error("{path}: empty file: expected a candump, ASC, TRC, MCAP, BLF or MF4 log")]
     Empty { path: String },
-    #[error("{path}: unknown log format: {why}; expected candump (`(seconds) can0 123#DATA`), Vector ASC, MCAP, Vector BLF or ASAM MF4 (pass --format to force one)")]
+    #[error("{path}: unknown log format: {why}; expected candump (`(seconds) can0 123#DATA`), Vector ASC, PEAK TRC, MCAP, Vector BLF or ASAM MF4, plain or gzip/zstd/xz/bzip2-compressed (pass --format to force one)")]
     UnknownFormat { path: String, why: String },
+    #[error("{path}: not a readable {compression} stream: {message}")]
+    Compressed {
+        path: String,
+        compression: &'static str,
+        message: String,
+    },
+    #[error("{path}: a {format} log decompresses to more than {limit_gib} GiB, more than ingest holds in memory for it ({format} is read with random access); decompress it to a file first")]
+    TooLargeInMemory {
+        path: String,
+        format: &'static str,
+        limit_gib: u64,
+    },
     #[error("{path}: not a readable MCAP file: {message}")]
     Mcap { path: String, message: String },
     #[error("{path}: not a readable {format} file: {message}")]
@@ -57,9 +71,12 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
         path: p.clone(),
         source,
     };
-    let format = match job.format {
-        Some(f) => f,
-        None => detect_format(job.log)?,
+    let (format, compression) = match job.format {
+        Some(f) => (f, detect_compression(job.log)?),
+        None => {
+            let d = detect(job.log)?;
+            (d.format, d.compression)
+        }
     };
     // The log's own entry comes from the pass that reads it.
     let mut inputs = vec![job.dbc_input.clone().with_role(InputRole::Dbc)];
@@ -71,13 +88,9 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
     let mut asc_start = None;
     match format {
         LogFormat::Mcap => {
-            let file = std::fs::File::open(job.log).map_err(io)?;
-            // SAFETY: the map is read-only and dropped before the function returns; a log
-            // truncated underneath us shows up as an MCAP error, not undefined data we keep.
-            let buf = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
-            let mut hashed = HashingReader::new(&buf[..]);
-            std::io::copy(&mut hashed, &mut std::io::sink()).map_err(io)?;
-            inputs.insert(0, hashed.finish(job.log).with_role(InputRole::Log));
+            let (buf, entry) = whole_log(job.log, compression, "MCAP")?;
+            let file_bytes = entry.bytes;
+            inputs.insert(0, entry.with_role(InputRole::Log));
             let mut out: Result<(), RunDirError> = Ok(());
             let scanned = crate::mcap_ros2::for_each_message_guarded(&buf, |item| {
                 if out.is_err() {
@@ -111,18 +124,22 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
                 message,
             })?;
             out?;
-            progress(buf.len() as u64);
+            progress(file_bytes);
         }
         LogFormat::Blf => {
             let file = std::fs::File::open(job.log).map_err(io)?;
             let read = std::cell::Cell::new(0u64);
-            let mut reader = std::io::BufReader::with_capacity(
-                1 << 16,
+            let mut hashed = HashingReader::on_thread(file);
+            // BLF is read as a stream, so a compressed one is decompressed as it is read.
+            let stream = LogStream::new(
                 CountingReader {
-                    inner: HashingReader::on_thread(file),
+                    inner: &mut hashed,
                     read: &read,
                 },
-            );
+                compression,
+            )
+            .map_err(io)?;
+            let mut reader = std::io::BufReader::with_capacity(1 << 16, stream);
             let mut n = 0u64;
             let mut buses = BusNames::default();
             let header = crate::blf::for_each_record(&mut reader, &mut buses, |rec, buses| {
@@ -146,18 +163,23 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
                 }
             };
             progress(read.get());
-            let mut hashed = reader.into_inner().inner;
+            let damage = reader.into_inner().damage().map(str::to_string);
+            if let Some(why) = damage {
+                c.record(Record::Reject(Reject::new(
+                    n + 1,
+                    RejectKind::BadRecord,
+                    why,
+                    b"",
+                )))?;
+            }
             std::io::copy(&mut hashed, &mut std::io::sink()).map_err(io)?;
             inputs.insert(0, hashed.finish(job.log).with_role(InputRole::Log));
             asc_start = header.start_unix_ns;
         }
         LogFormat::Mf4 => {
-            let file = std::fs::File::open(job.log).map_err(io)?;
-            // SAFETY: as for MCAP above: read-only, dropped before returning.
-            let buf = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
-            let mut hashed = HashingReader::new(&buf[..]);
-            std::io::copy(&mut hashed, &mut std::io::sink()).map_err(io)?;
-            inputs.insert(0, hashed.finish(job.log).with_role(InputRole::Log));
+            let (buf, entry) = whole_log(job.log, compression, "MF4")?;
+            let file_bytes = entry.bytes;
+            inputs.insert(0, entry.with_role(InputRole::Log));
             let mut buses = BusNames::default();
             let header = match crate::mf4::for_each_record(&buf, &mut buses, |rec, buses| {
                 c.sync_buses(buses);
@@ -173,20 +195,30 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
                     })
                 }
             };
-            progress(buf.len() as u64);
+            progress(file_bytes);
             asc_start = header.start_unix_ns;
         }
-        LogFormat::Candump | LogFormat::Asc => {
+        LogFormat::Candump | LogFormat::Asc | LogFormat::Trc => {
             let file = std::fs::File::open(job.log).map_err(io)?;
             let mut lineno = 0u64;
             let mut asc = AscParser::default();
+            let mut trc = TrcParser::default();
+            let read = std::cell::Cell::new(0u64);
             let mut reader = HashingReader::on_thread(file);
-            let bytes = crate::text::for_each_line(
-                &mut reader,
-                |line, bytes| {
+            let mut stream = LogStream::new(
+                CountingReader {
+                    inner: &mut reader,
+                    read: &read,
+                },
+                compression,
+            )
+            .map_err(io)?;
+            crate::text::for_each_line(
+                &mut stream,
+                |line, _| {
                     lineno += 1;
                     if lineno % 65536 == 0 {
-                        progress(bytes);
+                        progress(read.get());
                     }
                     let text = crate::text::trim_end(line);
                     if text.iter().all(|b| b.is_ascii_whitespace()) {
@@ -199,6 +231,10 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
                                 Err(r) => Record::Reject(utf8_reason(r, text)),
                             }
                         }
+                        LogFormat::Trc => match trc.parse_line(text, lineno, &mut c.buses) {
+                            Record::Reject(r) => Record::Reject(utf8_reason(r, text)),
+                            other => other,
+                        },
                         _ => match asc.parse_line(text, lineno, &mut c.buses) {
                             Record::Reject(r) => Record::Reject(utf8_reason(r, text)),
                             other => other,
@@ -208,9 +244,20 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
                 },
                 io,
             )?;
-            progress(bytes);
+            if let Some(why) = stream.damage() {
+                let r = Reject::new(lineno + 1, RejectKind::BadRecord, why, b"");
+                c.record(Record::Reject(r))?;
+            }
+            drop(stream);
+            // A decoder may stop before the file's end (damage, trailing bytes): the hash
+            // covers the whole file all the same.
+            std::io::copy(&mut reader, &mut std::io::sink()).map_err(io)?;
+            progress(read.get());
             inputs.insert(0, reader.finish(job.log).with_role(InputRole::Log));
-            asc_start = asc.start_ns();
+            asc_start = match format {
+                LogFormat::Trc => trc.start_ns(),
+                _ => asc.start_ns(),
+            };
         }
     }
     let facts = LogFacts {
@@ -221,6 +268,73 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
         unit_view_note: job.unit_view_note,
     };
     Ok(c.finish(dir, facts)?)
+}
+
+/// Largest decompressed MCAP or MF4 log held in memory.
+const MAX_IN_MEMORY: u64 = 4 << 30;
+
+/// The bytes of a log read with random access (MCAP, MF4) and its manifest entry. A plain
+/// file is mapped; a compressed one cannot be mapped nor read backwards as a stream, so it is
+/// decompressed into memory (at most [`MAX_IN_MEMORY`]), never to disk.
+fn whole_log(
+    path: &Path,
+    compression: Option<Compression>,
+    format: &'static str,
+) -> Result<(LogBytes, InputFile), IngestError> {
+    let p = path.display().to_string();
+    let io = |source| IngestError::Io {
+        path: p.clone(),
+        source,
+    };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let Some(c) = compression else {
+        // SAFETY: the map is read-only and dropped before ingest returns; a log truncated
+        // underneath us shows up as a reader error, not undefined data we keep.
+        let buf = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
+        let mut hashed = HashingReader::new(&buf[..]);
+        std::io::copy(&mut hashed, &mut std::io::sink()).map_err(io)?;
+        let entry = hashed.finish(path);
+        return Ok((LogBytes::Mapped(buf), entry));
+    };
+    let mut hashed = HashingReader::on_thread(file);
+    let mut stream = LogStream::new(&mut hashed, Some(c)).map_err(io)?;
+    let mut buf = Vec::new();
+    (&mut stream)
+        .take(MAX_IN_MEMORY + 1)
+        .read_to_end(&mut buf)
+        .map_err(io)?;
+    if let Some(why) = stream.damage() {
+        return Err(IngestError::Compressed {
+            path: p,
+            compression: c.name(),
+            message: why.to_string(),
+        });
+    }
+    if buf.len() as u64 > MAX_IN_MEMORY {
+        return Err(IngestError::TooLargeInMemory {
+            path: p,
+            format,
+            limit_gib: MAX_IN_MEMORY >> 30,
+        });
+    }
+    drop(stream);
+    std::io::copy(&mut hashed, &mut std::io::sink()).map_err(io)?;
+    Ok((LogBytes::Owned(buf), hashed.finish(path)))
+}
+
+enum LogBytes {
+    Mapped(memmap2::Mmap),
+    Owned(Vec<u8>),
+}
+
+impl std::ops::Deref for LogBytes {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        match self {
+            LogBytes::Mapped(m) => m,
+            LogBytes::Owned(v) => v,
+        }
+    }
 }
 
 /// Counts the bytes read, for progress on a reader that is not line-based.

@@ -1,15 +1,17 @@
 //! Field-test CAN logs into measured run directories.
 //!
-//! Readers ([`candump`], [`asc`], [`mcap_ros2`]) turn each input line or record into a
+//! Readers ([`candump`], [`asc`], [`trc`], [`blf`], [`mf4`], [`mcap_ros2`]) turn each input line or record into a
 //! [`Record`]: a frame, a reject with its reason, or a line that carries no frame. A
 //! [`Database`] (a DBC checked and laid out by [`dbc`]) decodes frames into signal values and
 //! encodes them back (for synthetic logs). [`UnitMap`] says which message is which control
 //! unit. [`ingest_run`] streams all of that into the run directory ([`measured_run`], with the
-//! unit view of [`unit_channels`]); [`format`] tells the formats apart.
+//! unit view of [`unit_channels`]); [`format`] tells the formats apart and [`compress`]
+//! streams compressed logs.
 
 pub mod asc;
 pub mod blf;
 pub mod candump;
+pub mod compress;
 pub mod dbc;
 pub mod decode;
 pub mod format;
@@ -23,12 +25,14 @@ pub mod mf4;
 pub mod record;
 pub mod replay;
 pub mod text;
+pub mod trc;
 pub mod unit_channels;
 pub mod unit_map;
 
+pub use compress::Compression;
 pub use dbc::Database;
 pub use decode::{SignalValue, Undecoded};
-pub use format::{detect_format, LogFormat};
+pub use format::{detect, detect_format, Detected, LogFormat};
 pub use frame::{BusNames, CanFrame};
 pub use ingest_run::{ingest_log, IngestError, IngestJob};
 pub use measured_run::{IngestCounts, IngestSummary};

@@ -240,7 +240,7 @@ impl<'a> MeasuredRun<'a> {
         }
         let start_unix_ns = match facts.format {
             LogFormat::Candump | LogFormat::Mcap => self.t0_ns,
-            LogFormat::Asc | LogFormat::Blf | LogFormat::Mf4 => {
+            LogFormat::Asc | LogFormat::Blf | LogFormat::Mf4 | LogFormat::Trc => {
                 facts.header_start_ns.and(self.t0_ns)
             }
         };

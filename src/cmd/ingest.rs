@@ -10,7 +10,8 @@ use std::path::{Path, PathBuf};
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// CAN logs: candump -l, Vector ASC or MCAP (ROS 2 can_msgs/msg/Frame).
+    /// CAN logs: candump -l, Vector ASC or BLF, PEAK TRC, MCAP (ROS 2 can_msgs/msg/Frame) or
+    /// ASAM MF4; plain or gzip/zstd/xz/bzip2-compressed (known by their magic bytes).
     #[arg(required = true)]
     logs: Vec<PathBuf>,
     /// Signal database.
@@ -21,7 +22,8 @@ pub struct Args {
     /// DBC, none (every frame is still decoded).
     #[arg(long)]
     map: Option<String>,
-    /// Force a log format instead of detecting it.
+    /// Force a log format instead of detecting it: candump, asc, trc, mcap, blf or mf4 (a
+    /// compression around it is still detected).
     #[arg(long)]
     format: Option<LogFormat>,
     /// Run directory for one log; for several, the parent of one `run=NAME` directory each.

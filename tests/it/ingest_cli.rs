@@ -193,7 +193,7 @@ fn unwritable_output_is_an_io_error() {
 fn usage_errors_exit_64() {
     let o = guidance(&["ingest"]);
     assert_eq!(o.status.code(), Some(64));
-    let o = guidance(&["ingest", "x.log", "--out", "/tmp/x", "--format", "trc"]);
+    let o = guidance(&["ingest", "x.log", "--out", "/tmp/x", "--format", "pcapng"]);
     assert_eq!(o.status.code(), Some(64));
 }
 
@@ -361,4 +361,34 @@ fn a_cp1252_dbc_is_read_not_refused() {
         ],
     );
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+}
+
+/// TRC by content and by `--format trc`, and a gzipped ASC (python-can's test logs) through the
+/// command line; the manifest names the format and hashes the compressed file as given.
+#[test]
+fn trc_and_compressed_logs_from_the_command_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = repo().join("ingest/tests/data/python-can");
+    let dbc = repo().join("ingest/tests/data/peers/peer.dbc");
+    let dbc = ["--dbc", dbc.to_str().unwrap()];
+    for (k, (log, extra)) in [
+        ("test_CanMessage_V2_1.trc", &[][..]),
+        ("test_CanMessage_V1_1.trc", &["--format", "trc"][..]),
+        ("test_CanMessage.asc.gz", &[][..]),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let out = tmp.path().join(format!("r{k}"));
+        let o = ingest(&data.join(log), &out, &[&dbc[..], extra].concat());
+        assert_eq!(o.status.code(), Some(0), "{log}: {}", stderr(&o));
+        let m = manifest(&out);
+        let want = if log.ends_with(".trc") { "trc" } else { "asc" };
+        assert_eq!(m["details"]["format"], want, "{log}");
+        assert_eq!(m["counts"]["rejected"], 0, "{log}: {}", m["counts"]);
+        let sha = guidance_run::InputFile::hash(&data.join(log))
+            .unwrap()
+            .sha256;
+        assert_eq!(m["inputs"][0]["sha256"], sha.as_str(), "{log}");
+    }
 }

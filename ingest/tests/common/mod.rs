@@ -22,6 +22,30 @@ pub fn ingest_with(log: &Path, dbc: &Path) -> (tempfile::TempDir, guidance_inges
     (tmp, s)
 }
 
+/// `log` ingested with `dbc` and the unit map `map` into a fresh run directory `<tmp>/run`.
+pub fn ingest_with_map(
+    log: &Path,
+    dbc: &Path,
+    map: &Path,
+) -> (tempfile::TempDir, guidance_ingest::IngestSummary) {
+    let db = Database::load(dbc).unwrap();
+    let units = guidance_ingest::UnitMap::load(map, &db).unwrap();
+    let map_input = guidance_run::InputFile::hash(map).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let job = IngestJob {
+        log,
+        format: None,
+        db: &db,
+        dbc_input: &guidance_run::InputFile::hash(dbc).unwrap(),
+        map: Some((&units, &map_input)),
+        unit_view_note: None,
+        out: &out,
+    };
+    let s = ingest_log(&job, &|_| {}).unwrap();
+    (tmp, s)
+}
+
 /// One decoded signal, read back from the per-message tables.
 pub struct Cell {
     pub line: u64,
