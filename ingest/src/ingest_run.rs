@@ -1,17 +1,16 @@
-//! Ingest's pipeline: a CAN log, read by the reader of its format, into a measured run
-//! directory. Every line or record is a frame or a reject, every frame decodes or is counted
-//! undecoded (the tables and counts are [`MeasuredRun`]'s).
+//! Ingest's pipeline: a CAN log into a measured run directory. Detection picks the log's
+//! [`FrameSource`](crate::source::FrameSource); the pipeline gives it the file's bytes, through
+//! the hash of the manifest and decompressed when compressed, and streams its records into
+//! [`MeasuredRun`]. Every line or record is a frame, a reject or a meta line, every frame
+//! decodes or is counted undecoded (the tables and counts are [`MeasuredRun`]'s).
 
-use crate::asc::AscParser;
-use crate::candump;
 use crate::compress::{Compression, LogStream};
 use crate::dbc::Database;
 use crate::format::{detect, detect_compression, LogFormat};
 use crate::frame::BusNames;
-use crate::mcap_ros2::McapItem;
 use crate::measured_run::{IngestSummary, LogFacts, MeasuredRun};
 use crate::record::{Record, Reject, RejectKind};
-use crate::trc::TrcParser;
+use crate::source::Input;
 use crate::unit_map::UnitMap;
 use guidance_run::{HashingReader, InputFile, InputRole, RunDirError, RunDirWriter};
 use std::io::Read;
@@ -85,181 +84,52 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
     }
     let dir = RunDirWriter::create(job.out)?;
     let mut c = MeasuredRun::create(job.db, job.map.map(|m| m.0), &dir)?;
-    let mut asc_start = None;
-    match format {
-        LogFormat::Mcap => {
-            let (buf, entry) = whole_log(job.log, compression, "MCAP")?;
-            let file_bytes = entry.bytes;
-            inputs.insert(0, entry.with_role(InputRole::Log));
-            let mut out: Result<(), RunDirError> = Ok(());
-            let scanned = crate::mcap_ros2::for_each_message_guarded(&buf, |item| {
-                if out.is_err() {
-                    return;
-                }
-                let rec = match item {
-                    McapItem::Frame {
-                        cdr,
-                        log_time_ns,
-                        ordinal,
-                    } => {
-                        match crate::mcap_ros2::decode_frame(
-                            cdr,
-                            log_time_ns,
-                            ordinal,
-                            &mut c.buses,
-                        ) {
-                            Ok(f) => Record::Frame(f),
-                            Err(r) => Record::Reject(r),
-                        }
-                    }
-                    McapItem::Other => Record::Meta,
-                    McapItem::Broken { ordinal, message } => {
-                        Record::Reject(Reject::new(ordinal, RejectKind::BadRecord, message, b""))
-                    }
-                };
-                out = c.record(rec);
-            });
-            scanned.map_err(|message| IngestError::Mcap {
-                path: p.clone(),
-                message,
-            })?;
-            out?;
-            progress(file_bytes);
+    let mut source = crate::source::for_format(format, &p);
+    let mut sink = |rec: Record, buses: &BusNames| -> Result<(), IngestError> {
+        c.sync_buses(buses);
+        Ok(c.record(rec)?)
+    };
+    let (end, entry) = if source.needs_whole_log() {
+        let name = match format {
+            LogFormat::Mcap => "MCAP",
+            LogFormat::Mf4 => "MF4",
+            other => other.name(),
+        };
+        let (buf, entry) = whole_log(job.log, compression, name)?;
+        let end = source.for_each_record(Input::Whole(&buf), &|| {}, &mut sink)?;
+        progress(entry.bytes);
+        (end, entry)
+    } else {
+        let file = std::fs::File::open(job.log).map_err(io)?;
+        let read = std::cell::Cell::new(0u64);
+        let mut hashed = HashingReader::on_thread(file);
+        // The decompression, where there is one, sits beneath the reader.
+        let mut stream = LogStream::new(
+            CountingReader {
+                inner: &mut hashed,
+                read: &read,
+            },
+            compression,
+        )
+        .map_err(io)?;
+        let end = source.for_each_record(
+            Input::Stream(&mut stream),
+            &|| progress(read.get()),
+            &mut sink,
+        )?;
+        if let Some(why) = stream.damage() {
+            let r = Reject::new(end.last_ordinal + 1, RejectKind::BadRecord, why, b"");
+            c.record(Record::Reject(r))?;
         }
-        LogFormat::Blf => {
-            let file = std::fs::File::open(job.log).map_err(io)?;
-            let read = std::cell::Cell::new(0u64);
-            let mut hashed = HashingReader::on_thread(file);
-            // BLF is read as a stream, so a compressed one is decompressed as it is read.
-            let stream = LogStream::new(
-                CountingReader {
-                    inner: &mut hashed,
-                    read: &read,
-                },
-                compression,
-            )
-            .map_err(io)?;
-            let mut reader = std::io::BufReader::with_capacity(1 << 16, stream);
-            let mut n = 0u64;
-            let mut buses = BusNames::default();
-            let header = crate::blf::for_each_record(&mut reader, &mut buses, |rec, buses| {
-                n += 1;
-                if n % 65536 == 0 {
-                    progress(read.get());
-                }
-                c.sync_buses(buses);
-                c.record(rec)
-            });
-            let header = match header {
-                Ok(h) => h,
-                Err(crate::blf::BlfError::Sink(e)) => return Err(e.into()),
-                Err(crate::blf::BlfError::Io(e)) => return Err(io(e)),
-                Err(e) => {
-                    return Err(IngestError::Binary {
-                        path: p.clone(),
-                        format: "BLF",
-                        message: e.to_string(),
-                    })
-                }
-            };
-            progress(read.get());
-            let damage = reader.into_inner().damage().map(str::to_string);
-            if let Some(why) = damage {
-                c.record(Record::Reject(Reject::new(
-                    n + 1,
-                    RejectKind::BadRecord,
-                    why,
-                    b"",
-                )))?;
-            }
-            std::io::copy(&mut hashed, &mut std::io::sink()).map_err(io)?;
-            inputs.insert(0, hashed.finish(job.log).with_role(InputRole::Log));
-            asc_start = header.start_unix_ns;
-        }
-        LogFormat::Mf4 => {
-            let (buf, entry) = whole_log(job.log, compression, "MF4")?;
-            let file_bytes = entry.bytes;
-            inputs.insert(0, entry.with_role(InputRole::Log));
-            let mut buses = BusNames::default();
-            let header = match crate::mf4::for_each_record(&buf, &mut buses, |rec, buses| {
-                c.sync_buses(buses);
-                c.record(rec)
-            }) {
-                Ok(h) => h,
-                Err(crate::mf4::Mf4Error::Sink(e)) => return Err(e.into()),
-                Err(e) => {
-                    return Err(IngestError::Binary {
-                        path: p.clone(),
-                        format: "MF4",
-                        message: e.to_string(),
-                    })
-                }
-            };
-            progress(file_bytes);
-            asc_start = header.start_unix_ns;
-        }
-        LogFormat::Candump | LogFormat::Asc | LogFormat::Trc => {
-            let file = std::fs::File::open(job.log).map_err(io)?;
-            let mut lineno = 0u64;
-            let mut asc = AscParser::default();
-            let mut trc = TrcParser::default();
-            let read = std::cell::Cell::new(0u64);
-            let mut reader = HashingReader::on_thread(file);
-            let mut stream = LogStream::new(
-                CountingReader {
-                    inner: &mut reader,
-                    read: &read,
-                },
-                compression,
-            )
-            .map_err(io)?;
-            crate::text::for_each_line(
-                &mut stream,
-                |line, _| {
-                    lineno += 1;
-                    if lineno % 65536 == 0 {
-                        progress(read.get());
-                    }
-                    let text = crate::text::trim_end(line);
-                    if text.iter().all(|b| b.is_ascii_whitespace()) {
-                        return Ok(());
-                    }
-                    let rec = match format {
-                        LogFormat::Candump => {
-                            match candump::parse_line(text, lineno, &mut c.buses) {
-                                Ok(f) => Record::Frame(f),
-                                Err(r) => Record::Reject(utf8_reason(r, text)),
-                            }
-                        }
-                        LogFormat::Trc => match trc.parse_line(text, lineno, &mut c.buses) {
-                            Record::Reject(r) => Record::Reject(utf8_reason(r, text)),
-                            other => other,
-                        },
-                        _ => match asc.parse_line(text, lineno, &mut c.buses) {
-                            Record::Reject(r) => Record::Reject(utf8_reason(r, text)),
-                            other => other,
-                        },
-                    };
-                    c.record(rec).map_err(IngestError::from)
-                },
-                io,
-            )?;
-            if let Some(why) = stream.damage() {
-                let r = Reject::new(lineno + 1, RejectKind::BadRecord, why, b"");
-                c.record(Record::Reject(r))?;
-            }
-            drop(stream);
-            // A decoder may stop before the file's end (damage, trailing bytes): the hash
-            // covers the whole file all the same.
-            std::io::copy(&mut reader, &mut std::io::sink()).map_err(io)?;
-            progress(read.get());
-            inputs.insert(0, reader.finish(job.log).with_role(InputRole::Log));
-            asc_start = match format {
-                LogFormat::Trc => trc.start_ns(),
-                _ => asc.start_ns(),
-            };
-        }
-    }
+        drop(stream);
+        progress(read.get());
+        // A decoder or reader may stop before the file's end (damage, trailing bytes): the
+        // hash covers the whole file all the same.
+        std::io::copy(&mut hashed, &mut std::io::sink()).map_err(io)?;
+        (end, hashed.finish(job.log))
+    };
+    inputs.insert(0, entry.with_role(InputRole::Log));
+    let asc_start = end.header_start_ns;
     let facts = LogFacts {
         log: job.log,
         format,
@@ -349,13 +219,4 @@ impl<R: Read> Read for CountingReader<'_, R> {
         self.read.set(self.read.get() + n as u64);
         Ok(n)
     }
-}
-
-/// A line that fails to parse and is not UTF-8 is reported as such: the clearer reason.
-fn utf8_reason(mut r: Reject, text: &[u8]) -> Reject {
-    if std::str::from_utf8(text).is_err() {
-        r.kind = RejectKind::NotUtf8;
-        r.detail = "line is not UTF-8 text".into();
-    }
-    r
 }

@@ -24,6 +24,7 @@ pub mod measured_run;
 pub mod mf4;
 pub mod record;
 pub mod replay;
+pub mod source;
 pub mod text;
 pub mod trc;
 pub mod unit_channels;
