@@ -561,4 +561,44 @@ mod tests {
         assert!(matches!(&bad[0], Record::Reject(j) if j.kind == RejectKind::Unsupported));
         assert!(matches!(&bad[1], Record::Reject(j) if j.kind == RejectKind::Unsupported));
     }
+
+    /// Every prefix of every line of each version, and each line with a byte replaced: a
+    /// frame, a reject or a meta line, never a panic (the fuzz target's property, in CI).
+    #[test]
+    fn cut_and_damaged_lines_never_panic() {
+        let files = [
+            ";$FILEVERSION=2.1\n;$STARTTIME=44548.6028595139\n;$COLUMNS=N,O,T,B,I,d,R,L,D\n      1     17535.400 FB 1  00000100 Tx -  9    00 01 02 03 04 05 06 07 08 09 0A 0B\n      2     17540.300 ST 1         - Rx -  4    00 00 00 08\n",
+            ";$FILEVERSION=2.0\n;$STARTTIME=44548.6028595139\n;$COLUMNS=N,O,T,I,d,l,D\n      1     17535.400 DT 00000100 Tx 8  00 00 00 00 00 00 00 00\n     12     48937.600 RR     0704 Rx 1\n",
+            ";$FILEVERSION=1.3\n;$STARTTIME=44548.6028595139\n     1)     17535.400 1  Tx    00000100 -  8    00 00 00 00 00 00 00 00\n",
+            ";$FILEVERSION=1.1\n;$STARTTIME=44548.6028595139\n     1)     17535.4  Tx     00000100  8  00 00 00 00 00 00 00 00\n    12)     48937.6  Rx         0704  1  RTR\n",
+            ";###\n     1)     17535  00000100  8  00 00 00 00 00 00 00 00\n",
+        ];
+        for text in files {
+            let lines: Vec<&[u8]> = text.lines().map(str::as_bytes).collect();
+            for k in 0..lines.len() {
+                let line = lines[k];
+                let mut variants: Vec<Vec<u8>> =
+                    (0..=line.len()).map(|n| line[..n].to_vec()).collect();
+                for at in 0..line.len() {
+                    for b in [b' ', b'-', b'9', b'F', b';', b'=', b',', 0xff] {
+                        let mut v = line.to_vec();
+                        v[at] = b;
+                        variants.push(v);
+                    }
+                }
+                for v in variants {
+                    let mut p = TrcParser::default();
+                    let mut buses = BusNames::default();
+                    for (i, l) in lines[..k].iter().enumerate() {
+                        p.parse_line(l, i as u64 + 1, &mut buses);
+                    }
+                    match p.parse_line(&v, k as u64 + 1, &mut buses) {
+                        Record::Frame(f) => assert!(f.len as usize <= MAX_DATA && f.dlc <= 15),
+                        Record::Reject(r) => assert!(!r.detail.is_empty()),
+                        Record::Meta => {}
+                    }
+                }
+            }
+        }
+    }
 }
