@@ -133,6 +133,7 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
     let facts = LogFacts {
         log: job.log,
         format,
+        compression,
         inputs,
         header_start_ns: asc_start,
         unit_view_note: job.unit_view_note,

@@ -87,6 +87,7 @@ pub struct IngestSummary {
 pub struct LogFacts<'a> {
     pub log: &'a std::path::Path,
     pub format: LogFormat,
+    pub compression: Option<crate::compress::Compression>,
     /// The log, DBC and unit map as read.
     pub inputs: Vec<InputFile>,
     /// The absolute start a text or binary header gave (ASC `date`, BLF/MF4 header).
@@ -273,6 +274,7 @@ impl<'a> MeasuredRun<'a> {
         let details = MeasuredDetails {
             buses: self.buses.names().to_vec(),
             format: facts.format.name().into(),
+            compression: facts.compression.map(|c| c.name().to_string()),
             lost_frames_per_unit: c.lost_frames_per_unit.clone(),
             rejects_by_reason: by_code(&c.rejects_by_reason),
             undecoded_by_reason: by_code(&c.undecoded),

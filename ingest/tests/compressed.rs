@@ -81,6 +81,8 @@ fn assert_same_as_plain(name: &str, c: Compression) {
         "{name} {c:?}: the file as given"
     );
     assert_eq!(log["bytes"], want.bytes, "{name} {c:?}");
+    assert_eq!(m["details"]["compression"], c.name(), "{name}");
+    assert!(manifest(&ra)["details"].get("compression").is_none());
 }
 
 #[test]

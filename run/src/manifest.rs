@@ -189,8 +189,12 @@ impl<R: Read> Read for HashingReader<R> {
 pub struct MeasuredDetails {
     /// The bus names, in the order the log met them.
     pub buses: Vec<String>,
-    /// The log's format (`candump`, `asc`, `mcap`, `blf`, `mf4`).
+    /// The log's format (`candump`, `asc`, `trc`, `mcap`, `blf`, `mf4`).
     pub format: String,
+    /// The compression around the log (`gzip`, `zstd`, `xz`, `bzip2`), if any; the input's
+    /// sha256 is the compressed file's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub compression: Option<String>,
     /// Frames each unit's rolling counter says were lost (units with a counter only).
     pub lost_frames_per_unit: BTreeMap<String, u64>,
     pub rejects_by_reason: BTreeMap<String, u64>,
