@@ -24,7 +24,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Decode CAN logs (candump, Vector ASC, MCAP) with a DBC into run directories.
+    /// Decode CAN logs (candump, Vector ASC/BLF, PEAK TRC, MCAP, MF4; plain or compressed) with a
+    /// DBC into run directories.
     Ingest(cmd::ingest::Args),
     /// Record a live SocketCAN bus to a candump log.
     Capture(cmd::live::CaptureArgs),
