@@ -208,7 +208,7 @@ impl std::ops::Deref for LogBytes {
     }
 }
 
-/// Counts the bytes read, for progress on a reader that is not line-based.
+/// Counts the file's bytes read (before any decompression), for progress.
 struct CountingReader<'a, R> {
     inner: R,
     read: &'a std::cell::Cell<u64>,

@@ -126,7 +126,8 @@ fn a_cut_compressed_log_ends_with_a_reject() {
     );
 }
 
-/// A compressed file that is not a readable stream from its start is an error naming it.
+/// A compressed file that is not a readable stream from its start, or a compressed MCAP
+/// (read whole) that is cut, is an error naming the file and the compression.
 #[test]
 fn a_damaged_compressed_log_is_an_error_naming_the_compression() {
     let tmp = tempfile::tempdir().unwrap();
@@ -136,19 +137,28 @@ fn a_damaged_compressed_log_is_an_error_naming_the_compression() {
         [0x28, 0xb5, 0x2f, 0xfd, 0xff, 0xff, 0xff, 0xff, 0, 0, 0],
     )
     .unwrap();
+    let mcap = compress(
+        Compression::Gzip,
+        &std::fs::read(peer("peer.mcap")).unwrap(),
+    );
+    let cut = tmp.path().join("cut.mcap.gz");
+    std::fs::write(&cut, &mcap[..mcap.len() / 2]).unwrap();
     let db = guidance_ingest::Database::load(&peer("peer.dbc")).unwrap();
-    let out = tmp.path().join("run");
-    let job = guidance_ingest::IngestJob {
-        log: &bad,
-        format: None,
-        db: &db,
-        dbc_input: &guidance_run::InputFile::hash(&peer("peer.dbc")).unwrap(),
-        map: None,
-        unit_view_note: None,
-        out: &out,
-    };
-    let e = guidance_ingest::ingest_log(&job, &|_| {}).unwrap_err();
-    let msg = e.to_string();
-    assert!(msg.contains("bad.zst") && msg.contains("zstd"), "{msg}");
-    assert!(!out.exists());
+    for (log, name) in [(&bad, "zstd"), (&cut, "gzip")] {
+        let out = tmp.path().join("run");
+        let job = guidance_ingest::IngestJob {
+            log,
+            format: None,
+            db: &db,
+            dbc_input: &guidance_run::InputFile::hash(&peer("peer.dbc")).unwrap(),
+            map: None,
+            unit_view_note: None,
+            out: &out,
+        };
+        let e = guidance_ingest::ingest_log(&job, &|_| {}).unwrap_err();
+        let msg = e.to_string();
+        let file = log.file_name().unwrap().to_str().unwrap();
+        assert!(msg.contains(file) && msg.contains(name), "{msg}");
+        assert!(!out.exists());
+    }
 }
