@@ -276,10 +276,13 @@ impl AscParser {
             .and_then(parse_dec_u32)
             .ok_or((RejectKind::BadLength, "expected a data length"))? as usize;
         frame.dlc = dlc;
-        if len == 0 && dlc != 0 {
-            // A remote frame, as python-can reads length 0 (CANalyzer's flags field, after
-            // the duration and bit count, then has 0x10).
-            frame.remote = true;
+        if len == 0 {
+            // Length 0 with a DLC asks for data: a remote frame, as python-can reads it. With
+            // DLC 0 the flags field (after the duration and bit count) tells: 0x10 is remote.
+            let flags = f.nth(2).and_then(parse_hex_u32).unwrap_or(0);
+            if dlc != 0 || flags & 0x10 != 0 {
+                frame.remote = true;
+            }
             return Ok(frame);
         }
         if len_for_dlc(dlc, true) != Some(len) {
@@ -512,6 +515,23 @@ mod tests {
             panic!("{:?}", recs[10])
         };
         assert_eq!((f.dlc, f.payload()), (15, &[0, 1, 2, 3, 4, 5, 6, 7][..]));
+    }
+
+    #[test]
+    fn a_canfd_line_of_length_0_is_remote_by_its_dlc_or_flags() {
+        let recs = frames(
+            "0.1 CANFD 1 Rx 123 0 0 0 0 140000 73 200010 7a60\n\
+             0.2 CANFD 1 Rx 123 0 0 0 0 140000 73 1000 7a60\n\
+             0.3 CANFD 1 Rx 123 0 0 0 0\n",
+        );
+        let remote: Vec<bool> = recs
+            .iter()
+            .map(|r| match r {
+                Record::Frame(f) => f.remote && f.len == 0,
+                other => panic!("{other:?}"),
+            })
+            .collect();
+        assert_eq!(remote, [true, false, false]);
     }
 
     #[test]
