@@ -391,4 +391,17 @@ fn trc_and_compressed_logs_from_the_command_line() {
             .sha256;
         assert_eq!(m["inputs"][0]["sha256"], sha.as_str(), "{log}");
     }
+    // A zstd magic with no readable frame behind it: bad data (65), naming file and compression.
+    let bad = write(
+        tmp.path(),
+        "bad.log",
+        &[0x28, 0xb5, 0x2f, 0xfd, 0xff, 0xff, 0xff, 0xff],
+    );
+    let o = ingest(&bad, &tmp.path().join("bad"), &dbc);
+    assert_eq!(o.status.code(), Some(65), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("bad.log") && stderr(&o).contains("zstd"),
+        "{}",
+        stderr(&o)
+    );
 }
