@@ -24,7 +24,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Decode CAN logs (candump, Vector ASC, BLF, MF4, MCAP) with a DBC into run directories.
+    /// Decode CAN logs (candump, Vector ASC/BLF, PEAK TRC, MCAP, MF4; plain or compressed) with a
+    /// DBC into run directories.
     Ingest(cmd::ingest::Args),
     /// Record a live SocketCAN bus to a candump log.
     Capture(cmd::live::CaptureArgs),
@@ -121,13 +122,15 @@ mod tests {
             help.contains("[default: embedded:data/vehicle/tr08.toml]"),
             "{help}"
         );
-        let help = cli
-            .find_subcommand_mut("ingest")
-            .unwrap()
-            .render_long_help()
-            .to_string();
-        for format in ["candump", "ASC", "BLF", "MDF 4", "MCAP"] {
-            assert!(help.contains(format), "ingest --help names {format}");
+        for sub in ["ingest", "validate"] {
+            let help = cli
+                .find_subcommand_mut(sub)
+                .unwrap()
+                .render_long_help()
+                .to_string();
+            for format in ["candump", "ASC", "BLF", "TRC", "MF4", "MCAP", "gzip"] {
+                assert!(help.contains(format), "{sub} --help names {format}");
+            }
         }
     }
 }

@@ -256,8 +256,8 @@ mod tests {
 
 #[derive(clap::Args)]
 pub struct ValidateArgs {
-    /// The field-test CAN log, the format detected by content: candump -l, Vector ASC, Vector
-    /// BLF, ASAM MDF 4 bus logging (.mf4) or MCAP (ROS 2 can_msgs/msg/Frame).
+    /// The field-test CAN log, the format detected by content: candump -l, Vector ASC or BLF,
+    /// PEAK TRC, MCAP (ROS 2 can_msgs/msg/Frame) or ASAM MF4; plain or gzip/zstd/xz/bzip2.
     pub log: PathBuf,
     /// Signal database (DBC).
     #[arg(long, default_value = crate::defaults::DBC)]
