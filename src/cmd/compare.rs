@@ -37,6 +37,10 @@ pub struct CompareFlags {
     /// Print the summary as JSON on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Also write the verdict as JUnit XML: one test case per unit and gated signal (for
+    /// Jenkins, GitLab, GitHub Actions).
+    #[arg(long, value_name = "FILE")]
+    pub junit: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]
@@ -180,6 +184,32 @@ pub fn compare_and_report(
     Ok((if c.verdict.pass { exit::OK } else { exit::GATE }, c))
 }
 
+/// Refuses a `--junit` target that is not guidance's before any work is done.
+pub fn check_junit(path: Option<&Path>) -> Result<()> {
+    if let Some(p) = path {
+        guidance_run::check_file_replaceable(p, report::junit::is_guidance_junit)
+            .map_err(crate::exit::output)?;
+    }
+    Ok(())
+}
+
+/// Writes a JUnit file whole (a temporary name, then renamed), replacing only guidance's own.
+pub fn write_junit(path: &Path, xml: &str) -> Result<()> {
+    guidance_run::write_file_atomically(path, report::junit::is_guidance_junit, |w| {
+        std::io::Write::write_all(w, xml.as_bytes())
+            .map_err(|e| guidance_run::RunDirError::io(path, "cannot write", e))
+    })
+    .map_err(|e| crate::exit::output(e).into())
+}
+
+/// The name a run goes by in JUnit: its folder's or log's file name.
+pub fn run_name(p: &Path) -> String {
+    p.file_stem()
+        .or_else(|| p.file_name())
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "run".into())
+}
+
 pub fn run(a: Args, progress: &Progress) -> Result<i32> {
     let mut facts = report::RunFacts::from_dirs(&a.measured, &a.simulated);
     // The vehicle file the simulated run hashed, unless another one is passed.
@@ -189,8 +219,9 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
     }
     guidance_run::check_holds_no_input(&a.out, &[&a.measured, &a.simulated])
         .map_err(crate::exit::output)?;
+    check_junit(a.flags.junit.as_deref())?;
     let out = RunDirWriter::create(&a.out).map_err(crate::exit::output)?;
-    let (code, _) = compare_and_report(
+    let (code, c) = compare_and_report(
         &a.measured,
         &a.simulated,
         &out,
@@ -203,6 +234,9 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
         progress,
     )?;
     out.commit().map_err(crate::exit::output)?;
+    if let Some(p) = &a.flags.junit {
+        write_junit(p, &report::junit::comparison(&guidance_run::portable_path(&a.measured), &c))?;
+    }
     Ok(code)
 }
 
@@ -280,6 +314,7 @@ pub fn validate(a: ValidateArgs, progress: &Progress) -> Result<i32> {
     if !a.log.exists() {
         return Err(Failure::NoInput(format!("{}: no such file", a.log.display())).into());
     }
+    check_junit(a.flags.junit.as_deref())?;
     // One output: the two runs and the report are swapped into place together.
     let out = RunDirWriter::create(&a.out).map_err(crate::exit::output)?;
     let measured = out.partial().join("measured");
@@ -321,7 +356,7 @@ pub fn validate(a: ValidateArgs, progress: &Progress) -> Result<i32> {
     let mut facts = report::RunFacts::from_dirs(&out.shown(&measured), &out.shown(&simulated));
     facts.vehicle_sha256 = Some(model_inputs[0].sha256.clone());
     facts.line = Some(line.name.clone());
-    let (code, _) = compare_and_report(
+    let (code, c) = compare_and_report(
         &measured,
         &simulated,
         &out,
@@ -334,6 +369,9 @@ pub fn validate(a: ValidateArgs, progress: &Progress) -> Result<i32> {
         progress,
     )?;
     out.commit().map_err(crate::exit::output)?;
+    if let Some(p) = &a.flags.junit {
+        write_junit(p, &report::junit::comparison(&run_name(&a.log), &c))?;
+    }
     if !a.flags.json && !progress.quiet {
         eprintln!(
             "      {:.2} s (calibrate, compare, report); {:.2} s in all",

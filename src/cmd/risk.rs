@@ -40,6 +40,10 @@ pub struct Args {
     /// Print the summary as JSON on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Also write the verdict as JUnit XML: one test case per magnet end, `watch` and `risk`
+    /// failing (for Jenkins, GitLab, GitHub Actions).
+    #[arg(long, value_name = "FILE")]
+    pub junit: Option<PathBuf>,
 }
 
 pub fn run(a: Args, progress: &Progress) -> Result<i32> {
@@ -59,6 +63,7 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
     inputs.extend(a.baseline.as_deref());
     inputs.extend(a.calibration.as_deref());
     guidance_run::check_holds_no_input(&a.out, &inputs).map_err(exit::output)?;
+    crate::cmd::compare::check_junit(a.junit.as_deref())?;
     let out = guidance_run::RunDirWriter::create(&a.out).map_err(exit::output)?;
     let calibration_path = a.calibration.clone().or_else(|| {
         let p = a.run.parent()?.join("calibration.json");
@@ -104,6 +109,10 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
     let summary = risk_report::write(out.partial(), &r, &a.run.display().to_string())
         .map_err(crate::exit::compare)?;
     out.commit().map_err(exit::output)?;
+    if let Some(p) = &a.junit {
+        let run = guidance_run::portable_path(&a.run);
+        crate::cmd::compare::write_junit(p, &guidance_compare::report::junit::risk(&run, &r))?;
+    }
     if a.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {

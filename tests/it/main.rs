@@ -3,6 +3,7 @@
 mod bad_input;
 mod docs;
 mod ingest_cli;
+mod junit_cli;
 mod output_safety;
 // The README's examples are sh: run where a POSIX shell is.
 #[cfg(unix)]

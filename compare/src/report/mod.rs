@@ -6,6 +6,7 @@ mod content;
 mod html;
 mod markdown;
 pub mod plots;
+pub mod junit;
 pub mod risk_report;
 
 use crate::compare::Comparison;
