@@ -337,70 +337,51 @@ enum Installed {
     Retry,
 }
 
+/// The system's one-call renames: (exclusive, exchange) flags and the errors that mean the
+/// filesystem has no such flags.
 #[cfg(target_os = "linux")]
-fn install(partial: &Path, target: &Path) -> Result<Installed, RunDirError> {
-    use std::os::unix::ffi::OsStrExt;
-    let c = |p: &Path| std::ffi::CString::new(p.as_os_str().as_bytes()).expect("no NUL in paths");
-    let (from, to) = (c(partial), c(target));
-    let rename = |flags: libc::c_uint| {
-        // SAFETY: both paths are valid NUL-terminated strings that outlive the call.
-        let r = unsafe {
-            libc::renameat2(
-                libc::AT_FDCWD,
-                from.as_ptr(),
-                libc::AT_FDCWD,
-                to.as_ptr(),
-                flags,
-            )
-        };
-        if r == 0 {
-            Ok(())
-        } else {
-            Err(std::io::Error::last_os_error())
-        }
+const SWAP: (libc::c_uint, libc::c_uint, [i32; 2]) =
+    (libc::RENAME_NOREPLACE, libc::RENAME_EXCHANGE, [libc::EINVAL, libc::ENOSYS]);
+#[cfg(target_os = "macos")]
+const SWAP: (libc::c_uint, libc::c_uint, [i32; 2]) =
+    (libc::RENAME_EXCL, libc::RENAME_SWAP, [libc::ENOTSUP, libc::EINVAL]);
+
+/// `from` renamed to `to` with `flags`: `renameat2` on Linux, `renamex_np` on macOS.
+#[cfg(any(target_os = "linux", target_os = "macos"))]
+fn rename_with(from: &std::ffi::CStr, to: &std::ffi::CStr, flags: libc::c_uint) -> std::io::Result<()> {
+    // SAFETY: both paths are valid NUL-terminated strings that outlive the call.
+    #[cfg(target_os = "linux")]
+    let r = unsafe {
+        libc::renameat2(libc::AT_FDCWD, from.as_ptr(), libc::AT_FDCWD, to.as_ptr(), flags)
     };
-    match rename(libc::RENAME_NOREPLACE) {
-        Ok(()) => return Ok(Installed::New),
-        Err(e) if e.raw_os_error() == Some(libc::EEXIST) => {}
-        Err(e)
-            if e.raw_os_error() == Some(libc::EINVAL) || e.raw_os_error() == Some(libc::ENOSYS) =>
-        {
-            // A filesystem without renameat2 flags: the portable three-step swap.
-            return install_by_renames(partial, target);
-        }
-        Err(e) => return Err(RunDirError::io(target, "cannot move output into place", e)),
-    }
-    match rename(libc::RENAME_EXCHANGE) {
-        Ok(()) => Ok(Installed::Exchanged),
-        Err(e) if e.raw_os_error() == Some(libc::ENOENT) => Ok(Installed::Retry),
-        Err(e) => Err(RunDirError::io(target, "cannot move output into place", e)),
+    // SAFETY: as above.
+    #[cfg(target_os = "macos")]
+    let r = unsafe { libc::renamex_np(from.as_ptr(), to.as_ptr(), flags) };
+    if r == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
     }
 }
 
-/// macOS: `renamex_np`, exclusive first, then `RENAME_SWAP`, the same exchange as Linux's.
-#[cfg(target_os = "macos")]
+/// Linux and macOS: an exclusive rename where the target is absent, else one call that trades
+/// the two names (`RENAME_EXCHANGE`, `RENAME_SWAP`); on a filesystem without those flags, the
+/// three-step swap.
+#[cfg(any(target_os = "linux", target_os = "macos"))]
 fn install(partial: &Path, target: &Path) -> Result<Installed, RunDirError> {
     use std::os::unix::ffi::OsStrExt;
     let c = |p: &Path| std::ffi::CString::new(p.as_os_str().as_bytes()).expect("no NUL in paths");
     let (from, to) = (c(partial), c(target));
-    let rename = |flags: libc::c_uint| {
-        // SAFETY: both paths are valid NUL-terminated strings that outlive the call.
-        if unsafe { libc::renamex_np(from.as_ptr(), to.as_ptr(), flags) } == 0 {
-            Ok(())
-        } else {
-            Err(std::io::Error::last_os_error())
-        }
-    };
-    match rename(libc::RENAME_EXCL) {
+    let (exclusive, exchange, unsupported) = SWAP;
+    match rename_with(&from, &to, exclusive) {
         Ok(()) => return Ok(Installed::New),
         Err(e) if e.raw_os_error() == Some(libc::EEXIST) => {}
-        Err(e) if e.raw_os_error() == Some(libc::ENOTSUP) => {
-            // A filesystem without the swap (not APFS or HFS+): the three-step swap.
+        Err(e) if e.raw_os_error().is_some_and(|c| unsupported.contains(&c)) => {
             return install_by_renames(partial, target);
         }
         Err(e) => return Err(RunDirError::io(target, "cannot move output into place", e)),
     }
-    match rename(libc::RENAME_SWAP) {
+    match rename_with(&from, &to, exchange) {
         Ok(()) => Ok(Installed::Exchanged),
         Err(e) if e.raw_os_error() == Some(libc::ENOENT) => Ok(Installed::Retry),
         Err(e) => Err(RunDirError::io(target, "cannot move output into place", e)),

@@ -328,6 +328,20 @@ fn contact_at_100_kmh_is_in_the_edges_and_the_manifest() {
     assert_eq!(m["details"]["contact"]["events"], 0);
 }
 
+/// `guidance ARGS` run in `here`: exit code, stdout, stderr.
+fn guidance_in(here: &std::path::Path, args: &[&str]) -> (i32, String, String) {
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_guidance"))
+        .current_dir(here)
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        o.status.code().unwrap(),
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
 /// The binary carries its defaults: every subcommand runs from an empty folder, and the
 /// manifests name what was used (`embedded:data/...` with the data file's sha256).
 #[test]
@@ -340,15 +354,8 @@ fn every_subcommand_runs_from_an_empty_folder() {
     )
     .unwrap();
     let run = |args: &[&str]| {
-        let o = std::process::Command::new(env!("CARGO_BIN_EXE_guidance"))
-            .current_dir(here)
-            .args(args)
-            .output()
-            .unwrap();
-        (
-            o.status.code().unwrap(),
-            String::from_utf8_lossy(&o.stderr).into_owned(),
-        )
+        let (code, _, err) = guidance_in(here, args);
+        (code, err)
     };
     let sha = |p: &str| {
         let bytes = std::fs::read(crate::repo().join(p)).unwrap();
@@ -450,15 +457,7 @@ fn a_data_folder_where_the_user_stands_changes_nothing_unless_named() {
         here.join("fig20.log"),
     )
     .unwrap();
-    let run = |args: &[&str]| {
-        let o = std::process::Command::new(env!("CARGO_BIN_EXE_guidance"))
-            .current_dir(here)
-            .args(args)
-            .output()
-            .unwrap();
-        let out = String::from_utf8_lossy(&o.stdout).into_owned();
-        (o.status.code().unwrap(), out, String::from_utf8_lossy(&o.stderr).into_owned())
-    };
+    let run = |args: &[&str]| guidance_in(here, args);
     let (code, _, err) = run(&["ingest", "fig20.log", "--out", "run", "--quiet"]);
     assert_eq!(code, 0, "{err}");
     let risk = |extra: &[&str], out: &str| {
