@@ -84,6 +84,18 @@ pub fn simulation(e: guidance_simrun::SimRunError) -> Failure {
     }
 }
 
+/// A validate (or a campaign's run) that failed: the code of the stage's own error.
+pub fn pipeline(e: guidance_pipeline::PipelineError) -> Failure {
+    use guidance_pipeline::PipelineError as E;
+    match e {
+        E::Ingest(e) => ingest(e),
+        E::NoFrames(m) => Failure::Data(m),
+        E::Simulation(e) => simulation(e),
+        E::Compare(e) => compare(e),
+        E::Output(e) => output(e),
+    }
+}
+
 pub fn code_for(e: &anyhow::Error) -> i32 {
     for cause in e.chain() {
         if let Some(f) = cause.downcast_ref::<Failure>() {

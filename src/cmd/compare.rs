@@ -4,10 +4,9 @@ use crate::cmd::simulate::{load_model, ModelArgs};
 use crate::exit::{self, Failure};
 use crate::progress::Progress;
 use anyhow::{Context, Result};
-use guidance_compare::{
-    compare, report, CompareOptions, Comparison, ModelSetup, RunData, Thresholds,
-};
+use guidance_compare::{report, CompareOptions, Comparison, ModelSetup, RunData, Thresholds};
 use guidance_model::{Line, Vehicle};
+use guidance_pipeline::Observer;
 use guidance_run::RunDirWriter;
 use std::path::{Path, PathBuf};
 
@@ -148,36 +147,144 @@ pub fn compare_and_report(
     line: Option<&Path>,
     flags: &CompareFlags,
     facts: report::RunFacts,
-    simulated_by_setup: bool,
     progress: &Progress,
 ) -> Result<(i32, Comparison)> {
     let opts = CompareOptions {
-        simulated_by_setup,
+        // A run made elsewhere: calibration simulates its own first estimate.
+        simulated_by_setup: false,
         ..options(flags)?
     };
     let measured = load_run(measured_dir)?;
     let simulated = load_run(simulated_dir)?;
     let model = model_of(measured_dir, &simulated, vehicle, line)?;
-    let mut facts = facts;
-    facts.line.get_or_insert_with(|| model.line.name.clone());
-    let bar = progress.steps(0, "compare");
-    let c = compare(&measured, &simulated, &model, &opts, |stage| {
-        bar.set_message(stage.to_string());
-        bar.tick();
-    })
+    let stages = Stages::new(progress, false);
+    stages.compare_started();
+    let (summary, c) = guidance_pipeline::compare_runs(
+        &measured,
+        &simulated,
+        &model,
+        &opts,
+        facts,
+        out.partial(),
+        &stages,
+    )
     .map_err(crate::exit::compare)?;
-    bar.finish_and_clear();
-    let bar = progress.steps(0, "report");
-    bar.tick();
-    let summary = report::write(out.partial(), &c, &facts, &measured, &model.vehicle)
-        .map_err(crate::exit::compare)?;
-    bar.finish_and_clear();
-    if flags.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
-    } else {
-        print!("{}", report::text_summary(&c, out.target()));
-    }
+    print_summary(&summary, &c, out, flags.json)?;
     Ok((if c.verdict.pass { exit::OK } else { exit::GATE }, c))
+}
+
+fn print_summary(
+    summary: &serde_json::Value,
+    c: &Comparison,
+    out: &RunDirWriter,
+    json: bool,
+) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(summary)?);
+    } else {
+        print!("{}", report::text_summary(c, out.target()));
+    }
+    Ok(())
+}
+
+/// Progress bars and, for validate, the stage lines, as the pipeline reports its stages.
+pub struct Stages<'a> {
+    progress: &'a Progress,
+    /// validate's `[1/3]`... lines (not under --json or --quiet).
+    lines: bool,
+    bar: std::sync::Mutex<Option<indicatif::ProgressBar>>,
+    compare_clock: std::sync::Mutex<Option<std::time::Instant>>,
+}
+
+impl<'a> Stages<'a> {
+    pub fn new(progress: &'a Progress, lines: bool) -> Self {
+        Stages {
+            progress,
+            lines: lines && !progress.quiet,
+            bar: std::sync::Mutex::new(None),
+            compare_clock: std::sync::Mutex::new(None),
+        }
+    }
+
+    fn replace_bar(&self, bar: Option<indicatif::ProgressBar>) {
+        let mut b = self.bar.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(old) = b.take() {
+            old.finish_and_clear();
+        }
+        *b = bar;
+    }
+
+    fn with_bar(&self, f: impl FnOnce(&indicatif::ProgressBar)) {
+        if let Some(b) = self.bar.lock().unwrap_or_else(|p| p.into_inner()).as_ref() {
+            f(b);
+        }
+    }
+
+    /// Seconds since calibrate/compare/report began.
+    pub fn compare_seconds(&self) -> f64 {
+        self.compare_clock
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .map_or(0.0, |t| t.elapsed().as_secs_f64())
+    }
+}
+
+impl Drop for Stages<'_> {
+    fn drop(&mut self) {
+        self.replace_bar(None);
+    }
+}
+
+impl guidance_pipeline::Observer for Stages<'_> {
+    fn ingest_started(&self, log: &Path, bytes: u64) {
+        if self.lines {
+            eprintln!("[1/3] ingest {}", log.display());
+        }
+        self.replace_bar(Some(self.progress.bytes(bytes, "ingest")));
+    }
+    fn ingest_progress(&self, bytes: u64) {
+        self.with_bar(|b| b.set_position(bytes));
+    }
+    fn ingested(&self, s: &guidance_ingest::IngestSummary) {
+        self.replace_bar(None);
+        if self.lines {
+            let c = &s.counts;
+            eprintln!(
+                "      {} frames ({} decoded), {} rejected, {} unit samples, {} lost frames",
+                c.frames, c.decoded, c.rejected, c.unit_samples, c.lost_frames
+            );
+            eprintln!("[2/3] simulate driven by the measured speed");
+        }
+        self.replace_bar(Some(self.progress.steps(1000, "simulate")));
+    }
+    fn simulate_progress(&self, fraction: f64) {
+        self.with_bar(|b| b.set_position((fraction * 1000.0) as u64));
+    }
+    fn simulated(&self) {
+        self.replace_bar(None);
+    }
+    fn compare_started(&self) {
+        if self.lines {
+            eprintln!("[3/3] calibrate, compare, report");
+        }
+        *self.compare_clock.lock().unwrap_or_else(|p| p.into_inner()) =
+            Some(std::time::Instant::now());
+        self.replace_bar(Some(self.progress.steps(0, "compare")));
+    }
+    fn compare_stage(&self, stage: &str) {
+        self.with_bar(|b| {
+            b.set_message(stage.to_string());
+            b.tick();
+        });
+    }
+    fn compared(&self) {
+        let bar = self.progress.steps(0, "report");
+        bar.tick();
+        self.replace_bar(Some(bar));
+    }
+    fn reported(&self) {
+        self.replace_bar(None);
+    }
 }
 
 pub fn run(a: Args, progress: &Progress) -> Result<i32> {
@@ -198,8 +305,6 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
         a.line.as_deref(),
         &a.flags,
         facts,
-        // A run made elsewhere: calibration simulates its own first estimate.
-        false,
         progress,
     )?;
     out.commit().map_err(crate::exit::output)?;
@@ -275,71 +380,76 @@ pub struct ValidateArgs {
     pub flags: CompareFlags,
 }
 
-/// Ingest, simulate driven by the measured speed, calibrate, compare, report.
+/// validate's inputs loaded once (a campaign shares them across its logs).
+pub struct LoadedInputs {
+    pub db: guidance_ingest::Database,
+    pub dbc_input: guidance_run::InputFile,
+    pub map: guidance_ingest::UnitMap,
+    pub map_input: guidance_run::InputFile,
+    pub vehicle: Vehicle,
+    pub line: Line,
+    pub model_inputs: [guidance_run::InputFile; 2],
+    pub options: CompareOptions,
+    pub thresholds_input: guidance_run::InputFile,
+}
+
+impl LoadedInputs {
+    pub fn load(dbc: &Path, map: &Path, model: &ModelArgs, flags: &CompareFlags) -> Result<Self> {
+        let (db, dbc_input) = crate::cmd::ingest::load_dbc(dbc)?;
+        let (map, map_input) = crate::cmd::ingest::load_map(map, &db)?;
+        let (vehicle, line, model_inputs) = crate::cmd::simulate::load_model_with_inputs(model)?;
+        let options = options(flags)?;
+        let (_, entry) = crate::defaults::read(&flags.thresholds)?;
+        Ok(LoadedInputs {
+            db,
+            dbc_input,
+            map,
+            map_input,
+            vehicle,
+            line,
+            model_inputs,
+            options,
+            thresholds_input: entry,
+        })
+    }
+
+    pub fn inputs<'a>(&'a self, model: &'a ModelArgs) -> guidance_pipeline::Inputs<'a> {
+        guidance_pipeline::Inputs {
+            db: &self.db,
+            dbc_input: &self.dbc_input,
+            map: &self.map,
+            map_input: &self.map_input,
+            vehicle: &self.vehicle,
+            line: &self.line,
+            model_inputs: &self.model_inputs,
+            config: model.sim_config(),
+            overrides: &model.set,
+            options: &self.options,
+        }
+    }
+}
+
+/// Ingest, simulate driven by the measured speed, calibrate, compare, report: the pipeline's
+/// `validate`, printed.
 pub fn validate(a: ValidateArgs, progress: &Progress) -> Result<i32> {
     if !a.log.exists() {
         return Err(Failure::NoInput(format!("{}: no such file", a.log.display())).into());
     }
     // One output: the two runs and the report are swapped into place together.
     let out = RunDirWriter::create(&a.out).map_err(crate::exit::output)?;
-    let measured = out.partial().join("measured");
-    let simulated = out.partial().join("simulated");
     let clock = std::time::Instant::now();
-    if !a.flags.json && !progress.quiet {
-        eprintln!("[1/3] ingest {}", a.log.display());
-    }
-    let s = crate::cmd::ingest::ingest_one(&a.log, &a.dbc, &a.map, &measured, progress)?;
-    if !a.flags.json && !progress.quiet {
-        let c = &s.counts;
-        eprintln!(
-            "      {} frames ({} decoded), {} rejected, {} unit samples, {} lost frames",
-            c.frames, c.decoded, c.rejected, c.unit_samples, c.lost_frames
-        );
-        eprintln!("[2/3] simulate driven by the measured speed");
-    }
-    let (vehicle, line, model_inputs) = crate::cmd::simulate::load_model_with_inputs(&a.model)?;
-    let speed = guidance_simrun::speed_from_run(&measured, 2.0).map_err(crate::exit::simulation)?;
-    let job = guidance_simrun::SimRunJob {
-        vehicle: &vehicle,
-        line: &line,
-        model_inputs: &model_inputs,
-        speed: &speed,
-        config: a.model.sim_config(),
-        overrides: &a.model.set,
-        speed_source: guidance_run::SpeedSource::FromRun(
-            out.shown(&measured).display().to_string(),
-        ),
-        speed_table: Some(measured.join(guidance_run::files::SPEED)),
-        out: &simulated,
-        shown: Some(&out),
-    };
-    crate::cmd::simulate::simulate_run(&job, progress, "simulate")?;
-    if !a.flags.json && !progress.quiet {
-        eprintln!("[3/3] calibrate, compare, report");
-    }
-    let t = std::time::Instant::now();
-    let mut facts = report::RunFacts::from_dirs(&out.shown(&measured), &out.shown(&simulated));
-    facts.vehicle_sha256 = Some(model_inputs[0].sha256.clone());
-    facts.line = Some(line.name.clone());
-    let (code, _) = compare_and_report(
-        &measured,
-        &simulated,
-        &out,
-        Some(&a.model.vehicle),
-        Some(&a.model.line),
-        &a.flags,
-        facts,
-        // The simulated run was made just above from the same vehicle, line and speed.
-        true,
-        progress,
-    )?;
+    let loaded = LoadedInputs::load(&a.dbc, &a.map, &a.model, &a.flags)?;
+    let stages = Stages::new(progress, !a.flags.json);
+    let outcome = guidance_pipeline::validate(&a.log, &loaded.inputs(&a.model), &out, &stages)
+        .map_err(crate::exit::pipeline)?;
+    print_summary(&outcome.summary, &outcome.comparison, &out, a.flags.json)?;
     out.commit().map_err(crate::exit::output)?;
     if !a.flags.json && !progress.quiet {
         eprintln!(
             "      {:.2} s (calibrate, compare, report); {:.2} s in all",
-            t.elapsed().as_secs_f64(),
+            stages.compare_seconds(),
             clock.elapsed().as_secs_f64()
         );
     }
-    Ok(code)
+    Ok(outcome.exit_code)
 }
