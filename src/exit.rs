@@ -7,6 +7,8 @@ pub const OK: i32 = 0;
 pub const GATE: i32 = 1;
 /// `risk` only: a magnet end within the clearance.
 pub const RISK: i32 = 2;
+/// `campaign` only: a sensor offset drifted between runs.
+pub const DRIFT: i32 = 2;
 /// Usage error (clap's 2 mapped here).
 pub const USAGE: i32 = 64;
 /// Input data is malformed.

@@ -41,6 +41,9 @@ enum Command {
     Compare(cmd::compare::Args),
     /// Ingest a log, simulate it by its measured speed, calibrate, compare, report: one command.
     Validate(cmd::compare::ValidateArgs),
+    /// Validate many logs (in parallel, unchanged runs reused) and follow them: tables, sensor
+    /// offset drift between runs, a report.
+    Campaign(cmd::campaign::Args),
     /// Friction risk: every magnet end's closest gap, measured, inferred and predicted at higher speeds.
     Risk(cmd::risk::Args),
     /// Score one signal against another with every metric (RMSE, fit %, Theil, ISO 18571).
@@ -77,6 +80,7 @@ fn main() {
         Command::Score(a) => cmd::compare::score(a),
         Command::Risk(a) => cmd::risk::run(a, &progress),
         Command::Validate(a) => cmd::compare::validate(a, &progress),
+        Command::Campaign(a) => cmd::campaign::run(a, &progress),
         Command::Defaults(a) => defaults::run(a),
     };
     match result {

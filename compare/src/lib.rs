@@ -24,7 +24,7 @@ pub use calibrate::ModelSetup;
 pub use compare::{compare, CompareOptions, Comparison};
 pub use run_data::RunData;
 pub use simulated_model::SimulatedModel;
-pub use thresholds::Thresholds;
+pub use thresholds::{DriftRule, Thresholds};
 
 #[derive(Debug, thiserror::Error)]
 pub enum CompareError {

@@ -47,6 +47,34 @@ pub struct Thresholds {
     /// Units missing from either run that still let the run pass.
     #[serde(default)]
     pub max_skipped_units: usize,
+    /// `guidance campaign`: when a unit's sensor offset has moved between consecutive runs.
+    #[serde(default)]
+    pub drift: DriftRule,
+}
+
+/// A sensor offset that moves between two consecutive runs of a campaign by more than
+/// `k_sigma` combined sigmas (sqrt(s1^2 + s2^2)) and by more than `min_mm` is flagged.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DriftRule {
+    pub k_sigma: f64,
+    pub min_mm: f64,
+}
+
+impl Default for DriftRule {
+    fn default() -> Self {
+        DriftRule {
+            k_sigma: 5.0,
+            min_mm: 0.05,
+        }
+    }
+}
+
+impl DriftRule {
+    /// Whether a change of `change_mm` with combined sigma `sigma_mm` is a drift.
+    pub fn flags(&self, change_mm: f64, sigma_mm: f64) -> bool {
+        change_mm.abs() > self.k_sigma * sigma_mm && change_mm.abs() > self.min_mm
+    }
 }
 
 impl Thresholds {

@@ -5,6 +5,7 @@
 //! report.md, calibration.json, plots/). Inputs come loaded (the binary reads files and
 //! embedded defaults); what happens along the way is told to an [`Observer`].
 
+pub mod campaign;
 
 use guidance_compare::{report, CompareError, CompareOptions, Comparison, ModelSetup, RunData};
 use guidance_ingest::{ingest_log, Database, IngestError, IngestJob, IngestSummary, UnitMap};

@@ -4,6 +4,7 @@
 //! so any two runs can be compared. This crate is the only place that knows file names,
 //! column names and how a directory is written (under a temporary name, renamed when whole).
 
+pub mod campaign_tables;
 pub mod dir;
 pub mod frames_table;
 pub mod manifest;
@@ -14,6 +15,9 @@ pub mod rejects_table;
 pub mod row_group;
 pub mod table;
 
+pub use campaign_tables::{
+    campaign_files, write_campaign_tables, CampaignFitRow, CampaignOffsetRow, CampaignRunRow,
+};
 pub use dir::{
     check_file_replaceable, check_holds_no_input, check_replaceable, is_guidance_json,
     is_guidance_output, write_file_atomically,

@@ -51,21 +51,7 @@ pub fn load_map(path: &Path, db: &Database) -> Result<(UnitMap, InputFile)> {
 
 /// Hive-style directory name for one of several logs: `run=<file stem>`.
 fn run_dir_name(log: &Path) -> String {
-    let stem = log
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "log".into());
-    let safe: String = stem
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || "-_.".contains(c) {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect();
-    format!("run={safe}")
+    guidance_pipeline::campaign::run_dir_name(log)
 }
 
 pub fn run(args: Args, progress: &Progress) -> Result<i32> {
@@ -169,45 +155,8 @@ pub fn run(args: Args, progress: &Progress) -> Result<i32> {
     }
 }
 
-/// One log into one run directory with the unit map (the first stage of `validate`).
-pub fn ingest_one(
-    log: &Path,
-    dbc: &Path,
-    map: &Path,
-    out: &Path,
-    progress: &Progress,
-) -> Result<guidance_ingest::IngestSummary> {
-    let (db, dbc_input) = load_dbc(dbc)?;
-    let (unit_map, map_input) = load_map(map, &db)?;
-    let size = std::fs::metadata(log).map(|m| m.len()).unwrap_or(0);
-    let bar = progress.bytes(size, "ingest");
-    let job = IngestJob {
-        log,
-        format: None,
-        db: &db,
-        dbc_input: &dbc_input,
-        map: Some((&unit_map, &map_input)),
-        unit_view_note: None,
-        out,
-    };
-    let r = ingest_log(&job, &|b| bar.set_position(b)).map_err(crate::exit::ingest);
-    bar.finish_and_clear();
-    let s = r?;
-    match no_frames(&s) {
-        Some(e) => Err(e),
-        None => Ok(s),
-    }
-}
-
 /// A log of which not one line was a frame is bad input (exit 65), though its run directory
 /// is written: `rejects.parquet` says why each line was refused.
 fn no_frames(s: &guidance_ingest::IngestSummary) -> Option<anyhow::Error> {
-    let c = &s.counts;
-    (c.frames == 0).then(|| {
-        Failure::Data(format!(
-            "{}: no CAN frame in {} lines ({} rejected, {} header lines): see {}/rejects.parquet for each line's reason",
-            s.log, c.lines, c.rejected, c.meta, s.out
-        ))
-        .into()
-    })
+    guidance_pipeline::no_frames(s).map(|m| Failure::Data(m).into())
 }

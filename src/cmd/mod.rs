@@ -1,3 +1,4 @@
+pub mod campaign;
 pub mod compare;
 pub mod export;
 pub mod ingest;

@@ -1,6 +1,7 @@
 //! End-to-end tests of the `guidance` command, one binary of modules (links once).
 
 mod bad_input;
+mod campaign_cli;
 mod docs;
 mod ingest_cli;
 mod output_safety;
