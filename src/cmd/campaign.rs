@@ -192,19 +192,20 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
         .map(|r| r.name.clone())
         .collect();
     if !quiet {
+        let threads = (cores / jobs).max(1);
+        let how = if validated == 0 {
+            ": nothing validated again".to_string()
+        } else {
+            format!(
+                " ({} at once, {threads} thread{} each)",
+                jobs.min(validated),
+                if threads == 1 { "" } else { "s" }
+            )
+        };
         eprintln!(
-            "{} logs: {} validated ({} at once, {} thread{} each), {} reused{}; {:.1} s",
+            "{} logs: {validated} validated, {} reused{how}; {:.1} s",
             results.len(),
-            validated,
-            jobs.min(validated.max(1)),
-            (cores / jobs).max(1),
-            if (cores / jobs).max(1) == 1 { "" } else { "s" },
             reused.len(),
-            if validated == 0 {
-                ": nothing validated again"
-            } else {
-                ""
-            },
             clock.elapsed().as_secs_f64()
         );
     }

@@ -142,6 +142,16 @@ fn campaign_flags_a_moved_sensor_reuses_unchanged_runs_and_reduces_identically()
     }
     assert_eq!(bytes(&out.join("summary.json")), summary);
 
+    // A log made anew (another seed) is validated again; the other two are reused.
+    synth_log(&logs, "c-first", &truth(1766000000, 0.4), p, 4);
+    let o = guidance(&["campaign", logs.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("run=c-first: validated in"), "{err}");
+    assert!(err.contains("run=a-second: reused"), "{err}");
+    assert!(err.contains("run=b-third: reused"), "{err}");
+    assert!(err.contains("1 validated, 2 reused"), "{err}");
+
     // The plan: one validate command per log, in run-folder order, with every flag.
     let o = guidance(&[
         "campaign",
