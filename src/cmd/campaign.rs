@@ -202,9 +202,15 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
                 if threads == 1 { "" } else { "s" }
             )
         };
+        let errors = results.iter().filter(|r| r.error.is_some()).count();
         eprintln!(
-            "{} logs: {validated} validated, {} reused{how}; {:.1} s",
+            "{} logs: {validated} validated{}, {} reused{how}; {:.1} s",
             results.len(),
+            if errors > 0 {
+                format!(" ({errors} with an error)")
+            } else {
+                String::new()
+            },
             reused.len(),
             clock.elapsed().as_secs_f64()
         );

@@ -205,4 +205,16 @@ fn campaign_refuses_a_folder_it_did_not_write_and_a_missing_log() {
         66,
         &["no/such.log"],
     );
+    // A log that cannot be read is said, and its code is the campaign's.
+    let bad = write(d.path(), "bad.log", b"hello\nworld\n");
+    crate::expect_failure(
+        &[
+            "campaign",
+            bad.to_str().unwrap(),
+            "--out",
+            d.path().join("c").to_str().unwrap(),
+        ],
+        65,
+        &["run=bad: error", "unknown log format", "1 with an error"],
+    );
 }
