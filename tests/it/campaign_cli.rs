@@ -151,6 +151,18 @@ fn campaign_flags_a_moved_sensor_reuses_unchanged_runs_and_reduces_identically()
     assert!(err.contains("run=a-second: reused"), "{err}");
     assert!(err.contains("run=b-third: reused"), "{err}");
     assert!(err.contains("1 validated, 2 reused"), "{err}");
+    // Another flag is another input: every run is validated again.
+    let o = guidance(&[
+        "campaign",
+        logs.to_str().unwrap(),
+        "--max-lag-s",
+        "1.9",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("3 validated, 0 reused"), "{err}");
 
     // The plan: one validate command per log, in run-folder order, with every flag.
     let o = guidance(&[
