@@ -7,6 +7,8 @@ pub const OK: i32 = 0;
 pub const GATE: i32 = 1;
 /// `risk` only: a magnet end within the clearance.
 pub const RISK: i32 = 2;
+/// `campaign` only: a sensor offset drifted between runs.
+pub const DRIFT: i32 = 2;
 /// Usage error (clap's 2 mapped here).
 pub const USAGE: i32 = 64;
 /// Input data is malformed.
@@ -81,6 +83,18 @@ pub fn simulation(e: guidance_simrun::SimRunError) -> Failure {
         }
         E::Input { .. } => Failure::Io(e.to_string()),
         E::Model(_) | E::BadSpeed { .. } => Failure::Data(e.to_string()),
+    }
+}
+
+/// A validate (or a campaign's run) that failed: the code of the stage's own error.
+pub fn pipeline(e: guidance_pipeline::PipelineError) -> Failure {
+    use guidance_pipeline::PipelineError as E;
+    match e {
+        E::Ingest(e) => ingest(e),
+        E::NoFrames(m) => Failure::Data(m),
+        E::Simulation(e) => simulation(e),
+        E::Compare(e) => compare(e),
+        E::Output(e) => output(e),
     }
 }
 
