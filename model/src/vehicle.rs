@@ -21,8 +21,41 @@ pub struct Param {
     pub value: f64,
     pub unit: String,
     pub source: String,
+    /// The prior's one standard deviation as a share of `value` (see [`Param::prior_sigma`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma_rel: Option<f64>,
+    /// The prior's one standard deviation in the parameter's unit, where a share of the value
+    /// makes no sense (a value about 0). At most one of `sigma` and `sigma_rel`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma: Option<f64>,
     #[serde(default)]
     pub note: String,
+}
+
+/// The prior's relative width by source where the file names none: `paper` 2 %, `sourced`
+/// 10 %, `estimated` 30 %.
+pub fn default_sigma_rel(source: &str) -> f64 {
+    match source {
+        "paper" => 0.02,
+        "sourced" => 0.1,
+        _ => 0.3,
+    }
+}
+
+impl Param {
+    /// One standard deviation of the parameter's Gaussian prior, centred on `value`: `sigma`,
+    /// else `sigma_rel` (or the source's default, [`default_sigma_rel`]) times |value|.
+    /// `None` (a flat prior) for a value of 0 with no absolute `sigma`.
+    pub fn prior_sigma(&self) -> Option<f64> {
+        if let Some(s) = self.sigma {
+            return Some(s);
+        }
+        let rel = self
+            .sigma_rel
+            .unwrap_or_else(|| default_sigma_rel(&self.source));
+        let s = rel * self.value.abs();
+        (s > 0.0).then_some(s)
+    }
 }
 
 #[derive(Clone, Debug, Deserialize)]
@@ -318,6 +351,22 @@ fn take(map: &BTreeMap<String, Param>, key: &str, path: &str) -> Result<f64, Veh
         return Err(VehicleError::File(FileError::Invalid {
             path: path.into(),
             message: format!("parameter {key} is not finite"),
+        }));
+    }
+    for (what, s) in [("sigma_rel", p.sigma_rel), ("sigma", p.sigma)] {
+        if let Some(s) = s {
+            if !(s.is_finite() && s > 0.0) {
+                return Err(VehicleError::File(FileError::Invalid {
+                    path: path.into(),
+                    message: format!("parameter {key}: {what} must be positive and finite, got {s}"),
+                }));
+            }
+        }
+    }
+    if p.sigma_rel.is_some() && p.sigma.is_some() {
+        return Err(VehicleError::File(FileError::Invalid {
+            path: path.into(),
+            message: format!("parameter {key}: give sigma_rel or sigma, not both"),
         }));
     }
     if !matches!(p.source.as_str(), "paper" | "sourced" | "estimated") {
@@ -677,6 +726,8 @@ impl Vehicle {
                     value,
                     unit: "mm".into(),
                     source: "estimated".into(),
+                    sigma_rel: None,
+                    sigma: None,
                     note: "set on the command line".into(),
                 },
             );
@@ -812,6 +863,44 @@ mod tests {
             .contains("no parameter named no_such"));
         assert!(v.set("carriage_mass_kg", -1.0).is_err());
         assert!(v.set("sensor_offset_mm.t9-lf", 1.0).is_err());
+    }
+
+    #[test]
+    fn every_parameter_has_a_prior_from_the_file_or_its_source() {
+        let v = tr08();
+        let t = &v.table;
+        // Written in the file: relative, absolute for a value about 0.
+        assert!((t["aux_spring_n_per_m"].prior_sigma().unwrap() - 0.5 * 1.5e5).abs() < 1e-6);
+        assert_eq!(t["load_split"].prior_sigma(), Some(0.05));
+        assert!((t["primary_cy_n_per_m"].prior_sigma().unwrap() - 0.02 * 16.2e6).abs() < 1e-3);
+        // Every parameter of the shipped file has one (the sensor offsets are not listed).
+        for (k, p) in t {
+            assert!(p.prior_sigma().is_some_and(|s| s > 0.0), "{k}");
+        }
+        // Absent: the source's default, and none for a 0 without an absolute sigma.
+        let text = include_str!("../../data/vehicle/tr08.toml")
+            .replace("source = \"estimated\", sigma_rel = 0.3, note = \"eq. 35 k_v", "source = \"estimated\", note = \"eq. 35 k_v")
+            .replace("source = \"paper\", sigma_rel = 0.02, note = \"chopper", "source = \"paper\", note = \"chopper")
+            .replace("source = \"estimated\", sigma = 0.05,", "source = \"estimated\",");
+        let v = Vehicle::parse(&text, "v.toml").unwrap();
+        assert_eq!(v.table["kv_v_s_per_m"].sigma_rel, None);
+        assert!((v.table["kv_v_s_per_m"].prior_sigma().unwrap() - 0.3 * 2.0e3).abs() < 1e-9);
+        assert!((v.table["chopper_limit_v"].prior_sigma().unwrap() - 0.02 * 440.0).abs() < 1e-9);
+        assert_eq!(v.table["load_split"].prior_sigma(), None);
+        // An override keeps the prior's width relative to the new value.
+        let mut v = tr08();
+        v.set("aux_spring_n_per_m", 2.0e5).unwrap();
+        assert!((v.table["aux_spring_n_per_m"].prior_sigma().unwrap() - 1.0e5).abs() < 1e-6);
+        // Refused: both, a negative width, an unknown key beside them.
+        for (from, to, says) in [
+            ("sigma = 0.05,", "sigma = 0.05, sigma_rel = 0.1,", "not both"),
+            ("sigma = 0.05,", "sigma = -0.05,", "sigma must be positive"),
+            ("sigma = 0.05,", "sigma_abs = 0.05,", "sigma_abs"),
+        ] {
+            let text = include_str!("../../data/vehicle/tr08.toml").replace(from, to);
+            let e = Vehicle::parse(&text, "v.toml").unwrap_err().to_string();
+            assert!(e.contains(says) && e.contains("v.toml"), "{e}");
+        }
     }
 
     #[test]
