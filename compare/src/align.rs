@@ -117,6 +117,9 @@ pub struct LagEstimate {
     /// residuals' lag-1 autocorrelation (correlated samples carry less information).
     pub per_unit_sigma_s: BTreeMap<String, f64>,
     pub sigma_s: f64,
+    /// The factor `sigma_s` was scaled by for the calibrated model's misfit (1: none; set by
+    /// the pipeline on the final lag).
+    pub misfit_ratio: f64,
     /// Whether the currents counted (the final estimate, against the calibrated model) or
     /// the gaps alone.
     pub with_current: bool,
@@ -384,6 +387,7 @@ pub fn estimate_lag(
         per_unit_s,
         per_unit_sigma_s,
         sigma_s,
+        misfit_ratio: 1.0,
         with_current,
     }
 }

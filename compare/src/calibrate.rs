@@ -111,6 +111,32 @@ pub struct CalibratedParameter {
     pub sigma: f64,
     /// The same parameter re-estimated on the held-out part alone.
     pub held_out_value: Option<f64>,
+    /// The prior's sigma (the vehicle file's, about the initial value; `None`: flat), and the
+    /// data's alone (every widening above, before the prior joins: `sigma` is the posterior's).
+    #[serde(default)]
+    pub prior_sigma: Option<f64>,
+    #[serde(default)]
+    pub data_sigma: Option<f64>,
+    /// Whether this run identified the parameter: its posterior sigma clearly below its prior
+    /// (at most [`IDENTIFIED_BELOW`] of it) and, for a prior relative to its value, below the
+    /// value's magnitude. `false` says "not identified by this run": the value is the prior's.
+    #[serde(default = "yes")]
+    pub identified: bool,
+    /// Samples the fit counts as independent for this parameter (its Newey-West sigma against
+    /// the independent-sample one), for the selection's test.
+    #[serde(default)]
+    pub effective_samples: Option<f64>,
+}
+
+fn yes() -> bool {
+    true
+}
+
+/// See [`CalibratedParameter::identified`]: `relative` where the prior is a share of the value.
+pub fn identified(value: f64, sigma: f64, prior: Option<f64>, relative: bool) -> bool {
+    let below_prior = prior.map_or(true, |s| sigma <= IDENTIFIED_BELOW * s);
+    let below_value = !relative || sigma < value.abs();
+    below_prior && below_value
 }
 
 /// One measured sample the fit explains: unit, signal, instant, value and the noise scale its
@@ -208,6 +234,15 @@ pub struct Calibration {
     /// Robust (Huber) cost of the scaled residuals before and after, and how many.
     pub cost_initial: f64,
     pub cost_final: f64,
+    /// The priors' share of the MAP objective at the estimate (`cost_final` is the data's).
+    #[serde(default)]
+    pub prior_cost: f64,
+    /// Jacobians taken (1: the chord method throughout; more: re-linearized).
+    #[serde(default)]
+    pub jacobians: usize,
+    /// The fewest effective samples of any unknown (see `CalibratedParameter::effective_samples`).
+    #[serde(default)]
+    pub effective_samples: f64,
     pub residuals: usize,
     /// Residuals of the held-out part, used only for the split-half check.
     pub held_out_residuals: usize,
@@ -310,7 +345,71 @@ pub(crate) fn huber_weight(x: f64) -> f64 {
 /// the down-weighted rows' share, `(1 - w_i) J_i' J_i`: one full product per call instead of one
 /// per iteration.
 fn irls_step(jac: &DMatrix<f64>, r: &[f64]) -> Option<(DVector<f64>, DMatrix<f64>)> {
+    let none = MapPrior {
+        sigma: vec![None; jac.ncols()],
+        centre: vec![0.0; jac.ncols()],
+    };
+    irls_step_map(jac, r, &none, &vec![0.0; jac.ncols()], 0.0)
+}
+
+/// Each unknown's Gaussian prior (one sigma, `None`: flat) about its centre: the MAP
+/// objective is the robust cost plus `0.5 ((theta - centre) / sigma)^2` per prior, the prior as
+/// one more residual row, in noise units like the others.
+pub(crate) struct MapPrior {
+    pub sigma: Vec<Option<f64>>,
+    pub centre: Vec<f64>,
+}
+
+impl MapPrior {
+    /// The priors' share of the objective at `theta`.
+    pub fn quadratic(&self, theta: &[f64]) -> f64 {
+        self.sigma
+            .iter()
+            .zip(theta.iter().zip(&self.centre))
+            .filter_map(|(s, (t, c))| s.map(|s| 0.5 * ((t - c) / s).powi(2)))
+            .sum()
+    }
+
+    /// The MAP objective: robust cost of `r` plus the priors at `theta`.
+    pub fn cost(&self, r: &[f64], theta: &[f64]) -> f64 {
+        huber_cost(r) + self.quadratic(theta)
+    }
+}
+
+/// The IRLS step of [`irls_step`] for the MAP objective at `theta` (each prior a Gaussian
+/// row), damped by Levenberg's `lambda` in prior widths: `(A + lambda P) delta = -g`,
+/// `A = J'WJ + P`, `g = J'Wr + P (theta - centre)`, `P` the priors' information (0 for an
+/// unknown without one). Returns the step and the inverse of the damped matrix.
+fn irls_step_map(
+    jac: &DMatrix<f64>,
+    r: &[f64],
+    prior: &MapPrior,
+    theta: &[f64],
+    lambda: f64,
+) -> Option<(DVector<f64>, DMatrix<f64>)> {
     let (n, p) = jac.shape();
+    let info: Vec<f64> = prior
+        .sigma
+        .iter()
+        .map(|s| s.map_or(0.0, |s| 1.0 / (s * s)))
+        .collect();
+    let pull: Vec<f64> = (0..p)
+        .map(|j| info[j] * (theta[j] - prior.centre[j]))
+        .collect();
+    let finish = |mut jtj: DMatrix<f64>, mut jtr: DVector<f64>| {
+        for j in 0..p {
+            jtj[(j, j)] += info[j];
+            jtr[j] += pull[j];
+        }
+        // Levenberg's damping in prior widths, on the unknowns with a prior only: the sensor
+        // offsets (nearly linear, well determined) keep their full step given the others'.
+        if lambda > 0.0 {
+            for j in 0..p {
+                jtj[(j, j)] += lambda * info[j];
+            }
+        }
+        (jtj, jtr)
+    };
     let mut delta = DVector::zeros(p);
     let mut inv = DMatrix::zeros(p, p);
     let rv = DVector::from_column_slice(r);
@@ -339,7 +438,7 @@ fn irls_step(jac: &DMatrix<f64>, r: &[f64]) -> Option<(DVector<f64>, DMatrix<f64
                     }
                 }
             }
-            (jtj, jtr)
+            finish(jtj, jtr)
         } else {
             // Mostly down-weighted: rows scaled by sqrt(w), whole-matrix products.
             let sw: Vec<f64> = pred.iter().map(|x| huber_weight(*x).sqrt()).collect();
@@ -350,7 +449,7 @@ fn irls_step(jac: &DMatrix<f64>, r: &[f64]) -> Option<(DVector<f64>, DMatrix<f64
                 }
             }
             let rw = DVector::from_iterator(n, r.iter().zip(&sw).map(|(a, w)| a * w));
-            (jw.tr_mul(&jw), jw.tr_mul(&rw))
+            finish(jw.tr_mul(&jw), jw.tr_mul(&rw))
         };
         inv = jtj.try_inverse()?;
         let next = -(&inv * jtr);
@@ -362,6 +461,22 @@ fn irls_step(jac: &DMatrix<f64>, r: &[f64]) -> Option<(DVector<f64>, DMatrix<f64
     }
     Some((delta, inv))
 }
+
+/// Levenberg-Marquardt: the damping's start and floor (prior informations added per unit of
+/// lambda), the trust region's start and ceiling (prior widths a named parameter may move in
+/// one step), the steps tried, the refusals in a row that end the search, and the Jacobians
+/// (each one simulation per named parameter and per group of pairs) a calibration may take.
+const LM_LAMBDA_START: f64 = 1e-3;
+const LM_LAMBDA_MIN: f64 = 1e-7;
+const TRUST_RADIUS_START: f64 = 2.0;
+const TRUST_RADIUS_MAX: f64 = 8.0;
+const MAX_STEPS: usize = 12;
+const MAX_REFUSED: usize = 6;
+const TRUST_RADIUS_MIN: f64 = 0.1;
+pub const MAX_JACOBIANS: usize = 3;
+
+/// A posterior sigma above this share of the prior's: the run did not identify the parameter.
+pub const IDENTIFIED_BELOW: f64 = 0.7;
 
 /// Blocks of the jackknife: eight stretches of the fit window.
 const JACKKNIFE_BLOCKS: usize = 8;
@@ -549,12 +664,20 @@ fn hac_covariance(
 ///
 /// `first` is the model at the first estimate where the caller has it (validate's own
 /// simulation, its readings moved by each pair's common part); else it is simulated.
+///
+/// Each named parameter has its vehicle file's prior ([`guidance_model::vehicle::Param::prior_sigma`]),
+/// centred on the setup's value: the estimate is the MAP one, found by Levenberg-Marquardt
+/// with a trust region in prior widths, each step taken only where it lowers the MAP
+/// objective, the Jacobian taken again (up to [`MAX_JACOBIANS`] in all) where the linear
+/// model forecast a step badly. The covariance is the data's (Newey-West, model error,
+/// jackknife, misfit ratio, split half) joined with the priors' information.
 pub fn calibrate(
     setup: &ModelSetup,
     pairs: &[(String, String, f64, f64)],
     names: &[String],
     fit: &FitSamples,
     first: Option<RunData>,
+    start_values: &[(String, f64)],
     mut progress: impl FnMut(&str),
 ) -> Result<(Calibration, Vec<(String, f64)>, RunData), CompareError> {
     let start = setup.simulations();
@@ -566,8 +689,17 @@ pub fn calibrate(
     // theta = [c_1..c_np, d_1..d_np, params...]
     let mut theta: Vec<f64> = pairs.iter().map(|p| p.2).collect();
     theta.extend(pairs.iter().map(|p| p.3));
-    theta.extend(&initial_params);
+    // Each named parameter from `start_values` where given (a previous fit), else its value in
+    // the setup; its prior is centred on the setup's value either way.
+    theta.extend(names.iter().zip(&initial_params).map(|(name, v)| {
+        start_values
+            .iter()
+            .find(|(k, _)| k == name)
+            .map_or(*v, |(_, x)| *x)
+    }));
     let p = theta.len();
+    let mut centre = theta.clone();
+    centre[2 * np..].copy_from_slice(&initial_params);
     let overrides = |theta: &[f64]| -> Vec<(String, f64)> {
         let mut o = Vec::new();
         for (k, (l, r, _, _)) in pairs.iter().enumerate() {
@@ -603,15 +735,20 @@ pub fn calibrate(
     }
     let cost_initial = huber_cost(&r);
     let n_all = r_all.len();
-    let mut jac_all = DMatrix::<f64>::zeros(n_all, p);
-    // Common parts: exact, -1/scale on the pair's gap samples.
-    for (k, (l, rr, _, _)) in pairs.iter().enumerate() {
-        for (i, f) in fit.samples.iter().enumerate() {
-            if f.is_gap && (&f.unit == l || &f.unit == rr) {
-                jac_all[(i, k)] = -1.0 / f.scale;
-            }
-        }
-    }
+    // The prior of each unknown: none for the sensor offsets, the vehicle file's for each named
+    // parameter, centred on its value in the setup.
+    let prior: Vec<Option<f64>> = (0..p)
+        .map(|j| {
+            (j >= 2 * np)
+                .then(|| setup.vehicle.table.get(&names[j - 2 * np]))
+                .flatten()
+                .and_then(|q| q.prior_sigma())
+        })
+        .collect();
+    let map_prior = MapPrior {
+        sigma: prior.clone(),
+        centre,
+    };
     // Difference columns by groups of distant pairs, then one column per named parameter.
     let positions = unit_positions(&setup.vehicle);
     let pair_at: Vec<usize> = pairs
@@ -629,106 +766,221 @@ pub fn calibrate(
         .map(JacobianRun::Differences)
         .collect();
     runs.extend((0..names.len()).map(JacobianRun::Parameter));
-    progress(&format!(
-        "calibration: Jacobian ({} simulations)",
-        runs.len()
-    ));
-    let step_of = |j: usize| fd_step(&names[j], theta[2 * np + j]);
-    let changes: Vec<Result<Vec<f64>, CompareError>> = runs
-        .par_iter()
-        .map(|run| {
-            let mut t = theta.clone();
+    let jacobian_at = |theta: &[f64], r_all: &[f64]| -> Result<DMatrix<f64>, CompareError> {
+        let mut jac_all = DMatrix::<f64>::zeros(n_all, p);
+        // Common parts: exact, -1/scale on the pair's gap samples.
+        for (k, (l, rr, _, _)) in pairs.iter().enumerate() {
+            for (i, f) in fit.samples.iter().enumerate() {
+                if f.is_gap && (&f.unit == l || &f.unit == rr) {
+                    jac_all[(i, k)] = -1.0 / f.scale;
+                }
+            }
+        }
+        let step_of = |j: usize| fd_step(&names[j], theta[2 * np + j]);
+        let changes: Vec<Result<Vec<f64>, CompareError>> = runs
+            .par_iter()
+            .map(|run| {
+                let mut t = theta.to_vec();
+                match run {
+                    JacobianRun::Differences(g) => {
+                        g.iter().for_each(|&k| t[np + k] += DIFFERENCE_STEP_MM)
+                    }
+                    JacobianRun::Parameter(j) => t[2 * np + j] += step_of(*j),
+                }
+                let rj = fit.residuals(&setup.simulate(&overrides(&t))?);
+                Ok(rj.iter().zip(r_all).map(|(a, b)| a - b).collect())
+            })
+            .collect();
+        for (run, change) in runs.iter().zip(changes) {
+            let change = change?;
             match run {
+                JacobianRun::Parameter(j) => {
+                    let h = step_of(*j);
+                    for (i, v) in change.iter().enumerate() {
+                        jac_all[(i, 2 * np + j)] = v / h;
+                    }
+                }
+                // Each row to the pair within reach of it (at most one is).
                 JacobianRun::Differences(g) => {
-                    g.iter().for_each(|&k| t[np + k] += DIFFERENCE_STEP_MM)
-                }
-                JacobianRun::Parameter(j) => t[2 * np + j] += step_of(*j),
-            }
-            let rj = fit.residuals(&setup.simulate(&overrides(&t))?);
-            Ok(rj.iter().zip(&r_all).map(|(a, b)| a - b).collect())
-        })
-        .collect();
-    for (run, change) in runs.iter().zip(changes) {
-        let change = change?;
-        match run {
-            JacobianRun::Parameter(j) => {
-                let h = step_of(*j);
-                for (i, v) in change.iter().enumerate() {
-                    jac_all[(i, 2 * np + j)] = v / h;
-                }
-            }
-            // Each row to the pair within reach of it (at most one is).
-            JacobianRun::Differences(g) => {
-                for (i, v) in change.iter().enumerate() {
-                    let Some(x) = row_at[i] else { continue };
-                    if let Some(&k) = g
-                        .iter()
-                        .find(|&&k| pair_at[k].abs_diff(x) <= DIFFERENCE_REACH)
-                    {
-                        jac_all[(i, np + k)] = v / DIFFERENCE_STEP_MM;
+                    for (i, v) in change.iter().enumerate() {
+                        let Some(x) = row_at[i] else { continue };
+                        if let Some(&k) = g
+                            .iter()
+                            .find(|&&k| pair_at[k].abs_diff(x) <= DIFFERENCE_REACH)
+                        {
+                            jac_all[(i, np + k)] = v / DIFFERENCE_STEP_MM;
+                        }
                     }
                 }
             }
         }
-    }
-    let jac = jac_all.select_rows(fit_rows.iter());
+        Ok(jac_all)
+    };
+    progress(&format!(
+        "calibration: Jacobian ({} simulations)",
+        runs.len()
+    ));
+    let mut jac_all = jacobian_at(&theta, &r_all)?;
+    let mut jac = jac_all.select_rows(fit_rows.iter());
+    let mut jacobians = 1;
+    // Re-linearizing costs a Jacobian's simulations: at most this many in all, and only where
+    // the linear model forecast a step badly (or two steps in a row were refused).
+    let max_jacobians = if names.is_empty() { 1 } else { MAX_JACOBIANS };
     let mut converged = false;
     let mut iterations = 0;
-    let mut cov_unscaled = DMatrix::<f64>::zeros(p, p);
-    for it in 0..5 {
+    // Levenberg-Marquardt on the MAP objective (the robust cost plus each prior's quadratic
+    // term): Marquardt's damping lambda diag(A), and a trust region in prior widths on the
+    // named parameters' step. A step is taken only where it lowers that objective.
+    let mut lambda = LM_LAMBDA_START;
+    let mut radius = TRUST_RADIUS_START;
+    let mut refused_in_a_row = 0;
+    // Whether the estimate moved since the Jacobian was taken.
+    let mut stale = false;
+    let singular = || {
+        CompareError::Data(format!(
+            "calibration: the data do not determine the unknowns (singular normal matrix) for {}",
+            if names.is_empty() {
+                "the sensor offsets".to_string()
+            } else {
+                names.join(", ")
+            }
+        ))
+    };
+    for it in 0..MAX_STEPS {
         iterations = it + 1;
-        let Some((delta, inv)) = irls_step(&jac, &r) else {
-            return Err(CompareError::Data(format!(
-                "calibration: the data do not determine the unknowns (singular normal matrix) for {}",
-                if names.is_empty() { "the sensor offsets".to_string() } else { names.join(", ") }
-            )));
+        // The trust region: no named parameter moves more than `radius` prior widths a step;
+        // the damping grows until the step fits (the offsets follow the parameters' step).
+        let widest = |d: &DVector<f64>| {
+            (0..p)
+                .filter_map(|j| prior[j].map(|s| d[j].abs() / s))
+                .fold(0.0, f64::max)
         };
-        cov_unscaled = inv;
+        let mut delta = None;
+        for _ in 0..30 {
+            let Some((d, _)) = irls_step_map(&jac, &r, &map_prior, &theta, lambda) else {
+                return Err(singular());
+            };
+            if widest(&d) <= radius {
+                delta = Some(d);
+                break;
+            }
+            lambda = (4.0 * lambda).max(1.0);
+        }
+        let Some(delta) = delta else {
+            converged = false;
+            break;
+        };
+        let cost_now = map_prior.cost(&r, &theta);
+        let Some((_, inv)) = irls_step_map(&jac, &r, &map_prior, &theta, 0.0) else {
+            return Err(singular());
+        };
         let s2 = 2.0 * huber_cost(&r) / (n - p) as f64;
-        let sig: Vec<f64> = (0..p).map(|j| (s2 * cov_unscaled[(j, j)]).sqrt()).collect();
+        let sig: Vec<f64> = (0..p).map(|j| (s2 * inv[(j, j)]).sqrt()).collect();
         let small = (0..p).all(|j| delta[j].abs() <= 0.05 * sig[j].max(1e-9));
         // The linear model's own forecast of the step's gain: below the 0.1 % that ends the
         // search after a step, it is not worth the simulation that would confirm it.
+        let cand: Vec<f64> = (0..p).map(|j| theta[j] + delta[j]).collect();
         let forecast = {
             let moved = &jac * &delta;
             let r_lin: Vec<f64> = r.iter().zip(moved.iter()).map(|(a, b)| a + b).collect();
-            huber_cost(&r) - huber_cost(&r_lin)
+            cost_now - map_prior.cost(&r_lin, &cand)
         };
-        if it > 0 && (small || forecast < 1e-3 * huber_cost(&r)) {
+        if it > 0 && (small || forecast < 1e-3 * cost_now) {
             converged = true;
             break;
         }
         progress(&format!("calibration: step {iterations}"));
-        let mut scale = 1.0;
-        let mut accepted = false;
-        for _ in 0..4 {
-            let cand: Vec<f64> = (0..p).map(|j| theta[j] + scale * delta[j]).collect();
-            let run_c = setup.simulate(&overrides(&cand))?;
-            let r_all_c = fit.residuals(&run_c);
-            let r_c = rows(&r_all_c, &fit_rows);
-            if huber_cost(&r_c) <= huber_cost(&r) {
-                // Converged once a step buys less than 0.1 % of the cost.
-                if huber_cost(&r) - huber_cost(&r_c) < 1e-3 * huber_cost(&r) {
-                    converged = true;
-                }
-                theta = cand;
-                run = run_c;
-                r = r_c;
-                r_all = r_all_c;
-                accepted = true;
+        // A step the model refuses (a mass below 0, say) is a step refused.
+        let tried = setup
+            .simulate(&overrides(&cand))
+            .ok()
+            .map(|run_c| {
+                let r_all_c = fit.residuals(&run_c);
+                let r_c = rows(&r_all_c, &fit_rows);
+                (run_c, r_all_c, r_c)
+            });
+        let gain = tried
+            .as_ref()
+            .map_or(f64::NEG_INFINITY, |(_, _, r_c)| {
+                cost_now - map_prior.cost(r_c, &cand)
+            });
+        if std::env::var_os("GUIDANCE_DEBUG_CALIBRATION").is_some() {
+            eprintln!(
+                "calibration step {iterations}: cost {cost_now:.1}, forecast {forecast:.1}, gain {gain:.1}, lambda {lambda:.2e}, radius {radius:.2}, jacobians {jacobians}"
+            );
+        }
+        if gain >= 0.0 {
+            let (run_c, r_all_c, r_c) = tried.expect("simulated");
+            refused_in_a_row = 0;
+            theta = cand;
+            run = run_c;
+            r = r_c;
+            r_all = r_all_c;
+            let quality = if forecast > 0.0 { gain / forecast } else { 1.0 };
+            if quality > 0.75 {
+                lambda = (lambda / 3.0).max(LM_LAMBDA_MIN);
+                radius = (2.0 * radius).min(TRUST_RADIUS_MAX);
+            } else if quality < 0.25 {
+                lambda *= 2.0;
+                radius *= 0.5;
+            }
+            // Converged once a step buys less than 0.1 % of the cost.
+            if gain < 1e-3 * cost_now || small {
+                converged = true;
                 break;
             }
-            scale *= 0.5;
-        }
-        if !accepted {
-            converged = true;
-            break;
-        }
-        if small || converged {
-            converged = true;
-            break;
+            stale = true;
+            if quality < 0.5 && jacobians < max_jacobians {
+                progress("calibration: Jacobian again (the linear forecast missed)");
+                jac_all = jacobian_at(&theta, &r_all)?;
+                jac = jac_all.select_rows(fit_rows.iter());
+                jacobians += 1;
+                stale = false;
+            }
+        } else {
+            refused_in_a_row += 1;
+            lambda *= 4.0;
+            radius = 0.25 * radius.min(widest(&delta));
+            if radius < TRUST_RADIUS_MIN {
+                if stale && jacobians < max_jacobians {
+                    // The chord Jacobian was taken elsewhere: linearize here and go on.
+                    progress("calibration: Jacobian again (no step of the old one helps)");
+                    jac_all = jacobian_at(&theta, &r_all)?;
+                    jac = jac_all.select_rows(fit_rows.iter());
+                    jacobians += 1;
+                    stale = false;
+                    refused_in_a_row = 0;
+                    radius = 1.0;
+                    continue;
+                }
+                // No step of a tenth of a prior width lowers the objective: at its minimum, as
+                // closely as the priors resolve it.
+                converged = true;
+                break;
+            }
+            if refused_in_a_row >= MAX_REFUSED {
+                converged = forecast < 1e-2 * cost_now;
+                break;
+            }
+            if refused_in_a_row == 2 && stale && jacobians < max_jacobians {
+                progress("calibration: Jacobian again (two steps refused)");
+                jac_all = jacobian_at(&theta, &r_all)?;
+                jac = jac_all.select_rows(fit_rows.iter());
+                jacobians += 1;
+                stale = false;
+            }
         }
     }
+    // The data's own information on the unknowns (the prior left out, but for a ridge a
+    // millionth of it so that an unknown the run does not see stays finite): every variance
+    // term below is the data's; the prior joins them at the end.
+    let ridge = MapPrior {
+        sigma: prior.iter().map(|s| s.map(|s| s * 1e3)).collect(),
+        centre: theta.clone(),
+    };
+    let Some((_, cov_unscaled)) = irls_step_map(&jac, &r, &ridge, &theta, 0.0) else {
+        return Err(singular());
+    };
     // Residuals of one unit and signal are correlated in time wherever the model misses
     // smoothly (a slow bus samples smooth dynamics): the independent-sample covariance
     // `s2 (J'WJ)^-1` then counts too many independent samples. The Newey-West form sums the
@@ -740,7 +992,7 @@ pub fn calibrate(
     let s2 = 2.0 * huber_cost(&r) / (n - p) as f64;
     let iid = &cov_unscaled * s2;
     let hac = hac_covariance(&jac, &r, &series, &cov_unscaled, n, p);
-    let mut cov = hac;
+    let mut cov = hac.clone();
     // Model error: where the calibrated model still misses by more than the noise (residuals
     // are in noise units, an exact model's mean square is 1), the unexplained part could be
     // traded for a change of each unknown as large as that misfit over the unknown's own
@@ -795,6 +1047,35 @@ pub fn calibrate(
             }
         }
     }
+    // Each unknown's effective sample count, as its Newey-West and independent-sample variances
+    // have it (correlated residuals count as fewer samples): `n iid / hac`, within 1..n.
+    let n_eff: Vec<f64> = (0..p)
+        .map(|j| {
+            let (a, b) = (iid[(j, j)], hac[(j, j)]);
+            if a > 0.0 && b > 0.0 {
+                (n as f64 * a / b).clamp(1.0, n as f64)
+            } else {
+                n as f64
+            }
+        })
+        .collect();
+    let data_sigma: Vec<f64> = (0..p).map(|j| cov[(j, j)].max(0.0).sqrt()).collect();
+    // The posterior: the data's information (the inverse of the covariance above, every
+    // widening in it) plus each prior's, 1 / sigma^2, on the named parameters.
+    if prior.iter().any(Option::is_some) {
+        if let Some(mut info) = cov.clone().try_inverse() {
+            for (j, s) in prior.iter().enumerate() {
+                if let Some(s) = s {
+                    info[(j, j)] += 1.0 / (s * s);
+                }
+            }
+            if let Some(post) = info.try_inverse() {
+                if (0..p).all(|j| post[(j, j)].is_finite() && post[(j, j)] > 0.0) {
+                    cov = post;
+                }
+            }
+        }
+    }
     let held_value = |j: usize| held.as_ref().map(|d| theta[j] + d[j]);
     let sd = |j: usize| cov[(j, j)].max(0.0).sqrt();
     let pair_offsets = pairs
@@ -830,6 +1111,10 @@ pub fn calibrate(
             value: theta[2 * np + j],
             sigma: sd(2 * np + j),
             held_out_value: held_value(2 * np + j),
+            prior_sigma: prior[2 * np + j],
+            data_sigma: Some(data_sigma[2 * np + j]),
+            identified: identified(theta[2 * np + j], sd(2 * np + j), prior[2 * np + j], setup.vehicle.table.get(name).is_some_and(|q| q.sigma.is_none())),
+            effective_samples: Some(n_eff[2 * np + j]),
         })
         .collect();
     Ok((
@@ -841,6 +1126,9 @@ pub fn calibrate(
             converged,
             cost_initial,
             cost_final: huber_cost(&r),
+            prior_cost: map_prior.quadratic(&theta),
+            effective_samples: n_eff.iter().copied().fold(n as f64, f64::min),
+            jacobians,
             residuals: n,
             held_out_residuals: held_rows.len(),
         },

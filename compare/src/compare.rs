@@ -26,6 +26,9 @@ pub struct CompareOptions {
     pub thresholds: Thresholds,
     /// Run the sensitivity table of the uncalibrated parameters (one simulation each).
     pub diagnose: bool,
+    /// `--calibrate auto`: add parameters from the diagnosis ranking while each lowers the
+    /// cost by more than noise would (`selection.rs`).
+    pub auto: bool,
     /// The simulated run is the setup's own simulation at the vehicle file's values (validate
     /// just made it): calibration starts from it, each pair's readings moved by its first
     /// common part (which changes nothing else: the controllers see only differences), and
@@ -41,6 +44,7 @@ impl Default for CompareOptions {
             lag_step_s: 0.02,
             thresholds: Thresholds::default(),
             diagnose: false,
+            auto: false,
             simulated_by_setup: false,
         }
     }
@@ -133,6 +137,8 @@ pub struct Comparison {
     pub verdict: Verdict,
     /// Where the calibrated model could still move (`--diagnose`).
     pub diagnosis: Option<crate::diagnosis::Diagnosis>,
+    /// `--calibrate auto`: the parameters chosen, step by step.
+    pub selection: Option<crate::selection::Selection>,
     #[serde(skip)]
     pub series: BTreeMap<String, UnitSeries>,
     #[serde(skip)]
@@ -300,20 +306,40 @@ pub fn compare(
     let first = opts
         .simulated_by_setup
         .then(|| with_common_parts(simulated, &pair_init, vehicle));
-    let (calibration, calibrated_values, calibrated) = calibrate(
+    let (mut calibration, mut calibrated_values, mut calibrated) = calibrate(
         model,
         &pair_init,
         &opts.calibrate,
         &fit,
         first,
+        &[],
         &mut progress,
     )?;
+    let mut calibrated_names = opts.calibrate.clone();
+    let selection = if opts.auto {
+        let (s, c, v, run, names) = crate::selection::select(
+            model,
+            calibration,
+            calibrated_values,
+            calibrated,
+            &opts.calibrate,
+            &fit,
+            &mut progress,
+        )?;
+        calibration = c;
+        calibrated_values = v;
+        calibrated = run;
+        calibrated_names = names;
+        Some(s)
+    } else {
+        None
+    };
     let diagnosis = if opts.diagnose {
         progress("diagnosis: one simulation per uncalibrated parameter");
         Some(crate::diagnosis::diagnose(
             model,
             &calibrated_values,
-            &opts.calibrate,
+            &calibrated_names,
             &fit,
             &calibrated,
         )?)
@@ -323,7 +349,7 @@ pub fn compare(
 
     progress("align again");
     // The lag again, now the model carries offsets and calibration: the currents count too.
-    let lag = estimate_lag(
+    let mut lag = estimate_lag(
         measured,
         &calibrated,
         &names,
@@ -331,6 +357,13 @@ pub fn compare(
         opts.lag_step_s,
         true,
     );
+    // Where the calibrated model still misses by more than the noise, the lag's curvature
+    // sigma (the noise's alone) is scaled by the misfit ratio, as each offset's is: sqrt(2 x
+    // the mean robust misfit per sample at the lag), 1 for a model that fits to the noise.
+    lag.misfit_ratio = (2.0 * lag.misfit).sqrt().max(1.0);
+    if lag.sigma_s.is_finite() {
+        lag.sigma_s *= lag.misfit_ratio;
+    }
 
     progress("score");
     let final_offsets = offsets::from_pairs(&calibration.pairs, &names);
@@ -389,6 +422,7 @@ pub fn compare(
         series,
         calibrated: Some(calibrated),
         diagnosis,
+        selection,
     })
 }
 

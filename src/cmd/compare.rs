@@ -19,6 +19,8 @@ pub struct CompareFlags {
     #[arg(long, default_value = DEFAULT_THRESHOLDS)]
     pub thresholds: PathBuf,
     /// A vehicle parameter to calibrate by re-simulation, besides `load_split` (repeatable).
+    /// `auto`: add parameters from the diagnosis ranking, one at a time, while each lowers the
+    /// robust cost by more than noise would (at most 4; see the README).
     #[arg(long = "calibrate", value_name = "NAME")]
     pub calibrate: Vec<String>,
     /// Leave `load_split` at the vehicle file's value: calibrate only the `--calibrate` names.
@@ -78,7 +80,7 @@ fn options(f: &CompareFlags) -> Result<CompareOptions> {
     }
     Ok(CompareOptions {
         calibrate: calibrated_parameters(f),
-
+        auto: !f.no_calibrate && f.calibrate.iter().any(|n| n == "auto"),
         max_lag_s: f.max_lag_s,
         thresholds,
         diagnose: f.diagnose,
@@ -95,7 +97,7 @@ fn calibrated_parameters(f: &CompareFlags) -> Vec<String> {
     let mut names: Vec<String> = Vec::new();
     let default = (!f.no_load_split).then(|| "load_split".to_string());
     for name in default.into_iter().chain(f.calibrate.iter().cloned()) {
-        if !names.contains(&name) {
+        if !names.contains(&name) && name != "auto" {
             names.push(name);
         }
     }
@@ -250,6 +252,12 @@ mod tests {
             ["aux_spring_n_per_m"]
         );
         assert!(calibrated(&["--no-calibrate"]).is_empty());
+        // `auto` is no parameter: it starts the selection from the others.
+        assert_eq!(calibrated(&["--calibrate", "auto"]), ["load_split"]);
+        let cli = Cli::try_parse_from(["t", "--calibrate", "auto"]).unwrap();
+        assert!(options(&cli.flags).unwrap().auto);
+        let cli = Cli::try_parse_from(["t", "--calibrate", "kv_v_s_per_m"]).unwrap();
+        assert!(!options(&cli.flags).unwrap().auto);
         assert!(Cli::try_parse_from(["t", "--no-calibrate", "--calibrate", "x"]).is_err());
     }
 }

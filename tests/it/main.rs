@@ -2,6 +2,7 @@
 
 mod bad_input;
 mod docs;
+mod identification;
 mod ingest_cli;
 mod output_safety;
 mod readme;

@@ -224,8 +224,8 @@ pub fn build(c: &Comparison, facts: &RunFacts, plots: &[(String, String)]) -> Ve
     b.push(List(vec![
         "Both runs are put on the measured timestamps through the distance each run's speed integrates to, then shifted by one residual lag.".into(),
         format!(
-            "Lag {:+.3} s (searched ±{} s in {} s steps, refined by a parabola): mean robust misfit {:.3} per sample (noise units), {:.3} at zero lag.",
-            c.lag.lag_s, c.lag.window_s, c.lag.step_s, c.lag.misfit, c.lag.misfit_at_zero
+            "Lag {:+.3} ± {:.3} s (searched ±{} s in {} s steps, refined by a parabola): mean robust misfit {:.3} per sample (noise units), {:.3} at zero lag; its sigma scaled by the misfit ratio {:.2}.",
+            c.lag.lag_s, c.lag.sigma_s, c.lag.window_s, c.lag.step_s, c.lag.misfit, c.lag.misfit_at_zero, c.lag.misfit_ratio
         ),
     ]));
 
@@ -235,11 +235,17 @@ pub fn build(c: &Comparison, facts: &RunFacts, plots: &[(String, String)]) -> Ve
         let mut l = Vec::new();
         for p in &cal.parameters {
             l.push(format!(
-                "`{}` = {:.4} ± {:.4} (from {:.4}; the held-out part alone says {})",
+                "`{}` = {:.4} ± {:.4} (from {:.4}, prior ± {}{}; the held-out part alone says {})",
                 p.name,
                 p.value,
                 p.sigma,
                 p.initial,
+                p.prior_sigma.map_or("none (flat)".into(), |s| format!("{s:.4}")),
+                if p.identified {
+                    String::new()
+                } else {
+                    "; **not identified by this run**: the posterior sigma is not clearly below the prior's, the value stays near the prior".into()
+                },
                 p.held_out_value
                     .map_or("nothing: too few samples".into(), |v| format!("{v:.4}"))
             ));
@@ -251,20 +257,60 @@ pub fn build(c: &Comparison, facts: &RunFacts, plots: &[(String, String)]) -> Ve
             );
         }
         l.push(format!(
-            "Fitted jointly with {} sensor-pair offsets (common part and difference each): {} simulations, {} iterations, {}; robust cost {:.1} → {:.1} over {} residuals (each in noise units).",
+            "Fitted jointly with {} sensor-pair offsets (common part and difference each), each named parameter with its vehicle file's prior (MAP, Levenberg-Marquardt): {} simulations, {} iterations, {} Jacobian{}, {}; robust cost {:.1} → {:.1} over {} residuals (each in noise units), prior term {:.2}.",
             cal.pairs.len(),
             cal.simulations,
             cal.iterations,
+            cal.jacobians,
+            if cal.jacobians == 1 { "" } else { "s" },
             if cal.converged { "converged" } else { "NOT converged" },
             cal.cost_initial,
             cal.cost_final,
-            cal.residuals
+            cal.residuals,
+            cal.prior_cost
         ));
         l.push(format!(
             "Fitted on the {}; scored on the {}.",
             c.fit_window, c.score_window
         ));
         b.push(List(l));
+    }
+    if let Some(sel) = &c.selection {
+        b.push(Heading(2, "Automatic selection (`--calibrate auto`)".into()));
+        b.push(Para(format!(
+            "From {}, the diagnosis ranked the other parameters; each was added in turn and every unknown re-fitted: {}. At most {} parameters are added. Chosen: {}. MAP cost after each step: {}. {} simulations.",
+            sel.base.iter().map(|n| format!("`{n}`")).collect::<Vec<_>>().join(", "),
+            sel.rule,
+            sel.max_parameters,
+            if sel.chosen.is_empty() { "none".to_string() } else { sel.chosen.iter().map(|n| format!("`{n}`")).collect::<Vec<_>>().join(", ") },
+            sel.costs.iter().map(|x| format!("{x:.1}")).collect::<Vec<_>>().join(" → "),
+            sel.simulations
+        )));
+        let rows = sel
+            .steps
+            .iter()
+            .map(|st| {
+                vec![
+                    format!("`{}`", st.parameter),
+                    format!("{:.1} %", 100.0 * st.forecast_reduction),
+                    format!("{:.1}", st.cost_before),
+                    st.cost_after.map_or("not fitted".into(), |x| format!("{x:.1}")),
+                    format!("{:.1}", st.threshold),
+                    match (st.value, st.sigma) {
+                        (Some(v), Some(sg)) => format!("{v:.5e} ± {sg:.3e}"),
+                        _ => "–".into(),
+                    },
+                    st.prior_sigma.map_or("–".into(), |x| format!("{x:.3e}")),
+                    if st.accepted { "kept" } else { "not kept" }.into(),
+                ]
+            })
+            .collect();
+        b.push(Table(
+            ["candidate", "forecast", "cost before", "cost after", "reduction needed", "value ± sigma", "prior sigma", ""]
+                .map(String::from)
+                .to_vec(),
+            rows,
+        ));
     }
     match &c.diagnosis {
         Some(d) => {
