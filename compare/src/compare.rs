@@ -27,7 +27,7 @@ pub struct CompareOptions {
     /// Run the sensitivity table of the uncalibrated parameters (one simulation each).
     pub diagnose: bool,
     /// `--calibrate auto`: add parameters from the diagnosis ranking while each lowers the
-    /// cost by more than noise would (`selection.rs`).
+    /// cost by more than noise would (`calibrate/selection.rs`).
     pub auto: bool,
     /// The simulated run is the setup's own simulation at the vehicle file's values (validate
     /// just made it): calibration starts from it, each pair's readings moved by its first

@@ -14,7 +14,7 @@ pub mod report;
 pub mod risk;
 pub mod robust;
 pub mod run_data;
-pub mod selection;
+pub use calibrate::selection;
 pub mod signal_file;
 pub mod simulated_model;
 pub mod thresholds;

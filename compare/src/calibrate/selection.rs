@@ -4,7 +4,7 @@
 //! ranks every other parameter of the vehicle file by the robust cost a one-parameter step
 //! would remove (`diagnosis.rs`, one simulation each, once). The candidates are then tried in
 //! that order: each is added to the calibrated set and every unknown re-fitted jointly (MAP,
-//! `calibrate.rs`), starting from the previous estimate. A candidate is kept when
+//! `calibrate/step.rs`), starting from the previous estimate. A candidate is kept when
 //!
 //!   2 (C_before - C_after) / (s2 n / n_eff) > ln n_eff
 //!
