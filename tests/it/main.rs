@@ -3,6 +3,7 @@
 mod bad_input;
 mod campaign_cli;
 mod docs;
+mod identification;
 mod ingest_cli;
 mod junit_cli;
 mod output_safety;
