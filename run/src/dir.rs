@@ -153,14 +153,9 @@ pub fn check_file_replaceable(
     target: &Path,
     written_by_guidance: impl FnOnce(&Path) -> bool,
 ) -> Result<(), RunDirError> {
-    let meta = match std::fs::symlink_metadata(target) {
-        Ok(m) => m,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
-        Err(e) => return Err(RunDirError::io(target, "cannot inspect", e)),
+    let Some(meta) = existing(target)? else {
+        return Ok(());
     };
-    if meta.file_type().is_symlink() {
-        return Err(RunDirError::refused(target, "it is a symbolic link"));
-    }
     if meta.is_dir() {
         return Err(RunDirError::refused(
             target,
@@ -240,17 +235,25 @@ fn split(target: &Path) -> (PathBuf, String) {
     (parent, name)
 }
 
+/// What is at `target`: nothing (`None`), or what is there; a symbolic link is refused, since
+/// replacing it would write through it.
+fn existing(target: &Path) -> Result<Option<std::fs::Metadata>, RunDirError> {
+    match std::fs::symlink_metadata(target) {
+        Ok(m) if m.file_type().is_symlink() => {
+            Err(RunDirError::refused(target, "it is a symbolic link"))
+        }
+        Ok(m) => Ok(Some(m)),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(RunDirError::io(target, "cannot inspect", e)),
+    }
+}
+
 /// Whether `target` may be written: absent, an empty directory, or a directory guidance wrote.
 /// Never the root, the home folder, or a folder holding the working directory.
 pub fn check_replaceable(target: &Path) -> Result<(), RunDirError> {
-    let meta = match std::fs::symlink_metadata(target) {
-        Ok(m) => m,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
-        Err(e) => return Err(RunDirError::io(target, "cannot inspect", e)),
+    let Some(meta) = existing(target)? else {
+        return Ok(());
     };
-    if meta.file_type().is_symlink() {
-        return Err(RunDirError::refused(target, "it is a symbolic link"));
-    }
     if !meta.is_dir() {
         return Err(RunDirError::refused(
             target,
