@@ -415,11 +415,6 @@ pub fn calibrate(
             .map_or(f64::NEG_INFINITY, |(_, _, r_c)| {
                 cost_now - map_prior.cost(r_c, &cand)
             });
-        if std::env::var_os("GUIDANCE_DEBUG_CALIBRATION").is_some() {
-            eprintln!(
-                "calibration step {iterations}: cost {cost_now:.1}, forecast {forecast:.1}, gain {gain:.1}, lambda {lambda:.2e}, radius {radius:.2}, jacobians {jacobians}"
-            );
-        }
         if gain >= 0.0 {
             let (run_c, r_all_c, r_c) = tried.expect("simulated");
             refused_in_a_row = 0;
