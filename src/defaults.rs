@@ -18,12 +18,30 @@ pub const CLEARANCE: &str = "embedded:data/risk/clearance.toml";
 
 /// Every embedded default: its path in the repository and its text.
 pub const EMBEDDED: [(&str, &str); 6] = [
-    ("data/vehicle/tr08.toml", include_str!("../data/vehicle/tr08.toml")),
-    ("data/line/jiading-curve.toml", include_str!("../data/line/jiading-curve.toml")),
-    ("data/can/guidance.dbc", include_str!("../data/can/guidance.dbc")),
-    ("data/can/units.toml", include_str!("../data/can/units.toml")),
-    ("data/compare/thresholds.toml", include_str!("../data/compare/thresholds.toml")),
-    ("data/risk/clearance.toml", include_str!("../data/risk/clearance.toml")),
+    (
+        "data/vehicle/tr08.toml",
+        include_str!("../data/vehicle/tr08.toml"),
+    ),
+    (
+        "data/line/jiading-curve.toml",
+        include_str!("../data/line/jiading-curve.toml"),
+    ),
+    (
+        "data/can/guidance.dbc",
+        include_str!("../data/can/guidance.dbc"),
+    ),
+    (
+        "data/can/units.toml",
+        include_str!("../data/can/units.toml"),
+    ),
+    (
+        "data/compare/thresholds.toml",
+        include_str!("../data/compare/thresholds.toml"),
+    ),
+    (
+        "data/risk/clearance.toml",
+        include_str!("../data/risk/clearance.toml"),
+    ),
 ];
 
 const PREFIX: &str = "embedded:";
@@ -151,7 +169,10 @@ mod tests {
         std::fs::create_dir_all(edited.parent().unwrap()).unwrap();
         std::fs::write(&edited, "edited").unwrap();
         let (text, entry) = read(&edited).unwrap();
-        assert_eq!((text.as_str(), entry.path), ("edited", edited.display().to_string()));
+        assert_eq!(
+            (text.as_str(), entry.path),
+            ("edited", edited.display().to_string())
+        );
     }
 
     #[test]

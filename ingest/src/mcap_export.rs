@@ -204,4 +204,3 @@ pub fn is_guidance_mcap(path: &Path) -> bool {
     };
     field(at).is_some_and(|(library, _)| library == b"guidance")
 }
-

@@ -1198,10 +1198,15 @@ mod tests {
                 match read(&whole[..cut]) {
                     Ok((recs, _)) => {
                         let got = frames(&recs);
-                        let rejects = recs.iter().filter(|r| matches!(r, Record::Reject(_))).count();
+                        let rejects = recs
+                            .iter()
+                            .filter(|r| matches!(r, Record::Reject(_)))
+                            .count();
                         for f in &got {
                             assert!(
-                                CASES.iter().any(|c| f.payload() == c.3 && f.id == c.0 & 0x1FFF_FFFF),
+                                CASES
+                                    .iter()
+                                    .any(|c| f.payload() == c.3 && f.id == c.0 & 0x1FFF_FFFF),
                                 "cut at {cut}: a frame the file does not hold: {f:?}"
                             );
                         }
@@ -1226,7 +1231,10 @@ mod tests {
                     Err(e) => panic!("cut at {cut}: {e:?}"),
                 }
             }
-            eprintln!("compress {compress}: {} cuts, {errors} errors, {with_rejects} with rejects", whole.len());
+            eprintln!(
+                "compress {compress}: {} cuts, {errors} errors, {with_rejects} with rejects",
+                whole.len()
+            );
             assert!(errors > 0, "some cuts break the block structure");
         }
         assert!(matches!(

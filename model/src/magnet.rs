@@ -192,7 +192,10 @@ mod tests {
         for _ in 0..10 {
             i += dt * current_rate(k, r, -440.0, i, gap, 0.0);
         }
-        assert!(i > -0.05 * 0.9f64.powi(10) * 1.01, "pulled back: {i} A after 1 ms");
+        assert!(
+            i > -0.05 * 0.9f64.powi(10) * 1.01,
+            "pulled back: {i} A after 1 ms"
+        );
         assert!(i <= 0.0, "and no further than zero: {i} A");
     }
 

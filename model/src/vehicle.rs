@@ -358,7 +358,9 @@ fn take(map: &BTreeMap<String, Param>, key: &str, path: &str) -> Result<f64, Veh
             if !(s.is_finite() && s > 0.0) {
                 return Err(VehicleError::File(FileError::Invalid {
                     path: path.into(),
-                    message: format!("parameter {key}: {what} must be positive and finite, got {s}"),
+                    message: format!(
+                        "parameter {key}: {what} must be positive and finite, got {s}"
+                    ),
                 }));
             }
         }
@@ -879,9 +881,18 @@ mod tests {
         }
         // Absent: the source's default, and none for a 0 without an absolute sigma.
         let text = include_str!("../../data/vehicle/tr08.toml")
-            .replace("source = \"estimated\", sigma_rel = 0.3, note = \"eq. 35 k_v", "source = \"estimated\", note = \"eq. 35 k_v")
-            .replace("source = \"paper\", sigma_rel = 0.02, note = \"chopper", "source = \"paper\", note = \"chopper")
-            .replace("source = \"estimated\", sigma = 0.05,", "source = \"estimated\",");
+            .replace(
+                "source = \"estimated\", sigma_rel = 0.3, note = \"eq. 35 k_v",
+                "source = \"estimated\", note = \"eq. 35 k_v",
+            )
+            .replace(
+                "source = \"paper\", sigma_rel = 0.02, note = \"chopper",
+                "source = \"paper\", note = \"chopper",
+            )
+            .replace(
+                "source = \"estimated\", sigma = 0.05,",
+                "source = \"estimated\",",
+            );
         let v = Vehicle::parse(&text, "v.toml").unwrap();
         assert_eq!(v.table["kv_v_s_per_m"].sigma_rel, None);
         assert!((v.table["kv_v_s_per_m"].prior_sigma().unwrap() - 0.3 * 2.0e3).abs() < 1e-9);
@@ -893,7 +904,11 @@ mod tests {
         assert!((v.table["aux_spring_n_per_m"].prior_sigma().unwrap() - 1.0e5).abs() < 1e-6);
         // Refused: both, a negative width, an unknown key beside them.
         for (from, to, says) in [
-            ("sigma = 0.05,", "sigma = 0.05, sigma_rel = 0.1,", "not both"),
+            (
+                "sigma = 0.05,",
+                "sigma = 0.05, sigma_rel = 0.1,",
+                "not both",
+            ),
             ("sigma = 0.05,", "sigma = -0.05,", "sigma must be positive"),
             ("sigma = 0.05,", "sigma_abs = 0.05,", "sigma_abs"),
         ] {

@@ -6,8 +6,8 @@
 use crate::{Inputs, Observer, PipelineError, Silent};
 use guidance_compare::DriftRule;
 use guidance_run::{
-    write_campaign_tables, CampaignFitRow, CampaignOffsetRow, CampaignRunRow, InputFile,
-    InputRole, Manifest, RunDirError, RunDirWriter,
+    write_campaign_tables, CampaignFitRow, CampaignOffsetRow, CampaignRunRow, InputFile, InputRole,
+    Manifest, RunDirError, RunDirWriter,
 };
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -144,7 +144,11 @@ pub fn jobs(logs: &[PathBuf], dir: &Path) -> Result<Vec<(PathBuf, String)>, Stri
 }
 
 /// The per-log jobs as `guidance validate` commands.
-pub fn plan(logs: &[PathBuf], dir: &Path, setup_args: (&[String], &[String])) -> Result<Vec<PlanLine>, String> {
+pub fn plan(
+    logs: &[PathBuf],
+    dir: &Path,
+    setup_args: (&[String], &[String]),
+) -> Result<Vec<PlanLine>, String> {
     let (input_args, flags) = setup_args;
     Ok(jobs(logs, dir)?
         .into_iter()
@@ -201,7 +205,9 @@ fn stored_key(run_dir: &Path) -> Option<RunKey> {
         return None;
     }
     let text = std::fs::read(run_dir.join(RUN_KEY)).ok()?;
-    serde_json::from_slice::<RunKeyFile>(&text).ok().map(|f| f.key)
+    serde_json::from_slice::<RunKeyFile>(&text)
+        .ok()
+        .map(|f| f.key)
 }
 
 /// Validates every log into `dir/run=<stem>/` whose folder does not already hold the same
@@ -223,9 +229,13 @@ pub fn run(
         let sha = sha256_file(&log)?;
         let key = setup.key(sha);
         if stored_key(&dir.join(&name)).as_ref() == Some(&key) {
-            let code = read_json(&dir.join(&name).join(SUMMARY))
-                .ok()
-                .map(|s| if s["verdict"]["pass"] == json!(true) { 0 } else { 1 });
+            let code = read_json(&dir.join(&name).join(SUMMARY)).ok().map(|s| {
+                if s["verdict"]["pass"] == json!(true) {
+                    0
+                } else {
+                    1
+                }
+            });
             let r = RunResult {
                 name,
                 log,
@@ -332,9 +342,14 @@ fn read_run(dir: &Path, folder: &str) -> Result<RunRead, PipelineError> {
     let run_dir = dir.join(folder);
     let s = read_json(&run_dir.join(SUMMARY))?;
     let run = folder.strip_prefix("run=").unwrap_or(folder).to_string();
-    let measured = Manifest::read(&run_dir.join("measured").join(guidance_run::files::MANIFEST)).ok();
-    let simulated =
-        Manifest::read(&run_dir.join("simulated").join(guidance_run::files::MANIFEST)).ok();
+    let measured =
+        Manifest::read(&run_dir.join("measured").join(guidance_run::files::MANIFEST)).ok();
+    let simulated = Manifest::read(
+        &run_dir
+            .join("simulated")
+            .join(guidance_run::files::MANIFEST),
+    )
+    .ok();
     let facts = &s["facts"];
     let load_split = s["calibration"]["parameters"]
         .as_array()
@@ -361,7 +376,10 @@ fn read_run(dir: &Path, folder: &str) -> Result<RunRead, PipelineError> {
             .and_then(|m| m.input(InputRole::Line, 1))
             .map(|i| i.sha256.clone()),
     };
-    let pairs = s["calibration"]["pairs"].as_array().cloned().unwrap_or_default();
+    let pairs = s["calibration"]["pairs"]
+        .as_array()
+        .cloned()
+        .unwrap_or_default();
     let common_sigma = |unit: &str| {
         pairs
             .iter()
@@ -554,7 +572,9 @@ pub fn reduce(dir: &Path, rule: &DriftRule) -> Result<Reduced, PipelineError> {
     write_campaign_tables(
         tables.partial(),
         runs.iter().map(|r| r.row.clone()).collect(),
-        runs.iter().flat_map(|r| r.offsets.iter().cloned()).collect(),
+        runs.iter()
+            .flat_map(|r| r.offsets.iter().cloned())
+            .collect(),
         runs.iter().flat_map(|r| r.fit.iter().cloned()).collect(),
     )?;
     tables.commit()?;
@@ -733,7 +753,10 @@ fn html(runs: &[RunRead], drifts: &[Drift], summary: &Value) -> String {
     } else {
         s.push_str("<ul>\n");
         for d in drifts {
-            s.push_str(&format!("<li class=\"drift\">{}</li>\n", escape(&drift_line(d))));
+            s.push_str(&format!(
+                "<li class=\"drift\">{}</li>\n",
+                escape(&drift_line(d))
+            ));
         }
         s.push_str("</ul>\n");
     }
@@ -792,7 +815,10 @@ mod tests {
 
     #[test]
     fn html_values_are_escaped() {
-        assert_eq!(escape("<a href=\"x\">&'"), "&lt;a href=&quot;x&quot;&gt;&amp;&#39;");
+        assert_eq!(
+            escape("<a href=\"x\">&'"),
+            "&lt;a href=&quot;x&quot;&gt;&amp;&#39;"
+        );
         assert_eq!(url_segment("run=a b"), "run=a%20b");
     }
 

@@ -147,8 +147,15 @@ pub fn validate(
         simulated_by_setup: true,
         ..inputs.options.clone()
     };
-    let (summary, comparison) =
-        compare_runs(&measured_run, &simulated_run, &model, &opts, facts, out.partial(), obs)?;
+    let (summary, comparison) = compare_runs(
+        &measured_run,
+        &simulated_run,
+        &model,
+        &opts,
+        facts,
+        out.partial(),
+        obs,
+    )?;
     let exit_code = if comparison.verdict.pass { PASS } else { GATE };
     Ok(Outcome {
         summary,

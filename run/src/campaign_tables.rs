@@ -81,8 +81,14 @@ impl RowGroup for CampaignRunColumns {
                     "start_unix_ns".into(),
                     r.iter().map(|x| x.start_unix_ns).collect::<Vec<_>>(),
                 ),
-                Column::new("duration_s".into(), r.iter().map(|x| x.duration_s).collect::<Vec<_>>()),
-                Column::new("distance_m".into(), r.iter().map(|x| x.distance_m).collect::<Vec<_>>()),
+                Column::new(
+                    "duration_s".into(),
+                    r.iter().map(|x| x.duration_s).collect::<Vec<_>>(),
+                ),
+                Column::new(
+                    "distance_m".into(),
+                    r.iter().map(|x| x.distance_m).collect::<Vec<_>>(),
+                ),
                 Column::new(
                     "top_speed_mps".into(),
                     r.iter().map(|x| x.top_speed_mps).collect::<Vec<_>>(),
@@ -92,19 +98,27 @@ impl RowGroup for CampaignRunColumns {
                     "units_failed".into(),
                     r.iter().map(|x| x.units_failed).collect::<Vec<_>>(),
                 ),
-                Column::new("load_split".into(), r.iter().map(|x| x.load_split).collect::<Vec<_>>()),
+                Column::new(
+                    "load_split".into(),
+                    r.iter().map(|x| x.load_split).collect::<Vec<_>>(),
+                ),
                 Column::new(
                     "load_split_sigma".into(),
                     r.iter().map(|x| x.load_split_sigma).collect::<Vec<_>>(),
                 ),
-                Column::new("lag_s".into(), r.iter().map(|x| x.lag_s).collect::<Vec<_>>()),
+                Column::new(
+                    "lag_s".into(),
+                    r.iter().map(|x| x.lag_s).collect::<Vec<_>>(),
+                ),
                 Column::new(
                     "lag_sigma_s".into(),
                     r.iter().map(|x| x.lag_sigma_s).collect::<Vec<_>>(),
                 ),
                 Column::new(
                     "vehicle_sha256".into(),
-                    r.iter().map(|x| x.vehicle_sha256.clone()).collect::<Vec<_>>(),
+                    r.iter()
+                        .map(|x| x.vehicle_sha256.clone())
+                        .collect::<Vec<_>>(),
                 ),
                 Column::new(
                     "line_sha256".into(),
@@ -126,9 +140,18 @@ impl RowGroup for CampaignOffsetColumns {
             vec![
                 Column::new("run".into(), strs(&r, |x| &x.run)),
                 Column::new("unit".into(), strs(&r, |x| &x.unit)),
-                Column::new("offset_mm".into(), r.iter().map(|x| x.offset_mm).collect::<Vec<_>>()),
-                Column::new("sigma_mm".into(), r.iter().map(|x| x.sigma_mm).collect::<Vec<_>>()),
-                Column::new("separated".into(), r.iter().map(|x| x.separated).collect::<Vec<_>>()),
+                Column::new(
+                    "offset_mm".into(),
+                    r.iter().map(|x| x.offset_mm).collect::<Vec<_>>(),
+                ),
+                Column::new(
+                    "sigma_mm".into(),
+                    r.iter().map(|x| x.sigma_mm).collect::<Vec<_>>(),
+                ),
+                Column::new(
+                    "separated".into(),
+                    r.iter().map(|x| x.separated).collect::<Vec<_>>(),
+                ),
                 Column::new(
                     "pair_common_mm".into(),
                     r.iter().map(|x| x.pair_common_mm).collect::<Vec<_>>(),
@@ -174,7 +197,10 @@ pub fn write_campaign_tables(
     offsets: Vec<CampaignOffsetRow>,
     fit: Vec<CampaignFitRow>,
 ) -> Result<(), RunDirError> {
-    let mut t = Table::create(&dir.join(campaign_files::RUNS), CampaignRunColumns::default())?;
+    let mut t = Table::create(
+        &dir.join(campaign_files::RUNS),
+        CampaignRunColumns::default(),
+    )?;
     t.columns().0 = runs;
     t.finish()?;
     let mut t = Table::create(
@@ -183,7 +209,10 @@ pub fn write_campaign_tables(
     )?;
     t.columns().0 = offsets;
     t.finish()?;
-    let mut t = Table::create(&dir.join(campaign_files::FIT), CampaignFitColumns::default())?;
+    let mut t = Table::create(
+        &dir.join(campaign_files::FIT),
+        CampaignFitColumns::default(),
+    )?;
     t.columns().0 = fit;
     t.finish()?;
     Ok(())
@@ -217,7 +246,10 @@ mod tests {
         .unwrap();
         let runs = crate::read_table(&d.path().join(campaign_files::RUNS)).unwrap();
         assert_eq!(runs.height(), 1);
-        assert_eq!(runs.column("load_split").unwrap().f64().unwrap().get(0), Some(0.03));
+        assert_eq!(
+            runs.column("load_split").unwrap().f64().unwrap().get(0),
+            Some(0.03)
+        );
         assert_eq!(runs.column("start_unix_ns").unwrap().null_count(), 1);
         let fit = crate::read_table(&d.path().join(campaign_files::FIT)).unwrap();
         assert_eq!(fit.height(), 0);

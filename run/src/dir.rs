@@ -343,19 +343,35 @@ enum Installed {
 /// The system's one-call renames: (exclusive, exchange) flags and the errors that mean the
 /// filesystem has no such flags.
 #[cfg(target_os = "linux")]
-const SWAP: (libc::c_uint, libc::c_uint, [i32; 2]) =
-    (libc::RENAME_NOREPLACE, libc::RENAME_EXCHANGE, [libc::EINVAL, libc::ENOSYS]);
+const SWAP: (libc::c_uint, libc::c_uint, [i32; 2]) = (
+    libc::RENAME_NOREPLACE,
+    libc::RENAME_EXCHANGE,
+    [libc::EINVAL, libc::ENOSYS],
+);
 #[cfg(target_os = "macos")]
-const SWAP: (libc::c_uint, libc::c_uint, [i32; 2]) =
-    (libc::RENAME_EXCL, libc::RENAME_SWAP, [libc::ENOTSUP, libc::EINVAL]);
+const SWAP: (libc::c_uint, libc::c_uint, [i32; 2]) = (
+    libc::RENAME_EXCL,
+    libc::RENAME_SWAP,
+    [libc::ENOTSUP, libc::EINVAL],
+);
 
 /// `from` renamed to `to` with `flags`: `renameat2` on Linux, `renamex_np` on macOS.
 #[cfg(any(target_os = "linux", target_os = "macos"))]
-fn rename_with(from: &std::ffi::CStr, to: &std::ffi::CStr, flags: libc::c_uint) -> std::io::Result<()> {
+fn rename_with(
+    from: &std::ffi::CStr,
+    to: &std::ffi::CStr,
+    flags: libc::c_uint,
+) -> std::io::Result<()> {
     // SAFETY: both paths are valid NUL-terminated strings that outlive the call.
     #[cfg(target_os = "linux")]
     let r = unsafe {
-        libc::renameat2(libc::AT_FDCWD, from.as_ptr(), libc::AT_FDCWD, to.as_ptr(), flags)
+        libc::renameat2(
+            libc::AT_FDCWD,
+            from.as_ptr(),
+            libc::AT_FDCWD,
+            to.as_ptr(),
+            flags,
+        )
     };
     // SAFETY: as above.
     #[cfg(target_os = "macos")]
@@ -730,13 +746,19 @@ mod tests {
         assert!(asked, "the recogniser is asked about the target");
         let e = r.unwrap_err();
         assert!(matches!(e, RunDirError::Refused { .. }), "{e}");
-        assert!(e.to_string().contains("4 bytes that guidance did not write"), "{e}");
+        assert!(
+            e.to_string()
+                .contains("4 bytes that guidance did not write"),
+            "{e}"
+        );
         assert_eq!(std::fs::read_to_string(&f).unwrap(), "mine");
         assert_eq!(tree(d.path()), vec!["precious.txt"]);
         std::fs::write(&f, "").unwrap();
-        write_file_atomically::<RunDirError>(&f, |_| false, |w| {
-            w.write_all(b"new").map_err(|e| RunDirError::io(&f, "w", e))
-        })
+        write_file_atomically::<RunDirError>(
+            &f,
+            |_| false,
+            |w| w.write_all(b"new").map_err(|e| RunDirError::io(&f, "w", e)),
+        )
         .unwrap();
         assert_eq!(std::fs::read_to_string(&f).unwrap(), "new");
         #[cfg(unix)]

@@ -20,14 +20,12 @@ pub use campaign_tables::{
 };
 pub use dir::{
     check_file_replaceable, check_holds_no_input, check_replaceable, is_guidance_json,
-    is_guidance_output, write_file_atomically,
-    RunDirError, RunDirWriter, MARKER,
+    is_guidance_output, write_file_atomically, RunDirError, RunDirWriter, MARKER,
 };
 pub use frames_table::{read_frames, FrameColumns, FrameRow, StoredFrame};
 pub use manifest::{
     portable_path, HashingReader, InputFile, InputRole, Manifest, MeasuredDetails, RunKind,
-    SegmentRecord,
-    SimulatedDetails, SpeedSource,
+    SegmentRecord, SimulatedDetails, SpeedSource,
 };
 pub use message_tables::{MessageColumns, MessageTables, SignalCell};
 pub use model_tables::{BodyColumns, BodyRow, EdgeColumns, EdgeRow, MagnetEnd};

@@ -321,7 +321,10 @@ mod tests {
 
     #[test]
     fn paths_are_recorded_with_slashes_on_every_system() {
-        assert_eq!(with_slashes(r"C:\logs\run-0412.log", '\\'), "C:/logs/run-0412.log");
+        assert_eq!(
+            with_slashes(r"C:\logs\run-0412.log", '\\'),
+            "C:/logs/run-0412.log"
+        );
         assert_eq!(with_slashes("logs/run.log", '/'), "logs/run.log");
         assert_eq!(
             portable_path(Path::new("embedded:data/vehicle/tr08.toml")),

@@ -139,10 +139,10 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
     }
     if let Some(dir) = &a.reduce {
         if !a.logs.is_empty() {
-            return Err(
-                Failure::Usage("--reduce DIR takes no logs: it reads DIR's run= folders".into())
-                    .into(),
-            );
+            return Err(Failure::Usage(
+                "--reduce DIR takes no logs: it reads DIR's run= folders".into(),
+            )
+            .into());
         }
         if !dir.is_dir() {
             return Err(Failure::NoInput(format!("{}: no such folder", dir.display())).into());
@@ -187,12 +187,16 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
                 verdict(c)
             ),
             (None, false, c) => {
-                eprintln!("{}: validated in {:.1} s: {}", r.name, r.seconds, verdict(c))
+                eprintln!(
+                    "{}: validated in {:.1} s: {}",
+                    r.name,
+                    r.seconds,
+                    verdict(c)
+                )
             }
         }
     };
-    let results =
-        campaign::run(&logs, &out, &setup, jobs, cores, &done).map_err(exit::pipeline)?;
+    let results = campaign::run(&logs, &out, &setup, jobs, cores, &done).map_err(exit::pipeline)?;
     let validated = results.iter().filter(|r| !r.reused).count();
     let reused: Vec<String> = results
         .iter()
@@ -231,7 +235,9 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
     }
     let reduced = campaign::reduce(&out, &setup.drift).map_err(exit::pipeline);
     match (first_error, reduced) {
-        (Some(e), _) => Err(anyhow::Error::from(exit::pipeline(e)).context("a log of the campaign")),
+        (Some(e), _) => {
+            Err(anyhow::Error::from(exit::pipeline(e)).context("a log of the campaign"))
+        }
         (None, Err(e)) => Err(e.into()),
         (None, Ok(r)) => {
             print(&out, &r, &reused, a.flags.json)?;

@@ -45,7 +45,8 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
     let truth_path = PathBuf::from(format!("{}.truth.json", a.out.display()));
     let truth_is_ours = |p: &std::path::Path| is_synth_truth(p);
     let log_is_ours = |_: &std::path::Path| is_synth_truth(&truth_path);
-    guidance_run::check_file_replaceable(&truth_path, truth_is_ours).map_err(crate::exit::output)?;
+    guidance_run::check_file_replaceable(&truth_path, truth_is_ours)
+        .map_err(crate::exit::output)?;
     guidance_run::check_file_replaceable(&a.out, log_is_ours).map_err(crate::exit::output)?;
     let (vehicle, line) = crate::cmd::simulate::load_model(&a.model)?;
     let (db, _) = crate::cmd::ingest::load_dbc(&a.dbc)?;
@@ -83,13 +84,14 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
         }
     };
     // Written under a temporary name and renamed, like every output.
-    let write = |path: &PathBuf, ours: &dyn Fn(&std::path::Path) -> bool, bytes: &[u8]| -> Result<()> {
-        guidance_run::write_file_atomically(path, ours, |file| {
-            file.write_all(bytes)
-                .map_err(|e| guidance_run::RunDirError::io(path, "cannot write", e))
-        })
-        .map_err(|e| crate::exit::output(e).into())
-    };
+    let write =
+        |path: &PathBuf, ours: &dyn Fn(&std::path::Path) -> bool, bytes: &[u8]| -> Result<()> {
+            guidance_run::write_file_atomically(path, ours, |file| {
+                file.write_all(bytes)
+                    .map_err(|e| guidance_run::RunDirError::io(path, "cannot write", e))
+            })
+            .map_err(|e| crate::exit::output(e).into())
+        };
     write(&a.out, &log_is_ours, &log)?;
     let mut tj = serde_json::to_string_pretty(&s.truth_json)?;
     tj.push('\n');

@@ -78,7 +78,9 @@ fn campaign_flags_a_moved_sensor_reuses_unchanged_runs_and_reduces_identically()
     }
     for r in ["a-second", "b-third", "c-first"] {
         assert!(out.join(format!("run={r}/report.html")).is_file(), "{r}");
-        assert!(out.join(format!("run={r}/measured/units.parquet")).is_file());
+        assert!(out
+            .join(format!("run={r}/measured/units.parquet"))
+            .is_file());
     }
     // The tables: one row per run, per run and unit, per run, unit and signal.
     let t = guidance_run::read_table(&out.join("campaign/runs.parquet")).unwrap();
@@ -100,7 +102,13 @@ fn campaign_flags_a_moved_sensor_reuses_unchanged_runs_and_reduces_identically()
     ] {
         assert!(t.column(c).is_ok(), "runs.parquet lacks {c}");
     }
-    let split = t.column("load_split").unwrap().f64().unwrap().get(0).unwrap();
+    let split = t
+        .column("load_split")
+        .unwrap()
+        .f64()
+        .unwrap()
+        .get(0)
+        .unwrap();
     assert!((split - 0.03).abs() < 0.01, "load split {split}");
     let t = guidance_run::read_table(&out.join("campaign/offsets.parquet")).unwrap();
     assert_eq!(t.height(), 72);
@@ -123,7 +131,12 @@ fn campaign_flags_a_moved_sensor_reuses_unchanged_runs_and_reduces_identically()
     let summary = bytes(&out.join("summary.json"));
 
     // Again: nothing to validate, and it says so.
-    let o = guidance(&["campaign", logs.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let o = guidance(&[
+        "campaign",
+        logs.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert_eq!(err.matches("reused").count(), 4, "{err}");
@@ -144,7 +157,12 @@ fn campaign_flags_a_moved_sensor_reuses_unchanged_runs_and_reduces_identically()
 
     // A log made anew (another seed) is validated again; the other two are reused.
     synth_log(&logs, "c-first", &truth(1766000000, 0.4), p, 4);
-    let o = guidance(&["campaign", logs.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let o = guidance(&[
+        "campaign",
+        logs.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("run=c-first: validated in"), "{err}");

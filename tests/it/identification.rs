@@ -70,7 +70,11 @@ fn auto_selects_the_wrong_spring_among_weak_errors_and_recovers_it() {
     let sel = &s["selection"];
     eprintln!("selection: {sel}");
     let chosen = chosen(&s);
-    assert_eq!(chosen.first().map(String::as_str), Some("aux_spring_n_per_m"), "{sel}");
+    assert_eq!(
+        chosen.first().map(String::as_str),
+        Some("aux_spring_n_per_m"),
+        "{sel}"
+    );
     assert!(chosen.len() <= 4, "at most four added: {chosen:?}");
     let k = parameter(&s, "aux_spring_n_per_m");
     let (v, sg) = (k["value"].as_f64().unwrap(), k["sigma"].as_f64().unwrap());
@@ -88,7 +92,10 @@ fn auto_selects_the_wrong_spring_among_weak_errors_and_recovers_it() {
         }
     }
     let md = std::fs::read_to_string(dir.path().join("auto/report.md")).unwrap();
-    assert!(md.contains("Automatic selection") && md.contains("prior ±"), "the report shows it");
+    assert!(
+        md.contains("Automatic selection") && md.contains("prior ±"),
+        "the report shows it"
+    );
 }
 
 #[test]
@@ -102,17 +109,18 @@ fn auto_on_an_exact_run_adds_nothing_it_cannot_support() {
     let (code, s) = validate(&log, dir.path(), "auto", &["--calibrate", "auto"]);
     eprintln!("selection: {}", s["selection"]);
     assert_eq!(code, 0, "the exact model passes");
-    let vehicle = guidance_model::Vehicle::parse(
-        include_str!("../../data/vehicle/tr08.toml"),
-        "tr08.toml",
-    )
-    .unwrap();
+    let vehicle =
+        guidance_model::Vehicle::parse(include_str!("../../data/vehicle/tr08.toml"), "tr08.toml")
+            .unwrap();
     // Anything chosen must be where the truth is: the vehicle file's value, within 2 sigma.
     for name in chosen(&s) {
         let p = parameter(&s, &name);
         let (v, sg) = (p["value"].as_f64().unwrap(), p["sigma"].as_f64().unwrap());
         let tru = vehicle.table[&name].value;
-        assert!((v - tru).abs() <= 2.0 * sg, "{name} {v} ± {sg}, truth {tru}");
+        assert!(
+            (v - tru).abs() <= 2.0 * sg,
+            "{name} {v} ± {sg}, truth {tru}"
+        );
     }
     let ls = parameter(&s, "load_split");
     let (v, sg) = (ls["value"].as_f64().unwrap(), ls["sigma"].as_f64().unwrap());
@@ -133,7 +141,13 @@ fn five_named_weak_parameters_converge_and_do_no_worse_than_the_default() {
         [parameters]\naux_spring_n_per_m = 180000\nsecondary_damping_ns_per_m = 10400\n\
         kv_v_s_per_m = 2400\nmagnet_mass_kg = 540\nprimary_damping_ns_per_m = 30000\n\
         [sensor_offset_mm]\nt1-rb = -0.8\nj1-rf = 0.5\nt3-lb = -0.4\nt3-rb = 0.7\nt2-lf = 0.3\n";
-    let log = synth_log(dir.path(), "five", truth, "data/sample/fig20-profile.toml", 41);
+    let log = synth_log(
+        dir.path(),
+        "five",
+        truth,
+        "data/sample/fig20-profile.toml",
+        41,
+    );
     let (code_default, d) = validate(&log, dir.path(), "default", &[]);
     let names = [
         "aux_spring_n_per_m",
@@ -153,9 +167,17 @@ fn five_named_weak_parameters_converge_and_do_no_worse_than_the_default() {
     eprintln!("five: {secs:.1} s, {cal}");
     assert_eq!(cal["converged"], true, "{cal}");
     assert!(secs < 120.0, "{secs:.0} s: not minutes");
-    assert!(code_five <= code_default, "verdict {code_five} against {code_default}");
+    assert!(
+        code_five <= code_default,
+        "verdict {code_five} against {code_default}"
+    );
     let cost = |s: &serde_json::Value| s["calibration"]["cost_final"].as_f64().unwrap();
-    assert!(cost(&f) <= cost(&d), "cost {} against {}", cost(&f), cost(&d));
+    assert!(
+        cost(&f) <= cost(&d),
+        "cost {} against {}",
+        cost(&f),
+        cost(&d)
+    );
     // Every parameter within its prior's reach: none ran away.
     for n in names {
         let p = parameter(&f, n);
@@ -164,7 +186,10 @@ fn five_named_weak_parameters_converge_and_do_no_worse_than_the_default() {
             p["initial"].as_f64().unwrap(),
             p["prior_sigma"].as_f64().unwrap(),
         );
-        assert!((v - init).abs() < 4.0 * prior, "{n} {v} from {init}, prior {prior}");
+        assert!(
+            (v - init).abs() < 4.0 * prior,
+            "{n} {v} from {init}, prior {prior}"
+        );
         let identified = p["identified"].as_bool().unwrap();
         assert_eq!(
             identified,
@@ -182,8 +207,14 @@ fn five_named_weak_parameters_converge_and_do_no_worse_than_the_default() {
             s["lag"]["lag_s"].as_f64().unwrap(),
             s["lag"]["sigma_s"].as_f64().unwrap(),
         );
-        assert!((lag - 0.2).abs() <= 3.0 * sg + 0.005, "lag {lag:.4} ± {sg:.4} for 0.2");
+        assert!(
+            (lag - 0.2).abs() <= 3.0 * sg + 0.005,
+            "lag {lag:.4} ± {sg:.4} for 0.2"
+        );
     }
     let md = std::fs::read_to_string(dir.path().join("five/report.md")).unwrap();
-    assert!(md.contains("not identified by this run"), "the report flags the weak ones");
+    assert!(
+        md.contains("not identified by this run"),
+        "the report flags the weak ones"
+    );
 }

@@ -17,7 +17,9 @@ fn peer(file: &Path) -> Option<serde_json::Value> {
     if !o.status.success() {
         let err = String::from_utf8_lossy(&o.stderr);
         if err.contains("No module named 'junitparser'") && std::env::var("CI").is_err() {
-            eprintln!("junitparser is not installed (pip install junitparser): JUnit peer check not made");
+            eprintln!(
+                "junitparser is not installed (pip install junitparser): JUnit peer check not made"
+            );
             return None;
         }
         panic!("junitparser could not read {}: {err}", file.display());
@@ -52,10 +54,18 @@ fn validate_and_risk_junit_read_in_a_peer_junit_parser() {
     ]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     if let Some(p) = peer(&junit) {
-        assert_eq!((p["tests"].as_u64(), p["failures"].as_u64()), (Some(48), Some(0)), "{p}");
+        assert_eq!(
+            (p["tests"].as_u64(), p["failures"].as_u64()),
+            (Some(48), Some(0)),
+            "{p}"
+        );
         let s = &p["suites"][0];
         assert_eq!(s["name"], "fig20");
-        assert!(s["cases"].as_array().unwrap().iter().all(|c| c["result"] == "passed"));
+        assert!(s["cases"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|c| c["result"] == "passed"));
     }
     // A wrong model (the auxiliary spring doubled, not calibrated): the failing units are
     // exactly the summary's, with gate and worst window in the message. Written over the
@@ -81,9 +91,18 @@ fn validate_and_risk_junit_read_in_a_peer_junit_parser() {
         let failed: BTreeSet<String> = cases
             .iter()
             .filter(|c| c["result"] == "failure")
-            .map(|c| c["classname"].as_str().unwrap().trim_start_matches("fig20.").to_string())
+            .map(|c| {
+                c["classname"]
+                    .as_str()
+                    .unwrap()
+                    .trim_start_matches("fig20.")
+                    .to_string()
+            })
             .collect();
-        assert_eq!(failed, failing, "JUnit failures are the summary's failing units");
+        assert_eq!(
+            failed, failing,
+            "JUnit failures are the summary's failing units"
+        );
         for c in cases.iter().filter(|c| c["result"] == "failure") {
             let m = c["message"].as_str().unwrap();
             let name = c["name"].as_str().unwrap();
@@ -115,9 +134,18 @@ fn validate_and_risk_junit_read_in_a_peer_junit_parser() {
         .unwrap()
         .iter()
         .filter(|e| e["status"] != "ok")
-        .map(|e| format!("{} {}", e["magnet"].as_str().unwrap(), e["end"].as_str().unwrap()))
+        .map(|e| {
+            format!(
+                "{} {}",
+                e["magnet"].as_str().unwrap(),
+                e["end"].as_str().unwrap()
+            )
+        })
         .collect();
-    assert!(not_ok.contains("t1-l front") && not_ok.contains("t4-l back"), "{not_ok:?}");
+    assert!(
+        not_ok.contains("t1-l front") && not_ok.contains("t4-l back"),
+        "{not_ok:?}"
+    );
     if let Some(p) = peer(&risk_junit) {
         assert_eq!(p["tests"].as_u64(), Some(24));
         let failed: BTreeSet<String> = p["suites"][0]["cases"]

@@ -150,20 +150,39 @@ fn every_single_file_output_refuses_a_users_file_and_replaces_its_own() {
         ])
     };
     let export = |out: &Path| {
-        guidance(&["export-mcap", run.to_str().unwrap(), "--out", out.to_str().unwrap()])
+        guidance(&[
+            "export-mcap",
+            run.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
     };
     let refused = |o: std::process::Output, file: &Path| {
         let err = stderr(&o);
         assert_eq!(o.status.code(), Some(64), "{}: {err}", file.display());
-        assert!(err.contains("not replaced") && err.contains("guidance did not write"), "{err}");
-        assert_eq!(std::fs::read(file).unwrap(), precious, "{} kept", file.display());
+        assert!(
+            err.contains("not replaced") && err.contains("guidance did not write"),
+            "{err}"
+        );
+        assert_eq!(
+            std::fs::read(file).unwrap(),
+            precious,
+            "{} kept",
+            file.display()
+        );
     };
     // synth onto a user's file, and onto a log whose truth beside it is the user's.
     std::fs::write(t("precious.txt"), precious).unwrap();
     refused(synth(&t("precious.txt"), "candump"), &t("precious.txt"));
-    assert!(!t("precious.txt.truth.json").exists(), "nothing written beside it");
+    assert!(
+        !t("precious.txt.truth.json").exists(),
+        "nothing written beside it"
+    );
     std::fs::write(t("theirs.log.truth.json"), precious).unwrap();
-    refused(synth(&t("theirs.log"), "candump"), &t("theirs.log.truth.json"));
+    refused(
+        synth(&t("theirs.log"), "candump"),
+        &t("theirs.log.truth.json"),
+    );
     assert!(!t("theirs.log").exists());
     // export-mcap onto a user's file.
     std::fs::write(t("precious.mcap"), precious).unwrap();
@@ -182,7 +201,11 @@ fn every_single_file_output_refuses_a_users_file_and_replaces_its_own() {
         assert_eq!(o.status.code(), Some(0), "{out}: {}", stderr(&o));
     }
     // Not even a temporary file was left beside them.
-    assert!(names(tmp.path()).iter().all(|n| !n.starts_with('.')), "{:?}", names(tmp.path()));
+    assert!(
+        names(tmp.path()).iter().all(|n| !n.starts_with('.')),
+        "{:?}",
+        names(tmp.path())
+    );
 }
 
 #[test]
@@ -511,7 +534,13 @@ fn an_unreadable_input_names_its_path() {
     if as_root {
         // The case can be made only if `nobody` really cannot read the file.
         let probe = Command::new("setpriv")
-            .args(["--reuid=65534", "--regid=65534", "--clear-groups", "--", "cat"])
+            .args([
+                "--reuid=65534",
+                "--regid=65534",
+                "--clear-groups",
+                "--",
+                "cat",
+            ])
             .arg(&log)
             .output();
         match probe {

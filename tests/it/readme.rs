@@ -100,8 +100,16 @@ fn every_readme_example_runs_as_written() {
     }
     // The main job and each subcommand's examples are among what ran.
     for sub in [
-        "validate", "ingest", "simulate", "sweep", "synth", "risk", "export-mcap", "compare",
-        "defaults", "score",
+        "validate",
+        "ingest",
+        "simulate",
+        "sweep",
+        "synth",
+        "risk",
+        "export-mcap",
+        "compare",
+        "defaults",
+        "score",
     ] {
         assert!(
             ran.iter()

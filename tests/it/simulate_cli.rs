@@ -436,7 +436,10 @@ fn every_subcommand_runs_from_an_empty_folder() {
     std::fs::write(here.join("mine/notes.txt"), "mine").unwrap();
     let (code, err) = run(&["defaults", "--out", "mine"]);
     assert_eq!(code, 64, "{err}");
-    assert_eq!(std::fs::read_to_string(here.join("mine/notes.txt")).unwrap(), "mine");
+    assert_eq!(
+        std::fs::read_to_string(here.join("mine/notes.txt")).unwrap(),
+        "mine"
+    );
 }
 
 /// The same command gives the same answer wherever it runs: an edited `data/` folder in the
@@ -461,16 +464,24 @@ fn a_data_folder_where_the_user_stands_changes_nothing_unless_named() {
     let (code, _, err) = run(&["ingest", "fig20.log", "--out", "run", "--quiet"]);
     assert_eq!(code, 0, "{err}");
     let risk = |extra: &[&str], out: &str| {
-        let mut args = vec!["risk", "run", "--speeds", "25", "--json", "--quiet", "--out", out];
+        let mut args = vec![
+            "risk", "run", "--speeds", "25", "--json", "--quiet", "--out", out,
+        ];
         args.extend_from_slice(extra);
         let (code, stdout, err) = run(&args);
         assert!(code <= 2, "{err}");
         serde_json::from_str::<serde_json::Value>(&stdout).unwrap()
     };
     let s = risk(&[], "r1");
-    assert_eq!(s["risk"]["options"]["clearance_mm"], 3.0, "the embedded default");
+    assert_eq!(
+        s["risk"]["options"]["clearance_mm"], 3.0,
+        "the embedded default"
+    );
     let s = risk(&["--defaults", "data/risk/clearance.toml"], "r2");
-    assert_eq!(s["risk"]["options"]["clearance_mm"], 5.6, "the file, when named");
+    assert_eq!(
+        s["risk"]["options"]["clearance_mm"], 5.6,
+        "the file, when named"
+    );
     // The shipped DBC by other spellings of its path: still the unit view.
     let dbc = crate::repo().join("data/can/guidance.dbc");
     std::fs::create_dir_all(here.join("data/can")).unwrap();
@@ -478,7 +489,15 @@ fn a_data_folder_where_the_user_stands_changes_nothing_unless_named() {
     let by_default = crate::json(&here.join("run/manifest.json"))["counts"]["unit_samples"].clone();
     assert!(by_default.as_u64().unwrap() > 20_000, "{by_default}");
     for given in [dbc.to_str().unwrap(), "./data/can/guidance.dbc"] {
-        let (code, _, err) = run(&["ingest", "fig20.log", "--dbc", given, "--out", "run2", "--quiet"]);
+        let (code, _, err) = run(&[
+            "ingest",
+            "fig20.log",
+            "--dbc",
+            given,
+            "--out",
+            "run2",
+            "--quiet",
+        ]);
         assert_eq!(code, 0, "{err}");
         let m = crate::json(&here.join("run2/manifest.json"));
         assert_eq!(m["counts"]["unit_samples"], by_default, "{given}");

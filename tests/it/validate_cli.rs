@@ -52,7 +52,10 @@ fn assert_recovered(out: &Path, truth: &serde_json::Value, delay_s: f64) {
         p["sigma"].as_f64().unwrap(),
         truth["parameters"]["load_split"]["value"].as_f64().unwrap(),
     );
-    assert!(3.0 * sigma < tru.abs(), "load_split {est:.4} ± {sigma:.4}: not told from 0");
+    assert!(
+        3.0 * sigma < tru.abs(),
+        "load_split {est:.4} ± {sigma:.4}: not told from 0"
+    );
     assert!(
         (est - tru).abs() <= 3.0 * sigma,
         "load_split {est:.4} ± {sigma:.4}, truth {tru}"
@@ -162,7 +165,10 @@ fn validate_calibrates_the_eddy_brake_on_request() {
         (eddy / 5.0e5 - 1.0).abs() < 0.05,
         "eddy brake {eddy:.0} for 5e5"
     );
-    let (split, sigma) = (p[0]["value"].as_f64().unwrap(), p[0]["sigma"].as_f64().unwrap());
+    let (split, sigma) = (
+        p[0]["value"].as_f64().unwrap(),
+        p[0]["sigma"].as_f64().unwrap(),
+    );
     assert!(
         3.0 * sigma < 0.02 && (split - 0.02).abs() <= 3.0 * sigma,
         "load split {split:.4} ± {sigma:.4} for 0.02"
@@ -302,7 +308,10 @@ fn one_lag_per_run_and_a_unit_whose_timing_differs_is_flagged() {
     let rms = (z.iter().map(|v| v * v).sum::<f64>() / z.len() as f64).sqrt();
     eprintln!("lag z-scores RMS {rms:.3} over {} units", z.len());
     assert_eq!(z.len(), 24);
-    assert!((0.58..1.46).contains(&rms), "lag z-scores RMS {rms} ({z:?})");
+    assert!(
+        (0.58..1.46).contains(&rms),
+        "lag z-scores RMS {rms} ({z:?})"
+    );
     // One unit's readings 0.3 s late (its own timing, not the bus's): the run's lag stays,
     // that unit is flagged, and no other.
     let dir = tempfile::tempdir().unwrap();

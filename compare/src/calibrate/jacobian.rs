@@ -77,7 +77,8 @@ mod grouping_tests {
 
     #[test]
     fn units_are_ranked_front_to_back_and_partners_share_a_position() {
-        let v = Vehicle::parse(include_str!("../../../data/vehicle/tr08.toml"), "tr08.toml").unwrap();
+        let v =
+            Vehicle::parse(include_str!("../../../data/vehicle/tr08.toml"), "tr08.toml").unwrap();
         let pos = unit_positions(&v);
         // TR08 by hand: six magnets a side, two halves each, front first.
         let order = ["t1", "j1", "t2", "t3", "j3", "t4"];

@@ -82,7 +82,16 @@ pub fn select(
     base: &[String],
     fit: &FitSamples,
     mut progress: impl FnMut(&str),
-) -> Result<(Selection, Calibration, Vec<(String, f64)>, RunData, Vec<String>), CompareError> {
+) -> Result<
+    (
+        Selection,
+        Calibration,
+        Vec<(String, f64)>,
+        RunData,
+        Vec<String>,
+    ),
+    CompareError,
+> {
     let start = setup.simulations();
     progress("auto: diagnosis, one simulation per uncalibrated parameter");
     let diagnosis = crate::diagnosis::diagnose(setup, &base_values, base, fit, &base_run)?;
@@ -130,7 +139,14 @@ pub fn select(
         let pairs: Vec<(String, String, f64, f64)> = cal
             .pairs
             .iter()
-            .map(|q| (q.left.clone(), q.right.clone(), q.common_mm, q.difference_mm))
+            .map(|q| {
+                (
+                    q.left.clone(),
+                    q.right.clone(),
+                    q.common_mm,
+                    q.difference_mm,
+                )
+            })
             .collect();
         let next = calibrate(setup, &pairs, &trial, fit, None, &current.1, &mut progress)?;
         let after = objective(&next.0);

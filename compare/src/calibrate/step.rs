@@ -402,19 +402,14 @@ pub fn calibrate(
         }
         progress(&format!("calibration: step {iterations}"));
         // A step the model refuses (a mass below 0, say) is a step refused.
-        let tried = setup
-            .simulate(&overrides(&cand))
-            .ok()
-            .map(|run_c| {
-                let r_all_c = fit.residuals(&run_c);
-                let r_c = rows(&r_all_c, &fit_rows);
-                (run_c, r_all_c, r_c)
-            });
-        let gain = tried
-            .as_ref()
-            .map_or(f64::NEG_INFINITY, |(_, _, r_c)| {
-                cost_now - map_prior.cost(r_c, &cand)
-            });
+        let tried = setup.simulate(&overrides(&cand)).ok().map(|run_c| {
+            let r_all_c = fit.residuals(&run_c);
+            let r_c = rows(&r_all_c, &fit_rows);
+            (run_c, r_all_c, r_c)
+        });
+        let gain = tried.as_ref().map_or(f64::NEG_INFINITY, |(_, _, r_c)| {
+            cost_now - map_prior.cost(r_c, &cand)
+        });
         if gain >= 0.0 {
             let (run_c, r_all_c, r_c) = tried.expect("simulated");
             refused_in_a_row = 0;
@@ -619,7 +614,16 @@ pub fn calibrate(
             held_out_value: held_value(2 * np + j),
             prior_sigma: prior[2 * np + j],
             data_sigma: Some(data_sigma[2 * np + j]),
-            identified: identified(theta[2 * np + j], sd(2 * np + j), prior[2 * np + j], setup.vehicle.table.get(name).is_some_and(|q| q.sigma.is_none())),
+            identified: identified(
+                theta[2 * np + j],
+                sd(2 * np + j),
+                prior[2 * np + j],
+                setup
+                    .vehicle
+                    .table
+                    .get(name)
+                    .is_some_and(|q| q.sigma.is_none()),
+            ),
             effective_samples: Some(n_eff[2 * np + j]),
         })
         .collect();

@@ -241,7 +241,10 @@ mod hac_tests {
         let n = 50;
         let jac = DMatrix::from_fn(n, 2, |i, j| if j == 0 { 1.0 + (i % 3) as f64 } else { 0.0 });
         let r: Vec<f64> = (0..n).map(|i| -(1.0 + (i % 3) as f64) * 0.5).collect();
-        assert!(irls_step(&jac, &r).is_none(), "the data alone cannot fix column 1");
+        assert!(
+            irls_step(&jac, &r).is_none(),
+            "the data alone cannot fix column 1"
+        );
         let prior = MapPrior {
             sigma: vec![None, Some(2.0)],
             centre: vec![0.0, 10.0],
@@ -256,9 +259,16 @@ mod hac_tests {
         let (d, _) = irls_step_map(&jac, &r, &prior, &[0.0, 16.0], 0.0).unwrap();
         assert!((d[1] + 6.0).abs() < 1e-12, "{d}");
         let (d, _) = irls_step_map(&jac, &r, &prior, &[0.0, 16.0], 3.0).unwrap();
-        assert!((d[1] + 1.5).abs() < 1e-12 && (d[0] - 0.5).abs() < 1e-12, "{d}");
+        assert!(
+            (d[1] + 1.5).abs() < 1e-12 && (d[0] - 0.5).abs() < 1e-12,
+            "{d}"
+        );
         // A column the data see well: the data's answer, nearly untouched by the prior.
-        let jac = DMatrix::from_fn(n, 2, |i, j| if j == 0 { 1.0 } else { (i as f64 - 25.0) / 5.0 });
+        let jac = DMatrix::from_fn(
+            n,
+            2,
+            |i, j| if j == 0 { 1.0 } else { (i as f64 - 25.0) / 5.0 },
+        );
         let r: Vec<f64> = (0..n).map(|i| -3.0 * (i as f64 - 25.0) / 5.0).collect();
         let (d, inv) = irls_step_map(&jac, &r, &prior, &[0.0, 10.0], 0.0).unwrap();
         assert!((d[1] - 3.0).abs() < 0.01, "{d}");

@@ -276,7 +276,10 @@ pub fn build(c: &Comparison, facts: &RunFacts, plots: &[(String, String)]) -> Ve
         b.push(List(l));
     }
     if let Some(sel) = &c.selection {
-        b.push(Heading(2, "Automatic selection (`--calibrate auto`)".into()));
+        b.push(Heading(
+            2,
+            "Automatic selection (`--calibrate auto`)".into(),
+        ));
         b.push(Para(format!(
             "From {}, the diagnosis ranked the other parameters; each was added in turn and every unknown re-fitted: {}. At most {} parameters are added. Chosen: {}. MAP cost after each step: {}. {} simulations.",
             sel.base.iter().map(|n| format!("`{n}`")).collect::<Vec<_>>().join(", "),
@@ -294,7 +297,8 @@ pub fn build(c: &Comparison, facts: &RunFacts, plots: &[(String, String)]) -> Ve
                     format!("`{}`", st.parameter),
                     format!("{:.1} %", 100.0 * st.forecast_reduction),
                     format!("{:.1}", st.cost_before),
-                    st.cost_after.map_or("not fitted".into(), |x| format!("{x:.1}")),
+                    st.cost_after
+                        .map_or("not fitted".into(), |x| format!("{x:.1}")),
                     format!("{:.1}", st.threshold),
                     match (st.value, st.sigma) {
                         (Some(v), Some(sg)) => format!("{v:.5e} ± {sg:.3e}"),
@@ -306,9 +310,18 @@ pub fn build(c: &Comparison, facts: &RunFacts, plots: &[(String, String)]) -> Ve
             })
             .collect();
         b.push(Table(
-            ["candidate", "forecast", "cost before", "cost after", "reduction needed", "value ± sigma", "prior sigma", ""]
-                .map(String::from)
-                .to_vec(),
+            [
+                "candidate",
+                "forecast",
+                "cost before",
+                "cost after",
+                "reduction needed",
+                "value ± sigma",
+                "prior sigma",
+                "",
+            ]
+            .map(String::from)
+            .to_vec(),
             rows,
         ));
     }

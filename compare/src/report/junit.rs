@@ -118,10 +118,7 @@ fn comparison_cases(run: &str, c: &Comparison) -> Vec<Case> {
 
 /// `compare`/`validate --junit`: the run's suite of unit and signal gates.
 pub fn comparison(run: &str, c: &Comparison) -> String {
-    document(
-        "compare",
-        &[(run.to_string(), comparison_cases(run, c))],
-    )
+    document("compare", &[(run.to_string(), comparison_cases(run, c))])
 }
 
 /// `risk --junit`: a case per magnet end; `watch` and `risk` ends fail, with their margin, the
@@ -198,9 +195,15 @@ mod tests {
         let x = document("compare", &[("run<1>".into(), cases)]);
         assert!(x.starts_with("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<testsuites name=\"guidance compare\" tests=\"3\" failures=\"1\" errors=\"0\">"), "{x}");
         assert!(x.contains("<testsuite name=\"run&lt;1&gt;\" tests=\"3\" failures=\"1\" errors=\"0\" skipped=\"1\">"), "{x}");
-        assert!(x.contains("<testcase classname=\"run&lt;1&gt;.t1-lf\" name=\"current_a\"/>"), "{x}");
+        assert!(
+            x.contains("<testcase classname=\"run&lt;1&gt;.t1-lf\" name=\"current_a\"/>"),
+            "{x}"
+        );
         assert!(x.contains("message=\"gap_mm: misfit 8.3x noise &gt; 1.5; worst on T1 (RMSE 0.412, 8.3x noise)\""), "{x}");
-        assert!(x.contains("bias &quot;0.3&quot; &amp; more</failure>"), "{x}");
+        assert!(
+            x.contains("bias &quot;0.3&quot; &amp; more</failure>"),
+            "{x}"
+        );
         assert!(x.contains("<skipped message=\"no samples\"/>"), "{x}");
         assert!(x.ends_with("</testsuites>\n"));
     }

@@ -4,9 +4,9 @@
 
 mod content;
 mod html;
+pub mod junit;
 mod markdown;
 pub mod plots;
-pub mod junit;
 pub mod risk_report;
 
 use crate::compare::Comparison;

@@ -290,7 +290,10 @@ pub fn risk(
     let mut status = ends.iter().map(|e| e.status).max().unwrap_or(Status::Ok);
     // A unit closer to the rail than in the baseline run is worth a look even where every
     // end keeps its margin.
-    let worse = baseline.as_deref().map(worse_than_baseline).unwrap_or_default();
+    let worse = baseline
+        .as_deref()
+        .map(worse_than_baseline)
+        .unwrap_or_default();
     if !worse.is_empty() {
         let said = if status == Status::Ok {
             status = Status::Watch;
