@@ -4,6 +4,7 @@
 //! and `DIR/report.md` / `report.html`.
 
 use crate::{Inputs, Observer, PipelineError, Silent};
+use guidance_compare::report::escape_markup;
 use guidance_compare::DriftRule;
 use guidance_run::{
     write_campaign_tables, CampaignFitRow, CampaignOffsetRow, CampaignRunRow, InputFile, InputRole,
@@ -707,22 +708,6 @@ fn markdown(runs: &[RunRead], drifts: &[Drift], summary: &Value) -> String {
     s
 }
 
-/// `text` safe inside HTML text and attribute values.
-pub fn escape(text: &str) -> String {
-    let mut s = String::with_capacity(text.len());
-    for c in text.chars() {
-        match c {
-            '&' => s.push_str("&amp;"),
-            '<' => s.push_str("&lt;"),
-            '>' => s.push_str("&gt;"),
-            '"' => s.push_str("&quot;"),
-            '\'' => s.push_str("&#39;"),
-            c => s.push(c),
-        }
-    }
-    s
-}
-
 /// A folder name as a relative URL path segment.
 fn url_segment(text: &str) -> String {
     let mut s = String::new();
@@ -744,9 +729,9 @@ fn html(runs: &[RunRead], drifts: &[Drift], summary: &Value) -> String {
     s.push_str(&format!(
         "<p>{} runs, {} failed; drift rule: an offset moving by more than {} combined σ and more than {} mm between consecutive runs.</p>\n<h2>Drift</h2>\n",
         runs.len(),
-        escape(&summary["runs_failed"].to_string()),
-        escape(&rule["k_sigma"].to_string()),
-        escape(&rule["min_mm"].to_string())
+        escape_markup(&summary["runs_failed"].to_string()),
+        escape_markup(&rule["k_sigma"].to_string()),
+        escape_markup(&rule["min_mm"].to_string())
     ));
     if drifts.is_empty() {
         s.push_str("<p>No sensor offset drifted.</p>\n");
@@ -755,7 +740,7 @@ fn html(runs: &[RunRead], drifts: &[Drift], summary: &Value) -> String {
         for d in drifts {
             s.push_str(&format!(
                 "<li class=\"drift\">{}</li>\n",
-                escape(&drift_line(d))
+                escape_markup(&drift_line(d))
             ));
         }
         s.push_str("</ul>\n");
@@ -765,14 +750,14 @@ fn html(runs: &[RunRead], drifts: &[Drift], summary: &Value) -> String {
         let x = &r.row;
         s.push_str(&format!(
             "<tr><td><a href=\"{}/report.html\">{}</a></td><td>{}</td><td>{:.1}</td><td>{:.1}</td><td>{:.2}</td><td class=\"{}\">{}</td><td>{}</td><td>{} ± {}</td><td>{} ± {}</td></tr>\n",
-            escape(&url_segment(&format!("run={}", x.run))),
-            escape(&x.run),
+            escape_markup(&url_segment(&format!("run={}", x.run))),
+            escape_markup(&x.run),
             x.start_unix_ns.map_or("-".into(), |t| t.to_string()),
             x.duration_s,
             x.distance_m,
             x.top_speed_mps,
-            escape(&x.verdict),
-            escape(&x.verdict),
+            escape_markup(&x.verdict),
+            escape_markup(&x.verdict),
             x.units_failed,
             num(x.load_split, 4),
             num(x.load_split_sigma, 4),
@@ -782,17 +767,17 @@ fn html(runs: &[RunRead], drifts: &[Drift], summary: &Value) -> String {
     }
     s.push_str("</table>\n<h2>Sensor offsets (mm, ± σ)</h2>\n<table><tr><th>unit</th>");
     for r in runs {
-        s.push_str(&format!("<th>{}</th>", escape(&r.row.run)));
+        s.push_str(&format!("<th>{}</th>", escape_markup(&r.row.run)));
     }
     s.push_str("</tr>\n");
     for u in units_of(runs) {
-        s.push_str(&format!("<tr><td>{}</td>", escape(&u)));
+        s.push_str(&format!("<tr><td>{}</td>", escape_markup(&u)));
         for r in runs {
             let flagged = drifts.iter().any(|d| d.unit == u && d.run == r.row.run);
             s.push_str(&format!(
                 "<td{}>{}</td>",
                 if flagged { " class=\"drift\"" } else { "" },
-                escape(&offset_cell(r, &u))
+                escape_markup(&offset_cell(r, &u))
             ));
         }
         s.push_str("</tr>\n");
@@ -816,7 +801,7 @@ mod tests {
     #[test]
     fn html_values_are_escaped() {
         assert_eq!(
-            escape("<a href=\"x\">&'"),
+            escape_markup("<a href=\"x\">&'"),
             "&lt;a href=&quot;x&quot;&gt;&amp;&#39;"
         );
         assert_eq!(url_segment("run=a b"), "run=a%20b");

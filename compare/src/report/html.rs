@@ -4,11 +4,7 @@
 use super::content::Block;
 use base64::Engine;
 
-fn esc(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-}
+use super::escape_markup as esc;
 
 /// Inline `code` spans as in the Markdown.
 fn inline(s: &str) -> String {

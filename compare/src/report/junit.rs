@@ -13,14 +13,7 @@ pub const SIGNATURE: &str = "<testsuites name=\"guidance ";
 /// The gated signals of a unit, as `gate_failures` names them.
 const SIGNALS: [&str; 2] = ["gap_mm", "current_a"];
 
-/// XML text and attribute escaping (the five predefined entities).
-fn xml(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
-        .replace('\'', "&apos;")
-}
+use super::escape_markup as xml;
 
 /// One test case: passed, failed with its messages, or skipped with its reason.
 struct Case {

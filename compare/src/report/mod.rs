@@ -18,6 +18,23 @@ use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+/// `text` safe inside HTML or XML, in element text and in quoted attribute values: the one
+/// escaping of every report (HTML, the campaign's, JUnit).
+pub fn escape_markup(text: &str) -> String {
+    let mut s = String::with_capacity(text.len());
+    for c in text.chars() {
+        match c {
+            '&' => s.push_str("&amp;"),
+            '<' => s.push_str("&lt;"),
+            '>' => s.push_str("&gt;"),
+            '"' => s.push_str("&quot;"),
+            '\'' => s.push_str("&#39;"),
+            c => s.push(c),
+        }
+    }
+    s
+}
+
 /// What the report says about the two runs beyond the comparison itself.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct RunFacts {
