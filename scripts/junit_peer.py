@@ -7,7 +7,7 @@ sees as JSON: per suite its counts, and each test case's class, name and result.
 import json
 import sys
 
-from junitparser import Failure, JUnitXml, Skipped
+from junitparser import Error, Failure, JUnitXml, Skipped
 
 
 def main(path):
@@ -21,6 +21,8 @@ def main(path):
             for r in case.result:
                 if isinstance(r, Failure):
                     result, message = "failure", r.message
+                elif isinstance(r, Error):
+                    result, message = "error", r.message
                 elif isinstance(r, Skipped):
                     result, message = "skipped", r.message
             cases.append(
@@ -32,6 +34,7 @@ def main(path):
                 "tests": suite.tests,
                 "failures": suite.failures,
                 "skipped": suite.skipped,
+                "errors": suite.errors,
                 "cases": cases,
             }
         )

@@ -143,6 +143,20 @@ pub struct Comparison {
     pub series: BTreeMap<String, UnitSeries>,
     #[serde(skip)]
     pub calibrated: Option<RunData>,
+    /// Where the run sits on the line, for the report's plots.
+    #[serde(skip)]
+    pub placement: LinePlacement,
+}
+
+/// The line's segments and the front's arc position at the run's first speed sample: what
+/// places a measured instant on the line.
+#[derive(Clone, Debug, Default)]
+pub struct LinePlacement {
+    pub start_s_m: f64,
+    /// (name, start arc position m) of every segment, in order.
+    pub segments: Vec<(String, f64)>,
+    /// Each unit's position behind the front (m).
+    pub unit_x_m: BTreeMap<String, f64>,
 }
 
 /// The line's stretch (event window) where a signal misses most, RMSE against its noise:
@@ -423,6 +437,21 @@ pub fn compare(
         calibrated: Some(calibrated),
         diagnosis,
         selection,
+        placement: LinePlacement {
+            start_s_m: model.start_s_m(),
+            segments: model
+                .line
+                .segments
+                .iter()
+                .map(|g| (g.name.clone(), g.s0))
+                .collect(),
+            unit_x_m: vehicle
+                .units
+                .iter()
+                .zip(unit_x_m(vehicle))
+                .map(|(u, x)| (u.name.clone(), x))
+                .collect(),
+        },
     })
 }
 

@@ -5,6 +5,7 @@
 
 use crate::{Inputs, Observer, PipelineError, Silent};
 use guidance_compare::report::escape_markup;
+use guidance_compare::report::interactive::{self, Figure, FigureKind, Panel, Series, XMode};
 use guidance_compare::DriftRule;
 use guidance_run::{
     write_campaign_tables, CampaignFitRow, CampaignOffsetRow, CampaignRunRow, InputFile, InputRole,
@@ -14,6 +15,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 use sha2::{Digest, Sha256};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// The file in each run folder that records what it was validated from.
@@ -326,6 +328,10 @@ fn read_json(path: &Path) -> Result<Value, PipelineError> {
 pub struct Reduced {
     pub summary: Value,
     pub exit_code: i32,
+    /// Each run's summary.json, in campaign order (what `--junit` reports per run).
+    pub run_summaries: Vec<(String, Value)>,
+    /// Every tracked unit with the drift flags raised on it (none: it held still).
+    pub drift_by_unit: Vec<(String, Vec<String>)>,
 }
 
 /// One run as the reduce reads it from its folder.
@@ -333,6 +339,7 @@ struct RunRead {
     row: CampaignRunRow,
     offsets: Vec<CampaignOffsetRow>,
     fit: Vec<CampaignFitRow>,
+    summary: Value,
 }
 
 fn f(v: &Value) -> Option<f64> {
@@ -421,7 +428,12 @@ fn read_run(dir: &Path, folder: &str) -> Result<RunRead, PipelineError> {
             }
         }
     }
-    Ok(RunRead { row, offsets, fit })
+    Ok(RunRead {
+        row,
+        offsets,
+        fit,
+        summary: s,
+    })
 }
 
 /// The `run=` folders of `dir` that hold a finished validate (a summary.json), by name.
@@ -606,7 +618,23 @@ pub fn reduce(dir: &Path, rule: &DriftRule) -> Result<Reduced, PipelineError> {
             },
         )?;
     }
-    Ok(Reduced { summary, exit_code })
+    let drift_by_unit = units_of(&runs)
+        .into_iter()
+        .map(|u| {
+            let flags = drifts
+                .iter()
+                .filter(|d| d.unit == u)
+                .map(drift_line)
+                .collect();
+            (u, flags)
+        })
+        .collect();
+    Ok(Reduced {
+        summary,
+        exit_code,
+        run_summaries: runs.into_iter().map(|r| (r.row.run, r.summary)).collect(),
+        drift_by_unit,
+    })
 }
 
 fn num(v: Option<f64>, digits: usize) -> String {
@@ -721,9 +749,96 @@ fn url_segment(text: &str) -> String {
     s
 }
 
+/// The campaign's interactive figures: each unit's offset across runs with sigma bars
+/// (flagged units first), and the load split and lag across runs.
+fn figures(runs: &[RunRead], drifts: &[Drift]) -> Vec<Figure> {
+    let names: Vec<String> = runs.iter().map(|r| r.row.run.clone()).collect();
+    let index = |fig: &mut Figure| fig.array((0..runs.len()).map(|i| i as f64));
+    let series = |fig: &mut Figure, label: &str, colour: &str, v: Vec<f64>, sd: Vec<f64>| {
+        let data = fig.array(v);
+        let sigma = Some(fig.array(sd));
+        Series {
+            label: label.into(),
+            color: colour.into(),
+            data,
+            sigma,
+            points: true,
+        }
+    };
+    let mut offsets = Figure::new(
+        "offsets",
+        "Sensor offset of each unit across the runs (± 1 σ), drifting units first",
+        FigureKind::Series,
+        vec![XMode::new("run", "run")],
+    );
+    let mut units = units_of(runs);
+    units.sort_by_key(|u| !drifts.iter().any(|d| &d.unit == u));
+    for u in units {
+        let pick = |f: fn(&CampaignOffsetRow) -> f64| -> Vec<f64> {
+            runs.iter()
+                .map(|r| r.offsets.iter().find(|o| o.unit == u).map_or(f64::NAN, f))
+                .collect()
+        };
+        let x = index(&mut offsets);
+        let flagged = drifts.iter().any(|d| d.unit == u);
+        let s = series(
+            &mut offsets,
+            "offset",
+            if flagged { "#b00" } else { "#146" },
+            pick(|o| o.offset_mm),
+            pick(|o| o.sigma_mm),
+        );
+        offsets.panels.push(Panel {
+            title: format!("{u}{}", if flagged { " (DRIFT)" } else { "" }),
+            y_label: "offset (mm)".into(),
+            x: BTreeMap::from([("run".to_string(), x)]),
+            series: vec![s],
+            x_names: Some(names.clone()),
+            ..Panel::default()
+        });
+    }
+    let mut runs_fig = Figure::new(
+        "load-lag",
+        "Load split and lag across the runs (± 1 σ)",
+        FigureKind::Series,
+        vec![XMode::new("run", "run")],
+    );
+    let nan = |v: Option<f64>| v.unwrap_or(f64::NAN);
+    for (title, y, v, sd) in [
+        (
+            "load split (head/tail)",
+            "load split",
+            runs.iter()
+                .map(|r| nan(r.row.load_split))
+                .collect::<Vec<_>>(),
+            runs.iter().map(|r| nan(r.row.load_split_sigma)).collect(),
+        ),
+        (
+            "bus lag",
+            "lag (s)",
+            runs.iter().map(|r| r.row.lag_s).collect(),
+            runs.iter().map(|r| nan(r.row.lag_sigma_s)).collect(),
+        ),
+    ] {
+        let x = index(&mut runs_fig);
+        let s = series(&mut runs_fig, title, "#146", v, sd);
+        runs_fig.panels.push(Panel {
+            title: title.into(),
+            y_label: y.into(),
+            x: BTreeMap::from([("run".to_string(), x)]),
+            series: vec![s],
+            x_names: Some(names.clone()),
+            ..Panel::default()
+        });
+    }
+    vec![offsets, runs_fig]
+}
+
 fn html(runs: &[RunRead], drifts: &[Drift], summary: &Value) -> String {
-    let mut s = String::from(
-        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>Campaign</title>\n<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}td:first-child,th:first-child{text-align:left}.fail,.drift{color:#b00;font-weight:bold}.pass{color:#070}</style></head><body>\n<h1>Campaign</h1>\n",
+    let figs = figures(runs, drifts);
+    let mut s = format!(
+        "<!DOCTYPE html>\n<html lang=\"en\" class=\"no-js\"><head><meta charset=\"utf-8\"><title>Campaign</title>\n<style>body{{font-family:sans-serif;margin:2em}}table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:2px 6px;text-align:right}}td:first-child,th:first-child{{text-align:left}}.fail,.drift{{color:#b00;font-weight:bold}}.pass{{color:#070}}</style>\n{}</head><body>\n<h1>Campaign</h1>\n",
+        interactive::head()
     );
     let rule = &summary["drift_rule"];
     s.push_str(&format!(
@@ -765,7 +880,11 @@ fn html(runs: &[RunRead], drifts: &[Drift], summary: &Value) -> String {
             num(x.lag_sigma_s, 3),
         ));
     }
-    s.push_str("</table>\n<h2>Sensor offsets (mm, ± σ)</h2>\n<table><tr><th>unit</th>");
+    s.push_str("</table>\n");
+    s.push_str(&interactive::placeholder("load-lag"));
+    s.push_str("<h2>Sensor offsets (mm, ± σ)</h2>\n");
+    s.push_str(&interactive::placeholder("offsets"));
+    s.push_str("<table><tr><th>unit</th>");
     for r in runs {
         s.push_str(&format!("<th>{}</th>", escape_markup(&r.row.run)));
     }
@@ -782,7 +901,9 @@ fn html(runs: &[RunRead], drifts: &[Drift], summary: &Value) -> String {
         }
         s.push_str("</tr>\n");
     }
-    s.push_str("</table>\n</body></html>\n");
+    s.push_str("</table>\n");
+    s.push_str(&interactive::scripts(&figs));
+    s.push_str("</body></html>\n");
     s
 }
 

@@ -129,14 +129,7 @@ fn drift_rule(a: &Args) -> Result<guidance_compare::DriftRule> {
 }
 
 pub fn run(a: Args, progress: &Progress) -> Result<i32> {
-    if a.flags.junit.is_some() {
-        // Not yet: each run's JUnit suite would come from its summary.json.
-        return Err(Failure::Usage(
-            "campaign takes no --junit yet: pass --junit to each run's validate (campaign --plan prints them)"
-                .into(),
-        )
-        .into());
-    }
+    crate::cmd::compare::check_junit(a.flags.junit.as_deref())?;
     if let Some(dir) = &a.reduce {
         if !a.logs.is_empty() {
             return Err(Failure::Usage(
@@ -149,6 +142,7 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
         }
         let rule = drift_rule(&a)?;
         let r = campaign::reduce(dir, &rule).map_err(exit::pipeline)?;
+        write_junit(a.flags.junit.as_deref(), &r, &[])?;
         print(dir, &r, &[], a.flags.json)?;
         return Ok(r.exit_code);
     }
@@ -228,12 +222,18 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
         );
     }
     let mut first_error = None;
+    let mut errors = Vec::new();
     for r in results {
         if let Some(e) = r.error {
+            let run = r.name.strip_prefix("run=").unwrap_or(&r.name).to_string();
+            errors.push((run, format!("{}: {e}", r.log.display())));
             first_error.get_or_insert(e);
         }
     }
     let reduced = campaign::reduce(&out, &setup.drift).map_err(exit::pipeline);
+    if let Ok(r) = &reduced {
+        write_junit(a.flags.junit.as_deref(), r, &errors)?;
+    }
     match (first_error, reduced) {
         (Some(e), _) => {
             Err(anyhow::Error::from(exit::pipeline(e)).context("a log of the campaign"))
@@ -244,6 +244,20 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
             Ok(r.exit_code)
         }
     }
+}
+
+/// `--junit FILE`: a suite per run, per log that did not validate, and the drift suite.
+fn write_junit(
+    path: Option<&Path>,
+    r: &campaign::Reduced,
+    errors: &[(String, String)],
+) -> Result<()> {
+    if let Some(p) = path {
+        let xml =
+            guidance_compare::report::junit::campaign(&r.run_summaries, errors, &r.drift_by_unit);
+        crate::cmd::compare::write_junit(p, &xml)?;
+    }
+    Ok(())
 }
 
 fn verdict(code: Option<i32>) -> &'static str {

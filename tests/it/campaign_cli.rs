@@ -143,9 +143,62 @@ fn campaign_flags_a_moved_sensor_reuses_unchanged_runs_and_reduces_identically()
     assert!(err.contains("nothing validated again"), "{err}");
     assert!(!err.contains("validated in"), "{err}");
 
-    // --reduce from the folders alone: the same tables, byte for byte.
-    let o = guidance(&["campaign", "--reduce", out.to_str().unwrap(), "--quiet"]);
+    // --reduce from the folders alone: the same tables, byte for byte; with --junit, a
+    // suite per run and the drift suite, read by a JUnit parser no one here wrote.
+    let junit = d.path().join("campaign.xml");
+    let o = guidance(&[
+        "campaign",
+        "--reduce",
+        out.to_str().unwrap(),
+        "--quiet",
+        "--junit",
+        junit.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    if let Some(p) = crate::junit_cli::peer(&junit) {
+        let suites: Vec<&str> = p["suites"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| s["name"].as_str().unwrap())
+            .collect();
+        assert_eq!(suites, ["c-first", "a-second", "b-third", "drift"], "{p}");
+        for s in &p["suites"].as_array().unwrap()[..3] {
+            assert_eq!(
+                (s["tests"].as_u64(), s["failures"].as_u64()),
+                (Some(48), Some(0)),
+                "{s}"
+            );
+        }
+        let drift = &p["suites"][3];
+        assert_eq!(drift["tests"].as_u64(), Some(24), "{drift}");
+        let failed: Vec<&serde_json::Value> = drift["cases"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|c| c["result"] == "failure")
+            .collect();
+        assert_eq!(failed.len(), 1, "{drift}");
+        assert_eq!(failed[0]["name"], "t3-lf");
+        let m = failed[0]["message"].as_str().unwrap();
+        assert!(
+            m.starts_with("t3-lf: moved +0.3") && m.contains("from run a-second to run b-third"),
+            "{m}"
+        );
+    }
+    // The report in a browser: offsets across runs (24 units, the drifting one first) and
+    // load split and lag, each figure zooming together.
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    let first_panel = html
+        .find("\"title\":\"t3-lf (DRIFT)\"")
+        .expect("t3-lf flagged in the figure");
+    assert!(
+        html[..first_panel].matches("\"title\":").count() <= 2,
+        "the drifting unit first"
+    );
+    if let Some(b) = crate::report_browser::browser_check(&out.join("report.html")) {
+        crate::report_browser::assert_draws(&b, 24 + 2, 2);
+    }
     for (f, before) in ["runs", "offsets", "fit"].iter().zip(&tables) {
         assert_eq!(
             &bytes(&out.join(format!("campaign/{f}.parquet"))),

@@ -8,7 +8,7 @@ use std::collections::BTreeSet;
 use std::path::Path;
 
 /// junitparser's reading of `file`; `None` (said) where it is not installed outside CI.
-fn peer(file: &Path) -> Option<serde_json::Value> {
+pub fn peer(file: &Path) -> Option<serde_json::Value> {
     let o = std::process::Command::new("python3")
         .arg(repo().join("scripts/junit_peer.py"))
         .arg(file)

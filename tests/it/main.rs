@@ -10,6 +10,7 @@ mod output_safety;
 // The README's examples are sh: run where a POSIX shell is.
 #[cfg(unix)]
 mod readme;
+mod report_browser;
 mod risk_cli;
 mod simulate_cli;
 mod synth_cli;

@@ -14,6 +14,8 @@ pub enum Block {
     Table(Vec<String>, Vec<Vec<String>>),
     /// Plot key (see `report::write`) and caption.
     Image(String, String),
+    /// Where an interactive figure (`interactive::Figure` key) is drawn; HTML only.
+    Interactive(String),
 }
 
 fn f(v: f64, digits: usize) -> String {
@@ -209,6 +211,7 @@ pub fn build(c: &Comparison, facts: &RunFacts, plots: &[(String, String)]) -> Ve
         2,
         "Measured and model, unit by unit (fig. 21–24)".into(),
     ));
+    b.push(Interactive("units".into()));
     for (k, cap) in plots
         .iter()
         .filter(|(k, _)| k != "speed" && k != "all-units")

@@ -2,6 +2,7 @@
 //! base64 PNG.
 
 use super::content::Block;
+use super::interactive::{self, Figure};
 use base64::Engine;
 
 use super::escape_markup as esc;
@@ -25,16 +26,24 @@ td:first-child,th:first-child{text-align:left}tr.fail td{background:#fde8e8}h2{b
 .verdict-pass{color:#126b12}.verdict-fail{color:#a11}img{max-width:100%;border:1px solid #eee}figure{margin:1em 0}";
 
 /// Any report's blocks as one HTML page; a heading starting `Verdict` is coloured by `good`.
+/// `figures` are drawn where their `Interactive` block stands; the PNGs they replace stay as
+/// the page's fallback without JavaScript.
 pub fn render_blocks(
     title: &str,
     blocks: Vec<Block>,
     plots: &[(String, String, Vec<u8>)],
+    figures: &[Figure],
     good: bool,
 ) -> String {
     let mut out = format!(
-        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{}</title><style>{STYLE}</style></head><body>\n",
-        esc(title)
+        "<!DOCTYPE html>\n<html lang=\"en\" class=\"no-js\"><head><meta charset=\"utf-8\"><title>{}</title><style>{STYLE}</style>\n{}</head><body>\n",
+        esc(title),
+        if figures.is_empty() { String::new() } else { interactive::head() }
     );
+    let both_axes = figures
+        .iter()
+        .any(|f| f.x_modes.iter().any(|m| m.key == "t") && f.x_modes.iter().any(|m| m.key == "d"));
+    let mut switch_shown = false;
     for b in blocks {
         match b {
             Block::Heading(level, text) => {
@@ -77,14 +86,28 @@ pub fn render_blocks(
             }
             Block::Image(key, caption) => {
                 if let Some((_, _, png)) = plots.iter().find(|(k, _, _)| *k == key) {
+                    let replaced = figures.iter().any(|f| f.replaces.contains(&key));
                     out.push_str(&format!(
-                        "<figure><img alt=\"{0}\" src=\"data:image/png;base64,{1}\"><figcaption>{0}</figcaption></figure>\n",
+                        "<figure{2}><img alt=\"{0}\" src=\"data:image/png;base64,{1}\"><figcaption>{0}</figcaption></figure>\n",
                         esc(&caption),
-                        base64::engine::general_purpose::STANDARD.encode(png)
+                        base64::engine::general_purpose::STANDARD.encode(png),
+                        if replaced { " class=\"fallback\"" } else { "" }
                     ));
                 }
             }
+            Block::Interactive(key) => {
+                if figures.iter().any(|f| f.key == key) {
+                    if both_axes && !switch_shown {
+                        out.push_str(&interactive::x_mode_switch());
+                        switch_shown = true;
+                    }
+                    out.push_str(&interactive::placeholder(&key));
+                }
+            }
         }
+    }
+    if !figures.is_empty() {
+        out.push_str(&interactive::scripts(figures));
     }
     out.push_str("</body></html>\n");
     out

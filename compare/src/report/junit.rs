@@ -21,13 +21,16 @@ struct Case {
     name: String,
     failures: Vec<String>,
     skipped: Option<String>,
+    /// The case could not run (a campaign's log that did not validate).
+    error: Option<String>,
 }
 
 fn suite(out: &mut String, name: &str, cases: &[Case]) {
     let failed = cases.iter().filter(|c| !c.failures.is_empty()).count();
     let skipped = cases.iter().filter(|c| c.skipped.is_some()).count();
+    let errors = cases.iter().filter(|c| c.error.is_some()).count();
     out.push_str(&format!(
-        "  <testsuite name=\"{}\" tests=\"{}\" failures=\"{failed}\" errors=\"0\" skipped=\"{skipped}\">\n",
+        "  <testsuite name=\"{}\" tests=\"{}\" failures=\"{failed}\" errors=\"{errors}\" skipped=\"{skipped}\">\n",
         xml(name),
         cases.len()
     ));
@@ -37,11 +40,18 @@ fn suite(out: &mut String, name: &str, cases: &[Case]) {
             xml(&c.class),
             xml(&c.name)
         ));
-        if c.failures.is_empty() && c.skipped.is_none() {
+        if c.failures.is_empty() && c.skipped.is_none() && c.error.is_none() {
             out.push_str("/>\n");
             continue;
         }
         out.push_str(">\n");
+        if let Some(why) = &c.error {
+            out.push_str(&format!(
+                "      <error message=\"{}\" type=\"error\">{}</error>\n",
+                xml(why.lines().next().unwrap_or("")),
+                xml(why)
+            ));
+        }
         if let Some(why) = &c.skipped {
             out.push_str(&format!("      <skipped message=\"{}\"/>\n", xml(why)));
         }
@@ -65,8 +75,13 @@ fn document(tool: &str, suites: &[(String, Vec<Case>)]) -> String {
         .flat_map(|(_, c)| c)
         .filter(|c| !c.failures.is_empty())
         .count();
+    let errors: usize = suites
+        .iter()
+        .flat_map(|(_, c)| c)
+        .filter(|c| c.error.is_some())
+        .count();
     let mut out = format!(
-        "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n{SIGNATURE}{}\" tests=\"{tests}\" failures=\"{failures}\" errors=\"0\">\n",
+        "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n{SIGNATURE}{}\" tests=\"{tests}\" failures=\"{failures}\" errors=\"{errors}\">\n",
         xml(tool)
     );
     for (name, cases) in suites {
@@ -93,6 +108,7 @@ fn comparison_cases(run: &str, c: &Comparison) -> Vec<Case> {
                     .cloned()
                     .collect(),
                 skipped: None,
+                error: None,
             });
         }
     }
@@ -103,10 +119,94 @@ fn comparison_cases(run: &str, c: &Comparison) -> Vec<Case> {
                 name: signal.to_string(),
                 failures: Vec::new(),
                 skipped: Some(s.reason.clone()),
+                error: None,
             });
         }
     }
     cases
+}
+
+/// The same cases read back from a run's `summary.json` (what a campaign has of each run).
+fn summary_cases(run: &str, s: &serde_json::Value) -> Vec<Case> {
+    let mut cases = Vec::new();
+    let list = |k: &str| s[k].as_array().cloned().unwrap_or_default();
+    for u in list("units") {
+        let unit = u["unit"].as_str().unwrap_or("");
+        let failures: Vec<String> = u["failures"]
+            .as_array()
+            .map(|f| {
+                f.iter()
+                    .filter_map(|x| x.as_str().map(String::from))
+                    .collect()
+            })
+            .unwrap_or_default();
+        for signal in SIGNALS {
+            let prefix = format!("{signal}:");
+            cases.push(Case {
+                class: format!("{run}.{unit}"),
+                name: signal.to_string(),
+                failures: failures
+                    .iter()
+                    .filter(|f| f.starts_with(&prefix))
+                    .cloned()
+                    .collect(),
+                skipped: None,
+                error: None,
+            });
+        }
+    }
+    for k in list("skipped") {
+        for signal in SIGNALS {
+            cases.push(Case {
+                class: format!("{run}.{}", k["unit"].as_str().unwrap_or("")),
+                name: signal.to_string(),
+                failures: Vec::new(),
+                skipped: Some(k["reason"].as_str().unwrap_or("").to_string()),
+                error: None,
+            });
+        }
+    }
+    cases
+}
+
+/// `campaign --junit`: a suite per run (its unit and signal gates from its summary.json), a
+/// suite per log that did not validate (one errored case), and a `drift` suite with a case
+/// per unit whose offset the campaign tracks, failed where the drift rule flagged it.
+pub fn campaign(
+    runs: &[(String, serde_json::Value)],
+    errors: &[(String, String)],
+    drift: &[(String, Vec<String>)],
+) -> String {
+    let mut suites: Vec<(String, Vec<Case>)> = runs
+        .iter()
+        .map(|(run, s)| (run.clone(), summary_cases(run, s)))
+        .collect();
+    for (run, e) in errors {
+        suites.push((
+            run.clone(),
+            vec![Case {
+                class: run.clone(),
+                name: "validate".into(),
+                failures: Vec::new(),
+                skipped: None,
+                error: Some(e.clone()),
+            }],
+        ));
+    }
+    if !drift.is_empty() {
+        let cases = drift
+            .iter()
+            .map(|(unit, flags)| Case {
+                class: "drift".into(),
+                name: unit.clone(),
+                failures: flags.clone(),
+                skipped: None,
+                error: None,
+            })
+            .collect();
+        suites.push(("drift".into(), cases));
+    }
+    document("campaign", &suites)
 }
 
 /// `compare`/`validate --junit`: the run's suite of unit and signal gates.
@@ -141,6 +241,7 @@ pub fn risk(run: &str, r: &Risk) -> String {
                 )],
             },
             skipped: None,
+            error: None,
         })
         .collect::<Vec<_>>();
     document("risk", &[(run.to_string(), cases)])
@@ -171,18 +272,21 @@ mod tests {
                     "gap_mm: bias \"0.3\" & more".into(),
                 ],
                 skipped: None,
+                error: None,
             },
             Case {
                 class: "run<1>.t1-lf".into(),
                 name: "current_a".into(),
                 failures: Vec::new(),
                 skipped: None,
+                error: None,
             },
             Case {
                 class: "run<1>.t2-rb".into(),
                 name: "gap_mm".into(),
                 failures: Vec::new(),
                 skipped: Some("no samples".into()),
+                error: None,
             },
         ];
         let x = document("compare", &[("run<1>".into(), cases)]);

@@ -51,6 +51,7 @@ pub fn render_blocks(blocks: Vec<Block>, plots: &[(String, String, String)]) -> 
                     .map_or("", |p| p.2.as_str());
                 out.push_str(&format!("![{caption}]({path})\n\n"));
             }
+            Block::Interactive(_) => {}
         }
     }
     out

@@ -3,7 +3,9 @@
 //! (what `guidance risk` re-simulates with).
 
 mod content;
+mod figures;
 mod html;
+pub mod interactive;
 pub mod junit;
 mod markdown;
 pub mod plots;
@@ -120,6 +122,7 @@ fn write_documents(
     title: &str,
     blocks: Vec<content::Block>,
     plots: &[(String, String, PathBuf)],
+    figures: &[interactive::Figure],
     good: bool,
 ) -> Result<(), CompareError> {
     let linked: Vec<(String, String, String)> = plots
@@ -149,7 +152,7 @@ fn write_documents(
     write_text(
         out,
         "report.html",
-        html::render_blocks(title, blocks, &embedded, good),
+        html::render_blocks(title, blocks, &embedded, figures, good),
     )
 }
 
@@ -220,11 +223,18 @@ pub fn write(
         .iter()
         .map(|(k, t, _)| (k.clone(), t.clone()))
         .collect();
+    let mut units = figures::validate_units(c, measured);
+    units.replaces = keys
+        .iter()
+        .map(|(k, _)| k.clone())
+        .filter(|k| k != "speed" && k != "all-units")
+        .collect();
     write_documents(
         out,
         &format!("Guidance validation: {}", facts.measured_dir),
         content::build(c, &facts, &keys),
         &pngs,
+        &[units],
         c.verdict.pass,
     )?;
     Ok(summary)

@@ -42,6 +42,7 @@ fn blocks(r: &Risk, run: &str) -> Vec<Block> {
     ));
     v.extend(r.notes.iter().cloned());
     b.push(List(v));
+    b.push(Interactive("margin-speed".into()));
     b.push(Image(
         "vehicle-map".into(),
         "Margin of every magnet end".into(),
@@ -116,6 +117,8 @@ fn blocks(r: &Risk, run: &str) -> Vec<Block> {
             rows,
         ));
     }
+    b.push(Interactive("ends-along-line".into()));
+    b.push(Interactive("plan".into()));
     b.push(Image(
         "closest-ends".into(),
         "The closest ends along the line, per speed (fig. 19)".into(),
@@ -218,6 +221,7 @@ pub fn write(out: &Path, r: &Risk, run: &str) -> Result<serde_json::Value, Compa
         &format!("Guidance friction risk: {run}"),
         blocks(r, run),
         &pngs,
+        &super::figures::risk(r),
         r.status == Status::Ok,
     )?;
     Ok(summary)

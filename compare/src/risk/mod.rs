@@ -121,6 +121,21 @@ pub struct Risk {
     /// Each magnet's longitudinal position behind the front (m) and side (+1 left).
     #[serde(skip)]
     pub layout: Vec<(String, f64, f64)>,
+    /// The line in plan: (arc position, x, y) every ~1 m, for the report's plan view.
+    #[serde(skip)]
+    pub plan: Vec<(f64, f64, f64)>,
+}
+
+/// The line's centre in plan, at most 4,001 points.
+fn plan_view(line: &guidance_model::line::Line) -> Vec<(f64, f64, f64)> {
+    let len = line.length();
+    let n = (len.ceil() as usize).clamp(1, 4000);
+    (0..=n)
+        .map(|i| {
+            let p = line.at(len * i as f64 / n as f64);
+            (p.s, p.x, p.y)
+        })
+        .collect()
 }
 
 /// Arc position offset of each magnet end behind the front frame: [front, back].
@@ -331,6 +346,7 @@ pub fn risk(
         simulations,
         curves,
         layout,
+        plan: plan_view(&setup.line),
     })
 }
 
