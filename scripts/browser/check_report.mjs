@@ -3,7 +3,10 @@
 // the time/distance switch redraws. Prints one JSON object (and exits 1 when a check fails).
 //
 //   npm ci --prefix scripts/browser          # once (playwright-core only; no browser download)
-//   node scripts/browser/check_report.mjs out/fig20/report.html [--screenshot FILE.png [--figure KEY]]
+//   node scripts/browser/check_report.mjs out/fig20/report.html [--screenshot FILE.png [--figure KEY] [--zoom LO,HI]]
+//
+// --zoom sets the figure's x range (through its first panel: the others follow) before the
+// screenshot.
 //
 // The browser is Debian's (`apt-get install chromium`), or $CHROMIUM.
 import { chromium } from "playwright-core";
@@ -12,7 +15,8 @@ import { resolve } from "node:path";
 import { pathToFileURL } from "node:url";
 
 const args = process.argv.slice(2);
-const file = args.find((a) => !a.startsWith("--") && !a.endsWith(".png") && args[args.indexOf(a) - 1] !== "--figure");
+const valued = ["--screenshot", "--figure", "--zoom"];
+const file = args.find((a, i) => !a.startsWith("--") && !valued.includes(args[i - 1]));
 const opt = (name) => (args.includes(name) ? args[args.indexOf(name) + 1] : undefined);
 if (!file) {
   console.error("usage: check_report.mjs REPORT.html [--screenshot FILE.png [--figure KEY]]");
@@ -32,6 +36,7 @@ const t0 = Date.now();
 await page.goto(pathToFileURL(path).href, { waitUntil: "load" });
 await page.waitForFunction(() => Array.isArray(window.guidancePlots), null, { timeout: 30000 });
 const loadMs = Date.now() - t0;
+const drawMs = await page.evaluate(() => window.guidanceDrawMs);
 
 // Every chart has drawn something: more than a handful of distinct pixel colours.
 const drawn = await page.evaluate(() => {
@@ -54,6 +59,15 @@ const shot = opt("--screenshot");
 if (shot) {
   const key = opt("--figure");
   const el = key ? await page.$(`.iplot[data-figure="${key}"]`) : null;
+  const zoom = opt("--zoom");
+  if (zoom && key) {
+    const [lo, hi] = zoom.split(",").map(Number);
+    await page.evaluate(async ([k, lo, hi]) => {
+      const p = window.guidancePlots.find((p) => p.figure === k && p.plot);
+      p.plot.setScale("x", { min: lo, max: hi });
+      await new Promise((r) => setTimeout(r, 200));
+    }, [key, lo, hi]);
+  }
   if (el) {
     // The first panels of the figure, before any zoom.
     const box = await el.evaluate((e) => { const r = e.getBoundingClientRect(); return { x: r.left + scrollX, y: r.top + scrollY, width: r.width, height: r.height }; });
@@ -98,6 +112,7 @@ const result = {
   file: path,
   bytes: statSync(path).size,
   load_ms: loadMs,
+  draw_ms: drawMs == null ? null : Math.round(drawMs),
   charts: drawn.length,
   blank,
   errors,

@@ -96,7 +96,11 @@ fn validate_and_risk_reports_stand_without_javascript_and_draw_in_a_browser() {
     // Without JavaScript: every PNG is in the page (six per-position ones as the fallback of
     // the interactive figure), and the tables are plain HTML.
     assert!(html.starts_with("<!DOCTYPE html>\n<html lang=\"en\" class=\"no-js\">"));
-    assert_eq!(html.matches("<figure class=\"fallback\"><img").count(), 6);
+    assert_eq!(
+        html.matches("<figure class=\"fallback\"><img loading=\"lazy\"")
+            .count(),
+        6
+    );
     assert_eq!(
         html.matches("<figure><img").count(),
         2,
@@ -125,6 +129,23 @@ fn validate_and_risk_reports_stand_without_javascript_and_draw_in_a_browser() {
         .iter()
         .map(|a| floats(a.as_str().unwrap()))
         .collect();
+    // Distance comes from time through one map, both ascending, spanning the distance the
+    // summary gives for the run.
+    let map = &units["x_derived"]["d"];
+    assert_eq!(map[0], "t");
+    let (from, to) = (
+        &arrays[map[1].as_u64().unwrap() as usize],
+        &arrays[map[2].as_u64().unwrap() as usize],
+    );
+    assert_eq!(from.len(), to.len());
+    assert!(from.windows(2).all(|w| w[0] <= w[1]) && to.windows(2).all(|w| w[0] <= w[1]));
+    let summary = crate::json(&v.join("summary.json"));
+    let covered = summary["facts"]["distance_m"].as_f64().unwrap();
+    let span = (to[to.len() - 1] - to[0]) as f64;
+    assert!(
+        (span - covered).abs() < 1.0,
+        "map spans {span} m, the run {covered} m"
+    );
     let table = guidance_run::read_table(&v.join("measured/units.parquet")).unwrap();
     let names: Vec<Option<String>> = table
         .column("unit")
@@ -149,10 +170,8 @@ fn validate_and_risk_reports_stand_without_javascript_and_draw_in_a_browser() {
         assert!(title.starts_with(&format!("{unit} gap")), "{title}");
         let measured = &arrays[p["series"][0]["data"].as_u64().unwrap() as usize];
         let t = &arrays[p["x"]["t"].as_u64().unwrap() as usize];
-        let dist = &arrays[p["x"]["d"].as_u64().unwrap() as usize];
         assert_eq!(measured.len(), t.len());
         assert!(t.windows(2).all(|w| w[0] <= w[1]), "time ascends");
-        assert!(dist.windows(2).all(|w| w[0] <= w[1]), "distance ascends");
         let own: Vec<f64> = names
             .iter()
             .zip(&gaps)

@@ -56,25 +56,16 @@ fn segment_markers(
 }
 
 /// A panel of one paired signal, decimated, on time and distance.
-fn paired_panel(
-    fig: &mut Figure,
-    title: String,
-    y_label: &str,
-    p: &Paired,
-    measured: &RunData,
-    start_s_m: f64,
-) -> Panel {
+fn paired_panel(fig: &mut Figure, title: String, y_label: &str, p: &Paired) -> Panel {
     let keep = envelope_indices(&p.t_s, &[&p.measured, &p.simulated], BUCKETS);
-    let t: Vec<f64> = keep.iter().map(|&i| p.t_s[i]).collect();
-    let d: Vec<f64> = t.iter().map(|&t| front_s(measured, start_s_m, t)).collect();
-    let xt = fig.array(t);
-    let xd = fig.array(d);
+    let xt = fig.array(keep.iter().map(|&i| p.t_s[i]));
     let meas = fig.array(keep.iter().map(|&i| p.measured[i]));
     let model = fig.array(keep.iter().map(|&i| p.simulated[i]));
     Panel {
         title,
         y_label: y_label.into(),
-        x: BTreeMap::from([("t".to_string(), xt), ("d".to_string(), xd)]),
+        // distance: from the figure's time-to-distance map (`x_derived`)
+        x: BTreeMap::from([("t".to_string(), xt)]),
         series: vec![
             Series {
                 label: "measured".into(),
@@ -116,12 +107,15 @@ pub fn validate_units(c: &Comparison, measured: &RunData) -> Figure {
         .map(|&t| front_s(measured, place.start_s_m, t))
         .collect();
     let (xt, xd) = (fig.array(t), fig.array(d));
+    // Every panel's distance from its time, through the front's arc position at the speed's
+    // samples (smooth: linear interpolation between them is within centimetres).
+    fig.x_derived.insert("d".into(), ("t".into(), xt, xd));
     let kmh = fig.array(keep.iter().map(|&i| v.value[i] * 3.6));
     let front_markers = segment_markers(measured, place, 0.0, 0.0);
     fig.panels.push(Panel {
         title: "speed (front at each segment's start)".into(),
         y_label: "km/h".into(),
-        x: BTreeMap::from([("t".to_string(), xt), ("d".to_string(), xd)]),
+        x: BTreeMap::from([("t".to_string(), xt)]),
         series: vec![Series {
             label: "measured speed".into(),
             color: "#333".into(),
@@ -155,8 +149,6 @@ pub fn validate_units(c: &Comparison, measured: &RunData) -> Figure {
                 format!("{} {signal} ({verdict})", u.unit),
                 unit_label,
                 p,
-                measured,
-                place.start_s_m,
             );
             panel.markers = markers.clone();
             panel.spans = spans.clone();

@@ -88,10 +88,12 @@ pub fn render_blocks(
                 if let Some((_, _, png)) = plots.iter().find(|(k, _, _)| *k == key) {
                     let replaced = figures.iter().any(|f| f.replaces.contains(&key));
                     out.push_str(&format!(
-                        "<figure{2}><img alt=\"{0}\" src=\"data:image/png;base64,{1}\"><figcaption>{0}</figcaption></figure>\n",
+                        "<figure{2}><img{3} alt=\"{0}\" src=\"data:image/png;base64,{1}\"><figcaption>{0}</figcaption></figure>\n",
                         esc(&caption),
                         base64::engine::general_purpose::STANDARD.encode(png),
-                        if replaced { " class=\"fallback\"" } else { "" }
+                        if replaced { " class=\"fallback\"" } else { "" },
+                        // a hidden fallback need not hold up the page's load
+                        if replaced { " loading=\"lazy\"" } else { "" }
                     ));
                 }
             }

@@ -93,6 +93,10 @@ pub struct Figure {
     pub kind: FigureKind,
     pub x_modes: Vec<XMode>,
     pub panels: Vec<Panel>,
+    /// x modes computed in the page from another: mode -> (source mode, pool index of the
+    /// map's source values, of its target values), interpolated linearly (the map ascending).
+    /// A panel then stores only the source x (distance from time: a quarter of the data).
+    pub x_derived: BTreeMap<String, (String, usize, usize)>,
     /// base64 little-endian Float32 arrays, shared by reference (NaN: no value).
     pub arrays: Vec<String>,
     /// Keys of the PNGs this figure stands in for once the script runs (they stay the
@@ -111,6 +115,7 @@ impl Figure {
             kind,
             x_modes,
             panels: Vec::new(),
+            x_derived: BTreeMap::new(),
             arrays: Vec::new(),
             replaces: Vec::new(),
             pool: BTreeMap::new(),

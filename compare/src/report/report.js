@@ -10,10 +10,15 @@
   window.guidancePlots = plots;
   var mode = "t";
 
+  // A Float32Array as it is (uPlot draws typed arrays), or, where it has gaps (NaN), an
+  // Array with nulls, which uPlot leaves undrawn.
   function floats(b64) {
     var s = atob(b64), n = s.length, bytes = new Uint8Array(n);
     for (var i = 0; i < n; i++) bytes[i] = s.charCodeAt(i);
-    var f = new Float32Array(bytes.buffer), out = new Array(f.length);
+    var f = new Float32Array(bytes.buffer), gaps = false;
+    for (var j = 0; j < f.length && !gaps; j++) gaps = f[j] !== f[j];
+    if (!gaps) return f;
+    var out = new Array(f.length);
     for (var k = 0; k < f.length; k++) out[k] = f[k] !== f[k] ? null : f[k];
     return out;
   }
@@ -27,6 +32,9 @@
     return function (u) {
       var ctx = u.ctx, top = u.bbox.top, h = u.bbox.height, dpr = uPlot.pxRatio;
       ctx.save();
+      ctx.beginPath();
+      ctx.rect(u.bbox.left, u.bbox.top, u.bbox.width, u.bbox.height);
+      ctx.clip();
       ctx.textAlign = "left";
       ctx.textBaseline = "alphabetic";
       ctx.font = 10 * dpr + "px sans-serif";
@@ -86,9 +94,25 @@
     return fig.x_modes.some(function (x) { return x.key === mode; }) ? mode : fig.x_modes[0].key;
   }
 
+  // x values of a derived mode: the source x through the figure's map, linearly (both
+  // ascending, so one pass).
+  function derived(fig, panel, xm, arrays) {
+    var d = fig.x_derived[xm], src = arrays[panel.x[d[0]]], from = arrays[d[1]], to = arrays[d[2]];
+    var out = new Array(src.length), k = 0, n = from.length;
+    for (var i = 0; i < src.length; i++) {
+      var x = src[i];
+      if (x == null || n === 0) { out[i] = null; continue; }
+      while (k < n - 2 && from[k + 1] <= x) k++;
+      var x0 = from[k], x1 = from[Math.min(k + 1, n - 1)], y0 = to[k], y1 = to[Math.min(k + 1, n - 1)];
+      out[i] = x1 > x0 ? y0 + (y1 - y0) * Math.min(Math.max((x - x0) / (x1 - x0), 0), 1) : y0;
+    }
+    return out;
+  }
+
   function panelData(fig, panel, arrays) {
     var xm = modeOf(fig);
-    return [arrays[panel.x[xm]]].concat(panel.series.map(function (s) { return arrays[s.data]; }));
+    var xs = panel.x[xm] != null ? arrays[panel.x[xm]] : derived(fig, panel, xm, arrays);
+    return [xs].concat(panel.series.map(function (s) { return arrays[s.data]; }));
   }
 
   function seriesFigure(fig, node) {
@@ -225,13 +249,17 @@
       if (fig.kind === "plan") planFigure(fig, node); else seriesFigure(fig, node);
     });
   }
+  var t0 = performance.now();
   drawAll();
+  window.guidanceDrawMs = performance.now() - t0;
 
   Array.prototype.forEach.call(document.querySelectorAll('input[name="xmode"]'), function (r) {
     r.addEventListener("change", function () {
       if (!r.checked) return;
       mode = r.value;
-      drawAll();
+      var t0 = performance.now();
+  drawAll();
+  window.guidanceDrawMs = performance.now() - t0;
     });
   });
 })();
