@@ -224,7 +224,10 @@ pub fn risk(r: &Risk) -> Vec<Figure> {
         y_label: "margin (mm)".into(),
         x: BTreeMap::from([("v".to_string(), xv)]),
         series,
-        y_refs: vec![("contact (clearance reached)".into(), 0.0)],
+        y_refs: vec![
+            ("clearance (margin 0)".into(), 0.0),
+            ("rail contact (gap 0)".into(), -clearance),
+        ],
         ..Panel::default()
     });
     out.push(margin);

@@ -304,4 +304,30 @@ mod tests {
         assert!(x.contains("<skipped message=\"no samples\"/>"), "{x}");
         assert!(x.ends_with("</testsuites>\n"));
     }
+
+    #[test]
+    fn a_campaign_has_a_suite_per_run_an_error_per_unvalidated_log_and_a_drift_suite() {
+        let summary = serde_json::json!({
+            "units": [
+                {"unit": "t1-lf", "failures": ["current_a: misfit 3.1x noise > 2.5"]},
+                {"unit": "t1-lb", "failures": []}
+            ],
+            "skipped": [{"unit": "t2-rb", "reason": "no gap samples"}]
+        });
+        let x = campaign(
+            &[("day1".into(), summary)],
+            &[("day2".into(), "logs/day2.log: bad header\nline 1".into())],
+            &[
+                ("t1-lf".into(), vec![]),
+                ("t3-lf".into(), vec!["t3-lf: moved +0.300 mm".into()]),
+            ],
+        );
+        assert!(x.contains("<testsuites name=\"guidance campaign\" tests=\"9\" failures=\"2\" errors=\"1\">"), "{x}");
+        assert!(x.contains("<testsuite name=\"day1\" tests=\"6\" failures=\"1\" errors=\"0\" skipped=\"2\">"), "{x}");
+        assert!(x.contains("<testcase classname=\"day1.t1-lf\" name=\"current_a\">\n      <failure message=\"current_a: misfit 3.1x noise &gt; 2.5\""), "{x}");
+        assert!(x.contains("<testcase classname=\"day1.t1-lf\" name=\"gap_mm\"/>"), "{x}");
+        assert!(x.contains("<error message=\"logs/day2.log: bad header\" type=\"error\">logs/day2.log: bad header\nline 1</error>"), "{x}");
+        assert!(x.contains("<testsuite name=\"drift\" tests=\"2\" failures=\"1\""), "{x}");
+        assert!(x.contains("<testcase classname=\"drift\" name=\"t1-lf\"/>"), "{x}");
+    }
 }
