@@ -281,6 +281,7 @@ impl Line {
     }
 
     /// Curvature, its derivative, heading, cant and cant rate at `s` (clamped to the line).
+    #[inline(always)]
     fn local(&self, s: f64) -> (f64, f64, f64, f64, f64) {
         let seg = self.segment_at(s);
         let u = (s - seg.s0).clamp(0.0, seg.length);
@@ -355,7 +356,8 @@ impl Line {
     }
 
     /// The full track state at `s`; positions beyond the ends extend the end tangents.
-    #[inline]
+    /// Always inlined: the right-hand side's AVX2 build then compiles it too.
+    #[inline(always)]
     pub fn at(&self, s: f64) -> TrackPoint {
         let (kappa, dkappa_ds, psi, theta, dtheta_ds) = self.local(s);
         let len = self.length();

@@ -122,21 +122,184 @@ pub fn distributed_attraction(
     (k / len * i * i * sum0, sum1 / sum0)
 }
 
+/// The half magnets of a vehicle laid out as arrays (struct of arrays), so
+/// [`HalfMagnets::attract`] runs [`distributed_attraction`]'s arithmetic across all of them in
+/// loops the compiler vectorises, instead of one half at a time. Sized once for a vehicle and
+/// reused: no allocation or clearing per evaluation.
+#[derive(Clone, Debug, Default)]
+pub struct HalfMagnets {
+    len: usize,
+    current_a: Vec<f64>,
+    a: Vec<f64>,
+    b: Vec<f64>,
+    c: Vec<f64>,
+    x0: Vec<f64>,
+    x1: Vec<f64>,
+    /// Work space: per half its current (at least 0), piece length and saturation floor;
+    /// per piece `j` of half `l`, at `j * len + l`, node gaps, their reciprocals and the
+    /// piece's two integrals.
+    i: Vec<f64>,
+    h: Vec<f64>,
+    floor: Vec<f64>,
+    gap: Vec<f64>,
+    inv: Vec<f64>,
+    i0: Vec<f64>,
+    i1: Vec<f64>,
+    /// Each half's attraction (N) and the `x` where it acts, after [`HalfMagnets::attract`].
+    pub force_n: Vec<f64>,
+    pub x_at: Vec<f64>,
+}
+
+impl HalfMagnets {
+    pub fn new(len: usize) -> Self {
+        let v = |n: usize| vec![0.0; n * len];
+        HalfMagnets {
+            len,
+            current_a: v(1),
+            a: v(1),
+            b: v(1),
+            c: v(1),
+            x0: v(1),
+            x1: v(1),
+            i: v(1),
+            h: v(1),
+            floor: v(1),
+            gap: v(PIECES + 1),
+            inv: v(PIECES + 1),
+            i0: v(PIECES),
+            i1: v(PIECES),
+            force_n: v(1),
+            x_at: v(1),
+        }
+    }
+
+    /// Half `l` spans `x0..x1` of `profile` and carries `current_a`.
+    #[inline(always)]
+    pub fn set(&mut self, l: usize, current_a: f64, profile: &GapProfile, x0: f64, x1: f64) {
+        self.current_a[l] = current_a;
+        self.a[l] = profile.a;
+        self.b[l] = profile.b;
+        self.c[l] = profile.c;
+        self.x0[l] = x0;
+        self.x1[l] = x1;
+    }
+
+    /// Each half's attraction and where it acts, into `force_n` and `x_at`: the same numbers,
+    /// bit for bit, as [`distributed_attraction`] half by half (the same operations in the
+    /// same order, lane by lane).
+    pub fn attract(&mut self, k: f64, i_over_gap_max: f64) {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            return unsafe { self.attract_avx2(k, i_over_gap_max) };
+        }
+        self.attract_portable(k, i_over_gap_max)
+    }
+
+    /// Four lanes instead of two; no FMA, so the same bits as the portable build.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn attract_avx2(&mut self, k: f64, i_over_gap_max: f64) {
+        self.attract_portable(k, i_over_gap_max)
+    }
+
+    #[inline(always)]
+    fn attract_portable(&mut self, k: f64, i_over_gap_max: f64) {
+        let n = self.len;
+        let (cur, a, b, c) = (
+            &self.current_a[..n],
+            &self.a[..n],
+            &self.b[..n],
+            &self.c[..n],
+        );
+        let (x0, x1) = (&self.x0[..n], &self.x1[..n]);
+        let (ip, hp, floor) = (&mut self.i[..n], &mut self.h[..n], &mut self.floor[..n]);
+        for l in 0..n {
+            ip[l] = cur[l].max(0.0);
+            hp[l] = (x1[l] - x0[l]) / PIECES as f64;
+            floor[l] = ip[l] / i_over_gap_max;
+        }
+        let (gap, inv) = (
+            &mut self.gap[..(PIECES + 1) * n],
+            &mut self.inv[..(PIECES + 1) * n],
+        );
+        let (i0, i1) = (&mut self.i0[..PIECES * n], &mut self.i1[..PIECES * n]);
+        for j in 0..=PIECES {
+            let (g, r) = (&mut gap[j * n..][..n], &mut inv[j * n..][..n]);
+            for l in 0..n {
+                let x = x0[l] + j as f64 * hp[l];
+                g[l] = (a[l] + x * (b[l] + x * c[l])).max(floor[l]);
+                r[l] = 1.0 / g[l];
+            }
+        }
+        let mut far = false;
+        for j in 0..PIECES {
+            let (r0, r1, g1) = (
+                &inv[j * n..][..n],
+                &inv[(j + 1) * n..][..n],
+                &gap[(j + 1) * n..][..n],
+            );
+            let (p0, p1) = (&mut i0[j * n..][..n], &mut i1[j * n..][..n]);
+            for l in 0..n {
+                let h = hp[l];
+                p0[l] = h * r0[l] * r1[l];
+                let e = g1[l] * r0[l] - 1.0;
+                far |= !(e.abs() < 0.2);
+                p1[l] = h * h * r0[l] * r0[l] * moment_series(e);
+            }
+        }
+        // The rare piece whose gap changes by 20 % or more (a closing end): the closed form.
+        if far {
+            for j in 0..PIECES {
+                for l in 0..n {
+                    let e = gap[(j + 1) * n + l] * inv[j * n + l] - 1.0;
+                    if !(e.abs() < 0.2) && cur[l] > 0.0 && x1[l] > x0[l] {
+                        let (h, r0) = ((x1[l] - x0[l]) / PIECES as f64, inv[j * n + l]);
+                        i1[j * n + l] = h * h * r0 * r0 * first_moment_factor(e);
+                    }
+                }
+            }
+        }
+        for l in 0..n {
+            let (h, i) = (hp[l], ip[l]);
+            let (mut sum0, mut sum1) = (0.0, 0.0);
+            for j in 0..PIECES {
+                let xa = x0[l] + j as f64 * h;
+                sum0 += i0[j * n + l];
+                sum1 += xa * i0[j * n + l] + i1[j * n + l];
+            }
+            let len = x1[l] - x0[l];
+            if i == 0.0 || len <= 0.0 {
+                self.force_n[l] = 0.0;
+                self.x_at[l] = (x0[l] + x1[l]) / 2.0;
+            } else {
+                self.force_n[l] = k / len * i * i * sum0;
+                self.x_at[l] = sum1 / sum0;
+            }
+        }
+    }
+}
+
 /// `(ln(1+e) + 1/(1+e) - 1) / e^2`, by its series near `e = 0` (where the closed form cancels,
 /// and which spares a logarithm on every piece: on a 400 m arc the end pieces' gaps differ by
 /// about 12 %).
 #[inline]
 fn first_moment_factor(e: f64) -> f64 {
     if e.abs() < 0.2 {
-        // sum over n >= 2 of (-1)^n (n-1)/n e^(n-2), to e^7: error below 6e-6 relative.
-        0.5 + e
-            * (-2.0 / 3.0
-                + e * (0.75
-                    + e * (-0.8
-                        + e * (5.0 / 6.0 + e * (-6.0 / 7.0 + e * (0.875 + e * (-8.0 / 9.0)))))))
+        moment_series(e)
     } else {
         ((1.0 + e).ln() + 1.0 / (1.0 + e) - 1.0) / (e * e)
     }
+}
+
+/// [`first_moment_factor`] for `|e| < 0.2`: the sum over n >= 2 of (-1)^n (n-1)/n e^(n-2), to
+/// e^7 (error below 6e-6 relative). Branch-free, so a loop over half magnets vectorises.
+#[inline]
+fn moment_series(e: f64) -> f64 {
+    0.5 + e
+        * (-2.0 / 3.0
+            + e * (0.75
+                + e * (-0.8 + e * (5.0 / 6.0 + e * (-6.0 / 7.0 + e * (0.875 + e * (-8.0 / 9.0)))))))
 }
 
 /// Normal force where a magnet end reaches its skid clearance: a stiff spring and damper,
@@ -255,6 +418,51 @@ mod tests {
         let sensors_mean = (p.at(0.75) + p.at(-0.75)) / 2.0;
         let ends_mean = (p.at(1.5) + p.at(-1.5)) / 2.0;
         assert!((ends_mean - sensors_mean - 3.0 * c * 9.0 / 16.0).abs() < 1e-15);
+    }
+
+    /// The batch over half magnets gives what the function gives half by half, bit for bit,
+    /// through either build (AVX2 where the CPU has it, and the portable one): uniform gaps,
+    /// closing and opening ends (pieces past the series' 20 %), saturation, a coil at zero
+    /// current and one driven below zero.
+    #[test]
+    fn the_half_magnet_batch_gives_each_halfs_own_bits() {
+        let c = -1.0 / 400.0 / 2.0;
+        let cases = [
+            (25.0, GapProfile::through_sensors(0.010, 0.010, 0.775, 0.0)),
+            (25.0, GapProfile::through_sensors(0.0080, 0.0120, 0.775, c)),
+            (31.0, GapProfile::through_sensors(0.0120, 0.0035, 0.775, -c)),
+            (18.0, GapProfile::through_sensors(0.0101, 0.0099, 0.775, c)),
+            (
+                25.0,
+                GapProfile::through_sensors(0.0015, 0.0002, 0.775, 0.0),
+            ),
+            (0.0, GapProfile::through_sensors(0.010, 0.009, 0.775, c)),
+            (-0.3, GapProfile::through_sensors(0.010, 0.009, 0.775, c)),
+        ];
+        let (k, cap) = (1.28e-3, 25.0 / 0.002);
+        let mut batch = HalfMagnets::new(2 * cases.len());
+        for (m, (i, p)) in cases.iter().enumerate() {
+            batch.set(2 * m, *i, p, 0.0, 1.55);
+            batch.set(2 * m + 1, *i, p, -1.55, 0.0);
+        }
+        let mut portable = batch.clone();
+        batch.attract(k, cap);
+        portable.attract_portable(k, cap);
+        for (m, (i, p)) in cases.iter().enumerate() {
+            for (h, (x0, x1)) in [(0.0, 1.55), (-1.55, 0.0)].into_iter().enumerate() {
+                let (f, x) = distributed_attraction(k, *i, p, x0, x1, cap);
+                let l = 2 * m + h;
+                for b in [&batch, &portable] {
+                    assert_eq!(
+                        (b.force_n[l].to_bits(), b.x_at[l].to_bits()),
+                        (f.to_bits(), x.to_bits()),
+                        "case {m} half {h}: {} {} vs {f} {x}",
+                        b.force_n[l],
+                        b.x_at[l]
+                    );
+                }
+            }
+        }
     }
 
     #[test]

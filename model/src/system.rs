@@ -152,9 +152,27 @@ pub struct GuidanceSystem<'a> {
     /// The (frame, half) rail points the units read: left and right halves at one position
     /// see the same rail point, so each is looked up once per evaluation.
     unit_rails: Vec<(usize, usize, f64)>,
+    /// Per unit what its sensor loop reads, looked up once (not through magnet and body on
+    /// every evaluation).
+    unit_sites: Vec<UnitSite>,
+    /// The primary devices' joint torsion stiffness in series, and each pendulum's load.
+    torsion_nm_per_rad: f64,
+    pendulum_load_n: Vec<f64>,
     /// Per-evaluation work space, sized to the vehicle once (not re-initialised at the
     /// maximum sizes on every call of the right-hand side).
     scratch: std::cell::RefCell<Scratch>,
+}
+
+/// A unit's sensor: its magnet's body and frame, the sensor point in the body frame, the
+/// magnet's pull.
+#[derive(Clone, Copy)]
+struct UnitSite {
+    body: usize,
+    frame: usize,
+    half: usize,
+    x_m: f64,
+    w_m: f64,
+    pull: f64,
 }
 
 #[derive(Default)]
@@ -169,6 +187,8 @@ struct Scratch {
     gap: Vec<f64>,
     gap_rate: Vec<f64>,
     normals: Vec<[f64; 2]>,
+    /// Every half magnet's gap profile and current, in magnet order (front half, back half).
+    halves: magnet::HalfMagnets,
 }
 
 impl<'a> GuidanceSystem<'a> {
@@ -227,6 +247,33 @@ impl<'a> GuidanceSystem<'a> {
                 unit_rails.push((frame, k, unit.half.sign() * (p.magnet_length_m / 4.0)));
             }
         }
+        let unit_sites = vehicle
+            .units
+            .iter()
+            .map(|unit| {
+                let mag = &vehicle.magnets[unit.magnet];
+                UnitSite {
+                    body: mag.body,
+                    frame: vehicle.bodies[mag.body].frame,
+                    half: unit.half.index(),
+                    x_m: unit.half.sign() * (p.magnet_length_m / 4.0),
+                    w_m: mag.side.sign() * p.magnet_lateral_m,
+                    pull: mag.pull,
+                }
+            })
+            .collect();
+        let pendulum_load_n = vehicle
+            .pendulums
+            .iter()
+            .map(|site| {
+                let head = if site.x_on_carriage_m > 0.0 {
+                    1.0
+                } else {
+                    -1.0
+                };
+                site.load_share * p.carriage_mass_kg * p.gravity_mps2 * (1.0 + head * p.load_split)
+            })
+            .collect();
         GuidanceSystem {
             vehicle,
             line,
@@ -239,6 +286,12 @@ impl<'a> GuidanceSystem<'a> {
             eddy,
             preload_n,
             unit_rails,
+            unit_sites,
+            torsion_nm_per_rad: primary_device::torsion_stiffness(
+                p.primary_cw1_nm_per_rad,
+                p.primary_cw2_nm_per_rad,
+            ),
+            pendulum_load_n,
             scratch: std::cell::RefCell::new(Scratch {
                 frames: vec![TrackPoint::default(); vehicle.frame_names.len()],
                 poses: vec![BodyPose::default(); vehicle.bodies.len()],
@@ -247,6 +300,7 @@ impl<'a> GuidanceSystem<'a> {
                 gap: vec![0.0; vehicle.units.len()],
                 gap_rate: vec![0.0; vehicle.units.len()],
                 normals: vec![[0.0; 2]; vehicle.units.len()],
+                halves: magnet::HalfMagnets::new(2 * vehicle.magnets.len()),
             }),
         }
     }
@@ -273,7 +327,27 @@ impl<'a> GuidanceSystem<'a> {
     }
 
     /// `dx = f(t, x)`; with `obs`, also fills what the sensors and the edges see.
-    pub fn eval(&self, t: f64, x: &[f64], dx: &mut [f64], mut obs: Option<&mut Observation>) {
+    #[inline]
+    pub fn eval(&self, t: f64, x: &[f64], dx: &mut [f64], obs: Option<&mut Observation>) {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            return unsafe { self.eval_avx2(t, x, dx, obs) };
+        }
+        self.eval_portable(t, x, dx, obs)
+    }
+
+    /// The same code compiled for AVX2: the half magnets' loops run four lanes wide instead of
+    /// two. No FMA: every operation rounds as the portable build's does, so both give the
+    /// same bits.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn eval_avx2(&self, t: f64, x: &[f64], dx: &mut [f64], obs: Option<&mut Observation>) {
+        self.eval_portable(t, x, dx, obs)
+    }
+
+    #[inline(always)]
+    fn eval_portable(&self, t: f64, x: &[f64], dx: &mut [f64], mut obs: Option<&mut Observation>) {
         let v = self.vehicle;
         let p = &v.params;
         let l = self.layout;
@@ -288,6 +362,7 @@ impl<'a> GuidanceSystem<'a> {
             gap,
             gap_rate,
             normals,
+            halves,
         } = &mut *scratch;
         for (n, fr) in frames.iter_mut().enumerate() {
             *fr = self.line.at(s_front + v.frame_x_m[n]);
@@ -347,12 +422,7 @@ impl<'a> GuidanceSystem<'a> {
                 bogie_joint_in_inertial,
                 [-f * axis[0], -f * axis[1]],
             );
-            let m = primary_device::torsion_nm(
-                p.primary_cw1_nm_per_rad,
-                p.primary_cw2_nm_per_rad,
-                poses[bb].yaw_abs,
-                poses[bm].yaw_abs,
-            );
+            let m = self.torsion_nm_per_rad * (poses[bb].yaw_abs - poses[bm].yaw_abs);
             loads.mz[bm] += m;
             loads.mz[bb] -= m;
         }
@@ -368,13 +438,7 @@ impl<'a> GuidanceSystem<'a> {
                 poses[c].inertial_from_body(site.x_on_carriage_m, w_in_body);
             let rod = sub(carriage_pivot_in_inertial, bogie_pivot_in_inertial);
             let swing = dot(rod, rod).sqrt();
-            let head = if site.x_on_carriage_m > 0.0 {
-                1.0
-            } else {
-                -1.0
-            };
-            let load =
-                site.load_share * p.carriage_mass_kg * p.gravity_mps2 * (1.0 + head * p.load_split);
+            let load = self.pendulum_load_n[pi];
             let mut cb = pendulum::swing_stiffness(load, p.pendulum_length_m, swing);
             let fb = &frames[v.bodies[bb].frame];
             let (nb, tb) = (fb.normal(), fb.tangent());
@@ -430,19 +494,15 @@ impl<'a> GuidanceSystem<'a> {
         for &(frame, k, xu) in &self.unit_rails {
             rails[frame][k] = self.line.at(frames[frame].s + xu);
         }
-        for (u, unit) in v.units.iter().enumerate() {
-            let mag = &v.magnets[unit.magnet];
-            let bm = mag.body;
-            let frame = v.bodies[bm].frame;
-            let fr = &frames[frame];
-            let xu = unit.half.sign() * half_len;
-            let w_in_body = mag.side.sign() * p.magnet_lateral_m;
-            let sensor_in_inertial = poses[bm].inertial_from_body(xu, w_in_body);
-            let rail = &rails[frame][unit.half.index()];
+        for (u, site) in self.unit_sites.iter().enumerate() {
+            let bm = site.body;
+            let fr = &frames[site.frame];
+            let sensor_in_inertial = poses[bm].inertial_from_body(site.x_m, site.w_m);
+            let rail = &rails[site.frame][site.half];
             let nrm = rail.normal();
-            let offset_in_track_m = dot(sub(sensor_in_inertial, [rail.x, rail.y]), nrm) - w_in_body;
+            let offset_in_track_m = dot(sub(sensor_in_inertial, [rail.x, rail.y]), nrm) - site.w_m;
             // A displacement along the pull closes the gap.
-            gap[u] = p.nominal_gap_m - mag.pull * offset_in_track_m;
+            gap[u] = p.nominal_gap_m - site.pull * offset_in_track_m;
             // Its rate exactly: the sensor point's inertial velocity (the frame's motion, the
             // body's offset rate and its absolute yaw rate) against the rail point, which
             // runs along at V while its normal turns at V kappa.
@@ -459,7 +519,7 @@ impl<'a> GuidanceSystem<'a> {
             let offset_rate_in_track =
                 dot(sub(sensor_velocity, [speed * tr[0], speed * tr[1]]), nrm)
                     - speed * rail.kappa * dot(rel, tr);
-            gap_rate[u] = -mag.pull * offset_rate_in_track;
+            gap_rate[u] = -site.pull * offset_rate_in_track;
             normals[u] = nrm;
         }
         let mut commands = [controller::Command {
@@ -502,6 +562,20 @@ impl<'a> GuidanceSystem<'a> {
         // magnet's two sensors; contact and friction where an end reaches the rail.
         let i_over_gap_max = p.bias_current_a / p.saturation_gap_m;
         let half_span = p.magnet_length_m / 2.0;
+        // All halves' attractions at once (laid out as arrays, vectorised), then their loads.
+        for (mi, mag) in v.magnets.iter().enumerate() {
+            let fr = &frames[v.bodies[mag.body].frame];
+            let [uf, ub] = mag.units;
+            let profile = magnet::GapProfile::through_sensors(
+                gap[uf],
+                gap[ub],
+                half_len,
+                mag.pull * fr.kappa / 2.0,
+            );
+            halves.set(2 * mi, x[l.current(uf)], &profile, 0.0, half_span);
+            halves.set(2 * mi + 1, x[l.current(ub)], &profile, -half_span, 0.0);
+        }
+        halves.attract(p.magnet_constant_nm2_per_a2, i_over_gap_max);
         for (mi, mag) in v.magnets.iter().enumerate() {
             let bm = mag.body;
             let fr = &frames[v.bodies[bm].frame];
@@ -517,14 +591,7 @@ impl<'a> GuidanceSystem<'a> {
                 .into_iter()
                 .enumerate()
             {
-                let (f, x_at) = magnet::distributed_attraction(
-                    p.magnet_constant_nm2_per_a2,
-                    x[l.current(u)],
-                    &profile,
-                    x0,
-                    x1,
-                    i_over_gap_max,
-                );
+                let (f, x_at) = (halves.force_n[2 * mi + k], halves.x_at[2 * mi + k]);
                 let nrm = normals[u];
                 let at = poses[bm].inertial_from_body(x_at, w);
                 loads.apply(
@@ -637,6 +704,49 @@ impl<'a> GuidanceSystem<'a> {
             contact_n: vec![[0.0; 2]; self.vehicle.magnets.len()],
             pendulum_lateral_m: vec![0.0; self.vehicle.pendulums.len()],
             limit_spring_n: vec![0.0; self.vehicle.pendulums.len()],
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The right-hand side dispatched at run time (AVX2 where the CPU has it) gives the
+    /// portable build's bits: on the arc, in the transition, with every state moved off its
+    /// rest value and the observation filled.
+    #[test]
+    fn the_avx2_build_gives_the_portable_bits() {
+        let v = Vehicle::parse(include_str!("../../data/vehicle/tr08.toml"), "tr08.toml").unwrap();
+        let line = Line::parse(
+            include_str!("../../data/line/jiading-curve.toml"),
+            "jiading-curve.toml",
+        )
+        .unwrap();
+        let speed = SpeedProfile::constant(60.0 / 3.6, 10.0).unwrap();
+        for s_front in [200.0, 300.0, 450.0] {
+            let sys = GuidanceSystem::new(
+                &v,
+                &line,
+                &speed,
+                Motion::Profile {
+                    s_front0_m: s_front,
+                },
+            );
+            let mut x = sys.nominal_state();
+            for (j, xj) in x.iter_mut().enumerate() {
+                // Small, different moves: 0.1-1 mm, mrad, mm/s, 0.1-1 A.
+                *xj += 1e-4 * ((j * 7919 % 23) as f64 - 11.0) / 11.0
+                    * (1.0 + 1e3 * (j >= 68) as u8 as f64);
+            }
+            let (mut a, mut b) = (vec![0.0; x.len()], vec![0.0; x.len()]);
+            let (mut oa, mut ob) = (sys.new_observation(), sys.new_observation());
+            sys.eval(1.0, &x, &mut a, Some(&mut oa));
+            sys.eval_portable(1.0, &x, &mut b, Some(&mut ob));
+            let bits = |d: &[f64]| d.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&a), bits(&b), "at {s_front} m");
+            assert_eq!(oa, ob, "observation at {s_front} m");
+            assert!(a.iter().all(|d| d.is_finite()) && a.iter().any(|d| *d != 0.0));
         }
     }
 }
