@@ -3,7 +3,11 @@
 //! wall times interleaved (median of 3), their ratio and the simulations the calibration
 //! needed. Target (#16): validate within 12 simulations' time.
 //!
-//! `cargo bench --bench validate`
+//! Then `validate --calibrate auto` on a synthetic 160 s run that is not the sample (the
+//! fig. 20 profile, five parameters off by 20-50 %, seed 7) against one simulation of that
+//! run, the same way. Target (#24): within 40 simulations' time, its diagnosis included.
+//!
+//! `cargo bench --bench validate` (`-- auto` for the second part alone)
 
 use std::path::Path;
 use std::process::Command;
@@ -31,9 +35,80 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
+/// The issue's case (#24) with another seed: aux spring, secondary damping, kv, magnet mass
+/// and primary damping off, a load split, a bus delay and five sensor offsets.
+const AUTO_TRUTH: &str = "bus_start_unix_s = 1765000000.0\ngap_noise_mm = 0.02\n\
+    current_noise_a = 0.05\nupdate_interval_ms = [100.0, 200.0]\nspeed_interval_ms = 100.0\n\
+    dropped_fraction = 0.02\nunit_delay_s = 0.2\nspikes = 8\nspike_mm = 2.0\n\
+    load_split = 0.03\n[parameters]\naux_spring_n_per_m = 180000\n\
+    secondary_damping_ns_per_m = 10400\nkv_v_s_per_m = 2400\nmagnet_mass_kg = 540\n\
+    primary_damping_ns_per_m = 30000\n[sensor_offset_mm]\nt1-rb = -0.8\nj1-rf = 0.5\n\
+    t3-lb = -0.4\nt3-rb = 0.7\nt2-lf = 0.3\n";
+
+fn auto(root: &Path, dir: &Path) {
+    let truth = dir.join("auto-truth.toml");
+    std::fs::write(&truth, AUTO_TRUTH).unwrap();
+    let log = dir.join("auto.log");
+    let synth = [
+        "synth",
+        "--profile",
+        "data/sample/fig20-profile.toml",
+        "--truth",
+        truth.to_str().unwrap(),
+        "--seed",
+        "7",
+        "--quiet",
+        "--out",
+    ];
+    run(root, &synth, &log);
+    let out = dir.join("auto-v");
+    let args = [
+        "validate",
+        log.to_str().unwrap(),
+        "--calibrate",
+        "auto",
+        "--quiet",
+        "--json",
+        "--out",
+    ];
+    // One simulation of the run before and after the validate (it takes a minute).
+    let measured = out.join("measured");
+    let mut simulate = Vec::new();
+    let (t, stdout) = run(root, &args, &out);
+    for k in 0..3 {
+        let sim = dir.join(format!("auto-s{k}"));
+        let a = [
+            "simulate",
+            "--speed-from",
+            measured.to_str().unwrap(),
+            "--quiet",
+            "--out",
+        ];
+        simulate.push(run(root, &a, &sim).0);
+    }
+    let s: serde_json::Value = serde_json::from_slice(&stdout).unwrap();
+    let sel = &s["selection"];
+    let one = median(simulate.clone());
+    println!(
+        "validate --calibrate auto on a synthetic 160 s run (seed 7): {t:.1} s; one simulation of the run {one:.3} s (runs {:?}): **auto = {:.1} simulations' time** (target <= 40, diagnosis included); simulations: selection {} (its diagnosis {}, each {:.0} % of the run), final calibration {}; chosen {}; verdict {}",
+        simulate.iter().map(|t| (t * 1000.0).round() / 1000.0).collect::<Vec<_>>(),
+        t / one,
+        sel["simulations"],
+        sel["diagnosis_simulations"],
+        sel["diagnosis_run_share"].as_f64().unwrap_or(1.0) * 100.0,
+        s["calibration"]["simulations"],
+        sel["chosen"],
+        s["verdict"]
+    );
+}
+
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let dir = tempfile::tempdir().unwrap();
+    if std::env::args().any(|a| a == "auto") {
+        auto(root, dir.path());
+        return;
+    }
     let (mut validate, mut simulate) = (Vec::new(), Vec::new());
     let mut summary = serde_json::Value::Null;
     for k in 0..3 {
@@ -69,4 +144,5 @@ fn main() {
         cal["simulations"],
         cal["iterations"]
     );
+    auto(root, dir.path());
 }

@@ -7,6 +7,10 @@
 //! -(J'Wr)/(J'WJ) and lowers the cost by (J'Wr)^2 / (2 J'WJ): the table ranks by that
 //! reduction. It is local (one linear step), so it says where to look, not what is true;
 //! `--calibrate NAME` then fits the parameter properly.
+//!
+//! The fit samples are the run's first half (by distance), so each simulation stops a second
+//! after the last of them ([`ModelSetup::simulate_until`]): the same fit residuals, bit for
+//! bit, for about half a run's time.
 
 use crate::calibrate::{fd_step, huber_cost, huber_weight, FitSamples, ModelSetup};
 use crate::CompareError;
@@ -35,7 +39,13 @@ pub struct Diagnosis {
     pub parameters: Vec<Sensitivity>,
     pub cost: f64,
     pub simulations: usize,
+    /// The share of the run each of its simulations covered.
+    pub run_share: f64,
 }
+
+/// How far past the last fit sample's instant a diagnosis run goes: a sample reads the trace
+/// between its two neighbours (50 Hz), and the solver's last step is cut to land on the end.
+const PAST_FIT_S: f64 = 1.0;
 
 /// The sensitivity table around the calibrated model (`calibrated`: its overrides).
 pub fn diagnose(
@@ -71,6 +81,13 @@ pub fn diagnose(
             (name.clone(), value, p.unit.clone())
         })
         .collect();
+    let until = fit
+        .fit_end_s(calibrated_run)
+        .map(|t| t + PAST_FIT_S)
+        .filter(|t| *t < setup.speed.t_end());
+    let run_share = until.map_or(1.0, |t| {
+        (t - setup.speed.t_start()) / (setup.speed.t_end() - setup.speed.t_start())
+    });
     let rows: Vec<Result<Option<Sensitivity>, CompareError>> = candidates
         .par_iter()
         .map(|(name, value, unit)| {
@@ -79,7 +96,7 @@ pub fn diagnose(
             o.retain(|(n, _)| n != name);
             o.push((name.clone(), value + h));
             // A step the model refuses (a parameter that must stay positive, say) is no lead.
-            let Ok(run) = setup.simulate(&o) else {
+            let Ok(run) = setup.simulate_until(&o, until) else {
                 return Ok(None);
             };
             let rp: Vec<f64> = fit
@@ -132,5 +149,6 @@ pub fn diagnose(
         simulations: candidates.len(),
         parameters,
         cost,
+        run_share,
     })
 }

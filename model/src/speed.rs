@@ -100,6 +100,19 @@ impl SpeedProfile {
         Ok(SpeedProfile { t, v, d })
     }
 
+    /// The profile up to `t_end_s`: its samples to the first at or after it, as they are (the
+    /// same `at` for every earlier `t`, bit for bit), so a run driven by it is the full run's
+    /// beginning (`simulate` steps identically until its last step).
+    pub fn until(&self, t_end_s: f64) -> SpeedProfile {
+        let n = self.t.partition_point(|&t| t < t_end_s).max(1) + 1;
+        let n = n.min(self.t.len());
+        SpeedProfile {
+            t: self.t[..n].to_vec(),
+            v: self.v[..n].to_vec(),
+            d: self.d[..n].to_vec(),
+        }
+    }
+
     pub fn t_start(&self) -> f64 {
         self.t[0]
     }
@@ -145,6 +158,34 @@ impl SpeedProfile {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A profile cut at `t` answers every earlier instant with the same bits, and still
+    /// reaches `t`.
+    #[test]
+    fn a_profile_until_t_is_the_profile_before_t() {
+        let samples: Vec<(f64, f64)> = (0..400)
+            .map(|k| (k as f64 * 0.1, (k as f64 * 0.037).sin().abs() * 7.0))
+            .collect();
+        let full = SpeedProfile::from_samples(&samples, 1.0).unwrap();
+        for cut in [0.0, 0.05, 12.3, 20.0, 39.9, 50.0] {
+            let part = full.until(cut);
+            assert!(
+                part.t_end() >= cut.min(full.t_end()),
+                "cut {cut}: ends {}",
+                part.t_end()
+            );
+            let mut t = -0.5;
+            while t < cut {
+                let (a, b) = (full.at(t), part.at(t));
+                assert_eq!(
+                    (a.0.to_bits(), a.1.to_bits(), a.2.to_bits()),
+                    (b.0.to_bits(), b.1.to_bits(), b.2.to_bits()),
+                    "cut {cut}, t {t}"
+                );
+                t += 0.0173;
+            }
+        }
+    }
 
     #[test]
     fn distance_is_the_exact_integral_of_linear_speed() {

@@ -1108,3 +1108,31 @@ fn a_common_sensor_offset_moves_only_the_readings() {
         "a difference of 0.7 mm moved the true gap by {moved:e} m"
     );
 }
+
+/// A run driven by its profile cut at `t` (`SpeedProfile::until`) is the full run's
+/// beginning, bit for bit, up to a second before the cut: what lets the diagnosis simulate
+/// only the fit half of a run.
+#[test]
+fn a_run_cut_short_is_the_full_runs_beginning() {
+    let v = tr08();
+    let line = jiading();
+    // A measured-like profile: 10 Hz samples, accelerating into the transition.
+    let samples: Vec<(f64, f64)> = (0..=300)
+        .map(|k| (k as f64 * 0.1, (k as f64 * 0.1 * 0.6).min(12.0)))
+        .collect();
+    let speed = SpeedProfile::from_samples(&samples, 0.5).unwrap();
+    let cfg = SimConfig::default();
+    let full = simulate(&v, &line, &speed, &cfg, |_| {}).unwrap();
+    let cut = 17.3;
+    let part = simulate(&v, &line, &speed.until(cut), &cfg, |_| {}).unwrap();
+    let mut compared = 0;
+    for (a, b) in full.samples.iter().zip(&part.samples) {
+        if a.t_s > cut - 1.0 {
+            break;
+        }
+        assert_eq!(a, b, "at t = {} s", a.t_s);
+        compared += 1;
+    }
+    assert!(compared > 800, "{compared} samples compared");
+    assert!(part.samples.len() < full.samples.len());
+}

@@ -2,9 +2,10 @@
 //!
 //! From the calibration of the named parameters (the load split by default), the diagnosis
 //! ranks every other parameter of the vehicle file by the robust cost a one-parameter step
-//! would remove (`diagnosis.rs`, one simulation each, once). The candidates are then tried in
-//! that order: each is added to the calibrated set and every unknown re-fitted jointly (MAP,
-//! `calibrate/step.rs`), starting from the previous estimate. A candidate is kept when
+//! would remove (`diagnosis.rs`, one simulation each to the end of the fit half, once). The
+//! candidates are then tried in that order: each is added to the calibrated set and every
+//! unknown re-fitted jointly (MAP, `calibrate/step.rs`), starting from the previous estimate
+//! (its model, in hand: not simulated again). A candidate is kept when
 //!
 //!   2 (C_before - C_after) / (s2 n / n_eff) > ln n_eff
 //!
@@ -62,7 +63,11 @@ pub struct Selection {
     /// The MAP objective of the base calibration, then after each kept parameter.
     pub costs: Vec<f64>,
     pub rule: String,
+    /// Simulations the selection ran, its diagnosis's among them, and the share of the run
+    /// each diagnosis simulation covered (it needs the fit half only).
     pub simulations: usize,
+    pub diagnosis_simulations: usize,
+    pub diagnosis_run_share: f64,
 }
 
 pub const RULE: &str = "a parameter is kept when 2 (cost before - cost after) / (s2 n / n_eff) > ln n_eff (a likelihood-ratio test with the BIC penalty at the effective sample size; s2 = max(1, 2 cost / (n - p))) and its posterior sigma is at most 0.7 of its prior; the diagnosis ranks the candidates once; the first that fails ends the search";
@@ -148,7 +153,17 @@ pub fn select(
                 )
             })
             .collect();
-        let next = calibrate(setup, &pairs, &trial, fit, None, &current.1, &mut progress)?;
+        // It starts from the current fit's model, which is the run in hand (the new parameter
+        // at its file value): not simulated again.
+        let next = calibrate(
+            setup,
+            &pairs,
+            &trial,
+            fit,
+            Some(current.2.clone()),
+            &current.1,
+            &mut progress,
+        )?;
         let after = objective(&next.0);
         let new = next
             .0
@@ -191,6 +206,8 @@ pub fn select(
             costs,
             rule: RULE.into(),
             simulations,
+            diagnosis_simulations: diagnosis.simulations,
+            diagnosis_run_share: diagnosis.run_share,
         },
         cal,
         values,

@@ -57,13 +57,31 @@ impl ModelSetup {
     /// Simulates with `overrides` applied on top of the setup's vehicle.
     /// Only the traces compare needs are kept, sample by sample.
     pub fn simulate(&self, overrides: &[(String, f64)]) -> Result<RunData, CompareError> {
+        self.simulate_until(overrides, None)
+    }
+
+    /// [`ModelSetup::simulate`] to `t_end_s` only, where given (before the run's end): the
+    /// full run's beginning, the same samples bit for bit ([`SpeedProfile::until`]).
+    pub fn simulate_until(
+        &self,
+        overrides: &[(String, f64)],
+        t_end_s: Option<f64>,
+    ) -> Result<RunData, CompareError> {
         let v = self.with_overrides(overrides)?;
+        let part;
+        let speed = match t_end_s {
+            Some(t) if t < self.speed.t_end() => {
+                part = self.speed.until(t);
+                &part
+            }
+            _ => &self.speed,
+        };
         let mut traces = crate::run_data::SimTraces::new(&v);
         self.simulations.fetch_add(1, Ordering::Relaxed);
         guidance_model::simulate_streamed(
             &v,
             &self.line,
-            &self.speed,
+            speed,
             &self.config,
             |_| {},
             |s| traces.push(&s),
@@ -169,6 +187,17 @@ impl<'a> FitSamples<'a> {
     fn times_for(&self, run: &RunData) -> Vec<Option<f64>> {
         let m = crate::align::TimeMap::new(self.measured, run, self.lag_s);
         self.samples.iter().map(|f| m.sim_time(f.t_s)).collect()
+    }
+
+    /// The latest simulated instant a fit sample (not held out) reads in `run`: a run that
+    /// ends a little after it gives every fit residual.
+    pub fn fit_end_s(&self, run: &RunData) -> Option<f64> {
+        self.times_for(run)
+            .iter()
+            .zip(&self.samples)
+            .filter(|(_, f)| !f.held_out)
+            .filter_map(|(t, _)| *t)
+            .reduce(f64::max)
     }
 
     pub fn residuals(&self, run: &RunData) -> Vec<f64> {

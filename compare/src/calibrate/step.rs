@@ -182,6 +182,11 @@ pub const MAX_JACOBIANS: usize = 3;
 /// objective, the Jacobian taken again (up to [`MAX_JACOBIANS`] in all) where the linear
 /// model forecast a step badly. The covariance is the data's (Newey-West, model error,
 /// jackknife, misfit ratio, split half) joined with the priors' information.
+///
+/// Each step is simulated beside the candidate a refusal of it would try next (the second
+/// core is idle otherwise): a refused step then costs no round of its own. The search, and
+/// every number it gives, are those of one step at a time; the extra simulation is wasted
+/// where the step is taken.
 pub fn calibrate(
     setup: &ModelSetup,
     pairs: &[(String, String, f64, f64)],
@@ -357,6 +362,10 @@ pub fn calibrate(
             }
         ))
     };
+    // The candidate the search will try next if the step being simulated is refused, already
+    // simulated beside it (its run, or `None` where the model refused it): a step is one
+    // simulation, so the second core would otherwise wait.
+    let mut speculated: Option<(Vec<f64>, Option<RunData>)> = None;
     for it in 0..MAX_STEPS {
         iterations = it + 1;
         // The trust region: no named parameter moves more than `radius` prior widths a step;
@@ -401,8 +410,46 @@ pub fn calibrate(
             break;
         }
         progress(&format!("calibration: step {iterations}"));
+        // What the refusal branch below would try next, from the same Jacobian: the damping
+        // grown fourfold and the trust region cut to a quarter, unless it would stop or take
+        // the Jacobian again instead.
+        let if_refused = || -> Option<Vec<f64>> {
+            let radius2 = 0.25 * radius.min(widest(&delta));
+            let refused = refused_in_a_row + 1;
+            if radius2 < TRUST_RADIUS_MIN
+                || refused >= MAX_REFUSED
+                || (refused == 2 && stale && jacobians < max_jacobians)
+                || it + 1 >= MAX_STEPS
+            {
+                return None;
+            }
+            let mut lambda2 = lambda * 4.0;
+            for _ in 0..30 {
+                let (d, _) = irls_step_map(&jac, &r, &map_prior, &theta, lambda2)?;
+                if widest(&d) <= radius2 {
+                    return Some((0..p).map(|j| theta[j] + d[j]).collect());
+                }
+                lambda2 = (4.0 * lambda2).max(1.0);
+            }
+            None
+        };
+        let same = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
         // A step the model refuses (a mass below 0, say) is a step refused.
-        let tried = setup.simulate(&overrides(&cand)).ok().map(|run_c| {
+        let run_of_cand = match speculated.take() {
+            Some((c, run)) if same(&c, &cand) => run,
+            _ => match if_refused() {
+                Some(next) => {
+                    let (run, run_next) = rayon::join(
+                        || setup.simulate(&overrides(&cand)).ok(),
+                        || setup.simulate(&overrides(&next)).ok(),
+                    );
+                    speculated = Some((next, run_next));
+                    run
+                }
+                None => setup.simulate(&overrides(&cand)).ok(),
+            },
+        };
+        let tried = run_of_cand.map(|run_c| {
             let r_all_c = fit.residuals(&run_c);
             let r_c = rows(&r_all_c, &fit_rows);
             (run_c, r_all_c, r_c)
@@ -412,6 +459,7 @@ pub fn calibrate(
         });
         if gain >= 0.0 {
             let (run_c, r_all_c, r_c) = tried.expect("simulated");
+            speculated = None;
             refused_in_a_row = 0;
             theta = cand;
             run = run_c;
