@@ -46,6 +46,9 @@ enum Command {
     Campaign(cmd::campaign::Args),
     /// Friction risk: every magnet end's closest gap, measured, inferred and predicted at higher speeds.
     Risk(cmd::risk::Args),
+    /// Check controller data live against the friction risk: follow a growing log (or read a
+    /// SocketCAN bus), alert on magnet end gaps, write a live run directory.
+    Watch(cmd::watch::Args),
     /// Score one signal against another with every metric (RMSE, fit %, Theil, ISO 18571).
     Score(cmd::compare::ScoreArgs),
     /// Write measured and simulated runs into one MCAP file for replay in Foxglove.
@@ -78,6 +81,7 @@ fn main() {
         Command::ExportMcap(a) => cmd::export::run(a),
         Command::Compare(a) => cmd::compare::run(a, &progress),
         Command::Score(a) => cmd::compare::score(a),
+        Command::Watch(a) => cmd::watch::run(a, &progress),
         Command::Risk(a) => cmd::risk::run(a, &progress),
         Command::Validate(a) => cmd::compare::validate(a, &progress),
         Command::Campaign(a) => cmd::campaign::run(a, &progress),

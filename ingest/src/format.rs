@@ -106,7 +106,7 @@ fn read_log_head(path: &Path, compression: Option<Compression>) -> Result<Vec<u8
     Ok(head)
 }
 
-fn detect_head(head: &[u8], p: &str) -> Result<LogFormat, IngestError> {
+pub(crate) fn detect_head(head: &[u8], p: &str) -> Result<LogFormat, IngestError> {
     let p = p.to_string();
     if head.iter().all(|b| b.is_ascii_whitespace()) {
         return Err(IngestError::Empty { path: p });

@@ -137,6 +137,7 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
         inputs,
         header_start_ns: asc_start,
         unit_view_note: job.unit_view_note,
+        live: None,
     };
     Ok(c.finish(dir, facts)?)
 }

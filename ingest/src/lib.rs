@@ -17,6 +17,7 @@ pub mod decode;
 pub mod format;
 pub mod frame;
 pub mod ingest_run;
+pub mod lines;
 #[cfg(target_os = "linux")]
 pub mod live;
 pub mod mcap_export;

@@ -94,6 +94,8 @@ pub struct LogFacts<'a> {
     pub header_start_ns: Option<i64>,
     /// Why there is no unit view, if there is none.
     pub unit_view_note: Option<&'a str>,
+    /// A live run (`guidance watch`): how far it got, for the manifest.
+    pub live: Option<guidance_run::LiveDetails>,
 }
 
 pub struct MeasuredRun<'a> {
@@ -118,13 +120,50 @@ impl<'a> MeasuredRun<'a> {
         map: Option<&'a UnitMap>,
         dir: &RunDirWriter,
     ) -> Result<Self, RunDirError> {
+        Self::create_as(db, map, dir, false)
+    }
+
+    /// As [`create`](Self::create), a run directory read while it is written (`guidance
+    /// watch`, into [`RunDirWriter::live`]): after every [`checkpoint`](Self::checkpoint)
+    /// each table holds every record so far and the manifest says how far it got.
+    pub fn create_live(
+        db: &'a Database,
+        map: Option<&'a UnitMap>,
+        dir: &RunDirWriter,
+    ) -> Result<Self, RunDirError> {
+        Self::create_as(db, map, dir, true)
+    }
+
+    fn create_as(
+        db: &'a Database,
+        map: Option<&'a UnitMap>,
+        dir: &RunDirWriter,
+        live: bool,
+    ) -> Result<Self, RunDirError> {
+        let table = |file: &str| dir.path(file);
         Ok(MeasuredRun {
             db,
             buses: BusNames::default(),
-            frames: Table::create(&dir.path(files::FRAMES), FrameColumns::default())?,
-            signals: MessageTables::create(dir.partial(), message_columns(db))?,
-            rejects: Table::create(&dir.path(files::REJECTS), RejectColumns::default())?,
-            unit_view: map.map(|m| UnitChannels::create(m, dir)).transpose()?,
+            frames: if live {
+                Table::create_live(&table(files::FRAMES), FrameColumns::default())?
+            } else {
+                Table::create(&table(files::FRAMES), FrameColumns::default())?
+            },
+            signals: if live {
+                MessageTables::create_live(dir.partial(), message_columns(db))?
+            } else {
+                MessageTables::create(dir.partial(), message_columns(db))?
+            },
+            rejects: if live {
+                Table::create_live(&table(files::REJECTS), RejectColumns::default())?
+            } else {
+                Table::create(&table(files::REJECTS), RejectColumns::default())?
+            },
+            unit_view: match map {
+                Some(m) if live => Some(UnitChannels::create_live(m, dir)?),
+                Some(m) => Some(UnitChannels::create(m, dir)?),
+                None => None,
+            },
             decoded: Vec::with_capacity(64),
             counts: IngestCounts::default(),
             undecoded: [0; 5],
@@ -219,6 +258,33 @@ impl<'a> MeasuredRun<'a> {
         Ok(())
     }
 
+    /// A live run's flush: every table's rows so far published whole, then the manifest with
+    /// the counts of what they hold (`facts.live` says the run is cut here until the next).
+    pub fn checkpoint(&mut self, dir: &RunDirWriter, facts: &LogFacts) -> Result<(), RunDirError> {
+        self.flush()?;
+        self.rejects.flush()?;
+        self.signals.flush(self.buses.names())?;
+        if let Some(view) = self.unit_view.as_ref() {
+            self.take_view_counts(view.counts());
+        }
+        self.take_undecoded();
+        let (m, _, _) = manifest(&self.counts, &self.buses, self.t0_ns, self.t_last_ns, facts);
+        dir.write_manifest(&m)
+    }
+
+    fn take_view_counts(&mut self, v: crate::unit_channels::UnitViewCounts) {
+        self.counts.unit_samples = v.unit_samples;
+        self.counts.speed_samples = v.speed_samples;
+        self.counts.lost_frames = v.lost_frames;
+        self.counts.lost_frames_per_unit = v.lost_frames_per_unit;
+    }
+
+    fn take_undecoded(&mut self) {
+        for (i, why) in Undecoded::ALL.iter().enumerate() {
+            self.counts.undecoded.insert(why.code(), self.undecoded[i]);
+        }
+    }
+
     /// Closes every table, writes the manifest and puts the run directory in place.
     pub fn finish(
         mut self,
@@ -226,32 +292,55 @@ impl<'a> MeasuredRun<'a> {
         facts: LogFacts,
     ) -> Result<IngestSummary, RunDirError> {
         self.flush()?;
+        self.take_undecoded();
+        if let Some(view) = self.unit_view.take() {
+            let v = view.finish(&dir)?;
+            self.take_view_counts(v);
+        }
         self.rejects.finish()?;
         self.frames.finish()?;
         self.signals.finish(self.buses.names())?;
-        for (i, why) in Undecoded::ALL.iter().enumerate() {
-            self.counts.undecoded.insert(why.code(), self.undecoded[i]);
-        }
-        if let Some(view) = self.unit_view.take() {
-            let v = view.finish(&dir)?;
-            self.counts.unit_samples = v.unit_samples;
-            self.counts.speed_samples = v.speed_samples;
-            self.counts.lost_frames = v.lost_frames;
-            self.counts.lost_frames_per_unit = v.lost_frames_per_unit;
-        }
+        let (m, start_unix_ns, t_last_s) = manifest(
+            &self.counts,
+            &self.buses,
+            self.t0_ns,
+            self.t_last_ns,
+            &facts,
+        );
+        dir.write_manifest(&m)?;
+        let out = dir.commit()?;
+        Ok(IngestSummary {
+            log: facts.log.display().to_string(),
+            format: facts.format,
+            out: out.display().to_string(),
+            counts: self.counts,
+            t_last_s,
+            start_unix_ns,
+        })
+    }
+}
+
+/// The manifest of what the tables hold, with the run's absolute start and last time.
+fn manifest(
+    c: &IngestCounts,
+    buses: &BusNames,
+    t0_ns: Option<i64>,
+    t_last_ns: i64,
+    facts: &LogFacts,
+) -> (Manifest, Option<i64>, f64) {
+    {
         let start_unix_ns = match facts.format {
-            LogFormat::Candump | LogFormat::Mcap => self.t0_ns,
+            LogFormat::Candump | LogFormat::Mcap => t0_ns,
             LogFormat::Asc | LogFormat::Blf | LogFormat::Mf4 | LogFormat::Trc => {
-                facts.header_start_ns.and(self.t0_ns)
+                facts.header_start_ns.and(t0_ns)
             }
         };
-        let t_last_s = match self.t0_ns {
-            Some(t0) => seconds_since(t0, self.t_last_ns),
+        let t_last_s = match t0_ns {
+            Some(t0) => seconds_since(t0, t_last_ns),
             None => 0.0,
         };
-        let c = &self.counts;
         let mut m = Manifest::new(RunKind::Measured);
-        m.inputs = facts.inputs;
+        m.inputs = facts.inputs.clone();
         m.start_unix_ns = start_unix_ns;
         m.t_last_s = t_last_s;
         for (k, v) in [
@@ -272,25 +361,17 @@ impl<'a> MeasuredRun<'a> {
         let by_code =
             |m: &BTreeMap<&'static str, u64>| m.iter().map(|(k, v)| (k.to_string(), *v)).collect();
         let details = MeasuredDetails {
-            buses: self.buses.names().to_vec(),
+            buses: buses.names().to_vec(),
             format: facts.format.name().into(),
             compression: facts.compression.map(|c| c.name().to_string()),
             lost_frames_per_unit: c.lost_frames_per_unit.clone(),
             rejects_by_reason: by_code(&c.rejects_by_reason),
             undecoded_by_reason: by_code(&c.undecoded),
             unit_view: facts.unit_view_note.map(str::to_string),
+            live: facts.live.clone(),
         };
         m.details = serde_json::to_value(&details).expect("measured details are plain data");
-        dir.write_manifest(&m)?;
-        let out = dir.commit()?;
-        Ok(IngestSummary {
-            log: facts.log.display().to_string(),
-            format: facts.format,
-            out: out.display().to_string(),
-            counts: self.counts,
-            t_last_s,
-            start_unix_ns,
-        })
+        (m, start_unix_ns, t_last_s)
     }
 }
 

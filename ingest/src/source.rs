@@ -158,7 +158,7 @@ impl FrameSource for TextLines {
 }
 
 /// A line that fails to parse and is not UTF-8 is reported as such: the clearer reason.
-fn utf8_reason(mut r: Reject, text: &[u8]) -> Reject {
+pub(crate) fn utf8_reason(mut r: Reject, text: &[u8]) -> Reject {
     if std::str::from_utf8(text).is_err() {
         r.kind = RejectKind::NotUtf8;
         r.detail = "line is not UTF-8 text".into();

@@ -49,6 +49,8 @@ pub struct RunDirWriter {
     target: PathBuf,
     partial: PathBuf,
     committed: bool,
+    /// Written in place, as it grows ([`live`](Self::live)).
+    live: bool,
 }
 
 impl RunDirWriter {
@@ -75,6 +77,22 @@ impl RunDirWriter {
             target: target.to_path_buf(),
             partial,
             committed: false,
+            live: false,
+        })
+    }
+
+    /// A directory output read while it is written (`guidance watch`): an empty directory with
+    /// the marker is swapped in at once (replacing, as [`create`](Self::create) would, only a
+    /// guidance output), and files are then written into the target itself; the manifest is
+    /// replaced by rename. [`commit`](Self::commit) has nothing left to move.
+    pub fn live(target: &Path) -> Result<Self, RunDirError> {
+        let empty = RunDirWriter::create(target)?;
+        let target = empty.commit()?;
+        Ok(RunDirWriter {
+            partial: target.clone(),
+            target,
+            committed: true,
+            live: true,
         })
     }
 
@@ -86,6 +104,14 @@ impl RunDirWriter {
     /// Writes the run's `manifest.json`.
     pub fn write_manifest(&self, m: &crate::Manifest) -> Result<(), RunDirError> {
         let path = self.path(crate::files::MANIFEST);
+        if self.live {
+            // Readers of a live directory see the old manifest or the new one, whole.
+            let tmp = self.path(&format!(".manifest.json.live-{}", std::process::id()));
+            m.write(&tmp)
+                .map_err(|e| RunDirError::io(&tmp, "cannot write manifest", e))?;
+            return std::fs::rename(&tmp, &path)
+                .map_err(|e| RunDirError::io(&path, "cannot write manifest", e));
+        }
         m.write(&path)
             .map_err(|e| RunDirError::io(&path, "cannot write manifest", e))
     }
@@ -113,6 +139,9 @@ impl RunDirWriter {
     /// new in one step and removed after, so a kill at any point leaves one whole output under
     /// the target name (the next run into the same parent removes the leftover).
     pub fn commit(mut self) -> Result<PathBuf, RunDirError> {
+        if self.live {
+            return Ok(self.target.clone());
+        }
         // Two runs into one target may race: whoever installs second replaces the first
         // (a guidance output) whole; retried a few times in case the target comes and goes.
         for _ in 0..8 {

@@ -4,9 +4,11 @@
 //! so any two runs can be compared. This crate is the only place that knows file names,
 //! column names and how a directory is written (under a temporary name, renamed when whole).
 
+pub mod alerts_table;
 pub mod campaign_tables;
 pub mod dir;
 pub mod frames_table;
+mod live_file;
 pub mod manifest;
 pub mod message_tables;
 pub mod model_tables;
@@ -15,6 +17,7 @@ pub mod rejects_table;
 pub mod row_group;
 pub mod table;
 
+pub use alerts_table::{read_alerts, AlertColumns, AlertRow};
 pub use campaign_tables::{
     campaign_files, write_campaign_tables, CampaignFitRow, CampaignOffsetRow, CampaignRunRow,
 };
@@ -24,8 +27,8 @@ pub use dir::{
 };
 pub use frames_table::{read_frames, FrameColumns, FrameRow, StoredFrame};
 pub use manifest::{
-    portable_path, HashingReader, InputFile, InputRole, Manifest, MeasuredDetails, RunKind,
-    SegmentRecord, SimulatedDetails, SpeedSource,
+    portable_path, HashingReader, InputFile, InputRole, LiveDetails, LiveState, Manifest,
+    MeasuredDetails, RunKind, SegmentRecord, SimulatedDetails, SpeedSource,
 };
 pub use message_tables::{MessageColumns, MessageTables, SignalCell};
 pub use model_tables::{BodyColumns, BodyRow, EdgeColumns, EdgeRow, MagnetEnd};
@@ -35,8 +38,8 @@ pub use rejects_table::RejectColumns;
 pub use row_group::{RowGroup, Table};
 pub use table::{
     dict_column, f64_col, read_speed, read_table, read_units, speed_frame, str_values,
-    take_reserved, units_frame, vec_column, write_speed, write_table, NullableColumn, SpeedSample,
-    TableWriter, UnitColumns, UnitSample, UnitValues,
+    take_reserved, units_frame, vec_column, write_speed, write_table, NullableColumn, SpeedColumns,
+    SpeedSample, TableWriter, UnitColumns, UnitSample, UnitValues,
 };
 
 /// File names inside a run directory.
@@ -50,4 +53,6 @@ pub mod files {
     pub const BODIES: &str = "bodies.parquet";
     pub const EDGES: &str = "edges.parquet";
     pub const MANIFEST: &str = "manifest.json";
+    /// `guidance watch`'s alerts.
+    pub const ALERTS: &str = "alerts.parquet";
 }

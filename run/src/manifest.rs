@@ -216,6 +216,31 @@ pub struct MeasuredDetails {
     /// Why there is no unit view (a DBC without a unit map), if there is none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub unit_view: Option<String>,
+    /// A run written as it was followed (`guidance watch`): whether it closed or was cut.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub live: Option<LiveDetails>,
+}
+
+/// How a live run directory (`guidance watch`) ended. Every flush writes the manifest as
+/// `cut` (what it is should the watch be killed before the next); a clean close as `closed`.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct LiveDetails {
+    pub state: LiveState,
+    /// Flushes so far, and the interval between them (s).
+    pub flushes: u64,
+    pub flush_interval_s: f64,
+    /// Wall-clock time of this flush, ns since the Unix epoch.
+    pub flushed_unix_ns: i64,
+}
+
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum LiveState {
+    /// Written at a flush: the run ends here if nothing follows (the watch was killed).
+    #[default]
+    Cut,
+    /// Closed cleanly (end of input, Ctrl-C, SIGTERM): every table holds every row.
+    Closed,
 }
 
 /// What made a run directory.

@@ -193,6 +193,9 @@ pub struct MessageTables {
     buffered: usize,
     tx: Option<SyncSender<(usize, DataFrame)>>,
     worker: Option<std::thread::JoinHandle<Result<(), RunDirError>>>,
+    /// Live tables (`guidance watch`): written on the caller's thread, each whole after every
+    /// flush; created as their messages first flush.
+    live: Option<Vec<Option<crate::live_file::LiveParquet>>>,
     scratch: Vec<Option<(f64, Option<i64>)>>,
 }
 
@@ -243,8 +246,31 @@ impl MessageTables {
             buffered: 0,
             tx: Some(tx),
             worker: Some(worker),
+            live: None,
             scratch: Vec::new(),
         })
+    }
+
+    /// As [`create`](Self::create), live tables: each file reads back whole with every row
+    /// flushed so far (see [`flush`](Self::flush)).
+    pub fn create_live(run: &Path, messages: Vec<MessageColumns>) -> Result<Self, RunDirError> {
+        let dir = run.join(SIGNALS_DIR);
+        std::fs::create_dir_all(&dir)
+            .map_err(|e| RunDirError::io(&dir, "cannot create the signals folder", e))?;
+        Ok(MessageTables {
+            dir,
+            live: Some(messages.iter().map(|_| None).collect()),
+            tables: messages.into_iter().map(Table::new).collect(),
+            buffered: 0,
+            tx: None,
+            worker: None,
+            scratch: Vec::new(),
+        })
+    }
+
+    /// Every buffered row into its table's file (for live tables: published).
+    pub fn flush(&mut self, bus_names: &[String]) -> Result<(), RunDirError> {
+        self.flush_all(bus_names)
     }
 
     /// One decoded frame of message `message` (its DBC index).
@@ -298,6 +324,12 @@ impl MessageTables {
             message: e.to_string(),
         })?;
         self.buffered -= rows;
+        if let Some(live) = self.live.as_mut() {
+            if live[m].is_none() {
+                live[m] = Some(crate::live_file::LiveParquet::create(&path, df.schema())?);
+            }
+            return live[m].as_mut().expect("created").append(&df);
+        }
         let sent = self.tx.as_ref().map(|tx| tx.send((m, df)).is_ok());
         if sent != Some(true) {
             self.join()?;

@@ -18,8 +18,8 @@ use std::fs::File;
 
 /// A Parquet file written row group by row group, each column in the encoding chosen for its
 /// type (polars' DataFrame writer offers dictionary-or-plain only and decides per batch).
-pub(crate) struct ParquetTable {
-    file: FileWriter<File>,
+pub(crate) struct ParquetTable<W: std::io::Write = File> {
+    file: FileWriter<W>,
     encodings: Vec<Vec<Encoding>>,
     fields: Vec<ParquetType>,
     options: WriteOptions,
@@ -47,8 +47,8 @@ fn encoding_for(dtype: &ArrowDataType) -> Encoding {
     }
 }
 
-impl ParquetTable {
-    pub(crate) fn create(file: File, schema: &Schema) -> PolarsResult<Self> {
+impl<W: std::io::Write> ParquetTable<W> {
+    pub(crate) fn create(file: W, schema: &Schema) -> PolarsResult<Self> {
         let arrow = schema.to_arrow(CompatLevel::newest());
         let encodings = arrow
             .iter_values()
@@ -148,6 +148,15 @@ impl ParquetTable {
 
     pub(crate) fn finish(mut self) -> PolarsResult<()> {
         self.file.end(None).map(|_| ())
+    }
+
+    /// Closes the file and hands back the writer with the footer it wrote (the live tables
+    /// splice a row group encoded alone into a file of their own).
+    pub(crate) fn finish_with_metadata(
+        mut self,
+    ) -> PolarsResult<(W, polars_parquet::parquet::metadata::ThriftFileMetadata)> {
+        self.file.end(None)?;
+        Ok(self.file.into_inner_and_metadata())
     }
 }
 

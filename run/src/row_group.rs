@@ -39,6 +39,23 @@ impl<C: RowGroup> Table<C> {
         })
     }
 
+    /// As [`create`](Self::create), a live table: after every [`flush`](Self::flush) the file
+    /// holds every row flushed so far and reads back whole (`guidance watch`).
+    pub fn create_live(path: &Path, mut columns: C) -> Result<Self, RunDirError> {
+        let shown = path.display().to_string();
+        let schema = columns
+            .take_frame()
+            .map_err(|e| parquet_error(&shown, e))?
+            .schema()
+            .as_ref()
+            .clone();
+        Ok(Table {
+            columns,
+            writer: TableWriter::create_live(path, &schema)?,
+            path: shown,
+        })
+    }
+
     pub fn columns(&mut self) -> &mut C {
         &mut self.columns
     }

@@ -9,11 +9,14 @@ use std::fs::File;
 use std::path::Path;
 
 /// Writes a table batch by batch on a thread of its own, so decoding and Parquet encoding
-/// overlap; one batch in flight at most keeps memory bounded.
+/// overlap; one batch in flight at most keeps memory bounded. A live table
+/// ([`create_live`](Self::create_live)) is written on the caller's thread instead, each batch
+/// published whole before `write` returns.
 pub struct TableWriter {
     path: String,
     tx: Option<std::sync::mpsc::SyncSender<DataFrame>>,
     worker: Option<std::thread::JoinHandle<Result<(), RunDirError>>>,
+    live: Option<crate::live_file::LiveParquet>,
     rows: u64,
 }
 
@@ -42,6 +45,19 @@ impl TableWriter {
             path: p,
             tx: Some(tx),
             worker: Some(worker),
+            live: None,
+            rows: 0,
+        })
+    }
+
+    /// A table read while it is written: the file at `path` is whole after every
+    /// [`write`](Self::write) (see `live_file.rs`).
+    pub fn create_live(path: &Path, schema: &Schema) -> Result<Self, RunDirError> {
+        Ok(TableWriter {
+            path: path.display().to_string(),
+            tx: None,
+            worker: None,
+            live: Some(crate::live_file::LiveParquet::create(path, schema)?),
             rows: 0,
         })
     }
@@ -64,6 +80,9 @@ impl TableWriter {
             return Ok(());
         }
         self.rows += df.height() as u64;
+        if let Some(live) = self.live.as_mut() {
+            return live.append(df);
+        }
         // Columns are shared, so the clone is cheap. A closed channel means the thread stopped
         // on an error: report that one.
         let sent = self.tx.as_ref().map(|tx| tx.send(df.clone()).is_ok());
@@ -304,6 +323,40 @@ pub fn speed_frame(rows: &[SpeedSample]) -> PolarsResult<DataFrame> {
             ),
         ],
     )
+}
+
+/// Column buffers of `speed.parquet`, for a table written as it grows (`guidance watch`).
+#[derive(Default)]
+pub struct SpeedColumns {
+    t_s: Vec<f64>,
+    speed_mps: Vec<f64>,
+    distance_m: NullableColumn<f64>,
+}
+
+impl SpeedColumns {
+    pub fn push(&mut self, s: &SpeedSample) {
+        self.t_s.push(s.t_s);
+        self.speed_mps.push(s.speed_mps);
+        self.distance_m.push(s.distance_m);
+    }
+}
+
+impl RowGroup for SpeedColumns {
+    fn rows(&self) -> usize {
+        self.t_s.len()
+    }
+
+    fn take_frame(&mut self) -> PolarsResult<DataFrame> {
+        let n = self.t_s.len();
+        DataFrame::new(
+            n,
+            vec![
+                vec_column::<Float64Type>("t_s", take_reserved(&mut self.t_s)),
+                vec_column::<Float64Type>("speed_mps", take_reserved(&mut self.speed_mps)),
+                self.distance_m.take::<Float64Type>("distance_m"),
+            ],
+        )
+    }
 }
 
 /// Writes `speed.parquet` whole (a run's speed is small: one row per speed message).

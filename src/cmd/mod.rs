@@ -6,3 +6,4 @@ pub mod live;
 pub mod risk;
 pub mod simulate;
 pub mod synth;
+pub mod watch;

@@ -14,6 +14,7 @@ mod risk_cli;
 mod simulate_cli;
 mod synth_cli;
 mod validate_cli;
+mod watch_cli;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

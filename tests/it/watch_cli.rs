@@ -1,0 +1,437 @@
+//! `guidance watch`: a synthetic run appended to a file as a logger would write it, followed
+//! live. The model's crossing of the clearance comes from `guidance simulate`'s edge table,
+//! not from watch's code.
+
+use crate::{guidance, repo, stderr};
+use std::io::{BufRead, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+fn bin() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_guidance"));
+    c.current_dir(repo());
+    c
+}
+
+fn ok(args: &[&str]) {
+    let o = guidance(args);
+    assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+}
+
+/// Files shared by the tests: made once per test binary, kept for its life.
+struct Shared {
+    _dir: tempfile::TempDir,
+    /// `validate`'s calibration of the 25 km/h sample (the vehicle's sensor offsets).
+    calibration: PathBuf,
+    /// A synthetic run of the same vehicle stepped up to 75 km/h through the curve.
+    run75: PathBuf,
+    /// The model's end gaps over that run: `guidance simulate` driven by its measured speed,
+    /// with the calibration's parameters.
+    edges75: PathBuf,
+}
+
+fn shared() -> &'static Shared {
+    static S: OnceLock<Shared> = OnceLock::new();
+    S.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let d = |n: &str| dir.path().join(n).display().to_string();
+        ok(&[
+            "validate",
+            "data/sample/fig20.log",
+            "--out",
+            &d("v20"),
+            "--quiet",
+        ]);
+        let calibration = dir.path().join("v20/calibration.json");
+        ok(&[
+            "synth",
+            "--profile",
+            "data/sample/run75-profile.toml",
+            "--truth",
+            "data/sample/fig20-truth.toml",
+            "--seed",
+            "75",
+            "--out",
+            &d("run75.log"),
+        ]);
+        ok(&["ingest", &d("run75.log"), "--out", &d("m75")]);
+        let cal = crate::json(&calibration);
+        let mut args = vec![
+            "simulate".to_string(),
+            "--speed-from".into(),
+            d("m75"),
+            "--out".into(),
+            d("s75"),
+        ];
+        for (k, v) in cal["parameters"].as_object().unwrap() {
+            args.push("--set".into());
+            args.push(format!("{k}={}", v.as_f64().unwrap()));
+        }
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        ok(&args);
+        Shared {
+            calibration,
+            run75: dir.path().join("run75.log"),
+            edges75: dir.path().join("s75/edges.parquet"),
+            _dir: dir,
+        }
+    })
+}
+
+/// The first time the model's gap at `magnet`'s `end` falls below `mm`.
+fn model_crossing(edges: &Path, magnet: &str, end: &str, mm: f64) -> f64 {
+    use polars::prelude::*;
+    let df = ParquetReader::new(std::fs::File::open(edges).unwrap())
+        .finish()
+        .unwrap();
+    let s = |c: &str| {
+        df.column(c)
+            .unwrap()
+            .cast(&DataType::String)
+            .unwrap()
+            .str()
+            .unwrap()
+            .iter()
+            .map(|v| v.unwrap_or("").to_string())
+            .collect::<Vec<_>>()
+    };
+    let f = |c: &str| -> Vec<f64> {
+        df.column(c)
+            .unwrap()
+            .f64()
+            .unwrap()
+            .iter()
+            .map(|v| v.unwrap())
+            .collect()
+    };
+    let (mags, ends, t, gap) = (s("magnet"), s("end"), f("t_s"), f("gap_mm"));
+    (0..t.len())
+        .filter(|&k| mags[k] == magnet && ends[k] == end && gap[k] < mm)
+        .map(|k| t[k])
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// The candump log's lines with their timestamps (s).
+fn timed_lines(log: &Path) -> Vec<(f64, String)> {
+    std::fs::read_to_string(log)
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let t: f64 = l[1..l.find(')').unwrap()].parse().unwrap();
+            (t, format!("{l}\n"))
+        })
+        .collect()
+}
+
+/// Appends `lines` to `dst` as a logger would, `rate` times faster than their own timing, in
+/// writes of whatever has come due (a line may be cut between two writes).
+fn append_paced(lines: Vec<(f64, String)>, dst: PathBuf, rate: f64) -> std::thread::JoinHandle<()> {
+    std::thread::spawn(move || {
+        let mut f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&dst)
+            .unwrap();
+        let t0 = lines.first().map_or(0.0, |l| l.0);
+        let start = Instant::now();
+        let mut k = 0;
+        let mut carry = String::new();
+        while k < lines.len() {
+            let due = start.elapsed().as_secs_f64() * rate + t0;
+            let mut chunk = std::mem::take(&mut carry);
+            while k < lines.len() && lines[k].0 <= due {
+                chunk.push_str(&lines[k].1);
+                k += 1;
+            }
+            // Half of the last line now, the rest with the next write: a partial line waits.
+            if k < lines.len() && chunk.len() > 8 && k % 2 == 0 {
+                let cut = chunk.len() - 5;
+                carry = chunk.split_off(cut);
+            }
+            f.write_all(chunk.as_bytes()).unwrap();
+            f.flush().unwrap();
+            std::thread::sleep(Duration::from_millis(3));
+        }
+        f.write_all(carry.as_bytes()).unwrap();
+    })
+}
+
+fn spawn_watch(follow: &Path, out: &Path, extra: &[&str]) -> Child {
+    bin()
+        .arg("watch")
+        .arg("--follow")
+        .arg(follow)
+        .arg("--out")
+        .arg(out)
+        .arg("--json")
+        .args(extra)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("guidance watch starts")
+}
+
+fn alerts(stdout: &[u8]) -> Vec<serde_json::Value> {
+    stdout
+        .lines()
+        .map(|l| serde_json::from_str(&l.unwrap()).expect("each stdout line is a JSON alert"))
+        .collect()
+}
+
+fn first<'a>(
+    alerts: &'a [serde_json::Value],
+    kind: &str,
+    end: &str,
+) -> Option<&'a serde_json::Value> {
+    alerts.iter().find(|a| a["kind"] == kind && a["end"] == end)
+}
+
+/// The 75 km/h run appended at 10x its own time: t1-l front and t4-l back reach the
+/// clearance within 1 s of run time of where the model's end gap crosses it, and every alert
+/// line carries the fields it names.
+#[test]
+fn a_run_at_75_kmh_followed_live_alerts_the_ends_the_model_closes() {
+    let s = shared();
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("live.log");
+    let out = dir.path().join("watch");
+    let cal = s.calibration.display().to_string();
+    let child = spawn_watch(&log, &out, &["--calibration", &cal, "--idle-exit-s", "1.5"]);
+    let writer = append_paced(timed_lines(&s.run75), log.clone(), 10.0);
+    writer.join().unwrap();
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let alerts = alerts(&o.stdout);
+    for (end, magnet, k) in [
+        ("t1-l front", "t1-l", "front"),
+        ("t4-l back", "t4-l", "back"),
+    ] {
+        let model = model_crossing(&s.edges75, magnet, k, 3.0);
+        assert!(model.is_finite(), "the model's {end} never reaches 3 mm");
+        let a = first(&alerts, "clearance", end)
+            .unwrap_or_else(|| panic!("no clearance alert for {end}: {alerts:#?}"));
+        let t = a["t_s"].as_f64().unwrap();
+        eprintln!("{end}: clearance alert at {t:.3} s, the model crosses 3 mm at {model:.3} s");
+        assert!(
+            (t - model).abs() <= 1.0,
+            "{end}: alert at {t:.2} s, the model crosses 3 mm at {model:.2} s"
+        );
+        assert!(a["gap_mm"].as_f64().unwrap() < 3.0);
+        assert_eq!(a["clearance_mm"].as_f64(), Some(3.0));
+        assert!((a["speed_kmh"].as_f64().unwrap() - 75.0).abs() < 3.0, "{a}");
+        assert!(a["distance_m"].as_f64().unwrap() > 100.0);
+        // the log's own clock: the synthetic bus starts at 1765000000 s
+        let t_log = a["t_log_s"].as_f64().unwrap();
+        assert!(
+            (t_log - 1_765_000_000.0 - t).abs() < 1e-3,
+            "{t_log} against {t}"
+        );
+        // the watch band came first
+        let w = first(&alerts, "watch", end).expect("a watch alert before the clearance");
+        assert!(w["t_s"].as_f64().unwrap() <= t);
+    }
+    // No end that the model keeps clear is said to reach the clearance.
+    for a in alerts.iter().filter(|a| a["kind"] == "clearance") {
+        let end = a["end"].as_str().unwrap();
+        let (magnet, k) = end.split_once(' ').unwrap();
+        assert!(
+            model_crossing(&s.edges75, magnet, k, 3.3).is_finite(),
+            "{end}: a clearance alert where the model stays above 3.3 mm"
+        );
+    }
+    // The live run directory holds every frame and the alerts, closed cleanly.
+    let m = crate::json(&out.join("manifest.json"));
+    assert_eq!(m["details"]["live"]["state"], "closed");
+    assert_eq!(m["counts"]["frames"], 11089);
+    let back = guidance_run::read_alerts(&out.join("alerts.parquet")).unwrap();
+    assert_eq!(back.len(), alerts.len());
+}
+
+/// The 25 km/h sample (the paper's fig. 20 run): no end comes near the clearance.
+#[test]
+fn the_25_kmh_sample_raises_no_clearance_alert() {
+    let s = shared();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("watch");
+    let cal = s.calibration.display().to_string();
+    let o = spawn_watch(
+        &repo().join("data/sample/fig20.log"),
+        &out,
+        &["--calibration", &cal, "--idle-exit-s", "0.5"],
+    )
+    .wait_with_output()
+    .unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let alerts = alerts(&o.stdout);
+    assert!(
+        alerts
+            .iter()
+            .all(|a| a["kind"] != "clearance" && a["kind"] != "watch"),
+        "{alerts:#?}"
+    );
+    // it is the ordinary run directory ingest writes: the same units, row for row
+    let ingested = dir.path().join("ingested");
+    ok(&[
+        "ingest",
+        "data/sample/fig20.log",
+        "--out",
+        ingested.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        guidance_run::read_units(&out.join("units.parquet")).unwrap(),
+        guidance_run::read_units(&ingested.join("units.parquet")).unwrap()
+    );
+    assert_eq!(
+        guidance_run::read_speed(&out.join("speed.parquet")).unwrap(),
+        guidance_run::read_speed(&ingested.join("speed.parquet")).unwrap()
+    );
+}
+
+/// Killed mid-run: every table reads back to the last flush, which the manifest counts, and
+/// the manifest says the run was cut.
+#[test]
+fn a_watch_killed_mid_run_reads_back_to_its_last_flush() {
+    let s = shared();
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("live.log");
+    let out = dir.path().join("watch");
+    let mut child = spawn_watch(&log, &out, &["--flush-s", "0.3"]);
+    let writer = append_paced(timed_lines(&s.run75), log.clone(), 10.0);
+    // a few flushes in: the manifest has counted frames
+    let manifest = out.join("manifest.json");
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let frames = std::fs::read_to_string(&manifest)
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .and_then(|m| m["counts"]["frames"].as_u64())
+            .unwrap_or(0);
+        // past 5000 frames (about 30 s of run) the train is in the curve: `risk` takes it
+        if frames > 5000 {
+            break;
+        }
+        assert!(Instant::now() < deadline, "no flush with frames in 30 s");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    writer.join().unwrap();
+    let m = crate::json(&manifest);
+    assert_eq!(m["details"]["live"]["state"], "cut");
+    let count = |k: &str| m["counts"][k].as_u64().unwrap() as usize;
+    assert!(count("frames") < 11089, "killed before the end");
+    assert_eq!(
+        guidance_run::read_frames(&out.join("frames.parquet"))
+            .unwrap()
+            .len(),
+        count("frames")
+    );
+    assert_eq!(
+        guidance_run::read_units(&out.join("units.parquet"))
+            .unwrap()
+            .len(),
+        count("unit_samples")
+    );
+    assert_eq!(
+        guidance_run::read_speed(&out.join("speed.parquet"))
+            .unwrap()
+            .len(),
+        count("speed_samples")
+    );
+    guidance_run::read_alerts(&out.join("alerts.parquet")).unwrap();
+    // and the cut run is a run the other stages take
+    let o = guidance(&[
+        "risk",
+        out.to_str().unwrap(),
+        "--calibration",
+        s.calibration.to_str().unwrap(),
+        "--speeds",
+        "25,75",
+        "--out",
+        dir.path().join("risk").to_str().unwrap(),
+    ]);
+    assert!(matches!(o.status.code(), Some(0..=2)), "{}", stderr(&o));
+}
+
+/// SIGTERM closes the run directory cleanly (every row written, the manifest says closed).
+#[cfg(unix)]
+#[test]
+fn sigterm_closes_the_run_cleanly() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("watch");
+    let child = spawn_watch(&repo().join("data/sample/fig20.log"), &out, &[]);
+    let manifest = out.join("manifest.json");
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while std::fs::read_to_string(&manifest).map_or(true, |t| !t.contains("\"frames\": 27000")) {
+        assert!(Instant::now() < deadline, "the sample was not read in 30 s");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // SAFETY: a signal to the child this test started.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let m = crate::json(&manifest);
+    assert_eq!(m["details"]["live"]["state"], "closed");
+    assert_eq!(
+        guidance_run::read_frames(&out.join("frames.parquet"))
+            .unwrap()
+            .len(),
+        27000
+    );
+}
+
+/// A log truncated under the watch (copytruncate) and written again is read again from its
+/// start, with a `file_replaced` alert; a unit whose frames stop is `silent`.
+#[test]
+fn a_truncated_file_and_a_silent_unit_raise_their_alerts() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("live.log");
+    let out = dir.path().join("watch");
+    let lines = timed_lines(&repo().join("data/sample/fig20.log"));
+    // t2-rb (0x10B) stops sending 60 s into the run
+    let t0 = lines[0].0;
+    let quiet: Vec<(f64, String)> = lines
+        .iter()
+        .filter(|(t, l)| !(l.contains(" 10B#") && *t > t0 + 60.0))
+        .cloned()
+        .collect();
+    std::fs::write(&log, "").unwrap();
+    let child = spawn_watch(&log, &out, &["--idle-exit-s", "1.0"]);
+    let first: String = lines[..3000].iter().map(|l| l.1.as_str()).collect();
+    std::fs::write(&log, first).unwrap();
+    std::thread::sleep(Duration::from_millis(400));
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(&log)
+        .unwrap()
+        .set_len(0)
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(200));
+    let rest: String = quiet.iter().map(|l| l.1.as_str()).collect();
+    std::fs::OpenOptions::new()
+        .append(true)
+        .open(&log)
+        .unwrap()
+        .write_all(rest.as_bytes())
+        .unwrap();
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let alerts = alerts(&o.stdout);
+    let replaced: Vec<_> = alerts
+        .iter()
+        .filter(|a| a["kind"] == "file_replaced")
+        .collect();
+    assert_eq!(replaced.len(), 1, "{alerts:#?}");
+    assert!(replaced[0]["message"]
+        .as_str()
+        .unwrap()
+        .contains("truncated"));
+    let silent: Vec<_> = alerts.iter().filter(|a| a["kind"] == "silent").collect();
+    assert_eq!(silent.len(), 1, "{silent:#?}");
+    assert_eq!(silent[0]["unit"], "t2-rb");
+    // its last frame is a little after 60 s; silent within a second of it (5 of its intervals)
+    let t = silent[0]["t_s"].as_f64().unwrap();
+    assert!(t > 60.0 && t < 61.5, "silent at {t}");
+}

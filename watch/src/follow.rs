@@ -1,0 +1,233 @@
+//! A log read as it grows, like `tail -F`: complete lines as they arrive (a partial last line
+//! waits for its end), and a file that is truncated or replaced under its name is reopened from
+//! its start and said so.
+
+use sha2::{Digest, Sha256};
+use std::fs::File;
+use std::io::{Read, Seek, SeekFrom};
+use std::path::{Path, PathBuf};
+
+/// What one poll of the log found.
+#[derive(Debug, PartialEq)]
+pub enum Event {
+    /// Bytes arrived (their complete lines were handed over).
+    Grew,
+    /// Nothing new.
+    Idle,
+    /// The file under the name is not the one being read, or it was cut shorter than what was
+    /// read: it is read again from its start. Says which.
+    Replaced(&'static str),
+}
+
+/// Which file a name holds: device and inode where the system has them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct FileId(u64, u64);
+
+fn file_id(meta: &std::fs::Metadata) -> FileId {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        FileId(meta.dev(), meta.ino())
+    }
+    #[cfg(not(unix))]
+    {
+        // No stable file index in std elsewhere: the creation time tells a new file.
+        let created = meta
+            .created()
+            .ok()
+            .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+            .map_or(0, |d| d.as_nanos() as u64);
+        FileId(created, 0)
+    }
+}
+
+pub struct Follower {
+    path: PathBuf,
+    file: Option<(File, FileId)>,
+    /// Bytes read from the open file.
+    pos: u64,
+    /// A partial last line, waiting for its end.
+    pending: Vec<u8>,
+    /// The line number within the open file of the next line.
+    lineno: u64,
+    block: Vec<u8>,
+    hasher: Sha256,
+    bytes: u64,
+}
+
+impl Follower {
+    /// Follows `path`; it need not exist yet (it is opened when it appears).
+    pub fn new(path: &Path) -> Self {
+        Follower {
+            path: path.to_path_buf(),
+            file: None,
+            pos: 0,
+            pending: Vec::new(),
+            lineno: 0,
+            block: vec![0; 1 << 16],
+            hasher: Sha256::new(),
+            bytes: 0,
+        }
+    }
+
+    /// Whether a file is open (the log has appeared).
+    pub fn is_open(&self) -> bool {
+        self.file.is_some()
+    }
+
+    /// Every byte read so far, over every file followed: its count and sha256.
+    pub fn digest(&self) -> (u64, String) {
+        let d = self.hasher.clone().finalize();
+        (self.bytes, d.iter().map(|b| format!("{b:02x}")).collect())
+    }
+
+    /// Reads what is new and hands each complete line (without `\n`) to `line` with its line
+    /// number in its file; on reaching the end, checks whether the name still holds the file.
+    pub fn poll(&mut self, line: &mut dyn FnMut(&[u8], u64)) -> std::io::Result<Event> {
+        if self.file.is_none() && !self.open()? {
+            return Ok(Event::Idle);
+        }
+        let mut grew = false;
+        loop {
+            let (f, _) = self.file.as_mut().expect("open");
+            let n = f.read(&mut self.block)?;
+            if n == 0 {
+                break;
+            }
+            grew = true;
+            self.pos += n as u64;
+            self.bytes += n as u64;
+            self.hasher.update(&self.block[..n]);
+            self.split(n, line);
+            // Hand over what one block brought before reading on, so a long backlog does not
+            // hold back the first alerts.
+            if n < self.block.len() {
+                break;
+            }
+        }
+        if grew {
+            return Ok(Event::Grew);
+        }
+        self.check_name()
+    }
+
+    /// Splits the block's `n` bytes into lines after what was pending.
+    fn split(&mut self, n: usize, line: &mut dyn FnMut(&[u8], u64)) {
+        let mut rest = &self.block[..n];
+        while let Some(k) = memchr::memchr(b'\n', rest) {
+            self.lineno += 1;
+            if self.pending.is_empty() {
+                line(&rest[..k], self.lineno);
+            } else {
+                self.pending.extend_from_slice(&rest[..k]);
+                line(&self.pending, self.lineno);
+                self.pending.clear();
+            }
+            rest = &rest[k + 1..];
+        }
+        self.pending.extend_from_slice(rest);
+    }
+
+    /// At the end of the open file: the name may now hold another file, or a shorter one.
+    fn check_name(&mut self) -> std::io::Result<Event> {
+        let meta = match std::fs::metadata(&self.path) {
+            Ok(m) => m,
+            // Moved away and not yet replaced: keep the old file until a new one appears.
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Event::Idle),
+            Err(e) => return Err(e),
+        };
+        let (_, id) = self.file.as_ref().expect("open");
+        if file_id(&meta) != *id {
+            self.file = None;
+            self.open()?;
+            return Ok(Event::Replaced("replaced by another file"));
+        }
+        if meta.len() < self.pos {
+            let (f, _) = self.file.as_mut().expect("open");
+            f.seek(SeekFrom::Start(0))?;
+            self.restart();
+            return Ok(Event::Replaced("truncated"));
+        }
+        Ok(Event::Idle)
+    }
+
+    fn restart(&mut self) {
+        self.pos = 0;
+        self.pending.clear();
+        self.lineno = 0;
+    }
+
+    /// Opens the file at the name, if there is one.
+    fn open(&mut self) -> std::io::Result<bool> {
+        match File::open(&self.path) {
+            Ok(f) => {
+                let id = file_id(&f.metadata()?);
+                self.file = Some((f, id));
+                self.restart();
+                Ok(true)
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(false),
+            Err(e) => Err(e),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Write;
+
+    fn lines(f: &mut Follower) -> (Event, Vec<(String, u64)>) {
+        let mut got = Vec::new();
+        let ev = f
+            .poll(&mut |l, n| got.push((String::from_utf8_lossy(l).into_owned(), n)))
+            .unwrap();
+        (ev, got)
+    }
+
+    #[test]
+    fn partial_lines_wait_and_a_truncated_or_replaced_file_is_read_again() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("log");
+        let mut f = Follower::new(&p);
+        assert_eq!(lines(&mut f).0, Event::Idle, "not there yet");
+        let mut w = File::create(&p).unwrap();
+        w.write_all(b"one\ntw").unwrap();
+        assert_eq!(lines(&mut f), (Event::Grew, vec![("one".into(), 1)]));
+        assert_eq!(
+            lines(&mut f),
+            (Event::Idle, vec![]),
+            "the partial line waits"
+        );
+        w.write_all(b"o\nthree\n").unwrap();
+        assert_eq!(
+            lines(&mut f),
+            (Event::Grew, vec![("two".into(), 2), ("three".into(), 3)])
+        );
+        // cut shorter than what was read (copytruncate), then written again
+        w.set_len(0).unwrap();
+        drop(w);
+        let mut w = std::fs::OpenOptions::new().append(true).open(&p).unwrap();
+        w.write_all(b"a\n").unwrap();
+        assert_eq!(lines(&mut f), (Event::Replaced("truncated"), vec![]));
+        assert_eq!(lines(&mut f), (Event::Grew, vec![("a".into(), 1)]));
+        // replaced under its name by another file
+        let q = dir.path().join("log.new");
+        std::fs::write(&q, b"x\ny\n").unwrap();
+        std::fs::rename(&q, &p).unwrap();
+        assert_eq!(
+            lines(&mut f),
+            (Event::Replaced("replaced by another file"), vec![])
+        );
+        assert_eq!(
+            lines(&mut f),
+            (Event::Grew, vec![("x".into(), 1), ("y".into(), 2)])
+        );
+        let (bytes, sha) = f.digest();
+        assert_eq!(bytes, 14 + 2 + 4);
+        let mut h = Sha256::new();
+        h.update(b"one\ntwo\nthree\na\nx\ny\n");
+        let want: String = h.finalize().iter().map(|b| format!("{b:02x}")).collect();
+        assert_eq!(sha, want);
+    }
+}
