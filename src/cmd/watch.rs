@@ -37,6 +37,15 @@ pub struct Args {
     /// current speed by more than its uncertainty raises `worse_than_predicted`.
     #[arg(long, value_name = "RISK_DIR")]
     risk: Option<PathBuf>,
+    /// Serve the live channels over Foxglove's WebSocket protocol (e.g. 127.0.0.1:8765; port 0
+    /// picks a free one, said on stderr): a channel per unit, the speed, each end's margin, the
+    /// alerts as foxglove.Log.
+    #[arg(long, value_name = "HOST:PORT")]
+    foxglove: Option<String>,
+    /// Write the same channels to an MCAP file as they come (replaced only when guidance
+    /// wrote it).
+    #[arg(long, value_name = "FILE")]
+    mcap: Option<PathBuf>,
     /// Print each alert as a JSON line on stdout.
     #[arg(long)]
     json: bool,
@@ -86,6 +95,14 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
     inputs.extend(a.calibration.as_deref());
     inputs.extend(a.risk.as_deref());
     guidance_run::check_holds_no_input(&a.out, &inputs).map_err(exit::output)?;
+    let foxglove = a.foxglove.as_deref().map(host_port).transpose()?;
+    if let Some(p) = &a.mcap {
+        guidance_run::check_file_replaceable(p, |p| {
+            guidance_watch::foxglove_sink::is_watch_mcap(p)
+                || guidance_ingest::mcap_export::is_guidance_mcap(p)
+        })
+        .map_err(exit::output)?;
+    }
     let (db, dbc_input) = crate::cmd::ingest::load_dbc(&a.dbc)?;
     let (map, map_input) = crate::cmd::ingest::load_map(&a.map, &db)?;
     let (vehicle, line) = load_model(&a.model)?;
@@ -159,6 +176,8 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
             silent_intervals: a.silent_intervals,
             k_sigma: a.k_sigma,
         },
+        foxglove,
+        mcap: a.mcap.clone(),
     };
     let inp = guidance_watch::Inputs {
         db: &db,
@@ -184,6 +203,18 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
         );
     }
     Ok(outcome.code())
+}
+
+/// `HOST:PORT` (the host may be a bracketed IPv6 address).
+fn host_port(s: &str) -> Result<(String, u16)> {
+    let bad = || Failure::Usage(format!("--foxglove {s}: expected HOST:PORT, e.g. 127.0.0.1:8765"));
+    let (host, port) = s.rsplit_once(':').ok_or_else(bad)?;
+    let port: u16 = port.parse().map_err(|_| bad())?;
+    let host = host.trim_start_matches('[').trim_end_matches(']');
+    if host.is_empty() {
+        return Err(bad().into());
+    }
+    Ok((host.to_string(), port))
 }
 
 fn watch_failure(e: WatchError) -> anyhow::Error {

@@ -435,3 +435,122 @@ fn a_truncated_file_and_a_silent_unit_raise_their_alerts() {
     let t = silent[0]["t_s"].as_f64().unwrap();
     assert!(t > 60.0 && t < 61.5, "silent at {t}");
 }
+
+/// A Foxglove WebSocket protocol client (`foxglove.websocket.v1`: JSON `advertise` and
+/// `subscribe`, binary message data frames) sees every unit's channel advertised, subscribes to
+/// one unit and one end, and receives their messages while the run is appended; the MCAP
+/// written beside holds the same channels, the alerts as `foxglove.Log`.
+#[cfg(unix)]
+#[test]
+fn a_foxglove_client_sees_the_unit_channels_and_receives_their_messages() {
+    use futures_util::{SinkExt, StreamExt};
+    use tokio_tungstenite::tungstenite::{client::IntoClientRequest, Message};
+    let s = shared();
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("live.log");
+    let out = dir.path().join("watch");
+    let mcap = dir.path().join("live.mcap");
+    let cal = s.calibration.display().to_string();
+    let mut child = spawn_watch(
+        &log,
+        &out,
+        &[
+            "--calibration",
+            &cal,
+            "--foxglove",
+            "127.0.0.1:0",
+            "--mcap",
+            mcap.to_str().unwrap(),
+        ],
+    );
+    let mut err = std::io::BufReader::new(child.stderr.take().unwrap());
+    let mut said = String::new();
+    err.read_line(&mut said).unwrap();
+    let url = said
+        .split_whitespace()
+        .find(|w| w.starts_with("ws://"))
+        .unwrap_or_else(|| panic!("no ws:// address on stderr: {said}"))
+        .to_string();
+    let writer = append_paced(timed_lines(&s.run75), log.clone(), 10.0);
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let (topics, got) = rt.block_on(async {
+        let mut req = url.as_str().into_client_request().unwrap();
+        req.headers_mut()
+            .insert("Sec-WebSocket-Protocol", "foxglove.websocket.v1".parse().unwrap());
+        let (mut ws, resp) = tokio_tungstenite::connect_async(req).await.unwrap();
+        assert_eq!(
+            resp.headers()["sec-websocket-protocol"],
+            "foxglove.websocket.v1"
+        );
+        let mut channels: std::collections::BTreeMap<String, (u64, String)> = Default::default();
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
+        while !(channels.contains_key("/units/t4-rb") && channels.contains_key("/alerts")) {
+            let m = tokio::time::timeout_at(deadline, ws.next())
+                .await
+                .expect("advertised within 20 s")
+                .unwrap()
+                .unwrap();
+            if let Message::Text(t) = m {
+                let v: serde_json::Value = serde_json::from_str(&t).unwrap();
+                if v["op"] == "advertise" {
+                    for c in v["channels"].as_array().unwrap() {
+                        channels.insert(
+                            c["topic"].as_str().unwrap().to_string(),
+                            (c["id"].as_u64().unwrap(), c["schemaName"].as_str().unwrap().to_string()),
+                        );
+                    }
+                }
+            }
+        }
+        let sub = serde_json::json!({"op": "subscribe", "subscriptions": [
+            {"id": 1, "channelId": channels["/units/t1-lf"].0},
+            {"id": 2, "channelId": channels["/ends/t1-l/front"].0}]});
+        ws.send(Message::Text(sub.to_string().into())).await.unwrap();
+        let mut got: Vec<(u32, u64, serde_json::Value)> = Vec::new();
+        while got.iter().filter(|g| g.0 == 1).count() < 20 || !got.iter().any(|g| g.0 == 2) {
+            let m = tokio::time::timeout_at(deadline, ws.next())
+                .await
+                .expect("messages within 20 s")
+                .unwrap()
+                .unwrap();
+            if let Message::Binary(b) = m {
+                assert_eq!(b[0], 0x01, "message data opcode");
+                let sub = u32::from_le_bytes(b[1..5].try_into().unwrap());
+                let t = u64::from_le_bytes(b[5..13].try_into().unwrap());
+                got.push((sub, t, serde_json::from_slice(&b[13..]).unwrap()));
+            }
+        }
+        (channels, got)
+    });
+    // SAFETY: a signal to the child this test started.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+    writer.join().unwrap();
+    let o = child.wait_with_output().unwrap();
+    assert!(matches!(o.status.code(), Some(0..=2)), "{:?}", o.status);
+    // every unit advertised; the alerts as the well-known Log
+    for u in ["t1-lf", "t1-lb", "j3-rb", "t4-rb"] {
+        assert_eq!(topics[&format!("/units/{u}")].1, "guidance.Unit");
+    }
+    assert_eq!(topics.keys().filter(|t| t.starts_with("/units/")).count(), 24);
+    assert_eq!(topics.keys().filter(|t| t.starts_with("/ends/")).count(), 24);
+    assert_eq!(topics["/alerts"].1, "foxglove.Log");
+    // unit messages carry the gap and current, stamped with the log's clock
+    let (_, t, m) = got.iter().find(|g| g.0 == 1).unwrap();
+    assert!(m["gap_mm"].as_f64().unwrap() > 5.0 && m["current_a"].is_number(), "{m}");
+    assert!(*t >= 1_765_000_000_000_000_000, "log time {t}");
+    let (_, _, e) = got.iter().find(|g| g.0 == 2).unwrap();
+    assert!((e["gap_mm"].as_f64().unwrap() - 3.0 - e["margin_mm"].as_f64().unwrap()).abs() < 1e-9);
+    // the MCAP: the same channels, closed with its summary
+    let bytes = std::fs::read(&mcap).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary: closed cleanly");
+    let topics_in: std::collections::BTreeSet<&str> =
+        summary.channels.values().map(|c| c.topic.as_str()).collect();
+    assert!(topics_in.contains("/units/t1-lf") && topics_in.contains("/speed"));
+    let alert_channel = summary.channels.values().find(|c| c.topic == "/alerts").unwrap();
+    assert_eq!(alert_channel.schema.as_ref().unwrap().name, "foxglove.Log");
+    let n = mcap::MessageStream::new(&bytes).unwrap().count();
+    assert!(n > 1000, "{n} messages in the MCAP");
+}

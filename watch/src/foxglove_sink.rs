@@ -13,7 +13,7 @@ use std::io::BufWriter;
 use std::path::Path;
 use std::sync::Arc;
 
-const UNIT_SCHEMA: &str = r#"{"type":"object","title":"guidance unit","properties":{"gap_mm":{"type":"number","description":"gap the sensor reads, mm"},"current_a":{"type":"number"},"voltage_v":{"type":"number"}}}"#;
+const UNIT_SCHEMA: &str = r#"{"type":"object","title":"guidance unit","properties":{"gap_mm":{"type":"number","description":"gap at the sensor, its installation offset removed, single-frame spikes dropped, mm"},"current_a":{"type":"number"},"voltage_v":{"type":"number"}}}"#;
 const SPEED_SCHEMA: &str = r#"{"type":"object","title":"guidance speed","properties":{"speed_kmh":{"type":"number"},"distance_m":{"type":"number"}}}"#;
 const END_SCHEMA: &str = r#"{"type":"object","title":"guidance magnet end","properties":{"gap_mm":{"type":"number","description":"end gap, sensor offsets removed, mm"},"margin_mm":{"type":"number","description":"gap minus the clearance, mm"}}}"#;
 

@@ -10,6 +10,7 @@
 pub mod band;
 pub mod ends;
 pub mod follow;
+pub mod foxglove_sink;
 #[cfg(target_os = "linux")]
 pub mod iface;
 pub mod live_run;
@@ -70,6 +71,10 @@ pub struct Config {
     /// Interval between the run directory's flushes (s).
     pub flush_s: f64,
     pub rules: AlertRules,
+    /// Serve the live channels over Foxglove's WebSocket protocol here (host, port).
+    pub foxglove: Option<(String, u16)>,
+    /// Write the same channels to this MCAP.
+    pub mcap: Option<PathBuf>,
 }
 
 /// What the watch reads besides the frames.
@@ -209,6 +214,25 @@ fn watch_loop(
     let mut last_status: Option<Instant> = None;
     let mut flushes = 0u64;
     let mut sent_buses = 0;
+    let sink = match (&cfg.foxglove, &cfg.mcap) {
+        (None, None) => None,
+        (serve, mcap) => {
+            let end_names: Vec<[String; 2]> = (0..inp.geometry.magnets.len())
+                .map(|m| [inp.geometry.end_name(m, 0), inp.geometry.end_name(m, 1)])
+                .collect();
+            let s = foxglove_sink::FoxgloveSink::start(
+                serve.as_ref().map(|(h, p)| (h.as_str(), *p)),
+                mcap.as_deref(),
+                &inp.unit_names,
+                &end_names,
+            )?;
+            if let (Some((host, _)), Some(port)) = (serve, s.port()) {
+                // Said on stderr so a person (or a test) knows where to connect.
+                eprintln!("foxglove: serving ws://{host}:{port} (Open connection, Foxglove WebSocket)");
+            }
+            Some(s)
+        }
+    };
     let stdout = std::io::stdout();
     let status_on = cfg.status;
 
@@ -336,7 +360,13 @@ fn watch_loop(
         for rec in records {
             if let Record::Frame(f) = &rec {
                 outcome.frames += 1;
-                w.frame(f, &mut fresh);
+                let update = w.frame(f, &mut fresh);
+                if let Some(s) = &sink {
+                    live_sink(s, &w, update, f.t_ns);
+                    for a in &fresh {
+                        s.alert(a, f.t_ns);
+                    }
+                }
             }
             send(ToWriter::Record(rec))?;
             emit(
@@ -393,6 +423,25 @@ fn watch_loop(
     )))?;
     outcome.ended = ended;
     Ok(outcome)
+}
+
+/// A frame's update to the live channels: the unit and its magnet's ends, or the speed.
+fn live_sink(s: &foxglove_sink::FoxgloveSink, w: &watcher::Watcher, update: watcher::Update, t_ns: i64) {
+    match update {
+        watcher::Update::Unit(u) => {
+            let now = w.unit_now(u);
+            s.unit(u, t_ns, now.gap_mm, now.current_a, now.voltage_v);
+            if let Some(m) = w.magnet_of(u) {
+                for k in 0..2 {
+                    if let Some(g) = w.ends[m][k].gap_mm {
+                        s.end(m, k, t_ns, g, g - w.clearance_mm());
+                    }
+                }
+            }
+        }
+        watcher::Update::Speed => s.speed(t_ns, w.speed_kmh(), w.distance_m()),
+        watcher::Update::Other => {}
+    }
 }
 
 impl Config {

@@ -31,6 +31,15 @@ pub struct AlertRules {
     pub k_sigma: f64,
 }
 
+/// What a frame was to the picture.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Update {
+    /// A sample of this vehicle unit.
+    Unit(usize),
+    Speed,
+    Other,
+}
+
 /// Sensor readings kept per unit for the median that drops single-frame spikes.
 const MEDIAN_OF: usize = 3;
 
@@ -198,13 +207,26 @@ impl<'a> Watcher<'a> {
         }
     }
 
-    /// One frame: the picture updated; the alerts it raises pushed to `out`. Returns the
-    /// vehicle unit it was a sample of, if any (for the live sinks).
-    pub fn frame(&mut self, f: &CanFrame, out: &mut Vec<AlertRow>) -> Option<usize> {
+    /// The magnet whose ends `unit`'s sensor places.
+    pub fn magnet_of(&self, unit: usize) -> Option<usize> {
+        self.geo.magnets.iter().position(|m| m.units.contains(&unit))
+    }
+
+    pub fn unit_now(&self, unit: usize) -> &UnitNow {
+        &self.units[unit]
+    }
+
+    pub fn clearance_mm(&self) -> f64 {
+        self.rules.clearance_mm
+    }
+
+    /// One frame: the picture updated; the alerts it raises pushed to `out`. Returns what it
+    /// was (for the live sinks).
+    pub fn frame(&mut self, f: &CanFrame, out: &mut Vec<AlertRow>) -> Update {
         let t0 = *self.t0_ns.get_or_insert(f.t_ns);
         self.t_s = (i128::from(f.t_ns) - i128::from(t0)) as f64 * 1e-9;
         self.t_log_s = f.t_ns as f64 * 1e-9;
-        let mut sample_of = None;
+        let mut update = Update::Other;
         self.decoded.clear();
         if self.db.decode(f, &mut self.decoded).is_ok() {
             if let Some(first) = self.decoded.first() {
@@ -216,13 +238,16 @@ impl<'a> Watcher<'a> {
                     }) => {
                         if let Some(u) = self.vehicle_unit[unit] {
                             self.unit_sample(u, &values, counter, out);
-                            sample_of = Some(u);
+                            update = Update::Unit(u);
                         }
                     }
                     Some(Reading::Speed {
                         speed_mps,
                         odometer_m,
-                    }) => self.speed.update(self.t_s, speed_mps, odometer_m),
+                    }) => {
+                        self.speed.update(self.t_s, speed_mps, odometer_m);
+                        update = Update::Speed;
+                    }
                     None => {}
                 }
             }
@@ -243,7 +268,7 @@ impl<'a> Watcher<'a> {
             a.unit = Some(self.names[u].clone());
             out.push(a);
         }
-        sample_of
+        update
     }
 
     fn unit_sample(
