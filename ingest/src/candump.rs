@@ -13,7 +13,137 @@ const CANFD_BRS: u8 = 0x01;
 const CANFD_ESI: u8 = 0x02;
 
 /// Parses one non-blank line (without its line terminator).
+#[inline]
 pub fn parse_line(line: &[u8], lineno: u64, buses: &mut BusNames) -> Result<CanFrame, Reject> {
+    match parse_common(line, lineno, buses) {
+        Some(f) => Ok(f),
+        None => parse_line_general(line, lineno, buses),
+    }
+}
+
+/// The line as `candump -l` writes nearly every one, `(SECS.FRAC) IFACE ID#HEX` or
+/// `ID##<flags>HEX` with single spaces, read in one pass without splitting fields; `None` for
+/// anything else (remote and error frames, a raw DLC, '.' separators, other spacing, any
+/// fault), which [`parse_line_general`] reads or rejects. Where this gives a frame, the
+/// general parser gives the same frame and interns the same bus (a test and the fuzz target
+/// check it); it interns only on success, so a line it gives up on leaves `buses` as it was.
+#[inline]
+fn parse_common(line: &[u8], lineno: u64, buses: &mut BusNames) -> Option<CanFrame> {
+    let rest = line.strip_prefix(b"(")?;
+    let close = memchr::memchr(b')', rest)?;
+    let t_ns = parse_unsigned_seconds_ns(&rest[..close])?;
+    let rest = rest[close + 1..].strip_prefix(b" ")?;
+    let end = memchr::memchr2(b' ', b'\t', rest)?;
+    if end == 0 || rest[end] != b' ' {
+        return None;
+    }
+    let (iface, body) = (&rest[..end], &rest[end + 1..]);
+    if memchr::memchr2(b' ', b'\t', body).is_some() {
+        return None;
+    }
+    let mut frame = CanFrame::new(t_ns, lineno);
+    let data = if body.get(3) == Some(&b'#') {
+        let id = hex_digits(&body[..3])?;
+        if id > 0x7ff {
+            return None;
+        }
+        frame.id = id;
+        &body[4..]
+    } else if body.get(8) == Some(&b'#') {
+        let id = hex_digits(&body[..8])?;
+        // error frames (CAN_ERR_FLAG) and ids wider than 29 bits: the general parser
+        if id > 0x1fff_ffff {
+            return None;
+        }
+        frame.id = id;
+        frame.extended = true;
+        &body[9..]
+    } else {
+        return None;
+    };
+    let n = if let Some(fd) = data.strip_prefix(b"#") {
+        let (&flags, payload) = fd.split_first()?;
+        let flags = hex_nibble(flags)?;
+        frame.fd = true;
+        frame.brs = flags & CANFD_BRS != 0;
+        frame.esi = flags & CANFD_ESI != 0;
+        let n = decode_hex_bytes(payload, &mut frame.data)?;
+        frame.dlc = dlc_for_len(n)?;
+        n
+    } else {
+        let n = decode_hex_bytes(data, &mut frame.data[..8])?;
+        frame.dlc = n as u8;
+        n
+    };
+    frame.len = n as u8;
+    frame.bus = buses.intern(iface);
+    Some(frame)
+}
+
+/// Hex digits (at most 8) to an integer, `None` if one is not a digit.
+#[inline]
+fn hex_digits(s: &[u8]) -> Option<u32> {
+    let mut v = 0u32;
+    let mut seen = 0u8;
+    for &b in s {
+        let d = crate::text::hex_value(b);
+        seen |= d;
+        v = (v << 4) | (d & 0x0f) as u32;
+    }
+    (seen & 0xf0 == 0).then_some(v)
+}
+
+/// `SECONDS.FRACTION` without a sign, as [`parse_seconds_ns`] reads it (at most 9 fraction
+/// digits kept, more truncated), or `None` where that is not the form.
+#[inline]
+fn parse_unsigned_seconds_ns(s: &[u8]) -> Option<i64> {
+    let dot = memchr::memchr(b'.', s)?;
+    let (int, frac) = (&s[..dot], &s[dot + 1..]);
+    if int.is_empty() || int.len() > 10 {
+        return None;
+    }
+    let mut secs = 0i64;
+    for &b in int {
+        let d = b.wrapping_sub(b'0');
+        if d > 9 {
+            return None;
+        }
+        secs = secs * 10 + d as i64;
+    }
+    let mut ns = 0i64;
+    for (k, &b) in frac.iter().enumerate() {
+        let d = b.wrapping_sub(b'0');
+        if d > 9 {
+            return None;
+        }
+        if k < 9 {
+            ns = ns * 10 + d as i64;
+        }
+    }
+    ns *= POW10[9 - frac.len().min(9)];
+    secs.checked_mul(1_000_000_000)?.checked_add(ns)
+}
+
+const POW10: [i64; 10] = [
+    1,
+    10,
+    100,
+    1_000,
+    10_000,
+    100_000,
+    1_000_000,
+    10_000_000,
+    100_000_000,
+    1_000_000_000,
+];
+
+/// [`parse_line`] without its fast path: every syntax candump reads, and the reason for every
+/// reject. Public for the fuzz target, which checks that both give the same.
+pub fn parse_line_general(
+    line: &[u8],
+    lineno: u64,
+    buses: &mut BusNames,
+) -> Result<CanFrame, Reject> {
     let reject = |kind, detail: &str| Reject::new(lineno, kind, detail, line);
 
     let rest = line.strip_prefix(b"(").ok_or_else(|| {
@@ -292,6 +422,61 @@ mod tests {
         for (line, kind) in cases {
             assert_eq!(parse(line).unwrap_err().kind, kind, "{line}");
         }
+    }
+
+    #[test]
+    fn the_fast_path_reads_as_the_general_parser_reads() {
+        // Lines near the common form, each cut and with one byte changed at every position: the
+        // fast path must give the same frame or reject, and leave the same buses.
+        let seeds = [
+            "(1700000000.000866) can0 123#DEADBEEF",
+            "(1700000000.000866) vcan12 0D000000#F0F8CF43FDB8B294",
+            "(1.0) can1 600##30102030405060708090A0B0C",
+            "(1.0) can1 600##1",
+            "(12.1234567891) can0 7FF#",
+            "(9999999999.999999) can0 1FFFFFFF#00",
+            "(9000000000.5) can0 123#00",
+            "(0.000001) can0 123#1122334455667788",
+            "(1.0) can0 20000004#0004000000000000",
+            "(1.0) can0 123#1122334455667788_C",
+            "(1.0) can0 281#R5",
+            "(1.0) can0 123#11.22",
+        ];
+        let swaps = b" \t#.R_()-0aFgG9\xff";
+        let mut lines: Vec<Vec<u8>> = Vec::new();
+        for seed in seeds {
+            let s = seed.as_bytes();
+            for cut in 0..=s.len() {
+                lines.push(s[..cut].to_vec());
+            }
+            for i in 0..s.len() {
+                for &c in swaps {
+                    let mut v = s.to_vec();
+                    v[i] = c;
+                    lines.push(v.clone());
+                    v.insert(i, c);
+                    lines.push(v);
+                }
+                let mut v = s.to_vec();
+                v.remove(i);
+                lines.push(v);
+            }
+        }
+        let (mut fast_buses, mut general_buses) = (BusNames::default(), BusNames::default());
+        let mut fast_frames = 0;
+        for (i, line) in lines.iter().enumerate() {
+            let lineno = i as u64 + 1;
+            let fast = parse_common(line, lineno, &mut fast_buses.clone());
+            let got = parse_line(line, lineno, &mut fast_buses);
+            let want = parse_line_general(line, lineno, &mut general_buses);
+            assert_eq!(got, want, "{}", String::from_utf8_lossy(line));
+            assert_eq!(fast_buses.names(), general_buses.names());
+            if let Some(f) = fast {
+                assert_eq!(Ok(f), want);
+                fast_frames += 1;
+            }
+        }
+        assert!(fast_frames > 300, "{fast_frames} lines took the fast path");
     }
 
     #[test]

@@ -61,6 +61,43 @@ pub struct SignalLayout {
     pub labels: Vec<(i64, String)>,
     /// First bit in the linear numbering the extraction uses (Intel: LSB, Motorola: MSB).
     lin_start: u32,
+    /// The extraction's constants, worked out once from `lin_start`, `size` and `order`.
+    extract: Extract,
+}
+
+/// How a signal's raw bits come out of a [`Padded`] payload: a load from `byte` (8 bytes,
+/// or 16 where the field spans more than a 64-bit window from there), a shift and a mask.
+#[derive(Clone, Copy, Debug)]
+struct Extract {
+    byte: u8,
+    shift: u8,
+    wide: bool,
+    motorola: bool,
+    mask: u64,
+}
+
+impl Extract {
+    fn new(lin_start: u32, size: u32, order: ByteOrder) -> Self {
+        let (byte, bit) = (lin_start / 8, lin_start % 8);
+        let wide = bit + size > 64;
+        let shift = match (order, wide) {
+            (ByteOrder::Intel, _) => bit,
+            // the field's MSB sits `bit` below the window's top bit
+            (ByteOrder::Motorola, false) => 64 - bit - size,
+            (ByteOrder::Motorola, true) => 128 - bit - size,
+        };
+        Extract {
+            byte: byte as u8,
+            shift: shift as u8,
+            wide,
+            motorola: order == ByteOrder::Motorola,
+            mask: if size >= 64 {
+                u64::MAX
+            } else {
+                (1u64 << size) - 1
+            },
+        }
+    }
 }
 
 #[derive(Clone, Debug)]
@@ -74,6 +111,9 @@ pub struct MessageLayout {
     /// The signals that select others, in an order where a selector comes after its own
     /// selector (so presence is settled in one pass).
     pub selectors: Vec<usize>,
+    /// Per selector (in `selectors`' order): whether any page is defined for it (a signal it
+    /// selects, or a value-table entry, which cantools counts as a page).
+    pub(crate) selector_has_pages: Vec<bool>,
 }
 
 /// The payload bits (byte * 8 + bit, bit 0 the LSB) a signal occupies.
@@ -287,7 +327,33 @@ pub enum DbcLoadError {
 pub struct Database {
     pub messages: Vec<MessageLayout>,
     standard: Vec<u16>,
-    extended: HashMap<u32, u16>,
+    extended: IdMap,
+}
+
+/// Extended ids to message indexes, hashed by a multiply (CAN ids are spread already; the
+/// default SipHash cost more than decoding the frame).
+type IdMap = HashMap<u32, u16, std::hash::BuildHasherDefault<IdHasher>>;
+
+#[derive(Default)]
+struct IdHasher(u64);
+
+impl std::hash::Hasher for IdHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u32(b as u32 ^ (self.0 as u32).rotate_left(8));
+        }
+    }
+
+    #[inline]
+    fn write_u32(&mut self, n: u32) {
+        let x = (n as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        self.0 = x ^ (x >> 32);
+    }
+
+    #[inline]
+    fn finish(&self) -> u64 {
+        self.0
+    }
 }
 
 const NONE: u16 = u16::MAX;
@@ -407,6 +473,7 @@ impl Database {
                     is_multiplexor: is_mux,
                     labels,
                     lin_start,
+                    extract: Extract::new(lin_start, size_bits, order),
                 });
             }
             let selectors = resolve_multiplexing(&dbc, m, &mut signals, &pending_pages)
@@ -422,6 +489,15 @@ impl Database {
             if let Some(msg) = overlapping(&name, &signals) {
                 return Err(invalid(msg));
             }
+            let selector_has_pages = selectors
+                .iter()
+                .map(|&sel| {
+                    !signals[sel].labels.is_empty()
+                        || signals.iter().any(|s| {
+                            matches!(&s.presence, Presence::When { selector, .. } if *selector == sel)
+                        })
+                })
+                .collect();
             messages.push(MessageLayout {
                 name,
                 id,
@@ -429,10 +505,11 @@ impl Database {
                 size,
                 signals,
                 selectors,
+                selector_has_pages,
             });
         }
         let mut standard = vec![NONE; 0x800];
-        let mut ext = HashMap::new();
+        let mut ext = IdMap::default();
         for (i, m) in messages.iter().enumerate() {
             let slot = if m.extended {
                 ext.entry(m.id).or_insert(NONE)
@@ -508,29 +585,33 @@ impl SignalLayout {
         self.raw_bits_padded(&Padded::new(data))
     }
 
-    /// As [`raw_bits`](Self::raw_bits), from a payload already padded: two fixed 16-byte loads
-    /// per signal instead of a copy of its bytes.
+    /// As [`raw_bits`](Self::raw_bits), from a payload already padded: one fixed load (8
+    /// bytes, 16 for a field that spans more), a shift and a mask, all worked out when the
+    /// DBC was read. Bytes around the field, whatever they hold, shift or mask out.
     #[inline]
     pub fn raw_bits_padded(&self, data: &Padded) -> u64 {
-        let lin = self.lin_start as usize;
-        let byte = lin / 8;
-        let mask = if self.size == 64 {
-            u64::MAX
-        } else {
-            (1u64 << self.size) - 1
-        };
-        let window: [u8; 16] = data.0[byte..byte + 16]
+        let e = self.extract;
+        let at = e.byte as usize;
+        if !e.wide {
+            let window: [u8; 8] = data.0[at..at + 8]
+                .try_into()
+                .expect("a signal starts within 64 bytes");
+            let w = if e.motorola {
+                u64::from_be_bytes(window)
+            } else {
+                u64::from_le_bytes(window)
+            };
+            return (w >> e.shift) & e.mask;
+        }
+        let window: [u8; 16] = data.0[at..at + 16]
             .try_into()
             .expect("a signal starts within 64 bytes");
-        match self.order {
-            // Bytes past the field's 9th shift out of the u64 either way.
-            ByteOrder::Intel => ((u128::from_le_bytes(window) >> (lin % 8)) as u64) & mask,
-            ByteOrder::Motorola => {
-                let w = u128::from_be_bytes(window);
-                // bit 127 is the MSB of `byte`; the field's MSB sits (lin % 8) below it.
-                ((w >> (128 - (lin % 8) - self.size as usize)) as u64) & mask
-            }
-        }
+        let w = if e.motorola {
+            u128::from_be_bytes(window)
+        } else {
+            u128::from_le_bytes(window)
+        };
+        ((w >> e.shift) as u64) & e.mask
     }
 
     /// Physical value (`raw * factor + offset`; floats reinterpreted first).
@@ -617,6 +698,15 @@ impl SignalLayout {
 pub struct Padded(pub [u8; 80]);
 
 impl Padded {
+    /// A frame's whole data buffer (bytes past its length are never part of a signal the
+    /// message's size lets through).
+    #[inline]
+    pub fn of_frame(data: &[u8; 64]) -> Self {
+        let mut p = [0u8; 80];
+        p[..64].copy_from_slice(data);
+        Padded(p)
+    }
+
     #[inline]
     pub fn new(data: &[u8]) -> Self {
         let mut p = [0u8; 80];

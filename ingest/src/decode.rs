@@ -1,6 +1,6 @@
 //! Frames to signal values through a [`Database`], and the reason when a frame does not decode.
 
-use crate::dbc::{Database, Padded, Presence};
+use crate::dbc::{Database, MessageLayout, Padded, Presence};
 use crate::frame::CanFrame;
 
 /// Why a well-formed frame produced no signals.
@@ -46,11 +46,11 @@ pub struct SignalValue {
 }
 
 /// Whether a signal is in the frame, given its selectors' presence and raw values.
-fn carried(p: &Presence, present: &[bool; 256], raw: &[u64; 256]) -> bool {
+fn carried(p: &Presence, present: &[bool], raw: &[u64]) -> bool {
     match p {
         Presence::Always => true,
         Presence::When { selector, .. } => {
-            *selector < 256 && present[*selector] && p.selects(raw[*selector])
+            *selector < present.len() && present[*selector] && p.selects(raw[*selector])
         }
     }
 }
@@ -68,59 +68,84 @@ impl Database {
             .lookup(frame.id, frame.extended)
             .ok_or(Undecoded::UnknownId)?;
         let msg = &self.messages[mi];
-        let data = frame.payload();
-        if data.len() < msg.size {
+        if (frame.len as usize).min(frame.data.len()) < msg.size {
             return Err(Undecoded::TooShort);
         }
-        let data = Padded::new(data);
-        // Which signals the frame carries: a selector's pages open once it is itself present.
-        // A present multiplexor whose value opens none of its pages makes the frame
-        // undecodable, as cantools raises "expected multiplexer id …".
-        let mut present = [true; 256];
-        let n = msg.signals.len().min(256);
-        let multiplexed = !msg.selectors.is_empty();
-        if multiplexed {
-            let mut raw = [0u64; 256];
-            for &sel in &msg.selectors {
-                raw[sel] = msg.signals[sel].raw_bits_padded(&data);
+        // Every signal lies within the message's size, so within the frame's payload.
+        let data = Padded::of_frame(&frame.data);
+        out.reserve(msg.signals.len());
+        if msg.selectors.is_empty() {
+            for (si, s) in msg.signals.iter().enumerate() {
+                let (value, raw) = s.value_of(s.raw_bits_padded(&data));
+                out.push(SignalValue {
+                    message: mi as u16,
+                    signal: si as u16,
+                    value,
+                    raw,
+                });
             }
-            // Selectors are ordered parent first, so one pass settles their presence.
-            for &sel in &msg.selectors {
-                present[sel] = self::carried(&msg.signals[sel].presence, &present, &raw);
-            }
-            for (i, s) in msg.signals.iter().enumerate().take(n) {
-                present[i] = carried(&s.presence, &present, &raw);
-            }
-            // cantools counts a multiplexor's value-table entries as pages too (a page that
-            // carries no signal), so those values decode.
-            for &sel in &msg.selectors {
-                let labels = &msg.signals[sel].labels;
-                let has_pages = !labels.is_empty()
-                    || msg.signals.iter().any(|s| {
-                        matches!(&s.presence, Presence::When { selector, .. } if *selector == sel)
-                    });
-                let opens = labels.iter().any(|l| l.0 as u64 == raw[sel])
-                    || msg.signals.iter().any(|s| {
-                        matches!(&s.presence, Presence::When { selector, .. } if *selector == sel)
-                            && s.presence.selects(raw[sel])
-                    });
-                if present[sel] && has_pages && !opens {
-                    return Err(Undecoded::BadMuxPage);
-                }
-            }
+            return Ok(());
         }
-        for (si, s) in msg.signals.iter().enumerate() {
-            if multiplexed && !present[si] {
-                continue;
-            }
-            let (value, raw) = s.value_of(s.raw_bits_padded(&data));
-            out.push(SignalValue {
-                message: mi as u16,
-                signal: si as u16,
-                value,
-                raw,
-            });
+        // Work space for the selectors' presence and raw values, on the stack: small for the
+        // usual message, 256 (the most a multiplexed message may have) otherwise.
+        if msg.signals.len() <= 32 {
+            decode_multiplexed::<32>(mi, msg, &data, out)
+        } else {
+            decode_multiplexed::<256>(mi, msg, &data, out)
         }
-        Ok(())
     }
+}
+
+/// The signals of a multiplexed message the frame carries.
+fn decode_multiplexed<const N: usize>(
+    mi: usize,
+    msg: &MessageLayout,
+    data: &Padded,
+    out: &mut Vec<SignalValue>,
+) -> Result<(), Undecoded> {
+    // Which signals the frame carries: a selector's pages open once it is itself present.
+    // A present multiplexor whose value opens none of its pages makes the frame
+    // undecodable, as cantools raises "expected multiplexer id …".
+    let n = msg.signals.len().min(N);
+    let mut present = [true; N];
+    let mut raw = [0u64; N];
+    let (present, raw) = (&mut present[..n], &mut raw[..n]);
+    for &sel in &msg.selectors {
+        raw[sel] = msg.signals[sel].raw_bits_padded(data);
+    }
+    // Selectors are ordered parent first, so one pass settles their presence.
+    for &sel in &msg.selectors {
+        present[sel] = carried(&msg.signals[sel].presence, present, raw);
+    }
+    for (i, s) in msg.signals.iter().enumerate().take(n) {
+        present[i] = carried(&s.presence, present, raw);
+    }
+    // cantools counts a multiplexor's value-table entries as pages too (a page that
+    // carries no signal), so those values decode.
+    for (k, &sel) in msg.selectors.iter().enumerate() {
+        if !present[sel] || !msg.selector_has_pages[k] {
+            continue;
+        }
+        let opens = msg.signals[sel].labels.iter().any(|l| l.0 as u64 == raw[sel])
+            || msg.signals.iter().any(|s| {
+                matches!(&s.presence, Presence::When { selector, .. } if *selector == sel)
+                    && s.presence.selects(raw[sel])
+            });
+        if !opens {
+            return Err(Undecoded::BadMuxPage);
+        }
+    }
+    for (si, s) in msg.signals.iter().enumerate().take(n) {
+        if !present[si] {
+            continue;
+        }
+        let (value, raw) = s.value_of(s.raw_bits_padded(data));
+        out.push(SignalValue {
+            message: mi as u16,
+            signal: si as u16,
+            value,
+            raw,
+        });
+    }
+    Ok(())
 }

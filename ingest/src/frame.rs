@@ -76,6 +76,23 @@ pub fn len_for_dlc(dlc: u8, fd: bool) -> Option<usize> {
     }
 }
 
+/// `a == b`, without a call to `memcmp` for the short names buses have: two overlapping
+/// loads of 8 (or 4) bytes cover any name of 4 to 16 bytes.
+#[inline]
+fn short_eq(a: &[u8], b: &[u8]) -> bool {
+    let n = a.len();
+    if n != b.len() {
+        return false;
+    }
+    let u64_at = |s: &[u8], i: usize| u64::from_le_bytes(s[i..i + 8].try_into().expect("8 bytes"));
+    let u32_at = |s: &[u8], i: usize| u32::from_le_bytes(s[i..i + 4].try_into().expect("4 bytes"));
+    match n {
+        8..=16 => u64_at(a, 0) == u64_at(b, 0) && u64_at(a, n - 8) == u64_at(b, n - 8),
+        4..=7 => u32_at(a, 0) == u32_at(b, 0) && u32_at(a, n - 4) == u32_at(b, n - 4),
+        _ => a == b,
+    }
+}
+
 /// Interned bus names: frames carry a small index, tables get the name.
 #[derive(Clone, Debug, Default)]
 pub struct BusNames {
@@ -90,7 +107,7 @@ pub struct BusNames {
 impl BusNames {
     #[inline]
     pub fn intern(&mut self, name: &[u8]) -> u16 {
-        if self.raw.get(self.last).is_some_and(|n| n == name) {
+        if self.raw.get(self.last).is_some_and(|n| short_eq(n, name)) {
             return self.last as u16;
         }
         let i = match self.raw.iter().position(|n| n == name) {
@@ -127,6 +144,26 @@ mod tests {
         assert_eq!(b.intern(b"can\xff"), 1);
         assert_eq!(b.names().len(), 2);
         assert_eq!(b.name(1), "can\u{fffd}");
+    }
+
+    #[test]
+    fn short_names_compare_as_slices_do() {
+        let names: [&[u8]; 9] = [
+            b"", b"1", b"can", b"can0", b"can1", b"vcan10", b"abcdefgh", b"abcdefgi", b"0123456789abcdefg",
+        ];
+        for a in names {
+            for b in names {
+                assert_eq!(short_eq(a, b), a == b, "{a:?} {b:?}");
+            }
+        }
+        for n in 0..20 {
+            let a: Vec<u8> = (0..n as u8).collect();
+            for k in 0..n {
+                let mut b = a.clone();
+                b[k] ^= 0x40;
+                assert!(!short_eq(&a, &b) && short_eq(&a, &a.clone()), "{n} {k}");
+            }
+        }
     }
 
     #[test]

@@ -51,8 +51,13 @@ fn message_columns(db: &Database) -> Vec<MessageColumns> {
 
 /// Seconds from `t0_ns` to `t_ns`. Any two readable timestamps (an MCAP log time past 2262
 /// reads as negative) are subtracted without overflow.
+#[inline]
 fn seconds_since(t0_ns: i64, t_ns: i64) -> f64 {
-    (i128::from(t_ns) - i128::from(t0_ns)) as f64 * 1e-9
+    // The same integer either way: i64 where it fits (the i128 conversion is a libcall).
+    match t_ns.checked_sub(t0_ns) {
+        Some(d) => d as f64 * 1e-9,
+        None => (i128::from(t_ns) - i128::from(t0_ns)) as f64 * 1e-9,
+    }
 }
 
 fn frame_row(f: &CanFrame, t_s: f64) -> FrameRow<'_> {

@@ -18,6 +18,12 @@ static HEX_VALUE: [u8; 256] = {
 };
 const NOT_HEX: u8 = 0xff;
 
+/// A byte's value as a hex digit, or a value above 0x0f where it is not one.
+#[inline]
+pub fn hex_value(b: u8) -> u8 {
+    HEX_VALUE[b as usize]
+}
+
 #[inline]
 pub fn hex_nibble(b: u8) -> Option<u8> {
     let v = HEX_VALUE[b as usize];
@@ -33,14 +39,47 @@ pub fn decode_hex_bytes(hex: &[u8], out: &mut [u8]) -> Option<usize> {
     if hex.len() % 2 != 0 || n > out.len() {
         return None;
     }
+    // Eight digits at a time in a u64, the rest through the table.
+    let (wide, rest) = hex.split_at(hex.len() / 8 * 8);
+    let (out_wide, out) = out.split_at_mut(wide.len() / 2);
+    for (o, digits) in out_wide.chunks_exact_mut(4).zip(wide.chunks_exact(8)) {
+        let v = hex8(u64::from_le_bytes(digits.try_into().expect("8 digits")))?;
+        o.copy_from_slice(&v.to_le_bytes());
+    }
     let mut seen = 0u8;
-    for (o, pair) in out.iter_mut().zip(hex.chunks_exact(2)) {
+    for (o, pair) in out.iter_mut().zip(rest.chunks_exact(2)) {
         let (hi, lo) = (HEX_VALUE[pair[0] as usize], HEX_VALUE[pair[1] as usize]);
         // A digit is at most 0x0f: any high bit marks a byte that is not one.
         seen |= hi | lo;
         *o = (hi << 4) | (lo & 0x0f);
     }
     (seen & 0xf0 == 0).then_some(n)
+}
+
+/// Eight ASCII hex digits (the first in the lowest byte) to their four bytes in order (the
+/// first in the lowest byte), or `None` if one is not a digit: SWAR range checks on every
+/// byte at once (each byte below 0x80, so no carry crosses into the next).
+#[inline]
+fn hex8(x: u64) -> Option<u32> {
+    const ONES: u64 = 0x0101_0101_0101_0101;
+    const HIGH: u64 = 0x8080_8080_8080_8080;
+    if x & HIGH != 0 {
+        return None;
+    }
+    // high bit of each byte: set where the byte is >= lo, or > hi
+    let at_least = |v: u64, lo: u8| (v + ONES * (0x80 - lo) as u64) & HIGH;
+    let above = |v: u64, hi: u8| (v + ONES * (0x7f - hi) as u64) & HIGH;
+    let digit = at_least(x, b'0') & !above(x, b'9');
+    let lower = x | (ONES * 0x20);
+    let letter = at_least(lower, b'a') & !above(lower, b'f');
+    if digit | letter != HIGH {
+        return None;
+    }
+    let nibbles = (x & (ONES * 0x0f)) + (letter >> 7) * 9;
+    // each 16-bit lane: its first digit times 16 plus its second, in its low byte
+    let v = ((nibbles << 4) & 0x00f0_00f0_00f0_00f0) | ((nibbles >> 8) & 0x000f_000f_000f_000f);
+    let v = (v | (v >> 8)) & 0x0000_ffff_0000_ffff;
+    Some((v | (v >> 16)) as u32)
 }
 
 /// Hex digits to an integer; `None` on an empty field, a non-hex digit or overflow past 32 bits.
@@ -210,6 +249,34 @@ mod tests {
         assert_eq!(decode_hex_bytes(b"ABC", &mut out), None);
         assert_eq!(decode_hex_bytes(&[b'0'; 18], &mut out), None);
         assert_eq!(decode_hex_bytes(b"", &mut out), Some(0));
+    }
+
+    #[test]
+    fn eight_digits_at_a_time_agree_with_the_table() {
+        // every byte at every position of an 8-digit group, and long runs
+        let base = *b"0123abCD";
+        for pos in 0..8 {
+            for b in 0..=255u8 {
+                let mut d = base;
+                d[pos] = b;
+                let table: Option<Vec<u8>> = d
+                    .chunks(2)
+                    .map(|p| Some(hex_nibble(p[0])? * 16 + hex_nibble(p[1])?))
+                    .collect();
+                let got = hex8(u64::from_le_bytes(d)).map(|v| v.to_le_bytes().to_vec());
+                assert_eq!(got, table, "{d:?}");
+            }
+        }
+        let text = b"00112233445566778899aAbBcCdDeEfF0f1e2d3c4b5a69788796a5b4c3d2e1f0";
+        for len in (0..=text.len()).step_by(2) {
+            let mut out = [0u8; 32];
+            let n = decode_hex_bytes(&text[..len], &mut out).unwrap();
+            let want: Vec<u8> = text[..len]
+                .chunks(2)
+                .map(|p| hex_nibble(p[0]).unwrap() * 16 + hex_nibble(p[1]).unwrap())
+                .collect();
+            assert_eq!(&out[..n], &want[..], "{len}");
+        }
     }
 
     #[test]

@@ -126,6 +126,18 @@ impl Table {
         }
     }
 
+    /// Signal `i`'s value (and label) in the row being pushed.
+    #[inline]
+    fn push_cell(&mut self, i: usize, cell: Option<(f64, Option<i64>)>) {
+        self.values[i].push(cell.map(|c| c.0));
+        if self.label_names[i].is_some() {
+            let code = cell
+                .and_then(|c| c.1)
+                .and_then(|raw| self.label_of_raw[i].code(raw));
+            self.label_codes[i].push(code);
+        }
+    }
+
     fn frame(&mut self, bus_names: &[String]) -> PolarsResult<DataFrame> {
         let n = self.t_s.len();
         let mut cols = vec![vec_column::<Float64Type>(
@@ -193,7 +205,6 @@ pub struct MessageTables {
     buffered: usize,
     tx: Option<SyncSender<(usize, DataFrame)>>,
     worker: Option<std::thread::JoinHandle<Result<(), RunDirError>>>,
-    scratch: Vec<Option<(f64, Option<i64>)>>,
 }
 
 impl MessageTables {
@@ -243,11 +254,12 @@ impl MessageTables {
             buffered: 0,
             tx: Some(tx),
             worker: Some(worker),
-            scratch: Vec::new(),
         })
     }
 
-    /// One decoded frame of message `message` (its DBC index).
+    /// One decoded frame of message `message` (its DBC index): its cells in signal order, as
+    /// a decoder gives them (a signal the frame does not carry is null). A cell out of order,
+    /// repeated or past the message's signals is ignored.
     pub fn push(
         &mut self,
         message: usize,
@@ -258,24 +270,25 @@ impl MessageTables {
         bus_names: &[String],
     ) -> Result<(), RunDirError> {
         let t = &mut self.tables[message];
-        self.scratch.clear();
-        self.scratch.resize(t.columns.signals.len(), None);
-        for c in cells {
-            if let Some(slot) = self.scratch.get_mut(c.signal) {
-                *slot = Some((c.value, c.raw));
-            }
-        }
         t.t_s.push(t_s);
         t.bus.push(bus);
         t.line.push(line);
-        for (i, cell) in self.scratch.iter().enumerate() {
-            t.values[i].push(cell.map(|c| c.0));
-            if t.label_names[i].is_some() {
-                let code = cell
-                    .and_then(|c| c.1)
-                    .and_then(|raw| t.label_of_raw[i].code(raw));
-                t.label_codes[i].push(code);
+        let n = t.values.len();
+        let mut next = 0;
+        for c in cells {
+            if c.signal < next || c.signal >= n {
+                continue;
             }
+            while next < c.signal {
+                t.push_cell(next, None);
+                next += 1;
+            }
+            t.push_cell(next, Some((c.value, c.raw)));
+            next += 1;
+        }
+        while next < n {
+            t.push_cell(next, None);
+            next += 1;
         }
         self.buffered += 1;
         if t.t_s.len() >= TABLE_ROWS {

@@ -532,18 +532,33 @@ mod tests {
 }
 
 /// A nullable column being filled row by row: a value and a validity bit a row, so it becomes a
-/// polars column without a pass over `Option`s.
+/// polars column without a pass over `Option`s. The bits start with the first null: a column
+/// with none (most are) keeps no bitmap at all.
 #[derive(Debug, Default)]
 pub struct NullableColumn<T> {
     values: Vec<T>,
+    /// Empty while every value so far is valid; from the first null on, a bit a value.
     valid: polars_arrow::bitmap::MutableBitmap,
 }
 
 impl<T: Copy + Default> NullableColumn<T> {
     #[inline]
     pub fn push(&mut self, v: Option<T>) {
-        self.values.push(v.unwrap_or_default());
-        self.valid.push(v.is_some());
+        match v {
+            Some(x) => {
+                if !self.valid.is_empty() {
+                    self.valid.push(true);
+                }
+                self.values.push(x);
+            }
+            None => {
+                if self.valid.is_empty() {
+                    self.valid.extend_constant(self.values.len(), true);
+                }
+                self.valid.push(false);
+                self.values.push(T::default());
+            }
+        }
     }
 
     pub fn len(&self) -> usize {
@@ -561,18 +576,25 @@ impl<T: Copy + Default> NullableColumn<T> {
 
     fn take_chunked<P: PolarsNumericType<Native = T>>(&mut self, name: &str) -> ChunkedArray<P> {
         let (values, valid) = self.take_parts();
-        ChunkedArray::<P>::from_vec_validity(name.into(), values, valid.into())
+        ChunkedArray::<P>::from_vec_validity(name.into(), values, valid)
     }
 
-    /// The contents, leaving buffers of the same capacity (the next batch fills without growing).
-    fn take_parts(&mut self) -> (Vec<T>, polars_arrow::bitmap::MutableBitmap) {
+    /// The contents and their validity (`None`: no nulls), leaving buffers of the same
+    /// capacity (the next batch fills without growing).
+    fn take_parts(&mut self) -> (Vec<T>, Option<polars_arrow::bitmap::Bitmap>) {
         let cap = self.values.capacity();
-        (
-            std::mem::replace(&mut self.values, Vec::with_capacity(cap)),
-            std::mem::replace(
+        let valid = if self.valid.is_empty() {
+            None
+        } else {
+            let bits = std::mem::replace(
                 &mut self.valid,
                 polars_arrow::bitmap::MutableBitmap::with_capacity(cap),
-            ),
+            );
+            bits.into()
+        };
+        (
+            std::mem::replace(&mut self.values, Vec::with_capacity(cap)),
+            valid,
         )
     }
 }
@@ -581,7 +603,7 @@ impl NullableColumn<u32> {
     /// As [`dict_column`], for codes with nulls.
     pub fn take_dict(&mut self, name: &str, dict: &[&str]) -> PolarsResult<Column> {
         let (values, valid) = self.take_parts();
-        enum_from_codes(name, dict, values, valid.into())
+        enum_from_codes(name, dict, values, valid)
     }
 }
 
