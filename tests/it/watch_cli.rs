@@ -436,7 +436,7 @@ fn a_truncated_file_and_a_silent_unit_raise_their_alerts() {
     assert!(t > 60.0 && t < 61.5, "silent at {t}");
 }
 
-/// A Foxglove WebSocket protocol client (`foxglove.websocket.v1`: JSON `advertise` and
+/// A Foxglove WebSocket protocol client (`foxglove.sdk.v1`, the Foxglove WebSocket protocol: JSON `advertise` and
 /// `subscribe`, binary message data frames) sees every unit's channel advertised, subscribes to
 /// one unit and one end, and receives their messages while the run is appended; the MCAP
 /// written beside holds the same channels, the alerts as `foxglove.Log`.
@@ -476,16 +476,17 @@ fn a_foxglove_client_sees_the_unit_channels_and_receives_their_messages() {
         .enable_all()
         .build()
         .unwrap();
-    let (topics, got) = rt.block_on(async {
+    let (topics, got, schemas) = rt.block_on(async {
         let mut req = url.as_str().into_client_request().unwrap();
         req.headers_mut()
-            .insert("Sec-WebSocket-Protocol", "foxglove.websocket.v1".parse().unwrap());
+            .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
         let (mut ws, resp) = tokio_tungstenite::connect_async(req).await.unwrap();
         assert_eq!(
             resp.headers()["sec-websocket-protocol"],
-            "foxglove.websocket.v1"
+            "foxglove.sdk.v1"
         );
         let mut channels: std::collections::BTreeMap<String, (u64, String)> = Default::default();
+        let mut schemas: std::collections::BTreeMap<String, String> = Default::default();
         let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
         while !(channels.contains_key("/units/t4-rb") && channels.contains_key("/alerts")) {
             let m = tokio::time::timeout_at(deadline, ws.next())
@@ -500,6 +501,10 @@ fn a_foxglove_client_sees_the_unit_channels_and_receives_their_messages() {
                         channels.insert(
                             c["topic"].as_str().unwrap().to_string(),
                             (c["id"].as_u64().unwrap(), c["schemaName"].as_str().unwrap().to_string()),
+                        );
+                        schemas.insert(
+                            c["topic"].as_str().unwrap().to_string(),
+                            c["schema"].as_str().unwrap_or("").to_string(),
                         );
                     }
                 }
@@ -523,7 +528,7 @@ fn a_foxglove_client_sees_the_unit_channels_and_receives_their_messages() {
                 got.push((sub, t, serde_json::from_slice(&b[13..]).unwrap()));
             }
         }
-        (channels, got)
+        (channels, got, schemas)
     });
     // SAFETY: a signal to the child this test started.
     assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
@@ -537,6 +542,25 @@ fn a_foxglove_client_sees_the_unit_channels_and_receives_their_messages() {
     assert_eq!(topics.keys().filter(|t| t.starts_with("/units/")).count(), 24);
     assert_eq!(topics.keys().filter(|t| t.starts_with("/ends/")).count(), 24);
     assert_eq!(topics["/alerts"].1, "foxglove.Log");
+    // the shipped Foxglove layout plots only what the server advertises, fields its schemas hold
+    let layout: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string("data/foxglove/guidance-watch.json").unwrap())
+            .unwrap();
+    let mut plotted = 0;
+    for v in layout["configById"].as_object().unwrap().values() {
+        let paths = v["paths"].as_array().into_iter().flatten().map(|p| p["value"].as_str().unwrap());
+        for path in paths.chain(v["topicToRender"].as_str()) {
+            let (topic, field) = path.split_once('.').unwrap_or((path, ""));
+            assert!(topics.contains_key(topic), "the layout plots {path}: not advertised");
+            assert!(
+                field.is_empty() || schemas[topic].contains(&format!("\"{field}\"")),
+                "{path}: no {field} in {}",
+                schemas[topic]
+            );
+            plotted += 1;
+        }
+    }
+    assert!(plotted >= 24 * 3 + 2, "{plotted} paths in the layout");
     // unit messages carry the gap and current, stamped with the log's clock
     let (_, t, m) = got.iter().find(|g| g.0 == 1).unwrap();
     assert!(m["gap_mm"].as_f64().unwrap() > 5.0 && m["current_a"].is_number(), "{m}");

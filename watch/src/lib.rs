@@ -13,6 +13,7 @@ pub mod follow;
 pub mod foxglove_sink;
 #[cfg(target_os = "linux")]
 pub mod iface;
+pub mod layout;
 pub mod live_run;
 pub mod predicted;
 pub mod silent;
@@ -228,7 +229,7 @@ fn watch_loop(
             )?;
             if let (Some((host, _)), Some(port)) = (serve, s.port()) {
                 // Said on stderr so a person (or a test) knows where to connect.
-                eprintln!("foxglove: serving ws://{host}:{port} (Open connection, Foxglove WebSocket)");
+                eprintln!("foxglove: serving ws://{host}:{port} (Open connection, Foxglove WebSocket; layout data/foxglove/guidance-watch.json)");
             }
             Some(s)
         }
