@@ -564,6 +564,7 @@ pub fn fit_samples(
 ) -> Vec<crate::calibrate::FitSample> {
     let mut samples = Vec::new();
     for u in names {
+        let unit_name: std::sync::Arc<str> = u.as_str().into();
         for (is_gap, mt, st) in [
             (true, &measured.units[u].gap_mm, &simulated.units[u].gap_mm),
             (
@@ -590,7 +591,7 @@ pub fn fit_samples(
             for k in 0..p.len() {
                 if !spike[k] {
                     samples.push(crate::calibrate::FitSample {
-                        unit: u.clone(),
+                        unit: unit_name.clone(),
                         is_gap,
                         t_s: p.t_s[k],
                         value: p.measured[k],
@@ -688,7 +689,7 @@ pub fn score_unit(c: &Scoring, u: &str) -> (UnitReport, UnitSeries) {
         let outliers = spike.iter().filter(|s| **s).count();
         let clean = p.without(&spike);
         let clean_trace = Trace {
-            t_s: clean.t_s.clone(),
+            t_s: clean.t_s.as_slice().into(),
             value: clean.measured.clone(),
         };
         if key == "gap_mm" {

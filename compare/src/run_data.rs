@@ -54,30 +54,50 @@ impl RunData {
         let bad = |p: &Path, e: guidance_run::RunDirError| {
             CompareError::Data(format!("{}: {e}", p.display()))
         };
-        let rows = guidance_run::read_units(&units_path).map_err(|e| bad(&units_path, e))?;
-        let mut gap: BTreeMap<String, Vec<(f64, f64)>> = BTreeMap::new();
-        let mut cur: BTreeMap<String, Vec<(f64, f64)>> = BTreeMap::new();
+        // Per unit in the order of its first row: its (t, gap) and (t, current) pairs, a
+        // missing value as NaN (dropped, and counted, by `Trace::from_samples`).
+        let mut index: BTreeMap<String, usize> = BTreeMap::new();
+        let mut pairs: Vec<(Vec<(f64, f64)>, Vec<(f64, f64)>)> = Vec::new();
+        let mut last: Option<(String, usize)> = None;
         let mut dropped = BTreeMap::new();
-        for r in &rows {
-            if r.unit.is_empty() {
+        guidance_run::for_each_unit_gap_current(&units_path, |unit, t, gap, cur| {
+            if unit.is_empty() {
                 *dropped.entry("(no unit name)".to_string()).or_insert(0) += 1;
-                continue;
+                return;
             }
+            let k = match &last {
+                Some((name, k)) if name == unit => *k,
+                _ => {
+                    let n = pairs.len();
+                    let k = *index.entry(unit.to_string()).or_insert(n);
+                    if k == n {
+                        pairs.push(Default::default());
+                    }
+                    last = Some((unit.to_string(), k));
+                    k
+                }
+            };
             let nan = f64::NAN;
-            gap.entry(r.unit.clone())
-                .or_default()
-                .push((r.t_s, r.gap_mm.unwrap_or(nan)));
-            cur.entry(r.unit.clone())
-                .or_default()
-                .push((r.t_s, r.current_a.unwrap_or(nan)));
-        }
+            pairs[k].0.push((t, gap.unwrap_or(nan)));
+            pairs[k].1.push((t, cur.unwrap_or(nan)));
+        })
+        .map_err(|e| bad(&units_path, e))?;
         let mut units = BTreeMap::new();
-        for (name, g) in gap {
-            let (gap_mm, dg) = Trace::from_samples(g);
-            let (current_a, dc) = Trace::from_samples(cur.remove(&name).unwrap_or_default());
+        let mut shared: Option<std::sync::Arc<[f64]>> = None;
+        for (name, k) in index {
+            let (g, c) = std::mem::take(&mut pairs[k]);
+            let (mut gap_mm, dg) = Trace::from_samples(g);
+            let (mut current_a, dc) = Trace::from_samples(c);
             for (what, n) in [("gap_mm", dg), ("current_a", dc)] {
                 if n > 0 {
                     dropped.insert(format!("{name} {what}"), n);
+                }
+            }
+            // One time vector where they are equal (every unit of a simulated run).
+            for t in [&mut gap_mm.t_s, &mut current_a.t_s] {
+                match &shared {
+                    Some(s) if **s == **t => *t = s.clone(),
+                    _ => shared = Some(t.clone()),
                 }
             }
             units.insert(name, UnitTraces { gap_mm, current_a });
@@ -157,7 +177,7 @@ impl SimTraces {
     }
 
     pub fn finish(self) -> RunData {
-        let t = self.t_s;
+        let t: std::sync::Arc<[f64]> = self.t_s.into();
         let units = self
             .names
             .into_iter()

@@ -1,10 +1,13 @@
 //! A sampled signal in time order and what is asked of it: linear interpolation (the as-of
 //! lookup of the sample at or before `t` plus the one after) and resampling onto a grid.
 
-/// Samples sorted by time, all finite. Equal timestamps keep arrival order.
+use std::sync::Arc;
+
+/// Samples sorted by time, all finite. Equal timestamps keep arrival order. The instants are
+/// shared (`Arc`): a simulated run's 48 unit traces and its speed have one time vector.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Trace {
-    pub t_s: Vec<f64>,
+    pub t_s: Arc<[f64]>,
     pub value: Vec<f64>,
 }
 
@@ -15,8 +18,14 @@ impl Trace {
         pairs.retain(|(t, v)| t.is_finite() && v.is_finite());
         let dropped = before - pairs.len();
         pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let (t_s, value) = pairs.into_iter().unzip();
-        (Trace { t_s, value }, dropped)
+        let (t_s, value): (Vec<f64>, Vec<f64>) = pairs.into_iter().unzip();
+        (
+            Trace {
+                t_s: t_s.into(),
+                value,
+            },
+            dropped,
+        )
     }
 
     pub fn len(&self) -> usize {
@@ -120,7 +129,7 @@ mod tests {
         let (tr, dropped) =
             Trace::from_samples(vec![(2.0, 20.0), (0.0, 0.0), (1.0, f64::NAN), (1.0, 10.0)]);
         assert_eq!(dropped, 1);
-        assert_eq!(tr.t_s, [0.0, 1.0, 2.0]);
+        assert_eq!(*tr.t_s, [0.0, 1.0, 2.0]);
         assert_eq!(tr.at(0.25), Some(2.5));
         assert_eq!(tr.at(2.0), Some(20.0));
         assert_eq!(tr.at(-0.1), None);

@@ -117,6 +117,16 @@ pub fn write_table(path: &Path, df: &mut DataFrame) -> Result<(), RunDirError> {
 }
 
 pub fn read_table(path: &Path) -> Result<DataFrame, RunDirError> {
+    read_table_part(path, None, None).map(|(df, _)| df)
+}
+
+/// `columns` of `path` (all where `None`), rows `slice` = (offset, length) only where given,
+/// and the table's total rows.
+fn read_table_part(
+    path: &Path,
+    columns: Option<&[&str]>,
+    slice: Option<(usize, usize)>,
+) -> Result<(DataFrame, usize), RunDirError> {
     let file = File::open(path).map_err(|e| RunDirError::io(path, "cannot open table", e))?;
     let len = file
         .metadata()
@@ -127,10 +137,13 @@ pub fn read_table(path: &Path) -> Result<DataFrame, RunDirError> {
     // column chunk past the file's end, now refused by the check; a footer whose thrift has a
     // malformed bool, inside its metadata decoder): any such panic becomes this file's error.
     match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        let mut reader = ParquetReader::new(file);
+        let mut reader = ParquetReader::new(file)
+            .with_columns(columns.map(|c| c.iter().map(|n| n.to_string()).collect()))
+            .with_slice(slice);
         let meta = reader.get_metadata().map_err(|e| pq_err(&shown, e))?;
         check_chunks_inside(path, meta, len)?;
-        reader.finish().map_err(|e| pq_err(&shown, e))
+        let rows = meta.num_rows;
+        Ok((reader.finish().map_err(|e| pq_err(&shown, e))?, rows))
     })) {
         Ok(r) => r,
         Err(p) => Err(RunDirError::Parquet {
@@ -423,6 +436,41 @@ pub fn read_units(path: &Path) -> Result<Vec<UnitSample>, RunDirError> {
     read().map_err(|e| schema_err(path, e))
 }
 
+/// Rows a slice of [`for_each_unit_gap_current`] holds at once.
+const UNIT_SLICE_ROWS: usize = 1 << 18;
+
+/// Every row's unit, time, gap and current, in file order, and nothing else of the table: what
+/// compare reads of a run. [`read_units`] holds every column of every row at once (a simulated
+/// hour is 4.3 M rows, over a gigabyte); this reads four columns a slice of rows at a time.
+pub fn for_each_unit_gap_current(
+    path: &Path,
+    mut each: impl FnMut(&str, f64, Option<f64>, Option<f64>),
+) -> Result<(), RunDirError> {
+    let mut offset = 0;
+    loop {
+        let (df, rows) = read_table_part(
+            path,
+            Some(&["t_s", "unit", "gap_mm", "current_a"]),
+            Some((offset, UNIT_SLICE_ROWS)),
+        )?;
+        let mut read = || -> PolarsResult<()> {
+            let t = f64_col(&df, "t_s")?;
+            let unit = df.column("unit")?.cast(&DataType::String)?;
+            let gap = f64_col(&df, "gap_mm")?;
+            let cur = f64_col(&df, "current_a")?;
+            for (i, u) in unit.str()?.iter().enumerate() {
+                each(u.unwrap_or(""), t[i].unwrap_or(f64::NAN), gap[i], cur[i]);
+            }
+            Ok(())
+        };
+        read().map_err(|e| schema_err(path, e))?;
+        offset += df.height();
+        if df.height() == 0 || offset >= rows {
+            return Ok(());
+        }
+    }
+}
+
 pub fn read_speed(path: &Path) -> Result<Vec<SpeedSample>, RunDirError> {
     let df = read_table(path)?;
     let read = || -> PolarsResult<Vec<SpeedSample>> {
@@ -581,6 +629,44 @@ mod tests {
         let p = dir.path().join("speed.parquet");
         write_table(&p, &mut speed_frame(&speed).unwrap()).unwrap();
         assert_eq!(read_speed(&p).unwrap(), speed);
+    }
+
+    /// The lean reader gives every row's unit, time, gap and current in file order, as
+    /// `read_units` does, across its slice boundaries (a table of 2.3 slices, in several row
+    /// groups, with nulls and an empty unit name).
+    #[test]
+    fn unit_rows_read_a_slice_at_a_time_are_every_row_in_order() {
+        let dir = tempfile::tempdir().unwrap();
+        let n = UNIT_SLICE_ROWS * 2 + UNIT_SLICE_ROWS / 3;
+        let names = ["t1-lf", "t1-lb", "j3-rb", ""];
+        let rows: Vec<UnitSample> = (0..n)
+            .map(|k| UnitSample {
+                t_s: k as f64 * 0.02,
+                unit: names[k % 7 % 4].into(),
+                gap_mm: (k % 11 != 0).then_some(10.0 + (k % 97) as f64 * 1e-3),
+                current_a: (k % 13 != 0).then_some(-(k as f64)),
+                voltage_v: Some(1.0),
+                accel_mps2: None,
+                status: None,
+                force_n: None,
+            })
+            .collect();
+        let p = dir.path().join("units.parquet");
+        let mut w = TableWriter::create(&p, units_frame(&rows[..1]).unwrap().schema()).unwrap();
+        for part in rows.chunks(100_000) {
+            w.write(&units_frame(part).unwrap()).unwrap();
+        }
+        w.finish().unwrap();
+        let mut got = Vec::new();
+        for_each_unit_gap_current(&p, |u, t, g, c| got.push((u.to_string(), t, g, c))).unwrap();
+        let want: Vec<_> = read_units(&p)
+            .unwrap()
+            .into_iter()
+            .map(|r| (r.unit, r.t_s, r.gap_mm, r.current_a))
+            .collect();
+        assert_eq!(got.len(), n);
+        assert_eq!(got, want);
+        assert_eq!(got[n - 1].1, (n - 1) as f64 * 0.02);
     }
 }
 

@@ -487,7 +487,7 @@ fn a_foxglove_client_sees_the_unit_channels_and_receives_their_messages() {
         );
         let mut channels: std::collections::BTreeMap<String, (u64, String)> = Default::default();
         let mut schemas: std::collections::BTreeMap<String, String> = Default::default();
-        let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(40);
         while !(channels.contains_key("/units/t4-rb") && channels.contains_key("/alerts")) {
             let m = tokio::time::timeout_at(deadline, ws.next())
                 .await
@@ -512,20 +512,32 @@ fn a_foxglove_client_sees_the_unit_channels_and_receives_their_messages() {
         }
         let sub = serde_json::json!({"op": "subscribe", "subscriptions": [
             {"id": 1, "channelId": channels["/units/t1-lf"].0},
-            {"id": 2, "channelId": channels["/ends/t1-l/front"].0}]});
+            {"id": 2, "channelId": channels["/ends/t1-l/front"].0},
+            {"id": 3, "channelId": channels["/alerts"].0}]});
         ws.send(Message::Text(sub.to_string().into())).await.unwrap();
         let mut got: Vec<(u32, u64, serde_json::Value)> = Vec::new();
-        while got.iter().filter(|g| g.0 == 1).count() < 20 || !got.iter().any(|g| g.0 == 2) {
+        // Until an alert has come too (the run reaches the watch band): the MCAP then holds
+        // the alerts' channel, which it writes with its first message.
+        while got.iter().filter(|g| g.0 == 1).count() < 20
+            || !got.iter().any(|g| g.0 == 2)
+            || !got.iter().any(|g| g.0 == 3)
+        {
             let m = tokio::time::timeout_at(deadline, ws.next())
                 .await
-                .expect("messages within 20 s")
+                .expect("messages and an alert within 40 s")
                 .unwrap()
                 .unwrap();
             if let Message::Binary(b) = m {
                 assert_eq!(b[0], 0x01, "message data opcode");
                 let sub = u32::from_le_bytes(b[1..5].try_into().unwrap());
                 let t = u64::from_le_bytes(b[5..13].try_into().unwrap());
-                got.push((sub, t, serde_json::from_slice(&b[13..]).unwrap()));
+                // The alerts are protobuf (foxglove.Log); the rest JSON.
+                let body = if sub == 3 {
+                    serde_json::Value::Null
+                } else {
+                    serde_json::from_slice(&b[13..]).unwrap()
+                };
+                got.push((sub, t, body));
             }
         }
         (channels, got, schemas)

@@ -155,7 +155,8 @@ pub fn identified(value: f64, sigma: f64, prior: Option<f64>, relative: bool) ->
 /// residual is divided by.
 #[derive(Clone, Debug)]
 pub struct FitSample {
-    pub unit: String,
+    /// Shared by the unit's samples (a one-hour run has over a million).
+    pub unit: std::sync::Arc<str>,
     pub is_gap: bool,
     pub t_s: f64,
     pub value: f64,
@@ -215,7 +216,7 @@ impl<'a> FitSamples<'a> {
             .iter()
             .zip(times)
             .map(|(f, t)| {
-                let tr = match run.units.get(&f.unit) {
+                let tr = match run.units.get(&*f.unit) {
                     Some(u) if f.is_gap => &u.gap_mm,
                     Some(u) => &u.current_a,
                     None => return 0.0,

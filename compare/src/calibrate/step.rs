@@ -250,7 +250,6 @@ pub fn calibrate(
         )));
     }
     let cost_initial = huber_cost(&r);
-    let n_all = r_all.len();
     // The prior of each unknown: none for the sensor offsets, the vehicle file's for each named
     // parameter, centred on its value in the setup.
     let prior: Vec<Option<f64>> = (0..p)
@@ -274,7 +273,7 @@ pub fn calibrate(
     let row_at: Vec<Option<usize>> = fit
         .samples
         .iter()
-        .map(|f| positions.get(f.unit.as_str()).copied())
+        .map(|f| positions.get(&*f.unit).copied())
         .collect();
     // One simulation per group of distant pairs' differences, one per named parameter.
     let mut runs: Vec<JacobianRun> = difference_groups(&pair_at)
@@ -282,13 +281,33 @@ pub fn calibrate(
         .map(JacobianRun::Differences)
         .collect();
     runs.extend((0..names.len()).map(JacobianRun::Parameter));
-    let jacobian_at = |theta: &[f64], r_all: &[f64]| -> Result<DMatrix<f64>, CompareError> {
-        let mut jac_all = DMatrix::<f64>::zeros(n_all, p);
+    // Each sample's row in the fit part's Jacobian or the held-out part's: the two are filled
+    // directly (a whole-run matrix beside its fit rows would hold the fit part twice).
+    let slot: Vec<(bool, usize)> = {
+        let (mut nf, mut nh) = (0, 0);
+        fit.samples
+            .iter()
+            .map(|f| {
+                let c = if f.held_out { &mut nh } else { &mut nf };
+                *c += 1;
+                (f.held_out, *c - 1)
+            })
+            .collect()
+    };
+    let jacobian_at = |theta: &[f64],
+                       r_all: &[f64]|
+     -> Result<(DMatrix<f64>, DMatrix<f64>), CompareError> {
+        let mut jac_fit = DMatrix::<f64>::zeros(fit_rows.len(), p);
+        let mut jac_held = DMatrix::<f64>::zeros(held_rows.len(), p);
+        let mut set = |i: usize, col: usize, v: f64| match slot[i] {
+            (false, row) => jac_fit[(row, col)] = v,
+            (true, row) => jac_held[(row, col)] = v,
+        };
         // Common parts: exact, -1/scale on the pair's gap samples.
         for (k, (l, rr, _, _)) in pairs.iter().enumerate() {
             for (i, f) in fit.samples.iter().enumerate() {
-                if f.is_gap && (&f.unit == l || &f.unit == rr) {
-                    jac_all[(i, k)] = -1.0 / f.scale;
+                if f.is_gap && (*f.unit == **l || *f.unit == **rr) {
+                    set(i, k, -1.0 / f.scale);
                 }
             }
         }
@@ -313,7 +332,7 @@ pub fn calibrate(
                 JacobianRun::Parameter(j) => {
                     let h = step_of(*j);
                     for (i, v) in change.iter().enumerate() {
-                        jac_all[(i, 2 * np + j)] = v / h;
+                        set(i, 2 * np + j, v / h);
                     }
                 }
                 // Each row to the pair within reach of it (at most one is).
@@ -324,20 +343,30 @@ pub fn calibrate(
                             .iter()
                             .find(|&&k| pair_at[k].abs_diff(x) <= DIFFERENCE_REACH)
                         {
-                            jac_all[(i, np + k)] = v / DIFFERENCE_STEP_MM;
+                            set(i, np + k, v / DIFFERENCE_STEP_MM);
                         }
                     }
                 }
             }
         }
-        Ok(jac_all)
+        Ok((jac_fit, jac_held))
+    };
+    // A Jacobian taken again: the old one freed first (a one-hour run's is hundreds of MB).
+    let retake = |jac: &mut DMatrix<f64>,
+                  jac_held: &mut DMatrix<f64>,
+                  theta: &[f64],
+                  r_all: &[f64]|
+     -> Result<(), CompareError> {
+        *jac = DMatrix::zeros(0, 0);
+        *jac_held = DMatrix::zeros(0, 0);
+        (*jac, *jac_held) = jacobian_at(theta, r_all)?;
+        Ok(())
     };
     progress(&format!(
         "calibration: Jacobian ({} simulations)",
         runs.len()
     ));
-    let mut jac_all = jacobian_at(&theta, &r_all)?;
-    let mut jac = jac_all.select_rows(fit_rows.iter());
+    let (mut jac, mut jac_held) = jacobian_at(&theta, &r_all)?;
     let mut jacobians = 1;
     // Re-linearizing costs a Jacobian's simulations: at most this many in all, and only where
     // the linear model forecast a step badly (or two steps in a row were refused).
@@ -481,8 +510,7 @@ pub fn calibrate(
             stale = true;
             if quality < 0.5 && jacobians < max_jacobians {
                 progress("calibration: Jacobian again (the linear forecast missed)");
-                jac_all = jacobian_at(&theta, &r_all)?;
-                jac = jac_all.select_rows(fit_rows.iter());
+                retake(&mut jac, &mut jac_held, &theta, &r_all)?;
                 jacobians += 1;
                 stale = false;
             }
@@ -494,8 +522,7 @@ pub fn calibrate(
                 if stale && jacobians < max_jacobians {
                     // The chord Jacobian was taken elsewhere: linearize here and go on.
                     progress("calibration: Jacobian again (no step of the old one helps)");
-                    jac_all = jacobian_at(&theta, &r_all)?;
-                    jac = jac_all.select_rows(fit_rows.iter());
+                    retake(&mut jac, &mut jac_held, &theta, &r_all)?;
                     jacobians += 1;
                     stale = false;
                     refused_in_a_row = 0;
@@ -513,8 +540,7 @@ pub fn calibrate(
             }
             if refused_in_a_row == 2 && stale && jacobians < max_jacobians {
                 progress("calibration: Jacobian again (two steps refused)");
-                jac_all = jacobian_at(&theta, &r_all)?;
-                jac = jac_all.select_rows(fit_rows.iter());
+                retake(&mut jac, &mut jac_held, &theta, &r_all)?;
                 jacobians += 1;
                 stale = false;
             }
@@ -536,7 +562,7 @@ pub fn calibrate(
     // score contributions over each series' correlation length.
     let series: Vec<(&str, bool)> = fit_rows
         .iter()
-        .map(|&i| (fit.samples[i].unit.as_str(), fit.samples[i].is_gap))
+        .map(|&i| (&*fit.samples[i].unit, fit.samples[i].is_gap))
         .collect();
     let s2 = 2.0 * huber_cost(&r) / (n - p) as f64;
     let iid = &cov_unscaled * s2;
@@ -573,8 +599,7 @@ pub fn calibrate(
     // The gap between the two halves' estimates sees what the covariance cannot (model misfit
     // correlated in time); each sigma is widened to it, correlations kept.
     let held = if held_rows.len() > p {
-        let jh = jac_all.select_rows(held_rows.iter());
-        irls_step(&jh, &rows(&r_all, &held_rows)).map(|(d, _)| d)
+        irls_step(&jac_held, &rows(&r_all, &held_rows)).map(|(d, _)| d)
     } else {
         None
     };
