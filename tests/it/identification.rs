@@ -98,6 +98,39 @@ fn auto_selects_the_wrong_spring_among_weak_errors_and_recovers_it() {
     );
 }
 
+/// The issue's case (#24) on another profile and seed: the spring, the secondary and primary
+/// damping, kv and the magnet mass all off (by 20-50 %), a bus lag. The first trial (the
+/// spring) was refused once by a step of under 0.4 prior widths, which ended the search at
+/// once: auto chose nothing and 18 of 24 units failed. Now the trust region tries the floor
+/// first; the spring is chosen, recovered, and the gate passes.
+#[test]
+fn auto_recovers_the_spring_when_five_parameters_are_off() {
+    let dir = tempfile::tempdir().unwrap();
+    let profile = crate::write(dir.path(), "short.toml", SHORT_PROFILE.as_bytes());
+    let truth = format!(
+        "load_split = 0.03\nunit_delay_s = 0.2\n{NOISE}\n[parameters]\n\
+         aux_spring_n_per_m = 180000\nsecondary_damping_ns_per_m = 10400\n\
+         kv_v_s_per_m = 2400\nmagnet_mass_kg = 540\nprimary_damping_ns_per_m = 30000\n\
+         [sensor_offset_mm]\nt1-rb = -0.8\nj1-rf = 0.5\nt3-lb = -0.4\n"
+    );
+    let log = synth_log(dir.path(), "five", &truth, profile.to_str().unwrap(), 11);
+    let (code, s) = validate(&log, dir.path(), "auto", &["--calibrate", "auto"]);
+    let sel = &s["selection"];
+    eprintln!("selection: {sel}");
+    assert_eq!(
+        chosen(&s).first().map(String::as_str),
+        Some("aux_spring_n_per_m"),
+        "{sel}"
+    );
+    let k = parameter(&s, "aux_spring_n_per_m");
+    let (v, sg) = (k["value"].as_f64().unwrap(), k["sigma"].as_f64().unwrap());
+    assert!(
+        (v - 180000.0).abs() <= 2.0 * sg,
+        "aux spring {v:.0} ± {sg:.0} for 180000"
+    );
+    assert_eq!(code, 0, "the gate passes: {}", s["verdict"]);
+}
+
 #[test]
 fn auto_on_an_exact_run_adds_nothing_it_cannot_support() {
     let dir = tempfile::tempdir().unwrap();

@@ -168,6 +168,22 @@ pub(super) const MAX_REFUSED: usize = 6;
 pub(super) const TRUST_RADIUS_MIN: f64 = 0.1;
 pub const MAX_JACOBIANS: usize = 3;
 
+/// The trust region after a refused step that moved a named parameter `tried` prior widths: a
+/// quarter of it; `None` below the floor (at the minimum). A calibration that has not moved
+/// yet (`unmoved`) tries the floor once first: its first step refused at 0.3 widths must not
+/// end the search untried below it (`--calibrate auto`'s trials start at the previous
+/// minimum, where a first step is small).
+fn radius_after_refusal(radius: f64, tried: f64, unmoved: bool) -> Option<f64> {
+    let quarter = 0.25 * radius.min(tried);
+    if quarter >= TRUST_RADIUS_MIN {
+        Some(quarter)
+    } else if unmoved && tried > TRUST_RADIUS_MIN {
+        Some(TRUST_RADIUS_MIN)
+    } else {
+        None
+    }
+}
+
 /// Jointly fits every pair's offsets (common part and difference) and the named model
 /// parameters to the fit samples, by re-simulating. The Jacobian is taken once, by finite
 /// differences in parallel (one simulation per difference and parameter; the common parts
@@ -294,63 +310,62 @@ pub fn calibrate(
             })
             .collect()
     };
-    let jacobian_at = |theta: &[f64],
-                       r_all: &[f64]|
-     -> Result<(DMatrix<f64>, DMatrix<f64>), CompareError> {
-        let mut jac_fit = DMatrix::<f64>::zeros(fit_rows.len(), p);
-        let mut jac_held = DMatrix::<f64>::zeros(held_rows.len(), p);
-        let mut set = |i: usize, col: usize, v: f64| match slot[i] {
-            (false, row) => jac_fit[(row, col)] = v,
-            (true, row) => jac_held[(row, col)] = v,
-        };
-        // Common parts: exact, -1/scale on the pair's gap samples.
-        for (k, (l, rr, _, _)) in pairs.iter().enumerate() {
-            for (i, f) in fit.samples.iter().enumerate() {
-                if f.is_gap && (*f.unit == **l || *f.unit == **rr) {
-                    set(i, k, -1.0 / f.scale);
+    let jacobian_at =
+        |theta: &[f64], r_all: &[f64]| -> Result<(DMatrix<f64>, DMatrix<f64>), CompareError> {
+            let mut jac_fit = DMatrix::<f64>::zeros(fit_rows.len(), p);
+            let mut jac_held = DMatrix::<f64>::zeros(held_rows.len(), p);
+            let mut set = |i: usize, col: usize, v: f64| match slot[i] {
+                (false, row) => jac_fit[(row, col)] = v,
+                (true, row) => jac_held[(row, col)] = v,
+            };
+            // Common parts: exact, -1/scale on the pair's gap samples.
+            for (k, (l, rr, _, _)) in pairs.iter().enumerate() {
+                for (i, f) in fit.samples.iter().enumerate() {
+                    if f.is_gap && (*f.unit == **l || *f.unit == **rr) {
+                        set(i, k, -1.0 / f.scale);
+                    }
                 }
             }
-        }
-        let step_of = |j: usize| fd_step(&names[j], theta[2 * np + j]);
-        let changes: Vec<Result<Vec<f64>, CompareError>> = runs
-            .par_iter()
-            .map(|run| {
-                let mut t = theta.to_vec();
+            let step_of = |j: usize| fd_step(&names[j], theta[2 * np + j]);
+            let changes: Vec<Result<Vec<f64>, CompareError>> = runs
+                .par_iter()
+                .map(|run| {
+                    let mut t = theta.to_vec();
+                    match run {
+                        JacobianRun::Differences(g) => {
+                            g.iter().for_each(|&k| t[np + k] += DIFFERENCE_STEP_MM)
+                        }
+                        JacobianRun::Parameter(j) => t[2 * np + j] += step_of(*j),
+                    }
+                    let rj = fit.residuals(&setup.simulate(&overrides(&t))?);
+                    Ok(rj.iter().zip(r_all).map(|(a, b)| a - b).collect())
+                })
+                .collect();
+            for (run, change) in runs.iter().zip(changes) {
+                let change = change?;
                 match run {
+                    JacobianRun::Parameter(j) => {
+                        let h = step_of(*j);
+                        for (i, v) in change.iter().enumerate() {
+                            set(i, 2 * np + j, v / h);
+                        }
+                    }
+                    // Each row to the pair within reach of it (at most one is).
                     JacobianRun::Differences(g) => {
-                        g.iter().for_each(|&k| t[np + k] += DIFFERENCE_STEP_MM)
-                    }
-                    JacobianRun::Parameter(j) => t[2 * np + j] += step_of(*j),
-                }
-                let rj = fit.residuals(&setup.simulate(&overrides(&t))?);
-                Ok(rj.iter().zip(r_all).map(|(a, b)| a - b).collect())
-            })
-            .collect();
-        for (run, change) in runs.iter().zip(changes) {
-            let change = change?;
-            match run {
-                JacobianRun::Parameter(j) => {
-                    let h = step_of(*j);
-                    for (i, v) in change.iter().enumerate() {
-                        set(i, 2 * np + j, v / h);
-                    }
-                }
-                // Each row to the pair within reach of it (at most one is).
-                JacobianRun::Differences(g) => {
-                    for (i, v) in change.iter().enumerate() {
-                        let Some(x) = row_at[i] else { continue };
-                        if let Some(&k) = g
-                            .iter()
-                            .find(|&&k| pair_at[k].abs_diff(x) <= DIFFERENCE_REACH)
-                        {
-                            set(i, np + k, v / DIFFERENCE_STEP_MM);
+                        for (i, v) in change.iter().enumerate() {
+                            let Some(x) = row_at[i] else { continue };
+                            if let Some(&k) = g
+                                .iter()
+                                .find(|&&k| pair_at[k].abs_diff(x) <= DIFFERENCE_REACH)
+                            {
+                                set(i, np + k, v / DIFFERENCE_STEP_MM);
+                            }
                         }
                     }
                 }
             }
-        }
-        Ok((jac_fit, jac_held))
-    };
+            Ok((jac_fit, jac_held))
+        };
     // A Jacobian taken again: the old one freed first (a one-hour run's is hundreds of MB).
     let retake = |jac: &mut DMatrix<f64>,
                   jac_held: &mut DMatrix<f64>,
@@ -395,6 +410,8 @@ pub fn calibrate(
     // simulated beside it (its run, or `None` where the model refused it): a step is one
     // simulation, so the second core would otherwise wait.
     let mut speculated: Option<(Vec<f64>, Option<RunData>)> = None;
+    // Whether a step has been taken yet.
+    let mut moved = false;
     for it in 0..MAX_STEPS {
         iterations = it + 1;
         // The trust region: no named parameter moves more than `radius` prior widths a step;
@@ -443,10 +460,9 @@ pub fn calibrate(
         // grown fourfold and the trust region cut to a quarter, unless it would stop or take
         // the Jacobian again instead.
         let if_refused = || -> Option<Vec<f64>> {
-            let radius2 = 0.25 * radius.min(widest(&delta));
+            let radius2 = radius_after_refusal(radius, widest(&delta), !moved)?;
             let refused = refused_in_a_row + 1;
-            if radius2 < TRUST_RADIUS_MIN
-                || refused >= MAX_REFUSED
+            if refused >= MAX_REFUSED
                 || (refused == 2 && stale && jacobians < max_jacobians)
                 || it + 1 >= MAX_STEPS
             {
@@ -491,6 +507,7 @@ pub fn calibrate(
             speculated = None;
             refused_in_a_row = 0;
             theta = cand;
+            moved = true;
             run = run_c;
             r = r_c;
             r_all = r_all_c;
@@ -517,8 +534,9 @@ pub fn calibrate(
         } else {
             refused_in_a_row += 1;
             lambda *= 4.0;
-            radius = 0.25 * radius.min(widest(&delta));
-            if radius < TRUST_RADIUS_MIN {
+            let shrunk = radius_after_refusal(radius, widest(&delta), !moved);
+            radius = shrunk.unwrap_or(0.0);
+            if shrunk.is_none() {
                 if stale && jacobians < max_jacobians {
                     // The chord Jacobian was taken elsewhere: linearize here and go on.
                     progress("calibration: Jacobian again (no step of the old one helps)");
