@@ -14,6 +14,12 @@ use std::process::Command;
 use std::time::Instant;
 
 fn run(root: &Path, args: &[&str], out: &Path) -> (f64, Vec<u8>) {
+    run_with(root, args, out, &[0])
+}
+
+/// [`run`], any of the exit codes `ok` accepted (validate's 1 is a finished run that fails
+/// its gate).
+fn run_with(root: &Path, args: &[&str], out: &Path, ok: &[i32]) -> (f64, Vec<u8>) {
     let t = Instant::now();
     let o = Command::new(env!("CARGO_BIN_EXE_guidance"))
         .current_dir(root)
@@ -23,7 +29,7 @@ fn run(root: &Path, args: &[&str], out: &Path) -> (f64, Vec<u8>) {
         .unwrap();
     let dt = t.elapsed().as_secs_f64();
     assert!(
-        o.status.code() == Some(0),
+        o.status.code().is_some_and(|c| ok.contains(&c)),
         "{args:?}: {}",
         String::from_utf8_lossy(&o.stderr)
     );
@@ -74,7 +80,7 @@ fn auto(root: &Path, dir: &Path) {
     // One simulation of the run before and after the validate (it takes a minute).
     let measured = out.join("measured");
     let mut simulate = Vec::new();
-    let (t, stdout) = run(root, &args, &out);
+    let (t, stdout) = run_with(root, &args, &out, &[0, 1]);
     for k in 0..3 {
         let sim = dir.join(format!("auto-s{k}"));
         let a = [
@@ -120,7 +126,7 @@ fn main() {
             "--json",
             "--out",
         ];
-        let (t, stdout) = run(root, &args, &out);
+        let (t, stdout) = run_with(root, &args, &out, &[0, 1]);
         validate.push(t);
         summary = serde_json::from_slice(&stdout).unwrap();
         let measured = out.join("measured");

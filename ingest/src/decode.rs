@@ -126,7 +126,10 @@ fn decode_multiplexed<const N: usize>(
         if !present[sel] || !msg.selector_has_pages[k] {
             continue;
         }
-        let opens = msg.signals[sel].labels.iter().any(|l| l.0 as u64 == raw[sel])
+        let opens = msg.signals[sel]
+            .labels
+            .iter()
+            .any(|l| l.0 as u64 == raw[sel])
             || msg.signals.iter().any(|s| {
                 matches!(&s.presence, Presence::When { selector, .. } if *selector == sel)
                     && s.presence.selects(raw[sel])

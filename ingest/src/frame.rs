@@ -149,7 +149,15 @@ mod tests {
     #[test]
     fn short_names_compare_as_slices_do() {
         let names: [&[u8]; 9] = [
-            b"", b"1", b"can", b"can0", b"can1", b"vcan10", b"abcdefgh", b"abcdefgi", b"0123456789abcdefg",
+            b"",
+            b"1",
+            b"can",
+            b"can0",
+            b"can1",
+            b"vcan10",
+            b"abcdefgh",
+            b"abcdefgi",
+            b"0123456789abcdefg",
         ];
         for a in names {
             for b in names {

@@ -207,7 +207,11 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
 
 /// `HOST:PORT` (the host may be a bracketed IPv6 address).
 fn host_port(s: &str) -> Result<(String, u16)> {
-    let bad = || Failure::Usage(format!("--foxglove {s}: expected HOST:PORT, e.g. 127.0.0.1:8765"));
+    let bad = || {
+        Failure::Usage(format!(
+            "--foxglove {s}: expected HOST:PORT, e.g. 127.0.0.1:8765"
+        ))
+    };
     let (host, port) = s.rsplit_once(':').ok_or_else(bad)?;
     let port: u16 = port.parse().map_err(|_| bad())?;
     let host = host.trim_start_matches('[').trim_end_matches(']');

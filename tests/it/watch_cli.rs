@@ -481,10 +481,7 @@ fn a_foxglove_client_sees_the_unit_channels_and_receives_their_messages() {
         req.headers_mut()
             .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
         let (mut ws, resp) = tokio_tungstenite::connect_async(req).await.unwrap();
-        assert_eq!(
-            resp.headers()["sec-websocket-protocol"],
-            "foxglove.sdk.v1"
-        );
+        assert_eq!(resp.headers()["sec-websocket-protocol"], "foxglove.sdk.v1");
         let mut channels: std::collections::BTreeMap<String, (u64, String)> = Default::default();
         let mut schemas: std::collections::BTreeMap<String, String> = Default::default();
         let deadline = tokio::time::Instant::now() + Duration::from_secs(40);
@@ -500,7 +497,10 @@ fn a_foxglove_client_sees_the_unit_channels_and_receives_their_messages() {
                     for c in v["channels"].as_array().unwrap() {
                         channels.insert(
                             c["topic"].as_str().unwrap().to_string(),
-                            (c["id"].as_u64().unwrap(), c["schemaName"].as_str().unwrap().to_string()),
+                            (
+                                c["id"].as_u64().unwrap(),
+                                c["schemaName"].as_str().unwrap().to_string(),
+                            ),
                         );
                         schemas.insert(
                             c["topic"].as_str().unwrap().to_string(),
@@ -514,7 +514,9 @@ fn a_foxglove_client_sees_the_unit_channels_and_receives_their_messages() {
             {"id": 1, "channelId": channels["/units/t1-lf"].0},
             {"id": 2, "channelId": channels["/ends/t1-l/front"].0},
             {"id": 3, "channelId": channels["/alerts"].0}]});
-        ws.send(Message::Text(sub.to_string().into())).await.unwrap();
+        ws.send(Message::Text(sub.to_string().into()))
+            .await
+            .unwrap();
         let mut got: Vec<(u32, u64, serde_json::Value)> = Vec::new();
         // Until an alert has come too (the run reaches the watch band): the MCAP then holds
         // the alerts' channel, which it writes with its first message.
@@ -551,19 +553,33 @@ fn a_foxglove_client_sees_the_unit_channels_and_receives_their_messages() {
     for u in ["t1-lf", "t1-lb", "j3-rb", "t4-rb"] {
         assert_eq!(topics[&format!("/units/{u}")].1, "guidance.Unit");
     }
-    assert_eq!(topics.keys().filter(|t| t.starts_with("/units/")).count(), 24);
-    assert_eq!(topics.keys().filter(|t| t.starts_with("/ends/")).count(), 24);
+    assert_eq!(
+        topics.keys().filter(|t| t.starts_with("/units/")).count(),
+        24
+    );
+    assert_eq!(
+        topics.keys().filter(|t| t.starts_with("/ends/")).count(),
+        24
+    );
     assert_eq!(topics["/alerts"].1, "foxglove.Log");
     // the shipped Foxglove layout plots only what the server advertises, fields its schemas hold
-    let layout: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string("data/foxglove/guidance-watch.json").unwrap())
-            .unwrap();
+    let layout: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string("data/foxglove/guidance-watch.json").unwrap(),
+    )
+    .unwrap();
     let mut plotted = 0;
     for v in layout["configById"].as_object().unwrap().values() {
-        let paths = v["paths"].as_array().into_iter().flatten().map(|p| p["value"].as_str().unwrap());
+        let paths = v["paths"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .map(|p| p["value"].as_str().unwrap());
         for path in paths.chain(v["topicToRender"].as_str()) {
             let (topic, field) = path.split_once('.').unwrap_or((path, ""));
-            assert!(topics.contains_key(topic), "the layout plots {path}: not advertised");
+            assert!(
+                topics.contains_key(topic),
+                "the layout plots {path}: not advertised"
+            );
             assert!(
                 field.is_empty() || schemas[topic].contains(&format!("\"{field}\"")),
                 "{path}: no {field} in {}",
@@ -575,17 +591,29 @@ fn a_foxglove_client_sees_the_unit_channels_and_receives_their_messages() {
     assert!(plotted >= 24 * 3 + 2, "{plotted} paths in the layout");
     // unit messages carry the gap and current, stamped with the log's clock
     let (_, t, m) = got.iter().find(|g| g.0 == 1).unwrap();
-    assert!(m["gap_mm"].as_f64().unwrap() > 5.0 && m["current_a"].is_number(), "{m}");
+    assert!(
+        m["gap_mm"].as_f64().unwrap() > 5.0 && m["current_a"].is_number(),
+        "{m}"
+    );
     assert!(*t >= 1_765_000_000_000_000_000, "log time {t}");
     let (_, _, e) = got.iter().find(|g| g.0 == 2).unwrap();
     assert!((e["gap_mm"].as_f64().unwrap() - 3.0 - e["margin_mm"].as_f64().unwrap()).abs() < 1e-9);
     // the MCAP: the same channels, closed with its summary
     let bytes = std::fs::read(&mcap).unwrap();
-    let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary: closed cleanly");
-    let topics_in: std::collections::BTreeSet<&str> =
-        summary.channels.values().map(|c| c.topic.as_str()).collect();
+    let summary = mcap::Summary::read(&bytes)
+        .unwrap()
+        .expect("a summary: closed cleanly");
+    let topics_in: std::collections::BTreeSet<&str> = summary
+        .channels
+        .values()
+        .map(|c| c.topic.as_str())
+        .collect();
     assert!(topics_in.contains("/units/t1-lf") && topics_in.contains("/speed"));
-    let alert_channel = summary.channels.values().find(|c| c.topic == "/alerts").unwrap();
+    let alert_channel = summary
+        .channels
+        .values()
+        .find(|c| c.topic == "/alerts")
+        .unwrap();
     assert_eq!(alert_channel.schema.as_ref().unwrap().name, "foxglove.Log");
     let n = mcap::MessageStream::new(&bytes).unwrap().count();
     assert!(n > 1000, "{n} messages in the MCAP");

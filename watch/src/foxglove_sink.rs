@@ -31,7 +31,12 @@ pub struct FoxgloveSink {
     alerts: Channel<Log>,
 }
 
-fn channel(ctx: &Arc<Context>, topic: &str, name: &str, schema: &'static str) -> Result<Arc<RawChannel>, WatchError> {
+fn channel(
+    ctx: &Arc<Context>,
+    topic: &str,
+    name: &str,
+    schema: &'static str,
+) -> Result<Arc<RawChannel>, WatchError> {
     ctx.channel_builder(topic)
         .message_encoding("json")
         .schema(Schema::new(name, "jsonschema", schema.as_bytes()))
@@ -115,7 +120,14 @@ impl FoxgloveSink {
         self.server.as_ref().map(|s| s.port())
     }
 
-    pub fn unit(&self, unit: usize, t_log_ns: i64, gap: Option<f64>, current: Option<f64>, voltage: Option<f64>) {
+    pub fn unit(
+        &self,
+        unit: usize,
+        t_log_ns: i64,
+        gap: Option<f64>,
+        current: Option<f64>,
+        voltage: Option<f64>,
+    ) {
         let c = &self.units[unit];
         if !c.has_sinks() {
             return;
@@ -150,11 +162,18 @@ impl FoxgloveSink {
         };
         let t = t_log_ns.max(0) as u64;
         let log = Log {
-            timestamp: Some(Timestamp::new((t / 1_000_000_000) as u32, (t % 1_000_000_000) as u32)),
+            timestamp: Some(Timestamp::new(
+                (t / 1_000_000_000) as u32,
+                (t % 1_000_000_000) as u32,
+            )),
             level: level as i32,
             message: a.message.clone(),
             name: "guidance watch".into(),
-            file: a.end.clone().or_else(|| a.unit.clone()).unwrap_or_else(|| a.kind.clone()),
+            file: a
+                .end
+                .clone()
+                .or_else(|| a.unit.clone())
+                .unwrap_or_else(|| a.kind.clone()),
             line: 0,
         };
         self.alerts.log_with_meta(&log, meta(t_log_ns));
@@ -197,7 +216,8 @@ pub fn is_watch_mcap(path: &Path) -> bool {
             let name_len = b
                 .get(body..body + 4)
                 .map(|l| u32::from_le_bytes(l.try_into().expect("4 bytes")) as usize);
-            return name_len.and_then(|l| b.get(body + 4..body + 4 + l)) == Some(MCAP_METADATA.as_bytes());
+            return name_len.and_then(|l| b.get(body + 4..body + 4 + l))
+                == Some(MCAP_METADATA.as_bytes());
         }
         at = body.saturating_add(len);
     }

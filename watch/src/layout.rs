@@ -70,7 +70,10 @@ pub fn layout(units: &[String], ends: &[[String; 2]]) -> Value {
             };
             add(
                 format!("Plot!margins-{side}"),
-                plot(&format!("end margin, {name} magnets (mm; 0 = clearance)"), paths),
+                plot(
+                    &format!("end margin, {name} magnets (mm; 0 = clearance)"),
+                    paths,
+                ),
             )
         })
         .collect();
@@ -101,7 +104,10 @@ pub fn layout(units: &[String], ends: &[[String; 2]]) -> Value {
             .iter()
             .map(|(frame, us)| {
                 let paths: Vec<String> = us.iter().map(|u| format!("/units/{u}.{field}")).collect();
-                add(format!("Plot!{field}-{frame}"), plot(&format!("{what}, frame {frame}"), &paths))
+                add(
+                    format!("Plot!{field}-{frame}"),
+                    plot(&format!("{what}, frame {frame}"), &paths),
+                )
             })
             .collect();
         let (top, bottom) = ids.split_at(ids.len().div_ceil(2));
@@ -168,13 +174,19 @@ mod tests {
     /// `GUIDANCE_WRITE_LAYOUT=1 cargo test --workspace --release -- shipped_layout`).
     #[test]
     fn the_shipped_layout_is_the_vehicles() {
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../data/foxglove/guidance-watch.json");
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../data/foxglove/guidance-watch.json"
+        );
         let want = serde_json::to_string_pretty(&tr08_layout()).unwrap() + "\n";
         if std::env::var_os("GUIDANCE_WRITE_LAYOUT").is_some() {
             std::fs::write(path, &want).unwrap();
         }
         let have = std::fs::read_to_string(path).unwrap();
-        assert!(have == want, "{path} is stale: regenerate it (see this test's comment)");
+        assert!(
+            have == want,
+            "{path} is stale: regenerate it (see this test's comment)"
+        );
     }
 
     /// Every end twice (front and back), every unit in one gap and one current plot, by frame
@@ -196,7 +208,10 @@ mod tests {
         assert!(paths.contains(&"/units/j3-rb.current_a".to_string()));
         assert!(paths.contains(&"/alerts".to_string()));
         let config = l["configById"].as_object().unwrap();
-        let frames = config.keys().filter(|k| k.starts_with("Plot!gap_mm-")).count();
+        let frames = config
+            .keys()
+            .filter(|k| k.starts_with("Plot!gap_mm-"))
+            .count();
         assert_eq!(frames, 6);
         fn ids(v: &Value, out: &mut Vec<String>) {
             match v {
@@ -207,7 +222,12 @@ mod tests {
                             ids(c, out);
                         }
                     }
-                    for t in o.get("tabs").and_then(Value::as_array).into_iter().flatten() {
+                    for t in o
+                        .get("tabs")
+                        .and_then(Value::as_array)
+                        .into_iter()
+                        .flatten()
+                    {
                         ids(t, out);
                     }
                 }

@@ -427,7 +427,12 @@ fn watch_loop(
 }
 
 /// A frame's update to the live channels: the unit and its magnet's ends, or the speed.
-fn live_sink(s: &foxglove_sink::FoxgloveSink, w: &watcher::Watcher, update: watcher::Update, t_ns: i64) {
+fn live_sink(
+    s: &foxglove_sink::FoxgloveSink,
+    w: &watcher::Watcher,
+    update: watcher::Update,
+    t_ns: i64,
+) {
     match update {
         watcher::Update::Unit(u) => {
             let now = w.unit_now(u);

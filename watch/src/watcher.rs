@@ -209,7 +209,10 @@ impl<'a> Watcher<'a> {
 
     /// The magnet whose ends `unit`'s sensor places.
     pub fn magnet_of(&self, unit: usize) -> Option<usize> {
-        self.geo.magnets.iter().position(|m| m.units.contains(&unit))
+        self.geo
+            .magnets
+            .iter()
+            .position(|m| m.units.contains(&unit))
     }
 
     pub fn unit_now(&self, unit: usize) -> &UnitNow {

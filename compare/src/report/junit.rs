@@ -322,12 +322,31 @@ mod tests {
                 ("t3-lf".into(), vec!["t3-lf: moved +0.300 mm".into()]),
             ],
         );
-        assert!(x.contains("<testsuites name=\"guidance campaign\" tests=\"9\" failures=\"2\" errors=\"1\">"), "{x}");
-        assert!(x.contains("<testsuite name=\"day1\" tests=\"6\" failures=\"1\" errors=\"0\" skipped=\"2\">"), "{x}");
+        assert!(
+            x.contains(
+                "<testsuites name=\"guidance campaign\" tests=\"9\" failures=\"2\" errors=\"1\">"
+            ),
+            "{x}"
+        );
+        assert!(
+            x.contains(
+                "<testsuite name=\"day1\" tests=\"6\" failures=\"1\" errors=\"0\" skipped=\"2\">"
+            ),
+            "{x}"
+        );
         assert!(x.contains("<testcase classname=\"day1.t1-lf\" name=\"current_a\">\n      <failure message=\"current_a: misfit 3.1x noise &gt; 2.5\""), "{x}");
-        assert!(x.contains("<testcase classname=\"day1.t1-lf\" name=\"gap_mm\"/>"), "{x}");
+        assert!(
+            x.contains("<testcase classname=\"day1.t1-lf\" name=\"gap_mm\"/>"),
+            "{x}"
+        );
         assert!(x.contains("<error message=\"logs/day2.log: bad header\" type=\"error\">logs/day2.log: bad header\nline 1</error>"), "{x}");
-        assert!(x.contains("<testsuite name=\"drift\" tests=\"2\" failures=\"1\""), "{x}");
-        assert!(x.contains("<testcase classname=\"drift\" name=\"t1-lf\"/>"), "{x}");
+        assert!(
+            x.contains("<testsuite name=\"drift\" tests=\"2\" failures=\"1\""),
+            "{x}"
+        );
+        assert!(
+            x.contains("<testcase classname=\"drift\" name=\"t1-lf\"/>"),
+            "{x}"
+        );
     }
 }
