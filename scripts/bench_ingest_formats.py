@@ -47,6 +47,9 @@ import json, logging, os, platform, shutil, subprocess, sys, tempfile, time
 import asammdf
 import can
 import cantools
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from cantools_lean import lean_decode  # noqa: E402
 import numpy as np
 
 root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -230,24 +233,7 @@ known = {m.frame_id for m in db.messages}
 
 
 def cantools_decode():
-    t0 = time.perf_counter()
-    signals = 0
-    with open(log) as f:
-        for line in f:
-            frame = line.split()[2]
-            fid, _, data = frame.partition("#")
-            if data.startswith("#"):
-                data = data[2:]  # CAN FD flags nibble
-            if data.startswith("R"):
-                continue
-            i = int(fid, 16)
-            if i not in known:
-                continue
-            try:
-                signals += len(db.decode_message(i, bytes.fromhex(data), decode_choices=False))
-            except Exception:
-                pass
-    return time.perf_counter() - t0, signals
+    return lean_decode(db, log)
 
 
 am = ct = None

@@ -16,6 +16,9 @@ import os, subprocess, sys, tempfile, time
 
 import cantools
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from cantools_lean import lean_decode  # noqa: E402
+
 root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 peers = os.path.join(root, "ingest/tests/data/peers")
 n = int(sys.argv[1]) if len(sys.argv) > 1 else 1_000_000
@@ -40,24 +43,7 @@ known = {m.frame_id for m in db.messages}
 
 
 def cantools_decode():
-    t0 = time.perf_counter()
-    signals = 0
-    with open(log) as f:
-        for line in f:
-            frame = line.split()[2]
-            fid, _, data = frame.partition("#")
-            if data.startswith("#"):
-                data = data[2:]  # CAN FD flags nibble
-            if data.startswith("R"):
-                continue
-            i = int(fid, 16)
-            if i not in known:
-                continue
-            try:
-                signals += len(db.decode_message(i, bytes.fromhex(data), decode_choices=False))
-            except Exception:
-                pass
-    return time.perf_counter() - t0, signals
+    return lean_decode(db, log)
 
 
 def cantools_logreader():
