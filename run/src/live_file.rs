@@ -229,7 +229,8 @@ mod tests {
             .clone();
         // one sealed group (after SEAL_FLUSHES flushes) and the open one
         assert_eq!(meta.row_groups.len(), 2);
-        assert!(!dir.path().join(".t.parquet.live-0").exists());
+        let tmp = format!(".t.parquet.live-{}", std::process::id());
+        assert!(!dir.path().join(tmp).exists());
         let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
         assert_eq!(names.len(), 1, "no temporary file left: {names:?}");
     }

@@ -87,28 +87,37 @@ impl Follower {
         if self.file.is_none() && !self.open()? {
             return Ok(Event::Idle);
         }
-        let mut grew = false;
-        loop {
-            let (f, _) = self.file.as_mut().expect("open");
-            let n = f.read(&mut self.block)?;
-            if n == 0 {
-                break;
-            }
-            grew = true;
+        // One block a poll: what it brought is decoded and alerted before the next is read, so
+        // a long backlog (a watch started on an hour of log) neither holds back the first
+        // alerts nor is held in memory whole, and a stop is seen between blocks.
+        let (f, _) = self.file.as_mut().expect("open");
+        let n = f.read(&mut self.block)?;
+        if n > 0 {
             self.pos += n as u64;
             self.bytes += n as u64;
             self.hasher.update(&self.block[..n]);
             self.split(n, line);
-            // Hand over what one block brought before reading on, so a long backlog does not
-            // hold back the first alerts.
-            if n < self.block.len() {
-                break;
-            }
-        }
-        if grew {
             return Ok(Event::Grew);
         }
         self.check_name()
+    }
+
+    /// [`Follower::poll`], or where `finish` the last line, which has no newline yet, handed
+    /// over as it is (the watch is closing: ingest would read it too).
+    pub fn poll_or_finish(
+        &mut self,
+        finish: bool,
+        line: &mut dyn FnMut(&[u8], u64),
+    ) -> std::io::Result<Event> {
+        if !finish {
+            return self.poll(line);
+        }
+        if !self.pending.is_empty() {
+            self.lineno += 1;
+            let last = std::mem::take(&mut self.pending);
+            line(&last, self.lineno);
+        }
+        Ok(Event::Idle)
     }
 
     /// Splits the block's `n` bytes into lines after what was pending.
@@ -229,5 +238,47 @@ mod tests {
         h.update(b"one\ntwo\nthree\na\nx\ny\n");
         let want: String = h.finalize().iter().map(|b| format!("{b:02x}")).collect();
         assert_eq!(sha, want);
+    }
+
+    /// A backlog is handed over a block at a time (each poll one block), and at close the last
+    /// line without its newline is handed over too, numbered after the others.
+    #[test]
+    fn a_backlog_comes_a_block_a_poll_and_the_last_unterminated_line_at_close() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("log");
+        let n = 20_000;
+        let mut text: String = (0..n).map(|k| format!("line {k}\n")).collect();
+        text.push_str("no newline");
+        std::fs::write(&p, &text).unwrap();
+        let mut f = Follower::new(&p);
+        let (mut polls, mut got) = (0, Vec::new());
+        loop {
+            let (ev, l) = lines(&mut f);
+            if ev == Event::Idle {
+                break;
+            }
+            assert!(
+                l.len() < n,
+                "one poll read {} lines: more than a block",
+                l.len()
+            );
+            polls += 1;
+            got.extend(l);
+        }
+        assert_eq!(polls, text.len().div_ceil(1 << 16));
+        assert_eq!(got.len(), n);
+        assert_eq!(got[n - 1], (format!("line {}", n - 1), n as u64));
+        let mut last = Vec::new();
+        let ev = f
+            .poll_or_finish(true, &mut |l, k| {
+                last.push((String::from_utf8_lossy(l).into_owned(), k))
+            })
+            .unwrap();
+        assert_eq!(ev, Event::Idle);
+        assert_eq!(last, vec![("no newline".to_string(), n as u64 + 1)]);
+        // handed over once
+        let mut again = 0;
+        f.poll_or_finish(true, &mut |_, _| again += 1).unwrap();
+        assert_eq!(again, 0);
     }
 }

@@ -156,8 +156,9 @@ pub fn run(cfg: &Config, inp: &Inputs) -> Result<Outcome, WatchError> {
             Ok(r) => r,
             Err(_) => return Err(WatchError::Writer("it panicked".into())),
         };
-        let mut outcome = looped?;
+        // The writer's own error first: the loop's is then only that the writer stopped.
         written?;
+        let mut outcome = looped?;
         outcome.out = shown_out;
         Ok(outcome)
     })
@@ -278,9 +279,12 @@ fn watch_loop(
     };
 
     send(ToWriter::Checkpoint(facts(&input, 0, LiveState::Cut)))?;
+    // Why the watch is closing: set, the loop runs once more to take the last line of the
+    // log that has no newline yet (ingest reads such a line too), then ends.
+    let mut closing: Option<&'static str> = None;
     let ended = loop {
-        if stop::requested() {
-            break "stopped";
+        if closing.is_none() && stop::requested() {
+            closing = Some("stopped");
         }
         let mut records: Vec<Record> = Vec::new();
         let event = match &mut input {
@@ -292,8 +296,9 @@ fn watch_loop(
             } => {
                 let shown = path.display().to_string();
                 let mut err = None;
+                let finishing = closing.is_some();
                 let ev = follower
-                    .poll(&mut |line, lineno| {
+                    .poll_or_finish(finishing, &mut |line, lineno| {
                         if err.is_some() {
                             return;
                         }
@@ -379,6 +384,12 @@ fn watch_loop(
                 status_on && last_status.is_some(),
             )?;
         }
+        // Alerts raised without a frame (a file replaced) go to Foxglove too.
+        if let Some(s) = &sink {
+            for a in &fresh {
+                s.alert(a, (a.t_log_s * 1e9).round() as i64);
+            }
+        }
         emit(
             cfg,
             &stdout,
@@ -405,9 +416,13 @@ fn watch_loop(
             let _ = e.flush();
             last_status = Some(Instant::now());
         }
+        if let Some(why) = closing {
+            break why;
+        }
         if let Some(idle) = cfg.idle_exit_s {
             if last_data.elapsed().as_secs_f64() >= idle {
-                break "idle";
+                closing = Some("idle");
+                continue;
             }
         }
         if event == follow::Event::Idle {
@@ -416,6 +431,10 @@ fn watch_loop(
     };
     if status_on {
         let _ = write!(std::io::stderr(), "\r\x1b[K");
+    }
+    // The MCAP's summary written, or why not, before the run directory says closed.
+    if let Some(s) = sink {
+        s.close()?;
     }
     send(ToWriter::Close(facts(
         &input,
