@@ -372,6 +372,20 @@ fn sigterm_closes_the_run_cleanly() {
     assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
     let o = child.wait_with_output().unwrap();
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    // The bus then quiet as a whole for over a flush interval (2 s, against the units' 5 x
+    // 100-200 ms): every unit said silent once, after the sample's last frame.
+    let silent: Vec<_> = alerts(&o.stdout)
+        .into_iter()
+        .filter(|a| a["kind"] == "silent")
+        .collect();
+    let mut units: Vec<&str> = silent.iter().map(|a| a["unit"].as_str().unwrap()).collect();
+    units.sort();
+    units.dedup();
+    assert_eq!((units.len(), silent.len()), (24, 24), "{silent:#?}");
+    assert!(
+        silent.iter().all(|a| a["t_s"].as_f64().unwrap() > 160.0),
+        "{silent:#?}"
+    );
     let m = crate::json(&manifest);
     assert_eq!(m["details"]["live"]["state"], "closed");
     assert_eq!(

@@ -122,6 +122,8 @@ pub struct Watcher<'a> {
     /// Run time and log clock of the latest frame (s).
     pub t_s: f64,
     pub t_log_s: f64,
+    /// (`t_s`, `t_log_s`) of the latest frame, once there is one.
+    last_frame: Option<(f64, f64)>,
     decoded: Vec<SignalValue>,
 }
 
@@ -161,6 +163,7 @@ impl<'a> Watcher<'a> {
             t0_ns: None,
             t_s: 0.0,
             t_log_s: 0.0,
+            last_frame: None,
             decoded: Vec::with_capacity(16),
         }
     }
@@ -229,6 +232,7 @@ impl<'a> Watcher<'a> {
         let t0 = *self.t0_ns.get_or_insert(f.t_ns);
         self.t_s = (i128::from(f.t_ns) - i128::from(t0)) as f64 * 1e-9;
         self.t_log_s = f.t_ns as f64 * 1e-9;
+        self.last_frame = Some((self.t_s, self.t_log_s));
         let mut update = Update::Other;
         self.decoded.clear();
         if self.db.decode(f, &mut self.decoded).is_ok() {
@@ -255,6 +259,27 @@ impl<'a> Watcher<'a> {
                 }
             }
         }
+        self.check_silent(out);
+        update
+    }
+
+    /// No frame for `wall_s` seconds of wall clock since the last one: the log's clock is
+    /// taken to have run on as fast (a bus that stopped as a whole, a logger that stalled),
+    /// and the units gone silent by then are alerted. Nothing before the first frame.
+    pub fn idle(&mut self, wall_s: f64, out: &mut Vec<AlertRow>) {
+        let Some(last) = self.last_frame else {
+            return;
+        };
+        if !(wall_s > 0.0) {
+            return;
+        }
+        self.t_s = last.0 + wall_s;
+        self.t_log_s = last.1 + wall_s;
+        self.check_silent(out);
+        (self.t_s, self.t_log_s) = last;
+    }
+
+    fn check_silent(&mut self, out: &mut Vec<AlertRow>) {
         for (u, why) in self.silent.check(self.t_s) {
             let Silence::NoFrames { for_s, interval_s } = why else {
                 continue;
@@ -271,7 +296,6 @@ impl<'a> Watcher<'a> {
             a.unit = Some(self.names[u].clone());
             out.push(a);
         }
-        update
     }
 
     fn unit_sample(
