@@ -632,3 +632,39 @@ fn a_foxglove_client_sees_the_unit_channels_and_receives_their_messages() {
     let n = mcap::MessageStream::new(&bytes).unwrap().count();
     assert!(n > 1000, "{n} messages in the MCAP");
 }
+
+/// A usage error (a binary `--format`, a port already taken) is found before `--out` is
+/// replaced: an earlier watch's run directory stays as it was.
+#[test]
+fn a_usage_error_leaves_an_earlier_output_as_it_was() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("watch");
+    let log = repo().join("data/sample/fig20.log");
+    let o = bin()
+        .args(["watch", "--idle-exit-s", "0.3", "--follow"])
+        .arg(&log)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let before = std::fs::read(out.join("manifest.json")).unwrap();
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = format!("127.0.0.1:{}", taken.local_addr().unwrap().port());
+    for extra in [&["--format", "blf"][..], &["--foxglove", &port][..]] {
+        let o = bin()
+            .args(["watch", "--idle-exit-s", "0.3", "--follow"])
+            .arg(&log)
+            .arg("--out")
+            .arg(&out)
+            .args(extra)
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(64), "{extra:?}: {}", stderr(&o));
+        assert_eq!(
+            std::fs::read(out.join("manifest.json")).unwrap(),
+            before,
+            "{extra:?} replaced the earlier output"
+        );
+    }
+}

@@ -139,6 +139,8 @@ fn now_unix_ns() -> i64 {
 
 /// Follows the source until it is idle for `idle_exit_s` or a stop is asked for.
 pub fn run(cfg: &Config, inp: &Inputs) -> Result<Outcome, WatchError> {
+    let input = open_input(cfg)?;
+    let sink = open_sink(cfg, inp)?;
     let dir = guidance_run::RunDirWriter::live(&cfg.out)?;
     let shown_out = cfg.out.display().to_string();
     let (tx, rx) = live_run::channel();
@@ -150,7 +152,7 @@ pub fn run(cfg: &Config, inp: &Inputs) -> Result<Outcome, WatchError> {
                 path: shown_out.clone(),
                 source: e,
             })?;
-        let looped = watch_loop(cfg, inp, &tx);
+        let looped = watch_loop(cfg, inp, &tx, input, sink);
         drop(tx);
         let written = match writer.join() {
             Ok(r) => r,
@@ -168,37 +170,14 @@ fn watch_loop(
     cfg: &Config,
     inp: &Inputs,
     tx: &std::sync::mpsc::SyncSender<live_run::ToWriter>,
+    mut input: Input,
+    sink: Option<foxglove_sink::FoxgloveSink>,
 ) -> Result<Outcome, WatchError> {
     use live_run::ToWriter;
     let send = |m: ToWriter| {
         tx.send(m)
             .map_err(|_| WatchError::Writer("see its error below".into()))
     };
-    let mut input = match &cfg.source {
-        Source::Follow { path, format } => Input::Follow {
-            follower: follow::Follower::new(path),
-            reader: format.and_then(LineReader::new),
-            format: *format,
-            path: path.clone(),
-        },
-        #[cfg(target_os = "linux")]
-        Source::Iface(name) => Input::Iface(iface::Iface::open(name)?),
-        #[cfg(not(target_os = "linux"))]
-        Source::Iface(name) => {
-            return Err(WatchError::Usage(format!(
-                "{name}: --iface needs Linux SocketCAN, and this build is for {}; follow the logger's file with --follow",
-                std::env::consts::OS
-            )))
-        }
-    };
-    if let Some(f) = cfg.source_format() {
-        if LineReader::new(f).is_none() {
-            return Err(WatchError::Usage(format!(
-                "--format {}: watch follows text logs (candump, asc, trc)",
-                f.name()
-            )));
-        }
-    }
     let mut w = watcher::Watcher::new(
         inp.db,
         inp.map,
@@ -216,25 +195,6 @@ fn watch_loop(
     let mut last_status: Option<Instant> = None;
     let mut flushes = 0u64;
     let mut sent_buses = 0;
-    let sink = match (&cfg.foxglove, &cfg.mcap) {
-        (None, None) => None,
-        (serve, mcap) => {
-            let end_names: Vec<[String; 2]> = (0..inp.geometry.magnets.len())
-                .map(|m| [inp.geometry.end_name(m, 0), inp.geometry.end_name(m, 1)])
-                .collect();
-            let s = foxglove_sink::FoxgloveSink::start(
-                serve.as_ref().map(|(h, p)| (h.as_str(), *p)),
-                mcap.as_deref(),
-                &inp.unit_names,
-                &end_names,
-            )?;
-            if let (Some((host, _)), Some(port)) = (serve, s.port()) {
-                // Said on stderr so a person (or a test) knows where to connect.
-                eprintln!("foxglove: serving ws://{host}:{port} (Open connection, Foxglove WebSocket; layout data/foxglove/guidance-watch.json)");
-            }
-            Some(s)
-        }
-    };
     let stdout = std::io::stdout();
     let status_on = cfg.status;
 
@@ -462,6 +422,64 @@ fn watch_loop(
     )))?;
     outcome.ended = ended;
     Ok(outcome)
+}
+
+/// The source opened and its `--format` checked: before the run directory replaces `--out`,
+/// so a usage error leaves an earlier output as it was.
+fn open_input(cfg: &Config) -> Result<Input, WatchError> {
+    let input = match &cfg.source {
+        Source::Follow { path, format } => Input::Follow {
+            follower: follow::Follower::new(path),
+            reader: format.and_then(LineReader::new),
+            format: *format,
+            path: path.clone(),
+        },
+        #[cfg(target_os = "linux")]
+        Source::Iface(name) => Input::Iface(iface::Iface::open(name)?),
+        #[cfg(not(target_os = "linux"))]
+        Source::Iface(name) => {
+            return Err(WatchError::Usage(format!(
+                "{name}: --iface needs Linux SocketCAN, and this build is for {}; follow the logger's file with --follow",
+                std::env::consts::OS
+            )))
+        }
+    };
+    if let Some(f) = cfg.source_format() {
+        if LineReader::new(f).is_none() {
+            return Err(WatchError::Usage(format!(
+                "--format {}: watch follows text logs (candump, asc, trc)",
+                f.name()
+            )));
+        }
+    }
+    Ok(input)
+}
+
+/// Foxglove's server bound and the MCAP created, where asked: before `--out` is replaced.
+fn open_sink(
+    cfg: &Config,
+    inp: &Inputs,
+) -> Result<Option<foxglove_sink::FoxgloveSink>, WatchError> {
+    let sink = match (&cfg.foxglove, &cfg.mcap) {
+        (None, None) => None,
+        (serve, mcap) => {
+            let end_names: Vec<[String; 2]> = (0..inp.geometry.magnets.len())
+                .map(|m| [inp.geometry.end_name(m, 0), inp.geometry.end_name(m, 1)])
+                .collect();
+            let s = foxglove_sink::FoxgloveSink::start(
+                serve.as_ref().map(|(h, p)| (h.as_str(), *p)),
+                mcap.as_deref(),
+                &inp.unit_names,
+                &end_names,
+            )?;
+            if let (Some((host, _)), Some(port)) = (serve, s.port()) {
+                // Said on stderr so a person (or a test) knows where to connect.
+                eprintln!("foxglove: serving ws://{host}:{port} (Open connection, Foxglove WebSocket; layout data/foxglove/guidance-watch.json)");
+            }
+            Some(s)
+        }
+    };
+    Ok(sink)
 }
 
 /// A frame's update to the live channels: the unit and its magnet's ends, or the speed.
