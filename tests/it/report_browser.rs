@@ -195,6 +195,29 @@ fn validate_and_risk_reports_stand_without_javascript_and_draw_in_a_browser() {
             .collect();
         // The run starts on L1 and ends on L2 (data/line/jiading-curve.toml).
         assert_eq!(markers, ["L1", "T1", "C", "T2", "L2"], "{unit}");
+        // On distance a marker sits where the page's one time map puts its instant, as it
+        // puts the unit's samples (within float32 and the map's decimation).
+        for m in p["markers"].as_array().unwrap() {
+            let (t, d) = (
+                m["at"]["t"].as_f64().unwrap(),
+                m["at"]["d"].as_f64().unwrap(),
+            );
+            let k = from
+                .partition_point(|&x| (x as f64) < t)
+                .clamp(1, from.len() - 1);
+            let (t0, t1) = (from[k - 1] as f64, from[k] as f64);
+            let w = if t1 > t0 {
+                ((t - t0) / (t1 - t0)).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let mapped = to[k - 1] as f64 + w * (to[k] as f64 - to[k - 1] as f64);
+            assert!(
+                (mapped - d).abs() < 0.5,
+                "{unit} {}: marker at {d:.2} m, its instant {t:.3} s maps to {mapped:.2} m",
+                m["label"]
+            );
+        }
         assert_eq!(p["spans"][0]["label"], "fit window");
     }
 

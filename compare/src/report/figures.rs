@@ -39,14 +39,18 @@ fn segment_markers(
         .enumerate()
         .filter_map(|(k, (name, s0))| {
             let next_ahead = place.segments.get(k + 1).is_none_or(|n| to_go(n.1) > 0.0);
-            let (t, d) = if to_go(*s0) <= 0.0 && next_ahead {
-                (t_first, front_s(measured, place.start_s_m, t_first))
+            let t = if to_go(*s0) <= 0.0 && next_ahead {
+                t_first
             } else {
-                (
-                    measured.distance_m.first_time_at(to_go(*s0))? + lag_s,
-                    s0 - x,
-                )
+                measured.distance_m.first_time_at(to_go(*s0))? + lag_s
             };
+            // On distance through the same map as the traces (time on the units' clock to the
+            // front's arc position), so a marker sits where its unit's samples are drawn.
+            let d = front_s(
+                measured,
+                place.start_s_m,
+                t.clamp(t_first, measured.distance_m.t_last()),
+            );
             Some(Marker {
                 label: name.clone(),
                 at: at2(t, d),
