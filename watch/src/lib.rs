@@ -345,7 +345,12 @@ fn watch_loop(
                 status_on && last_status.is_some(),
             )?;
         }
-        // Alerts raised without a frame (a file replaced) go to Foxglove too.
+        // A bus quiet as a whole (a logger stalled, a bus off): the units silent by the wall
+        // clock since the last frame. Not with --idle-exit-s, where quiet is the log's end.
+        if cfg.idle_exit_s.is_none() && event == follow::Event::Idle && quiet {
+            w.idle(last_data.elapsed().as_secs_f64(), &mut fresh);
+        }
+        // Alerts raised without a frame (a file replaced, a bus quiet) go to Foxglove too.
         if let Some(s) = &sink {
             for a in &fresh {
                 s.alert(a, (a.t_log_s * 1e9).round() as i64);
@@ -376,24 +381,6 @@ fn watch_loop(
             let _ = write!(e, "\r\x1b[K{line}");
             let _ = e.flush();
             last_status = Some(Instant::now());
-        }
-        // A bus quiet as a whole (a logger stalled, a bus off): the units silent by the wall
-        // clock since the last frame. Not with --idle-exit-s, where quiet is the log's end.
-        if cfg.idle_exit_s.is_none() && event == follow::Event::Idle && quiet {
-            w.idle(last_data.elapsed().as_secs_f64(), &mut fresh);
-            if let Some(s) = &sink {
-                for a in &fresh {
-                    s.alert(a, (a.t_log_s * 1e9).round() as i64);
-                }
-            }
-            emit(
-                cfg,
-                &stdout,
-                &mut fresh,
-                &mut outcome,
-                tx,
-                status_on && last_status.is_some(),
-            )?;
         }
         if let Some(why) = closing {
             break why;
