@@ -33,18 +33,7 @@ fn linear_system(
             s_front0_m: r.start_s_m - speed.at(speed.t_start()).0,
         },
     );
-    let l = sys.layout;
-    let mut x0 = sys.nominal_state();
-    for b in 0..l.bodies {
-        x0[l.y(b)] = s.y_m[b];
-        x0[l.phi(b)] = s.yaw_rad[b];
-        x0[l.vy(b)] = s.vy_mps[b];
-        x0[l.vphi(b)] = s.yaw_rate_radps[b];
-    }
-    for u in 0..l.units {
-        x0[l.current(u)] = s.obs.current_a[u];
-        x0[l.integral(u)] = s.obs.integral_m_s[u];
-    }
+    let x0 = sys.state_at(s);
     let n = x0.len();
     let mut b = vec![0.0; n];
     sys.eval(s.t_s, &x0, &mut b, None);

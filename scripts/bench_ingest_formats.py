@@ -49,7 +49,7 @@ import can
 import cantools
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from cantools_lean import lean_decode  # noqa: E402
+from bench_common import lean_decode, make_log  # noqa: E402
 import numpy as np
 
 root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -80,15 +80,7 @@ log = os.path.join(tmp, "bench.log")
 
 # --- 1. the candump log, exactly as bench_ingest_vs_cantools.py makes it ---------------------
 t0 = time.perf_counter()
-base = open(os.path.join(peers, "peer.log")).read().splitlines()
-span = 10.0
-with open(log, "w") as f:
-    k = 0
-    while k * len(base) < n:
-        for line in base[: n - k * len(base)]:
-            t, rest = line[1:].split(")", 1)
-            f.write(f"({float(t) + k * span:.6f}){rest}\n")
-        k += 1
+make_log(os.path.join(peers, "peer.log"), n, log)
 
 
 # --- the same frames as BLF, TRC 2.1 and MF4 with python-can's writers ----------------------

@@ -17,7 +17,7 @@ import os, subprocess, sys, tempfile, time
 import cantools
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from cantools_lean import lean_decode  # noqa: E402
+from bench_common import lean_decode, make_log  # noqa: E402
 
 root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 peers = os.path.join(root, "ingest/tests/data/peers")
@@ -27,15 +27,7 @@ exe = os.path.join(os.environ.get("CARGO_TARGET_DIR", os.path.join(root, "target
 
 tmp = tempfile.mkdtemp()
 log = os.path.join(tmp, "bench.log")
-base = open(os.path.join(peers, "peer.log")).read().splitlines()
-span = 10.0
-with open(log, "w") as f:
-    k = 0
-    while k * len(base) < n:
-        for line in base[: n - k * len(base)]:
-            t, rest = line[1:].split(")", 1)
-            f.write(f"({float(t) + k * span:.6f}){rest}\n")
-        k += 1
+make_log(os.path.join(peers, "peer.log"), n, log)
 log_bytes = os.path.getsize(log)
 
 db = cantools.database.load_file(os.path.join(peers, "peer.dbc"), strict=False)

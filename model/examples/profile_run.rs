@@ -29,17 +29,7 @@ fn main() {
             },
         );
         let l = sys.layout;
-        let mut x = sys.nominal_state();
-        for b in 0..l.bodies {
-            x[l.y(b)] = s.y_m[b];
-            x[l.phi(b)] = s.yaw_rad[b];
-            x[l.vy(b)] = s.vy_mps[b];
-            x[l.vphi(b)] = s.yaw_rate_radps[b];
-        }
-        for u in 0..l.units {
-            x[l.current(u)] = s.obs.current_a[u];
-            x[l.integral(u)] = s.obs.integral_m_s[u];
-        }
+        let mut x = sys.state_at(s);
         let mut dx = vec![0.0; l.len()];
         let mut sum = 0.0;
         for k in 0..n {

@@ -314,6 +314,24 @@ impl<'a> GuidanceSystem<'a> {
         x
     }
 
+    /// The state an output sample holds: every body's offset, yaw and their rates, every
+    /// unit's current and integrator; the rest (the coils' bias) as [`Self::nominal_state`].
+    pub fn state_at(&self, s: &crate::simulate::Sample) -> Vec<f64> {
+        let l = self.layout;
+        let mut x = self.nominal_state();
+        for b in 0..l.bodies {
+            x[l.y(b)] = s.y_m[b];
+            x[l.phi(b)] = s.yaw_rad[b];
+            x[l.vy(b)] = s.vy_mps[b];
+            x[l.vphi(b)] = s.yaw_rate_radps[b];
+        }
+        for u in 0..l.units {
+            x[l.current(u)] = s.obs.current_a[u];
+            x[l.integral(u)] = s.obs.integral_m_s[u];
+        }
+        x
+    }
+
     /// Front frame's arc position, speed and acceleration at `t`.
     #[inline]
     pub fn kinematics(&self, t: f64) -> (f64, f64, f64) {

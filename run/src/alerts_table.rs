@@ -115,10 +115,7 @@ pub fn read_alerts(path: &Path) -> Result<Vec<AlertRow>, RunDirError> {
             })
             .collect())
     };
-    read().map_err(|e| RunDirError::Schema {
-        path: path.display().to_string(),
-        message: e.to_string(),
-    })
+    read().map_err(|e| crate::table::schema_err(path, e))
 }
 
 #[cfg(test)]

@@ -24,24 +24,22 @@ pub struct Table<C: RowGroup> {
 
 impl<C: RowGroup> Table<C> {
     /// Creates the file, its schema taken from the empty buffers.
-    pub fn create(path: &Path, mut columns: C) -> Result<Self, RunDirError> {
-        let shown = path.display().to_string();
-        let schema = columns
-            .take_frame()
-            .map_err(|e| parquet_error(&shown, e))?
-            .schema()
-            .as_ref()
-            .clone();
-        Ok(Table {
-            columns,
-            writer: TableWriter::create(path, &schema)?,
-            path: shown,
-        })
+    pub fn create(path: &Path, columns: C) -> Result<Self, RunDirError> {
+        Self::with_writer(path, columns, TableWriter::create)
     }
 
     /// As [`create`](Self::create), a live table: after every [`flush`](Self::flush) the file
     /// holds every row flushed so far and reads back whole (`guidance watch`).
-    pub fn create_live(path: &Path, mut columns: C) -> Result<Self, RunDirError> {
+    pub fn create_live(path: &Path, columns: C) -> Result<Self, RunDirError> {
+        Self::with_writer(path, columns, TableWriter::create_live)
+    }
+
+    /// The schema taken from the empty buffers, the file made by `open`.
+    fn with_writer(
+        path: &Path,
+        mut columns: C,
+        open: impl FnOnce(&Path, &Schema) -> Result<TableWriter, RunDirError>,
+    ) -> Result<Self, RunDirError> {
         let shown = path.display().to_string();
         let schema = columns
             .take_frame()
@@ -51,7 +49,7 @@ impl<C: RowGroup> Table<C> {
             .clone();
         Ok(Table {
             columns,
-            writer: TableWriter::create_live(path, &schema)?,
+            writer: open(path, &schema)?,
             path: shown,
         })
     }

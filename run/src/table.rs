@@ -379,7 +379,7 @@ pub fn write_speed(path: &Path, rows: &[SpeedSample]) -> Result<(), RunDirError>
     write_table(path, &mut df)
 }
 
-fn schema_err(path: &Path, e: PolarsError) -> RunDirError {
+pub(crate) fn schema_err(path: &Path, e: PolarsError) -> RunDirError {
     RunDirError::Schema {
         path: path.display().to_string(),
         message: e.to_string(),

@@ -668,3 +668,65 @@ fn a_usage_error_leaves_an_earlier_output_as_it_was() {
         );
     }
 }
+
+/// Bad input while following: a line that is not a frame is a reject with its line number
+/// (as ingest counts it), the rest decodes; a binary file is refused naming it (exit 65).
+#[test]
+fn bad_lines_are_counted_rejects_and_a_binary_file_is_refused_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let good: Vec<String> = std::fs::read_to_string(repo().join("data/sample/fig20.log"))
+        .unwrap()
+        .lines()
+        .take(400)
+        .map(String::from)
+        .collect();
+    let mut text = String::new();
+    for (k, l) in good.iter().enumerate() {
+        text.push_str(l);
+        text.push('\n');
+        if k == 100 {
+            text.push_str("(1765000001.000000) can0 12G#00\n");
+        }
+        if k == 200 {
+            text.push_str("not a candump line at all\n");
+        }
+    }
+    let log = crate::write(dir.path(), "bad.log", text.as_bytes());
+    let out = dir.path().join("watch");
+    let o = bin()
+        .args(["watch", "--idle-exit-s", "0.3", "--follow"])
+        .arg(&log)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let m = crate::json(&out.join("manifest.json"));
+    assert_eq!(m["counts"]["frames"], 400, "{}", m["counts"]);
+    assert_eq!(m["counts"]["rejected"], 2, "{}", m["counts"]);
+    let rejects = guidance_run::read_table(&out.join("rejects.parquet")).unwrap();
+    let lines: Vec<u64> = rejects
+        .column("line")
+        .unwrap()
+        .cast(&polars::prelude::DataType::UInt64)
+        .unwrap()
+        .u64()
+        .unwrap()
+        .into_no_null_iter()
+        .collect();
+    assert_eq!(lines, [102, 203]);
+    let bin_log = crate::write(
+        dir.path(),
+        "blob.log",
+        &[0u8, 159, 146, 150, 1, 2, 3, b'\n'],
+    );
+    let o = bin()
+        .args(["watch", "--idle-exit-s", "0.3", "--follow"])
+        .arg(&bin_log)
+        .arg("--out")
+        .arg(dir.path().join("watch2"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(65), "{}", stderr(&o));
+    assert!(stderr(&o).contains("blob.log"), "{}", stderr(&o));
+}

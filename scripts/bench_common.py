@@ -1,7 +1,20 @@
-"""cantools' lean in-process loop over a candump log, the peer of issue #25's candump ratio:
-each line split, `frame.partition('#')`, `bytes.fromhex`, `Database.decode_message` (nothing
-written). Shared by scripts/bench_ingest_vs_cantools.py and scripts/bench_ingest_formats.py."""
+"""What the ingest benches share (scripts/bench_ingest_vs_cantools.py,
+scripts/bench_ingest_formats.py): the N-frame candump log, and cantools' lean in-process loop
+over it, the peer of issue #25's candump ratio (each line split, `frame.partition('#')`,
+`bytes.fromhex`, `Database.decode_message`; nothing written)."""
 import time
+
+
+def make_log(peer_log, n, out, span=10.0):
+    """`out`: `peer_log`'s lines repeated to `n`, each repetition `span` s later."""
+    base = open(peer_log).read().splitlines()
+    with open(out, "w") as f:
+        k = 0
+        while k * len(base) < n:
+            for line in base[: n - k * len(base)]:
+                t, rest = line[1:].split(")", 1)
+                f.write(f"({float(t) + k * span:.6f}){rest}\n")
+            k += 1
 
 
 def lean_decode(db, log):
