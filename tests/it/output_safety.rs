@@ -79,6 +79,7 @@ fn every_writing_subcommand_refuses_a_users_folder() {
         vec!["compare", r, s, "--out", u],
         vec!["validate", sample.to_str().unwrap(), "--out", u],
         vec!["risk", r, "--out", u],
+        vec!["watch", "--follow", l, "--idle-exit-s", "0.3", "--out", u],
     ];
     for args in cases {
         let mut a = args.clone();
@@ -184,9 +185,28 @@ fn every_single_file_output_refuses_a_users_file_and_replaces_its_own() {
         &t("theirs.log.truth.json"),
     );
     assert!(!t("theirs.log").exists());
-    // export-mcap onto a user's file.
+    // export-mcap onto a user's file, and watch's --mcap.
     std::fs::write(t("precious.mcap"), precious).unwrap();
     refused(export(&t("precious.mcap")), &t("precious.mcap"));
+    let watch_mcap = |out: &Path| {
+        guidance(&[
+            "watch",
+            "--follow",
+            repo().join("data/sample/fig20.log").to_str().unwrap(),
+            "--idle-exit-s",
+            "0.3",
+            "--quiet",
+            "--out",
+            t("w").to_str().unwrap(),
+            "--mcap",
+            out.to_str().unwrap(),
+        ])
+    };
+    refused(watch_mcap(&t("precious.mcap")), &t("precious.mcap"));
+    for _ in 0..2 {
+        let o = watch_mcap(&t("watched.mcap"));
+        assert_eq!(o.status.code(), Some(0), "watch --mcap: {}", stderr(&o));
+    }
     // Guidance's own outputs are replaced, in every format, and an empty file is used.
     for format in ["candump", "asc", "mcap"] {
         let log = t(&format!("mine-{format}.log"));
