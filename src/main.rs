@@ -58,7 +58,21 @@ enum Command {
     Defaults(defaults::Args),
 }
 
+/// glibc gives each allocating thread an arena of its own (up to eight per core) and keeps what
+/// is freed in it: a one-hour validate, its work spread over rayon's threads, peaked ~65 MB
+/// higher that way (benches/README.md, 2026-12-21). One arena per core; before any thread.
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn bound_malloc_arenas() {
+    let cores = std::thread::available_parallelism().map_or(2, |n| n.get());
+    // SAFETY: mallopt only sets an allocator parameter; no thread has started yet.
+    unsafe {
+        libc::mallopt(libc::M_ARENA_MAX, cores.clamp(1, 64) as libc::c_int);
+    }
+}
+
 fn main() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    bound_malloc_arenas();
     let cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {

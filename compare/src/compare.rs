@@ -312,30 +312,26 @@ pub fn compare(
         .first_time_at(0.5 * total)
         .unwrap_or(measured.speed_mps.t_first())
         + first_lag.lag_s;
-    let fit = crate::calibrate::FitSamples::new(
-        fit_samples(measured, simulated, &map, &names, t_split),
-        measured,
-        first_lag.lag_s,
-    );
+    let (samples, stride) = fit_samples(measured, simulated, &map, &names, t_split);
+    let fit = crate::calibrate::FitSamples::new(samples, measured, first_lag.lag_s, stride);
     let first = opts
         .simulated_by_setup
         .then(|| with_common_parts(simulated, &pair_init, vehicle));
-    let (mut calibration, mut calibrated_values, mut calibrated) = calibrate(
+    let (mut calibration, mut calibrated_values, mut calibrated, linearization) = calibrate(
         model,
         &pair_init,
         &opts.calibrate,
         &fit,
         first,
         &[],
+        None,
         &mut progress,
     )?;
     let mut calibrated_names = opts.calibrate.clone();
     let selection = if opts.auto {
         let (s, c, v, run, names) = crate::selection::select(
             model,
-            calibration,
-            calibrated_values,
-            calibrated,
+            (calibration, calibrated_values, calibrated, linearization),
             &opts.calibrate,
             &fit,
             &mut progress,
@@ -346,6 +342,7 @@ pub fn compare(
         calibrated_names = names;
         Some(s)
     } else {
+        drop(linearization);
         None
     };
     let diagnosis = if opts.diagnose {
@@ -555,14 +552,17 @@ pub fn first_pair_offsets(
 
 /// The calibration's samples: every unit's gaps and currents, each scaled by its robust noise
 /// level against the model as given, CAN spikes left out; those from `t_split` on held out.
+/// Returns them with the stride they were thinned by (1 up to [`MAX_FIT_SAMPLES`]).
 pub fn fit_samples(
     measured: &RunData,
     simulated: &RunData,
     map: &TimeMap,
     names: &[String],
     t_split: f64,
-) -> Vec<crate::calibrate::FitSample> {
-    let mut samples = Vec::new();
+) -> (Vec<crate::calibrate::FitSample>, usize) {
+    // Every series' samples first, then every `stride`-th of each kept: the calibration's
+    // Jacobians hold a row per sample and unknown, so a long run's would outgrow memory.
+    let mut series = Vec::new();
     for u in names {
         let unit_name: std::sync::Arc<str> = u.as_str().into();
         for (is_gap, mt, st) in [
@@ -588,22 +588,34 @@ pub fn fit_samples(
             } else {
                 vec![false; r.len()]
             };
-            for k in 0..p.len() {
-                if !spike[k] {
-                    samples.push(crate::calibrate::FitSample {
-                        unit: unit_name.clone(),
-                        is_gap,
-                        t_s: p.t_s[k],
-                        value: p.measured[k],
-                        scale,
-                        held_out: p.t_s[k] >= t_split,
-                    });
-                }
-            }
+            let kept: Vec<crate::calibrate::FitSample> = (0..p.len())
+                .filter(|&k| !spike[k])
+                .map(|k| crate::calibrate::FitSample {
+                    unit: unit_name.clone(),
+                    is_gap,
+                    t_s: p.t_s[k],
+                    value: p.measured[k],
+                    scale,
+                    held_out: p.t_s[k] >= t_split,
+                })
+                .collect();
+            series.push(kept);
         }
     }
-    samples
+    let total: usize = series.iter().map(Vec::len).sum();
+    let stride = total.div_ceil(MAX_FIT_SAMPLES).max(1);
+    let samples = series
+        .into_iter()
+        .flat_map(|s| s.into_iter().step_by(stride))
+        .collect();
+    (samples, stride)
 }
+
+/// Most measured samples the calibration fits (fit and held-out parts together): a run at
+/// the sample's bus rate (24 units every 100-200 ms, gap and current) reaches it after about
+/// 20 minutes. Beyond it every series is thinned to every k-th sample: its sigmas are those of
+/// the thinned set (wider, never too narrow), and its Jacobians stay near 50 MB.
+pub const MAX_FIT_SAMPLES: usize = 250_000;
 
 /// What scoring a unit needs: the runs, their time maps at the final lag, the windows and gates.
 pub struct Scoring<'a> {
@@ -813,5 +825,88 @@ pub fn verdict(units: &[UnitReport], skipped: usize, thresholds: &Thresholds) ->
         units_failed: failed,
         units_skipped: skipped,
         reasons,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::run_data::UnitTraces;
+    use std::sync::Arc;
+
+    /// Two units on a straight run at 10 m/s, sampled every `dt_s` for `n` samples; the
+    /// measured readings carry a deterministic noise (a linear congruential sequence).
+    fn runs(n: usize, dt_s: f64) -> (RunData, RunData) {
+        let t: Arc<[f64]> = (0..n).map(|k| k as f64 * dt_s).collect();
+        let mut state = 12345u64;
+        let mut noise = move || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((state >> 33) as f64 / (1u64 << 31) as f64 - 0.5) * 0.1
+        };
+        let mut make = |noisy: bool| {
+            let mut units = BTreeMap::new();
+            for u in ["a-lf", "a-rf"] {
+                let mut trace = |base: f64| Trace {
+                    t_s: t.clone(),
+                    value: (0..n)
+                        .map(|_| base + if noisy { noise() } else { 0.0 })
+                        .collect(),
+                };
+                let gap_mm = trace(10.0);
+                let current_a = trace(20.0);
+                units.insert(u.to_string(), UnitTraces { gap_mm, current_a });
+            }
+            let speed_mps = Trace {
+                t_s: t.clone(),
+                value: vec![10.0; n],
+            };
+            RunData {
+                dir: Default::default(),
+                distance_m: speed_mps.integral(),
+                units,
+                speed_mps,
+                manifest: None,
+                dropped: BTreeMap::new(),
+            }
+        };
+        (make(true), make(false))
+    }
+
+    #[test]
+    fn a_long_run_is_thinned_to_the_cap_and_a_short_one_kept_whole() {
+        let names = vec!["a-lf".to_string(), "a-rf".to_string()];
+        // 4 series of 80,000 samples: 320,000, above the cap, so every 2nd is fitted.
+        let (m, s) = runs(80_000, 0.1);
+        let map = TimeMap::new(&m, &s, 0.0);
+        let split = 4000.0;
+        let (fit, stride) = fit_samples(&m, &s, &map, &names, split);
+        assert_eq!(stride, 2);
+        assert!(fit.len() <= MAX_FIT_SAMPLES, "{}", fit.len());
+        // Each series keeps every 2nd of its samples, in time order: about 40,000 each.
+        for u in &names {
+            for gap in [true, false] {
+                let t: Vec<f64> = fit
+                    .iter()
+                    .filter(|f| &*f.unit == u && f.is_gap == gap)
+                    .map(|f| f.t_s)
+                    .collect();
+                assert!((39_900..=40_000).contains(&t.len()), "{u} {gap}: {}", t.len());
+                assert!(t.windows(2).all(|w| w[1] > w[0]));
+                // The time step of a series is twice the bus's (a spike dropped makes one wider).
+                let steps = t.windows(2).filter(|w| (w[1] - w[0] - 0.2).abs() < 1e-9);
+                assert!(steps.count() >= t.len() - 100);
+            }
+        }
+        // Held out: the samples at or after the split time, thinned alike.
+        assert!(fit.iter().all(|f| f.held_out == (f.t_s >= split)));
+        let held = fit.iter().filter(|f| f.held_out).count() as f64;
+        assert!((held / fit.len() as f64 - 0.5).abs() < 0.01);
+        // A short run: every sample (less the gap spikes, none in this noise) fitted.
+        let (m, s) = runs(5_000, 0.1);
+        let map = TimeMap::new(&m, &s, 0.0);
+        let (fit, stride) = fit_samples(&m, &s, &map, &names, 250.0);
+        assert_eq!(stride, 1);
+        let n = fit.len();
+        assert!((19_900..=20_000).contains(&n), "{n}");
     }
 }

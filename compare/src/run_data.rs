@@ -126,7 +126,7 @@ impl RunData {
 
     /// A simulation held in memory, as if written and read back.
     pub fn from_sim(vehicle: &Vehicle, r: &SimResult) -> RunData {
-        let mut b = SimTraces::new(vehicle);
+        let mut b = SimTraces::new(vehicle, r.samples.len());
         r.samples.iter().for_each(|s| b.push(s));
         b.finish()
     }
@@ -156,14 +156,17 @@ pub struct SimTraces {
 }
 
 impl SimTraces {
-    pub fn new(vehicle: &Vehicle) -> Self {
+    /// `expected`: about how many samples will come (room is made for them at once: a vector
+    /// grown by doubling holds up to twice its samples, and calibration keeps several runs).
+    pub fn new(vehicle: &Vehicle, expected: usize) -> Self {
         let n = vehicle.units.len();
+        let room = || Vec::with_capacity(expected);
         SimTraces {
             names: vehicle.units.iter().map(|u| u.name.clone()).collect(),
-            t_s: Vec::new(),
-            gap_mm: vec![Vec::new(); n],
-            current_a: vec![Vec::new(); n],
-            speed_mps: Vec::new(),
+            t_s: room(),
+            gap_mm: (0..n).map(|_| room()).collect(),
+            current_a: (0..n).map(|_| room()).collect(),
+            speed_mps: room(),
         }
     }
 
@@ -182,7 +185,9 @@ impl SimTraces {
             .names
             .into_iter()
             .zip(self.gap_mm.into_iter().zip(self.current_a))
-            .map(|(name, (gap, current))| {
+            .map(|(name, (mut gap, mut current))| {
+                gap.shrink_to_fit();
+                current.shrink_to_fit();
                 let traces = UnitTraces {
                     gap_mm: Trace {
                         t_s: t.clone(),
@@ -196,9 +201,11 @@ impl SimTraces {
                 (name, traces)
             })
             .collect();
+        let mut speed = self.speed_mps;
+        speed.shrink_to_fit();
         let speed_mps = Trace {
             t_s: t,
-            value: self.speed_mps,
+            value: speed,
         };
         RunData {
             dir: PathBuf::new(),

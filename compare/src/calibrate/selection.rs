@@ -19,7 +19,7 @@
 //! its prior). The first candidate that fails ends the search, and at most
 //! [`MAX_SELECTED`] parameters are added: each costs a calibration.
 
-use crate::calibrate::{calibrate, Calibration, FitSamples, ModelSetup};
+use crate::calibrate::{calibrate, Calibration, FitSamples, Linearization, ModelSetup};
 use crate::run_data::RunData;
 use crate::CompareError;
 use serde::Serialize;
@@ -76,14 +76,13 @@ fn objective(c: &Calibration) -> f64 {
     c.cost_final + c.prior_cost
 }
 
-type Fitted = (Calibration, Vec<(String, f64)>, RunData);
+/// A calibration's fit, overrides, run and last Jacobian.
+pub type Fitted = (Calibration, Vec<(String, f64)>, RunData, Linearization);
 
-/// The selection from the base calibration (`base`: its fit, overrides and run).
+/// The selection from the base calibration (`base`: its names; `base_fit`: what it gave).
 pub fn select(
     setup: &ModelSetup,
-    base_cal: Calibration,
-    base_values: Vec<(String, f64)>,
-    base_run: RunData,
+    base_fit: Fitted,
     base: &[String],
     fit: &FitSamples,
     mut progress: impl FnMut(&str),
@@ -99,9 +98,9 @@ pub fn select(
 > {
     let start = setup.simulations();
     progress("auto: diagnosis, one simulation per uncalibrated parameter");
-    let diagnosis = crate::diagnosis::diagnose(setup, &base_values, base, fit, &base_run)?;
+    let diagnosis = crate::diagnosis::diagnose(setup, &base_fit.1, base, fit, &base_fit.2)?;
     let mut names = base.to_vec();
-    let mut current: Fitted = (base_cal, base_values, base_run);
+    let mut current: Fitted = base_fit;
     let mut steps = Vec::new();
     let mut costs = vec![objective(&current.0)];
     for cand in diagnosis
@@ -154,7 +153,8 @@ pub fn select(
             })
             .collect();
         // It starts from the current fit's model, which is the run in hand (the new parameter
-        // at its file value): not simulated again.
+        // at its file value): not simulated again; of its Jacobian only the new parameter's
+        // column is simulated, the others are the current fit's.
         let next = calibrate(
             setup,
             &pairs,
@@ -162,6 +162,7 @@ pub fn select(
             fit,
             Some(current.2.clone()),
             &current.1,
+            Some(&current.3),
             &mut progress,
         )?;
         let after = objective(&next.0);
@@ -195,7 +196,7 @@ pub fn select(
         costs.push(after);
         current = next;
     }
-    let (cal, values, run) = current;
+    let (cal, values, run, _) = current;
     let simulations = setup.simulations() - start;
     Ok((
         Selection {

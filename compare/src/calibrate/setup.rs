@@ -76,7 +76,9 @@ impl ModelSetup {
             }
             _ => &self.speed,
         };
-        let mut traces = crate::run_data::SimTraces::new(&v);
+        // Output samples from t = 0 at the configured rate (a few more is harmless).
+        let expected = ((speed.t_end() - speed.t_start()).max(0.0) * self.config.rate_hz) as usize + 2;
+        let mut traces = crate::run_data::SimTraces::new(&v, expected);
         self.simulations.fetch_add(1, Ordering::Relaxed);
         guidance_model::simulate_streamed(
             &v,
@@ -170,17 +172,21 @@ pub struct FitSamples<'a> {
     pub samples: Vec<FitSample>,
     pub measured: &'a RunData,
     pub lag_s: f64,
+    /// Every `stride`-th measured sample of each series is fitted (1: all of them; see
+    /// [`crate::compare::MAX_FIT_SAMPLES`]).
+    pub stride: usize,
     /// Each sample's simulated instant, for runs of this distance trace: every re-simulation
     /// of one setup travels the same profile, so the time map is found once, not per run.
     sim_times: std::sync::OnceLock<(Trace, Vec<Option<f64>>)>,
 }
 
 impl<'a> FitSamples<'a> {
-    pub fn new(samples: Vec<FitSample>, measured: &'a RunData, lag_s: f64) -> Self {
+    pub fn new(samples: Vec<FitSample>, measured: &'a RunData, lag_s: f64, stride: usize) -> Self {
         FitSamples {
             samples,
             measured,
             lag_s,
+            stride,
             sim_times: Default::default(),
         }
     }
@@ -270,6 +276,14 @@ pub struct Calibration {
     pub residuals: usize,
     /// Residuals of the held-out part, used only for the split-half check.
     pub held_out_residuals: usize,
+    /// Every `sample_stride`-th measured sample of each series was fitted (a long run's are
+    /// thinned, see [`crate::compare::MAX_FIT_SAMPLES`]).
+    #[serde(default = "one")]
+    pub sample_stride: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 /// A posterior sigma above this share of the prior's: the run did not identify the parameter.

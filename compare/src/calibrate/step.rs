@@ -203,6 +203,11 @@ fn radius_after_refusal(radius: f64, tried: f64, unmoved: bool) -> Option<f64> {
 /// core is idle otherwise): a refused step then costs no round of its own. The search, and
 /// every number it gives, are those of one step at a time; the extra simulation is wasted
 /// where the step is taken.
+///
+/// `reuse`: the columns of an earlier calibration's last Jacobian on the same samples, taken
+/// near this start (the selection's previous fit): the first Jacobian simulates only the
+/// columns it lacks. The search re-linearizes where its forecasts miss, as from any chord.
+#[allow(clippy::too_many_arguments)]
 pub fn calibrate(
     setup: &ModelSetup,
     pairs: &[(String, String, f64, f64)],
@@ -210,8 +215,9 @@ pub fn calibrate(
     fit: &FitSamples,
     first: Option<RunData>,
     start_values: &[(String, f64)],
+    reuse: Option<&Linearization>,
     mut progress: impl FnMut(&str),
-) -> Result<(Calibration, Vec<(String, f64)>, RunData), CompareError> {
+) -> Result<(Calibration, Vec<(String, f64)>, RunData, Linearization), CompareError> {
     let start = setup.simulations();
     let np = pairs.len();
     let initial_params: Vec<f64> = names
@@ -310,10 +316,49 @@ pub fn calibrate(
             })
             .collect()
     };
-    let jacobian_at =
-        |theta: &[f64], r_all: &[f64]| -> Result<(DMatrix<f64>, DMatrix<f64>), CompareError> {
+    let pair_names: Vec<(String, String)> =
+        pairs.iter().map(|q| (q.0.clone(), q.1.clone())).collect();
+    // Which earlier column, if any, stands for each of this layout's (by pair and name).
+    let reused_column = |col: usize| -> Option<usize> {
+        let old = reuse?;
+        if old.fit.nrows() != fit_rows.len() || old.held.nrows() != held_rows.len() {
+            return None;
+        }
+        if col < 2 * np {
+            (old.pairs == pair_names).then_some(col)
+        } else {
+            let at = old.names.iter().position(|n| *n == names[col - 2 * np])?;
+            Some(2 * old.pairs.len() + at)
+        }
+    };
+    let jacobian_at = |theta: &[f64],
+                       r_all: &[f64],
+                       reuse_columns: bool|
+     -> Result<(DMatrix<f64>, DMatrix<f64>), CompareError> {
             let mut jac_fit = DMatrix::<f64>::zeros(fit_rows.len(), p);
             let mut jac_held = DMatrix::<f64>::zeros(held_rows.len(), p);
+            let from_before = |col: usize| reused_column(col).filter(|_| reuse_columns);
+            if let Some(old) = reuse.filter(|_| reuse_columns) {
+                for col in 2 * np..p {
+                    if let Some(c) = from_before(col) {
+                        jac_fit.set_column(col, &old.fit.column(c));
+                        jac_held.set_column(col, &old.held.column(c));
+                    }
+                }
+                if from_before(np).is_some() {
+                    for col in np..2 * np {
+                        jac_fit.set_column(col, &old.fit.column(col));
+                        jac_held.set_column(col, &old.held.column(col));
+                    }
+                }
+            }
+            let runs: Vec<&JacobianRun> = runs
+                .iter()
+                .filter(|run| match run {
+                    JacobianRun::Differences(_) => from_before(np).is_none(),
+                    JacobianRun::Parameter(j) => from_before(2 * np + j).is_none(),
+                })
+                .collect();
             let mut set = |i: usize, col: usize, v: f64| match slot[i] {
                 (false, row) => jac_fit[(row, col)] = v,
                 (true, row) => jac_held[(row, col)] = v,
@@ -374,14 +419,21 @@ pub fn calibrate(
      -> Result<(), CompareError> {
         *jac = DMatrix::zeros(0, 0);
         *jac_held = DMatrix::zeros(0, 0);
-        (*jac, *jac_held) = jacobian_at(theta, r_all)?;
+        (*jac, *jac_held) = jacobian_at(theta, r_all, false)?;
         Ok(())
     };
+    let first_runs = runs
+        .iter()
+        .filter(|run| match run {
+            JacobianRun::Differences(_) => reused_column(np).is_none(),
+            JacobianRun::Parameter(j) => reused_column(2 * np + j).is_none(),
+        })
+        .count();
     progress(&format!(
-        "calibration: Jacobian ({} simulations)",
-        runs.len()
+        "calibration: Jacobian ({first_runs} simulations, {} reused from the fit before)",
+        runs.len() - first_runs
     ));
-    let (mut jac, mut jac_held) = jacobian_at(&theta, &r_all)?;
+    let (mut jac, mut jac_held) = jacobian_at(&theta, &r_all, true)?;
     let mut jacobians = 1;
     // Re-linearizing costs a Jacobian's simulations: at most this many in all, and only where
     // the linear model forecast a step badly (or two steps in a row were refused).
@@ -732,8 +784,24 @@ pub fn calibrate(
             jacobians,
             residuals: n,
             held_out_residuals: held_rows.len(),
+            sample_stride: fit.stride,
         },
         overrides(&theta),
         run,
+        Linearization {
+            pairs: pair_names,
+            names: names.to_vec(),
+            fit: jac,
+            held: jac_held,
+        },
     ))
+}
+
+/// A calibration's last Jacobian (fit and held-out rows) and its column layout: the pairs'
+/// common parts, their differences, then each named parameter.
+pub struct Linearization {
+    pairs: Vec<(String, String)>,
+    names: Vec<String>,
+    fit: DMatrix<f64>,
+    held: DMatrix<f64>,
 }
