@@ -840,7 +840,9 @@ mod tests {
         let t: Arc<[f64]> = (0..n).map(|k| k as f64 * dt_s).collect();
         let mut state = 12345u64;
         let mut noise = move || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((state >> 33) as f64 / (1u64 << 31) as f64 - 0.5) * 0.1
         };
         let mut make = |noisy: bool| {
@@ -890,7 +892,11 @@ mod tests {
                     .filter(|f| &*f.unit == u && f.is_gap == gap)
                     .map(|f| f.t_s)
                     .collect();
-                assert!((39_900..=40_000).contains(&t.len()), "{u} {gap}: {}", t.len());
+                assert!(
+                    (39_900..=40_000).contains(&t.len()),
+                    "{u} {gap}: {}",
+                    t.len()
+                );
                 assert!(t.windows(2).all(|w| w[1] > w[0]));
                 // The time step of a series is twice the bus's (a spike dropped makes one wider).
                 let steps = t.windows(2).filter(|w| (w[1] - w[0] - 0.2).abs() < 1e-9);

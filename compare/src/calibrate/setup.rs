@@ -77,7 +77,8 @@ impl ModelSetup {
             _ => &self.speed,
         };
         // Output samples from t = 0 at the configured rate (a few more is harmless).
-        let expected = ((speed.t_end() - speed.t_start()).max(0.0) * self.config.rate_hz) as usize + 2;
+        let expected =
+            ((speed.t_end() - speed.t_start()).max(0.0) * self.config.rate_hz) as usize + 2;
         let mut traces = crate::run_data::SimTraces::new(&v, expected);
         self.simulations.fetch_add(1, Ordering::Relaxed);
         guidance_model::simulate_streamed(

@@ -335,82 +335,82 @@ pub fn calibrate(
                        r_all: &[f64],
                        reuse_columns: bool|
      -> Result<(DMatrix<f64>, DMatrix<f64>), CompareError> {
-            let mut jac_fit = DMatrix::<f64>::zeros(fit_rows.len(), p);
-            let mut jac_held = DMatrix::<f64>::zeros(held_rows.len(), p);
-            let from_before = |col: usize| reused_column(col).filter(|_| reuse_columns);
-            if let Some(old) = reuse.filter(|_| reuse_columns) {
-                for col in 2 * np..p {
-                    if let Some(c) = from_before(col) {
-                        jac_fit.set_column(col, &old.fit.column(c));
-                        jac_held.set_column(col, &old.held.column(c));
-                    }
-                }
-                if from_before(np).is_some() {
-                    for col in np..2 * np {
-                        jac_fit.set_column(col, &old.fit.column(col));
-                        jac_held.set_column(col, &old.held.column(col));
-                    }
+        let mut jac_fit = DMatrix::<f64>::zeros(fit_rows.len(), p);
+        let mut jac_held = DMatrix::<f64>::zeros(held_rows.len(), p);
+        let from_before = |col: usize| reused_column(col).filter(|_| reuse_columns);
+        if let Some(old) = reuse.filter(|_| reuse_columns) {
+            for col in 2 * np..p {
+                if let Some(c) = from_before(col) {
+                    jac_fit.set_column(col, &old.fit.column(c));
+                    jac_held.set_column(col, &old.held.column(c));
                 }
             }
-            let runs: Vec<&JacobianRun> = runs
-                .iter()
-                .filter(|run| match run {
-                    JacobianRun::Differences(_) => from_before(np).is_none(),
-                    JacobianRun::Parameter(j) => from_before(2 * np + j).is_none(),
-                })
-                .collect();
-            let mut set = |i: usize, col: usize, v: f64| match slot[i] {
-                (false, row) => jac_fit[(row, col)] = v,
-                (true, row) => jac_held[(row, col)] = v,
-            };
-            // Common parts: exact, -1/scale on the pair's gap samples.
-            for (k, (l, rr, _, _)) in pairs.iter().enumerate() {
-                for (i, f) in fit.samples.iter().enumerate() {
-                    if f.is_gap && (*f.unit == **l || *f.unit == **rr) {
-                        set(i, k, -1.0 / f.scale);
-                    }
+            if from_before(np).is_some() {
+                for col in np..2 * np {
+                    jac_fit.set_column(col, &old.fit.column(col));
+                    jac_held.set_column(col, &old.held.column(col));
                 }
             }
-            let step_of = |j: usize| fd_step(&names[j], theta[2 * np + j]);
-            let changes: Vec<Result<Vec<f64>, CompareError>> = runs
-                .par_iter()
-                .map(|run| {
-                    let mut t = theta.to_vec();
-                    match run {
-                        JacobianRun::Differences(g) => {
-                            g.iter().for_each(|&k| t[np + k] += DIFFERENCE_STEP_MM)
-                        }
-                        JacobianRun::Parameter(j) => t[2 * np + j] += step_of(*j),
-                    }
-                    let rj = fit.residuals(&setup.simulate(&overrides(&t))?);
-                    Ok(rj.iter().zip(r_all).map(|(a, b)| a - b).collect())
-                })
-                .collect();
-            for (run, change) in runs.iter().zip(changes) {
-                let change = change?;
-                match run {
-                    JacobianRun::Parameter(j) => {
-                        let h = step_of(*j);
-                        for (i, v) in change.iter().enumerate() {
-                            set(i, 2 * np + j, v / h);
-                        }
-                    }
-                    // Each row to the pair within reach of it (at most one is).
-                    JacobianRun::Differences(g) => {
-                        for (i, v) in change.iter().enumerate() {
-                            let Some(x) = row_at[i] else { continue };
-                            if let Some(&k) = g
-                                .iter()
-                                .find(|&&k| pair_at[k].abs_diff(x) <= DIFFERENCE_REACH)
-                            {
-                                set(i, np + k, v / DIFFERENCE_STEP_MM);
-                            }
-                        }
-                    }
-                }
-            }
-            Ok((jac_fit, jac_held))
+        }
+        let runs: Vec<&JacobianRun> = runs
+            .iter()
+            .filter(|run| match run {
+                JacobianRun::Differences(_) => from_before(np).is_none(),
+                JacobianRun::Parameter(j) => from_before(2 * np + j).is_none(),
+            })
+            .collect();
+        let mut set = |i: usize, col: usize, v: f64| match slot[i] {
+            (false, row) => jac_fit[(row, col)] = v,
+            (true, row) => jac_held[(row, col)] = v,
         };
+        // Common parts: exact, -1/scale on the pair's gap samples.
+        for (k, (l, rr, _, _)) in pairs.iter().enumerate() {
+            for (i, f) in fit.samples.iter().enumerate() {
+                if f.is_gap && (*f.unit == **l || *f.unit == **rr) {
+                    set(i, k, -1.0 / f.scale);
+                }
+            }
+        }
+        let step_of = |j: usize| fd_step(&names[j], theta[2 * np + j]);
+        let changes: Vec<Result<Vec<f64>, CompareError>> = runs
+            .par_iter()
+            .map(|run| {
+                let mut t = theta.to_vec();
+                match run {
+                    JacobianRun::Differences(g) => {
+                        g.iter().for_each(|&k| t[np + k] += DIFFERENCE_STEP_MM)
+                    }
+                    JacobianRun::Parameter(j) => t[2 * np + j] += step_of(*j),
+                }
+                let rj = fit.residuals(&setup.simulate(&overrides(&t))?);
+                Ok(rj.iter().zip(r_all).map(|(a, b)| a - b).collect())
+            })
+            .collect();
+        for (run, change) in runs.iter().zip(changes) {
+            let change = change?;
+            match run {
+                JacobianRun::Parameter(j) => {
+                    let h = step_of(*j);
+                    for (i, v) in change.iter().enumerate() {
+                        set(i, 2 * np + j, v / h);
+                    }
+                }
+                // Each row to the pair within reach of it (at most one is).
+                JacobianRun::Differences(g) => {
+                    for (i, v) in change.iter().enumerate() {
+                        let Some(x) = row_at[i] else { continue };
+                        if let Some(&k) = g
+                            .iter()
+                            .find(|&&k| pair_at[k].abs_diff(x) <= DIFFERENCE_REACH)
+                        {
+                            set(i, np + k, v / DIFFERENCE_STEP_MM);
+                        }
+                    }
+                }
+            }
+        }
+        Ok((jac_fit, jac_held))
+    };
     // A Jacobian taken again: the old one freed first (a one-hour run's is hundreds of MB).
     let retake = |jac: &mut DMatrix<f64>,
                   jac_held: &mut DMatrix<f64>,
