@@ -62,6 +62,7 @@ pub fn for_each_record<R: Read, E>(
         ordinal: 0,
         pending: Vec::new(),
         consumed: 0,
+        signature: memchr::memmem::Finder::new(OBJECT_SIGNATURE),
     };
     let mut offset = 0u64; // bytes of the file after the file header
     let mut base = [0u8; BASE_HEADER];
@@ -245,6 +246,8 @@ struct InnerObjects {
     ordinal: u64,
     pending: Vec<u8>,
     consumed: usize,
+    /// Built once: building a finder for each object was a tenth of the reading thread.
+    signature: memchr::memmem::Finder<'static>,
 }
 
 impl InnerObjects {
@@ -267,7 +270,7 @@ impl InnerObjects {
                 return Ok(());
             }
             // Inner objects are padded per type; the next one starts within a few bytes.
-            let Some(skip) = memchr::memmem::find(buf, OBJECT_SIGNATURE) else {
+            let Some(skip) = self.signature.find(buf) else {
                 // Keep three bytes: a signature may straddle two containers.
                 let lost = buf.len() - 3;
                 if lost > 8 {

@@ -248,54 +248,67 @@ impl<'a> File<'a> {
 
     /// One data block's bytes: as stored, or inflated (and untransposed) for `##DZ`.
     fn block_bytes(&self, at: u64) -> Result<Cow<'a, [u8]>, String> {
-        let b = self.any_block(at)?;
-        if &self.buf[at as usize + 2..at as usize + 4] != b"DZ" {
-            return Ok(Cow::Borrowed(b.data));
+        match self.stored_or_deflated(at)? {
+            Ok(stored) => Ok(Cow::Borrowed(stored)),
+            Err(deflated) => inflate_dz(deflated, at).map(Cow::Owned),
         }
-        let d = b.data;
-        if d.len() < 24 {
-            return Err(format!("##DZ at byte {at} is too short"));
-        }
-        let zip_type = d[2];
-        let columns = u32::from_le_bytes(d[4..8].try_into().unwrap()) as usize;
-        let org_len = u64::from_le_bytes(d[8..16].try_into().unwrap());
-        let zlen = u64::from_le_bytes(d[16..24].try_into().unwrap());
-        if org_len > MAX_BLOCK || zlen > (d.len() - 24) as u64 {
-            return Err(format!(
-                "##DZ at byte {at} claims {org_len} bytes from {zlen}"
-            ));
-        }
-        // Grown as it inflates: a damaged header's claim is not allocated up front.
-        let mut out = Vec::with_capacity((org_len as usize).min(16 << 20));
-        // One byte past the promised length, so the decoder reaches the stream's end and checks
-        // its Adler-32: a damaged stream is an error, not garbage records.
-        flate2::read::ZlibDecoder::new(&d[24..24 + zlen as usize])
-            .take(org_len + 1)
-            .read_to_end(&mut out)
-            .map_err(|e| format!("##DZ at byte {at}: deflate: {e}"))?;
-        if out.len() as u64 != org_len {
-            return Err(format!(
-                "##DZ at byte {at} inflates to {} bytes, expected {org_len}",
-                out.len()
-            ));
-        }
-        match zip_type {
-            0 => {}
-            1 if columns > 0 => {
-                // Transposed: the first rows*columns bytes were stored column by column.
-                let rows = out.len() / columns;
-                let mut plain = out.clone();
-                for c in 0..columns {
-                    for r in 0..rows {
-                        plain[r * columns + c] = out[c * rows + r];
-                    }
-                }
-                out = plain;
-            }
-            z => return Err(format!("##DZ at byte {at}: zip type {z} (expected 0 or 1)")),
-        }
-        Ok(Cow::Owned(out))
     }
+
+    /// A data block's bytes as stored (`Ok`), or a `##DZ` block's data to inflate (`Err`).
+    fn stored_or_deflated(&self, at: u64) -> Result<Result<&'a [u8], &'a [u8]>, String> {
+        let b = self.any_block(at)?;
+        Ok(if &self.buf[at as usize + 2..at as usize + 4] == b"DZ" {
+            Err(b.data)
+        } else {
+            Ok(b.data)
+        })
+    }
+}
+
+/// A `##DZ` block's data (after its header) inflated, and untransposed where transposed.
+fn inflate_dz(d: &[u8], at: u64) -> Result<Vec<u8>, String> {
+    if d.len() < 24 {
+        return Err(format!("##DZ at byte {at} is too short"));
+    }
+    let zip_type = d[2];
+    let columns = u32::from_le_bytes(d[4..8].try_into().unwrap()) as usize;
+    let org_len = u64::from_le_bytes(d[8..16].try_into().unwrap());
+    let zlen = u64::from_le_bytes(d[16..24].try_into().unwrap());
+    if org_len > MAX_BLOCK || zlen > (d.len() - 24) as u64 {
+        return Err(format!(
+            "##DZ at byte {at} claims {org_len} bytes from {zlen}"
+        ));
+    }
+    // Grown as it inflates: a damaged header's claim is not allocated up front.
+    let mut out = Vec::with_capacity((org_len as usize).min(16 << 20));
+    // One byte past the promised length, so the decoder reaches the stream's end and checks
+    // its Adler-32: a damaged stream is an error, not garbage records.
+    flate2::read::ZlibDecoder::new(&d[24..24 + zlen as usize])
+        .take(org_len + 1)
+        .read_to_end(&mut out)
+        .map_err(|e| format!("##DZ at byte {at}: deflate: {e}"))?;
+    if out.len() as u64 != org_len {
+        return Err(format!(
+            "##DZ at byte {at} inflates to {} bytes, expected {org_len}",
+            out.len()
+        ));
+    }
+    match zip_type {
+        0 => {}
+        1 if columns > 0 => {
+            // Transposed: the first rows*columns bytes were stored column by column.
+            let rows = out.len() / columns;
+            let mut plain = out.clone();
+            for c in 0..columns {
+                for r in 0..rows {
+                    plain[r * columns + c] = out[c * rows + r];
+                }
+            }
+            out = plain;
+        }
+        z => return Err(format!("##DZ at byte {at}: zip type {z} (expected 0 or 1)")),
+    }
+    Ok(out)
 }
 
 /// Where a value sits in a record.
@@ -601,7 +614,14 @@ struct Stream<'a> {
     /// Bytes of the stream before `cur`.
     base: u64,
     scratch: Vec<u8>,
+    /// Its `##DZ` blocks inflated ahead on a thread of their own, in order (started at the
+    /// first block; `None` before, and for a stream of one block or none deflated).
+    inflated: Option<std::sync::mpsc::Receiver<Result<Option<Vec<u8>>, String>>>,
+    started: bool,
 }
+
+/// Deflated blocks inflated ahead of the reader: at most this many wait for it.
+const INFLATED_AHEAD: usize = 2;
 
 impl<'a> Stream<'a> {
     fn new(blocks: Vec<u64>) -> Self {
@@ -612,6 +632,56 @@ impl<'a> Stream<'a> {
             pos: 0,
             base: 0,
             scratch: Vec::new(),
+            inflated: None,
+            started: false,
+        }
+    }
+
+    /// Starts inflating the stream's deflated blocks on a thread, where there are several
+    /// blocks and one is deflated: inflating is a fifth of a deflated MF4's reading, and the
+    /// reader parses the block before while it runs. Each block's outcome comes in the
+    /// stream's order (`Ok(None)`: a block read as stored), errors where the reader would
+    /// have met them.
+    fn start_inflating(&mut self, file: &File<'a>) {
+        self.started = true;
+        let jobs: Vec<(u64, Result<Option<Vec<u8>>, String>)> = self
+            .blocks
+            .iter()
+            .map(|&at| {
+                let job = file
+                    .stored_or_deflated(at)
+                    .map(|b| b.err().map(<[u8]>::to_vec));
+                (at, job)
+            })
+            .collect();
+        if jobs.len() < 2 || !jobs.iter().any(|(_, j)| matches!(j, Ok(Some(_)))) {
+            return;
+        }
+        let (tx, rx) = std::sync::mpsc::sync_channel(INFLATED_AHEAD);
+        std::thread::Builder::new()
+            .name("mf4-inflate".into())
+            .spawn(move || {
+                for (at, job) in jobs {
+                    let out = job.and_then(|d| d.map(|d| inflate_dz(&d, at)).transpose());
+                    if tx.send(out).is_err() {
+                        return; // the reader stopped
+                    }
+                }
+            })
+            .map(|_| self.inflated = Some(rx))
+            .ok();
+    }
+
+    fn block(&mut self, file: &File<'a>, k: usize) -> Result<Cow<'a, [u8]>, String> {
+        if !self.started {
+            self.start_inflating(file);
+        }
+        let at = self.blocks[k];
+        match self.inflated.as_ref().map(|rx| rx.recv()) {
+            Some(Ok(Ok(Some(inflated)))) => Ok(Cow::Owned(inflated)),
+            Some(Ok(Err(why))) => Err(why),
+            // Stored, or the thread is gone (it cannot be, short of a panic): read it here.
+            _ => file.block_bytes(at),
         }
     }
 
@@ -641,7 +711,7 @@ impl<'a> Stream<'a> {
                 ));
             }
             self.base += self.cur.len() as u64;
-            self.cur = file.block_bytes(self.blocks[self.next])?;
+            self.cur = self.block(file, self.next)?;
             self.next += 1;
             self.pos = 0;
             let want = (n - self.scratch.len()).min(self.cur.len());
@@ -866,7 +936,7 @@ impl<'a> Cursor<'a> {
         let get = |fld: Option<Field>| fld.and_then(|x| x.uint(rec));
         // Without a bus channel the group is one bus; loggers number buses from 1.
         let bus = get(l.bus).unwrap_or(1);
-        f.bus = buses.intern(bus.to_string().as_bytes());
+        f.bus = buses.intern(decimal(bus, &mut [0; 20]));
         f.error = kind == FrameKind::Error;
         f.remote = kind == FrameKind::Remote;
         let raw_id = match get(l.id) {
@@ -903,13 +973,23 @@ impl<'a> Cursor<'a> {
         if l.data_length.is_some() && !f.error && len_for_dlc(f.dlc, f.fd) != Some(len) {
             return Err(format!("DLC {} and data length {len} disagree", f.dlc));
         }
-        let bytes: Vec<u8> = match &l.vlsd {
-            None => l
-                .data_bytes
-                .and_then(|d| d.bytes(rec))
-                .ok_or("no DataBytes in the record")?
-                .to_vec(),
-            Some(Vlsd::Group(v)) => std::mem::take(&mut self.vlsd_bytes[*v]),
+        let mut copy = |bytes: &[u8]| -> Result<(), String> {
+            if bytes.len() < len {
+                return Err(format!(
+                    "{len} data bytes expected, the record holds {}",
+                    bytes.len()
+                ));
+            }
+            f.data[..len].copy_from_slice(&bytes[..len]);
+            Ok(())
+        };
+        match &l.vlsd {
+            None => copy(
+                l.data_bytes
+                    .and_then(|d| d.bytes(rec))
+                    .ok_or("no DataBytes in the record")?,
+            )?,
+            Some(Vlsd::Group(v)) => copy(&std::mem::take(&mut self.vlsd_bytes[*v]))?,
             Some(Vlsd::Stream(_)) => {
                 let off = get(l.data_bytes).ok_or("no DataBytes offset")?;
                 let sd = self.sd[gi].as_mut().expect("an SD stream");
@@ -921,23 +1001,36 @@ impl<'a> Cursor<'a> {
                 if n > MAX_RECORD {
                     return Err(format!("a DataBytes value claims {n} bytes"));
                 }
-                sd.take(file, n)?.ok_or("DataBytes cut short")?.to_vec()
+                copy(sd.take(file, n)?.ok_or("DataBytes cut short")?)?
             }
-        };
-        if bytes.len() < len {
-            return Err(format!(
-                "{len} data bytes expected, the record holds {}",
-                bytes.len()
-            ));
         }
         f.len = len as u8;
-        f.data[..len].copy_from_slice(&bytes[..len]);
         Ok(f)
+    }
+}
+
+/// `n` in decimal, in `buf` (a bus number as the bus table names it, without an allocation).
+fn decimal(mut n: u64, buf: &mut [u8; 20]) -> &[u8] {
+    let mut at = buf.len();
+    loop {
+        at -= 1;
+        buf[at] = b'0' + (n % 10) as u8;
+        n /= 10;
+        if n == 0 {
+            return &buf[at..];
+        }
     }
 }
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn bus_numbers_print_in_decimal() {
+        for n in [0u64, 1, 9, 10, 255, 65_536, u64::MAX] {
+            assert_eq!(super::decimal(n, &mut [0; 20]), n.to_string().as_bytes());
+        }
+    }
+
     use super::*;
     use std::io::Write;
 
@@ -1052,6 +1145,12 @@ mod tests {
     /// before each frame record (id 2); the time a u32 in 10 µs with a linear conversion; the
     /// IDE flag in bit 31 of the ID; no IDE channel.
     fn unsorted_vlsd_file(frames: &[(u32, u64, u8, &[u8])], compress: bool) -> Vec<u8> {
+        in_blocks(frames, if compress { 2 } else { 1 })
+    }
+
+    /// The same file with its data in `blocks` blocks (more than one: in a `##DL` list, each
+    /// deflated but the last; records straddle the cuts).
+    fn in_blocks(frames: &[(u32, u64, u8, &[u8])], blocks: usize) -> Vec<u8> {
         let mut b = Builder::new();
         let hd = b.block(b"HD", &[0, 0, 0, 0, 0, 0], &{
             let mut d = 1_700_000_000_000_000_000u64.to_le_bytes().to_vec();
@@ -1092,16 +1191,30 @@ mod tests {
             data.extend_from_slice(&offset.to_le_bytes());
             offset += 4 + payload.len() as u64;
         }
-        let data_link = if compress {
-            // Two blocks in a list, the first deflated; a record straddles them.
-            let cut = data.len() / 2 + 3;
-            let a = b.block(b"DZ", &[], &dz(b"DT", 0, 0, &data[..cut]));
-            let c = b.block(b"DT", &[], &data[cut..]);
+        let data_link = if blocks > 1 {
+            // Cut a few bytes past each equal share, so that a record straddles each cut.
+            let cuts: Vec<usize> = (0..=blocks)
+                .map(|k| match k {
+                    0 => 0,
+                    k if k == blocks => data.len(),
+                    k => k * data.len() / blocks + 3,
+                })
+                .collect();
+            let mut links = vec![0u64];
+            for (k, w) in cuts.windows(2).enumerate() {
+                let piece = &data[w[0]..w[1]];
+                links.push(if k + 1 < blocks {
+                    b.block(b"DZ", &[], &dz(b"DT", 0, 0, piece))
+                } else {
+                    b.block(b"DT", &[], piece)
+                });
+            }
             let mut dl = vec![0u8; 4];
-            dl.extend_from_slice(&2u32.to_le_bytes());
-            dl.extend_from_slice(&0u64.to_le_bytes());
-            dl.extend_from_slice(&(cut as u64).to_le_bytes());
-            b.block(b"DL", &[0, a, c], &dl)
+            dl.extend_from_slice(&(blocks as u32).to_le_bytes());
+            for w in cuts.windows(2) {
+                dl.extend_from_slice(&(w[0] as u64).to_le_bytes());
+            }
+            b.block(b"DL", &links, &dl)
         } else {
             b.block(b"DT", &[], &data)
         };
@@ -1185,6 +1298,41 @@ mod tests {
             "{}",
             r.detail
         );
+    }
+
+    #[test]
+    fn blocks_inflated_ahead_come_in_order_and_a_damaged_one_ends_the_group_there() {
+        // 40 frames over 6 blocks (5 deflated, inflated on the stream's own thread).
+        let payloads: Vec<[u8; 3]> = (0..40u8).map(|k| [k, k ^ 0x55, 7]).collect();
+        let cases: Vec<(u32, u64, u8, &[u8])> = payloads
+            .iter()
+            .enumerate()
+            .map(|(k, p)| (0x100 + k as u32, 100 * (k as u64 + 1), 3, &p[..]))
+            .collect();
+        let whole = in_blocks(&cases, 6);
+        let got = frames(&read(&whole).unwrap().0);
+        let ids: Vec<u32> = got.iter().map(|f| f.id).collect();
+        assert_eq!(ids, (0x100..0x128).collect::<Vec<u32>>());
+        assert!(got.iter().zip(&payloads).all(|(f, p)| f.payload() == p));
+        // The fourth block's deflate stream damaged: the frames of the first three blocks,
+        // then one reject naming the block; none after it.
+        let mut buf = whole.clone();
+        let fourth = memchr::memmem::find_iter(&buf, b"##DZ").nth(3).unwrap();
+        buf[fourth + 24 + 24 + 4] ^= 0xFF;
+        buf[fourth + 24 + 24 + 5] ^= 0xFF;
+        let (recs, _) = read(&buf).unwrap();
+        let Some(Record::Reject(r)) = recs.last() else {
+            panic!("{recs:?}")
+        };
+        assert!(
+            r.detail.contains(&format!("##DZ at byte {fourth}")),
+            "{}",
+            r.detail
+        );
+        let before = frames(&recs);
+        assert!(before.len() >= 18 && before.len() < 27, "{}", before.len());
+        assert!(before.iter().zip(&got).all(|(a, b)| a == b));
+        assert_eq!(recs.len(), before.len() + 1);
     }
 
     #[test]
