@@ -602,8 +602,13 @@ pub fn fit_samples(
             series.push(kept);
         }
     }
+    // Each series keeps ceil(len / stride) samples: the least stride whose sum fits.
+    let kept = |stride: usize| -> usize { series.iter().map(|s| s.len().div_ceil(stride)).sum() };
     let total: usize = series.iter().map(Vec::len).sum();
-    let stride = total.div_ceil(MAX_FIT_SAMPLES).max(1);
+    let mut stride = total.div_ceil(MAX_FIT_SAMPLES).max(1);
+    while kept(stride) > MAX_FIT_SAMPLES {
+        stride += 1;
+    }
     let samples = series
         .into_iter()
         .flat_map(|s| s.into_iter().step_by(stride))
@@ -612,8 +617,8 @@ pub fn fit_samples(
 }
 
 /// Most measured samples the calibration fits (fit and held-out parts together): a run at
-/// the sample's bus rate (24 units every 100-200 ms, gap and current) reaches it after about
-/// 20 minutes. Beyond it every series is thinned to every k-th sample: its sigmas are those of
+/// the sample's bus rate (24 units every 100-200 ms, gap and current: 48 series at 5-10 Hz)
+/// reaches it after 9-17 minutes. Beyond it every series is thinned to every k-th sample: its sigmas are those of
 /// the thinned set (wider, never too narrow), and its Jacobians stay near 50 MB.
 pub const MAX_FIT_SAMPLES: usize = 250_000;
 

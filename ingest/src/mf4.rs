@@ -48,7 +48,10 @@ pub fn for_each_record<E>(
     buses: &mut BusNames,
     mut each: impl FnMut(Record, &BusNames) -> Result<(), E>,
 ) -> Result<Mf4Header, Mf4Error<E>> {
-    let file = File { buf };
+    let file = File {
+        buf,
+        inflaters: Default::default(),
+    };
     let header = file.header().map_err(Mf4Error::NotMf4)?;
     let start = header.start_unix_ns.unwrap_or(0);
     let mut cursors = Vec::new();
@@ -84,6 +87,8 @@ pub fn for_each_record<E>(
 
 struct File<'a> {
     buf: &'a [u8],
+    /// Streams given an inflating thread so far (at most [`MAX_INFLATERS`]).
+    inflaters: std::cell::Cell<usize>,
 }
 
 /// The blocks of one chain seen so far: a link back to one of them is a loop, refused.
@@ -614,14 +619,79 @@ struct Stream<'a> {
     /// Bytes of the stream before `cur`.
     base: u64,
     scratch: Vec<u8>,
-    /// Its `##DZ` blocks inflated ahead on a thread of their own, in order (started at the
-    /// first block; `None` before, and for a stream of one block or none deflated).
-    inflated: Option<std::sync::mpsc::Receiver<Result<Option<Vec<u8>>, String>>>,
+    /// Its `##DZ` blocks inflated ahead on a thread of their own (decided at the first block;
+    /// `None` for a stream of one block, none deflated, or past the file's thread budget).
+    inflater: Option<Inflater>,
     started: bool,
+    /// The first block that could not be read: every later read gives its error again.
+    failed: Option<String>,
 }
 
-/// Deflated blocks inflated ahead of the reader: at most this many wait for it.
+/// Deflated blocks asked of the inflating thread ahead of the one being read.
 const INFLATED_AHEAD: usize = 2;
+
+/// Streams of one file that get an inflating thread (the rest inflate as they read): the
+/// cores are two here, and each thread holds up to `INFLATED_AHEAD` blocks of up to 4 MiB.
+const MAX_INFLATERS: usize = 2;
+
+/// A stream's inflating thread: asked for blocks in the stream's order (a deflated block's
+/// data, or nothing for one read as stored), it answers in that order.
+struct Inflater {
+    requests: Option<std::sync::mpsc::Sender<(u64, Result<Option<Vec<u8>>, String>)>>,
+    answers: std::sync::mpsc::Receiver<(u64, Result<Option<Vec<u8>>, String>)>,
+    thread: Option<std::thread::JoinHandle<()>>,
+    /// Blocks asked for so far (by index in the stream).
+    asked: usize,
+}
+
+impl Inflater {
+    fn start() -> Option<Inflater> {
+        let (requests, jobs) = std::sync::mpsc::channel::<(u64, Result<Option<Vec<u8>>, String>)>();
+        let (done, answers) = std::sync::mpsc::channel();
+        let thread = std::thread::Builder::new()
+            .name("mf4-inflate".into())
+            .spawn(move || {
+                for (at, job) in jobs {
+                    let out = job.and_then(|d| d.map(|d| inflate_dz(&d, at)).transpose());
+                    if done.send((at, out)).is_err() {
+                        return;
+                    }
+                }
+            })
+            .ok()?;
+        Some(Inflater {
+            requests: Some(requests),
+            answers,
+            thread: Some(thread),
+            asked: 0,
+        })
+    }
+
+    /// Asks for the stream's blocks up to `upto` (exclusive) not asked for yet.
+    fn ask(&mut self, file: &File, blocks: &[u64], upto: usize) {
+        while self.asked < upto.min(blocks.len()) {
+            let at = blocks[self.asked];
+            let job = file
+                .stored_or_deflated(at)
+                .map(|b| b.err().map(<[u8]>::to_vec));
+            if let Some(r) = &self.requests {
+                // A thread gone (a panic) shows as a missing answer: read inline then.
+                let _ = r.send((at, job));
+            }
+            self.asked += 1;
+        }
+    }
+}
+
+impl Drop for Inflater {
+    fn drop(&mut self) {
+        // No thread outlives its stream: the requests end, the thread finishes its block.
+        self.requests = None;
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
 
 impl<'a> Stream<'a> {
     fn new(blocks: Vec<u64>) -> Self {
@@ -632,57 +702,47 @@ impl<'a> Stream<'a> {
             pos: 0,
             base: 0,
             scratch: Vec::new(),
-            inflated: None,
+            inflater: None,
             started: false,
+            failed: None,
         }
     }
 
-    /// Starts inflating the stream's deflated blocks on a thread, where there are several
-    /// blocks and one is deflated: inflating is a fifth of a deflated MF4's reading, and the
-    /// reader parses the block before while it runs. Each block's outcome comes in the
-    /// stream's order (`Ok(None)`: a block read as stored), errors where the reader would
-    /// have met them.
-    fn start_inflating(&mut self, file: &File<'a>) {
-        self.started = true;
-        let jobs: Vec<(u64, Result<Option<Vec<u8>>, String>)> = self
-            .blocks
-            .iter()
-            .map(|&at| {
-                let job = file
-                    .stored_or_deflated(at)
-                    .map(|b| b.err().map(<[u8]>::to_vec));
-                (at, job)
-            })
-            .collect();
-        if jobs.len() < 2 || !jobs.iter().any(|(_, j)| matches!(j, Ok(Some(_)))) {
-            return;
-        }
-        let (tx, rx) = std::sync::mpsc::sync_channel(INFLATED_AHEAD);
-        std::thread::Builder::new()
-            .name("mf4-inflate".into())
-            .spawn(move || {
-                for (at, job) in jobs {
-                    let out = job.and_then(|d| d.map(|d| inflate_dz(&d, at)).transpose());
-                    if tx.send(out).is_err() {
-                        return; // the reader stopped
-                    }
-                }
-            })
-            .map(|_| self.inflated = Some(rx))
-            .ok();
-    }
-
+    /// Block `k` of the stream (read in order). Deflated blocks are inflated on a thread of
+    /// the stream's own where it has several blocks, one deflated, and the file's budget
+    /// allows: inflating is a fifth of a deflated MF4's reading, done while the reader parses
+    /// the block before.
     fn block(&mut self, file: &File<'a>, k: usize) -> Result<Cow<'a, [u8]>, String> {
+        if let Some(why) = &self.failed {
+            return Err(why.clone());
+        }
         if !self.started {
-            self.start_inflating(file);
+            self.started = true;
+            let deflated = |at: &u64| matches!(file.stored_or_deflated(*at), Ok(Err(_)));
+            if self.blocks.len() > 1
+                && self.blocks.iter().any(deflated)
+                && file.inflaters.get() < MAX_INFLATERS
+            {
+                self.inflater = Inflater::start();
+                file.inflaters
+                    .set(file.inflaters.get() + usize::from(self.inflater.is_some()));
+            }
         }
         let at = self.blocks[k];
-        match self.inflated.as_ref().map(|rx| rx.recv()) {
-            Some(Ok(Ok(Some(inflated)))) => Ok(Cow::Owned(inflated)),
-            Some(Ok(Err(why))) => Err(why),
-            // Stored, or the thread is gone (it cannot be, short of a panic): read it here.
+        let answer = self.inflater.as_mut().and_then(|inf| {
+            inf.ask(file, &self.blocks, k + 1 + INFLATED_AHEAD);
+            inf.answers.recv().ok()
+        });
+        let got = match answer {
+            Some((from, Ok(Some(inflated)))) if from == at => Ok(Cow::Owned(inflated)),
+            Some((from, Err(why))) if from == at => Err(why),
+            // Stored (or no thread): read it here.
             _ => file.block_bytes(at),
+        };
+        if let Err(why) = &got {
+            self.failed = Some(why.clone());
         }
+        got
     }
 
     fn offset(&self) -> u64 {
@@ -710,8 +770,9 @@ impl<'a> Stream<'a> {
                     self.scratch.len()
                 ));
             }
+            let next = self.block(file, self.next)?;
             self.base += self.cur.len() as u64;
-            self.cur = self.block(file, self.next)?;
+            self.cur = next;
             self.next += 1;
             self.pos = 0;
             let want = (n - self.scratch.len()).min(self.cur.len());
@@ -1278,7 +1339,10 @@ mod tests {
         let rows: Vec<u8> = (0..84 * 7 + 5).map(|i| (i * 31 % 251) as u8).collect();
         let mut b = Builder::new();
         let at = b.block(b"DZ", &[], &dz(b"DT", 1, 84, &rows));
-        let file = File { buf: &b.buf };
+        let file = File {
+            buf: &b.buf,
+            inflaters: Default::default(),
+        };
         assert_eq!(&file.block_bytes(at).unwrap()[..], &rows[..]);
     }
 
@@ -1333,6 +1397,56 @@ mod tests {
         assert!(before.len() >= 18 && before.len() < 27, "{}", before.len());
         assert!(before.iter().zip(&got).all(|(a, b)| a == b));
         assert_eq!(recs.len(), before.len() + 1);
+    }
+
+    #[test]
+    fn a_stream_of_deflated_blocks_reads_through_its_thread_and_keeps_its_first_error() {
+        // 714 records of 7 bytes over four blocks, the second stored, the others deflated.
+        let data: Vec<u8> = (0..4998u32).map(|i| (i * 13 % 251) as u8).collect();
+        let mut b = Builder::new();
+        let cuts = [0, 1200, 2500, 3900, 4998];
+        let blocks: Vec<u64> = cuts
+            .windows(2)
+            .enumerate()
+            .map(|(k, w)| match k {
+                1 => b.block(b"DT", &[], &data[w[0]..w[1]]),
+                _ => b.block(b"DZ", &[], &dz(b"DT", 0, 0, &data[w[0]..w[1]])),
+            })
+            .collect();
+        let read_all = |buf: &[u8]| {
+            let file = File {
+                buf,
+                inflaters: Default::default(),
+            };
+            let mut s = Stream::new(blocks.clone());
+            let mut got = Vec::new();
+            let end = loop {
+                match s.take(&file, 7) {
+                    Ok(Some(x)) => got.extend_from_slice(x),
+                    Ok(None) => break None,
+                    Err(e) => break Some((e, s.take(&file, 7).unwrap_err(), s.offset())),
+                }
+            };
+            (got, end, s.inflater.is_some(), file.inflaters.get())
+        };
+        let (got, end, threaded, inflaters) = read_all(&b.buf);
+        assert!(end.is_none());
+        assert_eq!(got, data);
+        assert!(threaded && inflaters == 1);
+        // The third block damaged: the bytes before it, then its error, again on a retry, and
+        // the stream's position where the damaged block begins.
+        let mut buf = b.buf.clone();
+        let third = blocks[2] as usize;
+        buf[third + 24 + 24 + 4] ^= 0xFF;
+        buf[third + 24 + 24 + 5] ^= 0xFF;
+        let (got, end, _, _) = read_all(&buf);
+        let (first, again, offset) = end.expect("an error");
+        assert!(first.contains(&format!("##DZ at byte {third}")), "{first}");
+        assert_eq!(first, again);
+        // 357 whole records (2,499 bytes); the 358th needs the damaged block: after two tries
+        // the stream still stands where that record begins.
+        assert_eq!(got, data[..2499]);
+        assert_eq!(offset, 2499);
     }
 
     #[test]

@@ -76,7 +76,7 @@ impl ModelSetup {
             }
             _ => &self.speed,
         };
-        // Output samples from t = 0 at the configured rate (a few more is harmless).
+        // Output samples over the profile at the configured rate (a few more is harmless).
         let expected =
             ((speed.t_end() - speed.t_start()).max(0.0) * self.config.rate_hz) as usize + 2;
         let mut traces = crate::run_data::SimTraces::new(&v, expected);

@@ -446,8 +446,9 @@ pub fn calibrate(
     let mut lambda = LM_LAMBDA_START;
     let mut radius = TRUST_RADIUS_START;
     let mut refused_in_a_row = 0;
-    // Whether the estimate moved since the Jacobian was taken.
-    let mut stale = false;
+    // Whether the estimate moved since the Jacobian was taken (columns reused from the fit
+    // before were taken where it stood, not here).
+    let mut stale = first_runs < runs.len();
     let singular = || {
         CompareError::Data(format!(
             "calibration: the data do not determine the unknowns (singular normal matrix) for {}",
