@@ -94,14 +94,15 @@ impl TrcParser {
                 Err((kind, why)) => Record::Reject(Reject::new(lineno, kind, why, line)),
             };
         }
-        let toks: Vec<&[u8]> = fields(body).collect();
+        let (mut inline, mut spilled) = ([&[][..]; INLINE_FIELDS], Vec::new());
+        let toks = split_fields(body, &mut inline, &mut spilled);
         let out = match self.version {
-            Version::V2 => self.line_v2(&toks, lineno, buses),
+            Version::V2 => self.line_v2(toks, lineno, buses),
             Version::Unsupported => Err((
                 RejectKind::Unsupported,
                 "the file's $FILEVERSION is not one of 1.0, 1.1, 1.2, 1.3, 2.0, 2.1",
             )),
-            v => self.line_v1(v, &toks, lineno, buses),
+            v => self.line_v1(v, toks, lineno, buses),
         };
         match out {
             Ok(Some(f)) => Record::Frame(f),
@@ -364,6 +365,35 @@ fn parse_id(tok: &[u8], frame: &mut CanFrame) -> Result<(), Bad> {
     Ok(())
 }
 
+/// Fields of a line kept on the stack (a CAN FD line has up to ~75): a vector per line was a
+/// tenth of the reading.
+const INLINE_FIELDS: usize = 80;
+
+/// A line's fields: in `inline` up to [`INLINE_FIELDS`], all of them in `spilled` beyond.
+fn split_fields<'l, 'b>(
+    body: &'l [u8],
+    inline: &'b mut [&'l [u8]; INLINE_FIELDS],
+    spilled: &'b mut Vec<&'l [u8]>,
+) -> &'b [&'l [u8]] {
+    let mut n = 0;
+    for t in fields(body) {
+        if n < INLINE_FIELDS {
+            inline[n] = t;
+        } else {
+            if spilled.is_empty() {
+                spilled.extend_from_slice(&inline[..]);
+            }
+            spilled.push(t);
+        }
+        n += 1;
+    }
+    if n <= INLINE_FIELDS {
+        &inline[..n]
+    } else {
+        spilled
+    }
+}
+
 fn read_data(toks: &[&[u8]], len: usize, frame: &mut CanFrame) -> Result<(), Bad> {
     debug_assert!(len <= MAX_DATA);
     if toks.len() < len {
@@ -535,6 +565,43 @@ mod tests {
                 RejectKind::IdTooWide,
                 RejectKind::DlcExceedsData
             ]
+        );
+    }
+
+    #[test]
+    fn fields_past_the_stack_spill_over_whole_and_in_order() {
+        for n in [0, 1, 79, 80, 81, 200] {
+            let body: String = (0..n).map(|k| format!(" {k:x}\t")).collect();
+            let (mut inline, mut spilled) = ([&[][..]; INLINE_FIELDS], Vec::new());
+            let got = split_fields(body.as_bytes(), &mut inline, &mut spilled).to_vec();
+            let want: Vec<&[u8]> = fields(body.as_bytes()).collect();
+            assert_eq!(got, want, "{n} fields");
+            assert_eq!(got.len(), n);
+        }
+    }
+
+    #[test]
+    fn a_line_of_more_fields_than_the_stack_holds_reads_alike() {
+        // A 64-byte CAN FD frame (72 fields), then the same with trailing fields: 78 stay on
+        // the stack, 98 spill over; whatever the parser says of the one, it says of the other.
+        let data: String = (0..64).map(|k| format!(" {k:02X}")).collect();
+        let line = |extra: usize| {
+            let tail: String = (0..extra).map(|_| " 00").collect();
+            format!("1 1.500 FD 1 0100 Rx - 15{data}{tail}")
+        };
+        let head = ";$FILEVERSION=2.1\n;$COLUMNS=N,O,T,B,I,d,R,L,D\n";
+        let recs = records(&format!("{head}{}\n{}\n{}\n", line(0), line(6), line(26)));
+        let f = frame(&recs[2]);
+        assert_eq!((f.len, f.payload()[63]), (64, 63));
+        let shape = |r: &Record| match r {
+            Record::Frame(f) => format!("frame {:?}", f.payload()),
+            Record::Reject(j) => format!("{} {}", j.kind.code(), j.detail),
+            Record::Meta => "meta".into(),
+        };
+        assert_eq!(
+            shape(&recs[3]),
+            shape(&recs[4]),
+            "inline and spilled lines alike"
         );
     }
 
