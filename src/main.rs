@@ -59,9 +59,9 @@ enum Command {
 }
 
 /// glibc gives each allocating thread an arena of its own (up to eight per core) and keeps what
-/// is freed in it: a one-hour validate, its work spread over rayon's threads, peaked ~75 MB
-/// higher that way (benches/README.md, 2026-12-21). One arena per core, before any thread,
-/// unless the user set `MALLOC_ARENA_MAX` (glibc reads it itself).
+/// is freed in it: a long validate, its work spread over rayon's threads, peaks higher that way
+/// (measured in benches/README.md). One arena per core, before any thread, unless the user set
+/// `MALLOC_ARENA_MAX` (glibc reads it itself).
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
 fn bound_malloc_arenas() {
     if std::env::var_os("MALLOC_ARENA_MAX").is_some() {

@@ -246,7 +246,7 @@ struct InnerObjects {
     ordinal: u64,
     pending: Vec<u8>,
     consumed: usize,
-    /// Built once: building a finder for each object was a tenth of the reading thread.
+    /// Built once: a finder built for each object costs more than the search.
     signature: memchr::memmem::Finder<'static>,
 }
 

@@ -710,7 +710,7 @@ impl<'a> Stream<'a> {
 
     /// Block `k` of the stream (read in order). Deflated blocks are inflated on a thread of
     /// the stream's own where it has several blocks, one deflated, and the file's budget
-    /// allows: inflating is a fifth of a deflated MF4's reading, done while the reader parses
+    /// allows: inflating is a large share of a deflated MF4's reading, done while the reader parses
     /// the block before.
     fn block(&mut self, file: &File<'a>, k: usize) -> Result<Cow<'a, [u8]>, String> {
         if let Some(why) = &self.failed {

@@ -365,8 +365,8 @@ fn parse_id(tok: &[u8], frame: &mut CanFrame) -> Result<(), Bad> {
     Ok(())
 }
 
-/// Fields of a line kept on the stack (a CAN FD line has up to ~75): a vector per line was a
-/// tenth of the reading.
+/// Fields of a line kept on the stack (a CAN FD line has up to ~75): a vector per line is an
+/// allocation per frame.
 const INLINE_FIELDS: usize = 80;
 
 /// A line's fields: in `inline` up to [`INLINE_FIELDS`], all of them in `spilled` beyond.

@@ -633,6 +633,18 @@ fn a_foxglove_client_sees_the_unit_channels_and_receives_their_messages() {
     assert!(n > 1000, "{n} messages in the MCAP");
 }
 
+/// `watch --follow LOG --out OUT EXTRA...` on a complete log, ended by 0.3 s of quiet.
+fn follow_to_end(log: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    bin()
+        .args(["watch", "--idle-exit-s", "0.3", "--follow"])
+        .arg(log)
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
 /// A usage error (a binary `--format`, a port already taken) is found before `--out` is
 /// replaced: an earlier watch's run directory stays as it was.
 #[test]
@@ -640,26 +652,13 @@ fn a_usage_error_leaves_an_earlier_output_as_it_was() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("watch");
     let log = repo().join("data/sample/fig20.log");
-    let o = bin()
-        .args(["watch", "--idle-exit-s", "0.3", "--follow"])
-        .arg(&log)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let o = follow_to_end(&log, &out, &[]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let before = std::fs::read(out.join("manifest.json")).unwrap();
     let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let port = format!("127.0.0.1:{}", taken.local_addr().unwrap().port());
     for extra in [&["--format", "blf"][..], &["--foxglove", &port][..]] {
-        let o = bin()
-            .args(["watch", "--idle-exit-s", "0.3", "--follow"])
-            .arg(&log)
-            .arg("--out")
-            .arg(&out)
-            .args(extra)
-            .output()
-            .unwrap();
+        let o = follow_to_end(&log, &out, extra);
         assert_eq!(o.status.code(), Some(64), "{extra:?}: {}", stderr(&o));
         assert_eq!(
             std::fs::read(out.join("manifest.json")).unwrap(),
@@ -693,13 +692,7 @@ fn bad_lines_are_counted_rejects_and_a_binary_file_is_refused_by_name() {
     }
     let log = crate::write(dir.path(), "bad.log", text.as_bytes());
     let out = dir.path().join("watch");
-    let o = bin()
-        .args(["watch", "--idle-exit-s", "0.3", "--follow"])
-        .arg(&log)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let o = follow_to_end(&log, &out, &[]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let m = crate::json(&out.join("manifest.json"));
     assert_eq!(m["counts"]["frames"], 400, "{}", m["counts"]);
@@ -720,13 +713,7 @@ fn bad_lines_are_counted_rejects_and_a_binary_file_is_refused_by_name() {
         "blob.log",
         &[0u8, 159, 146, 150, 1, 2, 3, b'\n'],
     );
-    let o = bin()
-        .args(["watch", "--idle-exit-s", "0.3", "--follow"])
-        .arg(&bin_log)
-        .arg("--out")
-        .arg(dir.path().join("watch2"))
-        .output()
-        .unwrap();
+    let o = follow_to_end(&bin_log, &dir.path().join("watch2"), &[]);
     assert_eq!(o.status.code(), Some(65), "{}", stderr(&o));
     assert!(stderr(&o).contains("blob.log"), "{}", stderr(&o));
 }

@@ -331,33 +331,28 @@ pub fn calibrate(
             Some(2 * old.pairs.len() + at)
         }
     };
+    // Whether a Jacobian simulation's columns come from the earlier fit.
+    let reused_run = |run: &JacobianRun| match run {
+        JacobianRun::Differences(_) => reused_column(np).is_some(),
+        JacobianRun::Parameter(j) => reused_column(2 * np + j).is_some(),
+    };
     let jacobian_at = |theta: &[f64],
                        r_all: &[f64],
                        reuse_columns: bool|
      -> Result<(DMatrix<f64>, DMatrix<f64>), CompareError> {
         let mut jac_fit = DMatrix::<f64>::zeros(fit_rows.len(), p);
         let mut jac_held = DMatrix::<f64>::zeros(held_rows.len(), p);
-        let from_before = |col: usize| reused_column(col).filter(|_| reuse_columns);
         if let Some(old) = reuse.filter(|_| reuse_columns) {
-            for col in 2 * np..p {
-                if let Some(c) = from_before(col) {
+            for col in np..p {
+                if let Some(c) = reused_column(col) {
                     jac_fit.set_column(col, &old.fit.column(c));
                     jac_held.set_column(col, &old.held.column(c));
-                }
-            }
-            if from_before(np).is_some() {
-                for col in np..2 * np {
-                    jac_fit.set_column(col, &old.fit.column(col));
-                    jac_held.set_column(col, &old.held.column(col));
                 }
             }
         }
         let runs: Vec<&JacobianRun> = runs
             .iter()
-            .filter(|run| match run {
-                JacobianRun::Differences(_) => from_before(np).is_none(),
-                JacobianRun::Parameter(j) => from_before(2 * np + j).is_none(),
-            })
+            .filter(|run| !(reuse_columns && reused_run(run)))
             .collect();
         let mut set = |i: usize, col: usize, v: f64| match slot[i] {
             (false, row) => jac_fit[(row, col)] = v,
@@ -422,13 +417,7 @@ pub fn calibrate(
         (*jac, *jac_held) = jacobian_at(theta, r_all, false)?;
         Ok(())
     };
-    let first_runs = runs
-        .iter()
-        .filter(|run| match run {
-            JacobianRun::Differences(_) => reused_column(np).is_none(),
-            JacobianRun::Parameter(j) => reused_column(2 * np + j).is_none(),
-        })
-        .count();
+    let first_runs = runs.iter().filter(|run| !reused_run(run)).count();
     progress(&format!(
         "calibration: Jacobian ({first_runs} simulations, {} reused from the fit before)",
         runs.len() - first_runs
