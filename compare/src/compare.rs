@@ -353,6 +353,7 @@ pub fn compare(
             &calibrated_names,
             &fit,
             &calibrated,
+            false,
         )?)
     } else {
         None

@@ -41,6 +41,11 @@ pub struct Diagnosis {
     pub simulations: usize,
     /// The share of the run each of its simulations covered.
     pub run_share: f64,
+    /// Each ranked parameter's Jacobian column on the fit rows (noise units per unit of the
+    /// parameter), where asked for: `--calibrate auto` forecasts from it what a candidate adds
+    /// to the parameters chosen before it, with no simulation.
+    #[serde(skip)]
+    pub columns: std::collections::BTreeMap<String, Vec<f32>>,
 }
 
 /// How far past the last fit sample's instant a diagnosis run goes: a sample reads the trace
@@ -54,6 +59,7 @@ pub fn diagnose(
     calibrated_names: &[String],
     fit: &FitSamples,
     calibrated_run: &crate::RunData,
+    keep_columns: bool,
 ) -> Result<Diagnosis, CompareError> {
     let r: Vec<f64> = fit
         .residuals(calibrated_run)
@@ -88,7 +94,8 @@ pub fn diagnose(
     let run_share = until.map_or(1.0, |t| {
         (t - setup.speed.t_start()) / (setup.speed.t_end() - setup.speed.t_start())
     });
-    let rows: Vec<Result<Option<Sensitivity>, CompareError>> = candidates
+    type Row = Option<(Sensitivity, Option<Vec<f32>>)>;
+    let rows: Vec<Result<Row, CompareError>> = candidates
         .par_iter()
         .map(|(name, value, unit)| {
             let h = fd_step(name, *value);
@@ -106,22 +113,24 @@ pub fn diagnose(
                 .filter(|(_, s)| !s.held_out)
                 .map(|(r, _)| r)
                 .collect();
+            let column: Vec<f64> = (0..r.len()).map(|i| (rp[i] - r[i]) / h).collect();
             let (mut g, mut hh) = (0.0, 0.0);
             for i in 0..r.len() {
-                let j = (rp[i] - r[i]) / h;
-                g += w[i] * j * r[i];
-                hh += w[i] * j * j;
+                g += w[i] * column[i] * r[i];
+                hh += w[i] * column[i] * column[i];
             }
+            let column = keep_columns.then(|| column.iter().map(|&x| x as f32).collect());
             if !(hh > 0.0) {
-                return Ok(Some(Sensitivity {
+                let none = Sensitivity {
                     parameter: name.clone(),
                     unit: unit.clone(),
                     value: *value,
                     suggested: *value,
                     cost_reduction: 0.0,
-                }));
+                };
+                return Ok(Some((none, column)));
             }
-            Ok(Some(Sensitivity {
+            let found = Sensitivity {
                 parameter: name.clone(),
                 unit: unit.clone(),
                 value: *value,
@@ -131,12 +140,17 @@ pub fn diagnose(
                 } else {
                     0.0
                 },
-            }))
+            };
+            Ok(Some((found, column)))
         })
         .collect();
     let mut parameters = Vec::new();
+    let mut columns = std::collections::BTreeMap::new();
     for row in rows {
-        if let Some(s) = row? {
+        if let Some((s, column)) = row? {
+            if let Some(c) = column {
+                columns.insert(s.parameter.clone(), c);
+            }
             parameters.push(s);
         }
     }
@@ -150,5 +164,6 @@ pub fn diagnose(
         parameters,
         cost,
         run_share,
+        columns,
     })
 }

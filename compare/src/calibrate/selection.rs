@@ -16,26 +16,114 @@
 //! with the BIC's penalty for one more parameter, at the sample size the sigmas use. Noise
 //! alone passes it with a probability of P(chi2_1 > ln n_eff): 0.14 % at n_eff = 26,500,
 //! 1.3 % at 500. The kept parameter must also be identified (posterior sigma at most 0.7 of
-//! its prior). The first candidate that fails ends the search, and at most
+//! its prior). Before a candidate is fitted, its diagnosis column is appended to the fit's
+//! last Jacobian and one linear step forecasts what it adds beside the unknowns fitted before
+//! it ([`added_reduction`]): under a quarter of the reduction needed, it is not fitted (a
+//! refused candidate costs a calibration; the forecast costs no simulation). The first
+//! candidate that fails ends the search, and at most
 //! [`MAX_SELECTED`] parameters are added: each costs a calibration.
 
-use crate::calibrate::{calibrate, Calibration, FitSamples, Linearization, ModelSetup};
+use crate::calibrate::{
+    calibrate, huber_weight, Calibration, FitSamples, Linearization, ModelSetup,
+};
 use crate::run_data::RunData;
 use crate::CompareError;
+use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
 /// At most this many parameters are added by `--calibrate auto`.
 pub const MAX_SELECTED: usize = 4;
 
-/// A candidate whose diagnosis forecast is below this share of the threshold is not fitted
-/// (the forecast is a one-step linear one: it may be short, so only a wide miss skips).
+/// A candidate whose forecast is below this share of the threshold is not fitted (the
+/// forecast is a one-step linear one: it may be short, so only a wide miss skips).
 const FORECAST_SKIP: f64 = 0.25;
+
+/// The MAP objective a candidate parameter would remove beside the unknowns already fitted,
+/// forecast with no simulation: one Gauss-Newton step of the fit's Jacobian `jac` with the
+/// candidate's diagnosis `column` appended (the Schur complement of the current unknowns), at
+/// the fit's residuals `r` (fit rows, noise units) and their Huber weights. Each current
+/// unknown keeps its prior (`prior_info`, 1 / sigma^2 or 0, and `pull`, the prior's gradient
+/// where it stands); the candidate gets its own (`candidate_sigma`, centred where it stands).
+/// The diagnosis's own forecast holds every other unknown fixed, so a candidate that only
+/// repeats one chosen before it (a stiffness the chosen spring already explains) still looks
+/// large there and small here. `None` where the sizes differ or the matrix is singular.
+pub(crate) fn added_reduction(
+    jac: &DMatrix<f64>,
+    r: &[f64],
+    prior_info: &[f64],
+    pull: &[f64],
+    column: &[f32],
+    candidate_sigma: Option<f64>,
+) -> Option<f64> {
+    let (n, p) = jac.shape();
+    if r.len() != n || column.len() != n || prior_info.len() != p || pull.len() != p {
+        return None;
+    }
+    let mut a = DMatrix::<f64>::zeros(p, p);
+    let (mut g, mut b) = (DVector::<f64>::zeros(p), DVector::<f64>::zeros(p));
+    let (mut jwj, mut jwr) = (0.0, 0.0);
+    for i in 0..n {
+        let (wi, ji) = (huber_weight(r[i]), column[i] as f64);
+        jwj += wi * ji * ji;
+        jwr += wi * ji * r[i];
+        let row = jac.row(i);
+        for k in 0..p {
+            let wk = wi * row[k];
+            if wk == 0.0 {
+                continue;
+            }
+            g[k] += wk * r[i];
+            b[k] += wk * ji;
+            for l in k..p {
+                a[(k, l)] += wk * row[l];
+            }
+        }
+    }
+    for k in 0..p {
+        a[(k, k)] += prior_info[k];
+        g[k] += pull[k];
+        for l in 0..k {
+            a[(k, l)] = a[(l, k)];
+        }
+    }
+    let inv = a.try_inverse()?;
+    let (ab, ag) = (&inv * &b, &inv * &g);
+    let s = jwj + candidate_sigma.map_or(0.0, |s| 1.0 / (s * s)) - b.dot(&ab);
+    let t = jwr - b.dot(&ag);
+    if !(s.is_finite() && t.is_finite()) {
+        return None;
+    }
+    // A column inside the fit's span to within its own f32 precision (and the prior's share):
+    // what is left of it is rounding, not a direction the run could move.
+    if s <= 1e-9 * jwj {
+        return Some(0.0);
+    }
+    Some(t * t / (2.0 * s))
+}
+
+/// The priors of a fit's unknowns in its Jacobian's layout (the offsets' common parts and
+/// differences flat, then each named parameter's): information and gradient where it stands.
+fn prior_terms(cal: &Calibration) -> (Vec<f64>, Vec<f64>) {
+    let offsets = 2 * cal.pairs.len();
+    let mut info = vec![0.0; offsets];
+    let mut pull = vec![0.0; offsets];
+    for q in &cal.parameters {
+        let i = q.prior_sigma.map_or(0.0, |s| 1.0 / (s * s));
+        info.push(i);
+        pull.push(i * (q.value - q.initial));
+    }
+    (info, pull)
+}
 
 #[derive(Clone, Debug, Serialize)]
 pub struct SelectionStep {
     pub parameter: String,
     /// The diagnosis's forecast of the cost it removes (share of the cost before).
     pub forecast_reduction: f64,
+    /// The MAP objective the linear model forecast it would remove beside the unknowns fitted
+    /// before it ([`added_reduction`]); the candidate is fitted only where this is at least a
+    /// quarter of the threshold.
+    pub joint_forecast: Option<f64>,
     /// MAP objective (robust cost plus the priors' terms) before and after adding it (after:
     /// `None` where the forecast was too small to fit it).
     pub cost_before: f64,
@@ -70,7 +158,7 @@ pub struct Selection {
     pub diagnosis_run_share: f64,
 }
 
-pub const RULE: &str = "a parameter is kept when 2 (cost before - cost after) / (s2 n / n_eff) > ln n_eff (a likelihood-ratio test with the BIC penalty at the effective sample size; s2 = max(1, 2 cost / (n - p))) and its posterior sigma is at most 0.7 of its prior; the diagnosis ranks the candidates once; the first that fails ends the search";
+pub const RULE: &str = "a parameter is kept when 2 (cost before - cost after) / (s2 n / n_eff) > ln n_eff (a likelihood-ratio test with the BIC penalty at the effective sample size; s2 = max(1, 2 cost / (n - p))) and its posterior sigma is at most 0.7 of its prior; the diagnosis ranks the candidates once; a candidate whose forecast beside the parameters fitted before it (its diagnosis column appended to the fit's Jacobian, one linear step) is under a quarter of the reduction needed is not fitted; the first that fails ends the search";
 
 fn objective(c: &Calibration) -> f64 {
     c.cost_final + c.prior_cost
@@ -98,7 +186,15 @@ pub fn select(
 > {
     let start = setup.simulations();
     progress("auto: diagnosis, one simulation per uncalibrated parameter");
-    let diagnosis = crate::diagnosis::diagnose(setup, &base_fit.1, base, fit, &base_fit.2)?;
+    let diagnosis = crate::diagnosis::diagnose(setup, &base_fit.1, base, fit, &base_fit.2, true)?;
+    let fit_rows = |run: &RunData| -> Vec<f64> {
+        fit.residuals(run)
+            .into_iter()
+            .zip(&fit.samples)
+            .filter(|(_, s)| !s.held_out)
+            .map(|(r, _)| r)
+            .collect()
+    };
     let mut names = base.to_vec();
     let mut current: Fitted = base_fit;
     let mut steps = Vec::new();
@@ -117,13 +213,26 @@ pub fn select(
         let before = objective(cal);
         let s2 = (2.0 * cal.cost_final / (n - p)).max(1.0);
         let threshold_at = |n_eff: f64| 0.5 * s2 * (n / n_eff) * n_eff.ln();
-        let forecast = cand.cost_reduction * diagnosis.cost;
+        // What it adds beside the unknowns fitted now (the diagnosis's figure holds them
+        // fixed, and was taken before the parameters chosen since).
+        let joint = diagnosis.columns.get(&cand.parameter).and_then(|column| {
+            let sigma = setup
+                .vehicle
+                .table
+                .get(&cand.parameter)
+                .and_then(|q| q.prior_sigma());
+            let (info, pull) = prior_terms(cal);
+            let r = fit_rows(&current.2);
+            added_reduction(&current.3.fit, &r, &info, &pull, column, sigma)
+        });
+        let forecast = joint.unwrap_or(cand.cost_reduction * diagnosis.cost);
         let guess = threshold_at(cal.effective_samples.max(1.0));
         let sims_before = setup.simulations();
         if forecast < FORECAST_SKIP * guess {
             steps.push(SelectionStep {
                 parameter: cand.parameter.clone(),
                 forecast_reduction: cand.cost_reduction,
+                joint_forecast: joint,
                 cost_before: before,
                 cost_after: None,
                 threshold: guess,
@@ -178,6 +287,7 @@ pub fn select(
         steps.push(SelectionStep {
             parameter: cand.parameter.clone(),
             forecast_reduction: cand.cost_reduction,
+            joint_forecast: joint,
             cost_before: before,
             cost_after: Some(after),
             threshold,
@@ -215,4 +325,101 @@ pub fn select(
         run,
         names,
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Least squares by SVD: the least of 0.5 |r + J x|^2 over x (and the priors as rows).
+    fn least(j: &DMatrix<f64>, r: &DVector<f64>) -> f64 {
+        let x = j.clone().svd(true, true).solve(&(-r), 1e-12).unwrap();
+        0.5 * (r + j * x).norm_squared()
+    }
+
+    /// Deterministic residuals of a few noise units (all within Huber's k: weight 1).
+    fn wave(n: usize, a: f64, b: f64) -> Vec<f64> {
+        (0..n).map(|i| (a * i as f64 + b).sin() * 1.5).collect()
+    }
+
+    #[test]
+    fn the_forecast_is_the_least_squares_gain_of_the_appended_column() {
+        let n = 60;
+        let cols = [wave(n, 0.31, 0.2), wave(n, 0.17, 1.1), wave(n, 0.05, 2.0)];
+        let jac = DMatrix::from_fn(n, 2, |i, k| cols[k][i]);
+        let cand: Vec<f64> = (0..n)
+            .map(|i| 0.3 * cols[2][i] + 0.2 * cols[0][i])
+            .collect();
+        let r = DVector::from_vec(wave(n, 0.43, 0.7));
+        let column: Vec<f32> = cand.iter().map(|&x| x as f32).collect();
+        // The same gain by two least-squares fits, the candidate's column with the others and
+        // without it (computed from the f32 column the forecast reads).
+        let with = DMatrix::from_fn(
+            n,
+            3,
+            |i, k| if k < 2 { jac[(i, k)] } else { column[i] as f64 },
+        );
+        let want = least(&jac, &r) - least(&with, &r);
+        let got = added_reduction(&jac, r.as_slice(), &[0.0; 2], &[0.0; 2], &column, None).unwrap();
+        assert!(want > 0.1, "a case where the column helps: {want}");
+        assert!(
+            (got - want).abs() < 1e-9 * want.max(1.0),
+            "{got} against {want}"
+        );
+
+        // A prior on the candidate (sigma 2) and on the second unknown (sigma 0.5, its value
+        // 0.3 off the prior's centre) are rows of the same least squares.
+        let (s_c, s_1, off) = (2.0, 0.5, 0.3);
+        let mut rows_j = DMatrix::zeros(n + 2, 3);
+        let mut rows_r = DVector::zeros(n + 2);
+        rows_j.view_mut((0, 0), (n, 3)).copy_from(&with);
+        rows_r.rows_mut(0, n).copy_from(&r);
+        rows_j[(n, 1)] = 1.0 / s_1;
+        rows_r[n] = off / s_1;
+        rows_j[(n + 1, 2)] = 1.0 / s_c;
+        let mut base_j = DMatrix::zeros(n + 1, 2);
+        base_j.view_mut((0, 0), (n, 2)).copy_from(&jac);
+        base_j[(n, 1)] = 1.0 / s_1;
+        let base_r = rows_r.rows(0, n + 1).into_owned();
+        let want = least(&base_j, &base_r) - least(&rows_j, &rows_r);
+        let info = [0.0, 1.0 / (s_1 * s_1)];
+        let pull = [0.0, off / (s_1 * s_1)];
+        let got = added_reduction(&jac, r.as_slice(), &info, &pull, &column, Some(s_c)).unwrap();
+        assert!(
+            (got - want).abs() < 1e-9 * want.max(1.0),
+            "with priors {got} against {want}"
+        );
+    }
+
+    #[test]
+    fn a_column_the_fit_already_has_adds_nothing() {
+        let n = 50;
+        let cols = [wave(n, 0.29, 0.4), wave(n, 0.11, 1.7)];
+        let jac = DMatrix::from_fn(n, 2, |i, k| cols[k][i]);
+        // Twice the second column: what the fit explains already, though the residuals (not
+        // at the fit's minimum here) lean on it.
+        let column: Vec<f32> = (0..n).map(|i| (2.0 * cols[1][i]) as f32).collect();
+        let other = wave(n, 0.37, 0.9);
+        let r: Vec<f64> = (0..n).map(|i| 0.3 * other[i] + 0.8 * cols[1][i]).collect();
+        let alone = {
+            let (g, h) = (0..n).fold((0.0, 0.0), |(g, h), i| {
+                let c = column[i] as f64;
+                (g + c * r[i], h + c * c)
+            });
+            g * g / (2.0 * h)
+        };
+        let beside = added_reduction(&jac, &r, &[0.0; 2], &[0.0; 2], &column, None);
+        assert!(alone > 1.0, "alone the column looks useful: {alone}");
+        assert_eq!(beside, Some(0.0), "beside the fit");
+        // A column outside the span by a share of it is seen again.
+        let apart: Vec<f32> = (0..n)
+            .map(|i| (2.0 * cols[1][i] + 0.5 * other[i]) as f32)
+            .collect();
+        let seen = added_reduction(&jac, &r, &[0.0; 2], &[0.0; 2], &apart, None).unwrap();
+        assert!(seen > 1e-3 * alone, "{seen}");
+        assert_eq!(
+            added_reduction(&jac, &r[1..], &[0.0; 2], &[0.0; 2], &column, None),
+            None
+        );
+    }
 }

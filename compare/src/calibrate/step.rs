@@ -790,8 +790,8 @@ pub fn calibrate(
 /// A calibration's last Jacobian (fit and held-out rows) and its column layout: the pairs'
 /// common parts, their differences, then each named parameter.
 pub struct Linearization {
-    pairs: Vec<(String, String)>,
-    names: Vec<String>,
-    fit: DMatrix<f64>,
-    held: DMatrix<f64>,
+    pub(super) pairs: Vec<(String, String)>,
+    pub(super) names: Vec<String>,
+    pub(super) fit: DMatrix<f64>,
+    pub(super) held: DMatrix<f64>,
 }

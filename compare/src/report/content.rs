@@ -299,6 +299,7 @@ pub fn build(c: &Comparison, facts: &RunFacts, plots: &[(String, String)]) -> Ve
                 vec![
                     format!("`{}`", st.parameter),
                     format!("{:.1} %", 100.0 * st.forecast_reduction),
+                    st.joint_forecast.map_or("–".into(), |x| format!("{x:.1}")),
                     format!("{:.1}", st.cost_before),
                     st.cost_after
                         .map_or("not fitted".into(), |x| format!("{x:.1}")),
@@ -315,7 +316,8 @@ pub fn build(c: &Comparison, facts: &RunFacts, plots: &[(String, String)]) -> Ve
         b.push(Table(
             [
                 "candidate",
-                "forecast",
+                "diagnosis forecast",
+                "forecast beside the chosen",
                 "cost before",
                 "cost after",
                 "reduction needed",
