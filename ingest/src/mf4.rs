@@ -304,16 +304,65 @@ fn inflate_dz(d: &[u8], at: u64) -> Result<Vec<u8>, String> {
             // Transposed: the first rows*columns bytes were stored column by column.
             let rows = out.len() / columns;
             let mut plain = out.clone();
-            for c in 0..columns {
-                for r in 0..rows {
-                    plain[r * columns + c] = out[c * rows + r];
-                }
-            }
+            untranspose(
+                &out[..rows * columns],
+                &mut plain[..rows * columns],
+                columns,
+            );
             out = plain;
         }
         z => return Err(format!("##DZ at byte {at}: zip type {z} (expected 0 or 1)")),
     }
     Ok(out)
+}
+
+/// `stored` holds `columns` columns of `rows` bytes each; `plain` gets them back as rows of
+/// `columns` bytes. By 8 x 8 byte tiles, each read as eight words (one per column) and turned
+/// into eight (one per row) in registers: a byte at a time, every byte went to another cache
+/// line, a sixth of an MF4 ingest (`transpose_8x8` is 3x faster; benches/README.md).
+fn untranspose(stored: &[u8], plain: &mut [u8], columns: usize) {
+    let rows = stored.len() / columns;
+    let (rows8, columns8) = (rows / 8 * 8, columns / 8 * 8);
+    let word = |at: usize| u64::from_le_bytes(stored[at..at + 8].try_into().expect("8 bytes"));
+    for r0 in (0..rows8).step_by(8) {
+        for c0 in (0..columns8).step_by(8) {
+            let tile = transpose_8x8(std::array::from_fn(|k| word((c0 + k) * rows + r0)));
+            for (k, w) in tile.iter().enumerate() {
+                let at = (r0 + k) * columns + c0;
+                plain[at..at + 8].copy_from_slice(&w.to_le_bytes());
+            }
+        }
+        // The columns past the last whole tile, while these rows are in the cache.
+        for c in columns8..columns {
+            for r in r0..r0 + 8 {
+                plain[r * columns + c] = stored[c * rows + r];
+            }
+        }
+    }
+    // The rows past the last whole tile.
+    for c in 0..columns {
+        for r in rows8..rows {
+            plain[r * columns + c] = stored[c * rows + r];
+        }
+    }
+}
+
+/// An 8 x 8 byte matrix transposed: byte `j` of word `i` becomes byte `i` of word `j` (three
+/// rounds of swapping 1-, 2- and 4-byte blocks between word pairs).
+fn transpose_8x8(mut x: [u64; 8]) -> [u64; 8] {
+    for (shift, mask) in [
+        (8, 0x00FF_00FF_00FF_00FFu64),
+        (16, 0x0000_FFFF_0000_FFFF),
+        (32, 0x0000_0000_FFFF_FFFF),
+    ] {
+        let step = shift / 8;
+        for i in (0..8).filter(|i| i & step == 0) {
+            let (a, b) = (x[i], x[i + step]);
+            x[i] = (a & mask) | ((b & mask) << shift);
+            x[i + step] = ((a >> shift) & mask) | (b & !mask);
+        }
+    }
+    x
 }
 
 /// Where a value sits in a record.
@@ -929,7 +978,8 @@ impl<'a> Cursor<'a> {
             self.done = true;
             return Ok(None);
         };
-        let rec = rec.to_vec();
+        // The record is read where it lies (the stream's block); the frame's own fields are
+        // the other streams and VLSD buffers.
         self.record_in_group += 1;
         *ordinal += 1;
         let g = &self.group.groups[gi];
@@ -956,10 +1006,17 @@ impl<'a> Cursor<'a> {
         if g.layout.kind.is_none() {
             return Ok(Some((t_ns, Record::Meta)));
         }
-        let layout = g.layout.clone();
         let rec_line = *ordinal;
-        let data_bytes = g.data_bytes;
-        let frame = self.frame(file, &layout, gi, &rec, data_bytes, t_ns, rec_line, buses);
+        let frame = read_frame(
+            file,
+            &g.layout,
+            (&mut self.vlsd_bytes, &mut self.sd),
+            gi,
+            rec,
+            g.data_bytes,
+            (t_ns, rec_line),
+            buses,
+        );
         Ok(Some((
             t_ns,
             match frame {
@@ -976,98 +1033,101 @@ impl<'a> Cursor<'a> {
             },
         )))
     }
+}
 
-    #[allow(clippy::too_many_arguments)]
-    fn frame(
-        &mut self,
-        file: &File<'a>,
-        l: &FrameLayout,
-        gi: usize,
-        rec: &[u8],
-        inval_start: usize,
-        t_ns: i64,
-        line: u64,
-        buses: &mut BusNames,
-    ) -> Result<CanFrame, String> {
-        if l.frame.is_some_and(|f| f.is_invalid(rec, inval_start)) {
-            return Err("the record is marked invalid".into());
-        }
-        let kind = l.kind.expect("a frame layout");
-        let mut f = CanFrame::new(t_ns, line);
-        let get = |fld: Option<Field>| fld.and_then(|x| x.uint(rec));
-        // Without a bus channel the group is one bus; loggers number buses from 1.
-        let bus = get(l.bus).unwrap_or(1);
-        f.bus = buses.intern(decimal(bus, &mut [0; 20]));
-        f.error = kind == FrameKind::Error;
-        f.remote = kind == FrameKind::Remote;
-        let raw_id = match get(l.id) {
-            Some(id) => id,
-            None if f.error => 0,
-            None => return Err("no ID".into()),
-        };
-        // Some writers keep the IDE flag in bit 31 of the ID.
-        f.extended = get(l.ide)
-            .map(|v| v != 0)
-            .unwrap_or(raw_id & 0x8000_0000 != 0);
-        f.id = (raw_id & 0x1FFF_FFFF) as u32;
-        if !f.extended && f.id > 0x7FF {
-            return Err(format!("standard id {:#x} wider than 11 bits", f.id));
-        }
-        f.fd = get(l.edl).is_some_and(|v| v != 0);
-        f.brs = get(l.brs).is_some_and(|v| v != 0);
-        f.esi = get(l.esi).is_some_and(|v| v != 0);
-        let dlc = get(l.dlc).unwrap_or(0);
-        if dlc > 15 {
-            return Err(format!("DLC {dlc} (expected 0..=15)"));
-        }
-        f.dlc = dlc as u8;
-        if f.remote || (f.error && l.data_bytes.is_none()) {
-            return Ok(f);
-        }
-        let len = match get(l.data_length) {
-            Some(n) => n as usize,
-            None => len_for_dlc(f.dlc, f.fd).unwrap_or(8),
-        };
-        if len > MAX_DATA || (!f.fd && len > 8) {
-            return Err(format!("data length {len} for DLC {}", f.dlc));
-        }
-        if l.data_length.is_some() && !f.error && len_for_dlc(f.dlc, f.fd) != Some(len) {
-            return Err(format!("DLC {} and data length {len} disagree", f.dlc));
-        }
-        let mut copy = |bytes: &[u8]| -> Result<(), String> {
-            if bytes.len() < len {
-                return Err(format!(
-                    "{len} data bytes expected, the record holds {}",
-                    bytes.len()
-                ));
-            }
-            f.data[..len].copy_from_slice(&bytes[..len]);
-            Ok(())
-        };
-        match &l.vlsd {
-            None => copy(
-                l.data_bytes
-                    .and_then(|d| d.bytes(rec))
-                    .ok_or("no DataBytes in the record")?,
-            )?,
-            Some(Vlsd::Group(v)) => copy(&std::mem::take(&mut self.vlsd_bytes[*v]))?,
-            Some(Vlsd::Stream(_)) => {
-                let off = get(l.data_bytes).ok_or("no DataBytes offset")?;
-                let sd = self.sd[gi].as_mut().expect("an SD stream");
-                sd.skip_to(file, off)?;
-                let n = sd
-                    .take(file, 4)?
-                    .ok_or("DataBytes offset past the end of its data")?;
-                let n = u32::from_le_bytes(n.try_into().unwrap()) as usize;
-                if n > MAX_RECORD {
-                    return Err(format!("a DataBytes value claims {n} bytes"));
-                }
-                copy(sd.take(file, n)?.ok_or("DataBytes cut short")?)?
-            }
-        }
-        f.len = len as u8;
-        Ok(f)
+/// A frame record of channel group `gi` (`rec` its bytes, the invalidation bits from
+/// `inval_start`) as a frame at `t_ns` and `line`; its data bytes may come from the group's
+/// VLSD buffer or its SD stream (`vlsd`).
+#[allow(clippy::too_many_arguments)]
+fn read_frame<'a>(
+    file: &File<'a>,
+    l: &FrameLayout,
+    vlsd: (&mut [Vec<u8>], &mut [Option<Stream<'a>>]),
+    gi: usize,
+    rec: &[u8],
+    inval_start: usize,
+    (t_ns, line): (i64, u64),
+    buses: &mut BusNames,
+) -> Result<CanFrame, String> {
+    let (vlsd_bytes, sd) = vlsd;
+    if l.frame.is_some_and(|f| f.is_invalid(rec, inval_start)) {
+        return Err("the record is marked invalid".into());
     }
+    let kind = l.kind.expect("a frame layout");
+    let mut f = CanFrame::new(t_ns, line);
+    let get = |fld: Option<Field>| fld.and_then(|x| x.uint(rec));
+    // Without a bus channel the group is one bus; loggers number buses from 1.
+    let bus = get(l.bus).unwrap_or(1);
+    f.bus = buses.intern(decimal(bus, &mut [0; 20]));
+    f.error = kind == FrameKind::Error;
+    f.remote = kind == FrameKind::Remote;
+    let raw_id = match get(l.id) {
+        Some(id) => id,
+        None if f.error => 0,
+        None => return Err("no ID".into()),
+    };
+    // Some writers keep the IDE flag in bit 31 of the ID.
+    f.extended = get(l.ide)
+        .map(|v| v != 0)
+        .unwrap_or(raw_id & 0x8000_0000 != 0);
+    f.id = (raw_id & 0x1FFF_FFFF) as u32;
+    if !f.extended && f.id > 0x7FF {
+        return Err(format!("standard id {:#x} wider than 11 bits", f.id));
+    }
+    f.fd = get(l.edl).is_some_and(|v| v != 0);
+    f.brs = get(l.brs).is_some_and(|v| v != 0);
+    f.esi = get(l.esi).is_some_and(|v| v != 0);
+    let dlc = get(l.dlc).unwrap_or(0);
+    if dlc > 15 {
+        return Err(format!("DLC {dlc} (expected 0..=15)"));
+    }
+    f.dlc = dlc as u8;
+    if f.remote || (f.error && l.data_bytes.is_none()) {
+        return Ok(f);
+    }
+    let len = match get(l.data_length) {
+        Some(n) => n as usize,
+        None => len_for_dlc(f.dlc, f.fd).unwrap_or(8),
+    };
+    if len > MAX_DATA || (!f.fd && len > 8) {
+        return Err(format!("data length {len} for DLC {}", f.dlc));
+    }
+    if l.data_length.is_some() && !f.error && len_for_dlc(f.dlc, f.fd) != Some(len) {
+        return Err(format!("DLC {} and data length {len} disagree", f.dlc));
+    }
+    let mut copy = |bytes: &[u8]| -> Result<(), String> {
+        if bytes.len() < len {
+            return Err(format!(
+                "{len} data bytes expected, the record holds {}",
+                bytes.len()
+            ));
+        }
+        f.data[..len].copy_from_slice(&bytes[..len]);
+        Ok(())
+    };
+    match &l.vlsd {
+        None => copy(
+            l.data_bytes
+                .and_then(|d| d.bytes(rec))
+                .ok_or("no DataBytes in the record")?,
+        )?,
+        Some(Vlsd::Group(v)) => copy(&std::mem::take(&mut vlsd_bytes[*v]))?,
+        Some(Vlsd::Stream(_)) => {
+            let off = get(l.data_bytes).ok_or("no DataBytes offset")?;
+            let sd = sd[gi].as_mut().expect("an SD stream");
+            sd.skip_to(file, off)?;
+            let n = sd
+                .take(file, 4)?
+                .ok_or("DataBytes offset past the end of its data")?;
+            let n = u32::from_le_bytes(n.try_into().unwrap()) as usize;
+            if n > MAX_RECORD {
+                return Err(format!("a DataBytes value claims {n} bytes"));
+            }
+            copy(sd.take(file, n)?.ok_or("DataBytes cut short")?)?
+        }
+    }
+    f.len = len as u8;
+    Ok(f)
 }
 
 /// `n` in decimal, in `buf` (a bus number as the bus table names it, without an allocation).
@@ -1335,15 +1395,44 @@ mod tests {
     }
 
     #[test]
+    fn an_8x8_tile_transposes_byte_for_byte() {
+        let m: [[u8; 8]; 8] = std::array::from_fn(|i| std::array::from_fn(|j| (16 * i + j) as u8));
+        let words = m.map(u64::from_le_bytes);
+        let t = transpose_8x8(words).map(u64::to_le_bytes);
+        for i in 0..8 {
+            for j in 0..8 {
+                assert_eq!(t[j][i], m[i][j], "({i}, {j})");
+            }
+        }
+    }
+
+    #[test]
     fn transposed_dz_inflates_to_the_records() {
-        let rows: Vec<u8> = (0..84 * 7 + 5).map(|i| (i * 31 % 251) as u8).collect();
-        let mut b = Builder::new();
-        let at = b.block(b"DZ", &[], &dz(b"DT", 1, 84, &rows));
-        let file = File {
-            buf: &b.buf,
-            inflaters: Default::default(),
-        };
-        assert_eq!(&file.block_bytes(at).unwrap()[..], &rows[..]);
+        // Fewer rows than a tile, a tile and one row, several tiles and a part; record sizes
+        // of 1, 13 and 84 bytes; bytes past the last whole row kept as stored.
+        for (columns, n_rows, tail) in [
+            (84, 7, 5),
+            (13, 65, 0),
+            (13, 300, 12),
+            (1, 130, 0),
+            (16, 64, 3),
+            (84, 1000, 0),
+        ] {
+            let rows: Vec<u8> = (0..columns * n_rows + tail)
+                .map(|i| (i * 31 % 251) as u8)
+                .collect();
+            let mut b = Builder::new();
+            let at = b.block(b"DZ", &[], &dz(b"DT", 1, columns as u32, &rows));
+            let file = File {
+                buf: &b.buf,
+                inflaters: Default::default(),
+            };
+            assert_eq!(
+                &file.block_bytes(at).unwrap()[..],
+                &rows[..],
+                "{columns} x {n_rows} + {tail}"
+            );
+        }
     }
 
     #[test]
