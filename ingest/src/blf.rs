@@ -50,7 +50,89 @@ pub struct BlfHeader {
     pub object_count: u32,
 }
 
+/// Containers read ahead and inflating on the reader's own thread while the objects of the
+/// one before them are parsed (the cores are two; each container is about 128 KiB).
+const INFLATED_AHEAD: usize = 2;
+
+/// A top-level object as read from the file, in file order.
+enum TopLevel {
+    /// The clean end of the file.
+    End,
+    /// A container at byte `at`: its bytes as read, then sent to the inflating thread or
+    /// inflated here where there is none.
+    Container { at: u64, state: Container },
+    /// An object outside any container, parsed as an inner one.
+    Plain {
+        base: [u8; BASE_HEADER],
+        body: Vec<u8>,
+    },
+    /// Damage that ends the file's reading here (the rest was skipped).
+    Stop(String),
+    /// The file ends inside the `object_size`-byte object at byte `at`.
+    Cut { at: u64, object_size: usize },
+}
+
+enum Container {
+    Read(Vec<u8>),
+    Sent,
+    Inflated(Result<Vec<u8>, String>),
+}
+
+/// Reads the next top-level object at `offset` (bytes after the file header).
+fn read_top_level(r: &mut impl Read, offset: &mut u64) -> std::io::Result<TopLevel> {
+    let mut base = [0u8; BASE_HEADER];
+    let got = read_full(r, &mut base)?;
+    if got == 0 {
+        return Ok(TopLevel::End);
+    }
+    let at = *offset;
+    if got < BASE_HEADER || &base[..4] != OBJECT_SIGNATURE {
+        let why = if got < BASE_HEADER {
+            format!("file ends inside an object header at byte {at} after the file header")
+        } else {
+            format!("no LOBJ signature at byte {at} after the file header; the rest of the file is not read")
+        };
+        skip_rest(r)?;
+        return Ok(TopLevel::Stop(why));
+    }
+    let object_size = u32_at(&base, 8) as usize;
+    let object_type = u32_at(&base, 12);
+    if object_size < BASE_HEADER {
+        skip_rest(r)?;
+        return Ok(TopLevel::Stop(format!("object at byte {at} claims {object_size} bytes, less than its header; the rest of the file is not read")));
+    }
+    if object_size > MAX_CONTAINER {
+        // Damage, not data (a container holds about 128 KiB): neither allocated nor read.
+        skip_rest(r)?;
+        return Ok(TopLevel::Stop(format!(
+            "object at byte {at} claims {object_size} bytes; the rest of the file is not read"
+        )));
+    }
+    // Top-level objects are padded to 4 bytes. Read as far as the file goes, so a cut file
+    // costs what it holds, not what it claims.
+    let body_len = object_size - BASE_HEADER + object_size % 4;
+    let mut body = Vec::with_capacity(body_len.min(1 << 20));
+    let got = r.take(body_len as u64).read_to_end(&mut body)?;
+    *offset += (BASE_HEADER + got) as u64;
+    let body_len = object_size - BASE_HEADER;
+    if got < body_len {
+        return Ok(TopLevel::Cut { at, object_size });
+    }
+    body.truncate(body_len);
+    Ok(if object_type == LOG_CONTAINER {
+        TopLevel::Container {
+            at,
+            state: Container::Read(body),
+        }
+    } else {
+        TopLevel::Plain { base, body }
+    })
+}
+
 /// Reads a whole BLF stream, handing each inner object to `each` as a [`Record`].
+///
+/// The file is read in order on this thread; each container's bytes go to an inflating thread
+/// as soon as they are read, up to [`INFLATED_AHEAD`] ahead, and come back in order.
 pub fn for_each_record<R: Read, E>(
     mut r: R,
     buses: &mut BusNames,
@@ -64,92 +146,105 @@ pub fn for_each_record<R: Read, E>(
         consumed: 0,
         signature: memchr::memmem::Finder::new(OBJECT_SIGNATURE),
     };
-    let mut offset = 0u64; // bytes of the file after the file header
-    let mut base = [0u8; BASE_HEADER];
-    loop {
-        let got = read_full(&mut r, &mut base).map_err(BlfError::Io)?;
-        if got == 0 {
-            break;
-        }
-        let at = offset;
-        if got < BASE_HEADER || &base[..4] != OBJECT_SIGNATURE {
-            let why = if got < BASE_HEADER {
-                format!("file ends inside an object header at byte {at} after the file header")
-            } else {
-                format!("no LOBJ signature at byte {at} after the file header; the rest of the file is not read")
+    std::thread::scope(|scope| -> Result<(), BlfError<E>> {
+        let (jobs, inbox) = std::sync::mpsc::channel::<Vec<u8>>();
+        let (answer, answers) = std::sync::mpsc::channel::<Result<Vec<u8>, String>>();
+        let inflater = std::thread::Builder::new()
+            .name("blf-inflate".into())
+            .spawn_scoped(scope, move || {
+                for body in inbox {
+                    if answer.send(unpack_container(&body)).is_err() {
+                        return;
+                    }
+                }
+            })
+            .is_ok();
+        let mut offset = 0u64; // bytes of the file after the file header
+        let mut ahead = std::collections::VecDeque::new();
+        let mut in_flight = 0;
+        let mut ended = false;
+        loop {
+            while !ended && in_flight < INFLATED_AHEAD {
+                let mut item = read_top_level(&mut r, &mut offset).map_err(BlfError::Io)?;
+                if let TopLevel::Container { state, .. } = &mut item {
+                    let Container::Read(body) = std::mem::replace(state, Container::Sent) else {
+                        unreachable!("a container is read before it is sent")
+                    };
+                    // Without the thread (or with it stopped) the container is inflated here.
+                    let sent = if inflater {
+                        jobs.send(body)
+                    } else {
+                        Err(std::sync::mpsc::SendError(body))
+                    };
+                    match sent {
+                        Ok(()) => in_flight += 1,
+                        Err(std::sync::mpsc::SendError(body)) => {
+                            *state = Container::Inflated(unpack_container(&body))
+                        }
+                    }
+                }
+                ended = !matches!(item, TopLevel::Container { .. } | TopLevel::Plain { .. });
+                ahead.push_back(item);
+            }
+            let Some(item) = ahead.pop_front() else {
+                break;
             };
-            objects.ordinal += 1;
-            each(reject(objects.ordinal, RejectKind::BadRecord, why), buses)
-                .map_err(BlfError::Sink)?;
-            skip_rest(&mut r).map_err(BlfError::Io)?;
-            break;
-        }
-        let object_size = u32_at(&base, 8) as usize;
-        let object_type = u32_at(&base, 12);
-        if object_size < BASE_HEADER {
-            objects.ordinal += 1;
-            let why = format!("object at byte {at} claims {object_size} bytes, less than its header; the rest of the file is not read");
-            each(reject(objects.ordinal, RejectKind::BadRecord, why), buses)
-                .map_err(BlfError::Sink)?;
-            skip_rest(&mut r).map_err(BlfError::Io)?;
-            break;
-        }
-        if object_size > MAX_CONTAINER {
-            // Damage, not data (a container holds about 128 KiB): neither allocated nor read.
-            objects.ordinal += 1;
-            let why = format!(
-                "object at byte {at} claims {object_size} bytes; the rest of the file is not read"
-            );
-            each(reject(objects.ordinal, RejectKind::BadRecord, why), buses)
-                .map_err(BlfError::Sink)?;
-            skip_rest(&mut r).map_err(BlfError::Io)?;
-            break;
-        }
-        // Top-level objects are padded to 4 bytes. Read as far as the file goes, so a cut file
-        // costs what it holds, not what it claims.
-        let body_len = object_size - BASE_HEADER + object_size % 4;
-        let mut body = Vec::with_capacity(body_len.min(1 << 20));
-        let got = (&mut r)
-            .take(body_len as u64)
-            .read_to_end(&mut body)
-            .map_err(BlfError::Io)?;
-        offset += (BASE_HEADER + got) as u64;
-        let body_len = object_size - BASE_HEADER;
-        if got < body_len {
-            objects.ordinal += 1;
-            // One loss, one reject: the cut container and the object begun before it.
-            let begun = objects.pending.len() - objects.consumed;
-            objects.pending.clear();
-            objects.consumed = 0;
-            let why = format!(
-                "file ends inside the {object_size}-byte object at byte {at} ({begun} bytes of an object begun before it are lost with it)"
-            );
-            each(reject(objects.ordinal, RejectKind::BadRecord, why), buses)
-                .map_err(BlfError::Sink)?;
-            break;
-        }
-        body.truncate(body_len);
-        if object_type == LOG_CONTAINER {
-            match unpack_container(&body) {
-                Ok(data) => objects.push(&data),
-                Err(why) => {
+            match item {
+                TopLevel::End => break,
+                TopLevel::Stop(why) => {
                     objects.ordinal += 1;
-                    let why = format!("log container at byte {at}: {why}; its objects are lost");
                     each(reject(objects.ordinal, RejectKind::BadRecord, why), buses)
                         .map_err(BlfError::Sink)?;
-                    // The stream of inner objects breaks here: what was pending is unusable.
+                    break;
+                }
+                TopLevel::Cut { at, object_size } => {
+                    objects.ordinal += 1;
+                    // One loss, one reject: the cut container and the object begun before it.
+                    let begun = objects.pending.len() - objects.consumed;
                     objects.pending.clear();
                     objects.consumed = 0;
-                    continue;
+                    let why = format!(
+                        "file ends inside the {object_size}-byte object at byte {at} ({begun} bytes of an object begun before it are lost with it)"
+                    );
+                    each(reject(objects.ordinal, RejectKind::BadRecord, why), buses)
+                        .map_err(BlfError::Sink)?;
+                    break;
+                }
+                TopLevel::Container { at, state } => {
+                    let unpacked = match state {
+                        Container::Inflated(done) => done,
+                        _ => {
+                            in_flight -= 1;
+                            answers
+                                .recv()
+                                .unwrap_or_else(|_| Err("the inflating thread stopped".into()))
+                        }
+                    };
+                    match unpacked {
+                        Ok(data) => objects.push(&data),
+                        Err(why) => {
+                            objects.ordinal += 1;
+                            let why =
+                                format!("log container at byte {at}: {why}; its objects are lost");
+                            each(reject(objects.ordinal, RejectKind::BadRecord, why), buses)
+                                .map_err(BlfError::Sink)?;
+                            // The stream of inner objects breaks here: what was pending is
+                            // unusable.
+                            objects.pending.clear();
+                            objects.consumed = 0;
+                            continue;
+                        }
+                    }
+                }
+                TopLevel::Plain { base, body } => {
+                    objects.push(&base);
+                    objects.push(&body);
                 }
             }
-        } else {
-            // An object outside any container is parsed as an inner one.
-            objects.push(&base);
-            objects.push(&body);
+            objects.drain(buses, &mut each).map_err(BlfError::Sink)?;
         }
-        objects.drain(buses, &mut each).map_err(BlfError::Sink)?;
-    }
+        Ok(())
+    })?;
     let left = objects.pending.len() - objects.consumed;
     if left > 0 {
         objects.ordinal += 1;
