@@ -5,7 +5,7 @@
 # little about a pipeline's parallel stages; the seconds each thread was on a core do. On an
 # idle 2-core machine the ingest's wall time is about max(reading thread, all threads / 2).
 #
-# usage: scripts/ingest_thread_seconds.sh LOG [DBC] [REPEAT=3]  (needs perf; release build)
+# usage: scripts/bench_ingest_threads.sh LOG [DBC] [REPEAT=3]  (needs perf; release build)
 # env:   GUIDANCE_BIN (default target/release/guidance)
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
