@@ -50,8 +50,8 @@ pub struct BlfHeader {
     pub object_count: u32,
 }
 
-/// Containers read ahead and inflating on the reader's own thread while the objects of the
-/// one before them are parsed (the cores are two; each container is about 128 KiB).
+/// Top-level objects read ahead of the one being parsed, their containers inflating on a
+/// thread of their own meanwhile (the cores are two; a container is about 128 KiB).
 const INFLATED_AHEAD: usize = 2;
 
 /// A top-level object as read from the file, in file order.
@@ -66,8 +66,11 @@ enum TopLevel {
         base: [u8; BASE_HEADER],
         body: Vec<u8>,
     },
-    /// Damage that ends the file's reading here (the rest was skipped).
+    /// Damage that ends the file's reading here (the rest is skipped when it is handled).
     Stop(String),
+    /// The file could not be read further: the error, returned when it is handled (the
+    /// objects before it are handed on first, as they were read).
+    Failed(std::io::Error),
     /// The file ends inside the `object_size`-byte object at byte `at`.
     Cut { at: u64, object_size: usize },
 }
@@ -92,18 +95,15 @@ fn read_top_level(r: &mut impl Read, offset: &mut u64) -> std::io::Result<TopLev
         } else {
             format!("no LOBJ signature at byte {at} after the file header; the rest of the file is not read")
         };
-        skip_rest(r)?;
         return Ok(TopLevel::Stop(why));
     }
     let object_size = u32_at(&base, 8) as usize;
     let object_type = u32_at(&base, 12);
     if object_size < BASE_HEADER {
-        skip_rest(r)?;
         return Ok(TopLevel::Stop(format!("object at byte {at} claims {object_size} bytes, less than its header; the rest of the file is not read")));
     }
     if object_size > MAX_CONTAINER {
         // Damage, not data (a container holds about 128 KiB): neither allocated nor read.
-        skip_rest(r)?;
         return Ok(TopLevel::Stop(format!(
             "object at byte {at} claims {object_size} bytes; the rest of the file is not read"
         )));
@@ -131,8 +131,9 @@ fn read_top_level(r: &mut impl Read, offset: &mut u64) -> std::io::Result<TopLev
 
 /// Reads a whole BLF stream, handing each inner object to `each` as a [`Record`].
 ///
-/// The file is read in order on this thread; each container's bytes go to an inflating thread
-/// as soon as they are read, up to [`INFLATED_AHEAD`] ahead, and come back in order.
+/// The file is read in order on this thread, up to [`INFLATED_AHEAD`] objects ahead of the one
+/// parsed; each container's bytes go to an inflating thread as they are read and come back in
+/// order. Records, rejects and errors come out in file order, as one object at a time gives.
 pub fn for_each_record<R: Read, E>(
     mut r: R,
     buses: &mut BusNames,
@@ -161,11 +162,10 @@ pub fn for_each_record<R: Read, E>(
             .is_ok();
         let mut offset = 0u64; // bytes of the file after the file header
         let mut ahead = std::collections::VecDeque::new();
-        let mut in_flight = 0;
         let mut ended = false;
         loop {
-            while !ended && in_flight < INFLATED_AHEAD {
-                let mut item = read_top_level(&mut r, &mut offset).map_err(BlfError::Io)?;
+            while !ended && ahead.len() <= INFLATED_AHEAD {
+                let mut item = read_top_level(&mut r, &mut offset).unwrap_or_else(TopLevel::Failed);
                 if let TopLevel::Container { state, .. } = &mut item {
                     let Container::Read(body) = std::mem::replace(state, Container::Sent) else {
                         unreachable!("a container is read before it is sent")
@@ -177,7 +177,7 @@ pub fn for_each_record<R: Read, E>(
                         Err(std::sync::mpsc::SendError(body))
                     };
                     match sent {
-                        Ok(()) => in_flight += 1,
+                        Ok(()) => {}
                         Err(std::sync::mpsc::SendError(body)) => {
                             *state = Container::Inflated(unpack_container(&body))
                         }
@@ -195,8 +195,10 @@ pub fn for_each_record<R: Read, E>(
                     objects.ordinal += 1;
                     each(reject(objects.ordinal, RejectKind::BadRecord, why), buses)
                         .map_err(BlfError::Sink)?;
+                    skip_rest(&mut r).map_err(BlfError::Io)?;
                     break;
                 }
+                TopLevel::Failed(e) => return Err(BlfError::Io(e)),
                 TopLevel::Cut { at, object_size } => {
                     objects.ordinal += 1;
                     // One loss, one reject: the cut container and the object begun before it.
@@ -213,12 +215,9 @@ pub fn for_each_record<R: Read, E>(
                 TopLevel::Container { at, state } => {
                     let unpacked = match state {
                         Container::Inflated(done) => done,
-                        _ => {
-                            in_flight -= 1;
-                            answers
-                                .recv()
-                                .unwrap_or_else(|_| Err("the inflating thread stopped".into()))
-                        }
+                        _ => answers
+                            .recv()
+                            .unwrap_or_else(|_| Err("the inflating thread stopped".into())),
                     };
                     match unpacked {
                         Ok(data) => objects.push(&data),
@@ -833,6 +832,89 @@ mod tests {
             frames(&recs).iter().map(|f| f.id).collect::<Vec<_>>(),
             [0x10, 0x30]
         );
+    }
+
+    /// Reads `bytes`, then fails: an I/O error `after` bytes in.
+    struct FailingAt<'a> {
+        bytes: &'a [u8],
+        after: usize,
+    }
+
+    impl std::io::Read for FailingAt<'_> {
+        fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+            if self.after == 0 {
+                return Err(std::io::Error::other("disk gone"));
+            }
+            let n = buf.len().min(self.after).min(self.bytes.len());
+            buf[..n].copy_from_slice(&self.bytes[..n]);
+            self.bytes = &self.bytes[n..];
+            self.after -= n;
+            Ok(n)
+        }
+    }
+
+    fn five_containers() -> (Vec<u8>, Vec<usize>) {
+        let containers: Vec<Vec<u8>> = (0..5u32)
+            .map(|k| {
+                container(&object(
+                    CAN_MESSAGE,
+                    10 * k as u64,
+                    &can_message2(1, 0x10 + k, &[k as u8])[..16],
+                ))
+            })
+            .collect();
+        let bytes = file(&containers);
+        // Where each container ends in the file.
+        let mut ends = Vec::new();
+        let mut at = bytes.len() - containers.iter().map(Vec::len).sum::<usize>();
+        for c in &containers {
+            at += c.len();
+            ends.push(at);
+        }
+        (bytes, ends)
+    }
+
+    #[test]
+    fn an_io_error_comes_after_the_frames_read_before_it() {
+        // The containers are read ahead of the one parsed: an error while reading the fourth
+        // must still let the first three's frames out first, as one object at a time does.
+        let (bytes, ends) = five_containers();
+        let mut buses = BusNames::default();
+        let mut ids = Vec::new();
+        let r = FailingAt {
+            bytes: &bytes,
+            after: ends[2] + 5,
+        };
+        let got = for_each_record(r, &mut buses, |rec, _| {
+            if let Record::Frame(f) = rec {
+                ids.push(f.id);
+            }
+            Ok::<(), ()>(())
+        });
+        assert!(matches!(got, Err(BlfError::Io(_))), "{got:?}");
+        assert_eq!(ids, [0x10, 0x11, 0x12]);
+    }
+
+    #[test]
+    fn a_sink_error_stops_the_reading_and_is_returned_as_such() {
+        let (bytes, ends) = five_containers();
+        let mut buses = BusNames::default();
+        let mut seen = 0;
+        // The sink fails at the second frame; the file would fail just after it (read ahead).
+        let r = FailingAt {
+            bytes: &bytes,
+            after: ends[3],
+        };
+        let got = for_each_record(r, &mut buses, |_, _| {
+            seen += 1;
+            if seen == 2 {
+                Err("table full")
+            } else {
+                Ok(())
+            }
+        });
+        assert!(matches!(got, Err(BlfError::Sink("table full"))), "{got:?}");
+        assert_eq!(seen, 2);
     }
 
     #[test]
