@@ -61,13 +61,7 @@ pub fn diagnose(
     calibrated_run: &crate::RunData,
     keep_columns: bool,
 ) -> Result<Diagnosis, CompareError> {
-    let r: Vec<f64> = fit
-        .residuals(calibrated_run)
-        .into_iter()
-        .zip(&fit.samples)
-        .filter(|(_, s)| !s.held_out)
-        .map(|(r, _)| r)
-        .collect();
+    let r = fit.fit_part_residuals(calibrated_run);
     let w: Vec<f64> = r.iter().map(|x| huber_weight(*x)).collect();
     let cost = huber_cost(&r);
     let candidates: Vec<(String, f64, String)> = setup
@@ -106,13 +100,7 @@ pub fn diagnose(
             let Ok(run) = setup.simulate_until(&o, until) else {
                 return Ok(None);
             };
-            let rp: Vec<f64> = fit
-                .residuals(&run)
-                .into_iter()
-                .zip(&fit.samples)
-                .filter(|(_, s)| !s.held_out)
-                .map(|(r, _)| r)
-                .collect();
+            let rp = fit.fit_part_residuals(&run);
             let column: Vec<f64> = (0..r.len()).map(|i| (rp[i] - r[i]) / h).collect();
             let (mut g, mut hh) = (0.0, 0.0);
             for i in 0..r.len() {

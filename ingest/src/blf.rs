@@ -150,7 +150,9 @@ pub fn for_each_record<R: Read, E>(
     std::thread::scope(|scope| -> Result<(), BlfError<E>> {
         let (jobs, inbox) = std::sync::mpsc::channel::<Vec<u8>>();
         let (answer, answers) = std::sync::mpsc::channel::<Result<Vec<u8>, String>>();
-        let inflater = std::thread::Builder::new()
+        // Where no thread starts, its inbox is dropped with it: every send below then fails
+        // and hands the bytes back to be inflated here.
+        let _ = std::thread::Builder::new()
             .name("blf-inflate".into())
             .spawn_scoped(scope, move || {
                 for body in inbox {
@@ -158,8 +160,7 @@ pub fn for_each_record<R: Read, E>(
                         return;
                     }
                 }
-            })
-            .is_ok();
+            });
         let mut offset = 0u64; // bytes of the file after the file header
         let mut ahead = std::collections::VecDeque::new();
         let mut ended = false;
@@ -171,16 +172,8 @@ pub fn for_each_record<R: Read, E>(
                         unreachable!("a container is read before it is sent")
                     };
                     // Without the thread (or with it stopped) the container is inflated here.
-                    let sent = if inflater {
-                        jobs.send(body)
-                    } else {
-                        Err(std::sync::mpsc::SendError(body))
-                    };
-                    match sent {
-                        Ok(()) => {}
-                        Err(std::sync::mpsc::SendError(body)) => {
-                            *state = Container::Inflated(unpack_container(&body))
-                        }
+                    if let Err(std::sync::mpsc::SendError(body)) = jobs.send(body) {
+                        *state = Container::Inflated(unpack_container(&body));
                     }
                 }
                 ended = !matches!(item, TopLevel::Container { .. } | TopLevel::Plain { .. });

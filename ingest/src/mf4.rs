@@ -303,7 +303,9 @@ fn inflate_dz(d: &[u8], at: u64) -> Result<Vec<u8>, String> {
         1 if columns > 0 => {
             // Transposed: the first rows*columns bytes were stored column by column.
             let rows = out.len() / columns;
-            let mut plain = out.clone();
+            // Every byte is written once: the transposed part by the tiles, the tail copied.
+            let mut plain = vec![0u8; out.len()];
+            plain[rows * columns..].copy_from_slice(&out[rows * columns..]);
             untranspose(
                 &out[..rows * columns],
                 &mut plain[..rows * columns],

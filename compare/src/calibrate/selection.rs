@@ -187,14 +187,6 @@ pub fn select(
     let start = setup.simulations();
     progress("auto: diagnosis, one simulation per uncalibrated parameter");
     let diagnosis = crate::diagnosis::diagnose(setup, &base_fit.1, base, fit, &base_fit.2, true)?;
-    let fit_rows = |run: &RunData| -> Vec<f64> {
-        fit.residuals(run)
-            .into_iter()
-            .zip(&fit.samples)
-            .filter(|(_, s)| !s.held_out)
-            .map(|(r, _)| r)
-            .collect()
-    };
     let mut names = base.to_vec();
     let mut current: Fitted = base_fit;
     let mut steps = Vec::new();
@@ -222,7 +214,7 @@ pub fn select(
                 .get(&cand.parameter)
                 .and_then(|q| q.prior_sigma());
             let (info, pull) = prior_terms(cal);
-            let r = fit_rows(&current.2);
+            let r = fit.fit_part_residuals(&current.2);
             added_reduction(&current.3.fit, &r, &info, &pull, column, sigma)
         });
         let forecast = joint.unwrap_or(cand.cost_reduction * diagnosis.cost);

@@ -208,6 +208,17 @@ impl<'a> FitSamples<'a> {
             .reduce(f64::max)
     }
 
+    /// The residuals of the fit part alone (the held-out samples left out), in sample order:
+    /// the rows of a calibration's fit Jacobian and of the diagnosis's columns.
+    pub fn fit_part_residuals(&self, run: &RunData) -> Vec<f64> {
+        self.residuals(run)
+            .into_iter()
+            .zip(&self.samples)
+            .filter(|(_, s)| !s.held_out)
+            .map(|(r, _)| r)
+            .collect()
+    }
+
     pub fn residuals(&self, run: &RunData) -> Vec<f64> {
         let (distance, cached) = self
             .sim_times
