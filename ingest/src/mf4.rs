@@ -321,7 +321,7 @@ fn inflate_dz(d: &[u8], at: u64) -> Result<Vec<u8>, String> {
 /// `stored` holds `columns` columns of `rows` bytes each; `plain` gets them back as rows of
 /// `columns` bytes. By 8 x 8 byte tiles, each read as eight words (one per column) and turned
 /// into eight (one per row) in registers: a byte at a time, every byte went to another cache
-/// line, about 13 % of an MF4 ingest (the tiles are 2-3x faster; benches/README.md).
+/// line of a block larger than the caches (measured in benches/README.md).
 fn untranspose(stored: &[u8], plain: &mut [u8], columns: usize) {
     let rows = stored.len() / columns;
     let (rows8, columns8) = (rows / 8 * 8, columns / 8 * 8);
