@@ -21,8 +21,8 @@ pub mod vehicle;
 pub use contact::{contact_summary, ContactSummary, ContactTally, EndContact};
 pub use line::Line;
 pub use simulate::{
-    simulate, simulate_observed, simulate_streamed, Sample, SimConfig, SimError, SimResult,
-    StreamedRun,
+    resume_streamed, simulate, simulate_observed, simulate_streamed, simulate_streamed_until,
+    PausedRun, Sample, SimConfig, SimError, SimResult, Streamed, StreamedRun,
 };
 pub use speed::SpeedProfile;
 pub use system::{GuidanceSystem, Motion, Observation, StateLayout};

@@ -2,7 +2,10 @@
 //! profile and sample it at a fixed rate.
 
 use crate::line::Line;
-use crate::solver::{integrate, Method, SolverError, SolverStats, Tolerances};
+use crate::solver::{
+    integrate, integrate_until, Integrated, Method, Paused, SolverError, SolverStats, StartFrom,
+    Tolerances,
+};
 use crate::speed::SpeedProfile;
 use crate::system::{GuidanceSystem, Motion, Observation};
 use crate::vehicle::Vehicle;
@@ -138,9 +141,50 @@ pub fn simulate_streamed(
     line: &Line,
     speed: &SpeedProfile,
     cfg: &SimConfig,
-    mut progress: impl FnMut(f64),
-    mut take: impl FnMut(Sample),
+    progress: impl FnMut(f64),
+    take: impl FnMut(Sample),
 ) -> Result<StreamedRun, SimError> {
+    match simulate_streamed_until(vehicle, line, speed, cfg, progress, take, None)? {
+        Streamed::Done(run) => Ok(run),
+        Streamed::Paused(_) => unreachable!("no pause asked"),
+    }
+}
+
+/// A run stopped between two solver steps, after its first sample at or past the instant
+/// asked: [`resume_streamed`] with the same vehicle, line, profile and settings goes on to
+/// the end, each later sample the uninterrupted run's bit for bit.
+#[derive(Clone, Debug)]
+pub struct PausedRun {
+    solver: Paused,
+    start_s_m: f64,
+}
+
+impl PausedRun {
+    /// Samples handed out before the pause.
+    pub fn samples_taken(&self) -> usize {
+        self.solver.outputs_emitted()
+    }
+}
+
+/// How a streamed run ended: at the profile's end, or paused where asked.
+#[derive(Debug)]
+pub enum Streamed {
+    Done(StreamedRun),
+    Paused(PausedRun),
+}
+
+/// As [`simulate_streamed`], pausing after the first sample at or past `pause_at_s` where
+/// given (and where the run goes on past it): a calibration that needs a run's beginning
+/// only now may need its end later. The samples before the pause are the whole run's.
+pub fn simulate_streamed_until(
+    vehicle: &Vehicle,
+    line: &Line,
+    speed: &SpeedProfile,
+    cfg: &SimConfig,
+    progress: impl FnMut(f64),
+    take: impl FnMut(Sample),
+    pause_at_s: Option<f64>,
+) -> Result<Streamed, SimError> {
     if !(cfg.rate_hz > 0.0 && cfg.rate_hz <= 10_000.0) {
         return Err(SimError::BadRate(cfg.rate_hz));
     }
@@ -164,8 +208,7 @@ pub fn simulate_streamed(
             front_m: front,
         });
     }
-    let t0 = speed.t_start();
-    let mut x = {
+    let x = {
         let hold = GuidanceSystem::new(vehicle, line, speed, Motion::Hold { s_front_m: start });
         let mut x = hold.nominal_state();
         if cfg.settle_s > 0.0 {
@@ -183,6 +226,62 @@ pub fn simulate_streamed(
         }
         x
     };
+    let t0 = speed.t_start();
+    drive(
+        vehicle,
+        line,
+        speed,
+        cfg,
+        start,
+        StartFrom::Start { t0, y0: &x },
+        pause_at_s,
+        progress,
+        take,
+    )
+}
+
+/// Goes on with a paused run to the profile's end (`vehicle`, `line`, `speed` and `cfg` as
+/// it was started with), handing `take` the samples after the pause.
+pub fn resume_streamed(
+    vehicle: &Vehicle,
+    line: &Line,
+    speed: &SpeedProfile,
+    cfg: &SimConfig,
+    paused: PausedRun,
+    progress: impl FnMut(f64),
+    take: impl FnMut(Sample),
+) -> Result<StreamedRun, SimError> {
+    let start = paused.start_s_m;
+    match drive(
+        vehicle,
+        line,
+        speed,
+        cfg,
+        start,
+        StartFrom::Resume(paused.solver),
+        None,
+        progress,
+        take,
+    )? {
+        Streamed::Done(run) => Ok(run),
+        Streamed::Paused(_) => unreachable!("no pause asked"),
+    }
+}
+
+/// The run along the profile from its settled start (or a pause), sampled at the rate.
+#[allow(clippy::too_many_arguments)]
+fn drive(
+    vehicle: &Vehicle,
+    line: &Line,
+    speed: &SpeedProfile,
+    cfg: &SimConfig,
+    start: f64,
+    from: StartFrom<'_>,
+    pause_at_s: Option<f64>,
+    mut progress: impl FnMut(f64),
+    mut take: impl FnMut(Sample),
+) -> Result<Streamed, SimError> {
+    let t0 = speed.t_start();
     let sys = GuidanceSystem::new(
         vehicle,
         line,
@@ -194,13 +293,16 @@ pub fn simulate_streamed(
     let tol = tolerances(&sys, cfg.method, cfg.rtol);
     let n = ((speed.t_end() - t0) * cfg.rate_hz).floor() as usize + 1;
     let outputs: Vec<f64> = (0..n).map(|k| t0 + k as f64 / cfg.rate_hz).collect();
+    // The first output at or past the pause; none where the run ends before it.
+    let pause_after = pause_at_s
+        .map(|t| outputs.partition_point(|&o| o < t))
+        .filter(|&k| k + 1 < n);
     let l = sys.layout;
     let mut dx = vec![0.0; l.len()];
     let span = (speed.t_end() - t0).max(1e-9);
-    let stats = integrate(
+    let end = integrate_until(
         |t, y, d| sys.eval(t, y, d, None),
-        t0,
-        &x,
+        from,
         &outputs,
         &tol,
         |t, y| {
@@ -216,10 +318,88 @@ pub fn simulate_streamed(
             });
             progress((t - t0) / span);
         },
+        pause_after,
     )?;
-    x.clear();
-    Ok(StreamedRun {
-        stats,
-        start_s_m: start,
+    Ok(match end {
+        Integrated::Done(stats) => Streamed::Done(StreamedRun {
+            stats,
+            start_s_m: start,
+        }),
+        Integrated::Paused(solver) => Streamed::Paused(PausedRun {
+            solver,
+            start_s_m: start,
+        }),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    #[test]
+    fn a_paused_run_resumed_gives_every_sample_of_the_whole_run() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let vehicle = Vehicle::load(&root.join("data/vehicle/tr08.toml")).unwrap();
+        let line = Line::load(&root.join("data/line/jiading-curve.toml")).unwrap();
+        // Speeding up then slowing: the step size moves along the run.
+        let speed =
+            SpeedProfile::from_samples(&[(0.0, 5.0), (6.0, 12.0), (12.0, 3.0)], 10.0).unwrap();
+        for method in [Method::Bs3, Method::Dopri5] {
+            let cfg = SimConfig {
+                method,
+                settle_s: 1.0,
+                ..SimConfig::default()
+            };
+            let mut whole = Vec::new();
+            let run = simulate_streamed(
+                &vehicle,
+                &line,
+                &speed,
+                &cfg,
+                |_| {},
+                |s| whole.push(format!("{s:?}")),
+            )
+            .unwrap();
+            for pause_at in [0.0, 3.013, 7.0, 11.97] {
+                let mut parts = Vec::new();
+                let paused = match simulate_streamed_until(
+                    &vehicle,
+                    &line,
+                    &speed,
+                    &cfg,
+                    |_| {},
+                    |s| parts.push(format!("{s:?}")),
+                    Some(pause_at),
+                )
+                .unwrap()
+                {
+                    Streamed::Paused(p) => p,
+                    Streamed::Done(_) => panic!("{method:?}: no pause at {pause_at} s"),
+                };
+                assert_eq!(paused.samples_taken(), parts.len());
+                // Its last sample is the first at or past the pause.
+                let last_t = (parts.len() - 1) as f64 / cfg.rate_hz;
+                assert!(last_t >= pause_at - 1e-9 && last_t - 1.0 / cfg.rate_hz < pause_at);
+                let rest = resume_streamed(
+                    &vehicle,
+                    &line,
+                    &speed,
+                    &cfg,
+                    paused,
+                    |_| {},
+                    |s| parts.push(format!("{s:?}")),
+                )
+                .unwrap();
+                assert_eq!(parts.len(), whole.len(), "{method:?} at {pause_at} s");
+                assert!(parts == whole, "{method:?} paused at {pause_at} s");
+                assert_eq!(rest.stats, run.stats);
+            }
+            // A pause at or after the last sample is no pause.
+            let end =
+                simulate_streamed_until(&vehicle, &line, &speed, &cfg, |_| {}, |_| {}, Some(12.0))
+                    .unwrap();
+            assert!(matches!(end, Streamed::Done(_)));
+        }
+    }
 }

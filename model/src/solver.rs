@@ -116,10 +116,113 @@ pub fn integrate(
     tol: &Tolerances,
     emit: impl FnMut(f64, &[f64]),
 ) -> Result<SolverStats, SolverError> {
-    assert_eq!(tol.atol.len(), y0.len(), "one absolute tolerance per state");
+    match integrate_until(f, StartFrom::Start { t0, y0 }, outputs, tol, emit, None)? {
+        Integrated::Done(stats) => Ok(stats),
+        Integrated::Paused(_) => unreachable!("no pause asked"),
+    }
+}
+
+/// Where an integration begins: at `t0` with `y0`, or where a paused one stopped.
+pub enum StartFrom<'a> {
+    Start { t0: f64, y0: &'a [f64] },
+    Resume(Paused),
+}
+
+/// An integration stopped between two steps: everything the next step reads (the state, its
+/// derivative kept for FSAL, the step size, the step control's memory, the counts and the
+/// next output), so that resuming it gives the uninterrupted run bit for bit.
+#[derive(Clone, Debug)]
+pub struct Paused {
+    method: Method,
+    t: f64,
+    y: Vec<f64>,
+    dy: Vec<f64>,
+    h: f64,
+    facold: f64,
+    rejected: bool,
+    stats: SolverStats,
+    next_out: usize,
+}
+
+impl Paused {
+    /// The time it stopped at (a step's end).
+    pub fn t(&self) -> f64 {
+        self.t
+    }
+
+    /// Outputs emitted before it stopped.
+    pub fn outputs_emitted(&self) -> usize {
+        self.next_out
+    }
+}
+
+/// How an integration ended: at the last output, or paused.
+pub enum Integrated {
+    Done(SolverStats),
+    Paused(Paused),
+}
+
+/// As [`integrate`], from a start or a pause, stopping (`Paused`) after the first step that
+/// emits output `pause_after` or beyond, where given. The steps taken are those of the
+/// uninterrupted run: the pause changes no step, it only ends the loop between two of them.
+pub fn integrate_until(
+    f: impl FnMut(f64, &[f64], &mut [f64]),
+    from: StartFrom<'_>,
+    outputs: &[f64],
+    tol: &Tolerances,
+    emit: impl FnMut(f64, &[f64]),
+    pause_after: Option<usize>,
+) -> Result<Integrated, SolverError> {
+    if let StartFrom::Resume(p) = &from {
+        assert_eq!(
+            p.method, tol.method,
+            "resumed with the pair it was paused in"
+        );
+    }
+    let n = match &from {
+        StartFrom::Start { y0, .. } => y0.len(),
+        StartFrom::Resume(p) => p.y.len(),
+    };
+    assert_eq!(tol.atol.len(), n, "one absolute tolerance per state");
     match tol.method {
-        Method::Bs3 => bs3(f, t0, y0, outputs, tol, emit),
-        Method::Dopri5 => dopri5(f, t0, y0, outputs, tol, emit),
+        Method::Bs3 => bs3(f, from, outputs, tol, emit, pause_after),
+        Method::Dopri5 => dopri5(f, from, outputs, tol, emit, pause_after),
+    }
+}
+
+/// The loop state a start or a resume hands to a pair: t, y, the first stage's derivative, h,
+/// the step control, the counts and the next output.
+type Begun = (
+    f64,
+    Vec<f64>,
+    Vec<f64>,
+    f64,
+    StepControl,
+    SolverStats,
+    usize,
+);
+
+fn begin(
+    f: &mut impl FnMut(f64, &[f64], &mut [f64]),
+    from: StartFrom<'_>,
+    outputs: &[f64],
+    tol: &Tolerances,
+    emit: &mut impl FnMut(f64, &[f64]),
+    mut control: StepControl,
+) -> Begun {
+    match from {
+        StartFrom::Start { t0, y0 } => {
+            let mut stats = SolverStats::default();
+            let mut k1 = vec![0.0; y0.len()];
+            let (h, next_out) = start(f, t0, y0, &mut k1, outputs, tol, emit);
+            stats.evaluations += 1;
+            (t0, y0.to_vec(), k1, h, control, stats, next_out)
+        }
+        StartFrom::Resume(p) => {
+            control.facold = p.facold;
+            control.rejected = p.rejected;
+            (p.t, p.y, p.dy, p.h, control, p.stats, p.next_out)
+        }
     }
 }
 
@@ -272,25 +375,22 @@ const BS_BETA: f64 = 0.4 / 3.0;
 
 fn bs3(
     mut f: impl FnMut(f64, &[f64], &mut [f64]),
-    t0: f64,
-    y0: &[f64],
+    from: StartFrom<'_>,
     outputs: &[f64],
     tol: &Tolerances,
     mut emit: impl FnMut(f64, &[f64]),
-) -> Result<SolverStats, SolverError> {
-    let n = y0.len();
-    let mut stats = SolverStats::default();
+    pause_after: Option<usize>,
+) -> Result<Integrated, SolverError> {
     let Some(&t_end) = outputs.last() else {
-        return Ok(stats);
+        return Ok(Integrated::Done(SolverStats::default()));
     };
-    let mut y = y0.to_vec();
-    let mut t = t0;
-    let (mut k1, mut k2, mut k3, mut k4) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let control = StepControl::new(3.0, BS_BETA);
+    let (mut t, mut y, mut k1, mut h, mut control, mut stats, mut next_out) =
+        begin(&mut f, from, outputs, tol, &mut emit, control);
+    let n = y.len();
+    let (mut k2, mut k3, mut k4) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
     let mut ytmp = vec![0.0; n];
     let mut ynew = vec![0.0; n];
-    let (mut h, mut next_out) = start(&mut f, t0, &y, &mut k1, outputs, tol, &mut emit);
-    stats.evaluations += 1;
-    let mut control = StepControl::new(3.0, BS_BETA);
     while t < t_end {
         check_step(&stats, tol, t, &mut h, t_end)?;
         let (y_, k1_) = (&y[..n], &k1[..n]);
@@ -337,33 +437,44 @@ fn bs3(
                 return Err(SolverError::NotFinite { t });
             }
             h = h_next;
+            if pause_after.is_some_and(|p| next_out > p) && t < t_end {
+                return Ok(Integrated::Paused(Paused {
+                    method: Method::Bs3,
+                    t,
+                    y,
+                    dy: k1,
+                    h,
+                    facold: control.facold,
+                    rejected: control.rejected,
+                    stats,
+                    next_out,
+                }));
+            }
         }
     }
-    Ok(stats)
+    Ok(Integrated::Done(stats))
 }
 
 fn dopri5(
     mut f: impl FnMut(f64, &[f64], &mut [f64]),
-    t0: f64,
-    y0: &[f64],
+    from: StartFrom<'_>,
     outputs: &[f64],
     tol: &Tolerances,
     mut emit: impl FnMut(f64, &[f64]),
-) -> Result<SolverStats, SolverError> {
-    let n = y0.len();
-    let mut stats = SolverStats::default();
+    pause_after: Option<usize>,
+) -> Result<Integrated, SolverError> {
     let Some(&t_end) = outputs.last() else {
-        return Ok(stats);
+        return Ok(Integrated::Done(SolverStats::default()));
     };
-    let mut y = y0.to_vec();
-    let mut t = t0;
+    let control = StepControl::new(5.0, 0.04);
+    let (mut t, mut y, k1, mut h, mut control, mut stats, mut next_out) =
+        begin(&mut f, from, outputs, tol, &mut emit, control);
+    let n = y.len();
     let mut k: Vec<Vec<f64>> = vec![vec![0.0; n]; 7];
+    k[0] = k1;
     let mut ytmp = vec![0.0; n];
     let mut ynew = vec![0.0; n];
     let mut rcont = vec![vec![0.0; n]; 5];
-    let (mut h, mut next_out) = start(&mut f, t0, &y, &mut k[0], outputs, tol, &mut emit);
-    stats.evaluations += 1;
-    let mut control = StepControl::new(5.0, 0.04);
     while t < t_end {
         check_step(&stats, tol, t, &mut h, t_end)?;
         if stats.accepted + stats.rejected >= tol.max_steps {
@@ -456,9 +567,22 @@ fn dopri5(
                 return Err(SolverError::NotFinite { t });
             }
             h = h_next;
+            if pause_after.is_some_and(|p| next_out > p) && t < t_end {
+                return Ok(Integrated::Paused(Paused {
+                    method: Method::Dopri5,
+                    t,
+                    y,
+                    dy: std::mem::take(&mut k[0]),
+                    h,
+                    facold: control.facold,
+                    rejected: control.rejected,
+                    stats,
+                    next_out,
+                }));
+            }
         }
     }
-    Ok(stats)
+    Ok(Integrated::Done(stats))
 }
 
 #[cfg(test)]
@@ -476,6 +600,59 @@ mod tests {
             atol: vec![rtol; n],
             h_max: 1.0,
             max_steps: 1_000_000,
+        }
+    }
+
+    #[test]
+    fn a_paused_integration_resumed_is_the_uninterrupted_one_bit_for_bit() {
+        // van der Pol, mu = 5 (the step grows and shrinks), both pairs, pauses at several
+        // outputs: every emitted value and the counts as one run gives them.
+        let f = |_: f64, y: &[f64], d: &mut [f64]| {
+            d[0] = y[1];
+            d[1] = 5.0 * (1.0 - y[0] * y[0]) * y[1] - y[0];
+        };
+        let outs: Vec<f64> = (0..=300).map(|k| k as f64 * 0.05).collect();
+        for method in [Method::Bs3, Method::Dopri5] {
+            let tol = tol_with(method, 2, 1e-7);
+            let mut whole = Vec::new();
+            let stats = integrate(f, 0.0, &[2.0, 0.0], &outs, &tol, |t, y| {
+                whole.push((t.to_bits(), y[0].to_bits(), y[1].to_bits()))
+            })
+            .unwrap();
+            for pause in [0, 1, 37, 150, 298] {
+                let mut parts = Vec::new();
+                let mut take =
+                    |t: f64, y: &[f64]| parts.push((t.to_bits(), y[0].to_bits(), y[1].to_bits()));
+                let from = StartFrom::Start {
+                    t0: 0.0,
+                    y0: &[2.0, 0.0],
+                };
+                let Integrated::Paused(p) =
+                    integrate_until(f, from, &outs, &tol, &mut take, Some(pause)).unwrap()
+                else {
+                    panic!("{method:?}: paused before the end at output {pause}");
+                };
+                assert!(p.outputs_emitted() > pause && outs[p.outputs_emitted() - 1] <= p.t());
+                let emitted = p.outputs_emitted();
+                let Integrated::Done(s) =
+                    integrate_until(f, StartFrom::Resume(p), &outs, &tol, &mut take, None).unwrap()
+                else {
+                    panic!("no pause asked");
+                };
+                assert_eq!(parts.len(), whole.len(), "{method:?} pause {pause}");
+                assert!(
+                    parts == whole,
+                    "{method:?} pause {pause} (after {emitted} outputs)"
+                );
+                assert_eq!(s, stats, "{method:?} pause {pause}");
+            }
+            // A pause at the last output is no pause.
+            let from = StartFrom::Start {
+                t0: 0.0,
+                y0: &[2.0, 0.0],
+            };
+            let end = integrate_until(f, from, &outs, &tol, |_, _| {}, Some(300)).unwrap();
+            assert!(matches!(end, Integrated::Done(s) if s == stats));
         }
     }
 
