@@ -5,7 +5,8 @@
 //!
 //! Then `validate --calibrate auto` on a synthetic 160 s run that is not the sample (the
 //! fig. 20 profile, five parameters off by 20-50 %, seed 7) against one simulation of that
-//! run, the same way. Target (#24): within 40 simulations' time, its diagnosis included.
+//! run: three rounds, the fastest of each and the medians. Target (#24): within 40
+//! simulations' time, its diagnosis included.
 //!
 //! `cargo bench --bench validate` (`-- auto` for the second part alone)
 
@@ -77,28 +78,38 @@ fn auto(root: &Path, dir: &Path) {
         "--json",
         "--out",
     ];
-    // One simulation of the run before and after the validate (it takes a minute).
+    // Three rounds of the validate and two simulations of the run, interleaved: on a shared
+    // host the load moves from second to second, so the ratio is given of the fastest of each
+    // (the least disturbed) and of the medians.
     let measured = out.join("measured");
-    let mut simulate = Vec::new();
-    let (t, stdout) = run_with(root, &args, &out, &[0, 1]);
-    for k in 0..3 {
-        let sim = dir.join(format!("auto-s{k}"));
-        let a = [
-            "simulate",
-            "--speed-from",
-            measured.to_str().unwrap(),
-            "--quiet",
-            "--out",
-        ];
-        simulate.push(run(root, &a, &sim).0);
+    let (mut validate, mut simulate) = (Vec::new(), Vec::new());
+    let mut stdout = Vec::new();
+    for round in 0..3 {
+        let (t, o) = run_with(root, &args, &out, &[0, 1]);
+        validate.push(t);
+        stdout = o;
+        for k in 0..2 {
+            let sim = dir.join(format!("auto-s{round}-{k}"));
+            let a = [
+                "simulate",
+                "--speed-from",
+                measured.to_str().unwrap(),
+                "--quiet",
+                "--out",
+            ];
+            simulate.push(run(root, &a, &sim).0);
+        }
     }
     let s: serde_json::Value = serde_json::from_slice(&stdout).unwrap();
     let sel = &s["selection"];
-    let one = median(simulate.clone());
+    let fastest = |v: &[f64]| v.iter().copied().fold(f64::INFINITY, f64::min);
+    let (t, one) = (fastest(&validate), fastest(&simulate));
     println!(
-        "validate --calibrate auto on a synthetic 160 s run (seed 7): {t:.1} s; one simulation of the run {one:.3} s (runs {:?}): **auto = {:.1} simulations' time** (target <= 40, diagnosis included); simulations: selection {} (its diagnosis {}, each {:.0} % of the run), final calibration {}; chosen {}; verdict {}",
+        "validate --calibrate auto on a synthetic 160 s run (seed 7): fastest {t:.1} s (runs {:?}); one simulation of the run, fastest {one:.3} s (runs {:?}): **auto = {:.1} simulations' time** (medians: {:.1}; target <= 40, diagnosis included); simulations: selection {} (its diagnosis {}, each {:.0} % of the run), final calibration {}; chosen {}; verdict {}",
+        validate.iter().map(|t| (t * 10.0).round() / 10.0).collect::<Vec<_>>(),
         simulate.iter().map(|t| (t * 1000.0).round() / 1000.0).collect::<Vec<_>>(),
         t / one,
+        median(validate.clone()) / median(simulate.clone()),
         sel["simulations"],
         sel["diagnosis_simulations"],
         sel["diagnosis_run_share"].as_f64().unwrap_or(1.0) * 100.0,

@@ -8,11 +8,12 @@
 //! reduction. It is local (one linear step), so it says where to look, not what is true;
 //! `--calibrate NAME` then fits the parameter properly.
 //!
-//! The fit samples are the run's first half (by distance), so each simulation stops a second
-//! after the last of them ([`ModelSetup::simulate_until`]): the same fit residuals, bit for
-//! bit, for about half a run's time.
+//! The fit samples are the run's first half (by distance), so each simulation pauses at the
+//! last of them ([`ModelSetup::simulate_part`]): the same fit residuals, bit for bit, for
+//! about half a run's time. `--calibrate auto` keeps the leading candidates' paused runs: a
+//! trial of one starts its Jacobian with them.
 
-use crate::calibrate::{fd_step, huber_cost, huber_weight, FitSamples, ModelSetup};
+use crate::calibrate::{fd_step, huber_cost, huber_weight, FitSamples, ModelSetup, PartRun};
 use crate::CompareError;
 use guidance_model::vehicle::sensor_offset_unit;
 use rayon::prelude::*;
@@ -46,11 +47,15 @@ pub struct Diagnosis {
     /// to the parameters chosen before it, with no simulation.
     #[serde(skip)]
     pub columns: std::collections::BTreeMap<String, Vec<f32>>,
+    /// The leading candidates' runs (at most [`KEPT_RUNS`], where columns are kept and the run
+    /// is short enough), each with the overrides it ran with.
+    #[serde(skip)]
+    pub runs: std::collections::BTreeMap<String, (Vec<(String, f64)>, PartRun)>,
 }
 
-/// How far past the last fit sample's instant a diagnosis run goes: a sample reads the trace
-/// between its two neighbours (50 Hz), and the solver's last step is cut to land on the end.
-const PAST_FIT_S: f64 = 1.0;
+/// Paused runs the diagnosis keeps, of its leading candidates: as many as the selection can
+/// try (it adds at most four and stops at the first it refuses).
+pub const KEPT_RUNS: usize = crate::selection::MAX_SELECTED + 1;
 
 /// The sensitivity table around the calibrated model (`calibrated`: its overrides).
 pub fn diagnose(
@@ -83,24 +88,27 @@ pub fn diagnose(
         .collect();
     let until = fit
         .fit_end_s(calibrated_run)
-        .map(|t| t + PAST_FIT_S)
         .filter(|t| *t < setup.speed.t_end());
     let run_share = until.map_or(1.0, |t| {
         (t - setup.speed.t_start()) / (setup.speed.t_end() - setup.speed.t_start())
     });
-    type Row = Option<(Sensitivity, Option<Vec<f32>>)>;
+    let keep_runs = keep_columns && setup.keeps_paused_runs();
+    type Kept = Option<(Vec<(String, f64)>, PartRun)>;
+    type Row = Option<(Sensitivity, Option<Vec<f32>>, Kept)>;
     let rows: Vec<Result<Row, CompareError>> = candidates
         .par_iter()
         .map(|(name, value, unit)| {
-            let h = fd_step(name, *value);
+            let prior = setup.vehicle.table.get(name).and_then(|q| q.prior_sigma());
+            let h = fd_step(name, *value, prior);
             let mut o = calibrated.to_vec();
             o.retain(|(n, _)| n != name);
             o.push((name.clone(), value + h));
             // A step the model refuses (a parameter that must stay positive, say) is no lead.
-            let Ok(run) = setup.simulate_until(&o, until) else {
+            let Ok(run) = setup.simulate_part(&o, until) else {
                 return Ok(None);
             };
-            let rp = fit.fit_part_residuals(&run);
+            let rp = fit.fit_part_residuals(&run.data);
+            let kept = keep_runs.then(|| (o, run));
             let column: Vec<f64> = (0..r.len()).map(|i| (rp[i] - r[i]) / h).collect();
             let (mut g, mut hh) = (0.0, 0.0);
             for i in 0..r.len() {
@@ -116,7 +124,7 @@ pub fn diagnose(
                     suggested: *value,
                     cost_reduction: 0.0,
                 };
-                return Ok(Some((none, column)));
+                return Ok(Some((none, column, kept)));
             }
             let found = Sensitivity {
                 parameter: name.clone(),
@@ -129,15 +137,19 @@ pub fn diagnose(
                     0.0
                 },
             };
-            Ok(Some((found, column)))
+            Ok(Some((found, column, kept)))
         })
         .collect();
     let mut parameters = Vec::new();
     let mut columns = std::collections::BTreeMap::new();
+    let mut runs = std::collections::BTreeMap::new();
     for row in rows {
-        if let Some((s, column)) = row? {
+        if let Some((s, column, kept)) = row? {
             if let Some(c) = column {
                 columns.insert(s.parameter.clone(), c);
+            }
+            if let Some(k) = kept {
+                runs.insert(s.parameter.clone(), k);
             }
             parameters.push(s);
         }
@@ -147,11 +159,19 @@ pub fn diagnose(
             .total_cmp(&a.cost_reduction)
             .then_with(|| a.parameter.cmp(&b.parameter))
     });
+    let leading: Vec<&str> = parameters
+        .iter()
+        .filter(|s| s.cost_reduction > 0.0)
+        .take(KEPT_RUNS)
+        .map(|s| s.parameter.as_str())
+        .collect();
+    runs.retain(|name, _| leading.contains(&name.as_str()));
     Ok(Diagnosis {
         simulations: candidates.len(),
         parameters,
         cost,
         run_share,
         columns,
+        runs,
     })
 }

@@ -170,6 +170,26 @@ impl SimTraces {
         }
     }
 
+    /// Traces that go on from a run's samples so far (`data`, made by [`SimTraces::finish`]
+    /// for the same vehicle): a paused simulation's beginning, its end to be pushed.
+    pub fn continuing(vehicle: &Vehicle, data: RunData, expected: usize) -> Self {
+        let mut traces = SimTraces::new(vehicle, expected);
+        let RunData {
+            mut units,
+            speed_mps,
+            ..
+        } = data;
+        traces.t_s.extend_from_slice(&speed_mps.t_s);
+        traces.speed_mps.extend_from_slice(&speed_mps.value);
+        for (u, name) in traces.names.iter().enumerate() {
+            if let Some(unit) = units.remove(name) {
+                traces.gap_mm[u].extend_from_slice(&unit.gap_mm.value);
+                traces.current_a[u].extend_from_slice(&unit.current_a.value);
+            }
+        }
+        traces
+    }
+
     pub fn push(&mut self, s: &Sample) {
         self.t_s.push(s.t_s);
         for u in 0..self.names.len() {

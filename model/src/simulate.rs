@@ -160,6 +160,11 @@ pub struct PausedRun {
 }
 
 impl PausedRun {
+    /// The solver's counts so far.
+    pub fn stats(&self) -> SolverStats {
+        self.solver.stats()
+    }
+
     /// Samples handed out before the pause.
     pub fn samples_taken(&self) -> usize {
         self.solver.outputs_emitted()

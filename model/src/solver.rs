@@ -150,6 +150,11 @@ impl Paused {
         self.t
     }
 
+    /// The solver's counts so far.
+    pub fn stats(&self) -> SolverStats {
+        self.stats
+    }
+
     /// Outputs emitted before it stopped.
     pub fn outputs_emitted(&self) -> usize {
         self.next_out

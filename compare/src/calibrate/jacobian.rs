@@ -3,15 +3,15 @@
 
 use guidance_model::Vehicle;
 
-/// Finite-difference step for a model parameter: 5 % of its size, or a fixed step where it
-/// is 0.
-pub(crate) fn fd_step(name: &str, value: f64) -> f64 {
+/// Finite-difference step for a model parameter at `value`: 5 % of its size; where it is 0, a
+/// tenth of its prior's width (`prior_sigma`), else 1. A step of 1 in the parameter's own unit
+/// is no small step for every parameter: 1 m of skid clearance puts every magnet end on the
+/// rail (the run then took 12x the solver steps, and its column was no local slope).
+pub(crate) fn fd_step(name: &str, value: f64, prior_sigma: Option<f64>) -> f64 {
     match name {
         "load_split" => 0.01,
-        // 1e5 N m m is 250 N m on the bogies in the arc: about 0.1 A in their currents.
-        "eddy_brake_yaw_nm_m" => 1e5,
         _ if value != 0.0 => 0.05 * value.abs(),
-        _ => 1.0,
+        _ => prior_sigma.filter(|s| *s > 0.0).map_or(1.0, |s| 0.1 * s),
     }
 }
 
@@ -74,6 +74,17 @@ pub(super) fn difference_groups(positions: &[usize]) -> Vec<Vec<usize>> {
 #[cfg(test)]
 mod grouping_tests {
     use super::*;
+
+    #[test]
+    fn a_zero_parameter_steps_by_a_tenth_of_its_prior() {
+        // The eddy brake's 1e5 N m m (its prior 1e6) is about 0.1 A in the bogies' currents;
+        // a skid clearance of 0 steps 0.1 mm (its prior 1 mm), not 1 m.
+        assert_eq!(fd_step("eddy_brake_yaw_nm_m", 0.0, Some(1e6)), 1e5);
+        assert_eq!(fd_step("skid_clearance_m", 0.0, Some(0.001)), 1e-4);
+        assert_eq!(fd_step("kv_v_s_per_m", -2000.0, Some(600.0)), 100.0);
+        assert_eq!(fd_step("load_split", 0.03, Some(0.05)), 0.01);
+        assert_eq!(fd_step("x", 0.0, None), 1.0);
+    }
 
     #[test]
     fn units_are_ranked_front_to_back_and_partners_share_a_position() {

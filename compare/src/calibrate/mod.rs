@@ -6,12 +6,14 @@
 //! joined with the priors.
 
 mod jacobian;
+mod part_run;
 pub mod selection;
 mod setup;
 mod step;
 mod uncertainty;
 
 pub(crate) use jacobian::*;
+pub use part_run::*;
 pub use setup::*;
 pub use step::*;
 use uncertainty::*;

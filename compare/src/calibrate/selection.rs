@@ -186,7 +186,9 @@ pub fn select(
 > {
     let start = setup.simulations();
     progress("auto: diagnosis, one simulation per uncalibrated parameter");
-    let diagnosis = crate::diagnosis::diagnose(setup, &base_fit.1, base, fit, &base_fit.2, true)?;
+    let mut diagnosis =
+        crate::diagnosis::diagnose(setup, &base_fit.1, base, fit, &base_fit.2, true)?;
+    let mut kept_runs = std::mem::take(&mut diagnosis.runs);
     let mut names = base.to_vec();
     let mut current: Fitted = base_fit;
     let mut steps = Vec::new();
@@ -263,7 +265,16 @@ pub fn select(
             fit,
             Some(current.2.clone()),
             &current.1,
-            Some(&current.3),
+            Some(crate::calibrate::Reuse {
+                linearization: &current.3,
+                // The diagnosis ran this candidate from the base fit: only the first trial
+                // starts where it did (a later one starts from the parameters chosen since).
+                stepped: if names.len() == base.len() {
+                    kept_runs.remove(&cand.parameter).into_iter().collect()
+                } else {
+                    Vec::new()
+                },
+            }),
             &mut progress,
         )?;
         let after = objective(&next.0);

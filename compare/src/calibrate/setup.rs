@@ -57,43 +57,17 @@ impl ModelSetup {
     /// Simulates with `overrides` applied on top of the setup's vehicle.
     /// Only the traces compare needs are kept, sample by sample.
     pub fn simulate(&self, overrides: &[(String, f64)]) -> Result<RunData, CompareError> {
-        self.simulate_until(overrides, None)
+        Ok(self.simulate_part(overrides, None)?.data)
     }
 
-    /// [`ModelSetup::simulate`] to `t_end_s` only, where given (before the run's end): the
-    /// full run's beginning, the same samples bit for bit ([`SpeedProfile::until`]).
-    pub fn simulate_until(
+    pub(super) fn count_simulation(&self) {
+        self.simulations.fetch_add(1, Ordering::Relaxed);
+    }
+
+    pub(super) fn with_overrides(
         &self,
         overrides: &[(String, f64)],
-        t_end_s: Option<f64>,
-    ) -> Result<RunData, CompareError> {
-        let v = self.with_overrides(overrides)?;
-        let part;
-        let speed = match t_end_s {
-            Some(t) if t < self.speed.t_end() => {
-                part = self.speed.until(t);
-                &part
-            }
-            _ => &self.speed,
-        };
-        // Output samples over the profile at the configured rate (a few more is harmless).
-        let expected =
-            ((speed.t_end() - speed.t_start()).max(0.0) * self.config.rate_hz) as usize + 2;
-        let mut traces = crate::run_data::SimTraces::new(&v, expected);
-        self.simulations.fetch_add(1, Ordering::Relaxed);
-        guidance_model::simulate_streamed(
-            &v,
-            &self.line,
-            speed,
-            &self.config,
-            |_| {},
-            |s| traces.push(&s),
-        )
-        .map_err(|e| CompareError::Model(e.to_string()))?;
-        Ok(traces.finish())
-    }
-
-    fn with_overrides(&self, overrides: &[(String, f64)]) -> Result<Vehicle, CompareError> {
+    ) -> Result<Vehicle, CompareError> {
         let mut v = self.vehicle.clone();
         for (k, x) in overrides {
             v.set(k, *x)

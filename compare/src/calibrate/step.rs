@@ -205,7 +205,8 @@ fn radius_after_refusal(radius: f64, tried: f64, unmoved: bool) -> Option<f64> {
 /// where the step is taken.
 ///
 /// `reuse`: the columns of an earlier calibration's last Jacobian on the same samples, taken
-/// near this start (the selection's previous fit): the first Jacobian simulates only the
+/// near this start (the selection's previous fit), and runs already simulated from this very
+/// start with one unknown stepped (the diagnosis's): the first Jacobian simulates only the
 /// columns it lacks. The search re-linearizes where its forecasts miss, as from any chord.
 #[allow(clippy::too_many_arguments)]
 pub fn calibrate(
@@ -215,7 +216,7 @@ pub fn calibrate(
     fit: &FitSamples,
     first: Option<RunData>,
     start_values: &[(String, f64)],
-    reuse: Option<&Linearization>,
+    reuse: Option<Reuse<'_>>,
     mut progress: impl FnMut(&str),
 ) -> Result<(Calibration, Vec<(String, f64)>, RunData, Linearization), CompareError> {
     let start = setup.simulations();
@@ -259,11 +260,16 @@ pub fn calibrate(
         .collect();
     let rows =
         |all: &[f64], which: &[usize]| -> Vec<f64> { which.iter().map(|&i| all[i]).collect() };
-    let mut run = match first {
+    let first = match first {
         Some(run) => run,
         None => setup.simulate(&overrides(&theta))?,
     };
-    let mut r_all = fit.residuals(&run);
+    let mut r_all = fit.residuals(&first);
+    // The steps' runs, and the Jacobian's where the run is short enough to keep them, stop
+    // at the fit part's end; the held-out part is simulated once the estimate is final.
+    let pause_at = fit.fit_end_s(&first).filter(|t| *t < setup.speed.t_end());
+    let pause_jacobian = pause_at.filter(|_| setup.keeps_paused_runs());
+    let mut run = PartRun::whole(first);
     let mut r = rows(&r_all, &fit_rows);
     let n = r.len();
     if n <= p {
@@ -319,6 +325,10 @@ pub fn calibrate(
     let pair_names: Vec<(String, String)> =
         pairs.iter().map(|q| (q.0.clone(), q.1.clone())).collect();
     // Which earlier column, if any, stands for each of this layout's (by pair and name).
+    let (reuse, stepped) = match reuse {
+        Some(r) => (Some(r.linearization), r.stepped),
+        None => (None, Vec::new()),
+    };
     let reused_column = |col: usize| -> Option<usize> {
         let old = reuse?;
         if old.fit.nrows() != fit_rows.len() || old.held.nrows() != held_rows.len() {
@@ -336,10 +346,57 @@ pub fn calibrate(
         JacobianRun::Differences(_) => reused_column(np).is_some(),
         JacobianRun::Parameter(j) => reused_column(2 * np + j).is_some(),
     };
+    let step_of =
+        |theta: &[f64], j: usize| fd_step(&names[j], theta[2 * np + j], prior[2 * np + j]);
+    // A Jacobian simulation's change of every residual (the rows of one part, fit or held
+    // out) into its columns: a named parameter's, or each pair's difference within reach.
+    let fill_column =
+        |jac: &mut DMatrix<f64>, change: &[f64], run: &JacobianRun, theta: &[f64], held: bool| {
+            for (i, v) in change.iter().enumerate() {
+                let (h, row) = slot[i];
+                if h != held {
+                    continue;
+                }
+                match run {
+                    JacobianRun::Parameter(j) => jac[(row, 2 * np + j)] = v / step_of(theta, *j),
+                    JacobianRun::Differences(g) => {
+                        let Some(x) = row_at[i] else { continue };
+                        if let Some(&k) = g
+                            .iter()
+                            .find(|&&k| pair_at[k].abs_diff(x) <= DIFFERENCE_REACH)
+                        {
+                            jac[(row, np + k)] = v / DIFFERENCE_STEP_MM;
+                        }
+                    }
+                }
+            }
+        };
+    // What a Jacobian simulation runs: the estimate with its group of differences or its
+    // named parameter stepped.
+    let stepped_overrides = |theta: &[f64], run: &JacobianRun| {
+        let mut t = theta.to_vec();
+        match run {
+            JacobianRun::Differences(g) => g.iter().for_each(|&k| t[np + k] += DIFFERENCE_STEP_MM),
+            JacobianRun::Parameter(j) => t[2 * np + j] += step_of(theta, *j),
+        }
+        overrides(&t)
+    };
+    // Runs handed in that are one of the first Jacobian's simulations, bit for bit.
+    let handed: Vec<Option<PartRun>> = {
+        let mut stepped = stepped;
+        runs.iter()
+            .map(|run| {
+                let o = stepped_overrides(&theta, run);
+                let at = stepped.iter().position(|(so, _)| same_overrides(so, &o))?;
+                Some(stepped.swap_remove(at).1)
+            })
+            .collect()
+    };
+    let handed = std::sync::Mutex::new(handed);
     let jacobian_at = |theta: &[f64],
                        r_all: &[f64],
                        reuse_columns: bool|
-     -> Result<(DMatrix<f64>, DMatrix<f64>), CompareError> {
+     -> Result<(DMatrix<f64>, DMatrix<f64>, HeldColumns), CompareError> {
         let mut jac_fit = DMatrix::<f64>::zeros(fit_rows.len(), p);
         let mut jac_held = DMatrix::<f64>::zeros(held_rows.len(), p);
         if let Some(old) = reuse.filter(|_| reuse_columns) {
@@ -350,79 +407,86 @@ pub fn calibrate(
                 }
             }
         }
-        let runs: Vec<&JacobianRun> = runs
-            .iter()
-            .filter(|run| !(reuse_columns && reused_run(run)))
+        let todo: Vec<usize> = (0..runs.len())
+            .filter(|&k| !(reuse_columns && reused_run(&runs[k])))
             .collect();
-        let mut set = |i: usize, col: usize, v: f64| match slot[i] {
-            (false, row) => jac_fit[(row, col)] = v,
-            (true, row) => jac_held[(row, col)] = v,
-        };
         // Common parts: exact, -1/scale on the pair's gap samples.
         for (k, (l, rr, _, _)) in pairs.iter().enumerate() {
             for (i, f) in fit.samples.iter().enumerate() {
                 if f.is_gap && (*f.unit == **l || *f.unit == **rr) {
-                    set(i, k, -1.0 / f.scale);
-                }
-            }
-        }
-        let step_of = |j: usize| fd_step(&names[j], theta[2 * np + j]);
-        let changes: Vec<Result<Vec<f64>, CompareError>> = runs
-            .par_iter()
-            .map(|run| {
-                let mut t = theta.to_vec();
-                match run {
-                    JacobianRun::Differences(g) => {
-                        g.iter().for_each(|&k| t[np + k] += DIFFERENCE_STEP_MM)
-                    }
-                    JacobianRun::Parameter(j) => t[2 * np + j] += step_of(*j),
-                }
-                let rj = fit.residuals(&setup.simulate(&overrides(&t))?);
-                Ok(rj.iter().zip(r_all).map(|(a, b)| a - b).collect())
-            })
-            .collect();
-        for (run, change) in runs.iter().zip(changes) {
-            let change = change?;
-            match run {
-                JacobianRun::Parameter(j) => {
-                    let h = step_of(*j);
-                    for (i, v) in change.iter().enumerate() {
-                        set(i, 2 * np + j, v / h);
-                    }
-                }
-                // Each row to the pair within reach of it (at most one is).
-                JacobianRun::Differences(g) => {
-                    for (i, v) in change.iter().enumerate() {
-                        let Some(x) = row_at[i] else { continue };
-                        if let Some(&k) = g
-                            .iter()
-                            .find(|&&k| pair_at[k].abs_diff(x) <= DIFFERENCE_REACH)
-                        {
-                            set(i, np + k, v / DIFFERENCE_STEP_MM);
-                        }
+                    match slot[i] {
+                        (false, row) => jac_fit[(row, k)] = -1.0 / f.scale,
+                        (true, row) => jac_held[(row, k)] = -1.0 / f.scale,
                     }
                 }
             }
         }
-        Ok((jac_fit, jac_held))
+        let parts: Vec<Result<(Vec<f64>, PartRun), CompareError>> =
+            todo.par_iter()
+                .map(|&k| {
+                    let given = reuse_columns
+                        .then(|| handed.lock().expect("not poisoned")[k].take())
+                        .flatten();
+                    let part = match given {
+                        Some(part) => part,
+                        None => setup
+                            .simulate_part(&stepped_overrides(theta, &runs[k]), pause_jacobian)?,
+                    };
+                    Ok((fit.residuals(&part.data), part))
+                })
+                .collect();
+        let mut columns = Vec::new();
+        for (&k, part) in todo.iter().zip(parts) {
+            let (rj, part) = part?;
+            let change: Vec<f64> = rj.iter().zip(r_all).map(|(a, b)| a - b).collect();
+            fill_column(&mut jac_fit, &change, &runs[k], theta, false);
+            // The held-out rows once the estimate is final (the run's end, and the base's).
+            columns.push((
+                k,
+                if part.is_whole() {
+                    Held::Residuals(rj)
+                } else {
+                    Held::Run(part)
+                },
+            ));
+        }
+        Ok((
+            jac_fit,
+            jac_held,
+            HeldColumns {
+                theta: theta.to_vec(),
+                base: Held::Current,
+                columns,
+            },
+        ))
     };
     // A Jacobian taken again: the old one freed first (a one-hour run's is hundreds of MB).
     let retake = |jac: &mut DMatrix<f64>,
                   jac_held: &mut DMatrix<f64>,
+                  pending: &mut HeldColumns,
                   theta: &[f64],
                   r_all: &[f64]|
      -> Result<(), CompareError> {
         *jac = DMatrix::zeros(0, 0);
         *jac_held = DMatrix::zeros(0, 0);
-        (*jac, *jac_held) = jacobian_at(theta, r_all, false)?;
+        pending.columns.clear();
+        (*jac, *jac_held, *pending) = jacobian_at(theta, r_all, false)?;
         Ok(())
     };
     let first_runs = runs.iter().filter(|run| !reused_run(run)).count();
+    let given = handed
+        .lock()
+        .expect("not poisoned")
+        .iter()
+        .enumerate()
+        .filter(|(k, h)| h.is_some() && !reused_run(&runs[*k]))
+        .count();
     progress(&format!(
-        "calibration: Jacobian ({first_runs} simulations, {} reused from the fit before)",
+        "calibration: Jacobian ({} simulations, {} reused from the fit before, {given} from the diagnosis)",
+        first_runs - given,
         runs.len() - first_runs
     ));
-    let (mut jac, mut jac_held) = jacobian_at(&theta, &r_all, true)?;
+    let (mut jac, mut jac_held, mut pending) = jacobian_at(&theta, &r_all, true)?;
     let mut jacobians = 1;
     // Re-linearizing costs a Jacobian's simulations: at most this many in all, and only where
     // the linear model forecast a step badly (or two steps in a row were refused).
@@ -451,7 +515,7 @@ pub fn calibrate(
     // The candidate the search will try next if the step being simulated is refused, already
     // simulated beside it (its run, or `None` where the model refused it): a step is one
     // simulation, so the second core would otherwise wait.
-    let mut speculated: Option<(Vec<f64>, Option<RunData>)> = None;
+    let mut speculated: Option<(Vec<f64>, Option<PartRun>)> = None;
     // Whether a step has been taken yet.
     let mut moved = false;
     for it in 0..MAX_STEPS {
@@ -527,17 +591,17 @@ pub fn calibrate(
             _ => match if_refused() {
                 Some(next) => {
                     let (run, run_next) = rayon::join(
-                        || setup.simulate(&overrides(&cand)).ok(),
-                        || setup.simulate(&overrides(&next)).ok(),
+                        || setup.simulate_part(&overrides(&cand), pause_at).ok(),
+                        || setup.simulate_part(&overrides(&next), pause_at).ok(),
                     );
                     speculated = Some((next, run_next));
                     run
                 }
-                None => setup.simulate(&overrides(&cand)).ok(),
+                None => setup.simulate_part(&overrides(&cand), pause_at).ok(),
             },
         };
         let tried = run_of_cand.map(|run_c| {
-            let r_all_c = fit.residuals(&run_c);
+            let r_all_c = fit.residuals(&run_c.data);
             let r_c = rows(&r_all_c, &fit_rows);
             (run_c, r_all_c, r_c)
         });
@@ -550,9 +614,17 @@ pub fn calibrate(
             refused_in_a_row = 0;
             theta = cand;
             moved = true;
-            run = run_c;
             r = r_c;
-            r_all = r_all_c;
+            let before = std::mem::replace(&mut run, run_c);
+            let r_before = std::mem::replace(&mut r_all, r_all_c);
+            // The Jacobian's base is the run it was taken at, no longer the current one.
+            if matches!(pending.base, Held::Current) {
+                pending.base = if before.is_whole() {
+                    Held::Residuals(r_before)
+                } else {
+                    Held::Run(before)
+                };
+            }
             let quality = if forecast > 0.0 { gain / forecast } else { 1.0 };
             if quality > 0.75 {
                 lambda = (lambda / 3.0).max(LM_LAMBDA_MIN);
@@ -569,7 +641,7 @@ pub fn calibrate(
             stale = true;
             if quality < 0.5 && jacobians < max_jacobians {
                 progress("calibration: Jacobian again (the linear forecast missed)");
-                retake(&mut jac, &mut jac_held, &theta, &r_all)?;
+                retake(&mut jac, &mut jac_held, &mut pending, &theta, &r_all)?;
                 jacobians += 1;
                 stale = false;
             }
@@ -582,7 +654,7 @@ pub fn calibrate(
                 if stale && jacobians < max_jacobians {
                     // The chord Jacobian was taken elsewhere: linearize here and go on.
                     progress("calibration: Jacobian again (no step of the old one helps)");
-                    retake(&mut jac, &mut jac_held, &theta, &r_all)?;
+                    retake(&mut jac, &mut jac_held, &mut pending, &theta, &r_all)?;
                     jacobians += 1;
                     stale = false;
                     refused_in_a_row = 0;
@@ -600,11 +672,50 @@ pub fn calibrate(
             }
             if refused_in_a_row == 2 && stale && jacobians < max_jacobians {
                 progress("calibration: Jacobian again (two steps refused)");
-                retake(&mut jac, &mut jac_held, &theta, &r_all)?;
+                retake(&mut jac, &mut jac_held, &mut pending, &theta, &r_all)?;
                 jacobians += 1;
                 stale = false;
             }
         }
+    }
+    // The estimate is final: the rest of its run and of the last Jacobian's runs (the
+    // held-out rows), all at once.
+    let HeldColumns {
+        theta: jac_theta,
+        base,
+        columns,
+    } = pending;
+    let mut to_finish = vec![run];
+    let mut at = |h: Held| match h {
+        Held::Run(part) => {
+            to_finish.push(part);
+            Held::Run(PartRun::whole(RunData::default()))
+        }
+        other => other,
+    };
+    let base = at(base);
+    let columns: Vec<(usize, Held)> = columns.into_iter().map(|(k, h)| (k, at(h))).collect();
+    let finished: Vec<Result<RunData, CompareError>> =
+        to_finish.into_par_iter().map(|p| setup.finish(p)).collect();
+    let mut finished = finished.into_iter();
+    let run = finished.next().expect("the estimate's run")?;
+    r_all = fit.residuals(&run);
+    debug_assert!(rows(&r_all, &fit_rows)
+        .iter()
+        .zip(&r)
+        .all(|(a, b)| a.to_bits() == b.to_bits()));
+    let mut residuals_of = |h: Held| -> Result<Vec<f64>, CompareError> {
+        Ok(match h {
+            Held::Current => r_all.clone(),
+            Held::Residuals(v) => v,
+            Held::Run(_) => fit.residuals(&finished.next().expect("a finished run")?),
+        })
+    };
+    let r_base = residuals_of(base)?;
+    for (k, h) in columns {
+        let rc = residuals_of(h)?;
+        let change: Vec<f64> = rc.iter().zip(&r_base).map(|(a, b)| a - b).collect();
+        fill_column(&mut jac_held, &change, &runs[k], &jac_theta, true);
     }
     // The data's own information on the unknowns (the prior left out, but for a ridge a
     // millionth of it so that an unknown the run does not see stays finite): every variance
@@ -785,6 +896,43 @@ pub fn calibrate(
             held: jac_held,
         },
     ))
+}
+
+/// What a calibration may take from the one before it on the same samples.
+pub struct Reuse<'a> {
+    /// Its last Jacobian's columns.
+    pub linearization: &'a Linearization,
+    /// Runs from this calibration's start with one unknown stepped, each with the overrides
+    /// it ran with: used where one is exactly a first-Jacobian simulation.
+    pub stepped: Vec<(Vec<(String, f64)>, PartRun)>,
+}
+
+/// The same overrides, in any order, to the bit.
+fn same_overrides(a: &[(String, f64)], b: &[(String, f64)]) -> bool {
+    let key = |o: &[(String, f64)]| {
+        let mut v: Vec<(String, u64)> = o.iter().map(|(k, x)| (k.clone(), x.to_bits())).collect();
+        v.sort();
+        v
+    };
+    a.len() == b.len() && key(a) == key(b)
+}
+
+/// Where a Jacobian's held-out rows will come from, once the estimate is final.
+enum Held {
+    /// The calibration's current run (the Jacobian's base while no step has been taken since).
+    Current,
+    /// A whole run's residuals.
+    Residuals(Vec<f64>),
+    /// A run paused at the fit part's end.
+    Run(PartRun),
+}
+
+/// The last Jacobian's held-out columns still to fill: its estimate, its base run and each
+/// simulated column's run (reused columns came with theirs).
+struct HeldColumns {
+    theta: Vec<f64>,
+    base: Held,
+    columns: Vec<(usize, Held)>,
 }
 
 /// A calibration's last Jacobian (fit and held-out rows) and its column layout: the pairs'
