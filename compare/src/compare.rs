@@ -875,6 +875,7 @@ mod tests {
                 speed_mps,
                 manifest: None,
                 dropped: BTreeMap::new(),
+                extremes: None,
             }
         };
         (make(true), make(false))

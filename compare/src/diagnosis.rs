@@ -32,6 +32,10 @@ pub struct Sensitivity {
     pub suggested: f64,
     /// The robust cost that step would remove, as a fraction of the calibrated cost.
     pub cost_reduction: f64,
+    /// Why it was not simulated: the calibrated run never reached the threshold past which it
+    /// acts, so a step of it changes nothing (its reduction is exactly 0).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub not_exercised: Option<String>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -56,6 +60,46 @@ pub struct Diagnosis {
 /// Paused runs the diagnosis keeps, of its leading candidates: as many as the selection can
 /// try (it adds at most four and stops at the first it refuses).
 pub const KEPT_RUNS: usize = crate::selection::MAX_SELECTED + 1;
+
+/// Why stepping `name` by `h` (to `value + h`) changes no evaluation of the calibrated run
+/// (`extremes`: what its evaluations came closest to; `value_of`: the calibrated model's
+/// parameters), where that is sure: the parameter acts only past a threshold the run never
+/// reached, and the branch that would use it is taken on the same state either way, so the
+/// stepped run is the calibrated one bit for bit. `None`: simulate it.
+fn unexercised(
+    name: &str,
+    value: f64,
+    h: f64,
+    vehicle: &guidance_model::Vehicle,
+    extremes: Option<&guidance_model::Extremes>,
+    value_of: impl Fn(&str) -> Option<f64>,
+) -> Option<&'static str> {
+    use guidance_model::vehicle::SecondarySprings;
+    if name == "secondary_longitudinal_n_per_m"
+        && vehicle.secondary_springs == SecondarySprings::AlongRod
+    {
+        return Some(
+            "the secondary springs act along the pendulum rods (no longitudinal stiffness)",
+        );
+    }
+    let e = extremes?;
+    // A magnet end is in contact below the skid clearance (`system.rs`).
+    const OFF_RAIL: &str = "no magnet end came within the skid clearance";
+    let off_rail = |clearance: f64| e.closest_end_gap_m >= clearance;
+    match name {
+        "contact_stiffness_n_per_m" | "contact_damping_ns_per_m" | "friction_coefficient"
+            if off_rail(value_of("skid_clearance_m")?) =>
+        {
+            Some(OFF_RAIL)
+        }
+        "skid_clearance_m" if h > 0.0 && off_rail(value + h) => Some(OFF_RAIL),
+        // The limit raised: still never reached.
+        "chopper_limit_v" if h > 0.0 && e.peak_demand_v < value => {
+            Some("the control law never asked for the chopper's limit")
+        }
+        _ => None,
+    }
+}
 
 /// The sensitivity table around the calibrated model (`calibrated`: its overrides).
 pub fn diagnose(
@@ -93,6 +137,14 @@ pub fn diagnose(
         (t - setup.speed.t_start()) / (setup.speed.t_end() - setup.speed.t_start())
     });
     let keep_runs = keep_columns && setup.keeps_paused_runs();
+    let value_of = |name: &str| {
+        calibrated
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, v)| *v)
+            .or_else(|| setup.vehicle.table.get(name).map(|q| q.value))
+    };
+    let simulated = std::sync::atomic::AtomicUsize::new(0);
     type Kept = Option<(Vec<(String, f64)>, PartRun)>;
     type Row = Option<(Sensitivity, Option<Vec<f32>>, Kept)>;
     let rows: Vec<Result<Row, CompareError>> = candidates
@@ -100,9 +152,28 @@ pub fn diagnose(
         .map(|(name, value, unit)| {
             let prior = setup.vehicle.table.get(name).and_then(|q| q.prior_sigma());
             let h = fd_step(name, *value, prior);
+            if let Some(why) = unexercised(
+                name,
+                *value,
+                h,
+                &setup.vehicle,
+                calibrated_run.extremes.as_ref(),
+                value_of,
+            ) {
+                let none = Sensitivity {
+                    parameter: name.clone(),
+                    unit: unit.clone(),
+                    value: *value,
+                    suggested: *value,
+                    cost_reduction: 0.0,
+                    not_exercised: Some(why.to_string()),
+                };
+                return Ok(Some((none, None, None)));
+            }
             let mut o = calibrated.to_vec();
             o.retain(|(n, _)| n != name);
             o.push((name.clone(), value + h));
+            simulated.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             // A step the model refuses (a parameter that must stay positive, say) is no lead.
             let Ok(run) = setup.simulate_part(&o, until) else {
                 return Ok(None);
@@ -123,6 +194,7 @@ pub fn diagnose(
                     value: *value,
                     suggested: *value,
                     cost_reduction: 0.0,
+                    not_exercised: None,
                 };
                 return Ok(Some((none, column, kept)));
             }
@@ -136,6 +208,7 @@ pub fn diagnose(
                 } else {
                     0.0
                 },
+                not_exercised: None,
             };
             Ok(Some((found, column, kept)))
         })
@@ -167,11 +240,89 @@ pub fn diagnose(
         .collect();
     runs.retain(|name, _| leading.contains(&name.as_str()));
     Ok(Diagnosis {
-        simulations: candidates.len(),
+        simulations: simulated.into_inner(),
         parameters,
         cost,
         run_share,
         columns,
         runs,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use guidance_model::{Line, SimConfig, SpeedProfile, Vehicle};
+    use std::path::Path;
+
+    fn setup(overrides: &[(&str, f64)]) -> ModelSetup {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let mut vehicle = Vehicle::load(&root.join("data/vehicle/tr08.toml")).unwrap();
+        for (k, v) in overrides {
+            vehicle.set(k, *v).unwrap();
+        }
+        let line = Line::load(&root.join("data/line/jiading-curve.toml")).unwrap();
+        // Into the first transition at 40 km/h.
+        let speed = SpeedProfile::from_samples(&[(0.0, 11.0), (8.0, 11.0)], 10.0).unwrap();
+        let cfg = SimConfig {
+            settle_s: 0.5,
+            start_s_m: Some(120.0),
+            ..SimConfig::default()
+        };
+        ModelSetup::new(vehicle, line, speed, cfg)
+    }
+
+    /// The rule's verdict for `name` on `setup`'s run, and whether stepping it changed the run.
+    fn judged(setup: &ModelSetup, name: &str) -> (Option<&'static str>, bool) {
+        let base = setup.simulate(&[]).unwrap();
+        let value = setup.parameter(name).unwrap();
+        let h = fd_step(name, value, setup.vehicle.table[name].prior_sigma());
+        let value_of = |n: &str| setup.vehicle.table.get(n).map(|q| q.value);
+        let why = unexercised(
+            name,
+            value,
+            h,
+            &setup.vehicle,
+            base.extremes.as_ref(),
+            value_of,
+        );
+        let stepped = setup.simulate(&[(name.to_string(), value + h)]).unwrap();
+        let changed = format!("{:?}", stepped.units) != format!("{:?}", base.units);
+        (why, changed)
+    }
+
+    #[test]
+    fn a_parameter_left_out_as_unexercised_changes_nothing_and_one_exercised_is_simulated() {
+        // The file's vehicle: no end near the rail, the chopper far from its limit.
+        let quiet = setup(&[]);
+        for name in [
+            "contact_stiffness_n_per_m",
+            "contact_damping_ns_per_m",
+            "friction_coefficient",
+            "skid_clearance_m",
+            "chopper_limit_v",
+            "secondary_longitudinal_n_per_m",
+        ] {
+            let (why, changed) = judged(&quiet, name);
+            assert!(why.is_some(), "{name} is not exercised here");
+            assert!(!changed, "{name}: left out, yet its step changed the run");
+        }
+        // Exercised, the same parameters are simulated, and their steps do change the run: a
+        // skid clearance over the nominal gap puts the ends on the rail, a chopper limit just
+        // over the bias voltage saturates it in the transition.
+        let touching = setup(&[("skid_clearance_m", 0.0101)]);
+        for name in [
+            "contact_stiffness_n_per_m",
+            "friction_coefficient",
+            "skid_clearance_m",
+        ] {
+            let (why, changed) = judged(&touching, name);
+            assert_eq!(why, None, "{name}");
+            assert!(changed, "{name}: in contact, its step moves the run");
+        }
+        let saturated = setup(&[("chopper_limit_v", 31.0)]);
+        let (why, changed) = judged(&saturated, "chopper_limit_v");
+        assert_eq!(why, None);
+        assert!(changed);
+    }
 }

@@ -26,6 +26,8 @@ pub struct RunData {
     pub manifest: Option<Manifest>,
     /// Samples dropped because time or value was missing or not finite, by "unit signal".
     pub dropped: BTreeMap<String, usize>,
+    /// A simulation in memory: what its evaluations came closest to (over its samples so far).
+    pub extremes: Option<guidance_model::Extremes>,
 }
 
 impl RunData {
@@ -121,6 +123,7 @@ impl RunData {
             speed_mps,
             manifest,
             dropped,
+            extremes: None,
         })
     }
 
@@ -234,6 +237,7 @@ impl SimTraces {
             speed_mps,
             manifest: None,
             dropped: BTreeMap::new(),
+            extremes: None,
         }
     }
 }

@@ -21,6 +21,8 @@ pub struct ControllerGains {
 pub struct Command {
     /// Chopper voltage, saturated to `|u| <= u_max`.
     pub voltage_v: f64,
+    /// The voltage the control law asked for, before the saturation.
+    pub demand_v: f64,
     /// The differential gap error `(d_own - d_partner) / 2` the integrator integrates.
     pub error_m: f64,
     /// Integrating now would wind further into saturation.
@@ -64,6 +66,7 @@ pub fn command(
         || ((u <= -g.u_max || current_a <= 0.0 && u < 0.0) && !pushes_up && e != 0.0);
     Command {
         voltage_v: u.clamp(-g.u_max, g.u_max),
+        demand_v: u,
         error_m: e,
         winds_up,
     }

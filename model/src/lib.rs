@@ -25,5 +25,5 @@ pub use simulate::{
     PausedRun, Sample, SimConfig, SimError, SimResult, Streamed, StreamedRun,
 };
 pub use speed::SpeedProfile;
-pub use system::{GuidanceSystem, Motion, Observation, StateLayout};
+pub use system::{Extremes, GuidanceSystem, Motion, Observation, StateLayout};
 pub use vehicle::Vehicle;

@@ -7,7 +7,7 @@ use crate::solver::{
     Tolerances,
 };
 use crate::speed::SpeedProfile;
-use crate::system::{GuidanceSystem, Motion, Observation};
+use crate::system::{Extremes, GuidanceSystem, Motion, Observation};
 use crate::vehicle::Vehicle;
 
 #[derive(Debug, thiserror::Error)]
@@ -132,6 +132,8 @@ pub fn simulate_observed(
 pub struct StreamedRun {
     pub stats: SolverStats,
     pub start_s_m: f64,
+    /// Over every evaluation, the settling included.
+    pub extremes: Extremes,
 }
 
 /// As [`simulate`], handing each sample to `take` and keeping none: memory stays flat
@@ -157,12 +159,18 @@ pub fn simulate_streamed(
 pub struct PausedRun {
     solver: Paused,
     start_s_m: f64,
+    extremes: Extremes,
 }
 
 impl PausedRun {
     /// The solver's counts so far.
     pub fn stats(&self) -> SolverStats {
         self.solver.stats()
+    }
+
+    /// Over every evaluation so far.
+    pub fn extremes(&self) -> Extremes {
+        self.extremes
     }
 
     /// Samples handed out before the pause.
@@ -213,7 +221,7 @@ pub fn simulate_streamed_until(
             front_m: front,
         });
     }
-    let x = {
+    let (x, settled) = {
         let hold = GuidanceSystem::new(vehicle, line, speed, Motion::Hold { s_front_m: start });
         let mut x = hold.nominal_state();
         if cfg.settle_s > 0.0 {
@@ -229,7 +237,7 @@ pub fn simulate_streamed_until(
             )?;
             x = end;
         }
-        x
+        (x, hold.extremes())
     };
     let t0 = speed.t_start();
     drive(
@@ -239,6 +247,7 @@ pub fn simulate_streamed_until(
         cfg,
         start,
         StartFrom::Start { t0, y0: &x },
+        settled,
         pause_at_s,
         progress,
         take,
@@ -264,6 +273,7 @@ pub fn resume_streamed(
         cfg,
         start,
         StartFrom::Resume(paused.solver),
+        paused.extremes,
         None,
         progress,
         take,
@@ -282,6 +292,7 @@ fn drive(
     cfg: &SimConfig,
     start: f64,
     from: StartFrom<'_>,
+    extremes: Extremes,
     pause_at_s: Option<f64>,
     mut progress: impl FnMut(f64),
     mut take: impl FnMut(Sample),
@@ -295,6 +306,7 @@ fn drive(
             s_front0_m: start - speed.at(t0).0,
         },
     );
+    sys.set_extremes(extremes);
     let tol = tolerances(&sys, cfg.method, cfg.rtol);
     let n = ((speed.t_end() - t0) * cfg.rate_hz).floor() as usize + 1;
     let outputs: Vec<f64> = (0..n).map(|k| t0 + k as f64 / cfg.rate_hz).collect();
@@ -329,10 +341,12 @@ fn drive(
         Integrated::Done(stats) => Streamed::Done(StreamedRun {
             stats,
             start_s_m: start,
+            extremes: sys.extremes(),
         }),
         Integrated::Paused(solver) => Streamed::Paused(PausedRun {
             solver,
             start_s_m: start,
+            extremes: sys.extremes(),
         }),
     })
 }
@@ -399,6 +413,7 @@ mod tests {
                 assert_eq!(parts.len(), whole.len(), "{method:?} at {pause_at} s");
                 assert!(parts == whole, "{method:?} paused at {pause_at} s");
                 assert_eq!(rest.stats, run.stats);
+                assert_eq!(rest.extremes, run.extremes);
             }
             // A pause at or after the last sample is no pause.
             let end =

@@ -48,6 +48,35 @@ impl StateLayout {
     }
 }
 
+/// How near a run came, over every evaluation of its right-hand side, to the thresholds past
+/// which some parameters act at all: a magnet end's gap against the skid clearance (contact
+/// stiffness, damping and friction act only below it) and the control law's voltage against
+/// the chopper's limit. A parameter whose threshold was never reached changes no evaluation
+/// when stepped, so its sensitivity is exactly zero without a simulation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Extremes {
+    pub closest_end_gap_m: f64,
+    pub peak_demand_v: f64,
+}
+
+impl Default for Extremes {
+    fn default() -> Self {
+        Extremes {
+            closest_end_gap_m: f64::INFINITY,
+            peak_demand_v: 0.0,
+        }
+    }
+}
+
+impl Extremes {
+    pub fn merge(self, other: Extremes) -> Extremes {
+        Extremes {
+            closest_end_gap_m: self.closest_end_gap_m.min(other.closest_end_gap_m),
+            peak_demand_v: self.peak_demand_v.max(other.peak_demand_v),
+        }
+    }
+}
+
 /// Everything observable at one instant (what the run tables hold).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Observation {
@@ -161,6 +190,8 @@ pub struct GuidanceSystem<'a> {
     /// Per-evaluation work space, sized to the vehicle once (not re-initialised at the
     /// maximum sizes on every call of the right-hand side).
     scratch: std::cell::RefCell<Scratch>,
+    /// Over every evaluation so far (see [`Extremes`]).
+    extremes: std::cell::Cell<Extremes>,
 }
 
 /// A unit's sensor: its magnet's body and frame, the sensor point in the body frame, the
@@ -302,7 +333,17 @@ impl<'a> GuidanceSystem<'a> {
                 normals: vec![[0.0; 2]; vehicle.units.len()],
                 halves: magnet::HalfMagnets::new(2 * vehicle.magnets.len()),
             }),
+            extremes: Default::default(),
         }
+    }
+
+    /// What every evaluation so far came closest to (from `start`: a paused run's).
+    pub fn extremes(&self) -> Extremes {
+        self.extremes.get()
+    }
+
+    pub fn set_extremes(&self, start: Extremes) {
+        self.extremes.set(start);
     }
 
     /// State at rest on the centre line: no offsets, bias currents, empty integrators.
@@ -542,6 +583,7 @@ impl<'a> GuidanceSystem<'a> {
         }
         let mut commands = [controller::Command {
             voltage_v: 0.0,
+            demand_v: 0.0,
             error_m: 0.0,
             winds_up: false,
         }; MAX_UNITS];
@@ -552,9 +594,11 @@ impl<'a> GuidanceSystem<'a> {
             commands[u] =
                 controller::command(&self.gains, own, partner, x[l.integral(u)], gap_rate[u], i);
         }
+        let mut extremes = self.extremes.get();
         for (u, unit) in v.units.iter().enumerate() {
             let i = x[l.current(u)];
             let volt = commands[u].voltage_v;
+            extremes.peak_demand_v = extremes.peak_demand_v.max(commands[u].demand_v.abs());
             dx[l.current(u)] = magnet::current_rate(
                 p.magnet_constant_nm2_per_a2,
                 p.coil_resistance_ohm,
@@ -621,6 +665,7 @@ impl<'a> GuidanceSystem<'a> {
                 // The end of this half: front half's front end, back half's back end.
                 let x_end = if k == 0 { x1 } else { x0 };
                 let gap_end = profile.at(x_end);
+                extremes.closest_end_gap_m = extremes.closest_end_gap_m.min(gap_end);
                 let n = if gap_end < p.skid_clearance_m {
                     let rate_end = -mag.pull
                         * (rate_at(bm, x_end) - speed * fr.dkappa_ds * x_end * x_end / 2.0);
@@ -656,6 +701,7 @@ impl<'a> GuidanceSystem<'a> {
             }
         }
 
+        self.extremes.set(extremes);
         if let Some((f, front, back)) = self.eddy {
             let m = p.eddy_brake_yaw_nm_m * frames[f].kappa;
             loads.mz[front] += m;

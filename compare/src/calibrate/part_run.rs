@@ -63,13 +63,19 @@ impl ModelSetup {
             pause_at_s,
         )
         .map_err(|e| CompareError::Model(e.to_string()))?;
-        let data = traces.finish();
+        let mut data = traces.finish();
         Ok(match end {
-            Streamed::Done(_) => PartRun::whole(data),
-            Streamed::Paused(p) => PartRun {
-                data,
-                rest: Some((v, p)),
-            },
+            Streamed::Done(run) => {
+                data.extremes = Some(run.extremes);
+                PartRun::whole(data)
+            }
+            Streamed::Paused(p) => {
+                data.extremes = Some(p.extremes());
+                PartRun {
+                    data,
+                    rest: Some((v, p)),
+                }
+            }
         })
     }
 
@@ -80,7 +86,7 @@ impl ModelSetup {
             return Ok(part.data);
         };
         let mut traces = SimTraces::continuing(&v, part.data, self.expected_samples());
-        guidance_model::resume_streamed(
+        let run = guidance_model::resume_streamed(
             &v,
             &self.line,
             &self.speed,
@@ -90,7 +96,9 @@ impl ModelSetup {
             |s| traces.push(&s),
         )
         .map_err(|e| CompareError::Model(e.to_string()))?;
-        Ok(traces.finish())
+        let mut data = traces.finish();
+        data.extremes = Some(run.extremes);
+        Ok(data)
     }
 }
 

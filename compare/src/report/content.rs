@@ -368,6 +368,20 @@ pub fn build(c: &Comparison, facts: &RunFacts, plots: &[(String, String)]) -> Ve
                 .to_vec(),
                 rows,
             ));
+            let idle: Vec<String> = d
+                .parameters
+                .iter()
+                .filter_map(|p| {
+                    let why = p.not_exercised.as_ref()?;
+                    Some(format!("`{}` ({why})", p.parameter))
+                })
+                .collect();
+            if !idle.is_empty() {
+                b.push(Para(format!(
+                    "Not simulated, as this run never reaches where they act (a step of them changes nothing): {}.",
+                    idle.join(", ")
+                )));
+            }
         }
         None => {
             let worst = c
