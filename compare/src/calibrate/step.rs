@@ -421,7 +421,9 @@ pub fn calibrate(
                 }
             }
         }
-        let parts: Vec<Result<(Vec<f64>, PartRun), CompareError>> =
+        // A whole run is dropped as soon as its residuals are taken (a one-hour run's Jacobian
+        // is nine runs of ~70 MB); a paused one is kept to be finished.
+        let parts: Vec<Result<(Vec<f64>, Option<PartRun>), CompareError>> =
             todo.par_iter()
                 .map(|&k| {
                     let given = reuse_columns
@@ -432,7 +434,8 @@ pub fn calibrate(
                         None => setup
                             .simulate_part(&stepped_overrides(theta, &runs[k]), pause_jacobian)?,
                     };
-                    Ok((fit.residuals(&part.data), part))
+                    let rj = fit.residuals(&part.data);
+                    Ok((rj, (!part.is_whole()).then_some(part)))
                 })
                 .collect();
         let mut columns = Vec::new();
@@ -441,14 +444,7 @@ pub fn calibrate(
             let change: Vec<f64> = rj.iter().zip(r_all).map(|(a, b)| a - b).collect();
             fill_column(&mut jac_fit, &change, &runs[k], theta, false);
             // The held-out rows once the estimate is final (the run's end, and the base's).
-            columns.push((
-                k,
-                if part.is_whole() {
-                    Held::Residuals(rj)
-                } else {
-                    Held::Run(part)
-                },
-            ));
+            columns.push((k, part.map_or(Held::Residuals(rj), Held::Run)));
         }
         Ok((
             jac_fit,
@@ -685,7 +681,7 @@ pub fn calibrate(
         base,
         columns,
     } = pending;
-    let mut to_finish = vec![run];
+    let mut to_finish = Vec::new();
     let mut at = |h: Held| match h {
         Held::Run(part) => {
             to_finish.push(part);
@@ -695,10 +691,18 @@ pub fn calibrate(
     };
     let base = at(base);
     let columns: Vec<(usize, Held)> = columns.into_iter().map(|(k, h)| (k, at(h))).collect();
-    let finished: Vec<Result<RunData, CompareError>> =
-        to_finish.into_par_iter().map(|p| setup.finish(p)).collect();
+    // The others' residuals only: their runs dropped as each is finished.
+    let (run, finished) = rayon::join(
+        || setup.finish(run),
+        || -> Vec<Result<Vec<f64>, CompareError>> {
+            to_finish
+                .into_par_iter()
+                .map(|p| Ok(fit.residuals(&setup.finish(p)?)))
+                .collect()
+        },
+    );
+    let run = run?;
     let mut finished = finished.into_iter();
-    let run = finished.next().expect("the estimate's run")?;
     r_all = fit.residuals(&run);
     debug_assert!(rows(&r_all, &fit_rows)
         .iter()
@@ -708,7 +712,7 @@ pub fn calibrate(
         Ok(match h {
             Held::Current => r_all.clone(),
             Held::Residuals(v) => v,
-            Held::Run(_) => fit.residuals(&finished.next().expect("a finished run")?),
+            Held::Run(_) => finished.next().expect("a finished run")?,
         })
     };
     let r_base = residuals_of(base)?;
