@@ -10,8 +10,8 @@
 //!
 //! The fit samples are the run's first half (by distance), so each simulation pauses at the
 //! last of them ([`ModelSetup::simulate_part`]): the same fit residuals, bit for bit, for
-//! about half a run's time. `--calibrate auto` keeps the leading candidates' paused runs: a
-//! trial of one starts its Jacobian with them.
+//! about half a run's time. `--calibrate auto` keeps the leading candidate's paused run: its
+//! trial, the first, starts its Jacobian with it.
 
 use crate::calibrate::{fd_step, huber_cost, huber_weight, FitSamples, ModelSetup, PartRun};
 use crate::CompareError;
@@ -51,15 +51,15 @@ pub struct Diagnosis {
     /// to the parameters chosen before it, with no simulation.
     #[serde(skip)]
     pub columns: std::collections::BTreeMap<String, Vec<f32>>,
-    /// The leading candidates' runs (at most [`KEPT_RUNS`], where columns are kept and the run
-    /// is short enough), each with the overrides it ran with.
+    /// The leading candidate's run (where columns are kept and the run is short enough), with
+    /// the overrides it ran with: the selection's first trial starts from the same estimate,
+    /// and its Jacobian takes it as the candidate's column. A later trial starts elsewhere.
     #[serde(skip)]
-    pub runs: std::collections::BTreeMap<String, (Vec<(String, f64)>, PartRun)>,
+    pub leading_run: Option<LeadingRun>,
 }
 
-/// Paused runs the diagnosis keeps, of its leading candidates: as many as the selection can
-/// try (it adds at most four and stops at the first it refuses).
-pub const KEPT_RUNS: usize = crate::selection::MAX_SELECTED + 1;
+/// A candidate's paused run: its name, the overrides it ran with, the run.
+pub type LeadingRun = (String, Vec<(String, f64)>, PartRun);
 
 /// Why stepping `name` by `h` (to `value + h`) changes no evaluation of the calibrated run
 /// (`extremes`: what its evaluations came closest to; `value_of`: the calibrated model's
@@ -145,8 +145,21 @@ pub fn diagnose(
             .or_else(|| setup.vehicle.table.get(name).map(|q| q.value))
     };
     let simulated = std::sync::atomic::AtomicUsize::new(0);
-    type Kept = Option<(Vec<(String, f64)>, PartRun)>;
-    type Row = Option<(Sensitivity, Option<Vec<f32>>, Kept)>;
+    // The best run so far (by the ranking's order), the others dropped as they come.
+    let best: std::sync::Mutex<Option<(f64, LeadingRun)>> = Default::default();
+    let offer = |reduction: f64, name: &str, o: Vec<(String, f64)>, run: PartRun| {
+        if !(keep_runs && reduction > 0.0) {
+            return;
+        }
+        let mut b = best.lock().expect("not poisoned");
+        let better = b
+            .as_ref()
+            .is_none_or(|(r, (n, _, _))| reduction > *r || (reduction == *r && name < n.as_str()));
+        if better {
+            *b = Some((reduction, (name.to_string(), o, run)));
+        }
+    };
+    type Row = Option<(Sensitivity, Option<Vec<f32>>)>;
     let rows: Vec<Result<Row, CompareError>> = candidates
         .par_iter()
         .map(|(name, value, unit)| {
@@ -168,7 +181,7 @@ pub fn diagnose(
                     cost_reduction: 0.0,
                     not_exercised: Some(why.to_string()),
                 };
-                return Ok(Some((none, None, None)));
+                return Ok(Some((none, None)));
             }
             let mut o = calibrated.to_vec();
             o.retain(|(n, _)| n != name);
@@ -179,7 +192,6 @@ pub fn diagnose(
                 return Ok(None);
             };
             let rp = fit.fit_part_residuals(&run.data);
-            let kept = keep_runs.then(|| (o, run));
             let column: Vec<f64> = (0..r.len()).map(|i| (rp[i] - r[i]) / h).collect();
             let (mut g, mut hh) = (0.0, 0.0);
             for i in 0..r.len() {
@@ -196,7 +208,7 @@ pub fn diagnose(
                     cost_reduction: 0.0,
                     not_exercised: None,
                 };
-                return Ok(Some((none, column, kept)));
+                return Ok(Some((none, column)));
             }
             let found = Sensitivity {
                 parameter: name.clone(),
@@ -210,19 +222,16 @@ pub fn diagnose(
                 },
                 not_exercised: None,
             };
-            Ok(Some((found, column, kept)))
+            offer(found.cost_reduction, name, o, run);
+            Ok(Some((found, column)))
         })
         .collect();
     let mut parameters = Vec::new();
     let mut columns = std::collections::BTreeMap::new();
-    let mut runs = std::collections::BTreeMap::new();
     for row in rows {
-        if let Some((s, column, kept)) = row? {
+        if let Some((s, column)) = row? {
             if let Some(c) = column {
                 columns.insert(s.parameter.clone(), c);
-            }
-            if let Some(k) = kept {
-                runs.insert(s.parameter.clone(), k);
             }
             parameters.push(s);
         }
@@ -232,20 +241,17 @@ pub fn diagnose(
             .total_cmp(&a.cost_reduction)
             .then_with(|| a.parameter.cmp(&b.parameter))
     });
-    let leading: Vec<&str> = parameters
-        .iter()
-        .filter(|s| s.cost_reduction > 0.0)
-        .take(KEPT_RUNS)
-        .map(|s| s.parameter.as_str())
-        .collect();
-    runs.retain(|name, _| leading.contains(&name.as_str()));
+    let leading_run = best.into_inner().expect("not poisoned").map(|(_, run)| run);
+    debug_assert!(leading_run
+        .as_ref()
+        .is_none_or(|(n, _, _)| parameters.first().is_some_and(|p| p.parameter == *n)));
     Ok(Diagnosis {
         simulations: simulated.into_inner(),
         parameters,
         cost,
         run_share,
         columns,
-        runs,
+        leading_run,
     })
 }
 

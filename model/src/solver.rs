@@ -142,6 +142,9 @@ pub struct Paused {
     rejected: bool,
     stats: SolverStats,
     next_out: usize,
+    /// What it was integrating to: a resume must be given the same outputs and tolerances.
+    outputs: (usize, u64),
+    rtol: u64,
 }
 
 impl Paused {
@@ -183,6 +186,11 @@ pub fn integrate_until(
             p.method, tol.method,
             "resumed with the pair it was paused in"
         );
+        assert_eq!(
+            (p.outputs, p.rtol),
+            (output_key(outputs), tol.rtol.to_bits()),
+            "resumed with the outputs and tolerance it was paused with"
+        );
     }
     let n = match &from {
         StartFrom::Start { y0, .. } => y0.len(),
@@ -193,6 +201,11 @@ pub fn integrate_until(
         Method::Bs3 => bs3(f, from, outputs, tol, emit, pause_after),
         Method::Dopri5 => dopri5(f, from, outputs, tol, emit, pause_after),
     }
+}
+
+/// The outputs' count and last instant: what a resume checks it is given again.
+fn output_key(outputs: &[f64]) -> (usize, u64) {
+    (outputs.len(), outputs.last().map_or(0, |t| t.to_bits()))
 }
 
 /// The loop state a start or a resume hands to a pair: t, y, the first stage's derivative, h,
@@ -453,6 +466,8 @@ fn bs3(
                     rejected: control.rejected,
                     stats,
                     next_out,
+                    outputs: output_key(outputs),
+                    rtol: tol.rtol.to_bits(),
                 }));
             }
         }
@@ -583,6 +598,8 @@ fn dopri5(
                     rejected: control.rejected,
                     stats,
                     next_out,
+                    outputs: output_key(outputs),
+                    rtol: tol.rtol.to_bits(),
                 }));
             }
         }

@@ -10,6 +10,8 @@ use guidance_model::Vehicle;
 pub(crate) fn fd_step(name: &str, value: f64, prior_sigma: Option<f64>) -> f64 {
     match name {
         "load_split" => 0.01,
+        // 1e5 N m m is 250 N m on the bogies in the arc: about 0.1 A in their currents.
+        "eddy_brake_yaw_nm_m" => 1e5,
         _ if value != 0.0 => 0.05 * value.abs(),
         _ => prior_sigma.filter(|s| *s > 0.0).map_or(1.0, |s| 0.1 * s),
     }
@@ -77,9 +79,10 @@ mod grouping_tests {
 
     #[test]
     fn a_zero_parameter_steps_by_a_tenth_of_its_prior() {
-        // The eddy brake's 1e5 N m m (its prior 1e6) is about 0.1 A in the bogies' currents;
-        // a skid clearance of 0 steps 0.1 mm (its prior 1 mm), not 1 m.
+        // The eddy brake keeps its own step at any value; a skid clearance of 0 steps 0.1 mm
+        // (its prior 1 mm), not 1 m.
         assert_eq!(fd_step("eddy_brake_yaw_nm_m", 0.0, Some(1e6)), 1e5);
+        assert_eq!(fd_step("eddy_brake_yaw_nm_m", 5e5, Some(1e6)), 1e5);
         assert_eq!(fd_step("skid_clearance_m", 0.0, Some(0.001)), 1e-4);
         assert_eq!(fd_step("kv_v_s_per_m", -2000.0, Some(600.0)), 100.0);
         assert_eq!(fd_step("load_split", 0.03, Some(0.05)), 0.01);

@@ -27,9 +27,10 @@ impl PartRun {
     }
 }
 
-/// Largest run (in samples) whose paused runs are kept by the dozen (a Jacobian's, the
-/// diagnosis's leading candidates') until their ends are needed: 20 minutes at 50 Hz, about
-/// 12 MB of traces a run. A longer run's Jacobian runs whole, and the diagnosis keeps none.
+/// Largest run (in samples, at most this many) whose Jacobian's paused runs are kept until
+/// their ends are needed, and whose diagnosis keeps its leading candidate's: 20 minutes at
+/// 50 Hz, about 12 MB of traces a run. A longer run's Jacobian runs whole, and the diagnosis
+/// keeps none.
 const PAUSED_RUNS_MAX_SAMPLES: usize = 60_000;
 
 impl ModelSetup {

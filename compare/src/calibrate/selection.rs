@@ -188,7 +188,7 @@ pub fn select(
     progress("auto: diagnosis, one simulation per uncalibrated parameter");
     let mut diagnosis =
         crate::diagnosis::diagnose(setup, &base_fit.1, base, fit, &base_fit.2, true)?;
-    let mut kept_runs = std::mem::take(&mut diagnosis.runs);
+    let mut leading_run = diagnosis.leading_run.take();
     let mut names = base.to_vec();
     let mut current: Fitted = base_fit;
     let mut steps = Vec::new();
@@ -267,13 +267,14 @@ pub fn select(
             &current.1,
             Some(crate::calibrate::Reuse {
                 linearization: &current.3,
-                // The diagnosis ran this candidate from the base fit: only the first trial
-                // starts where it did (a later one starts from the parameters chosen since).
-                stepped: if names.len() == base.len() {
-                    kept_runs.remove(&cand.parameter).into_iter().collect()
-                } else {
-                    Vec::new()
-                },
+                // The diagnosis ran its leading candidate from the base fit: only the first
+                // trial starts where it did (a later one, from the parameters chosen since).
+                stepped: leading_run
+                    .take()
+                    .filter(|(n, _, _)| *n == cand.parameter)
+                    .map(|(_, o, run)| (o, run))
+                    .into_iter()
+                    .collect(),
             }),
             &mut progress,
         )?;

@@ -483,6 +483,8 @@ pub fn calibrate(
         runs.len() - first_runs
     ));
     let (mut jac, mut jac_held, mut pending) = jacobian_at(&theta, &r_all, true)?;
+    // Runs handed in that this Jacobian did not take are of no later use.
+    handed.lock().expect("not poisoned").clear();
     let mut jacobians = 1;
     // Re-linearizing costs a Jacobian's simulations: at most this many in all, and only where
     // the linear model forecast a step badly (or two steps in a row were refused).
@@ -701,7 +703,13 @@ pub fn calibrate(
                 .collect()
         },
     );
-    let run = run?;
+    // A step is judged on the fit part: a model that fails only past it (not finite, too
+    // stiff) is found here, where a whole-run step would have been refused.
+    let run = run.map_err(|e| {
+        CompareError::Model(format!(
+            "calibration: the estimate's run fails past the fit part, which alone accepted it: {e}"
+        ))
+    })?;
     let mut finished = finished.into_iter();
     r_all = fit.residuals(&run);
     debug_assert!(rows(&r_all, &fit_rows)
