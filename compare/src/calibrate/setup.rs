@@ -198,7 +198,14 @@ impl<'a> FitSamples<'a> {
             .sim_times
             .get_or_init(|| (run.distance_m.clone(), self.times_for(run)));
         let own;
-        let times = if *distance == run.distance_m {
+        // A paused run's distance is the beginning of the whole run's: its rows map to the
+        // same instants, and those past its end read nothing from it either way.
+        let n = run.distance_m.len();
+        let bits = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+        let begins = n <= distance.len()
+            && bits(&run.distance_m.t_s, &distance.t_s[..n])
+            && bits(&run.distance_m.value, &distance.value[..n]);
+        let times = if begins {
             cached
         } else {
             own = self.times_for(run);
