@@ -38,6 +38,20 @@ pub struct Sensitivity {
     pub not_exercised: Option<String>,
 }
 
+impl Sensitivity {
+    /// A parameter whose step removes nothing: its value is its own suggestion.
+    fn unmoved(parameter: &str, unit: &str, value: f64, not_exercised: Option<String>) -> Self {
+        Sensitivity {
+            parameter: parameter.to_string(),
+            unit: unit.to_string(),
+            value,
+            suggested: value,
+            cost_reduction: 0.0,
+            not_exercised,
+        }
+    }
+}
+
 #[derive(Clone, Debug, Serialize)]
 pub struct Diagnosis {
     /// Ranked, largest reduction first.
@@ -173,14 +187,7 @@ pub fn diagnose(
                 calibrated_run.extremes.as_ref(),
                 value_of,
             ) {
-                let none = Sensitivity {
-                    parameter: name.clone(),
-                    unit: unit.clone(),
-                    value: *value,
-                    suggested: *value,
-                    cost_reduction: 0.0,
-                    not_exercised: Some(why.to_string()),
-                };
+                let none = Sensitivity::unmoved(name, unit, *value, Some(why.to_string()));
                 return Ok(Some((none, None)));
             }
             let mut o = calibrated.to_vec();
@@ -200,14 +207,7 @@ pub fn diagnose(
             }
             let column = keep_columns.then(|| column.iter().map(|&x| x as f32).collect());
             if !(hh > 0.0) {
-                let none = Sensitivity {
-                    parameter: name.clone(),
-                    unit: unit.clone(),
-                    value: *value,
-                    suggested: *value,
-                    cost_reduction: 0.0,
-                    not_exercised: None,
-                };
+                let none = Sensitivity::unmoved(name, unit, *value, None);
                 return Ok(Some((none, column)));
             }
             let found = Sensitivity {

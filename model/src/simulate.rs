@@ -146,10 +146,7 @@ pub fn simulate_streamed(
     progress: impl FnMut(f64),
     take: impl FnMut(Sample),
 ) -> Result<StreamedRun, SimError> {
-    match simulate_streamed_until(vehicle, line, speed, cfg, progress, take, None)? {
-        Streamed::Done(run) => Ok(run),
-        Streamed::Paused(_) => unreachable!("no pause asked"),
-    }
+    Ok(simulate_streamed_until(vehicle, line, speed, cfg, progress, take, None)?.unpaused())
 }
 
 /// A run stopped between two solver steps, after its first sample at or past the instant
@@ -163,11 +160,6 @@ pub struct PausedRun {
 }
 
 impl PausedRun {
-    /// The solver's counts so far.
-    pub fn stats(&self) -> SolverStats {
-        self.solver.stats()
-    }
-
     /// Over every evaluation so far.
     pub fn extremes(&self) -> Extremes {
         self.extremes
@@ -184,6 +176,16 @@ impl PausedRun {
 pub enum Streamed {
     Done(StreamedRun),
     Paused(PausedRun),
+}
+
+impl Streamed {
+    /// The run of a call that asked no pause.
+    fn unpaused(self) -> StreamedRun {
+        match self {
+            Streamed::Done(run) => run,
+            Streamed::Paused(_) => unreachable!("no pause asked"),
+        }
+    }
 }
 
 /// As [`simulate_streamed`], pausing after the first sample at or past `pause_at_s` where
@@ -266,7 +268,7 @@ pub fn resume_streamed(
     take: impl FnMut(Sample),
 ) -> Result<StreamedRun, SimError> {
     let start = paused.start_s_m;
-    match drive(
+    let end = drive(
         vehicle,
         line,
         speed,
@@ -277,10 +279,8 @@ pub fn resume_streamed(
         None,
         progress,
         take,
-    )? {
-        Streamed::Done(run) => Ok(run),
-        Streamed::Paused(_) => unreachable!("no pause asked"),
-    }
+    )?;
+    Ok(end.unpaused())
 }
 
 /// The run along the profile from its settled start (or a pause), sampled at the rate.

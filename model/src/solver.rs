@@ -153,11 +153,6 @@ impl Paused {
         self.t
     }
 
-    /// The solver's counts so far.
-    pub fn stats(&self) -> SolverStats {
-        self.stats
-    }
-
     /// Outputs emitted before it stopped.
     pub fn outputs_emitted(&self) -> usize {
         self.next_out
@@ -284,6 +279,35 @@ struct StepControl {
     facold: f64,
     /// The last attempt was rejected: the next accepted step may not grow.
     rejected: bool,
+}
+
+impl StepControl {
+    /// The integration paused after an accepted step: `at` is its end (t, y, the derivative
+    /// there, the next step's h).
+    fn pause(
+        &self,
+        method: Method,
+        at: (f64, Vec<f64>, Vec<f64>, f64),
+        stats: SolverStats,
+        next_out: usize,
+        outputs: &[f64],
+        tol: &Tolerances,
+    ) -> Integrated {
+        let (t, y, dy, h) = at;
+        Integrated::Paused(Paused {
+            method,
+            t,
+            y,
+            dy,
+            h,
+            facold: self.facold,
+            rejected: self.rejected,
+            stats,
+            next_out,
+            outputs: output_key(outputs),
+            rtol: tol.rtol.to_bits(),
+        })
+    }
 }
 
 /// What becomes of an attempted step.
@@ -456,19 +480,8 @@ fn bs3(
             }
             h = h_next;
             if pause_after.is_some_and(|p| next_out > p) && t < t_end {
-                return Ok(Integrated::Paused(Paused {
-                    method: Method::Bs3,
-                    t,
-                    y,
-                    dy: k1,
-                    h,
-                    facold: control.facold,
-                    rejected: control.rejected,
-                    stats,
-                    next_out,
-                    outputs: output_key(outputs),
-                    rtol: tol.rtol.to_bits(),
-                }));
+                let at = (t, y, k1, h);
+                return Ok(control.pause(Method::Bs3, at, stats, next_out, outputs, tol));
             }
         }
     }
@@ -588,19 +601,8 @@ fn dopri5(
             }
             h = h_next;
             if pause_after.is_some_and(|p| next_out > p) && t < t_end {
-                return Ok(Integrated::Paused(Paused {
-                    method: Method::Dopri5,
-                    t,
-                    y,
-                    dy: std::mem::take(&mut k[0]),
-                    h,
-                    facold: control.facold,
-                    rejected: control.rejected,
-                    stats,
-                    next_out,
-                    outputs: output_key(outputs),
-                    rtol: tol.rtol.to_bits(),
-                }));
+                let at = (t, y, std::mem::take(&mut k[0]), h);
+                return Ok(control.pause(Method::Dopri5, at, stats, next_out, outputs, tol));
             }
         }
     }

@@ -6,7 +6,7 @@ use guidance_model::Vehicle;
 /// Finite-difference step for a model parameter at `value`: 5 % of its size; where it is 0, a
 /// tenth of its prior's width (`prior_sigma`), else 1. A step of 1 in the parameter's own unit
 /// is no small step for every parameter: 1 m of skid clearance puts every magnet end on the
-/// rail (the run then took 12x the solver steps, and its column was no local slope).
+/// rail, and its column is then no local slope.
 pub(crate) fn fd_step(name: &str, value: f64, prior_sigma: Option<f64>) -> f64 {
     match name {
         "load_split" => 0.01,
