@@ -2,7 +2,7 @@
 //! signal per window, and gate the scores into a verdict.
 
 use crate::align::{estimate_lag, pair, LagEstimate, Paired, TimeMap};
-use crate::calibrate::{calibrate, Calibration, ModelSetup};
+use crate::calibrate::{Calibration, ModelSetup};
 use crate::metrics::Scores;
 use crate::offsets::{self, SensorOffset};
 use crate::robust::{difference_noise, spikes, NOISE_FLOOR_CURRENT_A, NOISE_FLOOR_GAP_MM};
@@ -262,7 +262,7 @@ fn lag_differs(lag: &LagEstimate, unit: &str) -> bool {
 }
 
 /// The comparison, stage by stage: [`select_units`], [`check_overlap`], the first lag,
-/// [`first_pair_offsets`], [`fit_samples`], [`calibrate`] (and `--diagnose`), the lag again,
+/// [`first_pair_offsets`], [`fit_samples`], [`crate::calibrate::calibrate`] (and `--diagnose`), the lag again,
 /// [`score_unit`] for each unit, [`verdict`].
 pub fn compare(
     measured: &RunData,
@@ -317,7 +317,10 @@ pub fn compare(
     let first = opts
         .simulated_by_setup
         .then(|| with_common_parts(simulated, &pair_init, vehicle));
-    let (mut calibration, mut calibrated_values, mut calibrated, linearization) = calibrate(
+    // With `--calibrate auto` the base fit's search is handed to the selection, which
+    // concludes it only where it is the answer or a trial needs its held-out columns.
+    let first = first.map(crate::calibrate::PartRun::whole);
+    let base = crate::calibrate::search(
         model,
         &pair_init,
         &opts.calibrate,
@@ -328,22 +331,14 @@ pub fn compare(
         &mut progress,
     )?;
     let mut calibrated_names = opts.calibrate.clone();
-    let selection = if opts.auto {
-        let (s, c, v, run, names) = crate::selection::select(
-            model,
-            (calibration, calibrated_values, calibrated, linearization),
-            &opts.calibrate,
-            &fit,
-            &mut progress,
-        )?;
-        calibration = c;
-        calibrated_values = v;
-        calibrated = run;
+    let (selection, (calibration, calibrated_values, calibrated)) = if opts.auto {
+        let (s, c, v, run, names) =
+            crate::selection::select(model, base, &opts.calibrate, &fit, &mut progress)?;
         calibrated_names = names;
-        Some(s)
+        (Some(s), (c, v, run))
     } else {
-        drop(linearization);
-        None
+        let (c, v, run, _) = base.conclude(model, &fit, None)?;
+        (None, (c, v, run))
     };
     let diagnosis = if opts.diagnose {
         progress("diagnosis: one simulation per uncalibrated parameter");

@@ -5,6 +5,7 @@
 //! covariance of the estimate comes from the Jacobian, widened for what it cannot see, and
 //! joined with the priors.
 
+mod conclusion;
 mod jacobian;
 mod part_run;
 pub mod selection;

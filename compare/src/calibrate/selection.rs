@@ -24,7 +24,8 @@
 //! [`MAX_SELECTED`] parameters are added: each costs a calibration.
 
 use crate::calibrate::{
-    calibrate, huber_weight, Calibration, FitSamples, Linearization, ModelSetup,
+    huber_weight, search, Calibration, FitSamples, Fitted, Linearization, ModelSetup, PartRun,
+    Searched,
 };
 use crate::run_data::RunData;
 use crate::CompareError;
@@ -103,16 +104,122 @@ pub(crate) fn added_reduction(
 
 /// The priors of a fit's unknowns in its Jacobian's layout (the offsets' common parts and
 /// differences flat, then each named parameter's): information and gradient where it stands.
-fn prior_terms(cal: &Calibration) -> (Vec<f64>, Vec<f64>) {
-    let offsets = 2 * cal.pairs.len();
-    let mut info = vec![0.0; offsets];
-    let mut pull = vec![0.0; offsets];
-    for q in &cal.parameters {
-        let i = q.prior_sigma.map_or(0.0, |s| 1.0 / (s * s));
+/// `parameters`: each named parameter's prior centre, estimate and prior sigma.
+fn prior_terms(
+    offsets: usize,
+    parameters: impl Iterator<Item = (f64, f64, Option<f64>)>,
+) -> (Vec<f64>, Vec<f64>) {
+    let mut info = vec![0.0; 2 * offsets];
+    let mut pull = vec![0.0; 2 * offsets];
+    for (initial, value, prior_sigma) in parameters {
+        let i = prior_sigma.map_or(0.0, |s| 1.0 / (s * s));
         info.push(i);
-        pull.push(i * (q.value - q.initial));
+        pull.push(i * (value - initial));
     }
     (info, pull)
+}
+
+/// The fit the next candidate starts from: the base's search, concluded only where it is the
+/// selection's answer or a trial reuses its held-out columns, or a kept trial's fit.
+enum Current {
+    Searched(Box<Searched>),
+    Fitted(Box<Fitted>),
+}
+
+impl Current {
+    fn objective(&self) -> f64 {
+        match self {
+            Current::Searched(s) => s.objective(),
+            Current::Fitted(f) => objective(&f.0),
+        }
+    }
+
+    /// The fit rows, the data's robust cost and the fewest effective samples of any unknown.
+    fn fit_figures(&self) -> (usize, f64, f64) {
+        match self {
+            Current::Searched(s) => (s.residuals(), s.cost_final(), s.effective_samples()),
+            Current::Fitted(f) => (f.0.residuals, f.0.cost_final, f.0.effective_samples),
+        }
+    }
+
+    fn pair_offsets(&self) -> Vec<(String, String, f64, f64)> {
+        match self {
+            Current::Searched(s) => s.pair_offsets(),
+            Current::Fitted(f) => {
+                f.0.pairs
+                    .iter()
+                    .map(|q| {
+                        (
+                            q.left.clone(),
+                            q.right.clone(),
+                            q.common_mm,
+                            q.difference_mm,
+                        )
+                    })
+                    .collect()
+            }
+        }
+    }
+
+    fn prior_terms(&self) -> (Vec<f64>, Vec<f64>) {
+        match self {
+            Current::Searched(s) => prior_terms(
+                s.pair_offsets().len(),
+                s.parameters().into_iter().map(|(_, c, v, p)| (c, v, p)),
+            ),
+            Current::Fitted(f) => prior_terms(
+                f.0.pairs.len(),
+                f.0.parameters
+                    .iter()
+                    .map(|q| (q.initial, q.value, q.prior_sigma)),
+            ),
+        }
+    }
+
+    fn overrides(&self) -> Vec<(String, f64)> {
+        match self {
+            Current::Searched(s) => s.overrides(),
+            Current::Fitted(f) => f.1.clone(),
+        }
+    }
+
+    /// Its run so far (to the fit part's end where a search paused it).
+    fn run(&self) -> &RunData {
+        match self {
+            Current::Searched(s) => &s.run().data,
+            Current::Fitted(f) => &f.2,
+        }
+    }
+
+    fn part_run(&self) -> PartRun {
+        match self {
+            Current::Searched(s) => s.run().clone(),
+            Current::Fitted(f) => PartRun::whole(f.2.clone()),
+        }
+    }
+
+    fn linearization(&self) -> &Linearization {
+        match self {
+            Current::Searched(s) => s.linearization(),
+            Current::Fitted(f) => &f.3,
+        }
+    }
+
+    /// Concluded (the base search's held-out part simulated), where it was not yet.
+    fn concluded(
+        self,
+        setup: &ModelSetup,
+        fit: &FitSamples,
+        progress: &mut impl FnMut(&str),
+    ) -> Result<Fitted, CompareError> {
+        match self {
+            Current::Searched(s) => {
+                progress("auto: the base fit's held-out part");
+                s.conclude(setup, fit, None)
+            }
+            Current::Fitted(f) => Ok(*f),
+        }
+    }
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -164,13 +271,11 @@ fn objective(c: &Calibration) -> f64 {
     c.cost_final + c.prior_cost
 }
 
-/// A calibration's fit, overrides, run and last Jacobian.
-pub type Fitted = (Calibration, Vec<(String, f64)>, RunData, Linearization);
-
-/// The selection from the base calibration (`base`: its names; `base_fit`: what it gave).
+/// The selection from the base calibration (`base`: its names; `base_fit`: its search, not
+/// concluded: a kept trial makes its held-out part needless).
 pub fn select(
     setup: &ModelSetup,
-    base_fit: Fitted,
+    base_fit: Searched,
     base: &[String],
     fit: &FitSamples,
     mut progress: impl FnMut(&str),
@@ -186,13 +291,19 @@ pub fn select(
 > {
     let start = setup.simulations();
     progress("auto: diagnosis, one simulation per uncalibrated parameter");
-    let mut diagnosis =
-        crate::diagnosis::diagnose(setup, &base_fit.1, base, fit, &base_fit.2, true)?;
+    let mut diagnosis = crate::diagnosis::diagnose(
+        setup,
+        &base_fit.overrides(),
+        base,
+        fit,
+        &base_fit.run().data,
+        true,
+    )?;
     let mut leading_run = diagnosis.leading_run.take();
     let mut names = base.to_vec();
-    let mut current: Fitted = base_fit;
+    let mut current = Current::Searched(Box::new(base_fit));
     let mut steps = Vec::new();
-    let mut costs = vec![objective(&current.0)];
+    let mut costs = vec![current.objective()];
     for cand in diagnosis
         .parameters
         .iter()
@@ -201,11 +312,12 @@ pub fn select(
         if names.len() - base.len() >= MAX_SELECTED {
             break;
         }
-        let cal = &current.0;
-        let n = cal.residuals as f64;
-        let p = (2 * cal.pairs.len() + names.len()) as f64;
-        let before = objective(cal);
-        let s2 = (2.0 * cal.cost_final / (n - p)).max(1.0);
+        let (residuals, cost_final, effective_samples) = current.fit_figures();
+        let pairs = current.pair_offsets();
+        let n = residuals as f64;
+        let p = (2 * pairs.len() + names.len()) as f64;
+        let before = current.objective();
+        let s2 = (2.0 * cost_final / (n - p)).max(1.0);
         let threshold_at = |n_eff: f64| 0.5 * s2 * (n / n_eff) * n_eff.ln();
         // What it adds beside the unknowns fitted now (the diagnosis's figure holds them
         // fixed, and was taken before the parameters chosen since).
@@ -215,12 +327,19 @@ pub fn select(
                 .table
                 .get(&cand.parameter)
                 .and_then(|q| q.prior_sigma());
-            let (info, pull) = prior_terms(cal);
-            let r = fit.fit_part_residuals(&current.2);
-            added_reduction(&current.3.fit, &r, &info, &pull, column, sigma)
+            let (info, pull) = current.prior_terms();
+            let r = fit.fit_part_residuals(current.run());
+            added_reduction(
+                &current.linearization().fit,
+                &r,
+                &info,
+                &pull,
+                column,
+                sigma,
+            )
         });
         let forecast = joint.unwrap_or(cand.cost_reduction * diagnosis.cost);
-        let guess = threshold_at(cal.effective_samples.max(1.0));
+        let guess = threshold_at(effective_samples.max(1.0));
         let sims_before = setup.simulations();
         if forecast < FORECAST_SKIP * guess {
             steps.push(SelectionStep {
@@ -230,7 +349,7 @@ pub fn select(
                 cost_before: before,
                 cost_after: None,
                 threshold: guess,
-                effective_samples: cal.effective_samples,
+                effective_samples,
                 accepted: false,
                 value: None,
                 sigma: None,
@@ -243,30 +362,18 @@ pub fn select(
         progress(&format!("auto: calibrating with {}", cand.parameter));
         let mut trial = names.clone();
         trial.push(cand.parameter.clone());
-        let pairs: Vec<(String, String, f64, f64)> = cal
-            .pairs
-            .iter()
-            .map(|q| {
-                (
-                    q.left.clone(),
-                    q.right.clone(),
-                    q.common_mm,
-                    q.difference_mm,
-                )
-            })
-            .collect();
         // It starts from the current fit's model, which is the run in hand (the new parameter
         // at its file value): not simulated again; of its Jacobian only the new parameter's
         // column is simulated, the others are the current fit's.
-        let next = calibrate(
+        let searched = search(
             setup,
             &pairs,
             &trial,
             fit,
-            Some(current.2.clone()),
-            &current.1,
+            Some(current.part_run()),
+            &current.overrides(),
             Some(crate::calibrate::Reuse {
-                linearization: &current.3,
+                linearization: current.linearization(),
                 // The diagnosis ran its leading candidate from the base fit: only the first
                 // trial starts where it did (a later one, from the parameters chosen since).
                 stepped: leading_run
@@ -278,6 +385,16 @@ pub fn select(
             }),
             &mut progress,
         )?;
+        // Its held-out columns are the base's where its Jacobian was never taken again: the
+        // base is concluded then (and is the answer should the trial not be kept).
+        if searched.needs_previous() {
+            current = Current::Fitted(Box::new(current.concluded(setup, fit, &mut progress)?));
+        }
+        let previous = match &current {
+            Current::Fitted(f) => Some(&f.3),
+            Current::Searched(_) => None,
+        };
+        let next = searched.conclude(setup, fit, previous)?;
         let after = objective(&next.0);
         let new = next
             .0
@@ -308,9 +425,9 @@ pub fn select(
         }
         names = trial;
         costs.push(after);
-        current = next;
+        current = Current::Fitted(Box::new(next));
     }
-    let (cal, values, run, _) = current;
+    let (cal, values, run, _) = current.concluded(setup, fit, &mut progress)?;
     let simulations = setup.simulations() - start;
     Ok((
         Selection {

@@ -185,12 +185,168 @@ fn radius_after_refusal(radius: f64, tried: f64, unmoved: bool) -> Option<f64> {
 }
 
 /// Jointly fits every pair's offsets (common part and difference) and the named model
-/// parameters to the fit samples, by re-simulating. The Jacobian is taken once, by finite
-/// differences in parallel (one simulation per difference and parameter; the common parts
-/// are exact and cost none), then reused while the step is iterated (chord method).
+/// parameters to the fit samples, by re-simulating ([`search`]), then takes the held-out rows
+/// and the covariance of the estimate ([`Searched::conclude`]).
+#[allow(clippy::too_many_arguments)]
+pub fn calibrate(
+    setup: &ModelSetup,
+    pairs: &[(String, String, f64, f64)],
+    names: &[String],
+    fit: &FitSamples,
+    first: Option<RunData>,
+    start_values: &[(String, f64)],
+    reuse: Option<Reuse<'_>>,
+    progress: impl FnMut(&str),
+) -> Result<Fitted, CompareError> {
+    let previous = reuse.as_ref().map(|r| r.linearization);
+    let first = first.map(PartRun::whole);
+    search(
+        setup,
+        pairs,
+        names,
+        fit,
+        first,
+        start_values,
+        reuse,
+        progress,
+    )?
+    .conclude(setup, fit, previous)
+}
+
+/// A calibration's fit, overrides, run and last Jacobian.
+pub type Fitted = (Calibration, Vec<(String, f64)>, RunData, Linearization);
+
+/// Where each unknown sits in the estimate and the Jacobian, and which sample is a row of the
+/// fit part or of the held-out part: what a calibration keeps from its start to its end.
+///
+/// The estimate is `[c_1..c_np, d_1..d_np, params...]`: each pair's common offset, each pair's
+/// difference, then each named parameter.
+pub(super) struct Layout {
+    pub(super) pair_names: Vec<(String, String)>,
+    pub(super) names: Vec<String>,
+    pub(super) np: usize,
+    pub(super) p: usize,
+    /// Each named parameter's value in the setup, where its prior is centred.
+    pub(super) initial_params: Vec<f64>,
+    /// Each unknown's prior sigma: none for the offsets, the vehicle file's for a parameter.
+    pub(super) prior: Vec<Option<f64>>,
+    pub(super) fit_rows: Vec<usize>,
+    pub(super) held_rows: Vec<usize>,
+    /// Each sample's row: in the held-out part's Jacobian (`true`) or the fit part's.
+    pub(super) slot: Vec<(bool, usize)>,
+    /// Each sample's unit position along the vehicle, and each pair's.
+    pub(super) row_at: Vec<Option<usize>>,
+    pub(super) pair_at: Vec<usize>,
+    /// The Jacobian's simulations: one per group of distant pairs' differences, one per named
+    /// parameter.
+    pub(super) runs: Vec<JacobianRun>,
+}
+
+impl Layout {
+    pub(super) fn overrides(&self, theta: &[f64]) -> Vec<(String, f64)> {
+        let np = self.np;
+        let mut o = Vec::new();
+        for (k, (l, r)) in self.pair_names.iter().enumerate() {
+            let (c, d) = (theta[k], theta[np + k]);
+            o.push((sensor_offset_key(l), c + d / 2.0));
+            o.push((sensor_offset_key(r), c - d / 2.0));
+        }
+        for (j, n) in self.names.iter().enumerate() {
+            o.push((n.clone(), theta[2 * np + j]));
+        }
+        o
+    }
+
+    fn step_of(&self, theta: &[f64], j: usize) -> f64 {
+        let at = 2 * self.np + j;
+        fd_step(&self.names[j], theta[at], self.prior[at])
+    }
+
+    /// A Jacobian simulation's change of every residual into its columns, on the rows of one
+    /// part (fit, or held out): a named parameter's, or each pair's difference within reach.
+    pub(super) fn fill_column(
+        &self,
+        jac: &mut DMatrix<f64>,
+        change: &[f64],
+        run: &JacobianRun,
+        theta: &[f64],
+        held: bool,
+    ) {
+        let np = self.np;
+        for (i, v) in change.iter().enumerate() {
+            let (h, row) = self.slot[i];
+            if h != held {
+                continue;
+            }
+            match run {
+                JacobianRun::Parameter(j) => jac[(row, 2 * np + j)] = v / self.step_of(theta, *j),
+                JacobianRun::Differences(g) => {
+                    let Some(x) = self.row_at[i] else { continue };
+                    if let Some(&k) = g
+                        .iter()
+                        .find(|&&k| self.pair_at[k].abs_diff(x) <= DIFFERENCE_REACH)
+                    {
+                        jac[(row, np + k)] = v / DIFFERENCE_STEP_MM;
+                    }
+                }
+            }
+        }
+    }
+
+    /// What a Jacobian simulation runs: the estimate with its group of differences or its
+    /// named parameter stepped.
+    fn stepped_overrides(&self, theta: &[f64], run: &JacobianRun) -> Vec<(String, f64)> {
+        let mut t = theta.to_vec();
+        match run {
+            JacobianRun::Differences(g) => {
+                g.iter().for_each(|&k| t[self.np + k] += DIFFERENCE_STEP_MM)
+            }
+            JacobianRun::Parameter(j) => t[2 * self.np + j] += self.step_of(theta, *j),
+        }
+        self.overrides(&t)
+    }
+}
+
+pub(super) fn rows(all: &[f64], which: &[usize]) -> Vec<f64> {
+    which.iter().map(|&i| all[i]).collect()
+}
+
+/// A calibration's search, finished: the estimate and its run so far, the last Jacobian on the
+/// fit rows, and what its held-out rows still need. [`Searched::conclude`] finishes the runs
+/// and gives the covariance; until then the estimate's fit-part figures (cost, effective
+/// samples) are known, so `--calibrate auto` concludes a fit only where it is kept or a later
+/// one needs its held-out columns.
+pub struct Searched {
+    pub(super) layout: Layout,
+    pub(super) theta: Vec<f64>,
+    /// The fit rows' residuals (noise units) at the estimate.
+    pub(super) r: Vec<f64>,
+    pub(super) run: PartRun,
+    pub(super) pending: HeldColumns,
+    pub(super) jac_held: DMatrix<f64>,
+    /// The last Jacobian (its fit rows); its held-out rows are filled by the conclusion.
+    pub(super) linearization: Linearization,
+    pub(super) map_prior: MapPrior,
+    /// The data's own information, the prior left out (for the covariance and each unknown's
+    /// effective sample count).
+    pub(super) cov_unscaled: DMatrix<f64>,
+    pub(super) n_eff: Vec<f64>,
+    pub(super) converged: bool,
+    pub(super) iterations: usize,
+    pub(super) jacobians: usize,
+    pub(super) cost_initial: f64,
+    pub(super) simulations: usize,
+}
+
+/// [`calibrate`]'s search: the MAP estimate by Levenberg-Marquardt over re-simulations, each
+/// step and Jacobian simulation judged on the fit part alone (and paused at its end). The
+/// Jacobian is taken by finite differences in parallel (one simulation per difference group
+/// and parameter; the common parts are exact and cost none), then reused while the step is
+/// iterated (chord method).
 ///
 /// `first` is the model at the first estimate where the caller has it (validate's own
-/// simulation, its readings moved by each pair's common part); else it is simulated.
+/// simulation, its readings moved by each pair's common part; or the previous fit's run,
+/// paused or whole); else it is simulated.
 ///
 /// Each named parameter has its vehicle file's prior ([`guidance_model::vehicle::Param::prior_sigma`]),
 /// centred on the setup's value: the estimate is the MAP one, found by Levenberg-Marquardt
@@ -208,24 +364,25 @@ fn radius_after_refusal(radius: f64, tried: f64, unmoved: bool) -> Option<f64> {
 /// near this start (the selection's previous fit), and runs already simulated from this very
 /// start with one unknown stepped (the diagnosis's): the first Jacobian simulates only the
 /// columns it lacks. The search re-linearizes where its forecasts miss, as from any chord.
+/// Where the earlier fit is not concluded yet, the reused columns' held-out rows are its
+/// conclusion's ([`Searched::needs_previous`]).
 #[allow(clippy::too_many_arguments)]
-pub fn calibrate(
+pub fn search(
     setup: &ModelSetup,
     pairs: &[(String, String, f64, f64)],
     names: &[String],
     fit: &FitSamples,
-    first: Option<RunData>,
+    first: Option<PartRun>,
     start_values: &[(String, f64)],
     reuse: Option<Reuse<'_>>,
     mut progress: impl FnMut(&str),
-) -> Result<(Calibration, Vec<(String, f64)>, RunData, Linearization), CompareError> {
+) -> Result<Searched, CompareError> {
     let start = setup.simulations();
     let np = pairs.len();
     let initial_params: Vec<f64> = names
         .iter()
         .map(|n| setup.parameter(n))
         .collect::<Result<_, _>>()?;
-    // theta = [c_1..c_np, d_1..d_np, params...]
     let mut theta: Vec<f64> = pairs.iter().map(|p| p.2).collect();
     theta.extend(pairs.iter().map(|p| p.3));
     // Each named parameter from `start_values` where given (a previous fit), else its value in
@@ -239,45 +396,6 @@ pub fn calibrate(
     let p = theta.len();
     let mut centre = theta.clone();
     centre[2 * np..].copy_from_slice(&initial_params);
-    let overrides = |theta: &[f64]| -> Vec<(String, f64)> {
-        let mut o = Vec::new();
-        for (k, (l, r, _, _)) in pairs.iter().enumerate() {
-            let (c, d) = (theta[k], theta[np + k]);
-            o.push((sensor_offset_key(l), c + d / 2.0));
-            o.push((sensor_offset_key(r), c - d / 2.0));
-        }
-        for (j, n) in names.iter().enumerate() {
-            o.push((n.clone(), theta[2 * np + j]));
-        }
-        o
-    };
-    progress("calibration: model at the first estimate");
-    let fit_rows: Vec<usize> = (0..fit.samples.len())
-        .filter(|&i| !fit.samples[i].held_out)
-        .collect();
-    let held_rows: Vec<usize> = (0..fit.samples.len())
-        .filter(|&i| fit.samples[i].held_out)
-        .collect();
-    let rows =
-        |all: &[f64], which: &[usize]| -> Vec<f64> { which.iter().map(|&i| all[i]).collect() };
-    let first = match first {
-        Some(run) => run,
-        None => setup.simulate(&overrides(&theta))?,
-    };
-    let mut r_all = fit.residuals(&first);
-    // The steps' runs, and the Jacobian's where the run is short enough to keep them, stop
-    // at the fit part's end; the held-out part is simulated once the estimate is final.
-    let pause_at = fit.fit_end_s(&first).filter(|t| *t < setup.speed.t_end());
-    let pause_jacobian = pause_at.filter(|_| setup.keeps_paused_runs());
-    let mut run = PartRun::whole(first);
-    let mut r = rows(&r_all, &fit_rows);
-    let n = r.len();
-    if n <= p {
-        return Err(CompareError::Data(format!(
-            "calibration has {n} residuals for {p} unknowns: too little overlap between the fit window and the model"
-        )));
-    }
-    let cost_initial = huber_cost(&r);
     // The prior of each unknown: none for the sensor offsets, the vehicle file's for each named
     // parameter, centred on its value in the setup.
     let prior: Vec<Option<f64>> = (0..p)
@@ -288,22 +406,12 @@ pub fn calibrate(
                 .and_then(|q| q.prior_sigma())
         })
         .collect();
-    let map_prior = MapPrior {
-        sigma: prior.clone(),
-        centre,
-    };
     // Difference columns by groups of distant pairs, then one column per named parameter.
     let positions = unit_positions(&setup.vehicle);
     let pair_at: Vec<usize> = pairs
         .iter()
         .map(|p| positions.get(p.0.as_str()).copied().unwrap_or(0))
         .collect();
-    let row_at: Vec<Option<usize>> = fit
-        .samples
-        .iter()
-        .map(|f| positions.get(&*f.unit).copied())
-        .collect();
-    // One simulation per group of distant pairs' differences, one per named parameter.
     let mut runs: Vec<JacobianRun> = difference_groups(&pair_at)
         .into_iter()
         .map(JacobianRun::Differences)
@@ -322,8 +430,60 @@ pub fn calibrate(
             })
             .collect()
     };
-    let pair_names: Vec<(String, String)> =
-        pairs.iter().map(|q| (q.0.clone(), q.1.clone())).collect();
+    let layout = Layout {
+        pair_names: pairs.iter().map(|q| (q.0.clone(), q.1.clone())).collect(),
+        names: names.to_vec(),
+        np,
+        p,
+        initial_params,
+        prior,
+        fit_rows: (0..fit.samples.len())
+            .filter(|&i| !fit.samples[i].held_out)
+            .collect(),
+        held_rows: (0..fit.samples.len())
+            .filter(|&i| fit.samples[i].held_out)
+            .collect(),
+        slot,
+        row_at: fit
+            .samples
+            .iter()
+            .map(|f| positions.get(&*f.unit).copied())
+            .collect(),
+        pair_at,
+        runs,
+    };
+    let Layout {
+        fit_rows,
+        held_rows,
+        prior,
+        runs,
+        ..
+    } = &layout;
+    progress("calibration: model at the first estimate");
+    let first = match first {
+        Some(run) => run,
+        None => PartRun::whole(setup.simulate(&layout.overrides(&theta))?),
+    };
+    let mut r_all = fit.residuals(&first.data);
+    // The steps' runs, and the Jacobian's where the run is short enough to keep them, stop
+    // at the fit part's end; the held-out part is simulated once the estimate is final.
+    let pause_at = fit
+        .fit_end_s(&first.data)
+        .filter(|t| *t < setup.speed.t_end());
+    let pause_jacobian = pause_at.filter(|_| setup.keeps_paused_runs());
+    let mut run = first;
+    let mut r = rows(&r_all, fit_rows);
+    let n = r.len();
+    if n <= p {
+        return Err(CompareError::Data(format!(
+            "calibration has {n} residuals for {p} unknowns: too little overlap between the fit window and the model"
+        )));
+    }
+    let cost_initial = huber_cost(&r);
+    let map_prior = MapPrior {
+        sigma: prior.clone(),
+        centre,
+    };
     // Which earlier column, if any, stands for each of this layout's (by pair and name).
     let (reuse, stepped) = match reuse {
         Some(r) => (Some(r.linearization), r.stepped),
@@ -331,11 +491,11 @@ pub fn calibrate(
     };
     let reused_column = |col: usize| -> Option<usize> {
         let old = reuse?;
-        if old.fit.nrows() != fit_rows.len() || old.held.nrows() != held_rows.len() {
+        if old.fit.nrows() != fit_rows.len() || old.held_rows != held_rows.len() {
             return None;
         }
         if col < 2 * np {
-            (old.pairs == pair_names).then_some(col)
+            (old.pairs == layout.pair_names).then_some(col)
         } else {
             let at = old.names.iter().position(|n| *n == names[col - 2 * np])?;
             Some(2 * old.pairs.len() + at)
@@ -346,47 +506,12 @@ pub fn calibrate(
         JacobianRun::Differences(_) => reused_column(np).is_some(),
         JacobianRun::Parameter(j) => reused_column(2 * np + j).is_some(),
     };
-    let step_of =
-        |theta: &[f64], j: usize| fd_step(&names[j], theta[2 * np + j], prior[2 * np + j]);
-    // A Jacobian simulation's change of every residual (the rows of one part, fit or held
-    // out) into its columns: a named parameter's, or each pair's difference within reach.
-    let fill_column =
-        |jac: &mut DMatrix<f64>, change: &[f64], run: &JacobianRun, theta: &[f64], held: bool| {
-            for (i, v) in change.iter().enumerate() {
-                let (h, row) = slot[i];
-                if h != held {
-                    continue;
-                }
-                match run {
-                    JacobianRun::Parameter(j) => jac[(row, 2 * np + j)] = v / step_of(theta, *j),
-                    JacobianRun::Differences(g) => {
-                        let Some(x) = row_at[i] else { continue };
-                        if let Some(&k) = g
-                            .iter()
-                            .find(|&&k| pair_at[k].abs_diff(x) <= DIFFERENCE_REACH)
-                        {
-                            jac[(row, np + k)] = v / DIFFERENCE_STEP_MM;
-                        }
-                    }
-                }
-            }
-        };
-    // What a Jacobian simulation runs: the estimate with its group of differences or its
-    // named parameter stepped.
-    let stepped_overrides = |theta: &[f64], run: &JacobianRun| {
-        let mut t = theta.to_vec();
-        match run {
-            JacobianRun::Differences(g) => g.iter().for_each(|&k| t[np + k] += DIFFERENCE_STEP_MM),
-            JacobianRun::Parameter(j) => t[2 * np + j] += step_of(theta, *j),
-        }
-        overrides(&t)
-    };
     // Runs handed in that are one of the first Jacobian's simulations, bit for bit.
     let handed: Vec<Option<PartRun>> = {
         let mut stepped = stepped;
         runs.iter()
             .map(|run| {
-                let o = stepped_overrides(&theta, run);
+                let o = layout.stepped_overrides(&theta, run);
                 let at = stepped.iter().position(|(so, _)| same_overrides(so, &o))?;
                 Some(stepped.swap_remove(at).1)
             })
@@ -399,11 +524,15 @@ pub fn calibrate(
      -> Result<(DMatrix<f64>, DMatrix<f64>, HeldColumns), CompareError> {
         let mut jac_fit = DMatrix::<f64>::zeros(fit_rows.len(), p);
         let mut jac_held = DMatrix::<f64>::zeros(held_rows.len(), p);
+        let mut previous = Vec::new();
         if let Some(old) = reuse.filter(|_| reuse_columns) {
             for col in np..p {
                 if let Some(c) = reused_column(col) {
                     jac_fit.set_column(col, &old.fit.column(c));
-                    jac_held.set_column(col, &old.held.column(c));
+                    match &old.held {
+                        Some(held) => jac_held.set_column(col, &held.column(c)),
+                        None => previous.push((col, c)),
+                    }
                 }
             }
         }
@@ -414,7 +543,7 @@ pub fn calibrate(
         for (k, (l, rr, _, _)) in pairs.iter().enumerate() {
             for (i, f) in fit.samples.iter().enumerate() {
                 if f.is_gap && (*f.unit == **l || *f.unit == **rr) {
-                    match slot[i] {
+                    match layout.slot[i] {
                         (false, row) => jac_fit[(row, k)] = -1.0 / f.scale,
                         (true, row) => jac_held[(row, k)] = -1.0 / f.scale,
                     }
@@ -423,26 +552,28 @@ pub fn calibrate(
         }
         // A whole run is dropped as soon as its residuals are taken (a one-hour run's Jacobian
         // is nine runs of ~70 MB); a paused one is kept to be finished.
-        let parts: Vec<Result<(Vec<f64>, Option<PartRun>), CompareError>> =
-            todo.par_iter()
-                .map(|&k| {
-                    let given = reuse_columns
-                        .then(|| handed.lock().expect("not poisoned")[k].take())
-                        .flatten();
-                    let part = match given {
-                        Some(part) => part,
-                        None => setup
-                            .simulate_part(&stepped_overrides(theta, &runs[k]), pause_jacobian)?,
-                    };
-                    let rj = fit.residuals(&part.data);
-                    Ok((rj, (!part.is_whole()).then_some(part)))
-                })
-                .collect();
+        let parts: Vec<Result<(Vec<f64>, Option<PartRun>), CompareError>> = todo
+            .par_iter()
+            .map(|&k| {
+                let given = reuse_columns
+                    .then(|| handed.lock().expect("not poisoned")[k].take())
+                    .flatten();
+                let part = match given {
+                    Some(part) => part,
+                    None => setup.simulate_part(
+                        &layout.stepped_overrides(theta, &runs[k]),
+                        pause_jacobian,
+                    )?,
+                };
+                let rj = fit.residuals(&part.data);
+                Ok((rj, (!part.is_whole()).then_some(part)))
+            })
+            .collect();
         let mut columns = Vec::new();
         for (&k, part) in todo.iter().zip(parts) {
             let (rj, part) = part?;
             let change: Vec<f64> = rj.iter().zip(r_all).map(|(a, b)| a - b).collect();
-            fill_column(&mut jac_fit, &change, &runs[k], theta, false);
+            layout.fill_column(&mut jac_fit, &change, &runs[k], theta, false);
             // The held-out rows once the estimate is final (the run's end, and the base's).
             columns.push((k, part.map_or(Held::Residuals(rj), Held::Run)));
         }
@@ -453,6 +584,7 @@ pub fn calibrate(
                 theta: theta.to_vec(),
                 base: Held::Current,
                 columns,
+                previous,
             },
         ))
     };
@@ -589,18 +721,18 @@ pub fn calibrate(
             _ => match if_refused() {
                 Some(next) => {
                     let (run, run_next) = rayon::join(
-                        || setup.simulate_part(&overrides(&cand), pause_at).ok(),
-                        || setup.simulate_part(&overrides(&next), pause_at).ok(),
+                        || setup.simulate_part(&layout.overrides(&cand), pause_at).ok(),
+                        || setup.simulate_part(&layout.overrides(&next), pause_at).ok(),
                     );
                     speculated = Some((next, run_next));
                     run
                 }
-                None => setup.simulate_part(&overrides(&cand), pause_at).ok(),
+                None => setup.simulate_part(&layout.overrides(&cand), pause_at).ok(),
             },
         };
         let tried = run_of_cand.map(|run_c| {
             let r_all_c = fit.residuals(&run_c.data);
-            let r_c = rows(&r_all_c, &fit_rows);
+            let r_c = rows(&r_all_c, fit_rows);
             (run_c, r_all_c, r_c)
         });
         let gain = tried.as_ref().map_or(f64::NEG_INFINITY, |(_, _, r_c)| {
@@ -676,62 +808,9 @@ pub fn calibrate(
             }
         }
     }
-    // The estimate is final: the rest of its run and of the last Jacobian's runs (the
-    // held-out rows), all at once.
-    let HeldColumns {
-        theta: jac_theta,
-        base,
-        columns,
-    } = pending;
-    let mut to_finish = Vec::new();
-    let mut at = |h: Held| match h {
-        Held::Run(part) => {
-            to_finish.push(part);
-            Held::Run(PartRun::whole(RunData::default()))
-        }
-        other => other,
-    };
-    let base = at(base);
-    let columns: Vec<(usize, Held)> = columns.into_iter().map(|(k, h)| (k, at(h))).collect();
-    // The others' residuals only: their runs dropped as each is finished.
-    let (run, finished) = rayon::join(
-        || setup.finish(run),
-        || -> Vec<Result<Vec<f64>, CompareError>> {
-            to_finish
-                .into_par_iter()
-                .map(|p| Ok(fit.residuals(&setup.finish(p)?)))
-                .collect()
-        },
-    );
-    // A step is judged on the fit part: a model that fails only past it (not finite, too
-    // stiff) is found here, where a whole-run step would have been refused.
-    let run = run.map_err(|e| {
-        CompareError::Model(format!(
-            "calibration: the estimate's run fails past the fit part, which alone accepted it: {e}"
-        ))
-    })?;
-    let mut finished = finished.into_iter();
-    r_all = fit.residuals(&run);
-    debug_assert!(rows(&r_all, &fit_rows)
-        .iter()
-        .zip(&r)
-        .all(|(a, b)| a.to_bits() == b.to_bits()));
-    let mut residuals_of = |h: Held| -> Result<Vec<f64>, CompareError> {
-        Ok(match h {
-            Held::Current => r_all.clone(),
-            Held::Residuals(v) => v,
-            Held::Run(_) => finished.next().expect("a finished run")?,
-        })
-    };
-    let r_base = residuals_of(base)?;
-    for (k, h) in columns {
-        let rc = residuals_of(h)?;
-        let change: Vec<f64> = rc.iter().zip(&r_base).map(|(a, b)| a - b).collect();
-        fill_column(&mut jac_held, &change, &runs[k], &jac_theta, true);
-    }
     // The data's own information on the unknowns (the prior left out, but for a ridge a
     // millionth of it so that an unknown the run does not see stays finite): every variance
-    // term below is the data's; the prior joins them at the end.
+    // term of the conclusion is the data's; the prior joins them at the end.
     let ridge = MapPrior {
         sigma: prior.iter().map(|s| s.map(|s| s * 1e3)).collect(),
         centre: theta.clone(),
@@ -739,175 +818,137 @@ pub fn calibrate(
     let Some((_, cov_unscaled)) = irls_step_map(&jac, &r, &ridge, &theta, 0.0) else {
         return Err(singular());
     };
-    // Residuals of one unit and signal are correlated in time wherever the model misses
-    // smoothly (a slow bus samples smooth dynamics): the independent-sample covariance
-    // `s2 (J'WJ)^-1` then counts too many independent samples. The Newey-West form sums the
-    // score contributions over each series' correlation length.
-    let series: Vec<(&str, bool)> = fit_rows
+    let n_eff = effective_samples(&jac, &r, fit, fit_rows, &cov_unscaled);
+    let linearization = Linearization {
+        pairs: layout.pair_names.clone(),
+        names: layout.names.clone(),
+        fit: jac,
+        held: None,
+        held_rows: held_rows.len(),
+    };
+    Ok(Searched {
+        layout,
+        theta,
+        r,
+        run,
+        pending,
+        jac_held,
+        linearization,
+        map_prior,
+        cov_unscaled,
+        n_eff,
+        converged,
+        iterations,
+        jacobians,
+        cost_initial,
+        simulations: setup.simulations() - start,
+    })
+}
+
+/// Residuals of one unit and signal are correlated in time wherever the model misses smoothly
+/// (a slow bus samples smooth dynamics): the series each fit row belongs to, for the
+/// Newey-West form, which sums the score contributions over each series' correlation length.
+pub(super) fn fit_series<'a>(fit: &'a FitSamples, fit_rows: &[usize]) -> Vec<(&'a str, bool)> {
+    fit_rows
         .iter()
         .map(|&i| (&*fit.samples[i].unit, fit.samples[i].is_gap))
-        .collect();
-    let s2 = 2.0 * huber_cost(&r) / (n - p) as f64;
-    let iid = &cov_unscaled * s2;
-    let hac = hac_covariance(&jac, &r, &series, &cov_unscaled, n, p);
-    let mut cov = hac.clone();
-    // Model error: where the calibrated model still misses by more than the noise (residuals
-    // are in noise units, an exact model's mean square is 1), the unexplained part could be
-    // traded for a change of each unknown as large as that misfit over the unknown's own
-    // sensitivity on the samples it moves. It is added in quadrature: no correlation in time
-    // can show a bias that the whole run shares.
-    let model_var = model_error_variance(&jac, &r, p);
-    for (j, v) in model_var.iter().enumerate() {
-        cov[(j, j)] += v;
-    }
-    // Delete-one-block jackknife over the fit window cut in time into blocks (each block a
-    // stretch of line: straight, transition, arc): a model that misses differently along the
-    // line moves the estimate from block to block, which no single-block statistic shows.
-    // One linear step per deleted block from the final estimate; no new simulation.
-    if let Some(jack) = jackknife_variance(&jac, &r, &fit_rows, fit, JACKKNIFE_BLOCKS) {
-        widen_to(&mut cov, jack.into_iter());
-    }
-    // Never below the independent-sample figure (a short series can under-count).
-    widen_to(&mut cov, (0..p).map(|j| iid[(j, j)]));
-    // Where the calibrated model still misses the rows an unknown moves by more than their
-    // noise, the fit is inconsistent there and its sigma is scaled by the misfit ratio (the
-    // Birge ratio, the Particle Data Group's scale factor, taken per unknown on its own rows):
-    // a bias that the model error projects onto the unknown shows in no resampling.
-    let ratio = local_misfit_ratio(&jac, &r);
-    let scaled: Vec<f64> = (0..p)
-        .map(|j| cov[(j, j)] * ratio[j].max(1.0).powi(2))
-        .collect();
-    widen_to(&mut cov, scaled.into_iter());
-    // Split-half check: one linear step on the held-out part alone from the final estimate.
-    // The gap between the two halves' estimates sees what the covariance cannot (model misfit
-    // correlated in time); each sigma is widened to it, correlations kept.
-    let held = if held_rows.len() > p {
-        irls_step(&jac_held, &rows(&r_all, &held_rows)).map(|(d, _)| d)
-    } else {
-        None
-    };
-    if let Some(dh) = &held {
-        let widen: Vec<f64> = (0..p)
-            .map(|j| {
-                let stat = cov[(j, j)].max(0.0).sqrt();
-                let split = dh[j].abs() / std::f64::consts::SQRT_2;
-                if stat > 0.0 {
-                    (split / stat).max(1.0)
-                } else {
-                    1.0
-                }
-            })
-            .collect();
-        for a in 0..p {
-            for b in 0..p {
-                cov[(a, b)] *= widen[a] * widen[b];
-            }
-        }
-    }
-    // Each unknown's effective sample count, as its Newey-West and independent-sample variances
-    // have it (correlated residuals count as fewer samples): `n iid / hac`, within 1..n.
-    let n_eff: Vec<f64> = (0..p)
+        .collect()
+}
+
+/// Each unknown's effective sample count, as its Newey-West and independent-sample variances
+/// have it (correlated residuals count as fewer samples): `n iid / hac`, within 1..n.
+fn effective_samples(
+    jac: &DMatrix<f64>,
+    r: &[f64],
+    fit: &FitSamples,
+    fit_rows: &[usize],
+    cov_unscaled: &DMatrix<f64>,
+) -> Vec<f64> {
+    let (n, p) = jac.shape();
+    let s2 = 2.0 * huber_cost(r) / (n - p) as f64;
+    let hac = hac_covariance(jac, r, &fit_series(fit, fit_rows), cov_unscaled, n, p);
+    (0..p)
         .map(|j| {
-            let (a, b) = (iid[(j, j)], hac[(j, j)]);
+            let (a, b) = (cov_unscaled[(j, j)] * s2, hac[(j, j)]);
             if a > 0.0 && b > 0.0 {
                 (n as f64 * a / b).clamp(1.0, n as f64)
             } else {
                 n as f64
             }
         })
-        .collect();
-    let data_sigma: Vec<f64> = (0..p).map(|j| cov[(j, j)].max(0.0).sqrt()).collect();
-    // The posterior: the data's information (the inverse of the covariance above, every
-    // widening in it) plus each prior's, 1 / sigma^2, on the named parameters.
-    if prior.iter().any(Option::is_some) {
-        if let Some(mut info) = cov.clone().try_inverse() {
-            for (j, s) in prior.iter().enumerate() {
-                if let Some(s) = s {
-                    info[(j, j)] += 1.0 / (s * s);
-                }
-            }
-            if let Some(post) = info.try_inverse() {
-                if (0..p).all(|j| post[(j, j)].is_finite() && post[(j, j)] > 0.0) {
-                    cov = post;
-                }
-            }
-        }
+        .collect()
+}
+
+impl Searched {
+    /// The MAP objective at the estimate: the fit rows' robust cost plus the priors' terms.
+    pub fn objective(&self) -> f64 {
+        huber_cost(&self.r) + self.map_prior.quadratic(&self.theta)
     }
-    let held_value = |j: usize| held.as_ref().map(|d| theta[j] + d[j]);
-    let sd = |j: usize| cov[(j, j)].max(0.0).sqrt();
-    let pair_offsets = pairs
-        .iter()
-        .enumerate()
-        .map(|(k, (l, rr, _, _))| {
-            let (c, d) = (k, np + k);
-            let side = |sign: f64| {
-                (cov[(c, c)] + 0.25 * cov[(d, d)] + sign * cov[(c, d)])
-                    .max(0.0)
-                    .sqrt()
-            };
-            PairOffsets {
-                left: l.clone(),
-                right: rr.clone(),
-                common_mm: theta[c],
-                common_sigma_mm: sd(c),
-                difference_mm: theta[d],
-                difference_sigma_mm: sd(d),
-                left_sigma_mm: side(1.0),
-                right_sigma_mm: side(-1.0),
-                held_out_common_mm: held_value(c),
-                held_out_difference_mm: held_value(d),
-            }
-        })
-        .collect();
-    let parameters = names
-        .iter()
-        .enumerate()
-        .map(|(j, name)| CalibratedParameter {
-            name: name.clone(),
-            initial: initial_params[j],
-            value: theta[2 * np + j],
-            sigma: sd(2 * np + j),
-            held_out_value: held_value(2 * np + j),
-            prior_sigma: prior[2 * np + j],
-            data_sigma: Some(data_sigma[2 * np + j]),
-            identified: identified(
-                theta[2 * np + j],
-                sd(2 * np + j),
-                prior[2 * np + j],
-                setup
-                    .vehicle
-                    .table
-                    .get(name)
-                    .is_some_and(|q| q.sigma.is_none()),
-            ),
-            effective_samples: Some(n_eff[2 * np + j]),
-        })
-        .collect();
-    Ok((
-        Calibration {
-            parameters,
-            pairs: pair_offsets,
-            iterations,
-            simulations: setup.simulations() - start,
-            converged,
-            cost_initial,
-            cost_final: huber_cost(&r),
-            prior_cost: map_prior.quadratic(&theta),
-            effective_samples: n_eff.iter().copied().fold(n as f64, f64::min),
-            jacobians,
-            residuals: n,
-            held_out_residuals: held_rows.len(),
-            sample_stride: fit.stride,
-        },
-        overrides(&theta),
-        run,
-        Linearization {
-            pairs: pair_names,
-            names: names.to_vec(),
-            fit: jac,
-            held: jac_held,
-        },
-    ))
+
+    pub fn cost_final(&self) -> f64 {
+        huber_cost(&self.r)
+    }
+
+    /// The fit rows.
+    pub fn residuals(&self) -> usize {
+        self.r.len()
+    }
+
+    /// The least effective sample count of any unknown.
+    pub fn effective_samples(&self) -> f64 {
+        let n = self.r.len() as f64;
+        self.n_eff.iter().copied().fold(n, f64::min)
+    }
+
+    /// Each pair's names, common offset and difference at the estimate.
+    pub fn pair_offsets(&self) -> Vec<(String, String, f64, f64)> {
+        let np = self.layout.np;
+        self.layout
+            .pair_names
+            .iter()
+            .enumerate()
+            .map(|(k, (l, r))| (l.clone(), r.clone(), self.theta[k], self.theta[np + k]))
+            .collect()
+    }
+
+    /// Each named parameter: its name, its prior's centre, its estimate and its prior sigma.
+    pub fn parameters(&self) -> Vec<(&str, f64, f64, Option<f64>)> {
+        let np = self.layout.np;
+        self.layout
+            .names
+            .iter()
+            .enumerate()
+            .map(|(j, n)| {
+                let at = 2 * np + j;
+                (
+                    n.as_str(),
+                    self.layout.initial_params[j],
+                    self.theta[at],
+                    self.layout.prior[at],
+                )
+            })
+            .collect()
+    }
+
+    pub fn overrides(&self) -> Vec<(String, f64)> {
+        self.layout.overrides(&self.theta)
+    }
+
+    /// The estimate's run: to the fit part's end where the search paused it.
+    pub fn run(&self) -> &PartRun {
+        &self.run
+    }
+
+    /// The last Jacobian: its fit rows (its held-out rows once concluded).
+    pub fn linearization(&self) -> &Linearization {
+        &self.linearization
+    }
+
+    /// Whether the conclusion needs the earlier fit's held-out columns: its last Jacobian is
+    /// still the first, with columns of an earlier fit that was not concluded yet.
+    pub fn needs_previous(&self) -> bool {
+        !self.pending.previous.is_empty()
+    }
 }
 
 /// What a calibration may take from the one before it on the same samples.
@@ -930,7 +971,7 @@ fn same_overrides(a: &[(String, f64)], b: &[(String, f64)]) -> bool {
 }
 
 /// Where a Jacobian's held-out rows will come from, once the estimate is final.
-enum Held {
+pub(super) enum Held {
     /// The calibration's current run (the Jacobian's base while no step has been taken since).
     Current,
     /// A whole run's residuals.
@@ -941,10 +982,13 @@ enum Held {
 
 /// The last Jacobian's held-out columns still to fill: its estimate, its base run and each
 /// simulated column's run (reused columns came with theirs).
-struct HeldColumns {
-    theta: Vec<f64>,
-    base: Held,
-    columns: Vec<(usize, Held)>,
+pub(super) struct HeldColumns {
+    pub(super) theta: Vec<f64>,
+    pub(super) base: Held,
+    pub(super) columns: Vec<(usize, Held)>,
+    /// Columns (here, in the earlier fit's Jacobian) reused from an earlier fit that was not
+    /// concluded yet: their held-out rows are its conclusion's.
+    pub(super) previous: Vec<(usize, usize)>,
 }
 
 /// A calibration's last Jacobian (fit and held-out rows) and its column layout: the pairs'
@@ -953,5 +997,7 @@ pub struct Linearization {
     pub(super) pairs: Vec<(String, String)>,
     pub(super) names: Vec<String>,
     pub(super) fit: DMatrix<f64>,
-    pub(super) held: DMatrix<f64>,
+    /// The held-out rows: `None` until its calibration is concluded.
+    pub(super) held: Option<DMatrix<f64>>,
+    pub(super) held_rows: usize,
 }
