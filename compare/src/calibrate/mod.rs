@@ -7,6 +7,7 @@
 
 mod conclusion;
 mod jacobian;
+mod normal;
 mod part_run;
 pub mod selection;
 mod setup;

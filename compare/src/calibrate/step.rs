@@ -1,6 +1,7 @@
 //! The Huber IRLS step, the MAP objective with the priors, and `calibrate`: Levenberg-Marquardt
 //! with a trust region in prior widths over re-simulations.
 
+use super::normal::weighted_normal;
 use super::*;
 use crate::run_data::RunData;
 use crate::CompareError;
@@ -32,11 +33,8 @@ pub(crate) fn huber_weight(x: f64) -> f64 {
     }
 }
 
-/// Iteratively reweighted least squares step for r + J delta under Huber's loss.
-///
-/// Most rows keep weight 1 (a residual within `HUBER_K` noise units), so `J'WJ` is `J'J` less
-/// the down-weighted rows' share, `(1 - w_i) J_i' J_i`: one full product per call instead of one
-/// per iteration.
+/// Iteratively reweighted least squares step for r + J delta under Huber's loss (the normal
+/// equations of each iteration from [`weighted_normal`]).
 pub(super) fn irls_step(jac: &DMatrix<f64>, r: &[f64]) -> Option<(DVector<f64>, DMatrix<f64>)> {
     let none = MapPrior {
         sigma: vec![None; jac.ncols()],
@@ -44,6 +42,10 @@ pub(super) fn irls_step(jac: &DMatrix<f64>, r: &[f64]) -> Option<(DVector<f64>, 
     };
     irls_step_map(jac, r, &none, &vec![0.0; jac.ncols()], 0.0)
 }
+
+/// The IRLS iteration stops once the step moves by less than this share of each unknown's
+/// standard error.
+const IRLS_TOLERANCE: f64 = 1e-3;
 
 /// Each unknown's Gaussian prior (one sigma, `None`: flat) about its centre: the MAP
 /// objective is the robust cost plus `0.5 ((theta - centre) / sigma)^2` per prior, the prior as
@@ -80,7 +82,7 @@ pub(super) fn irls_step_map(
     theta: &[f64],
     lambda: f64,
 ) -> Option<(DVector<f64>, DMatrix<f64>)> {
-    let (n, p) = jac.shape();
+    let p = jac.ncols();
     let info: Vec<f64> = prior
         .sigma
         .iter()
@@ -106,47 +108,18 @@ pub(super) fn irls_step_map(
     let mut delta = DVector::zeros(p);
     let mut inv = DMatrix::zeros(p, p);
     let rv = DVector::from_column_slice(r);
-    let jtj_all = jac.tr_mul(jac);
-    let jtr_all = jac.tr_mul(&rv);
     for _ in 0..10 {
         let pred = &rv + jac * &delta;
-        let light: Vec<(usize, f64)> = pred
-            .iter()
-            .enumerate()
-            .map(|(i, x)| (i, 1.0 - huber_weight(*x)))
-            .filter(|&(_, c)| c > 0.0)
-            .collect();
-        let (jtj, jtr) = if light.len() * 4 <= n {
-            let (mut jtj, mut jtr) = (jtj_all.clone(), jtr_all.clone());
-            for &(i, c) in &light {
-                let row = jac.row(i);
-                for a in 0..p {
-                    let ca = c * row[a];
-                    if ca == 0.0 {
-                        continue;
-                    }
-                    jtr[a] -= ca * r[i];
-                    for b in 0..p {
-                        jtj[(a, b)] -= ca * row[b];
-                    }
-                }
-            }
-            finish(jtj, jtr)
-        } else {
-            // Mostly down-weighted: rows scaled by sqrt(w), whole-matrix products.
-            let sw: Vec<f64> = pred.iter().map(|x| huber_weight(*x).sqrt()).collect();
-            let mut jw = jac.clone();
-            for (mut to, from) in jw.column_iter_mut().zip(jac.column_iter()) {
-                for ((t, f), w) in to.iter_mut().zip(from.iter()).zip(&sw) {
-                    *t = f * w;
-                }
-            }
-            let rw = DVector::from_iterator(n, r.iter().zip(&sw).map(|(a, w)| a * w));
-            finish(jw.tr_mul(&jw), jw.tr_mul(&rw))
-        };
+        let w: Vec<f64> = pred.iter().map(|x| huber_weight(*x)).collect();
+        let (jtj, jtr) = weighted_normal(jac, &w, r);
+        let (jtj, jtr) = finish(jtj, jtr);
         inv = jtj.try_inverse()?;
         let next = -(&inv * jtr);
-        let done = (&next - &delta).amax() < 1e-9;
+        // Converged once no unknown's step moves by more than a thousandth of its own
+        // standard error (in noise units): Huber's weights k/|r| vary smoothly with the step,
+        // so the iteration converges linearly and never to the last bit.
+        let done = (0..p)
+            .all(|j| (next[j] - delta[j]).abs() <= IRLS_TOLERANCE * inv[(j, j)].max(0.0).sqrt());
         delta = next;
         if done {
             break;
