@@ -153,6 +153,11 @@ mod tests {
                 "{n}x{p}"
             );
             assert_eq!(jtj, jtj.transpose(), "symmetric");
+            // The AVX2 build (where this CPU runs it) and the portable one: the same bits.
+            let (pj, pr) = weighted_normal_portable(&jac, &w, &r);
+            let bits = |m: &[f64]| m.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(pj.as_slice()), bits(jtj.as_slice()), "{n}x{p}");
+            assert_eq!(bits(pr.as_slice()), bits(jtr.as_slice()), "{n}x{p}");
         }
     }
 }
