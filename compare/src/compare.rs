@@ -262,7 +262,8 @@ fn lag_differs(lag: &LagEstimate, unit: &str) -> bool {
 }
 
 /// The comparison, stage by stage: [`select_units`], [`check_overlap`], the first lag,
-/// [`first_pair_offsets`], [`fit_samples`], [`crate::calibrate::calibrate`] (and `--diagnose`), the lag again,
+/// [`first_pair_offsets`], [`fit_samples`], the calibration ([`crate::calibrate::search`], then
+/// the selection or [`crate::calibrate::Searched::conclude`]; and `--diagnose`), the lag again,
 /// [`score_unit`] for each unit, [`verdict`].
 pub fn compare(
     measured: &RunData,

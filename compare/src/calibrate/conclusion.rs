@@ -1,6 +1,8 @@
 //! A calibration's conclusion, once its search is over: the held-out part of the estimate's
 //! run and of its last Jacobian's runs, simulated in one parallel round, then the covariance
-//! of the estimate (the data's variance terms, `uncertainty.rs`, joined with the priors).
+//! of the estimate (the data's variance terms, `uncertainty.rs`, joined with the priors; the
+//! data's information matrix and the effective samples, which need the fit rows only, are the
+//! search's).
 
 use super::*;
 use crate::run_data::RunData;

@@ -10,11 +10,21 @@ use crate::CompareError;
 use guidance_model::{PausedRun, Streamed, Vehicle};
 
 /// A simulated run, whole or paused after the first sample at or past the instant asked.
+/// Clones share the rest: the first to be finished simulates it, the others take its run (the
+/// selection's trial starts from a clone of the fit before it, which may be finished too).
 #[derive(Clone, Debug)]
 pub struct PartRun {
     /// Its samples so far (all of them where whole).
     pub data: RunData,
-    rest: Option<(Vehicle, PausedRun)>,
+    rest: Option<std::sync::Arc<Rest>>,
+}
+
+/// What a paused run needs to go on, and the whole run once one of its clones has.
+#[derive(Debug)]
+struct Rest {
+    vehicle: Vehicle,
+    paused: PausedRun,
+    whole: std::sync::OnceLock<Result<RunData, String>>,
 }
 
 impl PartRun {
@@ -31,6 +41,9 @@ impl PartRun {
 /// their ends are needed, and whose diagnosis keeps its leading candidate's: 20 minutes at
 /// 50 Hz, about 12 MB of traces a run. A longer run's Jacobian runs whole, and the diagnosis
 /// keeps none.
+/// `--calibrate auto` keeps the base fit's paused runs (its estimate's and its last
+/// Jacobian's) through the diagnosis and the first trial, which keeps its own beside them:
+/// two sets at most, about 20 runs of half that size at the limit.
 const PAUSED_RUNS_MAX_SAMPLES: usize = 60_000;
 
 impl ModelSetup {
@@ -74,32 +87,47 @@ impl ModelSetup {
                 data.extremes = Some(p.extremes());
                 PartRun {
                     data,
-                    rest: Some((v, p)),
+                    rest: Some(std::sync::Arc::new(Rest {
+                        vehicle: v,
+                        paused: p,
+                        whole: Default::default(),
+                    })),
                 }
             }
         })
     }
 
     /// The whole run: a paused one simulated on to the end (not counted as a simulation of
-    /// its own: it is the rest of one).
+    /// its own: it is the rest of one), once for all its clones.
     pub fn finish(&self, part: PartRun) -> Result<RunData, CompareError> {
-        let Some((v, paused)) = part.rest else {
+        let Some(rest) = part.rest else {
             return Ok(part.data);
         };
-        let mut traces = SimTraces::continuing(&v, part.data, self.expected_samples());
-        let run = guidance_model::resume_streamed(
-            &v,
-            &self.line,
-            &self.speed,
-            &self.config,
-            paused,
-            |_| {},
-            |s| traces.push(&s),
-        )
-        .map_err(|e| CompareError::Model(e.to_string()))?;
-        let mut data = traces.finish();
-        data.extremes = Some(run.extremes);
-        Ok(data)
+        let mut data = Some(part.data);
+        rest.whole.get_or_init(|| {
+            let v = &rest.vehicle;
+            let so_far = data.take().expect("taken once");
+            let mut traces = SimTraces::continuing(v, so_far, self.expected_samples());
+            let run = guidance_model::resume_streamed(
+                v,
+                &self.line,
+                &self.speed,
+                &self.config,
+                rest.paused.clone(),
+                |_| {},
+                |s| traces.push(&s),
+            )
+            .map_err(|e| e.to_string())?;
+            let mut data = traces.finish();
+            data.extremes = Some(run.extremes);
+            Ok(data)
+        });
+        // The last holder takes the run; the others a copy.
+        let whole = match std::sync::Arc::try_unwrap(rest) {
+            Ok(rest) => rest.whole.into_inner().expect("initialised"),
+            Err(rest) => rest.whole.get().expect("initialised").clone(),
+        };
+        whole.map_err(CompareError::Model)
     }
 }
 
@@ -147,6 +175,15 @@ mod tests {
         );
         // Two simulations counted: the part's rest is not one of its own.
         assert_eq!(setup.simulations(), 2);
+        // Clones share the rest: the second finished takes the first's run.
+        let part = setup.simulate_part(&o, Some(4.31)).unwrap();
+        let copy = part.clone();
+        let first = setup.finish(part).unwrap();
+        let rest = copy.rest.clone().expect("paused");
+        assert!(rest.whole.get().is_some(), "finished once, for both");
+        let second = setup.finish(copy).unwrap();
+        assert_eq!(format!("{:?}", first.units), format!("{:?}", whole.units));
+        assert_eq!(format!("{:?}", second.units), format!("{:?}", whole.units));
         // Past the run's end there is no pause.
         assert!(setup.simulate_part(&o, Some(10.0)).unwrap().is_whole());
     }

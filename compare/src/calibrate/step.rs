@@ -1,5 +1,6 @@
-//! The Huber IRLS step, the MAP objective with the priors, and `calibrate`: Levenberg-Marquardt
-//! with a trust region in prior widths over re-simulations.
+//! The Huber IRLS step, the MAP objective with the priors, and `search`: Levenberg-Marquardt
+//! with a trust region in prior widths over re-simulations (`calibrate` is `search` then
+//! `Searched::conclude`, `conclusion.rs`).
 
 use super::normal::weighted_normal;
 use super::*;
@@ -43,9 +44,11 @@ pub(super) fn irls_step(jac: &DMatrix<f64>, r: &[f64]) -> Option<(DVector<f64>, 
     irls_step_map(jac, r, &none, &vec![0.0; jac.ncols()], 0.0)
 }
 
-/// The IRLS iteration stops once the step moves by less than this share of each unknown's
-/// standard error.
+/// The IRLS iteration stops once the step's distance from its fixed point, as its last two
+/// changes extrapolate it, is under this share of each unknown's standard error; it takes at
+/// most [`IRLS_ITERATIONS`] either way.
 const IRLS_TOLERANCE: f64 = 1e-3;
+const IRLS_ITERATIONS: usize = 10;
 
 /// Each unknown's Gaussian prior (one sigma, `None`: flat) about its centre: the MAP
 /// objective is the robust cost plus `0.5 ((theta - centre) / sigma)^2` per prior, the prior as
@@ -108,18 +111,36 @@ pub(super) fn irls_step_map(
     let mut delta = DVector::zeros(p);
     let mut inv = DMatrix::zeros(p, p);
     let rv = DVector::from_column_slice(r);
-    for _ in 0..10 {
+    // The last change of the step, in standard errors (the largest over the unknowns).
+    let mut last_change = f64::INFINITY;
+    for _ in 0..IRLS_ITERATIONS {
         let pred = &rv + jac * &delta;
         let w: Vec<f64> = pred.iter().map(|x| huber_weight(*x)).collect();
         let (jtj, jtr) = weighted_normal(jac, &w, r);
         let (jtj, jtr) = finish(jtj, jtr);
         inv = jtj.try_inverse()?;
         let next = -(&inv * jtr);
-        // Converged once no unknown's step moves by more than a thousandth of its own
-        // standard error (in noise units): Huber's weights k/|r| vary smoothly with the step,
-        // so the iteration converges linearly and never to the last bit.
-        let done = (0..p)
-            .all(|j| (next[j] - delta[j]).abs() <= IRLS_TOLERANCE * inv[(j, j)].max(0.0).sqrt());
+        // Huber's weights k/|r| vary smoothly with the step, so the iteration converges
+        // linearly (never to the last bit): at a rate q, what is left after a change c is
+        // about c q / (1 - q). The standard error is the unknown's own (its unit, not scaled
+        // by the misfit), from the damped matrix where lambda > 0.
+        let change = (0..p)
+            .map(|j| {
+                let se = inv[(j, j)].max(0.0).sqrt();
+                let c = (next[j] - delta[j]).abs();
+                if c == 0.0 {
+                    0.0
+                } else {
+                    c / se
+                }
+            })
+            .fold(0.0, f64::max);
+        let rate = change / last_change;
+        let done = change == 0.0
+            || (last_change.is_finite()
+                && rate < 1.0
+                && change * rate / (1.0 - rate) <= IRLS_TOLERANCE);
+        last_change = change;
         delta = next;
         if done {
             break;
@@ -913,7 +934,7 @@ impl Searched {
     }
 
     /// The last Jacobian: its fit rows (its held-out rows once concluded).
-    pub fn linearization(&self) -> &Linearization {
+    pub(crate) fn linearization(&self) -> &Linearization {
         &self.linearization
     }
 

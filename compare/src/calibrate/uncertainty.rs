@@ -205,9 +205,10 @@ mod hac_tests {
     }
 
     /// Huber IRLS by the book: every iteration the weighted normal equations from scratch.
+    /// The Huber IRLS fixed point, iterated far past where `irls_step` stops.
     fn irls_by_the_book(jac: &DMatrix<f64>, r: &[f64]) -> DVector<f64> {
         let mut delta = DVector::zeros(jac.ncols());
-        for _ in 0..10 {
+        for _ in 0..200 {
             let pred = DVector::from_column_slice(r) + jac * &delta;
             let w = DMatrix::from_diagonal(&pred.map(huber_weight));
             let a = jac.transpose() * &w * jac;
@@ -293,12 +294,19 @@ mod hac_tests {
                         }
                 })
                 .collect();
-            let (d, _) = irls_step(&jac, &r).unwrap();
+            let (d, inv) = irls_step(&jac, &r).unwrap();
             let want = irls_by_the_book(&jac, &r);
-            assert!(
-                (d - &want).amax() < 1e-8 * want.amax().max(1.0),
-                "share {share}"
-            );
+            // Within the stop's thousandth of a standard error of the fixed point (twice it:
+            // the stop extrapolates the rate from two changes).
+            for j in 0..p {
+                let se = inv[(j, j)].sqrt();
+                assert!(
+                    (d[j] - want[j]).abs() < 2e-3 * se,
+                    "share {share}, unknown {j}: {} against {} (se {se})",
+                    d[j],
+                    want[j]
+                );
+            }
         }
     }
 
