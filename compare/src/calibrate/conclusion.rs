@@ -29,6 +29,7 @@ impl Searched {
             mut linearization,
             map_prior,
             cov_unscaled,
+            hac,
             n_eff,
             converged,
             iterations,
@@ -115,7 +116,6 @@ impl Searched {
         }
         let s2 = 2.0 * huber_cost(&r) / (n - p) as f64;
         let iid = &cov_unscaled * s2;
-        let hac = hac_covariance(jac, &r, &fit_series(fit, fit_rows), &cov_unscaled, n, p);
         let mut cov = hac;
         // Model error: where the calibrated model still misses by more than the noise
         // (residuals are in noise units, an exact model's mean square is 1), the unexplained
@@ -265,6 +265,33 @@ mod tests {
     use guidance_model::{Line, SimConfig, SpeedProfile, Vehicle};
     use std::path::Path;
 
+    /// A calibration concluded at once: `compare`'s order without `--calibrate auto`.
+    #[allow(clippy::too_many_arguments)]
+    fn calibrate(
+        setup: &ModelSetup,
+        pairs: &[(String, String, f64, f64)],
+        names: &[String],
+        fit: &FitSamples,
+        first: Option<RunData>,
+        start_values: &[(String, f64)],
+        reuse: Option<Reuse<'_>>,
+        progress: impl FnMut(&str),
+    ) -> Result<Fitted, CompareError> {
+        let previous = reuse.as_ref().map(|r| r.linearization);
+        let first = first.map(PartRun::whole);
+        search(
+            setup,
+            pairs,
+            names,
+            fit,
+            first,
+            start_values,
+            reuse,
+            progress,
+        )?
+        .conclude(setup, fit, previous)
+    }
+
     /// `--calibrate auto`'s order (the base searched, a trial searched from it, the base
     /// concluded only then, if at all) gives the calibrations that concluding each fit at once
     /// gives, to the bit.
@@ -297,19 +324,6 @@ mod tests {
             crate::compare::fit_samples(&measured, &simulated, &map, &units, 5.0);
         let fit = FitSamples::new(samples, &measured, 0.0, stride);
         let base = vec!["load_split".to_string()];
-        let offsets_of = |c: &Calibration| -> Vec<(String, String, f64, f64)> {
-            c.pairs
-                .iter()
-                .map(|q| {
-                    (
-                        q.left.clone(),
-                        q.right.clone(),
-                        q.common_mm,
-                        q.difference_mm,
-                    )
-                })
-                .collect()
-        };
         let quiet = |_: &str| {};
         let json = |f: &Fitted| {
             format!(
@@ -344,7 +358,7 @@ mod tests {
             };
             let t = calibrate(
                 &setup,
-                &offsets_of(&b.0),
+                &b.0.pair_starts(),
                 &trial,
                 &fit,
                 Some(b.2.clone()),

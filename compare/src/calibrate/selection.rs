@@ -145,19 +145,7 @@ impl Current {
     fn pair_offsets(&self) -> Vec<(String, String, f64, f64)> {
         match self {
             Current::Searched(s) => s.pair_offsets(),
-            Current::Fitted(f) => {
-                f.0.pairs
-                    .iter()
-                    .map(|q| {
-                        (
-                            q.left.clone(),
-                            q.right.clone(),
-                            q.common_mm,
-                            q.difference_mm,
-                        )
-                    })
-                    .collect()
-            }
+            Current::Fitted(f) => f.0.pair_starts(),
         }
     }
 

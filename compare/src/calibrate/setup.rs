@@ -279,5 +279,22 @@ fn one() -> usize {
     1
 }
 
+impl Calibration {
+    /// Each pair's names, common offset and difference: where a later fit starts.
+    pub fn pair_starts(&self) -> Vec<(String, String, f64, f64)> {
+        self.pairs
+            .iter()
+            .map(|q| {
+                (
+                    q.left.clone(),
+                    q.right.clone(),
+                    q.common_mm,
+                    q.difference_mm,
+                )
+            })
+            .collect()
+    }
+}
+
 /// A posterior sigma above this share of the prior's: the run did not identify the parameter.
 pub const IDENTIFIED_BELOW: f64 = 0.7;

@@ -1,6 +1,6 @@
 //! The Huber IRLS step, the MAP objective with the priors, and `search`: Levenberg-Marquardt
-//! with a trust region in prior widths over re-simulations (`calibrate` is `search` then
-//! `Searched::conclude`, `conclusion.rs`).
+//! with a trust region in prior widths over re-simulations (then `Searched::conclude`,
+//! `conclusion.rs`).
 
 use super::normal::weighted_normal;
 use super::*;
@@ -178,35 +178,6 @@ fn radius_after_refusal(radius: f64, tried: f64, unmoved: bool) -> Option<f64> {
     }
 }
 
-/// Jointly fits every pair's offsets (common part and difference) and the named model
-/// parameters to the fit samples, by re-simulating ([`search`]), then takes the held-out rows
-/// and the covariance of the estimate ([`Searched::conclude`]).
-#[allow(clippy::too_many_arguments)]
-pub fn calibrate(
-    setup: &ModelSetup,
-    pairs: &[(String, String, f64, f64)],
-    names: &[String],
-    fit: &FitSamples,
-    first: Option<RunData>,
-    start_values: &[(String, f64)],
-    reuse: Option<Reuse<'_>>,
-    progress: impl FnMut(&str),
-) -> Result<Fitted, CompareError> {
-    let previous = reuse.as_ref().map(|r| r.linearization);
-    let first = first.map(PartRun::whole);
-    search(
-        setup,
-        pairs,
-        names,
-        fit,
-        first,
-        start_values,
-        reuse,
-        progress,
-    )?
-    .conclude(setup, fit, previous)
-}
-
 /// A calibration's fit, overrides, run and last Jacobian.
 pub type Fitted = (Calibration, Vec<(String, f64)>, RunData, Linearization);
 
@@ -324,6 +295,8 @@ pub struct Searched {
     /// The data's own information, the prior left out (for the covariance and each unknown's
     /// effective sample count).
     pub(super) cov_unscaled: DMatrix<f64>,
+    /// Its Newey-West covariance (the data's, correlated residuals counted as fewer samples).
+    pub(super) hac: DMatrix<f64>,
     pub(super) n_eff: Vec<f64>,
     pub(super) converged: bool,
     pub(super) iterations: usize,
@@ -332,7 +305,7 @@ pub struct Searched {
     pub(super) simulations: usize,
 }
 
-/// [`calibrate`]'s search: the MAP estimate by Levenberg-Marquardt over re-simulations, each
+/// A calibration's search: the MAP estimate by Levenberg-Marquardt over re-simulations, each
 /// step and Jacobian simulation judged on the fit part alone (and paused at its end). The
 /// Jacobian is taken by finite differences in parallel (one simulation per difference group
 /// and parameter; the common parts are exact and cost none), then reused while the step is
@@ -812,7 +785,9 @@ pub fn search(
     let Some((_, cov_unscaled)) = irls_step_map(&jac, &r, &ridge, &theta, 0.0) else {
         return Err(singular());
     };
-    let n_eff = effective_samples(&jac, &r, fit, fit_rows, &cov_unscaled);
+    let (n, p) = jac.shape();
+    let hac = hac_covariance(&jac, &r, &fit_series(fit, fit_rows), &cov_unscaled, n, p);
+    let n_eff = effective_samples(&r, &cov_unscaled, &hac);
     let linearization = Linearization {
         pairs: layout.pair_names.clone(),
         names: layout.names.clone(),
@@ -830,6 +805,7 @@ pub fn search(
         linearization,
         map_prior,
         cov_unscaled,
+        hac,
         n_eff,
         converged,
         iterations,
@@ -851,16 +827,9 @@ pub(super) fn fit_series<'a>(fit: &'a FitSamples, fit_rows: &[usize]) -> Vec<(&'
 
 /// Each unknown's effective sample count, as its Newey-West and independent-sample variances
 /// have it (correlated residuals count as fewer samples): `n iid / hac`, within 1..n.
-fn effective_samples(
-    jac: &DMatrix<f64>,
-    r: &[f64],
-    fit: &FitSamples,
-    fit_rows: &[usize],
-    cov_unscaled: &DMatrix<f64>,
-) -> Vec<f64> {
-    let (n, p) = jac.shape();
+fn effective_samples(r: &[f64], cov_unscaled: &DMatrix<f64>, hac: &DMatrix<f64>) -> Vec<f64> {
+    let (n, p) = (r.len(), hac.ncols());
     let s2 = 2.0 * huber_cost(r) / (n - p) as f64;
-    let hac = hac_covariance(jac, r, &fit_series(fit, fit_rows), cov_unscaled, n, p);
     (0..p)
         .map(|j| {
             let (a, b) = (cov_unscaled[(j, j)] * s2, hac[(j, j)]);
