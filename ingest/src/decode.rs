@@ -64,15 +64,26 @@ impl Database {
         if frame.remote {
             return Err(Undecoded::Remote);
         }
-        let mi = self
-            .lookup(frame.id, frame.extended)
-            .ok_or(Undecoded::UnknownId)?;
+        let len = (frame.len as usize).min(frame.data.len());
+        self.decode_data(frame.id, frame.extended, &frame.data[..len], out)
+    }
+
+    /// As [`decode`](Self::decode), for a data frame (neither remote nor an error frame) by
+    /// its id and payload, as a stored row has them.
+    pub fn decode_data(
+        &self,
+        id: u32,
+        extended: bool,
+        payload: &[u8],
+        out: &mut Vec<SignalValue>,
+    ) -> Result<(), Undecoded> {
+        let mi = self.lookup(id, extended).ok_or(Undecoded::UnknownId)?;
         let msg = &self.messages[mi];
-        if (frame.len as usize).min(frame.data.len()) < msg.size {
+        if payload.len() < msg.size {
             return Err(Undecoded::TooShort);
         }
         // Every signal lies within the message's size, so within the frame's payload.
-        let data = Padded::of_frame(&frame.data);
+        let data = Padded::new(payload);
         out.reserve(msg.signals.len());
         if msg.selectors.is_empty() {
             for (si, s) in msg.signals.iter().enumerate() {

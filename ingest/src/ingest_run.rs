@@ -65,11 +65,6 @@ pub struct IngestJob<'a> {
 }
 
 pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSummary, IngestError> {
-    let p = job.log.display().to_string();
-    let io = |source| IngestError::Io {
-        path: p.clone(),
-        source,
-    };
     let (format, compression) = match job.format {
         Some(f) => (f, detect_compression(job.log)?),
         None => {
@@ -83,7 +78,28 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
         inputs.push(map_input.clone().with_role(InputRole::Map));
     }
     let dir = RunDirWriter::create(job.out)?;
-    let mut c = MeasuredRun::create(job.db, job.map.map(|m| m.0), &dir)?;
+    // The frames are decoded on a thread of their own while the next are read.
+    std::thread::scope(|scope| {
+        let c = MeasuredRun::create_threaded(scope, job.db, job.map.map(|m| m.0), &dir)?;
+        read_log(job, format, compression, inputs, c, dir, progress)
+    })
+}
+
+/// The log's records into the run `c`, then the run finished into `dir`.
+fn read_log(
+    job: &IngestJob,
+    format: LogFormat,
+    compression: Option<Compression>,
+    mut inputs: Vec<InputFile>,
+    mut c: MeasuredRun,
+    dir: RunDirWriter,
+    progress: &dyn Fn(u64),
+) -> Result<IngestSummary, IngestError> {
+    let p = job.log.display().to_string();
+    let io = |source| IngestError::Io {
+        path: p.clone(),
+        source,
+    };
     let mut source = crate::source::for_format(format, &p);
     let mut sink = |rec: Record, buses: &BusNames| -> Result<(), IngestError> {
         c.sync_buses(buses);

@@ -11,9 +11,11 @@ use crate::unit_channels::UnitChannels;
 use crate::unit_map::UnitMap;
 use guidance_run::{
     files, FrameColumns, FrameRow, InputFile, Manifest, MeasuredDetails, MessageColumns,
-    MessageTables, RejectColumns, RunDirError, RunDirWriter, RunKind, SignalCell, Table,
+    MessageTables, RejectColumns, RowGroup, RunDirError, RunDirWriter, RunKind, SignalCell, Table,
 };
 use std::collections::BTreeMap;
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
+use std::thread::ScopedJoinHandle;
 
 /// Rows per row group of the frame, unit and reject tables.
 const BATCH: usize = 1 << 16;
@@ -103,52 +105,57 @@ pub struct LogFacts<'a> {
     pub live: Option<guidance_run::LiveDetails>,
 }
 
+/// A measured run being written. The reading thread keeps the counts and the frames of the
+/// current batch; the [`Decoder`] takes each batch whole, decodes it into the signal tables
+/// and the unit view, and writes it as a row group of `frames.parquet`: on a thread of its
+/// own for `ingest` ([`create_threaded`](Self::create_threaded)), which halves the reading
+/// thread's work per frame, or on the caller's for a live run.
 pub struct MeasuredRun<'a> {
-    db: &'a Database,
     /// The bus names the readers have met, in the order of their codes.
     pub buses: BusNames,
-    frames: Table<FrameColumns>,
-    signals: MessageTables,
+    batch: FrameColumns,
     rejects: Table<RejectColumns>,
-    unit_view: Option<UnitChannels<'a>>,
-    decoded: Vec<SignalValue>,
+    decoding: Decoding<'a>,
     counts: IngestCounts,
-    undecoded: [u64; 5],
     t0_ns: Option<i64>,
     prev_ns: i64,
     t_last_ns: i64,
 }
 
-impl<'a> MeasuredRun<'a> {
-    pub fn create(
-        db: &'a Database,
-        map: Option<&'a UnitMap>,
-        dir: &RunDirWriter,
-    ) -> Result<Self, RunDirError> {
-        Self::create_as(db, map, dir, false)
-    }
+/// Where the batches are decoded.
+enum Decoding<'a> {
+    Here(Box<Decoder<'a>>),
+    Thread {
+        batches: Option<SyncSender<(FrameColumns, Vec<String>)>>,
+        /// Emptied buffers coming back for the next batch.
+        emptied: Receiver<FrameColumns>,
+        worker: Option<ScopedJoinHandle<'a, Result<Decoder<'a>, RunDirError>>>,
+    },
+}
 
-    /// As [`create`](Self::create), a run directory read while it is written (`guidance
-    /// watch`, into [`RunDirWriter::live`]): after every [`checkpoint`](Self::checkpoint)
-    /// each table holds every record so far and the manifest says how far it got.
-    pub fn create_live(
-        db: &'a Database,
-        map: Option<&'a UnitMap>,
-        dir: &RunDirWriter,
-    ) -> Result<Self, RunDirError> {
-        Self::create_as(db, map, dir, true)
-    }
+/// Frames to signals: each batch's frames decoded into the signal tables and the unit view,
+/// then written as one row group of `frames.parquet` with the unit rows of the same stretch.
+struct Decoder<'a> {
+    db: &'a Database,
+    frames: Table<FrameColumns>,
+    signals: MessageTables,
+    unit_view: Option<UnitChannels<'a>>,
+    decoded: Vec<SignalValue>,
+    decoded_frames: u64,
+    signal_values: u64,
+    undecoded: [u64; 5],
+}
 
-    fn create_as(
+impl<'a> Decoder<'a> {
+    fn create(
         db: &'a Database,
         map: Option<&'a UnitMap>,
         dir: &RunDirWriter,
         live: bool,
     ) -> Result<Self, RunDirError> {
         let table = |file: &str| dir.path(file);
-        Ok(MeasuredRun {
+        Ok(Decoder {
             db,
-            buses: BusNames::default(),
             frames: if live {
                 Table::create_live(&table(files::FRAMES), FrameColumns::default())?
             } else {
@@ -159,19 +166,200 @@ impl<'a> MeasuredRun<'a> {
             } else {
                 MessageTables::create(dir.partial(), message_columns(db))?
             },
-            rejects: if live {
-                Table::create_live(&table(files::REJECTS), RejectColumns::default())?
-            } else {
-                Table::create(&table(files::REJECTS), RejectColumns::default())?
-            },
             unit_view: match map {
                 Some(m) if live => Some(UnitChannels::create_live(m, dir)?),
                 Some(m) => Some(UnitChannels::create(m, dir)?),
                 None => None,
             },
             decoded: Vec::with_capacity(64),
-            counts: IngestCounts::default(),
+            decoded_frames: 0,
+            signal_values: 0,
             undecoded: [0; 5],
+        })
+    }
+
+    /// Decodes and writes one batch; hands back its buffers, emptied, for the next.
+    fn batch(
+        &mut self,
+        mut rows: FrameColumns,
+        buses: &[String],
+    ) -> Result<FrameColumns, RunDirError> {
+        for i in 0..rows.rows() {
+            self.decode(&rows.row(i), buses)?;
+        }
+        rows.set_bus_names(buses);
+        std::mem::swap(self.frames.columns(), &mut rows);
+        self.frames.flush()?;
+        if let Some(view) = self.unit_view.as_mut() {
+            view.flush()?;
+        }
+        Ok(rows)
+    }
+
+    fn decode(&mut self, row: &FrameRow, buses: &[String]) -> Result<(), RunDirError> {
+        self.decoded.clear();
+        let decoded = if row.error {
+            Err(Undecoded::ErrorFrame)
+        } else if row.remote {
+            Err(Undecoded::Remote)
+        } else {
+            self.db
+                .decode_data(row.id, row.extended, row.data, &mut self.decoded)
+        };
+        match decoded {
+            Ok(()) => {
+                self.decoded_frames += 1;
+                if let Some(first) = self.decoded.first() {
+                    let cells = self.decoded.iter().map(|s| SignalCell {
+                        signal: s.signal as usize,
+                        value: s.value,
+                        raw: s.raw,
+                    });
+                    self.signals.push(
+                        first.message as usize,
+                        row.t_s,
+                        row.bus,
+                        row.line,
+                        cells,
+                        buses,
+                    )?;
+                    if let Some(view) = self.unit_view.as_mut() {
+                        view.push(first.message, row.t_s, &self.decoded);
+                    }
+                }
+                self.signal_values += self.decoded.len() as u64;
+            }
+            Err(why) => self.undecoded[why as usize] += 1,
+        }
+        Ok(())
+    }
+
+    /// The decoder's share of the counts.
+    fn add_counts(&self, counts: &mut IngestCounts) {
+        counts.decoded = self.decoded_frames;
+        counts.signals = self.signal_values;
+        for (i, why) in Undecoded::ALL.iter().enumerate() {
+            counts.undecoded.insert(why.code(), self.undecoded[i]);
+        }
+        if let Some(view) = self.unit_view.as_ref() {
+            take_view_counts(counts, view.counts());
+        }
+    }
+
+    /// Closes the decoder's tables (the last batch already in), with the unit view's counts.
+    fn finish(
+        self,
+        dir: &RunDirWriter,
+        counts: &mut IngestCounts,
+        buses: &[String],
+    ) -> Result<(), RunDirError> {
+        self.add_counts(counts);
+        if let Some(view) = self.unit_view {
+            take_view_counts(counts, view.finish(dir)?);
+        }
+        self.frames.finish()?;
+        self.signals.finish(buses)
+    }
+}
+
+fn take_view_counts(counts: &mut IngestCounts, v: crate::unit_channels::UnitViewCounts) {
+    counts.unit_samples = v.unit_samples;
+    counts.speed_samples = v.speed_samples;
+    counts.lost_frames = v.lost_frames;
+    counts.lost_frames_per_unit = v.lost_frames_per_unit;
+}
+
+impl<'a> Decoding<'a> {
+    /// The decoder, every batch sent decoded (its thread, if any, joined).
+    fn join(self) -> Result<Box<Decoder<'a>>, RunDirError> {
+        let stopped = |message: &str| RunDirError::Parquet {
+            path: files::FRAMES.into(),
+            message: message.into(),
+        };
+        match self {
+            Decoding::Here(d) => Ok(d),
+            Decoding::Thread {
+                batches, worker, ..
+            } => {
+                drop(batches);
+                match worker.map(|w| w.join()) {
+                    Some(Ok(r)) => r.map(Box::new),
+                    Some(Err(_)) => Err(stopped("the decoding thread panicked")),
+                    None => Err(stopped("the decoding thread stopped")),
+                }
+            }
+        }
+    }
+}
+
+impl<'a> MeasuredRun<'a> {
+    /// A run decoded on the caller's thread.
+    pub fn create(
+        db: &'a Database,
+        map: Option<&'a UnitMap>,
+        dir: &RunDirWriter,
+    ) -> Result<Self, RunDirError> {
+        let decoder = Decoder::create(db, map, dir, false)?;
+        Self::with_decoding(dir, false, Decoding::Here(Box::new(decoder)))
+    }
+
+    /// As [`create`](Self::create), the batches decoded on a thread of `scope` while the
+    /// caller reads the next (`ingest`).
+    pub fn create_threaded<'env>(
+        scope: &'a std::thread::Scope<'a, 'env>,
+        db: &'a Database,
+        map: Option<&'a UnitMap>,
+        dir: &RunDirWriter,
+    ) -> Result<Self, RunDirError> {
+        let mut decoder = Decoder::create(db, map, dir, false)?;
+        let (batches, todo) = sync_channel::<(FrameColumns, Vec<String>)>(1);
+        let (give_back, emptied) = sync_channel::<FrameColumns>(2);
+        let worker = std::thread::Builder::new()
+            .name("decoding".into())
+            .spawn_scoped(scope, move || {
+                for (rows, buses) in todo {
+                    let empty = decoder.batch(rows, &buses)?;
+                    let _ = give_back.try_send(empty);
+                }
+                Ok(decoder)
+            })
+            .map_err(|e| RunDirError::io(dir.partial(), "cannot start the decoding thread", e))?;
+        let decoding = Decoding::Thread {
+            batches: Some(batches),
+            emptied,
+            worker: Some(worker),
+        };
+        Self::with_decoding(dir, false, decoding)
+    }
+
+    /// As [`create`](Self::create), a run directory read while it is written (`guidance
+    /// watch`, into [`RunDirWriter::live`]): after every [`checkpoint`](Self::checkpoint)
+    /// each table holds every record so far and the manifest says how far it got.
+    pub fn create_live(
+        db: &'a Database,
+        map: Option<&'a UnitMap>,
+        dir: &RunDirWriter,
+    ) -> Result<Self, RunDirError> {
+        let decoder = Decoder::create(db, map, dir, true)?;
+        Self::with_decoding(dir, true, Decoding::Here(Box::new(decoder)))
+    }
+
+    fn with_decoding(
+        dir: &RunDirWriter,
+        live: bool,
+        decoding: Decoding<'a>,
+    ) -> Result<Self, RunDirError> {
+        let rejects = dir.path(files::REJECTS);
+        Ok(MeasuredRun {
+            buses: BusNames::default(),
+            batch: FrameColumns::with_capacity(BATCH),
+            rejects: if live {
+                Table::create_live(&rejects, RejectColumns::default())?
+            } else {
+                Table::create(&rejects, RejectColumns::default())?
+            },
+            decoding,
+            counts: IngestCounts::default(),
             t0_ns: None,
             prev_ns: i64::MIN,
             t_last_ns: i64::MIN,
@@ -220,45 +408,46 @@ impl<'a> MeasuredRun<'a> {
         self.prev_ns = f.t_ns;
         self.t_last_ns = self.t_last_ns.max(f.t_ns);
         let t_s = seconds_since(t0, f.t_ns);
-        self.frames.columns().push(&frame_row(f, t_s));
-        self.decoded.clear();
-        match self.db.decode(f, &mut self.decoded) {
-            Ok(()) => {
-                self.counts.decoded += 1;
-                if let Some(first) = self.decoded.first() {
-                    let cells = self.decoded.iter().map(|s| SignalCell {
-                        signal: s.signal as usize,
-                        value: s.value,
-                        raw: s.raw,
-                    });
-                    self.signals.push(
-                        first.message as usize,
-                        t_s,
-                        f.bus as u32,
-                        f.line,
-                        cells,
-                        self.buses.names(),
-                    )?;
-                    if let Some(view) = self.unit_view.as_mut() {
-                        view.push(first.message, t_s, &self.decoded);
-                    }
-                }
-                self.counts.signals += self.decoded.len() as u64;
-            }
-            Err(why) => self.undecoded[why as usize] += 1,
-        }
-        if self.frames.rows() >= BATCH {
+        self.batch.push(&frame_row(f, t_s));
+        if self.batch.rows() >= BATCH {
             self.flush()?;
         }
         Ok(())
     }
 
-    /// One row group of frames and the unit rows of the same stretch of log.
+    /// The batch so far to the decoder: one row group of frames and the unit rows of the same
+    /// stretch of log.
     fn flush(&mut self) -> Result<(), RunDirError> {
-        self.frames.columns().set_bus_names(self.buses.names());
-        self.frames.flush()?;
-        if let Some(view) = self.unit_view.as_mut() {
-            view.flush()?;
+        let buses = self.buses.names();
+        match &mut self.decoding {
+            Decoding::Here(d) => {
+                let rows = std::mem::take(&mut self.batch);
+                self.batch = d.batch(rows, buses)?;
+            }
+            Decoding::Thread {
+                batches,
+                emptied,
+                worker,
+            } => {
+                let next = emptied
+                    .try_recv()
+                    .unwrap_or_else(|_| FrameColumns::with_capacity(BATCH));
+                let rows = std::mem::replace(&mut self.batch, next);
+                let sent = batches
+                    .as_ref()
+                    .is_some_and(|tx| tx.send((rows, buses.to_vec())).is_ok());
+                if !sent {
+                    // The decoder stopped on an error: report that one.
+                    *batches = None;
+                    return match worker.take().map(|w| w.join()) {
+                        Some(Ok(Err(e))) => Err(e),
+                        _ => Err(RunDirError::Parquet {
+                            path: files::FRAMES.into(),
+                            message: "the decoding thread stopped".into(),
+                        }),
+                    };
+                }
+            }
         }
         Ok(())
     }
@@ -268,26 +457,16 @@ impl<'a> MeasuredRun<'a> {
     pub fn checkpoint(&mut self, dir: &RunDirWriter, facts: &LogFacts) -> Result<(), RunDirError> {
         self.flush()?;
         self.rejects.flush()?;
-        self.signals.flush(self.buses.names())?;
-        if let Some(view) = self.unit_view.as_ref() {
-            self.take_view_counts(view.counts());
-        }
-        self.take_undecoded();
+        let Decoding::Here(d) = &mut self.decoding else {
+            return Err(RunDirError::Parquet {
+                path: files::FRAMES.into(),
+                message: "a checkpoint needs the run decoded on the caller's thread".into(),
+            });
+        };
+        d.signals.flush(self.buses.names())?;
+        d.add_counts(&mut self.counts);
         let (m, _, _) = manifest(&self.counts, &self.buses, self.t0_ns, self.t_last_ns, facts);
         dir.write_manifest(&m)
-    }
-
-    fn take_view_counts(&mut self, v: crate::unit_channels::UnitViewCounts) {
-        self.counts.unit_samples = v.unit_samples;
-        self.counts.speed_samples = v.speed_samples;
-        self.counts.lost_frames = v.lost_frames;
-        self.counts.lost_frames_per_unit = v.lost_frames_per_unit;
-    }
-
-    fn take_undecoded(&mut self) {
-        for (i, why) in Undecoded::ALL.iter().enumerate() {
-            self.counts.undecoded.insert(why.code(), self.undecoded[i]);
-        }
     }
 
     /// Closes every table, writes the manifest and puts the run directory in place.
@@ -297,14 +476,9 @@ impl<'a> MeasuredRun<'a> {
         facts: LogFacts,
     ) -> Result<IngestSummary, RunDirError> {
         self.flush()?;
-        self.take_undecoded();
-        if let Some(view) = self.unit_view.take() {
-            let v = view.finish(&dir)?;
-            self.take_view_counts(v);
-        }
+        let decoder = self.decoding.join()?;
+        decoder.finish(&dir, &mut self.counts, self.buses.names())?;
         self.rejects.finish()?;
-        self.frames.finish()?;
-        self.signals.finish(self.buses.names())?;
         let (m, start_unix_ns, t_last_s) = manifest(
             &self.counts,
             &self.buses,

@@ -2,7 +2,9 @@
 
 use crate::dir::RunDirError;
 use crate::row_group::RowGroup;
-use crate::table::{read_table, str_values, take_reserved, vec_column};
+use crate::table::{
+    binary_column, coded_str_column, read_table, str_values, take_reserved, vec_column,
+};
 use polars::prelude::*;
 use polars_arrow::bitmap::MutableBitmap;
 use std::path::Path;
@@ -82,6 +84,46 @@ impl FrameColumns {
         }
     }
 
+    /// Empty buffers with room for `rows` frames of up to 8 bytes.
+    pub fn with_capacity(rows: usize) -> Self {
+        FrameColumns {
+            t_ns: Vec::with_capacity(rows),
+            t_s: Vec::with_capacity(rows),
+            bus: Vec::with_capacity(rows),
+            id: Vec::with_capacity(rows),
+            flags: std::array::from_fn(|_| MutableBitmap::with_capacity(rows)),
+            dlc: Vec::with_capacity(rows),
+            data: Vec::with_capacity(8 * rows),
+            offsets: {
+                let mut o = Vec::with_capacity(rows + 1);
+                o.push(0);
+                o
+            },
+            line: Vec::with_capacity(rows),
+            ..Default::default()
+        }
+    }
+
+    /// Buffered row `i` as it was pushed.
+    pub fn row(&self, i: usize) -> FrameRow<'_> {
+        let flag = |k: usize| self.flags[k].get(i);
+        FrameRow {
+            t_ns: self.t_ns[i],
+            t_s: self.t_s[i],
+            bus: self.bus[i],
+            id: self.id[i],
+            extended: flag(0),
+            fd: flag(1),
+            brs: flag(2),
+            esi: flag(3),
+            remote: flag(4),
+            error: flag(5),
+            dlc: self.dlc[i],
+            data: &self.data[self.offsets[i]..self.offsets[i + 1]],
+            line: self.line[i],
+        }
+    }
+
     pub fn push(&mut self, f: &FrameRow) {
         self.t_ns.push(f.t_ns);
         self.t_s.push(f.t_s);
@@ -108,29 +150,22 @@ impl RowGroup for FrameColumns {
 
     fn take_frame(&mut self) -> PolarsResult<DataFrame> {
         let n = self.t_ns.len();
-        let data: Vec<&[u8]> = self
-            .offsets
-            .windows(2)
-            .map(|w| &self.data[w[0]..w[1]])
-            .collect();
         let [ext, fd, brs, esi, remote, error] = std::mem::take(&mut self.flags);
         let flag = |name: &str, v: MutableBitmap| -> Column {
             BooleanChunked::from_bitmap(name.into(), v.into())
                 .into_series()
                 .into()
         };
-        let mut bus_of = Vec::with_capacity(n);
-        for &b in &take_reserved(&mut self.bus) {
-            let name = self.bus_names.get(b as usize);
-            polars_ensure!(name.is_some(), ComputeError: "frames: bus code {b} has no name");
-            bus_of.push(name.map_or("", String::as_str));
-        }
+        let bus = coded_str_column("bus", &self.bus_names, &self.bus)?;
+        self.bus.clear();
+        let data = binary_column("data", take_reserved(&mut self.data), &self.offsets[1..])?;
+        self.offsets.truncate(1);
         let cols = vec![
             vec_column::<Float64Type>("t_s", take_reserved(&mut self.t_s)),
             vec_column::<Int64Type>("t_ns", take_reserved(&mut self.t_ns)),
             // Plain strings (Parquet dictionary-encodes them): the bus names are known only at
             // the end, and an enum's categories are fixed in the schema when the file opens.
-            Column::new("bus".into(), bus_of),
+            bus,
             vec_column::<UInt32Type>("id", take_reserved(&mut self.id)),
             flag("extended", ext),
             flag("fd", fd),
@@ -139,11 +174,9 @@ impl RowGroup for FrameColumns {
             flag("remote", remote),
             flag("error", error),
             vec_column::<UInt8Type>("dlc", take_reserved(&mut self.dlc)),
-            Column::new("data".into(), data),
+            data,
             vec_column::<UInt64Type>("line", take_reserved(&mut self.line)),
         ];
-        self.data.clear();
-        self.offsets.truncate(1);
         DataFrame::new(n, cols)
     }
 }
@@ -221,6 +254,13 @@ mod tests {
                 ..Default::default()
             },
         ];
+        let mut c = FrameColumns::with_capacity(1);
+        for r in &rows {
+            c.push(r);
+        }
+        for (k, r) in rows.iter().enumerate() {
+            assert_eq!(&c.row(k), r, "row {k} reads back as pushed");
+        }
         t.columns().push(&rows[0]);
         t.columns().set_bus_names(&["can0".into()]);
         t.flush().unwrap();

@@ -6,6 +6,7 @@
 
 pub mod alerts_table;
 pub mod campaign_tables;
+mod dictionary;
 pub mod dir;
 pub mod frames_table;
 mod live_file;

@@ -8,7 +8,7 @@
 
 use crate::dir::RunDirError;
 use crate::parquet_file::ParquetTable;
-use crate::table::{take_reserved, vec_column, NullableColumn};
+use crate::table::{coded_str_column, take_reserved, vec_column, NullableColumn};
 use polars::prelude::*;
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::SyncSender;
@@ -151,13 +151,8 @@ impl Table {
                 cols.push(self.label_codes[i].take_dict(label, &dict)?);
             }
         }
-        cols.push(Column::new(
-            "bus".into(),
-            take_reserved(&mut self.bus)
-                .iter()
-                .map(|&b| bus_names.get(b as usize).map_or("", String::as_str))
-                .collect::<Vec<_>>(),
-        ));
+        cols.push(coded_str_column("bus", bus_names, &self.bus)?);
+        self.bus.clear();
         cols.push(vec_column::<UInt64Type>(
             "line",
             take_reserved(&mut self.line),
@@ -234,8 +229,13 @@ impl MessageTables {
                     if open[m].is_none() {
                         let file = std::fs::File::create(p)
                             .map_err(|e| RunDirError::io(p, "cannot create table", e))?;
-                        open[m] =
-                            Some(ParquetTable::create(file, df.schema()).map_err(|e| fail(p, e))?);
+                        open[m] = Some(
+                            ParquetTable::create(
+                                crate::parquet_file::table_file(file),
+                                df.schema(),
+                            )
+                            .map_err(|e| fail(p, e))?,
+                        );
                     }
                     open[m]
                         .as_mut()

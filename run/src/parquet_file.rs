@@ -1,6 +1,7 @@
 //! One Parquet file written row group by row group on polars-parquet's page encoders, with
 //! the encoding of each column chosen for its type and float statistics computed here.
 
+use crate::dictionary::{dictionary_of, Coded};
 use polars::prelude::*;
 use polars_arrow::array::{Array, PrimitiveArray};
 use polars_arrow::bitmap::Bitmap;
@@ -15,14 +16,26 @@ use polars_parquet::write::{
     StatisticsOptions, Version, WriteOptions,
 };
 use std::fs::File;
+use std::io::{BufWriter, Write};
+
+/// A table's file, buffered: the page writer writes each page header and page on its own, so
+/// a plain `File` made one system call per piece (47,484 for a 1M-frame ingest).
+pub(crate) type TableFile = BufWriter<File>;
+
+/// A table's file opened for writing.
+pub(crate) fn table_file(file: File) -> TableFile {
+    BufWriter::with_capacity(1 << 20, file)
+}
 
 /// A Parquet file written row group by row group, each column in the encoding chosen for its
 /// type (polars' DataFrame writer offers dictionary-or-plain only and decides per batch).
-pub(crate) struct ParquetTable<W: std::io::Write = File> {
+pub(crate) struct ParquetTable<W: Write = TableFile> {
     file: FileWriter<W>,
     encodings: Vec<Vec<Encoding>>,
     fields: Vec<ParquetType>,
     options: WriteOptions,
+    /// Dictionary columns coded by [`dictionary_of`] (off only to compare with polars' own).
+    fast_dictionary: bool,
 }
 
 /// The encoding of a column of this arrow type:
@@ -32,7 +45,8 @@ pub(crate) struct ParquetTable<W: std::io::Write = File> {
 /// - narrower integers by dictionary (ids, DLCs: a handful of values);
 /// - floats plain: measured values rarely repeat, and deciding costs a cardinality estimate
 ///   over every batch (measured in benches/README.md);
-/// - the rest (booleans, binary payloads) as polars encodes them.
+/// - the rest (booleans, binary payloads) as polars encodes them; strings, ids and payloads
+///   with their dictionaries coded by [`dictionary_of`].
 fn encoding_for(dtype: &ArrowDataType) -> Encoding {
     use polars_arrow::datatypes::{PhysicalType as P, PrimitiveType as N};
     match dtype.to_physical_type() {
@@ -47,7 +61,7 @@ fn encoding_for(dtype: &ArrowDataType) -> Encoding {
     }
 }
 
-impl<W: std::io::Write> ParquetTable<W> {
+impl<W: Write> ParquetTable<W> {
     pub(crate) fn create(file: W, schema: &Schema) -> PolarsResult<Self> {
         let arrow = schema.to_arrow(CompatLevel::newest());
         let encodings = arrow
@@ -69,6 +83,7 @@ impl<W: std::io::Write> ParquetTable<W> {
             encodings,
             fields,
             options,
+            fast_dictionary: true,
         })
     }
 
@@ -114,6 +129,14 @@ impl<W: std::io::Write> ParquetTable<W> {
             field.get_field_info().repetition,
             polars_parquet::parquet::schema::Repetition::Optional
         );
+        let (array, encoding) = match encoding {
+            [Encoding::RleDictionary] if self.fast_dictionary => match dictionary_of(&*array) {
+                Coded::Dictionary(d) => (Box::new(d) as Box<dyn Array>, encoding),
+                Coded::Plain => (array, &[Encoding::Plain][..]),
+                Coded::Polars => (array, encoding),
+            },
+            _ => (array, encoding),
+        };
         let leaves = array_to_columns(array, field, options, encoding)?;
         Ok(leaves
             .into_iter()
@@ -146,8 +169,12 @@ impl<W: std::io::Write> ParquetTable<W> {
             .collect())
     }
 
+    /// Writes the footer and flushes the file, so a failed write is an error here and not
+    /// lost in a buffer's drop.
     pub(crate) fn finish(mut self) -> PolarsResult<()> {
-        self.file.end(None).map(|_| ())
+        self.file.end(None)?;
+        let (mut out, _) = self.file.into_inner_and_metadata();
+        out.flush().map_err(PolarsError::from)
     }
 
     /// Closes the file and hands back the writer with the footer it wrote (the live tables
@@ -223,14 +250,52 @@ fn byte_stream_split(buffer: &mut [u8], optional: bool) -> bool {
     if values.len() % 8 != 0 {
         return false;
     }
-    let n = values.len() / 8;
     let plain = values.to_vec();
-    for (i, v) in plain.chunks_exact(8).enumerate() {
-        for (k, &b) in v.iter().enumerate() {
-            values[k * n + i] = b;
+    split_streams(&plain, values);
+    true
+}
+
+/// Byte `k` of value `i` of `plain` (8-byte values) to `out[k * n + i]`: eight values at a
+/// time as an 8 x 8 byte transpose in registers, each stream written eight bytes at once
+/// (a byte at a time was most of the float pages' statistics pass).
+fn split_streams(plain: &[u8], out: &mut [u8]) {
+    let n = plain.len() / 8;
+    let blocks = n / 8;
+    for b in 0..blocks {
+        let mut x = [0u64; 8];
+        for (r, v) in plain[64 * b..64 * b + 64].chunks_exact(8).enumerate() {
+            x[r] = u64::from_le_bytes(v.try_into().expect("8 bytes"));
+        }
+        transpose_bytes(&mut x);
+        for (k, row) in x.iter().enumerate() {
+            out[k * n + 8 * b..k * n + 8 * b + 8].copy_from_slice(&row.to_le_bytes());
         }
     }
-    true
+    for i in 8 * blocks..n {
+        for k in 0..8 {
+            out[k * n + i] = plain[8 * i + k];
+        }
+    }
+}
+
+/// `x[r]`'s byte `c` to `x[c]`'s byte `r`: the off-diagonal halves swapped at 32, 16 and
+/// then 8 bits, each stage transposing the blocks the one before left.
+fn transpose_bytes(x: &mut [u64; 8]) {
+    for (shift, mask, pairs) in [
+        (
+            32,
+            0x0000_0000_ffff_ffff_u64,
+            [(0, 4), (1, 5), (2, 6), (3, 7)],
+        ),
+        (16, 0x0000_ffff_0000_ffff, [(0, 2), (1, 3), (4, 6), (5, 7)]),
+        (8, 0x00ff_00ff_00ff_00ff, [(0, 1), (2, 3), (4, 5), (6, 7)]),
+    ] {
+        for (a, b) in pairs {
+            let t = ((x[a] >> shift) ^ x[b]) & mask;
+            x[a] ^= t << shift;
+            x[b] ^= t;
+        }
+    }
 }
 
 /// Statistics of a float page as the Parquet format asks for them.
@@ -352,9 +417,11 @@ mod tests {
         );
         let schema = Schema::from_iter([Field::new("x".into(), DataType::Float64)]);
         let dir = tempfile::tempdir().unwrap();
-        let table =
-            ParquetTable::create(File::create(dir.path().join("t.parquet")).unwrap(), &schema)
-                .unwrap();
+        let table = ParquetTable::create(
+            table_file(File::create(dir.path().join("t.parquet")).unwrap()),
+            &schema,
+        )
+        .unwrap();
         let chunks = table
             .column_chunks(
                 Box::new(array),
@@ -388,6 +455,91 @@ mod tests {
         }
         assert_eq!(offset, n);
         assert!(pages >= 2, "{pages} page(s): the test needs several");
+    }
+
+    #[test]
+    fn dictionary_columns_coded_here_are_the_bytes_polars_writes() {
+        // A frames-like row group: 29-bit and 11-bit ids, bus names (one past an inline
+        // view's 12 bytes), 8- and 32-byte payloads with repeats, and a column too distinct
+        // for a dictionary; two row groups.
+        let n = 70_000;
+        let ids: Vec<u32> = (0..n)
+            .map(|k| [0x0D00_0000, 0x2bc, 0x600, 0x1fff_fff0][k % 4 + k % 3 & 3])
+            .collect();
+        let buses: Vec<&str> = (0..n)
+            .map(|k| ["can0", "can1", "guidance_front_bus"][(k / 5) % 3])
+            .collect();
+        let pay: Vec<Vec<u8>> = (0..n)
+            .map(|k| vec![(k % 97) as u8; if k % 5 == 0 { 32 } else { 8 }])
+            .collect();
+        let pay: Vec<&[u8]> = pay.iter().map(Vec::as_slice).collect();
+        let distinct: Vec<u32> = (0..n as u32)
+            .map(|k| k.wrapping_mul(2_654_435_761))
+            .collect();
+        let df = DataFrame::new(
+            n,
+            vec![
+                Column::new("id".into(), &ids),
+                Column::new("bus".into(), &buses),
+                Column::new("data".into(), &pay),
+                Column::new("hash".into(), &distinct),
+            ],
+        )
+        .unwrap();
+        let write = |fast: bool| {
+            let mut out = Vec::new();
+            let mut t = ParquetTable::create(&mut out, df.schema()).unwrap();
+            t.fast_dictionary = fast;
+            t.write(&df.slice(0, 40_000)).unwrap();
+            t.write(&df.slice(40_000, n - 40_000)).unwrap();
+            t.finish().unwrap();
+            out
+        };
+        // Ids, bus names and payloads coded here, the fourth too distinct for a dictionary
+        // (plain without polars' estimate): the comparison is of both paths.
+        let table = ParquetTable::create(Vec::new(), df.schema()).unwrap();
+        for (i, c) in df.columns().iter().enumerate() {
+            let array = c
+                .as_materialized_series()
+                .to_arrow(0, CompatLevel::newest());
+            assert_eq!(
+                table.encodings[i],
+                [Encoding::RleDictionary],
+                "{}",
+                c.name()
+            );
+            let coded = dictionary_of(&*array);
+            match c.name().as_str() {
+                "hash" => assert!(matches!(coded, Coded::Plain)),
+                name => assert!(matches!(coded, Coded::Dictionary(_)), "{name}"),
+            }
+        }
+        let (ours, polars) = (write(true), write(false));
+        assert_eq!(ours.len(), polars.len());
+        assert!(ours == polars, "the files differ");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.parquet");
+        std::fs::write(&path, &ours).unwrap();
+        assert!(crate::read_table(&path).unwrap().equals(&df));
+    }
+
+    #[test]
+    fn byte_streams_are_each_values_bytes_in_order() {
+        // Against the definition, byte by byte, for counts off the 8-value blocks.
+        for n in [0usize, 1, 7, 8, 9, 63, 64, 65, 1001] {
+            let plain: Vec<u8> = (0..8 * n).map(|k| (k * 131 % 251) as u8).collect();
+            let mut out = vec![0u8; 8 * n];
+            split_streams(&plain, &mut out);
+            for i in 0..n {
+                for k in 0..8 {
+                    assert_eq!(
+                        out[k * n + i],
+                        plain[8 * i + k],
+                        "n {n}, value {i}, byte {k}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]

@@ -29,7 +29,8 @@ impl TableWriter {
         let file =
             File::create(path).map_err(|e| RunDirError::io(path, "cannot create table", e))?;
         let p = path.display().to_string();
-        let mut inner = ParquetTable::create(file, schema).map_err(|e| pq_err(&p, e))?;
+        let mut inner = ParquetTable::create(crate::parquet_file::table_file(file), schema)
+            .map_err(|e| pq_err(&p, e))?;
         let (tx, rx) = std::sync::mpsc::sync_channel::<DataFrame>(1);
         let wp = p.clone();
         let worker = std::thread::Builder::new()
@@ -765,6 +766,86 @@ pub fn vec_column<P: PolarsNumericType>(name: &str, values: Vec<P::Native>) -> C
     ChunkedArray::<P>::from_vec(name.into(), values)
         .into_series()
         .into()
+}
+
+/// A string column of `codes` into `names` (a table's bus names), built as views: a
+/// `Vec<&str>` made polars copy a name into its own buffer for every row.
+pub fn coded_str_column(name: &str, names: &[String], codes: &[u32]) -> PolarsResult<Column> {
+    use polars_arrow::array::{Utf8ViewArray, View};
+    let mut long = Vec::new();
+    let views_of: Vec<View> = names
+        .iter()
+        .map(|n| {
+            let v = View::new_from_bytes(n.as_bytes(), 0, long.len() as u32);
+            if !v.is_inline() {
+                long.extend_from_slice(n.as_bytes());
+            }
+            v
+        })
+        .collect();
+    let mut views = Vec::with_capacity(codes.len());
+    let mut bytes = 0usize;
+    for &c in codes {
+        let v = views_of.get(c as usize);
+        polars_ensure!(v.is_some(), ComputeError: "column {name}: code {c} has no name");
+        let v = *v.expect("checked");
+        bytes += v.length as usize;
+        views.push(v);
+    }
+    let buffer_len = long.len();
+    let buffers = if long.is_empty() {
+        Vec::new()
+    } else {
+        vec![long.into()]
+    };
+    // SAFETY: the names are `String`s (UTF-8) and every long view points into the one buffer
+    // at the offset where its name was copied.
+    let array = unsafe {
+        Utf8ViewArray::new_unchecked(
+            polars_arrow::datatypes::ArrowDataType::Utf8View,
+            views.into(),
+            buffers.into(),
+            None,
+            Some(bytes),
+            buffer_len,
+        )
+    };
+    Ok(StringChunked::with_chunk(name.into(), array)
+        .into_series()
+        .into())
+}
+
+/// A binary column of `values` cut at `ends` (each row's end offset), taking over the
+/// bytes as the views' buffer instead of copying each row.
+pub fn binary_column(name: &str, values: Vec<u8>, ends: &[usize]) -> PolarsResult<Column> {
+    use polars_arrow::array::{BinaryViewArray, View};
+    polars_ensure!(
+        ends.last().is_none_or(|&e| e == values.len()) && values.len() <= u32::MAX as usize,
+        ComputeError: "column {name}: row ends do not match its {} bytes", values.len()
+    );
+    let mut views = Vec::with_capacity(ends.len());
+    let mut start = 0usize;
+    for &end in ends {
+        polars_ensure!(start <= end, ComputeError: "column {name}: row ends go backwards");
+        views.push(View::new_from_bytes(&values[start..end], 0, start as u32));
+        start = end;
+    }
+    let len = values.len();
+    let buffers = vec![values.into()].into();
+    // SAFETY: every view is of `values[start..end]` at offset `start` of buffer 0.
+    let array = unsafe {
+        BinaryViewArray::new_unchecked(
+            polars_arrow::datatypes::ArrowDataType::BinaryView,
+            views.into(),
+            buffers,
+            None,
+            Some(len),
+            len,
+        )
+    };
+    Ok(BinaryChunked::with_chunk(name.into(), array)
+        .into_series()
+        .into())
 }
 
 fn enum_from_codes(
