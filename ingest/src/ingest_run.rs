@@ -81,7 +81,7 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
     // The frames are decoded on a thread of their own while the next are read.
     std::thread::scope(|scope| {
         let c = MeasuredRun::create_threaded(scope, job.db, job.map.map(|m| m.0), &dir)?;
-        read_log(job, format, compression, inputs, c, dir, progress)
+        read_log(job, format, compression, inputs, dir, c, progress)
     })
 }
 
@@ -91,8 +91,10 @@ fn read_log(
     format: LogFormat,
     compression: Option<Compression>,
     mut inputs: Vec<InputFile>,
-    mut c: MeasuredRun,
+    // `dir` before `c`: parameters drop in reverse order, so on an error the run's tables
+    // close before the failed directory is removed.
     dir: RunDirWriter,
+    mut c: MeasuredRun,
     progress: &dyn Fn(u64),
 ) -> Result<IngestSummary, IngestError> {
     let p = job.log.display().to_string();

@@ -125,12 +125,39 @@ pub struct MeasuredRun<'a> {
 /// Where the batches are decoded.
 enum Decoding<'a> {
     Here(Box<Decoder<'a>>),
-    Thread {
-        batches: Option<SyncSender<(FrameColumns, Vec<String>)>>,
-        /// Emptied buffers coming back for the next batch.
-        emptied: Receiver<FrameColumns>,
-        worker: Option<ScopedJoinHandle<'a, Result<Decoder<'a>, RunDirError>>>,
-    },
+    Thread(DecodingThread<'a>),
+}
+
+/// The decoder on a thread of its own.
+struct DecodingThread<'a> {
+    batches: Option<SyncSender<(FrameColumns, Vec<String>)>>,
+    /// Emptied buffers coming back for the next batch.
+    emptied: Receiver<FrameColumns>,
+    worker: Option<ScopedJoinHandle<'a, Result<Decoder<'a>, RunDirError>>>,
+}
+
+impl<'a> DecodingThread<'a> {
+    /// The decoder once every batch sent is decoded, or the error it stopped on.
+    fn join(&mut self) -> Result<Decoder<'a>, RunDirError> {
+        let stopped = |message: &str| RunDirError::Parquet {
+            path: files::FRAMES.into(),
+            message: message.into(),
+        };
+        self.batches = None;
+        match self.worker.take().map(|w| w.join()) {
+            Some(Ok(r)) => r,
+            Some(Err(_)) => Err(stopped("the decoding thread panicked")),
+            None => Err(stopped("the decoding thread stopped")),
+        }
+    }
+}
+
+impl Drop for DecodingThread<'_> {
+    /// A run given up (an error while reading) closes the decoder's tables here, before the
+    /// caller removes the failed run directory, not at the end of the thread scope.
+    fn drop(&mut self) {
+        let _ = self.join();
+    }
 }
 
 /// Frames to signals: each batch's frames decoded into the signal tables and the unit view,
@@ -272,22 +299,9 @@ fn take_view_counts(counts: &mut IngestCounts, v: crate::unit_channels::UnitView
 impl<'a> Decoding<'a> {
     /// The decoder, every batch sent decoded (its thread, if any, joined).
     fn join(self) -> Result<Box<Decoder<'a>>, RunDirError> {
-        let stopped = |message: &str| RunDirError::Parquet {
-            path: files::FRAMES.into(),
-            message: message.into(),
-        };
         match self {
             Decoding::Here(d) => Ok(d),
-            Decoding::Thread {
-                batches, worker, ..
-            } => {
-                drop(batches);
-                match worker.map(|w| w.join()) {
-                    Some(Ok(r)) => r.map(Box::new),
-                    Some(Err(_)) => Err(stopped("the decoding thread panicked")),
-                    None => Err(stopped("the decoding thread stopped")),
-                }
-            }
+            Decoding::Thread(mut t) => t.join().map(Box::new),
         }
     }
 }
@@ -324,11 +338,11 @@ impl<'a> MeasuredRun<'a> {
                 Ok(decoder)
             })
             .map_err(|e| RunDirError::io(dir.partial(), "cannot start the decoding thread", e))?;
-        let decoding = Decoding::Thread {
+        let decoding = Decoding::Thread(DecodingThread {
             batches: Some(batches),
             emptied,
             worker: Some(worker),
-        };
+        });
         Self::with_decoding(dir, false, decoding)
     }
 
@@ -424,28 +438,25 @@ impl<'a> MeasuredRun<'a> {
                 let rows = std::mem::take(&mut self.batch);
                 self.batch = d.batch(rows, buses)?;
             }
-            Decoding::Thread {
-                batches,
-                emptied,
-                worker,
-            } => {
-                let next = emptied
+            Decoding::Thread(t) => {
+                let next = t
+                    .emptied
                     .try_recv()
                     .unwrap_or_else(|_| FrameColumns::with_capacity(BATCH));
                 let rows = std::mem::replace(&mut self.batch, next);
-                let sent = batches
+                let sent = t
+                    .batches
                     .as_ref()
                     .is_some_and(|tx| tx.send((rows, buses.to_vec())).is_ok());
                 if !sent {
                     // The decoder stopped on an error: report that one.
-                    *batches = None;
-                    return match worker.take().map(|w| w.join()) {
-                        Some(Ok(Err(e))) => Err(e),
-                        _ => Err(RunDirError::Parquet {
+                    return Err(match t.join() {
+                        Err(e) => e,
+                        Ok(_) => RunDirError::Parquet {
                             path: files::FRAMES.into(),
                             message: "the decoding thread stopped".into(),
-                        }),
-                    };
+                        },
+                    });
                 }
             }
         }
@@ -470,29 +481,24 @@ impl<'a> MeasuredRun<'a> {
     }
 
     /// Closes every table, writes the manifest and puts the run directory in place.
-    pub fn finish(
-        mut self,
-        dir: RunDirWriter,
-        facts: LogFacts,
-    ) -> Result<IngestSummary, RunDirError> {
-        self.flush()?;
-        let decoder = self.decoding.join()?;
-        decoder.finish(&dir, &mut self.counts, self.buses.names())?;
-        self.rejects.finish()?;
-        let (m, start_unix_ns, t_last_s) = manifest(
-            &self.counts,
-            &self.buses,
-            self.t0_ns,
-            self.t_last_ns,
-            &facts,
-        );
+    pub fn finish(self, dir: RunDirWriter, facts: LogFacts) -> Result<IngestSummary, RunDirError> {
+        // Locals drop in reverse order: on an error every table of the run closes before the
+        // failed run directory is removed.
+        let dir = dir;
+        let mut run = self;
+        run.flush()?;
+        let decoder = run.decoding.join()?;
+        decoder.finish(&dir, &mut run.counts, run.buses.names())?;
+        run.rejects.finish()?;
+        let (m, start_unix_ns, t_last_s) =
+            manifest(&run.counts, &run.buses, run.t0_ns, run.t_last_ns, &facts);
         dir.write_manifest(&m)?;
         let out = dir.commit()?;
         Ok(IngestSummary {
             log: facts.log.display().to_string(),
             format: facts.format,
             out: out.display().to_string(),
-            counts: self.counts,
+            counts: run.counts,
             t_last_s,
             start_unix_ns,
         })
@@ -556,7 +562,38 @@ fn manifest(
 
 #[cfg(test)]
 mod tests {
-    use super::seconds_since;
+    use super::*;
+
+    #[test]
+    fn a_run_given_up_closes_its_tables_before_its_directory_goes() {
+        // Two whole batches and part of a third, then the run dropped as on a reader's
+        // error: by the time the drop returns, the decoding thread has written both batches
+        // and closed frames.parquet (footer and all), so the failed directory can go.
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let db = Database::load(&root.join("tests/data/peers/peer.dbc")).unwrap();
+        let tmp = tempfile::tempdir().unwrap();
+        let out = tmp.path().join("run");
+        let dir = RunDirWriter::create(&out).unwrap();
+        let partial = dir.partial().to_path_buf();
+        std::thread::scope(|scope| {
+            let mut run = MeasuredRun::create_threaded(scope, &db, None, &dir).unwrap();
+            let mut buses = BusNames::default();
+            let bus = buses.intern(b"can0");
+            run.sync_buses(&buses);
+            for k in 0..2 * BATCH + 10 {
+                let mut f =
+                    CanFrame::new(1_700_000_000_000_000_000 + k as i64 * 1000, k as u64 + 1);
+                (f.bus, f.id, f.dlc, f.len) = (bus, 0x2bc, 8, 8);
+                f.data[0] = k as u8;
+                run.record(Record::Frame(f)).unwrap();
+            }
+            drop(run);
+            let frames = guidance_run::read_table(&partial.join(files::FRAMES)).unwrap();
+            assert_eq!(frames.height(), 2 * BATCH);
+        });
+        drop(dir);
+        assert!(!partial.exists() && !out.exists());
+    }
 
     #[test]
     fn seconds_between_any_two_timestamps_do_not_overflow() {

@@ -5,7 +5,7 @@
 //! CPU (benches/README.md). The columns of a run hold few distinct values per row group (a
 //! handful of bus names, some tens of ids), so a cache of the previous value and a
 //! multiplicative hash give the same dictionary, values in the order first seen as the cast
-//! gives them, for a fraction of the cost. A column with too many distinct values to be worth
+//! gives them, for a fraction of the cost: the same bytes wherever a dictionary is written. A column with too many distinct values to be worth
 //! a dictionary (payloads of measurements and counters) is written plain without polars'
 //! cardinality estimate; one with nulls is left to polars.
 
@@ -26,7 +26,8 @@ const EARLY_LOOK: usize = 16_384;
 /// What a dictionary-encoded column becomes.
 pub(crate) enum Coded {
     Dictionary(DictionaryArray<u32>),
-    /// Too many distinct values: written plain, as polars would after its estimate.
+    /// Too many distinct values, by an exact count (and an early look at the first rows),
+    /// where polars would estimate: written plain, a valid file either way.
     Plain,
     /// Left to polars (nulls, a type not coded here, ids polars bitmaps).
     Polars,
