@@ -16,6 +16,7 @@
 
 use crate::frame::{len_for_dlc, BusNames, CanFrame, MAX_DATA};
 use crate::record::{Record, Reject, RejectKind};
+use guidance_run::transpose_8x8;
 use std::borrow::Cow;
 use std::io::Read;
 
@@ -347,24 +348,6 @@ fn untranspose(stored: &[u8], plain: &mut [u8], columns: usize) {
             plain[r * columns + c] = stored[c * rows + r];
         }
     }
-}
-
-/// An 8 x 8 byte matrix transposed: byte `j` of word `i` becomes byte `i` of word `j` (three
-/// rounds of swapping 1-, 2- and 4-byte blocks between word pairs).
-fn transpose_8x8(mut x: [u64; 8]) -> [u64; 8] {
-    for (shift, mask) in [
-        (8, 0x00FF_00FF_00FF_00FFu64),
-        (16, 0x0000_FFFF_0000_FFFF),
-        (32, 0x0000_0000_FFFF_FFFF),
-    ] {
-        let step = shift / 8;
-        for i in (0..8).filter(|i| i & step == 0) {
-            let (a, b) = (x[i], x[i + step]);
-            x[i] = (a & mask) | ((b & mask) << shift);
-            x[i + step] = ((a >> shift) & mask) | (b & !mask);
-        }
-    }
-    x
 }
 
 /// Where a value sits in a record.
@@ -1393,18 +1376,6 @@ mod tests {
             assert_eq!((f[2].id, f[2].len), (0x7FF, 0));
             assert_eq!(buses.name(f[0].bus), "1");
             assert_eq!(f.iter().map(|f| f.line).collect::<Vec<_>>(), [1, 2, 3]);
-        }
-    }
-
-    #[test]
-    fn an_8x8_tile_transposes_byte_for_byte() {
-        let m: [[u8; 8]; 8] = std::array::from_fn(|i| std::array::from_fn(|j| (16 * i + j) as u8));
-        let words = m.map(u64::from_le_bytes);
-        let t = transpose_8x8(words).map(u64::to_le_bytes);
-        for i in 0..8 {
-            for j in 0..8 {
-                assert_eq!(t[j][i], m[i][j], "({i}, {j})");
-            }
         }
     }
 

@@ -1,13 +1,14 @@
 //! Dictionary codes for the Parquet writer's dictionary-encoded columns.
 //!
 //! polars-parquet groups a column it cannot bitmap (strings, payloads, 29-bit CAN ids) with its
-//! general cast to a dictionary: a value map probed for every row, about 8 % of an ingest's
+//! general cast to a dictionary: a value map probed for every row, a large share of an ingest's
 //! CPU (benches/README.md). The columns of a run hold few distinct values per row group (a
 //! handful of bus names, some tens of ids), so a cache of the previous value and a
 //! multiplicative hash give the same dictionary, values in the order first seen as the cast
-//! gives them, for a fraction of the cost: the same bytes wherever a dictionary is written. A column with too many distinct values to be worth
-//! a dictionary (payloads of measurements and counters) is written plain without polars'
-//! cardinality estimate; one with nulls is left to polars.
+//! gives them, for a fraction of the cost: the same bytes wherever a dictionary is written.
+//! A column with too many distinct values to be worth a dictionary (payloads of measurements
+//! and counters) is written plain without polars' cardinality estimate; one with nulls is
+//! left to polars.
 
 use polars_arrow::array::{
     Array, BinaryViewArray, DictionaryArray, PrimitiveArray, Utf8ViewArray, View,
@@ -38,68 +39,79 @@ pub(crate) fn dictionary_of(array: &dyn Array) -> Coded {
     if array.null_count() > 0 || array.is_empty() {
         return Coded::Polars;
     }
-    let coded = match array.dtype().to_physical_type() {
+    let any = array.as_any();
+    match array.dtype().to_physical_type() {
         PhysicalType::Primitive(PrimitiveType::UInt32) => {
-            match array.as_any().downcast_ref::<PrimitiveArray<u32>>() {
-                Some(values) => u32_dictionary(values.values()),
-                None => return Coded::Polars,
+            let Some(v) = any
+                .downcast_ref::<PrimitiveArray<u32>>()
+                .map(|a| a.values())
+            else {
+                return Coded::Polars;
+            };
+            // Ids whose span fits polars' bitmap (a sorted dictionary, already cheap) stay
+            // with polars.
+            let (lo, hi) = v
+                .iter()
+                .fold((u32::MAX, 0), |(lo, hi), &x| (lo.min(x), hi.max(x)));
+            if hi - lo <= u32::from(u16::MAX) {
+                return Coded::Polars;
             }
+            coded(
+                v.len(),
+                |i| v[i],
+                ArrowDataType::UInt32,
+                |first| {
+                    Box::new(PrimitiveArray::from_vec(
+                        first.iter().map(|&i| v[i]).collect(),
+                    ))
+                },
+            )
         }
-        PhysicalType::Utf8View => match array.as_any().downcast_ref::<Utf8ViewArray>() {
-            Some(a) => codes(a.len(), |i| view_key(a.views()[i], a.value(i).as_bytes())).map(
-                |(keys, first)| {
+        PhysicalType::Utf8View => match any.downcast_ref::<Utf8ViewArray>() {
+            Some(a) => coded(
+                a.len(),
+                |i| view_key(a.views()[i], a.value(i).as_bytes()),
+                ArrowDataType::Utf8View,
+                |first| {
                     let dict: Vec<&str> = first.iter().map(|&i| a.value(i)).collect();
-                    let values = Utf8ViewArray::from_slice_values(dict);
-                    dictionary(keys, ArrowDataType::Utf8View, Box::new(values))
+                    Box::new(Utf8ViewArray::from_slice_values(dict))
                 },
             ),
-            None => return Coded::Polars,
+            None => Coded::Polars,
         },
-        PhysicalType::BinaryView => match array.as_any().downcast_ref::<BinaryViewArray>() {
-            Some(a) => {
-                codes(a.len(), |i| view_key(a.views()[i], a.value(i))).map(|(keys, first)| {
+        PhysicalType::BinaryView => match any.downcast_ref::<BinaryViewArray>() {
+            Some(a) => coded(
+                a.len(),
+                |i| view_key(a.views()[i], a.value(i)),
+                ArrowDataType::BinaryView,
+                |first| {
                     let dict: Vec<&[u8]> = first.iter().map(|&i| a.value(i)).collect();
-                    let values = BinaryViewArray::from_slice_values(dict);
-                    dictionary(keys, ArrowDataType::BinaryView, Box::new(values))
-                })
-            }
-            None => return Coded::Polars,
+                    Box::new(BinaryViewArray::from_slice_values(dict))
+                },
+            ),
+            None => Coded::Polars,
         },
-        _ => return Coded::Polars,
-    };
-    match coded {
-        Some(Some(d)) => Coded::Dictionary(d),
-        Some(None) => Coded::Polars,
-        None => Coded::Plain,
+        _ => Coded::Polars,
     }
 }
 
-/// Ids whose span fits polars' bitmap (a sorted dictionary, already cheap) stay with polars
-/// (`Some(None)`); `None` when too distinct.
-fn u32_dictionary(values: &[u32]) -> Option<Option<DictionaryArray<u32>>> {
-    let (lo, hi) = values
-        .iter()
-        .fold((u32::MAX, 0), |(lo, hi), &v| (lo.min(v), hi.max(v)));
-    if hi - lo <= u32::from(u16::MAX) {
-        return Some(None);
-    }
-    let (keys, first) = codes(values.len(), |i| values[i])?;
-    let dict: Vec<u32> = first.iter().map(|&i| values[i]).collect();
-    Some(dictionary(
-        keys,
-        ArrowDataType::UInt32,
-        Box::new(PrimitiveArray::<u32>::from_vec(dict)),
-    ))
-}
-
-fn dictionary(
-    keys: Vec<u32>,
+/// The rows' dictionary: their codes, and the values made by `values_of` from the row where
+/// each first appears; plain when too distinct.
+fn coded<K: Copy + Eq + Hash>(
+    rows: usize,
+    key_of: impl Fn(usize) -> K,
     values_type: ArrowDataType,
-    values: Box<dyn Array>,
-) -> Option<DictionaryArray<u32>> {
+    values_of: impl FnOnce(&[usize]) -> Box<dyn Array>,
+) -> Coded {
+    let Some((keys, first)) = codes(rows, key_of) else {
+        return Coded::Plain;
+    };
     let dtype = ArrowDataType::Dictionary(IntegerType::UInt32, Box::new(values_type), false);
     let keys = PrimitiveArray::new(ArrowDataType::UInt32, keys.into(), None);
-    DictionaryArray::try_new(dtype, keys, values).ok()
+    match DictionaryArray::try_new(dtype, keys, values_of(&first)) {
+        Ok(d) => Coded::Dictionary(d),
+        Err(_) => Coded::Polars,
+    }
 }
 
 /// A string or payload by what identifies it: an inline view (at most 12 bytes,

@@ -5,6 +5,7 @@
 //! column names and how a directory is written (under a temporary name, renamed when whole).
 
 pub mod alerts_table;
+mod byte_transpose;
 pub mod campaign_tables;
 mod dictionary;
 pub mod dir;
@@ -19,6 +20,7 @@ pub mod row_group;
 pub mod table;
 
 pub use alerts_table::{read_alerts, AlertColumns, AlertRow};
+pub use byte_transpose::transpose_8x8;
 pub use campaign_tables::{
     campaign_files, write_campaign_tables, CampaignFitRow, CampaignOffsetRow, CampaignRunRow,
 };

@@ -1,6 +1,7 @@
 //! One Parquet file written row group by row group on polars-parquet's page encoders, with
 //! the encoding of each column chosen for its type and float statistics computed here.
 
+use crate::byte_transpose::transpose_8x8;
 use crate::dictionary::{dictionary_of, Coded};
 use polars::prelude::*;
 use polars_arrow::array::{Array, PrimitiveArray};
@@ -19,7 +20,7 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 
 /// A table's file, buffered: the page writer writes each page header and page on its own, so
-/// a plain `File` made one system call per piece (47,484 for a 1M-frame ingest).
+/// a plain `File` made one system call per piece (measured in benches/README.md).
 pub(crate) type TableFile = BufWriter<File>;
 
 /// A table's file opened for writing.
@@ -256,17 +257,17 @@ fn byte_stream_split(buffer: &mut [u8], optional: bool) -> bool {
 }
 
 /// Byte `k` of value `i` of `plain` (8-byte values) to `out[k * n + i]`: eight values at a
-/// time as an 8 x 8 byte transpose in registers, each stream written eight bytes at once
+/// time as an 8 x 8 byte transpose in registers ([`transpose_8x8`], MF4's too), each stream
+/// written eight bytes at once
 /// (a byte at a time was most of the float pages' statistics pass).
 fn split_streams(plain: &[u8], out: &mut [u8]) {
     let n = plain.len() / 8;
     let blocks = n / 8;
     for b in 0..blocks {
-        let mut x = [0u64; 8];
-        for (r, v) in plain[64 * b..64 * b + 64].chunks_exact(8).enumerate() {
-            x[r] = u64::from_le_bytes(v.try_into().expect("8 bytes"));
-        }
-        transpose_bytes(&mut x);
+        let x = transpose_8x8(std::array::from_fn(|r| {
+            let at = 64 * b + 8 * r;
+            u64::from_le_bytes(plain[at..at + 8].try_into().expect("8 bytes"))
+        }));
         for (k, row) in x.iter().enumerate() {
             out[k * n + 8 * b..k * n + 8 * b + 8].copy_from_slice(&row.to_le_bytes());
         }
@@ -274,26 +275,6 @@ fn split_streams(plain: &[u8], out: &mut [u8]) {
     for i in 8 * blocks..n {
         for k in 0..8 {
             out[k * n + i] = plain[8 * i + k];
-        }
-    }
-}
-
-/// `x[r]`'s byte `c` to `x[c]`'s byte `r`: the off-diagonal halves swapped at 32, 16 and
-/// then 8 bits, each stage transposing the blocks the one before left.
-fn transpose_bytes(x: &mut [u64; 8]) {
-    for (shift, mask, pairs) in [
-        (
-            32,
-            0x0000_0000_ffff_ffff_u64,
-            [(0, 4), (1, 5), (2, 6), (3, 7)],
-        ),
-        (16, 0x0000_ffff_0000_ffff, [(0, 2), (1, 3), (4, 6), (5, 7)]),
-        (8, 0x00ff_00ff_00ff_00ff, [(0, 1), (2, 3), (4, 5), (6, 7)]),
-    ] {
-        for (a, b) in pairs {
-            let t = ((x[a] >> shift) ^ x[b]) & mask;
-            x[a] ^= t << shift;
-            x[b] ^= t;
         }
     }
 }

@@ -786,9 +786,9 @@ pub fn coded_str_column(name: &str, names: &[String], codes: &[u32]) -> PolarsRe
     let mut views = Vec::with_capacity(codes.len());
     let mut bytes = 0usize;
     for &c in codes {
-        let v = views_of.get(c as usize);
-        polars_ensure!(v.is_some(), ComputeError: "column {name}: code {c} has no name");
-        let v = *v.expect("checked");
+        let Some(&v) = views_of.get(c as usize) else {
+            polars_bail!(ComputeError: "column {name}: code {c} has no name");
+        };
         bytes += v.length as usize;
         views.push(v);
     }
