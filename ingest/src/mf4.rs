@@ -18,7 +18,6 @@ use crate::frame::{len_for_dlc, BusNames, CanFrame, MAX_DATA};
 use crate::record::{Record, Reject, RejectKind};
 use guidance_run::transpose_8x8;
 use std::borrow::Cow;
-use std::io::Read;
 
 /// A block that inflates beyond this is damage, not data (writers use a few MiB).
 const MAX_BLOCK: u64 = 256 << 20;
@@ -285,14 +284,34 @@ fn inflate_dz(d: &[u8], at: u64) -> Result<Vec<u8>, String> {
             "##DZ at byte {at} claims {org_len} bytes from {zlen}"
         ));
     }
-    // Grown as it inflates: a damaged header's claim is not allocated up front.
+    // Grown as it inflates: a damaged header's claim is not allocated up front. Inflated
+    // straight into the vector's spare room (`read_to_end` zeroed every block first).
+    let input = &d[24..24 + zlen as usize];
+    let mut z = flate2::Decompress::new(true);
     let mut out = Vec::with_capacity((org_len as usize).min(16 << 20));
-    // One byte past the promised length, so the decoder reaches the stream's end and checks
-    // its Adler-32: a damaged stream is an error, not garbage records.
-    flate2::read::ZlibDecoder::new(&d[24..24 + zlen as usize])
-        .take(org_len + 1)
-        .read_to_end(&mut out)
-        .map_err(|e| format!("##DZ at byte {at}: deflate: {e}"))?;
+    let deflate_error = |e: &dyn std::fmt::Display| format!("##DZ at byte {at}: deflate: {e}");
+    loop {
+        let before = (z.total_in(), z.total_out());
+        let status = z
+            .decompress_vec(
+                &input[z.total_in() as usize..],
+                &mut out,
+                flate2::FlushDecompress::Finish,
+            )
+            .map_err(|e| deflate_error(&e))?;
+        // The stream's end is where its Adler-32 is checked: a damaged stream is an error,
+        // not garbage records.
+        if status == flate2::Status::StreamEnd || out.len() as u64 > org_len {
+            break;
+        }
+        if out.len() == out.capacity() {
+            // Room for one byte past the promised length, to see a stream that runs long.
+            let more = (org_len as usize + 1 - out.len()).min(16 << 20);
+            out.reserve_exact(more);
+        } else if (z.total_in(), z.total_out()) == before {
+            return Err(deflate_error(&"the stream ends before its end marker"));
+        }
+    }
     if out.len() as u64 != org_len {
         return Err(format!(
             "##DZ at byte {at} inflates to {} bytes, expected {org_len}",
@@ -320,14 +339,32 @@ fn inflate_dz(d: &[u8], at: u64) -> Result<Vec<u8>, String> {
 }
 
 /// `stored` holds `columns` columns of `rows` bytes each; `plain` gets them back as rows of
-/// `columns` bytes. By 8 x 8 byte tiles, each read as eight words (one per column) and turned
-/// into eight (one per row) in registers: a byte at a time, every byte went to another cache
-/// line of a block larger than the caches (measured in benches/README.md).
+/// `columns` bytes. By tiles of 8 columns, each column's bytes of the tile's rows read as one
+/// word and turned into the rows in registers: 16 rows at a time by SSE2 byte interleaves on
+/// x86-64, 8 by [`transpose_8x8`] elsewhere and for the rows left. A byte at a time, every
+/// byte went to another cache line of a block larger than the caches (benches/README.md).
 fn untranspose(stored: &[u8], plain: &mut [u8], columns: usize) {
     let rows = stored.len() / columns;
-    let (rows8, columns8) = (rows / 8 * 8, columns / 8 * 8);
+    let columns8 = columns / 8 * 8;
     let word = |at: usize| u64::from_le_bytes(stored[at..at + 8].try_into().expect("8 bytes"));
-    for r0 in (0..rows8).step_by(8) {
+    // The columns past the last whole tile, for these rows (while they are in the cache).
+    let rest = |plain: &mut [u8], rows_here: std::ops::Range<usize>| {
+        for c in columns8..columns {
+            for r in rows_here.clone() {
+                plain[r * columns + c] = stored[c * rows + r];
+            }
+        }
+    };
+    let mut r0 = 0;
+    #[cfg(target_arch = "x86_64")]
+    while r0 + 16 <= rows {
+        for c0 in (0..columns8).step_by(8) {
+            sse2::tile_16x8(stored, plain, (rows, columns), (r0, c0));
+        }
+        rest(plain, r0..r0 + 16);
+        r0 += 16;
+    }
+    while r0 + 8 <= rows {
         for c0 in (0..columns8).step_by(8) {
             let tile = transpose_8x8(std::array::from_fn(|k| word((c0 + k) * rows + r0)));
             for (k, w) in tile.iter().enumerate() {
@@ -335,17 +372,95 @@ fn untranspose(stored: &[u8], plain: &mut [u8], columns: usize) {
                 plain[at..at + 8].copy_from_slice(&w.to_le_bytes());
             }
         }
-        // The columns past the last whole tile, while these rows are in the cache.
-        for c in columns8..columns {
-            for r in r0..r0 + 8 {
-                plain[r * columns + c] = stored[c * rows + r];
-            }
-        }
+        rest(plain, r0..r0 + 8);
+        r0 += 8;
     }
     // The rows past the last whole tile.
     for c in 0..columns {
-        for r in rows8..rows {
+        for r in r0..rows {
             plain[r * columns + c] = stored[c * rows + r];
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod sse2 {
+    use std::arch::x86_64::{
+        __m128i, _mm_loadu_si128, _mm_prefetch, _mm_storeu_si128, _mm_unpackhi_epi16,
+        _mm_unpackhi_epi32, _mm_unpackhi_epi8, _mm_unpacklo_epi16, _mm_unpacklo_epi32,
+        _mm_unpacklo_epi8, _MM_HINT_T0,
+    };
+
+    /// Rows `r0..r0 + 16`, columns `c0..c0 + 8` of the transposed block: eight 16-byte
+    /// column loads, three rounds of interleaving (bytes, pairs, quads), sixteen 8-byte rows.
+    /// SSE2 is part of x86-64, so no feature check.
+    #[inline(always)]
+    pub(super) fn tile_16x8(
+        stored: &[u8],
+        plain: &mut [u8],
+        (rows, columns): (usize, usize),
+        (r0, c0): (usize, usize),
+    ) {
+        // The eight columns lie a block's rows apart, more streams than the hardware
+        // prefetcher follows: ask for each one's line 512 bytes ahead, once per line.
+        if r0 % 64 == 0 {
+            for k in 0..8 {
+                if let Some(ahead) = stored.get((c0 + k) * rows + r0 + 512) {
+                    // SAFETY: a prefetch hint on a byte of the slice; it reads nothing.
+                    unsafe { _mm_prefetch::<_MM_HINT_T0>((ahead as *const u8).cast()) };
+                }
+            }
+        }
+        let a: [__m128i; 8] = std::array::from_fn(|k| {
+            let column: &[u8; 16] = stored[(c0 + k) * rows + r0..][..16]
+                .try_into()
+                .expect("16 bytes");
+            // SAFETY: an unaligned load of the 16 bytes just borrowed.
+            unsafe { _mm_loadu_si128(column.as_ptr().cast()) }
+        });
+        // SAFETY (this block and the one below): SSE2 is part of every x86-64 CPU, and the
+        // interleaves touch registers only.
+        let c = unsafe {
+            // Round 1: per 16-bit lane, one row's bytes of two columns (rows 0-7 low, 8-15
+            // high).
+            let b: [__m128i; 8] = std::array::from_fn(|k| {
+                let (x, y) = (a[k / 2 * 2], a[k / 2 * 2 + 1]);
+                if k % 2 == 0 {
+                    _mm_unpacklo_epi8(x, y)
+                } else {
+                    _mm_unpackhi_epi8(x, y)
+                }
+            });
+            // Round 2: per 32-bit lane, one row's four columns; c[k] holds rows 4k..4k+4 of
+            // columns 0-3 (k < 4) or rows 4(k-4).. of columns 4-7.
+            let c: [__m128i; 8] = std::array::from_fn(|k| {
+                let (g, q) = (k / 4, k % 4);
+                let (x, y) = (b[4 * g + q / 2], b[4 * g + q / 2 + 2]);
+                if q % 2 == 0 {
+                    _mm_unpacklo_epi16(x, y)
+                } else {
+                    _mm_unpackhi_epi16(x, y)
+                }
+            });
+            c
+        };
+        // Round 3: per 64-bit lane, one row's eight columns; d[k] holds rows 2k and 2k + 1.
+        for k in 0..8 {
+            let (x, y) = (c[k / 2], c[k / 2 + 4]);
+            let mut two_rows = [0u8; 16];
+            // SAFETY: SSE2 (above); an unaligned store into the 16-byte array.
+            unsafe {
+                let d = if k % 2 == 0 {
+                    _mm_unpacklo_epi32(x, y)
+                } else {
+                    _mm_unpackhi_epi32(x, y)
+                };
+                _mm_storeu_si128(two_rows.as_mut_ptr().cast(), d);
+            }
+            for (half, row) in two_rows.chunks_exact(8).zip(2 * k..) {
+                let at = (r0 + row) * columns + c0;
+                plain[at..at + 8].copy_from_slice(half);
+            }
         }
     }
 }
@@ -378,14 +493,33 @@ impl Field {
     }
 
     /// An unsigned integer (little- or big-endian), `None` where the record is too short.
+    #[inline]
     fn uint(&self, rec: &[u8]) -> Option<u64> {
+        // Most fields of a bus-logging record are little-endian and within one 8-byte word
+        // that the record holds whole: one load, a shift and a mask (this runs ~10 times a
+        // frame).
+        if self.data_type & 1 == 0 && self.bits != 0 && self.bit + self.bits <= 64 {
+            if let Some(word) = rec.get(self.byte..self.byte + 8) {
+                let v = u64::from_le_bytes(word.try_into().unwrap()) >> self.bit;
+                return Some(if self.bits == 64 {
+                    v
+                } else {
+                    v & ((1u64 << self.bits) - 1)
+                });
+            }
+        }
+        self.uint_any(rec)
+    }
+
+    /// [`Field::uint`] byte by byte: big-endian, straddling a ninth byte, or at the record's end.
+    fn uint_any(&self, rec: &[u8]) -> Option<u64> {
         let nbytes = ((self.bit + self.bits).div_ceil(8)) as usize;
         if self.bits == 0 || self.bits > 64 || nbytes > 9 {
             return None;
         }
         let raw = rec.get(self.byte..self.byte + nbytes)?;
         let mut v: u128 = 0;
-        if self.data_type == 1 || self.data_type == 3 {
+        if matches!(self.data_type, 1 | 3 | 5) {
             for &b in raw {
                 v = (v << 8) | b as u128;
             }
@@ -1140,6 +1274,73 @@ mod tests {
     use super::*;
     use std::io::Write;
 
+    /// A little-endian field's value by the definition, bit by bit (MDF 4.1 channel
+    /// `bit_offset` from the LSB of byte `byte_offset`), `None` where the record is too short.
+    fn le_bits(rec: &[u8], byte: usize, bit: u32, bits: u32) -> Option<u64> {
+        let end = byte + (bit + bits).div_ceil(8) as usize;
+        if end > rec.len() {
+            return None;
+        }
+        let mut v = 0u64;
+        for k in 0..bits {
+            let at = bit + k;
+            let b = (rec[byte + (at / 8) as usize] >> (at % 8)) & 1;
+            v |= (b as u64) << k;
+        }
+        Some(v)
+    }
+
+    #[test]
+    fn fields_read_as_their_bits_say_on_the_fast_path_and_off_it() {
+        // Every bit position and width over a record, and at its end (where the one-word
+        // load does not fit): the value the bits define.
+        let rec: Vec<u8> = (0..19u32)
+            .map(|i| (i.wrapping_mul(0x9E) ^ 0x5A) as u8)
+            .collect();
+        for data_type in [0u8, 2, 4, 10] {
+            for byte in 0..rec.len() {
+                for bit in 0..8 {
+                    for bits in 1..=64 {
+                        let f = Field {
+                            byte,
+                            bit,
+                            bits,
+                            data_type,
+                            invalid_bit: None,
+                        };
+                        assert_eq!(
+                            f.uint(&rec),
+                            le_bits(&rec, byte, bit, bits),
+                            "type {data_type}, byte {byte}, bit {bit}, {bits} bits"
+                        );
+                    }
+                }
+            }
+        }
+        // Big-endian integers and floats (data types 1, 3, 5) by hand.
+        let be = |data_type, bits| Field {
+            byte: 1,
+            bit: 0,
+            bits,
+            data_type,
+            invalid_bit: None,
+        };
+        let mut rec = vec![0xEE];
+        rec.extend_from_slice(&1.5f64.to_be_bytes());
+        assert_eq!(be(5, 64).number(&rec), Some(1.5));
+        assert_eq!(
+            be(4, 64).number(&rec),
+            Some(f64::from_le_bytes(rec[1..9].try_into().unwrap()))
+        );
+        let rec = [0xEE, 0xFF, 0x85, 0, 0];
+        assert_eq!(be(1, 16).uint(&rec), Some(0xFF85));
+        assert_eq!(be(3, 16).number(&rec), Some(-123.0));
+        assert_eq!(
+            be(2, 16).number(&rec),
+            Some(f64::from(i16::from_le_bytes([0xFF, 0x85])))
+        );
+    }
+
     /// Builds a file block by block; each block is 8-byte aligned and returns its address.
     struct Builder {
         buf: Vec<u8>,
@@ -1245,6 +1446,37 @@ mod tests {
         d.extend_from_slice(&(z.len() as u64).to_le_bytes());
         d.extend_from_slice(&z);
         d
+    }
+
+    #[test]
+    fn a_dz_block_inflates_to_exactly_its_promised_length_or_is_refused() {
+        // Large enough to take several rounds of the inflater's growing output.
+        let data: Vec<u8> = (0..300_000u32).map(|i| (i * 7 % 253) as u8).collect();
+        let good = dz(b"DT", 0, 0, &data);
+        assert_eq!(inflate_dz(&good, 8).unwrap(), data);
+        let claim = |d: &mut Vec<u8>, n: u64| d[8..16].copy_from_slice(&n.to_le_bytes());
+        for n in [data.len() as u64 - 1, data.len() as u64 + 1, 0] {
+            let mut d = good.clone();
+            claim(&mut d, n);
+            let why = inflate_dz(&d, 8).unwrap_err();
+            assert!(why.contains("##DZ at byte 8"), "{n}: {why}");
+        }
+        // The stream cut short (its length field agreeing), and its checksum damaged.
+        let mut cut = good.clone();
+        cut.truncate(cut.len() - 100);
+        let zlen = (cut.len() - 24) as u64;
+        cut[16..24].copy_from_slice(&zlen.to_le_bytes());
+        let why = inflate_dz(&cut, 8).unwrap_err();
+        assert!(why.contains("deflate"), "{why}");
+        let mut sum = good.clone();
+        *sum.last_mut().unwrap() ^= 1;
+        let why = inflate_dz(&sum, 8).unwrap_err();
+        assert!(why.contains("deflate"), "{why}");
+        // An empty block.
+        assert_eq!(
+            inflate_dz(&dz(b"DT", 0, 0, &[]), 8).unwrap(),
+            Vec::<u8>::new()
+        );
     }
 
     /// CANedge's layout: unsorted, 1-byte record ids, a VLSD group (id 1) carrying DataBytes
@@ -1390,6 +1622,10 @@ mod tests {
             (1, 130, 0),
             (16, 64, 3),
             (84, 1000, 0),
+            (8, 16, 0),
+            (24, 33, 1),
+            (31, 47, 7),
+            (9, 72, 2),
         ] {
             let rows: Vec<u8> = (0..columns * n_rows + tail)
                 .map(|i| (i * 31 % 251) as u8)

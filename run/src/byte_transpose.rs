@@ -3,6 +3,7 @@
 
 /// An 8 x 8 byte matrix transposed: byte `j` of word `i` becomes byte `i` of word `j` (three
 /// rounds of swapping 1-, 2- and 4-byte blocks between word pairs).
+#[inline]
 pub fn transpose_8x8(mut x: [u64; 8]) -> [u64; 8] {
     for (shift, mask) in [
         (8, 0x00FF_00FF_00FF_00FFu64),
