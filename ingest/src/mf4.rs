@@ -1015,8 +1015,7 @@ impl<'a> Cursor<'a> {
     fn advance(&mut self, file: &File<'a>, ordinal: &mut u64, buses: &mut BusNames) {
         while !self.done && self.head.is_none() {
             match self.next_record(file, ordinal, buses) {
-                Ok(Some(r)) => self.head = Some(r),
-                Ok(None) => {}
+                Ok(()) => {}
                 Err(why) => {
                     self.done = true;
                     *ordinal += 1;
@@ -1039,20 +1038,20 @@ impl<'a> Cursor<'a> {
         file: &File<'a>,
         ordinal: &mut u64,
         buses: &mut BusNames,
-    ) -> Result<Option<(i64, Record)>, String> {
+    ) -> Result<(), String> {
         let idn = self.group.rec_id_size;
         let gi = if idn == 0 {
             match self.group.groups.iter().position(|g| !g.is_vlsd) {
                 Some(i) => i,
                 None => {
                     self.done = true;
-                    return Ok(None);
+                    return Ok(());
                 }
             }
         } else {
             let Some(raw) = self.stream.take(file, idn)? else {
                 self.done = true;
-                return Ok(None);
+                return Ok(());
             };
             let mut id = 0u64;
             for (i, &b) in raw.iter().enumerate() {
@@ -1079,14 +1078,14 @@ impl<'a> Cursor<'a> {
                 .ok_or("the data ends inside a VLSD record")?
                 .to_vec();
             self.vlsd_bytes[gi] = bytes;
-            return Ok(None);
+            return Ok(());
         }
         let size = g.data_bytes + g.inval_bytes;
         if size == 0 && idn == 0 {
             // Records of no bytes would be read for ever from the same place.
             self.done = true;
             if self.group.data.is_empty() {
-                return Ok(None);
+                return Ok(());
             }
             return Err("its channel group's records are 0 bytes long".into());
         }
@@ -1095,7 +1094,7 @@ impl<'a> Cursor<'a> {
                 return Err("the data ends after a record id".into());
             }
             self.done = true;
-            return Ok(None);
+            return Ok(());
         };
         // The record is read where it lies (the stream's block); the frame's own fields are
         // the other streams and VLSD buffers.
@@ -1116,47 +1115,54 @@ impl<'a> Cursor<'a> {
                 "data group {}, record {}: time {t_s:?} is not a usable number",
                 self.group.index, self.record_in_group
             );
-            return Ok(Some((
+            self.head = Some((
                 self.last_t.max(i64::MIN + 1),
                 Record::Reject(Reject::new(*ordinal, RejectKind::BadTimestamp, why, b"")),
-            )));
+            ));
+            return Ok(());
         };
         self.last_t = t_ns;
         if g.layout.kind.is_none() {
-            return Ok(Some((t_ns, Record::Meta)));
+            self.head = Some((t_ns, Record::Meta));
+            return Ok(());
         }
         let rec_line = *ordinal;
-        let frame = read_frame(
+        // Built where it is kept (a frame is ~100 bytes; moved through each return it was
+        // copied several times a record).
+        let head = self
+            .head
+            .insert((t_ns, Record::Frame(CanFrame::new(t_ns, rec_line))));
+        let Record::Frame(frame) = &mut head.1 else {
+            unreachable!("just made a frame")
+        };
+        let read = read_frame(
             file,
             &g.layout,
             (&mut self.vlsd_bytes, &mut self.sd),
             gi,
             rec,
             g.data_bytes,
-            (t_ns, rec_line),
+            frame,
             buses,
         );
-        Ok(Some((
-            t_ns,
-            match frame {
-                Ok(f) => Record::Frame(f),
-                Err(why) => Record::Reject(Reject::new(
-                    rec_line,
-                    RejectKind::BadRecord,
-                    format!(
-                        "data group {}, record {}: {why}",
-                        self.group.index, self.record_in_group
-                    ),
-                    b"",
-                )),
-            },
-        )))
+        if let Err(why) = read {
+            head.1 = Record::Reject(Reject::new(
+                rec_line,
+                RejectKind::BadRecord,
+                format!(
+                    "data group {}, record {}: {why}",
+                    self.group.index, self.record_in_group
+                ),
+                b"",
+            ));
+        }
+        Ok(())
     }
 }
 
 /// A frame record of channel group `gi` (`rec` its bytes, the invalidation bits from
-/// `inval_start`) as a frame at `t_ns` and `line`; its data bytes may come from the group's
-/// VLSD buffer or its SD stream (`vlsd`).
+/// `inval_start`) read into `f` (made with its time and line); its data bytes may come from
+/// the group's VLSD buffer or its SD stream (`vlsd`).
 #[allow(clippy::too_many_arguments)]
 fn read_frame<'a>(
     file: &File<'a>,
@@ -1165,15 +1171,14 @@ fn read_frame<'a>(
     gi: usize,
     rec: &[u8],
     inval_start: usize,
-    (t_ns, line): (i64, u64),
+    f: &mut CanFrame,
     buses: &mut BusNames,
-) -> Result<CanFrame, String> {
+) -> Result<(), String> {
     let (vlsd_bytes, sd) = vlsd;
     if l.frame.is_some_and(|f| f.is_invalid(rec, inval_start)) {
         return Err("the record is marked invalid".into());
     }
     let kind = l.kind.expect("a frame layout");
-    let mut f = CanFrame::new(t_ns, line);
     let get = |fld: Option<Field>| fld.and_then(|x| x.uint(rec));
     // Without a bus channel the group is one bus; loggers number buses from 1.
     let bus = get(l.bus).unwrap_or(1);
@@ -1202,7 +1207,7 @@ fn read_frame<'a>(
     }
     f.dlc = dlc as u8;
     if f.remote || (f.error && l.data_bytes.is_none()) {
-        return Ok(f);
+        return Ok(());
     }
     let len = match get(l.data_length) {
         Some(n) => n as usize,
@@ -1246,7 +1251,7 @@ fn read_frame<'a>(
         }
     }
     f.len = len as u8;
-    Ok(f)
+    Ok(())
 }
 
 /// `n` in decimal, in `buf` (a bus number as the bus table names it, without an allocation).
