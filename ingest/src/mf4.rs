@@ -495,23 +495,31 @@ impl Field {
     /// An unsigned integer (little- or big-endian), `None` where the record is too short.
     #[inline]
     fn uint(&self, rec: &[u8]) -> Option<u64> {
-        // Most fields of a bus-logging record are little-endian and within one 8-byte word
-        // that the record holds whole: one load, a shift and a mask (this runs ~10 times a
-        // frame).
-        if self.data_type & 1 == 0 && self.bits != 0 && self.bit + self.bits <= 64 {
-            if let Some(word) = rec.get(self.byte..self.byte + 8) {
-                let v = u64::from_le_bytes(word.try_into().unwrap()) >> self.bit;
-                return Some(if self.bits == 64 {
-                    v
-                } else {
-                    v & ((1u64 << self.bits) - 1)
-                });
+        // Most fields of a bus-logging record are little-endian and within one 8-byte word:
+        // one load of the record's word that holds the field (the last eight bytes for a
+        // field near its end), a shift and a mask. This runs ~10 times a frame.
+        if self.data_type & 1 == 0 && self.bits != 0 && self.bit + self.bits <= 64 && rec.len() >= 8
+        {
+            let n = (self.bit + self.bits).div_ceil(8) as usize;
+            if self.byte + n > rec.len() {
+                return None;
             }
+            let start = self.byte.min(rec.len() - 8);
+            let word = u64::from_le_bytes(rec[start..start + 8].try_into().unwrap());
+            // At most 63: the field's n bytes end within the word.
+            let v = word >> (8 * (self.byte - start) as u32 + self.bit);
+            return Some(if self.bits == 64 {
+                v
+            } else {
+                v & ((1u64 << self.bits) - 1)
+            });
         }
         self.uint_any(rec)
     }
 
-    /// [`Field::uint`] byte by byte: big-endian, straddling a ninth byte, or at the record's end.
+    /// [`Field::uint`] byte by byte: big-endian, straddling a ninth byte, or a record under
+    /// eight bytes (out of line, so the one-load path stays small enough to inline).
+    #[inline(never)]
     fn uint_any(&self, rec: &[u8]) -> Option<u64> {
         let nbytes = ((self.bit + self.bits).div_ceil(8)) as usize;
         if self.bits == 0 || self.bits > 64 || nbytes > 9 {
@@ -1297,27 +1305,31 @@ mod tests {
 
     #[test]
     fn fields_read_as_their_bits_say_on_the_fast_path_and_off_it() {
-        // Every bit position and width over a record, and at its end (where the one-word
-        // load does not fit): the value the bits define.
-        let rec: Vec<u8> = (0..19u32)
+        // Every bit position and width over a record and at its end (where the word read is
+        // the record's last eight bytes), in records longer than a word, of one word, and
+        // shorter (read byte by byte): the value the bits define.
+        let whole: Vec<u8> = (0..19u32)
             .map(|i| (i.wrapping_mul(0x9E) ^ 0x5A) as u8)
             .collect();
-        for data_type in [0u8, 2, 4, 10] {
-            for byte in 0..rec.len() {
-                for bit in 0..8 {
-                    for bits in 1..=64 {
-                        let f = Field {
-                            byte,
-                            bit,
-                            bits,
-                            data_type,
-                            invalid_bit: None,
-                        };
-                        assert_eq!(
-                            f.uint(&rec),
-                            le_bits(&rec, byte, bit, bits),
-                            "type {data_type}, byte {byte}, bit {bit}, {bits} bits"
-                        );
+        for rec in [&whole[..], &whole[..8], &whole[..5]] {
+            for data_type in [0u8, 2, 4, 10] {
+                for byte in 0..rec.len() + 2 {
+                    for bit in 0..8 {
+                        for bits in 1..=64 {
+                            let f = Field {
+                                byte,
+                                bit,
+                                bits,
+                                data_type,
+                                invalid_bit: None,
+                            };
+                            assert_eq!(
+                                f.uint(rec),
+                                le_bits(rec, byte, bit, bits),
+                                "{} bytes, type {data_type}, byte {byte}, bit {bit}, {bits} bits",
+                                rec.len()
+                            );
+                        }
                     }
                 }
             }
