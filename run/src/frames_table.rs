@@ -51,7 +51,9 @@ pub struct FrameColumns {
     t_s: Vec<f64>,
     bus: Vec<u32>,
     id: Vec<u32>,
-    flags: [MutableBitmap; 6],
+    /// A row's six flags as the bits of one byte (extended, fd, brs, esi, remote, error from
+    /// bit 0): one push a row, the six bitmaps made at the drain.
+    flags: Vec<u8>,
     dlc: Vec<u8>,
     data: Vec<u8>,
     offsets: Vec<usize>,
@@ -91,7 +93,7 @@ impl FrameColumns {
             t_s: Vec::with_capacity(rows),
             bus: Vec::with_capacity(rows),
             id: Vec::with_capacity(rows),
-            flags: std::array::from_fn(|_| MutableBitmap::with_capacity(rows)),
+            flags: Vec::with_capacity(rows),
             dlc: Vec::with_capacity(rows),
             data: Vec::with_capacity(8 * rows),
             offsets: {
@@ -106,7 +108,8 @@ impl FrameColumns {
 
     /// Buffered row `i` as it was pushed.
     pub fn row(&self, i: usize) -> FrameRow<'_> {
-        let flag = |k: usize| self.flags[k].get(i);
+        let bits = self.flags[i];
+        let flag = |k: usize| bits & (1 << k) != 0;
         FrameRow {
             t_ns: self.t_ns[i],
             t_s: self.t_s[i],
@@ -129,13 +132,11 @@ impl FrameColumns {
         self.t_s.push(f.t_s);
         self.bus.push(f.bus);
         self.id.push(f.id);
-        for (col, v) in self
-            .flags
-            .iter_mut()
-            .zip([f.extended, f.fd, f.brs, f.esi, f.remote, f.error])
-        {
-            col.push(v);
-        }
+        let bits = [f.extended, f.fd, f.brs, f.esi, f.remote, f.error]
+            .iter()
+            .enumerate()
+            .fold(0u8, |b, (k, &v)| b | (u8::from(v) << k));
+        self.flags.push(bits);
         self.dlc.push(f.dlc);
         self.data.extend_from_slice(f.data);
         self.offsets.push(self.data.len());
@@ -150,7 +151,9 @@ impl RowGroup for FrameColumns {
 
     fn take_frame(&mut self) -> PolarsResult<DataFrame> {
         let n = self.t_ns.len();
-        let [ext, fd, brs, esi, remote, error] = std::mem::take(&mut self.flags);
+        let [ext, fd, brs, esi, remote, error] =
+            std::array::from_fn(|k| flag_bitmap(&self.flags, k));
+        self.flags.clear();
         let flag = |name: &str, v: MutableBitmap| -> Column {
             BooleanChunked::from_bitmap(name.into(), v.into())
                 .into_series()
@@ -179,6 +182,28 @@ impl RowGroup for FrameColumns {
         ];
         DataFrame::new(n, cols)
     }
+}
+
+/// Bit `k` of every row's flag byte as a bitmap (row `i` at bit `i`): eight rows at a time,
+/// their bits `k` gathered into one byte by a multiply.
+fn flag_bitmap(flags: &[u8], k: usize) -> MutableBitmap {
+    let mut bytes = Vec::with_capacity(flags.len().div_ceil(8));
+    let mut eights = flags.chunks_exact(8);
+    for c in &mut eights {
+        let lows =
+            (u64::from_le_bytes(c.try_into().expect("8 bytes")) >> k) & 0x0101_0101_0101_0101;
+        // Byte j's low bit lands at bit 56 + j.
+        bytes.push((lows.wrapping_mul(0x0102_0408_1020_4080) >> 56) as u8);
+    }
+    let rest = eights.remainder();
+    if !rest.is_empty() {
+        bytes.push(
+            rest.iter()
+                .enumerate()
+                .fold(0u8, |b, (j, &f)| b | (((f >> k) & 1) << j)),
+        );
+    }
+    MutableBitmap::from_vec(bytes, flags.len())
 }
 
 /// Every frame of a `frames.parquet`, in file order.
@@ -214,6 +239,19 @@ pub fn read_frames(path: &Path) -> Result<Vec<StoredFrame>, RunDirError> {
 mod tests {
     use super::*;
     use crate::row_group::Table;
+
+    #[test]
+    fn flag_bytes_become_the_bitmaps_of_each_flag() {
+        // Row counts on and off the eight-row blocks; each flag's bitmap by the definition.
+        for rows in [0usize, 1, 7, 8, 9, 64, 1000] {
+            let flags: Vec<u8> = (0..rows).map(|i| (i * 37 % 64) as u8).collect();
+            for k in 0..6 {
+                let got: Vec<bool> = flag_bitmap(&flags, k).iter().collect();
+                let want: Vec<bool> = flags.iter().map(|f| f >> k & 1 == 1).collect();
+                assert_eq!(got, want, "{rows} rows, flag {k}");
+            }
+        }
+    }
 
     #[test]
     fn frames_round_trip_with_their_flags_payloads_and_bus_names() {
