@@ -498,7 +498,11 @@ impl Field {
         // Most fields of a bus-logging record are little-endian and within one 8-byte word:
         // one load of the record's word that holds the field (the last eight bytes for a
         // field near its end), a shift and a mask. This runs ~10 times a frame.
-        if self.data_type & 1 == 0 && self.bits != 0 && self.bit + self.bits <= 64 && rec.len() >= 8
+        // `bits` first: a damaged block's width near u32::MAX must not wrap the sum.
+        if self.data_type & 1 == 0
+            && (1..=64).contains(&self.bits)
+            && self.bit + self.bits <= 64
+            && rec.len() >= 8
         {
             let n = (self.bit + self.bits).div_ceil(8) as usize;
             if self.byte + n > rec.len() {
@@ -521,8 +525,11 @@ impl Field {
     /// eight bytes (out of line, so the one-load path stays small enough to inline).
     #[inline(never)]
     fn uint_any(&self, rec: &[u8]) -> Option<u64> {
+        if self.bits == 0 || self.bits > 64 {
+            return None;
+        }
         let nbytes = ((self.bit + self.bits).div_ceil(8)) as usize;
-        if self.bits == 0 || self.bits > 64 || nbytes > 9 {
+        if nbytes > 9 {
             return None;
         }
         let raw = rec.get(self.byte..self.byte + nbytes)?;
@@ -1332,6 +1339,19 @@ mod tests {
                         }
                     }
                 }
+            }
+        }
+        // A damaged channel block's width: no value, whatever the offset.
+        for bits in [0, 65, u32::MAX - 6, u32::MAX] {
+            for data_type in [0u8, 1] {
+                let f = Field {
+                    byte: 0,
+                    bit: 7,
+                    bits,
+                    data_type,
+                    invalid_bit: None,
+                };
+                assert_eq!(f.uint(&whole), None, "{bits} bits, type {data_type}");
             }
         }
         // Big-endian integers and floats (data types 1, 3, 5) by hand.
