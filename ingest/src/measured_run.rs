@@ -313,8 +313,7 @@ impl<'a> MeasuredRun<'a> {
         map: Option<&'a UnitMap>,
         dir: &RunDirWriter,
     ) -> Result<Self, RunDirError> {
-        let decoder = Decoder::create(db, map, dir, false)?;
-        Self::with_decoding(dir, false, Decoding::Here(Box::new(decoder)))
+        Self::decoded_here(db, map, dir, false)
     }
 
     /// As [`create`](Self::create), the batches decoded on a thread of `scope` while the
@@ -354,8 +353,17 @@ impl<'a> MeasuredRun<'a> {
         map: Option<&'a UnitMap>,
         dir: &RunDirWriter,
     ) -> Result<Self, RunDirError> {
-        let decoder = Decoder::create(db, map, dir, true)?;
-        Self::with_decoding(dir, true, Decoding::Here(Box::new(decoder)))
+        Self::decoded_here(db, map, dir, true)
+    }
+
+    fn decoded_here(
+        db: &'a Database,
+        map: Option<&'a UnitMap>,
+        dir: &RunDirWriter,
+        live: bool,
+    ) -> Result<Self, RunDirError> {
+        let decoder = Decoder::create(db, map, dir, live)?;
+        Self::with_decoding(dir, live, Decoding::Here(Box::new(decoder)))
     }
 
     fn with_decoding(

@@ -347,21 +347,23 @@ fn untranspose(stored: &[u8], plain: &mut [u8], columns: usize) {
     let rows = stored.len() / columns;
     let columns8 = columns / 8 * 8;
     let word = |at: usize| u64::from_le_bytes(stored[at..at + 8].try_into().expect("8 bytes"));
-    // The columns past the last whole tile, for these rows (while they are in the cache).
-    let rest = |plain: &mut [u8], rows_here: std::ops::Range<usize>| {
-        for c in columns8..columns {
-            for r in rows_here.clone() {
-                plain[r * columns + c] = stored[c * rows + r];
+    // Byte by byte: the columns past the last whole tile (for a tile's rows, while they are
+    // in the cache) and the rows past the last tile.
+    let bytes =
+        |plain: &mut [u8], cols: std::ops::Range<usize>, rows_here: std::ops::Range<usize>| {
+            for c in cols {
+                for r in rows_here.clone() {
+                    plain[r * columns + c] = stored[c * rows + r];
+                }
             }
-        }
-    };
+        };
     let mut r0 = 0;
     #[cfg(target_arch = "x86_64")]
     while r0 + 16 <= rows {
         for c0 in (0..columns8).step_by(8) {
             sse2::tile_16x8(stored, plain, (rows, columns), (r0, c0));
         }
-        rest(plain, r0..r0 + 16);
+        bytes(plain, columns8..columns, r0..r0 + 16);
         r0 += 16;
     }
     while r0 + 8 <= rows {
@@ -372,15 +374,10 @@ fn untranspose(stored: &[u8], plain: &mut [u8], columns: usize) {
                 plain[at..at + 8].copy_from_slice(&w.to_le_bytes());
             }
         }
-        rest(plain, r0..r0 + 8);
+        bytes(plain, columns8..columns, r0..r0 + 8);
         r0 += 8;
     }
-    // The rows past the last whole tile.
-    for c in 0..columns {
-        for r in r0..rows {
-            plain[r * columns + c] = stored[c * rows + r];
-        }
-    }
+    bytes(plain, 0..columns, r0..rows);
 }
 
 #[cfg(target_arch = "x86_64")]
