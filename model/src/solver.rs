@@ -30,6 +30,8 @@ pub enum Method {
     Bs3,
     /// Dormand-Prince 5(4), FSAL, 4th-order dense output.
     Dopri5,
+    /// Rosenbrock-W 3(2) ROS34PW2, linearly implicit with a lagged Jacobian.
+    Rosw,
 }
 
 impl Method {
@@ -37,6 +39,7 @@ impl Method {
         match self {
             Method::Bs3 => "bs3",
             Method::Dopri5 => "dopri5",
+            Method::Rosw => "rosw",
         }
     }
 }
@@ -47,7 +50,10 @@ impl std::str::FromStr for Method {
         match s {
             "bs3" => Ok(Method::Bs3),
             "dopri5" => Ok(Method::Dopri5),
-            _ => Err(format!("unknown solver \"{s}\" (expected bs3 or dopri5)")),
+            "rosw" => Ok(Method::Rosw),
+            _ => Err(format!(
+                "unknown solver \"{s}\" (expected rosw, bs3 or dopri5)"
+            )),
         }
     }
 }
@@ -145,6 +151,8 @@ pub struct Paused {
     /// What it was integrating to: a resume must be given the same outputs and tolerances.
     outputs: (usize, u64),
     rtol: u64,
+    /// The linearly implicit method's Jacobian in use; `None` for the explicit pairs.
+    pub(crate) lagged: Option<Box<crate::rosw::Lagged>>,
 }
 
 impl Paused {
@@ -195,6 +203,7 @@ pub fn integrate_until(
     match tol.method {
         Method::Bs3 => bs3(f, from, outputs, tol, emit, pause_after),
         Method::Dopri5 => dopri5(f, from, outputs, tol, emit, pause_after),
+        Method::Rosw => crate::rosw::rosw(f, from, outputs, tol, emit, pause_after),
     }
 }
 
@@ -215,7 +224,7 @@ type Begun = (
     usize,
 );
 
-fn begin(
+pub(crate) fn begin(
     f: &mut impl FnMut(f64, &[f64], &mut [f64]),
     from: StartFrom<'_>,
     outputs: &[f64],
@@ -273,7 +282,7 @@ fn start(
 
 /// PI step-size control (Hairer's, beta = 0.04, safety 0.9): the next step after one with
 /// scaled error `err` for a pair whose error is O(h^`order`).
-struct StepControl {
+pub(crate) struct StepControl {
     alpha: f64,
     beta: f64,
     facold: f64,
@@ -284,7 +293,7 @@ struct StepControl {
 impl StepControl {
     /// The integration paused after an accepted step: `at` is its end (t, y, the derivative
     /// there, the next step's h).
-    fn pause(
+    pub(crate) fn pause(
         &self,
         method: Method,
         at: (f64, Vec<f64>, Vec<f64>, f64),
@@ -306,12 +315,13 @@ impl StepControl {
             next_out,
             outputs: output_key(outputs),
             rtol: tol.rtol.to_bits(),
+            lagged: None,
         })
     }
 }
 
 /// What becomes of an attempted step.
-enum Verdict {
+pub(crate) enum Verdict {
     /// Keep it; the step after it is `h_next`.
     Accept { h_next: f64 },
     /// Try again from the same point with the shortened `h`.
@@ -319,7 +329,7 @@ enum Verdict {
 }
 
 impl StepControl {
-    fn new(order: f64, beta: f64) -> Self {
+    pub(crate) fn new(order: f64, beta: f64) -> Self {
         StepControl {
             alpha: 1.0 / order - beta * 0.75,
             beta,
@@ -330,7 +340,7 @@ impl StepControl {
 
     /// Judges a step of size `h` with scaled error `err`, counting it in `stats`; on a retry
     /// `h` is shortened in place.
-    fn judge(
+    pub(crate) fn judge(
         &mut self,
         err: f64,
         h: &mut f64,
@@ -368,7 +378,12 @@ impl StepControl {
 /// RMS of the error estimate `e(i)`, each component scaled by its tolerance at the larger of
 /// the step's two ends.
 #[inline]
-fn scaled_error(tol: &Tolerances, y: &[f64], ynew: &[f64], e: impl Fn(usize) -> f64) -> f64 {
+pub(crate) fn scaled_error(
+    tol: &Tolerances,
+    y: &[f64],
+    ynew: &[f64],
+    e: impl Fn(usize) -> f64,
+) -> f64 {
     let n = y.len();
     let (ynew, atol) = (&ynew[..n], &tol.atol[..n]);
     let mut err = 0.0;
@@ -380,7 +395,7 @@ fn scaled_error(tol: &Tolerances, y: &[f64], ynew: &[f64], e: impl Fn(usize) -> 
 }
 
 /// The checks every step starts with; `h` shortened to land on `t_end`.
-fn check_step(
+pub(crate) fn check_step(
     stats: &SolverStats,
     tol: &Tolerances,
     t: f64,
@@ -629,14 +644,15 @@ mod tests {
 
     #[test]
     fn a_paused_integration_resumed_is_the_uninterrupted_one_bit_for_bit() {
-        // van der Pol, mu = 5 (the step grows and shrinks), both pairs, pauses at several
-        // outputs: every emitted value and the counts as one run gives them.
+        // van der Pol, mu = 5 (the step grows and shrinks), every method (the W-method's lagged
+        // Jacobian refreshed on the way), pauses at several outputs: every emitted value and
+        // the counts as one run gives them.
         let f = |_: f64, y: &[f64], d: &mut [f64]| {
             d[0] = y[1];
             d[1] = 5.0 * (1.0 - y[0] * y[0]) * y[1] - y[0];
         };
         let outs: Vec<f64> = (0..=300).map(|k| k as f64 * 0.05).collect();
-        for method in [Method::Bs3, Method::Dopri5] {
+        for method in [Method::Bs3, Method::Dopri5, Method::Rosw] {
             let tol = tol_with(method, 2, 1e-7);
             let mut whole = Vec::new();
             let stats = integrate(f, 0.0, &[2.0, 0.0], &outs, &tol, |t, y| {
@@ -738,13 +754,19 @@ mod tests {
     }
 
     #[test]
-    fn bs3_converges_at_third_order_on_the_oscillator() {
+    fn the_third_order_methods_converge_at_third_order_on_the_oscillator() {
         // Fixed steps (tolerance loose, h_max binding): the error at t = 10 must fall by ~8x
         // when the step halves, and the dense output must match the solution between steps.
+        for method in [Method::Bs3, Method::Rosw] {
+            third_order_on_the_oscillator(method);
+        }
+    }
+
+    fn third_order_on_the_oscillator(method: Method) {
         let w = 3.0;
         let outs: Vec<f64> = (0..=200).map(|k| k as f64 * 0.05).collect();
         let error_at = |h: f64| {
-            let mut t = tol_with(Method::Bs3, 2, 1.0);
+            let mut t = tol_with(method, 2, 1.0);
             t.h_max = h;
             let mut worst: f64 = 0.0;
             integrate(
@@ -765,9 +787,42 @@ mod tests {
         let order = (e1 / e2).log2();
         assert!(
             (2.7..3.3).contains(&order),
-            "observed order {order} ({e1} → {e2})"
+            "{method:?}: observed order {order} ({e1} → {e2})"
         );
-        assert!(e2 < 1e-6, "{e2}");
+        assert!(e2 < 1e-6, "{method:?}: {e2}");
+    }
+
+    #[test]
+    fn the_w_method_steps_over_stiffness_on_prothero_robinson() {
+        // y' = -λ (y - cos t) - sin t, y(0) = 1: the solution is cos t whatever λ, and λ = 1e4
+        // bounds an explicit step at ~2.5e-4 s. Non-autonomous, so the ∂f/∂t term is needed
+        // for the order; the Jacobian is lagged 5 s while the forcing turns.
+        let lambda = 1e4;
+        let f = |t: f64, y: &[f64], d: &mut [f64]| d[0] = -lambda * (y[0] - t.cos()) - t.sin();
+        let outs: Vec<f64> = (0..=100).map(|k| k as f64 * 0.1).collect();
+        let mut worst: f64 = 0.0;
+        let stats = integrate(
+            f,
+            0.0,
+            &[1.0],
+            &outs,
+            &tol_with(Method::Rosw, 1, 1e-6),
+            |t, y| worst = worst.max((y[0] - t.cos()).abs()),
+        )
+        .unwrap();
+        assert!(worst < 1e-5, "worst error {worst}");
+        // The explicit pairs would need ~40,000 steps for these 10 s.
+        assert!(stats.accepted < 400, "{stats:?}");
+        let bs3 = integrate(
+            f,
+            0.0,
+            &[1.0],
+            &outs,
+            &tol_with(Method::Bs3, 1, 1e-6),
+            |_, _| {},
+        )
+        .unwrap();
+        assert!(bs3.accepted > 30_000, "{bs3:?}");
     }
 
     #[test]
@@ -778,7 +833,7 @@ mod tests {
         };
         let outs: Vec<f64> = (0..=100).map(|k| k as f64 * 0.05).collect();
         let mut ends = Vec::new();
-        for m in [Method::Bs3, Method::Dopri5] {
+        for m in [Method::Bs3, Method::Dopri5, Method::Rosw] {
             let mut ys = Vec::new();
             let stats = integrate(
                 f,
@@ -792,17 +847,19 @@ mod tests {
             assert!(stats.rejected < stats.accepted, "{m:?} {stats:?}");
             ends.push(ys);
         }
-        let worst = ends[0]
-            .iter()
-            .zip(&ends[1])
-            .map(|(a, b)| (a[0] - b[0]).abs().max((a[1] - b[1]).abs()))
-            .fold(0.0, f64::max);
-        assert!(worst < 1e-7, "BS3 and DP5 differ by {worst}");
+        for other in [1, 2] {
+            let worst = ends[0]
+                .iter()
+                .zip(&ends[other])
+                .map(|(a, b)| (a[0] - b[0]).abs().max((a[1] - b[1]).abs()))
+                .fold(0.0, f64::max);
+            assert!(worst < 1e-7, "BS3 and method {other} differ by {worst}");
+        }
     }
 
     #[test]
     fn solver_names_parse() {
-        for m in [Method::Bs3, Method::Dopri5] {
+        for m in [Method::Bs3, Method::Dopri5, Method::Rosw] {
             assert_eq!(m.name().parse::<Method>(), Ok(m));
         }
         assert!("rk4".parse::<Method>().is_err());

@@ -1,0 +1,318 @@
+//! Rosenbrock-W 3(2), Rang & Angermann's ROS34PW2 (BIT 45, 2005), with a lagged
+//! finite-difference Jacobian: linearly implicit, so the magnets' fast control modes do not
+//! bound the step.
+
+// Index loops over the stage tables read as the method's formulas do.
+#![allow(clippy::needless_range_loop)]
+
+use crate::solver::{
+    begin, check_step, scaled_error, Integrated, Method, SolverError, SolverStats, StartFrom,
+    StepControl, Tolerances, Verdict,
+};
+use crate::sparse_lu::{fill_reducing_order, Factorised};
+
+const S: usize = 4;
+const GAMMA: f64 = 4.358_665_215_084_59e-1;
+const A: [[f64; S]; S] = [
+    [0.0, 0.0, 0.0, 0.0],
+    [8.717_330_430_169_18e-1, 0.0, 0.0, 0.0],
+    [
+        8.445_706_001_536_942e-1,
+        -1.129_906_423_648_418_5e-1,
+        0.0,
+        0.0,
+    ],
+    [0.0, 0.0, 1.0, 0.0],
+];
+const G: [[f64; S]; S] = [
+    [GAMMA, 0.0, 0.0, 0.0],
+    [-8.717_330_430_169_18e-1, GAMMA, 0.0, 0.0],
+    [
+        -9.033_805_701_304_408e-1,
+        5.418_067_238_809_533e-2,
+        GAMMA,
+        0.0,
+    ],
+    [
+        2.421_238_070_609_535e-1,
+        -1.223_250_583_904_514_7,
+        5.452_602_553_351_021e-1,
+        GAMMA,
+    ],
+];
+const B: [f64; S] = [
+    2.421_238_070_609_535e-1,
+    -1.223_250_583_904_514_7,
+    1.545_260_255_335_102,
+    GAMMA,
+];
+const B2: [f64; S] = [
+    3.781_090_314_581_937e-1,
+    -9.604_229_221_242_318e-2,
+    0.5,
+    2.179_332_607_542_295e-1,
+];
+/// Dense output: y(t + θh) = y + Σ_i (Σ_p BI[i][p] θ^(p+1)) k_i.
+const BI: [[f64; 3]; S] = [
+    [
+        1.056_429_845_579_409_4,
+        -1.386_488_269_975_957_3,
+        0.572_182_231_457_501_6,
+    ],
+    [
+        2.296_429_974_281_067,
+        -8.262_611_700_275_677,
+        4.742_931_142_090_097,
+    ],
+    [
+        -1.307_599_564_525_376,
+        7.250_979_895_056_055,
+        -4.398_120_075_195_578,
+    ],
+    [
+        -1.045_260_255_335_102,
+        2.398_120_075_195_581,
+        -0.916_993_298_352_019_9,
+    ],
+];
+
+/// The tables in the transformed stage variables u_i = Σ_j Γ_ij k_j, which need no
+/// Jacobian-vector products (Hairer & Wanner II, IV.7).
+struct Tables {
+    a: [[f64; S]; S],
+    c: [[f64; S]; S],
+    m: [f64; S],
+    e: [f64; S],
+    dense: [[f64; 3]; S],
+    alpha: [f64; S],
+    gsum: [f64; S],
+}
+
+fn tables() -> Tables {
+    let mut gi = [[0.0; S]; S];
+    for i in 0..S {
+        gi[i][i] = 1.0 / G[i][i];
+        for j in 0..i {
+            let mut s = 0.0;
+            for k in j..i {
+                s += G[i][k] * gi[k][j];
+            }
+            gi[i][j] = -s / G[i][i];
+        }
+    }
+    let mut t = Tables {
+        a: [[0.0; S]; S],
+        c: [[0.0; S]; S],
+        m: [0.0; S],
+        e: [0.0; S],
+        dense: [[0.0; 3]; S],
+        alpha: [0.0; S],
+        gsum: [0.0; S],
+    };
+    for i in 0..S {
+        for j in 0..S {
+            for k in 0..S {
+                t.a[i][j] += A[i][k] * gi[k][j];
+            }
+            if j < i {
+                t.c[i][j] = -gi[i][j];
+            }
+            t.m[j] += B[i] * gi[i][j];
+            t.e[j] += (B[i] - B2[i]) * gi[i][j];
+            for p in 0..3 {
+                t.dense[j][p] += BI[i][p] * gi[i][j];
+            }
+        }
+        t.alpha[i] = A[i].iter().sum();
+        t.gsum[i] = G[i].iter().sum();
+    }
+    t
+}
+
+/// Seconds of simulated time a Jacobian is kept: the system changes slowly (speed, curvature,
+/// gaps within millimetres) and a W-method keeps its order with any Jacobian, so an older one
+/// costs only stability margin. 5 s: 2.0-3.6 % fewer right-hand sides than 2 s or 10 s on the
+/// bench's run (benches/README, 2026-12-24).
+const JACOBIAN_AGE_S: f64 = 5.0;
+
+/// The factorisation is kept while the controller's next step lies within [0.9, 2) of the
+/// current one: refactorising costs about three steps, a step held 10 % short far less.
+const KEEP_STEP: (f64, f64) = (0.9, 2.0);
+
+/// What a pause keeps beyond the explicit pairs' state: the Jacobian in use and when it was
+/// taken, so a resumed run steps as the uninterrupted one would.
+#[derive(Clone, Debug)]
+pub(crate) struct Lagged {
+    jac: Vec<f64>,
+    ft: Vec<f64>,
+    order: Vec<usize>,
+    at: f64,
+    /// The step size of the last factorisation: a resumed run refactorises for the same h.
+    h_factorised: f64,
+}
+
+/// ROS34PW2 with its own step control; `from` may be a pause of this method only.
+pub(crate) fn rosw(
+    mut f: impl FnMut(f64, &[f64], &mut [f64]),
+    from: StartFrom<'_>,
+    outputs: &[f64],
+    tol: &Tolerances,
+    mut emit: impl FnMut(f64, &[f64]),
+    pause_after: Option<usize>,
+) -> Result<Integrated, SolverError> {
+    let Some(&t_end) = outputs.last() else {
+        return Ok(Integrated::Done(SolverStats::default()));
+    };
+    let tb = tables();
+    let lagged = match &from {
+        StartFrom::Resume(p) => p.lagged.clone().map(|b| *b),
+        StartFrom::Start { .. } => None,
+    };
+    let control = StepControl::new(3.0, 0.04);
+    let (mut t, mut y, mut f0, mut h, mut control, mut stats, mut next_out) =
+        begin(&mut f, from, outputs, tol, &mut emit, control);
+    let n = y.len();
+    // Column-major: jac[c * n + r] = ∂f_r/∂y_c; ft = ∂f/∂t.
+    let mut lag = lagged.unwrap_or_else(|| Lagged {
+        jac: vec![0.0; n * n],
+        ft: vec![0.0; n],
+        order: (0..n).collect(),
+        at: f64::NEG_INFINITY,
+        h_factorised: f64::NAN,
+    });
+    let mut lu: Option<Factorised> = None;
+    let mut u = vec![vec![0.0; n]; S];
+    let (mut ytmp, mut fy, mut ynew) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let (mut rhs, mut scratch) = (vec![0.0; n], vec![0.0; n]);
+    while t < t_end {
+        check_step(&stats, tol, t, &mut h, t_end)?;
+        if t - lag.at >= JACOBIAN_AGE_S {
+            jacobian(&mut f, t, &y, &f0, tol, &mut lag, &mut ytmp, &mut fy);
+            stats.evaluations += n + 1;
+            lu = None;
+        }
+        if lu.is_none() || lag.h_factorised != h {
+            lu = Some(Factorised::new(&lag.jac, n, 1.0 / (h * GAMMA), &lag.order));
+            lag.h_factorised = h;
+        }
+        let fact = lu.as_ref().expect("factorised above");
+        for i in 0..S {
+            if i == 0 {
+                fy.copy_from_slice(&f0);
+            } else {
+                for r in 0..n {
+                    let mut s = y[r];
+                    for j in 0..i {
+                        s += tb.a[i][j] * u[j][r];
+                    }
+                    ytmp[r] = s;
+                }
+                f(t + tb.alpha[i] * h, &ytmp, &mut fy);
+                stats.evaluations += 1;
+            }
+            for r in 0..n {
+                let mut s = fy[r] + tb.gsum[i] * h * lag.ft[r];
+                for j in 0..i {
+                    s += tb.c[i][j] / h * u[j][r];
+                }
+                rhs[r] = s;
+            }
+            fact.solve(&rhs, &mut scratch, &mut u[i]);
+        }
+        for r in 0..n {
+            let mut s = y[r];
+            for j in 0..S {
+                s += tb.m[j] * u[j][r];
+            }
+            ynew[r] = s;
+        }
+        let err = scaled_error(tol, &y, &ynew, |r| {
+            let mut s = 0.0;
+            for j in 0..S {
+                s += tb.e[j] * u[j][r];
+            }
+            s
+        });
+        match control.judge(err, &mut h, t, tol, &mut stats)? {
+            Verdict::Accept { h_next } => {
+                let t_new = t + h;
+                while next_out < outputs.len() && outputs[next_out] <= t_new {
+                    let th = (outputs[next_out] - t) / h;
+                    let pw = [th, th * th, th * th * th];
+                    for r in 0..n {
+                        let mut s = y[r];
+                        for j in 0..S {
+                            let w = tb.dense[j][0] * pw[0]
+                                + tb.dense[j][1] * pw[1]
+                                + tb.dense[j][2] * pw[2];
+                            s += w * u[j][r];
+                        }
+                        ytmp[r] = s;
+                    }
+                    emit(outputs[next_out], &ytmp);
+                    next_out += 1;
+                }
+                std::mem::swap(&mut y, &mut ynew);
+                t = t_new;
+                if y.iter().any(|v| !v.is_finite()) {
+                    return Err(SolverError::NotFinite { t });
+                }
+                f(t, &y, &mut f0);
+                stats.evaluations += 1;
+                let (lo, hi) = KEEP_STEP;
+                if !(h_next >= lo * h && h_next < hi * h) {
+                    h = h_next;
+                }
+                if pause_after.is_some_and(|p| next_out > p) && t < t_end {
+                    let at = (t, y, f0, h);
+                    let mut paused = control.pause(Method::Rosw, at, stats, next_out, outputs, tol);
+                    if let Integrated::Paused(p) = &mut paused {
+                        p.lagged = Some(Box::new(lag));
+                    }
+                    return Ok(paused);
+                }
+            }
+            Verdict::Retry => {
+                // A rejection may be the lagged Jacobian's: the retry takes a fresh one.
+                if t > lag.at {
+                    lag.at = f64::NEG_INFINITY;
+                }
+            }
+        }
+    }
+    Ok(Integrated::Done(stats))
+}
+
+/// The Jacobian at (t, y) by forward differences, a column a state and one in t, and the
+/// elimination order its pattern gives.
+#[allow(clippy::too_many_arguments)]
+fn jacobian(
+    f: &mut impl FnMut(f64, &[f64], &mut [f64]),
+    t: f64,
+    y: &[f64],
+    f0: &[f64],
+    tol: &Tolerances,
+    lag: &mut Lagged,
+    ytmp: &mut [f64],
+    fy: &mut [f64],
+) {
+    let n = y.len();
+    for c in 0..n {
+        // Relative to the state's own scale, its tolerance's where it is near zero.
+        let d = f64::EPSILON.sqrt() * y[c].abs().max(tol.atol[c] / tol.rtol);
+        ytmp.copy_from_slice(y);
+        ytmp[c] += d;
+        f(t, ytmp, fy);
+        let col = &mut lag.jac[c * n..(c + 1) * n];
+        for r in 0..n {
+            col[r] = (fy[r] - f0[r]) / d;
+        }
+    }
+    let dt = f64::EPSILON.sqrt() * t.abs().max(1.0);
+    f(t + dt, y, fy);
+    for r in 0..n {
+        lag.ft[r] = (fy[r] - f0[r]) / dt;
+    }
+    lag.order = fill_reducing_order(&lag.jac, n);
+    lag.at = t;
+}
