@@ -6,9 +6,14 @@
 #![allow(clippy::needless_range_loop)]
 
 use crate::solver::{
-    begin, check_step, scaled_error, Integrated, Method, SolverError, SolverStats, StartFrom,
-    StepControl, Tolerances, Verdict,
+    begin, bs3_attempt, check_step, hermite, scaled_error, Bs3Stages, Integrated, Method,
+    SolverError, SolverStats, StartFrom, StepControl, Tolerances, Verdict, BS_BETA,
 };
+
+/// Whether a mode (see [`crate::solver::integrate_moded`]) has a contact closed.
+fn contacts(mode: u128) -> bool {
+    mode as u64 != 0
+}
 use crate::sparse_lu::{fill_reducing_order, Factorised};
 
 const S: usize = 4;
@@ -144,6 +149,17 @@ const KEEP_STEP: (f64, f64) = (0.9, 2.0);
 #[derive(Clone, Debug)]
 pub(crate) struct Lagged {
     jac: Vec<f64>,
+    /// The system's mode (which magnet ends touch, which controllers are at their limit) where
+    /// the Jacobian was taken, and at the current step's start: a change of mode changes the
+    /// Jacobian at once (a contact spring of 5e7 N/m appears), and a W-method stepping a
+    /// spring its Jacobian lacks is unstable where its error estimate can still pass.
+    mode: u128,
+    mode_now: u128,
+    /// The last linearly implicit attempt crossed a switch: the step is taken again explicitly.
+    closing: bool,
+    /// The explicit steps' own step control (its memory across the W steps between).
+    explicit_facold: f64,
+    explicit_rejected: bool,
     ft: Vec<f64>,
     order: Vec<usize>,
     at: f64,
@@ -151,9 +167,11 @@ pub(crate) struct Lagged {
     h_factorised: f64,
 }
 
-/// ROS34PW2 with its own step control; `from` may be a pause of this method only.
+/// ROS34PW2 with its own step control; `from` may be a pause of this method only. `mode`
+/// gives the mode of the system at the last evaluation of `f` (see [`Lagged`]).
 pub(crate) fn rosw(
     mut f: impl FnMut(f64, &[f64], &mut [f64]),
+    mode: &dyn Fn() -> u128,
     from: StartFrom<'_>,
     outputs: &[f64],
     tol: &Tolerances,
@@ -175,6 +193,11 @@ pub(crate) fn rosw(
     // Column-major: jac[c * n + r] = ∂f_r/∂y_c; ft = ∂f/∂t.
     let mut lag = lagged.unwrap_or_else(|| Lagged {
         jac: vec![0.0; n * n],
+        mode: 0,
+        mode_now: mode(),
+        closing: false,
+        explicit_facold: 1e-4,
+        explicit_rejected: false,
         ft: vec![0.0; n],
         order: (0..n).collect(),
         at: f64::NEG_INFINITY,
@@ -184,8 +207,68 @@ pub(crate) fn rosw(
     let mut u = vec![vec![0.0; n]; S];
     let (mut ytmp, mut fy, mut ynew) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
     let (mut rhs, mut scratch) = (vec![0.0; n], vec![0.0; n]);
+    let mut explicit = StepControl::new(3.0, BS_BETA);
+    // After an accepted step: paused here where asked (the Jacobian and both controls kept).
+    let pause = |lag: &mut Lagged,
+                 control: &StepControl,
+                 (t, y, f0, h): (f64, &[f64], &[f64], f64),
+                 stats: SolverStats,
+                 next_out: usize| {
+        if !(pause_after.is_some_and(|p| next_out > p) && t < t_end) {
+            return None;
+        }
+        let at = (t, y.to_vec(), f0.to_vec(), h);
+        let mut paused = control.pause(Method::Rosw, at, stats, next_out, outputs, tol);
+        if let Integrated::Paused(p) = &mut paused {
+            p.lagged = Some(Box::new(lag.clone()));
+        }
+        Some(paused)
+    };
+    let (mut k2, mut k3) = (vec![0.0; n], vec![0.0; n]);
     while t < t_end {
         check_step(&stats, tol, t, &mut h, t_end)?;
+        if lag.closing || contacts(lag.mode_now) {
+            // BS3 through contact and across switches: a linearisation taken on either side of
+            // a switch does not hold across it, nor, measured, through a pendulum's stay on its
+            // limit spring (a 75 km/h run ended 5-14 mm off with W-steps there, with a fresh
+            // Jacobian at every change of mode; 0.002 mm with BS3 steps).
+            (explicit.facold, explicit.rejected) = (lag.explicit_facold, lag.explicit_rejected);
+            let mut k = Bs3Stages {
+                k1: &f0,
+                k2: &mut k2,
+                k3: &mut k3,
+                k4: &mut fy,
+            };
+            let err = bs3_attempt(&mut f, tol, t, h, &y, &mut k, &mut ytmp, &mut ynew);
+            stats.evaluations += 3;
+            let verdict = explicit.judge(err, &mut h, t, tol, &mut stats)?;
+            (lag.explicit_facold, lag.explicit_rejected) = (explicit.facold, explicit.rejected);
+            if let Verdict::Accept { h_next } = verdict {
+                let t_new = t + h;
+                while next_out < outputs.len() && outputs[next_out] <= t_new {
+                    let th = (outputs[next_out] - t) / h;
+                    hermite(th, h, &y, &f0, &ynew, &fy, &mut ytmp);
+                    emit(outputs[next_out], &ytmp);
+                    next_out += 1;
+                }
+                std::mem::swap(&mut y, &mut ynew);
+                std::mem::swap(&mut f0, &mut fy);
+                if y.iter().any(|v| !v.is_finite()) {
+                    return Err(SolverError::NotFinite { t: t_new });
+                }
+                lag.mode_now = mode();
+                lag.closing = false;
+                if lag.mode_now != lag.mode {
+                    lag.at = f64::NEG_INFINITY;
+                }
+                t = t_new;
+                h = h_next;
+                if let Some(p) = pause(&mut lag, &control, (t, &y, &f0, h), stats, next_out) {
+                    return Ok(p);
+                }
+            }
+            continue;
+        }
         if t - lag.at >= JACOBIAN_AGE_S {
             jacobian(&mut f, t, &y, &f0, tol, &mut lag, &mut ytmp, &mut fy);
             stats.evaluations += n + 1;
@@ -236,6 +319,21 @@ pub(crate) fn rosw(
         match control.judge(err, &mut h, t, tol, &mut stats)? {
             Verdict::Accept { h_next } => {
                 let t_new = t + h;
+                if ynew.iter().any(|v| !v.is_finite()) {
+                    return Err(SolverError::NotFinite { t: t_new });
+                }
+                f(t_new, &ynew, &mut fy);
+                stats.evaluations += 1;
+                let mode_end = mode();
+                if contacts(mode_end) || mode_end != lag.mode_now {
+                    // A switch changed within it (a kink of the right-hand side, which a
+                    // Rosenbrock step and its error estimate do not see), or a contact closed:
+                    // taken again from its start, explicitly.
+                    stats.accepted -= 1;
+                    stats.rejected += 1;
+                    lag.closing = true;
+                    continue;
+                }
                 while next_out < outputs.len() && outputs[next_out] <= t_new {
                     let th = (outputs[next_out] - t) / h;
                     let pw = [th, th * th, th * th * th];
@@ -253,23 +351,18 @@ pub(crate) fn rosw(
                     next_out += 1;
                 }
                 std::mem::swap(&mut y, &mut ynew);
-                t = t_new;
-                if y.iter().any(|v| !v.is_finite()) {
-                    return Err(SolverError::NotFinite { t });
+                std::mem::swap(&mut f0, &mut fy);
+                lag.mode_now = mode_end;
+                if lag.mode_now != lag.mode {
+                    lag.at = f64::NEG_INFINITY;
                 }
-                f(t, &y, &mut f0);
-                stats.evaluations += 1;
+                t = t_new;
                 let (lo, hi) = KEEP_STEP;
                 if !(h_next >= lo * h && h_next < hi * h) {
                     h = h_next;
                 }
-                if pause_after.is_some_and(|p| next_out > p) && t < t_end {
-                    let at = (t, y, f0, h);
-                    let mut paused = control.pause(Method::Rosw, at, stats, next_out, outputs, tol);
-                    if let Integrated::Paused(p) = &mut paused {
-                        p.lagged = Some(Box::new(lag));
-                    }
-                    return Ok(paused);
+                if let Some(p) = pause(&mut lag, &control, (t, &y, &f0, h), stats, next_out) {
+                    return Ok(p);
                 }
             }
             Verdict::Retry => {
@@ -313,6 +406,7 @@ fn jacobian(
     for r in 0..n {
         lag.ft[r] = (fy[r] - f0[r]) / dt;
     }
+    lag.mode = lag.mode_now;
     lag.order = fill_reducing_order(&lag.jac, n);
     lag.at = t;
 }

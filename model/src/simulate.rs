@@ -3,8 +3,7 @@
 
 use crate::line::Line;
 use crate::solver::{
-    integrate, integrate_until, Integrated, Method, Paused, SolverError, SolverStats, StartFrom,
-    Tolerances,
+    integrate_moded, Integrated, Method, Paused, SolverError, SolverStats, StartFrom, Tolerances,
 };
 use crate::speed::SpeedProfile;
 use crate::system::{Extremes, GuidanceSystem, Motion, Observation};
@@ -149,8 +148,8 @@ pub fn simulate_streamed(
     Ok(simulate_streamed_until(vehicle, line, speed, cfg, progress, take, None)?.unpaused())
 }
 
-/// A run stopped between two solver steps, after its first sample at or past the instant
-/// asked: [`resume_streamed`] with the same vehicle, line, profile and settings goes on to
+/// A run stopped between two solver steps, after the step that made its first sample at or
+/// past the instant asked (with the explicit pairs' steps that is the last sample taken): [`resume_streamed`] with the same vehicle, line, profile and settings goes on to
 /// the end, each later sample the uninterrupted run's bit for bit.
 #[derive(Clone, Debug)]
 pub struct PausedRun {
@@ -229,13 +228,14 @@ pub fn simulate_streamed_until(
         if cfg.settle_s > 0.0 {
             let tol = tolerances(&hold, cfg.method, cfg.rtol);
             let mut end = x.clone();
-            integrate(
+            integrate_moded(
                 |t, y, d| hold.eval(t, y, d, None),
-                0.0,
-                &x,
+                &|| hold.mode(),
+                StartFrom::Start { t0: 0.0, y0: &x },
                 &[cfg.settle_s],
                 &tol,
                 |_, y| end.copy_from_slice(y),
+                None,
             )?;
             x = end;
         }
@@ -317,8 +317,9 @@ fn drive(
     let l = sys.layout;
     let mut dx = vec![0.0; l.len()];
     let span = (speed.t_end() - t0).max(1e-9);
-    let end = integrate_until(
+    let end = integrate_moded(
         |t, y, d| sys.eval(t, y, d, None),
+        &|| sys.mode(),
         from,
         &outputs,
         &tol,
@@ -364,7 +365,7 @@ mod tests {
         // Speeding up then slowing: the step size moves along the run.
         let speed =
             SpeedProfile::from_samples(&[(0.0, 5.0), (6.0, 12.0), (12.0, 3.0)], 10.0).unwrap();
-        for method in [Method::Bs3, Method::Dopri5] {
+        for method in [Method::Bs3, Method::Dopri5, Method::Rosw] {
             let cfg = SimConfig {
                 method,
                 settle_s: 1.0,
@@ -380,7 +381,9 @@ mod tests {
                 |s| whole.push(format!("{s:?}")),
             )
             .unwrap();
-            for pause_at in [0.0, 3.013, 7.0, 11.97] {
+            // 11.97 s lies within the W-method's last step, which ends the run: no pause.
+            let late = if method == Method::Rosw { 11.9 } else { 11.97 };
+            for pause_at in [0.0, 3.013, 7.0, late] {
                 let mut parts = Vec::new();
                 let paused = match simulate_streamed_until(
                     &vehicle,
@@ -397,9 +400,19 @@ mod tests {
                     Streamed::Done(_) => panic!("{method:?}: no pause at {pause_at} s"),
                 };
                 assert_eq!(paused.samples_taken(), parts.len());
-                // Its last sample is the first at or past the pause.
+                // Its last sample is the first at or past the pause; the W-method's steps (up to
+                // h_max, 0.05 s) make two or three samples, and it stops after the step that
+                // makes that first one.
                 let last_t = (parts.len() - 1) as f64 / cfg.rate_hz;
-                assert!(last_t >= pause_at - 1e-9 && last_t - 1.0 / cfg.rate_hz < pause_at);
+                let beyond = if method == Method::Rosw {
+                    0.05
+                } else {
+                    1.0 / cfg.rate_hz
+                };
+                assert!(
+                    last_t >= pause_at - 1e-9 && last_t - beyond < pause_at,
+                    "{method:?}: paused at {pause_at} s, last sample {last_t} s"
+                );
                 let rest = resume_streamed(
                     &vehicle,
                     &line,

@@ -1,6 +1,6 @@
 //! Explicit embedded Runge-Kutta pairs with PI step control and dense output:
 //! Bogacki-Shampine 3(2) (the default) and Dormand-Prince 5(4) (Hairer, Nørsett & Wanner,
-//! `dopri5`). Owned here: `ode_solvers` 0.6.2 has wrong DOP853 coefficients and extrapolates its
+//! `dopri5`); and the linearly implicit Rosenbrock-W pair of `rosw.rs`. Owned here: `ode_solvers` 0.6.2 has wrong DOP853 coefficients and extrapolates its
 //! last dense sample (its PR #42, issue #35), and the guidance system is small enough that a
 //! direct implementation is the fastest measured.
 //!
@@ -25,7 +25,7 @@ pub enum SolverError {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Method {
-    /// Bogacki-Shampine 3(2), FSAL, cubic Hermite dense output.
+    /// Bogacki-Shampine 3(2), FSAL, cubic Hermite dense output (the default).
     #[default]
     Bs3,
     /// Dormand-Prince 5(4), FSAL, 4th-order dense output.
@@ -184,6 +184,24 @@ pub fn integrate_until(
     emit: impl FnMut(f64, &[f64]),
     pause_after: Option<usize>,
 ) -> Result<Integrated, SolverError> {
+    integrate_moded(f, &|| 0, from, outputs, tol, emit, pause_after)
+}
+
+/// As [`integrate_until`] for a system with switches: `mode()` names those the last evaluation
+/// of `f` found closed, contacts (stiff springs that act past a clearance) in its low 64 bits
+/// and limits (a saturated input, a spring that stays engaged) in its high 64. The linearly
+/// implicit method takes a fresh Jacobian where the mode changes, steps explicitly (BS3) while
+/// any contact is closed, and takes again explicitly a step across which the mode changed.
+/// The explicit pairs ignore it.
+pub fn integrate_moded(
+    f: impl FnMut(f64, &[f64], &mut [f64]),
+    mode: &dyn Fn() -> u128,
+    from: StartFrom<'_>,
+    outputs: &[f64],
+    tol: &Tolerances,
+    emit: impl FnMut(f64, &[f64]),
+    pause_after: Option<usize>,
+) -> Result<Integrated, SolverError> {
     if let StartFrom::Resume(p) = &from {
         assert_eq!(
             p.method, tol.method,
@@ -203,7 +221,7 @@ pub fn integrate_until(
     match tol.method {
         Method::Bs3 => bs3(f, from, outputs, tol, emit, pause_after),
         Method::Dopri5 => dopri5(f, from, outputs, tol, emit, pause_after),
-        Method::Rosw => crate::rosw::rosw(f, from, outputs, tol, emit, pause_after),
+        Method::Rosw => crate::rosw::rosw(f, mode, from, outputs, tol, emit, pause_after),
     }
 }
 
@@ -285,9 +303,9 @@ fn start(
 pub(crate) struct StepControl {
     alpha: f64,
     beta: f64,
-    facold: f64,
+    pub(crate) facold: f64,
     /// The last attempt was rejected: the next accepted step may not grow.
-    rejected: bool,
+    pub(crate) rejected: bool,
 }
 
 impl StepControl {
@@ -428,7 +446,74 @@ const BS_E4: f64 = -1.0 / 8.0;
 /// Gustafsson's PI gain 0.4/k (Hairer & Wanner II, IV.2). At the stability boundary, where this
 /// system runs, Hairer's 0.04 let BS3 reject 10,585 of 35,018 attempts on the bench run; 0.4/3
 /// rejects 9 (0.11 and 0.15: 19 and 11, the same time within 1 %; 0.2: 49 % more steps).
-const BS_BETA: f64 = 0.4 / 3.0;
+pub(crate) const BS_BETA: f64 = 0.4 / 3.0;
+
+/// The stages of one BS3 attempt: k1 = f at its start (FSAL), k4 = f at its end.
+pub(crate) struct Bs3Stages<'a> {
+    pub(crate) k1: &'a [f64],
+    pub(crate) k2: &'a mut [f64],
+    pub(crate) k3: &'a mut [f64],
+    pub(crate) k4: &'a mut [f64],
+}
+
+/// One Bogacki-Shampine step of size h from (t, y): `ynew`, the stages, and the scaled error.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+pub(crate) fn bs3_attempt(
+    f: &mut impl FnMut(f64, &[f64], &mut [f64]),
+    tol: &Tolerances,
+    t: f64,
+    h: f64,
+    y: &[f64],
+    k: &mut Bs3Stages<'_>,
+    ytmp: &mut [f64],
+    ynew: &mut [f64],
+) -> f64 {
+    let n = y.len();
+    let (y_, k1_) = (&y[..n], &k.k1[..n]);
+    for i in 0..n {
+        ytmp[i] = y_[i] + h * BS_A21 * k1_[i];
+    }
+    f(t + 0.5 * h, ytmp, k.k2);
+    let k2_ = &k.k2[..n];
+    for i in 0..n {
+        ytmp[i] = y_[i] + h * BS_A32 * k2_[i];
+    }
+    f(t + 0.75 * h, ytmp, k.k3);
+    let k3_ = &k.k3[..n];
+    for i in 0..n {
+        ynew[i] = y_[i] + h * (BS_B1 * k1_[i] + BS_B2 * k2_[i] + BS_B3 * k3_[i]);
+    }
+    f(t + h, ynew, k.k4);
+    let (k4_, ynew_) = (&k.k4[..n], &ynew[..n]);
+    scaled_error(tol, y_, ynew_, |i| {
+        h * (BS_E1 * k1_[i] + BS_E2 * k2_[i] + BS_E3 * k3_[i] + BS_E4 * k4_[i])
+    })
+}
+
+/// Cubic Hermite through a step's ends and their slopes at `th` of it: 3rd order, as BS3.
+#[inline]
+pub(crate) fn hermite(
+    th: f64,
+    h: f64,
+    y: &[f64],
+    k1: &[f64],
+    ynew: &[f64],
+    k4: &[f64],
+    out: &mut [f64],
+) {
+    let n = y.len();
+    let (y_, k1_, ynew_, k4_) = (&y[..n], &k1[..n], &ynew[..n], &k4[..n]);
+    let (h00, h10, h01, h11) = (
+        (1.0 + 2.0 * th) * (1.0 - th) * (1.0 - th),
+        th * (1.0 - th) * (1.0 - th),
+        th * th * (3.0 - 2.0 * th),
+        th * th * (th - 1.0),
+    );
+    for i in 0..n {
+        out[i] = h00 * y_[i] + h10 * h * k1_[i] + h01 * ynew_[i] + h11 * h * k4_[i];
+    }
+}
 
 fn bs3(
     mut f: impl FnMut(f64, &[f64], &mut [f64]),
@@ -450,40 +535,19 @@ fn bs3(
     let mut ynew = vec![0.0; n];
     while t < t_end {
         check_step(&stats, tol, t, &mut h, t_end)?;
-        let (y_, k1_) = (&y[..n], &k1[..n]);
-        for i in 0..n {
-            ytmp[i] = y_[i] + h * BS_A21 * k1_[i];
-        }
-        f(t + 0.5 * h, &ytmp, &mut k2);
-        let k2_ = &k2[..n];
-        for i in 0..n {
-            ytmp[i] = y_[i] + h * BS_A32 * k2_[i];
-        }
-        f(t + 0.75 * h, &ytmp, &mut k3);
-        let k3_ = &k3[..n];
-        for i in 0..n {
-            ynew[i] = y_[i] + h * (BS_B1 * k1_[i] + BS_B2 * k2_[i] + BS_B3 * k3_[i]);
-        }
-        f(t + h, &ynew, &mut k4);
+        let mut k = Bs3Stages {
+            k1: &k1,
+            k2: &mut k2,
+            k3: &mut k3,
+            k4: &mut k4,
+        };
+        let err = bs3_attempt(&mut f, tol, t, h, &y, &mut k, &mut ytmp, &mut ynew);
         stats.evaluations += 3;
-        let (k4_, ynew_) = (&k4[..n], &ynew[..n]);
-        let err = scaled_error(tol, y_, ynew_, |i| {
-            h * (BS_E1 * k1_[i] + BS_E2 * k2_[i] + BS_E3 * k3_[i] + BS_E4 * k4_[i])
-        });
         if let Verdict::Accept { h_next } = control.judge(err, &mut h, t, tol, &mut stats)? {
             let t_new = t + h;
-            // Cubic Hermite through both ends and their slopes: 3rd order, as the step.
             while next_out < outputs.len() && outputs[next_out] <= t_new {
                 let th = (outputs[next_out] - t) / h;
-                let (h00, h10, h01, h11) = (
-                    (1.0 + 2.0 * th) * (1.0 - th) * (1.0 - th),
-                    th * (1.0 - th) * (1.0 - th),
-                    th * th * (3.0 - 2.0 * th),
-                    th * th * (th - 1.0),
-                );
-                for i in 0..n {
-                    ytmp[i] = h00 * y_[i] + h10 * h * k1_[i] + h01 * ynew_[i] + h11 * h * k4_[i];
-                }
+                hermite(th, h, &y, &k1, &ynew, &k4, &mut ytmp);
                 emit(outputs[next_out], &ytmp);
                 next_out += 1;
             }

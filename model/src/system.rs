@@ -192,6 +192,8 @@ pub struct GuidanceSystem<'a> {
     scratch: std::cell::RefCell<Scratch>,
     /// Over every evaluation so far (see [`Extremes`]).
     extremes: std::cell::Cell<Extremes>,
+    /// The last evaluation's mode (see [`GuidanceSystem::mode`]).
+    mode: std::cell::Cell<u128>,
 }
 
 /// A unit's sensor: its magnet's body and frame, the sensor point in the body frame, the
@@ -334,7 +336,16 @@ impl<'a> GuidanceSystem<'a> {
                 halves: magnet::HalfMagnets::new(2 * vehicle.magnets.len()),
             }),
             extremes: Default::default(),
+            mode: Default::default(),
         }
+    }
+
+    /// Which of the model's switches the last evaluation found closed, as
+    /// [`crate::solver::integrate_moded`] reads it: in the low 64 bits the contacts (a bit for
+    /// each magnet end on its skid, 48, then each pendulum on its limit spring), in the high 64
+    /// the limits (each chopper at its voltage limit).
+    pub fn mode(&self) -> u128 {
+        self.mode.get()
     }
 
     /// What every evaluation so far came closest to (from `start`: a paused run's).
@@ -410,6 +421,7 @@ impl<'a> GuidanceSystem<'a> {
         let v = self.vehicle;
         let p = &v.params;
         let l = self.layout;
+        let mut mode = 0u128;
         let (s_front, speed, accel) = self.kinematics(t);
         let nf = v.frame_names.len();
         let mut scratch = self.scratch.borrow_mut();
@@ -533,6 +545,9 @@ impl<'a> GuidanceSystem<'a> {
                 );
                 f[0] += fl * nb[0];
                 f[1] += fl * nb[1];
+                if fl != 0.0 {
+                    mode |= 1u128 << (48 + pi % 16);
+                }
                 if let Some(o) = obs.as_deref_mut() {
                     o.limit_spring_n[pi] = fl;
                 }
@@ -599,6 +614,9 @@ impl<'a> GuidanceSystem<'a> {
             let i = x[l.current(u)];
             let volt = commands[u].voltage_v;
             extremes.peak_demand_v = extremes.peak_demand_v.max(commands[u].demand_v.abs());
+            if volt != commands[u].demand_v {
+                mode |= 1u128 << (64 + u % 24);
+            }
             dx[l.current(u)] = magnet::current_rate(
                 p.magnet_constant_nm2_per_a2,
                 p.coil_resistance_ohm,
@@ -680,6 +698,7 @@ impl<'a> GuidanceSystem<'a> {
                     0.0
                 };
                 if n > 0.0 {
+                    mode |= 1u128 << ((2 * mi + k) % 48);
                     let end_at = poses[bm].inertial_from_body(x_end, w);
                     // Pushes the magnet off the rail; friction drags it against the motion.
                     let drag = p.friction_mu * n * speed / (speed.abs() + 0.01);
@@ -702,6 +721,7 @@ impl<'a> GuidanceSystem<'a> {
         }
 
         self.extremes.set(extremes);
+        self.mode.set(mode);
         if let Some((f, front, back)) = self.eddy {
             let m = p.eddy_brake_yaw_nm_m * frames[f].kappa;
             loads.mz[front] += m;

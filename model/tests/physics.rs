@@ -1136,3 +1136,84 @@ fn a_run_cut_short_is_the_full_runs_beginning() {
     assert!(compared > 800, "{compared} samples compared");
     assert!(part.samples.len() < full.samples.len());
 }
+
+/// The linearly implicit solver (rosw) against DP5 at a tolerance 1000x tighter, which no
+/// solver here shares code with: a ramp to 25 km/h through the curve and braking (the
+/// sample's kind of run: accelerations switch at the phase ends), and 75 and 100 km/h, where
+/// the pendulums meet their limit springs and, at 100 km/h, magnet ends touch their skids.
+/// Each within the 10 um and 0.1 A the explicit pairs are held to against each other.
+#[test]
+fn the_w_method_follows_a_tight_reference_through_ramps_limit_springs_and_contact() {
+    use guidance_model::solver::Method;
+    let v = tr08();
+    let line = jiading();
+    let ramp = {
+        let mut s = Vec::new();
+        for k in 0..=400 {
+            let t = k as f64 * 0.1;
+            // Hold 3 s, 0.5 m/s2 to 25 km/h, cruise to 30 s, brake at 1 m/s2.
+            let up = ((t - 3.0) * 0.5).clamp(0.0, 25.0 / 3.6);
+            s.push((t, (up - (t - 30.0).max(0.0)).max(0.0)));
+        }
+        SpeedProfile::from_samples(&s, 1.0).unwrap()
+    };
+    let cases = [
+        ("ramps", ramp),
+        ("75 km/h", SpeedProfile::constant(75.0 / 3.6, 20.0).unwrap()),
+        (
+            "100 km/h",
+            SpeedProfile::constant(100.0 / 3.6, 15.0).unwrap(),
+        ),
+    ];
+    for (name, speed) in cases {
+        let run_with = |method, rtol| {
+            let cfg = SimConfig {
+                rate_hz: 50.0,
+                start_s_m: Some(120.0),
+                method,
+                rtol,
+                ..SimConfig::default()
+            };
+            simulate(&v, &line, &speed, &cfg, |_| {}).unwrap()
+        };
+        let (w, reference) = (run_with(Method::Rosw, 1e-6), run_with(Method::Dopri5, 1e-9));
+        let (bs3, mut worst_gap, mut worst_i, mut worst_end) =
+            (run_with(Method::Bs3, 1e-6).stats, 0.0f64, 0.0f64, 0.0f64);
+        let mut closest = f64::INFINITY;
+        for (x, y) in w.samples.iter().zip(&reference.samples) {
+            for u in 0..24 {
+                worst_gap = worst_gap.max((x.obs.sensor_gap_m[u] - y.obs.sensor_gap_m[u]).abs());
+                worst_i = worst_i.max((x.obs.current_a[u] - y.obs.current_a[u]).abs());
+            }
+            for (a, b) in x.obs.edge_gap_m.iter().zip(&y.obs.edge_gap_m) {
+                for k in 0..2 {
+                    worst_end = worst_end.max((a[k] - b[k]).abs());
+                    closest = closest.min(b[k]);
+                }
+            }
+        }
+        eprintln!(
+            "{name}: rosw against DP5 at 1e-9: gap {worst_gap:e} m, current {worst_i:e} A, magnet ends {worst_end:e} m (closest end {closest:e} m); {} evaluations against BS3's {}",
+            w.stats.evaluations, bs3.evaluations
+        );
+        assert!(worst_gap < 10e-6, "{name}: gaps differ by {worst_gap} m");
+        assert!(worst_i < 0.1, "{name}: currents differ by {worst_i} A");
+        assert!(
+            worst_end < 10e-6,
+            "{name}: magnet ends differ by {worst_end} m"
+        );
+        // Off contact under half the explicit pair's evaluations (measured: 8,284 against
+        // 23,611); in contact, where it steps as BS3 does, within 10 % of them (measured:
+        // 17,399 against 18,310 at 75 km/h, 23,453 against 23,335 at 100 km/h).
+        let bound = if name == "ramps" {
+            bs3.evaluations / 2
+        } else {
+            bs3.evaluations * 11 / 10
+        };
+        assert!(
+            w.stats.evaluations < bound,
+            "{name}: {:?} against {bs3:?}",
+            w.stats
+        );
+    }
+}

@@ -27,7 +27,9 @@ pub struct ModelArgs {
     /// Front frame's arc position at t = 0 (m); default: as early as the vehicle fits.
     #[arg(long)]
     pub start_m: Option<f64>,
-    /// Runge-Kutta pair: bs3 (Bogacki-Shampine 3(2), fastest here) or dopri5 (Dormand-Prince 5(4)).
+    /// Solver: bs3 (Bogacki-Shampine 3(2)), dopri5 (Dormand-Prince 5(4)) or rosw
+    /// (Rosenbrock-W 3(2), linearly implicit: the magnets' fast control modes do not bound its
+    /// step).
     #[arg(long, default_value = "bs3")]
     pub solver: Method,
 }
