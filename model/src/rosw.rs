@@ -6,15 +6,15 @@
 #![allow(clippy::needless_range_loop)]
 
 use crate::solver::{
-    begin, bs3_attempt, check_step, hermite, scaled_error, Bs3Stages, Integrated, Method,
+    begin, bs3_attempt, check_step, emit_hermite, scaled_error, Bs3Stages, Integrated, Method,
     SolverError, SolverStats, StartFrom, StepControl, Tolerances, Verdict, BS_BETA,
 };
+use crate::sparse_lu::{fill_reducing_order, Factorised};
 
 /// Whether a mode (see [`crate::solver::integrate_moded`]) has a contact closed.
 fn contacts(mode: u128) -> bool {
     mode as u64 != 0
 }
-use crate::sparse_lu::{fill_reducing_order, Factorised};
 
 const S: usize = 4;
 const GAMMA: f64 = 4.358_665_215_084_59e-1;
@@ -136,7 +136,7 @@ fn tables() -> Tables {
 
 /// Seconds of simulated time a Jacobian is kept: the system changes slowly (speed, curvature,
 /// gaps within millimetres) and a W-method keeps its order with any Jacobian, so an older one
-/// costs only stability margin. 5 s: 2.0-3.6 % fewer right-hand sides than 2 s or 10 s on the
+/// costs only stability margin. 5 s took the fewest right-hand sides of those tried on the
 /// bench's run (benches/README, 2026-12-24).
 const JACOBIAN_AGE_S: f64 = 5.0;
 
@@ -163,8 +163,6 @@ pub(crate) struct Lagged {
     ft: Vec<f64>,
     order: Vec<usize>,
     at: f64,
-    /// The step size of the last factorisation: a resumed run refactorises for the same h.
-    h_factorised: f64,
 }
 
 /// ROS34PW2 with its own step control; `from` may be a pause of this method only. `mode`
@@ -201,9 +199,9 @@ pub(crate) fn rosw(
         ft: vec![0.0; n],
         order: (0..n).collect(),
         at: f64::NEG_INFINITY,
-        h_factorised: f64::NAN,
     });
-    let mut lu: Option<Factorised> = None;
+    // `α I - J` factorised for the step size beside it; a resume factorises again, the same bits.
+    let mut lu: Option<(f64, Factorised)> = None;
     let mut u = vec![vec![0.0; n]; S];
     let (mut ytmp, mut fy, mut ynew) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
     let (mut rhs, mut scratch) = (vec![0.0; n], vec![0.0; n]);
@@ -230,8 +228,7 @@ pub(crate) fn rosw(
         if lag.closing || contacts(lag.mode_now) {
             // BS3 through contact and across switches: a linearisation taken on either side of
             // a switch does not hold across it, nor, measured, through a pendulum's stay on its
-            // limit spring (a 75 km/h run ended 5-14 mm off with W-steps there, with a fresh
-            // Jacobian at every change of mode; 0.002 mm with BS3 steps).
+            // limit spring (benches/README, 2026-12-24).
             (explicit.facold, explicit.rejected) = (lag.explicit_facold, lag.explicit_rejected);
             let mut k = Bs3Stages {
                 k1: &f0,
@@ -245,12 +242,8 @@ pub(crate) fn rosw(
             (lag.explicit_facold, lag.explicit_rejected) = (explicit.facold, explicit.rejected);
             if let Verdict::Accept { h_next } = verdict {
                 let t_new = t + h;
-                while next_out < outputs.len() && outputs[next_out] <= t_new {
-                    let th = (outputs[next_out] - t) / h;
-                    hermite(th, h, &y, &f0, &ynew, &fy, &mut ytmp);
-                    emit(outputs[next_out], &ytmp);
-                    next_out += 1;
-                }
+                let step = (t, h, &y[..], &f0[..], &ynew[..], &fy[..]);
+                next_out = emit_hermite(outputs, next_out, step, &mut ytmp, &mut emit);
                 std::mem::swap(&mut y, &mut ynew);
                 std::mem::swap(&mut f0, &mut fy);
                 if y.iter().any(|v| !v.is_finite()) {
@@ -274,11 +267,13 @@ pub(crate) fn rosw(
             stats.evaluations += n + 1;
             lu = None;
         }
-        if lu.is_none() || lag.h_factorised != h {
-            lu = Some(Factorised::new(&lag.jac, n, 1.0 / (h * GAMMA), &lag.order));
-            lag.h_factorised = h;
+        if lu.as_ref().is_none_or(|(hf, _)| *hf != h) {
+            lu = Some((
+                h,
+                Factorised::new(&lag.jac, n, 1.0 / (h * GAMMA), &lag.order),
+            ));
         }
-        let fact = lu.as_ref().expect("factorised above");
+        let (_, fact) = lu.as_ref().expect("factorised above");
         for i in 0..S {
             if i == 0 {
                 fy.copy_from_slice(&f0);

@@ -491,17 +491,31 @@ pub(crate) fn bs3_attempt(
     })
 }
 
-/// Cubic Hermite through a step's ends and their slopes at `th` of it: 3rd order, as BS3.
+/// A step from t of size h: its start and end states and their slopes.
+pub(crate) type Ends<'a> = (f64, f64, &'a [f64], &'a [f64], &'a [f64], &'a [f64]);
+
+/// Emits the outputs from `next_out` that fall within the step, by cubic Hermite through its
+/// ends and their slopes (3rd order, as BS3); returns the next output still to come.
 #[inline]
-pub(crate) fn hermite(
-    th: f64,
-    h: f64,
-    y: &[f64],
-    k1: &[f64],
-    ynew: &[f64],
-    k4: &[f64],
+pub(crate) fn emit_hermite(
+    outputs: &[f64],
+    mut next_out: usize,
+    (t, h, y, k1, ynew, k4): Ends<'_>,
     out: &mut [f64],
-) {
+    emit: &mut impl FnMut(f64, &[f64]),
+) -> usize {
+    while next_out < outputs.len() && outputs[next_out] <= t + h {
+        let th = (outputs[next_out] - t) / h;
+        hermite(th, h, y, k1, ynew, k4, out);
+        emit(outputs[next_out], out);
+        next_out += 1;
+    }
+    next_out
+}
+
+/// Cubic Hermite through a step's ends and their slopes at `th` of it.
+#[inline]
+fn hermite(th: f64, h: f64, y: &[f64], k1: &[f64], ynew: &[f64], k4: &[f64], out: &mut [f64]) {
     let n = y.len();
     let (y_, k1_, ynew_, k4_) = (&y[..n], &k1[..n], &ynew[..n], &k4[..n]);
     let (h00, h10, h01, h11) = (
@@ -545,12 +559,8 @@ fn bs3(
         stats.evaluations += 3;
         if let Verdict::Accept { h_next } = control.judge(err, &mut h, t, tol, &mut stats)? {
             let t_new = t + h;
-            while next_out < outputs.len() && outputs[next_out] <= t_new {
-                let th = (outputs[next_out] - t) / h;
-                hermite(th, h, &y, &k1, &ynew, &k4, &mut ytmp);
-                emit(outputs[next_out], &ytmp);
-                next_out += 1;
-            }
+            let step = (t, h, &y[..], &k1[..], &ynew[..], &k4[..]);
+            next_out = emit_hermite(outputs, next_out, step, &mut ytmp, &mut emit);
             std::mem::swap(&mut y, &mut ynew);
             std::mem::swap(&mut k1, &mut k4);
             t = t_new;

@@ -343,7 +343,8 @@ impl<'a> GuidanceSystem<'a> {
     /// Which of the model's switches the last evaluation found closed, as
     /// [`crate::solver::integrate_moded`] reads it: in the low 64 bits the contacts (a bit for
     /// each magnet end on its skid, 48, then each pendulum on its limit spring), in the high 64
-    /// the limits (each chopper at its voltage limit).
+    /// the limits (each chopper at its voltage limit). A larger vehicle's bits wrap: the mode
+    /// then names a pattern of switches, not each one, which is all its reader compares.
     pub fn mode(&self) -> u128 {
         self.mode.get()
     }
