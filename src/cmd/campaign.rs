@@ -67,7 +67,8 @@ fn input_args(a: &Args) -> Vec<String> {
 fn other_flags(a: &Args) -> Vec<String> {
     let m = &a.model;
     let f = &a.flags;
-    let mut v = vec!["--rate".to_string(), m.rate.to_string()];
+    let rate = m.rate.unwrap_or(crate::cmd::simulate::DEFAULT_RATE_HZ);
+    let mut v = vec!["--rate".to_string(), rate.to_string()];
     if let Some(s) = m.start_m {
         v.extend(["--start-m".into(), s.to_string()]);
     }

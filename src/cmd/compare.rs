@@ -127,7 +127,7 @@ fn model_of(
         vehicle: source.vehicle,
         line: source.line,
         set: source.overrides,
-        rate: source.config.rate_hz,
+        rate: Some(source.config.rate_hz),
         start_m: source.config.start_s_m,
         solver: source.config.method,
     };

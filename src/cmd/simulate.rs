@@ -10,6 +10,11 @@ use guidance_simrun::{SimRunJob, SimSummary};
 use rayon::prelude::*;
 use std::path::PathBuf;
 
+/// Model samples per second where `--rate` is not given (synth: [`SYNTH_RATE_HZ`]).
+pub const DEFAULT_RATE_HZ: f64 = 50.0;
+/// What synth renders its bus frames from: 100 Hz, finer than the fastest unit update.
+pub const SYNTH_RATE_HZ: f64 = 100.0;
+
 #[derive(clap::Args, Clone)]
 pub struct ModelArgs {
     /// Vehicle topology and parameters (TOML).
@@ -21,9 +26,9 @@ pub struct ModelArgs {
     /// Override a parameter: `--set load_split=0.03 --set sensor_offset_mm.t1-lf=0.4`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
-    /// Output samples per second.
-    #[arg(long, default_value_t = 50.0)]
-    pub rate: f64,
+    /// Output samples per second [default: 50; synth renders its frames from 100].
+    #[arg(long)]
+    pub rate: Option<f64>,
     /// Front frame's arc position at t = 0 (m); default: as early as the vehicle fits.
     #[arg(long)]
     pub start_m: Option<f64>,
@@ -38,7 +43,7 @@ impl ModelArgs {
     /// The simulation settings these flags ask for.
     pub fn sim_config(&self) -> SimConfig {
         SimConfig {
-            rate_hz: self.rate,
+            rate_hz: self.rate.unwrap_or(DEFAULT_RATE_HZ),
             start_s_m: self.start_m,
             method: self.solver,
             ..SimConfig::default()

@@ -56,9 +56,22 @@ pub fn run(a: Args, progress: &Progress) -> Result<i32> {
         .map_err(|e| Failure::Data(format!("{}: {e}", a.profile.display())))?;
     let truth = Truth::load(&a.truth).map_err(crate::exit::input)?;
     let bar = progress.steps(1000, "synth");
-    let s = synthesize(&vehicle, &line, &speed, &truth, &db, &map, a.seed, |f| {
-        bar.set_position((f * 1000.0) as u64)
-    })
+    // The model flags as simulate reads them, at synth's own rate where none is given.
+    let config = guidance_model::SimConfig {
+        rate_hz: a.model.rate.unwrap_or(crate::cmd::simulate::SYNTH_RATE_HZ),
+        ..a.model.sim_config()
+    };
+    let s = synthesize(
+        &vehicle,
+        &line,
+        &speed,
+        &truth,
+        &db,
+        &map,
+        &config,
+        a.seed,
+        |f| bar.set_position((f * 1000.0) as u64),
+    )
     .map_err(|e| Failure::Data(e.to_string()))?;
     bar.finish_and_clear();
     let start = s.truth_json["bus_start_unix_ns"].as_i64().unwrap_or(0);

@@ -73,6 +73,8 @@ fn encode(db: &Database, message: u16, values: &[(SignalRef, f64)], t_ns: i64) -
     f
 }
 
+/// The field log `truth` makes of the model run `config` asks for (its rate is what the bus
+/// frames are rendered from; 100 Hz renders the sample).
 #[allow(clippy::too_many_arguments)]
 pub fn synthesize(
     vehicle: &Vehicle,
@@ -81,6 +83,7 @@ pub fn synthesize(
     truth: &Truth,
     db: &Database,
     map: &UnitMap,
+    config: &SimConfig,
     seed: u64,
     progress: impl FnMut(f64),
 ) -> Result<Synthesized, SynthError> {
@@ -108,12 +111,8 @@ pub fn synthesize(
             )));
         }
     }
-    let rate_hz = 100.0;
-    let config = SimConfig {
-        rate_hz,
-        ..SimConfig::default()
-    };
-    let sim = simulate(&v, line, speed, &config, progress)?;
+    let rate_hz = config.rate_hz;
+    let sim = simulate(&v, line, speed, config, progress)?;
     let (t_first, t_last) = (sim.samples[0].t_s, sim.samples.last().unwrap().t_s);
     let start_ns = (truth.bus_start_unix_s.unwrap_or(1_700_000_000.0) * 1e9).round() as i64;
     let to_ns = |t: f64| start_ns + ((t - t_first) * 1e9).round() as i64;
@@ -232,6 +231,7 @@ pub fn synthesize(
         "truth": truth,
         "bus_start_unix_ns": start_ns,
         "model_rate_hz": rate_hz,
+        "model_start_s_m": sim.start_s_m,
         "model_solver": config.method.name(),
         "model_rtol": config.rtol,
         "vehicle": v.name,

@@ -47,6 +47,7 @@ fn short_run(fx: &Fixture, truth: &Truth, seed: u64) -> Synthesized {
         truth,
         &fx.db,
         &fx.map,
+        &sample_rate(),
         seed,
         |_| {},
     )
@@ -229,10 +230,19 @@ fn a_reported_drift_moves_only_that_units_logged_gap_linearly() {
         &bad,
         &fx.db,
         &fx.map,
+        &sample_rate(),
         1,
         |_| {},
     )
     .err()
     .unwrap();
     assert!(e.to_string().contains("t9-lf"), "{e}");
+}
+
+/// The model run synth renders the sample from: the defaults at 100 Hz.
+fn sample_rate() -> guidance_model::SimConfig {
+    guidance_model::SimConfig {
+        rate_hz: 100.0,
+        ..guidance_model::SimConfig::default()
+    }
 }

@@ -30,12 +30,57 @@ fn the_shipped_sample_is_what_its_recipe_makes() {
         std::fs::read(&out).unwrap() == shipped,
         "data/sample/fig20.log is reproduced byte for byte by data/sample/README.md's command"
     );
-    let truth: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(tmp.path().join("fig20.log.truth.json")).unwrap())
-            .unwrap();
+    let made = std::fs::read(tmp.path().join("fig20.log.truth.json")).unwrap();
+    assert!(
+        made == std::fs::read(repo().join("data/sample/fig20.log.truth.json")).unwrap(),
+        "data/sample/fig20.log.truth.json is what the recipe writes beside the log"
+    );
+    let truth: serde_json::Value = serde_json::from_slice(&made).unwrap();
     assert_eq!(truth["seed"], 2020);
     assert_eq!(truth["sensor_offset_mm"]["t3-lf"], -1.5);
     assert_eq!(truth["parameters"]["load_split"]["value"], -0.04);
+}
+
+#[test]
+fn the_model_flags_reach_the_model_synth_runs() {
+    // --solver, --rate and --start-m were accepted and ignored: the log was the default run's.
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b) = (tmp.path().join("a.log"), tmp.path().join("b.log"));
+    assert_eq!(synth(&a, &[]).status.code(), Some(0));
+    let o = synth(
+        &b,
+        &["--solver", "dopri5", "--rate", "50", "--start-m", "30"],
+    );
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let truth = |log: &std::path::Path| -> serde_json::Value {
+        let p = format!("{}.truth.json", log.display());
+        serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap()
+    };
+    let (ta, tb) = (truth(&a), truth(&b));
+    assert_eq!(
+        (&ta["model_solver"], &ta["model_rate_hz"]),
+        (&serde_json::json!("bs3"), &serde_json::json!(100.0))
+    );
+    assert_eq!(
+        (
+            &tb["model_solver"],
+            &tb["model_rate_hz"],
+            &tb["model_start_s_m"]
+        ),
+        (
+            &serde_json::json!("dopri5"),
+            &serde_json::json!(50.0),
+            &serde_json::json!(30.0)
+        )
+    );
+    assert_ne!(ta["model_start_s_m"], tb["model_start_s_m"]);
+    assert!(std::fs::read(&a).unwrap() != std::fs::read(&b).unwrap());
+    // A rate the model refuses is refused, naming it.
+    let c = tmp.path().join("c.log");
+    let o = synth(&c, &["--rate", "0"]);
+    assert_ne!(o.status.code(), Some(0));
+    assert!(stderr(&o).contains("rate"), "{}", stderr(&o));
+    assert!(!c.exists());
 }
 
 /// Synthesizes the sample as candump and as `format`, ingests both, returns their unit tables.
