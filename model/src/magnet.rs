@@ -32,17 +32,33 @@ pub fn current_rate(
     gap_m: f64,
     gap_rate_mps: f64,
 ) -> f64 {
+    current_rate_held(k, r_ohm, u_v, current_a, gap_m, gap_rate_mps).0
+}
+
+/// [`current_rate`], and whether the coil is held at zero current: at or below it and not
+/// driven up, the rate is the pull-back's, not the coil equation's (a switch of the
+/// right-hand side, which a solver's mode must name: the coil equation's Jacobian row no
+/// longer holds there).
+#[inline]
+pub fn current_rate_held(
+    k: f64,
+    r_ohm: f64,
+    u_v: f64,
+    current_a: f64,
+    gap_m: f64,
+    gap_rate_mps: f64,
+) -> (f64, bool) {
     let d = gap_m.max(MIN_GAP_M);
     let l = 2.0 * k / d;
     let i = current_a.max(0.0);
     let di = (u_v - r_ohm * i + 2.0 * k * i * gap_rate_mps / (d * d)) / l;
     // A step that overshoots below zero is pulled straight back (1 ms), never driven further.
     if current_a < 0.0 {
-        di.max(0.0) - current_a * 1e3
+        (di.max(0.0) - current_a * 1e3, true)
     } else if current_a == 0.0 && di < 0.0 {
-        0.0
+        (0.0, true)
     } else {
-        di
+        (di, false)
     }
 }
 
@@ -360,6 +376,25 @@ mod tests {
             "pulled back: {i} A after 1 ms"
         );
         assert!(i <= 0.0, "and no further than zero: {i} A");
+    }
+
+    /// Held where the rate is the pull-back's or zero by the clamp: below zero whatever drives
+    /// it, at zero only while driven down; driven up from zero, or above it, the coil equation.
+    #[test]
+    fn a_coil_is_held_below_zero_and_at_zero_while_driven_down() {
+        let (k, r, gap) = (1.28e-3, 1.2, 0.010);
+        let held = |u: f64, i: f64| current_rate_held(k, r, u, i, gap, 0.0);
+        assert_eq!(held(-100.0, 0.0), (0.0, true));
+        assert_eq!(held(100.0, -0.01).1, true);
+        // -0.01 A pulled back at 10 A/s, plus the coil equation at i = 0: 100 V / 0.256 H.
+        assert!((held(100.0, -0.01).0 - (10.0 + 100.0 / 0.256)).abs() < 1e-9);
+        assert_eq!(held(-100.0, -0.01), (10.0, true));
+        let (up, up_held) = held(100.0, 0.0);
+        assert!(!up_held && (up - 100.0 / 0.256).abs() < 1e-9);
+        // Above zero the coil equation, driven down or not: (-100 - 1.2 x 0.5) / 0.256.
+        let (down, down_held) = held(-100.0, 0.5);
+        assert!(!down_held && (down - (-100.6 / 0.256)).abs() < 1e-9);
+        assert_eq!(held(0.0, 0.0), (0.0, false));
     }
 
     /// Simpson's rule on 20,000 intervals: the reference the closed form must meet.

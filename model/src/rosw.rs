@@ -13,7 +13,7 @@ use crate::sparse_lu::{fill_reducing_order, Factorised};
 
 /// Whether a mode (see [`crate::solver::integrate_moded`]) has a contact closed.
 fn contacts(mode: u128) -> bool {
-    mode as u64 != 0
+    mode as u64 & ((1u64 << 48) - 1) != 0
 }
 
 const S: usize = 4;
@@ -149,12 +149,20 @@ const KEEP_STEP: (f64, f64) = (0.9, 2.0);
 #[derive(Clone, Debug)]
 pub(crate) struct Lagged {
     jac: Vec<f64>,
-    /// The system's mode (which magnet ends touch, which controllers are at their limit) where
-    /// the Jacobian was taken, and at the current step's start: a change of mode changes the
-    /// Jacobian at once (a contact spring of 5e7 N/m appears), and a W-method stepping a
-    /// spring its Jacobian lacks is unstable where its error estimate can still pass.
+    /// The system's mode (which magnet ends touch, which controllers are at their limit, which
+    /// coils are held at zero current) where the Jacobian was taken, and at the current step's
+    /// start: a change of mode changes the Jacobian at once (a contact spring of 5e7 N/m
+    /// appears, a held coil's row drops its coupling), and a W-method stepping with another
+    /// mode's Jacobian is unstable where its error estimate can still pass (benches/README,
+    /// 2026-12-24: 0.4 mm off through a coil's stay at zero current).
     mode: u128,
     mode_now: u128,
+    /// Evaluations spent on explicit steps since the mode last changed (or a linearly implicit
+    /// attempt crossed a switch). A new mode's Jacobian is taken only once they reach its
+    /// cost: renting until the rent paid equals the price (at most twice the cost of the best
+    /// choice made knowing when the mode changes next), so a switch that chatters (a magnet
+    /// end touching and leaving its skid) does not cost a Jacobian at each change.
+    rent: usize,
     /// The last linearly implicit attempt crossed a switch: the step is taken again explicitly.
     closing: bool,
     /// The explicit steps' own step control (its memory across the W steps between).
@@ -193,6 +201,7 @@ pub(crate) fn rosw(
         jac: vec![0.0; n * n],
         mode: 0,
         mode_now: mode(),
+        rent: 0,
         closing: false,
         explicit_facold: 1e-4,
         explicit_rejected: false,
@@ -225,7 +234,8 @@ pub(crate) fn rosw(
     let (mut k2, mut k3) = (vec![0.0; n], vec![0.0; n]);
     while t < t_end {
         check_step(&stats, tol, t, &mut h, t_end)?;
-        if lag.closing || contacts(lag.mode_now) {
+        let w_ready = !lag.closing && (lag.mode_now == lag.mode || lag.rent > n);
+        if !w_ready || contacts(lag.mode_now) {
             // BS3 through contact and across switches: a linearisation taken on either side of
             // a switch does not hold across it, nor, measured, through a pendulum's stay on its
             // limit spring (benches/README, 2026-12-24).
@@ -238,6 +248,7 @@ pub(crate) fn rosw(
             };
             let err = bs3_attempt(&mut f, tol, t, h, &y, &mut k, &mut ytmp, &mut ynew);
             stats.evaluations += 3;
+            lag.rent += 3;
             let verdict = explicit.judge(err, &mut h, t, tol, &mut stats)?;
             (lag.explicit_facold, lag.explicit_rejected) = (explicit.facold, explicit.rejected);
             if let Verdict::Accept { h_next } = verdict {
@@ -249,11 +260,12 @@ pub(crate) fn rosw(
                 if y.iter().any(|v| !v.is_finite()) {
                     return Err(SolverError::NotFinite { t: t_new });
                 }
-                lag.mode_now = mode();
-                lag.closing = false;
-                if lag.mode_now != lag.mode {
-                    lag.at = f64::NEG_INFINITY;
+                let mode_end = mode();
+                if mode_end != lag.mode_now {
+                    lag.rent = 0;
                 }
+                lag.mode_now = mode_end;
+                lag.closing = false;
                 t = t_new;
                 h = h_next;
                 if let Some(p) = pause(&mut lag, &control, (t, &y, &f0, h), stats, next_out) {
@@ -262,7 +274,7 @@ pub(crate) fn rosw(
             }
             continue;
         }
-        if t - lag.at >= JACOBIAN_AGE_S {
+        if lag.mode_now != lag.mode || t - lag.at >= JACOBIAN_AGE_S {
             jacobian(&mut f, t, &y, &f0, tol, &mut lag, &mut ytmp, &mut fy);
             stats.evaluations += n + 1;
             lu = None;
@@ -326,6 +338,7 @@ pub(crate) fn rosw(
                     // taken again from its start, explicitly.
                     stats.accepted -= 1;
                     stats.rejected += 1;
+                    lag.rent = 0;
                     lag.closing = true;
                     continue;
                 }
@@ -348,9 +361,6 @@ pub(crate) fn rosw(
                 std::mem::swap(&mut y, &mut ynew);
                 std::mem::swap(&mut f0, &mut fy);
                 lag.mode_now = mode_end;
-                if lag.mode_now != lag.mode {
-                    lag.at = f64::NEG_INFINITY;
-                }
                 t = t_new;
                 let (lo, hi) = KEEP_STEP;
                 if !(h_next >= lo * h && h_next < hi * h) {

@@ -343,7 +343,8 @@ impl<'a> GuidanceSystem<'a> {
     /// Which of the model's switches the last evaluation found closed, as
     /// [`crate::solver::integrate_moded`] reads it: in the low 64 bits the contacts (a bit for
     /// each magnet end on its skid, 48, then each pendulum on its limit spring), in the high 64
-    /// the limits (each chopper at its voltage limit). A larger vehicle's bits wrap: the mode
+    /// the limits (each chopper at its voltage limit, 24 from bit 64, then each coil held at
+    /// zero current, 24 from bit 88). A larger vehicle's bits wrap: the mode
     /// then names a pattern of switches, not each one, which is all its reader compares.
     pub fn mode(&self) -> u128 {
         self.mode.get()
@@ -618,7 +619,7 @@ impl<'a> GuidanceSystem<'a> {
             if volt != commands[u].demand_v {
                 mode |= 1u128 << (64 + u % 24);
             }
-            dx[l.current(u)] = magnet::current_rate(
+            let (rate, held) = magnet::current_rate_held(
                 p.magnet_constant_nm2_per_a2,
                 p.coil_resistance_ohm,
                 volt,
@@ -626,6 +627,10 @@ impl<'a> GuidanceSystem<'a> {
                 gap[u],
                 gap_rate[u],
             );
+            dx[l.current(u)] = rate;
+            if held {
+                mode |= 1u128 << (88 + u % 24);
+            }
             dx[l.integral(u)] = commands[u].integrator_rate(&commands[unit.partner]);
             if let Some(o) = obs.as_deref_mut() {
                 o.sensor_gap_m[u] = gap[u] + v.sensor_offset_m[u];

@@ -1202,9 +1202,9 @@ fn the_w_method_follows_a_tight_reference_through_ramps_limit_springs_and_contac
             worst_end < 10e-6,
             "{name}: magnet ends differ by {worst_end} m"
         );
-        // Off contact under half the explicit pair's evaluations (measured: 8,284 against
+        // Off contact under half the explicit pair's evaluations (measured: 6,737 against
         // 23,611); in contact, where it steps as BS3 does, within 10 % of them (measured:
-        // 17,399 against 18,310 at 75 km/h, 23,453 against 23,335 at 100 km/h).
+        // 10,380 against 18,310 at 75 km/h, 24,028 against 23,335 at 100 km/h).
         let bound = if name == "ramps" {
             bs3.evaluations / 2
         } else {
@@ -1216,4 +1216,76 @@ fn the_w_method_follows_a_tight_reference_through_ramps_limit_springs_and_contac
             w.stats
         );
     }
+}
+
+/// A coil held at zero current (a unidirectional chopper driven down) is a switch of the
+/// right-hand side: its row of the Jacobian loses every coupling there and regains them as the
+/// coil is driven up again. A W-step with the other side's Jacobian went 0.4 mm off (against
+/// DP5 at 1e-9) where its error estimate passed, until the held coils were part of the mode.
+/// Here a 0.5 mm installation offset on j1-rf and a head-heavy load drive j1-lf's coil to zero
+/// leaving the arc.
+#[test]
+fn the_w_method_follows_a_tight_reference_through_a_coil_held_at_zero_current() {
+    use guidance_model::solver::Method;
+    let mut v = tr08();
+    v.set("load_split", -0.06).unwrap();
+    v.set("sensor_offset_mm.j1-rf", 0.5).unwrap();
+    v.set("sensor_offset_mm.t1-rb", -0.8).unwrap();
+    let line = jiading();
+    // The sample's fig. 20 profile to past the arc's end: 12 s held, 0.25 m/s2 to 25 km/h.
+    let speed = {
+        let s: Vec<(f64, f64)> = (0..=1120)
+            .map(|k| {
+                let t = k as f64 * 0.1;
+                (t, ((t - 12.0) * 0.25).clamp(0.0, 25.0 / 3.6))
+            })
+            .collect();
+        SpeedProfile::from_samples(&s, 1.0).unwrap()
+    };
+    let run_with = |method, rtol| {
+        let cfg = SimConfig {
+            rate_hz: 50.0,
+            method,
+            rtol,
+            ..SimConfig::default()
+        };
+        simulate(&v, &line, &speed, &cfg, |_| {}).unwrap()
+    };
+    let (w, reference) = (run_with(Method::Rosw, 1e-6), run_with(Method::Dopri5, 1e-9));
+    let held = reference
+        .samples
+        .iter()
+        .filter(|s| s.obs.current_a.iter().any(|&i| i == 0.0))
+        .count();
+    let worst = |run: &SimResult| {
+        let (mut gap, mut current, mut at) = (0.0f64, 0.0f64, 0.0);
+        for (x, y) in run.samples.iter().zip(&reference.samples) {
+            for u in 0..24 {
+                let e = (x.obs.sensor_gap_m[u] - y.obs.sensor_gap_m[u]).abs();
+                if e > gap {
+                    (gap, at) = (e, x.t_s);
+                }
+                current = current.max((x.obs.current_a[u] - y.obs.current_a[u]).abs());
+            }
+        }
+        (gap, current, at)
+    };
+    let (worst_gap, worst_i, at) = worst(&w);
+    eprintln!(
+        "bs3 against DP5: {:?}; rosw's worst gap at {at} s",
+        worst(&run_with(Method::Bs3, 1e-6))
+    );
+    eprintln!(
+        "coil held at zero in {held} of {} samples; rosw against DP5 at 1e-9: gap {worst_gap:e} m, current {worst_i:e} A; {:?}",
+        reference.samples.len(),
+        w.stats
+    );
+    assert!(
+        held > 0,
+        "no coil reached zero current: the case tests nothing"
+    );
+    // Measured: 1.3 µm and 9.5 mA (BS3: 0.15 µm, 1.1 mA); with the held coils left out of the
+    // mode, 6.0 µm and 33 mA here, and 0.4 mm on the fully calibrated run it was found on.
+    assert!(worst_gap < 3e-6, "gaps differ by {worst_gap} m");
+    assert!(worst_i < 0.02, "currents differ by {worst_i} A");
 }
