@@ -11,11 +11,6 @@ use crate::solver::{
 };
 use crate::sparse_lu::{fill_reducing_order, Factorised};
 
-/// Whether a mode (see [`crate::solver::integrate_moded`]) has a contact closed.
-fn contacts(mode: u128) -> bool {
-    mode as u64 & ((1u64 << 48) - 1) != 0
-}
-
 const S: usize = 4;
 const GAMMA: f64 = 4.358_665_215_084_59e-1;
 const A: [[f64; S]; S] = [
@@ -235,10 +230,9 @@ pub(crate) fn rosw(
     while t < t_end {
         check_step(&stats, tol, t, &mut h, t_end)?;
         let w_ready = !lag.closing && (lag.mode_now == lag.mode || lag.rent > n);
-        if !w_ready || contacts(lag.mode_now) {
-            // BS3 through contact and across switches: a linearisation taken on either side of
-            // a switch does not hold across it, nor, measured, through a pendulum's stay on its
-            // limit spring (benches/README, 2026-12-24).
+        if !w_ready {
+            // BS3 across switches (a linearisation taken on either side of one does not hold
+            // across it) and after them until a new mode's Jacobian has been paid for.
             (explicit.facold, explicit.rejected) = (lag.explicit_facold, lag.explicit_rejected);
             let mut k = Bs3Stages {
                 k1: &f0,
@@ -332,10 +326,10 @@ pub(crate) fn rosw(
                 f(t_new, &ynew, &mut fy);
                 stats.evaluations += 1;
                 let mode_end = mode();
-                if contacts(mode_end) || mode_end != lag.mode_now {
+                if mode_end != lag.mode_now {
                     // A switch changed within it (a kink of the right-hand side, which a
-                    // Rosenbrock step and its error estimate do not see), or a contact closed:
-                    // taken again from its start, explicitly.
+                    // Rosenbrock step and its error estimate do not see): taken again from its
+                    // start, explicitly.
                     stats.accepted -= 1;
                     stats.rejected += 1;
                     lag.rent = 0;

@@ -1140,8 +1140,10 @@ fn a_run_cut_short_is_the_full_runs_beginning() {
 /// The linearly implicit solver (rosw) against DP5 at a tolerance 1000x tighter, which no
 /// solver here shares code with: a ramp to 25 km/h through the curve and braking (the
 /// sample's kind of run: accelerations switch at the phase ends), and 75 and 100 km/h, where
-/// the pendulums meet their limit springs and, at 100 km/h, magnet ends touch their skids.
-/// Each within the 10 um and 0.1 A the explicit pairs are held to against each other.
+/// the pendulums meet their limit springs and, at 100 km/h, magnet ends touch their skids;
+/// and 100 km/h with 2.5 mm installation offsets on t1-lf and t4-rb, which rub two magnets on
+/// their skids at up to 16 kN. Each within the 10 um and 0.1 A the explicit pairs are held to
+/// against each other, the contact forces within 0.2 % of their peak.
 #[test]
 fn the_w_method_follows_a_tight_reference_through_ramps_limit_springs_and_contact() {
     use guidance_model::solver::Method;
@@ -1157,15 +1159,31 @@ fn the_w_method_follows_a_tight_reference_through_ramps_limit_springs_and_contac
         }
         SpeedProfile::from_samples(&s, 1.0).unwrap()
     };
+    let rubbing = {
+        let mut v = tr08();
+        v.set("sensor_offset_mm.t1-lf", 2.5).unwrap();
+        v.set("sensor_offset_mm.t4-rb", -2.5).unwrap();
+        v
+    };
     let cases = [
-        ("ramps", ramp),
-        ("75 km/h", SpeedProfile::constant(75.0 / 3.6, 20.0).unwrap()),
+        ("ramps", ramp, &v),
+        (
+            "75 km/h",
+            SpeedProfile::constant(75.0 / 3.6, 20.0).unwrap(),
+            &v,
+        ),
         (
             "100 km/h",
             SpeedProfile::constant(100.0 / 3.6, 15.0).unwrap(),
+            &v,
+        ),
+        (
+            "100 km/h, rubbing",
+            SpeedProfile::constant(100.0 / 3.6, 12.0).unwrap(),
+            &rubbing,
         ),
     ];
-    for (name, speed) in cases {
+    for (name, speed, v) in cases {
         let run_with = |method, rtol| {
             let cfg = SimConfig {
                 rate_hz: 50.0,
@@ -1174,13 +1192,19 @@ fn the_w_method_follows_a_tight_reference_through_ramps_limit_springs_and_contac
                 rtol,
                 ..SimConfig::default()
             };
-            simulate(&v, &line, &speed, &cfg, |_| {}).unwrap()
+            simulate(v, &line, &speed, &cfg, |_| {}).unwrap()
         };
         let (w, reference) = (run_with(Method::Rosw, 1e-6), run_with(Method::Dopri5, 1e-9));
         let (bs3, mut worst_gap, mut worst_i, mut worst_end) =
             (run_with(Method::Bs3, 1e-6).stats, 0.0f64, 0.0f64, 0.0f64);
-        let mut closest = f64::INFINITY;
+        let (mut closest, mut worst_contact, mut peak_contact) = (f64::INFINITY, 0.0f64, 0.0f64);
         for (x, y) in w.samples.iter().zip(&reference.samples) {
+            for (a, b) in x.obs.contact_n.iter().zip(&y.obs.contact_n) {
+                for k in 0..2 {
+                    worst_contact = worst_contact.max((a[k] - b[k]).abs());
+                    peak_contact = peak_contact.max(b[k].abs());
+                }
+            }
             for u in 0..24 {
                 worst_gap = worst_gap.max((x.obs.sensor_gap_m[u] - y.obs.sensor_gap_m[u]).abs());
                 worst_i = worst_i.max((x.obs.current_a[u] - y.obs.current_a[u]).abs());
@@ -1193,8 +1217,12 @@ fn the_w_method_follows_a_tight_reference_through_ramps_limit_springs_and_contac
             }
         }
         eprintln!(
-            "{name}: rosw against DP5 at 1e-9: gap {worst_gap:e} m, current {worst_i:e} A, magnet ends {worst_end:e} m (closest end {closest:e} m); {} evaluations against BS3's {}",
+            "{name}: rosw against DP5 at 1e-9: gap {worst_gap:e} m, current {worst_i:e} A, magnet ends {worst_end:e} m (closest end {closest:e} m), contact {worst_contact:.1} N of {peak_contact:.0} N; {} evaluations against BS3's {}",
             w.stats.evaluations, bs3.evaluations
+        );
+        assert!(
+            worst_contact <= 2e-3 * peak_contact,
+            "{name}: contact forces differ by {worst_contact} N (peak {peak_contact} N)"
         );
         assert!(worst_gap < 10e-6, "{name}: gaps differ by {worst_gap} m");
         assert!(worst_i < 0.1, "{name}: currents differ by {worst_i} A");
@@ -1202,13 +1230,14 @@ fn the_w_method_follows_a_tight_reference_through_ramps_limit_springs_and_contac
             worst_end < 10e-6,
             "{name}: magnet ends differ by {worst_end} m"
         );
-        // Off contact under half the explicit pair's evaluations (measured: 6,737 against
-        // 23,611); in contact, where it steps as BS3 does, within 10 % of them (measured:
-        // 10,380 against 18,310 at 75 km/h, 24,028 against 23,335 at 100 km/h).
+        // Through ramps under half the explicit pair's evaluations (measured: 6,737 against
+        // 23,611); where limit springs, contacts and held coils switch, under three quarters
+        // (measured: 10,380 against 18,310 at 75 km/h, 13,732 against 23,335 at 100 km/h,
+        // 12,573 against 19,252 rubbing).
         let bound = if name == "ramps" {
             bs3.evaluations / 2
         } else {
-            bs3.evaluations * 11 / 10
+            bs3.evaluations * 3 / 4
         };
         assert!(
             w.stats.evaluations < bound,
