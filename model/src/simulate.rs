@@ -187,9 +187,10 @@ impl Streamed {
     }
 }
 
-/// As [`simulate_streamed`], pausing after the first sample at or past `pause_at_s` where
-/// given (and where the run goes on past it): a calibration that needs a run's beginning
-/// only now may need its end later. The samples before the pause are the whole run's.
+/// As [`simulate_streamed`], pausing after the solver step that gives the first sample at or
+/// past `pause_at_s` where given (and where the run goes on past it): a calibration that needs
+/// a run's beginning only now may need its end later. The samples before the pause are the
+/// whole run's; an explicit step gives at most one past it, a W-step all within its span.
 pub fn simulate_streamed_until(
     vehicle: &Vehicle,
     line: &Line,

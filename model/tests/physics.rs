@@ -1318,3 +1318,46 @@ fn the_w_method_follows_a_tight_reference_through_a_coil_held_at_zero_current() 
     assert!(worst_gap < 3e-6, "gaps differ by {worst_gap} m");
     assert!(worst_i < 0.02, "currents differ by {worst_i} A");
 }
+
+/// At 50 km/h t1-lf's coil reaches zero current on the arc and its clamp chatters (the
+/// explicit pairs part by 29 µm there too, `both_solvers_agree_on_every_gap_within_a_micrometre_at_50_kmh`).
+/// What rosw should do: follow DP5 at 1e-9 within the 10 µm and 0.1 A of the other runs, on
+/// fewer evaluations than BS3.
+#[test]
+#[ignore = "measured 2026-12-24 at 9e223c4: rosw 17.1 um and 58 mA off DP5 at 1e-9, 71,324 evaluations against BS3's 28,900 (490 Jacobians for 3,499 W-steps, most taken after rejections); backward differences within the mode: 3.5 um but 698,978 evaluations; not yet mended, so BS3 stays the default"]
+fn the_w_method_follows_a_tight_reference_where_a_coil_chatters_at_zero_current() {
+    use guidance_model::solver::Method;
+    let v = tr08();
+    let line = jiading();
+    let speed = SpeedProfile::constant(50.0 / 3.6, 25.0).unwrap();
+    let run_with = |method, rtol| {
+        let cfg = SimConfig {
+            rate_hz: 50.0,
+            start_s_m: Some(120.0),
+            method,
+            rtol,
+            ..SimConfig::default()
+        };
+        simulate(&v, &line, &speed, &cfg, |_| {}).unwrap()
+    };
+    let (w, reference) = (run_with(Method::Rosw, 1e-6), run_with(Method::Dopri5, 1e-9));
+    let bs3 = run_with(Method::Bs3, 1e-6).stats;
+    let (mut worst_gap, mut worst_i) = (0.0f64, 0.0f64);
+    for (x, y) in w.samples.iter().zip(&reference.samples) {
+        for u in 0..24 {
+            worst_gap = worst_gap.max((x.obs.sensor_gap_m[u] - y.obs.sensor_gap_m[u]).abs());
+            worst_i = worst_i.max((x.obs.current_a[u] - y.obs.current_a[u]).abs());
+        }
+    }
+    eprintln!(
+        "50 km/h: rosw against DP5 at 1e-9: gap {worst_gap:e} m, current {worst_i:e} A; {:?} against BS3's {bs3:?}",
+        w.stats
+    );
+    assert!(worst_gap < 10e-6, "gaps differ by {worst_gap} m");
+    assert!(worst_i < 0.1, "currents differ by {worst_i} A");
+    assert!(
+        w.stats.evaluations < bs3.evaluations,
+        "{:?} against {bs3:?}",
+        w.stats
+    );
+}
