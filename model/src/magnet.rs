@@ -35,10 +35,11 @@ pub fn current_rate(
     current_rate_held(k, r_ohm, u_v, current_a, gap_m, gap_rate_mps).0
 }
 
-/// [`current_rate`], and whether the coil is held at zero current: at or below it and not
-/// driven up, the rate is the pull-back's, not the coil equation's (a switch of the
+/// [`current_rate`], and whether the coil is held at zero current: at or below it and driven
+/// down, the rate is the pull-back's alone, not the coil equation's (a switch of the
 /// right-hand side, which a solver's mode must name: the coil equation's Jacobian row no
-/// longer holds there).
+/// longer holds there). Below zero and driven up it is the coil equation's plus the pull-back:
+/// not held, the coil is leaving zero.
 #[inline]
 pub fn current_rate_held(
     k: f64,
@@ -54,7 +55,7 @@ pub fn current_rate_held(
     let di = (u_v - r_ohm * i + 2.0 * k * i * gap_rate_mps / (d * d)) / l;
     // A step that overshoots below zero is pulled straight back (1 ms), never driven further.
     if current_a < 0.0 {
-        (di.max(0.0) - current_a * 1e3, true)
+        (di.max(0.0) - current_a * 1e3, di < 0.0)
     } else if current_a == 0.0 && di < 0.0 {
         (0.0, true)
     } else {
@@ -378,14 +379,15 @@ mod tests {
         assert!(i <= 0.0, "and no further than zero: {i} A");
     }
 
-    /// Held where the rate is the pull-back's or zero by the clamp: below zero whatever drives
-    /// it, at zero only while driven down; driven up from zero, or above it, the coil equation.
+    /// Held where the rate is the pull-back's alone or zero by the clamp: at or below zero
+    /// while driven down. Driven up from below zero, the coil equation plus the pull-back; from
+    /// zero or above it, the coil equation.
     #[test]
-    fn a_coil_is_held_below_zero_and_at_zero_while_driven_down() {
+    fn a_coil_is_held_at_or_below_zero_while_driven_down() {
         let (k, r, gap) = (1.28e-3, 1.2, 0.010);
         let held = |u: f64, i: f64| current_rate_held(k, r, u, i, gap, 0.0);
         assert_eq!(held(-100.0, 0.0), (0.0, true));
-        assert_eq!(held(100.0, -0.01).1, true);
+        assert_eq!(held(100.0, -0.01).1, false);
         // -0.01 A pulled back at 10 A/s, plus the coil equation at i = 0: 100 V / 0.256 H.
         assert!((held(100.0, -0.01).0 - (10.0 + 100.0 / 0.256)).abs() < 1e-9);
         assert_eq!(held(-100.0, -0.01), (10.0, true));

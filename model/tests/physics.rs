@@ -1324,7 +1324,7 @@ fn the_w_method_follows_a_tight_reference_through_a_coil_held_at_zero_current() 
 /// What rosw should do: follow DP5 at 1e-9 within the 10 µm and 0.1 A of the other runs, on
 /// fewer evaluations than BS3.
 #[test]
-#[ignore = "measured 2026-12-24 at 9e223c4: rosw 17.1 um and 58 mA off DP5 at 1e-9, 71,324 evaluations against BS3's 28,900 (490 Jacobians for 3,499 W-steps, most taken after rejections); backward differences within the mode: 3.5 um but 698,978 evaluations; not yet mended, so BS3 stays the default"]
+#[ignore = "measured 2026-12-24: rosw 21.9 um and 77 mA off DP5 at 1e-9, 57,860 evaluations against BS3's 28,900, 1,344 rejections (at 9e223c4, a coil below zero and driven up counted as held: 17.1 um, 71,324, 490 Jacobians for 3,499 W-steps); not yet mended, so BS3 stays the default (benches/README)"]
 fn the_w_method_follows_a_tight_reference_where_a_coil_chatters_at_zero_current() {
     use guidance_model::solver::Method;
     let v = tr08();
