@@ -1341,17 +1341,23 @@ fn the_w_method_follows_a_tight_reference_where_a_coil_chatters_at_zero_current(
         simulate(&v, &line, &speed, &cfg, |_| {}).unwrap()
     };
     let (w, reference) = (run_with(Method::Rosw, 1e-6), run_with(Method::Dopri5, 1e-9));
-    let bs3 = run_with(Method::Bs3, 1e-6).stats;
-    let (mut worst_gap, mut worst_i) = (0.0f64, 0.0f64);
-    for (x, y) in w.samples.iter().zip(&reference.samples) {
-        for u in 0..24 {
-            worst_gap = worst_gap.max((x.obs.sensor_gap_m[u] - y.obs.sensor_gap_m[u]).abs());
-            worst_i = worst_i.max((x.obs.current_a[u] - y.obs.current_a[u]).abs());
+    let bs3_run = run_with(Method::Bs3, 1e-6);
+    let bs3 = bs3_run.stats;
+    let worst = |run: &SimResult| {
+        let (mut gap, mut current) = (0.0f64, 0.0f64);
+        for (x, y) in run.samples.iter().zip(&reference.samples) {
+            for u in 0..24 {
+                gap = gap.max((x.obs.sensor_gap_m[u] - y.obs.sensor_gap_m[u]).abs());
+                current = current.max((x.obs.current_a[u] - y.obs.current_a[u]).abs());
+            }
         }
-    }
+        (gap, current)
+    };
+    let (worst_gap, worst_i) = worst(&w);
     eprintln!(
-        "50 km/h: rosw against DP5 at 1e-9: gap {worst_gap:e} m, current {worst_i:e} A; {:?} against BS3's {bs3:?}",
-        w.stats
+        "50 km/h: rosw against DP5 at 1e-9: gap {worst_gap:e} m, current {worst_i:e} A; {:?} against BS3's {bs3:?}; BS3 against DP5 at 1e-9: {:?}",
+        w.stats,
+        worst(&bs3_run)
     );
     assert!(worst_gap < 10e-6, "gaps differ by {worst_gap} m");
     assert!(worst_i < 0.1, "currents differ by {worst_i} A");
