@@ -1321,10 +1321,11 @@ fn the_w_method_follows_a_tight_reference_through_a_coil_held_at_zero_current() 
 
 /// At 50 km/h t1-lf's coil reaches zero current on the arc and its clamp chatters (the
 /// explicit pairs part by 29 µm there too, `both_solvers_agree_on_every_gap_within_a_micrometre_at_50_kmh`).
-/// What rosw should do: follow DP5 at 1e-9 within the 10 µm and 0.1 A of the other runs, on
-/// fewer evaluations than BS3.
+/// At rtol 1e-6 neither pair holds the 10 µm of the other runs here (BS3 13 µm off DP5 at
+/// 1e-9). What rosw should do: follow DP5 at 1e-9 within 10 µm or BS3's own error, whichever
+/// is larger, on fewer evaluations than BS3.
 #[test]
-#[ignore = "measured 2026-12-24: rosw 21.9 um and 77 mA off DP5 at 1e-9, 57,860 evaluations against BS3's 28,900, 1,344 rejections (at 9e223c4, a coil below zero and driven up counted as held: 17.1 um, 71,324, 490 Jacobians for 3,499 W-steps); not yet mended, so BS3 stays the default (benches/README)"]
+#[ignore = "measured 2026-12-24: rosw 21.9 um and 77 mA off DP5 at 1e-9 (BS3 13.0 um, 49 mA), 57,860 evaluations against BS3's 28,900, 1,344 rejections (at 9e223c4, a coil below zero and driven up counted as held: 17.1 um, 71,324, 490 Jacobians for 3,499 W-steps); not yet mended, so BS3 stays the default (benches/README)"]
 fn the_w_method_follows_a_tight_reference_where_a_coil_chatters_at_zero_current() {
     use guidance_model::solver::Method;
     let v = tr08();
@@ -1359,8 +1360,12 @@ fn the_w_method_follows_a_tight_reference_where_a_coil_chatters_at_zero_current(
         w.stats,
         worst(&bs3_run)
     );
-    assert!(worst_gap < 10e-6, "gaps differ by {worst_gap} m");
-    assert!(worst_i < 0.1, "currents differ by {worst_i} A");
+    let (bs3_gap, bs3_i) = worst(&bs3_run);
+    assert!(
+        worst_gap < bs3_gap.max(10e-6),
+        "gaps differ by {worst_gap} m"
+    );
+    assert!(worst_i < bs3_i.max(0.1), "currents differ by {worst_i} A");
     assert!(
         w.stats.evaluations < bs3.evaluations,
         "{:?} against {bs3:?}",
