@@ -135,6 +135,10 @@ fn tables() -> Tables {
 /// bench's run (benches/README, 2026-12-24).
 const JACOBIAN_AGE_S: f64 = 5.0;
 
+/// A rejection on a Jacobian younger than this (s) is the rejections' of a clamp chattering,
+/// not staleness: measured 2026-12-24 against 0, 0.25, 3 s and never (benches/README).
+const REJECTED_YOUNG_S: f64 = 1.0;
+
 /// The factorisation is kept while the controller's next step lies within [0.9, 2) of the
 /// current one: refactorising costs about three steps, a step held 10 % short far less.
 const KEEP_STEP: (f64, f64) = (0.9, 2.0);
@@ -160,6 +164,9 @@ pub(crate) struct Lagged {
     rent: usize,
     /// The last linearly implicit attempt crossed a switch: the step is taken again explicitly.
     closing: bool,
+    /// A linearly implicit step was rejected on this Jacobian: a new one is due, bought as a
+    /// new mode's is (where a clamp chatters, rejections come every few steps).
+    rejected_on: bool,
     /// The explicit steps' own step control (its memory across the W steps between).
     explicit_facold: f64,
     explicit_rejected: bool,
@@ -198,6 +205,7 @@ pub(crate) fn rosw(
         mode_now: mode(),
         rent: 0,
         closing: false,
+        rejected_on: false,
         explicit_facold: 1e-4,
         explicit_rejected: false,
         ft: vec![0.0; n],
@@ -229,7 +237,8 @@ pub(crate) fn rosw(
     let (mut k2, mut k3) = (vec![0.0; n], vec![0.0; n]);
     while t < t_end {
         check_step(&stats, tol, t, &mut h, t_end)?;
-        let w_ready = !lag.closing && (lag.mode_now == lag.mode || lag.rent > n);
+        let w_ready =
+            !lag.closing && ((lag.mode_now == lag.mode && !lag.rejected_on) || lag.rent > n);
         if !w_ready {
             // BS3 across switches (a linearisation taken on either side of one does not hold
             // across it) and after them until a new mode's Jacobian has been paid for.
@@ -268,7 +277,7 @@ pub(crate) fn rosw(
             }
             continue;
         }
-        if lag.mode_now != lag.mode || t - lag.at >= JACOBIAN_AGE_S {
+        if lag.mode_now != lag.mode || lag.rejected_on || t - lag.at >= JACOBIAN_AGE_S {
             jacobian(&mut f, t, &y, &f0, tol, &mut lag, &mut ytmp, &mut fy);
             stats.evaluations += n + 1;
             lu = None;
@@ -365,9 +374,15 @@ pub(crate) fn rosw(
                 }
             }
             Verdict::Retry => {
-                // A rejection may be the lagged Jacobian's: the retry takes a fresh one.
-                if t > lag.at {
+                // A rejection may be the lagged Jacobian's: on one older than a second the retry
+                // takes a fresh one; on a younger one (rejected again soon after it was taken:
+                // a clamp chattering, not a Jacobian grown stale) one is due, bought as a new
+                // mode's is, with explicit steps until they have paid for it.
+                if t - lag.at > REJECTED_YOUNG_S {
                     lag.at = f64::NEG_INFINITY;
+                } else if t > lag.at {
+                    lag.rejected_on = true;
+                    lag.rent = 0;
                 }
             }
         }
@@ -406,6 +421,7 @@ fn jacobian(
         lag.ft[r] = (fy[r] - f0[r]) / dt;
     }
     lag.mode = lag.mode_now;
+    lag.rejected_on = false;
     lag.order = fill_reducing_order(&lag.jac, n);
     lag.at = t;
 }

@@ -1230,10 +1230,10 @@ fn the_w_method_follows_a_tight_reference_through_ramps_limit_springs_and_contac
             worst_end < 10e-6,
             "{name}: magnet ends differ by {worst_end} m"
         );
-        // Through ramps under half the explicit pair's evaluations (measured: 6,737 against
+        // Through ramps under half the explicit pair's evaluations (measured: 6,657 against
         // 23,611); where limit springs, contacts and held coils switch, under three quarters
-        // (measured: 10,380 against 18,310 at 75 km/h, 13,732 against 23,335 at 100 km/h,
-        // 12,573 against 19,252 rubbing).
+        // (measured: 8,502 against 18,310 at 75 km/h, 9,495 against 23,335 at 100 km/h, 8,074
+        // against 19,252 rubbing).
         let bound = if name == "ramps" {
             bs3.evaluations / 2
         } else {
@@ -1313,19 +1313,19 @@ fn the_w_method_follows_a_tight_reference_through_a_coil_held_at_zero_current() 
         held > 0,
         "no coil reached zero current: the case tests nothing"
     );
-    // Measured: 1.3 µm and 9.5 mA (BS3: 0.15 µm, 1.1 mA); with the held coils left out of the
-    // mode, 6.0 µm and 33 mA here, and 0.4 mm on the fully calibrated run it was found on.
+    // Measured: 0.14 µm and 1.0 mA (BS3: 0.15 µm, 1.1 mA); with the held coils left out of
+    // the mode, 6.0 µm and 33 mA here, and 0.4 mm on the fully calibrated run it was found on.
     assert!(worst_gap < 3e-6, "gaps differ by {worst_gap} m");
     assert!(worst_i < 0.02, "currents differ by {worst_i} A");
 }
 
 /// At 50 km/h t1-lf's coil reaches zero current on the arc and its clamp chatters (the
 /// explicit pairs part by 29 µm there too, `both_solvers_agree_on_every_gap_within_a_micrometre_at_50_kmh`).
-/// At rtol 1e-6 neither pair holds the 10 µm of the other runs here (BS3 13 µm off DP5 at
-/// 1e-9). What rosw should do: follow DP5 at 1e-9 within 10 µm or BS3's own error, whichever
-/// is larger, on fewer evaluations than BS3.
+/// At rtol 1e-6 BS3 misses the 10 µm of the other runs here (13 µm off DP5 at 1e-9): rosw is
+/// held within 10 µm or BS3's own error, whichever is larger, on fewer evaluations than BS3
+/// (measured: 8.7 µm and 33 mA, 13,822 evaluations against 28,900; before a rejection on a
+/// young Jacobian was rented through, 21.9 µm and 57,860).
 #[test]
-#[ignore = "measured 2026-12-24: rosw 21.9 um and 77 mA off DP5 at 1e-9 (BS3 13.0 um, 49 mA), 57,860 evaluations against BS3's 28,900, 1,344 rejections (at 9e223c4, a coil below zero and driven up counted as held: 17.1 um, 71,324, 490 Jacobians for 3,499 W-steps); not yet mended, so BS3 stays the default (benches/README)"]
 fn the_w_method_follows_a_tight_reference_where_a_coil_chatters_at_zero_current() {
     use guidance_model::solver::Method;
     let v = tr08();
