@@ -3,6 +3,7 @@
 //! findings, convergence, linear stability.
 
 use guidance_model::line::SegmentSpec;
+use guidance_model::solver::Method;
 use guidance_model::{simulate, Line, SimConfig, SimResult, SpeedProfile, Vehicle};
 
 fn tr08() -> Vehicle {
@@ -42,6 +43,17 @@ fn seg(
 }
 
 fn run(v: &Vehicle, line: &Line, kmh: f64, seconds: f64, rate: f64) -> SimResult {
+    run_by(Method::default(), v, line, kmh, seconds, rate)
+}
+
+fn run_by(
+    method: Method,
+    v: &Vehicle,
+    line: &Line,
+    kmh: f64,
+    seconds: f64,
+    rate: f64,
+) -> SimResult {
     let speed = SpeedProfile::constant(kmh / 3.6, seconds).unwrap();
     simulate(
         v,
@@ -49,6 +61,7 @@ fn run(v: &Vehicle, line: &Line, kmh: f64, seconds: f64, rate: f64) -> SimResult
         &speed,
         &SimConfig {
             rate_hz: rate,
+            method,
             ..SimConfig::default()
         },
         |_| {},
@@ -351,16 +364,21 @@ fn pendulum_statics_on_the_arc_by_hand() {
     }
 }
 
+/// BS3's steps are the mirror image's to the last bits, so its carriage mirrors within 0.1 µm;
+/// the W-method's finite-difference Jacobian and pivoting are not mirror-symmetric, so its two
+/// runs part by its own accuracy (measured: 0.17 µm).
 #[test]
 fn mirror_line_mirrors_units() {
-    mirror_line_mirrors_units_at(50.0, 30.0);
+    mirror_line_mirrors_units_at(Method::Bs3, 50.0, 30.0, 1e-7);
+    mirror_line_mirrors_units_at(Method::Rosw, 50.0, 30.0, 1e-6);
 }
 
-fn mirror_line_mirrors_units_at(kmh: f64, secs: f64) {
+fn mirror_line_mirrors_units_at(method: Method, kmh: f64, secs: f64, carriage_m: f64) {
     let v = tr08();
     let line = jiading();
-    let a = run(&v, &line, kmh, secs, 5.0);
-    let b = run(&v, &line.mirrored(), kmh, secs, 5.0);
+    let a = run_by(method, &v, &line, kmh, secs, 5.0);
+    let b = run_by(method, &v, &line.mirrored(), kmh, secs, 5.0);
+    let mut worst_carriage = 0.0f64;
     let mirror = |name: &str| {
         name.replace("-l", "-X")
             .replace("-r", "-l")
@@ -375,17 +393,18 @@ fn mirror_line_mirrors_units_at(kmh: f64, secs: f64) {
             worst = worst.max(d);
             worst_i = worst_i.max(di);
         }
-        // the adaptive steps differ in the last bits, so mirror images agree to the solver's
-        // tolerance (a wrong sign anywhere would be millimetres off)
+        // the adaptive steps differ, so mirror images agree to the solver's tolerance (a wrong
+        // sign anywhere would be millimetres off)
+        worst_carriage = worst_carriage.max((sa.y_m[0] + sb.y_m[0]).abs());
         assert!(
-            (sa.y_m[0] + sb.y_m[0]).abs() < 1e-7,
+            (sa.y_m[0] + sb.y_m[0]).abs() < carriage_m,
             "carriage mirrors: {} vs {} at t={}",
             sa.y_m[0],
             sb.y_m[0],
             sa.t_s
         );
     }
-    eprintln!("mirror: worst gap mismatch {worst:e} m, current {worst_i:e} A");
+    eprintln!("mirror, {method:?}: worst gap mismatch {worst:e} m, current {worst_i:e} A, carriage {worst_carriage:e} m");
     // Within the solver's accuracy (halving rtol moves gaps by up to ~1 µm): the curve itself
     // moves gaps by millimetres and currents by amperes, so a sign error could not hide here.
     assert!(
@@ -768,13 +787,14 @@ fn halving_the_tolerance_at(kmh: f64) {
 /// The closest end gap, which `risk` reads for contact, converges at the speeds where ends
 /// come near the rail: halving the tolerance moves no magnet end's closest approach by more
 /// than `bound_m`. Returns the worst move.
-fn closest_end_gap_converges_at(kmh: f64, seconds: f64, bound_m: f64) -> f64 {
+fn closest_end_gap_converges_at(method: Method, kmh: f64, seconds: f64, bound_m: f64) -> f64 {
     let v = tr08();
     let line = jiading();
     let speed = SpeedProfile::constant(kmh / 3.6, seconds).unwrap();
     let cfg = SimConfig {
         rate_hz: 200.0,
         start_s_m: Some(120.0),
+        method,
         ..SimConfig::default()
     };
     let closest = |cfg: &SimConfig| {
@@ -800,13 +820,13 @@ fn closest_end_gap_converges_at(kmh: f64, seconds: f64, bound_m: f64) -> f64 {
         }
     }
     eprintln!(
-        "{kmh} km/h: closest end {:.3} mm; rtol halved moves a closest end gap by {:.2} um",
+        "{method:?}, {kmh} km/h: closest end {:.3} mm; rtol halved moves a closest end gap by {:.2} um",
         nearest * 1e3,
         worst * 1e6
     );
     assert!(
         worst < bound_m,
-        "{kmh} km/h: closest end gap moved {:.2} um (bound {:.1} um)",
+        "{method:?}, {kmh} km/h: closest end gap moved {:.2} um (bound {:.1} um)",
         worst * 1e6,
         bound_m * 1e6
     );
@@ -828,7 +848,6 @@ fn both_solvers_agree_on_every_gap_within_a_micrometre_at_50_kmh() {
 /// `current_a`; returns the worst gap difference.
 fn both_solvers_agree_at(kmh: f64, gap_m: f64, current_a: f64) -> f64 {
     // Different pairs, different steps, the same trajectory.
-    use guidance_model::solver::Method;
     let v = tr08();
     let line = jiading();
     let speed = SpeedProfile::constant(kmh / 3.6, 25.0).unwrap();
@@ -871,8 +890,10 @@ fn both_solvers_agree_within_half_the_sensor_noise_at_75_and_100_kmh() {
 /// coil's zero-current clamp is crossed on the way and does not spoil it.
 #[test]
 fn the_closest_end_gap_converges_at_75_and_100_kmh() {
-    closest_end_gap_converges_at(75.0, 25.0, 2e-6);
-    closest_end_gap_converges_at(100.0, 25.0, 2e-6);
+    for method in [Method::Bs3, Method::Rosw] {
+        closest_end_gap_converges_at(method, 75.0, 25.0, 2e-6);
+        closest_end_gap_converges_at(method, 100.0, 25.0, 2e-6);
+    }
 }
 
 #[test]
@@ -887,7 +908,9 @@ fn solver_agreement_by_speed() {
 #[ignore = "measurement: prints the closest end gap's convergence at 25-100 km/h (cargo test --release -p guidance-model --test physics -- --ignored --nocapture closest_end_convergence_by_speed)"]
 fn closest_end_convergence_by_speed() {
     for kmh in [25.0, 50.0, 75.0, 100.0] {
-        closest_end_gap_converges_at(kmh, 25.0, 1.0);
+        for method in [Method::Bs3, Method::Rosw] {
+            closest_end_gap_converges_at(method, kmh, 25.0, 1.0);
+        }
     }
 }
 
@@ -1074,11 +1097,26 @@ fn a_common_sensor_offset_moves_only_the_readings() {
     shifted.set("sensor_offset_mm.t2-lf", 0.3 + 0.7).unwrap();
     shifted.set("sensor_offset_mm.t2-rf", -0.5 + 0.7).unwrap();
     let line = jiading();
+    // BS3: rounding only. The W-method: its own accuracy (its step is kept or not by a
+    // hysteresis, and its Jacobian retaken, on decisions rounding can flip).
+    for (method, gap_m, current_a) in [(Method::Bs3, 1e-9, 1e-4), (Method::Rosw, 5e-7, 5e-3)] {
+        common_offset_moves_only_the_readings_by(method, &base, &shifted, &line, gap_m, current_a);
+    }
+}
+
+fn common_offset_moves_only_the_readings_by(
+    method: Method,
+    base: &Vehicle,
+    shifted: &Vehicle,
+    line: &Line,
+    gap_m: f64,
+    current_a: f64,
+) {
     let (a, b) = (
-        run(&base, &line, 25.0, 40.0, 20.0),
-        run(&shifted, &line, 25.0, 40.0, 20.0),
+        run_by(method, base, line, 25.0, 40.0, 20.0),
+        run_by(method, shifted, line, 25.0, 40.0, 20.0),
     );
-    let (l, r) = (unit(&base, "t2-lf"), unit(&base, "t2-rf"));
+    let (l, r) = (unit(base, "t2-lf"), unit(base, "t2-rf"));
     let mut worst = [0.0f64; 3];
     for (sa, sb) in a.samples.iter().zip(&b.samples) {
         for u in 0..sa.obs.current_a.len() {
@@ -1089,18 +1127,24 @@ fn a_common_sensor_offset_moves_only_the_readings() {
             worst[2] = worst[2].max((sb.obs.current_a[u] - sa.obs.current_a[u]).abs());
         }
     }
-    // Rounding only, carried by the adaptive step control (measured: gaps under 1e-9 m,
+    // BS3: rounding only, carried by the adaptive step control (measured: gaps under 1e-9 m,
     // currents 3.9e-6 A): 1e-9 m is a micrometre's thousandth, 1e-4 A 500x below the
-    // current noise of a field log.
+    // current noise of a field log. The W-method (measured: gaps 0.085 µm, currents 0.63 mA):
+    // 0.5 µm is a fortieth of the gap noise of a field log, 5 mA a tenth of its current noise.
+    eprintln!("common offset, {method:?}: {worst:?}");
     assert!(
-        worst[0] < 1e-9 && worst[1] < 1e-9,
-        "gaps moved by {worst:?}"
+        worst[0] < gap_m && worst[1] < gap_m,
+        "{method:?}: gaps moved by {worst:?}"
     );
-    assert!(worst[2] < 1e-4, "currents moved by {:e} A", worst[2]);
+    assert!(
+        worst[2] < current_a,
+        "{method:?}: currents moved by {:e} A",
+        worst[2]
+    );
     // And a difference does move the magnets: the check can fail.
     let mut apart = base.clone();
     apart.set("sensor_offset_mm.t2-lf", 1.0).unwrap();
-    let c = run(&apart, &line, 25.0, 40.0, 20.0);
+    let c = run_by(method, &apart, line, 25.0, 40.0, 20.0);
     let moved =
         c.samples.last().unwrap().obs.true_gap_m[l] - a.samples.last().unwrap().obs.true_gap_m[l];
     assert!(
@@ -1146,7 +1190,6 @@ fn a_run_cut_short_is_the_full_runs_beginning() {
 /// against each other, the contact forces within 0.2 % of their peak.
 #[test]
 fn the_w_method_follows_a_tight_reference_through_ramps_limit_springs_and_contact() {
-    use guidance_model::solver::Method;
     let v = tr08();
     let line = jiading();
     let ramp = {
@@ -1255,7 +1298,6 @@ fn the_w_method_follows_a_tight_reference_through_ramps_limit_springs_and_contac
 /// leaving the arc.
 #[test]
 fn the_w_method_follows_a_tight_reference_through_a_coil_held_at_zero_current() {
-    use guidance_model::solver::Method;
     let mut v = tr08();
     v.set("load_split", -0.06).unwrap();
     v.set("sensor_offset_mm.j1-rf", 0.5).unwrap();
@@ -1327,7 +1369,6 @@ fn the_w_method_follows_a_tight_reference_through_a_coil_held_at_zero_current() 
 /// young Jacobian was rented through, 21.9 µm and 57,860).
 #[test]
 fn the_w_method_follows_a_tight_reference_where_a_coil_chatters_at_zero_current() {
-    use guidance_model::solver::Method;
     let v = tr08();
     let line = jiading();
     let speed = SpeedProfile::constant(50.0 / 3.6, 25.0).unwrap();
