@@ -167,6 +167,19 @@ fn auto_on_an_exact_run_adds_nothing_it_cannot_support() {
 /// no worse than the load split's alone. Under that mismatch the lag's sigma covers the truth.
 #[test]
 fn five_named_weak_parameters_converge_and_do_no_worse_than_the_default() {
+    five_named_weak_parameters(None);
+}
+
+/// The same run made and validated by the W-method: its log differs from BS3's in last bits,
+/// and there the search stopped on its first Jacobian, the chord taken at the file's values
+/// (18 units failing, the lag 0.218 ± 0.0015 s for 0.2). It now stops only on a Jacobian taken
+/// within a standard error of its estimate.
+#[test]
+fn five_named_weak_parameters_stop_on_a_jacobian_taken_near_their_estimate() {
+    five_named_weak_parameters(Some("rosw"));
+}
+
+fn five_named_weak_parameters(solver: Option<&str>) {
     let dir = tempfile::tempdir().unwrap();
     let truth = "bus_start_unix_s = 1765000000.0\ngap_noise_mm = 0.02\ncurrent_noise_a = 0.05\n\
         update_interval_ms = [100.0, 200.0]\nspeed_interval_ms = 100.0\ndropped_fraction = 0.02\n\
@@ -174,14 +187,37 @@ fn five_named_weak_parameters_converge_and_do_no_worse_than_the_default() {
         [parameters]\naux_spring_n_per_m = 180000\nsecondary_damping_ns_per_m = 10400\n\
         kv_v_s_per_m = 2400\nmagnet_mass_kg = 540\nprimary_damping_ns_per_m = 30000\n\
         [sensor_offset_mm]\nt1-rb = -0.8\nj1-rf = 0.5\nt3-lb = -0.4\nt3-rb = 0.7\nt2-lf = 0.3\n";
-    let log = synth_log(
-        dir.path(),
-        "five",
-        truth,
-        "data/sample/fig20-profile.toml",
-        41,
-    );
-    let (code_default, d) = validate(&log, dir.path(), "default", &[]);
+    let solver_args: Vec<&str> = solver.map_or(Vec::new(), |s| vec!["--solver", s]);
+    let log = match solver {
+        None => synth_log(
+            dir.path(),
+            "five",
+            truth,
+            "data/sample/fig20-profile.toml",
+            41,
+        ),
+        Some(_) => {
+            let t = crate::write(dir.path(), "five.toml", truth.as_bytes());
+            let log = dir.path().join("five.log");
+            let mut a = vec![
+                "synth",
+                "--profile",
+                "data/sample/fig20-profile.toml",
+                "--truth",
+                t.to_str().unwrap(),
+                "--seed",
+                "41",
+                "--quiet",
+                "--out",
+                log.to_str().unwrap(),
+            ];
+            a.extend_from_slice(&solver_args);
+            let o = guidance(&a);
+            assert_eq!(o.status.code(), Some(0), "synth: {}", stderr(&o));
+            log
+        }
+    };
+    let (code_default, d) = validate(&log, dir.path(), "default", &solver_args);
     let names = [
         "aux_spring_n_per_m",
         "secondary_damping_ns_per_m",
@@ -189,7 +225,7 @@ fn five_named_weak_parameters_converge_and_do_no_worse_than_the_default() {
         "magnet_mass_kg",
         "primary_damping_ns_per_m",
     ];
-    let mut args = Vec::new();
+    let mut args = solver_args.clone();
     for n in names {
         args.extend(["--calibrate", n]);
     }
@@ -197,8 +233,11 @@ fn five_named_weak_parameters_converge_and_do_no_worse_than_the_default() {
     let (code_five, f) = validate(&log, dir.path(), "five", &args);
     let secs = t.elapsed().as_secs_f64();
     let cal = &f["calibration"];
-    eprintln!("five: {secs:.1} s, {cal}");
+    eprintln!("five ({solver:?}): {secs:.1} s, {cal}");
     assert_eq!(cal["converged"], true, "{cal}");
+    // The file's values are far from the estimate: a search stopped on the Jacobian taken
+    // there has not shown it is at a minimum.
+    assert!(cal["jacobians"].as_u64().unwrap() > 1, "{cal}");
     assert!(secs < 120.0, "{secs:.0} s: not minutes");
     assert!(
         code_five <= code_default,

@@ -272,6 +272,26 @@ impl Layout {
     }
 }
 
+/// A search's state where it stopped on a chord taken far from its estimate (see [`search`]).
+struct Chord {
+    objective: f64,
+    theta: Vec<f64>,
+    r: Vec<f64>,
+    run: PartRun,
+    jac: DMatrix<f64>,
+    jac_held: DMatrix<f64>,
+    pending: HeldColumns,
+}
+
+/// Whether a named parameter has moved by more than its prior's width since the Jacobian was
+/// taken: its columns then describe another place, and a small step they forecast is the
+/// chord's, not the objective's (a five-parameter fit stopped so on its first Jacobian, the
+/// gain 2.4 prior widths from the file's value, 18 units failing and its lag 12 sigma off;
+/// re-linearized it went on to 24 passing).
+fn moved_far(theta: &[f64], theta_jac: &[f64], prior: &[Option<f64>], np: usize) -> bool {
+    (2 * np..theta.len()).any(|j| prior[j].is_some_and(|w| (theta[j] - theta_jac[j]).abs() > w))
+}
+
 pub(super) fn rows(all: &[f64], which: &[usize]) -> Vec<f64> {
     which.iter().map(|&i| all[i]).collect()
 }
@@ -585,6 +605,9 @@ pub fn search(
     // Runs handed in that this Jacobian did not take are of no later use.
     handed.lock().expect("not poisoned").clear();
     let mut jacobians = 1;
+    // Where the Jacobian in use was taken: a search that stops on a chord taken far from its
+    // estimate has not shown it is at a minimum (see `moved_far`).
+    let mut theta_jac = theta.clone();
     // Re-linearizing costs a Jacobian's simulations: at most this many in all, and only where
     // the linear model forecast a step badly (or two steps in a row were refused).
     let max_jacobians = if names.is_empty() { 1 } else { MAX_JACOBIANS };
@@ -615,6 +638,10 @@ pub fn search(
     let mut speculated: Option<(Vec<f64>, Option<PartRun>)> = None;
     // Whether a step has been taken yet.
     let mut moved = false;
+    // Where a search on a chord taken far from its estimate stopped, kept while a fresh
+    // Jacobian confirms it: its answer stands unless the confirmed search lowers the objective
+    // by more than the 0.1 % that ends a search.
+    let mut chord: Option<Chord> = None;
     for it in 0..MAX_STEPS {
         iterations = it + 1;
         // The trust region: no named parameter moves more than `radius` prior widths a step;
@@ -655,6 +682,27 @@ pub fn search(
             cost_now - map_prior.cost(&r_lin, &cand)
         };
         if it > 0 && (small || forecast < 1e-3 * cost_now) {
+            if chord.is_none()
+                && stale
+                && jacobians < max_jacobians
+                && moved_far(&theta, &theta_jac, prior, np)
+            {
+                progress("calibration: Jacobian again (the chord's minimum, confirmed here)");
+                chord = Some(Chord {
+                    objective: cost_now,
+                    theta: theta.clone(),
+                    r: r.clone(),
+                    run: run.clone(),
+                    jac: jac.clone(),
+                    jac_held: jac_held.clone(),
+                    pending: pending.clone(),
+                });
+                retake(&mut jac, &mut jac_held, &mut pending, &theta, &r_all)?;
+                jacobians += 1;
+                stale = false;
+                theta_jac = theta.clone();
+                continue;
+            }
             converged = true;
             break;
         }
@@ -730,8 +778,15 @@ pub fn search(
                 lambda *= 2.0;
                 radius *= 0.5;
             }
-            // Converged once a step buys less than 0.1 % of the cost.
-            if gain < 1e-3 * cost_now || small {
+            // Converged once a step buys less than 0.1 % of the cost, on a Jacobian taken
+            // near the estimate.
+            // (Where the Jacobian was taken far from the estimate, the next iteration's check
+            // confirms the stop on a fresh one.)
+            if (gain < 1e-3 * cost_now || small)
+                && !(chord.is_none()
+                    && jacobians < max_jacobians
+                    && moved_far(&theta, &theta_jac, prior, np))
+            {
                 converged = true;
                 break;
             }
@@ -741,6 +796,7 @@ pub fn search(
                 retake(&mut jac, &mut jac_held, &mut pending, &theta, &r_all)?;
                 jacobians += 1;
                 stale = false;
+                theta_jac = theta.clone();
             }
         } else {
             refused_in_a_row += 1;
@@ -754,6 +810,7 @@ pub fn search(
                     retake(&mut jac, &mut jac_held, &mut pending, &theta, &r_all)?;
                     jacobians += 1;
                     stale = false;
+                    theta_jac = theta.clone();
                     refused_in_a_row = 0;
                     radius = 1.0;
                     continue;
@@ -772,7 +829,14 @@ pub fn search(
                 retake(&mut jac, &mut jac_held, &mut pending, &theta, &r_all)?;
                 jacobians += 1;
                 stale = false;
+                theta_jac = theta.clone();
             }
+        }
+    }
+    if let Some(c) = chord.take() {
+        if map_prior.cost(&r, &theta) > (1.0 - 1e-3) * c.objective {
+            (theta, r, run, jac, jac_held, pending) =
+                (c.theta, c.r, c.run, c.jac, c.jac_held, c.pending);
         }
     }
     // The data's own information on the unknowns (the prior left out, but for a ridge a
@@ -934,6 +998,7 @@ fn same_overrides(a: &[(String, f64)], b: &[(String, f64)]) -> bool {
 }
 
 /// Where a Jacobian's held-out rows will come from, once the estimate is final.
+#[derive(Clone)]
 pub(super) enum Held {
     /// The calibration's current run (the Jacobian's base while no step has been taken since).
     Current,
@@ -945,6 +1010,7 @@ pub(super) enum Held {
 
 /// The last Jacobian's held-out columns still to fill: its estimate, its base run and each
 /// simulated column's run (reused columns came with theirs).
+#[derive(Clone)]
 pub(super) struct HeldColumns {
     pub(super) theta: Vec<f64>,
     pub(super) base: Held,
