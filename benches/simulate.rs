@@ -91,8 +91,8 @@ fn main() {
     let line = Line::load(&root.join("data/line/jiading-curve.toml")).unwrap();
     let speed = SpeedProfile::constant(25.0 / 3.6, 120.0).unwrap();
     // The solvers side by side, interleaved, so machine noise hits them alike: the default
-    // (BS3) first, then DP5 and the linearly implicit W-method.
-    let methods = [Method::Bs3, Method::Dopri5, Method::Rosw];
+    // (the linearly implicit W-method) first, then the explicit pairs BS3 and DP5.
+    let methods = [Method::Rosw, Method::Bs3, Method::Dopri5];
     let mut times = vec![Vec::new(); methods.len()];
     let mut stats = vec![Default::default(); methods.len()];
     let tmp = tempfile::tempdir().unwrap();
@@ -144,24 +144,24 @@ fn main() {
     }
     let model = median(times[0].clone());
     let steps = stats[0].accepted;
-    let rosw = median(times[2].clone());
+    let explicit = median(times[1].clone());
     println!(
-        "{} against the default ({}): {:.2}x",
-        methods[2].name(),
+        "the default ({}) against {}: {:.2}x",
         methods[0].name(),
-        model / rosw
+        methods[1].name(),
+        explicit / model
     );
     match scipy_note {
         None => {
             for (k, mode) in modes.iter().enumerate() {
                 let sp = median(scipy[k].clone());
                 println!(
-                    "scipy RK45 on the model's 116-state linearisation on the arc (its stiffness, tolerances and 50 Hz outputs, 120 s), right-hand side as {mode} ({nonzeros} non-zeros): {sp:.2} s ({scipy_nfev} evaluations; runs {:?}); the model ({}, nonlinear, settle included) {model:.3} s: **{:.1}x scipy**; with {} {rosw:.3} s: **{:.1}x scipy**",
+                    "scipy RK45 on the model's 116-state linearisation on the arc (its stiffness, tolerances and 50 Hz outputs, 120 s), right-hand side as {mode} ({nonzeros} non-zeros): {sp:.2} s ({scipy_nfev} evaluations; runs {:?}); the model ({}, the default, nonlinear, settle included) {model:.3} s: **{:.1}x scipy**; with {} {explicit:.3} s: **{:.1}x scipy**",
                     scipy[k].iter().map(|t| (t * 100.0).round() / 100.0).collect::<Vec<_>>(),
                     methods[0].name(),
                     sp / model,
-                    methods[2].name(),
-                    sp / rosw
+                    methods[1].name(),
+                    sp / explicit
                 );
             }
         }

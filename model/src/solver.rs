@@ -1,13 +1,15 @@
 //! Explicit embedded Runge-Kutta pairs with PI step control and dense output:
-//! Bogacki-Shampine 3(2) (the default) and Dormand-Prince 5(4) (Hairer, Nørsett & Wanner,
-//! `dopri5`); and the linearly implicit Rosenbrock-W pair of `rosw.rs`. Owned here: `ode_solvers` 0.6.2 has wrong DOP853 coefficients and extrapolates its
-//! last dense sample (its PR #42, issue #35), and the guidance system is small enough that a
-//! direct implementation is the fastest measured.
+//! Bogacki-Shampine 3(2) and Dormand-Prince 5(4) (Hairer, Nørsett & Wanner, `dopri5`); and
+//! the linearly implicit Rosenbrock-W pair of `rosw.rs` (the default). Owned here:
+//! `ode_solvers` 0.6.2 has wrong DOP853 coefficients and extrapolates its last dense sample
+//! (its PR #42, issue #35), and the guidance system is small enough that a direct
+//! implementation is the fastest measured.
 //!
-//! Why 3(2) by default: the guidance system's step is set by stability, not accuracy. Its
-//! fastest modes (magnet on primary suspension, |λ| ≈ 540 1/s at 108° from the real axis)
-//! bound DP5 at h|λ| ≤ 3.25 with 6 evaluations a step and BS3 at h|λ| ≤ 2.51 with 3: BS3
-//! covers 1.54x the time per evaluation. Measured on the 120 s bench run: see the README.
+//! Why not explicit by default: the guidance system's step is set by stability, not accuracy.
+//! Its fastest modes (magnet on primary suspension, |λ| ≈ 540 1/s at 108° from the real axis)
+//! bound DP5 at h|λ| ≤ 3.25 with 6 evaluations a step and BS3 at h|λ| ≤ 2.51 with 3 (of the
+//! two, BS3 covers 1.54x the time per evaluation); the W-method's step is not bound by them.
+//! Measured on the 120 s bench run: see the README.
 
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum SolverError {
@@ -21,16 +23,17 @@ pub enum SolverError {
     TooManySteps(usize),
 }
 
-/// Which Runge-Kutta pair steps the system.
+/// Which method steps the system.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Method {
-    /// Bogacki-Shampine 3(2), FSAL, cubic Hermite dense output (the default).
-    #[default]
+    /// Bogacki-Shampine 3(2), FSAL, cubic Hermite dense output.
     Bs3,
     /// Dormand-Prince 5(4), FSAL, 4th-order dense output.
     Dopri5,
-    /// Rosenbrock-W 3(2) ROS34PW2, linearly implicit with a lagged Jacobian.
+    /// Rosenbrock-W 3(2) ROS34PW2, linearly implicit with a lagged Jacobian (the default: a
+    /// quarter to two thirds of BS3's evaluations, about half its time).
+    #[default]
     Rosw,
 }
 

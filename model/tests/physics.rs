@@ -844,7 +844,7 @@ fn both_solvers_agree_on_every_gap_within_a_micrometre_at_50_kmh() {
     both_solvers_agree_at(50.0, 1e-6, 1e-2);
 }
 
-/// BS3 (the default) against DP5 with a gap bound of `gap_m` and a current bound of
+/// BS3 against DP5 with a gap bound of `gap_m` and a current bound of
 /// `current_a`; returns the worst gap difference.
 fn both_solvers_agree_at(kmh: f64, gap_m: f64, current_a: f64) -> f64 {
     // Different pairs, different steps, the same trajectory.

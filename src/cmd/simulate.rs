@@ -32,10 +32,10 @@ pub struct ModelArgs {
     /// Front frame's arc position at t = 0 (m); default: as early as the vehicle fits.
     #[arg(long)]
     pub start_m: Option<f64>,
-    /// Solver: bs3 (Bogacki-Shampine 3(2)), dopri5 (Dormand-Prince 5(4)) or rosw
-    /// (Rosenbrock-W 3(2), linearly implicit: the magnets' fast control modes do not bound its
-    /// step).
-    #[arg(long, default_value = "bs3")]
+    /// Solver: rosw (Rosenbrock-W 3(2), linearly implicit: the magnets' fast control modes do
+    /// not bound its step), bs3 (Bogacki-Shampine 3(2), explicit) or dopri5 (Dormand-Prince
+    /// 5(4), explicit).
+    #[arg(long, default_value = "rosw")]
     pub solver: Method,
 }
 

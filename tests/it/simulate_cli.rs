@@ -298,7 +298,12 @@ fn contact_at_100_kmh_is_in_the_edges_and_the_manifest() {
     let gap = guidance_run::f64_col(&edges, "gap_mm").unwrap();
     let contact = guidance_run::f64_col(&edges, "contact_n").unwrap();
     let peak = contact.iter().map(|c| c.unwrap()).fold(0.0, f64::max);
-    assert_eq!(peak, c["peak_n"].as_f64().unwrap());
+    // serde_json's default parser reads a number back within an ulp of what was written.
+    let written = c["peak_n"].as_f64().unwrap();
+    assert!(
+        (peak - written).abs() <= 2.0 * f64::EPSILON * peak,
+        "{peak} against {written}"
+    );
     let touching = (0..gap.len())
         .filter(|&k| contact[k].unwrap() > 0.0)
         .count();

@@ -59,7 +59,7 @@ fn the_model_flags_reach_the_model_synth_runs() {
     let (ta, tb) = (truth(&a), truth(&b));
     assert_eq!(
         (&ta["model_solver"], &ta["model_rate_hz"]),
-        (&serde_json::json!("bs3"), &serde_json::json!(100.0))
+        (&serde_json::json!("rosw"), &serde_json::json!(100.0))
     );
     assert_eq!(
         (

@@ -303,9 +303,12 @@ mod tests {
         // Into the first transition at 40 km/h, then slower.
         let speed =
             SpeedProfile::from_samples(&[(0.0, 11.0), (5.0, 11.0), (9.0, 7.0)], 10.0).unwrap();
+        // BS3: with the W-method both trials re-linearize here (measured), and the trial that
+        // keeps its first Jacobian is one of the two kinds this holds to the bit.
         let cfg = SimConfig {
             settle_s: 0.5,
             start_s_m: Some(120.0),
+            method: guidance_model::solver::Method::Bs3,
             ..SimConfig::default()
         };
         let setup = ModelSetup::new(vehicle, line, speed, cfg);

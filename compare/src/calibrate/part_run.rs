@@ -154,12 +154,13 @@ mod tests {
         let whole = setup.simulate(&o).unwrap();
         let part = setup.simulate_part(&o, Some(4.31)).unwrap();
         assert!(!part.is_whole());
-        // The beginning ends with the first sample at or past the pause.
+        // The beginning ends with the step that gives the first sample at or past the pause:
+        // with the default W-method, whose steps here span a few samples, within 0.1 s.
         let t = &part.data.speed_mps.t_s;
         assert!(
-            t[t.len() - 1] >= 4.31 && t[t.len() - 2] < 4.31,
+            t[t.len() - 1] >= 4.31 && t.iter().filter(|&&x| x >= 4.31).count() <= 5,
             "{:?}",
-            &t[t.len() - 2..]
+            &t[t.len() - 6..]
         );
         let n = t.len();
         assert_eq!(&whole.speed_mps.t_s[..n], &t[..]);
