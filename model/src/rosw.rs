@@ -175,6 +175,14 @@ pub(crate) struct Lagged {
     at: f64,
 }
 
+impl Lagged {
+    /// A Jacobian other than the one kept is due, bought only once explicit steps have paid
+    /// its price: the mode changed since it was taken, or a step was rejected on it young.
+    fn due(&self) -> bool {
+        self.mode_now != self.mode || self.rejected_on
+    }
+}
+
 /// ROS34PW2 with its own step control; `from` may be a pause of this method only. `mode`
 /// gives the mode of the system at the last evaluation of `f` (see [`Lagged`]).
 pub(crate) fn rosw(
@@ -237,9 +245,7 @@ pub(crate) fn rosw(
     let (mut k2, mut k3) = (vec![0.0; n], vec![0.0; n]);
     while t < t_end {
         check_step(&stats, tol, t, &mut h, t_end)?;
-        let w_ready =
-            !lag.closing && ((lag.mode_now == lag.mode && !lag.rejected_on) || lag.rent > n);
-        if !w_ready {
+        if lag.closing || (lag.due() && lag.rent <= n) {
             // BS3 across switches (a linearisation taken on either side of one does not hold
             // across it) and after them until a new mode's Jacobian has been paid for.
             (explicit.facold, explicit.rejected) = (lag.explicit_facold, lag.explicit_rejected);
@@ -277,7 +283,7 @@ pub(crate) fn rosw(
             }
             continue;
         }
-        if lag.mode_now != lag.mode || lag.rejected_on || t - lag.at >= JACOBIAN_AGE_S {
+        if lag.due() || t - lag.at >= JACOBIAN_AGE_S {
             jacobian(&mut f, t, &y, &f0, tol, &mut lag, &mut ytmp, &mut fy);
             stats.evaluations += n + 1;
             lu = None;

@@ -69,6 +69,42 @@ fn run_by(
     .unwrap()
 }
 
+/// One run at 50 Hz with the solver and tolerance given, from `start_s_m` where given: what the
+/// solver comparisons against a tight DP5 reference run.
+fn run_tol(
+    v: &Vehicle,
+    line: &Line,
+    speed: &SpeedProfile,
+    start_s_m: Option<f64>,
+    method: Method,
+    rtol: f64,
+) -> SimResult {
+    let cfg = SimConfig {
+        rate_hz: 50.0,
+        start_s_m,
+        method,
+        rtol,
+        ..SimConfig::default()
+    };
+    simulate(v, line, speed, &cfg, |_| {}).unwrap()
+}
+
+/// The worst sensor-gap (m) and current (A) differences of `run` from `reference`, sample by
+/// sample, and when the worst gap came.
+fn worst_from(run: &SimResult, reference: &SimResult) -> (f64, f64, f64) {
+    let (mut gap, mut current, mut at) = (0.0f64, 0.0f64, 0.0);
+    for (x, y) in run.samples.iter().zip(&reference.samples) {
+        for u in 0..x.obs.sensor_gap_m.len() {
+            let e = (x.obs.sensor_gap_m[u] - y.obs.sensor_gap_m[u]).abs();
+            if e > gap {
+                (gap, at) = (e, x.t_s);
+            }
+            current = current.max((x.obs.current_a[u] - y.obs.current_a[u]).abs());
+        }
+    }
+    (gap, current, at)
+}
+
 fn unit(v: &Vehicle, name: &str) -> usize {
     v.unit_index(name).unwrap()
 }
@@ -1227,16 +1263,7 @@ fn the_w_method_follows_a_tight_reference_through_ramps_limit_springs_and_contac
         ),
     ];
     for (name, speed, v) in cases {
-        let run_with = |method, rtol| {
-            let cfg = SimConfig {
-                rate_hz: 50.0,
-                start_s_m: Some(120.0),
-                method,
-                rtol,
-                ..SimConfig::default()
-            };
-            simulate(v, &line, &speed, &cfg, |_| {}).unwrap()
-        };
+        let run_with = |method, rtol| run_tol(v, &line, &speed, Some(120.0), method, rtol);
         let (w, reference) = (run_with(Method::Rosw, 1e-6), run_with(Method::Dopri5, 1e-9));
         let (bs3, mut worst_gap, mut worst_i, mut worst_end) =
             (run_with(Method::Bs3, 1e-6).stats, 0.0f64, 0.0f64, 0.0f64);
@@ -1313,38 +1340,17 @@ fn the_w_method_follows_a_tight_reference_through_a_coil_held_at_zero_current() 
             .collect();
         SpeedProfile::from_samples(&s, 1.0).unwrap()
     };
-    let run_with = |method, rtol| {
-        let cfg = SimConfig {
-            rate_hz: 50.0,
-            method,
-            rtol,
-            ..SimConfig::default()
-        };
-        simulate(&v, &line, &speed, &cfg, |_| {}).unwrap()
-    };
+    let run_with = |method, rtol| run_tol(&v, &line, &speed, None, method, rtol);
     let (w, reference) = (run_with(Method::Rosw, 1e-6), run_with(Method::Dopri5, 1e-9));
     let held = reference
         .samples
         .iter()
         .filter(|s| s.obs.current_a.iter().any(|&i| i == 0.0))
         .count();
-    let worst = |run: &SimResult| {
-        let (mut gap, mut current, mut at) = (0.0f64, 0.0f64, 0.0);
-        for (x, y) in run.samples.iter().zip(&reference.samples) {
-            for u in 0..24 {
-                let e = (x.obs.sensor_gap_m[u] - y.obs.sensor_gap_m[u]).abs();
-                if e > gap {
-                    (gap, at) = (e, x.t_s);
-                }
-                current = current.max((x.obs.current_a[u] - y.obs.current_a[u]).abs());
-            }
-        }
-        (gap, current, at)
-    };
-    let (worst_gap, worst_i, at) = worst(&w);
+    let (worst_gap, worst_i, at) = worst_from(&w, &reference);
     eprintln!(
         "bs3 against DP5: {:?}; rosw's worst gap at {at} s",
-        worst(&run_with(Method::Bs3, 1e-6))
+        worst_from(&run_with(Method::Bs3, 1e-6), &reference)
     );
     eprintln!(
         "coil held at zero in {held} of {} samples; rosw against DP5 at 1e-9: gap {worst_gap:e} m, current {worst_i:e} A; {:?}",
@@ -1372,36 +1378,16 @@ fn the_w_method_follows_a_tight_reference_where_a_coil_chatters_at_zero_current(
     let v = tr08();
     let line = jiading();
     let speed = SpeedProfile::constant(50.0 / 3.6, 25.0).unwrap();
-    let run_with = |method, rtol| {
-        let cfg = SimConfig {
-            rate_hz: 50.0,
-            start_s_m: Some(120.0),
-            method,
-            rtol,
-            ..SimConfig::default()
-        };
-        simulate(&v, &line, &speed, &cfg, |_| {}).unwrap()
-    };
+    let run_with = |method, rtol| run_tol(&v, &line, &speed, Some(120.0), method, rtol);
     let (w, reference) = (run_with(Method::Rosw, 1e-6), run_with(Method::Dopri5, 1e-9));
     let bs3_run = run_with(Method::Bs3, 1e-6);
     let bs3 = bs3_run.stats;
-    let worst = |run: &SimResult| {
-        let (mut gap, mut current) = (0.0f64, 0.0f64);
-        for (x, y) in run.samples.iter().zip(&reference.samples) {
-            for u in 0..24 {
-                gap = gap.max((x.obs.sensor_gap_m[u] - y.obs.sensor_gap_m[u]).abs());
-                current = current.max((x.obs.current_a[u] - y.obs.current_a[u]).abs());
-            }
-        }
-        (gap, current)
-    };
-    let (worst_gap, worst_i) = worst(&w);
+    let (worst_gap, worst_i, _) = worst_from(&w, &reference);
+    let (bs3_gap, bs3_i, _) = worst_from(&bs3_run, &reference);
     eprintln!(
-        "50 km/h: rosw against DP5 at 1e-9: gap {worst_gap:e} m, current {worst_i:e} A; {:?} against BS3's {bs3:?}; BS3 against DP5 at 1e-9: {:?}",
-        w.stats,
-        worst(&bs3_run)
+        "50 km/h: rosw against DP5 at 1e-9: gap {worst_gap:e} m, current {worst_i:e} A; {:?} against BS3's {bs3:?}; BS3 against DP5 at 1e-9: gap {bs3_gap:e} m, current {bs3_i:e} A",
+        w.stats
     );
-    let (bs3_gap, bs3_i) = worst(&bs3_run);
     assert!(
         worst_gap < bs3_gap.max(10e-6),
         "gaps differ by {worst_gap} m"
