@@ -32,6 +32,7 @@ impl Searched {
             hac,
             n_eff,
             converged,
+            fell_short: _,
             iterations,
             jacobians,
             cost_initial,
@@ -358,6 +359,7 @@ mod tests {
             let reuse = Reuse {
                 linearization: &b.3,
                 stepped: Vec::new(),
+                needed: None,
             };
             let t = calibrate(
                 &setup,
@@ -390,6 +392,7 @@ mod tests {
             let reuse = Reuse {
                 linearization: bs.linearization(),
                 stepped: Vec::new(),
+                needed: None,
             };
             let ts = search(
                 &setup,

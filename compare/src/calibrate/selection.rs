@@ -19,7 +19,10 @@
 //! its prior). Before a candidate is fitted, its diagnosis column is appended to the fit's
 //! last Jacobian and one linear step forecasts what it adds beside the unknowns fitted before
 //! it ([`added_reduction`]): under a quarter of the reduction needed, it is not fitted (a
-//! refused candidate costs a calibration; the forecast costs no simulation). The first
+//! refused candidate costs a calibration; the forecast costs no simulation). The same quarter
+//! ends a fitted candidate early: its search stops where it would take a Jacobian again but
+//! what it removed plus the old Jacobian's forecast of the rest is under it, and a candidate
+//! that removed less is refused without its held-out part (`Reuse::needed`). The first
 //! candidate that fails ends the search, and at most
 //! [`MAX_SELECTED`] parameters are added: each costs a calibration.
 
@@ -223,7 +226,8 @@ pub struct SelectionStep {
     /// `None` where the forecast was too small to fit it).
     pub cost_before: f64,
     pub cost_after: Option<f64>,
-    /// The reduction it needed: s2 (n / n_eff) ln(n_eff) / 2.
+    /// The reduction it needed: s2 (n / n_eff) ln(n_eff) / 2, n_eff the new parameter's
+    /// (where not concluded, the fewest of the fit before it, as for the forecast).
     pub threshold: f64,
     pub effective_samples: f64,
     pub accepted: bool,
@@ -232,6 +236,9 @@ pub struct SelectionStep {
     pub sigma: Option<f64>,
     pub prior_sigma: Option<f64>,
     pub identified: Option<bool>,
+    /// Refused without its held-out part: its fit could not remove a quarter of the threshold
+    /// (ended early, or removed less).
+    pub ended_short: bool,
     pub simulations: usize,
 }
 
@@ -253,7 +260,7 @@ pub struct Selection {
     pub diagnosis_run_share: f64,
 }
 
-pub const RULE: &str = "a parameter is kept when 2 (cost before - cost after) / (s2 n / n_eff) > ln n_eff (a likelihood-ratio test with the BIC penalty at the effective sample size; s2 = max(1, 2 cost / (n - p))) and its posterior sigma is at most 0.7 of its prior; the diagnosis ranks the candidates once; a candidate whose forecast beside the parameters fitted before it (its diagnosis column appended to the fit's Jacobian, one linear step) is under a quarter of the reduction needed is not fitted; the first that fails ends the search";
+pub const RULE: &str = "a parameter is kept when 2 (cost before - cost after) / (s2 n / n_eff) > ln n_eff (a likelihood-ratio test with the BIC penalty at the effective sample size; s2 = max(1, 2 cost / (n - p))) and its posterior sigma is at most 0.7 of its prior; the diagnosis ranks the candidates once; a candidate whose forecast beside the parameters fitted before it (its diagnosis column appended to the fit's Jacobian, one linear step) is under a quarter of the reduction needed is not fitted, and one whose fit cannot remove that quarter (what it removed plus its Jacobian's forecast, where it would re-linearize) is ended and refused; the first that fails ends the search";
 
 fn objective(c: &Calibration) -> f64 {
     c.cost_final + c.prior_cost
@@ -343,6 +350,7 @@ pub fn select(
                 sigma: None,
                 prior_sigma: None,
                 identified: None,
+                ended_short: false,
                 simulations: 0,
             });
             break;
@@ -370,9 +378,37 @@ pub fn select(
                     .map(|(_, o, run)| (o, run))
                     .into_iter()
                     .collect(),
+                needed: Some(FORECAST_SKIP * guess),
             }),
             &mut progress,
         )?;
+        // A trial that removed under a quarter of what it needs is refused as one forecast so
+        // is, without its held-out part (which only its kept parameter's sigma would need).
+        let removed = before - searched.objective();
+        if searched.fell_short() || removed < FORECAST_SKIP * guess {
+            let (_, _, value, prior_sigma) = searched
+                .parameters()
+                .into_iter()
+                .find(|q| q.0 == cand.parameter)
+                .expect("the new parameter is searched");
+            steps.push(SelectionStep {
+                parameter: cand.parameter.clone(),
+                forecast_reduction: cand.cost_reduction,
+                joint_forecast: joint,
+                cost_before: before,
+                cost_after: Some(searched.objective()),
+                threshold: guess,
+                effective_samples,
+                accepted: false,
+                value: Some(value),
+                sigma: None,
+                prior_sigma,
+                identified: None,
+                ended_short: true,
+                simulations: setup.simulations() - sims_before,
+            });
+            break;
+        }
         // Its held-out columns are the base's where its Jacobian was never taken again: the
         // base is concluded then (and is the answer should the trial not be kept).
         if searched.needs_previous() {
@@ -406,6 +442,7 @@ pub fn select(
             sigma: Some(new.sigma),
             prior_sigma: new.prior_sigma,
             identified: Some(new.identified),
+            ended_short: false,
             simulations: setup.simulations() - sims_before,
         });
         if !accepted {

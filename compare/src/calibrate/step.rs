@@ -283,6 +283,34 @@ struct Chord {
     pending: HeldColumns,
 }
 
+/// Whether a search that must remove `needed` of the MAP objective to be of use (a trial of
+/// `--calibrate auto`) cannot: what it removed since `objective_start` plus the Jacobian's own
+/// forecast of the rest (the Gauss-Newton step from here, undamped and unbounded) falls below
+/// it. Checked only where the search would take a Jacobian again, which is where the linear
+/// model has just over-forecast a step (or a step was refused): its forecast then bounds what
+/// is left more from above than below, and a Jacobian costs a simulation per unknown.
+fn falls_short(
+    needed: Option<f64>,
+    objective_start: f64,
+    jac: &DMatrix<f64>,
+    r: &[f64],
+    map_prior: &MapPrior,
+    theta: &[f64],
+) -> bool {
+    let Some(needed) = needed else {
+        return false;
+    };
+    let now = map_prior.cost(r, theta);
+    let Some((d, _)) = irls_step_map(jac, r, map_prior, theta, 0.0) else {
+        return false;
+    };
+    let moved = jac * &d;
+    let r_lin: Vec<f64> = r.iter().zip(moved.iter()).map(|(a, b)| a + b).collect();
+    let cand: Vec<f64> = theta.iter().zip(d.iter()).map(|(a, b)| a + b).collect();
+    let rest = (now - map_prior.cost(&r_lin, &cand)).max(0.0);
+    (objective_start - now) + rest < needed
+}
+
 /// Whether a named parameter has moved by more than its prior's width since the Jacobian was
 /// taken: its columns then describe another place, and a small step they forecast is the
 /// chord's, not the objective's (a five-parameter fit stopped so on its first Jacobian, the
@@ -319,6 +347,8 @@ pub struct Searched {
     pub(super) hac: DMatrix<f64>,
     pub(super) n_eff: Vec<f64>,
     pub(super) converged: bool,
+    /// Ended where it could not remove what it was given as needed ([`Reuse::needed`]).
+    pub(super) fell_short: bool,
     pub(super) iterations: usize,
     pub(super) jacobians: usize,
     pub(super) cost_initial: f64,
@@ -472,9 +502,9 @@ pub fn search(
         centre,
     };
     // Which earlier column, if any, stands for each of this layout's (by pair and name).
-    let (reuse, stepped) = match reuse {
-        Some(r) => (Some(r.linearization), r.stepped),
-        None => (None, Vec::new()),
+    let (reuse, stepped, needed) = match reuse {
+        Some(r) => (Some(r.linearization), r.stepped, r.needed),
+        None => (None, Vec::new(), None),
     };
     let reused_column = |col: usize| -> Option<usize> {
         let old = reuse?;
@@ -642,6 +672,8 @@ pub fn search(
     // Jacobian confirms it: its answer stands unless the confirmed search lowers the objective
     // by more than the 0.1 % that ends a search.
     let mut chord: Option<Chord> = None;
+    let objective_start = map_prior.cost(&r, &theta);
+    let mut fell_short = false;
     for it in 0..MAX_STEPS {
         iterations = it + 1;
         // The trust region: no named parameter moves more than `radius` prior widths a step;
@@ -792,6 +824,11 @@ pub fn search(
             }
             stale = true;
             if quality < 0.5 && jacobians < max_jacobians {
+                if falls_short(needed, objective_start, &jac, &r, &map_prior, &theta) {
+                    progress("calibration: ends here (it cannot remove what it needs)");
+                    fell_short = true;
+                    break;
+                }
                 progress("calibration: Jacobian again (the linear forecast missed)");
                 retake(&mut jac, &mut jac_held, &mut pending, &theta, &r_all)?;
                 jacobians += 1;
@@ -805,6 +842,11 @@ pub fn search(
             radius = shrunk.unwrap_or(0.0);
             if shrunk.is_none() {
                 if stale && jacobians < max_jacobians {
+                    if falls_short(needed, objective_start, &jac, &r, &map_prior, &theta) {
+                        progress("calibration: ends here (it cannot remove what it needs)");
+                        fell_short = true;
+                        break;
+                    }
                     // The chord Jacobian was taken elsewhere: linearize here and go on.
                     progress("calibration: Jacobian again (no step of the old one helps)");
                     retake(&mut jac, &mut jac_held, &mut pending, &theta, &r_all)?;
@@ -825,6 +867,11 @@ pub fn search(
                 break;
             }
             if refused_in_a_row == 2 && stale && jacobians < max_jacobians {
+                if falls_short(needed, objective_start, &jac, &r, &map_prior, &theta) {
+                    progress("calibration: ends here (it cannot remove what it needs)");
+                    fell_short = true;
+                    break;
+                }
                 progress("calibration: Jacobian again (two steps refused)");
                 retake(&mut jac, &mut jac_held, &mut pending, &theta, &r_all)?;
                 jacobians += 1;
@@ -872,6 +919,7 @@ pub fn search(
         hac,
         n_eff,
         converged,
+        fell_short,
         iterations,
         jacobians,
         cost_initial,
@@ -976,6 +1024,12 @@ impl Searched {
     pub fn needs_previous(&self) -> bool {
         !self.pending.previous.is_empty()
     }
+
+    /// Whether it ended short of what it needed ([`Reuse::needed`]), before a Jacobian that
+    /// could not have bought it.
+    pub fn fell_short(&self) -> bool {
+        self.fell_short
+    }
 }
 
 /// What a calibration may take from the one before it on the same samples.
@@ -985,6 +1039,10 @@ pub struct Reuse<'a> {
     /// Runs from this calibration's start with one unknown stepped, each with the overrides
     /// it ran with: used where one is exactly a first-Jacobian simulation.
     pub stepped: Vec<(Vec<(String, f64)>, PartRun)>,
+    /// What the search must remove of the MAP objective to be of use (a selection trial's
+    /// share of its threshold): where it would take a Jacobian again, but even the old one's
+    /// forecast cannot reach this, it ends instead ([`Searched::fell_short`]).
+    pub needed: Option<f64>,
 }
 
 /// The same overrides, in any order, to the bit.
@@ -1029,4 +1087,51 @@ pub struct Linearization {
     /// The held-out rows: `None` until its calibration is concluded.
     pub(super) held: Option<DMatrix<f64>>,
     pub(super) held_rows: usize,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Ten residuals of 0.5 noise units on one unknown that moves them all alike (within
+    /// Huber's k: the cost is 0.5 sum r^2 = 1.25, all of it the Gauss-Newton step's to remove).
+    fn case() -> (DMatrix<f64>, Vec<f64>) {
+        (DMatrix::from_element(10, 1, 1.0), vec![0.5; 10])
+    }
+
+    #[test]
+    fn a_search_falls_short_where_what_it_removed_and_its_forecast_are_under_what_it_needs() {
+        let (jac, r) = case();
+        let free = MapPrior {
+            sigma: vec![None],
+            centre: vec![0.0],
+        };
+        // 0.75 removed already (the start was at 2.0), 1.25 forecast: 2.0 within reach.
+        assert!(!falls_short(Some(1.99), 2.0, &jac, &r, &free, &[0.0]));
+        assert!(falls_short(Some(2.01), 2.0, &jac, &r, &free, &[0.0]));
+        assert!(!falls_short(None, 2.0, &jac, &r, &free, &[0.0]));
+        // A prior of sigma 1 centred where it stands: the step is -g / A = -5 / 11, the
+        // forecast g^2 / (2 A) = 25 / 22 (by hand), nothing removed yet.
+        let tied = MapPrior {
+            sigma: vec![Some(1.0)],
+            centre: vec![0.0],
+        };
+        let rest = 25.0 / 22.0;
+        assert!(!falls_short(
+            Some(rest - 1e-9),
+            1.25,
+            &jac,
+            &r,
+            &tied,
+            &[0.0]
+        ));
+        assert!(falls_short(
+            Some(rest + 1e-9),
+            1.25,
+            &jac,
+            &r,
+            &tied,
+            &[0.0]
+        ));
+    }
 }

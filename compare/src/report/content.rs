@@ -306,10 +306,18 @@ pub fn build(c: &Comparison, facts: &RunFacts, plots: &[(String, String)]) -> Ve
                     format!("{:.1}", st.threshold),
                     match (st.value, st.sigma) {
                         (Some(v), Some(sg)) => format!("{v:.5e} ± {sg:.3e}"),
+                        (Some(v), None) => format!("{v:.5e}"),
                         _ => "–".into(),
                     },
                     st.prior_sigma.map_or("–".into(), |x| format!("{x:.3e}")),
-                    if st.accepted { "kept" } else { "not kept" }.into(),
+                    if st.accepted {
+                        "kept"
+                    } else if st.ended_short {
+                        "not kept (its fit could not remove a quarter of what it needs)"
+                    } else {
+                        "not kept"
+                    }
+                    .into(),
                 ]
             })
             .collect();
