@@ -397,10 +397,15 @@ pub fn compare(
         calibrated_parameters: &calibrated_parameters,
         thresholds: &opts.thresholds,
     };
+    // Each unit's score is its own (ISO 18571 on each signal and window): on every core, in
+    // vehicle order.
+    let scored: Vec<_> = {
+        use rayon::prelude::*;
+        names.par_iter().map(|u| score_unit(&scoring, u)).collect()
+    };
     let mut units = Vec::new();
     let mut series = BTreeMap::new();
-    for u in &names {
-        let (report, s) = score_unit(&scoring, u);
+    for (u, (report, s)) in names.iter().zip(scored) {
         units.push(report);
         series.insert(u.clone(), s);
     }

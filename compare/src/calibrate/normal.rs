@@ -10,6 +10,11 @@ use nalgebra::{DMatrix, DVector};
 const BLOCK: usize = 64;
 
 /// `(J' W J, J' W r)` for the diagonal weights `w` (one per row).
+///
+/// The triangle's rows (entries `(a, b)`, `b >= a`) are split in two halves of equal work,
+/// each summed on a core of its own: every entry is still summed by the same lanes in the same
+/// order, so the bits do not depend on the split (an IRLS step forms these tens of times while
+/// the other core waits for the next simulation).
 pub(super) fn weighted_normal(
     jac: &DMatrix<f64>,
     w: &[f64],
@@ -19,87 +24,150 @@ pub(super) fn weighted_normal(
         w.len() == jac.nrows() && r.len() == jac.nrows(),
         "a weight and a residual per row"
     );
+    let p = jac.ncols();
+    let split = half_of_the_triangle(p);
+    let (upper, lower) = if jac.nrows() * p * p >= PARALLEL_WORK {
+        rayon::join(
+            || triangle_rows(jac, w, r, 0..split),
+            || triangle_rows(jac, w, r, split..p),
+        )
+    } else {
+        (
+            triangle_rows(jac, w, r, 0..split),
+            triangle_rows(jac, w, r, split..p),
+        )
+    };
+    assemble(p, [upper, lower])
+}
+
+/// Below this many products (rows x columns^2) a second thread costs more than it saves.
+const PARALLEL_WORK: usize = 1 << 20;
+
+/// The first row of the triangle's second half: rows `a` hold `p - a` entries each.
+fn half_of_the_triangle(p: usize) -> usize {
+    let total = p * (p + 1) / 2;
+    let mut done = 0;
+    for a in 0..p {
+        if 2 * done >= total {
+            return a;
+        }
+        done += p - a;
+    }
+    p
+}
+
+/// The sums of the triangle's rows `rows`: each entry's `(J'WJ)_ab` (and `(J'Wr)_a`), in the
+/// layout of [`assemble`].
+type Partial = (std::ops::Range<usize>, Vec<f64>, Vec<f64>);
+
+fn triangle_rows(
+    jac: &DMatrix<f64>,
+    w: &[f64],
+    r: &[f64],
+    rows: std::ops::Range<usize>,
+) -> Partial {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2 (checked just above).
-        return unsafe { weighted_normal_avx2(jac, w, r) };
+        return unsafe { triangle_rows_avx2(jac, w, r, rows) };
     }
-    weighted_normal_portable(jac, w, r)
+    triangle_rows_portable(jac, w, r, rows)
+}
+
+/// The entries of `parts` (each a range of the triangle's rows) in one symmetric matrix.
+fn assemble(p: usize, parts: [Partial; 2]) -> (DMatrix<f64>, DVector<f64>) {
+    let mut jtj = DMatrix::<f64>::zeros(p, p);
+    let mut jtr = DVector::<f64>::zeros(p);
+    for (rows, tri, rhs) in parts {
+        for a in rows.clone() {
+            jtr[a] = rhs[a - rows.start];
+            for b in a..p {
+                let v = tri[(a - rows.start) * p + b];
+                jtj[(a, b)] = v;
+                jtj[(b, a)] = v;
+            }
+        }
+    }
+    (jtj, jtr)
 }
 
 /// The same code compiled for AVX2: four lanes a register instead of two. No FMA, and every
 /// sum in a fixed order: both builds give the same bits.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn weighted_normal_avx2(
+unsafe fn triangle_rows_avx2(
     jac: &DMatrix<f64>,
     w: &[f64],
     r: &[f64],
-) -> (DMatrix<f64>, DVector<f64>) {
-    weighted_normal_portable(jac, w, r)
+    rows: std::ops::Range<usize>,
+) -> Partial {
+    triangle_rows_portable(jac, w, r, rows)
 }
 
 #[inline(always)]
-fn weighted_normal_portable(
+fn triangle_rows_portable(
     jac: &DMatrix<f64>,
     w: &[f64],
     r: &[f64],
-) -> (DMatrix<f64>, DVector<f64>) {
+    rows: std::ops::Range<usize>,
+) -> Partial {
     let (n, p) = jac.shape();
     let data = jac.as_slice();
-    // Four running sums (lanes) per entry of the upper triangle and of `J'Wr`, kept across
+    let (first, m) = (rows.start, rows.len());
+    // Four running sums (lanes) per entry of the triangle's rows and of `J'Wr`, kept across
     // blocks and added in a fixed order at the end; a row block's columns stay in L1 while
     // four entries of a row of the triangle are summed at once (each weighted value read once
     // for four products).
-    let mut acc = vec![[0.0f64; 4]; p * p];
-    let mut acc_r = vec![[0.0f64; 4]; p];
-    let mut weighted = vec![0.0; BLOCK * p];
+    let mut acc = vec![[0.0f64; 4]; m * p];
+    let mut acc_r = vec![[0.0f64; 4]; m];
+    let mut weighted = vec![0.0; BLOCK * m];
     let whole = n / 4 * 4;
     for r0 in (0..whole).step_by(BLOCK) {
         let len = BLOCK.min(whole - r0);
         let (wb, rb) = (&w[r0..r0 + len], &r[r0..r0 + len]);
-        for a in 0..p {
+        for a in rows.clone() {
             let col = &data[a * n + r0..a * n + r0 + len];
-            let dst = &mut weighted[a * BLOCK..a * BLOCK + len];
+            let at = (a - first) * BLOCK;
+            let dst = &mut weighted[at..at + len];
             for ((d, c), wi) in dst.iter_mut().zip(col).zip(wb) {
                 *d = c * wi;
             }
         }
         let col = |b: usize| &data[b * n + r0..b * n + r0 + len];
-        for a in 0..p {
-            let wa = &weighted[a * BLOCK..a * BLOCK + len];
-            lanes1(&mut acc_r[a], wa, rb);
+        for a in rows.clone() {
+            let (i, at) = (a - first, (a - first) * BLOCK);
+            let wa = &weighted[at..at + len];
+            lanes1(&mut acc_r[i], wa, rb);
             let mut b = a;
             while b + 4 <= p {
                 let mut s = [
-                    acc[a * p + b],
-                    acc[a * p + b + 1],
-                    acc[a * p + b + 2],
-                    acc[a * p + b + 3],
+                    acc[i * p + b],
+                    acc[i * p + b + 1],
+                    acc[i * p + b + 2],
+                    acc[i * p + b + 3],
                 ];
                 lanes4(&mut s, wa, [col(b), col(b + 1), col(b + 2), col(b + 3)]);
-                acc[a * p + b..a * p + b + 4].copy_from_slice(&s);
+                acc[i * p + b..i * p + b + 4].copy_from_slice(&s);
                 b += 4;
             }
             for b in b..p {
-                lanes1(&mut acc[a * p + b], wa, col(b));
+                lanes1(&mut acc[i * p + b], wa, col(b));
             }
         }
     }
     let sum = |l: &[f64; 4]| (l[0] + l[1]) + (l[2] + l[3]);
-    let mut jtj = DMatrix::<f64>::zeros(p, p);
-    let mut jtr = DVector::<f64>::zeros(p);
-    for a in 0..p {
+    let mut tri = vec![0.0; m * p];
+    let mut rhs = vec![0.0; m];
+    for a in rows.clone() {
+        let i = a - first;
         // The last rows, fewer than four, one at a time.
-        let tail = |b: &[f64]| -> f64 { (whole..n).map(|i| data[a * n + i] * w[i] * b[i]).sum() };
-        jtr[a] = sum(&acc_r[a]) + tail(r);
+        let tail = |b: &[f64]| -> f64 { (whole..n).map(|k| data[a * n + k] * w[k] * b[k]).sum() };
+        rhs[i] = sum(&acc_r[i]) + tail(r);
         for b in a..p {
-            let v = sum(&acc[a * p + b]) + tail(&data[b * n..(b + 1) * n]);
-            jtj[(a, b)] = v;
-            jtj[(b, a)] = v;
+            tri[i * p + b] = sum(&acc[i * p + b]) + tail(&data[b * n..(b + 1) * n]);
         }
     }
-    (jtj, jtr)
+    (rows, tri, rhs)
 }
 
 /// `s[l] += x[k] y[k]` over the rows `k = l mod 4`.
@@ -136,16 +204,17 @@ mod tests {
     #[test]
     fn the_blocked_normal_equations_are_the_textbook_ones() {
         // Sizes off every block and lane boundary, weights of all kinds (0, Huber's, 1).
-        for (n, p) in [(1, 1), (3, 2), (255, 3), (257, 5), (1031, 7)] {
+        for (n, p) in [(1, 1), (3, 2), (255, 3), (257, 5), (1031, 7), (40_000, 9)] {
             let jac = DMatrix::from_fn(n, p, |i, j| {
                 ((i * 7 + j * 13) % 17) as f64 - 8.0 + 0.1 * j as f64
             });
             let w: Vec<f64> = (0..n).map(|i| [1.0, 0.0, 0.37, 1.0][i % 4]).collect();
             let r: Vec<f64> = (0..n).map(|i| ((i * 5) % 11) as f64 * 0.3 - 1.5).collect();
             let (jtj, jtr) = weighted_normal(&jac, &w, &r);
-            let wm = DMatrix::from_diagonal(&DVector::from_column_slice(&w));
-            let want_jtj = jac.transpose() * &wm * &jac;
-            let want_jtr = jac.transpose() * &wm * DVector::from_column_slice(&r);
+            // W J by rows (a dense n x n diagonal would not fit at 40,000 rows).
+            let wj = DMatrix::from_fn(n, p, |i, j| w[i] * jac[(i, j)]);
+            let want_jtj = jac.transpose() * &wj;
+            let want_jtr = wj.transpose() * DVector::from_column_slice(&r);
             let scale = want_jtj.amax().max(1.0);
             assert!((&jtj - &want_jtj).amax() <= 1e-12 * scale, "{n}x{p}");
             assert!(
@@ -153,11 +222,28 @@ mod tests {
                 "{n}x{p}"
             );
             assert_eq!(jtj, jtj.transpose(), "symmetric");
-            // The AVX2 build (where this CPU runs it) and the portable one: the same bits.
-            let (pj, pr) = weighted_normal_portable(&jac, &w, &r);
+            // The AVX2 build (where this CPU runs it) and the portable one, the triangle split
+            // anywhere (or not at all): the same bits.
             let bits = |m: &[f64]| m.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(pj.as_slice()), bits(jtj.as_slice()), "{n}x{p}");
-            assert_eq!(bits(pr.as_slice()), bits(jtr.as_slice()), "{n}x{p}");
+            for split in 0..=p {
+                let (pj, pr) = assemble(
+                    p,
+                    [
+                        triangle_rows_portable(&jac, &w, &r, 0..split),
+                        triangle_rows_portable(&jac, &w, &r, split..p),
+                    ],
+                );
+                assert_eq!(
+                    bits(pj.as_slice()),
+                    bits(jtj.as_slice()),
+                    "{n}x{p} at {split}"
+                );
+                assert_eq!(
+                    bits(pr.as_slice()),
+                    bits(jtr.as_slice()),
+                    "{n}x{p} at {split}"
+                );
+            }
         }
     }
 }
