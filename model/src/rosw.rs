@@ -173,9 +173,103 @@ pub(crate) struct Lagged {
     ft: Vec<f64>,
     order: Vec<usize>,
     at: f64,
+    /// Which columns may be differenced together, from the full Jacobians taken so far.
+    colouring: Option<Colouring>,
+}
+
+/// A full Jacobian is taken again after this many coloured ones: entries a full one has not
+/// yet seen (a coupling that was zero standing still, say) join the pattern by then.
+const FULL_EVERY: usize = 8;
+
+/// Columns of the Jacobian that share no row, differenced by one evaluation a group (Curtis,
+/// Powell & Reid, J. Inst. Maths Applics 13, 1974): the 17 bodies couple mostly with their
+/// neighbours, so the 116 columns fall into about 25 groups.
+#[derive(Clone, Debug)]
+struct Colouring {
+    /// Every entry nonzero in a full Jacobian so far, column by column (a bit a row).
+    seen: Vec<Vec<u64>>,
+    /// Each column's rows in `seen`.
+    rows: Vec<Vec<usize>>,
+    groups: Vec<Vec<usize>>,
+    /// The rows each group's columns cover (a bit a row): a row outside them that moves when
+    /// the group is perturbed is an entry the pattern misses.
+    covers: Vec<Vec<u64>>,
+    /// The mode bits of the full Jacobians so far: a mode with a bit none of them had (a
+    /// contact, a controller at its limit) may couple what they did not.
+    modes_seen: u128,
+    /// Coloured Jacobians since the last full one.
+    since_full: usize,
+}
+
+impl Colouring {
+    fn new(n: usize) -> Self {
+        Colouring {
+            seen: vec![vec![0; n.div_ceil(64)]; n],
+            rows: vec![Vec::new(); n],
+            groups: Vec::new(),
+            covers: Vec::new(),
+            modes_seen: 0,
+            since_full: 0,
+        }
+    }
+
+    /// The pattern of the full Jacobian `jac` (column-major, n x n) joined to the one kept,
+    /// and the groups again: greedily, the columns with the most rows first, each into the
+    /// first group none of whose columns shares a row with it.
+    fn join(&mut self, jac: &[f64], n: usize, mode: u128) {
+        for c in 0..n {
+            for r in 0..n {
+                if jac[c * n + r] != 0.0 {
+                    self.seen[c][r / 64] |= 1 << (r % 64);
+                }
+            }
+            self.rows[c] = (0..n)
+                .filter(|r| self.seen[c][r / 64] >> (r % 64) & 1 == 1)
+                .collect();
+        }
+        let mut by_rows: Vec<usize> = (0..n).collect();
+        by_rows.sort_by_key(|&c| std::cmp::Reverse(self.rows[c].len()));
+        let mut groups: Vec<(Vec<usize>, Vec<u64>)> = Vec::new();
+        for c in by_rows {
+            let mine = &self.seen[c];
+            let free = groups
+                .iter()
+                .position(|(_, taken)| taken.iter().zip(mine).all(|(a, b)| a & b == 0));
+            match free {
+                Some(g) => {
+                    groups[g].0.push(c);
+                    for (a, b) in groups[g].1.iter_mut().zip(mine) {
+                        *a |= b;
+                    }
+                }
+                None => groups.push((vec![c], mine.clone())),
+            }
+        }
+        (self.groups, self.covers) = groups.into_iter().unzip();
+        self.modes_seen |= mode;
+        self.since_full = 0;
+    }
 }
 
 impl Lagged {
+    /// No Jacobian yet, for `n` states in `mode`.
+    fn fresh(n: usize, mode: u128) -> Self {
+        Lagged {
+            jac: vec![0.0; n * n],
+            mode: 0,
+            mode_now: mode,
+            rent: 0,
+            closing: false,
+            rejected_on: false,
+            explicit_facold: 1e-4,
+            explicit_rejected: false,
+            ft: vec![0.0; n],
+            order: (0..n).collect(),
+            at: f64::NEG_INFINITY,
+            colouring: None,
+        }
+    }
+
     /// A Jacobian other than the one kept is due, bought only once explicit steps have paid
     /// its price: the mode changed since it was taken, or a step was rejected on it young.
     fn due(&self) -> bool {
@@ -207,19 +301,7 @@ pub(crate) fn rosw(
         begin(&mut f, from, outputs, tol, &mut emit, control);
     let n = y.len();
     // Column-major: jac[c * n + r] = ∂f_r/∂y_c; ft = ∂f/∂t.
-    let mut lag = lagged.unwrap_or_else(|| Lagged {
-        jac: vec![0.0; n * n],
-        mode: 0,
-        mode_now: mode(),
-        rent: 0,
-        closing: false,
-        rejected_on: false,
-        explicit_facold: 1e-4,
-        explicit_rejected: false,
-        ft: vec![0.0; n],
-        order: (0..n).collect(),
-        at: f64::NEG_INFINITY,
-    });
+    let mut lag = lagged.unwrap_or_else(|| Lagged::fresh(n, mode()));
     // `α I - J` factorised for the step size beside it; a resume factorises again, the same bits.
     let mut lu: Option<(f64, Factorised)> = None;
     let mut u = vec![vec![0.0; n]; S];
@@ -284,8 +366,7 @@ pub(crate) fn rosw(
             continue;
         }
         if lag.due() || t - lag.at >= JACOBIAN_AGE_S {
-            jacobian(&mut f, t, &y, &f0, tol, &mut lag, &mut ytmp, &mut fy);
-            stats.evaluations += n + 1;
+            stats.evaluations += jacobian(&mut f, t, &y, &f0, tol, &mut lag, &mut ytmp, &mut fy);
             lu = None;
         }
         if lu.as_ref().is_none_or(|(hf, _)| *hf != h) {
@@ -396,8 +477,13 @@ pub(crate) fn rosw(
     Ok(Integrated::Done(stats))
 }
 
-/// The Jacobian at (t, y) by forward differences, a column a state and one in t, and the
-/// elimination order its pattern gives.
+/// The Jacobian at (t, y) by forward differences, one in t, and the elimination order its
+/// pattern gives; the evaluations it took. Full (a column a state) at first, after
+/// [`FULL_EVERY`] coloured ones, in a mode with a bit the full ones never had, and where a
+/// group moves a row none of its columns has; else by the [`Colouring`]'s groups, each column
+/// read on its pattern's rows. Where the pattern holds every entry, each column's rows are
+/// the same function values as the full Jacobian's (the columns it was differenced with do
+/// not reach them): the same bits, as on the bench's run (benches/README, 2026-12-24).
 #[allow(clippy::too_many_arguments)]
 fn jacobian(
     f: &mut impl FnMut(f64, &[f64], &mut [f64]),
@@ -408,18 +494,62 @@ fn jacobian(
     lag: &mut Lagged,
     ytmp: &mut [f64],
     fy: &mut [f64],
-) {
+) -> usize {
     let n = y.len();
-    for c in 0..n {
-        // Relative to the state's own scale, its tolerance's where it is near zero.
-        let d = f64::EPSILON.sqrt() * y[c].abs().max(tol.atol[c] / tol.rtol);
-        ytmp.copy_from_slice(y);
-        ytmp[c] += d;
-        f(t, ytmp, fy);
-        let col = &mut lag.jac[c * n..(c + 1) * n];
-        for r in 0..n {
-            col[r] = (fy[r] - f0[r]) / d;
+    // Relative to the state's own scale, its tolerance's where it is near zero.
+    let step = |c: usize| f64::EPSILON.sqrt() * y[c].abs().max(tol.atol[c] / tol.rtol);
+    let mut full = lag
+        .colouring
+        .as_ref()
+        .is_none_or(|k| k.since_full >= FULL_EVERY || lag.mode_now & !k.modes_seen != 0);
+    let mut evaluations = 1;
+    if !full {
+        let k = lag.colouring.as_mut().expect("coloured");
+        for (group, covers) in k.groups.iter().zip(&k.covers) {
+            ytmp.copy_from_slice(y);
+            for &c in group {
+                ytmp[c] += step(c);
+            }
+            f(t, ytmp, fy);
+            evaluations += 1;
+            // A row the group does not cover moved by more than rounding: the pattern misses
+            // an entry (a coupling zero where the full Jacobians were taken), so this one is
+            // taken in full.
+            let missed = (0..n).any(|r| {
+                covers[r / 64] >> (r % 64) & 1 == 0
+                    && (fy[r] - f0[r]).abs() > 1e3 * f64::EPSILON * f0[r].abs()
+            });
+            if missed {
+                full = true;
+                break;
+            }
+            for &c in group {
+                let d = step(c);
+                let col = &mut lag.jac[c * n..(c + 1) * n];
+                col.fill(0.0);
+                for &r in &k.rows[c] {
+                    col[r] = (fy[r] - f0[r]) / d;
+                }
+            }
         }
+        k.since_full += 1;
+    }
+    if full {
+        for c in 0..n {
+            let d = step(c);
+            ytmp.copy_from_slice(y);
+            ytmp[c] += d;
+            f(t, ytmp, fy);
+            let col = &mut lag.jac[c * n..(c + 1) * n];
+            for r in 0..n {
+                col[r] = (fy[r] - f0[r]) / d;
+            }
+        }
+        evaluations += n;
+        let mode = lag.mode_now;
+        lag.colouring
+            .get_or_insert_with(|| Colouring::new(n))
+            .join(&lag.jac, n, mode);
     }
     let dt = f64::EPSILON.sqrt() * t.abs().max(1.0);
     f(t + dt, y, fy);
@@ -430,4 +560,93 @@ fn jacobian(
     lag.rejected_on = false;
     lag.order = fill_reducing_order(&lag.jac, n);
     lag.at = t;
+    evaluations
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A chain of five states, each driven by its neighbours (a tridiagonal Jacobian: three
+    /// groups), and a coupling of the last state into the first that is zero while the
+    /// third state is (a pattern taken there misses it).
+    fn chain(_t: f64, y: &[f64], dy: &mut [f64]) {
+        let n = y.len();
+        for i in 0..n {
+            let left = if i > 0 { y[i - 1] } else { 0.0 };
+            let right = if i + 1 < n { y[i + 1] } else { 0.0 };
+            dy[i] = -2.0 * y[i] + left + 0.5 * right * right;
+        }
+        dy[0] += y[2] * y[4];
+    }
+
+    fn tolerances(n: usize) -> Tolerances {
+        Tolerances {
+            method: Method::Rosw,
+            rtol: 1e-6,
+            atol: vec![1e-9; n],
+            h_max: 1.0,
+            max_steps: 1000,
+        }
+    }
+
+    /// The Jacobian `jacobian` takes at `y`, and the evaluations it took.
+    fn take(lag: &mut Lagged, y: &[f64]) -> (Vec<f64>, usize) {
+        let n = y.len();
+        let mut f0 = vec![0.0; n];
+        chain(0.0, y, &mut f0);
+        let (mut ytmp, mut fy) = (vec![0.0; n], vec![0.0; n]);
+        let tol = tolerances(n);
+        let evals = jacobian(&mut chain, 0.0, y, &f0, &tol, lag, &mut ytmp, &mut fy);
+        (lag.jac.clone(), evals)
+    }
+
+    #[test]
+    fn a_coloured_jacobian_has_the_full_ones_bits_and_takes_the_full_one_where_it_misses() {
+        let n = 5;
+        let mut lag = Lagged::fresh(n, 0);
+        // The first is full: n columns and one in t.
+        let y0 = [0.3, -0.2, 0.0, 0.7, 1.1];
+        let (_, evals) = take(&mut lag, &y0);
+        assert_eq!(evals, n + 1);
+        let k = lag.colouring.as_ref().expect("coloured from the first");
+        assert_eq!(k.groups.len(), 3, "tridiagonal: {:?}", k.groups);
+        // Elsewhere (the third state still zero), three groups: the full one's bits.
+        let y1 = [0.31, -0.25, 0.0, 0.65, 1.2];
+        let (coloured, evals) = take(&mut lag, &y1);
+        assert_eq!(evals, 3 + 1);
+        let mut fresh = Lagged::fresh(n, 0);
+        let (full, _) = take(&mut fresh, &y1);
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&coloured), bits(&full));
+        // The third state away from zero couples the fifth into the first: the group
+        // holding the fifth column moves the first row, which it does not cover, and the
+        // Jacobian is taken in full (that entry in it), the pattern grown by it.
+        let y2 = [0.31, -0.25, 0.4, 0.65, 1.2];
+        let (grown, evals) = take(&mut lag, &y2);
+        assert!(evals > n, "taken in full: {evals}");
+        assert!(
+            (grown[4 * n] - 0.4).abs() < 1e-6,
+            "d f0 / d y4 = y2: {}",
+            grown[4 * n]
+        );
+        let mut fresh = Lagged::fresh(n, 0);
+        assert_eq!(bits(&grown), bits(&take(&mut fresh, &y2).0));
+        assert_eq!(lag.colouring.as_ref().expect("kept").since_full, 0);
+        // A mode with a bit the full Jacobians never had is taken in full too.
+        lag.mode_now = 1 << 5;
+        assert_eq!(take(&mut lag, &y2).1, n + 1);
+        // And after FULL_EVERY coloured ones.
+        let mut counts = Vec::new();
+        for _ in 0..=FULL_EVERY {
+            counts.push(take(&mut lag, &y2).1);
+        }
+        let groups = lag.colouring.as_ref().expect("kept").groups.len();
+        assert!(groups < n, "{groups} groups");
+        assert!(
+            counts[..FULL_EVERY].iter().all(|&e| e == groups + 1),
+            "{counts:?}"
+        );
+        assert_eq!(counts[FULL_EVERY], n + 1, "{counts:?}");
+    }
 }
