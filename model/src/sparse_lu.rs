@@ -149,6 +149,7 @@ impl Factorised {
     /// x = (α I - J)⁻¹ b, with `z` as scratch.
     pub(crate) fn solve(&self, b: &[f64], z: &mut [f64], x: &mut [f64]) {
         let n = self.n;
+        let z = &mut z[..n];
         for k in 0..n {
             z[k] = b[self.rows[k]];
         }
@@ -156,7 +157,9 @@ impl Factorised {
             let zc = z[c];
             if zc != 0.0 {
                 for &(r, v) in &self.l[self.l_start[c]..self.l_start[c + 1]] {
-                    z[r as usize] -= v * zc;
+                    // SAFETY: every row index of the factors is below n (`new` keeps only
+                    // entries of the n x n work matrix), and z is n long.
+                    unsafe { *z.get_unchecked_mut(r as usize) -= v * zc };
                 }
             }
         }
@@ -165,7 +168,8 @@ impl Factorised {
             z[c] = zc;
             if zc != 0.0 {
                 for &(r, v) in &self.u[self.u_start[c]..self.u_start[c + 1]] {
-                    z[r as usize] -= v * zc;
+                    // SAFETY: as above.
+                    unsafe { *z.get_unchecked_mut(r as usize) -= v * zc };
                 }
             }
         }
