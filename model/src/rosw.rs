@@ -194,9 +194,11 @@ struct Colouring {
     /// The rows each group's columns cover (a bit a row): a row outside them that moves when
     /// the group is perturbed is an entry the pattern misses.
     covers: Vec<Vec<u64>>,
-    /// The mode bits of the full Jacobians so far: a mode with a bit none of them had (a
-    /// contact, a controller at its limit) may couple what they did not.
+    /// The mode bits set, and those clear, in some full Jacobian so far: a mode with a bit
+    /// none of them had set (a contact) or clear (a coil held at zero drops its couplings
+    /// while held) may couple what they did not.
     modes_seen: u128,
+    modes_clear: u128,
     /// Coloured Jacobians since the last full one.
     since_full: usize,
 }
@@ -209,6 +211,7 @@ impl Colouring {
             groups: Vec::new(),
             covers: Vec::new(),
             modes_seen: 0,
+            modes_clear: 0,
             since_full: 0,
         }
     }
@@ -247,6 +250,7 @@ impl Colouring {
         }
         (self.groups, self.covers) = groups.into_iter().unzip();
         self.modes_seen |= mode;
+        self.modes_clear |= !mode;
         self.since_full = 0;
     }
 }
@@ -479,11 +483,14 @@ pub(crate) fn rosw(
 
 /// The Jacobian at (t, y) by forward differences, one in t, and the elimination order its
 /// pattern gives; the evaluations it took. Full (a column a state) at first, after
-/// [`FULL_EVERY`] coloured ones, in a mode with a bit the full ones never had, and where a
-/// group moves a row none of its columns has; else by the [`Colouring`]'s groups, each column
-/// read on its pattern's rows. Where the pattern holds every entry, each column's rows are
-/// the same function values as the full Jacobian's (the columns it was differenced with do
-/// not reach them): the same bits, as on the bench's run (benches/README, 2026-12-24).
+/// [`FULL_EVERY`] coloured ones, in a mode with a bit set or clear that the full ones never
+/// had, and where a group moves a row none of its columns has; else by the [`Colouring`]'s
+/// groups, each column read on its pattern's rows. Where the pattern holds every entry, each
+/// column's rows are the same function values as the full Jacobian's (the columns it was
+/// differenced with do not reach them): the same bits, as on the bench's run (benches/README,
+/// 2026-12-24). An entry the pattern misses in a row another column of its group has is not
+/// seen: that column carries it until the next full Jacobian (a W-method keeps its order with
+/// any Jacobian; what it costs is stability margin).
 #[allow(clippy::too_many_arguments)]
 fn jacobian(
     f: &mut impl FnMut(f64, &[f64], &mut [f64]),
@@ -498,10 +505,11 @@ fn jacobian(
     let n = y.len();
     // Relative to the state's own scale, its tolerance's where it is near zero.
     let step = |c: usize| f64::EPSILON.sqrt() * y[c].abs().max(tol.atol[c] / tol.rtol);
-    let mut full = lag
-        .colouring
-        .as_ref()
-        .is_none_or(|k| k.since_full >= FULL_EVERY || lag.mode_now & !k.modes_seen != 0);
+    let mut full = lag.colouring.as_ref().is_none_or(|k| {
+        k.since_full >= FULL_EVERY
+            || lag.mode_now & !k.modes_seen != 0
+            || !lag.mode_now & !k.modes_clear != 0
+    });
     let mut evaluations = 1;
     if !full {
         let k = lag.colouring.as_mut().expect("coloured");
@@ -567,9 +575,9 @@ fn jacobian(
 mod tests {
     use super::*;
 
-    /// A chain of five states, each driven by its neighbours (a tridiagonal Jacobian: three
-    /// groups), and a coupling of the last state into the first that is zero while the
-    /// third state is (a pattern taken there misses it).
+    /// A chain of five states, each driven by its neighbours: d f_i / d y_(i+1) = y_(i+1), zero
+    /// where that state is; and the last two states couple into the first once the fourth is
+    /// positive.
     fn chain(_t: f64, y: &[f64], dy: &mut [f64]) {
         let n = y.len();
         for i in 0..n {
@@ -577,7 +585,7 @@ mod tests {
             let right = if i + 1 < n { y[i + 1] } else { 0.0 };
             dy[i] = -2.0 * y[i] + left + 0.5 * right * right;
         }
-        dy[0] += y[2] * y[4];
+        dy[0] += y[3].max(0.0) * y[4];
     }
 
     fn tolerances(n: usize) -> Tolerances {
@@ -601,52 +609,90 @@ mod tests {
         (lag.jac.clone(), evals)
     }
 
+    fn full_at(y: &[f64], mode: u128) -> Vec<f64> {
+        take(&mut Lagged::fresh(y.len(), mode), y).0
+    }
+
+    fn bits(v: &[f64]) -> Vec<u64> {
+        v.iter().map(|x| x.to_bits()).collect()
+    }
+
     #[test]
-    fn a_coloured_jacobian_has_the_full_ones_bits_and_takes_the_full_one_where_it_misses() {
+    fn a_coloured_jacobian_has_the_full_ones_bits_where_its_pattern_holds() {
         let n = 5;
         let mut lag = Lagged::fresh(n, 0);
-        // The first is full: n columns and one in t.
-        let y0 = [0.3, -0.2, 0.0, 0.7, 1.1];
+        // The first is full: n columns and one in t. The third state zero: a band with (1, 2)
+        // missing; greedily three groups, {1, 4}, {3, 0} and {2}.
+        let y0 = [0.3, -0.2, 0.0, -0.7, 1.1];
         let (_, evals) = take(&mut lag, &y0);
         assert_eq!(evals, n + 1);
         let k = lag.colouring.as_ref().expect("coloured from the first");
-        assert_eq!(k.groups.len(), 3, "tridiagonal: {:?}", k.groups);
-        // Elsewhere (the third state still zero), three groups: the full one's bits.
-        let y1 = [0.31, -0.25, 0.0, 0.65, 1.2];
+        assert_eq!(k.groups, [vec![1, 4], vec![3, 0], vec![2]]);
+        // Elsewhere on the same pattern: three groups, the full one's bits.
+        let y1 = [0.31, -0.25, 0.0, -0.65, 1.2];
         let (coloured, evals) = take(&mut lag, &y1);
         assert_eq!(evals, 3 + 1);
-        let mut fresh = Lagged::fresh(n, 0);
-        let (full, _) = take(&mut fresh, &y1);
-        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        assert_eq!(bits(&coloured), bits(&full));
-        // The third state away from zero couples the fifth into the first: the group
-        // holding the fifth column moves the first row, which it does not cover, and the
-        // Jacobian is taken in full (that entry in it), the pattern grown by it.
-        let y2 = [0.31, -0.25, 0.4, 0.65, 1.2];
+        assert_eq!(bits(&coloured), bits(&full_at(&y1, 0)));
+        // The third state away from zero brings (1, 2): perturbing the group {2} moves row 1,
+        // which no column of the group covers, and the Jacobian is taken in full, the pattern
+        // grown by it.
+        let y2 = [0.31, -0.25, 0.4, -0.65, 1.2];
         let (grown, evals) = take(&mut lag, &y2);
-        assert!(evals > n, "taken in full: {evals}");
+        assert_eq!(evals, 3 + n + 1, "a group's evaluation, then in full");
         assert!(
-            (grown[4 * n] - 0.4).abs() < 1e-6,
-            "d f0 / d y4 = y2: {}",
-            grown[4 * n]
+            (grown[2 * n + 1] - 0.4).abs() < 1e-6,
+            "{}",
+            grown[2 * n + 1]
         );
-        let mut fresh = Lagged::fresh(n, 0);
-        assert_eq!(bits(&grown), bits(&take(&mut fresh, &y2).0));
+        assert_eq!(bits(&grown), bits(&full_at(&y2, 0)));
         assert_eq!(lag.colouring.as_ref().expect("kept").since_full, 0);
-        // A mode with a bit the full Jacobians never had is taken in full too.
-        lag.mode_now = 1 << 5;
-        assert_eq!(take(&mut lag, &y2).1, n + 1);
-        // And after FULL_EVERY coloured ones.
-        let mut counts = Vec::new();
-        for _ in 0..=FULL_EVERY {
-            counts.push(take(&mut lag, &y2).1);
+    }
+
+    #[test]
+    fn an_entry_missed_in_a_covered_row_waits_for_the_next_full_jacobian() {
+        let n = 5;
+        let mut lag = Lagged::fresh(n, 0);
+        let y0 = [0.31, -0.25, 0.4, -0.65, 1.2];
+        take(&mut lag, &y0);
+        let groups = lag.colouring.as_ref().expect("coloured").groups.clone();
+        assert_eq!(groups, [vec![1, 4], vec![2], vec![3, 0]]);
+        // The fourth state positive couples the fourth and fifth into the first row, which
+        // columns 0 and 1 of their groups cover: not seen. The coloured Jacobian lacks (0, 3)
+        // and (0, 4) and carries them in (0, 0) and (0, 1) (a W-method keeps its order with
+        // any Jacobian; the stability margin is what it costs) ...
+        let y1 = [0.31, -0.25, 0.4, 0.5, 1.2];
+        let full = full_at(&y1, 0);
+        let (coloured, evals) = take(&mut lag, &y1);
+        assert_eq!(evals, groups.len() + 1);
+        assert_eq!((coloured[3 * n], coloured[4 * n]), (0.0, 0.0));
+        assert!((full[4 * n] - 0.5).abs() < 1e-6 && (full[3 * n] - 1.2).abs() < 1e-6);
+        assert!((coloured[n] - full[n] - full[4 * n] * 1.2 / 0.25).abs() < 1e-3 * 4.0);
+        // ... until the full one after FULL_EVERY coloured ones.
+        let mut counts = vec![evals];
+        while counts.len() < FULL_EVERY {
+            counts.push(take(&mut lag, &y1).1);
         }
-        let groups = lag.colouring.as_ref().expect("kept").groups.len();
-        assert!(groups < n, "{groups} groups");
-        assert!(
-            counts[..FULL_EVERY].iter().all(|&e| e == groups + 1),
-            "{counts:?}"
-        );
-        assert_eq!(counts[FULL_EVERY], n + 1, "{counts:?}");
+        assert!(counts.iter().all(|&e| e == groups.len() + 1), "{counts:?}");
+        let (again, evals) = take(&mut lag, &y1);
+        assert_eq!(evals, n + 1);
+        assert_eq!(bits(&again), bits(&full));
+    }
+
+    #[test]
+    fn a_mode_with_a_bit_set_or_clear_that_no_full_jacobian_had_is_taken_in_full() {
+        let n = 5;
+        let y = [0.31, -0.25, 0.4, -0.65, 1.2];
+        let mut lag = Lagged::fresh(n, 1 << 5);
+        take(&mut lag, &y);
+        assert!(take(&mut lag, &y).1 < n, "coloured in the same mode");
+        // Bit 5 clear (a coil no longer held): its couplings may be back.
+        lag.mode_now = 0;
+        assert_eq!(take(&mut lag, &y).1, n + 1);
+        // Bit 7 set (a contact).
+        lag.mode_now = 1 << 7;
+        assert_eq!(take(&mut lag, &y).1, n + 1);
+        // Both seen now, either way.
+        lag.mode_now = 1 << 5;
+        assert!(take(&mut lag, &y).1 < n);
     }
 }

@@ -53,6 +53,24 @@ fn chosen(s: &serde_json::Value) -> Vec<String> {
         .collect()
 }
 
+/// Each kept step removed more than its threshold; each trial ended short (refused without
+/// its held-out part) removed less than the threshold it reports.
+fn reductions_agree_with_the_verdicts(sel: &serde_json::Value) {
+    for st in sel["steps"].as_array().unwrap() {
+        let Some(after) = st["cost_after"].as_f64() else {
+            continue;
+        };
+        let gain = st["cost_before"].as_f64().unwrap() - after;
+        let threshold = st["threshold"].as_f64().unwrap();
+        if st["accepted"] == true {
+            assert!(gain > threshold, "{st}");
+        }
+        if st["ended_short"] == true {
+            assert!(st["accepted"] == false && gain < threshold, "{st}");
+        }
+    }
+}
+
 #[test]
 fn auto_selects_the_wrong_spring_among_weak_errors_and_recovers_it() {
     let dir = tempfile::tempdir().unwrap();
@@ -85,12 +103,7 @@ fn auto_selects_the_wrong_spring_among_weak_errors_and_recovers_it() {
     assert_eq!(k["identified"], true);
     assert_eq!(code, 0, "the gate passes once the spring is calibrated");
     // The costs fall step by step, each kept step by more than its threshold.
-    for st in sel["steps"].as_array().unwrap() {
-        if st["accepted"] == true {
-            let gain = st["cost_before"].as_f64().unwrap() - st["cost_after"].as_f64().unwrap();
-            assert!(gain > st["threshold"].as_f64().unwrap(), "{st}");
-        }
-    }
+    reductions_agree_with_the_verdicts(sel);
     let md = std::fs::read_to_string(dir.path().join("auto/report.md")).unwrap();
     assert!(
         md.contains("Automatic selection") && md.contains("prior ±"),
@@ -129,6 +142,7 @@ fn auto_recovers_the_spring_when_five_parameters_are_off() {
         "aux spring {v:.0} ± {sg:.0} for 180000"
     );
     assert_eq!(code, 0, "the gate passes: {}", s["verdict"]);
+    reductions_agree_with_the_verdicts(sel);
 }
 
 #[test]
@@ -142,6 +156,7 @@ fn auto_on_an_exact_run_adds_nothing_it_cannot_support() {
     let (code, s) = validate(&log, dir.path(), "auto", &["--calibrate", "auto"]);
     eprintln!("selection: {}", s["selection"]);
     assert_eq!(code, 0, "the exact model passes");
+    reductions_agree_with_the_verdicts(&s["selection"]);
     let vehicle =
         guidance_model::Vehicle::parse(include_str!("../../data/vehicle/tr08.toml"), "tr08.toml")
             .unwrap();

@@ -21,8 +21,9 @@
 //! it ([`added_reduction`]): under a quarter of the reduction needed, it is not fitted (a
 //! refused candidate costs a calibration; the forecast costs no simulation). The same quarter
 //! ends a fitted candidate early: its search stops where it would take a Jacobian again but
-//! what it removed plus the old Jacobian's forecast of the rest is under it, and a candidate
-//! that removed less is refused without its held-out part (`Reuse::needed`). The first
+//! what it removed plus the old Jacobian's forecast of the rest is under it (`Reuse::needed`);
+//! such a candidate, and one that removed less than the least threshold it could face (at
+//! n_eff = n), are refused without their held-out part. The first
 //! candidate that fails ends the search, and at most
 //! [`MAX_SELECTED`] parameters are added: each costs a calibration.
 
@@ -236,8 +237,8 @@ pub struct SelectionStep {
     pub sigma: Option<f64>,
     pub prior_sigma: Option<f64>,
     pub identified: Option<bool>,
-    /// Refused without its held-out part: its fit could not remove a quarter of the threshold
-    /// (ended early, or removed less).
+    /// Refused without its held-out part: its fit ended where it could not remove a quarter
+    /// of the threshold, or removed less than the least threshold it could face.
     pub ended_short: bool,
     pub simulations: usize,
 }
@@ -260,7 +261,7 @@ pub struct Selection {
     pub diagnosis_run_share: f64,
 }
 
-pub const RULE: &str = "a parameter is kept when 2 (cost before - cost after) / (s2 n / n_eff) > ln n_eff (a likelihood-ratio test with the BIC penalty at the effective sample size; s2 = max(1, 2 cost / (n - p))) and its posterior sigma is at most 0.7 of its prior; the diagnosis ranks the candidates once; a candidate whose forecast beside the parameters fitted before it (its diagnosis column appended to the fit's Jacobian, one linear step) is under a quarter of the reduction needed is not fitted, and one whose fit cannot remove that quarter (what it removed plus its Jacobian's forecast, where it would re-linearize) is ended and refused; the first that fails ends the search";
+pub const RULE: &str = "a parameter is kept when 2 (cost before - cost after) / (s2 n / n_eff) > ln n_eff (a likelihood-ratio test with the BIC penalty at the effective sample size; s2 = max(1, 2 cost / (n - p))) and its posterior sigma is at most 0.7 of its prior; the diagnosis ranks the candidates once; a candidate whose forecast beside the parameters fitted before it (its diagnosis column appended to the fit's Jacobian, one linear step) is under a quarter of the reduction needed is not fitted, and one whose fit cannot remove that quarter (what it removed plus its Jacobian's forecast, where it would re-linearize) is ended and refused, as is one that removed less than the threshold at n_eff = n; the first that fails ends the search";
 
 fn objective(c: &Calibration) -> f64 {
     c.cost_final + c.prior_cost
@@ -382,10 +383,11 @@ pub fn select(
             }),
             &mut progress,
         )?;
-        // A trial that removed under a quarter of what it needs is refused as one forecast so
-        // is, without its held-out part (which only its kept parameter's sigma would need).
+        // Refused without its held-out part (which only a kept parameter's sigma needs): a
+        // trial ended short, or one that removed less than the least threshold it could face
+        // (the new parameter's effective samples at most n).
         let removed = before - searched.objective();
-        if searched.fell_short() || removed < FORECAST_SKIP * guess {
+        if searched.fell_short() || removed < threshold_at(n) {
             let (_, _, value, prior_sigma) = searched
                 .parameters()
                 .into_iter()

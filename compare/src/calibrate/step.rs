@@ -286,9 +286,10 @@ struct Chord {
 /// Whether a search that must remove `needed` of the MAP objective to be of use (a trial of
 /// `--calibrate auto`) cannot: what it removed since `objective_start` plus the Jacobian's own
 /// forecast of the rest (the Gauss-Newton step from here, undamped and unbounded) falls below
-/// it. Checked only where the search would take a Jacobian again, which is where the linear
-/// model has just over-forecast a step (or a step was refused): its forecast then bounds what
-/// is left more from above than below, and a Jacobian costs a simulation per unknown.
+/// it. Checked where the search would take a Jacobian again because the linear model has just
+/// over-forecast a step or steps were refused (not before the confirmation of a far chord's
+/// stop): its forecast then usually overstates what is left, and a Jacobian costs a
+/// simulation per unknown.
 fn falls_short(
     needed: Option<f64>,
     objective_start: f64,

@@ -313,7 +313,7 @@ pub fn build(c: &Comparison, facts: &RunFacts, plots: &[(String, String)]) -> Ve
                     if st.accepted {
                         "kept"
                     } else if st.ended_short {
-                        "not kept (its fit could not remove a quarter of what it needs)"
+                        "not kept (its fit fell short of what it needs)"
                     } else {
                         "not kept"
                     }
