@@ -380,43 +380,36 @@ pub(crate) fn rosw(
             ));
         }
         let (_, fact) = lu.as_ref().expect("factorised above");
+        // Each sum below is added term by term in j's order, row by row as the method's
+        // formulas are written, a stage's vector at a time.
         for i in 0..S {
             if i == 0 {
                 fy.copy_from_slice(&f0);
             } else {
-                for r in 0..n {
-                    let mut s = y[r];
-                    for j in 0..i {
-                        s += tb.a[i][j] * u[j][r];
-                    }
-                    ytmp[r] = s;
-                }
+                combine(&mut ytmp, &y, &tb.a[i][..i], &u);
                 f(t + tb.alpha[i] * h, &ytmp, &mut fy);
                 stats.evaluations += 1;
             }
-            for r in 0..n {
-                let mut s = fy[r] + tb.gsum[i] * h * lag.ft[r];
-                for j in 0..i {
-                    s += tb.c[i][j] / h * u[j][r];
+            let g = tb.gsum[i] * h;
+            for ((s, fr), ft) in rhs.iter_mut().zip(&fy).zip(&lag.ft) {
+                *s = fr + g * ft;
+            }
+            for j in 0..i {
+                let c = tb.c[i][j] / h;
+                for (s, uj) in rhs.iter_mut().zip(&u[j]) {
+                    *s += c * uj;
                 }
-                rhs[r] = s;
             }
             fact.solve(&rhs, &mut scratch, &mut u[i]);
         }
-        for r in 0..n {
-            let mut s = y[r];
-            for j in 0..S {
-                s += tb.m[j] * u[j][r];
+        combine(&mut ynew, &y, &tb.m, &u);
+        scratch.fill(0.0);
+        for (j, uj) in u.iter().enumerate() {
+            for (s, x) in scratch.iter_mut().zip(uj) {
+                *s += tb.e[j] * x;
             }
-            ynew[r] = s;
         }
-        let err = scaled_error(tol, &y, &ynew, |r| {
-            let mut s = 0.0;
-            for j in 0..S {
-                s += tb.e[j] * u[j][r];
-            }
-            s
-        });
+        let err = scaled_error(tol, &y, &ynew, |r| scratch[r]);
         match control.judge(err, &mut h, t, tol, &mut stats)? {
             Verdict::Accept { h_next } => {
                 let t_new = t + h;
@@ -439,16 +432,10 @@ pub(crate) fn rosw(
                 while next_out < outputs.len() && outputs[next_out] <= t_new {
                     let th = (outputs[next_out] - t) / h;
                     let pw = [th, th * th, th * th * th];
-                    for r in 0..n {
-                        let mut s = y[r];
-                        for j in 0..S {
-                            let w = tb.dense[j][0] * pw[0]
-                                + tb.dense[j][1] * pw[1]
-                                + tb.dense[j][2] * pw[2];
-                            s += w * u[j][r];
-                        }
-                        ytmp[r] = s;
-                    }
+                    let w: [f64; S] = std::array::from_fn(|j| {
+                        tb.dense[j][0] * pw[0] + tb.dense[j][1] * pw[1] + tb.dense[j][2] * pw[2]
+                    });
+                    combine(&mut ytmp, &y, &w, &u);
                     emit(outputs[next_out], &ytmp);
                     next_out += 1;
                 }
@@ -479,6 +466,16 @@ pub(crate) fn rosw(
         }
     }
     Ok(Integrated::Done(stats))
+}
+
+/// `out = base + Σ_j w[j] u[j]`, each row's terms added in j's order.
+fn combine(out: &mut [f64], base: &[f64], w: &[f64], u: &[Vec<f64>]) {
+    out.copy_from_slice(base);
+    for (wj, uj) in w.iter().zip(u) {
+        for (o, x) in out.iter_mut().zip(uj) {
+            *o += wj * x;
+        }
+    }
 }
 
 /// The Jacobian at (t, y) by forward differences, one in t, and the elimination order its
