@@ -394,21 +394,13 @@ pub(crate) fn rosw(
             for ((s, fr), ft) in rhs.iter_mut().zip(&fy).zip(&lag.ft) {
                 *s = fr + g * ft;
             }
-            for j in 0..i {
-                let c = tb.c[i][j] / h;
-                for (s, uj) in rhs.iter_mut().zip(&u[j]) {
-                    *s += c * uj;
-                }
-            }
+            let c: [f64; S] = std::array::from_fn(|j| tb.c[i][j] / h);
+            accumulate(&mut rhs, &c[..i], &u);
             fact.solve(&rhs, &mut scratch, &mut u[i]);
         }
         combine(&mut ynew, &y, &tb.m, &u);
         scratch.fill(0.0);
-        for (j, uj) in u.iter().enumerate() {
-            for (s, x) in scratch.iter_mut().zip(uj) {
-                *s += tb.e[j] * x;
-            }
-        }
+        accumulate(&mut scratch, &tb.e, &u);
         let err = scaled_error(tol, &y, &ynew, |r| scratch[r]);
         match control.judge(err, &mut h, t, tol, &mut stats)? {
             Verdict::Accept { h_next } => {
@@ -471,6 +463,11 @@ pub(crate) fn rosw(
 /// `out = base + Σ_j w[j] u[j]`, each row's terms added in j's order.
 fn combine(out: &mut [f64], base: &[f64], w: &[f64], u: &[Vec<f64>]) {
     out.copy_from_slice(base);
+    accumulate(out, w, u);
+}
+
+/// `out += Σ_j w[j] u[j]`, each row's terms added in j's order.
+fn accumulate(out: &mut [f64], w: &[f64], u: &[Vec<f64>]) {
     for (wj, uj) in w.iter().zip(u) {
         for (o, x) in out.iter_mut().zip(uj) {
             *o += wj * x;

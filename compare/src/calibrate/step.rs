@@ -272,6 +272,15 @@ impl Layout {
     }
 }
 
+/// Where the Jacobian in use was taken and how many have been: a search that stops on a chord
+/// taken far from its estimate has not shown it is at a minimum (see `moved_far`).
+struct Taken {
+    count: usize,
+    /// Whether the estimate moved since it was taken.
+    stale: bool,
+    at: Vec<f64>,
+}
+
 /// A search's state where it stopped on a chord taken far from its estimate (see [`search`]).
 struct Chord {
     objective: f64,
@@ -610,6 +619,7 @@ pub fn search(
     let retake = |jac: &mut DMatrix<f64>,
                   jac_held: &mut DMatrix<f64>,
                   pending: &mut HeldColumns,
+                  taken: &mut Taken,
                   theta: &[f64],
                   r_all: &[f64]|
      -> Result<(), CompareError> {
@@ -617,6 +627,11 @@ pub fn search(
         *jac_held = DMatrix::zeros(0, 0);
         pending.columns.clear();
         (*jac, *jac_held, *pending) = jacobian_at(theta, r_all, false)?;
+        *taken = Taken {
+            count: taken.count + 1,
+            stale: false,
+            at: theta.to_vec(),
+        };
         Ok(())
     };
     let first_runs = runs.iter().filter(|run| !reused_run(run)).count();
@@ -635,10 +650,6 @@ pub fn search(
     let (mut jac, mut jac_held, mut pending) = jacobian_at(&theta, &r_all, true)?;
     // Runs handed in that this Jacobian did not take are of no later use.
     handed.lock().expect("not poisoned").clear();
-    let mut jacobians = 1;
-    // Where the Jacobian in use was taken: a search that stops on a chord taken far from its
-    // estimate has not shown it is at a minimum (see `moved_far`).
-    let mut theta_jac = theta.clone();
     // Re-linearizing costs a Jacobian's simulations: at most this many in all, and only where
     // the linear model forecast a step badly (or two steps in a row were refused).
     let max_jacobians = if names.is_empty() { 1 } else { MAX_JACOBIANS };
@@ -650,9 +661,12 @@ pub fn search(
     let mut lambda = LM_LAMBDA_START;
     let mut radius = TRUST_RADIUS_START;
     let mut refused_in_a_row = 0;
-    // Whether the estimate moved since the Jacobian was taken (columns reused from the fit
-    // before were taken where it stood, not here).
-    let mut stale = first_runs < runs.len();
+    // Columns reused from the fit before were taken where it stood, not here.
+    let mut taken = Taken {
+        count: 1,
+        stale: first_runs < runs.len(),
+        at: theta.clone(),
+    };
     let singular = || {
         CompareError::Data(format!(
             "calibration: the data do not determine the unknowns (singular normal matrix) for {}",
@@ -675,6 +689,15 @@ pub fn search(
     let mut chord: Option<Chord> = None;
     let objective_start = map_prior.cost(&r, &theta);
     let mut fell_short = false;
+    // Before a Jacobian is taken again: whether it could not buy what the search needs.
+    let ends_short =
+        |jac: &DMatrix<f64>, r: &[f64], theta: &[f64], progress: &mut dyn FnMut(&str)| {
+            let short = falls_short(needed, objective_start, jac, r, &map_prior, theta);
+            if short {
+                progress("calibration: ends here (it cannot remove what it needs)");
+            }
+            short
+        };
     for it in 0..MAX_STEPS {
         iterations = it + 1;
         // The trust region: no named parameter moves more than `radius` prior widths a step;
@@ -716,9 +739,9 @@ pub fn search(
         };
         if it > 0 && (small || forecast < 1e-3 * cost_now) {
             if chord.is_none()
-                && stale
-                && jacobians < max_jacobians
-                && moved_far(&theta, &theta_jac, prior, np)
+                && taken.stale
+                && taken.count < max_jacobians
+                && moved_far(&theta, &taken.at, prior, np)
             {
                 progress("calibration: Jacobian again (the chord's minimum, confirmed here)");
                 chord = Some(Chord {
@@ -730,10 +753,14 @@ pub fn search(
                     jac_held: jac_held.clone(),
                     pending: pending.clone(),
                 });
-                retake(&mut jac, &mut jac_held, &mut pending, &theta, &r_all)?;
-                jacobians += 1;
-                stale = false;
-                theta_jac = theta.clone();
+                retake(
+                    &mut jac,
+                    &mut jac_held,
+                    &mut pending,
+                    &mut taken,
+                    &theta,
+                    &r_all,
+                )?;
                 continue;
             }
             converged = true;
@@ -747,7 +774,7 @@ pub fn search(
             let radius2 = radius_after_refusal(radius, widest(&delta), !moved)?;
             let refused = refused_in_a_row + 1;
             if refused >= MAX_REFUSED
-                || (refused == 2 && stale && jacobians < max_jacobians)
+                || (refused == 2 && taken.stale && taken.count < max_jacobians)
                 || it + 1 >= MAX_STEPS
             {
                 return None;
@@ -817,24 +844,27 @@ pub fn search(
             // confirms the stop on a fresh one.)
             if (gain < 1e-3 * cost_now || small)
                 && !(chord.is_none()
-                    && jacobians < max_jacobians
-                    && moved_far(&theta, &theta_jac, prior, np))
+                    && taken.count < max_jacobians
+                    && moved_far(&theta, &taken.at, prior, np))
             {
                 converged = true;
                 break;
             }
-            stale = true;
-            if quality < 0.5 && jacobians < max_jacobians {
-                if falls_short(needed, objective_start, &jac, &r, &map_prior, &theta) {
-                    progress("calibration: ends here (it cannot remove what it needs)");
+            taken.stale = true;
+            if quality < 0.5 && taken.count < max_jacobians {
+                if ends_short(&jac, &r, &theta, &mut progress) {
                     fell_short = true;
                     break;
                 }
                 progress("calibration: Jacobian again (the linear forecast missed)");
-                retake(&mut jac, &mut jac_held, &mut pending, &theta, &r_all)?;
-                jacobians += 1;
-                stale = false;
-                theta_jac = theta.clone();
+                retake(
+                    &mut jac,
+                    &mut jac_held,
+                    &mut pending,
+                    &mut taken,
+                    &theta,
+                    &r_all,
+                )?;
             }
         } else {
             refused_in_a_row += 1;
@@ -842,18 +872,21 @@ pub fn search(
             let shrunk = radius_after_refusal(radius, widest(&delta), !moved);
             radius = shrunk.unwrap_or(0.0);
             if shrunk.is_none() {
-                if stale && jacobians < max_jacobians {
-                    if falls_short(needed, objective_start, &jac, &r, &map_prior, &theta) {
-                        progress("calibration: ends here (it cannot remove what it needs)");
+                if taken.stale && taken.count < max_jacobians {
+                    if ends_short(&jac, &r, &theta, &mut progress) {
                         fell_short = true;
                         break;
                     }
                     // The chord Jacobian was taken elsewhere: linearize here and go on.
                     progress("calibration: Jacobian again (no step of the old one helps)");
-                    retake(&mut jac, &mut jac_held, &mut pending, &theta, &r_all)?;
-                    jacobians += 1;
-                    stale = false;
-                    theta_jac = theta.clone();
+                    retake(
+                        &mut jac,
+                        &mut jac_held,
+                        &mut pending,
+                        &mut taken,
+                        &theta,
+                        &r_all,
+                    )?;
                     refused_in_a_row = 0;
                     radius = 1.0;
                     continue;
@@ -867,17 +900,20 @@ pub fn search(
                 converged = forecast < 1e-2 * cost_now;
                 break;
             }
-            if refused_in_a_row == 2 && stale && jacobians < max_jacobians {
-                if falls_short(needed, objective_start, &jac, &r, &map_prior, &theta) {
-                    progress("calibration: ends here (it cannot remove what it needs)");
+            if refused_in_a_row == 2 && taken.stale && taken.count < max_jacobians {
+                if ends_short(&jac, &r, &theta, &mut progress) {
                     fell_short = true;
                     break;
                 }
                 progress("calibration: Jacobian again (two steps refused)");
-                retake(&mut jac, &mut jac_held, &mut pending, &theta, &r_all)?;
-                jacobians += 1;
-                stale = false;
-                theta_jac = theta.clone();
+                retake(
+                    &mut jac,
+                    &mut jac_held,
+                    &mut pending,
+                    &mut taken,
+                    &theta,
+                    &r_all,
+                )?;
             }
         }
     }
@@ -922,7 +958,7 @@ pub fn search(
         converged,
         fell_short,
         iterations,
-        jacobians,
+        jacobians: taken.count,
         cost_initial,
         simulations: setup.simulations() - start,
     })
