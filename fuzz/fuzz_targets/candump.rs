@@ -1,10 +1,25 @@
 #![no_main]
 //! Any bytes as candump lines: a frame or a reject, never a panic, the same through the fast path as
-//! through the general parser; frames print back and re-parse equal.
+//! through the general parser, and through the one-pass reader of a whole log as a line at a time;
+//! frames print back and re-parse equal.
 use guidance_ingest::{candump, BusNames};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
+    // the whole log's one-pass reader: where it reads a frame, the line reads as the same one
+    let (mut at, mut lineno) = (0, 0u64);
+    let (mut whole, mut by_line) = (BusNames::default(), BusNames::default());
+    while at < data.len() {
+        lineno += 1;
+        let end = data[at..].iter().position(|&b| b == b'\n').map_or(data.len(), |p| at + p + 1);
+        if let Some((f, next)) = candump::parse_common_at(data, at, lineno, &mut whole) {
+            assert_eq!(next, end);
+            let text = guidance_ingest::text::trim_end(&data[at..end]);
+            assert_eq!(candump::parse_line(text, lineno, &mut by_line), Ok(f));
+            assert_eq!(whole.names(), by_line.names());
+        }
+        at = end;
+    }
     let mut buses = BusNames::default();
     let mut general = BusNames::default();
     for (i, line) in data.split(|&b| b == b'\n').enumerate() {

@@ -38,10 +38,18 @@ fn parse_common(line: &[u8], lineno: u64, buses: &mut BusNames) -> Option<CanFra
         return None;
     }
     let (iface, body) = (&rest[..end], &rest[end + 1..]);
-    if memchr::memchr2(b' ', b'\t', body).is_some() {
-        return None;
-    }
     let mut frame = CanFrame::new(t_ns, lineno);
+    let n = common_body(body, &mut frame)?;
+    frame.len = n as u8;
+    frame.bus = buses.intern(iface);
+    Some(frame)
+}
+
+/// The common form's body, `ID#HEX` or `ID##<flags>HEX`, into `frame`: the payload's length.
+/// Every byte is read as a hex digit or a '#', so a body with a space or tab in it (a
+/// direction marker, another field) is `None`.
+#[inline]
+fn common_body(body: &[u8], frame: &mut CanFrame) -> Option<usize> {
     let data = if body.get(3) == Some(&b'#') {
         let id = hex_digits(&body[..3])?;
         if id > 0x7ff {
@@ -61,7 +69,7 @@ fn parse_common(line: &[u8], lineno: u64, buses: &mut BusNames) -> Option<CanFra
     } else {
         return None;
     };
-    let n = if let Some(fd) = data.strip_prefix(b"#") {
+    if let Some(fd) = data.strip_prefix(b"#") {
         let (&flags, payload) = fd.split_first()?;
         let flags = hex_nibble(flags)?;
         frame.fd = true;
@@ -69,15 +77,89 @@ fn parse_common(line: &[u8], lineno: u64, buses: &mut BusNames) -> Option<CanFra
         frame.esi = flags & CANFD_ESI != 0;
         let n = decode_hex_bytes(payload, &mut frame.data)?;
         frame.dlc = dlc_for_len(n)?;
-        n
+        Some(n)
     } else {
         let n = decode_hex_bytes(data, &mut frame.data[..8])?;
         frame.dlc = n as u8;
-        n
+        Some(n)
+    }
+}
+
+/// The line of a candump log held whole that starts at `at`, read in one pass where it is
+/// the common form [`parse_common`] reads (its terminator, `\n` or `\r\n`, consumed too):
+/// the frame and where the next line starts. `None` for any other line, which the caller
+/// reads as a line on its own: where this gives a frame, that gives the same frame and
+/// interns the same bus (a test and the fuzz target check it). One pass instead of a search
+/// for the line's end, its ')' and its spaces, then the fields read again.
+#[inline]
+pub fn parse_common_at(
+    bytes: &[u8],
+    at: usize,
+    lineno: u64,
+    buses: &mut BusNames,
+) -> Option<(CanFrame, usize)> {
+    let line = &bytes[at..];
+    let digit = |i: usize| {
+        line.get(i)
+            .map(|b| b.wrapping_sub(b'0'))
+            .filter(|d| *d <= 9)
     };
+    if line.first() != Some(&b'(') {
+        return None;
+    }
+    // `(SECS.FRAC) `, as `parse_unsigned_seconds_ns` reads it
+    let mut i = 1;
+    let mut secs = 0i64;
+    while let Some(d) = digit(i) {
+        if i > 10 {
+            return None;
+        }
+        secs = secs * 10 + d as i64;
+        i += 1;
+    }
+    if i == 1 || line.get(i) != Some(&b'.') {
+        return None;
+    }
+    i += 1;
+    let frac = i;
+    let mut ns = 0i64;
+    while let Some(d) = digit(i) {
+        if i - frac < 9 {
+            ns = ns * 10 + d as i64;
+        }
+        i += 1;
+    }
+    ns *= POW10[9 - (i - frac).min(9)];
+    if line.get(i) != Some(&b')') || line.get(i + 1) != Some(&b' ') {
+        return None;
+    }
+    let t_ns = secs.checked_mul(1_000_000_000)?.checked_add(ns)?;
+    i += 2;
+    // `IFACE `: up to the first space; a tab first, or the line's end, is another form
+    let iface = i;
+    loop {
+        match line.get(i)? {
+            b' ' => break,
+            b'\t' | b'\n' => return None,
+            _ => i += 1,
+        }
+    }
+    if i == iface {
+        return None;
+    }
+    let (iface, body) = (&line[iface..i], i + 1);
+    let (end, next) = match memchr::memchr(b'\n', &line[body..]) {
+        Some(p) => {
+            let nl = body + p;
+            (if line[nl - 1] == b'\r' { nl - 1 } else { nl }, nl + 1)
+        }
+        None => (line.len(), line.len()),
+    };
+    let mut frame = CanFrame::new(t_ns, lineno);
+    let n = common_body(&line[body..end], &mut frame)?;
     frame.len = n as u8;
     frame.bus = buses.intern(iface);
-    Some(frame)
+    Some((frame, at + next))
 }
 
 /// Hex digits (at most 8) to an integer, `None` if one is not a digit.

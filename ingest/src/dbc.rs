@@ -590,10 +590,19 @@ impl SignalLayout {
     /// DBC was read. Bytes around the field, whatever they hold, shift or mask out.
     #[inline]
     pub fn raw_bits_padded(&self, data: &Padded) -> u64 {
+        self.raw_bits_from(&data.0)
+    }
+
+    /// As [`raw_bits_padded`](Self::raw_bits_padded), from a payload's first byte on in a
+    /// longer buffer: `data` holds at least [`PADDED_LEN`] bytes from the payload's start
+    /// (what follows the payload, zeros or the next frame's bytes, shifts or masks out).
+    /// Panics on a shorter `data`.
+    #[inline]
+    pub fn raw_bits_from(&self, data: &[u8]) -> u64 {
         let e = self.extract;
         let at = e.byte as usize;
         if !e.wide {
-            let window: [u8; 8] = data.0[at..at + 8]
+            let window: [u8; 8] = data[at..at + 8]
                 .try_into()
                 .expect("a signal starts within 64 bytes");
             let w = if e.motorola {
@@ -603,7 +612,7 @@ impl SignalLayout {
             };
             return (w >> e.shift) & e.mask;
         }
-        let window: [u8; 16] = data.0[at..at + 16]
+        let window: [u8; 16] = data[at..at + 16]
             .try_into()
             .expect("a signal starts within 64 bytes");
         let w = if e.motorola {
@@ -695,21 +704,25 @@ impl SignalLayout {
 }
 
 /// A payload of up to 64 bytes, zero-padded so that any signal's 16-byte window is in bounds.
-pub struct Padded(pub [u8; 80]);
+pub struct Padded(pub [u8; PADDED_LEN]);
+
+/// The bytes a field's window load may read from a payload's start: a 16-byte window from
+/// the last of 64 bytes, and a little more.
+pub const PADDED_LEN: usize = 80;
 
 impl Padded {
     /// A frame's whole data buffer (bytes past its length are never part of a signal the
     /// message's size lets through).
     #[inline]
     pub fn of_frame(data: &[u8; 64]) -> Self {
-        let mut p = [0u8; 80];
+        let mut p = [0u8; PADDED_LEN];
         p[..64].copy_from_slice(data);
         Padded(p)
     }
 
     #[inline]
     pub fn new(data: &[u8]) -> Self {
-        let mut p = [0u8; 80];
+        let mut p = [0u8; PADDED_LEN];
         let n = data.len().min(64);
         p[..n].copy_from_slice(&data[..n]);
         Padded(p)

@@ -77,42 +77,70 @@ impl Database {
         payload: &[u8],
         out: &mut Vec<SignalValue>,
     ) -> Result<(), Undecoded> {
-        let mi = self.lookup(id, extended).ok_or(Undecoded::UnknownId)?;
+        let mi = self.message_for(id, extended, payload.len())?;
         let msg = &self.messages[mi];
-        if payload.len() < msg.size {
-            return Err(Undecoded::TooShort);
-        }
         // Every signal lies within the message's size, so within the frame's payload.
         let data = Padded::new(payload);
         out.reserve(msg.signals.len());
+        let mut emit = |si: usize, value, raw| {
+            out.push(SignalValue {
+                message: mi as u16,
+                signal: si as u16,
+                value,
+                raw,
+            })
+        };
         if msg.selectors.is_empty() {
             for (si, s) in msg.signals.iter().enumerate() {
                 let (value, raw) = s.value_of(s.raw_bits_padded(&data));
-                out.push(SignalValue {
-                    message: mi as u16,
-                    signal: si as u16,
-                    value,
-                    raw,
-                });
+                emit(si, value, raw);
             }
             return Ok(());
         }
+        self.decode_multiplexed(mi, &data.0, emit)
+    }
+
+    /// The message a data frame of this id and payload length decodes as.
+    #[inline]
+    pub fn message_for(
+        &self,
+        id: u32,
+        extended: bool,
+        payload_len: usize,
+    ) -> Result<usize, Undecoded> {
+        let mi = self.lookup(id, extended).ok_or(Undecoded::UnknownId)?;
+        if payload_len < self.messages[mi].size {
+            return Err(Undecoded::TooShort);
+        }
+        Ok(mi)
+    }
+
+    /// The signals a frame of the multiplexed message `mi` carries, each to
+    /// `emit(signal, value, raw)` in signal order; `data` holds at least
+    /// [`PADDED_LEN`](crate::dbc::PADDED_LEN) bytes from the payload's start, and the payload
+    /// is as long as the message.
+    pub fn decode_multiplexed(
+        &self,
+        mi: usize,
+        data: &[u8],
+        emit: impl FnMut(usize, f64, Option<i64>),
+    ) -> Result<(), Undecoded> {
         // Work space for the selectors' presence and raw values, on the stack: small for the
         // usual message, 256 (the most a multiplexed message may have) otherwise.
+        let msg = &self.messages[mi];
         if msg.signals.len() <= 32 {
-            decode_multiplexed::<32>(mi, msg, &data, out)
+            decode_multiplexed::<32>(msg, data, emit)
         } else {
-            decode_multiplexed::<256>(mi, msg, &data, out)
+            decode_multiplexed::<256>(msg, data, emit)
         }
     }
 }
 
 /// The signals of a multiplexed message the frame carries.
 fn decode_multiplexed<const N: usize>(
-    mi: usize,
     msg: &MessageLayout,
-    data: &Padded,
-    out: &mut Vec<SignalValue>,
+    data: &[u8],
+    mut emit: impl FnMut(usize, f64, Option<i64>),
 ) -> Result<(), Undecoded> {
     // Which signals the frame carries: a selector's pages open once it is itself present.
     // A present multiplexor whose value opens none of its pages makes the frame
@@ -122,7 +150,7 @@ fn decode_multiplexed<const N: usize>(
     let mut raw = [0u64; N];
     let (present, raw) = (&mut present[..n], &mut raw[..n]);
     for &sel in &msg.selectors {
-        raw[sel] = msg.signals[sel].raw_bits_padded(data);
+        raw[sel] = msg.signals[sel].raw_bits_from(data);
     }
     // Selectors are ordered parent first, so one pass settles their presence.
     for &sel in &msg.selectors {
@@ -153,13 +181,8 @@ fn decode_multiplexed<const N: usize>(
         if !present[si] {
             continue;
         }
-        let (value, raw) = s.value_of(s.raw_bits_padded(data));
-        out.push(SignalValue {
-            message: mi as u16,
-            signal: si as u16,
-            value,
-            raw,
-        });
+        let (value, raw) = s.value_of(s.raw_bits_from(data));
+        emit(si, value, raw);
     }
     Ok(())
 }

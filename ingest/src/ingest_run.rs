@@ -10,7 +10,7 @@ use crate::format::{detect, detect_compression, LogFormat};
 use crate::frame::BusNames;
 use crate::measured_run::{IngestSummary, LogFacts, MeasuredRun};
 use crate::record::{Record, Reject, RejectKind};
-use crate::source::Input;
+use crate::source::{FrameSource, Input, Sink, SourceEnd};
 use crate::unit_map::UnitMap;
 use guidance_run::{HashingReader, InputFile, InputRole, RunDirError, RunDirWriter};
 use std::io::Read;
@@ -114,9 +114,13 @@ fn read_log(
             other => other.name(),
         };
         let (buf, entry) = whole_log(job.log, compression, name)?;
-        let end = source.for_each_record(Input::Whole(&buf), &|| {}, &mut sink)?;
+        let (end, entry) = read_whole(job.log, &buf, entry, &mut *source, &|_| {}, &mut sink)?;
         progress(entry.bytes);
         (end, entry)
+    } else if let Some(map) = mapped(job.log, compression, &*source)? {
+        let out = read_whole(job.log, &map, None, &mut *source, progress, &mut sink)?;
+        progress(out.1.bytes);
+        out
     } else {
         let file = std::fs::File::open(job.log).map_err(io)?;
         let read = std::cell::Cell::new(0u64);
@@ -132,7 +136,7 @@ fn read_log(
         .map_err(io)?;
         let end = source.for_each_record(
             Input::Stream(&mut stream),
-            &|| progress(read.get()),
+            &|_| progress(read.get()),
             &mut sink,
         )?;
         if let Some(why) = stream.damage() {
@@ -160,17 +164,74 @@ fn read_log(
     Ok(c.finish(dir, facts)?)
 }
 
+/// The log's records from `bytes` held whole, hashed meanwhile on a thread of its own
+/// unless `entry` is already known (a decompressed log, hashed as it was read).
+fn read_whole(
+    log: &Path,
+    bytes: &[u8],
+    entry: Option<InputFile>,
+    source: &mut dyn FrameSource,
+    progress: &dyn Fn(u64),
+    sink: &mut Sink,
+) -> Result<(SourceEnd, InputFile), IngestError> {
+    std::thread::scope(|scope| {
+        let worker = if entry.is_none() {
+            std::thread::Builder::new()
+                .name("sha256".into())
+                .spawn_scoped(scope, || InputFile::of_file_bytes(log, bytes))
+                .ok()
+        } else {
+            None
+        };
+        let end = source.for_each_record(Input::Whole(bytes), progress, sink);
+        let entry = match (entry, worker) {
+            (Some(e), _) => e,
+            (None, Some(w)) => w.join().expect("the sha256 thread only hashes"),
+            // no thread to spare: hashed here
+            (None, None) => InputFile::of_file_bytes(log, bytes),
+        };
+        Ok((end?, entry))
+    })
+}
+
+/// A plain log file mapped, for a source that reads a log whole as well as a stream; `None`
+/// where it is to be streamed: compressed, not a regular file (a pipe, a device), empty, or
+/// not mappable.
+fn mapped(
+    path: &Path,
+    compression: Option<Compression>,
+    source: &dyn FrameSource,
+) -> Result<Option<memmap2::Mmap>, IngestError> {
+    if compression.is_some() || !source.reads_whole_log() {
+        return Ok(None);
+    }
+    let file = std::fs::File::open(path).map_err(|source| IngestError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
+    match file.metadata() {
+        Ok(m) if m.is_file() && m.len() > 0 => {}
+        _ => return Ok(None),
+    }
+    // SAFETY: the map is read-only and dropped before ingest returns. A log changed underneath
+    // us while it is read is not one ingest promises to read right; truncated, it may end the
+    // process (SIGBUS), as it would any program reading a mapped file.
+    let map = unsafe { memmap2::Mmap::map(&file) }.ok();
+    Ok(map)
+}
+
 /// Largest decompressed MCAP or MF4 log held in memory.
 const MAX_IN_MEMORY: u64 = 4 << 30;
 
-/// The bytes of a log read with random access (MCAP, MF4) and its manifest entry. A plain
-/// file is mapped; a compressed one cannot be mapped nor read backwards as a stream, so it is
+/// The bytes of a log read with random access (MCAP, MF4) and, where it is compressed, its
+/// manifest entry (a plain file's is hashed as it is read). A plain file is mapped; a
+/// compressed one cannot be mapped nor read backwards as a stream, so it is
 /// decompressed into memory (at most [`MAX_IN_MEMORY`]), never to disk.
 fn whole_log(
     path: &Path,
     compression: Option<Compression>,
     format: &'static str,
-) -> Result<(LogBytes, InputFile), IngestError> {
+) -> Result<(LogBytes, Option<InputFile>), IngestError> {
     let p = path.display().to_string();
     let io = |source| IngestError::Io {
         path: p.clone(),
@@ -178,13 +239,10 @@ fn whole_log(
     };
     let file = std::fs::File::open(path).map_err(io)?;
     let Some(c) = compression else {
-        // SAFETY: the map is read-only and dropped before ingest returns; a log truncated
-        // underneath us shows up as a reader error, not undefined data we keep.
+        // SAFETY: as in `mapped`: read-only, dropped before ingest returns; a log truncated
+        // underneath us while it is read may end the process (SIGBUS).
         let buf = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
-        let mut hashed = HashingReader::new(&buf[..]);
-        std::io::copy(&mut hashed, &mut std::io::sink()).map_err(io)?;
-        let entry = hashed.finish(path);
-        return Ok((LogBytes::Mapped(buf), entry));
+        return Ok((LogBytes::Mapped(buf), None));
     };
     let mut hashed = HashingReader::on_thread(file);
     let mut stream = LogStream::new(&mut hashed, Some(c)).map_err(io)?;
@@ -209,7 +267,7 @@ fn whole_log(
     }
     drop(stream);
     std::io::copy(&mut hashed, &mut std::io::sink()).map_err(io)?;
-    Ok((LogBytes::Owned(buf), hashed.finish(path)))
+    Ok((LogBytes::Owned(buf), Some(hashed.finish(path))))
 }
 
 enum LogBytes {

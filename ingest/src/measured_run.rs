@@ -3,6 +3,7 @@
 //! the counts that `manifest.json` reports add up by construction.
 
 use crate::dbc::Database;
+use crate::dbc::PADDED_LEN;
 use crate::decode::{SignalValue, Undecoded};
 use crate::format::LogFormat;
 use crate::frame::{BusNames, CanFrame};
@@ -10,8 +11,9 @@ use crate::record::{Record, Reject};
 use crate::unit_channels::UnitChannels;
 use crate::unit_map::UnitMap;
 use guidance_run::{
-    files, FrameColumns, FrameRow, InputFile, Manifest, MeasuredDetails, MessageColumns,
-    MessageTables, RejectColumns, RowGroup, RunDirError, RunDirWriter, RunKind, SignalCell, Table,
+    files, FrameColumns, FrameRow, FrameSlices, InputFile, Manifest, MeasuredDetails,
+    MessageColumns, MessageTables, RejectColumns, RowGroup, RunDirError, RunDirWriter, RunKind,
+    Table,
 };
 use std::collections::BTreeMap;
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
@@ -160,6 +162,73 @@ impl Drop for DecodingThread<'_> {
     }
 }
 
+/// No message: a row that does not decode ([`Grouping::message_of`]).
+const NO_MESSAGE: u32 = u32::MAX;
+
+/// A batch's rows grouped by the message they decode as, with the work space of decoding
+/// them; kept from batch to batch.
+#[derive(Default)]
+struct Grouping {
+    /// Each row's message index, or [`NO_MESSAGE`].
+    message_of: Vec<u32>,
+    /// The rows of message `m`, in log order: `order[starts[m]..starts[m + 1]]`.
+    starts: Vec<u32>,
+    order: Vec<u32>,
+    padded: Vec<u8>,
+    cells: Vec<Option<(f64, Option<i64>)>>,
+}
+
+impl Grouping {
+    /// Each row of `f` to its message (a counting sort, so each message's rows stay in log
+    /// order), those that decode as none counted in `undecoded` by why.
+    fn group(&mut self, db: &Database, f: &FrameSlices, undecoded: &mut [u64; 5]) {
+        let n = f.t_s.len();
+        self.message_of.clear();
+        self.starts.clear();
+        self.starts.resize(db.messages.len() + 1, 0);
+        for i in 0..n {
+            let flags = f.flags[i];
+            let m = if flags & FrameColumns::ERROR != 0 {
+                Err(Undecoded::ErrorFrame)
+            } else if flags & FrameColumns::REMOTE != 0 {
+                Err(Undecoded::Remote)
+            } else {
+                let len = f.offsets[i + 1] - f.offsets[i];
+                db.message_for(f.id[i], flags & FrameColumns::EXTENDED != 0, len)
+            };
+            let m = match m {
+                Ok(m) => {
+                    self.starts[m + 1] += 1;
+                    m as u32
+                }
+                Err(why) => {
+                    undecoded[why as usize] += 1;
+                    NO_MESSAGE
+                }
+            };
+            self.message_of.push(m);
+        }
+        for m in 0..db.messages.len() {
+            self.starts[m + 1] += self.starts[m];
+        }
+        let decodable = self.starts[db.messages.len()] as usize;
+        self.order.clear();
+        self.order.resize(decodable, 0);
+        // `starts[m]` runs through message m's slots, then is set back.
+        for (i, &m) in self.message_of.iter().enumerate() {
+            if m != NO_MESSAGE {
+                let slot = &mut self.starts[m as usize];
+                self.order[*slot as usize] = i as u32;
+                *slot += 1;
+            }
+        }
+        for m in (0..db.messages.len()).rev() {
+            self.starts[m + 1] = self.starts[m];
+        }
+        self.starts[0] = 0;
+    }
+}
+
 /// Frames to signals: each batch's frames decoded into the signal tables and the unit view,
 /// then written as one row group of `frames.parquet` with the unit rows of the same stretch.
 struct Decoder<'a> {
@@ -168,6 +237,7 @@ struct Decoder<'a> {
     signals: MessageTables,
     unit_view: Option<UnitChannels<'a>>,
     decoded: Vec<SignalValue>,
+    grouping: Grouping,
     decoded_frames: u64,
     signal_values: u64,
     undecoded: [u64; 5],
@@ -199,6 +269,7 @@ impl<'a> Decoder<'a> {
                 None => None,
             },
             decoded: Vec::with_capacity(64),
+            grouping: Grouping::default(),
             decoded_frames: 0,
             signal_values: 0,
             undecoded: [0; 5],
@@ -211,9 +282,7 @@ impl<'a> Decoder<'a> {
         mut rows: FrameColumns,
         buses: &[String],
     ) -> Result<FrameColumns, RunDirError> {
-        for i in 0..rows.rows() {
-            self.decode(&rows.row(i), buses)?;
-        }
+        self.decode_batch(&rows, buses)?;
         rows.set_bus_names(buses);
         std::mem::swap(self.frames.columns(), &mut rows);
         self.frames.flush()?;
@@ -223,40 +292,102 @@ impl<'a> Decoder<'a> {
         Ok(rows)
     }
 
-    fn decode(&mut self, row: &FrameRow, buses: &[String]) -> Result<(), RunDirError> {
-        self.decoded.clear();
-        let decoded = if row.error {
-            Err(Undecoded::ErrorFrame)
-        } else if row.remote {
-            Err(Undecoded::Remote)
-        } else {
-            self.db
-                .decode_data(row.id, row.extended, row.data, &mut self.decoded)
-        };
-        match decoded {
-            Ok(()) => {
-                self.decoded_frames += 1;
-                if let Some(first) = self.decoded.first() {
-                    let cells = self.decoded.iter().map(|s| SignalCell {
-                        signal: s.signal as usize,
-                        value: s.value,
-                        raw: s.raw,
+    /// A batch's frames into the signal tables a message at a time (each message's rows in
+    /// log order), a signal's column at a time where the message has no multiplexing; then,
+    /// in log order, the frames the unit view reads into it.
+    fn decode_batch(&mut self, rows: &FrameColumns, buses: &[String]) -> Result<(), RunDirError> {
+        let f = rows.slices();
+        let db = self.db;
+        let g = &mut self.grouping;
+        g.group(db, &f, &mut self.undecoded);
+        // Each payload followed by room for a field's window load (`raw_bits_from`).
+        g.padded.clear();
+        g.padded.extend_from_slice(f.data);
+        g.padded.resize(f.data.len() + PADDED_LEN, 0);
+        let Grouping {
+            message_of,
+            starts,
+            order,
+            padded,
+            cells,
+        } = g;
+        for (mi, msg) in db.messages.iter().enumerate() {
+            let group = &order[starts[mi] as usize..starts[mi + 1] as usize];
+            if group.is_empty() {
+                continue;
+            }
+            if msg.selectors.is_empty() {
+                self.decoded_frames += group.len() as u64;
+                if msg.signals.is_empty() {
+                    continue;
+                }
+                self.signal_values += (group.len() * msg.signals.len()) as u64;
+                self.signals.append(mi, buses, |t| {
+                    for &i in group {
+                        let i = i as usize;
+                        t.key(f.t_s[i], f.bus[i], f.line[i]);
+                    }
+                    for (si, s) in msg.signals.iter().enumerate() {
+                        t.cells(
+                            si,
+                            group.iter().map(|&i| {
+                                s.value_of(s.raw_bits_from(&padded[f.offsets[i as usize]..]))
+                            }),
+                        );
+                    }
+                })?;
+                continue;
+            }
+            // Multiplexed: a frame at a time, its cells settled before its row is kept (a
+            // multiplexor that opens no page leaves the frame undecoded and out of the table).
+            let (mut decoded, mut values, mut bad) = (0u64, 0u64, 0u64);
+            self.signals.append(mi, buses, |t| {
+                for &i in group {
+                    let i = i as usize;
+                    cells.clear();
+                    cells.resize(msg.signals.len(), None);
+                    let mut carried = 0u64;
+                    let data = &padded[f.offsets[i]..];
+                    let r = db.decode_multiplexed(mi, data, |si, value, raw| {
+                        cells[si] = Some((value, raw));
+                        carried += 1;
                     });
-                    self.signals.push(
-                        first.message as usize,
-                        row.t_s,
-                        row.bus,
-                        row.line,
-                        cells,
-                        buses,
-                    )?;
-                    if let Some(view) = self.unit_view.as_mut() {
-                        view.push(first.message, row.t_s, &self.decoded);
+                    if r.is_err() {
+                        bad += 1;
+                        continue;
+                    }
+                    decoded += 1;
+                    values += carried;
+                    if carried == 0 {
+                        continue;
+                    }
+                    t.key(f.t_s[i], f.bus[i], f.line[i]);
+                    for (si, c) in cells.iter().enumerate() {
+                        t.cell(si, *c);
                     }
                 }
-                self.signal_values += self.decoded.len() as u64;
+            })?;
+            self.decoded_frames += decoded;
+            self.signal_values += values;
+            self.undecoded[Undecoded::BadMuxPage as usize] += bad;
+        }
+        if let Some(view) = self.unit_view.as_mut() {
+            for (i, &m) in message_of.iter().enumerate() {
+                if m == NO_MESSAGE || !view.reads(m as u16) {
+                    continue;
+                }
+                self.decoded.clear();
+                let payload = &f.data[f.offsets[i]..f.offsets[i + 1]];
+                let id = f.id[i];
+                let extended = f.flags[i] & FrameColumns::EXTENDED != 0;
+                if db
+                    .decode_data(id, extended, payload, &mut self.decoded)
+                    .is_ok()
+                    && !self.decoded.is_empty()
+                {
+                    view.push(m as u16, f.t_s[i], &self.decoded);
+                }
             }
-            Err(why) => self.undecoded[why as usize] += 1,
         }
         Ok(())
     }
@@ -601,6 +732,149 @@ mod tests {
         });
         drop(dir);
         assert!(!partial.exists() && !out.exists());
+    }
+
+    /// Random frames (seeded): every message's id and a few unknown ones, every CAN FD
+    /// length, some remote and error frames, payloads short of their message.
+    fn random_frames(db: &Database, n: usize, seed: u64) -> Vec<CanFrame> {
+        let mut x = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
+        let mut next = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        let lens = [0usize, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64];
+        (0..n)
+            .map(|k| {
+                let mut f = CanFrame::new(1_000_000_000 + k as i64 * 1_000, k as u64 + 1);
+                let r = next();
+                match r % 10 {
+                    0 => (f.id, f.extended) = ((r >> 8) as u32 & 0x7ff, false),
+                    _ => {
+                        let m = &db.messages[(r >> 8) as usize % db.messages.len()];
+                        (f.id, f.extended) = (m.id, m.extended);
+                    }
+                }
+                // mostly the message's own length, now and then any length
+                let own = db
+                    .lookup(f.id, f.extended)
+                    .map_or(8, |m| db.messages[m].size);
+                let len = if r % 7 == 0 {
+                    lens[(r >> 20) as usize % 16]
+                } else {
+                    own
+                };
+                f.len = len as u8;
+                f.fd = len > 8;
+                f.dlc = crate::frame::dlc_for_len(len).unwrap();
+                // small bytes make multiplexors select the pages DBCs define (0, 1, 2, ...)
+                let mask = [0x01u8, 0x03, 0xff][(r >> 28) as usize % 3];
+                for b in f.data[..len].iter_mut() {
+                    *b = next() as u8 & mask;
+                }
+                f.remote = r % 31 == 1;
+                f.error = r % 37 == 2;
+                f.bus = (r >> 40) as u16 % 2;
+                f
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_batch_decodes_as_its_frames_one_by_one() {
+        // The batch decoder (a message at a time, a signal's column at a time) against
+        // `decode_data` frame by frame (checked against cantools in tests/peers.rs): the
+        // same rows in every signal table, the same counts, over DBCs with plain,
+        // multiplexed, cascaded and value-table signals, at sizes across the batch.
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data");
+        for (dbc, seed) in [
+            ("peers/peer.dbc", 1u64),
+            ("cantools_corpus/issue_184_extended_mux_cascaded.dbc", 2),
+            (
+                "cantools_corpus/issue_184_extended_mux_multiple_values.dbc",
+                3,
+            ),
+            ("cantools_corpus/multiplex_2.dbc", 4),
+            ("cantools_corpus/multiplex_choices_dumped.dbc", 5),
+        ] {
+            let db = Database::load(&root.join(dbc)).unwrap();
+            let frames = random_frames(&db, BATCH + 5_000, seed);
+            let tmp = tempfile::tempdir().unwrap();
+            let out = tmp.path().join("run");
+            let dir = RunDirWriter::create(&out).unwrap();
+            let mut run = MeasuredRun::create(&db, None, &dir).unwrap();
+            let mut buses = BusNames::default();
+            buses.intern(b"can0");
+            buses.intern(b"can1");
+            run.sync_buses(&buses);
+            for f in &frames {
+                run.record(Record::Frame(*f)).unwrap();
+            }
+            let facts = LogFacts {
+                log: std::path::Path::new("x.log"),
+                format: LogFormat::Candump,
+                compression: None,
+                inputs: vec![],
+                header_start_ns: None,
+                unit_view_note: None,
+                live: None,
+            };
+            let summary = run.finish(dir, facts).unwrap();
+
+            // Frame by frame: each message's rows, and the counts.
+            let mut want: Vec<Vec<(u64, Vec<Option<f64>>)>> = vec![vec![]; db.messages.len()];
+            let (mut decoded, mut signals) = (0u64, 0u64);
+            let mut undecoded: BTreeMap<&str, u64> = BTreeMap::new();
+            for f in &frames {
+                let mut out = Vec::new();
+                match db.decode(f, &mut out) {
+                    Ok(()) => {
+                        decoded += 1;
+                        signals += out.len() as u64;
+                        if let Some(first) = out.first() {
+                            let m = first.message as usize;
+                            let mut row = vec![None; db.messages[m].signals.len()];
+                            for s in &out {
+                                row[s.signal as usize] = Some(s.value);
+                            }
+                            want[m].push((f.line, row));
+                        }
+                    }
+                    Err(why) => *undecoded.entry(why.code()).or_default() += 1,
+                }
+            }
+            let c = &summary.counts;
+            assert_eq!((c.decoded, c.signals), (decoded, signals), "{dbc}");
+            for (why, n) in &c.undecoded {
+                assert_eq!(*n, undecoded.get(why).copied().unwrap_or(0), "{dbc} {why}");
+            }
+            assert!(
+                undecoded.values().sum::<u64>() > 0 && decoded > 500,
+                "{dbc}: {decoded} decoded, {undecoded:?}"
+            );
+            for (m, msg) in db.messages.iter().enumerate() {
+                let path = guidance_run::message_tables::table_path(&out, &msg.name);
+                if want[m].is_empty() {
+                    assert!(!path.exists(), "{dbc} {}", msg.name);
+                    continue;
+                }
+                let df = guidance_run::read_table(&path).unwrap();
+                let lines = df.column("line").unwrap().u64().unwrap().clone();
+                let line: Vec<u64> = (0..lines.len()).map(|i| lines.get(i).unwrap()).collect();
+                assert_eq!(line, want[m].iter().map(|r| r.0).collect::<Vec<_>>());
+                for (si, s) in msg.signals.iter().enumerate() {
+                    let col = df.column(&s.name).unwrap().f64().unwrap().clone();
+                    let got: Vec<Option<f64>> = (0..col.len()).map(|i| col.get(i)).collect();
+                    let w: Vec<Option<f64>> = want[m].iter().map(|r| r.1[si]).collect();
+                    // NaN payloads of float signals compare by their bits
+                    let bits = |v: &[Option<f64>]| -> Vec<Option<u64>> {
+                        v.iter().map(|x| x.map(f64::to_bits)).collect()
+                    };
+                    assert_eq!(bits(&got), bits(&w), "{dbc} {}.{}", msg.name, s.name);
+                }
+            }
+        }
     }
 
     #[test]

@@ -3,21 +3,20 @@
 //! hashed and counted beneath it alike for every format and decompressed when compressed: a
 //! stream for the text logs and BLF, the whole log for MCAP and MF4 (read with random access).
 
-use crate::asc::AscParser;
 use crate::candump;
 use crate::format::LogFormat;
-use crate::frame::BusNames;
+use crate::frame::{BusNames, CanFrame};
 use crate::ingest_run::IngestError;
+use crate::lines::LineReader;
 use crate::mcap_ros2::McapItem;
 use crate::record::{Record, Reject, RejectKind};
-use crate::trc::TrcParser;
 use std::io::Read;
 
 /// The log's bytes as a source reads them.
 pub enum Input<'a> {
-    /// A stream (text logs, BLF).
+    /// A stream (BLF; text logs compressed or not a plain file).
     Stream(&'a mut dyn Read),
-    /// The whole log at once (MCAP, MF4).
+    /// The whole log at once (MCAP, MF4; a plain text log, mapped).
     Whole(&'a [u8]),
 }
 
@@ -39,11 +38,18 @@ pub trait FrameSource {
         false
     }
 
-    /// Every record of `input` to `sink`, in order; `tick` is called now and then, for progress.
+    /// Whether the source reads a whole log as well as a stream: a plain file is then mapped
+    /// and read in place, not copied through read calls.
+    fn reads_whole_log(&self) -> bool {
+        self.needs_whole_log()
+    }
+
+    /// Every record of `input` to `sink`, in order; `tick(at)` is called now and then, for
+    /// progress, with the bytes of `input` read so far where the source knows them (else 0).
     fn for_each_record(
         &mut self,
         input: Input,
-        tick: &dyn Fn(),
+        tick: &dyn Fn(u64),
         sink: &mut Sink,
     ) -> Result<SourceEnd, IngestError>;
 }
@@ -52,17 +58,9 @@ pub trait FrameSource {
 pub fn for_format(format: LogFormat, path: &str) -> Box<dyn FrameSource> {
     let path = path.to_string();
     match format {
-        LogFormat::Candump => Box::new(TextLines {
+        LogFormat::Candump | LogFormat::Asc | LogFormat::Trc => Box::new(TextLines {
             path,
-            kind: TextKind::Candump,
-        }),
-        LogFormat::Asc => Box::new(TextLines {
-            path,
-            kind: TextKind::Asc(AscParser::default()),
-        }),
-        LogFormat::Trc => Box::new(TextLines {
-            path,
-            kind: TextKind::Trc(TrcParser::default()),
+            lines: LineReader::new(format).expect("a text format"),
         }),
         LogFormat::Blf => Box::new(Blf { path }),
         LogFormat::Mcap => Box::new(Mcap { path }),
@@ -90,69 +88,75 @@ fn whole<'i>(input: Input<'i>, path: &str) -> Result<&'i [u8], IngestError> {
     }
 }
 
-/// Line-based logs: every non-blank line a record.
+/// Line-based logs: every non-blank line a record, read as [`LineReader`] reads a line.
 struct TextLines {
     path: String,
-    kind: TextKind,
-}
-
-enum TextKind {
-    Candump,
-    Asc(AscParser),
-    Trc(TrcParser),
+    lines: LineReader,
 }
 
 impl FrameSource for TextLines {
+    fn reads_whole_log(&self) -> bool {
+        true
+    }
+
     fn for_each_record(
         &mut self,
         input: Input,
-        tick: &dyn Fn(),
+        tick: &dyn Fn(u64),
         sink: &mut Sink,
     ) -> Result<SourceEnd, IngestError> {
-        let r = stream(input, &self.path)?;
         let path = &self.path;
         let io = |source| IngestError::Io {
             path: path.clone(),
             source,
         };
         let mut buses = BusNames::default();
-        let mut lineno = 0u64;
-        let kind = &mut self.kind;
-        crate::text::for_each_line(
-            r,
-            |line, _| {
-                lineno += 1;
-                if lineno % 65536 == 0 {
-                    tick();
+        let lineno = std::cell::Cell::new(0u64);
+        let lines = &mut self.lines;
+        let candump = lines.format() == LogFormat::Candump;
+        // A line's text, or a candump line already read as a frame by the one-pass reader.
+        let mut each = |line: Result<CanFrame, &[u8]>, at: u64, buses: &mut BusNames| {
+            let n = lineno.get() + 1;
+            lineno.set(n);
+            if n % 65536 == 0 {
+                tick(at);
+            }
+            let rec = match line {
+                Ok(frame) => Some(Record::Frame(frame)),
+                Err(text) => lines.record(text, n, buses),
+            };
+            match rec {
+                Some(rec) => sink(rec, buses),
+                None => Ok(()),
+            }
+        };
+        match input {
+            Input::Stream(r) => {
+                crate::text::for_each_line(r, |l, at| each(Err(l), at, &mut buses), io)?;
+            }
+            Input::Whole(bytes) if candump => {
+                let mut at = 0;
+                while at < bytes.len() {
+                    if let Some((f, next)) =
+                        candump::parse_common_at(bytes, at, lineno.get() + 1, &mut buses)
+                    {
+                        each(Ok(f), next as u64, &mut buses)?;
+                        at = next;
+                        continue;
+                    }
+                    let end =
+                        memchr::memchr(b'\n', &bytes[at..]).map_or(bytes.len(), |p| at + p + 1);
+                    each(Err(&bytes[at..end]), end as u64, &mut buses)?;
+                    at = end;
                 }
-                let text = crate::text::trim_end(line);
-                if text.iter().all(|b| b.is_ascii_whitespace()) {
-                    return Ok(());
-                }
-                let rec = match kind {
-                    TextKind::Candump => match candump::parse_line(text, lineno, &mut buses) {
-                        Ok(f) => Record::Frame(f),
-                        Err(r) => Record::Reject(r),
-                    },
-                    TextKind::Asc(asc) => asc.parse_line(text, lineno, &mut buses),
-                    TextKind::Trc(trc) => trc.parse_line(text, lineno, &mut buses),
-                };
-                let rec = match rec {
-                    Record::Reject(r) => Record::Reject(utf8_reason(r, text)),
-                    other => other,
-                };
-                sink(rec, &buses)
-            },
-            io,
-        )?;
-        let header_start_ns = match &self.kind {
-            TextKind::Candump => None,
-            TextKind::Asc(asc) => asc.start_ns(),
-            TextKind::Trc(trc) => trc.start_ns(),
+            }
+            Input::Whole(bytes) => {
+                crate::text::for_each_line_in(bytes, |l, at| each(Err(l), at, &mut buses))?;
+            }
         };
         Ok(SourceEnd {
-            header_start_ns,
-            last_ordinal: lineno,
+            header_start_ns: self.lines.header_start_ns(),
+            last_ordinal: lineno.get(),
         })
     }
 }
@@ -175,7 +179,7 @@ impl FrameSource for Blf {
     fn for_each_record(
         &mut self,
         input: Input,
-        tick: &dyn Fn(),
+        tick: &dyn Fn(u64),
         sink: &mut Sink,
     ) -> Result<SourceEnd, IngestError> {
         let r = stream(input, &self.path)?;
@@ -185,7 +189,7 @@ impl FrameSource for Blf {
         let header = crate::blf::for_each_record(reader, &mut buses, |rec, buses| {
             n += 1;
             if n % 65536 == 0 {
-                tick();
+                tick(0);
             }
             sink(rec, buses)
         });
@@ -226,7 +230,7 @@ impl FrameSource for Mcap {
     fn for_each_record(
         &mut self,
         input: Input,
-        _tick: &dyn Fn(),
+        _tick: &dyn Fn(u64),
         sink: &mut Sink,
     ) -> Result<SourceEnd, IngestError> {
         let buf = whole(input, &self.path)?;
@@ -279,7 +283,7 @@ impl FrameSource for Mf4 {
     fn for_each_record(
         &mut self,
         input: Input,
-        _tick: &dyn Fn(),
+        _tick: &dyn Fn(u64),
         sink: &mut Sink,
     ) -> Result<SourceEnd, IngestError> {
         let buf = whole(input, &self.path)?;
@@ -303,5 +307,85 @@ impl FrameSource for Mf4 {
             header_start_ns: header.start_unix_ns,
             last_ordinal: n,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every record of `log` with its bus names, read whole (mapped) or as a stream.
+    fn records(log: &[u8], whole: bool) -> (Vec<String>, Vec<String>, SourceEnd) {
+        let mut source = for_format(LogFormat::Candump, "x.log");
+        let mut got = Vec::new();
+        let mut names = Vec::new();
+        let mut sink = |r: Record, b: &BusNames| {
+            got.push(format!("{r:?}"));
+            names = b.names().to_vec();
+            Ok(())
+        };
+        let mut stream = log;
+        let input = if whole {
+            Input::Whole(log)
+        } else {
+            Input::Stream(&mut stream)
+        };
+        let end = source.for_each_record(input, &|_| {}, &mut sink).unwrap();
+        (got, names, end)
+    }
+
+    #[test]
+    fn a_candump_log_read_whole_gives_what_its_lines_give() {
+        // The one-pass reader of a mapped log against the stream's line at a time, on lines
+        // of every form it takes or leaves (CRLF, trailing blanks, markers, a tab, long
+        // timestamps, remote, error and FD frames, rejects, blank lines, no final newline),
+        // then on thousands of copies with bytes changed at random (seeded).
+        let lines: &[&[u8]] = &[
+            b"(1700000000.000866) can0 123#DEADBEEF\n",
+            b"(1700000000.000867) vcan12 0D000000#F0F8\r\n",
+            b"(1.5) can1 600##30102030405060708090A0B0C\n",
+            b"(1.5) can1 600##1\n",
+            b"(1.0) can0 281#R\n",
+            b"(1.0) can0 20000004#0004000000000000\n",
+            b"(1.0) can0 123#1122334455667788_C\n",
+            b"(1.0) can0 123#11 R\n",
+            b"(1.0) can0 123#11  \n",
+            b"(1.0)\tcan0 123#11\n",
+            b"(1.0) can0\t123#11\n",
+            b"(1.0)  can0 123#11\n",
+            b"(1.) can0 123#\n",
+            b"(12345678901.0) can0 123#11\n",
+            b"(9999999999.9999999999) can0 7FF#0011\n",
+            b"(1.0) can0 800#00\n",
+            b"(1.0) can0 123#0\r\r\n",
+            b"\n",
+            b"   \r\n",
+            b"garbage \xff\n",
+            b"(1.0) ca\rn0 1#11\n",
+            b"(1.0) can0 123#1122",
+        ];
+        let base: Vec<u8> = lines.concat();
+        let (stream, stream_buses, stream_end) = records(&base, false);
+        let (whole, whole_buses, whole_end) = records(&base, true);
+        assert_eq!(whole, stream);
+        assert_eq!((whole_buses, whole_end), (stream_buses, stream_end));
+        assert!(stream.iter().filter(|r| r.starts_with("Frame")).count() >= 10);
+        assert!(stream.iter().filter(|r| r.starts_with("Reject")).count() >= 5);
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        let alphabet = b"(). #\r\n\t0123456789aAfFgR_-";
+        for _ in 0..3000 {
+            let mut log = base.clone();
+            for _ in 0..4 {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                let at = (x >> 8) as usize % log.len();
+                log[at] = alphabet[(x >> 40) as usize % alphabet.len()];
+            }
+            let (s, sb, se) = records(&log, false);
+            let (w, wb, we) = records(&log, true);
+            assert_eq!(w, s, "{}", String::from_utf8_lossy(&log));
+            assert_eq!((wb, we), (sb, se));
+        }
     }
 }

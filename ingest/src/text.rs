@@ -181,6 +181,23 @@ pub fn trim_start(mut line: &[u8]) -> &[u8] {
     line
 }
 
+/// As [`for_each_line`], over a log held whole (a mapped file): the same lines with the same
+/// running byte counts, handed out of `bytes` itself.
+pub fn for_each_line_in<E>(
+    bytes: &[u8],
+    mut line: impl FnMut(&[u8], u64) -> Result<(), E>,
+) -> Result<u64, E> {
+    let mut start = 0;
+    for p in memchr::memchr_iter(b'\n', bytes) {
+        line(&bytes[start..=p], p as u64 + 1)?;
+        start = p + 1;
+    }
+    if start < bytes.len() {
+        line(&bytes[start..], bytes.len() as u64)?;
+    }
+    Ok(bytes.len() as u64)
+}
+
 /// Calls `line(text)` for every line of `reader` (terminator stripped by the caller), in order,
 /// with the running count of bytes read. Reads 4 MiB blocks and hands out slices of them: no
 /// per-line copy, and only a line split by a block boundary moves.
@@ -350,6 +367,45 @@ mod tests {
             );
             assert_eq!(got.last().unwrap().1, text.len() as u64);
         }
+    }
+
+    #[test]
+    fn a_log_held_whole_gives_the_lines_a_stream_gives() {
+        // The same lines and running counts as read a block at a time, at every cut of a
+        // text with blank, CRLF and unterminated lines; and nothing at all from no bytes.
+        let text = b"a 1\n\nbb 22\r\n\n\nlast without newline";
+        for end in 0..=text.len() {
+            let part = &text[..end];
+            let collect = |whole: bool| {
+                let mut got: Vec<(Vec<u8>, u64)> = Vec::new();
+                let mut each = |l: &[u8], b| {
+                    got.push((l.to_vec(), b));
+                    Ok::<(), std::io::Error>(())
+                };
+                let total = if whole {
+                    for_each_line_in(part, &mut each).unwrap()
+                } else {
+                    for_each_line(
+                        Trickle {
+                            data: part,
+                            chunk: 3,
+                        },
+                        &mut each,
+                        |e| e,
+                    )
+                    .unwrap()
+                };
+                (got, total)
+            };
+            assert_eq!(collect(true), collect(false), "cut at {end}");
+        }
+        let mut calls = 0;
+        for_each_line_in(b"", |_, _| {
+            calls += 1;
+            Ok::<(), ()>(())
+        })
+        .unwrap();
+        assert_eq!(calls, 0);
     }
 
     #[test]

@@ -77,7 +77,37 @@ impl Default for FrameColumns {
     }
 }
 
+/// The buffered rows' columns as slices, for a reader of a whole batch (the decoder).
+pub struct FrameSlices<'a> {
+    pub t_s: &'a [f64],
+    pub bus: &'a [u32],
+    pub id: &'a [u32],
+    /// Each row's flags, [`FrameColumns::EXTENDED`] and the rest.
+    pub flags: &'a [u8],
+    /// Every row's payload end to end; row `i`'s is `data[offsets[i]..offsets[i + 1]]`.
+    pub data: &'a [u8],
+    pub offsets: &'a [usize],
+    pub line: &'a [u64],
+}
+
 impl FrameColumns {
+    /// The bits of a row's flag byte.
+    pub const EXTENDED: u8 = 1 << 0;
+    pub const REMOTE: u8 = 1 << 4;
+    pub const ERROR: u8 = 1 << 5;
+
+    pub fn slices(&self) -> FrameSlices<'_> {
+        FrameSlices {
+            t_s: &self.t_s,
+            bus: &self.bus,
+            id: &self.id,
+            flags: &self.flags,
+            data: &self.data,
+            offsets: &self.offsets,
+            line: &self.line,
+        }
+    }
+
     /// The names the rows' bus codes index; a reader learns buses as it goes, so the names
     /// are given before each drain.
     pub fn set_bus_names(&mut self, names: &[String]) {

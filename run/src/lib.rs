@@ -28,12 +28,12 @@ pub use dir::{
     check_file_replaceable, check_holds_no_input, check_replaceable, is_guidance_json,
     is_guidance_output, write_file_atomically, RunDirError, RunDirWriter, MARKER,
 };
-pub use frames_table::{read_frames, FrameColumns, FrameRow, StoredFrame};
+pub use frames_table::{read_frames, FrameColumns, FrameRow, FrameSlices, StoredFrame};
 pub use manifest::{
     portable_path, HashingReader, InputFile, InputRole, LiveDetails, LiveState, Manifest,
     MeasuredDetails, RunKind, SegmentRecord, SimulatedDetails, SpeedSource,
 };
-pub use message_tables::{MessageColumns, MessageTables, SignalCell};
+pub use message_tables::{MessageColumns, MessageRows, MessageTables, SignalCell};
 pub use model_tables::{BodyColumns, BodyRow, EdgeColumns, EdgeRow, MagnetEnd};
 pub use polars;
 pub use polars_arrow;

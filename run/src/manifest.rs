@@ -51,11 +51,25 @@ impl InputFile {
 
     /// The entry of an input read as a whole, named `path` (a file, or an embedded default).
     pub fn of_bytes(path: &str, bytes: &[u8]) -> Self {
-        let mut r = HashingReader::new(bytes);
-        std::io::copy(&mut r, &mut std::io::sink()).expect("reading a slice");
-        let mut f = r.finish(Path::new(path));
-        f.path = path.to_string();
-        f
+        InputFile::hashed(path.to_string(), Sha256::digest(bytes), bytes.len() as u64)
+    }
+
+    /// The entry of the file at `path` whose bytes are `bytes` (mapped), hashed in place.
+    pub fn of_file_bytes(path: &Path, bytes: &[u8]) -> Self {
+        InputFile::hashed(
+            portable_path(path),
+            Sha256::digest(bytes),
+            bytes.len() as u64,
+        )
+    }
+
+    fn hashed(path: String, digest: impl AsRef<[u8]>, bytes: u64) -> Self {
+        InputFile {
+            path,
+            sha256: digest.as_ref().iter().map(|b| format!("{b:02x}")).collect(),
+            bytes,
+            role: None,
+        }
     }
 
     pub fn hash(path: &Path) -> std::io::Result<Self> {
@@ -172,12 +186,7 @@ impl<R: Read> HashingReader<R> {
                     .finalize()
             }
         };
-        InputFile {
-            path: portable_path(path),
-            sha256: digest.iter().map(|b| format!("{b:02x}")).collect(),
-            bytes: self.bytes,
-            role: None,
-        }
+        InputFile::hashed(portable_path(path), digest, self.bytes)
     }
 }
 

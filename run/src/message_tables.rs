@@ -185,6 +185,43 @@ fn label_dicts(c: &MessageColumns) -> Vec<(Vec<(i64, u32)>, Vec<String>)> {
         .collect()
 }
 
+/// Rows of one message's table being appended column by column ([`MessageTables::append`]).
+pub struct MessageRows<'t> {
+    t: &'t mut Table,
+}
+
+impl MessageRows<'_> {
+    /// A row's time, bus code and log line.
+    #[inline]
+    pub fn key(&mut self, t_s: f64, bus: u32, line: u64) {
+        self.t.t_s.push(t_s);
+        self.t.bus.push(bus);
+        self.t.line.push(line);
+    }
+
+    /// Signal `signal`'s cell of the next row: its value and raw integer, or null.
+    #[inline]
+    pub fn cell(&mut self, signal: usize, cell: Option<(f64, Option<i64>)>) {
+        self.t.push_cell(signal, cell);
+    }
+
+    /// Signal `signal`'s cells of the next rows, every one carried (a message without
+    /// multiplexing).
+    pub fn cells(
+        &mut self,
+        signal: usize,
+        cells: impl ExactSizeIterator<Item = (f64, Option<i64>)>,
+    ) {
+        if self.t.label_names[signal].is_none() {
+            self.t.values[signal].extend_valid(cells.map(|c| c.0));
+        } else {
+            for c in cells {
+                self.t.push_cell(signal, Some(c));
+            }
+        }
+    }
+}
+
 /// One decoded signal of a frame: its position in the message, scaled value and raw integer.
 #[derive(Clone, Copy, Debug)]
 pub struct SignalCell {
@@ -317,6 +354,46 @@ impl MessageTables {
         }
         self.buffered += 1;
         if t.t_s.len() >= TABLE_ROWS {
+            self.flush_one(message, bus_names)?;
+        } else if self.buffered >= ALL_ROWS {
+            self.flush_all(bus_names)?;
+        }
+        Ok(())
+    }
+
+    /// Rows of message `message` appended column by column (a decoder that takes a batch's
+    /// frames a message at a time): `fill` gives every row its key and every signal a cell
+    /// per row, in the same row order. A table left with columns of unequal length is an
+    /// error, not a file.
+    pub fn append(
+        &mut self,
+        message: usize,
+        bus_names: &[String],
+        fill: impl FnOnce(&mut MessageRows),
+    ) -> Result<(), RunDirError> {
+        let t = &mut self.tables[message];
+        let before = t.t_s.len();
+        fill(&mut MessageRows { t: &mut *t });
+        let rows = t.t_s.len();
+        let even = t.bus.len() == rows
+            && t.line.len() == rows
+            && t.values.iter().all(|v| v.len() == rows)
+            && t.label_names
+                .iter()
+                .zip(&t.label_codes)
+                .all(|(name, codes)| name.is_none() || codes.len() == rows);
+        if !even {
+            return Err(RunDirError::Parquet {
+                path: self
+                    .dir
+                    .join(table_file(&t.columns.name))
+                    .display()
+                    .to_string(),
+                message: "a decoder filled the columns of a row unevenly".into(),
+            });
+        }
+        self.buffered += rows - before;
+        if rows >= TABLE_ROWS {
             self.flush_one(message, bus_names)?;
         } else if self.buffered >= ALL_ROWS {
             self.flush_all(bus_names)?;

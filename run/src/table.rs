@@ -701,6 +701,14 @@ impl<T: Copy + Default> NullableColumn<T> {
         }
     }
 
+    /// Values, every one valid.
+    pub fn extend_valid(&mut self, values: impl ExactSizeIterator<Item = T>) {
+        if !self.valid.is_empty() {
+            self.valid.extend_constant(values.len(), true);
+        }
+        self.values.extend(values);
+    }
+
     pub fn len(&self) -> usize {
         self.values.len()
     }
