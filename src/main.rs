@@ -74,6 +74,26 @@ fn bound_malloc_arenas() {
     }
 }
 
+/// Ingest hands each batch's column buffers (a few hundred KiB to a few MiB) to the Parquet
+/// writers, which free them on their own threads. Past glibc's default mmap threshold each
+/// buffer is a fresh mapping whose pages fault in again, every batch: kept in the heap
+/// instead (below 32 MiB, and the heap's top not trimmed below 128 MiB), the pages are
+/// reused. Measured on the 1M-frame ingest bench: page faults 28k -> 23k, CPU -10 to -15 %
+/// (benches/README.md). Before any thread; not where the user tuned malloc itself.
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn keep_ingest_buffers_in_the_heap() {
+    if std::env::var_os("GLIBC_TUNABLES").is_some()
+        || std::env::var_os("MALLOC_MMAP_THRESHOLD_").is_some()
+    {
+        return;
+    }
+    // SAFETY: mallopt only sets allocator parameters; no thread has started yet.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 128 << 20);
+    }
+}
+
 fn main() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     bound_malloc_arenas();
@@ -88,6 +108,10 @@ fn main() {
             std::process::exit(code);
         }
     };
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    if matches!(cli.command, Command::Ingest(_)) {
+        keep_ingest_buffers_in_the_heap();
+    }
     let progress = progress::Progress::new(cli.quiet);
     let result = match cli.command {
         Command::Ingest(a) => cmd::ingest::run(a, &progress),

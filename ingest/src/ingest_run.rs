@@ -117,10 +117,6 @@ fn read_log(
         let (end, entry) = read_whole(job.log, &buf, entry, &mut *source, &|_| {}, &mut sink)?;
         progress(entry.bytes);
         (end, entry)
-    } else if let Some(map) = mapped(job.log, compression, &*source)? {
-        let out = read_whole(job.log, &map, None, &mut *source, progress, &mut sink)?;
-        progress(out.1.bytes);
-        out
     } else {
         let file = std::fs::File::open(job.log).map_err(io)?;
         let read = std::cell::Cell::new(0u64);
@@ -194,32 +190,6 @@ fn read_whole(
     })
 }
 
-/// A plain log file mapped, for a source that reads a log whole as well as a stream; `None`
-/// where it is to be streamed: compressed, not a regular file (a pipe, a device), empty, or
-/// not mappable.
-fn mapped(
-    path: &Path,
-    compression: Option<Compression>,
-    source: &dyn FrameSource,
-) -> Result<Option<memmap2::Mmap>, IngestError> {
-    if compression.is_some() || !source.reads_whole_log() {
-        return Ok(None);
-    }
-    let file = std::fs::File::open(path).map_err(|source| IngestError::Io {
-        path: path.display().to_string(),
-        source,
-    })?;
-    match file.metadata() {
-        Ok(m) if m.is_file() && m.len() > 0 => {}
-        _ => return Ok(None),
-    }
-    // SAFETY: the map is read-only and dropped before ingest returns. A log changed underneath
-    // us while it is read is not one ingest promises to read right; truncated, it may end the
-    // process (SIGBUS), as it would any program reading a mapped file.
-    let map = unsafe { memmap2::Mmap::map(&file) }.ok();
-    Ok(map)
-}
-
 /// Largest decompressed MCAP or MF4 log held in memory.
 const MAX_IN_MEMORY: u64 = 4 << 30;
 
@@ -239,8 +209,9 @@ fn whole_log(
     };
     let file = std::fs::File::open(path).map_err(io)?;
     let Some(c) = compression else {
-        // SAFETY: as in `mapped`: read-only, dropped before ingest returns; a log truncated
-        // underneath us while it is read may end the process (SIGBUS).
+        // SAFETY: the map is read-only and dropped before ingest returns. A log changed
+        // underneath us while it is read is not one ingest promises to read right; truncated,
+        // it may end the process (SIGBUS), as it would any program reading a mapped file.
         let buf = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
         return Ok((LogBytes::Mapped(buf), None));
     };

@@ -14,9 +14,9 @@ use std::io::Read;
 
 /// The log's bytes as a source reads them.
 pub enum Input<'a> {
-    /// A stream (BLF; text logs compressed or not a plain file).
+    /// A stream (text logs, BLF).
     Stream(&'a mut dyn Read),
-    /// The whole log at once (MCAP, MF4; a plain text log, mapped).
+    /// The whole log at once (MCAP, MF4; a text log in tests and tools).
     Whole(&'a [u8]),
 }
 
@@ -36,12 +36,6 @@ pub trait FrameSource {
     /// Whether the source reads the whole log at once ([`Input::Whole`]) rather than a stream.
     fn needs_whole_log(&self) -> bool {
         false
-    }
-
-    /// Whether the source reads a whole log as well as a stream: a plain file is then mapped
-    /// and read in place, not copied through read calls.
-    fn reads_whole_log(&self) -> bool {
-        self.needs_whole_log()
     }
 
     /// Every record of `input` to `sink`, in order; `tick(at)` is called now and then, for
@@ -95,10 +89,6 @@ struct TextLines {
 }
 
 impl FrameSource for TextLines {
-    fn reads_whole_log(&self) -> bool {
-        true
-    }
-
     fn for_each_record(
         &mut self,
         input: Input,
@@ -130,29 +120,34 @@ impl FrameSource for TextLines {
                 None => Ok(()),
             }
         };
+        // A run of whole lines, `before` the bytes ahead of it.
+        let mut block = |bytes: &[u8], before: u64| -> Result<(), IngestError> {
+            if !candump {
+                crate::text::for_each_line_in(bytes, |l, at| {
+                    each(Err(l), before + at, &mut buses)
+                })?;
+                return Ok(());
+            }
+            let mut at = 0;
+            while at < bytes.len() {
+                if let Some((f, next)) =
+                    candump::parse_common_at(bytes, at, lineno.get() + 1, &mut buses)
+                {
+                    each(Ok(f), before + next as u64, &mut buses)?;
+                    at = next;
+                    continue;
+                }
+                let end = memchr::memchr(b'\n', &bytes[at..]).map_or(bytes.len(), |p| at + p + 1);
+                each(Err(&bytes[at..end]), before + end as u64, &mut buses)?;
+                at = end;
+            }
+            Ok(())
+        };
         match input {
             Input::Stream(r) => {
-                crate::text::for_each_line(r, |l, at| each(Err(l), at, &mut buses), io)?;
+                crate::text::for_each_block(r, &mut block, io)?;
             }
-            Input::Whole(bytes) if candump => {
-                let mut at = 0;
-                while at < bytes.len() {
-                    if let Some((f, next)) =
-                        candump::parse_common_at(bytes, at, lineno.get() + 1, &mut buses)
-                    {
-                        each(Ok(f), next as u64, &mut buses)?;
-                        at = next;
-                        continue;
-                    }
-                    let end =
-                        memchr::memchr(b'\n', &bytes[at..]).map_or(bytes.len(), |p| at + p + 1);
-                    each(Err(&bytes[at..end]), end as u64, &mut buses)?;
-                    at = end;
-                }
-            }
-            Input::Whole(bytes) => {
-                crate::text::for_each_line_in(bytes, |l, at| each(Err(l), at, &mut buses))?;
-            }
+            Input::Whole(bytes) => block(bytes, 0)?,
         };
         Ok(SourceEnd {
             header_start_ns: self.lines.header_start_ns(),
@@ -314,30 +309,64 @@ impl FrameSource for Mf4 {
 mod tests {
     use super::*;
 
-    /// Every record of `log` with its bus names, read whole (mapped) or as a stream.
-    fn records(log: &[u8], whole: bool) -> (Vec<String>, Vec<String>, SourceEnd) {
-        let mut source = for_format(LogFormat::Candump, "x.log");
+    /// Gives `chunk` bytes a read.
+    struct Trickle<'a> {
+        data: &'a [u8],
+        chunk: usize,
+    }
+
+    impl Read for Trickle<'_> {
+        fn read(&mut self, out: &mut [u8]) -> std::io::Result<usize> {
+            let n = self.chunk.min(out.len()).min(self.data.len());
+            out[..n].copy_from_slice(&self.data[..n]);
+            self.data = &self.data[n..];
+            Ok(n)
+        }
+    }
+
+    /// Every record of `log` with its bus names and the source's end: through the candump
+    /// source, read whole or as a stream of `chunk`-byte reads (`Some`), or (`None`) a line
+    /// at a time by [`LineReader`], the reference.
+    fn records(log: &[u8], chunk: Option<Option<usize>>) -> (Vec<String>, Vec<String>, u64) {
         let mut got = Vec::new();
         let mut names = Vec::new();
+        let Some(chunk) = chunk else {
+            let mut reader = LineReader::new(LogFormat::Candump).unwrap();
+            let mut buses = BusNames::default();
+            let mut n = 0;
+            crate::text::for_each_line_in(log, |l, _| {
+                n += 1;
+                if let Some(r) = reader.record(l, n, &mut buses) {
+                    got.push(format!("{r:?}"));
+                }
+                Ok::<(), ()>(())
+            })
+            .unwrap();
+            return (got, buses.names().to_vec(), n);
+        };
+        let mut source = for_format(LogFormat::Candump, "x.log");
         let mut sink = |r: Record, b: &BusNames| {
             got.push(format!("{r:?}"));
             names = b.names().to_vec();
             Ok(())
         };
-        let mut stream = log;
-        let input = if whole {
-            Input::Whole(log)
-        } else {
-            Input::Stream(&mut stream)
+        let mut stream = Trickle {
+            data: log,
+            chunk: chunk.unwrap_or(1),
+        };
+        let input = match chunk {
+            None => Input::Whole(log),
+            Some(_) => Input::Stream(&mut stream),
         };
         let end = source.for_each_record(input, &|_| {}, &mut sink).unwrap();
-        (got, names, end)
+        (got, names, end.last_ordinal)
     }
 
     #[test]
-    fn a_candump_log_read_whole_gives_what_its_lines_give() {
-        // The one-pass reader of a mapped log against the stream's line at a time, on lines
-        // of every form it takes or leaves (CRLF, trailing blanks, markers, a tab, long
+    fn a_candump_log_read_in_one_pass_gives_what_its_lines_give() {
+        // The candump source's one-pass reader (whole, and as a stream cut at every few
+        // bytes) against the log read a line at a time, on lines of every form it takes or
+        // leaves (CRLF, trailing blanks, markers, a tab, long
         // timestamps, remote, error and FD frames, rejects, blank lines, no final newline),
         // then on thousands of copies with bytes changed at random (seeded).
         let lines: &[&[u8]] = &[
@@ -365,10 +394,11 @@ mod tests {
             b"(1.0) can0 123#1122",
         ];
         let base: Vec<u8> = lines.concat();
-        let (stream, stream_buses, stream_end) = records(&base, false);
-        let (whole, whole_buses, whole_end) = records(&base, true);
-        assert_eq!(whole, stream);
-        assert_eq!((whole_buses, whole_end), (stream_buses, stream_end));
+        let lines = records(&base, None);
+        for chunk in [None, Some(1), Some(7), Some(64), Some(1 << 20)] {
+            assert_eq!(records(&base, Some(chunk)), lines, "{chunk:?}");
+        }
+        let stream = lines.0;
         assert!(stream.iter().filter(|r| r.starts_with("Frame")).count() >= 10);
         assert!(stream.iter().filter(|r| r.starts_with("Reject")).count() >= 5);
         let mut x = 0x2545_f491_4f6c_dd1du64;
@@ -382,10 +412,11 @@ mod tests {
                 let at = (x >> 8) as usize % log.len();
                 log[at] = alphabet[(x >> 40) as usize % alphabet.len()];
             }
-            let (s, sb, se) = records(&log, false);
-            let (w, wb, we) = records(&log, true);
-            assert_eq!(w, s, "{}", String::from_utf8_lossy(&log));
-            assert_eq!((wb, we), (sb, se));
+            let want = records(&log, None);
+            for chunk in [None, Some(13)] {
+                let got = records(&log, Some(chunk));
+                assert_eq!(got, want, "{chunk:?}: {}", String::from_utf8_lossy(&log));
+            }
         }
     }
 }

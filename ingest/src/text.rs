@@ -181,8 +181,8 @@ pub fn trim_start(mut line: &[u8]) -> &[u8] {
     line
 }
 
-/// As [`for_each_line`], over a log held whole (a mapped file): the same lines with the same
-/// running byte counts, handed out of `bytes` itself.
+/// As [`for_each_line`], over a log held whole (or a block of it): the same lines with the
+/// same running byte counts, handed out of `bytes` itself.
 pub fn for_each_line_in<E>(
     bytes: &[u8],
     mut line: impl FnMut(&[u8], u64) -> Result<(), E>,
@@ -199,11 +199,30 @@ pub fn for_each_line_in<E>(
 }
 
 /// Calls `line(text)` for every line of `reader` (terminator stripped by the caller), in order,
-/// with the running count of bytes read. Reads 4 MiB blocks and hands out slices of them: no
-/// per-line copy, and only a line split by a block boundary moves.
+/// with the running count of bytes read: [`for_each_line_in`] over each block of
+/// [`for_each_block`].
 pub fn for_each_line<E>(
-    mut reader: impl std::io::Read,
+    reader: impl std::io::Read,
     mut line: impl FnMut(&[u8], u64) -> Result<(), E>,
+    io_error: impl Fn(std::io::Error) -> E,
+) -> Result<u64, E> {
+    for_each_block(
+        reader,
+        |block, before| {
+            for_each_line_in(block, |l, at| line(l, before + at))?;
+            Ok(())
+        },
+        io_error,
+    )
+}
+
+/// Calls `block(lines, before)` for `reader`'s bytes in order, a run of whole lines at a time
+/// (each run ends with a `\n`, but the last, which ends with the reader), `before` the bytes
+/// ahead of the run; the count of bytes read. Reads 4 MiB blocks and hands out slices of
+/// them: no copy but of a line split by a block boundary.
+pub fn for_each_block<E>(
+    mut reader: impl std::io::Read,
+    mut block: impl FnMut(&[u8], u64) -> Result<(), E>,
     io_error: impl Fn(std::io::Error) -> E,
 ) -> Result<u64, E> {
     const BLOCK: usize = 4 << 20;
@@ -221,21 +240,21 @@ pub fn for_each_line<E>(
         };
         if n == 0 {
             if filled > 0 {
+                block(&buf[..filled], bytes)?;
                 bytes += filled as u64;
-                line(&buf[..filled], bytes)?;
             }
             return Ok(bytes);
         }
+        let seen = filled;
         filled += n;
-        let mut start = 0;
-        while let Some(p) = memchr::memchr(b'\n', &buf[start..filled]) {
-            let end = start + p + 1;
-            bytes += (end - start) as u64;
-            line(&buf[start..end], bytes)?;
-            start = end;
-        }
-        buf.copy_within(start..filled, 0);
-        filled -= start;
+        // only the bytes just read can hold the last line end
+        let Some(last) = memchr::memrchr(b'\n', &buf[seen..filled]).map(|p| seen + p) else {
+            continue;
+        };
+        block(&buf[..=last], bytes)?;
+        bytes += last as u64 + 1;
+        buf.copy_within(last + 1..filled, 0);
+        filled -= last + 1;
     }
 }
 
