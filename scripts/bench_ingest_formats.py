@@ -155,6 +155,12 @@ say(f"  MF4     {sizes['mf4'] / 1e6:.1f} MB, {mf4_objects} records {mf4_groups},
     f"{'MF4Writer per frame' if mf4_plain else 'MF4Writer, extend calls gathered'}")
 
 
+# The logs just written are still being written back to disk by the kernel: its writeback
+# threads would share the two cores with the first ingests (measured: candump 0.29 s timed
+# right after the logs were made, 0.24 s minutes later). Flushed and settled first.
+os.sync()
+time.sleep(2)
+
 # --- 2. guidance ingest on each format -------------------------------------------------------
 def guidance_ingest(fmt):
     out = os.path.join(tmp, f"run_{fmt}")

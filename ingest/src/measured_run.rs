@@ -312,64 +312,67 @@ impl<'a> Decoder<'a> {
             cells,
         } = g;
         for (mi, msg) in db.messages.iter().enumerate() {
-            let group = &order[starts[mi] as usize..starts[mi + 1] as usize];
-            if group.is_empty() {
-                continue;
-            }
-            if msg.selectors.is_empty() {
-                self.decoded_frames += group.len() as u64;
-                if msg.signals.is_empty() {
+            let mut rest = &order[starts[mi] as usize..starts[mi + 1] as usize];
+            while !rest.is_empty() {
+                // At most the rows the message's table has room for: a row group is never
+                // larger than the table's, nor its buffers.
+                let (group, later) = rest.split_at(rest.len().min(self.signals.room(mi)));
+                rest = later;
+                if msg.selectors.is_empty() {
+                    self.decoded_frames += group.len() as u64;
+                    if msg.signals.is_empty() {
+                        continue;
+                    }
+                    self.signal_values += (group.len() * msg.signals.len()) as u64;
+                    self.signals.append(mi, buses, |t| {
+                        for &i in group {
+                            let i = i as usize;
+                            t.key(f.t_s[i], f.bus[i], f.line[i]);
+                        }
+                        for (si, s) in msg.signals.iter().enumerate() {
+                            t.cells(
+                                si,
+                                group.iter().map(|&i| {
+                                    s.value_of(s.raw_bits_from(&padded[f.offsets[i as usize]..]))
+                                }),
+                            );
+                        }
+                    })?;
                     continue;
                 }
-                self.signal_values += (group.len() * msg.signals.len()) as u64;
+                // Multiplexed: a frame at a time, its cells settled before its row is kept (a
+                // multiplexor that opens no page leaves the frame undecoded and out of the table).
+                let (mut decoded, mut values, mut bad) = (0u64, 0u64, 0u64);
                 self.signals.append(mi, buses, |t| {
                     for &i in group {
                         let i = i as usize;
+                        cells.clear();
+                        cells.resize(msg.signals.len(), None);
+                        let mut carried = 0u64;
+                        let data = &padded[f.offsets[i]..];
+                        let r = db.decode_multiplexed(mi, data, |si, value, raw| {
+                            cells[si] = Some((value, raw));
+                            carried += 1;
+                        });
+                        if r.is_err() {
+                            bad += 1;
+                            continue;
+                        }
+                        decoded += 1;
+                        values += carried;
+                        if carried == 0 {
+                            continue;
+                        }
                         t.key(f.t_s[i], f.bus[i], f.line[i]);
-                    }
-                    for (si, s) in msg.signals.iter().enumerate() {
-                        t.cells(
-                            si,
-                            group.iter().map(|&i| {
-                                s.value_of(s.raw_bits_from(&padded[f.offsets[i as usize]..]))
-                            }),
-                        );
+                        for (si, c) in cells.iter().enumerate() {
+                            t.cell(si, *c);
+                        }
                     }
                 })?;
-                continue;
+                self.decoded_frames += decoded;
+                self.signal_values += values;
+                self.undecoded[Undecoded::BadMuxPage as usize] += bad;
             }
-            // Multiplexed: a frame at a time, its cells settled before its row is kept (a
-            // multiplexor that opens no page leaves the frame undecoded and out of the table).
-            let (mut decoded, mut values, mut bad) = (0u64, 0u64, 0u64);
-            self.signals.append(mi, buses, |t| {
-                for &i in group {
-                    let i = i as usize;
-                    cells.clear();
-                    cells.resize(msg.signals.len(), None);
-                    let mut carried = 0u64;
-                    let data = &padded[f.offsets[i]..];
-                    let r = db.decode_multiplexed(mi, data, |si, value, raw| {
-                        cells[si] = Some((value, raw));
-                        carried += 1;
-                    });
-                    if r.is_err() {
-                        bad += 1;
-                        continue;
-                    }
-                    decoded += 1;
-                    values += carried;
-                    if carried == 0 {
-                        continue;
-                    }
-                    t.key(f.t_s[i], f.bus[i], f.line[i]);
-                    for (si, c) in cells.iter().enumerate() {
-                        t.cell(si, *c);
-                    }
-                }
-            })?;
-            self.decoded_frames += decoded;
-            self.signal_values += values;
-            self.undecoded[Undecoded::BadMuxPage as usize] += bad;
         }
         if let Some(view) = self.unit_view.as_mut() {
             for (i, &m) in message_of.iter().enumerate() {
@@ -751,6 +754,8 @@ mod tests {
                 let r = next();
                 match r % 10 {
                     0 => (f.id, f.extended) = ((r >> 8) as u32 & 0x7ff, false),
+                    // the first message half the time: its table fills before the others
+                    1..=5 => (f.id, f.extended) = (db.messages[0].id, db.messages[0].extended),
                     _ => {
                         let m = &db.messages[(r >> 8) as usize % db.messages.len()];
                         (f.id, f.extended) = (m.id, m.extended);
@@ -788,18 +793,26 @@ mod tests {
         // same rows in every signal table, the same counts, over DBCs with plain,
         // multiplexed, cascaded and value-table signals, at sizes across the batch.
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data");
-        for (dbc, seed) in [
-            ("peers/peer.dbc", 1u64),
-            ("cantools_corpus/issue_184_extended_mux_cascaded.dbc", 2),
+        // peer.dbc's first message gets rows for a few of its table's row groups, so its
+        // batches are split where the table fills.
+        let mux = BATCH + 5_000;
+        for (dbc, seed, n) in [
+            ("peers/peer.dbc", 1u64, 6 * BATCH + 5_000),
+            (
+                "cantools_corpus/issue_184_extended_mux_cascaded.dbc",
+                2,
+                mux,
+            ),
             (
                 "cantools_corpus/issue_184_extended_mux_multiple_values.dbc",
                 3,
+                mux,
             ),
-            ("cantools_corpus/multiplex_2.dbc", 4),
-            ("cantools_corpus/multiplex_choices_dumped.dbc", 5),
+            ("cantools_corpus/multiplex_2.dbc", 4, mux),
+            ("cantools_corpus/multiplex_choices_dumped.dbc", 5, mux),
         ] {
             let db = Database::load(&root.join(dbc)).unwrap();
-            let frames = random_frames(&db, BATCH + 5_000, seed);
+            let frames = random_frames(&db, n, seed);
             let tmp = tempfile::tempdir().unwrap();
             let out = tmp.path().join("run");
             let dir = RunDirWriter::create(&out).unwrap();
@@ -863,6 +876,9 @@ mod tests {
                 let lines = df.column("line").unwrap().u64().unwrap().clone();
                 let line: Vec<u64> = (0..lines.len()).map(|i| lines.get(i).unwrap()).collect();
                 assert_eq!(line, want[m].iter().map(|r| r.0).collect::<Vec<_>>());
+                if dbc.starts_with("peers") && m == 0 {
+                    assert!(line.len() > 3 * 65_536, "{}: {} rows", msg.name, line.len());
+                }
                 for (si, s) in msg.signals.iter().enumerate() {
                     let col = df.column(&s.name).unwrap().f64().unwrap().clone();
                     let got: Vec<Option<f64>> = (0..col.len()).map(|i| col.get(i)).collect();

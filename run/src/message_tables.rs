@@ -361,6 +361,15 @@ impl MessageTables {
         Ok(())
     }
 
+    /// How many more rows message `message`'s table takes before it is a row group (at
+    /// least one): an [`append`](Self::append) of at most that many keeps every row group
+    /// within the table's size.
+    pub fn room(&self, message: usize) -> usize {
+        TABLE_ROWS
+            .saturating_sub(self.tables[message].t_s.len())
+            .max(1)
+    }
+
     /// Rows of message `message` appended column by column (a decoder that takes a batch's
     /// frames a message at a time): `fill` gives every row its key and every signal a cell
     /// per row, in the same row order. A table left with columns of unequal length is an
