@@ -82,8 +82,13 @@ fn bound_malloc_arenas() {
 /// (benches/README.md). Before any thread; not where the user tuned malloc itself.
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
 fn keep_ingest_buffers_in_the_heap() {
-    if std::env::var_os("GLIBC_TUNABLES").is_some()
-        || std::env::var_os("MALLOC_MMAP_THRESHOLD_").is_some()
+    if [
+        "GLIBC_TUNABLES",
+        "MALLOC_MMAP_THRESHOLD_",
+        "MALLOC_TRIM_THRESHOLD_",
+    ]
+    .iter()
+    .any(|v| std::env::var_os(v).is_some())
     {
         return;
     }

@@ -89,8 +89,10 @@ fn common_body(body: &[u8], frame: &mut CanFrame) -> Option<usize> {
 /// the common form [`parse_common`] reads (its terminator, `\n` or `\r\n`, consumed too):
 /// the frame and where the next line starts. `None` for any other line, which the caller
 /// reads as a line on its own: where this gives a frame, that gives the same frame and
-/// interns the same bus (a test and the fuzz target check it). One pass instead of a search
-/// for the line's end, its ')' and its spaces, then the fields read again.
+/// interns the same bus (a test and the fuzz target check it). The timestamp and interface
+/// are read as they are scanned, and one search finds the line's end from the body on:
+/// not a search for the line's end, then for its ')' and its spaces, then the fields read
+/// again.
 #[inline]
 pub fn parse_common_at(
     bytes: &[u8],

@@ -596,7 +596,8 @@ impl SignalLayout {
     /// As [`raw_bits_padded`](Self::raw_bits_padded), from a payload's first byte on in a
     /// longer buffer: `data` holds at least [`PADDED_LEN`] bytes from the payload's start
     /// (what follows the payload, zeros or the next frame's bytes, shifts or masks out).
-    /// Panics on a shorter `data`.
+    /// Panics where `data` ends before the field's window (8 or 16 bytes from its first
+    /// byte).
     #[inline]
     pub fn raw_bits_from(&self, data: &[u8]) -> u64 {
         let e = self.extract;

@@ -194,8 +194,8 @@ fn read_whole(
 const MAX_IN_MEMORY: u64 = 4 << 30;
 
 /// The bytes of a log read with random access (MCAP, MF4) and, where it is compressed, its
-/// manifest entry (a plain file's is hashed as it is read). A plain file is mapped; a
-/// compressed one cannot be mapped nor read backwards as a stream, so it is
+/// manifest entry, hashed as it was decompressed (a plain file's is hashed by [`read_whole`]
+/// while it is parsed). A plain file is mapped; a compressed one cannot be mapped nor read backwards as a stream, so it is
 /// decompressed into memory (at most [`MAX_IN_MEMORY`]), never to disk.
 fn whole_log(
     path: &Path,

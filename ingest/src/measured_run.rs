@@ -810,6 +810,9 @@ mod tests {
             ),
             ("cantools_corpus/multiplex_2.dbc", 4, mux),
             ("cantools_corpus/multiplex_choices_dumped.dbc", 5, mux),
+            // 64-bit fields over nine bytes, Intel and Motorola, and fields ending at their
+            // message's end, in a 24-byte CAN FD message and a 3-byte one
+            ("wide_fields.dbc", 6, mux),
         ] {
             let db = Database::load(&root.join(dbc)).unwrap();
             let frames = random_frames(&db, n, seed);
@@ -835,8 +838,9 @@ mod tests {
             };
             let summary = run.finish(dir, facts).unwrap();
 
-            // Frame by frame: each message's rows, and the counts.
-            let mut want: Vec<Vec<(u64, Vec<Option<f64>>)>> = vec![vec![]; db.messages.len()];
+            // Frame by frame: each message's rows (the frame and its cells), and the counts.
+            type Row<'f> = (&'f CanFrame, Vec<Option<(f64, Option<i64>)>>);
+            let mut want: Vec<Vec<Row>> = vec![vec![]; db.messages.len()];
             let (mut decoded, mut signals) = (0u64, 0u64);
             let mut undecoded: BTreeMap<&str, u64> = BTreeMap::new();
             for f in &frames {
@@ -849,9 +853,9 @@ mod tests {
                             let m = first.message as usize;
                             let mut row = vec![None; db.messages[m].signals.len()];
                             for s in &out {
-                                row[s.signal as usize] = Some(s.value);
+                                row[s.signal as usize] = Some((s.value, s.raw));
                             }
-                            want[m].push((f.line, row));
+                            want[m].push((f, row));
                         }
                     }
                     Err(why) => *undecoded.entry(why.code()).or_default() += 1,
@@ -862,10 +866,16 @@ mod tests {
             for (why, n) in &c.undecoded {
                 assert_eq!(*n, undecoded.get(why).copied().unwrap_or(0), "{dbc} {why}");
             }
+            let seen = |why: &str| undecoded.get(why).copied().unwrap_or(0);
             assert!(
-                undecoded.values().sum::<u64>() > 0 && decoded > 500,
+                decoded > 500 && seen("too_short_for_message") > 0 && seen("unknown_id") > 0,
                 "{dbc}: {decoded} decoded, {undecoded:?}"
             );
+            if dbc.contains("mux") {
+                assert!(seen("bad_mux_page") > 0, "{dbc}: {undecoded:?}");
+            }
+            let t0 = frames[0].t_ns;
+            let mut labelled = 0;
             for (m, msg) in db.messages.iter().enumerate() {
                 let path = guidance_run::message_tables::table_path(&out, &msg.name);
                 if want[m].is_empty() {
@@ -875,20 +885,51 @@ mod tests {
                 let df = guidance_run::read_table(&path).unwrap();
                 let lines = df.column("line").unwrap().u64().unwrap().clone();
                 let line: Vec<u64> = (0..lines.len()).map(|i| lines.get(i).unwrap()).collect();
-                assert_eq!(line, want[m].iter().map(|r| r.0).collect::<Vec<_>>());
+                assert_eq!(line, want[m].iter().map(|r| r.0.line).collect::<Vec<_>>());
+                let t_s = df.column("t_s").unwrap().f64().unwrap().clone();
+                let t_s: Vec<f64> = (0..t_s.len()).map(|i| t_s.get(i).unwrap()).collect();
+                let t_want: Vec<f64> = want[m]
+                    .iter()
+                    .map(|r| (r.0.t_ns - t0) as f64 * 1e-9)
+                    .collect();
+                assert_eq!(t_s, t_want, "{dbc} {}", msg.name);
+                let bus = guidance_run::str_values(&df, "bus").unwrap();
+                let bus_want: Vec<Option<String>> = want[m]
+                    .iter()
+                    .map(|r| Some(buses.name(r.0.bus).to_string()))
+                    .collect();
+                assert_eq!(bus, bus_want, "{dbc} {}", msg.name);
                 if dbc.starts_with("peers") && m == 0 {
                     assert!(line.len() > 3 * 65_536, "{}: {} rows", msg.name, line.len());
                 }
                 for (si, s) in msg.signals.iter().enumerate() {
                     let col = df.column(&s.name).unwrap().f64().unwrap().clone();
                     let got: Vec<Option<f64>> = (0..col.len()).map(|i| col.get(i)).collect();
-                    let w: Vec<Option<f64>> = want[m].iter().map(|r| r.1[si]).collect();
+                    let w: Vec<Option<f64>> =
+                        want[m].iter().map(|r| r.1[si].map(|c| c.0)).collect();
                     // NaN payloads of float signals compare by their bits
                     let bits = |v: &[Option<f64>]| -> Vec<Option<u64>> {
                         v.iter().map(|x| x.map(f64::to_bits)).collect()
                     };
                     assert_eq!(bits(&got), bits(&w), "{dbc} {}.{}", msg.name, s.name);
+                    if s.labels.is_empty() {
+                        continue;
+                    }
+                    // the label of each raw value, by the DBC's value table
+                    let labels = guidance_run::str_values(&df, &format!("{}_label", s.name));
+                    let label_want: Vec<Option<String>> = want[m]
+                        .iter()
+                        .map(|r| {
+                            let raw = r.1[si].and_then(|c| c.1)?;
+                            s.label(raw).map(str::to_string)
+                        })
+                        .collect();
+                    assert_eq!(labels.unwrap(), label_want, "{dbc} {}.{}", msg.name, s.name);
+                    labelled += label_want.iter().flatten().count();
                 }
+            }
+            if dbc.contains("peer") || dbc.contains("choices") || dbc.contains("wide") {
+                assert!(labelled > 0, "{dbc}: no label compared");
             }
         }
     }

@@ -39,7 +39,9 @@ pub trait FrameSource {
     }
 
     /// Every record of `input` to `sink`, in order; `tick(at)` is called now and then, for
-    /// progress, with the bytes of `input` read so far where the source knows them (else 0).
+    /// progress, with how far into `input` the source has read where it knows (else 0; for a
+    /// compressed stream, an offset in what it decompresses to). The pipeline counts a
+    /// stream's file bytes itself and so far uses `at` for nothing.
     fn for_each_record(
         &mut self,
         input: Input,
@@ -391,7 +393,10 @@ mod tests {
             b"   \r\n",
             b"garbage \xff\n",
             b"(1.0) ca\rn0 1#11\n",
-            b"(1.0) can0 123#1122",
+            b"(1.1234567891) can0 123#11\n",
+            b"(9000000000.5) can0 1FFFFFFF#\n",
+            b"(1.0) can0 \n",
+            b"(1.0) can0 123#1122\r",
         ];
         let base: Vec<u8> = lines.concat();
         let lines = records(&base, None);

@@ -390,11 +390,20 @@ mod tests {
 
     #[test]
     fn a_log_held_whole_gives_the_lines_a_stream_gives() {
-        // The same lines and running counts as read a block at a time, at every cut of a
-        // text with blank, CRLF and unterminated lines; and nothing at all from no bytes.
+        // Both against the lines by the definition (`split_inclusive`, each with the bytes
+        // up to its end), at every cut of a text with blank, CRLF and unterminated lines,
+        // the stream three bytes a read; nothing at all from no bytes.
         let text = b"a 1\n\nbb 22\r\n\n\nlast without newline";
         for end in 0..=text.len() {
             let part = &text[..end];
+            let mut at = 0u64;
+            let want: Vec<(Vec<u8>, u64)> = part
+                .split_inclusive(|&b| b == b'\n')
+                .map(|l| {
+                    at += l.len() as u64;
+                    (l.to_vec(), at)
+                })
+                .collect();
             let collect = |whole: bool| {
                 let mut got: Vec<(Vec<u8>, u64)> = Vec::new();
                 let mut each = |l: &[u8], b| {
@@ -416,7 +425,8 @@ mod tests {
                 };
                 (got, total)
             };
-            assert_eq!(collect(true), collect(false), "cut at {end}");
+            assert_eq!(collect(true), (want.clone(), end as u64), "cut at {end}");
+            assert_eq!(collect(false), (want, end as u64), "cut at {end}");
         }
         let mut calls = 0;
         for_each_line_in(b"", |_, _| {

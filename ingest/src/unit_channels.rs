@@ -138,13 +138,13 @@ impl<'a> UnitChannels<'a> {
         })
     }
 
-    /// One decoded frame of `message`: a unit's sample, the speed, or nothing of the view.
     /// Whether frames of `message` say anything to the unit view (a unit's or the speed's).
     #[inline]
     pub fn reads(&self, message: u16) -> bool {
         self.map.unit_of_message(message).is_some() || message == self.map.speed.message
     }
 
+    /// One decoded frame of `message`: a unit's sample, the speed, or nothing of the view.
     pub fn push(&mut self, message: u16, t_s: f64, decoded: &[SignalValue]) {
         match reading(self.map, message, decoded) {
             Some(Reading::Unit {

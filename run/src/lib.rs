@@ -33,7 +33,7 @@ pub use manifest::{
     portable_path, HashingReader, InputFile, InputRole, LiveDetails, LiveState, Manifest,
     MeasuredDetails, RunKind, SegmentRecord, SimulatedDetails, SpeedSource,
 };
-pub use message_tables::{MessageColumns, MessageRows, MessageTables, SignalCell};
+pub use message_tables::{MessageColumns, MessageRows, MessageTables};
 pub use model_tables::{BodyColumns, BodyRow, EdgeColumns, EdgeRow, MagnetEnd};
 pub use polars;
 pub use polars_arrow;

@@ -222,14 +222,6 @@ impl MessageRows<'_> {
     }
 }
 
-/// One decoded signal of a frame: its position in the message, scaled value and raw integer.
-#[derive(Clone, Copy, Debug)]
-pub struct SignalCell {
-    pub signal: usize,
-    pub value: f64,
-    pub raw: Option<i64>,
-}
-
 /// The writer of every message table of one run.
 pub struct MessageTables {
     dir: PathBuf,
@@ -317,48 +309,6 @@ impl MessageTables {
     /// Every buffered row into its table's file (for live tables: published).
     pub fn flush(&mut self, bus_names: &[String]) -> Result<(), RunDirError> {
         self.flush_all(bus_names)
-    }
-
-    /// One decoded frame of message `message` (its DBC index): its cells in signal order, as
-    /// a decoder gives them (a signal the frame does not carry is null). A cell out of order,
-    /// repeated or past the message's signals is ignored.
-    pub fn push(
-        &mut self,
-        message: usize,
-        t_s: f64,
-        bus: u32,
-        line: u64,
-        cells: impl IntoIterator<Item = SignalCell>,
-        bus_names: &[String],
-    ) -> Result<(), RunDirError> {
-        let t = &mut self.tables[message];
-        t.t_s.push(t_s);
-        t.bus.push(bus);
-        t.line.push(line);
-        let n = t.values.len();
-        let mut next = 0;
-        for c in cells {
-            if c.signal < next || c.signal >= n {
-                continue;
-            }
-            while next < c.signal {
-                t.push_cell(next, None);
-                next += 1;
-            }
-            t.push_cell(next, Some((c.value, c.raw)));
-            next += 1;
-        }
-        while next < n {
-            t.push_cell(next, None);
-            next += 1;
-        }
-        self.buffered += 1;
-        if t.t_s.len() >= TABLE_ROWS {
-            self.flush_one(message, bus_names)?;
-        } else if self.buffered >= ALL_ROWS {
-            self.flush_all(bus_names)?;
-        }
-        Ok(())
     }
 
     /// How many more rows message `message`'s table takes before it is a row group (at
