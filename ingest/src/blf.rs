@@ -356,8 +356,10 @@ impl InnerObjects {
             if buf.len() < BASE_HEADER {
                 return Ok(());
             }
-            // Inner objects are padded per type; the next one starts within a few bytes.
-            let Some(skip) = self.signature.find(buf) else {
+            // Inner objects are padded per type; the next one starts within a few bytes:
+            // looked for there first, then searched for.
+            let near = (0..4).find(|&k| buf[k..].starts_with(OBJECT_SIGNATURE));
+            let Some(skip) = near.or_else(|| self.signature.find(buf)) else {
                 // Keep three bytes: a signature may straddle two containers.
                 let lost = buf.len() - 3;
                 if lost > 8 {
@@ -506,7 +508,7 @@ fn need(body: &[u8], n: usize, what: &str) -> Result<(), String> {
 
 fn frame_at(t_ns: i64, ordinal: u64, channel: u16, raw_id: u32, buses: &mut BusNames) -> CanFrame {
     let mut f = CanFrame::new(t_ns, ordinal);
-    f.bus = buses.intern(channel.to_string().as_bytes());
+    f.bus = buses.intern_number(u64::from(channel));
     f.extended = raw_id & EXTENDED_ID != 0;
     f.id = raw_id & 0x1FFF_FFFF;
     f

@@ -122,6 +122,13 @@ impl BusNames {
         i as u16
     }
 
+    /// A bus a binary log numbers (a BLF channel, an MF4 bus channel), named by its number in
+    /// decimal; without an allocation a frame.
+    #[inline]
+    pub fn intern_number(&mut self, n: u64) -> u16 {
+        self.intern(decimal(n, &mut [0; 20]))
+    }
+
     pub fn name(&self, bus: u16) -> &str {
         &self.names[bus as usize]
     }
@@ -131,8 +138,32 @@ impl BusNames {
     }
 }
 
+/// `n` in decimal, in `buf`.
+fn decimal(mut n: u64, buf: &mut [u8; 20]) -> &[u8] {
+    let mut at = buf.len();
+    loop {
+        at -= 1;
+        buf[at] = b'0' + (n % 10) as u8;
+        n /= 10;
+        if n == 0 {
+            return &buf[at..];
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn bus_numbers_print_in_decimal() {
+        for n in [0u64, 1, 9, 10, 255, 65_536, u64::MAX] {
+            assert_eq!(super::decimal(n, &mut [0; 20]), n.to_string().as_bytes());
+        }
+        let mut buses = super::BusNames::default();
+        assert_eq!((buses.intern_number(2), buses.intern_number(10)), (0, 1));
+        assert_eq!(buses.intern_number(2), 0);
+        assert_eq!(buses.names(), ["2", "10"]);
+    }
+
     use super::*;
 
     #[test]

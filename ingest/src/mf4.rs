@@ -1194,7 +1194,7 @@ fn read_frame<'a>(
     let get = |fld: Option<Field>| fld.and_then(|x| x.uint(rec));
     // Without a bus channel the group is one bus; loggers number buses from 1.
     let bus = get(l.bus).unwrap_or(1);
-    f.bus = buses.intern(decimal(bus, &mut [0; 20]));
+    f.bus = buses.intern_number(bus);
     f.error = kind == FrameKind::Error;
     f.remote = kind == FrameKind::Remote;
     let raw_id = match get(l.id) {
@@ -1266,28 +1266,8 @@ fn read_frame<'a>(
     Ok(())
 }
 
-/// `n` in decimal, in `buf` (a bus number as the bus table names it, without an allocation).
-fn decimal(mut n: u64, buf: &mut [u8; 20]) -> &[u8] {
-    let mut at = buf.len();
-    loop {
-        at -= 1;
-        buf[at] = b'0' + (n % 10) as u8;
-        n /= 10;
-        if n == 0 {
-            return &buf[at..];
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
-    #[test]
-    fn bus_numbers_print_in_decimal() {
-        for n in [0u64, 1, 9, 10, 255, 65_536, u64::MAX] {
-            assert_eq!(super::decimal(n, &mut [0; 20]), n.to_string().as_bytes());
-        }
-    }
-
     use super::*;
     use std::io::Write;
 
