@@ -77,7 +77,7 @@ fn bound_malloc_arenas() {
 /// Ingest hands each batch's column buffers (a few hundred KiB to a few MiB) to the Parquet
 /// writers, which free them on their own threads. Past glibc's default mmap threshold each
 /// buffer is a fresh mapping whose pages fault in again, every batch: kept in the heap
-/// instead (below 32 MiB, and the heap's top not trimmed below 128 MiB), the pages are
+/// instead (below 32 MiB, and the heap's top trimmed only past 32 MiB), the pages are
 /// reused. Measured on the 1M-frame ingest bench: page faults 28k -> 23k, CPU -10 to -15 %
 /// (benches/README.md). Before any thread; not where the user tuned malloc itself.
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
@@ -95,7 +95,7 @@ fn keep_ingest_buffers_in_the_heap() {
     // SAFETY: mallopt only sets allocator parameters; no thread has started yet.
     unsafe {
         libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
-        libc::mallopt(libc::M_TRIM_THRESHOLD, 128 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 32 << 20);
     }
 }
 
