@@ -78,8 +78,8 @@ fn bound_malloc_arenas() {
 /// writers, which free them on their own threads. Past glibc's default mmap threshold each
 /// buffer is a fresh mapping whose pages fault in again, every batch: kept in the heap
 /// instead (below 32 MiB, and the heap's top trimmed only past 32 MiB), the pages are
-/// reused. Measured on the 1M-frame ingest bench: page faults 28k -> 23k, CPU -10 to -15 %
-/// (benches/README.md). Before any thread; not where the user tuned malloc itself.
+/// reused (measured in benches/README.md). Before any thread; not where the user tuned
+/// malloc itself.
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
 fn keep_ingest_buffers_in_the_heap() {
     if [

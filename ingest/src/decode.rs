@@ -78,9 +78,20 @@ impl Database {
         out: &mut Vec<SignalValue>,
     ) -> Result<(), Undecoded> {
         let mi = self.message_for(id, extended, payload.len())?;
-        let msg = &self.messages[mi];
         // Every signal lies within the message's size, so within the frame's payload.
-        let data = Padded::new(payload);
+        self.decode_message(mi, &Padded::new(payload).0, out)
+    }
+
+    /// The signals of a frame of message `mi` (its payload as long as the message), appended
+    /// to `out`; `data` holds at least [`PADDED_LEN`](crate::dbc::PADDED_LEN) bytes from the
+    /// payload's start.
+    pub fn decode_message(
+        &self,
+        mi: usize,
+        data: &[u8],
+        out: &mut Vec<SignalValue>,
+    ) -> Result<(), Undecoded> {
+        let msg = &self.messages[mi];
         out.reserve(msg.signals.len());
         let mut emit = |si: usize, value, raw| {
             out.push(SignalValue {
@@ -92,12 +103,12 @@ impl Database {
         };
         if msg.selectors.is_empty() {
             for (si, s) in msg.signals.iter().enumerate() {
-                let (value, raw) = s.value_of(s.raw_bits_padded(&data));
+                let (value, raw) = s.value_of(s.raw_bits_from(data));
                 emit(si, value, raw);
             }
             return Ok(());
         }
-        self.decode_multiplexed(mi, &data.0, emit)
+        self.decode_multiplexed(mi, data, emit)
     }
 
     /// The message a data frame of this id and payload length decodes as.

@@ -114,7 +114,7 @@ fn read_log(
             other => other.name(),
         };
         let (buf, entry) = whole_log(job.log, compression, name)?;
-        let (end, entry) = read_whole(job.log, &buf, entry, &mut *source, &|_| {}, &mut sink)?;
+        let (end, entry) = read_whole(job.log, &buf, entry, &mut *source, &mut sink)?;
         progress(entry.bytes);
         (end, entry)
     } else {
@@ -132,7 +132,7 @@ fn read_log(
         .map_err(io)?;
         let end = source.for_each_record(
             Input::Stream(&mut stream),
-            &|_| progress(read.get()),
+            &|| progress(read.get()),
             &mut sink,
         )?;
         if let Some(why) = stream.damage() {
@@ -167,7 +167,6 @@ fn read_whole(
     bytes: &[u8],
     entry: Option<InputFile>,
     source: &mut dyn FrameSource,
-    progress: &dyn Fn(u64),
     sink: &mut Sink,
 ) -> Result<(SourceEnd, InputFile), IngestError> {
     std::thread::scope(|scope| {
@@ -179,7 +178,7 @@ fn read_whole(
         } else {
             None
         };
-        let end = source.for_each_record(Input::Whole(bytes), progress, sink);
+        let end = source.for_each_record(Input::Whole(bytes), &|| {}, sink);
         let entry = match (entry, worker) {
             (Some(e), _) => e,
             (None, Some(w)) => w.join().expect("the sha256 thread only hashes"),
@@ -195,8 +194,9 @@ const MAX_IN_MEMORY: u64 = 4 << 30;
 
 /// The bytes of a log read with random access (MCAP, MF4) and, where it is compressed, its
 /// manifest entry, hashed as it was decompressed (a plain file's is hashed by [`read_whole`]
-/// while it is parsed). A plain file is mapped; a compressed one cannot be mapped nor read backwards as a stream, so it is
-/// decompressed into memory (at most [`MAX_IN_MEMORY`]), never to disk.
+/// while it is parsed). A plain file is mapped; a compressed one cannot be mapped nor read
+/// backwards as a stream, so it is decompressed into memory (at most [`MAX_IN_MEMORY`]),
+/// never to disk.
 fn whole_log(
     path: &Path,
     compression: Option<Compression>,

@@ -87,7 +87,7 @@ mod tests {
         source
             .for_each_record(
                 crate::source::Input::Stream(&mut &log[..]),
-                &|_| {},
+                &|| {},
                 &mut |r, _| {
                     whole.push(r);
                     Ok(())

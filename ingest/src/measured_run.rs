@@ -379,12 +379,11 @@ impl<'a> Decoder<'a> {
                 if m == NO_MESSAGE || !view.reads(m as u16) {
                     continue;
                 }
+                // its message is known and checked: decoded from the padded payloads
                 self.decoded.clear();
-                let payload = &f.data[f.offsets[i]..f.offsets[i + 1]];
-                let id = f.id[i];
-                let extended = f.flags[i] & FrameColumns::EXTENDED != 0;
+                let data = &padded[f.offsets[i]..];
                 if db
-                    .decode_data(id, extended, payload, &mut self.decoded)
+                    .decode_message(m as usize, data, &mut self.decoded)
                     .is_ok()
                     && !self.decoded.is_empty()
                 {

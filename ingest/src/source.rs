@@ -38,14 +38,11 @@ pub trait FrameSource {
         false
     }
 
-    /// Every record of `input` to `sink`, in order; `tick(at)` is called now and then, for
-    /// progress, with how far into `input` the source has read where it knows (else 0; for a
-    /// compressed stream, an offset in what it decompresses to). The pipeline counts a
-    /// stream's file bytes itself and so far uses `at` for nothing.
+    /// Every record of `input` to `sink`, in order; `tick` is called now and then, for progress.
     fn for_each_record(
         &mut self,
         input: Input,
-        tick: &dyn Fn(u64),
+        tick: &dyn Fn(),
         sink: &mut Sink,
     ) -> Result<SourceEnd, IngestError>;
 }
@@ -94,7 +91,7 @@ impl FrameSource for TextLines {
     fn for_each_record(
         &mut self,
         input: Input,
-        tick: &dyn Fn(u64),
+        tick: &dyn Fn(),
         sink: &mut Sink,
     ) -> Result<SourceEnd, IngestError> {
         let path = &self.path;
@@ -107,11 +104,11 @@ impl FrameSource for TextLines {
         let lines = &mut self.lines;
         let candump = lines.format() == LogFormat::Candump;
         // A line's text, or a candump line already read as a frame by the one-pass reader.
-        let mut each = |line: Result<CanFrame, &[u8]>, at: u64, buses: &mut BusNames| {
+        let mut each = |line: Result<CanFrame, &[u8]>, buses: &mut BusNames| {
             let n = lineno.get() + 1;
             lineno.set(n);
             if n % 65536 == 0 {
-                tick(at);
+                tick();
             }
             let rec = match line {
                 Ok(frame) => Some(Record::Frame(frame)),
@@ -122,12 +119,10 @@ impl FrameSource for TextLines {
                 None => Ok(()),
             }
         };
-        // A run of whole lines, `before` the bytes ahead of it.
-        let mut block = |bytes: &[u8], before: u64| -> Result<(), IngestError> {
+        // A run of whole lines.
+        let mut block = |bytes: &[u8], _before: u64| -> Result<(), IngestError> {
             if !candump {
-                crate::text::for_each_line_in(bytes, |l, at| {
-                    each(Err(l), before + at, &mut buses)
-                })?;
+                crate::text::for_each_line_in(bytes, |l, _| each(Err(l), &mut buses))?;
                 return Ok(());
             }
             let mut at = 0;
@@ -135,12 +130,12 @@ impl FrameSource for TextLines {
                 if let Some((f, next)) =
                     candump::parse_common_at(bytes, at, lineno.get() + 1, &mut buses)
                 {
-                    each(Ok(f), before + next as u64, &mut buses)?;
+                    each(Ok(f), &mut buses)?;
                     at = next;
                     continue;
                 }
                 let end = memchr::memchr(b'\n', &bytes[at..]).map_or(bytes.len(), |p| at + p + 1);
-                each(Err(&bytes[at..end]), before + end as u64, &mut buses)?;
+                each(Err(&bytes[at..end]), &mut buses)?;
                 at = end;
             }
             Ok(())
@@ -176,7 +171,7 @@ impl FrameSource for Blf {
     fn for_each_record(
         &mut self,
         input: Input,
-        tick: &dyn Fn(u64),
+        tick: &dyn Fn(),
         sink: &mut Sink,
     ) -> Result<SourceEnd, IngestError> {
         let r = stream(input, &self.path)?;
@@ -186,7 +181,7 @@ impl FrameSource for Blf {
         let header = crate::blf::for_each_record(reader, &mut buses, |rec, buses| {
             n += 1;
             if n % 65536 == 0 {
-                tick(0);
+                tick();
             }
             sink(rec, buses)
         });
@@ -227,7 +222,7 @@ impl FrameSource for Mcap {
     fn for_each_record(
         &mut self,
         input: Input,
-        _tick: &dyn Fn(u64),
+        _tick: &dyn Fn(),
         sink: &mut Sink,
     ) -> Result<SourceEnd, IngestError> {
         let buf = whole(input, &self.path)?;
@@ -280,7 +275,7 @@ impl FrameSource for Mf4 {
     fn for_each_record(
         &mut self,
         input: Input,
-        _tick: &dyn Fn(u64),
+        _tick: &dyn Fn(),
         sink: &mut Sink,
     ) -> Result<SourceEnd, IngestError> {
         let buf = whole(input, &self.path)?;
@@ -360,7 +355,7 @@ mod tests {
             None => Input::Whole(log),
             Some(_) => Input::Stream(&mut stream),
         };
-        let end = source.for_each_record(input, &|_| {}, &mut sink).unwrap();
+        let end = source.for_each_record(input, &|| {}, &mut sink).unwrap();
         (got, names, end.last_ordinal)
     }
 
