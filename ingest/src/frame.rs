@@ -102,6 +102,8 @@ pub struct BusNames {
     raw: Vec<Vec<u8>>,
     /// The last bus interned: consecutive frames are mostly on one bus.
     last: usize,
+    /// The last bus number interned ([`intern_number`](Self::intern_number)) and its index.
+    last_number: Option<(u64, u16)>,
 }
 
 impl BusNames {
@@ -126,7 +128,14 @@ impl BusNames {
     /// decimal; without an allocation a frame.
     #[inline]
     pub fn intern_number(&mut self, n: u64) -> u16 {
-        self.intern(decimal(n, &mut [0; 20]))
+        if let Some((last, i)) = self.last_number {
+            if last == n {
+                return i;
+            }
+        }
+        let i = self.intern(decimal(n, &mut [0; 20]));
+        self.last_number = Some((n, i));
+        i
     }
 
     pub fn name(&self, bus: u16) -> &str {
@@ -161,7 +170,11 @@ mod tests {
         let mut buses = super::BusNames::default();
         assert_eq!((buses.intern_number(2), buses.intern_number(10)), (0, 1));
         assert_eq!(buses.intern_number(2), 0);
-        assert_eq!(buses.names(), ["2", "10"]);
+        // the same number again (the cached one), and by its name
+        assert_eq!((buses.intern_number(2), buses.intern(b"2")), (0, 0));
+        assert_eq!((buses.intern(b"can0"), buses.intern_number(2)), (2, 0));
+        assert_eq!(buses.intern_number(10), 1);
+        assert_eq!(buses.names(), ["2", "10", "can0"]);
     }
 
     use super::*;

@@ -225,7 +225,7 @@ pub fn for_each_block<E>(
     mut block: impl FnMut(&[u8], u64) -> Result<(), E>,
     io_error: impl Fn(std::io::Error) -> E,
 ) -> Result<u64, E> {
-    const BLOCK: usize = 4 << 20;
+    const BLOCK: usize = 1 << 20;
     let mut buf = vec![0u8; BLOCK];
     let (mut filled, mut bytes) = (0usize, 0u64);
     loop {

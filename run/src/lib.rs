@@ -7,6 +7,7 @@
 pub mod alerts_table;
 mod byte_transpose;
 pub mod campaign_tables;
+mod delta_packed;
 mod dictionary;
 pub mod dir;
 pub mod frames_table;

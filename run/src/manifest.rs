@@ -137,6 +137,9 @@ enum Hasher {
     /// Blocks go to a thread of their own, which hashes while the reader's caller parses.
     Thread {
         tx: std::sync::mpsc::SyncSender<Vec<u8>>,
+        /// Blocks hashed, handed back to be filled again: the copies reuse a few buffers
+        /// instead of faulting in fresh pages for every read.
+        hashed: std::sync::mpsc::Receiver<Vec<u8>>,
         worker: std::thread::JoinHandle<Sha256>,
     },
 }
@@ -153,18 +156,20 @@ impl<R: Read> HashingReader<R> {
     /// As [`new`](Self::new), hashing on a thread of its own; for large reads (each read is
     /// copied once to the thread). Falls back to hashing inline if no thread can start.
     pub fn on_thread(inner: R) -> Self {
-        let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<u8>>(4);
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<u8>>(1);
+        let (give_back, hashed) = std::sync::mpsc::sync_channel::<Vec<u8>>(2);
         let worker = std::thread::Builder::new()
             .name("sha256".into())
             .spawn(move || {
                 let mut h = Sha256::new();
                 for block in rx {
                     h.update(&block);
+                    let _ = give_back.try_send(block);
                 }
                 h
             });
         let hasher = match worker {
-            Ok(worker) => Hasher::Thread { tx, worker },
+            Ok(worker) => Hasher::Thread { tx, hashed, worker },
             Err(_) => Hasher::Inline(Sha256::new()),
         };
         HashingReader {
@@ -178,7 +183,7 @@ impl<R: Read> HashingReader<R> {
     pub fn finish(self, path: &Path) -> InputFile {
         let digest = match self.hasher {
             Hasher::Inline(h) => h.finalize(),
-            Hasher::Thread { tx, worker } => {
+            Hasher::Thread { tx, worker, .. } => {
                 drop(tx);
                 worker
                     .join()
@@ -195,10 +200,13 @@ impl<R: Read> Read for HashingReader<R> {
         let n = self.inner.read(buf)?;
         match &mut self.hasher {
             Hasher::Inline(h) => h.update(&buf[..n]),
-            Hasher::Thread { tx, .. } => {
+            Hasher::Thread { tx, hashed, .. } => {
                 if n > 0 {
+                    let mut block = hashed.try_recv().unwrap_or_default();
+                    block.clear();
+                    block.extend_from_slice(&buf[..n]);
                     // The thread lives until `finish`, so the send cannot fail before it.
-                    let _ = tx.send(buf[..n].to_vec());
+                    let _ = tx.send(block);
                 }
             }
         }

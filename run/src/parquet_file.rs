@@ -2,6 +2,7 @@
 //! the encoding of each column chosen for its type and float statistics computed here.
 
 use crate::byte_transpose::transpose_8x8;
+use crate::delta_packed;
 use crate::dictionary::{dictionary_of, Coded};
 use polars::prelude::*;
 use polars_arrow::array::{Array, PrimitiveArray};
@@ -37,6 +38,9 @@ pub(crate) struct ParquetTable<W: Write = TableFile> {
     options: WriteOptions,
     /// Dictionary columns coded by [`dictionary_of`] (off only to compare with polars' own).
     fast_dictionary: bool,
+    /// Required 64-bit integer columns delta-packed by [`delta_packed`] (off only to compare
+    /// with polars' own encoder).
+    fast_delta: bool,
 }
 
 /// The encoding of a column of this arrow type:
@@ -85,6 +89,7 @@ impl<W: Write> ParquetTable<W> {
             fields,
             options,
             fast_dictionary: true,
+            fast_delta: true,
         })
     }
 
@@ -130,6 +135,21 @@ impl<W: Write> ParquetTable<W> {
             field.get_field_info().repetition,
             polars_parquet::parquet::schema::Repetition::Optional
         );
+        // Delta-packed here from the plain V1 pages polars makes of the values (and their
+        // statistics): only where every row is a value, so a page's values are its rows.
+        let delta = match encoding {
+            [Encoding::DeltaBinaryPacked]
+                if self.fast_delta && matches!(self.options.version, Version::V1) =>
+            {
+                Int64Values::of(&*array)
+            }
+            _ => None,
+        };
+        let encoding = if delta.is_some() {
+            &[Encoding::Plain][..]
+        } else {
+            encoding
+        };
         let (array, encoding) = match encoding {
             [Encoding::RleDictionary] if self.fast_dictionary => match dictionary_of(&*array) {
                 Coded::Dictionary(d) => (Box::new(d) as Box<dyn Array>, encoding),
@@ -142,12 +162,22 @@ impl<W: Write> ParquetTable<W> {
         Ok(leaves
             .into_iter()
             .map(|pages| {
-                let pages: DynIter<'static, PolarsResult<Page>> = match floats.clone() {
-                    Some(values) => {
-                        let mut offset = 0;
+                let pages: DynIter<'static, PolarsResult<Page>> = match (&delta, &floats) {
+                    (Some(values), _) => {
+                        let (values, mut offset) = (values.clone(), 0);
                         DynIter::new(pages.map(move |page| {
-                            let page = page?;
-                            Ok(match page {
+                            Ok(match page? {
+                                Page::Data(d) => {
+                                    Page::Data(delta_packed_page(d, &values, &mut offset, optional))
+                                }
+                                dict => dict,
+                            })
+                        }))
+                    }
+                    (None, Some(values)) => {
+                        let (values, mut offset) = (values.clone(), 0);
+                        DynIter::new(pages.map(move |page| {
+                            Ok(match page? {
                                 Page::Data(d) => Page::Data(with_f64_statistics(
                                     d,
                                     &values,
@@ -158,7 +188,7 @@ impl<W: Write> ParquetTable<W> {
                             })
                         }))
                     }
-                    None => pages,
+                    (None, None) => pages,
                 };
                 let pages = DynIter::new(
                     pages.map(|p| p.map_err(|e| ParquetError::OutOfSpec(e.to_string()))),
@@ -231,6 +261,68 @@ fn with_f64_statistics(
     )
 }
 
+/// A required INT64 column's values (`i64`, or `u64` written as their bits).
+#[derive(Clone)]
+enum Int64Values {
+    Signed(PrimitiveArray<i64>),
+    Unsigned(PrimitiveArray<u64>),
+}
+
+impl Int64Values {
+    fn of(array: &dyn Array) -> Option<Self> {
+        if array.null_count() > 0 {
+            return None;
+        }
+        let any = array.as_any();
+        if let Some(a) = any.downcast_ref::<PrimitiveArray<i64>>() {
+            Some(Int64Values::Signed(a.clone()))
+        } else {
+            any.downcast_ref::<PrimitiveArray<u64>>()
+                .map(|a| Int64Values::Unsigned(a.clone()))
+        }
+    }
+}
+
+/// A plain V1 page of an INT64 column without nulls rewritten as DELTA_BINARY_PACKED from the
+/// rows it holds, `values[offset..]`; advances `offset`. The definition levels before the
+/// values (an optional column's: a 4-byte length, then the levels) and the statistics
+/// (polars', of those rows) stay.
+fn delta_packed_page(
+    mut page: DataPage,
+    values: &Int64Values,
+    offset: &mut usize,
+    optional: bool,
+) -> DataPage {
+    let rows = page.num_values();
+    let at = *offset;
+    *offset += rows;
+    let DataPageHeader::V1(mut header) = page.header().clone() else {
+        // not made: the writer asks for V1 pages only
+        return page;
+    };
+    header.encoding = Encoding::DeltaBinaryPacked.into();
+    let mut buffer = std::mem::take(page.buffer_mut());
+    let levels = match buffer.get(..4) {
+        Some(l) if optional => 4 + u32::from_le_bytes(l.try_into().expect("4 bytes")) as usize,
+        _ => 0,
+    };
+    buffer.truncate(levels);
+    match values {
+        Int64Values::Signed(a) => {
+            delta_packed::encode(&a.values()[at..at + rows], |v| v, &mut buffer)
+        }
+        Int64Values::Unsigned(a) => {
+            delta_packed::encode(&a.values()[at..at + rows], |v| v as i64, &mut buffer)
+        }
+    }
+    DataPage::new(
+        DataPageHeader::V1(header),
+        CowBuffer::Owned(buffer),
+        page.descriptor.clone(),
+        rows,
+    )
+}
+
 /// A plain V1 page of f64 values rewritten as BYTE_STREAM_SPLIT: byte k of every value
 /// together, for k = 0..8. The sign and exponent bytes of quantised, slowly changing values
 /// then repeat, and LZ4 packs them: units.parquet 3.6x smaller (benches/README.md). The
@@ -256,25 +348,92 @@ fn byte_stream_split(buffer: &mut [u8], optional: bool) -> bool {
     true
 }
 
-/// Byte `k` of value `i` of `plain` (8-byte values) to `out[k * n + i]`: eight values at a
-/// time as an 8 x 8 byte transpose in registers ([`transpose_8x8`], MF4's too), each stream
-/// written eight bytes at once
-/// (a byte at a time was most of the float pages' statistics pass).
+/// Byte `k` of value `i` of `plain` (8-byte values) to `out[k * n + i]`: sixteen values at a
+/// time by SSE2 interleaves on x86-64, eight at a time as an 8 x 8 byte transpose in registers
+/// ([`transpose_8x8`], MF4's too) elsewhere and for the values left, each stream written
+/// eight or sixteen bytes at once (a byte at a time was most of the float pages' statistics
+/// pass).
 fn split_streams(plain: &[u8], out: &mut [u8]) {
     let n = plain.len() / 8;
-    let blocks = n / 8;
-    for b in 0..blocks {
+    let mut i = 0;
+    #[cfg(target_arch = "x86_64")]
+    while i + 16 <= n {
+        sse2::split_16(&plain[8 * i..8 * i + 128], out, n, i);
+        i += 16;
+    }
+    while i + 8 <= n {
         let x = transpose_8x8(std::array::from_fn(|r| {
-            let at = 64 * b + 8 * r;
+            let at = 8 * (i + r);
             u64::from_le_bytes(plain[at..at + 8].try_into().expect("8 bytes"))
         }));
         for (k, row) in x.iter().enumerate() {
-            out[k * n + 8 * b..k * n + 8 * b + 8].copy_from_slice(&row.to_le_bytes());
+            out[k * n + i..k * n + i + 8].copy_from_slice(&row.to_le_bytes());
         }
+        i += 8;
     }
-    for i in 8 * blocks..n {
+    for i in i..n {
         for k in 0..8 {
             out[k * n + i] = plain[8 * i + k];
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod sse2 {
+    use std::arch::x86_64::{
+        __m128i, _mm_loadu_si128, _mm_srli_si128, _mm_storeu_si128, _mm_unpackhi_epi16,
+        _mm_unpackhi_epi32, _mm_unpackhi_epi64, _mm_unpacklo_epi16, _mm_unpacklo_epi32,
+        _mm_unpacklo_epi64, _mm_unpacklo_epi8,
+    };
+
+    /// Values `i..i + 16` (`sixteen`, 128 bytes) into the eight streams of `n` values: each
+    /// pair of values interleaved into 16-bit lanes (lane `c` = byte `c` of both), then an
+    /// 8 x 8 transpose of those lanes (pairs, quads, halves), which leaves stream `c`'s
+    /// sixteen bytes in register `c`. SSE2 is part of x86-64, so no feature check.
+    #[inline(always)]
+    pub(super) fn split_16(sixteen: &[u8], out: &mut [u8], n: usize, i: usize) {
+        let pairs: [&[u8; 16]; 8] =
+            std::array::from_fn(|p| sixteen[16 * p..16 * p + 16].try_into().expect("16 bytes"));
+        // SAFETY: unaligned loads of the 16-byte arrays just borrowed; SSE2 (above); the
+        // interleaves touch registers only.
+        let b: [__m128i; 8] = unsafe {
+            let a: [__m128i; 8] = std::array::from_fn(|p| {
+                let x = _mm_loadu_si128(pairs[p].as_ptr().cast());
+                _mm_unpacklo_epi8(x, _mm_srli_si128::<8>(x))
+            });
+            let t: [__m128i; 8] = std::array::from_fn(|k| {
+                let (x, y) = (a[k / 2 * 2], a[k / 2 * 2 + 1]);
+                if k % 2 == 0 {
+                    _mm_unpacklo_epi16(x, y)
+                } else {
+                    _mm_unpackhi_epi16(x, y)
+                }
+            });
+            // u[k]: streams 2q, 2q + 1 (q = k % 4) of values 0-7 (k < 4) or 8-15.
+            let u: [__m128i; 8] = std::array::from_fn(|k| {
+                let (g, q) = (k / 4, k % 4);
+                let (x, y) = (t[4 * g + q / 2], t[4 * g + q / 2 + 2]);
+                if q % 2 == 0 {
+                    _mm_unpacklo_epi32(x, y)
+                } else {
+                    _mm_unpackhi_epi32(x, y)
+                }
+            });
+            std::array::from_fn(|c| {
+                let (x, y) = (u[c / 2], u[c / 2 + 4]);
+                if c % 2 == 0 {
+                    _mm_unpacklo_epi64(x, y)
+                } else {
+                    _mm_unpackhi_epi64(x, y)
+                }
+            })
+        };
+        for (c, stream) in b.iter().enumerate() {
+            let to: &mut [u8; 16] = (&mut out[c * n + i..c * n + i + 16])
+                .try_into()
+                .expect("16 bytes");
+            // SAFETY: an unaligned store into the 16 bytes just borrowed.
+            unsafe { _mm_storeu_si128(to.as_mut_ptr().cast(), *stream) };
         }
     }
 }
@@ -312,12 +471,22 @@ pub(crate) fn f64_statistics(values: &[f64], validity: Option<&Bitmap>) -> Float
             }
         }
         Some(valid) => {
-            for (&v, ok) in values.iter().zip(valid.iter()) {
-                if ok {
-                    lower(&mut lo[0], v);
-                    upper(&mut hi[0], v);
+            // A null read as NaN, which never replaces a bound: 64 rows a validity word,
+            // without a branch a row.
+            let mut bound = |word: u64, values: &[f64]| {
+                for (k, &v) in values.iter().enumerate() {
+                    let v = if word >> k & 1 == 1 { v } else { f64::NAN };
+                    lower(&mut lo[k % LANES], v);
+                    upper(&mut hi[k % LANES], v);
                 }
+            };
+            let words = valid.chunks::<u64>();
+            let rest = words.remainder();
+            let mut chunks = values.chunks_exact(64);
+            for (word, c) in words.zip(&mut chunks) {
+                bound(word, c);
             }
+            bound(rest, chunks.remainder());
         }
     }
     let min = lo.iter().copied().fold(f64::INFINITY, f64::min);
@@ -382,6 +551,24 @@ mod tests {
         let mut tail = v.clone();
         tail.push(-9999.0);
         assert_eq!(stats(&tail, None).min_max, Some((-9999.0, hi)));
+        // with nulls, across validity words and a bitmap sliced off its byte boundary (a
+        // page's rows of a column), against a plain loop over the valid values
+        let valid: Vec<bool> = (0..1003).map(|k| (k * 31) % 11 > 2).collect();
+        let bitmap = Bitmap::from_iter(valid.iter().copied());
+        for (at, len) in [(0, 1003), (5, 998), (13, 64), (64, 129), (3, 0), (70, 1)] {
+            let v = &v[at..at + len];
+            let ok = &valid[at..at + len];
+            let want = v.iter().zip(ok).filter(|(_, &ok)| ok).fold(
+                None,
+                |b: Option<(f64, f64)>, (&x, _)| {
+                    Some(b.map_or((x, x), |(a, b)| (a.min(x), b.max(x))))
+                },
+            );
+            let sliced = bitmap.clone().sliced(at, len);
+            let got = f64_statistics(v, Some(&sliced));
+            assert_eq!(got.nulls, ok.iter().filter(|&&o| !o).count(), "{at} {len}");
+            assert_eq!(got.min_max, want, "{at} {len}");
+        }
     }
 
     #[test]
@@ -502,6 +689,74 @@ mod tests {
         let path = dir.path().join("t.parquet");
         std::fs::write(&path, &ours).unwrap();
         assert!(crate::read_table(&path).unwrap().equals(&df));
+    }
+
+    #[test]
+    fn delta_packed_columns_are_the_bytes_polars_writes() {
+        // Times in ns (monotone, with jitter and a step back), line numbers, values spanning
+        // all of i64 and of u64, one constant column: row groups of 0, 1, 2, 256 and 257 rows
+        // (a short last block), and one of 300,000 rows, which polars cuts into several pages.
+        let n = 300_000 + 516;
+        let mut x = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        let mut t = 1_700_000_000_000_000_000i64;
+        let t_ns: Vec<i64> = (0..n)
+            .map(|k| {
+                t += 1_000_000 + (next() % 5_000) as i64
+                    - if k % 1000 == 999 { 3_000_000 } else { 0 };
+                t
+            })
+            .collect();
+        let line: Vec<u64> = (1..=n as u64).collect();
+        let wild: Vec<i64> = (0..n)
+            .map(|k| match k % 7 {
+                0 => i64::MIN,
+                1 => i64::MAX,
+                _ => next() as i64,
+            })
+            .collect();
+        let big: Vec<u64> = (0..n)
+            .map(|k| if k % 3 == 0 { u64::MAX } else { next() })
+            .collect();
+        let same = vec![42i64; n];
+        let df = DataFrame::new(
+            n,
+            vec![
+                Column::new("t_ns".into(), &t_ns),
+                Column::new("line".into(), &line),
+                Column::new("wild".into(), &wild),
+                Column::new("big".into(), &big),
+                Column::new("same".into(), &same),
+            ],
+        )
+        .unwrap();
+        let write = |fast: bool| {
+            let mut out = Vec::new();
+            let mut t = ParquetTable::create(&mut out, df.schema()).unwrap();
+            t.fast_delta = fast;
+            let mut at = 0;
+            for rows in [0, 1, 2, 256, 257, 300_000] {
+                t.write(&df.slice(at as i64, rows)).unwrap();
+                at += rows;
+            }
+            t.finish().unwrap();
+            out
+        };
+        let (ours, polars) = (write(true), write(false));
+        assert!(ours == polars, "the files differ");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.parquet");
+        std::fs::write(&path, &ours).unwrap();
+        assert!(crate::read_table(&path).unwrap().equals(&df));
+        let meta =
+            polars_parquet::read::read_metadata(&mut std::fs::File::open(&path).unwrap()).unwrap();
+        let last = meta.row_groups.last().unwrap();
+        assert_eq!(last.num_rows(), 300_000);
     }
 
     #[test]
