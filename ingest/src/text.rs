@@ -218,8 +218,9 @@ pub fn for_each_line<E>(
 
 /// Calls `block(lines, before)` for `reader`'s bytes in order, a run of whole lines at a time
 /// (each run ends with a `\n`, but the last, which ends with the reader), `before` the bytes
-/// ahead of the run; the count of bytes read. Reads 4 MiB blocks and hands out slices of
-/// them: no copy but of a line split by a block boundary.
+/// ahead of the run; the count of bytes read. Reads 1 MiB blocks and hands out slices of
+/// them: no copy but of a line split by a block boundary. (4 MiB blocks cost the same CPU
+/// and faulted in 7 MB more, with the hashing thread's copies of them: benches/README.md.)
 pub fn for_each_block<E>(
     mut reader: impl std::io::Read,
     mut block: impl FnMut(&[u8], u64) -> Result<(), E>,
