@@ -227,8 +227,10 @@ pub struct MessageTables {
     dir: PathBuf,
     tables: Vec<Table>,
     buffered: usize,
-    tx: Option<SyncSender<(usize, DataFrame)>>,
-    worker: Option<std::thread::JoinHandle<Result<(), RunDirError>>>,
+    /// The writer threads, message `m`'s table on writer `m % writers.len()`: two, so the
+    /// last row groups of every table (up to [`ALL_ROWS`] rows at the run's end, after the
+    /// decoding is done) are encoded on both cores.
+    writers: Vec<SignalWriter>,
     /// Live tables (`guidance watch`): written on the caller's thread, each whole after every
     /// flush; created as their messages first flush.
     live: Option<Vec<Option<crate::live_file::LiveParquet>>>,
@@ -244,48 +246,14 @@ impl MessageTables {
             .iter()
             .map(|m| dir.join(table_file(&m.name)))
             .collect();
-        let (tx, rx) = std::sync::mpsc::sync_channel::<(usize, DataFrame)>(2);
-        let worker = std::thread::Builder::new()
-            .name("signal-tables".into())
-            .spawn(move || {
-                let mut open: Vec<Option<ParquetTable>> = paths.iter().map(|_| None).collect();
-                let fail = |p: &Path, e: PolarsError| RunDirError::Parquet {
-                    path: p.display().to_string(),
-                    message: e.to_string(),
-                };
-                for (m, df) in rx {
-                    let p = &paths[m];
-                    if open[m].is_none() {
-                        let file = std::fs::File::create(p)
-                            .map_err(|e| RunDirError::io(p, "cannot create table", e))?;
-                        open[m] = Some(
-                            ParquetTable::create(
-                                crate::parquet_file::table_file(file),
-                                df.schema(),
-                            )
-                            .map_err(|e| fail(p, e))?,
-                        );
-                    }
-                    open[m]
-                        .as_mut()
-                        .expect("opened")
-                        .write(&df)
-                        .map_err(|e| fail(p, e))?;
-                }
-                for (m, t) in open.into_iter().enumerate() {
-                    if let Some(t) = t {
-                        t.finish().map_err(|e| fail(&paths[m], e))?;
-                    }
-                }
-                Ok(())
-            })
-            .map_err(|e| RunDirError::io(&dir, "cannot start the table writer", e))?;
+        let writers = (0..WRITERS.min(paths.len()))
+            .map(|k| SignalWriter::start(&dir, k, paths.clone()))
+            .collect::<Result<_, _>>()?;
         Ok(MessageTables {
             dir,
             tables: messages.into_iter().map(Table::new).collect(),
             buffered: 0,
-            tx: Some(tx),
-            worker: Some(worker),
+            writers,
             live: None,
         })
     }
@@ -301,8 +269,7 @@ impl MessageTables {
             live: Some(messages.iter().map(|_| None).collect()),
             tables: messages.into_iter().map(Table::new).collect(),
             buffered: 0,
-            tx: None,
-            worker: None,
+            writers: Vec::new(),
         })
     }
 
@@ -378,7 +345,11 @@ impl MessageTables {
             }
             return live[m].as_mut().expect("created").append(&df);
         }
-        let sent = self.tx.as_ref().map(|tx| tx.send((m, df)).is_ok());
+        let n = self.writers.len();
+        let sent = (n > 0)
+            .then(|| self.writers[m % n].tx.as_ref())
+            .flatten()
+            .map(|tx| tx.send((m, df)).is_ok());
         if sent != Some(true) {
             self.join()?;
             return Err(RunDirError::Parquet {
@@ -396,21 +367,85 @@ impl MessageTables {
         Ok(())
     }
 
+    /// Every writer closed and joined; the first error among them.
     fn join(&mut self) -> Result<(), RunDirError> {
-        self.tx = None;
-        match self.worker.take().map(|w| w.join()) {
-            Some(Ok(r)) => r,
-            Some(Err(_)) => Err(RunDirError::Parquet {
-                path: self.dir.display().to_string(),
-                message: "the table writer panicked".into(),
-            }),
-            None => Ok(()),
-        }
+        let dir = &self.dir;
+        self.writers
+            .iter_mut()
+            .map(|w| w.join(dir))
+            .fold(Ok(()), Result::and)
     }
 
     pub fn finish(mut self, bus_names: &[String]) -> Result<(), RunDirError> {
         self.flush_all(bus_names)?;
         self.join()
+    }
+}
+
+/// Writer threads of a run's signal tables.
+const WRITERS: usize = 2;
+
+/// A thread that writes the row groups sent to it, each into its message's table (`paths`
+/// indexed by message), every file it opened closed when its channel closes.
+struct SignalWriter {
+    tx: Option<SyncSender<(usize, DataFrame)>>,
+    worker: Option<std::thread::JoinHandle<Result<(), RunDirError>>>,
+}
+
+impl SignalWriter {
+    fn start(dir: &Path, k: usize, paths: Vec<PathBuf>) -> Result<Self, RunDirError> {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<(usize, DataFrame)>(2);
+        let worker = std::thread::Builder::new()
+            .name(format!("signal-tables-{k}"))
+            .spawn(move || {
+                let mut open: Vec<Option<ParquetTable>> = paths.iter().map(|_| None).collect();
+                let fail = |p: &Path, e: PolarsError| RunDirError::Parquet {
+                    path: p.display().to_string(),
+                    message: e.to_string(),
+                };
+                for (m, df) in rx {
+                    let p = &paths[m];
+                    if open[m].is_none() {
+                        let file = std::fs::File::create(p)
+                            .map_err(|e| RunDirError::io(p, "cannot create table", e))?;
+                        open[m] = Some(
+                            ParquetTable::create(
+                                crate::parquet_file::table_file(file),
+                                df.schema(),
+                            )
+                            .map_err(|e| fail(p, e))?,
+                        );
+                    }
+                    open[m]
+                        .as_mut()
+                        .expect("opened")
+                        .write(&df)
+                        .map_err(|e| fail(p, e))?;
+                }
+                for (m, t) in open.into_iter().enumerate() {
+                    if let Some(t) = t {
+                        t.finish().map_err(|e| fail(&paths[m], e))?;
+                    }
+                }
+                Ok(())
+            })
+            .map_err(|e| RunDirError::io(dir, "cannot start the table writer", e))?;
+        Ok(SignalWriter {
+            tx: Some(tx),
+            worker: Some(worker),
+        })
+    }
+
+    fn join(&mut self, dir: &Path) -> Result<(), RunDirError> {
+        self.tx = None;
+        match self.worker.take().map(|w| w.join()) {
+            Some(Ok(r)) => r,
+            Some(Err(_)) => Err(RunDirError::Parquet {
+                path: dir.display().to_string(),
+                message: "the table writer panicked".into(),
+            }),
+            None => Ok(()),
+        }
     }
 }
 

@@ -8,14 +8,14 @@ use polars::prelude::*;
 use polars_arrow::array::{Array, PrimitiveArray};
 use polars_arrow::bitmap::Bitmap;
 use polars_arrow::datatypes::ArrowDataType;
-use polars_parquet::parquet::error::ParquetError;
 use polars_parquet::parquet::page::{DataPage, DataPageHeader};
 use polars_parquet::parquet::statistics::PrimitiveStatistics;
+use polars_parquet::parquet::write::compress;
 use polars_parquet::parquet::CowBuffer;
 use polars_parquet::write::{
-    array_to_columns, CompressedPage, CompressionOptions, Compressor, DynIter,
-    DynStreamingIterator, Encoding, FallibleStreamingIterator, FileWriter, Page, ParquetType,
-    StatisticsOptions, Version, WriteOptions,
+    array_to_columns, CompressedPage, CompressionOptions, DynIter, DynStreamingIterator, Encoding,
+    FallibleStreamingIterator, FileWriter, Page, ParquetType, StatisticsOptions, Version,
+    WriteOptions,
 };
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -35,13 +35,27 @@ pub(crate) struct ParquetTable<W: Write = TableFile> {
     file: FileWriter<W>,
     encodings: Vec<Vec<Encoding>>,
     fields: Vec<ParquetType>,
+    coding: ColumnCoding,
+    /// Rows from which a row group is encoded on two threads ([`TWO_THREADS_FROM_ROWS`];
+    /// tests set it out of reach to compare).
+    two_threads_from_rows: u64,
+}
+
+/// How a row group's columns are encoded: shared by the threads that encode them.
+#[derive(Clone, Copy)]
+struct ColumnCoding {
     options: WriteOptions,
     /// Dictionary columns coded by [`dictionary_of`] (off only to compare with polars' own).
     fast_dictionary: bool,
-    /// Required 64-bit integer columns delta-packed by [`delta_packed`] (off only to compare
-    /// with polars' own encoder).
+    /// 64-bit integer columns without nulls delta-packed by [`delta_packed`] (off only to
+    /// compare with polars' own encoder).
     fast_delta: bool,
 }
+
+/// Rows from which a row group's columns are encoded on two threads (half the work each, by
+/// [`encode_cost`]): at a run's end the last row groups of the frames and signal tables are
+/// all that is left, and one thread each left a core idle (benches/README.md).
+const TWO_THREADS_FROM_ROWS: u64 = 8192;
 
 /// The encoding of a column of this arrow type:
 /// - strings by dictionary (our names are Enums): keys run-length/bit-packed;
@@ -87,117 +101,37 @@ impl<W: Write> ParquetTable<W> {
             file,
             encodings,
             fields,
-            options,
-            fast_dictionary: true,
-            fast_delta: true,
+            coding: ColumnCoding {
+                options,
+                fast_dictionary: true,
+                fast_delta: true,
+            },
+            two_threads_from_rows: TWO_THREADS_FROM_ROWS,
         })
     }
 
     pub(crate) fn write(&mut self, df: &DataFrame) -> PolarsResult<()> {
         for batch in df.iter_chunks(CompatLevel::newest(), false) {
             let rows = batch.len() as u64;
-            let mut columns = Vec::with_capacity(self.fields.len());
-            for ((array, field), encoding) in batch
+            let columns: Vec<ColumnJob> = batch
                 .into_arrays()
                 .into_iter()
                 .zip(&self.fields)
                 .zip(&self.encodings)
-            {
-                columns.extend(self.column_chunks(array, field.clone(), encoding)?);
-            }
-            self.file
-                .write(rows, DynIter::new(columns.into_iter().map(Ok)))?;
+                .map(|((array, field), encoding)| (array, field.clone(), encoding.clone()))
+                .collect();
+            let leaves = self
+                .coding
+                .encode_all(columns, rows >= self.two_threads_from_rows)?;
+            let leaves = leaves.into_iter().map(|pages| {
+                Ok(DynStreamingIterator::new(OwnedPages {
+                    pages: pages.into_iter(),
+                    current: None,
+                }))
+            });
+            self.file.write(rows, DynIter::new(leaves))?;
         }
         Ok(())
-    }
-
-    /// The compressed pages of one column of a row group. f64 columns get the statistics of
-    /// [`f64_statistics`] instead of polars' (a serial, NaN-propagating reduction, costly on
-    /// the ingest path: benches/README.md); other types keep polars' statistics.
-    fn column_chunks(
-        &self,
-        array: Box<dyn Array>,
-        field: ParquetType,
-        encoding: &[Encoding],
-    ) -> PolarsResult<Vec<DynStreamingIterator<'static, CompressedPage, PolarsError>>> {
-        let floats = array
-            .as_any()
-            .downcast_ref::<PrimitiveArray<f64>>()
-            .cloned();
-        let mut options = self.options;
-        if floats.is_some() {
-            options.statistics = StatisticsOptions::empty();
-        }
-        let compression = self.options.compression;
-        // Whether the pages carry definition levels (the page descriptor's max level reads 0
-        // here even for an optional column, so the field says).
-        let optional = matches!(
-            field.get_field_info().repetition,
-            polars_parquet::parquet::schema::Repetition::Optional
-        );
-        // Delta-packed here from the plain V1 pages polars makes of the values (and their
-        // statistics): only where every row is a value, so a page's values are its rows.
-        let delta = match encoding {
-            [Encoding::DeltaBinaryPacked]
-                if self.fast_delta && matches!(self.options.version, Version::V1) =>
-            {
-                Int64Values::of(&*array)
-            }
-            _ => None,
-        };
-        let encoding = if delta.is_some() {
-            &[Encoding::Plain][..]
-        } else {
-            encoding
-        };
-        let (array, encoding) = match encoding {
-            [Encoding::RleDictionary] if self.fast_dictionary => match dictionary_of(&*array) {
-                Coded::Dictionary(d) => (Box::new(d) as Box<dyn Array>, encoding),
-                Coded::Plain => (array, &[Encoding::Plain][..]),
-                Coded::Polars => (array, encoding),
-            },
-            _ => (array, encoding),
-        };
-        let leaves = array_to_columns(array, field, options, encoding)?;
-        Ok(leaves
-            .into_iter()
-            .map(|pages| {
-                let pages: DynIter<'static, PolarsResult<Page>> = match (&delta, &floats) {
-                    (Some(values), _) => {
-                        let (values, mut offset) = (values.clone(), 0);
-                        DynIter::new(pages.map(move |page| {
-                            Ok(match page? {
-                                Page::Data(d) => {
-                                    Page::Data(delta_packed_page(d, &values, &mut offset, optional))
-                                }
-                                dict => dict,
-                            })
-                        }))
-                    }
-                    (None, Some(values)) => {
-                        let (values, mut offset) = (values.clone(), 0);
-                        DynIter::new(pages.map(move |page| {
-                            Ok(match page? {
-                                Page::Data(d) => Page::Data(with_f64_statistics(
-                                    d,
-                                    &values,
-                                    &mut offset,
-                                    optional,
-                                )),
-                                dict => dict,
-                            })
-                        }))
-                    }
-                    (None, None) => pages,
-                };
-                let pages = DynIter::new(
-                    pages.map(|p| p.map_err(|e| ParquetError::OutOfSpec(e.to_string()))),
-                );
-                let compressed = Compressor::new(pages, compression, vec![])
-                    .map_err(|e| PolarsError::ComputeError(e.to_string().into()));
-                DynStreamingIterator::new(compressed)
-            })
-            .collect())
     }
 
     /// Writes the footer and flushes the file, so a failed write is an error here and not
@@ -259,6 +193,216 @@ fn with_f64_statistics(
         page.descriptor.clone(),
         rows,
     )
+}
+
+/// A column of a row group to encode: its values, Parquet field and encoding.
+type ColumnJob = (Box<dyn Array>, ParquetType, Vec<Encoding>);
+
+impl ColumnCoding {
+    /// Every leaf's compressed pages, in the columns' order: on this thread, or where `split`,
+    /// about half of the work (by [`encode_cost`]) on a second. The bytes are the same either
+    /// way: each column is encoded alone.
+    fn encode_all(
+        self,
+        columns: Vec<ColumnJob>,
+        split: bool,
+    ) -> PolarsResult<Vec<Vec<CompressedPage>>> {
+        let encode =
+            |(array, field, encoding): ColumnJob| self.column_chunks(array, field, &encoding);
+        if !split || columns.len() < 2 {
+            let mut leaves = Vec::new();
+            for c in columns {
+                leaves.extend(encode(c)?);
+            }
+            return Ok(leaves);
+        }
+        // Largest first, each to the lighter side.
+        let mut by_cost: Vec<(usize, usize)> = columns
+            .iter()
+            .enumerate()
+            .map(|(i, c)| (encode_cost(&*c.0), i))
+            .collect();
+        by_cost.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));
+        let mut other = vec![false; columns.len()];
+        let mut load = [0usize; 2];
+        for (cost, i) in by_cost {
+            let side = usize::from(load[1] < load[0]);
+            load[side] += cost;
+            other[i] = side == 1;
+        }
+        let (theirs, mine): (Vec<_>, Vec<_>) = columns
+            .into_iter()
+            .enumerate()
+            .partition(|(i, _)| other[*i]);
+        // The helper takes its share from here; if it cannot start, this thread does.
+        let theirs = std::sync::Mutex::new(Some(theirs));
+        let take = || {
+            theirs
+                .lock()
+                .map_or(None, |mut t| t.take())
+                .unwrap_or_default()
+        };
+        let encode_all = |jobs: Vec<(usize, ColumnJob)>| -> Vec<_> {
+            jobs.into_iter().map(|(i, c)| (i, encode(c))).collect()
+        };
+        let mut done: Vec<(usize, PolarsResult<Vec<Vec<CompressedPage>>>)> =
+            std::thread::scope(|scope| {
+                let helper = std::thread::Builder::new()
+                    .name("parquet-columns".into())
+                    .spawn_scoped(scope, || encode_all(take()));
+                let mut done = encode_all(mine);
+                match helper.map(|h| h.join()) {
+                    Ok(Ok(theirs)) => done.extend(theirs),
+                    Ok(Err(panic)) => std::panic::resume_unwind(panic),
+                    Err(_) => done.extend(encode_all(take())),
+                }
+                done
+            });
+        done.sort_by_key(|(i, _)| *i);
+        let mut leaves = Vec::new();
+        for (_, pages) in done {
+            leaves.extend(pages?);
+        }
+        Ok(leaves)
+    }
+
+    /// The compressed pages of one column of a row group. f64 columns get the statistics of
+    /// [`f64_statistics`] instead of polars' (a serial, NaN-propagating reduction, costly on
+    /// the ingest path: benches/README.md); other types keep polars' statistics.
+    fn column_chunks(
+        self,
+        array: Box<dyn Array>,
+        field: ParquetType,
+        encoding: &[Encoding],
+    ) -> PolarsResult<Vec<Vec<CompressedPage>>> {
+        let floats = array
+            .as_any()
+            .downcast_ref::<PrimitiveArray<f64>>()
+            .cloned();
+        let mut options = self.options;
+        if floats.is_some() {
+            options.statistics = StatisticsOptions::empty();
+        }
+        let compression = self.options.compression;
+        // Whether the pages carry definition levels (the page descriptor's max level reads 0
+        // here even for an optional column, so the field says).
+        let optional = matches!(
+            field.get_field_info().repetition,
+            polars_parquet::parquet::schema::Repetition::Optional
+        );
+        // Delta-packed here from the plain V1 pages polars makes of the values (and their
+        // statistics): only where every row is a value, so a page's values are its rows.
+        let delta = match encoding {
+            [Encoding::DeltaBinaryPacked]
+                if self.fast_delta && matches!(self.options.version, Version::V1) =>
+            {
+                Int64Values::of(&*array)
+            }
+            _ => None,
+        };
+        let encoding = if delta.is_some() {
+            &[Encoding::Plain][..]
+        } else {
+            encoding
+        };
+        let (array, encoding) = match encoding {
+            [Encoding::RleDictionary] if self.fast_dictionary => match dictionary_of(&*array) {
+                Coded::Dictionary(d) => (Box::new(d) as Box<dyn Array>, encoding),
+                Coded::Plain => (array, &[Encoding::Plain][..]),
+                Coded::Polars => (array, encoding),
+            },
+            _ => (array, encoding),
+        };
+        let leaves = array_to_columns(array, field, options, encoding)?;
+        leaves
+            .into_iter()
+            .map(|pages| {
+                let pages: DynIter<'static, PolarsResult<Page>> = match (&delta, &floats) {
+                    (Some(values), _) => {
+                        let (values, mut offset) = (values.clone(), 0);
+                        DynIter::new(pages.map(move |page| {
+                            Ok(match page? {
+                                Page::Data(d) => {
+                                    Page::Data(delta_packed_page(d, &values, &mut offset, optional))
+                                }
+                                dict => dict,
+                            })
+                        }))
+                    }
+                    (None, Some(values)) => {
+                        let (values, mut offset) = (values.clone(), 0);
+                        DynIter::new(pages.map(move |page| {
+                            Ok(match page? {
+                                Page::Data(d) => Page::Data(with_f64_statistics(
+                                    d,
+                                    &values,
+                                    &mut offset,
+                                    optional,
+                                )),
+                                dict => dict,
+                            })
+                        }))
+                    }
+                    (None, None) => pages,
+                };
+                pages
+                    .map(|page| {
+                        compress(page?, Vec::new(), compression)
+                            .map_err(|e| PolarsError::ComputeError(e.to_string().into()))
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+}
+
+/// A leaf's compressed pages handed to the file writer, which takes them as a streaming
+/// iterator.
+struct OwnedPages {
+    pages: std::vec::IntoIter<CompressedPage>,
+    current: Option<CompressedPage>,
+}
+
+impl FallibleStreamingIterator for OwnedPages {
+    type Item = CompressedPage;
+    type Error = PolarsError;
+
+    fn advance(&mut self) -> Result<(), PolarsError> {
+        self.current = self.pages.next();
+        Ok(())
+    }
+
+    fn get(&self) -> Option<&CompressedPage> {
+        self.current.as_ref()
+    }
+}
+
+/// A column's rough encoding work, to share a row group between two threads: its values'
+/// bytes (a bit a row for booleans, views and their buffers for strings and payloads).
+fn encode_cost(array: &dyn Array) -> usize {
+    use polars_arrow::array::{BinaryViewArray, Utf8ViewArray};
+    use polars_arrow::datatypes::PhysicalType as P;
+    let n = array.len();
+    let any = array.as_any();
+    match array.dtype().to_physical_type() {
+        P::Boolean => n / 8,
+        P::Primitive(p) => {
+            use polars_arrow::types::PrimitiveType as N;
+            n * match p {
+                N::Int8 | N::UInt8 => 1,
+                N::Int16 | N::UInt16 | N::Float16 => 2,
+                N::Int32 | N::UInt32 | N::Float32 => 4,
+                _ => 8,
+            }
+        }
+        P::BinaryView => any
+            .downcast_ref::<BinaryViewArray>()
+            .map_or(16 * n, |a| 16 * n + a.total_buffer_len()),
+        P::Utf8View => any
+            .downcast_ref::<Utf8ViewArray>()
+            .map_or(16 * n, |a| 16 * n + a.total_buffer_len()),
+        _ => 8 * n,
+    }
 }
 
 /// A required INT64 column's values (`i64`, or `u64` written as their bits).
@@ -591,6 +735,7 @@ mod tests {
         )
         .unwrap();
         let chunks = table
+            .coding
             .column_chunks(
                 Box::new(array),
                 table.fields[0].clone(),
@@ -599,8 +744,8 @@ mod tests {
             .unwrap();
         assert_eq!(chunks.len(), 1);
         let (mut offset, mut pages) = (0usize, 0);
-        for mut pages_of in chunks {
-            while let Some(page) = pages_of.next().unwrap() {
+        for pages_of in &chunks {
+            for page in pages_of {
                 let CompressedPage::Data(d) = page else {
                     continue;
                 };
@@ -657,7 +802,7 @@ mod tests {
         let write = |fast: bool| {
             let mut out = Vec::new();
             let mut t = ParquetTable::create(&mut out, df.schema()).unwrap();
-            t.fast_dictionary = fast;
+            t.coding.fast_dictionary = fast;
             t.write(&df.slice(0, 40_000)).unwrap();
             t.write(&df.slice(40_000, n - 40_000)).unwrap();
             t.finish().unwrap();
@@ -738,7 +883,7 @@ mod tests {
         let write = |fast: bool| {
             let mut out = Vec::new();
             let mut t = ParquetTable::create(&mut out, df.schema()).unwrap();
-            t.fast_delta = fast;
+            t.coding.fast_delta = fast;
             let mut at = 0;
             for rows in [0, 1, 2, 256, 257, 300_000] {
                 t.write(&df.slice(at as i64, rows)).unwrap();
@@ -757,6 +902,50 @@ mod tests {
             polars_parquet::read::read_metadata(&mut std::fs::File::open(&path).unwrap()).unwrap();
         let last = meta.row_groups.last().unwrap();
         assert_eq!(last.num_rows(), 300_000);
+    }
+
+    #[test]
+    fn a_row_group_encoded_on_two_threads_is_the_bytes_of_one() {
+        // A frames-like table: floats, times, ids, names, flags, payloads; row groups above
+        // and below the two-thread threshold.
+        let n = 50_000usize;
+        let t_s: Vec<f64> = (0..n).map(|k| k as f64 * 1e-3).collect();
+        let t_ns: Vec<i64> = (0..n as i64)
+            .map(|k| 1_700_000_000_000_000_000 + k * 997)
+            .collect();
+        let ids: Vec<u32> = (0..n).map(|k| [0x0D00_0000, 0x2bc, 0x600][k % 3]).collect();
+        let buses: Vec<&str> = (0..n).map(|k| ["can0", "can1"][(k / 7) % 2]).collect();
+        let flags: Vec<bool> = (0..n).map(|k| k % 5 == 0).collect();
+        let pay: Vec<Vec<u8>> = (0..n).map(|k| vec![(k % 251) as u8; 8 + k % 3]).collect();
+        let pay: Vec<&[u8]> = pay.iter().map(Vec::as_slice).collect();
+        let df = DataFrame::new(
+            n,
+            vec![
+                Column::new("t_s".into(), &t_s),
+                Column::new("t_ns".into(), &t_ns),
+                Column::new("id".into(), &ids),
+                Column::new("bus".into(), &buses),
+                Column::new("fd".into(), &flags),
+                Column::new("data".into(), &pay),
+            ],
+        )
+        .unwrap();
+        let write = |threads_from: u64| {
+            let mut out = Vec::new();
+            let mut t = ParquetTable::create(&mut out, df.schema()).unwrap();
+            t.two_threads_from_rows = threads_from;
+            t.write(&df.slice(0, 40_000)).unwrap();
+            t.write(&df.slice(40_000, 5_000)).unwrap();
+            t.write(&df.slice(45_000, n - 45_000)).unwrap();
+            t.finish().unwrap();
+            out
+        };
+        let (two, one) = (write(8192), write(u64::MAX));
+        assert!(two == one, "the files differ");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.parquet");
+        std::fs::write(&path, &two).unwrap();
+        assert!(crate::read_table(&path).unwrap().equals(&df));
     }
 
     #[test]
