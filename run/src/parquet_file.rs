@@ -234,30 +234,17 @@ impl ColumnCoding {
             .into_iter()
             .enumerate()
             .partition(|(i, _)| other[*i]);
-        // The helper takes its share from here; if it cannot start, this thread does.
-        let theirs = std::sync::Mutex::new(Some(theirs));
-        let take = || {
-            theirs
-                .lock()
-                .map_or(None, |mut t| t.take())
-                .unwrap_or_default()
-        };
-        let encode_all = |jobs: Vec<(usize, ColumnJob)>| -> Vec<_> {
+        let encode_share = |jobs: Vec<(usize, ColumnJob)>| -> Vec<EncodedColumn> {
             jobs.into_iter().map(|(i, c)| (i, encode(c))).collect()
         };
-        let mut done: Vec<(usize, PolarsResult<Vec<Vec<CompressedPage>>>)> =
-            std::thread::scope(|scope| {
-                let helper = std::thread::Builder::new()
-                    .name("parquet-columns".into())
-                    .spawn_scoped(scope, || encode_all(take()));
-                let mut done = encode_all(mine);
-                match helper.map(|h| h.join()) {
-                    Ok(Ok(theirs)) => done.extend(theirs),
-                    Ok(Err(panic)) => std::panic::resume_unwind(panic),
-                    Err(_) => done.extend(encode_all(take())),
-                }
-                done
-            });
+        // Offered to the helper; taken back and done here if it has not started on it by the
+        // time this thread is done with its own (it may be busy with another table's).
+        let offer = ColumnHelper::offer(self, theirs);
+        let mut done = encode_share(mine);
+        match offer.take_back() {
+            Some(theirs) => done.extend(encode_share(theirs)),
+            None => done.extend(offer.answer()?),
+        }
         done.sort_by_key(|(i, _)| *i);
         let mut leaves = Vec::new();
         for (_, pages) in done {
@@ -353,6 +340,90 @@ impl ColumnCoding {
                     .collect()
             })
             .collect()
+    }
+}
+
+/// A column's index in its row group and its leaves' pages (or why it could not be encoded).
+type EncodedColumn = (usize, PolarsResult<Vec<Vec<CompressedPage>>>);
+
+/// A share of a row group's columns, until the helper (or the asker, taking it back) takes
+/// it.
+type Share = std::sync::Arc<std::sync::Mutex<Option<Vec<(usize, ColumnJob)>>>>;
+
+/// A share offered to the helper and where its pages go.
+type HelperJob = (
+    ColumnCoding,
+    Share,
+    std::sync::mpsc::SyncSender<Vec<EncodedColumn>>,
+);
+
+/// The thread that encodes the other half of a row group's columns for every table writer of
+/// the process: started at its first row group and kept, since a thread started for each row
+/// group (a clone, a stack faulted in, released at its end) cost a good part of what the
+/// split saved.
+struct ColumnHelper {
+    jobs: std::sync::mpsc::Sender<HelperJob>,
+}
+
+static COLUMN_HELPER: std::sync::OnceLock<Option<ColumnHelper>> = std::sync::OnceLock::new();
+
+/// A share offered to the helper.
+struct Offer {
+    share: Share,
+    answer: Option<std::sync::mpsc::Receiver<Vec<EncodedColumn>>>,
+}
+
+impl Offer {
+    /// The share, if the helper has not taken it (or there is no helper).
+    fn take_back(&self) -> Option<Vec<(usize, ColumnJob)>> {
+        self.share.lock().ok()?.take()
+    }
+
+    /// The helper's pages of the share it took.
+    fn answer(self) -> PolarsResult<Vec<EncodedColumn>> {
+        self.answer
+            .and_then(|a| a.recv().ok())
+            .ok_or_else(|| PolarsError::ComputeError("the column encoding thread stopped".into()))
+    }
+}
+
+impl ColumnHelper {
+    /// Offers `share` to the helper (started at the first offer).
+    fn offer(coding: ColumnCoding, share: Vec<(usize, ColumnJob)>) -> Offer {
+        let share: Share = std::sync::Arc::new(std::sync::Mutex::new(Some(share)));
+        let (answer, answered) = std::sync::mpsc::sync_channel(1);
+        let sent = COLUMN_HELPER
+            .get_or_init(ColumnHelper::start)
+            .as_ref()
+            .is_some_and(|h| h.jobs.send((coding, share.clone(), answer)).is_ok());
+        Offer {
+            share,
+            answer: sent.then_some(answered),
+        }
+    }
+
+    fn start() -> Option<ColumnHelper> {
+        let (jobs, todo) = std::sync::mpsc::channel::<HelperJob>();
+        std::thread::Builder::new()
+            .name("parquet-columns".into())
+            .spawn(move || {
+                for (coding, share, answer) in todo {
+                    // Taken back by the asker already: nothing to do.
+                    let Some(share) = share.lock().ok().and_then(|mut s| s.take()) else {
+                        continue;
+                    };
+                    let done = share
+                        .into_iter()
+                        .map(|(i, (array, field, encoding))| {
+                            (i, coding.column_chunks(array, field, &encoding))
+                        })
+                        .collect();
+                    // The asker waits for this answer; one gone has failed already.
+                    let _ = answer.send(done);
+                }
+            })
+            .ok()?;
+        Some(ColumnHelper { jobs })
     }
 }
 
