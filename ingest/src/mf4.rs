@@ -910,6 +910,13 @@ impl<'a> Stream<'a> {
         }
         let at = self.blocks[k];
         let answer = self.inflater.as_mut().and_then(|inf| {
+            if k == 0 && inf.asked == 0 {
+                // The first block inflated here while the thread starts on the next: the
+                // reader would otherwise wait for it with a core idle.
+                inf.asked = 1;
+                inf.ask(file, &self.blocks, 1 + INFLATED_AHEAD);
+                return None;
+            }
             inf.ask(file, &self.blocks, k + 1 + INFLATED_AHEAD);
             inf.answers.recv().ok()
         });
