@@ -21,6 +21,11 @@ use std::thread::ScopedJoinHandle;
 
 /// Rows per row group of the frame, unit and reject tables.
 const BATCH: usize = 1 << 16;
+/// Rows of each part in which the first row group goes to a decoding thread (a divisor of
+/// [`BATCH`]): the decoder starts after a few ms of reading instead of a whole batch's, when
+/// the second core had nothing else to do.
+const FIRST_BATCH: usize = 1 << 13;
+const _: () = assert!(BATCH % FIRST_BATCH == 0);
 
 /// Every count that `manifest.json` reports; `lines = frames + rejected + meta` and
 /// `frames = decoded + Σ undecoded` hold by construction and are checked in tests.
@@ -276,15 +281,28 @@ impl<'a> Decoder<'a> {
         })
     }
 
-    /// Decodes and writes one batch; hands back its buffers, emptied, for the next.
+    /// Decodes one batch and writes it as a row group (`whole`), or, where it is a part of
+    /// one (the first row group comes in parts of [`FIRST_BATCH`] rows, so that decoding
+    /// starts before a whole batch is read), keeps its rows until the row group is whole;
+    /// hands back its buffers, emptied, for the next.
     fn batch(
         &mut self,
         mut rows: FrameColumns,
         buses: &[String],
+        whole: bool,
     ) -> Result<FrameColumns, RunDirError> {
         self.decode_batch(&rows, buses)?;
         rows.set_bus_names(buses);
-        std::mem::swap(self.frames.columns(), &mut rows);
+        let table = self.frames.columns();
+        if table.rows() == 0 && (whole || rows.rows() >= BATCH) {
+            std::mem::swap(table, &mut rows);
+        } else {
+            table.set_bus_names(buses);
+            table.append(&mut rows);
+            if !whole && table.rows() < BATCH {
+                return Ok(rows);
+            }
+        }
         self.frames.flush()?;
         if let Some(view) = self.unit_view.as_mut() {
             view.flush()?;
@@ -464,7 +482,7 @@ impl<'a> MeasuredRun<'a> {
             .name("decoding".into())
             .spawn_scoped(scope, move || {
                 for (rows, buses) in todo {
-                    let empty = decoder.batch(rows, &buses)?;
+                    let empty = decoder.batch(rows, &buses, false)?;
                     let _ = give_back.try_send(empty);
                 }
                 Ok(decoder)
@@ -564,20 +582,29 @@ impl<'a> MeasuredRun<'a> {
         self.t_last_ns = self.t_last_ns.max(f.t_ns);
         let t_s = seconds_since(t0, f.t_ns);
         self.batch.push(&frame_row(f, t_s));
-        if self.batch.rows() >= BATCH {
+        if self.batch.rows() >= self.batch_rows() {
             self.flush()?;
         }
         Ok(())
     }
 
+    /// Rows of the batch being read: for a decoding thread, the first row group in parts of
+    /// [`FIRST_BATCH`] rows.
+    fn batch_rows(&self) -> usize {
+        match self.decoding {
+            Decoding::Thread(_) if self.counts.frames <= BATCH as u64 => FIRST_BATCH,
+            _ => BATCH,
+        }
+    }
+
     /// The batch so far to the decoder: one row group of frames and the unit rows of the same
-    /// stretch of log.
+    /// stretch of log (or, to a decoding thread, the first part of the first).
     fn flush(&mut self) -> Result<(), RunDirError> {
         let buses = self.buses.names();
         match &mut self.decoding {
             Decoding::Here(d) => {
                 let rows = std::mem::take(&mut self.batch);
-                self.batch = d.batch(rows, buses)?;
+                self.batch = d.batch(rows, buses, true)?;
             }
             Decoding::Thread(t) => {
                 let next = t
@@ -734,6 +761,77 @@ mod tests {
         });
         drop(dir);
         assert!(!partial.exists() && !out.exists());
+    }
+
+    #[test]
+    fn a_threaded_run_writes_whole_row_groups_from_its_first_part_batches() {
+        // The decoding thread gets the first row group in parts of FIRST_BATCH rows:
+        // frames.parquet still holds row groups of BATCH rows, then the rest, every
+        // frame once and in order, as does a run decoded on the caller's thread; and the
+        // signal tables hold the same rows either way.
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let db = Database::load(&root.join("tests/data/peers/peer.dbc")).unwrap();
+        let tmp = tempfile::tempdir().unwrap();
+        let frames = random_frames(&db, 2 * BATCH + FIRST_BATCH + 77, 11);
+        let run_of = |name: &str, threaded: bool| {
+            let out = tmp.path().join(name);
+            let dir = RunDirWriter::create(&out).unwrap();
+            std::thread::scope(|scope| {
+                let mut run = if threaded {
+                    MeasuredRun::create_threaded(scope, &db, None, &dir).unwrap()
+                } else {
+                    MeasuredRun::create(&db, None, &dir).unwrap()
+                };
+                let mut buses = BusNames::default();
+                buses.intern(b"can0");
+                buses.intern(b"can1");
+                run.sync_buses(&buses);
+                for f in &frames {
+                    run.record(Record::Frame(f.clone())).unwrap();
+                }
+                let facts = LogFacts {
+                    log: std::path::Path::new("x.log"),
+                    format: LogFormat::Candump,
+                    compression: None,
+                    inputs: vec![],
+                    header_start_ns: None,
+                    unit_view_note: None,
+                    live: None,
+                };
+                run.finish(dir, facts).unwrap();
+            });
+            out
+        };
+        let (threaded, here) = (run_of("threaded", true), run_of("here", false));
+        let groups = guidance_run::row_group_rows(&threaded.join(files::FRAMES)).unwrap();
+        assert_eq!(groups, [BATCH, BATCH, FIRST_BATCH + 77]);
+        let t = guidance_run::read_table(&threaded.join(files::FRAMES)).unwrap();
+        let h = guidance_run::read_table(&here.join(files::FRAMES)).unwrap();
+        assert!(t.equals_missing(&h));
+        let lines: Vec<u64> = t
+            .column("line")
+            .unwrap()
+            .u64()
+            .unwrap()
+            .into_no_null_iter()
+            .collect();
+        assert_eq!(lines, (1..=frames.len() as u64).collect::<Vec<_>>());
+        for m in &db.messages {
+            let file = format!(
+                "{}/{}",
+                guidance_run::message_tables::SIGNALS_DIR,
+                guidance_run::message_tables::table_file(&m.name)
+            );
+            let (a, b) = (threaded.join(&file), here.join(&file));
+            assert_eq!(a.exists(), b.exists(), "{file}");
+            if a.exists() {
+                let (a, b) = (
+                    guidance_run::read_table(&a).unwrap(),
+                    guidance_run::read_table(&b).unwrap(),
+                );
+                assert!(a.equals_missing(&b), "{file}");
+            }
+        }
     }
 
     /// Random frames (seeded): every message's id and a few unknown ones, every CAN FD

@@ -116,6 +116,22 @@ impl FrameColumns {
         }
     }
 
+    /// `other`'s rows appended after these (the same bus codes), `other` left empty.
+    pub fn append(&mut self, other: &mut FrameColumns) {
+        let base = self.data.len();
+        self.t_ns.append(&mut other.t_ns);
+        self.t_s.append(&mut other.t_s);
+        self.bus.append(&mut other.bus);
+        self.id.append(&mut other.id);
+        self.flags.append(&mut other.flags);
+        self.dlc.append(&mut other.dlc);
+        self.data.append(&mut other.data);
+        self.offsets
+            .extend(other.offsets[1..].iter().map(|&o| base + o));
+        other.offsets.truncate(1);
+        self.line.append(&mut other.line);
+    }
+
     /// Empty buffers with room for `rows` frames of up to 8 bytes.
     pub fn with_capacity(rows: usize) -> Self {
         FrameColumns {

@@ -42,8 +42,9 @@ pub use rejects_table::RejectColumns;
 pub use row_group::{RowGroup, Table};
 pub use table::{
     dict_column, f64_col, for_each_unit_gap_current, read_speed, read_table, read_units,
-    speed_frame, str_values, take_reserved, units_frame, vec_column, write_speed, write_table,
-    NullableColumn, SpeedColumns, SpeedSample, TableWriter, UnitColumns, UnitSample, UnitValues,
+    row_group_rows, speed_frame, str_values, take_reserved, units_frame, vec_column, write_speed,
+    write_table, NullableColumn, SpeedColumns, SpeedSample, TableWriter, UnitColumns, UnitSample,
+    UnitValues,
 };
 
 /// File names inside a run directory.

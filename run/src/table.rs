@@ -121,6 +121,14 @@ pub fn read_table(path: &Path) -> Result<DataFrame, RunDirError> {
     read_table_part(path, None, None).map(|(df, _)| df)
 }
 
+/// The rows of each row group of the table at `path`, from its footer.
+pub fn row_group_rows(path: &Path) -> Result<Vec<usize>, RunDirError> {
+    let mut file = File::open(path).map_err(|e| RunDirError::io(path, "cannot open table", e))?;
+    let meta = polars_parquet::read::read_metadata(&mut file)
+        .map_err(|e| pq_err(&path.display().to_string(), e.into()))?;
+    Ok(meta.row_groups.iter().map(|g| g.num_rows()).collect())
+}
+
 /// `columns` of `path` (all where `None`), rows `slice` = (offset, length) only where given,
 /// and the table's total rows.
 fn read_table_part(
