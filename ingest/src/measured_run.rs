@@ -297,6 +297,10 @@ impl<'a> Decoder<'a> {
         if table.rows() == 0 && (whole || rows.rows() >= BATCH) {
             std::mem::swap(table, &mut rows);
         } else {
+            if table.rows() == 0 {
+                // the first part of a row group: room for all of it, not grown part by part
+                *table = FrameColumns::with_capacity(BATCH);
+            }
             table.set_bus_names(buses);
             table.append(&mut rows);
             if !whole && table.rows() < BATCH {
