@@ -394,7 +394,7 @@ struct SignalWriter {
 
 impl SignalWriter {
     fn start(dir: &Path, k: usize, paths: Vec<PathBuf>) -> Result<Self, RunDirError> {
-        let (tx, rx) = std::sync::mpsc::sync_channel::<(usize, DataFrame)>(2);
+        let (tx, rx) = std::sync::mpsc::sync_channel::<(usize, DataFrame)>(1);
         let worker = std::thread::Builder::new()
             .name(format!("signal-tables-{k}"))
             .spawn(move || {
