@@ -113,10 +113,11 @@ pub struct LogFacts<'a> {
 }
 
 /// A measured run being written. The reading thread keeps the counts and the frames of the
-/// current batch; the [`Decoder`] takes each batch whole, decodes it into the signal tables
-/// and the unit view, and writes it as a row group of `frames.parquet`: on a thread of its
-/// own for `ingest` ([`create_threaded`](Self::create_threaded)), which halves the reading
-/// thread's work per frame, or on the caller's for a live run.
+/// current batch; the [`Decoder`] decodes each batch into the signal tables and the unit view
+/// and writes it as a row group of `frames.parquet` (the first row group, sent in parts, once
+/// it is whole): on a thread of its own for `ingest`
+/// ([`create_threaded`](Self::create_threaded)), which halves the reading thread's work per
+/// frame, or on the caller's for a live run, a batch a row group.
 pub struct MeasuredRun<'a> {
     /// The bus names the readers have met, in the order of their codes.
     pub buses: BusNames,
@@ -294,18 +295,17 @@ impl<'a> Decoder<'a> {
         self.decode_batch(&rows, buses)?;
         rows.set_bus_names(buses);
         let table = self.frames.columns();
-        if table.rows() == 0 && (whole || rows.rows() >= BATCH) {
+        if table.rows() == 0 {
+            // A whole batch, or a row group's first part in the reader's buffers, which have
+            // room for all of it.
             std::mem::swap(table, &mut rows);
         } else {
-            if table.rows() == 0 {
-                // the first part of a row group: room for all of it, not grown part by part
-                *table = FrameColumns::with_capacity(BATCH);
-            }
             table.set_bus_names(buses);
             table.append(&mut rows);
-            if !whole && table.rows() < BATCH {
-                return Ok(rows);
-            }
+        }
+        if !whole && table.rows() < BATCH {
+            // A part: kept until the row group is whole (or written by `finish`).
+            return Ok(rows);
         }
         self.frames.flush()?;
         if let Some(view) = self.unit_view.as_mut() {
@@ -602,7 +602,7 @@ impl<'a> MeasuredRun<'a> {
     }
 
     /// The batch so far to the decoder: one row group of frames and the unit rows of the same
-    /// stretch of log (or, to a decoding thread, the first part of the first).
+    /// stretch of log (or, to a decoding thread, a part of the first).
     fn flush(&mut self) -> Result<(), RunDirError> {
         let buses = self.buses.names();
         match &mut self.decoding {

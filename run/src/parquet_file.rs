@@ -50,6 +50,9 @@ struct ColumnCoding {
     /// 64-bit integer columns without nulls delta-packed by [`delta_packed`] (off only to
     /// compare with polars' own encoder).
     fast_delta: bool,
+    /// The helper's share waited for, never taken back (a test's, to be sure the helper
+    /// encoded it).
+    wait_for_helper: bool,
 }
 
 /// Rows from which a row group's columns are encoded on two threads (half the work each, by
@@ -105,6 +108,7 @@ impl<W: Write> ParquetTable<W> {
                 options,
                 fast_dictionary: true,
                 fast_delta: true,
+                wait_for_helper: false,
             },
             two_threads_from_rows: TWO_THREADS_FROM_ROWS,
         })
@@ -241,7 +245,12 @@ impl ColumnCoding {
         // time this thread is done with its own (it may be busy with another table's).
         let offer = ColumnHelper::offer(self, theirs);
         let mut done = encode_share(mine);
-        match offer.take_back() {
+        let taken_back = if self.wait_for_helper && offer.answer.is_some() {
+            None
+        } else {
+            offer.take_back()
+        };
+        match taken_back {
             Some(theirs) => done.extend(encode_share(theirs)),
             None => done.extend(offer.answer()?),
         }
@@ -910,8 +919,9 @@ mod tests {
     #[test]
     fn delta_packed_columns_are_the_bytes_polars_writes() {
         // Times in ns (monotone, with jitter and a step back), line numbers, values spanning
-        // all of i64 and of u64, one constant column: row groups of 0, 1, 2, 256 and 257 rows
-        // (a short last block), and one of 300,000 rows, which polars cuts into several pages.
+        // all of i64 and of u64, one constant column: row groups of 0, 1, 2, 256 (255 deltas,
+        // a short block) and 257 rows (one whole block), and one of 300,000 rows, which polars
+        // cuts into several pages, each ending in a short block after whole ones.
         let n = 300_000 + 516;
         let mut x = 0x9E37_79B9_7F4A_7C15u64;
         let mut next = || {
@@ -1005,6 +1015,8 @@ mod tests {
             let mut out = Vec::new();
             let mut t = ParquetTable::create(&mut out, df.schema()).unwrap();
             t.two_threads_from_rows = threads_from;
+            // the helper's half encoded by the helper, not taken back
+            t.coding.wait_for_helper = true;
             t.write(&df.slice(0, 40_000)).unwrap();
             t.write(&df.slice(40_000, 5_000)).unwrap();
             t.write(&df.slice(45_000, n - 45_000)).unwrap();
