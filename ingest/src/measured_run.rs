@@ -781,28 +781,12 @@ mod tests {
             let out = tmp.path().join(name);
             let dir = RunDirWriter::create(&out).unwrap();
             std::thread::scope(|scope| {
-                let mut run = if threaded {
+                let run = if threaded {
                     MeasuredRun::create_threaded(scope, &db, None, &dir).unwrap()
                 } else {
                     MeasuredRun::create(&db, None, &dir).unwrap()
                 };
-                let mut buses = BusNames::default();
-                buses.intern(b"can0");
-                buses.intern(b"can1");
-                run.sync_buses(&buses);
-                for f in &frames {
-                    run.record(Record::Frame(f.clone())).unwrap();
-                }
-                let facts = LogFacts {
-                    log: std::path::Path::new("x.log"),
-                    format: LogFormat::Candump,
-                    compression: None,
-                    inputs: vec![],
-                    header_start_ns: None,
-                    unit_view_note: None,
-                    live: None,
-                };
-                run.finish(dir, facts).unwrap();
+                record_all(run, dir, &frames);
             });
             out
         };
@@ -836,6 +820,32 @@ mod tests {
                 assert!(a.equals_missing(&b), "{file}");
             }
         }
+    }
+
+    /// The buses the random frames are on: can0 and can1.
+    fn two_buses() -> BusNames {
+        let mut buses = BusNames::default();
+        buses.intern(b"can0");
+        buses.intern(b"can1");
+        buses
+    }
+
+    /// `frames` (on [`two_buses`]) through `run`, then the run finished.
+    fn record_all(mut run: MeasuredRun, dir: RunDirWriter, frames: &[CanFrame]) -> IngestSummary {
+        run.sync_buses(&two_buses());
+        for f in frames {
+            run.record(Record::Frame(*f)).unwrap();
+        }
+        let facts = LogFacts {
+            log: std::path::Path::new("x.log"),
+            format: LogFormat::Candump,
+            compression: None,
+            inputs: vec![],
+            header_start_ns: None,
+            unit_view_note: None,
+            live: None,
+        };
+        run.finish(dir, facts).unwrap()
     }
 
     /// Random frames (seeded): every message's id and a few unknown ones, every CAN FD
@@ -920,24 +930,9 @@ mod tests {
             let tmp = tempfile::tempdir().unwrap();
             let out = tmp.path().join("run");
             let dir = RunDirWriter::create(&out).unwrap();
-            let mut run = MeasuredRun::create(&db, None, &dir).unwrap();
-            let mut buses = BusNames::default();
-            buses.intern(b"can0");
-            buses.intern(b"can1");
-            run.sync_buses(&buses);
-            for f in &frames {
-                run.record(Record::Frame(*f)).unwrap();
-            }
-            let facts = LogFacts {
-                log: std::path::Path::new("x.log"),
-                format: LogFormat::Candump,
-                compression: None,
-                inputs: vec![],
-                header_start_ns: None,
-                unit_view_note: None,
-                live: None,
-            };
-            let summary = run.finish(dir, facts).unwrap();
+            let run = MeasuredRun::create(&db, None, &dir).unwrap();
+            let summary = record_all(run, dir, &frames);
+            let buses = two_buses();
 
             // Frame by frame: each message's rows (the frame and its cells), and the counts.
             type Row<'f> = (&'f CanFrame, Vec<Option<(f64, Option<i64>)>>);

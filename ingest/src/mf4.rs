@@ -382,20 +382,16 @@ fn untranspose(stored: &[u8], plain: &mut [u8], columns: usize) {
 
 #[cfg(target_arch = "x86_64")]
 mod sse2 {
-    use std::arch::x86_64::{
-        __m128i, _mm_loadu_si128, _mm_prefetch, _mm_storeu_si128, _mm_unpackhi_epi16,
-        _mm_unpackhi_epi32, _mm_unpackhi_epi8, _mm_unpacklo_epi16, _mm_unpacklo_epi32,
-        _mm_unpacklo_epi8, _MM_HINT_T0,
-    };
+    use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
 
-    /// Rows `r0..r0 + 16`, columns `c0..c0 + 8` of the transposed block: eight 16-byte
-    /// column loads, three rounds of interleaving (bytes, pairs, quads), sixteen 8-byte rows.
-    /// SSE2 is part of x86-64, so no feature check.
+    /// Rows `r0..r0 + 16`, columns `c0..c0 + 8` of the transposed block (`rows` rows of
+    /// `width` bytes): eight 16-byte column loads, [`guidance_run::rows_of_16x8`], sixteen
+    /// 8-byte rows stored.
     #[inline(always)]
     pub(super) fn tile_16x8(
         stored: &[u8],
         plain: &mut [u8],
-        (rows, columns): (usize, usize),
+        (rows, width): (usize, usize),
         (r0, c0): (usize, usize),
     ) {
         // The eight columns lie a block's rows apart, more streams than the hardware
@@ -408,54 +404,13 @@ mod sse2 {
                 }
             }
         }
-        let a: [__m128i; 8] = std::array::from_fn(|k| {
-            let column: &[u8; 16] = stored[(c0 + k) * rows + r0..][..16]
-                .try_into()
-                .expect("16 bytes");
-            // SAFETY: an unaligned load of the 16 bytes just borrowed.
-            unsafe { _mm_loadu_si128(column.as_ptr().cast()) }
+        let columns = std::array::from_fn(|k| {
+            let at = (c0 + k) * rows + r0;
+            stored[at..at + 16].try_into().expect("16 bytes")
         });
-        // SAFETY (this block and the one below): SSE2 is part of every x86-64 CPU, and the
-        // interleaves touch registers only.
-        let c = unsafe {
-            // Round 1: per 16-bit lane, one row's bytes of two columns (rows 0-7 low, 8-15
-            // high).
-            let b: [__m128i; 8] = std::array::from_fn(|k| {
-                let (x, y) = (a[k / 2 * 2], a[k / 2 * 2 + 1]);
-                if k % 2 == 0 {
-                    _mm_unpacklo_epi8(x, y)
-                } else {
-                    _mm_unpackhi_epi8(x, y)
-                }
-            });
-            // Round 2: per 32-bit lane, one row's four columns; c[k] holds rows 4k..4k+4 of
-            // columns 0-3 (k < 4) or rows 4(k-4).. of columns 4-7.
-            let c: [__m128i; 8] = std::array::from_fn(|k| {
-                let (g, q) = (k / 4, k % 4);
-                let (x, y) = (b[4 * g + q / 2], b[4 * g + q / 2 + 2]);
-                if q % 2 == 0 {
-                    _mm_unpacklo_epi16(x, y)
-                } else {
-                    _mm_unpackhi_epi16(x, y)
-                }
-            });
-            c
-        };
-        // Round 3: per 64-bit lane, one row's eight columns; d[k] holds rows 2k and 2k + 1.
-        for k in 0..8 {
-            let (x, y) = (c[k / 2], c[k / 2 + 4]);
-            let mut two_rows = [0u8; 16];
-            // SAFETY: SSE2 (above); an unaligned store into the 16-byte array.
-            unsafe {
-                let d = if k % 2 == 0 {
-                    _mm_unpacklo_epi32(x, y)
-                } else {
-                    _mm_unpackhi_epi32(x, y)
-                };
-                _mm_storeu_si128(two_rows.as_mut_ptr().cast(), d);
-            }
+        for (k, two_rows) in guidance_run::rows_of_16x8(columns).iter().enumerate() {
             for (half, row) in two_rows.chunks_exact(8).zip(2 * k..) {
-                let at = (r0 + row) * columns + c0;
+                let at = (r0 + row) * width + c0;
                 plain[at..at + 8].copy_from_slice(half);
             }
         }

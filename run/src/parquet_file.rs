@@ -573,8 +573,9 @@ fn byte_stream_split(buffer: &mut [u8], optional: bool) -> bool {
 }
 
 /// Byte `k` of value `i` of `plain` (8-byte values) to `out[k * n + i]`: sixteen values at a
-/// time by SSE2 interleaves on x86-64, eight at a time as an 8 x 8 byte transpose in registers
-/// ([`transpose_8x8`], MF4's too) elsewhere and for the values left, each stream written
+/// time by SSE2 on x86-64 ([`columns_of_16x8`](crate::byte_transpose::columns_of_16x8)),
+/// eight at a time as an 8 x 8 byte transpose in registers ([`transpose_8x8`], MF4's too)
+/// elsewhere and for the values left, each stream written
 /// eight or sixteen bytes at once (a byte at a time was most of the float pages' statistics
 /// pass).
 fn split_streams(plain: &[u8], out: &mut [u8]) {
@@ -582,7 +583,16 @@ fn split_streams(plain: &[u8], out: &mut [u8]) {
     let mut i = 0;
     #[cfg(target_arch = "x86_64")]
     while i + 16 <= n {
-        sse2::split_16(&plain[8 * i..8 * i + 128], out, n, i);
+        let rows = std::array::from_fn(|p| {
+            let at = 8 * i + 16 * p;
+            plain[at..at + 16].try_into().expect("16 bytes")
+        });
+        for (k, stream) in crate::byte_transpose::columns_of_16x8(rows)
+            .iter()
+            .enumerate()
+        {
+            out[k * n + i..k * n + i + 16].copy_from_slice(stream);
+        }
         i += 16;
     }
     while i + 8 <= n {
@@ -598,66 +608,6 @@ fn split_streams(plain: &[u8], out: &mut [u8]) {
     for i in i..n {
         for k in 0..8 {
             out[k * n + i] = plain[8 * i + k];
-        }
-    }
-}
-
-#[cfg(target_arch = "x86_64")]
-mod sse2 {
-    use std::arch::x86_64::{
-        __m128i, _mm_loadu_si128, _mm_srli_si128, _mm_storeu_si128, _mm_unpackhi_epi16,
-        _mm_unpackhi_epi32, _mm_unpackhi_epi64, _mm_unpacklo_epi16, _mm_unpacklo_epi32,
-        _mm_unpacklo_epi64, _mm_unpacklo_epi8,
-    };
-
-    /// Values `i..i + 16` (`sixteen`, 128 bytes) into the eight streams of `n` values: each
-    /// pair of values interleaved into 16-bit lanes (lane `c` = byte `c` of both), then an
-    /// 8 x 8 transpose of those lanes (pairs, quads, halves), which leaves stream `c`'s
-    /// sixteen bytes in register `c`. SSE2 is part of x86-64, so no feature check.
-    #[inline(always)]
-    pub(super) fn split_16(sixteen: &[u8], out: &mut [u8], n: usize, i: usize) {
-        let pairs: [&[u8; 16]; 8] =
-            std::array::from_fn(|p| sixteen[16 * p..16 * p + 16].try_into().expect("16 bytes"));
-        // SAFETY: unaligned loads of the 16-byte arrays just borrowed; SSE2 (above); the
-        // interleaves touch registers only.
-        let b: [__m128i; 8] = unsafe {
-            let a: [__m128i; 8] = std::array::from_fn(|p| {
-                let x = _mm_loadu_si128(pairs[p].as_ptr().cast());
-                _mm_unpacklo_epi8(x, _mm_srli_si128::<8>(x))
-            });
-            let t: [__m128i; 8] = std::array::from_fn(|k| {
-                let (x, y) = (a[k / 2 * 2], a[k / 2 * 2 + 1]);
-                if k % 2 == 0 {
-                    _mm_unpacklo_epi16(x, y)
-                } else {
-                    _mm_unpackhi_epi16(x, y)
-                }
-            });
-            // u[k]: streams 2q, 2q + 1 (q = k % 4) of values 0-7 (k < 4) or 8-15.
-            let u: [__m128i; 8] = std::array::from_fn(|k| {
-                let (g, q) = (k / 4, k % 4);
-                let (x, y) = (t[4 * g + q / 2], t[4 * g + q / 2 + 2]);
-                if q % 2 == 0 {
-                    _mm_unpacklo_epi32(x, y)
-                } else {
-                    _mm_unpackhi_epi32(x, y)
-                }
-            });
-            std::array::from_fn(|c| {
-                let (x, y) = (u[c / 2], u[c / 2 + 4]);
-                if c % 2 == 0 {
-                    _mm_unpacklo_epi64(x, y)
-                } else {
-                    _mm_unpackhi_epi64(x, y)
-                }
-            })
-        };
-        for (c, stream) in b.iter().enumerate() {
-            let to: &mut [u8; 16] = (&mut out[c * n + i..c * n + i + 16])
-                .try_into()
-                .expect("16 bytes");
-            // SAFETY: an unaligned store into the 16 bytes just borrowed.
-            unsafe { _mm_storeu_si128(to.as_mut_ptr().cast(), *stream) };
         }
     }
 }
@@ -735,6 +685,33 @@ mod tests {
 
     fn bits(m: Option<(f64, f64)>) -> Option<(u64, u64)> {
         m.map(|(a, b)| (a.to_bits(), b.to_bits()))
+    }
+
+    /// `df` written as row groups of `groups` rows in turn, by a table `set` up, as bytes.
+    fn written(
+        df: &DataFrame,
+        groups: &[usize],
+        set: impl Fn(&mut ParquetTable<&mut Vec<u8>>),
+    ) -> Vec<u8> {
+        let mut out = Vec::new();
+        let mut t = ParquetTable::create(&mut out, df.schema()).unwrap();
+        set(&mut t);
+        let mut at = 0;
+        for &rows in groups {
+            t.write(&df.slice(at as i64, rows)).unwrap();
+            at += rows;
+        }
+        assert_eq!(at, df.height(), "the groups cover the frame");
+        t.finish().unwrap();
+        out
+    }
+
+    /// The file `bytes`, read back, is `df`; its path, in `dir`.
+    fn reads_back(dir: &tempfile::TempDir, bytes: &[u8], df: &DataFrame) -> std::path::PathBuf {
+        let path = dir.path().join("t.parquet");
+        std::fs::write(&path, bytes).unwrap();
+        assert!(crate::read_table(&path).unwrap().equals(df));
+        path
     }
 
     #[test]
@@ -880,13 +857,9 @@ mod tests {
         )
         .unwrap();
         let write = |fast: bool| {
-            let mut out = Vec::new();
-            let mut t = ParquetTable::create(&mut out, df.schema()).unwrap();
-            t.coding.fast_dictionary = fast;
-            t.write(&df.slice(0, 40_000)).unwrap();
-            t.write(&df.slice(40_000, n - 40_000)).unwrap();
-            t.finish().unwrap();
-            out
+            written(&df, &[40_000, n - 40_000], |t| {
+                t.coding.fast_dictionary = fast
+            })
         };
         // Ids, bus names and payloads coded here, the fourth too distinct for a dictionary
         // (plain without polars' estimate): the comparison is of both paths.
@@ -910,10 +883,7 @@ mod tests {
         let (ours, polars) = (write(true), write(false));
         assert_eq!(ours.len(), polars.len());
         assert!(ours == polars, "the files differ");
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("t.parquet");
-        std::fs::write(&path, &ours).unwrap();
-        assert!(crate::read_table(&path).unwrap().equals(&df));
+        reads_back(&tempfile::tempdir().unwrap(), &ours, &df);
     }
 
     #[test]
@@ -961,24 +931,12 @@ mod tests {
             ],
         )
         .unwrap();
-        let write = |fast: bool| {
-            let mut out = Vec::new();
-            let mut t = ParquetTable::create(&mut out, df.schema()).unwrap();
-            t.coding.fast_delta = fast;
-            let mut at = 0;
-            for rows in [0, 1, 2, 256, 257, 300_000] {
-                t.write(&df.slice(at as i64, rows)).unwrap();
-                at += rows;
-            }
-            t.finish().unwrap();
-            out
-        };
+        let groups = [0, 1, 2, 256, 257, 300_000];
+        let write = |fast: bool| written(&df, &groups, |t| t.coding.fast_delta = fast);
         let (ours, polars) = (write(true), write(false));
         assert!(ours == polars, "the files differ");
         let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("t.parquet");
-        std::fs::write(&path, &ours).unwrap();
-        assert!(crate::read_table(&path).unwrap().equals(&df));
+        let path = reads_back(&dir, &ours, &df);
         let meta =
             polars_parquet::read::read_metadata(&mut std::fs::File::open(&path).unwrap()).unwrap();
         let last = meta.row_groups.last().unwrap();
@@ -1012,23 +970,15 @@ mod tests {
         )
         .unwrap();
         let write = |threads_from: u64| {
-            let mut out = Vec::new();
-            let mut t = ParquetTable::create(&mut out, df.schema()).unwrap();
-            t.two_threads_from_rows = threads_from;
-            // the helper's half encoded by the helper, not taken back
-            t.coding.wait_for_helper = true;
-            t.write(&df.slice(0, 40_000)).unwrap();
-            t.write(&df.slice(40_000, 5_000)).unwrap();
-            t.write(&df.slice(45_000, n - 45_000)).unwrap();
-            t.finish().unwrap();
-            out
+            written(&df, &[40_000, 5_000, n - 45_000], |t| {
+                t.two_threads_from_rows = threads_from;
+                // the helper's half encoded by the helper, not taken back
+                t.coding.wait_for_helper = true;
+            })
         };
         let (two, one) = (write(8192), write(u64::MAX));
         assert!(two == one, "the files differ");
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("t.parquet");
-        std::fs::write(&path, &two).unwrap();
-        assert!(crate::read_table(&path).unwrap().equals(&df));
+        reads_back(&tempfile::tempdir().unwrap(), &two, &df);
     }
 
     #[test]
