@@ -112,7 +112,7 @@ impl BusNames {
         if self.raw.get(self.last).is_some_and(|n| short_eq(n, name)) {
             return self.last as u16;
         }
-        let i = match self.raw.iter().position(|n| n == name) {
+        let i = match self.raw.iter().position(|n| short_eq(n, name)) {
             Some(i) => i,
             None => {
                 self.names.push(String::from_utf8_lossy(name).into_owned());

@@ -3,9 +3,10 @@
 //! polars-parquet groups a column it cannot bitmap (strings, payloads, 29-bit CAN ids) with its
 //! general cast to a dictionary: a value map probed for every row, a large share of an ingest's
 //! CPU (benches/README.md). The columns of a run hold few distinct values per row group (a
-//! handful of bus names, some tens of ids), so a cache of the previous value and a
-//! multiplicative hash give the same dictionary, values in the order first seen as the cast
-//! gives them, for a fraction of the cost: the same bytes wherever a dictionary is written.
+//! handful of bus names, some tens of ids, a few thousand payloads), so a table made for one
+//! pass ([`Codebook`], keyed by the value itself where it fits in 16 bytes) gives the same
+//! dictionary, values in the order first seen as the cast gives them, for a fraction of the
+//! cost: the same bytes wherever a dictionary is written.
 //! A column with too many distinct values to be worth a dictionary (payloads of measurements
 //! and counters) is written plain without polars' cardinality estimate; one with nulls is
 //! left to polars.
@@ -14,8 +15,6 @@ use polars_arrow::array::{
     Array, BinaryViewArray, DictionaryArray, PrimitiveArray, Utf8ViewArray, View,
 };
 use polars_arrow::datatypes::{ArrowDataType, IntegerType, PhysicalType, PrimitiveType};
-use std::collections::HashMap;
-use std::hash::{BuildHasherDefault, Hash, Hasher};
 
 /// Past this share of distinct values a dictionary is not worth it (polars' own rule).
 const MAX_DISTINCT_SHARE: f64 = 0.75;
@@ -58,7 +57,8 @@ pub(crate) fn dictionary_of(array: &dyn Array) -> Coded {
             }
             coded(
                 v.len(),
-                |i| v[i],
+                |i| RowKey::exact(u128::from(v[i])),
+                |_, _| true,
                 ArrowDataType::UInt32,
                 |first| {
                     Box::new(PrimitiveArray::from_vec(
@@ -70,7 +70,8 @@ pub(crate) fn dictionary_of(array: &dyn Array) -> Coded {
         PhysicalType::Utf8View => match any.downcast_ref::<Utf8ViewArray>() {
             Some(a) => coded(
                 a.len(),
-                |i| view_key(a.views()[i], a.value(i).as_bytes()),
+                |i| RowKey::of_view(a.views()[i], || a.value(i).as_bytes()),
+                |x, y| a.value(x) == a.value(y),
                 ArrowDataType::Utf8View,
                 |first| {
                     let dict: Vec<&str> = first.iter().map(|&i| a.value(i)).collect();
@@ -82,7 +83,8 @@ pub(crate) fn dictionary_of(array: &dyn Array) -> Coded {
         PhysicalType::BinaryView => match any.downcast_ref::<BinaryViewArray>() {
             Some(a) => coded(
                 a.len(),
-                |i| view_key(a.views()[i], a.value(i)),
+                |i| RowKey::of_view(a.views()[i], || a.value(i)),
+                |x, y| a.value(x) == a.value(y),
                 ArrowDataType::BinaryView,
                 |first| {
                     let dict: Vec<&[u8]> = first.iter().map(|&i| a.value(i)).collect();
@@ -97,13 +99,14 @@ pub(crate) fn dictionary_of(array: &dyn Array) -> Coded {
 
 /// The rows' dictionary: their codes, and the values made by `values_of` from the row where
 /// each first appears; plain when too distinct.
-fn coded<K: Copy + Eq + Hash>(
+fn coded(
     rows: usize,
-    key_of: impl Fn(usize) -> K,
+    key_of: impl Fn(usize) -> RowKey,
+    same: impl Fn(usize, usize) -> bool,
     values_type: ArrowDataType,
     values_of: impl FnOnce(&[usize]) -> Box<dyn Array>,
 ) -> Coded {
-    let Some((keys, first)) = codes(rows, key_of) else {
+    let Some((keys, first)) = codes(rows, key_of, same) else {
         return Coded::Plain;
     };
     let dtype = ArrowDataType::Dictionary(IntegerType::UInt32, Box::new(values_type), false);
@@ -114,48 +117,47 @@ fn coded<K: Copy + Eq + Hash>(
     }
 }
 
-/// A string or payload by what identifies it: an inline view (at most 12 bytes,
-/// zero-padded) is its content; a longer one is keyed by its bytes.
-#[derive(Clone, Copy, PartialEq, Eq, Hash)]
-enum ViewKey<'a> {
-    Inline(u128),
-    Bytes(&'a [u8]),
+/// What a row is looked up by: the value itself where it fits in 16 bytes (an id, an
+/// inline view: length and up to 12 bytes, zero-padded), or, for a longer string or
+/// payload, its length, its first 4 bytes and a hash of all of them, which only narrows
+/// the search: rows alike in that key are then compared byte for byte.
+#[derive(Clone, Copy, PartialEq, Eq)]
+struct RowKey {
+    key: u128,
+    hashed: bool,
 }
 
-fn view_key(view: View, bytes: &[u8]) -> ViewKey<'_> {
-    if view.is_inline() {
-        ViewKey::Inline(view.as_u128())
-    } else {
-        ViewKey::Bytes(bytes)
+impl RowKey {
+    fn exact(key: u128) -> Self {
+        RowKey { key, hashed: false }
+    }
+
+    fn of_view<'a>(view: View, bytes: impl FnOnce() -> &'a [u8]) -> Self {
+        if view.is_inline() {
+            return RowKey::exact(view.as_u128());
+        }
+        let mut h = MixHasher::default();
+        h.write(bytes());
+        let key = u128::from(view.length) | u128::from(view.prefix) << 32 | u128::from(h.0) << 64;
+        RowKey { key, hashed: true }
     }
 }
 
 /// Each row's code, values numbered in the order first seen, and the row where each value
-/// first appears; `None` when the rows are too distinct for a dictionary.
-fn codes<K: Copy + Eq + Hash>(
+/// first appears; `None` when the rows are too distinct for a dictionary. `same(a, b)` says
+/// whether two rows of one hashed key hold the same bytes.
+fn codes(
     rows: usize,
-    key_of: impl Fn(usize) -> K,
+    key_of: impl Fn(usize) -> RowKey,
+    same: impl Fn(usize, usize) -> bool,
 ) -> Option<(Vec<u32>, Vec<usize>)> {
-    let mut map: HashMap<K, u32, BuildHasherDefault<MixHasher>> = HashMap::default();
+    let mut book = Codebook::new();
     let mut first = Vec::new();
     let mut keys = Vec::with_capacity(rows);
-    let mut last: Option<(K, u32)> = None;
     let too_many =
         |seen: usize, of: usize| of > 128 && seen as f64 > MAX_DISTINCT_SHARE * of as f64;
     for i in 0..rows {
-        let k = key_of(i);
-        let code = match last {
-            Some((lk, c)) if lk == k => c,
-            _ => {
-                let next = first.len() as u32;
-                let c = *map.entry(k).or_insert_with(|| {
-                    first.push(i);
-                    next
-                });
-                last = Some((k, c));
-                c
-            }
-        };
+        let code = book.code(key_of(i), i, &mut first, &same);
         keys.push(code);
         if i + 1 == EARLY_LOOK && too_many(first.len(), EARLY_LOOK) {
             return None;
@@ -167,8 +169,101 @@ fn codes<K: Copy + Eq + Hash>(
     Some((keys, first))
 }
 
-/// A multiply-rotate hash (FxHash's), for keys that are ids and short byte strings: no
-/// protection against chosen collisions is needed for a table's own values.
+/// The codes given so far, by key: open addressing with linear probing, at most three
+/// quarters full. Made for this one pass (insert or find, never remove): a general map,
+/// hashing and comparing an enum of key kinds, took twice the time per payload
+/// (benches/README.md).
+struct Codebook {
+    slots: Vec<Slot>,
+    /// 64 less the table's bits: a key's home is the top bits of its hash.
+    shift: u32,
+    used: usize,
+}
+
+/// 24 bytes (a `u128` would align it to 32): the table a column of some thousand distinct
+/// payloads needs stays within a core's cache.
+#[derive(Clone, Copy)]
+struct Slot {
+    key: [u64; 2],
+    /// `EMPTY`, or the code of the value first seen at that key.
+    code: u32,
+}
+
+impl Codebook {
+    const EMPTY: u32 = u32::MAX;
+    const FIRST_BITS: u32 = 8;
+
+    fn new() -> Self {
+        Codebook {
+            slots: vec![Self::empty(); 1 << Self::FIRST_BITS],
+            shift: 64 - Self::FIRST_BITS,
+            used: 0,
+        }
+    }
+
+    fn empty() -> Slot {
+        Slot {
+            key: [0; 2],
+            code: Self::EMPTY,
+        }
+    }
+
+    #[inline]
+    fn home(&self, [lo, hi]: [u64; 2]) -> usize {
+        const K1: u64 = 0x9e37_79b9_7f4a_7c15;
+        const K2: u64 = 0xf135_7aea_2e62_a9c5;
+        let h = (lo.wrapping_mul(K1) ^ hi).wrapping_mul(K2);
+        (h >> self.shift) as usize
+    }
+
+    /// The code of row `row`'s value, a new one (and `row` its first) if not seen before.
+    #[inline]
+    fn code(
+        &mut self,
+        k: RowKey,
+        row: usize,
+        first: &mut Vec<usize>,
+        same: &impl Fn(usize, usize) -> bool,
+    ) -> u32 {
+        let mask = self.slots.len() - 1;
+        let key = [k.key as u64, (k.key >> 64) as u64];
+        let mut i = self.home(key);
+        loop {
+            let s = self.slots[i & mask];
+            if s.code == Self::EMPTY {
+                let code = first.len() as u32;
+                first.push(row);
+                self.slots[i & mask] = Slot { key, code };
+                self.used += 1;
+                if 4 * self.used > 3 * self.slots.len() {
+                    self.grow();
+                }
+                return code;
+            }
+            if s.key == key && (!k.hashed || same(first[s.code as usize], row)) {
+                return s.code;
+            }
+            i += 1;
+        }
+    }
+
+    fn grow(&mut self) {
+        let wider = vec![Self::empty(); 2 * self.slots.len()];
+        let old = std::mem::replace(&mut self.slots, wider);
+        self.shift -= 1;
+        let mask = self.slots.len() - 1;
+        for s in old.into_iter().filter(|s| s.code != Self::EMPTY) {
+            let mut i = self.home(s.key);
+            while self.slots[i & mask].code != Self::EMPTY {
+                i += 1;
+            }
+            self.slots[i & mask] = s;
+        }
+    }
+}
+
+/// A multiply-rotate hash (FxHash's) of a long value's bytes: no protection against chosen
+/// collisions is needed for a table's own values, and equal keys are compared byte for byte.
 #[derive(Default)]
 struct MixHasher(u64);
 
@@ -179,9 +274,8 @@ impl MixHasher {
     fn add(&mut self, v: u64) {
         self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(Self::K);
     }
-}
 
-impl Hasher for MixHasher {
+    #[inline]
     fn write(&mut self, bytes: &[u8]) {
         let mut chunks = bytes.chunks_exact(8);
         for c in &mut chunks {
@@ -193,26 +287,6 @@ impl Hasher for MixHasher {
             b[..rest.len()].copy_from_slice(rest);
             self.add(u64::from_le_bytes(b));
         }
-    }
-    fn write_u8(&mut self, v: u8) {
-        self.add(u64::from(v));
-    }
-    fn write_u32(&mut self, v: u32) {
-        self.add(u64::from(v));
-    }
-    fn write_u64(&mut self, v: u64) {
-        self.add(v);
-    }
-    fn write_u128(&mut self, v: u128) {
-        self.add(v as u64);
-        self.add((v >> 64) as u64);
-    }
-    fn write_usize(&mut self, v: usize) {
-        self.add(v as u64);
-    }
-    fn finish(&self) -> u64 {
-        // hashbrown takes its control byte from the top bits: fold the low ones up.
-        self.0.rotate_left(26)
     }
 }
 
@@ -312,5 +386,57 @@ mod tests {
         let counters: Vec<Vec<u8>> = (0u32..40_000).map(|k| k.to_le_bytes().to_vec()).collect();
         let counters = BinaryViewArray::from_slice_values(&counters);
         assert!(matches!(dictionary_of(&counters), Coded::Plain));
+    }
+
+    #[test]
+    fn codes_are_the_order_first_seen_whatever_the_keys_collide() {
+        // A reference by a general map, against the codebook with exact keys, with keys
+        // hashed apart, and with keys all but alike (3 of them for some hundreds of values),
+        // where only the byte comparison tells values apart; enough values to grow the
+        // table several times.
+        for seed in [1u64, 7, 2026] {
+            let mut x = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
+            let mut draw = |n: u64| {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                x % n
+            };
+            let distinct = 200 + draw(3000);
+            let values: Vec<u64> = (0..20_000).map(|_| draw(distinct) * 0x1_0001).collect();
+            let mut seen = std::collections::HashMap::new();
+            let mut want_first = Vec::new();
+            let want: Vec<u32> = (0..values.len())
+                .map(|i| {
+                    *seen.entry(values[i]).or_insert_with(|| {
+                        want_first.push(i);
+                        want_first.len() as u32 - 1
+                    })
+                })
+                .collect();
+            let same = |a: usize, b: usize| values[a] == values[b];
+            let exact = |i: usize| RowKey::exact(u128::from(values[i]));
+            let hashed = |i: usize| {
+                let mut h = MixHasher::default();
+                h.write(&values[i].to_le_bytes());
+                RowKey {
+                    key: u128::from(h.0),
+                    hashed: true,
+                }
+            };
+            let colliding = |i: usize| RowKey {
+                key: u128::from(values[i] % 3),
+                hashed: true,
+            };
+            for (name, got) in [
+                ("exact", codes(values.len(), exact, same)),
+                ("hashed", codes(values.len(), hashed, same)),
+                ("colliding", codes(values.len(), colliding, same)),
+            ] {
+                let (got, first) = got.expect("a dictionary");
+                assert_eq!(got, want, "{name}, seed {seed}");
+                assert_eq!(first, want_first, "{name}, seed {seed}");
+            }
+        }
     }
 }
