@@ -103,7 +103,7 @@ fn read_log(
         source,
     };
     let mut source = crate::source::for_format(format, &p);
-    let mut sink = |rec: Record, buses: &BusNames| -> Result<(), IngestError> {
+    let mut sink = |rec: &Record, buses: &BusNames| -> Result<(), IngestError> {
         c.sync_buses(buses);
         Ok(c.record(rec)?)
     };
@@ -137,7 +137,7 @@ fn read_log(
         )?;
         if let Some(why) = stream.damage() {
             let r = Reject::new(end.last_ordinal + 1, RejectKind::BadRecord, why, b"");
-            c.record(Record::Reject(r))?;
+            c.record(&Record::Reject(r))?;
         }
         drop(stream);
         progress(read.get());

@@ -89,7 +89,7 @@ mod tests {
                 crate::source::Input::Stream(&mut &log[..]),
                 &|| {},
                 &mut |r, _| {
-                    whole.push(r);
+                    whole.push(r.clone());
                     Ok(())
                 },
             )

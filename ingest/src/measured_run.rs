@@ -550,17 +550,17 @@ impl<'a> MeasuredRun<'a> {
         }
     }
 
-    pub fn record(&mut self, rec: Record) -> Result<(), RunDirError> {
+    pub fn record(&mut self, rec: &Record) -> Result<(), RunDirError> {
         self.counts.lines += 1;
         match rec {
             Record::Meta => self.counts.meta += 1,
             Record::Reject(r) => self.reject(r)?,
-            Record::Frame(f) => self.frame(&f)?,
+            Record::Frame(f) => self.frame(f)?,
         }
         Ok(())
     }
 
-    fn reject(&mut self, r: Reject) -> Result<(), RunDirError> {
+    fn reject(&mut self, r: &Reject) -> Result<(), RunDirError> {
         self.counts.rejected += 1;
         *self
             .counts
@@ -757,7 +757,7 @@ mod tests {
                     CanFrame::new(1_700_000_000_000_000_000 + k as i64 * 1000, k as u64 + 1);
                 (f.bus, f.id, f.dlc, f.len) = (bus, 0x2bc, 8, 8);
                 f.data[0] = k as u8;
-                run.record(Record::Frame(f)).unwrap();
+                run.record(&Record::Frame(f)).unwrap();
             }
             drop(run);
             let frames = guidance_run::read_table(&partial.join(files::FRAMES)).unwrap();
@@ -834,7 +834,7 @@ mod tests {
     fn record_all(mut run: MeasuredRun, dir: RunDirWriter, frames: &[CanFrame]) -> IngestSummary {
         run.sync_buses(&two_buses());
         for f in frames {
-            run.record(Record::Frame(*f)).unwrap();
+            run.record(&Record::Frame(*f)).unwrap();
         }
         let facts = LogFacts {
             log: std::path::Path::new("x.log"),

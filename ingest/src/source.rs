@@ -21,7 +21,7 @@ pub enum Input<'a> {
 }
 
 /// Where a source's records go.
-pub type Sink<'s> = dyn FnMut(Record, &BusNames) -> Result<(), IngestError> + 's;
+pub type Sink<'s> = dyn FnMut(&Record, &BusNames) -> Result<(), IngestError> + 's;
 
 /// What a source learned besides its records.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -115,7 +115,7 @@ impl FrameSource for TextLines {
                 Err(text) => lines.record(text, n, buses),
             };
             match rec {
-                Some(rec) => sink(rec, buses),
+                Some(rec) => sink(&rec, buses),
                 None => Ok(()),
             }
         };
@@ -183,7 +183,7 @@ impl FrameSource for Blf {
             if n % 65536 == 0 {
                 tick();
             }
-            sink(rec, buses)
+            sink(&rec, buses)
         });
         let header = match header {
             Ok(h) => h,
@@ -248,7 +248,7 @@ impl FrameSource for Mcap {
                     Record::Reject(Reject::new(ordinal, RejectKind::BadRecord, message, b""))
                 }
             };
-            out = sink(rec, &buses);
+            out = sink(&rec, &buses);
         });
         scanned.map_err(|message| IngestError::Mcap {
             path: self.path.clone(),
@@ -283,7 +283,7 @@ impl FrameSource for Mf4 {
         let mut n = 0u64;
         let header = match crate::mf4::for_each_record(buf, &mut buses, |rec, buses| {
             n += 1;
-            sink(rec, buses)
+            sink(&rec, buses)
         }) {
             Ok(h) => h,
             Err(crate::mf4::Mf4Error::Sink(e)) => return Err(e),
@@ -342,7 +342,7 @@ mod tests {
             return (got, buses.names().to_vec(), n);
         };
         let mut source = for_format(LogFormat::Candump, "x.log");
-        let mut sink = |r: Record, b: &BusNames| {
+        let mut sink = |r: &Record, b: &BusNames| {
             got.push(format!("{r:?}"));
             names = b.names().to_vec();
             Ok(())

@@ -63,7 +63,7 @@ pub fn write(
     let mut alerts = Table::create_live(&dir.path(files::ALERTS), AlertColumns::default())?;
     for msg in rx {
         match msg {
-            ToWriter::Record(r) => run.record(r)?,
+            ToWriter::Record(r) => run.record(&r)?,
             ToWriter::Buses(b) => run.sync_buses(&b),
             ToWriter::Alert(a) => alerts.columns().push(&a),
             ToWriter::Checkpoint(f) => {
