@@ -181,7 +181,11 @@ fn with_f64_statistics(
     let header = match page.header().clone() {
         DataPageHeader::V1(mut h) => {
             h.statistics = Some(stats);
-            if h.encoding == Encoding::Plain.into() && byte_stream_split(&mut buffer, optional) {
+            // The page's plain values are the slice's where it has no nulls: split from there.
+            let plain = (slice.null_count() == 0).then(|| slice.values().as_slice());
+            if h.encoding == Encoding::Plain.into()
+                && byte_stream_split(&mut buffer, optional, plain)
+            {
                 h.encoding = Encoding::ByteStreamSplit.into();
             }
             DataPageHeader::V1(h)
@@ -551,8 +555,9 @@ fn delta_packed_page(
 /// together, for k = 0..8. The sign and exponent bytes of quantised, slowly changing values
 /// then repeat, and LZ4 packs them: units.parquet 3.6x smaller (benches/README.md). The
 /// definition levels before the values (V1: a 4-byte length, then the levels) stay. `false`
-/// (the page left as it was) where the layout is not the expected one.
-fn byte_stream_split(buffer: &mut [u8], optional: bool) -> bool {
+/// (the page left as it was) where the layout is not the expected one. `plain`: the page's
+/// values, where the caller holds them, read instead of a copy of the page's.
+fn byte_stream_split(buffer: &mut [u8], optional: bool, plain: Option<&[f64]>) -> bool {
     let start = if optional {
         match buffer.get(..4) {
             Some(l) => 4 + u32::from_le_bytes(l.try_into().expect("4 bytes")) as usize,
@@ -567,8 +572,16 @@ fn byte_stream_split(buffer: &mut [u8], optional: bool) -> bool {
     if values.len() % 8 != 0 {
         return false;
     }
-    let plain = values.to_vec();
-    split_streams(&plain, values);
+    match plain {
+        // PLAIN is little-endian: the values' own bytes where the host's are too
+        Some(p) if cfg!(target_endian = "little") && p.len() * 8 == values.len() => {
+            split_streams(bytemuck::cast_slice(p), values)
+        }
+        _ => {
+            let plain = values.to_vec();
+            split_streams(&plain, values);
+        }
+    }
     true
 }
 
@@ -1022,5 +1035,17 @@ mod tests {
         // them (plain, the 8 * (3000 + 2571) value bytes barely compress).
         let bytes = std::fs::metadata(&path).unwrap().len();
         assert!(bytes < 8 * (3000 + 2571) / 2, "{bytes} bytes");
+        // Split from the column's own values where a page has no nulls: several pages of a
+        // required column, and an optional one without a null, read back value for value.
+        let n = 300_000;
+        let c: Vec<f64> = (0..n).map(|k| k as f64 * 1e-3 - 7.5).collect();
+        let d: Vec<Option<f64>> = (0..n).map(|k| Some((k as f64).sqrt())).collect();
+        let mut df = DataFrame::new(
+            n,
+            vec![Column::new("c".into(), &c), Column::new("d".into(), &d)],
+        )
+        .unwrap();
+        crate::write_table(&path, &mut df).unwrap();
+        assert!(crate::read_table(&path).unwrap().equals_missing(&df));
     }
 }
