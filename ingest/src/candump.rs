@@ -6,7 +6,9 @@
 
 use crate::frame::{dlc_for_len, BusNames, CanFrame, MAX_DATA};
 use crate::record::{Reject, RejectKind};
-use crate::text::{decode_hex_bytes, hex_nibble, next_field, parse_hex_u32, parse_seconds_ns};
+use crate::text::{
+    decode_hex_bytes, hex_nibble, newline_from, next_field, parse_hex_u32, parse_seconds_ns,
+};
 
 const CAN_ERR_FLAG: u32 = 0x2000_0000;
 const CANFD_BRS: u8 = 0x01;
@@ -101,15 +103,72 @@ pub fn parse_common_at(
     buses: &mut BusNames,
 ) -> Option<(CanFrame, usize)> {
     let line = &bytes[at..];
+    if line.first() != Some(&b'(') {
+        return None;
+    }
+    let (t_ns, mut i) = match fixed_timestamp(line) {
+        Some(t) => (t?, 20),
+        None => general_timestamp(line)?,
+    };
+    // `IFACE `: up to the first space; a tab first, or the line's end, is another form
+    let iface = i;
+    loop {
+        match line.get(i)? {
+            b' ' => break,
+            b'\t' | b'\n' => return None,
+            _ => i += 1,
+        }
+    }
+    if i == iface {
+        return None;
+    }
+    let (iface, body) = (&line[iface..i], i + 1);
+    let (end, next) = match newline_from(line, body) {
+        Some(nl) => (if line[nl - 1] == b'\r' { nl - 1 } else { nl }, nl + 1),
+        None => (line.len(), line.len()),
+    };
+    let mut frame = CanFrame::new(t_ns, lineno);
+    let n = common_body(&line[body..end], &mut frame)?;
+    frame.len = n as u8;
+    frame.bus = buses.intern(iface);
+    Some((frame, at + next))
+}
+
+/// `(SECS.FRAC) ` as `candump -l` prints it, `(%010lu.%06lu) `: the time and that it ends at
+/// byte 20, sixteen digits read eight at a time; `Some(None)` where the form is right but
+/// the time overflows, `None` where it is another form (read by [`general_timestamp`]).
+#[inline]
+fn fixed_timestamp(line: &[u8]) -> Option<Option<i64>> {
+    let head: &[u8; 20] = line.get(..20)?.try_into().ok()?;
+    if head[11] != b'.' || head[18] != b')' || head[19] != b' ' {
+        return None;
+    }
+    let word = |at: usize| u64::from_le_bytes(head[at..at + 8].try_into().expect("8 bytes"));
+    // digits 3..=10 of the seconds; the fraction's six with two zeros after them
+    let (secs_low, frac) = (word(3), (word(12) & 0xffff_ffff_ffff) | 0x3030 << 48);
+    let (d1, d2) = (head[1].wrapping_sub(b'0'), head[2].wrapping_sub(b'0'));
+    if d1 > 9 || d2 > 9 || !eight_digits(secs_low) || !eight_digits(frac) {
+        return None;
+    }
+    let secs = (u64::from(d1) * 10 + u64::from(d2)) * 100_000_000 + value_of_eight(secs_low);
+    // the fraction's eight digits are its microseconds times 100
+    let ns = value_of_eight(frac) as i64 * 10;
+    Some(
+        (secs as i64)
+            .checked_mul(1_000_000_000)
+            .and_then(|t| t.checked_add(ns)),
+    )
+}
+
+/// `(SECS.FRAC) ` in any other spelling `parse_unsigned_seconds_ns` reads (fewer or more
+/// fraction digits, a shorter seconds field): the time and where the interface starts.
+#[inline]
+fn general_timestamp(line: &[u8]) -> Option<(i64, usize)> {
     let digit = |i: usize| {
         line.get(i)
             .map(|b| b.wrapping_sub(b'0'))
             .filter(|d| *d <= 9)
     };
-    if line.first() != Some(&b'(') {
-        return None;
-    }
-    // `(SECS.FRAC) `, as `parse_unsigned_seconds_ns` reads it
     let mut i = 1;
     let mut secs = 0i64;
     while let Some(d) = digit(i) {
@@ -136,32 +195,29 @@ pub fn parse_common_at(
         return None;
     }
     let t_ns = secs.checked_mul(1_000_000_000)?.checked_add(ns)?;
-    i += 2;
-    // `IFACE `: up to the first space; a tab first, or the line's end, is another form
-    let iface = i;
-    loop {
-        match line.get(i)? {
-            b' ' => break,
-            b'\t' | b'\n' => return None,
-            _ => i += 1,
-        }
-    }
-    if i == iface {
-        return None;
-    }
-    let (iface, body) = (&line[iface..i], i + 1);
-    let (end, next) = match memchr::memchr(b'\n', &line[body..]) {
-        Some(p) => {
-            let nl = body + p;
-            (if line[nl - 1] == b'\r' { nl - 1 } else { nl }, nl + 1)
-        }
-        None => (line.len(), line.len()),
-    };
-    let mut frame = CanFrame::new(t_ns, lineno);
-    let n = common_body(&line[body..end], &mut frame)?;
-    frame.len = n as u8;
-    frame.bus = buses.intern(iface);
-    Some((frame, at + next))
+    Some((t_ns, i + 2))
+}
+
+/// Whether all eight bytes of `w` are ASCII digits: each is 0x30..=0x3f, and still is
+/// with 6 added (no byte can carry into the next once the first test holds).
+#[inline]
+fn eight_digits(w: u64) -> bool {
+    const HIGH: u64 = 0xf0f0_f0f0_f0f0_f0f0;
+    const ZEROS: u64 = 0x3030_3030_3030_3030;
+    w & HIGH == ZEROS && (w + 0x0606_0606_0606_0606) & HIGH == ZEROS
+}
+
+/// Eight ASCII digits, the first in the lowest byte, as the number they spell: pairs, then
+/// fours, then the eight, by three multiplications (the digits checked by [`eight_digits`]).
+#[inline]
+fn value_of_eight(w: u64) -> u64 {
+    let v = w - 0x3030_3030_3030_3030;
+    // each 16-bit lane's low byte: ten times its first digit plus its second
+    let v = (v * 10 + (v >> 8)) & 0x00ff_00ff_00ff_00ff;
+    // each 32-bit lane: its four digits
+    let v = (v.wrapping_mul((100 << 16) + 1) >> 16) & 0x0000_ffff_0000_ffff;
+    // the eight
+    v.wrapping_mul((10_000 << 32) + 1) >> 32
 }
 
 /// Hex digits (at most 8) to an integer, `None` if one is not a digit.
@@ -526,7 +582,8 @@ mod tests {
             "(1.0) can0 281#R5",
             "(1.0) can0 123#11.22",
         ];
-        let swaps = b" \t#.R_()-0aFgG9\xff";
+        // ':' and '/' border the digits, 0x3a and 0x2f
+        let swaps = b" \t#.R_()-0aFgG9\xff:/\r\n";
         let mut lines: Vec<Vec<u8>> = Vec::new();
         for seed in seeds {
             let s = seed.as_bytes();
@@ -547,7 +604,7 @@ mod tests {
             }
         }
         let (mut fast_buses, mut general_buses) = (BusNames::default(), BusNames::default());
-        let mut fast_frames = 0;
+        let (mut fast_frames, mut whole_frames) = (0, 0);
         for (i, line) in lines.iter().enumerate() {
             let lineno = i as u64 + 1;
             let fast = parse_common(line, lineno, &mut fast_buses.clone());
@@ -559,7 +616,24 @@ mod tests {
                 assert_eq!(Ok(f), want);
                 fast_frames += 1;
             }
+            // the one-pass reader of a log held whole, the line ended every way
+            // (a line with a swapped-in `\n` is two lines there)
+            for end in [&b""[..], b"\n", b"\r\n"] {
+                if line.contains(&b'\n') {
+                    break;
+                }
+                let mut whole = line.clone();
+                whole.extend_from_slice(end);
+                let mut buses = general_buses.clone();
+                if let Some((f, next)) = parse_common_at(&whole, 0, lineno, &mut buses) {
+                    assert_eq!(Ok(f), want, "{}", String::from_utf8_lossy(&whole));
+                    assert_eq!(next, whole.len());
+                    assert_eq!(buses.names(), general_buses.names());
+                    whole_frames += 1;
+                }
+            }
         }
+        assert!(whole_frames > 900, "{whole_frames} lines read in one pass");
         assert!(fast_frames > 300, "{fast_frames} lines took the fast path");
     }
 

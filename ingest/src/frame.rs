@@ -180,6 +180,45 @@ mod tests {
     use super::*;
 
     #[test]
+    fn buses_are_numbered_in_the_order_first_met_whatever_their_names() {
+        // Names of 0 to 17 bytes, alike at both ends but not in the middle, and many
+        // of them; drawn in a scrambled order, against a list.
+        let mut pool: Vec<Vec<u8>> = vec![
+            b"can0".to_vec(),
+            b"can1".to_vec(),
+            b"can0can0".to_vec(),
+            b"can0xan0".to_vec(),
+            b"can00".to_vec(),
+            b"can0n0".to_vec(),
+            b"vcan12".to_vec(),
+            b"".to_vec(),
+            b"c".to_vec(),
+            b"abc".to_vec(),
+            b"front_guidance_bus".to_vec(),
+        ];
+        pool.extend((0..12).map(|k| format!("bus{k:02}").into_bytes()));
+        let mut buses = BusNames::default();
+        let mut seen: Vec<Vec<u8>> = Vec::new();
+        for k in 0..5000usize {
+            let name = &pool[(k * 7919 + k / 5) % pool.len()];
+            let want = match seen.iter().position(|n| n == name) {
+                Some(i) => i,
+                None => {
+                    seen.push(name.clone());
+                    seen.len() - 1
+                }
+            };
+            assert_eq!(
+                buses.intern(name) as usize,
+                want,
+                "{}",
+                String::from_utf8_lossy(name)
+            );
+        }
+        assert_eq!(seen.len(), pool.len());
+    }
+
+    #[test]
     fn a_bus_is_interned_once_even_when_its_name_is_not_utf8() {
         let mut b = BusNames::default();
         assert_eq!(b.intern(b"can0"), 0);

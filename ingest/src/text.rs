@@ -39,7 +39,16 @@ pub fn decode_hex_bytes(hex: &[u8], out: &mut [u8]) -> Option<usize> {
     if hex.len() % 2 != 0 || n > out.len() {
         return None;
     }
-    // Eight digits at a time in a u64, the rest through the table.
+    // Sixteen digits at a time by SSE2, then eight in a u64, the rest through the table.
+    #[cfg(target_arch = "x86_64")]
+    let (hex, out) = {
+        let (sixteens, rest) = hex.split_at(hex.len() / 16 * 16);
+        let (out16, out) = out.split_at_mut(sixteens.len() / 2);
+        for (o, digits) in out16.chunks_exact_mut(8).zip(sixteens.chunks_exact(16)) {
+            o.copy_from_slice(&hex16(digits.try_into().expect("16 digits"))?);
+        }
+        (rest, out)
+    };
     let (wide, rest) = hex.split_at(hex.len() / 8 * 8);
     let (out_wide, out) = out.split_at_mut(wide.len() / 2);
     for (o, digits) in out_wide.chunks_exact_mut(4).zip(wide.chunks_exact(8)) {
@@ -80,6 +89,87 @@ fn hex8(x: u64) -> Option<u32> {
     let v = ((nibbles << 4) & 0x00f0_00f0_00f0_00f0) | ((nibbles >> 8) & 0x000f_000f_000f_000f);
     let v = (v | (v >> 8)) & 0x0000_ffff_0000_ffff;
     Some((v | (v >> 16)) as u32)
+}
+
+/// Sixteen ASCII hex digits to their eight bytes in order, or `None` if one is not a digit:
+/// SSE2 range checks on all sixteen (signed compares: a byte from 0x80 up is negative, so in
+/// no range), each digit's value, and the pairs joined in their 16-bit lanes.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn hex16(digits: &[u8; 16]) -> Option<[u8; 8]> {
+    use std::arch::x86_64::{
+        _mm_and_si128, _mm_cmpgt_epi8, _mm_cmplt_epi8, _mm_loadu_si128, _mm_movemask_epi8,
+        _mm_or_si128, _mm_packus_epi16, _mm_set1_epi16, _mm_set1_epi8, _mm_setzero_si128,
+        _mm_slli_epi16, _mm_srli_epi16, _mm_storel_epi64,
+    };
+    let within = |x, lo: u8, hi: u8| {
+        // SAFETY: SSE2, part of x86-64; registers only.
+        unsafe {
+            _mm_and_si128(
+                _mm_cmpgt_epi8(x, _mm_set1_epi8(lo as i8 - 1)),
+                _mm_cmplt_epi8(x, _mm_set1_epi8(hi as i8 + 1)),
+            )
+        }
+    };
+    // SAFETY: SSE2, part of x86-64; an unaligned load of the 16 digits and a store of 8 bytes
+    // into the array owned here.
+    unsafe {
+        let x = _mm_loadu_si128(digits.as_ptr().cast());
+        let digit = within(x, b'0', b'9');
+        let letter = within(_mm_or_si128(x, _mm_set1_epi8(0x20)), b'a', b'f');
+        if _mm_movemask_epi8(_mm_or_si128(digit, letter)) != 0xffff {
+            return None;
+        }
+        // a letter's low nibble is its value less 9
+        let nibbles = std::arch::x86_64::_mm_add_epi8(
+            _mm_and_si128(x, _mm_set1_epi8(0x0f)),
+            _mm_and_si128(letter, _mm_set1_epi8(9)),
+        );
+        // each 16-bit lane: its first digit (low byte) times 16 plus its second (high byte)
+        let high = _mm_slli_epi16(_mm_and_si128(nibbles, _mm_set1_epi16(0x00ff)), 4);
+        let bytes = _mm_or_si128(high, _mm_srli_epi16(nibbles, 8));
+        let mut out = [0u8; 8];
+        _mm_storel_epi64(
+            out.as_mut_ptr().cast(),
+            _mm_packus_epi16(bytes, _mm_setzero_si128()),
+        );
+        Some(out)
+    }
+}
+
+/// Where the first `\n` at or after `from` is: sixteen bytes at a time by SSE2 (eight in a
+/// u64 elsewhere) while that many are left, memchr for the rest. A line of a log is some
+/// tens of bytes, shorter than memchr's set-up pays for.
+#[inline]
+pub fn newline_from(s: &[u8], from: usize) -> Option<usize> {
+    let mut i = from;
+    #[cfg(target_arch = "x86_64")]
+    while let Some(w) = s.get(i..i + 16) {
+        use std::arch::x86_64::{
+            _mm_cmpeq_epi8, _mm_loadu_si128, _mm_movemask_epi8, _mm_set1_epi8,
+        };
+        // SAFETY: SSE2, part of x86-64; an unaligned load of 16 bytes `s` holds.
+        let hits = unsafe {
+            let x = _mm_loadu_si128(w.as_ptr().cast());
+            _mm_movemask_epi8(_mm_cmpeq_epi8(x, _mm_set1_epi8(b'\n' as i8)))
+        };
+        if hits != 0 {
+            return Some(i + hits.trailing_zeros() as usize);
+        }
+        i += 16;
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    while let Some(w) = s.get(i..i + 8) {
+        const ONES: u64 = 0x0101_0101_0101_0101;
+        let w = u64::from_le_bytes(w.try_into().expect("8 bytes")) ^ (ONES * u64::from(b'\n'));
+        // the lowest zero byte sets the lowest flag (a borrow marks only bytes above it)
+        let zero = w.wrapping_sub(ONES) & !w & (ONES << 7);
+        if zero != 0 {
+            return Some(i + (zero.trailing_zeros() / 8) as usize);
+        }
+        i += 8;
+    }
+    memchr::memchr(b'\n', &s[i..]).map(|p| i + p)
 }
 
 /// Hex digits to an integer; `None` on an empty field, a non-hex digit or overflow past 32 bits.
@@ -313,6 +403,46 @@ mod tests {
                 .map(|p| hex_nibble(p[0]).unwrap() * 16 + hex_nibble(p[1]).unwrap())
                 .collect();
             assert_eq!(&out[..n], &want[..], "{len}");
+        }
+    }
+
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn sixteen_digits_at_a_time_agree_with_the_table() {
+        // every byte at every position of a 16-digit group (either case, every digit value)
+        let base = *b"0123456789abCDeF";
+        for pos in 0..16 {
+            for b in 0..=255u8 {
+                let mut d = base;
+                d[pos] = b;
+                let table: Option<Vec<u8>> = d
+                    .chunks(2)
+                    .map(|p| Some(hex_nibble(p[0])? * 16 + hex_nibble(p[1])?))
+                    .collect();
+                assert_eq!(hex16(&d).map(|v| v.to_vec()), table, "{d:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn newlines_are_found_where_memchr_finds_them() {
+        // lines of every length up to 80 bytes, searched from every offset, among bytes one
+        // bit from '\n' and 0x8a (its high-bit twin)
+        let fill = [0x0bu8, 0x08, 0x8a, 0x2a, b'a'];
+        for len in 0..80usize {
+            for nl in [None, Some(0), Some(len / 2), Some(len.saturating_sub(1))] {
+                let mut s: Vec<u8> = (0..len).map(|k| fill[k % fill.len()]).collect();
+                if let Some(p) = nl.filter(|&p| p < len) {
+                    s[p] = b'\n';
+                    if p + 9 < len {
+                        s[p + 9] = b'\n';
+                    }
+                }
+                for from in 0..=len {
+                    let want = memchr::memchr(b'\n', &s[from..]).map(|p| from + p);
+                    assert_eq!(newline_from(&s, from), want, "len {len} from {from}");
+                }
+            }
         }
     }
 
