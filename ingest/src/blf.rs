@@ -310,7 +310,16 @@ fn unpack_container(body: &[u8]) -> Result<Vec<u8>, String> {
             if size > MAX_CONTAINER {
                 return Err(format!("claims {size} uncompressed bytes"));
             }
-            let mut out = Vec::with_capacity(size);
+            // The whole stream into a buffer of its declared size by libdeflate, which checks
+            // its Adler-32: faster than a streaming inflater (benches/README.md). A stream
+            // that runs past the size, or any fault, is read again below, to its end
+            // whatever the header said, and the fault named.
+            let mut out = vec![0u8; size];
+            if let Ok(n) = libdeflater::Decompressor::new().zlib_decompress(data, &mut out) {
+                out.truncate(n);
+                return Ok(out);
+            }
+            out.clear();
             // Read to the stream's end, so its Adler-32 is checked.
             flate2::read::ZlibDecoder::new(data)
                 .take(MAX_CONTAINER as u64 + 1)
@@ -804,6 +813,35 @@ mod tests {
         assert_eq!(buses.name(f[1].bus), "2");
         assert!(f[2].error);
         assert_eq!(f.iter().map(|f| f.line).collect::<Vec<_>>(), [1, 2, 3]);
+    }
+
+    #[test]
+    fn a_container_inflates_to_its_stream_whatever_size_its_header_claims() {
+        // The body a container holds (method 2, its claimed size, the zlib stream), for a
+        // stream of every kind of byte: claimed exactly, short (the stream read to its end
+        // all the same), long (the stream's own length), none; then damaged.
+        let inner: Vec<u8> = (0..300_000u32).map(|k| (k * 7 + k / 1000) as u8).collect();
+        let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::default());
+        z.write_all(&inner).unwrap();
+        let stream = z.finish().unwrap();
+        let body = |claimed: usize, stream: &[u8]| {
+            let mut b = Vec::new();
+            b.extend_from_slice(&2u16.to_le_bytes());
+            b.extend_from_slice(&[0; 6]);
+            b.extend_from_slice(&(claimed as u32).to_le_bytes());
+            b.extend_from_slice(&[0; 4]);
+            b.extend_from_slice(stream);
+            b
+        };
+        for claimed in [inner.len(), inner.len() - 1, 1000, inner.len() + 4096, 0] {
+            let got = unpack_container(&body(claimed, &stream)).unwrap();
+            assert!(got == inner, "claimed {claimed}: {} bytes", got.len());
+        }
+        let mut damaged = stream.clone();
+        let n = damaged.len();
+        damaged[n - 2] ^= 0x55; // the Adler-32
+        let e = unpack_container(&body(inner.len(), &damaged)).unwrap_err();
+        assert!(e.starts_with("zlib:"), "{e}");
     }
 
     #[test]
