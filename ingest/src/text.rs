@@ -137,9 +137,9 @@ fn hex16(digits: &[u8; 16]) -> Option<[u8; 8]> {
     }
 }
 
-/// Where the first `\n` at or after `from` is: sixteen bytes at a time by SSE2 (eight in a
-/// u64 elsewhere) while that many are left, memchr for the rest. A line of a log is some
-/// tens of bytes, shorter than memchr's set-up pays for.
+/// Where the first `\n` at or after `from` is: sixteen bytes at a time by SSE2 on x86-64,
+/// then eight in a u64 (all of it elsewhere) while that many are left, memchr for the rest.
+/// A line of a log is some tens of bytes, shorter than memchr's set-up pays for.
 #[inline]
 pub fn newline_from(s: &[u8], from: usize) -> Option<usize> {
     let mut i = from;
@@ -158,7 +158,6 @@ pub fn newline_from(s: &[u8], from: usize) -> Option<usize> {
         }
         i += 16;
     }
-    #[cfg(not(target_arch = "x86_64"))]
     while let Some(w) = s.get(i..i + 8) {
         const ONES: u64 = 0x0101_0101_0101_0101;
         let w = u64::from_le_bytes(w.try_into().expect("8 bytes")) ^ (ONES * u64::from(b'\n'));
