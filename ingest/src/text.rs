@@ -377,6 +377,14 @@ mod tests {
         assert_eq!(decode_hex_bytes(b"", &mut out), Some(0));
     }
 
+    /// Hex digit pairs to bytes a digit at a time through the table, `None` at a non-digit.
+    fn by_the_table(digits: &[u8]) -> Option<Vec<u8>> {
+        digits
+            .chunks(2)
+            .map(|p| Some(hex_nibble(p[0])? * 16 + hex_nibble(p[1])?))
+            .collect()
+    }
+
     #[test]
     fn eight_digits_at_a_time_agree_with_the_table() {
         // every byte at every position of an 8-digit group, and long runs
@@ -385,23 +393,15 @@ mod tests {
             for b in 0..=255u8 {
                 let mut d = base;
                 d[pos] = b;
-                let table: Option<Vec<u8>> = d
-                    .chunks(2)
-                    .map(|p| Some(hex_nibble(p[0])? * 16 + hex_nibble(p[1])?))
-                    .collect();
                 let got = hex8(u64::from_le_bytes(d)).map(|v| v.to_le_bytes().to_vec());
-                assert_eq!(got, table, "{d:?}");
+                assert_eq!(got, by_the_table(&d), "{d:?}");
             }
         }
         let text = b"00112233445566778899aAbBcCdDeEfF0f1e2d3c4b5a69788796a5b4c3d2e1f0";
         for len in (0..=text.len()).step_by(2) {
             let mut out = [0u8; 32];
             let n = decode_hex_bytes(&text[..len], &mut out).unwrap();
-            let want: Vec<u8> = text[..len]
-                .chunks(2)
-                .map(|p| hex_nibble(p[0]).unwrap() * 16 + hex_nibble(p[1]).unwrap())
-                .collect();
-            assert_eq!(&out[..n], &want[..], "{len}");
+            assert_eq!(Some(out[..n].to_vec()), by_the_table(&text[..len]), "{len}");
         }
     }
 
@@ -414,11 +414,7 @@ mod tests {
             for b in 0..=255u8 {
                 let mut d = base;
                 d[pos] = b;
-                let table: Option<Vec<u8>> = d
-                    .chunks(2)
-                    .map(|p| Some(hex_nibble(p[0])? * 16 + hex_nibble(p[1])?))
-                    .collect();
-                assert_eq!(hex16(&d).map(|v| v.to_vec()), table, "{d:?}");
+                assert_eq!(hex16(&d).map(|v| v.to_vec()), by_the_table(&d), "{d:?}");
             }
         }
     }

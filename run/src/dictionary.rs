@@ -170,9 +170,8 @@ fn codes(
 }
 
 /// The codes given so far, by key: open addressing with linear probing, at most three
-/// quarters full. Made for this one pass (insert or find, never remove): a general map,
-/// hashing and comparing an enum of key kinds, took twice the time per payload
-/// (benches/README.md).
+/// quarters full. Made for this one pass (insert or find, never remove), in place of a
+/// general map that hashed and compared an enum of key kinds every row (benches/README.md).
 struct Codebook {
     slots: Vec<Slot>,
     /// 64 less the table's bits: a key's home is the top bits of its hash.
