@@ -272,6 +272,36 @@ impl<'a> File<'a> {
 
 /// A `##DZ` block's data (after its header) inflated, and untransposed where transposed.
 fn inflate_dz(d: &[u8], at: u64) -> Result<Vec<u8>, String> {
+    let mut out = Vec::new();
+    inflate_dz_into(d, at, &mut out, &mut InflateBuffers::default())?;
+    Ok(out)
+}
+
+/// What a stream's inflating thread keeps from block to block: a fresh 4 MiB buffer is a
+/// thousand page faults (and a zeroing) before a byte is inflated into it.
+#[derive(Default)]
+struct InflateBuffers {
+    decompressor: Option<libdeflater::Decompressor>,
+    /// A transposed block's bytes as inflated, before they are put back in rows.
+    transposed: Vec<u8>,
+}
+
+/// `buf` made `n` bytes long, reusing what it holds: every byte is written before it is read.
+fn resize_for_overwrite(buf: &mut Vec<u8>, n: usize) {
+    if buf.len() < n {
+        buf.resize(n, 0);
+    } else {
+        buf.truncate(n);
+    }
+}
+
+/// [`inflate_dz`] into `out` (whatever it held is overwritten), with the buffers of `bufs`.
+fn inflate_dz_into(
+    d: &[u8],
+    at: u64,
+    out: &mut Vec<u8>,
+    bufs: &mut InflateBuffers,
+) -> Result<(), String> {
     if d.len() < 24 {
         return Err(format!("##DZ at byte {at} is too short"));
     }
@@ -284,58 +314,86 @@ fn inflate_dz(d: &[u8], at: u64) -> Result<Vec<u8>, String> {
             "##DZ at byte {at} claims {org_len} bytes from {zlen}"
         ));
     }
-    // Grown as it inflates: a damaged header's claim is not allocated up front. Inflated
-    // straight into the vector's spare room (`read_to_end` zeroed every block first).
     let input = &d[24..24 + zlen as usize];
+    let transposed = zip_type == 1 && columns > 0;
+    let inflated = if transposed {
+        &mut bufs.transposed
+    } else {
+        &mut *out
+    };
+    inflate_exactly(input, org_len as usize, inflated, &mut bufs.decompressor)
+        .map_err(|why| format!("##DZ at byte {at}{why}"))?;
+    match zip_type {
+        0 => {}
+        1 if columns > 0 => {
+            // Transposed: the first rows*columns bytes were stored column by column.
+            let stored = &bufs.transposed;
+            let rows = stored.len() / columns;
+            // Every byte is written once: the transposed part by the tiles, the tail copied.
+            resize_for_overwrite(out, stored.len());
+            out[rows * columns..].copy_from_slice(&stored[rows * columns..]);
+            untranspose(
+                &stored[..rows * columns],
+                &mut out[..rows * columns],
+                columns,
+            );
+        }
+        z => return Err(format!("##DZ at byte {at}: zip type {z} (expected 0 or 1)")),
+    }
+    Ok(())
+}
+
+/// The zlib stream `input` inflated into `out`, which must come to exactly `n` bytes; the
+/// error says why not (after the block's name).
+fn inflate_exactly(
+    input: &[u8],
+    n: usize,
+    out: &mut Vec<u8>,
+    decompressor: &mut Option<libdeflater::Decompressor>,
+) -> Result<(), String> {
+    // Whole, by libdeflate (which checks the Adler-32), into a buffer of the promised size:
+    // faster than a streaming inflater (benches/README.md). Only for a size that deflate can
+    // reach from the input (at most 1032:1), so a damaged claim is not allocated up front.
+    // A stream that runs short or long, or any fault, is read again below, and named.
+    if n as u64 <= (input.len() as u64).saturating_mul(1032) {
+        resize_for_overwrite(out, n);
+        let d = decompressor.get_or_insert_with(libdeflater::Decompressor::new);
+        if d.zlib_decompress(input, out) == Ok(n) {
+            return Ok(());
+        }
+    }
+    // A fresh buffer, so the error (how far the stream ran) does not depend on the capacity
+    // a reused one had.
+    *out = Vec::new();
+    // Grown as it inflates. The stream's end is where its Adler-32 is checked: a damaged
+    // stream is an error, not garbage records.
     let mut z = flate2::Decompress::new(true);
-    let mut out = Vec::with_capacity((org_len as usize).min(16 << 20));
-    let deflate_error = |e: &dyn std::fmt::Display| format!("##DZ at byte {at}: deflate: {e}");
+    out.reserve(n.min(16 << 20));
+    let deflate_error = |e: &dyn std::fmt::Display| format!(": deflate: {e}");
     loop {
         let before = (z.total_in(), z.total_out());
         let status = z
             .decompress_vec(
                 &input[z.total_in() as usize..],
-                &mut out,
+                out,
                 flate2::FlushDecompress::Finish,
             )
             .map_err(|e| deflate_error(&e))?;
-        // The stream's end is where its Adler-32 is checked: a damaged stream is an error,
-        // not garbage records.
-        if status == flate2::Status::StreamEnd || out.len() as u64 > org_len {
+        if status == flate2::Status::StreamEnd || out.len() > n {
             break;
         }
         if out.len() == out.capacity() {
             // Room for one byte past the promised length, to see a stream that runs long.
-            let more = (org_len as usize + 1 - out.len()).min(16 << 20);
+            let more = (n + 1 - out.len()).min(16 << 20);
             out.reserve_exact(more);
         } else if (z.total_in(), z.total_out()) == before {
             return Err(deflate_error(&"the stream ends before its end marker"));
         }
     }
-    if out.len() as u64 != org_len {
-        return Err(format!(
-            "##DZ at byte {at} inflates to {} bytes, expected {org_len}",
-            out.len()
-        ));
+    if out.len() != n {
+        return Err(format!(" inflates to {} bytes, expected {n}", out.len()));
     }
-    match zip_type {
-        0 => {}
-        1 if columns > 0 => {
-            // Transposed: the first rows*columns bytes were stored column by column.
-            let rows = out.len() / columns;
-            // Every byte is written once: the transposed part by the tiles, the tail copied.
-            let mut plain = vec![0u8; out.len()];
-            plain[rows * columns..].copy_from_slice(&out[rows * columns..]);
-            untranspose(
-                &out[..rows * columns],
-                &mut plain[..rows * columns],
-                columns,
-            );
-            out = plain;
-        }
-        z => return Err(format!("##DZ at byte {at}: zip type {z} (expected 0 or 1)")),
-    }
-    Ok(out)
+    Ok(())
 }
 
 /// `stored` holds `columns` columns of `rows` bytes each; `plain` gets them back as rows of
@@ -774,6 +832,8 @@ const MAX_INFLATERS: usize = 2;
 struct Inflater {
     requests: Option<std::sync::mpsc::Sender<(u64, Result<Option<Vec<u8>>, String>)>>,
     answers: std::sync::mpsc::Receiver<(u64, Result<Option<Vec<u8>>, String>)>,
+    /// Blocks the stream is done with, back to the thread to inflate the next ones into.
+    spent: std::sync::mpsc::Sender<Vec<u8>>,
     thread: Option<std::thread::JoinHandle<()>>,
     /// Blocks asked for so far (by index in the stream).
     asked: usize,
@@ -783,11 +843,17 @@ impl Inflater {
     fn start() -> Option<Inflater> {
         let (requests, jobs) = std::sync::mpsc::channel::<(u64, Result<Option<Vec<u8>>, String>)>();
         let (done, answers) = std::sync::mpsc::channel();
+        let (spent, reusable) = std::sync::mpsc::channel::<Vec<u8>>();
         let thread = std::thread::Builder::new()
             .name("mf4-inflate".into())
             .spawn(move || {
+                let mut bufs = InflateBuffers::default();
                 for (at, job) in jobs {
-                    let out = job.and_then(|d| d.map(|d| inflate_dz(&d, at)).transpose());
+                    let mut inflate = |d: Vec<u8>| {
+                        let mut out = reusable.try_recv().unwrap_or_default();
+                        inflate_dz_into(&d, at, &mut out, &mut bufs).map(|()| out)
+                    };
+                    let out = job.and_then(|d| d.map(&mut inflate).transpose());
                     if done.send((at, out)).is_err() {
                         return;
                     }
@@ -797,6 +863,7 @@ impl Inflater {
         Some(Inflater {
             requests: Some(requests),
             answers,
+            spent,
             thread: Some(thread),
             asked: 0,
         })
@@ -891,6 +958,19 @@ impl<'a> Stream<'a> {
         self.base + self.pos as u64
     }
 
+    /// `next` becomes the block being read; the one before, if the thread inflated it, goes
+    /// back to the thread for a later block.
+    fn read_next(&mut self, next: Cow<'a, [u8]>) {
+        self.base += self.cur.len() as u64;
+        self.pos = 0;
+        if let (Cow::Owned(spent), Some(inf)) =
+            (std::mem::replace(&mut self.cur, next), &self.inflater)
+        {
+            // A thread gone has no use for it.
+            let _ = inf.spent.send(spent);
+        }
+    }
+
     /// The next `n` bytes; `Ok(None)` at the clean end, `Err` for a damaged block or a cut record.
     fn take(&mut self, file: &File<'a>, n: usize) -> Result<Option<&[u8]>, String> {
         if self.cur.len() - self.pos >= n {
@@ -901,9 +981,7 @@ impl<'a> Stream<'a> {
         self.scratch.extend_from_slice(&self.cur[self.pos..]);
         while self.scratch.len() < n {
             if self.next == self.blocks.len() {
-                self.base += self.cur.len() as u64;
-                self.cur = Cow::Borrowed(&[]);
-                self.pos = 0;
+                self.read_next(Cow::Borrowed(&[]));
                 if self.scratch.is_empty() {
                     return Ok(None);
                 }
@@ -913,10 +991,8 @@ impl<'a> Stream<'a> {
                 ));
             }
             let next = self.block(file, self.next)?;
-            self.base += self.cur.len() as u64;
-            self.cur = next;
+            self.read_next(next);
             self.next += 1;
-            self.pos = 0;
             let want = (n - self.scratch.len()).min(self.cur.len());
             self.scratch.extend_from_slice(&self.cur[..want]);
             self.pos = want;
@@ -1453,6 +1529,49 @@ mod tests {
             inflate_dz(&dz(b"DT", 0, 0, &[]), 8).unwrap(),
             Vec::<u8>::new()
         );
+    }
+
+    #[test]
+    fn buffers_reused_from_block_to_block_give_what_fresh_ones_give() {
+        // One thread's buffers carried through blocks larger and smaller than the one before,
+        // transposed and not, good and damaged: each block's bytes are its own data, and each
+        // error is the one a fresh inflater gives, whatever the buffers held before.
+        let big: Vec<u8> = (0..300_000u32).map(|i| (i * 7 % 253) as u8).collect();
+        let rows: Vec<u8> = (0..13 * 301 + 5).map(|i| (i * 31 % 251) as u8).collect();
+        let claim = |mut d: Vec<u8>, n: u64| {
+            d[8..16].copy_from_slice(&n.to_le_bytes());
+            d
+        };
+        let mut cut = dz(b"DT", 0, 0, &big);
+        cut.truncate(cut.len() - 100);
+        let zlen = (cut.len() - 24) as u64;
+        cut[16..24].copy_from_slice(&zlen.to_le_bytes());
+        let blocks: Vec<(Vec<u8>, Option<&[u8]>)> = vec![
+            (dz(b"DT", 0, 0, &big), Some(&big)),
+            (dz(b"DT", 1, 13, &rows), Some(&rows)),
+            (claim(dz(b"DT", 0, 0, &rows), rows.len() as u64 + 1), None),
+            (
+                dz(b"DT", 1, 13, &big[..13 * 20_000 + 3]),
+                Some(&big[..13 * 20_000 + 3]),
+            ),
+            (cut, None),
+            (dz(b"DT", 0, 0, &[]), Some(&[])),
+            (claim(dz(b"DT", 1, 13, &rows), rows.len() as u64 - 1), None),
+            (dz(b"DT", 0, 0, &rows[..77]), Some(&rows[..77])),
+        ];
+        let mut bufs = InflateBuffers::default();
+        let mut out = vec![0xAA; 400_000];
+        for (k, (block, want)) in blocks.iter().enumerate() {
+            let fresh = inflate_dz(block, 8);
+            let reused = inflate_dz_into(block, 8, &mut out, &mut bufs).map(|()| out.clone());
+            assert_eq!(reused, fresh, "block {k}");
+            match want {
+                Some(want) => assert_eq!(&reused.unwrap()[..], *want, "block {k}"),
+                None => assert!(reused.unwrap_err().contains("##DZ at byte 8"), "block {k}"),
+            }
+            // Left dirty for the next block, as a buffer back from the reader is.
+            out.iter_mut().for_each(|b| *b ^= 0x5A);
+        }
     }
 
     /// CANedge's layout: unsorted, 1-byte record ids, a VLSD group (id 1) carrying DataBytes
