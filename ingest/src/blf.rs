@@ -310,13 +310,10 @@ fn unpack_container(body: &[u8]) -> Result<Vec<u8>, String> {
             if size > MAX_CONTAINER {
                 return Err(format!("claims {size} uncompressed bytes"));
             }
-            // The whole stream into a buffer of its declared size by libdeflate, which checks
-            // its Adler-32: faster than a streaming inflater (benches/README.md). A stream
-            // that runs past the size, or any fault, is read again below, to its end
+            // A stream that runs past the size, or any fault, is read again below, to its end
             // whatever the header said, and the fault named.
-            let mut out = vec![0u8; size];
-            if let Ok(n) = libdeflater::Decompressor::new().zlib_decompress(data, &mut out) {
-                out.truncate(n);
+            let mut out = Vec::new();
+            if crate::zlib_whole::inflate_whole(data, size, &mut out, &mut None).is_some() {
                 return Ok(out);
             }
             out.clear();

@@ -31,6 +31,7 @@ pub mod text;
 pub mod trc;
 pub mod unit_channels;
 pub mod unit_map;
+mod zlib_whole;
 
 pub use compress::Compression;
 pub use dbc::Database;

@@ -16,6 +16,7 @@
 
 use crate::frame::{len_for_dlc, BusNames, CanFrame, MAX_DATA};
 use crate::record::{Record, Reject, RejectKind};
+use crate::zlib_whole::{inflate_whole, resize_for_overwrite};
 use guidance_run::transpose_8x8;
 use std::borrow::Cow;
 
@@ -286,15 +287,6 @@ struct InflateBuffers {
     transposed: Vec<u8>,
 }
 
-/// `buf` made `n` bytes long, reusing what it holds: every byte is written before it is read.
-fn resize_for_overwrite(buf: &mut Vec<u8>, n: usize) {
-    if buf.len() < n {
-        buf.resize(n, 0);
-    } else {
-        buf.truncate(n);
-    }
-}
-
 /// [`inflate_dz`] into `out` (whatever it held is overwritten), with the buffers of `bufs`.
 fn inflate_dz_into(
     d: &[u8],
@@ -351,16 +343,9 @@ fn inflate_exactly(
     out: &mut Vec<u8>,
     decompressor: &mut Option<libdeflater::Decompressor>,
 ) -> Result<(), String> {
-    // Whole, by libdeflate (which checks the Adler-32), into a buffer of the promised size:
-    // faster than a streaming inflater (benches/README.md). Only for a size that deflate can
-    // reach from the input (at most 1032:1), so a damaged claim is not allocated up front.
     // A stream that runs short or long, or any fault, is read again below, and named.
-    if n as u64 <= (input.len() as u64).saturating_mul(1032) {
-        resize_for_overwrite(out, n);
-        let d = decompressor.get_or_insert_with(libdeflater::Decompressor::new);
-        if d.zlib_decompress(input, out) == Ok(n) {
-            return Ok(());
-        }
+    if inflate_whole(input, n, out, decompressor) == Some(n) {
+        return Ok(());
     }
     // A fresh buffer, so the error (how far the stream ran) does not depend on the capacity
     // a reused one had.
