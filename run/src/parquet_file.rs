@@ -5,17 +5,18 @@ use crate::byte_transpose::transpose_8x8;
 use crate::delta_packed;
 use crate::dictionary::{dictionary_of, Coded};
 use polars::prelude::*;
-use polars_arrow::array::{Array, PrimitiveArray};
+use polars_arrow::array::{Array, BooleanArray, PrimitiveArray};
 use polars_arrow::bitmap::Bitmap;
 use polars_arrow::datatypes::ArrowDataType;
-use polars_parquet::parquet::page::{DataPage, DataPageHeader};
-use polars_parquet::parquet::statistics::PrimitiveStatistics;
+use polars_parquet::parquet::metadata::Descriptor;
+use polars_parquet::parquet::page::{DataPage, DataPageHeader, DataPageHeaderV1};
+use polars_parquet::parquet::statistics::{BooleanStatistics, PrimitiveStatistics};
 use polars_parquet::parquet::write::compress;
 use polars_parquet::parquet::CowBuffer;
 use polars_parquet::write::{
-    array_to_columns, CompressedPage, CompressionOptions, DynIter, DynStreamingIterator, Encoding,
-    FallibleStreamingIterator, FileWriter, Page, ParquetType, StatisticsOptions, Version,
-    WriteOptions,
+    array_to_columns, write_def_levels, CompressedPage, CompressionOptions, DynIter,
+    DynStreamingIterator, Encoding, FallibleStreamingIterator, FileWriter, Page, ParquetType,
+    StatisticsOptions, Version, WriteOptions,
 };
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -50,6 +51,9 @@ struct ColumnCoding {
     /// 64-bit integer columns without nulls delta-packed by [`delta_packed`] (off only to
     /// compare with polars' own encoder).
     fast_delta: bool,
+    /// Boolean pages copied from the bitmap by [`plain_boolean_page`] (off only to compare
+    /// with polars' own encoder).
+    fast_boolean: bool,
     /// The helper's share waited for, never taken back (a test's, to be sure the helper
     /// encoded it).
     wait_for_helper: bool,
@@ -108,6 +112,7 @@ impl<W: Write> ParquetTable<W> {
                 options,
                 fast_dictionary: true,
                 fast_delta: true,
+                fast_boolean: true,
                 wait_for_helper: false,
             },
             two_threads_from_rows: TWO_THREADS_FROM_ROWS,
@@ -203,6 +208,84 @@ fn with_f64_statistics(
     )
 }
 
+/// The most rows polars puts in one boolean page: its 1 MiB page at under a byte a row
+/// (`row_slice_ranges` in polars-parquet's writer).
+const POLARS_BOOLEAN_PAGE_ROWS: usize = 1 << 20;
+
+/// A boolean column's plain V1 page, the bitmap's bits copied 64 at a time where polars
+/// packs them one by one (2 % of a candump ingest's samples: benches/README.md): the bytes
+/// of polars' page, statistics included. None where polars' page would be otherwise made
+/// (nulls, more than one page, V2 pages, distinct counts, no rows): polars then encodes it.
+fn plain_boolean_page(
+    array: &dyn Array,
+    field: &ParquetType,
+    optional: bool,
+    options: WriteOptions,
+) -> PolarsResult<Option<DataPage>> {
+    let (Some(array), ParquetType::PrimitiveType(primitive)) =
+        (array.as_any().downcast_ref::<BooleanArray>(), field)
+    else {
+        return Ok(None);
+    };
+    let rows = array.len();
+    if rows == 0
+        || rows > POLARS_BOOLEAN_PAGE_ROWS
+        || array.null_count() > 0
+        || !matches!(options.version, Version::V1)
+        || options.statistics.distinct_count
+    {
+        return Ok(None);
+    }
+    let mut buffer = Vec::with_capacity(rows.div_ceil(8) + 16);
+    write_def_levels(
+        &mut buffer,
+        optional,
+        array.validity(),
+        rows,
+        options.version,
+    )?;
+    let bits = array.values();
+    let chunks = bits.chunks::<u64>();
+    let (rest, rest_bits) = (chunks.remainder(), chunks.remainder_len());
+    for chunk in chunks {
+        buffer.extend_from_slice(&chunk.to_le_bytes());
+    }
+    if rest_bits > 0 {
+        // The bits past the array's end are zero in polars' page.
+        let rest = rest & (u64::MAX >> (64 - rest_bits));
+        buffer.extend_from_slice(&rest.to_le_bytes()[..rest_bits.div_ceil(8)]);
+    }
+    let set = bits.set_bits();
+    let wanted = options.statistics;
+    let statistics = options.has_statistics().then(|| {
+        BooleanStatistics {
+            null_count: wanted.null_count.then_some(0),
+            distinct_count: None,
+            max_value: wanted.max_value.then_some(set > 0),
+            min_value: wanted.min_value.then_some(set == rows),
+        }
+        .serialize()
+    });
+    let header = DataPageHeader::V1(DataPageHeaderV1 {
+        num_values: rows as i32,
+        encoding: Encoding::Plain.into(),
+        definition_level_encoding: Encoding::Rle.into(),
+        repetition_level_encoding: Encoding::Rle.into(),
+        statistics,
+    });
+    let descriptor = Descriptor {
+        primitive_type: primitive.clone(),
+        max_def_level: 0,
+        max_rep_level: 0,
+    };
+    Ok(Some(DataPage::new(
+        header,
+        CowBuffer::Owned(buffer),
+        descriptor,
+        rows,
+    )))
+}
+
 /// A column of a row group to encode: its values, Parquet field and encoding.
 type ColumnJob = (Box<dyn Array>, ParquetType, Vec<Encoding>);
 
@@ -290,6 +373,13 @@ impl ColumnCoding {
             field.get_field_info().repetition,
             polars_parquet::parquet::schema::Repetition::Optional
         );
+        if self.fast_boolean && encoding == [Encoding::Plain] {
+            if let Some(page) = plain_boolean_page(&*array, &field, optional, options)? {
+                let page = compress(Page::Data(page), Vec::new(), compression)
+                    .map_err(|e| PolarsError::ComputeError(e.to_string().into()))?;
+                return Ok(vec![vec![page]]);
+            }
+        }
         // Delta-packed here from the plain V1 pages polars makes of the values (and their
         // statistics): only where every row is a value, so a page's values are its rows.
         let delta = match encoding {
@@ -719,11 +809,11 @@ mod tests {
         out
     }
 
-    /// The file `bytes`, read back, is `df`; its path, in `dir`.
+    /// The file `bytes`, read back, is `df` (nulls where it has them); its path, in `dir`.
     fn reads_back(dir: &tempfile::TempDir, bytes: &[u8], df: &DataFrame) -> std::path::PathBuf {
         let path = dir.path().join("t.parquet");
         std::fs::write(&path, bytes).unwrap();
-        assert!(crate::read_table(&path).unwrap().equals(df));
+        assert!(crate::read_table(&path).unwrap().equals_missing(df));
         path
     }
 
@@ -954,6 +1044,62 @@ mod tests {
             polars_parquet::read::read_metadata(&mut std::fs::File::open(&path).unwrap()).unwrap();
         let last = meta.row_groups.last().unwrap();
         assert_eq!(last.num_rows(), 300_000);
+    }
+
+    #[test]
+    fn boolean_pages_from_the_bitmap_are_polars_bytes() {
+        // Flags all set, none set, in runs and scattered, and one with nulls (left to
+        // polars); row groups off the 8- and 64-bit blocks, sliced at odd offsets, and one
+        // past polars' one-page limit.
+        let n = POLARS_BOOLEAN_PAGE_ROWS + 4099;
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        let mut coin = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state & 1 == 1
+        };
+        let scattered: Vec<bool> = (0..n).map(|_| coin()).collect();
+        let runs: Vec<bool> = (0..n).map(|k| (k / 37) % 3 == 0).collect();
+        let with_nulls: Vec<Option<bool>> = (0..n)
+            .map(|k| (k % 11 != 4).then_some(k % 2 == 0))
+            .collect();
+        let df = DataFrame::new(
+            n,
+            vec![
+                Column::new("all".into(), vec![true; n]),
+                Column::new("none".into(), vec![false; n]),
+                Column::new("runs".into(), &runs),
+                Column::new("scattered".into(), &scattered),
+                Column::new("nulls".into(), &with_nulls),
+            ],
+        )
+        .unwrap();
+        let small = [0, 1, 7, 8, 9, 63, 64, 65, 1000, 3];
+        let mut groups = small.to_vec();
+        groups.push(n - small.iter().sum::<usize>());
+        let write = |fast: bool| written(&df, &groups, |t| t.coding.fast_boolean = fast);
+        let (ours, polars) = (write(true), write(false));
+        assert!(ours == polars, "the files differ");
+        reads_back(&tempfile::tempdir().unwrap(), &ours, &df);
+        // The copy is what made the pages above (not polars' encoder every time).
+        let options = ParquetTable::create(Vec::new(), df.schema())
+            .unwrap()
+            .coding
+            .options;
+        let field = polars_parquet::write::to_parquet_type(&polars_arrow::datatypes::Field::new(
+            "f".into(),
+            ArrowDataType::Boolean,
+            true,
+        ))
+        .unwrap();
+        let page = |values: &[Option<bool>]| {
+            let array = BooleanArray::from(values.to_vec());
+            plain_boolean_page(&array, &field, true, options).unwrap()
+        };
+        assert!(page(&[Some(true), Some(false), Some(true)]).is_some());
+        assert!(page(&[Some(true), None]).is_none());
+        assert!(page(&[]).is_none());
     }
 
     #[test]
