@@ -9,10 +9,12 @@ fuzz_target!(|data: &[u8]| {
     // the whole log's one-pass reader: where it reads a frame, the line reads as the same one
     let (mut at, mut lineno) = (0, 0u64);
     let (mut whole, mut by_line) = (BusNames::default(), BusNames::default());
+    // one frame read into line after line, as the log reader does
+    let mut f = guidance_ingest::CanFrame::new(0, 0);
     while at < data.len() {
         lineno += 1;
         let end = data[at..].iter().position(|&b| b == b'\n').map_or(data.len(), |p| at + p + 1);
-        if let Some((f, next)) = candump::parse_common_at(data, at, lineno, &mut whole) {
+        if let Some(next) = candump::parse_common_into(data, at, lineno, &mut whole, &mut f) {
             assert_eq!(next, end);
             let text = guidance_ingest::text::trim_end(&data[at..end]);
             assert_eq!(candump::parse_line(text, lineno, &mut by_line), Ok(f));

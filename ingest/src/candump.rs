@@ -102,6 +102,23 @@ pub fn parse_common_at(
     lineno: u64,
     buses: &mut BusNames,
 ) -> Option<(CanFrame, usize)> {
+    let mut frame = CanFrame::new(0, lineno);
+    let next = parse_common_into(bytes, at, lineno, buses, &mut frame)?;
+    Some((frame, next))
+}
+
+/// [`parse_common_at`] into a frame the caller keeps (a record reused line after line): a
+/// frame returned was copied twice on its way to the sink, and its bytes, just written, read
+/// back in wider words than were stored (store-forwarding stalls, benches/README.md). Where
+/// this gives `None`, `frame` holds nothing of use.
+#[inline]
+pub fn parse_common_into(
+    bytes: &[u8],
+    at: usize,
+    lineno: u64,
+    buses: &mut BusNames,
+    frame: &mut CanFrame,
+) -> Option<usize> {
     let line = &bytes[at..];
     if line.first() != Some(&b'(') {
         return None;
@@ -127,11 +144,11 @@ pub fn parse_common_at(
         Some(nl) => (if line[nl - 1] == b'\r' { nl - 1 } else { nl }, nl + 1),
         None => (line.len(), line.len()),
     };
-    let mut frame = CanFrame::new(t_ns, lineno);
-    let n = common_body(&line[body..end], &mut frame)?;
+    *frame = CanFrame::new(t_ns, lineno);
+    let n = common_body(&line[body..end], frame)?;
     frame.len = n as u8;
     frame.bus = buses.intern(iface);
-    Some((frame, at + next))
+    Some(at + next)
 }
 
 /// `(SECS.FRAC) ` as `candump -l` prints it, `(%010lu.%06lu) `: the time and that it ends at
@@ -605,6 +622,9 @@ mod tests {
         }
         let (mut fast_buses, mut general_buses) = (BusNames::default(), BusNames::default());
         let (mut fast_frames, mut whole_frames) = (0, 0);
+        // One frame read into line after line, as the log reader does: nothing of an
+        // earlier line's (a longer payload, its flags) is left in it.
+        let mut reused = CanFrame::new(0, 0);
         for (i, line) in lines.iter().enumerate() {
             let lineno = i as u64 + 1;
             let fast = parse_common(line, lineno, &mut fast_buses.clone());
@@ -625,11 +645,18 @@ mod tests {
                 let mut whole = line.clone();
                 whole.extend_from_slice(end);
                 let mut buses = general_buses.clone();
+                let mut into_buses = general_buses.clone();
+                let into = parse_common_into(&whole, 0, lineno, &mut into_buses, &mut reused);
                 if let Some((f, next)) = parse_common_at(&whole, 0, lineno, &mut buses) {
                     assert_eq!(Ok(f), want, "{}", String::from_utf8_lossy(&whole));
                     assert_eq!(next, whole.len());
                     assert_eq!(buses.names(), general_buses.names());
+                    assert_eq!(into, Some(next));
+                    assert_eq!(Ok(reused), want, "{}", String::from_utf8_lossy(&whole));
+                    assert_eq!(into_buses.names(), general_buses.names());
                     whole_frames += 1;
+                } else {
+                    assert_eq!(into, None);
                 }
             }
         }

@@ -104,21 +104,22 @@ impl FrameSource for TextLines {
         let lines = &mut self.lines;
         let candump = lines.format() == LogFormat::Candump;
         // A line's text, or a candump line already read as a frame by the one-pass reader.
-        let mut each = |line: Result<CanFrame, &[u8]>, buses: &mut BusNames| {
+        let mut each = |line: Result<&Record, &[u8]>, buses: &mut BusNames| {
             let n = lineno.get() + 1;
             lineno.set(n);
             if n % 65536 == 0 {
                 tick();
             }
-            let rec = match line {
-                Ok(frame) => Some(Record::Frame(frame)),
-                Err(text) => lines.record(text, n, buses),
-            };
-            match rec {
-                Some(rec) => sink(&rec, buses),
-                None => Ok(()),
+            match line {
+                Ok(rec) => sink(rec, buses),
+                Err(text) => match lines.record(text, n, buses) {
+                    Some(rec) => sink(&rec, buses),
+                    None => Ok(()),
+                },
             }
         };
+        // The one-pass reader's frames are read into this record in place.
+        let mut read = Record::Frame(CanFrame::new(0, 0));
         // A run of whole lines.
         let mut block = |bytes: &[u8], _before: u64| -> Result<(), IngestError> {
             if !candump {
@@ -127,10 +128,13 @@ impl FrameSource for TextLines {
             }
             let mut at = 0;
             while at < bytes.len() {
-                if let Some((f, next)) =
-                    candump::parse_common_at(bytes, at, lineno.get() + 1, &mut buses)
+                let Record::Frame(frame) = &mut read else {
+                    unreachable!("the reused record is a frame")
+                };
+                if let Some(next) =
+                    candump::parse_common_into(bytes, at, lineno.get() + 1, &mut buses, frame)
                 {
-                    each(Ok(f), &mut buses)?;
+                    each(Ok(&read), &mut buses)?;
                     at = next;
                     continue;
                 }
