@@ -47,7 +47,7 @@ pub struct Mf4Header {
 pub fn for_each_record<E>(
     buf: &[u8],
     buses: &mut BusNames,
-    mut each: impl FnMut(Record, &BusNames) -> Result<(), E>,
+    mut each: impl FnMut(&Record, &BusNames) -> Result<(), E>,
 ) -> Result<Mf4Header, Mf4Error<E>> {
     let file = File {
         buf,
@@ -79,8 +79,11 @@ pub fn for_each_record<E>(
             .filter_map(|(i, c)| c.head.as_ref().map(|h| (h.0, i)))
             .min();
         let Some((_, i)) = next else { break };
-        let (_, rec) = cursors[i].head.take().expect("head");
-        each(rec, buses).map_err(Mf4Error::Sink)?;
+        // Lent where it was read: a record moved out is ~100 bytes copied a frame.
+        if let Some((_, rec)) = &cursors[i].head {
+            each(rec, buses).map_err(Mf4Error::Sink)?;
+        }
+        cursors[i].head = None;
         cursors[i].advance(&file, &mut ordinal, buses);
     }
     Ok(header)
@@ -1649,7 +1652,7 @@ mod tests {
         let mut buses = BusNames::default();
         let mut out = Vec::new();
         for_each_record(buf, &mut buses, |r, _| {
-            out.push(r);
+            out.push(r.clone());
             Ok(())
         })?;
         Ok((out, buses))

@@ -287,7 +287,7 @@ impl FrameSource for Mf4 {
         let mut n = 0u64;
         let header = match crate::mf4::for_each_record(buf, &mut buses, |rec, buses| {
             n += 1;
-            sink(&rec, buses)
+            sink(rec, buses)
         }) {
             Ok(h) => h,
             Err(crate::mf4::Mf4Error::Sink(e)) => return Err(e),

@@ -180,7 +180,7 @@ fn mf4_that_hung_the_reader_ends_with_an_answer() {
     let mut buses = BusNames::default();
     let mut records = Vec::new();
     let r = guidance_ingest::mf4::for_each_record(&data, &mut buses, |rec, _| {
-        records.push(rec);
+        records.push(rec.clone());
         assert!(records.len() < 1_000_000, "records without end");
         Ok::<(), ()>(())
     });
