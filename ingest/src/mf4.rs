@@ -471,6 +471,28 @@ struct Field {
     bits: u32,
     data_type: u8,
     invalid_bit: Option<u32>,
+    /// Its one-load reading in records of its channel group's length ([`Field::fixed_to`]).
+    word: Option<Word>,
+}
+
+/// A field read from a record of `rec_len` bytes by one load of the eight at `start`, a
+/// shift and a mask: [`Field::uint`]'s checks made once for the channel group, not ~10 times
+/// a frame (callgrind: 492 instructions a frame in `read_frame` before, benches/README.md).
+#[derive(Clone, Copy, Debug)]
+struct Word {
+    rec_len: usize,
+    start: usize,
+    shift: u32,
+    mask: u64,
+}
+
+impl Word {
+    #[inline]
+    fn read(self, rec: &[u8]) -> u64 {
+        let word = u64::from_le_bytes(rec[self.start..self.start + 8].try_into().unwrap());
+        // At most 63: the field's bytes end within the word.
+        (word >> self.shift) & self.mask
+    }
 }
 
 impl Field {
@@ -487,36 +509,53 @@ impl Field {
             bits: u32::from_le_bytes(d[8..12].try_into().unwrap()),
             invalid_bit: (flags & 0x2 != 0)
                 .then(|| u32::from_le_bytes(d[16..20].try_into().unwrap())),
+            word: None,
         })
+    }
+
+    /// The field with its [`Word`] for records of `rec_len` bytes, where one load reads it:
+    /// the conditions of [`Field::uint`]'s fast path, for that length.
+    fn fixed_to(self, rec_len: usize) -> Field {
+        // `bits` first: a damaged block's width near u32::MAX must not wrap the sum.
+        let fits = self.data_type & 1 == 0
+            && (1..=64).contains(&self.bits)
+            && self.bit + self.bits <= 64
+            && rec_len >= 8
+            && self
+                .byte
+                .checked_add((self.bit + self.bits).div_ceil(8) as usize)
+                .is_some_and(|end| end <= rec_len);
+        let word = fits.then(|| {
+            let start = self.byte.min(rec_len - 8);
+            Word {
+                rec_len,
+                start,
+                shift: 8 * (self.byte - start) as u32 + self.bit,
+                mask: u64::MAX >> (64 - self.bits),
+            }
+        });
+        Field { word, ..self }
     }
 
     /// An unsigned integer (little- or big-endian), `None` where the record is too short.
     #[inline]
     fn uint(&self, rec: &[u8]) -> Option<u64> {
-        // Most fields of a bus-logging record are little-endian and within one 8-byte word:
-        // one load of the record's word that holds the field (the last eight bytes for a
-        // field near its end), a shift and a mask. This runs ~10 times a frame.
-        // `bits` first: a damaged block's width near u32::MAX must not wrap the sum.
-        if self.data_type & 1 == 0
-            && (1..=64).contains(&self.bits)
-            && self.bit + self.bits <= 64
-            && rec.len() >= 8
-        {
-            let n = (self.bit + self.bits).div_ceil(8) as usize;
-            if self.byte + n > rec.len() {
-                return None;
-            }
-            let start = self.byte.min(rec.len() - 8);
-            let word = u64::from_le_bytes(rec[start..start + 8].try_into().unwrap());
-            // At most 63: the field's n bytes end within the word.
-            let v = word >> (8 * (self.byte - start) as u32 + self.bit);
-            return Some(if self.bits == 64 {
-                v
-            } else {
-                v & ((1u64 << self.bits) - 1)
-            });
+        match self.word {
+            Some(w) if rec.len() == w.rec_len => Some(w.read(rec)),
+            _ => self.uint_unfixed(rec),
         }
-        self.uint_any(rec)
+    }
+
+    /// [`Field::uint`] without a word for this record's length. Most fields of a bus-logging
+    /// record are little-endian and within one 8-byte word: one load of the record's word
+    /// that holds the field (the last eight bytes for a field near its end), a shift and a
+    /// mask; the rest byte by byte.
+    #[inline(never)]
+    fn uint_unfixed(&self, rec: &[u8]) -> Option<u64> {
+        match self.fixed_to(rec.len()).word {
+            Some(w) => Some(w.read(rec)),
+            None => self.uint_any(rec),
+        }
     }
 
     /// [`Field::uint`] byte by byte: big-endian, straddling a ninth byte, or a record under
@@ -601,6 +640,26 @@ struct FrameLayout {
     brs: Option<Field>,
     esi: Option<Field>,
     edl: Option<Field>,
+}
+
+impl FrameLayout {
+    /// Every field with its [`Word`] for records of `rec_len` bytes.
+    fn fix_to(&mut self, rec_len: usize) {
+        for f in [
+            &mut self.frame,
+            &mut self.bus,
+            &mut self.id,
+            &mut self.ide,
+            &mut self.dlc,
+            &mut self.data_length,
+            &mut self.data_bytes,
+            &mut self.brs,
+            &mut self.esi,
+            &mut self.edl,
+        ] {
+            *f = f.map(|f| f.fixed_to(rec_len));
+        }
+    }
 }
 
 #[derive(Clone, Debug)]
@@ -747,6 +806,9 @@ impl ChannelGroup {
             }
             cn_at = cn.link(0);
         }
+        let rec_len = g.data_bytes + g.inval_bytes;
+        g.time = g.time.map(|(f, cc)| (f.fixed_to(rec_len), cc));
+        g.layout.fix_to(rec_len);
         Ok(g)
     }
 
@@ -1217,29 +1279,29 @@ fn read_frame<'a>(
         return Err("the record is marked invalid".into());
     }
     let kind = l.kind.expect("a frame layout");
-    let get = |fld: Option<Field>| fld.and_then(|x| x.uint(rec));
+    let get = |fld: &Option<Field>| fld.as_ref().and_then(|x| x.uint(rec));
     // Without a bus channel the group is one bus; loggers number buses from 1.
-    let bus = get(l.bus).unwrap_or(1);
+    let bus = get(&l.bus).unwrap_or(1);
     f.bus = buses.intern_number(bus);
     f.error = kind == FrameKind::Error;
     f.remote = kind == FrameKind::Remote;
-    let raw_id = match get(l.id) {
+    let raw_id = match get(&l.id) {
         Some(id) => id,
         None if f.error => 0,
         None => return Err("no ID".into()),
     };
     // Some writers keep the IDE flag in bit 31 of the ID.
-    f.extended = get(l.ide)
+    f.extended = get(&l.ide)
         .map(|v| v != 0)
         .unwrap_or(raw_id & 0x8000_0000 != 0);
     f.id = (raw_id & 0x1FFF_FFFF) as u32;
     if !f.extended && f.id > 0x7FF {
         return Err(format!("standard id {:#x} wider than 11 bits", f.id));
     }
-    f.fd = get(l.edl).is_some_and(|v| v != 0);
-    f.brs = get(l.brs).is_some_and(|v| v != 0);
-    f.esi = get(l.esi).is_some_and(|v| v != 0);
-    let dlc = get(l.dlc).unwrap_or(0);
+    f.fd = get(&l.edl).is_some_and(|v| v != 0);
+    f.brs = get(&l.brs).is_some_and(|v| v != 0);
+    f.esi = get(&l.esi).is_some_and(|v| v != 0);
+    let dlc = get(&l.dlc).unwrap_or(0);
     if dlc > 15 {
         return Err(format!("DLC {dlc} (expected 0..=15)"));
     }
@@ -1247,7 +1309,7 @@ fn read_frame<'a>(
     if f.remote || (f.error && l.data_bytes.is_none()) {
         return Ok(());
     }
-    let len = match get(l.data_length) {
+    let len = match get(&l.data_length) {
         Some(n) => n as usize,
         None => len_for_dlc(f.dlc, f.fd).unwrap_or(8),
     };
@@ -1275,7 +1337,7 @@ fn read_frame<'a>(
         )?,
         Some(Vlsd::Group(v)) => copy(&std::mem::take(&mut vlsd_bytes[*v]))?,
         Some(Vlsd::Stream(_)) => {
-            let off = get(l.data_bytes).ok_or("no DataBytes offset")?;
+            let off = get(&l.data_bytes).ok_or("no DataBytes offset")?;
             let sd = sd[gi].as_mut().expect("an SD stream");
             sd.skip_to(file, off)?;
             let n = sd
@@ -1332,13 +1394,30 @@ mod tests {
                                 bits,
                                 data_type,
                                 invalid_bit: None,
+                                word: None,
                             };
-                            assert_eq!(
-                                f.uint(rec),
-                                le_bits(rec, byte, bit, bits),
-                                "{} bytes, type {data_type}, byte {byte}, bit {bit}, {bits} bits",
-                                rec.len()
-                            );
+                            // Read as it is, with its word for this record's length, and
+                            // with one for another length (read as it is, then).
+                            let want = le_bits(rec, byte, bit, bits);
+                            for (f, how) in [
+                                (f, "as it is"),
+                                (f.fixed_to(rec.len()), "fixed"),
+                                (f.fixed_to(rec.len() + 3), "fixed to another length"),
+                            ] {
+                                assert_eq!(
+                                    f.uint(rec),
+                                    want,
+                                    "{} bytes, type {data_type}, byte {byte}, bit {bit}, {bits} bits, {how}",
+                                    rec.len()
+                                );
+                            }
+                            if data_type & 1 == 0
+                                && bit + bits <= 64
+                                && rec.len() >= 8
+                                && want.is_some()
+                            {
+                                assert!(f.fixed_to(rec.len()).word.is_some(), "one load");
+                            }
                         }
                     }
                 }
@@ -1353,8 +1432,11 @@ mod tests {
                     bits,
                     data_type,
                     invalid_bit: None,
+                    word: None,
                 };
                 assert_eq!(f.uint(&whole), None, "{bits} bits, type {data_type}");
+                let fixed = f.fixed_to(whole.len());
+                assert_eq!(fixed.uint(&whole), None, "{bits} bits, type {data_type}");
             }
         }
         // Big-endian integers and floats (data types 1, 3, 5) by hand.
@@ -1364,6 +1446,7 @@ mod tests {
             bits,
             data_type,
             invalid_bit: None,
+            word: None,
         };
         let mut rec = vec![0xEE];
         rec.extend_from_slice(&1.5f64.to_be_bytes());
