@@ -393,7 +393,7 @@ fn untranspose(stored: &[u8], plain: &mut [u8], columns: usize) {
     let rows = stored.len() / columns;
     let columns8 = columns / 8 * 8;
     let word = |at: usize| u64::from_le_bytes(stored[at..at + 8].try_into().expect("8 bytes"));
-    // Byte by byte: the columns past the last whole tile (for a tile's rows, while they are
+    // Byte by byte: the columns of records under 8 bytes (for a tile's rows, while they are
     // in the cache) and the rows past the last tile.
     let bytes =
         |plain: &mut [u8], cols: std::ops::Range<usize>, rows_here: std::ops::Range<usize>| {
@@ -403,24 +403,34 @@ fn untranspose(stored: &[u8], plain: &mut [u8], columns: usize) {
                 }
             }
         };
+    // The columns past the last whole tile, in records of 8 bytes or more: one more tile,
+    // over the last 8 columns, writes again what the tile before wrote (the same bytes); a
+    // byte at a time they were a sixth of an 84-byte record's untransposing (benches/README.md).
+    let last_tile = (columns8 < columns && columns >= 8).then(|| columns - 8);
+    let tiles = || (0..columns8).step_by(8).chain(last_tile);
+    let rest = if last_tile.is_some() {
+        columns..columns
+    } else {
+        columns8..columns
+    };
     let mut r0 = 0;
     #[cfg(target_arch = "x86_64")]
     while r0 + 16 <= rows {
-        for c0 in (0..columns8).step_by(8) {
+        for c0 in tiles() {
             sse2::tile_16x8(stored, plain, (rows, columns), (r0, c0));
         }
-        bytes(plain, columns8..columns, r0..r0 + 16);
+        bytes(plain, rest.clone(), r0..r0 + 16);
         r0 += 16;
     }
     while r0 + 8 <= rows {
-        for c0 in (0..columns8).step_by(8) {
+        for c0 in tiles() {
             let tile = transpose_8x8(std::array::from_fn(|k| word((c0 + k) * rows + r0)));
             for (k, w) in tile.iter().enumerate() {
                 let at = (r0 + k) * columns + c0;
                 plain[at..at + 8].copy_from_slice(&w.to_le_bytes());
             }
         }
-        bytes(plain, columns8..columns, r0..r0 + 8);
+        bytes(plain, rest.clone(), r0..r0 + 8);
         r0 += 8;
     }
     bytes(plain, 0..columns, r0..rows);
