@@ -127,17 +127,23 @@ pub fn parse_common_into(
         Some(t) => (t?, 20),
         None => general_timestamp(line)?,
     };
-    // `IFACE `: up to the first space; a tab first, or the line's end, is another form
+    // `IFACE `: up to the first space; a tab first, or the line's end, is another form. The
+    // line before's bus, where the line spells it, needs no scan (nor a lookup).
     let iface = i;
-    loop {
-        match line.get(i)? {
-            b' ' => break,
-            b'\t' | b'\n' => return None,
-            _ => i += 1,
+    let known = buses.last_then_space(&line[i..]);
+    if let Some((_, n)) = known {
+        i += n;
+    } else {
+        loop {
+            match line.get(i)? {
+                b' ' => break,
+                b'\t' | b'\n' => return None,
+                _ => i += 1,
+            }
         }
-    }
-    if i == iface {
-        return None;
+        if i == iface {
+            return None;
+        }
     }
     let (iface, body) = (&line[iface..i], i + 1);
     let (end, next) = match newline_from(line, body) {
@@ -147,7 +153,10 @@ pub fn parse_common_into(
     *frame = CanFrame::new(t_ns, lineno);
     let n = common_body(&line[body..end], frame)?;
     frame.len = n as u8;
-    frame.bus = buses.intern(iface);
+    frame.bus = match known {
+        Some((bus, _)) => bus,
+        None => buses.intern(iface),
+    };
     Some(at + next)
 }
 

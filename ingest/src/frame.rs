@@ -102,6 +102,8 @@ pub struct BusNames {
     raw: Vec<Vec<u8>>,
     /// The last bus interned: consecutive frames are mostly on one bus.
     last: usize,
+    /// The last bus's name holds no space, tab or newline ([`last_then_space`](Self::last_then_space)).
+    last_plain: bool,
     /// The last bus number interned ([`intern_number`](Self::intern_number)) and its index.
     last_number: Option<(u64, u16)>,
 }
@@ -121,7 +123,22 @@ impl BusNames {
             }
         };
         self.last = i;
+        self.last_plain = !name.iter().any(|&b| matches!(b, b' ' | b'\t' | b'\n'));
         i as u16
+    }
+
+    /// The last bus and its name's length, where `line` starts with that name and a space:
+    /// candump's `IFACE ` without a scan for the space. Only for a name without a space, tab
+    /// or newline, so a scan to the first of them would have ended at the same space.
+    #[inline]
+    pub fn last_then_space(&self, line: &[u8]) -> Option<(u16, usize)> {
+        if !self.last_plain {
+            return None;
+        }
+        let name = self.raw.get(self.last)?;
+        let n = name.len();
+        (n > 0 && line.get(n) == Some(&b' ') && short_eq(&line[..n], name))
+            .then_some((self.last as u16, n))
     }
 
     /// A bus a binary log numbers (a BLF channel, an MF4 bus channel), named by its number in
@@ -162,6 +179,61 @@ fn decimal(mut n: u64, buf: &mut [u8; 20]) -> &[u8] {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_last_bus_is_found_where_a_scan_to_the_first_space_would_find_it() {
+        // What a scan to the first space, tab or newline reads as the bus, and whether it
+        // is the last one interned: the shortcut must say the same, or nothing.
+        fn scan(line: &[u8]) -> Option<&[u8]> {
+            let end = line
+                .iter()
+                .position(|&b| matches!(b, b' ' | b'\t' | b'\n'))?;
+            (line[end] == b' ' && end > 0).then(|| &line[..end])
+        }
+        let names: [&[u8]; 7] = [
+            b"can0",
+            b"vcan12",
+            b"a",
+            b"can 1",
+            b"c\tn",
+            b"long-bus-name-x",
+            b"",
+        ];
+        let lines: [&[u8]; 12] = [
+            b"can0 123#",
+            b"can0x 1#",
+            b"can0",
+            b"can0\t1#",
+            b"vcan12 7#",
+            b"vcan1 7#",
+            b"a 1#",
+            b"can 1 2#",
+            b"c\tn 1#",
+            b"long-bus-name-x 5#",
+            b" 1#",
+            b"can0\n can0 ",
+        ];
+        for last in names {
+            let mut buses = BusNames::default();
+            buses.intern(b"other");
+            let i = buses.intern(last);
+            for line in lines {
+                let got = buses.last_then_space(line);
+                if let Some((bus, n)) = got {
+                    assert_eq!((bus, &line[..n]), (i, last), "{line:?} after {last:?}");
+                    assert_eq!(scan(line), Some(last), "{line:?} after {last:?}");
+                } else if !last.iter().any(|b| b" \t\n".contains(b)) && !last.is_empty() {
+                    assert_ne!(scan(line), Some(last), "{line:?} after {last:?}: missed");
+                }
+            }
+        }
+        // Only the last bus: another one interned since is looked up as before.
+        let mut buses = BusNames::default();
+        buses.intern(b"can0");
+        buses.intern(b"can1");
+        assert_eq!(buses.last_then_space(b"can0 1#"), None);
+        assert_eq!(buses.last_then_space(b"can1 1#"), Some((1, 4)));
+    }
+
     #[test]
     fn bus_numbers_print_in_decimal() {
         for n in [0u64, 1, 9, 10, 255, 65_536, u64::MAX] {
