@@ -150,13 +150,18 @@ pub fn for_each_record<R: Read, E>(
     std::thread::scope(|scope| -> Result<(), BlfError<E>> {
         let (jobs, inbox) = std::sync::mpsc::channel::<Vec<u8>>();
         let (answer, answers) = std::sync::mpsc::channel::<Result<Vec<u8>, String>>();
+        // Containers' bytes, once parsed, back to the thread to inflate later ones into.
+        let (spent, recycled) = std::sync::mpsc::channel::<Vec<u8>>();
         // Where no thread starts, its inbox is dropped with it: every send below then fails
         // and hands the bytes back to be inflated here.
         let _ = std::thread::Builder::new()
             .name("blf-inflate".into())
             .spawn_scoped(scope, move || {
+                let mut decompressor = None;
                 for body in inbox {
-                    if answer.send(unpack_container(&body)).is_err() {
+                    let out = recycled.try_recv().unwrap_or_default();
+                    let unpacked = unpack_container_into(&body, out, &mut decompressor);
+                    if answer.send(unpacked).is_err() {
                         return;
                     }
                 }
@@ -213,7 +218,11 @@ pub fn for_each_record<R: Read, E>(
                             .unwrap_or_else(|_| Err("the inflating thread stopped".into())),
                     };
                     match unpacked {
-                        Ok(data) => objects.push(&data),
+                        Ok(data) => {
+                            objects.push(&data);
+                            // A thread gone has no use for it.
+                            let _ = spent.send(data);
+                        }
                         Err(why) => {
                             objects.ordinal += 1;
                             let why =
@@ -295,6 +304,17 @@ fn systemtime_ns(y: i64, mo: i64, d: i64, h: i64, mi: i64, s: i64, ms: i64) -> O
 }
 
 fn unpack_container(body: &[u8]) -> Result<Vec<u8>, String> {
+    unpack_container_into(body, Vec::new(), &mut None)
+}
+
+/// [`unpack_container`] into `out`, a buffer handed back from an earlier container (what it
+/// held is overwritten), with one decompressor kept from container to container: a fresh
+/// buffer was zeroed to its claim, and a fresh decompressor allocated, for every container.
+fn unpack_container_into(
+    body: &[u8],
+    mut out: Vec<u8>,
+    decompressor: &mut Option<libdeflater::Decompressor>,
+) -> Result<Vec<u8>, String> {
     if body.len() < 16 {
         return Err(format!(
             "{} bytes, too short for a container header",
@@ -305,15 +325,18 @@ fn unpack_container(body: &[u8]) -> Result<Vec<u8>, String> {
     let size = u32_at(body, 8) as usize;
     let data = &body[16..];
     match method {
-        0 => Ok(data.to_vec()),
+        0 => {
+            out.clear();
+            out.extend_from_slice(data);
+            Ok(out)
+        }
         2 => {
             if size > MAX_CONTAINER {
                 return Err(format!("claims {size} uncompressed bytes"));
             }
             // A stream that runs past the size, or any fault, is read again below, to its end
             // whatever the header said, and the fault named.
-            let mut out = Vec::new();
-            if crate::zlib_whole::inflate_whole(data, size, &mut out, &mut None).is_some() {
+            if crate::zlib_whole::inflate_whole(data, size, &mut out, decompressor).is_some() {
                 return Ok(out);
             }
             out.clear();
@@ -839,6 +862,34 @@ mod tests {
         damaged[n - 2] ^= 0x55; // the Adler-32
         let e = unpack_container(&body(inner.len(), &damaged)).unwrap_err();
         assert!(e.starts_with("zlib:"), "{e}");
+        // One buffer and one decompressor kept from container to container, as the inflating
+        // thread keeps them: after a longer or shorter container, a stored one, a damaged one,
+        // each gives what a fresh buffer gives.
+        let small: Vec<u8> = (0..5000u32).map(|k| (k * 13) as u8).collect();
+        let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::default());
+        z.write_all(&small).unwrap();
+        let small_stream = z.finish().unwrap();
+        let mut stored = body(small.len(), &small);
+        stored[0] = 0; // method 0: stored
+        let bodies = [
+            body(inner.len(), &stream),
+            body(small.len(), &small_stream),
+            body(inner.len() + 4096, &stream),
+            stored,
+            body(inner.len(), &damaged),
+            body(1000, &small_stream),
+            body(inner.len(), &stream),
+        ];
+        let (mut out, mut decompressor) = (vec![0xA5; 7], None);
+        for (k, b) in bodies.iter().enumerate() {
+            let fresh = unpack_container(b);
+            let kept = unpack_container_into(b, std::mem::take(&mut out), &mut decompressor);
+            assert_eq!(kept, fresh, "container {k}");
+            match kept {
+                Ok(data) => out = data,
+                Err(_) => out = vec![0x5A; 300_001],
+            }
+        }
     }
 
     #[test]
