@@ -79,7 +79,7 @@ pub fn for_each_record<E>(
             .filter_map(|(i, c)| c.head.as_ref().map(|h| (h.0, i)))
             .min();
         let Some((_, i)) = next else { break };
-        // Lent where it was read: a record moved out is ~100 bytes copied a frame.
+        // Lent where it was read: moved out, every frame was copied once more.
         if let Some((_, rec)) = &cursors[i].head {
             each(rec, buses).map_err(Mf4Error::Sink)?;
         }
@@ -404,15 +404,11 @@ fn untranspose(stored: &[u8], plain: &mut [u8], columns: usize) {
             }
         };
     // The columns past the last whole tile, in records of 8 bytes or more: one more tile,
-    // over the last 8 columns, writes again what the tile before wrote (the same bytes); a
-    // byte at a time they were a sixth of an 84-byte record's untransposing (benches/README.md).
+    // over the last 8 columns, writes again what the tile before wrote (the same bytes),
+    // cheaper than byte by byte (benches/README.md).
     let last_tile = (columns8 < columns && columns >= 8).then(|| columns - 8);
     let tiles = || (0..columns8).step_by(8).chain(last_tile);
-    let rest = if last_tile.is_some() {
-        columns..columns
-    } else {
-        columns8..columns
-    };
+    let rest = last_tile.map_or(columns8, |_| columns)..columns;
     let mut r0 = 0;
     #[cfg(target_arch = "x86_64")]
     while r0 + 16 <= rows {
@@ -486,8 +482,8 @@ struct Field {
 }
 
 /// A field read from a record of `rec_len` bytes by one load of the eight at `start`, a
-/// shift and a mask: [`Field::uint`]'s checks made once for the channel group, not ~10 times
-/// a frame (callgrind: 492 instructions a frame in `read_frame` before, benches/README.md).
+/// shift and a mask: [`Field::uint`]'s checks made once for the channel group, not for each
+/// of a frame's ~10 fields (benches/README.md).
 #[derive(Clone, Copy, Debug)]
 struct Word {
     rec_len: usize,

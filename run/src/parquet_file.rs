@@ -213,9 +213,9 @@ fn with_f64_statistics(
 const POLARS_BOOLEAN_PAGE_ROWS: usize = 1 << 20;
 
 /// A boolean column's plain V1 page, the bitmap's bits copied 64 at a time where polars
-/// packs them one by one (2 % of a candump ingest's samples: benches/README.md): the bytes
-/// of polars' page, statistics included. None where polars' page would be otherwise made
-/// (nulls, more than one page, V2 pages, distinct counts, no rows): polars then encodes it.
+/// packs them one by one (benches/README.md): the bytes of polars' page, statistics
+/// included. None where polars' page would be otherwise made (nulls, more than one page, V2
+/// pages, distinct counts, no rows): polars then encodes it.
 fn plain_boolean_page(
     array: &dyn Array,
     field: &ParquetType,
