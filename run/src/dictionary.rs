@@ -47,13 +47,12 @@ pub(crate) fn dictionary_of(array: &dyn Array) -> Coded {
             else {
                 return Coded::Polars;
             };
-            // Ids whose span fits polars' bitmap (a sorted dictionary, already cheap) stay
-            // with polars.
+            // Ids whose span fits polars' bitmap get its sorted dictionary.
             let (lo, hi) = v
                 .iter()
                 .fold((u32::MAX, 0), |(lo, hi), &x| (lo.min(x), hi.max(x)));
             if hi - lo <= u32::from(u16::MAX) {
-                return Coded::Polars;
+                return sorted_dictionary(v, (lo, hi), 512);
             }
             coded(
                 v.len(),
@@ -66,6 +65,24 @@ pub(crate) fn dictionary_of(array: &dyn Array) -> Coded {
                     ))
                 },
             )
+        }
+        PhysicalType::Primitive(PrimitiveType::UInt8) => small_integers::<u8>(any, 16),
+        PhysicalType::Primitive(PrimitiveType::UInt16) => small_integers::<u16>(any, 256),
+        PhysicalType::Primitive(PrimitiveType::Int32) => {
+            let Some(v) = any
+                .downcast_ref::<PrimitiveArray<i32>>()
+                .map(|a| a.values())
+            else {
+                return Coded::Polars;
+            };
+            let (lo, hi) = v
+                .iter()
+                .fold((i32::MAX, i32::MIN), |(lo, hi), &x| (lo.min(x), hi.max(x)));
+            if i64::from(hi) - i64::from(lo) <= i64::from(u16::MAX) {
+                return sorted_dictionary(v, (lo, hi), 512);
+            }
+            // polars' cast, which `coded` matches for u32 ids only
+            Coded::Polars
         }
         PhysicalType::Utf8View => match any.downcast_ref::<Utf8ViewArray>() {
             Some(a) => coded(
@@ -97,6 +114,59 @@ pub(crate) fn dictionary_of(array: &dyn Array) -> Coded {
     }
 }
 
+/// A column of 8- or 16-bit unsigned integers (the tables' polars has no smaller signed
+/// ones): the sorted dictionary polars makes of any (their span
+/// always fits its bitmap).
+fn small_integers<T>(any: &dyn std::any::Any, delta_threshold: usize) -> Coded
+where
+    T: polars_arrow::types::NativeType + Ord + Into<i64> + TryFrom<i64>,
+{
+    let Some(v) = any.downcast_ref::<PrimitiveArray<T>>().map(|a| a.values()) else {
+        return Coded::Polars;
+    };
+    let (lo, hi) = v.iter().skip(1).fold((v[0], v[0]), |(lo, hi), &x| {
+        (if x < lo { x } else { lo }, if x > hi { x } else { hi })
+    });
+    sorted_dictionary(v, (lo, hi), delta_threshold)
+}
+
+/// The dictionary polars makes of integers without nulls whose span `lo..=hi` fits its bitmap
+/// (`min_max_integer_encode_as_dictionary_optional`): the distinct values in ascending order,
+/// each row's code its value's rank, where there are at most `delta_threshold` (polars' per
+/// type) or under three quarters of the rows; polars' own writer otherwise, which then finds
+/// it not worth a dictionary and writes plain.
+fn sorted_dictionary<T>(v: &[T], (lo, hi): (T, T), delta_threshold: usize) -> Coded
+where
+    T: polars_arrow::types::NativeType + Into<i64> + TryFrom<i64>,
+{
+    let at = |x: T| (x.into() - lo.into()) as usize;
+    let mut seen = vec![false; at(hi) + 1];
+    for &x in v {
+        seen[at(x)] = true;
+    }
+    let mut rank = vec![0u32; seen.len()];
+    let mut values = Vec::new();
+    for (offset, _) in seen.iter().enumerate().filter(|(_, &s)| s) {
+        rank[offset] = values.len() as u32;
+        let value = T::try_from(lo.into() + offset as i64).ok();
+        values.push(value.expect("within lo..=hi"));
+    }
+    let distinct = values.len();
+    if !(distinct <= delta_threshold || (distinct as f64) / (v.len() as f64) < MAX_DISTINCT_SHARE) {
+        return Coded::Polars;
+    }
+    let keys: Vec<u32> = v.iter().map(|&x| rank[at(x)]).collect();
+    let dtype =
+        ArrowDataType::Dictionary(IntegerType::UInt32, Box::new(T::PRIMITIVE.into()), false);
+    let keys = PrimitiveArray::new(ArrowDataType::UInt32, keys.into(), None);
+    let values = Box::new(PrimitiveArray::<T>::from_vec(values));
+    // SAFETY: every key is the rank of a value among `values`.
+    match unsafe { DictionaryArray::try_new_unchecked(dtype, keys, values) } {
+        Ok(d) => Coded::Dictionary(d),
+        Err(_) => Coded::Polars,
+    }
+}
+
 /// The rows' dictionary: their codes, and the values made by `values_of` from the row where
 /// each first appears; plain when too distinct.
 fn coded(
@@ -111,7 +181,11 @@ fn coded(
     };
     let dtype = ArrowDataType::Dictionary(IntegerType::UInt32, Box::new(values_type), false);
     let keys = PrimitiveArray::new(ArrowDataType::UInt32, keys.into(), None);
-    match DictionaryArray::try_new(dtype, keys, values_of(&first)) {
+    let values = values_of(&first);
+    debug_assert!(keys.values().iter().all(|&k| (k as usize) < values.len()));
+    // SAFETY: every key is the code of a value in `first`, one value each: the check
+    // `try_new` makes of every key again (a pass over the column) holds by construction.
+    match unsafe { DictionaryArray::try_new_unchecked(dtype, keys, values) } {
         Ok(d) => Coded::Dictionary(d),
         Err(_) => Coded::Polars,
     }
@@ -337,9 +411,15 @@ mod tests {
             .map(|&k| v.value(k as usize))
             .collect();
         assert_eq!(back, ids);
-        // a span polars bitmaps, or nulls: left to polars; all distinct: plain
-        let small = PrimitiveArray::<u32>::from_vec(vec![5, 9, 5]);
-        assert!(matches!(dictionary_of(&small), Coded::Polars));
+        // a span polars bitmaps: its sorted dictionary (ranks, not order first seen)
+        let small = coded(&PrimitiveArray::<u32>::from_vec(vec![9, 5, 9, 700]));
+        assert_eq!(small.keys().values().as_slice(), &[1, 0, 1, 2]);
+        let sorted = small
+            .values()
+            .as_any()
+            .downcast_ref::<PrimitiveArray<u32>>();
+        assert_eq!(sorted.unwrap().values().as_slice(), &[5, 9, 700]);
+        // nulls: left to polars; all distinct: plain
         let nulls = PrimitiveArray::<u32>::from(vec![Some(0x0D00_0000), None, Some(1)]);
         assert!(matches!(dictionary_of(&nulls), Coded::Polars));
         let distinct: Vec<u32> = (0..1000).map(|k| k * 100_003).collect();

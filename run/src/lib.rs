@@ -15,8 +15,10 @@ mod live_file;
 pub mod manifest;
 pub mod message_tables;
 pub mod model_tables;
+mod page_lz4;
 mod parquet_file;
 pub mod rejects_table;
+mod rle_hybrid;
 pub mod row_group;
 pub mod table;
 

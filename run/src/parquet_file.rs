@@ -5,7 +5,7 @@ use crate::byte_transpose::transpose_8x8;
 use crate::delta_packed;
 use crate::dictionary::{dictionary_of, Coded};
 use polars::prelude::*;
-use polars_arrow::array::{Array, BooleanArray, PrimitiveArray};
+use polars_arrow::array::{Array, BooleanArray, DictionaryArray, PrimitiveArray};
 use polars_arrow::bitmap::Bitmap;
 use polars_arrow::datatypes::ArrowDataType;
 use polars_parquet::parquet::metadata::Descriptor;
@@ -54,6 +54,13 @@ struct ColumnCoding {
     /// Boolean pages copied from the bitmap by [`plain_boolean_page`] (off only to compare
     /// with polars' own encoder).
     fast_boolean: bool,
+    /// LZ4 pages compressed by [`page_lz4`](crate::page_lz4), polars' call without its
+    /// zeroing of the bound (off only to compare with polars' own).
+    own_lz4: bool,
+    /// The keys of dictionaries coded by [`dictionary_of`] encoded by
+    /// [`rle_hybrid`](crate::rle_hybrid), polars' bytes from a slice (off only to compare
+    /// with polars' own encoder).
+    fast_keys: bool,
     /// The helper's share waited for, never taken back (a test's, to be sure the helper
     /// encoded it).
     wait_for_helper: bool,
@@ -113,6 +120,8 @@ impl<W: Write> ParquetTable<W> {
                 fast_dictionary: true,
                 fast_delta: true,
                 fast_boolean: true,
+                own_lz4: true,
+                fast_keys: true,
                 wait_for_helper: false,
             },
             two_threads_from_rows: TWO_THREADS_FROM_ROWS,
@@ -366,7 +375,6 @@ impl ColumnCoding {
         if floats.is_some() {
             options.statistics = StatisticsOptions::empty();
         }
-        let compression = self.options.compression;
         // Whether the pages carry definition levels (the page descriptor's max level reads 0
         // here even for an optional column, so the field says).
         let optional = matches!(
@@ -375,9 +383,7 @@ impl ColumnCoding {
         );
         if self.fast_boolean && encoding == [Encoding::Plain] {
             if let Some(page) = plain_boolean_page(&*array, &field, optional, options)? {
-                let page = compress(Page::Data(page), Vec::new(), compression)
-                    .map_err(|e| PolarsError::ComputeError(e.to_string().into()))?;
-                return Ok(vec![vec![page]]);
+                return Ok(vec![vec![self.compressed(Page::Data(page))?]]);
             }
         }
         // Delta-packed here from the plain V1 pages polars makes of the values (and their
@@ -397,6 +403,11 @@ impl ColumnCoding {
         };
         let (array, encoding) = match encoding {
             [Encoding::RleDictionary] if self.fast_dictionary => match dictionary_of(&*array) {
+                Coded::Dictionary(d)
+                    if self.fast_keys && matches!(self.options.version, Version::V1) =>
+                {
+                    return self.dictionary_chunks(d, field, options, optional);
+                }
                 Coded::Dictionary(d) => (Box::new(d) as Box<dyn Array>, encoding),
                 Coded::Plain => (array, &[Encoding::Plain][..]),
                 Coded::Polars => (array, encoding),
@@ -435,14 +446,83 @@ impl ColumnCoding {
                     }
                     (None, None) => pages,
                 };
-                pages
-                    .map(|page| {
-                        compress(page?, Vec::new(), compression)
-                            .map_err(|e| PolarsError::ComputeError(e.to_string().into()))
-                    })
-                    .collect()
+                pages.map(|page| self.compressed(page?)).collect()
             })
             .collect()
+    }
+}
+
+impl ColumnCoding {
+    /// A dictionary coded by [`dictionary_of`] written as polars writes it, but for the keys:
+    /// the dictionary page and the data pages' header (statistics are of the values) made by
+    /// polars from the dictionary and one row, the keys encoded by
+    /// [`rle_hybrid`](crate::rle_hybrid) after the levels, in pages cut by rows as polars
+    /// cuts them (polars' own run through every key twice: benches/README.md).
+    fn dictionary_chunks(
+        self,
+        d: DictionaryArray<u32>,
+        field: ParquetType,
+        options: WriteOptions,
+        optional: bool,
+    ) -> PolarsResult<Vec<Vec<CompressedPage>>> {
+        let one_row = PrimitiveArray::new(ArrowDataType::UInt32, vec![0u32].into(), None);
+        // SAFETY: key 0 is a value: a coded dictionary has one for each of its rows, and it
+        // has rows.
+        let probe = unsafe {
+            DictionaryArray::try_new_unchecked(d.dtype().clone(), one_row, d.values().clone())
+        }?;
+        let mut leaves = array_to_columns(
+            Box::new(probe) as Box<dyn Array>,
+            field,
+            options,
+            &[Encoding::RleDictionary],
+        )?;
+        let (Some(pages), true) = (leaves.pop(), leaves.is_empty()) else {
+            polars_bail!(ComputeError: "a dictionary column of more than one leaf");
+        };
+        let pages = pages.collect::<PolarsResult<Vec<Page>>>()?;
+        let [Page::Dict(dict), Page::Data(template)] = <[Page; 2]>::try_from(pages)
+            .map_err(|p| polars_err!(ComputeError: "{} pages for one row", p.len()))?
+        else {
+            polars_bail!(ComputeError: "a dictionary's pages out of order");
+        };
+        let DataPageHeader::V1(header) = template.header().clone() else {
+            polars_bail!(ComputeError: "a V2 page where V1 was asked for");
+        };
+        let keys = d.keys().values();
+        let mut column = vec![self.compressed(Page::Dict(dict))?];
+        for (at, rows) in dictionary_page_rows(keys.len(), options) {
+            let mut buffer = Vec::new();
+            write_def_levels(&mut buffer, optional, None, rows, Version::V1)?;
+            let page_keys = &keys[at..at + rows];
+            // polars' width: its page's largest key's
+            let bits = 32 - page_keys.iter().fold(0, |m, &k| m.max(k)).leading_zeros();
+            buffer.push(bits as u8);
+            crate::rle_hybrid::encode(page_keys, bits, &mut buffer);
+            let header = DataPageHeaderV1 {
+                num_values: rows as i32,
+                ..header.clone()
+            };
+            let page = DataPage::new(
+                DataPageHeader::V1(header),
+                CowBuffer::Owned(buffer),
+                template.descriptor.clone(),
+                rows,
+            );
+            column.push(self.compressed(Page::Data(page))?);
+        }
+        Ok(vec![column])
+    }
+
+    /// `page` compressed as the options say.
+    fn compressed(&self, page: Page) -> PolarsResult<CompressedPage> {
+        let compression = self.options.compression;
+        if self.own_lz4 && compression == CompressionOptions::Lz4Raw {
+            return crate::page_lz4::compress(page)
+                .map_err(|e| PolarsError::ComputeError(e.to_string().into()));
+        }
+        compress(page, Vec::new(), compression)
+            .map_err(|e| PolarsError::ComputeError(e.to_string().into()))
     }
 }
 
@@ -599,6 +679,22 @@ impl Int64Values {
                 .map(|a| Int64Values::Unsigned(a.clone()))
         }
     }
+}
+
+/// The rows of each data page polars cuts a dictionary's keys into (`row_slice_ranges`):
+/// a page size over the keys' estimated bytes a row (4) and one.
+fn dictionary_page_rows(
+    rows: usize,
+    options: WriteOptions,
+) -> impl Iterator<Item = (usize, usize)> {
+    let page_bytes = options
+        .data_page_size
+        .unwrap_or(1 << 20)
+        .min((1 << 31) - (1 << 25));
+    let per_page = (page_bytes / (std::mem::size_of::<u32>() + 1)).max(1);
+    (0..rows)
+        .step_by(per_page)
+        .map(move |at| (at, per_page.min(rows - at)))
 }
 
 /// A plain V1 page of an INT64 column without nulls rewritten as DELTA_BINARY_PACKED from the
@@ -934,8 +1030,9 @@ mod tests {
     fn dictionary_columns_coded_here_are_the_bytes_polars_writes() {
         // A frames-like row group: 29-bit and 11-bit ids, bus names (one past an inline
         // view's 12 bytes), 8- and 32-byte payloads with repeats, and a column too distinct
-        // for a dictionary; two row groups.
-        let n = 70_000;
+        // for a dictionary; three row groups, the last past one page of keys (polars cuts
+        // them at 209,715 rows).
+        let n = 300_000;
         let ids: Vec<u32> = (0..n)
             .map(|k| [0x0D00_0000, 0x2bc, 0x600, 0x1fff_fff0][k % 4 + k % 3 & 3])
             .collect();
@@ -949,6 +1046,15 @@ mod tests {
         let distinct: Vec<u32> = (0..n as u32)
             .map(|k| k.wrapping_mul(2_654_435_761))
             .collect();
+        // Integers whose span polars bitmaps (its sorted dictionary, made here): lengths,
+        // 11-bit ids, signed values, counts; and signed ones too wide for it (left to polars).
+        let dlc: Vec<u8> = (0..n)
+            .map(|k| [8u8, 8, 64, 3, 0][(k % 5 + k % 2) % 5])
+            .collect();
+        let std_ids: Vec<u32> = (0..n).map(|k| [0x7ff, 0x100, 0x2bc][k % 3]).collect();
+        let offsets: Vec<i32> = (0..n).map(|k| (k % 1000) as i32 * 60 - 30_000).collect();
+        let wide: Vec<i32> = (0..n).map(|k| (k % 1000) as i32 * 70 - 30_000).collect();
+        let counts: Vec<u16> = (0..n).map(|k| (k / 1000) as u16).collect();
         let df = DataFrame::new(
             n,
             vec![
@@ -956,12 +1062,18 @@ mod tests {
                 Column::new("bus".into(), &buses),
                 Column::new("data".into(), &pay),
                 Column::new("hash".into(), &distinct),
+                Column::new("dlc".into(), &dlc),
+                Column::new("std_id".into(), &std_ids),
+                Column::new("offsets".into(), &offsets),
+                Column::new("wide".into(), &wide),
+                Column::new("counts".into(), &counts),
             ],
         )
         .unwrap();
-        let write = |fast: bool| {
-            written(&df, &[40_000, n - 40_000], |t| {
-                t.coding.fast_dictionary = fast
+        let write = |fast: bool, fast_keys: bool| {
+            written(&df, &[40_000, 30_000, n - 70_000], |t| {
+                t.coding.fast_dictionary = fast;
+                t.coding.fast_keys = fast_keys;
             })
         };
         // Ids, bus names and payloads coded here, the fourth too distinct for a dictionary
@@ -980,13 +1092,26 @@ mod tests {
             let coded = dictionary_of(&*array);
             match c.name().as_str() {
                 "hash" => assert!(matches!(coded, Coded::Plain)),
+                "wide" => assert!(matches!(coded, Coded::Polars)),
                 name => assert!(matches!(coded, Coded::Dictionary(_)), "{name}"),
             }
         }
-        let (ours, polars) = (write(true), write(false));
+        let (ours, polars) = (write(true, true), write(false, false));
         assert_eq!(ours.len(), polars.len());
         assert!(ours == polars, "the files differ");
+        // the keys alone: polars' encoder of the same dictionaries
+        assert!(write(true, false) == ours, "the keys' pages differ");
         reads_back(&tempfile::tempdir().unwrap(), &ours, &df);
+        // Small integers too distinct for a dictionary (past polars' 16 lengths and three
+        // quarters of the rows): polars' own, plain.
+        let few: Vec<u8> = (0..22).map(|k| k % 20).collect();
+        let few = DataFrame::new(22, vec![Column::new("dlc".into(), &few)]).unwrap();
+        let array = few.columns()[0]
+            .as_materialized_series()
+            .to_arrow(0, CompatLevel::newest());
+        assert!(matches!(dictionary_of(&*array), Coded::Polars));
+        let write = |fast: bool| written(&few, &[22], |t| t.coding.fast_dictionary = fast);
+        assert!(write(true) == write(false), "the small file differs");
     }
 
     #[test]
@@ -1138,6 +1263,57 @@ mod tests {
         let (two, one) = (write(8192), write(u64::MAX));
         assert!(two == one, "the files differ");
         reads_back(&tempfile::tempdir().unwrap(), &two, &df);
+    }
+
+    #[test]
+    fn lz4_pages_compressed_here_are_the_bytes_polars_writes() {
+        // Every kind of page the tables write: dictionary pages and their keys, delta-packed
+        // and byte-stream-split values, booleans from the bitmap, optional columns with their
+        // levels (nulls in some), a float column past one page; an empty row group and row
+        // groups of one row and of many.
+        let n = 150_000usize;
+        let mut x = 0x9E37_79B9_7F4A_7C15u64;
+        let mut noise = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        let t_s: Vec<f64> = (0..n).map(|k| k as f64 * 1e-3).collect();
+        let gap: Vec<f64> = (0..n).map(|_| (noise() % 10_000) as f64 * 1e-3).collect();
+        let t_ns: Vec<i64> = (0..n as i64).map(|k| k * 1_000_003).collect();
+        let ids: Vec<u32> = (0..n).map(|k| [0x0D00_0000, 0x2bc][k % 2]).collect();
+        let buses: Vec<&str> = (0..n).map(|k| ["can0", "can1"][(k / 7) % 2]).collect();
+        let labels: Vec<Option<&str>> = (0..n)
+            .map(|k| (k % 13 != 0).then_some(["Ready", "Levitating"][k % 2]))
+            .collect();
+        let flags: Vec<bool> = (0..n).map(|k| k % 5 == 0).collect();
+        let counts: Vec<Option<u64>> = (0..n).map(|k| (k % 9 != 1).then_some(noise())).collect();
+        let pay: Vec<Vec<u8>> = (0..n)
+            .map(|k| noise().to_le_bytes()[..1 + k % 8].to_vec())
+            .collect();
+        let pay: Vec<&[u8]> = pay.iter().map(Vec::as_slice).collect();
+        let df = DataFrame::new(
+            n,
+            vec![
+                Column::new("t_s".into(), &t_s),
+                Column::new("gap".into(), &gap),
+                Column::new("t_ns".into(), &t_ns),
+                Column::new("id".into(), &ids),
+                Column::new("bus".into(), &buses),
+                Column::new("label".into(), &labels),
+                Column::new("fd".into(), &flags),
+                Column::new("count".into(), &counts),
+                Column::new("data".into(), &pay),
+            ],
+        )
+        .unwrap();
+        let groups = [0, 1, 4000, n - 4001];
+        let write = |own: bool| written(&df, &groups, |t| t.coding.own_lz4 = own);
+        let (ours, polars) = (write(true), write(false));
+        assert_eq!(ours.len(), polars.len());
+        assert!(ours == polars, "the files differ");
+        reads_back(&tempfile::tempdir().unwrap(), &ours, &df);
     }
 
     #[test]
