@@ -9,7 +9,9 @@
 //! cost: the same bytes wherever a dictionary is written.
 //! A column with too many distinct values to be worth a dictionary (payloads of measurements
 //! and counters) is written plain without polars' cardinality estimate; one with nulls is
-//! left to polars.
+//! left to polars. Integers whose span polars bitmaps (lengths, 11-bit ids) get the sorted
+//! dictionary polars makes of them, so that their keys too are encoded here
+//! (`parquet_file`'s `dictionary_chunks`).
 
 use polars_arrow::array::{
     Array, BinaryViewArray, DictionaryArray, PrimitiveArray, Utf8ViewArray, View,
@@ -18,6 +20,8 @@ use polars_arrow::datatypes::{ArrowDataType, IntegerType, PhysicalType, Primitiv
 
 /// Past this share of distinct values a dictionary is not worth it (polars' own rule).
 const MAX_DISTINCT_SHARE: f64 = 0.75;
+/// Values a column may have and be coded without the table ([`codes`]).
+const FEW: usize = 4;
 /// Rows after which a column nearly all distinct so far is written plain. Well past 4096:
 /// a log that repeats every few thousand frames (a bench's, a replayed cycle) is still
 /// all distinct at the first few thousand.
@@ -29,7 +33,8 @@ pub(crate) enum Coded {
     /// Too many distinct values, by an exact count (and an early look at the first rows),
     /// where polars would estimate: written plain, a valid file either way.
     Plain,
-    /// Left to polars (nulls, a type not coded here, ids polars bitmaps).
+    /// Left to polars (nulls, a type not coded here, wide signed integers, small integers
+    /// too distinct, which polars then writes plain).
     Polars,
 }
 
@@ -225,14 +230,44 @@ fn codes(
     key_of: impl Fn(usize) -> RowKey,
     same: impl Fn(usize, usize) -> bool,
 ) -> Option<(Vec<u32>, Vec<usize>)> {
-    let mut book = Codebook::new();
     let mut first = Vec::new();
     let mut keys = Vec::with_capacity(rows);
+    // While the values are at most FEW, each held whole in its key (bus names, labels),
+    // a row is coded by comparing its key with theirs: no hashing, no probing.
+    let mut few = [0u128; FEW];
+    let mut i = 0;
+    while i < rows {
+        let k = key_of(i);
+        if k.hashed {
+            break;
+        }
+        let seen = first.len();
+        let code = (0..FEW).fold(FEW, |c, j| if j < seen && few[j] == k.key { j } else { c });
+        if code == FEW {
+            if seen == FEW {
+                break;
+            }
+            few[seen] = k.key;
+            first.push(i);
+            keys.push(seen as u32);
+        } else {
+            keys.push(code as u32);
+        }
+        i += 1;
+    }
+    // The rest through the table, which gives the values seen so far their codes again.
+    let mut book = Codebook::new();
+    let mut seeded = Vec::with_capacity(first.len());
+    for &row in &first {
+        book.code(key_of(row), row, &mut seeded, &same);
+    }
+    debug_assert_eq!(seeded, first);
     let too_many =
         |seen: usize, of: usize| of > 128 && seen as f64 > MAX_DISTINCT_SHARE * of as f64;
-    for i in 0..rows {
+    for i in i..rows {
         let code = book.code(key_of(i), i, &mut first, &same);
         keys.push(code);
+        // (no earlier row can have been too many: FEW is far under EARLY_LOOK's share)
         if i + 1 == EARLY_LOOK && too_many(first.len(), EARLY_LOOK) {
             return None;
         }
@@ -290,7 +325,7 @@ impl Codebook {
     }
 
     /// The code of row `row`'s value, a new one (and `row` its first) if not seen before.
-    #[inline]
+    #[inline(always)]
     fn code(
         &mut self,
         k: RowKey,
@@ -472,8 +507,19 @@ mod tests {
         // A reference by a general map, against the codebook with exact keys, with keys
         // hashed apart, and with keys all but alike (3 of them for some hundreds of values),
         // where only the byte comparison tells values apart; enough values to grow the
-        // table several times.
-        for seed in [1u64, 7, 2026] {
+        // table several times; and columns of 1 to 6 values, coded by comparison while they
+        // are at most four, with exact keys only or some hashed, the fifth value first seen
+        // late.
+        for (seed, few) in [
+            (1u64, 0),
+            (7, 0),
+            (2026, 0),
+            (3, 1),
+            (4, 2),
+            (5, 4),
+            (6, 5),
+            (8, 6),
+        ] {
             let mut x = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
             let mut draw = |n: u64| {
                 x ^= x << 13;
@@ -481,8 +527,14 @@ mod tests {
                 x ^= x << 17;
                 x % n
             };
-            let distinct = 200 + draw(3000);
-            let values: Vec<u64> = (0..20_000).map(|_| draw(distinct) * 0x1_0001).collect();
+            let distinct = if few > 0 { few } else { 200 + draw(3000) };
+            let mut values: Vec<u64> = (0..20_000).map(|_| draw(distinct) * 0x1_0001).collect();
+            if few == 5 {
+                // the fifth value only from row 15,000
+                for v in &mut values[..15_000] {
+                    *v %= 4 * 0x1_0001;
+                }
+            }
             let mut seen = std::collections::HashMap::new();
             let mut want_first = Vec::new();
             let want: Vec<u32> = (0..values.len())
@@ -507,10 +559,19 @@ mod tests {
                 key: u128::from(values[i] % 3),
                 hashed: true,
             };
+            // long values (hashed) among short ones (exact), as payloads either side of 12 bytes
+            let mixed = |i: usize| {
+                if values[i] % 2 == 0 {
+                    exact(i)
+                } else {
+                    hashed(i)
+                }
+            };
             for (name, got) in [
                 ("exact", codes(values.len(), exact, same)),
                 ("hashed", codes(values.len(), hashed, same)),
                 ("colliding", codes(values.len(), colliding, same)),
+                ("mixed", codes(values.len(), mixed, same)),
             ] {
                 let (got, first) = got.expect("a dictionary");
                 assert_eq!(got, want, "{name}, seed {seed}");
