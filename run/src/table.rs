@@ -508,6 +508,27 @@ mod tests {
     use super::*;
 
     #[test]
+    fn row_views_are_polars_views_at_every_length_and_place() {
+        // Rows of 0 to 20 bytes, from the buffer's start to its last byte (where fewer than
+        // 16 remain), bytes of every value.
+        let values: Vec<u8> = (0..200u32).map(|k| (k * 37 + 11) as u8).collect();
+        for start in (0..values.len())
+            .step_by(3)
+            .chain(values.len() - 16..values.len())
+        {
+            for len in 0..=20.min(values.len() - start) {
+                let want = polars_arrow::array::View::new_from_bytes(
+                    &values[start..start + len],
+                    0,
+                    start as u32,
+                );
+                let got = view_of(&values, start, start + len);
+                assert_eq!(got.as_u128(), want.as_u128(), "{len} bytes at {start}");
+            }
+        }
+    }
+
+    #[test]
     fn every_encoding_round_trips_with_nulls_and_times_pack_small() {
         // 100,000 rows: ns times 200 µs apart with jitter, a status with nulls, floats, flags.
         let n = 100_000usize;
@@ -799,15 +820,23 @@ pub fn coded_str_column(name: &str, names: &[String], codes: &[u32]) -> PolarsRe
             v
         })
         .collect();
-    let mut views = Vec::with_capacity(codes.len());
-    let mut bytes = 0usize;
-    for &c in codes {
-        let Some(&v) = views_of.get(c as usize) else {
-            polars_bail!(ComputeError: "column {name}: code {c} has no name");
-        };
-        bytes += v.length as usize;
-        views.push(v);
+    // Every code checked first (one pass that vectorises), so the rows' views are copied
+    // without a check each.
+    let top = codes.iter().fold(0, |m, &c| m.max(c));
+    if !codes.is_empty() && top as usize >= views_of.len() {
+        let c = codes.iter().find(|&&c| c as usize >= views_of.len());
+        polars_bail!(ComputeError: "column {name}: code {} has no name", c.unwrap_or(&top));
     }
+    let last = views_of.len().saturating_sub(1);
+    let mut bytes = 0usize;
+    let mut views: Vec<View> = Vec::with_capacity(codes.len());
+    for (slot, &c) in views.spare_capacity_mut().iter_mut().zip(codes) {
+        let v = views_of[(c as usize).min(last)];
+        bytes += v.length as usize;
+        slot.write(v);
+    }
+    // SAFETY: the loop wrote a view for every code, `codes.len()` of them.
+    unsafe { views.set_len(codes.len()) };
     let buffer_len = long.len();
     let buffers = if long.is_empty() {
         Vec::new()
@@ -839,13 +868,18 @@ pub fn binary_column(name: &str, values: Vec<u8>, ends: &[usize]) -> PolarsResul
         ends.last().is_none_or(|&e| e == values.len()) && values.len() <= u32::MAX as usize,
         ComputeError: "column {name}: row ends do not match its {} bytes", values.len()
     );
-    let mut views = Vec::with_capacity(ends.len());
+    polars_ensure!(
+        ends.windows(2).all(|w| w[0] <= w[1]),
+        ComputeError: "column {name}: row ends go backwards"
+    );
     let mut start = 0usize;
-    for &end in ends {
-        polars_ensure!(start <= end, ComputeError: "column {name}: row ends go backwards");
-        views.push(View::new_from_bytes(&values[start..end], 0, start as u32));
+    let mut views: Vec<View> = Vec::with_capacity(ends.len());
+    for (slot, &end) in views.spare_capacity_mut().iter_mut().zip(ends) {
+        slot.write(view_of(&values, start, end));
         start = end;
     }
+    // SAFETY: the loop wrote a view for every row, `ends.len()` of them.
+    unsafe { views.set_len(ends.len()) };
     let len = values.len();
     let buffers = vec![values.into()].into();
     // SAFETY: every view is of `values[start..end]` at offset `start` of buffer 0.
@@ -862,6 +896,24 @@ pub fn binary_column(name: &str, values: Vec<u8>, ends: &[usize]) -> PolarsResul
     Ok(BinaryChunked::with_chunk(name.into(), array)
         .into_series()
         .into())
+}
+
+/// The view of `values[start..end]` (a row of buffer 0): as `View::new_from_bytes` makes
+/// it, a short row's bytes loaded 16 at once and masked where the buffer holds 16 from its
+/// start, not copied byte by byte.
+#[inline]
+fn view_of(values: &[u8], start: usize, end: usize) -> polars_arrow::array::View {
+    use polars_arrow::array::View;
+    let len = end - start;
+    if len <= View::MAX_INLINE_SIZE as usize && cfg!(target_endian = "little") {
+        if let Some(word) = values.get(start..start + 16) {
+            let word = u128::from_le_bytes(word.try_into().expect("16 bytes"));
+            // the row's bytes after the 4-byte length, the rest zero
+            let bytes = word & u128::MAX.checked_shr(128 - 8 * len as u32).unwrap_or(0);
+            return View::from(bytes << 32 | len as u128);
+        }
+    }
+    View::new_from_bytes(&values[start..end], 0, start as u32)
 }
 
 fn enum_from_codes(
