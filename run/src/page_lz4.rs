@@ -9,7 +9,8 @@ use polars_parquet::parquet::page::{
 };
 use polars_parquet::parquet::CowBuffer;
 
-/// Why a block could not be compressed (only a page past LZ4's 2 GiB input limit).
+/// Why a block could not be compressed (only a page past LZ4's input limit,
+/// `LZ4_MAX_INPUT_SIZE`, just under 2 GiB).
 #[derive(Debug, thiserror::Error)]
 #[error("a {0}-byte page is past what LZ4 compresses in one block")]
 pub(crate) struct TooLarge(usize);
@@ -53,9 +54,11 @@ pub(crate) fn compress(page: Page) -> Result<CompressedPage, TooLarge> {
             let bytes = page.buffer();
             let levels = match page.header() {
                 DataPageHeader::V1(_) => 0,
-                DataPageHeader::V2(h) => (h.repetition_levels_byte_length
-                    + h.definition_levels_byte_length)
-                    .clamp(0, bytes.len() as i32) as usize,
+                DataPageHeader::V2(h) => {
+                    let sum = i64::from(h.repetition_levels_byte_length)
+                        + i64::from(h.definition_levels_byte_length);
+                    usize::try_from(sum).map_or(0, |l| l.min(bytes.len()))
+                }
             };
             let mut out = Vec::new();
             out.extend_from_slice(&bytes[..levels]);

@@ -465,9 +465,11 @@ impl ColumnCoding {
         options: WriteOptions,
         optional: bool,
     ) -> PolarsResult<Vec<Vec<CompressedPage>>> {
+        if d.values().is_empty() {
+            polars_bail!(ComputeError: "a coded dictionary without values");
+        }
         let one_row = PrimitiveArray::new(ArrowDataType::UInt32, vec![0u32].into(), None);
-        // SAFETY: key 0 is a value: a coded dictionary has one for each of its rows, and it
-        // has rows.
+        // SAFETY: key 0 is a value: the dictionary has one (checked above).
         let probe = unsafe {
             DictionaryArray::try_new_unchecked(d.dtype().clone(), one_row, d.values().clone())
         }?;

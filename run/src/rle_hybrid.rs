@@ -16,8 +16,9 @@ const GROUP: usize = 32;
 /// encodes them.
 pub(crate) fn encode(keys: &[u32], num_bits: u32, out: &mut Vec<u8>) {
     debug_assert!(num_bits <= 32);
-    // Where the buffered values start in `keys`: polars buffers every value but the tenth
-    // and later of a run, so they are `keys[start..start + buffered]`.
+    // Where the buffered values start in `keys`: polars buffers every value but a run's
+    // from its ninth on (counted from the run's first value, less any padding), and empties
+    // the buffer at the value after such a run, so they are `keys[start..start + buffered]`.
     let mut start = 0usize;
     let mut buffered = 0usize;
     let mut literal = 0usize;
