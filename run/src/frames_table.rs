@@ -173,6 +173,8 @@ impl FrameColumns {
         }
     }
 
+    /// Called once a frame from the reader's loop in another crate: inlined there.
+    #[inline]
     pub fn push(&mut self, f: &FrameRow) {
         self.t_ns.push(f.t_ns);
         self.t_s.push(f.t_s);
