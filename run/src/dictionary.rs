@@ -45,20 +45,13 @@ pub(crate) fn dictionary_of(array: &dyn Array) -> Coded {
     }
     let any = array.as_any();
     match array.dtype().to_physical_type() {
-        PhysicalType::Primitive(PrimitiveType::UInt32) => {
-            let Some(v) = any
-                .downcast_ref::<PrimitiveArray<u32>>()
-                .map(|a| a.values())
-            else {
-                return Coded::Polars;
-            };
-            // Ids whose span fits polars' bitmap get its sorted dictionary.
-            let (lo, hi) = v
-                .iter()
-                .fold((u32::MAX, 0), |(lo, hi), &x| (lo.min(x), hi.max(x)));
-            if hi - lo <= u32::from(u16::MAX) {
-                return sorted_dictionary(v, (lo, hi), 512);
-            }
+        // polars' per-type thresholds of distinct values (its `DELTA_THRESHOLD`)
+        PhysicalType::Primitive(PrimitiveType::UInt8) => integers::<u8>(any, 16, |_| Coded::Polars),
+        PhysicalType::Primitive(PrimitiveType::UInt16) => {
+            integers::<u16>(any, 256, |_| Coded::Polars)
+        }
+        // Ids too widely spread for polars' bitmap: its cast's first-seen dictionary.
+        PhysicalType::Primitive(PrimitiveType::UInt32) => integers::<u32>(any, 512, |v| {
             coded(
                 v.len(),
                 |i| RowKey::exact(u128::from(v[i])),
@@ -70,24 +63,10 @@ pub(crate) fn dictionary_of(array: &dyn Array) -> Coded {
                     ))
                 },
             )
-        }
-        PhysicalType::Primitive(PrimitiveType::UInt8) => small_integers::<u8>(any, 16),
-        PhysicalType::Primitive(PrimitiveType::UInt16) => small_integers::<u16>(any, 256),
+        }),
+        // polars' cast, which `coded` matches for u32 ids only
         PhysicalType::Primitive(PrimitiveType::Int32) => {
-            let Some(v) = any
-                .downcast_ref::<PrimitiveArray<i32>>()
-                .map(|a| a.values())
-            else {
-                return Coded::Polars;
-            };
-            let (lo, hi) = v
-                .iter()
-                .fold((i32::MAX, i32::MIN), |(lo, hi), &x| (lo.min(x), hi.max(x)));
-            if i64::from(hi) - i64::from(lo) <= i64::from(u16::MAX) {
-                return sorted_dictionary(v, (lo, hi), 512);
-            }
-            // polars' cast, which `coded` matches for u32 ids only
-            Coded::Polars
+            integers::<i32>(any, 512, |_| Coded::Polars)
         }
         PhysicalType::Utf8View => match any.downcast_ref::<Utf8ViewArray>() {
             Some(a) => coded(
@@ -119,10 +98,14 @@ pub(crate) fn dictionary_of(array: &dyn Array) -> Coded {
     }
 }
 
-/// A column of 8- or 16-bit unsigned integers (the tables' polars has no smaller signed
-/// ones): the sorted dictionary polars makes of any (their span
-/// always fits its bitmap).
-fn small_integers<T>(any: &dyn std::any::Any, delta_threshold: usize) -> Coded
+/// A column of integers (the tables' polars has no signed ones under 32 bits): the sorted
+/// dictionary polars makes where their span fits its bitmap (65,536 values, always for 8
+/// and 16 bits), `wide(values)` where it does not.
+fn integers<T>(
+    any: &dyn std::any::Any,
+    delta_threshold: usize,
+    wide: impl FnOnce(&[T]) -> Coded,
+) -> Coded
 where
     T: polars_arrow::types::NativeType + Ord + Into<i64> + TryFrom<i64>,
 {
@@ -132,7 +115,11 @@ where
     let (lo, hi) = v.iter().skip(1).fold((v[0], v[0]), |(lo, hi), &x| {
         (if x < lo { x } else { lo }, if x > hi { x } else { hi })
     });
-    sorted_dictionary(v, (lo, hi), delta_threshold)
+    if hi.into() - lo.into() <= i64::from(u16::MAX) {
+        sorted_dictionary(v, (lo, hi), delta_threshold)
+    } else {
+        wide(v)
+    }
 }
 
 /// The dictionary polars makes of integers without nulls whose span `lo..=hi` fits its bitmap
@@ -561,7 +548,7 @@ mod tests {
             };
             // long values (hashed) among short ones (exact), as payloads either side of 12 bytes
             let mixed = |i: usize| {
-                if values[i] % 2 == 0 {
+                if values[i].is_multiple_of(2) {
                     exact(i)
                 } else {
                     hashed(i)
