@@ -81,6 +81,14 @@ pub(crate) fn dictionary_of(array: &dyn Array) -> Coded {
             ),
             None => Coded::Polars,
         },
+        // A column of one value in every row, handed over as its dictionary
+        // (`ParquetTable::write`): with one value, every key is 0, the order first seen.
+        PhysicalType::Dictionary(IntegerType::UInt32) => {
+            match any.downcast_ref::<DictionaryArray<u32>>() {
+                Some(d) if d.values().len() == 1 => Coded::Dictionary(d.clone()),
+                _ => Coded::Polars,
+            }
+        }
         PhysicalType::BinaryView => match any.downcast_ref::<BinaryViewArray>() {
             Some(a) => coded(
                 a.len(),

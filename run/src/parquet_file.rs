@@ -5,7 +5,7 @@ use crate::byte_transpose::transpose_8x8;
 use crate::delta_packed;
 use crate::dictionary::{dictionary_of, Coded};
 use polars::prelude::*;
-use polars_arrow::array::{Array, BooleanArray, DictionaryArray, PrimitiveArray};
+use polars_arrow::array::{Array, BooleanArray, DictionaryArray, PrimitiveArray, Utf8ViewArray};
 use polars_arrow::bitmap::Bitmap;
 use polars_arrow::datatypes::ArrowDataType;
 use polars_parquet::parquet::metadata::Descriptor;
@@ -129,10 +129,10 @@ impl<W: Write> ParquetTable<W> {
     }
 
     pub(crate) fn write(&mut self, df: &DataFrame) -> PolarsResult<()> {
-        for batch in df.iter_chunks(CompatLevel::newest(), false) {
-            let rows = batch.len() as u64;
-            let columns: Vec<ColumnJob> = batch
-                .into_arrays()
+        for group in row_groups(df) {
+            let (rows, arrays) = group?;
+            let rows = rows as u64;
+            let columns: Vec<ColumnJob> = arrays
                 .into_iter()
                 .zip(&self.fields)
                 .zip(&self.encodings)
@@ -296,6 +296,75 @@ fn plain_boolean_page(
 }
 
 /// A column of a row group to encode: its values, Parquet field and encoding.
+/// A row group to write: its rows, and an array of them for each column of the table.
+type RowGroupArrays = (usize, Vec<Box<dyn Array>>);
+
+/// `df`'s row groups (one a chunk), as arrays. A scalar column of one string
+/// (`coded_str_column`'s one bus) is not materialised, a view a row: each row group gets it
+/// as the dictionary of its one value, every key 0 (what `dictionary_of` makes of its rows).
+fn row_groups(df: &DataFrame) -> Box<dyn Iterator<Item = PolarsResult<RowGroupArrays>> + '_> {
+    let constant: Vec<Option<Utf8ViewArray>> = df
+        .columns()
+        .iter()
+        .map(|c| {
+            let s = c.as_scalar_column()?;
+            let v = s.scalar().value().extract_str()?;
+            (s.dtype() == &DataType::String).then(|| Utf8ViewArray::from_slice_values([v]))
+        })
+        .collect();
+    if constant.iter().all(Option::is_none) {
+        return Box::new(
+            df.iter_chunks(CompatLevel::newest(), false)
+                .map(|b| Ok((b.len(), b.into_arrays()))),
+        );
+    }
+    let others: Vec<Column> = df
+        .columns()
+        .iter()
+        .zip(&constant)
+        .filter(|(_, k)| k.is_none())
+        .map(|(c, _)| c.clone())
+        .collect();
+    let arrays_of_others: Box<dyn Iterator<Item = RowGroupArrays>> = if others.is_empty() {
+        // Every column scalar: one row group (polars cuts a frame of no columns into morsels).
+        Box::new(std::iter::once((df.height(), Vec::new())).filter(|(n, _)| *n > 0))
+    } else {
+        // SAFETY: columns of `df`, so of its height, with distinct names.
+        let rest = unsafe { DataFrame::new_unchecked(df.height(), others) };
+        let batches: Vec<RowGroupArrays> = rest
+            .iter_chunks(CompatLevel::newest(), false)
+            .map(|b| (b.len(), b.into_arrays()))
+            .collect();
+        Box::new(batches.into_iter())
+    };
+    Box::new(arrays_of_others.map(move |(rows, arrays)| {
+        let mut arrays = arrays.into_iter();
+        let all = constant
+            .iter()
+            .map(|k| match k {
+                Some(value) => one_value_dictionary(value, rows),
+                None => arrays
+                    .next()
+                    .ok_or_else(|| polars_err!(ComputeError: "a row group short of columns")),
+            })
+            .collect::<PolarsResult<_>>()?;
+        Ok((rows, all))
+    }))
+}
+
+/// `rows` rows of `value`, as a dictionary of it.
+fn one_value_dictionary(value: &Utf8ViewArray, rows: usize) -> PolarsResult<Box<dyn Array>> {
+    let dtype = ArrowDataType::Dictionary(
+        polars_arrow::datatypes::IntegerType::UInt32,
+        Box::new(ArrowDataType::Utf8View),
+        false,
+    );
+    let keys = PrimitiveArray::from_vec(vec![0u32; rows]);
+    // SAFETY: every key is 0, and there is one value.
+    let d = unsafe { DictionaryArray::try_new_unchecked(dtype, keys, value.clone().boxed()) }?;
+    Ok(Box::new(d))
+}
+
 type ColumnJob = (Box<dyn Array>, ParquetType, Vec<Encoding>);
 
 impl ColumnCoding {
@@ -1265,6 +1334,70 @@ mod tests {
         let (two, one) = (write(8192), write(u64::MAX));
         assert!(two == one, "the files differ");
         reads_back(&tempfile::tempdir().unwrap(), &two, &df);
+    }
+
+    #[test]
+    fn a_scalar_string_column_is_the_bytes_of_its_rows() {
+        // A message table of one bus (its bus column scalar, as `coded_str_column` makes it),
+        // beside the same table with the column's rows materialised, and both beside polars'
+        // own dictionary: the same file whatever the row groups (one, several, one past a
+        // page of keys), in one chunk or several, and where every column is scalar.
+        let n = 250_000;
+        let t_s: Vec<f64> = (0..n).map(|k| k as f64 * 1e-3).collect();
+        let gap: Vec<f64> = (0..n).map(|k| 10.0 + (k as f64 * 1e-4).sin()).collect();
+        for bus in ["can0", "guidance_front_bus"] {
+            let scalar = Column::new_scalar(
+                "bus".into(),
+                Scalar::new(DataType::String, AnyValue::StringOwned(bus.into())),
+                n,
+            );
+            let rows = Column::new("bus".into(), vec![bus; n]);
+            let table = |bus: &Column| {
+                let cols = vec![
+                    Column::new("t_s".into(), &t_s),
+                    bus.clone(),
+                    Column::new("gap".into(), &gap),
+                ];
+                DataFrame::new(n, cols).unwrap()
+            };
+            let (with_scalar, with_rows) = (table(&scalar), table(&rows));
+            assert!(with_scalar.columns()[1].as_scalar_column().is_some());
+            // Two chunks, so a row group each (the row groups then differ from one chunk's).
+            let chunked = |df: &DataFrame| {
+                let mut c = df.slice(0, 100_000);
+                c.vstack_mut(&df.slice(100_000, n - 100_000)).unwrap();
+                assert_eq!(c.columns()[0].n_chunks(), 2);
+                c
+            };
+            let (chunked_scalar, chunked_rows) = (chunked(&with_scalar), chunked(&with_rows));
+            for groups in [&[n][..], &[40_000, 30_000, n - 70_000]] {
+                let ours = written(&with_scalar, groups, |_| {});
+                assert!(
+                    ours == written(&with_rows, groups, |_| {}),
+                    "{bus} {groups:?}"
+                );
+                let polars = written(&with_rows, groups, |t| {
+                    t.coding.fast_dictionary = false;
+                    t.coding.fast_keys = false;
+                });
+                assert!(ours == polars, "{bus} {groups:?}: polars' own bytes");
+                assert!(
+                    written(&chunked_scalar, groups, |_| {})
+                        == written(&chunked_rows, groups, |_| {}),
+                    "{bus} {groups:?} chunked"
+                );
+                reads_back(&tempfile::tempdir().unwrap(), &ours, &with_rows);
+            }
+            // Every column scalar: the row count comes from the frame's height.
+            let only = DataFrame::new(n, vec![scalar.clone()]).unwrap();
+            let only_rows = DataFrame::new(n, vec![rows.clone()]).unwrap();
+            let ours = written(&only, &[n - 1, 1], |_| {});
+            assert!(
+                ours == written(&only_rows, &[n - 1, 1], |_| {}),
+                "{bus} alone"
+            );
+            reads_back(&tempfile::tempdir().unwrap(), &ours, &only_rows);
+        }
     }
 
     #[test]

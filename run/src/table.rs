@@ -508,6 +508,32 @@ mod tests {
     use super::*;
 
     #[test]
+    fn coded_strings_are_their_names_one_name_a_scalar() {
+        let names: Vec<String> = ["can0", "a_bus_name_past_twelve"].map(String::from).into();
+        for codes in [
+            vec![0u32; 5],
+            vec![1; 3],
+            vec![0, 1, 1, 0],
+            vec![1, 0],
+            vec![],
+        ] {
+            let c = coded_str_column("bus", &names, &codes).unwrap();
+            let want: Vec<&str> = codes.iter().map(|&k| names[k as usize].as_str()).collect();
+            let got: Vec<&str> = c.str().unwrap().iter().map(Option::unwrap).collect();
+            assert_eq!(got, want);
+            let one = !codes.is_empty() && codes.iter().all(|&k| k == codes[0]);
+            assert_eq!(c.as_scalar_column().is_some(), one, "{codes:?}");
+        }
+        // A code without a name is an error, constant or not.
+        for codes in [vec![2u32; 4], vec![0, 2]] {
+            let e = coded_str_column("bus", &names, &codes)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("code 2 has no name"), "{e}");
+        }
+    }
+
+    #[test]
     fn row_views_are_polars_views_at_every_length_and_place() {
         // Rows of 0 to 20 bytes, from the buffer's start to its last byte (where fewer than
         // 16 remain), bytes of every value.
@@ -822,10 +848,22 @@ pub fn coded_str_column(name: &str, names: &[String], codes: &[u32]) -> PolarsRe
         .collect();
     // Every code checked first (one pass that vectorises), so the rows' views are copied
     // without a check each.
-    let top = codes.iter().fold(0, |m, &c| m.max(c));
+    let (low, top) = codes
+        .iter()
+        .fold((u32::MAX, 0), |(l, h), &c| (l.min(c), h.max(c)));
     if !codes.is_empty() && top as usize >= views_of.len() {
         let c = codes.iter().find(|&&c| c as usize >= views_of.len());
         polars_bail!(ComputeError: "column {name}: code {} has no name", c.unwrap_or(&top));
+    }
+    if low == top && !codes.is_empty() {
+        // One name in every row (a message's table, a log of one bus): a scalar column,
+        // which `ParquetTable::write` encodes as a one-value dictionary, no view a row.
+        let value = AnyValue::StringOwned(names[top as usize].as_str().into());
+        return Ok(Column::new_scalar(
+            name.into(),
+            Scalar::new(DataType::String, value),
+            codes.len(),
+        ));
     }
     let last = views_of.len().saturating_sub(1);
     let mut bytes = 0usize;
