@@ -219,15 +219,30 @@ pub fn parse_seconds_ns(s: &[u8]) -> Option<i64> {
         }
         secs = secs * 10 + (b - b'0') as i64;
     }
-    let mut ns = 0i64;
-    let mut scale = 100_000_000i64;
-    for &b in frac {
+    // The first nine fraction digits as one integer, scaled once; later ones only checked
+    // (past a nanosecond).
+    let mut digits = 0i64;
+    for (k, &b) in frac.iter().enumerate() {
         if !b.is_ascii_digit() {
             return None;
         }
-        ns += (b - b'0') as i64 * scale;
-        scale /= 10;
+        if k < 9 {
+            digits = digits * 10 + (b - b'0') as i64;
+        }
     }
+    const SCALE: [i64; 10] = [
+        1_000_000_000,
+        100_000_000,
+        10_000_000,
+        1_000_000,
+        100_000,
+        10_000,
+        1_000,
+        100,
+        10,
+        1,
+    ];
+    let ns = digits * SCALE[frac.len().min(9)];
     let v = secs.checked_mul(1_000_000_000)?.checked_add(ns)?;
     Some(if neg { -v } else { v })
 }
@@ -452,6 +467,40 @@ mod tests {
         assert_eq!(next_field(s, &mut at), None);
         let collected: Vec<&[u8]> = fields(s).collect();
         assert_eq!(collected, [&b"can0"[..], b"123#00", b"R"]);
+    }
+
+    #[test]
+    fn seconds_parse_as_digits_scaled_one_by_one() {
+        // Against the sum of each digit times its place, for every fraction length to 12
+        // (nanoseconds and past), signs, and integer parts of 1 to 10 digits.
+        // (None past what i64 nanoseconds hold, as the parser says)
+        let reference = |int: &str, frac: &str, neg: bool| -> Option<i64> {
+            let mut v = int.parse::<i64>().unwrap().checked_mul(1_000_000_000)?;
+            let mut place = 100_000_000i64;
+            for d in frac.bytes() {
+                v = v.checked_add(i64::from(d - b'0') * place)?;
+                place /= 10;
+            }
+            Some(if neg { -v } else { v })
+        };
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        for _ in 0..20_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let digits = (x % 10_000_000_000).to_string();
+            let int: String = digits.chars().take(1 + (x >> 40) as usize % 10).collect();
+            let frac: String = (0..(x >> 20) % 13)
+                .map(|k| char::from(b'0' + ((x >> k) % 10) as u8))
+                .collect();
+            let neg = x & 1 == 1;
+            let text = format!("{}{int}.{frac}", if neg { "-" } else { "" });
+            assert_eq!(
+                parse_seconds_ns(text.as_bytes()),
+                reference(&int, &frac, neg),
+                "{text}"
+            );
+        }
     }
 
     #[test]

@@ -23,7 +23,7 @@
 
 use crate::frame::{dlc_for_len, len_for_dlc, BusNames, CanFrame, MAX_DATA};
 use crate::record::{Record, Reject, RejectKind};
-use crate::text::{fields, hex_nibble, parse_dec_u32, parse_hex_u32, parse_seconds_ns, trim_start};
+use crate::text::{hex_nibble, parse_dec_u32, parse_hex_u32, parse_seconds_ns, trim_start};
 
 /// 1899-12-30, the day 0 of `$STARTTIME`, in days since 1970-01-01.
 const OLE_EPOCH_DAYS: i64 = -25_569;
@@ -94,15 +94,16 @@ impl TrcParser {
                 Err((kind, why)) => Record::Reject(Reject::new(lineno, kind, why, line)),
             };
         }
-        let (mut inline, mut spilled) = ([&[][..]; INLINE_FIELDS], Vec::new());
-        let toks = split_fields(body, &mut inline, &mut spilled);
+        // On the stack, written only as far as the line has fields (an array of them all
+        // made empty first was a quarter of the parse).
+        let toks = split_fields(body);
         let out = match self.version {
-            Version::V2 => self.line_v2(toks, lineno, buses),
+            Version::V2 => self.line_v2(&toks, lineno, buses),
             Version::Unsupported => Err((
                 RejectKind::Unsupported,
                 "the file's $FILEVERSION is not one of 1.0, 1.1, 1.2, 1.3, 2.0, 2.1",
             )),
-            v => self.line_v1(v, toks, lineno, buses),
+            v => self.line_v1(v, &toks, lineno, buses),
         };
         match out {
             Ok(Some(f)) => Record::Frame(f),
@@ -365,33 +366,29 @@ fn parse_id(tok: &[u8], frame: &mut CanFrame) -> Result<(), Bad> {
     Ok(())
 }
 
-/// Fields of a line kept on the stack (a CAN FD line has up to ~75): a vector per line is an
-/// allocation per frame.
+/// Fields of a line kept on the stack (a CAN FD line has up to ~75; more spill to the heap):
+/// a vector per line is an allocation per frame.
 const INLINE_FIELDS: usize = 80;
 
-/// A line's fields: in `inline` up to [`INLINE_FIELDS`], all of them in `spilled` beyond.
-fn split_fields<'l, 'b>(
-    body: &'l [u8],
-    inline: &'b mut [&'l [u8]; INLINE_FIELDS],
-    spilled: &'b mut Vec<&'l [u8]>,
-) -> &'b [&'l [u8]] {
-    let mut n = 0;
-    for t in fields(body) {
-        if n < INLINE_FIELDS {
-            inline[n] = t;
-        } else {
-            if spilled.is_empty() {
-                spilled.extend_from_slice(&inline[..]);
-            }
-            spilled.push(t);
+/// A line's fields, split on runs of spaces and tabs as [`fields`] splits them, by two scans
+/// a field (to its start, to its end): the general iterator took ~17 instructions a byte.
+fn split_fields(line: &[u8]) -> smallvec::SmallVec<[&[u8]; INLINE_FIELDS]> {
+    let blank = |b: u8| b == b' ' || b == b'\t';
+    let mut out = smallvec::SmallVec::new();
+    let (mut i, n) = (0, line.len());
+    while i < n {
+        while i < n && blank(line[i]) {
+            i += 1;
         }
-        n += 1;
+        let start = i;
+        while i < n && !blank(line[i]) {
+            i += 1;
+        }
+        if i > start {
+            out.push(&line[start..i]);
+        }
     }
-    if n <= INLINE_FIELDS {
-        &inline[..n]
-    } else {
-        spilled
-    }
+    out
 }
 
 fn read_data(toks: &[&[u8]], len: usize, frame: &mut CanFrame) -> Result<(), Bad> {
@@ -569,14 +566,38 @@ mod tests {
     }
 
     #[test]
-    fn fields_past_the_stack_spill_over_whole_and_in_order() {
-        for n in [0, 1, 79, 80, 81, 200] {
-            let body: String = (0..n).map(|k| format!(" {k:x}\t")).collect();
-            let (mut inline, mut spilled) = ([&[][..]; INLINE_FIELDS], Vec::new());
-            let got = split_fields(body.as_bytes(), &mut inline, &mut spilled).to_vec();
-            let want: Vec<&[u8]> = fields(body.as_bytes()).collect();
-            assert_eq!(got, want, "{n} fields");
-            assert_eq!(got.len(), n);
+    fn fields_are_split_as_the_general_iterator_splits_them() {
+        use crate::text::fields;
+        // Runs of spaces and tabs at either end and between, empty and blank lines, other
+        // bytes (CR, NUL, non-ASCII) kept inside fields, and past the stack's fields.
+        let mut lines: Vec<Vec<u8>> = [
+            &b""[..],
+            b" ",
+            b"\t \t",
+            b"a",
+            b" a",
+            b"a ",
+            b"  12\t\t 3.5 DT 1 0100 Rx - 8 00 11 22 33 44 55 66 77\r",
+            b"x\0y \xffz\x01\t\n",
+        ]
+        .map(<[u8]>::to_vec)
+        .into();
+        for n in [79, 80, 81, 200] {
+            lines.push(
+                (0..n)
+                    .map(|k| format!(" {k:x}\t"))
+                    .collect::<String>()
+                    .into_bytes(),
+            );
+        }
+        for line in &lines {
+            let want: Vec<&[u8]> = fields(line).collect();
+            assert_eq!(
+                split_fields(line).to_vec(),
+                want,
+                "{:?}",
+                String::from_utf8_lossy(line)
+            );
         }
     }
 

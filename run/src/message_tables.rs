@@ -206,7 +206,9 @@ impl MessageRows<'_> {
     }
 
     /// Signal `signal`'s cells of the next rows, every one carried (a message without
-    /// multiplexing).
+    /// multiplexing). Always inlined, with [`NullableColumn::extend_valid`]: the decoder's
+    /// loop is then one loop.
+    #[inline(always)]
     pub fn cells(
         &mut self,
         signal: usize,

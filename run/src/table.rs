@@ -756,7 +756,9 @@ impl<T: Copy + Default> NullableColumn<T> {
         }
     }
 
-    /// Values, every one valid.
+    /// Values, every one valid. Always inlined: the iterator is a decoder's loop over a
+    /// signal's rows, which a call per value would cost twice over (benches/README.md).
+    #[inline(always)]
     pub fn extend_valid(&mut self, values: impl ExactSizeIterator<Item = T>) {
         if !self.valid.is_empty() {
             self.valid.extend_constant(values.len(), true);
