@@ -370,25 +370,73 @@ fn parse_id(tok: &[u8], frame: &mut CanFrame) -> Result<(), Bad> {
 /// a vector per line is an allocation per frame.
 const INLINE_FIELDS: usize = 80;
 
-/// A line's fields, split on runs of spaces and tabs as [`fields`] splits them, by two scans
-/// a field (to its start, to its end): the general iterator took ~17 instructions a byte.
+/// A line's fields, split on runs of spaces and tabs as [`fields`] splits them: 64 bytes at
+/// a time into a mask of blanks ([`blank_mask`]), the fields' starts and ends read off its
+/// edges. The byte-by-byte iterator took ~17 instructions a
+/// byte, a scan to each field's start and end ~5 (benches/README.md).
+///
+/// [`fields`]: crate::text::fields
 fn split_fields(line: &[u8]) -> smallvec::SmallVec<[&[u8]; INLINE_FIELDS]> {
-    let blank = |b: u8| b == b' ' || b == b'\t';
     let mut out = smallvec::SmallVec::new();
-    let (mut i, n) = (0, line.len());
-    while i < n {
-        while i < n && blank(line[i]) {
-            i += 1;
+    // Where the field being read started, and whether the byte before this chunk was in one.
+    let (mut open, mut in_field) = (0usize, false);
+    for (c, chunk) in line.chunks(64).enumerate() {
+        let base = c * 64;
+        let blanks = if let Ok(whole) = <&[u8; 64]>::try_from(chunk) {
+            blank_mask(whole)
+        } else {
+            // The last, short chunk: the bytes past the line's end count as blanks.
+            let mut padded = [b' '; 64];
+            padded[..chunk.len()].copy_from_slice(chunk);
+            blank_mask(&padded)
+        };
+        let text = !blanks;
+        // A field starts where text follows a blank, ends where a blank follows text.
+        let before = (text << 1) | u64::from(in_field);
+        let mut edges = (text & !before) | (blanks & before);
+        while edges != 0 {
+            let at = base + edges.trailing_zeros() as usize;
+            edges &= edges - 1;
+            if in_field {
+                out.push(&line[open..at]);
+            } else {
+                open = at;
+            }
+            in_field = !in_field;
         }
-        let start = i;
-        while i < n && !blank(line[i]) {
-            i += 1;
-        }
-        if i > start {
-            out.push(&line[start..i]);
-        }
+        in_field = text >> 63 == 1;
+    }
+    if in_field {
+        out.push(&line[open..]);
     }
     out
+}
+
+/// Bit `k` set where byte `k` is a space or a tab: on x86-64 by SSE2 compares, 16 bytes at
+/// once (the portable loop is not made vector compares: more instructions than the scans).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn blank_mask(bytes: &[u8; 64]) -> u64 {
+    use std::arch::x86_64::{
+        _mm_cmpeq_epi8, _mm_loadu_si128, _mm_movemask_epi8, _mm_or_si128, _mm_set1_epi8,
+    };
+    // SAFETY: SSE2 is part of x86-64; each unaligned load reads 16 bytes inside the array.
+    unsafe {
+        let (space, tab) = (_mm_set1_epi8(b' ' as i8), _mm_set1_epi8(b'\t' as i8));
+        (0..4).fold(0u64, |m, i| {
+            let v = _mm_loadu_si128(bytes.as_ptr().add(16 * i).cast());
+            let blank = _mm_or_si128(_mm_cmpeq_epi8(v, space), _mm_cmpeq_epi8(v, tab));
+            m | u64::from(_mm_movemask_epi8(blank) as u16) << (16 * i)
+        })
+    }
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+#[inline]
+fn blank_mask(bytes: &[u8; 64]) -> u64 {
+    bytes.iter().enumerate().fold(0u64, |m, (k, &b)| {
+        m | (u64::from(b == b' ' || b == b'\t') << k)
+    })
 }
 
 fn read_data(toks: &[&[u8]], len: usize, frame: &mut CanFrame) -> Result<(), Bad> {
@@ -589,6 +637,19 @@ mod tests {
                     .collect::<String>()
                     .into_bytes(),
             );
+        }
+        // Lengths about the 64-byte chunks (fields and blank runs across their edges).
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        for len in (0..300).chain([63, 64, 65, 127, 128, 129, 191, 192, 193]) {
+            let line: Vec<u8> = (0..len)
+                .map(|_| {
+                    x ^= x << 13;
+                    x ^= x >> 7;
+                    x ^= x << 17;
+                    [b' ', b'\t', b'a', b'7', b'F', b' ', b'x'][(x % 7) as usize]
+                })
+                .collect();
+            lines.push(line);
         }
         for line in &lines {
             let want: Vec<&[u8]> = fields(line).collect();
