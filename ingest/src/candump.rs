@@ -50,9 +50,8 @@ fn parse_common(line: &[u8], lineno: u64, buses: &mut BusNames) -> Option<CanFra
 /// The common form's body, `ID#HEX` or `ID##<flags>HEX`, into `frame`: the payload's length.
 /// Every byte is read as a hex digit or a '#', so a body with a space or tab in it (a
 /// direction marker, another field) is `None`. A call of its own, with the hex decoding
-/// inlined in it: inlined into the line reader, the compiler's choices moved from build to
-/// build, the hex decoding sometimes a call (5.000 G against 5.068 G instructions on the
-/// 1M-frame bench log, benches/README.md).
+/// inlined in it: inlined into the line reader, the compiler's choices moved with unrelated
+/// code, the hex decoding sometimes left a call (benches/README.md).
 #[inline(never)]
 fn common_body(body: &[u8], frame: &mut CanFrame) -> Option<usize> {
     let data = if body.get(3) == Some(&b'#') {

@@ -94,8 +94,6 @@ impl TrcParser {
                 Err((kind, why)) => Record::Reject(Reject::new(lineno, kind, why, line)),
             };
         }
-        // On the stack, written only as far as the line has fields (an array of them all
-        // made empty first was a quarter of the parse).
         let toks = split_fields(body);
         let out = match self.version {
             Version::V2 => self.line_v2(&toks, lineno, buses),
@@ -372,13 +370,13 @@ const INLINE_FIELDS: usize = 80;
 
 /// A line's fields, split on runs of spaces and tabs as [`fields`] splits them: 64 bytes at
 /// a time into a mask of blanks ([`blank_mask`]), the fields' starts and ends read off its
-/// edges. The byte-by-byte iterator took ~17 instructions a
-/// byte, a scan to each field's start and end ~5 (benches/README.md).
+/// edges, not a byte at a time; on the stack, written only as far as the line has fields
+/// (benches/README.md).
 ///
 /// [`fields`]: crate::text::fields
 fn split_fields(line: &[u8]) -> smallvec::SmallVec<[&[u8]; INLINE_FIELDS]> {
     let mut out = smallvec::SmallVec::new();
-    // Where the field being read started, and whether the byte before this chunk was in one.
+    // Where the field being read started, and whether the last byte seen was in one.
     let (mut open, mut in_field) = (0usize, false);
     for (c, chunk) in line.chunks(64).enumerate() {
         let base = c * 64;
@@ -404,7 +402,6 @@ fn split_fields(line: &[u8]) -> smallvec::SmallVec<[&[u8]; INLINE_FIELDS]> {
             }
             in_field = !in_field;
         }
-        in_field = text >> 63 == 1;
     }
     if in_field {
         out.push(&line[open..]);
@@ -413,7 +410,7 @@ fn split_fields(line: &[u8]) -> smallvec::SmallVec<[&[u8]; INLINE_FIELDS]> {
 }
 
 /// Bit `k` set where byte `k` is a space or a tab: on x86-64 by SSE2 compares, 16 bytes at
-/// once (the portable loop is not made vector compares: more instructions than the scans).
+/// once (the compiler does not make the portable loop vector compares).
 #[cfg(target_arch = "x86_64")]
 #[inline]
 fn blank_mask(bytes: &[u8; 64]) -> u64 {

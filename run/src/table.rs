@@ -757,7 +757,7 @@ impl<T: Copy + Default> NullableColumn<T> {
     }
 
     /// Values, every one valid. Always inlined: the iterator is a decoder's loop over a
-    /// signal's rows, which a call per value would cost twice over (benches/README.md).
+    /// signal's rows, whose closure is otherwise left a call per value (benches/README.md).
     #[inline(always)]
     pub fn extend_valid(&mut self, values: impl ExactSizeIterator<Item = T>) {
         if !self.valid.is_empty() {
