@@ -89,6 +89,9 @@ fn short_eq(a: &[u8], b: &[u8]) -> bool {
     match n {
         8..=16 => u64_at(a, 0) == u64_at(b, 0) && u64_at(a, n - 8) == u64_at(b, n - 8),
         4..=7 => u32_at(a, 0) == u32_at(b, 0) && u32_at(a, n - 4) == u32_at(b, n - 4),
+        // the first, middle and last byte are every byte of a name of 1 to 3 (BLF's and
+        // MF4's bus numbers)
+        1..=3 => a[0] == b[0] && a[n / 2] == b[n / 2] && a[n - 1] == b[n - 1],
         _ => a == b,
     }
 }
@@ -104,8 +107,9 @@ pub struct BusNames {
     last: usize,
     /// The last bus's name holds no space, tab or newline ([`last_then_space`](Self::last_then_space)).
     last_plain: bool,
-    /// The last bus number interned ([`intern_number`](Self::intern_number)) and its index.
-    last_number: Option<(u64, u16)>,
+    /// Every bus number interned ([`intern_number`](Self::intern_number)) and its index:
+    /// frames of two buses interleave, so not only the last.
+    numbers: Vec<(u64, u16)>,
 }
 
 impl BusNames {
@@ -145,13 +149,11 @@ impl BusNames {
     /// decimal; without an allocation a frame.
     #[inline]
     pub fn intern_number(&mut self, n: u64) -> u16 {
-        if let Some((last, i)) = self.last_number {
-            if last == n {
-                return i;
-            }
+        if let Some(&(_, i)) = self.numbers.iter().find(|(number, _)| *number == n) {
+            return i;
         }
         let i = self.intern(decimal(n, &mut [0; 20]));
-        self.last_number = Some((n, i));
+        self.numbers.push((n, i));
         i
     }
 
@@ -242,11 +244,26 @@ mod tests {
         let mut buses = super::BusNames::default();
         assert_eq!((buses.intern_number(2), buses.intern_number(10)), (0, 1));
         assert_eq!(buses.intern_number(2), 0);
-        // the same number again (the cached one), and by its name
+        // the same number again, and by its name
         assert_eq!((buses.intern_number(2), buses.intern(b"2")), (0, 0));
         assert_eq!((buses.intern(b"can0"), buses.intern_number(2)), (2, 0));
         assert_eq!(buses.intern_number(10), 1);
         assert_eq!(buses.names(), ["2", "10", "can0"]);
+        // Two or three buses interleaved frame by frame, as BLF channels and MF4 bus numbers
+        // are, one of them first met by name: every number gets its first index again.
+        let mut buses = super::BusNames::default();
+        assert_eq!(buses.intern(b"7"), 0);
+        let mut seen: Vec<u64> = vec![7];
+        for k in 0..600u64 {
+            let n = [1, 2, 1, 1, 2, 7, 300][(k * 5 + k / 7) as usize % 7] + (k / 200) * 1000;
+            let want = seen.iter().position(|&s| s == n).unwrap_or_else(|| {
+                seen.push(n);
+                seen.len() - 1
+            });
+            assert_eq!(buses.intern_number(n) as usize, want, "frame {k}: bus {n}");
+        }
+        let names: Vec<String> = seen.iter().map(u64::to_string).collect();
+        assert_eq!(buses.names(), names);
     }
 
     use super::*;
@@ -303,9 +320,13 @@ mod tests {
 
     #[test]
     fn short_names_compare_as_slices_do() {
-        let names: [&[u8]; 9] = [
+        let names: [&[u8]; 13] = [
             b"",
             b"1",
+            b"2",
+            b"12",
+            b"13",
+            b"23",
             b"can",
             b"can0",
             b"can1",
