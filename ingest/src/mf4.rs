@@ -1181,9 +1181,11 @@ impl<'a> Cursor<'a> {
             let bytes = self
                 .stream
                 .take(file, len)?
-                .ok_or("the data ends inside a VLSD record")?
-                .to_vec();
-            self.vlsd_bytes[gi] = bytes;
+                .ok_or("the data ends inside a VLSD record")?;
+            // Into the group's buffer, kept from frame to frame: not a fresh one for each.
+            let held = &mut self.vlsd_bytes[gi];
+            held.clear();
+            held.extend_from_slice(bytes);
             return Ok(());
         }
         let size = g.data_bytes + g.inval_bytes;
@@ -1341,7 +1343,12 @@ fn read_frame<'a>(
                 .and_then(|d| d.bytes(rec))
                 .ok_or("no DataBytes in the record")?,
         )?,
-        Some(Vlsd::Group(v)) => copy(&std::mem::take(&mut vlsd_bytes[*v]))?,
+        Some(Vlsd::Group(v)) => {
+            // Used once: the group's next frame without a VLSD record before it finds none.
+            let copied = copy(&vlsd_bytes[*v]);
+            vlsd_bytes[*v].clear();
+            copied?
+        }
         Some(Vlsd::Stream(_)) => {
             let off = get(&l.data_bytes).ok_or("no DataBytes offset")?;
             let sd = sd[gi].as_mut().expect("an SD stream");
@@ -1661,6 +1668,15 @@ mod tests {
     /// The same file with its data in `blocks` blocks (more than one: in a `##DL` list, each
     /// deflated but the last; records straddle the cuts).
     fn in_blocks(frames: &[(u32, u64, u8, &[u8])], blocks: usize) -> Vec<u8> {
+        records_in_blocks(frames, blocks, usize::MAX)
+    }
+
+    /// [`in_blocks`] with the VLSD record of frame `no_bytes` left out.
+    fn records_in_blocks(
+        frames: &[(u32, u64, u8, &[u8])],
+        blocks: usize,
+        no_bytes: usize,
+    ) -> Vec<u8> {
         let mut b = Builder::new();
         let hd = b.block(b"HD", &[0, 0, 0, 0, 0, 0], &{
             let mut d = 1_700_000_000_000_000_000u64.to_le_bytes().to_vec();
@@ -1688,10 +1704,12 @@ mod tests {
         b.patch_link(vlsd_cg, 0, cg);
         let mut data = Vec::new();
         let mut offset = 0u64;
-        for &(raw_id, t_10us, dl, payload) in frames {
-            data.push(1);
-            data.extend_from_slice(&(payload.len() as u32).to_le_bytes());
-            data.extend_from_slice(payload);
+        for (k, &(raw_id, t_10us, dl, payload)) in frames.iter().enumerate() {
+            if k != no_bytes {
+                data.push(1);
+                data.extend_from_slice(&(payload.len() as u32).to_le_bytes());
+                data.extend_from_slice(payload);
+            }
             data.push(2);
             data.extend_from_slice(&(t_10us as u32).to_le_bytes());
             data.push(1);
@@ -1780,6 +1798,39 @@ mod tests {
             assert_eq!((f[2].id, f[2].len), (0x7FF, 0));
             assert_eq!(buses.name(f[0].bus), "1");
             assert_eq!(f.iter().map(|f| f.line).collect::<Vec<_>>(), [1, 2, 3]);
+        }
+    }
+
+    #[test]
+    fn a_frame_whose_vlsd_record_is_missing_finds_no_bytes() {
+        // The second frame's VLSD record left out: its 3 bytes are not the first frame's 8
+        // again (the group's buffer is kept between frames), it is a reject.
+        let cases: [(u32, u64, u8, &[u8]); 3] = [
+            (0x123, 100, 8, &[1, 2, 3, 4, 5, 6, 7, 8]),
+            (0x124, 200, 3, &[9, 9, 9]),
+            (0x125, 300, 2, &[7, 6]),
+        ];
+        for blocks in [1, 2] {
+            let (recs, _) = read(&records_in_blocks(&cases, blocks, 1)).unwrap();
+            let f = frames(&recs);
+            let ids: Vec<u32> = f.iter().map(|f| f.id).collect();
+            assert_eq!(ids, [0x123, 0x125], "{blocks} blocks: {recs:?}");
+            assert_eq!((f[0].payload(), f[1].payload()), (cases[0].3, cases[2].3));
+            let rejects: Vec<&Reject> = recs
+                .iter()
+                .filter_map(|r| match r {
+                    Record::Reject(r) => Some(r),
+                    _ => None,
+                })
+                .collect();
+            assert_eq!(rejects.len(), 1, "{recs:?}");
+            assert!(
+                rejects[0]
+                    .detail
+                    .contains("3 data bytes expected, the record holds 0"),
+                "{}",
+                rejects[0].detail
+            );
         }
     }
 
