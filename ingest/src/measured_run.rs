@@ -544,12 +544,17 @@ impl<'a> MeasuredRun<'a> {
     }
 
     /// Takes a reader's bus names when it has met a new bus.
+    #[inline]
     pub fn sync_buses(&mut self, buses: &BusNames) {
         if buses.names().len() != self.buses.names().len() {
             self.buses = buses.clone();
         }
     }
 
+    /// Inlined into the reader's sink with the frame's path, the rest out of line: called,
+    /// every frame saved and restored each register the whole function used
+    /// (benches/README.md).
+    #[inline(always)]
     pub fn record(&mut self, rec: &Record) -> Result<(), RunDirError> {
         self.counts.lines += 1;
         match rec {
@@ -560,6 +565,7 @@ impl<'a> MeasuredRun<'a> {
         Ok(())
     }
 
+    #[inline(never)]
     fn reject(&mut self, r: &Reject) -> Result<(), RunDirError> {
         self.counts.rejected += 1;
         *self
@@ -576,6 +582,7 @@ impl<'a> MeasuredRun<'a> {
         Ok(())
     }
 
+    #[inline]
     fn frame(&mut self, f: &CanFrame) -> Result<(), RunDirError> {
         self.counts.frames += 1;
         let t0 = *self.t0_ns.get_or_insert(f.t_ns);
@@ -603,6 +610,7 @@ impl<'a> MeasuredRun<'a> {
 
     /// The batch so far to the decoder: one row group of frames and the unit rows of the same
     /// stretch of log (or, to a decoding thread, a part of the first).
+    #[inline(never)]
     fn flush(&mut self) -> Result<(), RunDirError> {
         let buses = self.buses.names();
         match &mut self.decoding {
