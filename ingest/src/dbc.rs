@@ -624,6 +624,56 @@ impl SignalLayout {
         ((w >> e.shift) as u64) & e.mask
     }
 
+    /// The physical values of a column of payloads, appended to `out`: the payload of each
+    /// row starts at its entry of `starts` in `padded`, with [`PADDED_LEN`] bytes or more
+    /// after it; each value as [`raw_bits_from`](Self::raw_bits_from) and
+    /// [`value_of`](Self::value_of) give it. The field's window, byte order and value kind
+    /// are settled once for the column, so the loop over the rows tests none of them.
+    /// Panics as `raw_bits_from` does.
+    pub fn extend_values(
+        &self,
+        out: &mut Vec<f64>,
+        padded: &[u8],
+        starts: impl ExactSizeIterator<Item = usize>,
+    ) {
+        match (self.extract.wide, self.extract.motorola) {
+            (false, false) => self.extend_kind::<false, false>(out, padded, starts),
+            (false, true) => self.extend_kind::<false, true>(out, padded, starts),
+            (true, false) => self.extend_kind::<true, false>(out, padded, starts),
+            (true, true) => self.extend_kind::<true, true>(out, padded, starts),
+        }
+    }
+
+    #[inline(always)]
+    fn extend_kind<const WIDE: bool, const MOTOROLA: bool>(
+        &self,
+        out: &mut Vec<f64>,
+        padded: &[u8],
+        starts: impl ExactSizeIterator<Item = usize>,
+    ) {
+        let size = self.size;
+        let values = Values::<WIDE, MOTOROLA> {
+            extract: self.extract,
+            factor: self.factor,
+            offset: self.offset,
+        };
+        match self.kind {
+            // Under 64 bits an unsigned value is a non-negative i64: one signed conversion,
+            // the same double (`u64 as f64` is several instructions without AVX-512).
+            ValueKind::Unsigned if size < 64 => {
+                values.extend(out, padded, starts, |b| b as i64 as f64)
+            }
+            ValueKind::Unsigned => values.extend(out, padded, starts, |b| b as f64),
+            ValueKind::Signed => {
+                values.extend(out, padded, starts, |b| sign_extend(b, size) as f64)
+            }
+            ValueKind::Float32 => {
+                values.extend(out, padded, starts, |b| f32::from_bits(b as u32) as f64)
+            }
+            ValueKind::Float64 => values.extend(out, padded, starts, f64::from_bits),
+        }
+    }
+
     /// Physical value (`raw * factor + offset`; floats reinterpreted first).
     #[inline]
     pub fn decode(&self, data: &[u8]) -> f64 {
@@ -730,6 +780,57 @@ impl Padded {
     }
 }
 
+/// A column's loop of [`SignalLayout::extend_values`], one for each window and byte order.
+struct Values<const WIDE: bool, const MOTOROLA: bool> {
+    extract: Extract,
+    factor: f64,
+    offset: f64,
+}
+
+impl<const WIDE: bool, const MOTOROLA: bool> Values<WIDE, MOTOROLA> {
+    #[inline(always)]
+    fn extend(
+        &self,
+        out: &mut Vec<f64>,
+        padded: &[u8],
+        starts: impl ExactSizeIterator<Item = usize>,
+        raw: impl Fn(u64) -> f64,
+    ) {
+        let (e, factor, offset) = (self.extract, self.factor, self.offset);
+        out.extend(
+            starts.map(|at| raw(window_bits::<WIDE, MOTOROLA>(e, &padded[at..])) * factor + offset),
+        );
+    }
+}
+
+/// [`SignalLayout::raw_bits_from`] for a field whose window (`WIDE`: 16 bytes, else 8) and
+/// byte order are known where the code is compiled.
+#[inline(always)]
+fn window_bits<const WIDE: bool, const MOTOROLA: bool>(e: Extract, data: &[u8]) -> u64 {
+    let at = e.byte as usize;
+    if WIDE {
+        let window: [u8; 16] = data[at..at + 16]
+            .try_into()
+            .expect("a signal starts within 64 bytes");
+        let w = if MOTOROLA {
+            u128::from_be_bytes(window)
+        } else {
+            u128::from_le_bytes(window)
+        };
+        ((w >> e.shift) as u64) & e.mask
+    } else {
+        let window: [u8; 8] = data[at..at + 8]
+            .try_into()
+            .expect("a signal starts within 64 bytes");
+        let w = if MOTOROLA {
+            u64::from_be_bytes(window)
+        } else {
+            u64::from_le_bytes(window)
+        };
+        (w >> e.shift) & e.mask
+    }
+}
+
 #[inline]
 fn sign_extend(bits: u64, size: u32) -> i64 {
     let shift = 64 - size;
@@ -750,6 +851,70 @@ BO_ 256 M: 8 A
 BO_ 257 N: 8 A
  SG_ Moto12 : 7|12@0+ (1,0) [0|4095] "" A
 "#;
+
+    #[test]
+    fn a_column_decodes_as_its_values_one_by_one() {
+        // Fields of every window (8 bytes, 16 for one that spans more), byte order and value
+        // kind, unsigned up to 64 bits, over CAN FD payloads: each message one signal.
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        let mut text = String::from("VERSION \"\"\nNS_ :\nBS_:\nBU_: A\n");
+        let mut types = String::new();
+        for k in 0..240u32 {
+            let kind = k % 6; // unsigned, signed, float, double, unsigned 64, unsigned 63
+            let size = match kind {
+                2 => 32,
+                3 | 4 => 64,
+                5 => 63,
+                _ => 1 + (next() % 64) as u32,
+            };
+            let motorola = next() % 2 == 1;
+            let lin = (next() % u64::from(512 - size + 1)) as u32;
+            // Motorola's start bit is the field's MSB in the sawtooth numbering
+            let start = if motorola {
+                lin / 8 * 8 + 7 - lin % 8
+            } else {
+                lin
+            };
+            let signed = if kind == 1 { '-' } else { '+' };
+            let factor = [1.0, 0.01, -0.5, 1e-3][k as usize % 4];
+            let offset = [0.0, 2.5, -100.0][k as usize % 3];
+            text += &format!("BO_ {k} M{k}: 64 A\n SG_ S{k} : {start}|{size}@{}{signed} ({factor},{offset}) [0|0] \"\" A\n", if motorola { 0 } else { 1 });
+            if kind == 2 || kind == 3 {
+                types += &format!("SIG_VALTYPE_ {k} S{k} : {};\n", kind - 1);
+            }
+        }
+        let db = Database::parse(&(text + &types), "columns.dbc").unwrap();
+        let rows = 50;
+        let padded: Vec<u8> = (0..rows * 64 + PADDED_LEN).map(|_| next() as u8).collect();
+        let starts: Vec<usize> = (0..rows)
+            .map(|_| (next() % (rows as u64 * 64)) as usize)
+            .collect();
+        let (mut wide, mut kinds) = (0, std::collections::BTreeSet::new());
+        for m in &db.messages {
+            let s = &m.signals[0];
+            wide += usize::from(s.extract.wide);
+            kinds.insert(format!("{:?} {}", s.kind, s.order == ByteOrder::Motorola));
+            let mut got = vec![f64::NAN];
+            s.extend_values(&mut got, &padded, starts.iter().copied());
+            let want: Vec<u64> = std::iter::once(f64::NAN.to_bits())
+                .chain(
+                    starts
+                        .iter()
+                        .map(|&at| s.value_of(s.raw_bits_from(&padded[at..])).0.to_bits()),
+                )
+                .collect();
+            let got: Vec<u64> = got.iter().map(|v| v.to_bits()).collect();
+            assert_eq!(got, want, "{} ({:?}, {} bits)", s.name, s.kind, s.size);
+        }
+        assert!(wide > 10, "{wide} fields in a 16-byte window");
+        assert_eq!(kinds.len(), 8, "{kinds:?}");
+    }
 
     #[test]
     fn intel_and_motorola_bits_by_hand() {

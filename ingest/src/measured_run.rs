@@ -351,13 +351,16 @@ impl<'a> Decoder<'a> {
                             let i = i as usize;
                             t.key(f.t_s[i], f.bus[i], f.line[i]);
                         }
+                        let starts = || group.iter().map(|&i| f.offsets[i as usize]);
                         for (si, s) in msg.signals.iter().enumerate() {
-                            t.cells(
-                                si,
-                                group.iter().map(|&i| {
-                                    s.value_of(s.raw_bits_from(&padded[f.offsets[i as usize]..]))
-                                }),
-                            );
+                            if t.labelled(si) {
+                                t.cells(
+                                    si,
+                                    starts().map(|at| s.value_of(s.raw_bits_from(&padded[at..]))),
+                                );
+                            } else {
+                                t.values(si, |out| s.extend_values(out, padded, starts()));
+                            }
                         }
                     })?;
                     continue;

@@ -205,6 +205,23 @@ impl MessageRows<'_> {
         self.t.push_cell(signal, cell);
     }
 
+    /// Whether signal `signal` has a label column (its value table's names), whose cells
+    /// need the raw integer as well: [`cells`](Self::cells), not [`values`](Self::values).
+    #[inline]
+    pub fn labelled(&self, signal: usize) -> bool {
+        self.t.label_names[signal].is_some()
+    }
+
+    /// Signal `signal`'s values of the next rows, every one carried, appended by `fill` to
+    /// the column's values (a message without multiplexing, a signal without labels): a
+    /// decoder's loop of its own over the rows. A `fill` that appends another number of
+    /// values than the key columns have rows leaves the table uneven, an error.
+    #[inline]
+    pub fn values(&mut self, signal: usize, fill: impl FnOnce(&mut Vec<f64>)) {
+        debug_assert!(!self.labelled(signal));
+        self.t.values[signal].extend_valid_with(fill);
+    }
+
     /// Signal `signal`'s cells of the next rows, every one carried (a message without
     /// multiplexing). Always inlined, with [`NullableColumn::extend_valid`]: the decoder's
     /// loop is then one loop.

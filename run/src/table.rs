@@ -766,6 +766,17 @@ impl<T: Copy + Default> NullableColumn<T> {
         self.values.extend(values);
     }
 
+    /// Values, every one valid, appended by `fill`.
+    #[inline]
+    pub fn extend_valid_with(&mut self, fill: impl FnOnce(&mut Vec<T>)) {
+        let before = self.values.len();
+        fill(&mut self.values);
+        if !self.valid.is_empty() {
+            self.valid
+                .extend_constant(self.values.len().saturating_sub(before), true);
+        }
+    }
+
     pub fn len(&self) -> usize {
         self.values.len()
     }
