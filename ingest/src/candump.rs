@@ -7,7 +7,8 @@
 use crate::frame::{dlc_for_len, BusNames, CanFrame, MAX_DATA};
 use crate::record::{Reject, RejectKind};
 use crate::text::{
-    decode_hex_bytes, hex_nibble, newline_from, next_field, parse_hex_u32, parse_seconds_ns,
+    decode_hex_8_bytes, decode_hex_bytes, hex_nibble, newline_from, next_field, parse_hex_u32,
+    parse_seconds_ns,
 };
 
 const CAN_ERR_FLAG: u32 = 0x2000_0000;
@@ -83,7 +84,13 @@ fn common_body(body: &[u8], frame: &mut CanFrame) -> Option<usize> {
         frame.dlc = dlc_for_len(n)?;
         Some(n)
     } else {
-        let n = decode_hex_bytes(data, &mut frame.data[..8])?;
+        let n = match <&[u8; 16]>::try_from(data) {
+            Ok(digits) => {
+                frame.data[..8].copy_from_slice(&decode_hex_8_bytes(digits)?);
+                8
+            }
+            Err(_) => decode_hex_bytes(data, &mut frame.data[..8])?,
+        };
         frame.dlc = n as u8;
         Some(n)
     }
@@ -129,10 +136,10 @@ pub fn parse_common_into(
         Some(t) => (t?, 20),
         None => general_timestamp(line)?,
     };
-    // `IFACE `: up to the first space; a tab first, or the line's end, is another form. The
-    // line before's bus, where the line spells it, needs no scan (nor a lookup).
+    // `IFACE `: up to the first space; a tab first, or the line's end, is another form. A bus
+    // met before, where the line spells it, needs no scan (nor a lookup).
     let iface = i;
-    let known = buses.last_then_space(&line[i..]);
+    let known = buses.known_then_space(&line[i..]);
     if let Some((_, n)) = known {
         i += n;
     } else {

@@ -105,8 +105,8 @@ pub struct BusNames {
     raw: Vec<Vec<u8>>,
     /// The last bus interned: consecutive frames are mostly on one bus.
     last: usize,
-    /// The last bus's name holds no space, tab or newline ([`last_then_space`](Self::last_then_space)).
-    last_plain: bool,
+    /// Whether each name holds no space, tab or newline ([`known_then_space`](Self::known_then_space)).
+    plain: Vec<bool>,
     /// Every bus number interned ([`intern_number`](Self::intern_number)) and its index:
     /// frames of two buses interleave, so not only the last.
     numbers: Vec<(u64, u16)>,
@@ -123,26 +123,47 @@ impl BusNames {
             None => {
                 self.names.push(String::from_utf8_lossy(name).into_owned());
                 self.raw.push(name.to_vec());
+                self.plain
+                    .push(!name.iter().any(|&b| matches!(b, b' ' | b'\t' | b'\n')));
                 self.raw.len() - 1
             }
         };
         self.last = i;
-        self.last_plain = !name.iter().any(|&b| matches!(b, b' ' | b'\t' | b'\n'));
         i as u16
     }
 
-    /// The last bus and its name's length, where `line` starts with that name and a space:
-    /// candump's `IFACE ` without a scan for the space. Only for a name without a space, tab
-    /// or newline, so a scan to the first of them would have ended at the same space.
+    /// A bus already interned and its name's length, where `line` starts with that name and
+    /// a space: candump's `IFACE ` without a scan for the space nor a lookup. The last bus is
+    /// tried first, then the others (two buses interleave line by line), and becomes the
+    /// last. Only for a name without a space, tab or newline, so a scan to the first of them
+    /// would have ended at the same space; no name is a prefix of another followed by a space.
     #[inline]
-    pub fn last_then_space(&self, line: &[u8]) -> Option<(u16, usize)> {
-        if !self.last_plain {
-            return None;
+    pub fn known_then_space(&mut self, line: &[u8]) -> Option<(u16, usize)> {
+        let starts = |raw: &[u8], plain: bool| {
+            let n = raw.len();
+            plain && n > 0 && line.get(n) == Some(&b' ') && short_eq(&line[..n], raw)
+        };
+        let last = self.last;
+        if let Some(raw) = self.raw.get(last) {
+            if starts(raw, self.plain[last]) {
+                return Some((last as u16, raw.len()));
+            }
         }
-        let name = self.raw.get(self.last)?;
-        let n = name.len();
-        (n > 0 && line.get(n) == Some(&b' ') && short_eq(&line[..n], name))
-            .then_some((self.last as u16, n))
+        self.known_then_space_not_last(line)
+    }
+
+    #[inline(never)]
+    fn known_then_space_not_last(&mut self, line: &[u8]) -> Option<(u16, usize)> {
+        let i = (0..self.raw.len()).find(|&i| {
+            let (raw, n) = (&self.raw[i], self.raw[i].len());
+            i != self.last
+                && self.plain[i]
+                && n > 0
+                && line.get(n) == Some(&b' ')
+                && short_eq(&line[..n], raw)
+        })?;
+        self.last = i;
+        Some((i as u16, self.raw[i].len()))
     }
 
     /// A bus a binary log numbers (a BLF channel, an MF4 bus channel), named by its number in
@@ -182,9 +203,9 @@ fn decimal(mut n: u64, buf: &mut [u8; 20]) -> &[u8] {
 #[cfg(test)]
 mod tests {
     #[test]
-    fn the_last_bus_is_found_where_a_scan_to_the_first_space_would_find_it() {
+    fn a_known_bus_is_found_where_a_scan_to_the_first_space_would_find_it() {
         // What a scan to the first space, tab or newline reads as the bus, and whether it
-        // is the last one interned: the shortcut must say the same, or nothing.
+        // is one interned: the shortcut must say the same, or nothing.
         fn scan(line: &[u8]) -> Option<&[u8]> {
             let end = line
                 .iter()
@@ -215,25 +236,43 @@ mod tests {
             b"can0\n can0 ",
         ];
         for last in names {
-            let mut buses = BusNames::default();
-            buses.intern(b"other");
-            let i = buses.intern(last);
-            for line in lines {
-                let got = buses.last_then_space(line);
-                if let Some((bus, n)) = got {
-                    assert_eq!((bus, &line[..n]), (i, last), "{line:?} after {last:?}");
-                    assert_eq!(scan(line), Some(last), "{line:?} after {last:?}");
-                } else if !last.iter().any(|b| b" \t\n".contains(b)) && !last.is_empty() {
-                    assert_ne!(scan(line), Some(last), "{line:?} after {last:?}: missed");
+            // `last` interned last, after another bus, or first of all the names
+            for others in [&[&b"other"[..]][..], &names[..]] {
+                let mut buses = BusNames::default();
+                for o in others {
+                    buses.intern(o);
+                }
+                buses.intern(last);
+                for line in lines {
+                    let raw = buses.raw.clone();
+                    let index = |name: &[u8]| raw.iter().position(|r| r == name);
+                    let want = scan(line).filter(|s| index(s).is_some());
+                    let plain = |n: &[u8]| !n.is_empty() && !n.iter().any(|b| b" \t\n".contains(b));
+                    let before = buses.last;
+                    match buses.known_then_space(line) {
+                        Some((bus, n)) => {
+                            assert_eq!(Some(&line[..n]), want, "{line:?} after {last:?}");
+                            assert_eq!(Some(bus as usize), index(&line[..n]));
+                            assert_eq!(buses.last, bus as usize, "{line:?}: now the last");
+                        }
+                        None => {
+                            assert!(!want.is_some_and(plain), "{line:?} after {last:?}: missed");
+                            assert_eq!(buses.last, before);
+                        }
+                    }
                 }
             }
         }
-        // Only the last bus: another one interned since is looked up as before.
+        // Two buses line by line: each found, whichever was the last.
         let mut buses = BusNames::default();
         buses.intern(b"can0");
         buses.intern(b"can1");
-        assert_eq!(buses.last_then_space(b"can0 1#"), None);
-        assert_eq!(buses.last_then_space(b"can1 1#"), Some((1, 4)));
+        for _ in 0..3 {
+            assert_eq!(buses.known_then_space(b"can0 1#"), Some((0, 4)));
+            assert_eq!(buses.known_then_space(b"can1 1#"), Some((1, 4)));
+        }
+        assert_eq!(buses.known_then_space(b"can2 1#"), None);
+        assert_eq!(buses.intern(b"can2"), 2);
     }
 
     #[test]

@@ -65,6 +65,27 @@ pub fn decode_hex_bytes(hex: &[u8], out: &mut [u8]) -> Option<usize> {
     (seen & 0xf0 == 0).then_some(n)
 }
 
+/// Exactly sixteen hex digits to their eight bytes, as [`decode_hex_bytes`] reads them: a
+/// classic frame's full payload, as candump writes nearly every one, without the general
+/// routine's splitting into sixteens, eights and pairs.
+#[inline(always)]
+pub fn decode_hex_8_bytes(digits: &[u8; 16]) -> Option<[u8; 8]> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        hex16(digits)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let half = |at: usize| {
+            hex8(u64::from_le_bytes(
+                digits[at..at + 8].try_into().expect("8 digits"),
+            ))
+        };
+        let (a, b) = (half(0)?.to_le_bytes(), half(8)?.to_le_bytes());
+        Some([a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3]])
+    }
+}
+
 /// Eight ASCII hex digits (the first in the lowest byte) to their four bytes in order (the
 /// first in the lowest byte), or `None` if one is not a digit: SWAR range checks on every
 /// byte at once (each byte below 0x80, so no carry crosses into the next).
@@ -366,6 +387,27 @@ pub fn for_each_block<E>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sixteen_digits_decode_as_the_general_routine_decodes_them() {
+        // Every byte value at every one of the sixteen places, around digits of both cases.
+        for base in [
+            &b"0123456789abcdef"[..],
+            b"FEDCBA9876543210",
+            b"00000000000000ff",
+        ] {
+            for at in 0..16 {
+                for b in 0..=255u8 {
+                    let mut digits: [u8; 16] = base.try_into().unwrap();
+                    digits[at] = b;
+                    let mut out = [0u8; 8];
+                    let want = decode_hex_bytes(&digits, &mut out).map(|n| (n, out));
+                    let got = decode_hex_8_bytes(&digits).map(|o| (8, o));
+                    assert_eq!(got, want, "{:?}", String::from_utf8_lossy(&digits));
+                }
+            }
+        }
+    }
 
     #[test]
     fn hex_bytes_agree_with_the_digits_one_by_one() {
