@@ -219,7 +219,9 @@ pub fn for_each_record<R: Read, E>(
                     };
                     match unpacked {
                         Ok(data) => {
-                            objects.push(&data);
+                            objects
+                                .feed(&data, buses, &mut each)
+                                .map_err(BlfError::Sink)?;
                             // A thread gone has no use for it.
                             let _ = spent.send(data);
                         }
@@ -240,9 +242,9 @@ pub fn for_each_record<R: Read, E>(
                 TopLevel::Plain { base, body } => {
                     objects.push(&base);
                     objects.push(&body);
+                    objects.drain(buses, &mut each).map_err(BlfError::Sink)?;
                 }
             }
-            objects.drain(buses, &mut each).map_err(BlfError::Sink)?;
         }
         Ok(())
     })?;
@@ -375,15 +377,92 @@ impl InnerObjects {
         self.pending.extend_from_slice(data);
     }
 
+    /// The whole objects of the bytes pending, parsed and handed on.
     fn drain<E>(
         &mut self,
         buses: &mut BusNames,
         each: &mut impl FnMut(Record, &BusNames) -> Result<(), E>,
     ) -> Result<(), E> {
+        let pending = std::mem::take(&mut self.pending);
+        let used = self.parse_objects(&pending[self.consumed..], buses, each);
+        self.pending = pending;
+        self.consumed += used?;
+        Ok(())
+    }
+
+    /// A container's inflated bytes, the next of the stream: an object begun in the
+    /// containers before completed from its first bytes, the rest parsed where it lies (not
+    /// copied behind the bytes pending, ~the whole stream once), what is left of it kept.
+    /// The same objects and rejects as [`push`](Self::push) then [`drain`](Self::drain).
+    fn feed<E>(
+        &mut self,
+        mut data: &[u8],
+        buses: &mut BusNames,
+        each: &mut impl FnMut(Record, &BusNames) -> Result<(), E>,
+    ) -> Result<(), E> {
+        while self.pending.len() > self.consumed {
+            match self.missing(data) {
+                Some(n) if n <= data.len() => {
+                    self.push(&data[..n]);
+                    data = &data[n..];
+                    self.drain(buses, each)?;
+                }
+                // bytes to skip, or an object longer than this container: as one stream
+                _ => {
+                    self.push(data);
+                    return self.drain(buses, each);
+                }
+            }
+        }
+        let used = self.parse_objects(data, buses, each)?;
+        self.pending.clear();
+        self.consumed = 0;
+        self.pending.extend_from_slice(&data[used..]);
+        Ok(())
+    }
+
+    /// The bytes the object pending lacks (its header's first, then the rest its header
+    /// claims), where what is pending is the start of one object, signature first (its
+    /// signature may straddle into `data`, the next bytes); `None` for anything else, which
+    /// is read as one stream with what follows.
+    fn missing(&self, data: &[u8]) -> Option<usize> {
+        let buf = &self.pending[self.consumed..];
+        let sig = OBJECT_SIGNATURE.len();
+        if buf.len() < sig {
+            let rest = sig - buf.len();
+            let joined = OBJECT_SIGNATURE.starts_with(buf)
+                && data.get(..rest) == Some(&OBJECT_SIGNATURE[buf.len()..]);
+            return joined.then(|| BASE_HEADER - buf.len());
+        }
+        if !buf.starts_with(OBJECT_SIGNATURE) {
+            return None;
+        }
+        if buf.len() < BASE_HEADER {
+            return Some(BASE_HEADER - buf.len());
+        }
+        let object_size = u32_at(buf, 8) as usize;
+        (BASE_HEADER..=MAX_CONTAINER)
+            .contains(&object_size)
+            .then(|| object_size.checked_sub(buf.len()))
+            .flatten()
+            .filter(|&n| n > 0)
+    }
+
+    /// The whole objects of `bytes` (the stream's next bytes, from an object or what is to
+    /// be skipped before one) parsed and handed on: how many bytes were used. What is left
+    /// is the start of an object that continues in the next container (or up to three
+    /// bytes of a signature that may).
+    fn parse_objects<E>(
+        &mut self,
+        bytes: &[u8],
+        buses: &mut BusNames,
+        each: &mut impl FnMut(Record, &BusNames) -> Result<(), E>,
+    ) -> Result<usize, E> {
+        let mut used = 0;
         loop {
-            let buf = &self.pending[self.consumed..];
+            let buf = &bytes[used..];
             if buf.len() < BASE_HEADER {
-                return Ok(());
+                return Ok(used);
             }
             // Inner objects are padded per type; the next one starts within a few bytes:
             // looked for there first, then searched for.
@@ -402,8 +481,8 @@ impl InnerObjects {
                         buses,
                     )?;
                 }
-                self.consumed += lost;
-                return Ok(());
+                used += lost;
+                return Ok(used);
             };
             if skip > 8 {
                 self.ordinal += 1;
@@ -418,13 +497,13 @@ impl InnerObjects {
             }
             let obj = &buf[skip..];
             if obj.len() < BASE_HEADER {
-                self.consumed += skip;
-                return Ok(());
+                used += skip;
+                return Ok(used);
             }
             let object_size = u32_at(obj, 8) as usize;
             if object_size < BASE_HEADER {
                 self.ordinal += 1;
-                self.consumed += skip + 4;
+                used += skip + 4;
                 each(
                     reject(
                         self.ordinal,
@@ -436,10 +515,10 @@ impl InnerObjects {
                 continue;
             }
             if obj.len() < object_size {
-                self.consumed += skip;
+                used += skip;
                 if object_size > MAX_CONTAINER {
                     self.ordinal += 1;
-                    self.consumed += 4;
+                    used += 4;
                     each(
                         reject(
                             self.ordinal,
@@ -450,11 +529,11 @@ impl InnerObjects {
                     )?;
                     continue;
                 }
-                return Ok(()); // continues in the next container
+                return Ok(used); // continues in the next container
             }
             self.ordinal += 1;
             let rec = parse_object(&obj[..object_size], self.start_ns, self.ordinal, buses);
-            self.consumed += skip + object_size;
+            used += skip + object_size;
             each(rec, buses)?;
         }
     }
@@ -794,6 +873,78 @@ mod tests {
                 _ => None,
             })
             .collect()
+    }
+
+    #[test]
+    fn containers_parsed_in_place_give_what_one_stream_gives() {
+        // Objects of several sizes with damage between them (bytes without a signature, a
+        // signature cut short, before an object and before other bytes, a size under the
+        // header's, a size past any container), the
+        // stream cut into containers everywhere: each container's bytes parsed where they
+        // lie (`feed`) give the records and leftover that appending them to the bytes
+        // pending gives (damage cut by a container is skipped in two parts either way).
+        let mut stream = Vec::new();
+        for k in 0..12u32 {
+            let n = [0usize, 3, 8][k as usize % 3];
+            let data: Vec<u8> = (0..n as u8).map(|b| b ^ k as u8).collect();
+            stream.extend(object(
+                CAN_MESSAGE2,
+                u64::from(k) * 10,
+                &can_message2(1, k, &data),
+            ));
+            match k {
+                1 => stream.extend_from_slice(b"LOBxxxxxxxxxxxxxxxxxxxxxxxxxxxxxx"),
+                3 => stream.extend_from_slice(b"garbage bytes, no signature"),
+                5 => stream.extend_from_slice(b"LOB"),
+                7 => stream.extend_from_slice(b"LOBJ\x20\0\x01\0\x08\0\0\0\x56\0\0\0"),
+                9 => stream.extend_from_slice(b"LOBJ\x20\0\x01\0\xff\xff\xff\x7f\x56\0\0\0"),
+                _ => {}
+            }
+        }
+        stream.extend(object(65, 999, b"last text\0\0\0"));
+        let run = |pieces: &[&[u8]], in_place: bool| {
+            let mut o = InnerObjects {
+                start_ns: 0,
+                ordinal: 0,
+                pending: Vec::new(),
+                consumed: 0,
+                signature: memchr::memmem::Finder::new(OBJECT_SIGNATURE),
+            };
+            let (mut buses, mut out) = (BusNames::default(), Vec::new());
+            let mut each = |r: Record, _: &BusNames| {
+                out.push(r);
+                Ok::<(), ()>(())
+            };
+            for p in pieces {
+                if in_place {
+                    o.feed(p, &mut buses, &mut each).unwrap();
+                } else {
+                    o.push(p);
+                    o.drain(&mut buses, &mut each).unwrap();
+                }
+            }
+            (out, o.pending[o.consumed..].to_vec())
+        };
+        let whole = run(&[&stream], false);
+        let rejects = whole
+            .0
+            .iter()
+            .filter(|r| matches!(r, Record::Reject(_)))
+            .count();
+        assert_eq!((whole.0.len(), rejects), (19, 6), "{:?}", whole.0);
+        let mut cuts: Vec<Vec<usize>> = (0..=stream.len()).map(|c| vec![c]).collect();
+        cuts.extend((1..40).map(|k| (0..stream.len()).step_by(k).collect()));
+        for c in cuts {
+            let mut pieces: Vec<&[u8]> = Vec::new();
+            let mut at = 0;
+            for &cut in &c {
+                pieces.push(&stream[at..cut]);
+                at = cut;
+            }
+            pieces.push(&stream[at..]);
+            let streamed = run(&pieces, false);
+            assert_eq!(run(&pieces, true), streamed, "cut at {c:?}");
+        }
     }
 
     #[test]
