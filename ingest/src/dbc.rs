@@ -114,6 +114,17 @@ pub struct MessageLayout {
     /// Per selector (in `selectors`' order): whether any page is defined for it (a signal it
     /// selects, or a value-table entry, which cantools counts as a page).
     pub(crate) selector_has_pages: Vec<bool>,
+    /// A message multiplexed by one selector (always present, of at most 8 bits, the message
+    /// of at most 64 signals): for each of the selector's raw values, the signals a frame
+    /// carries, a bit each, or `None` where the value opens no page. Worked out from the
+    /// general rule (`decode.rs`) when the DBC is read, so that a frame is one lookup.
+    pub(crate) pages: Option<PageTable>,
+}
+
+#[derive(Clone, Debug)]
+pub(crate) struct PageTable {
+    pub selector: usize,
+    pub carried: Vec<Option<u64>>,
 }
 
 /// The payload bits (byte * 8 + bit, bit 0 the LSB) a signal occupies.
@@ -498,7 +509,7 @@ impl Database {
                         })
                 })
                 .collect();
-            messages.push(MessageLayout {
+            let mut msg = MessageLayout {
                 name,
                 id,
                 extended,
@@ -506,7 +517,10 @@ impl Database {
                 signals,
                 selectors,
                 selector_has_pages,
-            });
+                pages: None,
+            };
+            msg.pages = crate::decode::page_table(&msg);
+            messages.push(msg);
         }
         let mut standard = vec![NONE; 0x800];
         let mut ext = IdMap::default();
@@ -665,7 +679,7 @@ impl SignalLayout {
             }
             ValueKind::Unsigned => values.extend(out, padded, starts, |b| b as f64),
             ValueKind::Signed => {
-                values.extend(out, padded, starts, |b| sign_extend(b, size) as f64)
+                values.extend(out, padded, starts, move |b| sign_extend(b, size) as f64)
             }
             ValueKind::Float32 => {
                 values.extend(out, padded, starts, |b| f32::from_bits(b as u32) as f64)
@@ -796,9 +810,13 @@ impl<const WIDE: bool, const MOTOROLA: bool> Values<WIDE, MOTOROLA> {
         starts: impl ExactSizeIterator<Item = usize>,
         raw: impl Fn(u64) -> f64,
     ) {
+        // Moved into the loop's closure, not borrowed: borrowed, each was loaded again for
+        // every value.
         let (e, factor, offset) = (self.extract, self.factor, self.offset);
         out.extend(
-            starts.map(|at| raw(window_bits::<WIDE, MOTOROLA>(e, &padded[at..])) * factor + offset),
+            starts.map(move |at| {
+                raw(window_bits::<WIDE, MOTOROLA>(e, &padded[at..])) * factor + offset
+            }),
         );
     }
 }

@@ -1,6 +1,6 @@
 //! Frames to signal values through a [`Database`], and the reason when a frame does not decode.
 
-use crate::dbc::{Database, MessageLayout, Padded, Presence};
+use crate::dbc::{Database, MessageLayout, Padded, PageTable, Presence};
 use crate::frame::CanFrame;
 
 /// Why a well-formed frame produced no signals.
@@ -134,12 +134,27 @@ impl Database {
         &self,
         mi: usize,
         data: &[u8],
-        emit: impl FnMut(usize, f64, Option<i64>),
+        mut emit: impl FnMut(usize, f64, Option<i64>),
     ) -> Result<(), Undecoded> {
         // Work space for the selectors' presence and raw values, on the stack: small for the
-        // usual message, 256 (the most a multiplexed message may have) otherwise.
+        // usual message (set up for every frame), 256 (the most a multiplexed message may
+        // have) otherwise.
         let msg = &self.messages[mi];
-        if msg.signals.len() <= 32 {
+        if let Some(t) = &msg.pages {
+            let v = msg.signals[t.selector].raw_bits_from(data) as usize;
+            let mut carried = t.carried[v].ok_or(Undecoded::BadMuxPage)?;
+            while carried != 0 {
+                let si = carried.trailing_zeros() as usize;
+                carried &= carried - 1;
+                let s = &msg.signals[si];
+                let (value, raw) = s.value_of(s.raw_bits_from(data));
+                emit(si, value, raw);
+            }
+            return Ok(());
+        }
+        if msg.signals.len() <= 8 {
+            decode_multiplexed::<8>(msg, data, emit)
+        } else if msg.signals.len() <= 32 {
             decode_multiplexed::<32>(msg, data, emit)
         } else {
             decode_multiplexed::<256>(msg, data, emit)
@@ -153,16 +168,57 @@ fn decode_multiplexed<const N: usize>(
     data: &[u8],
     mut emit: impl FnMut(usize, f64, Option<i64>),
 ) -> Result<(), Undecoded> {
-    // Which signals the frame carries: a selector's pages open once it is itself present.
-    // A present multiplexor whose value opens none of its pages makes the frame
-    // undecodable, as cantools raises "expected multiplexer id …".
     let n = msg.signals.len().min(N);
-    let mut present = [true; N];
     let mut raw = [0u64; N];
-    let (present, raw) = (&mut present[..n], &mut raw[..n]);
     for &sel in &msg.selectors {
         raw[sel] = msg.signals[sel].raw_bits_from(data);
     }
+    let present = carried_signals::<N>(msg, &raw[..n])?;
+    for (si, s) in msg.signals.iter().enumerate().take(n) {
+        if !present[si] {
+            continue;
+        }
+        let (value, raw) = s.value_of(s.raw_bits_from(data));
+        emit(si, value, raw);
+    }
+    Ok(())
+}
+
+/// The [`PageTable`] of a message it suits: the general rule ([`carried_signals`]) for each
+/// raw value of its one selector.
+pub(crate) fn page_table(msg: &MessageLayout) -> Option<PageTable> {
+    let [sel] = msg.selectors[..] else {
+        return None;
+    };
+    let selector = &msg.signals[sel];
+    if msg.signals.len() > 64 || selector.size > 8 || selector.presence != Presence::Always {
+        return None;
+    }
+    let carried = (0..1u64 << selector.size)
+        .map(|v| {
+            let mut raw = [0u64; 64];
+            raw[sel] = v;
+            let present = carried_signals::<64>(msg, &raw[..msg.signals.len()]).ok()?;
+            Some((0..msg.signals.len()).fold(0u64, |m, i| m | u64::from(present[i]) << i))
+        })
+        .collect();
+    Some(PageTable {
+        selector: sel,
+        carried,
+    })
+}
+
+/// Which of the first `raw.len()` signals a frame carries, given its selectors' raw values
+/// (`raw`, indexed by signal, other entries unused): a selector's pages open once it is
+/// itself present. A present multiplexor whose value opens none of its pages makes the
+/// frame undecodable, as cantools raises "expected multiplexer id …".
+fn carried_signals<const N: usize>(
+    msg: &MessageLayout,
+    raw: &[u64],
+) -> Result<[bool; N], Undecoded> {
+    let n = raw.len();
+    let mut all = [true; N];
+    let present = &mut all[..n];
     // Selectors are ordered parent first, so one pass settles their presence.
     for &sel in &msg.selectors {
         present[sel] = carried(&msg.signals[sel].presence, present, raw);
@@ -188,12 +244,65 @@ fn decode_multiplexed<const N: usize>(
             return Err(Undecoded::BadMuxPage);
         }
     }
-    for (si, s) in msg.signals.iter().enumerate().take(n) {
-        if !present[si] {
-            continue;
+    Ok(all)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dbc::PADDED_LEN;
+
+    /// Every multiplexed message of the DBCs here that has a page table: for each raw value
+    /// of its selector, in payloads random around it, the table gives what the general rule
+    /// gives (the signals, their values, or the frame undecodable).
+    #[test]
+    fn a_page_table_decodes_as_the_general_rule() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data");
+        let mut paths: Vec<_> = std::fs::read_dir(dir.join("cantools_corpus"))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|x| x == "dbc"))
+            .collect();
+        paths.push(dir.join("peers/peer.dbc"));
+        paths.sort();
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        let (mut tables, mut undecodable, mut values) = (0, 0, 0);
+        for path in &paths {
+            let Ok(db) = Database::parse_bytes(std::fs::read(path).unwrap(), "t.dbc") else {
+                continue;
+            };
+            for (mi, msg) in db.messages.iter().enumerate() {
+                let Some(t) = &msg.pages else { continue };
+                tables += 1;
+                let sel = &msg.signals[t.selector];
+                for v in 0..1u64 << sel.size {
+                    for _ in 0..16 {
+                        let mut data: Vec<u8> = (0..PADDED_LEN).map(|_| next() as u8).collect();
+                        sel.write_bits(&mut data, v);
+                        let (mut got, mut want) = (Vec::new(), Vec::new());
+                        let g = db.decode_multiplexed(mi, &data, |si, value, raw| {
+                            got.push((si, value.to_bits(), raw))
+                        });
+                        let w = decode_multiplexed::<256>(msg, &data, |si, value, raw| {
+                            want.push((si, value.to_bits(), raw))
+                        });
+                        assert_eq!((g, &got), (w, &want), "{path:?} {} page {v}", msg.name);
+                        undecodable += usize::from(w.is_err());
+                        values += want.len();
+                    }
+                }
+            }
         }
-        let (value, raw) = s.value_of(s.raw_bits_from(data));
-        emit(si, value, raw);
+        assert!(tables >= 5, "{tables} messages with a page table");
+        assert!(
+            undecodable > 0 && values > 1000,
+            "{undecodable} undecodable, {values} values"
+        );
     }
-    Ok(())
 }
