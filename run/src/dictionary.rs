@@ -273,8 +273,8 @@ fn codes(
     Some((keys, first))
 }
 
-/// The codes given so far, by key: open addressing with linear probing, at most three
-/// quarters full. Made for this one pass (insert or find, never remove), in place of a
+/// The codes given so far, by key: open addressing with linear probing, at most half full
+/// (three quarters made chains of ~2.5 slots a row). Made for this one pass (insert or find, never remove), in place of a
 /// general map that hashed and compared an enum of key kinds every row (benches/README.md).
 struct Codebook {
     slots: Vec<Slot>,
@@ -338,7 +338,7 @@ impl Codebook {
                 first.push(row);
                 self.slots[i & mask] = Slot { key, code };
                 self.used += 1;
-                if 4 * self.used > 3 * self.slots.len() {
+                if 2 * self.used > self.slots.len() {
                     self.grow();
                 }
                 return code;
