@@ -103,19 +103,20 @@ impl FrameSource for TextLines {
         let lineno = std::cell::Cell::new(0u64);
         let lines = &mut self.lines;
         let candump = lines.format() == LogFormat::Candump;
-        // A line's text, or a candump line already read as a frame by the one-pass reader.
-        let mut each = |line: Result<&Record, &[u8]>, buses: &mut BusNames| {
+        let count_line = || {
             let n = lineno.get() + 1;
             lineno.set(n);
             if n % 65536 == 0 {
                 tick();
             }
-            match line {
-                Ok(rec) => sink(rec, buses),
-                Err(text) => match lines.record(text, n, buses) {
-                    Some(rec) => sink(&rec, buses),
-                    None => Ok(()),
-                },
+            n
+        };
+        // A line's text, read as its format reads it.
+        let mut text_line = |text: &[u8], buses: &mut BusNames, sink: &mut Sink| {
+            let n = count_line();
+            match lines.record(text, n, buses) {
+                Some(rec) => sink(&rec, buses),
+                None => Ok(()),
             }
         };
         // The one-pass reader's frames are read into this record in place.
@@ -123,7 +124,7 @@ impl FrameSource for TextLines {
         // A run of whole lines.
         let mut block = |bytes: &[u8], _before: u64| -> Result<(), IngestError> {
             if !candump {
-                crate::text::for_each_line_in(bytes, |l, _| each(Err(l), &mut buses))?;
+                crate::text::for_each_line_in(bytes, |l, _| text_line(l, &mut buses, sink))?;
                 return Ok(());
             }
             let mut at = 0;
@@ -131,15 +132,17 @@ impl FrameSource for TextLines {
                 let Record::Frame(frame) = &mut read else {
                     unreachable!("the reused record is a frame")
                 };
-                if let Some(next) =
-                    candump::parse_common_into(bytes, at, lineno.get() + 1, &mut buses, frame)
-                {
-                    each(Ok(&read), &mut buses)?;
+                let n = lineno.get() + 1;
+                if let Some(next) = candump::parse_common_into(bytes, at, n, &mut buses, frame) {
+                    // straight to the sink: through the text path's closure it was a call
+                    // of its own for every frame
+                    count_line();
+                    sink(&read, &mut buses)?;
                     at = next;
                     continue;
                 }
                 let end = memchr::memchr(b'\n', &bytes[at..]).map_or(bytes.len(), |p| at + p + 1);
-                each(Err(&bytes[at..end]), &mut buses)?;
+                text_line(&bytes[at..end], &mut buses, sink)?;
                 at = end;
             }
             Ok(())
