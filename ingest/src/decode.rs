@@ -264,6 +264,7 @@ mod tests {
             .filter(|p| p.extension().is_some_and(|x| x == "dbc"))
             .collect();
         paths.push(dir.join("peers/peer.dbc"));
+        paths.push(dir.join("paged_mux_labels.dbc"));
         paths.sort();
         let mut x = 0x9e37_79b9_7f4a_7c15u64;
         let mut next = move || {

@@ -182,6 +182,8 @@ struct Grouping {
     order: Vec<u32>,
     padded: Vec<u8>,
     cells: Vec<Option<(f64, Option<i64>)>>,
+    /// A paged message's rows that carry a signal, and which (a bit each).
+    kept: Vec<(u32, u64)>,
 }
 
 impl Grouping {
@@ -332,6 +334,7 @@ impl<'a> Decoder<'a> {
             order,
             padded,
             cells,
+            kept,
         } = g;
         for (mi, msg) in db.messages.iter().enumerate() {
             let mut rest = &order[starts[mi] as usize..starts[mi + 1] as usize];
@@ -360,6 +363,63 @@ impl<'a> Decoder<'a> {
                                 );
                             } else {
                                 t.values(si, |out| s.extend_values(out, padded, starts()));
+                            }
+                        }
+                    })?;
+                    continue;
+                }
+                if let Some(pages) = &msg.pages {
+                    // Multiplexed by one selector with a page table: each frame's signals
+                    // looked up, then the table filled a column at a time as without
+                    // multiplexing, a signal a frame does not carry null (a value that opens
+                    // no page leaves the frame undecoded, one that opens a page of no signal
+                    // decoded, and either out of the table).
+                    let selector = &msg.signals[pages.selector];
+                    kept.clear();
+                    let (mut decoded, mut values, mut bad) = (0u64, 0u64, 0u64);
+                    for &i in group {
+                        let at = f.offsets[i as usize];
+                        match pages.carried[selector.raw_bits_from(&padded[at..]) as usize] {
+                            None => bad += 1,
+                            Some(carried) => {
+                                decoded += 1;
+                                values += u64::from(carried.count_ones());
+                                if carried != 0 {
+                                    kept.push((i, carried));
+                                }
+                            }
+                        }
+                    }
+                    self.decoded_frames += decoded;
+                    self.signal_values += values;
+                    self.undecoded[Undecoded::BadMuxPage as usize] += bad;
+                    if kept.is_empty() {
+                        continue;
+                    }
+                    let in_every_row = kept.iter().fold(u64::MAX, |m, &(_, c)| m & c);
+                    let kept = &*kept;
+                    self.signals.append(mi, buses, |t| {
+                        for &(i, _) in kept {
+                            let i = i as usize;
+                            t.key(f.t_s[i], f.bus[i], f.line[i]);
+                        }
+                        let starts = || kept.iter().map(|&(i, _)| f.offsets[i as usize]);
+                        for (si, s) in msg.signals.iter().enumerate() {
+                            let bit = 1u64 << si;
+                            if t.labelled(si) {
+                                for (&(_, carried), at) in kept.iter().zip(starts()) {
+                                    let cell = (carried & bit != 0)
+                                        .then(|| s.value_of(s.raw_bits_from(&padded[at..])));
+                                    t.cell(si, cell);
+                                }
+                            } else if in_every_row & bit != 0 {
+                                t.values(si, |out| s.extend_values(out, padded, starts()));
+                            } else {
+                                let cells = kept.iter().zip(starts()).map(|(&(_, carried), at)| {
+                                    (carried & bit != 0)
+                                        .then(|| s.value_of(s.raw_bits_from(&padded[at..])).0)
+                                });
+                                t.nullable_values(si, cells);
                             }
                         }
                     })?;
@@ -935,6 +995,9 @@ mod tests {
             // 64-bit fields over nine bytes, Intel and Motorola, and fields ending at their
             // message's end, in a 24-byte CAN FD message and a 3-byte one
             ("wide_fields.dbc", 6, mux),
+            // a page table's message whose pages hold labelled signals, one page only its
+            // multiplexor's label, and a signal in every frame
+            ("paged_mux_labels.dbc", 7, mux),
         ] {
             let db = Database::load(&root.join(dbc)).unwrap();
             let frames = random_frames(&db, n, seed);
@@ -1035,7 +1098,10 @@ mod tests {
                     labelled += label_want.iter().flatten().count();
                 }
             }
-            if dbc.contains("peer") || dbc.contains("choices") || dbc.contains("wide") {
+            if ["peer", "choices", "wide", "labels"]
+                .iter()
+                .any(|k| dbc.contains(k))
+            {
                 assert!(labelled > 0, "{dbc}: no label compared");
             }
         }

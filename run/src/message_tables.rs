@@ -222,6 +222,17 @@ impl MessageRows<'_> {
         self.t.values[signal].extend_valid_with(fill);
     }
 
+    /// Signal `signal`'s cells of the next rows, a value or null each (a signal without
+    /// labels): one loop over the rows, not a call a cell.
+    #[inline(always)]
+    pub fn nullable_values(&mut self, signal: usize, cells: impl Iterator<Item = Option<f64>>) {
+        debug_assert!(!self.labelled(signal));
+        let column = &mut self.t.values[signal];
+        for c in cells {
+            column.push(c);
+        }
+    }
+
     /// Signal `signal`'s cells of the next rows, every one carried (a message without
     /// multiplexing). Always inlined, with [`NullableColumn::extend_valid`]: the decoder's
     /// loop is then one loop.
