@@ -421,31 +421,22 @@ impl InnerObjects {
         Ok(())
     }
 
-    /// The bytes the object pending lacks (its header's first, then the rest its header
-    /// claims), where what is pending is the start of one object, signature first (its
-    /// signature may straddle into `data`, the next bytes); `None` for anything else, which
-    /// is read as one stream with what follows.
+    /// The bytes the object pending lacks, where what is pending is the start of one object
+    /// whose header (completed from `data`, the next bytes, where it is cut) has its
+    /// signature first and claims a size a container may hold: `None` for anything else,
+    /// which is read as one stream with what follows.
     fn missing(&self, data: &[u8]) -> Option<usize> {
         let buf = &self.pending[self.consumed..];
-        let sig = OBJECT_SIGNATURE.len();
-        if buf.len() < sig {
-            let rest = sig - buf.len();
-            let joined = OBJECT_SIGNATURE.starts_with(buf)
-                && data.get(..rest) == Some(&OBJECT_SIGNATURE[buf.len()..]);
-            return joined.then(|| BASE_HEADER - buf.len());
-        }
-        if !buf.starts_with(OBJECT_SIGNATURE) {
+        let mut header = [0u8; BASE_HEADER];
+        let held = buf.len().min(BASE_HEADER);
+        header[..held].copy_from_slice(&buf[..held]);
+        header[held..].copy_from_slice(data.get(..BASE_HEADER - held)?);
+        if !header.starts_with(OBJECT_SIGNATURE) {
             return None;
         }
-        if buf.len() < BASE_HEADER {
-            return Some(BASE_HEADER - buf.len());
-        }
-        let object_size = u32_at(buf, 8) as usize;
-        (BASE_HEADER..=MAX_CONTAINER)
-            .contains(&object_size)
-            .then(|| object_size.checked_sub(buf.len()))
-            .flatten()
-            .filter(|&n| n > 0)
+        let object_size = u32_at(&header, 8) as usize;
+        ((BASE_HEADER..=MAX_CONTAINER).contains(&object_size) && object_size > buf.len())
+            .then(|| object_size - buf.len())
     }
 
     /// The whole objects of `bytes` (the stream's next bytes, from an object or what is to
@@ -879,10 +870,10 @@ mod tests {
     fn containers_parsed_in_place_give_what_one_stream_gives() {
         // Objects of several sizes with damage between them (bytes without a signature, a
         // signature cut short, before an object and before other bytes, a size under the
-        // header's, a size past any container), the
-        // stream cut into containers everywhere: each container's bytes parsed where they
-        // lie (`feed`) give the records and leftover that appending them to the bytes
-        // pending gives (damage cut by a container is skipped in two parts either way).
+        // header's, a size past any container), the stream cut into containers everywhere:
+        // each container's bytes parsed where they lie (`feed`) give the records and
+        // leftover that appending them to the bytes pending gives (damage cut by a
+        // container is skipped in two parts either way).
         let mut stream = Vec::new();
         for k in 0..12u32 {
             let n = [0usize, 3, 8][k as usize % 3];
@@ -944,6 +935,47 @@ mod tests {
             pieces.push(&stream[at..]);
             let streamed = run(&pieces, false);
             assert_eq!(run(&pieces, true), streamed, "cut at {c:?}");
+        }
+    }
+
+    #[test]
+    fn an_object_past_a_containers_size_cut_in_its_header_reads_as_one_stream() {
+        // A header cut by a container claims more than a container may hold, and the next
+        // container holds all of it: appended to the bytes pending it is one object, so
+        // parsed in place too (not its header's 16 bytes rejected and the rest scanned).
+        let mut obj = object(65, 5, b"big\0");
+        let size = MAX_CONTAINER + 64;
+        obj[8..12].copy_from_slice(&(size as u32).to_le_bytes());
+        obj.resize(size, 0);
+        obj.extend(object(65, 6, b"next\0\0\0\0"));
+        let read = |pieces: &[&[u8]], in_place: bool| {
+            let mut o = InnerObjects {
+                start_ns: 0,
+                ordinal: 0,
+                pending: Vec::new(),
+                consumed: 0,
+                signature: memchr::memmem::Finder::new(OBJECT_SIGNATURE),
+            };
+            let (mut buses, mut out) = (BusNames::default(), Vec::new());
+            let mut each = |r: Record, _: &BusNames| {
+                out.push(r);
+                Ok::<(), ()>(())
+            };
+            for p in pieces {
+                if in_place {
+                    o.feed(p, &mut buses, &mut each).unwrap();
+                } else {
+                    o.push(p);
+                    o.drain(&mut buses, &mut each).unwrap();
+                }
+            }
+            (out, o.pending.len() - o.consumed)
+        };
+        for cut in [2, 10] {
+            let pieces = [&obj[..cut], &obj[cut..]];
+            let appended = read(&pieces, false);
+            assert_eq!(appended.0.len(), 2, "{:?}", appended.0);
+            assert_eq!(read(&pieces, true), appended, "cut at {cut}");
         }
     }
 

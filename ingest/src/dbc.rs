@@ -666,7 +666,7 @@ impl SignalLayout {
         starts: impl ExactSizeIterator<Item = usize>,
     ) {
         let size = self.size;
-        let values = Values::<WIDE, MOTOROLA> {
+        let column = ColumnDecoder::<WIDE, MOTOROLA> {
             extract: self.extract,
             factor: self.factor,
             offset: self.offset,
@@ -675,16 +675,16 @@ impl SignalLayout {
             // Under 64 bits an unsigned value is a non-negative i64: one signed conversion,
             // the same double (`u64 as f64` is several instructions without AVX-512).
             ValueKind::Unsigned if size < 64 => {
-                values.extend(out, padded, starts, |b| b as i64 as f64)
+                column.extend(out, padded, starts, |b| b as i64 as f64)
             }
-            ValueKind::Unsigned => values.extend(out, padded, starts, |b| b as f64),
+            ValueKind::Unsigned => column.extend(out, padded, starts, |b| b as f64),
             ValueKind::Signed => {
-                values.extend(out, padded, starts, move |b| sign_extend(b, size) as f64)
+                column.extend(out, padded, starts, move |b| sign_extend(b, size) as f64)
             }
             ValueKind::Float32 => {
-                values.extend(out, padded, starts, |b| f32::from_bits(b as u32) as f64)
+                column.extend(out, padded, starts, |b| f32::from_bits(b as u32) as f64)
             }
-            ValueKind::Float64 => values.extend(out, padded, starts, f64::from_bits),
+            ValueKind::Float64 => column.extend(out, padded, starts, f64::from_bits),
         }
     }
 
@@ -794,14 +794,15 @@ impl Padded {
     }
 }
 
-/// A column's loop of [`SignalLayout::extend_values`], one for each window and byte order.
-struct Values<const WIDE: bool, const MOTOROLA: bool> {
+/// A signal column's decoding loop ([`SignalLayout::extend_values`]), one for each window
+/// and byte order.
+struct ColumnDecoder<const WIDE: bool, const MOTOROLA: bool> {
     extract: Extract,
     factor: f64,
     offset: f64,
 }
 
-impl<const WIDE: bool, const MOTOROLA: bool> Values<WIDE, MOTOROLA> {
+impl<const WIDE: bool, const MOTOROLA: bool> ColumnDecoder<WIDE, MOTOROLA> {
     #[inline(always)]
     fn extend(
         &self,

@@ -183,7 +183,7 @@ struct Grouping {
     padded: Vec<u8>,
     cells: Vec<Option<(f64, Option<i64>)>>,
     /// A paged message's rows that carry a signal, and which (a bit each).
-    kept: Vec<(u32, u64)>,
+    carrying_rows: Vec<(u32, u64)>,
 }
 
 impl Grouping {
@@ -334,7 +334,7 @@ impl<'a> Decoder<'a> {
             order,
             padded,
             cells,
-            kept,
+            carrying_rows,
         } = g;
         for (mi, msg) in db.messages.iter().enumerate() {
             let mut rest = &order[starts[mi] as usize..starts[mi + 1] as usize];
@@ -354,15 +354,16 @@ impl<'a> Decoder<'a> {
                             let i = i as usize;
                             t.key(f.t_s[i], f.bus[i], f.line[i]);
                         }
-                        let starts = || group.iter().map(|&i| f.offsets[i as usize]);
+                        let payload_starts = || group.iter().map(|&i| f.offsets[i as usize]);
                         for (si, s) in msg.signals.iter().enumerate() {
                             if t.labelled(si) {
                                 t.cells(
                                     si,
-                                    starts().map(|at| s.value_of(s.raw_bits_from(&padded[at..]))),
+                                    payload_starts()
+                                        .map(|at| s.value_of(s.raw_bits_from(&padded[at..]))),
                                 );
                             } else {
-                                t.values(si, |out| s.extend_values(out, padded, starts()));
+                                t.values(si, |out| s.extend_values(out, padded, payload_starts()));
                             }
                         }
                     })?;
@@ -375,7 +376,7 @@ impl<'a> Decoder<'a> {
                     // no page leaves the frame undecoded, one that opens a page of no signal
                     // decoded, and either out of the table).
                     let selector = &msg.signals[pages.selector];
-                    kept.clear();
+                    carrying_rows.clear();
                     let (mut decoded, mut values, mut bad) = (0u64, 0u64, 0u64);
                     for &i in group {
                         let at = f.offsets[i as usize];
@@ -385,7 +386,7 @@ impl<'a> Decoder<'a> {
                                 decoded += 1;
                                 values += u64::from(carried.count_ones());
                                 if carried != 0 {
-                                    kept.push((i, carried));
+                                    carrying_rows.push((i, carried));
                                 }
                             }
                         }
@@ -393,32 +394,36 @@ impl<'a> Decoder<'a> {
                     self.decoded_frames += decoded;
                     self.signal_values += values;
                     self.undecoded[Undecoded::BadMuxPage as usize] += bad;
-                    if kept.is_empty() {
+                    if carrying_rows.is_empty() {
                         continue;
                     }
-                    let in_every_row = kept.iter().fold(u64::MAX, |m, &(_, c)| m & c);
-                    let kept = &*kept;
+                    let in_every_row = carrying_rows.iter().fold(u64::MAX, |m, &(_, c)| m & c);
+                    let rows = &*carrying_rows;
                     self.signals.append(mi, buses, |t| {
-                        for &(i, _) in kept {
+                        for &(i, _) in rows {
                             let i = i as usize;
                             t.key(f.t_s[i], f.bus[i], f.line[i]);
                         }
-                        let starts = || kept.iter().map(|&(i, _)| f.offsets[i as usize]);
+                        let payload_starts = || rows.iter().map(|&(i, _)| f.offsets[i as usize]);
                         for (si, s) in msg.signals.iter().enumerate() {
                             let bit = 1u64 << si;
                             if t.labelled(si) {
-                                for (&(_, carried), at) in kept.iter().zip(starts()) {
+                                for (&(_, carried), at) in rows.iter().zip(payload_starts()) {
                                     let cell = (carried & bit != 0)
                                         .then(|| s.value_of(s.raw_bits_from(&padded[at..])));
                                     t.cell(si, cell);
                                 }
                             } else if in_every_row & bit != 0 {
-                                t.values(si, |out| s.extend_values(out, padded, starts()));
+                                t.values(si, |out| s.extend_values(out, padded, payload_starts()));
                             } else {
-                                let cells = kept.iter().zip(starts()).map(|(&(_, carried), at)| {
-                                    (carried & bit != 0)
-                                        .then(|| s.value_of(s.raw_bits_from(&padded[at..])).0)
-                                });
+                                let cells =
+                                    rows.iter()
+                                        .zip(payload_starts())
+                                        .map(|(&(_, carried), at)| {
+                                            (carried & bit != 0).then(|| {
+                                                s.value_of(s.raw_bits_from(&padded[at..])).0
+                                            })
+                                        });
                                 t.nullable_values(si, cells);
                             }
                         }
@@ -971,7 +976,9 @@ mod tests {
     #[test]
     fn a_batch_decodes_as_its_frames_one_by_one() {
         // The batch decoder (a message at a time, a signal's column at a time) against
-        // `decode_data` frame by frame (checked against cantools in tests/peers.rs): the
+        // `decode_data` frame by frame (checked against cantools in tests/peers.rs; a paged
+        // message goes through its page table both ways, the table checked against the
+        // general rule in decode.rs): the
         // same rows in every signal table, the same counts, over DBCs with plain,
         // multiplexed, cascaded and value-table signals, at sizes across the batch.
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data");

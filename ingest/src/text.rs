@@ -76,14 +76,22 @@ pub fn decode_hex_8_bytes(digits: &[u8; 16]) -> Option<[u8; 8]> {
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
-        let half = |at: usize| {
-            hex8(u64::from_le_bytes(
-                digits[at..at + 8].try_into().expect("8 digits"),
-            ))
-        };
-        let (a, b) = (half(0)?.to_le_bytes(), half(8)?.to_le_bytes());
-        Some([a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3]])
+        hex16_by_eights(digits)
     }
+}
+
+/// [`decode_hex_8_bytes`] without SSE2: eight digits at a time in a u64. Built on every
+/// target, so that its test runs where x86-64 does not use it.
+#[cfg_attr(target_arch = "x86_64", allow(dead_code))]
+#[inline]
+fn hex16_by_eights(digits: &[u8; 16]) -> Option<[u8; 8]> {
+    let half = |at: usize| {
+        hex8(u64::from_le_bytes(
+            digits[at..at + 8].try_into().expect("8 digits"),
+        ))
+    };
+    let (a, b) = (half(0)?.to_le_bytes(), half(8)?.to_le_bytes());
+    Some([a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3]])
 }
 
 /// Eight ASCII hex digits (the first in the lowest byte) to their four bytes in order (the
@@ -389,8 +397,10 @@ mod tests {
     use super::*;
 
     #[test]
-    fn sixteen_digits_decode_as_the_general_routine_decodes_them() {
-        // Every byte value at every one of the sixteen places, around digits of both cases.
+    fn sixteen_digits_decode_as_the_table_decodes_them() {
+        // Every byte value at every one of the sixteen places, around digits of both cases:
+        // the 16-digit routine and the one of two eights (non-x86-64's) as the table reads
+        // the pairs.
         for base in [
             &b"0123456789abcdef"[..],
             b"FEDCBA9876543210",
@@ -400,10 +410,18 @@ mod tests {
                 for b in 0..=255u8 {
                     let mut digits: [u8; 16] = base.try_into().unwrap();
                     digits[at] = b;
-                    let mut out = [0u8; 8];
-                    let want = decode_hex_bytes(&digits, &mut out).map(|n| (n, out));
-                    let got = decode_hex_8_bytes(&digits).map(|o| (8, o));
-                    assert_eq!(got, want, "{:?}", String::from_utf8_lossy(&digits));
+                    let want = by_the_table(&digits);
+                    let text = String::from_utf8_lossy(&digits);
+                    assert_eq!(
+                        decode_hex_8_bytes(&digits).map(|o| o.to_vec()),
+                        want,
+                        "{text:?}"
+                    );
+                    assert_eq!(
+                        hex16_by_eights(&digits).map(|o| o.to_vec()),
+                        want,
+                        "{text:?}"
+                    );
                 }
             }
         }

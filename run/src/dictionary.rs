@@ -274,7 +274,7 @@ fn codes(
 }
 
 /// The codes given so far, by key: open addressing with linear probing, at most half full
-/// (three quarters made chains of ~2.5 slots a row). Made for this one pass (insert or find, never remove), in place of a
+/// (short probe chains, benches/README.md). Made for this one pass (insert or find, never remove), in place of a
 /// general map that hashed and compared an enum of key kinds every row (benches/README.md).
 struct Codebook {
     slots: Vec<Slot>,

@@ -213,8 +213,9 @@ impl MessageRows<'_> {
     }
 
     /// Signal `signal`'s values of the next rows, every one carried, appended by `fill` to
-    /// the column's values (a message without multiplexing, a signal without labels): a
-    /// decoder's loop of its own over the rows. A `fill` that appends another number of
+    /// the column's values (a signal without labels that every row carries: in a message
+    /// without multiplexing, or on every page a paged message's rows are on): a decoder's
+    /// loop of its own over the rows. A `fill` that appends another number of
     /// values than the key columns have rows leaves the table uneven, an error.
     #[inline]
     pub fn values(&mut self, signal: usize, fill: impl FnOnce(&mut Vec<f64>)) {
