@@ -140,13 +140,7 @@ pub fn for_each_record<R: Read, E>(
     mut each: impl FnMut(Record, &BusNames) -> Result<(), E>,
 ) -> Result<BlfHeader, BlfError<E>> {
     let header = read_file_header(&mut r)?;
-    let mut objects = InnerObjects {
-        start_ns: header.start_unix_ns.unwrap_or(0),
-        ordinal: 0,
-        pending: Vec::new(),
-        consumed: 0,
-        signature: memchr::memmem::Finder::new(OBJECT_SIGNATURE),
-    };
+    let mut objects = InnerObjects::new(header.start_unix_ns.unwrap_or(0));
     std::thread::scope(|scope| -> Result<(), BlfError<E>> {
         let (jobs, inbox) = std::sync::mpsc::channel::<Vec<u8>>();
         let (answer, answers) = std::sync::mpsc::channel::<Result<Vec<u8>, String>>();
@@ -369,6 +363,16 @@ struct InnerObjects {
 }
 
 impl InnerObjects {
+    fn new(start_ns: i64) -> Self {
+        InnerObjects {
+            start_ns,
+            ordinal: 0,
+            pending: Vec::new(),
+            consumed: 0,
+            signature: memchr::memmem::Finder::new(OBJECT_SIGNATURE),
+        }
+    }
+
     fn push(&mut self, data: &[u8]) {
         if self.consumed > 0 {
             self.pending.drain(..self.consumed);
@@ -866,6 +870,26 @@ mod tests {
             .collect()
     }
 
+    /// The records of a stream of inner objects given in `pieces` (containers' bytes), each
+    /// parsed where it lies (`feed`) or appended to the bytes pending first, and what is left.
+    fn objects_of(pieces: &[&[u8]], in_place: bool) -> (Vec<Record>, Vec<u8>) {
+        let mut o = InnerObjects::new(0);
+        let (mut buses, mut out) = (BusNames::default(), Vec::new());
+        let mut each = |r: Record, _: &BusNames| {
+            out.push(r);
+            Ok::<(), ()>(())
+        };
+        for p in pieces {
+            if in_place {
+                o.feed(p, &mut buses, &mut each).unwrap();
+            } else {
+                o.push(p);
+                o.drain(&mut buses, &mut each).unwrap();
+            }
+        }
+        (out, o.pending[o.consumed..].to_vec())
+    }
+
     #[test]
     fn containers_parsed_in_place_give_what_one_stream_gives() {
         // Objects of several sizes with damage between them (bytes without a signature, a
@@ -893,30 +917,7 @@ mod tests {
             }
         }
         stream.extend(object(65, 999, b"last text\0\0\0"));
-        let run = |pieces: &[&[u8]], in_place: bool| {
-            let mut o = InnerObjects {
-                start_ns: 0,
-                ordinal: 0,
-                pending: Vec::new(),
-                consumed: 0,
-                signature: memchr::memmem::Finder::new(OBJECT_SIGNATURE),
-            };
-            let (mut buses, mut out) = (BusNames::default(), Vec::new());
-            let mut each = |r: Record, _: &BusNames| {
-                out.push(r);
-                Ok::<(), ()>(())
-            };
-            for p in pieces {
-                if in_place {
-                    o.feed(p, &mut buses, &mut each).unwrap();
-                } else {
-                    o.push(p);
-                    o.drain(&mut buses, &mut each).unwrap();
-                }
-            }
-            (out, o.pending[o.consumed..].to_vec())
-        };
-        let whole = run(&[&stream], false);
+        let whole = objects_of(&[&stream], false);
         let rejects = whole
             .0
             .iter()
@@ -933,8 +934,8 @@ mod tests {
                 at = cut;
             }
             pieces.push(&stream[at..]);
-            let streamed = run(&pieces, false);
-            assert_eq!(run(&pieces, true), streamed, "cut at {c:?}");
+            let streamed = objects_of(&pieces, false);
+            assert_eq!(objects_of(&pieces, true), streamed, "cut at {c:?}");
         }
     }
 
@@ -948,34 +949,11 @@ mod tests {
         obj[8..12].copy_from_slice(&(size as u32).to_le_bytes());
         obj.resize(size, 0);
         obj.extend(object(65, 6, b"next\0\0\0\0"));
-        let read = |pieces: &[&[u8]], in_place: bool| {
-            let mut o = InnerObjects {
-                start_ns: 0,
-                ordinal: 0,
-                pending: Vec::new(),
-                consumed: 0,
-                signature: memchr::memmem::Finder::new(OBJECT_SIGNATURE),
-            };
-            let (mut buses, mut out) = (BusNames::default(), Vec::new());
-            let mut each = |r: Record, _: &BusNames| {
-                out.push(r);
-                Ok::<(), ()>(())
-            };
-            for p in pieces {
-                if in_place {
-                    o.feed(p, &mut buses, &mut each).unwrap();
-                } else {
-                    o.push(p);
-                    o.drain(&mut buses, &mut each).unwrap();
-                }
-            }
-            (out, o.pending.len() - o.consumed)
-        };
         for cut in [2, 10] {
             let pieces = [&obj[..cut], &obj[cut..]];
-            let appended = read(&pieces, false);
+            let appended = objects_of(&pieces, false);
             assert_eq!(appended.0.len(), 2, "{:?}", appended.0);
-            assert_eq!(read(&pieces, true), appended, "cut at {cut}");
+            assert_eq!(objects_of(&pieces, true), appended, "cut at {cut}");
         }
     }
 

@@ -615,27 +615,12 @@ impl SignalLayout {
     #[inline]
     pub fn raw_bits_from(&self, data: &[u8]) -> u64 {
         let e = self.extract;
-        let at = e.byte as usize;
-        if !e.wide {
-            let window: [u8; 8] = data[at..at + 8]
-                .try_into()
-                .expect("a signal starts within 64 bytes");
-            let w = if e.motorola {
-                u64::from_be_bytes(window)
-            } else {
-                u64::from_le_bytes(window)
-            };
-            return (w >> e.shift) & e.mask;
+        match (e.wide, e.motorola) {
+            (false, false) => window_bits::<false, false>(e, data),
+            (false, true) => window_bits::<false, true>(e, data),
+            (true, false) => window_bits::<true, false>(e, data),
+            (true, true) => window_bits::<true, true>(e, data),
         }
-        let window: [u8; 16] = data[at..at + 16]
-            .try_into()
-            .expect("a signal starts within 64 bytes");
-        let w = if e.motorola {
-            u128::from_be_bytes(window)
-        } else {
-            u128::from_le_bytes(window)
-        };
-        ((w >> e.shift) as u64) & e.mask
     }
 
     /// The physical values of a column of payloads, appended to `out`: the payload of each
@@ -822,8 +807,8 @@ impl<const WIDE: bool, const MOTOROLA: bool> ColumnDecoder<WIDE, MOTOROLA> {
     }
 }
 
-/// [`SignalLayout::raw_bits_from`] for a field whose window (`WIDE`: 16 bytes, else 8) and
-/// byte order are known where the code is compiled.
+/// A field's raw bits ([`SignalLayout::raw_bits_from`]), its window (`WIDE`: 16 bytes, else
+/// 8) and byte order known where the code is compiled: each column's loop has its own.
 #[inline(always)]
 fn window_bits<const WIDE: bool, const MOTOROLA: bool>(e: Extract, data: &[u8]) -> u64 {
     let at = e.byte as usize;

@@ -139,31 +139,28 @@ impl BusNames {
     /// would have ended at the same space; no name is a prefix of another followed by a space.
     #[inline]
     pub fn known_then_space(&mut self, line: &[u8]) -> Option<(u16, usize)> {
-        let starts = |raw: &[u8], plain: bool| {
-            let n = raw.len();
-            plain && n > 0 && line.get(n) == Some(&b' ') && short_eq(&line[..n], raw)
-        };
-        let last = self.last;
-        if let Some(raw) = self.raw.get(last) {
-            if starts(raw, self.plain[last]) {
-                return Some((last as u16, raw.len()));
-            }
+        if self.spells_then_space(self.last, line) {
+            return Some((self.last as u16, self.raw[self.last].len()));
         }
         self.known_then_space_not_last(line)
     }
 
     #[inline(never)]
     fn known_then_space_not_last(&mut self, line: &[u8]) -> Option<(u16, usize)> {
-        let i = (0..self.raw.len()).find(|&i| {
-            let (raw, n) = (&self.raw[i], self.raw[i].len());
-            i != self.last
-                && self.plain[i]
-                && n > 0
-                && line.get(n) == Some(&b' ')
-                && short_eq(&line[..n], raw)
-        })?;
+        let i = (0..self.raw.len()).find(|&i| i != self.last && self.spells_then_space(i, line))?;
         self.last = i;
         Some((i as u16, self.raw[i].len()))
+    }
+
+    /// Whether `line` starts with bus `i`'s name, a plain one, and a space (inlined into the
+    /// reader's line loop: called, it cost more than it checks).
+    #[inline(always)]
+    fn spells_then_space(&self, i: usize, line: &[u8]) -> bool {
+        let Some(raw) = self.raw.get(i) else {
+            return false;
+        };
+        let n = raw.len();
+        self.plain[i] && n > 0 && line.get(n) == Some(&b' ') && short_eq(&line[..n], raw)
     }
 
     /// A bus a binary log numbers (a BLF channel, an MF4 bus channel), named by its number in
