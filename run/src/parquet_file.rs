@@ -54,6 +54,10 @@ struct ColumnCoding {
     /// Boolean pages copied from the bitmap by [`plain_boolean_page`] (off only to compare
     /// with polars' own encoder).
     fast_boolean: bool,
+    /// f64 and delta-packed 64-bit integer pages made here from the column's values
+    /// ([`float_pages`], [`delta_pages`]), not rewritten from the plain pages polars makes
+    /// of them first (off only to compare with that rewrite).
+    own_pages: bool,
     /// LZ4 pages compressed by [`page_lz4`](crate::page_lz4), polars' call without its
     /// zeroing of the bound (off only to compare with polars' own).
     own_lz4: bool,
@@ -120,6 +124,7 @@ impl<W: Write> ParquetTable<W> {
                 fast_dictionary: true,
                 fast_delta: true,
                 fast_boolean: true,
+                own_pages: true,
                 own_lz4: true,
                 fast_keys: true,
                 wait_for_helper: false,
@@ -450,6 +455,19 @@ impl ColumnCoding {
             field.get_field_info().repetition,
             polars_parquet::parquet::schema::Repetition::Optional
         );
+        if self.own_pages && matches!(self.options.version, Version::V1) {
+            let pages = match (&floats, encoding) {
+                (Some(values), [Encoding::Plain]) => float_pages(values, &field, optional),
+                (None, [Encoding::DeltaBinaryPacked]) if self.fast_delta => {
+                    delta_pages(&*array, &field, optional, self.options)
+                }
+                _ => None,
+            };
+            if let Some(pages) = pages {
+                let pages = pages?.into_iter().map(|p| self.compressed(Page::Data(p)));
+                return Ok(vec![pages.collect::<PolarsResult<_>>()?]);
+            }
+        }
         if self.fast_boolean && encoding == [Encoding::Plain] {
             if let Some(page) = plain_boolean_page(&*array, &field, optional, options)? {
                 return Ok(vec![vec![self.compressed(Page::Data(page))?]]);
@@ -752,6 +770,199 @@ impl Int64Values {
     }
 }
 
+/// The rows of each data page polars cuts a column of `bytes` estimated bytes into
+/// (`row_slice_ranges` in polars-parquet's writer, with its float division): its page size
+/// over the bytes a row and one.
+fn polars_page_rows(
+    rows: usize,
+    bytes: usize,
+    options: WriteOptions,
+) -> impl Iterator<Item = (usize, usize)> {
+    let page_bytes = options
+        .data_page_size
+        .unwrap_or(1 << 20)
+        .min((1 << 31) - (1 << 25));
+    let per_row = if rows == 0 {
+        0
+    } else {
+        (bytes as f64 / rows as f64) as usize
+    };
+    let per_page = (page_bytes / (per_row + 1)).max(1);
+    (0..rows)
+        .step_by(per_page)
+        .map(move |at| (at, per_page.min(rows - at)))
+}
+
+/// A primitive array's estimated bytes as polars counts them to cut its pages
+/// (`estimated_bytes_size`): its values' and its validity's bytes.
+fn primitive_bytes<T: polars_arrow::types::NativeType>(array: &PrimitiveArray<T>) -> usize {
+    array.len() * std::mem::size_of::<T>() + array.validity().map_or(0, |b| b.as_slice().0.len())
+}
+
+/// A V1 data page of `rows` rows (its values `buffer`, after the definition levels), as
+/// polars-parquet's `build_plain_page` makes one.
+fn v1_page(
+    buffer: Vec<u8>,
+    rows: usize,
+    encoding: Encoding,
+    statistics: Option<polars_parquet::parquet::statistics::ParquetStatistics>,
+    primitive: &polars_parquet::parquet::schema::types::PrimitiveType,
+) -> DataPage {
+    let header = DataPageHeader::V1(DataPageHeaderV1 {
+        num_values: rows as i32,
+        encoding: encoding.into(),
+        definition_level_encoding: Encoding::Rle.into(),
+        repetition_level_encoding: Encoding::Rle.into(),
+        statistics,
+    });
+    let descriptor = Descriptor {
+        primitive_type: primitive.clone(),
+        max_def_level: 0,
+        max_rep_level: 0,
+    };
+    DataPage::new(header, CowBuffer::Owned(buffer), descriptor, rows)
+}
+
+/// An f64 column's V1 pages, made from its values: cut as polars cuts them, each page's
+/// definition levels as polars writes them, its valid values BYTE_STREAM_SPLIT and the
+/// statistics of [`f64_statistics`] (the bytes polars' plain pages give once rewritten by
+/// [`with_f64_statistics`], without making the plain pages first). None for a column of no
+/// rows (polars makes no page of it).
+fn float_pages(
+    values: &PrimitiveArray<f64>,
+    field: &ParquetType,
+    optional: bool,
+) -> Option<PolarsResult<Vec<DataPage>>> {
+    let ParquetType::PrimitiveType(primitive) = field else {
+        return None;
+    };
+    if values.is_empty() || values.dtype() != &ArrowDataType::Float64 {
+        return None;
+    }
+    let options = WriteOptions {
+        statistics: StatisticsOptions::empty(),
+        version: Version::V1,
+        compression: CompressionOptions::Uncompressed,
+        data_page_size: None,
+    };
+    let mut valid = Vec::new();
+    let pages =
+        polars_page_rows(values.len(), primitive_bytes(values), options).map(|(at, rows)| {
+            let slice = values.clone().sliced(at, rows);
+            let nulls = slice.null_count();
+            let mut buffer = Vec::with_capacity(8 * (rows - nulls) + 16);
+            write_def_levels(&mut buffer, optional, slice.validity(), rows, Version::V1)?;
+            let plain: &[f64] = if nulls == 0 {
+                slice.values()
+            } else {
+                valid.clear();
+                valid.extend(slice.non_null_values_iter());
+                &valid
+            };
+            append_split_streams(bytemuck::cast_slice(plain), &mut buffer);
+            let stats = f64_statistics(slice.values(), slice.validity());
+            let stats = PrimitiveStatistics::<f64> {
+                primitive_type: primitive.clone(),
+                null_count: Some(stats.nulls as i64),
+                distinct_count: None,
+                min_value: stats.min_max.map(|m| m.0),
+                max_value: stats.min_max.map(|m| m.1),
+            }
+            .serialize();
+            Ok(v1_page(
+                buffer,
+                rows,
+                Encoding::ByteStreamSplit,
+                Some(stats),
+                primitive,
+            ))
+        });
+    Some(pages.collect())
+}
+
+/// A 64-bit integer column's (`i64`, or `u64` written as its bits) DELTA_BINARY_PACKED V1
+/// pages where every row is a value, made from its values: polars' pages, cut as polars
+/// cuts them, with its statistics (min and max in the column's own type) as `options` ask.
+/// None where polars' encoder makes them (nulls, other types, no rows).
+fn delta_pages(
+    array: &dyn Array,
+    field: &ParquetType,
+    optional: bool,
+    options: WriteOptions,
+) -> Option<PolarsResult<Vec<DataPage>>> {
+    let ParquetType::PrimitiveType(primitive) = field else {
+        return None;
+    };
+    if array.is_empty() || array.null_count() > 0 {
+        return None;
+    }
+    fn pages<T: polars_arrow::types::NativeType + Ord>(
+        values: &PrimitiveArray<T>,
+        as_i64: impl Fn(T) -> i64 + Copy,
+        primitive: &polars_parquet::parquet::schema::types::PrimitiveType,
+        optional: bool,
+        options: WriteOptions,
+    ) -> PolarsResult<Vec<DataPage>> {
+        let wanted = options.statistics;
+        polars_page_rows(values.len(), primitive_bytes(values), options)
+            .map(|(at, rows)| {
+                let slice = values.clone().sliced(at, rows);
+                let v = slice.values().as_slice();
+                let mut buffer = Vec::with_capacity(rows + 64);
+                write_def_levels(&mut buffer, optional, slice.validity(), rows, Version::V1)?;
+                delta_packed::encode(v, as_i64, &mut buffer);
+                let statistics = options.has_statistics().then(|| {
+                    let (lo, hi) = min_max(v);
+                    PrimitiveStatistics::<i64> {
+                        primitive_type: primitive.clone(),
+                        null_count: wanted.null_count.then_some(0),
+                        distinct_count: None,
+                        max_value: wanted.max_value.then(|| as_i64(hi)),
+                        min_value: wanted.min_value.then(|| as_i64(lo)),
+                    }
+                    .serialize()
+                });
+                Ok(v1_page(
+                    buffer,
+                    rows,
+                    Encoding::DeltaBinaryPacked,
+                    statistics,
+                    primitive,
+                ))
+            })
+            .collect()
+    }
+    let any = array.as_any();
+    match array.dtype() {
+        ArrowDataType::Int64 => any
+            .downcast_ref::<PrimitiveArray<i64>>()
+            .map(|a| pages(a, |v| v, primitive, optional, options)),
+        ArrowDataType::UInt64 => any
+            .downcast_ref::<PrimitiveArray<u64>>()
+            .map(|a| pages(a, |v| v as i64, primitive, optional, options)),
+        _ => None,
+    }
+}
+
+/// The least and greatest of `values` (not empty), four lanes at a time: one chain of
+/// compares and moves a value was most of the pass.
+fn min_max<T: Ord + Copy>(values: &[T]) -> (T, T) {
+    let (mut lo, mut hi) = ([values[0]; 4], [values[0]; 4]);
+    let mut fours = values.chunks_exact(4);
+    for c in &mut fours {
+        for k in 0..4 {
+            lo[k] = lo[k].min(c[k]);
+            hi[k] = hi[k].max(c[k]);
+        }
+    }
+    for &x in fours.remainder() {
+        lo[0] = lo[0].min(x);
+        hi[0] = hi[0].max(x);
+    }
+    let fold = |b: [T; 4], f: fn(T, T) -> T| f(f(b[0], b[1]), f(b[2], b[3]));
+    (fold(lo, T::min), fold(hi, T::max))
+}
+
 /// The rows of each data page polars cuts a dictionary's keys into (`row_slice_ranges`):
 /// a page size over the keys' estimated bytes a row (4) and one.
 fn dictionary_page_rows(
@@ -849,6 +1060,30 @@ fn byte_stream_split(buffer: &mut [u8], optional: bool, plain: Option<&[f64]>) -
 /// eight or sixteen bytes at once (a byte at a time was most of the float pages' statistics
 /// pass).
 fn split_streams(plain: &[u8], out: &mut [u8]) {
+    split_streams_with(plain, |at, bytes| {
+        out[at..at + bytes.len()].copy_from_slice(bytes)
+    });
+}
+
+/// [`split_streams`] appended to `out`, written once into its spare room (not zeroed
+/// first: a float page's values were a memset and a copy).
+fn append_split_streams(plain: &[u8], out: &mut Vec<u8>) {
+    let start = out.len();
+    out.reserve(plain.len());
+    let room = &mut out.spare_capacity_mut()[..plain.len()];
+    split_streams_with(plain, |at, bytes| {
+        for (slot, &b) in room[at..at + bytes.len()].iter_mut().zip(bytes) {
+            slot.write(b);
+        }
+    });
+    // SAFETY: `split_streams_with` puts every byte of its output, `plain.len()` of them
+    // (value i's byte k at k * n + i for every i < n and k < 8), into the room reserved.
+    unsafe { out.set_len(start + plain.len()) };
+}
+
+/// The byte streams of [`split_streams`] handed to `put` as runs of bytes at their place.
+#[inline(always)]
+fn split_streams_with(plain: &[u8], mut put: impl FnMut(usize, &[u8])) {
     let n = plain.len() / 8;
     let mut i = 0;
     #[cfg(target_arch = "x86_64")]
@@ -861,7 +1096,7 @@ fn split_streams(plain: &[u8], out: &mut [u8]) {
             .iter()
             .enumerate()
         {
-            out[k * n + i..k * n + i + 16].copy_from_slice(stream);
+            put(k * n + i, stream);
         }
         i += 16;
     }
@@ -871,13 +1106,13 @@ fn split_streams(plain: &[u8], out: &mut [u8]) {
             u64::from_le_bytes(plain[at..at + 8].try_into().expect("8 bytes"))
         }));
         for (k, row) in x.iter().enumerate() {
-            out[k * n + i..k * n + i + 8].copy_from_slice(&row.to_le_bytes());
+            put(k * n + i, &row.to_le_bytes());
         }
         i += 8;
     }
     for i in i..n {
         for k in 0..8 {
-            out[k * n + i] = plain[8 * i + k];
+            put(k * n + i, &plain[8 * i + k..8 * i + k + 1]);
         }
     }
 }
@@ -1231,15 +1466,144 @@ mod tests {
         )
         .unwrap();
         let groups = [0, 1, 2, 256, 257, 300_000];
-        let write = |fast: bool| written(&df, &groups, |t| t.coding.fast_delta = fast);
-        let (ours, polars) = (write(true), write(false));
+        let write = |fast: bool, own: bool| {
+            written(&df, &groups, |t| {
+                t.coding.fast_delta = fast;
+                t.coding.own_pages = own;
+            })
+        };
+        // Made from the values, rewritten from polars' plain pages, and polars' own encoder.
+        let (ours, rewritten, polars) =
+            (write(true, true), write(true, false), write(false, false));
         assert!(ours == polars, "the files differ");
+        assert!(rewritten == polars, "the rewritten pages differ");
         let dir = tempfile::tempdir().unwrap();
         let path = reads_back(&dir, &ours, &df);
         let meta =
             polars_parquet::read::read_metadata(&mut std::fs::File::open(&path).unwrap()).unwrap();
         let last = meta.row_groups.last().unwrap();
         assert_eq!(last.num_rows(), 300_000);
+    }
+
+    #[test]
+    fn float_and_integer_pages_made_here_are_the_rewritten_plain_pages() {
+        // f64 columns required, optional without a null, optional with nulls (scattered, a
+        // page's worth in a run, all of a small row group) and with a validity of every bit
+        // set, with NaN, signed zeros and infinities; row groups of 0, 1, 2, 17 rows and one of 300,000
+        // (several pages); the same for 64-bit integers with every bit of validity set.
+        // Built from the values here and rewritten from polars' plain pages, the same bytes.
+        let n = 300_000 + 20;
+        let special = [f64::NAN, -0.0, 0.0, f64::INFINITY, f64::NEG_INFINITY];
+        let a: Vec<f64> = (0..n)
+            .map(|k| match k % 97 {
+                0..=4 => special[k % 97],
+                _ => 20.0 + (k as f64 * 0.001).sin(),
+            })
+            .collect();
+        let b: Vec<Option<f64>> = (0..n).map(|k| Some(k as f64 * 0.25 - 9.0)).collect();
+        let c: Vec<Option<f64>> = (0..n)
+            .map(|k| {
+                let null = k % 7 == 3 || (3..20).contains(&k) || (150_000..290_000).contains(&k);
+                (!null).then_some(a[k] * 3.0)
+            })
+            .collect();
+        let all_set = Bitmap::from_iter(std::iter::repeat_n(true, n));
+        let d = PrimitiveArray::<f64>::new(
+            ArrowDataType::Float64,
+            a.iter().map(|x| x * 0.5).collect::<Vec<_>>().into(),
+            Some(all_set.clone()),
+        );
+        let e = PrimitiveArray::<i64>::new(
+            ArrowDataType::Int64,
+            (0..n as i64)
+                .map(|k| k * 1_000_003 - 7)
+                .collect::<Vec<_>>()
+                .into(),
+            Some(all_set.clone()),
+        );
+        let f = PrimitiveArray::<u64>::new(
+            ArrowDataType::UInt64,
+            (0..n as u64)
+                .map(|k| u64::MAX - 3 * k)
+                .collect::<Vec<_>>()
+                .into(),
+            Some(all_set),
+        );
+        let series = |name: &str, array: Box<dyn Array>| -> Column {
+            Series::from_arrow(name.into(), array).unwrap().into()
+        };
+        let df = DataFrame::new(
+            n,
+            vec![
+                Column::new("a".into(), &a),
+                Column::new("b".into(), &b),
+                Column::new("c".into(), &c),
+                series("d", Box::new(d)),
+                series("e", Box::new(e)),
+                series("f", Box::new(f)),
+            ],
+        )
+        .unwrap();
+        let groups = [0, 1, 2, 17, 300_000];
+        let write = |own: bool| written(&df, &groups, |t| t.coding.own_pages = own);
+        let (ours, rewritten) = (write(true), write(false));
+        assert_eq!(ours.len(), rewritten.len());
+        assert!(ours == rewritten, "the files differ");
+        let dir = tempfile::tempdir().unwrap();
+        let path = reads_back(&dir, &ours, &df);
+        let meta =
+            polars_parquet::read::read_metadata(&mut std::fs::File::open(&path).unwrap()).unwrap();
+        // 2.4 MB of each column in the last row group: polars cuts it into three pages
+        let rows: Vec<usize> = meta.row_groups.iter().map(|g| g.num_rows()).collect();
+        assert_eq!(rows, groups);
+        // Arrays as they are handed to the encoder, every bit of validity set, of 8 rows or
+        // fewer (one literal run of levels, were they bit-packed) and more: the pages of both
+        // routes alike.
+        let schema = Schema::from_iter([
+            Field::new("x".into(), DataType::Float64),
+            Field::new("i".into(), DataType::Int64),
+            Field::new("u".into(), DataType::UInt64),
+        ]);
+        let table = ParquetTable::create(Vec::new(), &schema).unwrap();
+        for rows in [1, 5, 8, 9, 300] {
+            let valid = Some(Bitmap::from_iter(std::iter::repeat_n(true, rows)));
+            let arrays: [Box<dyn Array>; 3] = [
+                Box::new(PrimitiveArray::<f64>::new(
+                    ArrowDataType::Float64,
+                    (0..rows).map(|k| k as f64 - 2.5).collect::<Vec<_>>().into(),
+                    valid.clone(),
+                )),
+                Box::new(PrimitiveArray::<i64>::new(
+                    ArrowDataType::Int64,
+                    (0..rows as i64)
+                        .map(|k| 5 - 3 * k)
+                        .collect::<Vec<_>>()
+                        .into(),
+                    valid.clone(),
+                )),
+                Box::new(PrimitiveArray::<u64>::new(
+                    ArrowDataType::UInt64,
+                    (0..rows as u64)
+                        .map(|k| u64::MAX - k)
+                        .collect::<Vec<_>>()
+                        .into(),
+                    valid,
+                )),
+            ];
+            for (k, array) in arrays.into_iter().enumerate() {
+                let pages = |own: bool| {
+                    let coding = ColumnCoding {
+                        own_pages: own,
+                        ..table.coding
+                    };
+                    let chunks = coding
+                        .column_chunks(array.clone(), table.fields[k].clone(), &table.encodings[k])
+                        .unwrap();
+                    format!("{chunks:?}")
+                };
+                assert_eq!(pages(true), pages(false), "column {k}, {rows} rows");
+            }
+        }
     }
 
     #[test]
