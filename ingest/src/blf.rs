@@ -11,7 +11,7 @@
 //! types (markers, app text, statistics) are understood and carry no frame. A damaged container
 //! or an object that does not fit is a reject naming its byte offset.
 
-use crate::frame::{len_for_dlc, BusNames, CanFrame, MAX_DATA};
+use crate::frame::{len_for_dlc, BusNames, CanFrame};
 use crate::record::{Record, Reject, RejectKind};
 use std::io::Read;
 
@@ -137,7 +137,7 @@ fn read_top_level(r: &mut impl Read, offset: &mut u64) -> std::io::Result<TopLev
 pub fn for_each_record<R: Read, E>(
     mut r: R,
     buses: &mut BusNames,
-    mut each: impl FnMut(Record, &BusNames) -> Result<(), E>,
+    mut each: impl FnMut(&Record, &BusNames) -> Result<(), E>,
 ) -> Result<BlfHeader, BlfError<E>> {
     let header = read_file_header(&mut r)?;
     let mut objects = InnerObjects::new(header.start_unix_ns.unwrap_or(0));
@@ -185,7 +185,7 @@ pub fn for_each_record<R: Read, E>(
                 TopLevel::End => break,
                 TopLevel::Stop(why) => {
                     objects.ordinal += 1;
-                    each(reject(objects.ordinal, RejectKind::BadRecord, why), buses)
+                    each(&reject(objects.ordinal, RejectKind::BadRecord, why), buses)
                         .map_err(BlfError::Sink)?;
                     skip_rest(&mut r).map_err(BlfError::Io)?;
                     break;
@@ -200,7 +200,7 @@ pub fn for_each_record<R: Read, E>(
                     let why = format!(
                         "file ends inside the {object_size}-byte object at byte {at} ({begun} bytes of an object begun before it are lost with it)"
                     );
-                    each(reject(objects.ordinal, RejectKind::BadRecord, why), buses)
+                    each(&reject(objects.ordinal, RejectKind::BadRecord, why), buses)
                         .map_err(BlfError::Sink)?;
                     break;
                 }
@@ -223,7 +223,7 @@ pub fn for_each_record<R: Read, E>(
                             objects.ordinal += 1;
                             let why =
                                 format!("log container at byte {at}: {why}; its objects are lost");
-                            each(reject(objects.ordinal, RejectKind::BadRecord, why), buses)
+                            each(&reject(objects.ordinal, RejectKind::BadRecord, why), buses)
                                 .map_err(BlfError::Sink)?;
                             // The stream of inner objects breaks here: what was pending is
                             // unusable.
@@ -247,7 +247,8 @@ pub fn for_each_record<R: Read, E>(
         objects.ordinal += 1;
         let why =
             format!("{left} bytes after the last whole object: the file ends inside an object");
-        each(reject(objects.ordinal, RejectKind::BadRecord, why), buses).map_err(BlfError::Sink)?;
+        each(&reject(objects.ordinal, RejectKind::BadRecord, why), buses)
+            .map_err(BlfError::Sink)?;
     }
     Ok(header)
 }
@@ -360,6 +361,9 @@ struct InnerObjects {
     consumed: usize,
     /// Built once: a finder built for each object costs more than the search.
     signature: memchr::memmem::Finder<'static>,
+    /// The record each frame object is read into and handed on from: one returned was
+    /// copied three times on its way to the sink (benches/README.md).
+    read: Record,
 }
 
 impl InnerObjects {
@@ -370,6 +374,7 @@ impl InnerObjects {
             pending: Vec::new(),
             consumed: 0,
             signature: memchr::memmem::Finder::new(OBJECT_SIGNATURE),
+            read: Record::Frame(CanFrame::new(0, 0)),
         }
     }
 
@@ -385,7 +390,7 @@ impl InnerObjects {
     fn drain<E>(
         &mut self,
         buses: &mut BusNames,
-        each: &mut impl FnMut(Record, &BusNames) -> Result<(), E>,
+        each: &mut impl FnMut(&Record, &BusNames) -> Result<(), E>,
     ) -> Result<(), E> {
         let pending = std::mem::take(&mut self.pending);
         let used = self.parse_objects(&pending[self.consumed..], buses, each);
@@ -402,7 +407,7 @@ impl InnerObjects {
         &mut self,
         mut data: &[u8],
         buses: &mut BusNames,
-        each: &mut impl FnMut(Record, &BusNames) -> Result<(), E>,
+        each: &mut impl FnMut(&Record, &BusNames) -> Result<(), E>,
     ) -> Result<(), E> {
         while self.pending.len() > self.consumed {
             match self.missing(data) {
@@ -451,7 +456,7 @@ impl InnerObjects {
         &mut self,
         bytes: &[u8],
         buses: &mut BusNames,
-        each: &mut impl FnMut(Record, &BusNames) -> Result<(), E>,
+        each: &mut impl FnMut(&Record, &BusNames) -> Result<(), E>,
     ) -> Result<usize, E> {
         let mut used = 0;
         loop {
@@ -468,7 +473,7 @@ impl InnerObjects {
                 if lost > 8 {
                     self.ordinal += 1;
                     each(
-                        reject(
+                        &reject(
                             self.ordinal,
                             RejectKind::BadRecord,
                             format!("{lost} bytes without an object signature skipped"),
@@ -482,7 +487,7 @@ impl InnerObjects {
             if skip > 8 {
                 self.ordinal += 1;
                 each(
-                    reject(
+                    &reject(
                         self.ordinal,
                         RejectKind::BadRecord,
                         format!("{skip} bytes without an object signature skipped"),
@@ -500,7 +505,7 @@ impl InnerObjects {
                 self.ordinal += 1;
                 used += skip + 4;
                 each(
-                    reject(
+                    &reject(
                         self.ordinal,
                         RejectKind::BadRecord,
                         format!("object claims {object_size} bytes, less than its header"),
@@ -515,7 +520,7 @@ impl InnerObjects {
                     self.ordinal += 1;
                     used += 4;
                     each(
-                        reject(
+                        &reject(
                             self.ordinal,
                             RejectKind::BadRecord,
                             format!("object claims {object_size} bytes"),
@@ -527,19 +532,37 @@ impl InnerObjects {
                 return Ok(used); // continues in the next container
             }
             self.ordinal += 1;
-            let rec = parse_object(&obj[..object_size], self.start_ns, self.ordinal, buses);
+            let Record::Frame(frame) = &mut self.read else {
+                unreachable!("the reused record is a frame")
+            };
+            let other = parse_object(
+                &obj[..object_size],
+                self.start_ns,
+                self.ordinal,
+                buses,
+                frame,
+            );
             used += skip + object_size;
-            each(rec, buses)?;
+            each(other.as_ref().unwrap_or(&self.read), buses)?;
         }
     }
 }
 
 /// One whole inner object (header and body).
-fn parse_object(obj: &[u8], start_ns: i64, ordinal: u64, buses: &mut BusNames) -> Record {
+/// One whole object read: a frame into `frame` (`None`), or the record it is instead (a
+/// reject, or a meta record for an object that is not a frame). Where it gives a record,
+/// `frame` holds nothing of use.
+fn parse_object(
+    obj: &[u8],
+    start_ns: i64,
+    ordinal: u64,
+    buses: &mut BusNames,
+    frame: &mut CanFrame,
+) -> Option<Record> {
     let header_size = u16_at(obj, 4) as usize;
     let header_version = u16_at(obj, 6);
     let object_type = u32_at(obj, 12);
-    let bad = |kind, why: String| reject(ordinal, kind, why);
+    let bad = |kind, why: String| Some(reject(ordinal, kind, why));
     let min_header = match header_version {
         1 => 32,
         2 => 40,
@@ -576,9 +599,10 @@ fn parse_object(obj: &[u8], start_ns: i64, ordinal: u64, buses: &mut BusNames) -
             format!("timestamp {ticks} does not fit the clock"),
         );
     };
-    let frame = match object_type {
-        CAN_MESSAGE | CAN_MESSAGE2 => can_message(body, t_ns, ordinal, buses),
-        CAN_FD_MESSAGE => can_fd_message(body, t_ns, ordinal, buses),
+    *frame = CanFrame::new(t_ns, ordinal);
+    let read = match object_type {
+        CAN_MESSAGE | CAN_MESSAGE2 => can_message(body, buses, frame),
+        CAN_FD_MESSAGE => can_fd_message(body, buses, frame),
         CAN_FD_MESSAGE_64 => {
             // Where an extended-data offset (from the object's start) is given, the data ends
             // there (python-can #1905).
@@ -588,15 +612,12 @@ fn parse_object(obj: &[u8], start_ns: i64, ordinal: u64, buses: &mut BusNames) -
             } else {
                 body.len()
             };
-            can_fd_message_64(&body[..end.max(40.min(body.len()))], t_ns, ordinal, buses)
+            can_fd_message_64(&body[..end.max(40.min(body.len()))], buses, frame)
         }
-        CAN_ERROR | CAN_ERROR_EXT => can_error(object_type, body, t_ns, ordinal, buses),
-        _ => return Record::Meta,
+        CAN_ERROR | CAN_ERROR_EXT => can_error(object_type, body, buses, frame),
+        _ => return Some(Record::Meta),
     };
-    match frame {
-        Ok(f) => Record::Frame(f),
-        Err(why) => bad(RejectKind::BadRecord, why),
-    }
+    read.err().and_then(|why| bad(RejectKind::BadRecord, why))
 }
 
 fn need(body: &[u8], n: usize, what: &str) -> Result<(), String> {
@@ -609,43 +630,35 @@ fn need(body: &[u8], n: usize, what: &str) -> Result<(), String> {
     Ok(())
 }
 
-fn frame_at(t_ns: i64, ordinal: u64, channel: u16, raw_id: u32, buses: &mut BusNames) -> CanFrame {
-    let mut f = CanFrame::new(t_ns, ordinal);
+/// A frame's bus and identifier.
+fn address(f: &mut CanFrame, channel: u16, raw_id: u32, buses: &mut BusNames) {
     f.bus = buses.intern_number(u64::from(channel));
     f.extended = raw_id & EXTENDED_ID != 0;
     f.id = raw_id & 0x1FFF_FFFF;
-    f
 }
 
 /// CAN_MESSAGE and CAN_MESSAGE2: channel u16, flags u8 (0x80 remote), dlc u8, id u32, data[8].
-fn can_message(
-    body: &[u8],
-    t_ns: i64,
-    ordinal: u64,
-    buses: &mut BusNames,
-) -> Result<CanFrame, String> {
+fn can_message(body: &[u8], buses: &mut BusNames, f: &mut CanFrame) -> Result<(), String> {
     need(body, 16, "CAN_MESSAGE")?;
-    let mut f = frame_at(t_ns, ordinal, u16_at(body, 0), u32_at(body, 4), buses);
+    address(f, u16_at(body, 0), u32_at(body, 4), buses);
     f.remote = body[2] & 0x80 != 0;
     f.dlc = wire_dlc(body[3]);
     if !f.remote {
         let len = len_for_dlc(f.dlc, false).unwrap_or(8);
         f.len = len as u8;
-        f.data[..len].copy_from_slice(&body[8..8 + len]);
+        // The eight data bytes as one word, those past the length cleared: not a call to
+        // copy a few bytes.
+        let kept = u64::MAX.checked_shr(64 - 8 * len as u32).unwrap_or(0);
+        f.data[..8].copy_from_slice(&(u64_at(body, 8) & kept).to_le_bytes());
     }
-    Ok(f)
+    Ok(())
 }
 
 /// CAN_FD_MESSAGE: channel u16, flags u8, dlc u8, id u32, frame length u32, bit count u8,
 /// FD flags u8 (EDL 1, BRS 2, ESI 4), valid bytes u8, 5 reserved, data[64].
-fn can_fd_message(
-    body: &[u8],
-    t_ns: i64,
-    ordinal: u64,
-    buses: &mut BusNames,
-) -> Result<CanFrame, String> {
+fn can_fd_message(body: &[u8], buses: &mut BusNames, f: &mut CanFrame) -> Result<(), String> {
     need(body, 20, "CAN_FD_MESSAGE")?;
-    let mut f = frame_at(t_ns, ordinal, u16_at(body, 0), u32_at(body, 4), buses);
+    address(f, u16_at(body, 0), u32_at(body, 4), buses);
     let fd_flags = body[13];
     f.fd = fd_flags & 0x1 != 0;
     f.brs = fd_flags & 0x2 != 0;
@@ -653,34 +666,30 @@ fn can_fd_message(
     f.remote = body[2] & 0x80 != 0;
     f.dlc = wire_dlc(body[3]);
     let valid = body[14] as usize;
-    fd_payload(&mut f, valid, &body[20..])?;
-    Ok(f)
+    fd_payload(f, valid, &body[20..])
 }
 
 /// CAN_FD_MESSAGE_64: a 40-byte head (channel u8, dlc u8, valid bytes u8, tx count u8, id u32,
 /// frame length u32, flags u32 (0x10 remote, 0x1000 EDL, 0x2000 BRS, 0x4000 ESI), bit rates and
 /// offsets, bit count u16, dir u8, ext data offset u8, crc u32), then the data.
-fn can_fd_message_64(
-    body: &[u8],
-    t_ns: i64,
-    ordinal: u64,
-    buses: &mut BusNames,
-) -> Result<CanFrame, String> {
+fn can_fd_message_64(body: &[u8], buses: &mut BusNames, f: &mut CanFrame) -> Result<(), String> {
     need(body, 40, "CAN_FD_MESSAGE_64")?;
-    let mut f = frame_at(t_ns, ordinal, body[0] as u16, u32_at(body, 4), buses);
+    address(f, body[0] as u16, u32_at(body, 4), buses);
     let flags = u32_at(body, 12);
     f.remote = flags & 0x0010 != 0;
     f.fd = flags & 0x1000 != 0;
     f.brs = flags & 0x2000 != 0;
     f.esi = flags & 0x4000 != 0;
     f.dlc = wire_dlc(body[1]);
-    let valid = body[2] as usize;
-    let mut data = [0u8; MAX_DATA];
+    let Some(len) = fd_length(f, body[2] as usize)? else {
+        return Ok(());
+    };
+    // Short data is zero-padded, as CANoe does (the frame's bytes are zero past what is copied).
     let avail = &body[40..];
-    let n = avail.len().min(valid).min(MAX_DATA);
-    data[..n].copy_from_slice(&avail[..n]); // short data is zero-padded, as CANoe does
-    fd_payload(&mut f, valid, &data)?;
-    Ok(f)
+    let n = avail.len().min(len);
+    f.len = len as u8;
+    f.data[..n].copy_from_slice(&avail[..n]);
+    Ok(())
 }
 
 /// A DLC byte as the 4-bit code it stands for: a stored value above 15 (python-can's and
@@ -690,9 +699,11 @@ fn wire_dlc(stored: u8) -> u8 {
     stored.min(15)
 }
 
-fn fd_payload(f: &mut CanFrame, valid: usize, data: &[u8]) -> Result<(), String> {
+/// The payload length a frame's DLC means, where it agrees with the object's count of valid
+/// bytes; `None` for a remote frame (no payload).
+fn fd_length(f: &CanFrame, valid: usize) -> Result<Option<usize>, String> {
     if f.remote {
-        return Ok(());
+        return Ok(None);
     }
     let len = len_for_dlc(f.dlc, f.fd).unwrap_or(8);
     if valid != len {
@@ -701,6 +712,13 @@ fn fd_payload(f: &mut CanFrame, valid: usize, data: &[u8]) -> Result<(), String>
             f.dlc
         ));
     }
+    Ok(Some(len))
+}
+
+fn fd_payload(f: &mut CanFrame, valid: usize, data: &[u8]) -> Result<(), String> {
+    let Some(len) = fd_length(f, valid)? else {
+        return Ok(());
+    };
     if len > data.len() {
         return Err(format!("{len} data bytes, the object holds {}", data.len()));
     }
@@ -711,15 +729,9 @@ fn fd_payload(f: &mut CanFrame, valid: usize, data: &[u8]) -> Result<(), String>
 
 /// CAN_ERROR (channel u16, length u16) and CAN_ERROR_EXT (channel u16, length u16, flags u32,
 /// ecc u8, position u8, dlc u8, pad, frame length u32, id u32, ext flags u16, pad, data[8]).
-fn can_error(
-    kind: u32,
-    body: &[u8],
-    t_ns: i64,
-    ordinal: u64,
-    buses: &mut BusNames,
-) -> Result<CanFrame, String> {
+fn can_error(kind: u32, body: &[u8], buses: &mut BusNames, f: &mut CanFrame) -> Result<(), String> {
     need(body, 4, "CAN_ERROR")?;
-    let mut f = frame_at(t_ns, ordinal, u16_at(body, 0), 0, buses);
+    address(f, u16_at(body, 0), 0, buses);
     f.error = true;
     if kind == CAN_ERROR_EXT && body.len() >= 32 {
         let raw = u32_at(body, 16);
@@ -730,7 +742,7 @@ fn can_error(
         f.len = len as u8;
         f.data[..len].copy_from_slice(&body[24..24 + len]);
     }
-    Ok(f)
+    Ok(())
 }
 
 fn reject(ordinal: u64, kind: RejectKind, why: String) -> Record {
@@ -829,7 +841,7 @@ mod tests {
         let mut buses = BusNames::default();
         let mut out = Vec::new();
         let h = for_each_record(bytes, &mut buses, |r, _| {
-            out.push(r);
+            out.push(r.clone());
             Ok::<(), ()>(())
         })
         .unwrap();
@@ -875,8 +887,8 @@ mod tests {
     fn objects_of(pieces: &[&[u8]], in_place: bool) -> (Vec<Record>, Vec<u8>) {
         let mut o = InnerObjects::new(0);
         let (mut buses, mut out) = (BusNames::default(), Vec::new());
-        let mut each = |r: Record, _: &BusNames| {
-            out.push(r);
+        let mut each = |r: &Record, _: &BusNames| {
+            out.push(r.clone());
             Ok::<(), ()>(())
         };
         for p in pieces {
@@ -994,6 +1006,75 @@ mod tests {
         assert_eq!(buses.name(f[1].bus), "2");
         assert!(f[2].error);
         assert_eq!(f.iter().map(|f| f.line).collect::<Vec<_>>(), [1, 2, 3]);
+    }
+
+    #[test]
+    fn each_frame_read_into_the_reused_record_is_the_frame_alone() {
+        // A 64-byte CAN FD frame, then a classic one of 2 bytes whose object holds other
+        // bytes past them, a remote frame, an FD frame whose object is cut short of its
+        // data, an error frame, and a reject between: each frame as if read alone, nothing
+        // of the one before in it, the data past its length zero.
+        let long: Vec<u8> = (100..164).collect();
+        let mut inner = object(
+            CAN_FD_MESSAGE_64,
+            1_000,
+            &can_fd_64(1, 0x8000_0100, 0x1000, 15, &long),
+        );
+        let mut classic = can_message2(2, 0x7ff, &[0xAA, 0xBB, 0xCC, 0xDD, 0xEE, 0xFF, 0x11, 0x22]);
+        classic[3] = 2; // DLC 2: the six bytes after the two are the object's, not the frame's
+        inner.extend(object(CAN_MESSAGE2, 2_000, &classic));
+        let mut remote = can_message2(1, 0x10, &[]);
+        remote[2] = 0x80;
+        remote[3] = 4;
+        inner.extend(object(CAN_MESSAGE, 3_000, &remote));
+        let mut cut = can_fd_64(1, 0x200, 0x1000, 9, &[7; 12]);
+        cut.truncate(40 + 5); // 12 bytes meant, 5 held: zero-padded
+        inner.extend(object(CAN_FD_MESSAGE_64, 4_000, &cut));
+        inner.extend(object(
+            CAN_FD_MESSAGE_64,
+            5_000,
+            &can_fd_64(1, 0x300, 0x1000, 9, &[1; 8]),
+        ));
+        let mut err = vec![0u8; 32];
+        err[..2].copy_from_slice(&2u16.to_le_bytes());
+        inner.extend(object(CAN_ERROR_EXT, 6_000, &err));
+        let (recs, buses, _) = read(&file(&[container(&inner)]));
+        let t0 = 1_700_000_000_000_000_000i64;
+        let alone = |line: u64, bus: &str, id: u32, dlc: u8, data: &[u8]| {
+            let mut f = CanFrame::new(t0 + 1_000 * line as i64, line);
+            f.bus = (0..2).find(|&b| buses.name(b) == bus).expect("bus");
+            f.id = id;
+            f.dlc = dlc;
+            f.len = data.len() as u8;
+            f.data[..data.len()].copy_from_slice(data);
+            f
+        };
+        let fd = CanFrame {
+            extended: true,
+            fd: true,
+            ..alone(1, "1", 0x100, 15, &long)
+        };
+        let classic = alone(2, "2", 0x7ff, 2, &[0xAA, 0xBB]);
+        let remote = CanFrame {
+            remote: true,
+            ..alone(3, "1", 0x10, 4, &[])
+        };
+        let mut padded = [0u8; 12];
+        padded[..5].fill(7);
+        let cut = CanFrame {
+            fd: true,
+            ..alone(4, "1", 0x200, 9, &padded)
+        };
+        let error = CanFrame {
+            error: true,
+            ..alone(6, "2", 0, 0, &[])
+        };
+        assert!(
+            matches!(&recs[4], Record::Reject(r) if r.line == 5),
+            "{:?}",
+            recs[4]
+        );
+        assert_eq!(frames(&recs), [fd, classic, remote, cut, error]);
     }
 
     #[test]

@@ -190,7 +190,7 @@ impl FrameSource for Blf {
             if n % 65536 == 0 {
                 tick();
             }
-            sink(&rec, buses)
+            sink(rec, buses)
         });
         let header = match header {
             Ok(h) => h,

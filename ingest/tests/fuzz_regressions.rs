@@ -162,7 +162,7 @@ fn blf_object_claiming_two_gigabytes_is_a_reject_not_an_allocation() {
     let mut buses = BusNames::default();
     let mut records = Vec::new();
     guidance_ingest::blf::for_each_record(&data[..], &mut buses, |r, _| {
-        records.push(r);
+        records.push(r.clone());
         Ok::<(), ()>(())
     })
     .unwrap();
