@@ -350,10 +350,7 @@ impl<'a> Decoder<'a> {
                     }
                     self.signal_values += (group.len() * msg.signals.len()) as u64;
                     self.signals.append(mi, buses, |t| {
-                        for &i in group {
-                            let i = i as usize;
-                            t.key(f.t_s[i], f.bus[i], f.line[i]);
-                        }
+                        t.keys(group.iter().map(|&i| i as usize), f.t_s, f.bus, f.line);
                         let payload_starts = || group.iter().map(|&i| f.offsets[i as usize]);
                         for (si, s) in msg.signals.iter().enumerate() {
                             if t.labelled(si) {
@@ -400,10 +397,7 @@ impl<'a> Decoder<'a> {
                     let in_every_row = carrying_rows.iter().fold(u64::MAX, |m, &(_, c)| m & c);
                     let rows = &*carrying_rows;
                     self.signals.append(mi, buses, |t| {
-                        for &(i, _) in rows {
-                            let i = i as usize;
-                            t.key(f.t_s[i], f.bus[i], f.line[i]);
-                        }
+                        t.keys(rows.iter().map(|&(i, _)| i as usize), f.t_s, f.bus, f.line);
                         let payload_starts = || rows.iter().map(|&(i, _)| f.offsets[i as usize]);
                         for (si, s) in msg.signals.iter().enumerate() {
                             let bit = 1u64 << si;

@@ -199,6 +199,21 @@ impl MessageRows<'_> {
         self.t.line.push(line);
     }
 
+    /// The next rows' times, bus codes and log lines, a column at a time: the batch's
+    /// columns at each index of `rows` (one reservation a column, not a check a value).
+    #[inline]
+    pub fn keys(
+        &mut self,
+        rows: impl Iterator<Item = usize> + Clone,
+        t_s: &[f64],
+        bus: &[u32],
+        line: &[u64],
+    ) {
+        self.t.t_s.extend(rows.clone().map(|i| t_s[i]));
+        self.t.bus.extend(rows.clone().map(|i| bus[i]));
+        self.t.line.extend(rows.map(|i| line[i]));
+    }
+
     /// Signal `signal`'s cell of the next row: its value and raw integer, or null.
     #[inline]
     pub fn cell(&mut self, signal: usize, cell: Option<(f64, Option<i64>)>) {
