@@ -548,10 +548,9 @@ impl InnerObjects {
     }
 }
 
-/// One whole inner object (header and body).
-/// One whole object read: a frame into `frame` (`None`), or the record it is instead (a
-/// reject, or a meta record for an object that is not a frame). Where it gives a record,
-/// `frame` holds nothing of use.
+/// One whole inner object (header and body) read: a frame into `frame` (`None`), or the
+/// record it is instead (a reject, or a meta record for an object that is not a frame).
+/// Where it gives a record, `frame` holds nothing of use.
 fn parse_object(
     obj: &[u8],
     start_ns: i64,

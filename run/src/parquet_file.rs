@@ -457,7 +457,9 @@ impl ColumnCoding {
         );
         if self.own_pages && matches!(self.options.version, Version::V1) {
             let pages = match (&floats, encoding) {
-                (Some(values), [Encoding::Plain]) => float_pages(values, &field, optional),
+                (Some(values), [Encoding::Plain]) => {
+                    float_pages(values, &field, optional, self.options)
+                }
                 (None, [Encoding::DeltaBinaryPacked]) if self.fast_delta => {
                     delta_pages(&*array, &field, optional, self.options)
                 }
@@ -826,25 +828,23 @@ fn v1_page(
 /// An f64 column's V1 pages, made from its values: cut as polars cuts them, each page's
 /// definition levels as polars writes them, its valid values BYTE_STREAM_SPLIT and the
 /// statistics of [`f64_statistics`] (the bytes polars' plain pages give once rewritten by
-/// [`with_f64_statistics`], without making the plain pages first). None for a column of no
-/// rows (polars makes no page of it).
+/// [`with_f64_statistics`], without making the plain pages first). None where polars makes
+/// them: a column of no rows (no page), or a null in a required field (polars' error).
 fn float_pages(
     values: &PrimitiveArray<f64>,
     field: &ParquetType,
     optional: bool,
+    options: WriteOptions,
 ) -> Option<PolarsResult<Vec<DataPage>>> {
     let ParquetType::PrimitiveType(primitive) = field else {
         return None;
     };
-    if values.is_empty() || values.dtype() != &ArrowDataType::Float64 {
+    if values.is_empty()
+        || values.dtype() != &ArrowDataType::Float64
+        || (!optional && values.null_count() > 0)
+    {
         return None;
     }
-    let options = WriteOptions {
-        statistics: StatisticsOptions::empty(),
-        version: Version::V1,
-        compression: CompressionOptions::Uncompressed,
-        data_page_size: None,
-    };
     let mut valid = Vec::new();
     let pages =
         polars_page_rows(values.len(), primitive_bytes(values), options).map(|(at, rows)| {
@@ -859,7 +859,7 @@ fn float_pages(
                 valid.extend(slice.non_null_values_iter());
                 &valid
             };
-            append_split_streams(bytemuck::cast_slice(plain), &mut buffer);
+            append_split_streams(plain, &mut buffer);
             let stats = f64_statistics(slice.values(), slice.validity());
             let stats = PrimitiveStatistics::<f64> {
                 primitive_type: primitive.clone(),
@@ -1065,9 +1065,10 @@ fn split_streams(plain: &[u8], out: &mut [u8]) {
     });
 }
 
-/// [`split_streams`] appended to `out`, written once into its spare room (not zeroed
-/// first: a float page's values were a memset and a copy).
-fn append_split_streams(plain: &[u8], out: &mut Vec<u8>) {
+/// The byte streams of `values` ([`split_streams`]) appended to `out`, written once into its
+/// spare room (not zeroed first: a float page's values were a memset and a copy).
+fn append_split_streams(values: &[f64], out: &mut Vec<u8>) {
+    let plain: &[u8] = bytemuck::cast_slice(values);
     let start = out.len();
     out.reserve(plain.len());
     let room = &mut out.spare_capacity_mut()[..plain.len()];
@@ -1077,7 +1078,8 @@ fn append_split_streams(plain: &[u8], out: &mut Vec<u8>) {
         }
     });
     // SAFETY: `split_streams_with` puts every byte of its output, `plain.len()` of them
-    // (value i's byte k at k * n + i for every i < n and k < 8), into the room reserved.
+    // (value i's byte k at k * n + i for every i < n and k < 8: `plain` is whole values),
+    // into the room reserved.
     unsafe { out.set_len(start + plain.len()) };
 }
 
@@ -1602,6 +1604,69 @@ mod tests {
                     format!("{chunks:?}")
                 };
                 assert_eq!(pages(true), pages(false), "column {k}, {rows} rows");
+            }
+        }
+        // Required fields (no levels), and pages of 64 KiB (7,281 values each): alike; a null
+        // in a required field is polars' error either way.
+        let required = |dtype: ArrowDataType| {
+            let f = polars_arrow::datatypes::Field::new("r".into(), dtype, false);
+            polars_parquet::arrow::write::to_parquet_type(&f).unwrap()
+        };
+        let n = 100_000;
+        let x: Vec<f64> = (0..n).map(|k| (k as f64 * 0.37).cos() * 1e3).collect();
+        let i: Vec<i64> = (0..n as i64).map(|k| k * k - 40_000).collect();
+        let some_null = Some(Bitmap::from_iter((0..n).map(|k| k % 11 != 4)));
+        let cases: [(Box<dyn Array>, ArrowDataType, Encoding); 4] = [
+            (
+                Box::new(PrimitiveArray::<f64>::from_vec(x.clone())),
+                ArrowDataType::Float64,
+                Encoding::Plain,
+            ),
+            (
+                Box::new(PrimitiveArray::<f64>::new(
+                    ArrowDataType::Float64,
+                    x.into(),
+                    some_null,
+                )),
+                ArrowDataType::Float64,
+                Encoding::Plain,
+            ),
+            (
+                Box::new(PrimitiveArray::<i64>::from_vec(i.clone())),
+                ArrowDataType::Int64,
+                Encoding::DeltaBinaryPacked,
+            ),
+            (
+                Box::new(PrimitiveArray::<u64>::from_vec(
+                    i.iter().map(|&v| v as u64).collect(),
+                )),
+                ArrowDataType::UInt64,
+                Encoding::DeltaBinaryPacked,
+            ),
+        ];
+        for (k, (array, dtype, encoding)) in cases.into_iter().enumerate() {
+            for page_size in [None, Some(1 << 16)] {
+                let pages = |own: bool| {
+                    let mut coding = ColumnCoding {
+                        own_pages: own,
+                        ..table.coding
+                    };
+                    coding.options.data_page_size = page_size;
+                    coding
+                        .column_chunks(array.clone(), required(dtype.clone()), &[encoding])
+                        .map(|chunks| {
+                            let pages = chunks.iter().map(Vec::len).sum::<usize>();
+                            (pages, format!("{chunks:?}"))
+                        })
+                        .map_err(|e| e.to_string())
+                };
+                let (ours, rewritten) = (pages(true), pages(false));
+                assert_eq!(ours, rewritten, "case {k}, pages of {page_size:?} bytes");
+                if k == 1 {
+                    assert!(ours.is_err(), "a null in a required field: {ours:?}");
+                } else if page_size.is_some() {
+                    assert!(ours.unwrap().0 >= 13, "case {k}: several 64 KiB pages");
+                }
             }
         }
     }
