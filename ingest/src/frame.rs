@@ -164,12 +164,18 @@ impl BusNames {
     }
 
     /// A bus a binary log numbers (a BLF channel, an MF4 bus channel), named by its number in
-    /// decimal; without an allocation a frame.
-    #[inline]
+    /// decimal; without an allocation a frame. The search inlined into the readers' loops
+    /// (left a call, it was ~30 instructions a frame), a new number's naming out of line.
+    #[inline(always)]
     pub fn intern_number(&mut self, n: u64) -> u16 {
-        if let Some(&(_, i)) = self.numbers.iter().find(|(number, _)| *number == n) {
-            return i;
+        match self.numbers.iter().find(|(number, _)| *number == n) {
+            Some(&(_, i)) => i,
+            None => self.intern_new_number(n),
         }
+    }
+
+    #[inline(never)]
+    fn intern_new_number(&mut self, n: u64) -> u16 {
         let i = self.intern(decimal(n, &mut [0; 20]));
         self.numbers.push((n, i));
         i

@@ -646,9 +646,72 @@ struct FrameLayout {
     brs: Option<Field>,
     esi: Option<Field>,
     edl: Option<Field>,
+    /// The integer fields' words for records of the group's length, where every one the
+    /// group has got one ([`fix_to`](Self::fix_to)).
+    words: Option<FrameWords>,
+}
+
+/// The integer fields of a frame record that [`read_frame`] reads.
+#[derive(Clone, Copy, Debug)]
+enum FrameField {
+    Bus,
+    Id,
+    Ide,
+    Dlc,
+    DataLength,
+    Brs,
+    Esi,
+    Edl,
+}
+
+/// A frame layout's integer fields as one-load words for records of `rec_len` bytes (`None`
+/// for a field the group lacks), checked when the layout is fixed: a record's ~9 fields are
+/// then read without [`Field::uint`]'s checks of each (the field, its word, the record's
+/// length), ~6 instructions a field (benches/README.md).
+#[derive(Clone, Copy, Debug)]
+struct FrameWords {
+    rec_len: usize,
+    words: [Option<Word>; 8],
+}
+
+impl FrameWords {
+    /// Where each field the layout has reads by one load from records of `rec_len` bytes.
+    fn of(l: &FrameLayout, rec_len: usize) -> Option<Self> {
+        let mut words = [None; 8];
+        for (k, w) in words.iter_mut().enumerate() {
+            if let Some(f) = l.field(FrameLayout::FIELDS[k]) {
+                *w = Some(f.word.filter(|w| w.rec_len == rec_len)?);
+            }
+        }
+        Some(FrameWords { rec_len, words })
+    }
 }
 
 impl FrameLayout {
+    const FIELDS: [FrameField; 8] = [
+        FrameField::Bus,
+        FrameField::Id,
+        FrameField::Ide,
+        FrameField::Dlc,
+        FrameField::DataLength,
+        FrameField::Brs,
+        FrameField::Esi,
+        FrameField::Edl,
+    ];
+
+    fn field(&self, which: FrameField) -> &Option<Field> {
+        match which {
+            FrameField::Bus => &self.bus,
+            FrameField::Id => &self.id,
+            FrameField::Ide => &self.ide,
+            FrameField::Dlc => &self.dlc,
+            FrameField::DataLength => &self.data_length,
+            FrameField::Brs => &self.brs,
+            FrameField::Esi => &self.esi,
+            FrameField::Edl => &self.edl,
+        }
+    }
+
     /// Every field with its [`Word`] for records of `rec_len` bytes.
     fn fix_to(&mut self, rec_len: usize) {
         for f in [
@@ -665,6 +728,7 @@ impl FrameLayout {
         ] {
             *f = f.map(|f| f.fixed_to(rec_len));
         }
+        self.words = FrameWords::of(self, rec_len);
     }
 }
 
@@ -1282,34 +1346,57 @@ fn read_frame<'a>(
     f: &mut CanFrame,
     buses: &mut BusNames,
 ) -> Result<(), String> {
+    let at = (gi, rec, inval_start);
+    // The words by reference: copied out (~330 bytes) a record, they cost more than they saved.
+    match l.words.as_ref().filter(|w| w.rec_len == rec.len()) {
+        Some(w) => read_frame_by(file, l, vlsd, at, f, buses, |k| {
+            w.words[k as usize].map(|x| x.read(rec))
+        }),
+        None => read_frame_by(file, l, vlsd, at, f, buses, |k| {
+            l.field(k).as_ref().and_then(|x| x.uint(rec))
+        }),
+    }
+}
+
+/// [`read_frame`] with its integer fields read by `get`: by the group's words, or field by
+/// field where a record has another length or a field no word.
+#[inline(always)]
+fn read_frame_by<'a>(
+    file: &File<'a>,
+    l: &FrameLayout,
+    vlsd: (&mut [Vec<u8>], &mut [Option<Stream<'a>>]),
+    (gi, rec, inval_start): (usize, &[u8], usize),
+    f: &mut CanFrame,
+    buses: &mut BusNames,
+    get: impl Fn(FrameField) -> Option<u64>,
+) -> Result<(), String> {
     let (vlsd_bytes, sd) = vlsd;
     if l.frame.is_some_and(|f| f.is_invalid(rec, inval_start)) {
         return Err("the record is marked invalid".into());
     }
     let kind = l.kind.expect("a frame layout");
-    let get = |fld: &Option<Field>| fld.as_ref().and_then(|x| x.uint(rec));
     // Without a bus channel the group is one bus; loggers number buses from 1.
-    let bus = get(&l.bus).unwrap_or(1);
+    let bus = get(FrameField::Bus).unwrap_or(1);
     f.bus = buses.intern_number(bus);
     f.error = kind == FrameKind::Error;
     f.remote = kind == FrameKind::Remote;
-    let raw_id = match get(&l.id) {
+    let raw_id = match get(FrameField::Id) {
         Some(id) => id,
         None if f.error => 0,
         None => return Err("no ID".into()),
     };
     // Some writers keep the IDE flag in bit 31 of the ID.
-    f.extended = get(&l.ide)
+    f.extended = get(FrameField::Ide)
         .map(|v| v != 0)
         .unwrap_or(raw_id & 0x8000_0000 != 0);
     f.id = (raw_id & 0x1FFF_FFFF) as u32;
     if !f.extended && f.id > 0x7FF {
         return Err(format!("standard id {:#x} wider than 11 bits", f.id));
     }
-    f.fd = get(&l.edl).is_some_and(|v| v != 0);
-    f.brs = get(&l.brs).is_some_and(|v| v != 0);
-    f.esi = get(&l.esi).is_some_and(|v| v != 0);
-    let dlc = get(&l.dlc).unwrap_or(0);
+    f.fd = get(FrameField::Edl).is_some_and(|v| v != 0);
+    f.brs = get(FrameField::Brs).is_some_and(|v| v != 0);
+    f.esi = get(FrameField::Esi).is_some_and(|v| v != 0);
+    let dlc = get(FrameField::Dlc).unwrap_or(0);
     if dlc > 15 {
         return Err(format!("DLC {dlc} (expected 0..=15)"));
     }
@@ -1317,7 +1404,7 @@ fn read_frame<'a>(
     if f.remote || (f.error && l.data_bytes.is_none()) {
         return Ok(());
     }
-    let len = match get(&l.data_length) {
+    let len = match get(FrameField::DataLength) {
         Some(n) => n as usize,
         None => len_for_dlc(f.dlc, f.fd).unwrap_or(8),
     };
@@ -1350,7 +1437,11 @@ fn read_frame<'a>(
             copied?
         }
         Some(Vlsd::Stream(_)) => {
-            let off = get(&l.data_bytes).ok_or("no DataBytes offset")?;
+            let off = l
+                .data_bytes
+                .as_ref()
+                .and_then(|x| x.uint(rec))
+                .ok_or("no DataBytes offset")?;
             let sd = sd[gi].as_mut().expect("an SD stream");
             sd.skip_to(file, off)?;
             let n = sd
@@ -1386,6 +1477,93 @@ mod tests {
             v |= (b as u64) << k;
         }
         Some(v)
+    }
+
+    #[test]
+    fn frame_fields_read_by_the_groups_words_as_one_by_one() {
+        // Layouts of each kind with their integer fields at assorted bytes, bits and widths
+        // (each absent in some), inline DataBytes, records of random bytes of the group's
+        // length: read by the group's words and field by field, the same frame or the same
+        // reject. Records of another length take the field-by-field path.
+        let mut x = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        let file = File {
+            buf: &[],
+            inflaters: std::cell::Cell::new(0),
+        };
+        let mut fast = 0;
+        for case in 0..4000 {
+            let rec_len = 72 + (next() % 24) as usize;
+            let mut field = |bits: u32| {
+                let bits = if bits == 0 {
+                    1 + (next() % 32) as u32
+                } else {
+                    bits
+                };
+                let bit = (next() % 8) as u32;
+                let byte = (next() as usize) % (rec_len - 8);
+                (next() % 9 != 0).then_some(Field {
+                    byte,
+                    bit: bit.min(64 - bits),
+                    bits,
+                    data_type: 0,
+                    invalid_bit: None,
+                    word: None,
+                })
+            };
+            let mut l = FrameLayout {
+                kind: Some([FrameKind::Data, FrameKind::Remote, FrameKind::Error][case % 3]),
+                bus: field(0),
+                id: field(if case % 2 == 0 { 29 } else { 32 }),
+                ide: field(1),
+                dlc: field(4),
+                data_length: field(if case % 4 == 0 { 7 } else { 0 }),
+                brs: field(1),
+                esi: field(1),
+                edl: field(1),
+                data_bytes: Some(Field {
+                    byte: 0,
+                    bit: 0,
+                    bits: 8 * 64,
+                    data_type: 10,
+                    invalid_bit: None,
+                    word: None,
+                }),
+                ..FrameLayout::default()
+            };
+            l.fix_to(rec_len);
+            fast += usize::from(l.words.is_some());
+            let mut by_field = l.clone();
+            by_field.words = None;
+            for len in [rec_len, rec_len + 1] {
+                let mut rec: Vec<u8> = (0..len).map(|_| next() as u8).collect();
+                if case % 5 == 0 {
+                    rec[..16].fill(0); // small DLCs and lengths, standard ids
+                }
+                let read = |l: &FrameLayout| {
+                    let (mut vlsd, mut sd) = (Vec::<Vec<u8>>::new(), Vec::new());
+                    let (mut f, mut buses) = (CanFrame::new(7, 1), BusNames::default());
+                    let r = read_frame(
+                        &file,
+                        l,
+                        (&mut vlsd, &mut sd),
+                        0,
+                        &rec,
+                        len,
+                        &mut f,
+                        &mut buses,
+                    );
+                    (r, f, buses.names().to_vec())
+                };
+                assert_eq!(read(&l), read(&by_field), "case {case}, {len}-byte record");
+            }
+        }
+        assert!(fast > 3000, "{fast} of 4000 layouts read by their words");
     }
 
     #[test]
