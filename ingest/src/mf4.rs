@@ -678,9 +678,9 @@ impl FrameWords {
     /// Where each field the layout has reads by one load from records of `rec_len` bytes.
     fn of(l: &FrameLayout, rec_len: usize) -> Option<Self> {
         let mut words = [None; 8];
-        for (k, w) in words.iter_mut().enumerate() {
-            if let Some(f) = l.field(FrameLayout::FIELDS[k]) {
-                *w = Some(f.word.filter(|w| w.rec_len == rec_len)?);
+        for k in FrameLayout::FIELDS {
+            if let Some(f) = l.field(k) {
+                words[k as usize] = Some(f.word.filter(|w| w.rec_len == rec_len)?);
             }
         }
         Some(FrameWords { rec_len, words })

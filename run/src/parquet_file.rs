@@ -280,23 +280,12 @@ fn plain_boolean_page(
         }
         .serialize()
     });
-    let header = DataPageHeader::V1(DataPageHeaderV1 {
-        num_values: rows as i32,
-        encoding: Encoding::Plain.into(),
-        definition_level_encoding: Encoding::Rle.into(),
-        repetition_level_encoding: Encoding::Rle.into(),
-        statistics,
-    });
-    let descriptor = Descriptor {
-        primitive_type: primitive.clone(),
-        max_def_level: 0,
-        max_rep_level: 0,
-    };
-    Ok(Some(DataPage::new(
-        header,
-        CowBuffer::Owned(buffer),
-        descriptor,
+    Ok(Some(v1_page(
+        buffer,
         rows,
+        Encoding::Plain,
+        statistics,
+        primitive,
     )))
 }
 
@@ -963,20 +952,13 @@ fn min_max<T: Ord + Copy>(values: &[T]) -> (T, T) {
     (fold(lo, T::min), fold(hi, T::max))
 }
 
-/// The rows of each data page polars cuts a dictionary's keys into (`row_slice_ranges`):
-/// a page size over the keys' estimated bytes a row (4) and one.
+/// The rows of each data page polars cuts a dictionary's keys into: its cut of their
+/// estimated bytes, 4 a key.
 fn dictionary_page_rows(
     rows: usize,
     options: WriteOptions,
 ) -> impl Iterator<Item = (usize, usize)> {
-    let page_bytes = options
-        .data_page_size
-        .unwrap_or(1 << 20)
-        .min((1 << 31) - (1 << 25));
-    let per_page = (page_bytes / (std::mem::size_of::<u32>() + 1)).max(1);
-    (0..rows)
-        .step_by(per_page)
-        .map(move |at| (at, per_page.min(rows - at)))
+    polars_page_rows(rows, std::mem::size_of::<u32>() * rows, options)
 }
 
 /// A plain V1 page of an INT64 column without nulls rewritten as DELTA_BINARY_PACKED from the
