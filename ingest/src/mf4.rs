@@ -387,7 +387,8 @@ fn inflate_exactly(
 /// `stored` holds `columns` columns of `rows` bytes each; `plain` gets them back as rows of
 /// `columns` bytes. By tiles of 8 columns, each column's bytes of the tile's rows read as one
 /// word and turned into the rows in registers: 16 rows at a time by SSE2 byte interleaves on
-/// x86-64, 8 by [`transpose_8x8`] elsewhere and for the rows left. A byte at a time, every
+/// x86-64 (tiles of 16 columns where records have 16 bytes or more), 8 by [`transpose_8x8`]
+/// elsewhere and for the rows left. A byte at a time, every
 /// byte went to another cache line of a block larger than the caches (benches/README.md).
 fn untranspose(stored: &[u8], plain: &mut [u8], columns: usize) {
     let rows = stored.len() / columns;
@@ -410,6 +411,19 @@ fn untranspose(stored: &[u8], plain: &mut [u8], columns: usize) {
     let tiles = || (0..columns8).step_by(8).chain(last_tile);
     let rest = last_tile.map_or(columns8, |_| columns)..columns;
     let mut r0 = 0;
+    #[cfg(target_arch = "x86_64")]
+    if columns >= 16 {
+        // Records of 16 bytes or more by tiles of 16 columns, each row of a tile one 16-byte
+        // store; the last tile over the last 16 columns, as `last_tile` above.
+        let columns16 = columns / 16 * 16;
+        let last16 = (columns16 < columns).then(|| columns - 16);
+        while r0 + 16 <= rows {
+            for c0 in (0..columns16).step_by(16).chain(last16) {
+                sse2::tile_16x16(stored, plain, (rows, columns), (r0, c0));
+            }
+            r0 += 16;
+        }
+    }
     #[cfg(target_arch = "x86_64")]
     while r0 + 16 <= rows {
         for c0 in tiles() {
@@ -465,6 +479,51 @@ mod sse2 {
                 let at = (r0 + row) * width + c0;
                 plain[at..at + 8].copy_from_slice(half);
             }
+        }
+    }
+
+    /// Rows `r0..r0 + 16`, columns `c0..c0 + 16` (a `width` of 16 or more): sixteen 16-byte
+    /// column loads, [`guidance_run::rows_of_16x16`], sixteen 16-byte rows stored. The spans
+    /// read and written are checked once for the tile: a check and an offset computed for
+    /// each load and store cost as much as the interleaves (benches/README.md).
+    #[inline(always)]
+    pub(super) fn tile_16x16(
+        stored: &[u8],
+        plain: &mut [u8],
+        (rows, width): (usize, usize),
+        (r0, c0): (usize, usize),
+    ) {
+        let first = c0 * rows + r0;
+        let start = r0 * width + c0;
+        assert!(
+            first + 15 * rows + 16 <= stored.len() && start + 15 * width + 16 <= plain.len(),
+            "a 16 x 16 tile within its block"
+        );
+        if r0 % 64 == 0 {
+            for k in 0..16 {
+                if let Some(ahead) = stored.get(first + k * rows + 512) {
+                    // SAFETY: as in `tile_16x8`.
+                    unsafe { _mm_prefetch::<_MM_HINT_T0>((ahead as *const u8).cast()) };
+                }
+            }
+        }
+        // SAFETY: column k's 16 bytes start at first + k * rows, within the span checked above.
+        let columns = std::array::from_fn(|k| unsafe {
+            stored
+                .as_ptr()
+                .add(first + k * rows)
+                .cast::<[u8; 16]>()
+                .read_unaligned()
+        });
+        let out = plain.as_mut_ptr();
+        for (r, row) in guidance_run::rows_of_16x16(columns).iter().enumerate() {
+            // SAFETY: row r's 16 bytes start at start + r * width, within the span checked
+            // above; `out` is the only pointer into `plain` while it is written.
+            unsafe {
+                out.add(start + r * width)
+                    .cast::<[u8; 16]>()
+                    .write_unaligned(*row)
+            };
         }
     }
 }
@@ -2027,6 +2086,13 @@ mod tests {
             (24, 33, 1),
             (31, 47, 7),
             (9, 72, 2),
+            // 16 columns or more: tiles of 16, the last over the last 16
+            (88, 1000, 3),
+            (88, 17, 0),
+            (17, 48, 16),
+            (32, 31, 0),
+            (47, 129, 46),
+            (64, 16, 1),
         ] {
             let rows: Vec<u8> = (0..columns * n_rows + tail)
                 .map(|i| (i * 31 % 251) as u8)

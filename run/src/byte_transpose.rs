@@ -1,7 +1,8 @@
 //! The byte transposes that turn column-major bytes into rows and back: MF4's transposed
 //! `##DZ` blocks (read) and Parquet's BYTE_STREAM_SPLIT float pages (written). An 8 x 8
-//! transpose in u64 registers everywhere; on x86-64, 16 x 8 tiles by SSE2 interleaves (SSE2
-//! is part of x86-64, so no feature check), in registers only: the callers load and store.
+//! transpose in u64 registers everywhere; on x86-64, 16 x 8 and 16 x 16 tiles by SSE2
+//! interleaves (SSE2 is part of x86-64, so no feature check), in registers only: the callers
+//! load and store.
 
 /// An 8 x 8 byte matrix transposed: byte `j` of word `i` becomes byte `i` of word `j` (three
 /// rounds of swapping 1-, 2- and 4-byte blocks between word pairs).
@@ -67,6 +68,34 @@ pub fn rows_of_16x8(columns: [[u8; 16]; 8]) -> [[u8; 16]; 8] {
             let mut two_rows = [0u8; 16];
             _mm_storeu_si128(two_rows.as_mut_ptr().cast(), d);
             two_rows
+        })
+    }
+}
+
+/// Sixteen columns of 16 bytes (a 16 x 16 tile stored column by column) as its 16 rows of
+/// 16 bytes: the two 16 x 8 halves by [`rows_of_16x8`], then each row's halves joined, so that
+/// a caller stores a row in one 16-byte write where the halves took two of 8.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+pub fn rows_of_16x16(columns: [[u8; 16]; 16]) -> [[u8; 16]; 16] {
+    use std::arch::x86_64::{
+        __m128i, _mm_loadu_si128, _mm_storeu_si128, _mm_unpackhi_epi64, _mm_unpacklo_epi64,
+    };
+    let half = |h: usize| rows_of_16x8(std::array::from_fn(|k| columns[8 * h + k]));
+    let (left, right) = (half(0), half(1));
+    // SAFETY: SSE2 (module doc); unaligned loads and stores of the arrays owned here.
+    unsafe {
+        std::array::from_fn(|r| {
+            let x = _mm_loadu_si128(left[r / 2].as_ptr().cast::<__m128i>());
+            let y = _mm_loadu_si128(right[r / 2].as_ptr().cast::<__m128i>());
+            let row = if r % 2 == 0 {
+                _mm_unpacklo_epi64(x, y)
+            } else {
+                _mm_unpackhi_epi64(x, y)
+            };
+            let mut out = [0u8; 16];
+            _mm_storeu_si128(out.as_mut_ptr().cast(), row);
+            out
         })
     }
 }
@@ -153,5 +182,14 @@ mod tests {
             );
         }
         assert_eq!(columns_of_16x8(rows), columns);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn a_16x16_tile_turns_into_its_rows() {
+        let tile: [[u8; 16]; 16] =
+            std::array::from_fn(|r| std::array::from_fn(|c| (29 * r + 7 * c + 3) as u8));
+        let columns: [[u8; 16]; 16] = std::array::from_fn(|c| std::array::from_fn(|r| tile[r][c]));
+        assert_eq!(rows_of_16x16(columns), tile);
     }
 }

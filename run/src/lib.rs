@@ -25,7 +25,7 @@ pub mod table;
 pub use alerts_table::{read_alerts, AlertColumns, AlertRow};
 pub use byte_transpose::transpose_8x8;
 #[cfg(target_arch = "x86_64")]
-pub use byte_transpose::{columns_of_16x8, rows_of_16x8};
+pub use byte_transpose::{columns_of_16x8, rows_of_16x16, rows_of_16x8};
 pub use campaign_tables::{
     campaign_files, write_campaign_tables, CampaignFitRow, CampaignOffsetRow, CampaignRunRow,
 };
