@@ -1042,9 +1042,9 @@ fn byte_stream_split(buffer: &mut [u8], optional: bool, plain: Option<&[f64]>) -
 /// eight or sixteen bytes at once (a byte at a time was most of the float pages' statistics
 /// pass).
 fn split_streams(plain: &[u8], out: &mut [u8]) {
-    split_streams_with(plain, |at, bytes| {
-        out[at..at + bytes.len()].copy_from_slice(bytes)
-    });
+    let out = &mut out[..plain.len() / 8 * 8];
+    // SAFETY: `out` holds the bytes of every whole value of `plain`.
+    unsafe { split_streams_into(plain, out.as_mut_ptr()) }
 }
 
 /// The byte streams of `values` ([`split_streams`]) appended to `out`, written once into its
@@ -1053,50 +1053,60 @@ fn append_split_streams(values: &[f64], out: &mut Vec<u8>) {
     let plain: &[u8] = bytemuck::cast_slice(values);
     let start = out.len();
     out.reserve(plain.len());
-    let room = &mut out.spare_capacity_mut()[..plain.len()];
-    split_streams_with(plain, |at, bytes| {
-        for (slot, &b) in room[at..at + bytes.len()].iter_mut().zip(bytes) {
-            slot.write(b);
-        }
-    });
-    // SAFETY: `split_streams_with` puts every byte of its output, `plain.len()` of them
-    // (value i's byte k at k * n + i for every i < n and k < 8: `plain` is whole values),
-    // into the room reserved.
-    unsafe { out.set_len(start + plain.len()) };
+    // SAFETY: the room reserved holds `plain.len()` bytes past `start`, and
+    // `split_streams_into` writes every one of them (`plain` is whole values).
+    unsafe {
+        split_streams_into(plain, out.as_mut_ptr().add(start));
+        out.set_len(start + plain.len());
+    }
 }
 
-/// The byte streams of [`split_streams`] handed to `put` as runs of bytes at their place.
+/// [`split_streams`] into `out`, by pointer: each stream's run written where it goes with no
+/// check of its own (a check and a slice for each 16-byte run were half the work:
+/// benches/README.md).
+///
+/// # Safety
+/// `out` is valid for writes of the `plain.len() / 8 * 8` bytes of `plain`'s whole values.
 #[inline(always)]
-fn split_streams_with(plain: &[u8], mut put: impl FnMut(usize, &[u8])) {
+unsafe fn split_streams_into(plain: &[u8], out: *mut u8) {
     let n = plain.len() / 8;
     let mut i = 0;
     #[cfg(target_arch = "x86_64")]
     while i + 16 <= n {
-        let rows = std::array::from_fn(|p| {
-            let at = 8 * i + 16 * p;
-            plain[at..at + 16].try_into().expect("16 bytes")
-        });
+        let block = &plain[8 * i..8 * i + 128];
+        let rows = std::array::from_fn(|p| block[16 * p..16 * p + 16].try_into().expect("16"));
         for (k, stream) in crate::byte_transpose::columns_of_16x8(rows)
             .iter()
             .enumerate()
         {
-            put(k * n + i, stream);
+            // SAFETY: k * n + i + 16 <= 8 * n: within `out` (the contract).
+            unsafe {
+                out.add(k * n + i)
+                    .cast::<[u8; 16]>()
+                    .write_unaligned(*stream)
+            };
         }
         i += 16;
     }
     while i + 8 <= n {
+        let block = &plain[8 * i..8 * i + 64];
         let x = transpose_8x8(std::array::from_fn(|r| {
-            let at = 8 * (i + r);
-            u64::from_le_bytes(plain[at..at + 8].try_into().expect("8 bytes"))
+            u64::from_le_bytes(block[8 * r..8 * r + 8].try_into().expect("8 bytes"))
         }));
         for (k, row) in x.iter().enumerate() {
-            put(k * n + i, &row.to_le_bytes());
+            // SAFETY: k * n + i + 8 <= 8 * n.
+            unsafe {
+                out.add(k * n + i)
+                    .cast::<[u8; 8]>()
+                    .write_unaligned(row.to_le_bytes())
+            };
         }
         i += 8;
     }
     for i in i..n {
         for k in 0..8 {
-            put(k * n + i, &plain[8 * i + k..8 * i + k + 1]);
+            // SAFETY: k * n + i < 8 * n.
+            unsafe { out.add(k * n + i).write(plain[8 * i + k]) };
         }
     }
 }
@@ -1878,6 +1888,15 @@ mod tests {
                     );
                 }
             }
+            // Appended after bytes already there, as a page's streams follow its levels.
+            let values: Vec<f64> = plain
+                .chunks_exact(8)
+                .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+                .collect();
+            let mut page = vec![0xA5u8; 3];
+            append_split_streams(&values, &mut page);
+            assert_eq!(page[..3], [0xA5; 3], "n {n}");
+            assert_eq!(page[3..], out[..], "n {n}");
         }
     }
 
