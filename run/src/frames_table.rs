@@ -58,6 +58,11 @@ pub struct FrameColumns {
     data: Vec<u8>,
     offsets: Vec<usize>,
     line: Vec<u64>,
+    /// Rows each fixed-size column (`offsets`: one more) has capacity for, counted by
+    /// [`make_room`](Self::make_room): the one check of [`push`](Self::push), for the nine it
+    /// had, a column each. It stays true because no method shrinks a column's capacity
+    /// (`take_reserved` replaces a column by one of at least the same).
+    room: usize,
 }
 
 impl Default for FrameColumns {
@@ -73,6 +78,7 @@ impl Default for FrameColumns {
             data: Vec::new(),
             offsets: vec![0],
             line: Vec::new(),
+            room: 0,
         }
     }
 }
@@ -150,6 +156,48 @@ impl FrameColumns {
             line: Vec::with_capacity(rows),
             ..Default::default()
         }
+        .counted()
+    }
+
+    /// With [`room`](Self::room) counted from the columns' capacities.
+    fn counted(mut self) -> Self {
+        self.room = self.capacity();
+        self
+    }
+
+    /// Rows every fixed-size column has capacity for.
+    fn capacity(&self) -> usize {
+        [
+            self.t_ns.capacity(),
+            self.t_s.capacity(),
+            self.bus.capacity(),
+            self.id.capacity(),
+            self.flags.capacity(),
+            self.dlc.capacity(),
+            self.offsets.capacity().saturating_sub(1),
+            self.line.capacity(),
+        ]
+        .into_iter()
+        .min()
+        .unwrap_or(0)
+    }
+
+    /// Room for at least one more row in every fixed-size column, counted.
+    #[cold]
+    #[inline(never)]
+    fn make_room(&mut self) {
+        let rows = self.t_ns.len();
+        // doubling, as each column's own push grew it
+        let more = rows.max(64);
+        self.t_ns.reserve(more);
+        self.t_s.reserve(more);
+        self.bus.reserve(more);
+        self.id.reserve(more);
+        self.flags.reserve(more);
+        self.dlc.reserve(more);
+        self.offsets.reserve(more);
+        self.line.reserve(more);
+        self.room = self.capacity();
     }
 
     /// Buffered row `i` as it was pushed.
@@ -176,19 +224,33 @@ impl FrameColumns {
     /// Called once a frame from the reader's loop in another crate: inlined there.
     #[inline]
     pub fn push(&mut self, f: &FrameRow) {
-        self.t_ns.push(f.t_ns);
-        self.t_s.push(f.t_s);
-        self.bus.push(f.bus);
-        self.id.push(f.id);
+        let rows = self.t_ns.len();
+        if rows >= self.room {
+            self.make_room();
+        }
         let bits = [f.extended, f.fd, f.brs, f.esi, f.remote, f.error]
             .iter()
             .enumerate()
             .fold(0u8, |b, (k, &v)| b | (u8::from(v) << k));
-        self.flags.push(bits);
-        self.dlc.push(f.dlc);
-        self.data.extend_from_slice(f.data);
-        self.offsets.push(self.data.len());
-        self.line.push(f.line);
+        // A classic frame's eight bytes as one store, not a copy of a length known only here.
+        match <&[u8; 8]>::try_from(f.data) {
+            Ok(eight) => self.data.extend_from_slice(eight),
+            Err(_) => self.data.extend_from_slice(f.data),
+        }
+        debug_assert!(self.capacity() >= self.room && self.room > rows);
+        // SAFETY: every fixed-size column holds `rows` values (`offsets` one more: every
+        // method adds and removes whole rows) and has capacity for `room` > `rows` of them
+        // (the field's invariant), so each write below is into its column's spare room.
+        unsafe {
+            put(&mut self.t_ns, f.t_ns);
+            put(&mut self.t_s, f.t_s);
+            put(&mut self.bus, f.bus);
+            put(&mut self.id, f.id);
+            put(&mut self.flags, bits);
+            put(&mut self.dlc, f.dlc);
+            put(&mut self.offsets, self.data.len());
+            put(&mut self.line, f.line);
+        }
     }
 }
 
@@ -229,6 +291,20 @@ impl RowGroup for FrameColumns {
             vec_column::<UInt64Type>("line", take_reserved(&mut self.line)),
         ];
         DataFrame::new(n, cols)
+    }
+}
+
+/// `value` pushed onto `column` without a check of its capacity.
+///
+/// # Safety
+/// `column` has spare capacity for one more value.
+#[inline(always)]
+unsafe fn put<T>(column: &mut Vec<T>, value: T) {
+    let len = column.len();
+    // SAFETY: the caller's promise: `len < capacity`.
+    unsafe {
+        column.as_mut_ptr().add(len).write(value);
+        column.set_len(len + 1);
     }
 }
 
@@ -298,6 +374,62 @@ mod tests {
                 let want: Vec<bool> = flags.iter().map(|f| f >> k & 1 == 1).collect();
                 assert_eq!(got, want, "{rows} rows, flag {k}");
             }
+        }
+    }
+
+    #[test]
+    fn pushed_rows_read_back_through_growth_appends_and_drains() {
+        // Rows of every payload length (0 to 64 bytes, 8 among them) pushed into columns
+        // that start empty, small or sized, emptied by appends into another and drained into
+        // a frame: each reads back as pushed (the push checks one count of room for nine
+        // columns).
+        let payload: Vec<u8> = (0..64).map(|b| b * 3 + 1).collect();
+        let row = |i: usize| FrameRow {
+            t_ns: i as i64 * 7 - 50,
+            t_s: i as f64 * 0.25,
+            bus: (i % 3) as u32,
+            id: i as u32 * 13,
+            extended: i % 2 == 0,
+            fd: i % 5 == 0,
+            brs: i % 7 == 0,
+            esi: i % 11 == 0,
+            remote: i % 13 == 0,
+            error: i % 17 == 0,
+            dlc: (i % 16) as u8,
+            data: &payload[..i * 7 % 65],
+            line: i as u64 + 1,
+        };
+        let (mut all, mut pushed, mut i) = (FrameColumns::default(), Vec::new(), 0);
+        for start in [
+            FrameColumns::default(),
+            FrameColumns::with_capacity(1),
+            FrameColumns::with_capacity(100),
+        ] {
+            let mut c = start;
+            for round in 0..3 {
+                for _ in 0..50 + 70 * round {
+                    c.push(&row(i));
+                    pushed.push(i);
+                    i += 1;
+                }
+                let these = &pushed[pushed.len() - c.rows()..];
+                for (k, &j) in these.iter().enumerate() {
+                    assert_eq!(c.row(k), row(j), "row {k} of a part");
+                }
+                all.append(&mut c);
+                assert_eq!(c.rows(), 0);
+            }
+        }
+        for (k, &j) in pushed.iter().enumerate() {
+            assert_eq!(all.row(k), row(j), "row {k} of the whole");
+        }
+        all.set_bus_names(&["a".into(), "b".into(), "c".into()]);
+        assert_eq!(all.take_frame().unwrap().height(), pushed.len());
+        for j in 0..300 {
+            all.push(&row(j));
+        }
+        for j in 0..300 {
+            assert_eq!(all.row(j), row(j), "row {j} after the drain");
         }
     }
 
