@@ -1151,11 +1151,20 @@ impl<'a> Stream<'a> {
     }
 
     /// The next `n` bytes; `Ok(None)` at the clean end, `Err` for a damaged block or a cut record.
+    /// Inlined: a record within the block is a slice of it; one across blocks is gathered out
+    /// of line.
+    #[inline]
     fn take(&mut self, file: &File<'a>, n: usize) -> Result<Option<&[u8]>, String> {
         if self.cur.len() - self.pos >= n {
             self.pos += n;
             return Ok(Some(&self.cur[self.pos - n..self.pos]));
         }
+        self.take_across(file, n)
+    }
+
+    /// [`take`](Self::take) of bytes that run past the block being read.
+    #[inline(never)]
+    fn take_across(&mut self, file: &File<'a>, n: usize) -> Result<Option<&[u8]>, String> {
         self.scratch.clear();
         self.scratch.extend_from_slice(&self.cur[self.pos..]);
         while self.scratch.len() < n {
@@ -1332,9 +1341,11 @@ impl<'a> Cursor<'a> {
         self.record_in_group += 1;
         *ordinal += 1;
         let g = &self.group.groups[gi];
+        // by reference: the field and its conversion copied out were a dozen moves a record
         let t_s = g
             .time
-            .and_then(|(f, cc)| f.number(&rec).map(|x| cc.apply(x)));
+            .as_ref()
+            .and_then(|(f, cc)| f.number(rec).map(|x| cc.apply(x)));
         let t_ns = match t_s {
             Some(t) if t.is_finite() && (t * 1e9).abs() < 9.0e18 => {
                 self.start_ns.checked_add((t * 1e9).round() as i64)
@@ -1480,7 +1491,20 @@ fn read_frame_by<'a>(
                 bytes.len()
             ));
         }
-        f.data[..len].copy_from_slice(&bytes[..len]);
+        match <&[u8; 8]>::try_from(bytes.get(..8).unwrap_or_default()) {
+            // A classic frame's bytes as one load, masked to its length, and one store, where a
+            // copy of a length known only here was a call (the bytes past it stay zero).
+            Ok(eight) if len <= 8 => {
+                let mask = if len == 0 {
+                    0
+                } else {
+                    u64::MAX >> (64 - 8 * len)
+                };
+                let word = u64::from_le_bytes(*eight) & mask;
+                f.data[..8].copy_from_slice(&word.to_le_bytes());
+            }
+            _ => f.data[..len].copy_from_slice(&bytes[..len]),
+        }
         Ok(())
     };
     match &l.vlsd {
@@ -1620,6 +1644,14 @@ mod tests {
                     (r, f, buses.names().to_vec())
                 };
                 assert_eq!(read(&l), read(&by_field), "case {case}, {len}-byte record");
+                // And by the definition: the payload is the record's first bytes (DataBytes
+                // at byte 0), whatever follows them in the record, and nothing after it.
+                let (r, f, _) = read(&l);
+                if r.is_ok() {
+                    let n = usize::from(f.len);
+                    assert_eq!(f.data[..n], rec[..n], "case {case}: the payload");
+                    assert!(f.data[n..].iter().all(|&b| b == 0), "case {case}: past it");
+                }
             }
         }
         assert!(fast > 3000, "{fast} of 4000 layouts read by their words");
