@@ -71,20 +71,33 @@ pub fn for_each_record<E>(
     for c in cursors.iter_mut() {
         c.advance(&file, &mut ordinal, buses);
     }
-    // Merge the groups by time; ties go to the earlier group, as asammdf concatenates them.
-    loop {
-        let next = cursors
+    // Merge the groups by time; ties go to the earlier group, as asammdf concatenates them:
+    // the least (time, group) head next. The group chosen goes on while its heads stay before
+    // the other groups' least, which its reading does not move: one search a run of records,
+    // not one a record.
+    let least = |cursors: &[Cursor], but: Option<usize>| {
+        cursors
             .iter()
             .enumerate()
+            .filter(|(i, _)| Some(*i) != but)
             .filter_map(|(i, c)| c.head.as_ref().map(|h| (h.0, i)))
-            .min();
-        let Some((_, i)) = next else { break };
-        // Lent where it was read: moved out, every frame was copied once more.
-        if let Some((_, rec)) = &cursors[i].head {
-            each(rec, buses).map_err(Mf4Error::Sink)?;
+            .min()
+    };
+    while let Some((_, i)) = least(&cursors, None) {
+        let others = least(&cursors, Some(i));
+        loop {
+            // Lent where it was read: moved out, every frame was copied once more.
+            if let Some((_, rec)) = &cursors[i].head {
+                each(rec, buses).map_err(Mf4Error::Sink)?;
+            }
+            cursors[i].head = None;
+            cursors[i].advance(&file, &mut ordinal, buses);
+            match (&cursors[i].head, others) {
+                (Some(h), Some(o)) if (h.0, i) < o => {}
+                (Some(_), None) => {}
+                _ => break,
+            }
         }
-        cursors[i].head = None;
-        cursors[i].advance(&file, &mut ordinal, buses);
     }
     Ok(header)
 }
