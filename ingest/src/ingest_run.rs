@@ -8,6 +8,7 @@ use crate::compress::{Compression, LogStream};
 use crate::dbc::Database;
 use crate::format::{detect, detect_compression, LogFormat};
 use crate::frame::BusNames;
+use crate::mapped_log::MappedLines;
 use crate::measured_run::{IngestSummary, LogFacts, MeasuredRun};
 use crate::record::{Record, Reject, RejectKind};
 use crate::source::{FrameSource, Input, Sink, SourceEnd};
@@ -117,6 +118,17 @@ fn read_log(
         let (end, entry) = read_whole(job.log, &buf, entry, &mut *source, &mut sink)?;
         progress(entry.bytes);
         (end, entry)
+    } else if let Some(file) = mappable(job.log, compression, &*source).map_err(io)? {
+        let len = file.metadata().map_err(io)?.len();
+        let read = std::cell::Cell::new(0u64);
+        let mut lines = MappedLines::new(&file, job.log, len, &read);
+        let end = source.for_each_record(
+            Input::Lines(&mut lines),
+            &|| progress(read.get()),
+            &mut sink,
+        )?;
+        progress(read.get());
+        (end, lines.finish()?)
     } else {
         let file = std::fs::File::open(job.log).map_err(io)?;
         let read = std::cell::Cell::new(0u64);
@@ -158,6 +170,21 @@ fn read_log(
         live: None,
     };
     Ok(c.finish(dir, facts)?)
+}
+
+/// The log opened to be read through its mapping ([`MappedLines`]), where it can be: a plain
+/// (uncompressed) regular file, read by a source of lines. Anything else (a pipe, a device, a
+/// compressed log, a binary format) is streamed.
+fn mappable(
+    log: &Path,
+    compression: Option<Compression>,
+    source: &dyn FrameSource,
+) -> std::io::Result<Option<std::fs::File>> {
+    if compression.is_some() || !source.reads_lines() {
+        return Ok(None);
+    }
+    let file = std::fs::File::open(log)?;
+    Ok(file.metadata()?.is_file().then_some(file))
 }
 
 /// The log's records from `bytes` held whole, hashed meanwhile on a thread of its own

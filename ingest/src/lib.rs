@@ -20,6 +20,7 @@ pub mod ingest_run;
 pub mod lines;
 #[cfg(target_os = "linux")]
 pub mod live;
+pub mod mapped_log;
 pub mod mcap_export;
 pub mod mcap_ros2;
 pub mod measured_run;

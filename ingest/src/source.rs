@@ -1,7 +1,8 @@
 //! One interface for every log format: a [`FrameSource`] hands the log's records, in order, to
 //! a sink, with the bus names they index. The pipeline (`ingest_run`) gives it the log's bytes,
 //! hashed and counted beneath it alike for every format and decompressed when compressed: a
-//! stream for the text logs and BLF, the whole log for MCAP and MF4 (read with random access).
+//! stream for BLF and compressed or unmappable text logs, runs of whole lines of its mapping
+//! for a plain text log, the whole log for MCAP and MF4 (read with random access).
 
 use crate::candump;
 use crate::format::LogFormat;
@@ -18,6 +19,9 @@ pub enum Input<'a> {
     Stream(&'a mut dyn Read),
     /// The whole log at once (MCAP, MF4; a text log in tests and tools).
     Whole(&'a [u8]),
+    /// Runs of whole lines (a plain text log, mapped: [`crate::mapped_log`]); for the sources
+    /// that [`read lines`](FrameSource::reads_lines).
+    Lines(&'a mut dyn crate::mapped_log::LineBlocks),
 }
 
 /// Where a source's records go.
@@ -35,6 +39,11 @@ pub struct SourceEnd {
 pub trait FrameSource {
     /// Whether the source reads the whole log at once ([`Input::Whole`]) rather than a stream.
     fn needs_whole_log(&self) -> bool {
+        false
+    }
+
+    /// Whether the source takes runs of whole lines ([`Input::Lines`]) as well as a stream.
+    fn reads_lines(&self) -> bool {
         false
     }
 
@@ -64,7 +73,7 @@ pub fn for_format(format: LogFormat, path: &str) -> Box<dyn FrameSource> {
 fn stream<'i>(input: Input<'i>, path: &str) -> Result<&'i mut dyn Read, IngestError> {
     match input {
         Input::Stream(r) => Ok(r),
-        Input::Whole(_) => Err(IngestError::Io {
+        Input::Whole(_) | Input::Lines(_) => Err(IngestError::Io {
             path: path.to_string(),
             source: std::io::Error::other("a stream reader was handed the whole log"),
         }),
@@ -74,7 +83,7 @@ fn stream<'i>(input: Input<'i>, path: &str) -> Result<&'i mut dyn Read, IngestEr
 fn whole<'i>(input: Input<'i>, path: &str) -> Result<&'i [u8], IngestError> {
     match input {
         Input::Whole(b) => Ok(b),
-        Input::Stream(_) => Err(IngestError::Io {
+        Input::Stream(_) | Input::Lines(_) => Err(IngestError::Io {
             path: path.to_string(),
             source: std::io::Error::other("a random-access reader was handed a stream"),
         }),
@@ -88,6 +97,10 @@ struct TextLines {
 }
 
 impl FrameSource for TextLines {
+    fn reads_lines(&self) -> bool {
+        true
+    }
+
     fn for_each_record(
         &mut self,
         input: Input,
@@ -152,6 +165,7 @@ impl FrameSource for TextLines {
                 crate::text::for_each_block(r, &mut block, io)?;
             }
             Input::Whole(bytes) => block(bytes, 0)?,
+            Input::Lines(runs) => runs.for_each(&mut |bytes| block(bytes, 0))?,
         };
         Ok(SourceEnd {
             header_start_ns: self.lines.header_start_ns(),

@@ -36,7 +36,8 @@ pub use dir::{
 pub use frames_table::{read_frames, FrameColumns, FrameRow, FrameSlices, StoredFrame};
 pub use manifest::{
     portable_path, HashingReader, InputFile, InputRole, LiveDetails, LiveState, Manifest,
-    MeasuredDetails, RunKind, SegmentRecord, SimulatedDetails, SpeedSource,
+    MeasuredDetails, RunKind, SegmentRecord, SharedBlockHasher, SharedBytes, SimulatedDetails,
+    SpeedSource,
 };
 pub use message_tables::{MessageColumns, MessageRows, MessageTables};
 pub use model_tables::{BodyColumns, BodyRow, EdgeColumns, EdgeRow, MagnetEnd};

@@ -215,6 +215,80 @@ impl<R: Read> Read for HashingReader<R> {
     }
 }
 
+/// Bytes shared with the hashing thread: a window of a mapped file.
+pub type SharedBytes = std::sync::Arc<dyn AsRef<[u8]> + Send + Sync>;
+
+/// The sha256 of a file handed over in order as ranges of shared blocks (windows of its
+/// mapping), hashed on a thread of its own where they lie: no copy of a byte, where
+/// [`HashingReader`] copies each read for its thread.
+pub struct SharedBlockHasher {
+    hasher: SharedHasher,
+    bytes: u64,
+}
+
+enum SharedHasher {
+    Inline(Sha256),
+    Thread {
+        /// Bounded: the thread, faster than any parser, holds at most two blocks unhashed, so
+        /// the windows mapped at once stay few.
+        tx: std::sync::mpsc::SyncSender<(SharedBytes, std::ops::Range<usize>)>,
+        worker: std::thread::JoinHandle<Sha256>,
+    },
+}
+
+impl SharedBlockHasher {
+    /// Hashing on a thread of its own, or inline if no thread can start.
+    pub fn start() -> Self {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<(SharedBytes, std::ops::Range<usize>)>(2);
+        let worker = std::thread::Builder::new()
+            .name("sha256".into())
+            .spawn(move || {
+                let mut h = Sha256::new();
+                for (block, range) in rx {
+                    h.update(&(*block).as_ref()[range]);
+                }
+                h
+            });
+        let hasher = match worker {
+            Ok(worker) => SharedHasher::Thread { tx, worker },
+            Err(_) => SharedHasher::Inline(Sha256::new()),
+        };
+        SharedBlockHasher { hasher, bytes: 0 }
+    }
+
+    /// `range` of `block`: the file's next bytes.
+    pub fn hash(&mut self, block: &SharedBytes, range: std::ops::Range<usize>) {
+        self.bytes += range.len() as u64;
+        match &mut self.hasher {
+            SharedHasher::Inline(h) => h.update(&(**block).as_ref()[range]),
+            // The thread lives until `finish`, so the send cannot fail before it.
+            SharedHasher::Thread { tx, .. } => {
+                let _ = tx.send((block.clone(), range));
+            }
+        }
+    }
+
+    /// Bytes handed over so far.
+    pub fn bytes(&self) -> u64 {
+        self.bytes
+    }
+
+    /// The entry for `path`, covering every byte handed over.
+    pub fn finish(self, path: &Path) -> InputFile {
+        let digest = match self.hasher {
+            SharedHasher::Inline(h) => h.finalize(),
+            SharedHasher::Thread { tx, worker } => {
+                drop(tx);
+                worker
+                    .join()
+                    .expect("the sha256 thread only hashes")
+                    .finalize()
+            }
+        };
+        InputFile::hashed(portable_path(path), digest, self.bytes)
+    }
+}
+
 /// The `details` of a measured run: what the log held besides its counts.
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct MeasuredDetails {
