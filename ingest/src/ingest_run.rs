@@ -118,8 +118,7 @@ fn read_log(
         let (end, entry) = read_whole(job.log, &buf, entry, &mut *source, &mut sink)?;
         progress(entry.bytes);
         (end, entry)
-    } else if let Some(file) = mappable(job.log, compression, &*source).map_err(io)? {
-        let len = file.metadata().map_err(io)?.len();
+    } else if let Some((file, len)) = mappable(job.log, compression, &*source).map_err(io)? {
         let read = std::cell::Cell::new(0u64);
         let mut lines = MappedLines::new(&file, job.log, len, &read);
         let end = source.for_each_record(
@@ -172,19 +171,27 @@ fn read_log(
     Ok(c.finish(dir, facts)?)
 }
 
-/// The log opened to be read through its mapping ([`MappedLines`]), where it can be: a plain
-/// (uncompressed) regular file, read by a source of lines. Anything else (a pipe, a device, a
-/// compressed log, a binary format) is streamed.
+/// The log opened, with its length, to be read through its mapping ([`MappedLines`]), where
+/// it can be: a plain (uncompressed) regular file of a length it says, read by a source of
+/// lines, on a file system that maps it. Anything else (a pipe, a device, a file of no stated
+/// length as in /proc, a compressed log, a binary format) is streamed.
 fn mappable(
     log: &Path,
     compression: Option<Compression>,
     source: &dyn FrameSource,
-) -> std::io::Result<Option<std::fs::File>> {
+) -> std::io::Result<Option<(std::fs::File, u64)>> {
     if compression.is_some() || !source.reads_lines() {
         return Ok(None);
     }
+    let meta = std::fs::metadata(log)?;
+    if !meta.is_file() || meta.len() == 0 {
+        return Ok(None);
+    }
     let file = std::fs::File::open(log)?;
-    Ok(file.metadata()?.is_file().then_some(file))
+    // SAFETY: a read-only map of the first page, dropped here: a probe of whether the file
+    // system maps the file at all.
+    let probe = unsafe { memmap2::MmapOptions::new().len(1).map(&file) };
+    Ok(probe.is_ok().then_some((file, meta.len())))
 }
 
 /// The log's records from `bytes` held whole, hashed meanwhile on a thread of its own

@@ -58,8 +58,9 @@ impl<'a> MappedLines<'a> {
     /// The `n` bytes from `at`, mapped read-only with their page tables filled at once (one
     /// call, where each page touched first would be a fault).
     fn window(&self, at: u64, n: usize) -> Result<SharedBytes, IngestError> {
-        // SAFETY: read-only, and dropped before ingest returns; the file's length is fixed
-        // for the read (the field's note).
+        // SAFETY: a read-only map. A log changed underneath us while it is read is not one
+        // ingest promises to read right; cut short, it may end the process (SIGBUS), as it
+        // would any program reading a mapped file (the `len` field's note).
         let map = unsafe {
             memmap2::MmapOptions::new()
                 .offset(at)
@@ -112,9 +113,10 @@ impl LineBlocks for MappedLines<'_> {
                     }
                 }
             };
+            // counted as handed out: the progress reaches a window's end as its lines start
+            self.read.set(at + end as u64);
             block(&bytes[..end])?;
             at += end as u64;
-            self.read.set(at);
             size = WINDOW;
         }
         Ok(())
@@ -158,12 +160,20 @@ mod tests {
         let mut long = b"(1.0) can0 123#00\n".to_vec();
         long.extend(std::iter::repeat_n(b'x', WINDOW + 3 * 4096 + 17));
         long.extend_from_slice(b"\n(2.0) can0 124#01");
+        // A line past two windows (mapped twice again), then one past a window whose start
+        // the hash has already passed: the next window is hashed from the middle on.
+        let mut longer = b"a\n".to_vec();
+        longer.extend(std::iter::repeat_n(b'x', 2 * WINDOW + 10));
+        longer.push(b'\n');
+        longer.extend(std::iter::repeat_n(b'y', 2 * WINDOW + 5));
+        longer.push(b'\n');
         for log in [
             b"(1.0) can0 123#00\n".to_vec(),
             b"no line end".to_vec(),
             across.clone(),
             [&across[..], b"tail without a line end"].concat(),
             long,
+            longer,
         ] {
             let (got, entry) = runs(&log);
             assert_eq!(got.concat(), log);

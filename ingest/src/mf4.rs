@@ -337,7 +337,8 @@ fn inflate_dz_into(
             // Transposed: the first rows*columns bytes were stored column by column.
             let stored = &bufs.transposed;
             let rows = stored.len() / columns;
-            // Every byte is written once: the transposed part by the tiles, the tail copied.
+            // Every byte is written, some twice alike (the last tiles overlap the ones before):
+            // the transposed part by the tiles, the tail copied.
             resize_for_overwrite(out, stored.len());
             out[rows * columns..].copy_from_slice(&stored[rows * columns..]);
             untranspose(
@@ -401,8 +402,8 @@ fn inflate_exactly(
 /// `columns` bytes. By tiles of 8 columns, each column's bytes of the tile's rows read as one
 /// word and turned into the rows in registers: 16 rows at a time by SSE2 byte interleaves on
 /// x86-64 (tiles of 16 columns where records have 16 bytes or more), 8 by [`transpose_8x8`]
-/// elsewhere and for the rows left. A byte at a time, every
-/// byte went to another cache line of a block larger than the caches (benches/README.md).
+/// elsewhere and for the rows left. A byte at a time, every byte went to another cache line
+/// of a block larger than the caches (benches/README.md).
 fn untranspose(stored: &[u8], plain: &mut [u8], columns: usize) {
     let rows = stored.len() / columns;
     let columns8 = columns / 8 * 8;
@@ -463,6 +464,20 @@ fn untranspose(stored: &[u8], plain: &mut [u8], columns: usize) {
 mod sse2 {
     use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
 
+    /// A tile's `N` columns lie a block's rows apart, more streams than the hardware
+    /// prefetcher follows: each one's line 512 bytes ahead asked for, once per line.
+    #[inline(always)]
+    fn prefetch_columns<const N: usize>(stored: &[u8], rows: usize, (r0, c0): (usize, usize)) {
+        if r0 % 64 == 0 {
+            for k in 0..N {
+                if let Some(ahead) = stored.get((c0 + k) * rows + r0 + 512) {
+                    // SAFETY: a prefetch hint on a byte of the slice; it reads nothing.
+                    unsafe { _mm_prefetch::<_MM_HINT_T0>((ahead as *const u8).cast()) };
+                }
+            }
+        }
+    }
+
     /// Rows `r0..r0 + 16`, columns `c0..c0 + 8` of the transposed block (`rows` rows of
     /// `width` bytes): eight 16-byte column loads, [`guidance_run::rows_of_16x8`], sixteen
     /// 8-byte rows stored.
@@ -473,16 +488,7 @@ mod sse2 {
         (rows, width): (usize, usize),
         (r0, c0): (usize, usize),
     ) {
-        // The eight columns lie a block's rows apart, more streams than the hardware
-        // prefetcher follows: ask for each one's line 512 bytes ahead, once per line.
-        if r0 % 64 == 0 {
-            for k in 0..8 {
-                if let Some(ahead) = stored.get((c0 + k) * rows + r0 + 512) {
-                    // SAFETY: a prefetch hint on a byte of the slice; it reads nothing.
-                    unsafe { _mm_prefetch::<_MM_HINT_T0>((ahead as *const u8).cast()) };
-                }
-            }
-        }
+        prefetch_columns::<8>(stored, rows, (r0, c0));
         let columns = std::array::from_fn(|k| {
             let at = (c0 + k) * rows + r0;
             stored[at..at + 16].try_into().expect("16 bytes")
@@ -512,14 +518,7 @@ mod sse2 {
             first + 15 * rows + 16 <= stored.len() && start + 15 * width + 16 <= plain.len(),
             "a 16 x 16 tile within its block"
         );
-        if r0 % 64 == 0 {
-            for k in 0..16 {
-                if let Some(ahead) = stored.get(first + k * rows + 512) {
-                    // SAFETY: as in `tile_16x8`.
-                    unsafe { _mm_prefetch::<_MM_HINT_T0>((ahead as *const u8).cast()) };
-                }
-            }
-        }
+        prefetch_columns::<16>(stored, rows, (r0, c0));
         // SAFETY: column k's 16 bytes start at first + k * rows, within the span checked above.
         let columns = std::array::from_fn(|k| unsafe {
             stored
@@ -1959,12 +1958,36 @@ mod tests {
         blocks: usize,
         no_bytes: usize,
     ) -> Vec<u8> {
+        groups_file(&[(frames, blocks, no_bytes)])
+    }
+
+    /// A file of one data group per entry (frames, blocks, the frame without VLSD bytes), each
+    /// as [`records_in_blocks`] lays it out, chained in order.
+    fn groups_file(groups: &[(&[(u32, u64, u8, &[u8])], usize, usize)]) -> Vec<u8> {
         let mut b = Builder::new();
         let hd = b.block(b"HD", &[0, 0, 0, 0, 0, 0], &{
             let mut d = 1_700_000_000_000_000_000u64.to_le_bytes().to_vec();
             d.extend_from_slice(&[0; 24]);
             d
         });
+        let dgs: Vec<u64> = groups
+            .iter()
+            .map(|&(frames, blocks, no_bytes)| data_group(&mut b, frames, blocks, no_bytes))
+            .collect();
+        b.patch_link(hd, 0, dgs[0]);
+        for w in dgs.windows(2) {
+            b.patch_link(w[0], 0, w[1]);
+        }
+        b.buf
+    }
+
+    /// One data group of [`records_in_blocks`]' layout, its DG block's place.
+    fn data_group(
+        b: &mut Builder,
+        frames: &[(u32, u64, u8, &[u8])],
+        blocks: usize,
+        no_bytes: usize,
+    ) -> u64 {
         let vlsd_cg = b.block(b"CG", &[0, 0, 0, 0, 0, 0], &cg_data(1, 0x1, 0));
         let mut cc = vec![1u8, 0, 0, 0, 0, 0, 2, 0];
         cc.extend_from_slice(&[0; 16]);
@@ -2028,13 +2051,11 @@ mod tests {
         } else {
             b.block(b"DT", &[], &data)
         };
-        let dg = b.block(
+        b.block(
             b"DG",
             &[0, vlsd_cg, data_link, 0],
             &[1, 0, 0, 0, 0, 0, 0, 0],
-        );
-        b.patch_link(hd, 0, dg);
-        b.buf
+        )
     }
 
     fn read(buf: &[u8]) -> Result<(Vec<Record>, BusNames), Mf4Error<()>> {
@@ -2114,6 +2135,43 @@ mod tests {
                 rejects[0].detail
             );
         }
+    }
+
+    #[test]
+    fn data_groups_merge_by_time_ties_to_the_earlier_group() {
+        // Three groups whose times interleave and tie across groups, the last unsorted
+        // within itself (a group is read in its own order): the frames come as a merge that
+        // takes the least (time, group) head each time, written here.
+        let times: [&[u64]; 3] = [
+            &[1, 3, 3, 7, 9, 9, 12],
+            &[0, 3, 5, 9, 9, 20],
+            &[3, 2, 8, 1, 9],
+        ];
+        let payload = [0x11u8, 0x22];
+        let per_group: Vec<Vec<(u32, u64, u8, &[u8])>> = times
+            .iter()
+            .enumerate()
+            .map(|(g, ts)| {
+                ts.iter()
+                    .enumerate()
+                    .map(|(k, &t)| (0x8000_0000 | (g as u32) << 8 | k as u32, t, 2, &payload[..]))
+                    .collect()
+            })
+            .collect();
+        let groups: Vec<_> = per_group.iter().map(|f| (&f[..], 1, usize::MAX)).collect();
+        let (recs, _) = read(&groups_file(&groups)).unwrap();
+        let got: Vec<u32> = frames(&recs).iter().map(|f| f.id).collect();
+        let mut heads = [0usize; 3];
+        let mut want = Vec::new();
+        while let Some((_, g)) = (0..3)
+            .filter(|&g| heads[g] < times[g].len())
+            .map(|g| (times[g][heads[g]], g))
+            .min()
+        {
+            want.push((g as u32) << 8 | heads[g] as u32);
+            heads[g] += 1;
+        }
+        assert_eq!(got, want);
     }
 
     #[test]

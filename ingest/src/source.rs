@@ -73,9 +73,13 @@ pub fn for_format(format: LogFormat, path: &str) -> Box<dyn FrameSource> {
 fn stream<'i>(input: Input<'i>, path: &str) -> Result<&'i mut dyn Read, IngestError> {
     match input {
         Input::Stream(r) => Ok(r),
-        Input::Whole(_) | Input::Lines(_) => Err(IngestError::Io {
+        Input::Whole(_) => Err(IngestError::Io {
             path: path.to_string(),
             source: std::io::Error::other("a stream reader was handed the whole log"),
+        }),
+        Input::Lines(_) => Err(IngestError::Io {
+            path: path.to_string(),
+            source: std::io::Error::other("a stream reader was handed runs of lines"),
         }),
     }
 }
@@ -83,9 +87,13 @@ fn stream<'i>(input: Input<'i>, path: &str) -> Result<&'i mut dyn Read, IngestEr
 fn whole<'i>(input: Input<'i>, path: &str) -> Result<&'i [u8], IngestError> {
     match input {
         Input::Whole(b) => Ok(b),
-        Input::Stream(_) | Input::Lines(_) => Err(IngestError::Io {
+        Input::Stream(_) => Err(IngestError::Io {
             path: path.to_string(),
             source: std::io::Error::other("a random-access reader was handed a stream"),
+        }),
+        Input::Lines(_) => Err(IngestError::Io {
+            path: path.to_string(),
+            source: std::io::Error::other("a random-access reader was handed runs of lines"),
         }),
     }
 }

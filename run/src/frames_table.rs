@@ -59,8 +59,8 @@ pub struct FrameColumns {
     offsets: Vec<usize>,
     line: Vec<u64>,
     /// Rows each fixed-size column (`offsets`: one more) has capacity for, counted by
-    /// [`make_room`](Self::make_room): the one check of [`push`](Self::push), for the nine it
-    /// had, a column each. It stays true because no method shrinks a column's capacity
+    /// [`make_room`](Self::make_room): the one check of [`push`](Self::push), for the eight it
+    /// had, a column each (the payload bytes, of no fixed size, keep their own). It stays true because no method shrinks a column's capacity
     /// (`take_reserved` replaces a column by one of at least the same).
     room: usize,
 }
@@ -239,8 +239,9 @@ impl FrameColumns {
         }
         debug_assert!(self.capacity() >= self.room && self.room > rows);
         // SAFETY: every fixed-size column holds `rows` values (`offsets` one more: every
-        // method adds and removes whole rows) and has capacity for `room` > `rows` of them
-        // (the field's invariant), so each write below is into its column's spare room.
+        // method adds and removes whole rows, `take_frame` all of them even when it fails)
+        // and has capacity for `room` > `rows` of them (the field's invariant), so each write
+        // below is into its column's spare room.
         unsafe {
             put(&mut self.t_ns, f.t_ns);
             put(&mut self.t_s, f.t_s);
@@ -260,6 +261,31 @@ impl RowGroup for FrameColumns {
     }
 
     fn take_frame(&mut self) -> PolarsResult<DataFrame> {
+        let taken = self.take_columns();
+        if taken.is_err() {
+            // Every column emptied, none left longer than another: `push`'s invariant.
+            self.clear_rows();
+        }
+        taken
+    }
+}
+
+impl FrameColumns {
+    /// Every row dropped, the columns' capacity kept.
+    fn clear_rows(&mut self) {
+        self.t_ns.clear();
+        self.t_s.clear();
+        self.bus.clear();
+        self.id.clear();
+        self.flags.clear();
+        self.dlc.clear();
+        self.data.clear();
+        self.offsets.truncate(1);
+        self.line.clear();
+    }
+
+    /// The rows as a frame, the columns left empty (on an error, some of them).
+    fn take_columns(&mut self) -> PolarsResult<DataFrame> {
         let n = self.t_ns.len();
         let [ext, fd, brs, esi, remote, error] =
             std::array::from_fn(|k| flag_bitmap(&self.flags, k));
@@ -381,7 +407,7 @@ mod tests {
     fn pushed_rows_read_back_through_growth_appends_and_drains() {
         // Rows of every payload length (0 to 64 bytes, 8 among them) pushed into columns
         // that start empty, small or sized, emptied by appends into another and drained into
-        // a frame: each reads back as pushed (the push checks one count of room for nine
+        // a frame: each reads back as pushed (the push checks one count of room for eight
         // columns).
         let payload: Vec<u8> = (0..64).map(|b| b * 3 + 1).collect();
         let row = |i: usize| FrameRow {
@@ -513,5 +539,19 @@ mod tests {
             ..Default::default()
         });
         assert!(c.take_frame().is_err());
+        // The failed drain leaves no column longer than another: pushes go on from empty.
+        assert_eq!(c.rows(), 0);
+        for i in 0..100u32 {
+            c.push(&FrameRow {
+                id: i,
+                data: &[7; 8],
+                ..Default::default()
+            });
+        }
+        for i in 0..100u32 {
+            assert_eq!(c.row(i as usize).id, i);
+        }
+        c.set_bus_names(&["can0".into()]);
+        assert_eq!(c.take_frame().unwrap().height(), 100);
     }
 }

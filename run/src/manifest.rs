@@ -124,24 +124,99 @@ pub struct SimulatedDetails {
     pub contact: serde_json::Value,
 }
 
+/// A sha256 made here or, where a thread can start, on a thread of its own from blocks sent
+/// to it in order, so that it hashes while the caller parses. Dropped unfinished (an ingest
+/// that failed), the thread is joined, not left holding its blocks.
+enum Hasher<M: AsRef<[u8]> + Send + 'static> {
+    Inline(Sha256),
+    Thread {
+        /// `None` once finished.
+        tx: Option<std::sync::mpsc::SyncSender<M>>,
+        worker: Option<std::thread::JoinHandle<Sha256>>,
+    },
+}
+
+impl<M: AsRef<[u8]> + Send + 'static> Hasher<M> {
+    /// On a thread that holds at most `queue` blocks unhashed besides the one it hashes and
+    /// gives each to `after` once hashed; here if no thread can start.
+    fn start(queue: usize, mut after: impl FnMut(M) + Send + 'static) -> Self {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<M>(queue);
+        let worker = std::thread::Builder::new()
+            .name("sha256".into())
+            .spawn(move || {
+                let mut h = Sha256::new();
+                for block in rx {
+                    h.update(block.as_ref());
+                    after(block);
+                }
+                h
+            });
+        match worker {
+            Ok(w) => Hasher::Thread {
+                tx: Some(tx),
+                worker: Some(w),
+            },
+            Err(_) => Hasher::Inline(Sha256::new()),
+        }
+    }
+
+    /// The hash made here, if there is no thread.
+    fn inline(&mut self) -> Option<&mut Sha256> {
+        match self {
+            Hasher::Inline(h) => Some(h),
+            Hasher::Thread { .. } => None,
+        }
+    }
+
+    /// `block` hashed next.
+    fn send(&mut self, block: M) {
+        match self {
+            Hasher::Inline(h) => h.update(block.as_ref()),
+            Hasher::Thread { tx, .. } => {
+                // The thread lives until `digest`, so the send cannot fail before it.
+                if let Some(tx) = tx {
+                    let _ = tx.send(block);
+                }
+            }
+        }
+    }
+
+    fn digest(mut self) -> sha2::digest::Output<Sha256> {
+        match &mut self {
+            Hasher::Inline(h) => std::mem::take(h).finalize(),
+            Hasher::Thread { tx, worker } => {
+                drop(tx.take());
+                worker
+                    .take()
+                    .expect("a hash is finished once")
+                    .join()
+                    .expect("the sha256 thread only hashes")
+                    .finalize()
+            }
+        }
+    }
+}
+
+impl<M: AsRef<[u8]> + Send + 'static> Drop for Hasher<M> {
+    fn drop(&mut self) {
+        if let Hasher::Thread { tx, worker } = self {
+            drop(tx.take());
+            if let Some(w) = worker.take() {
+                let _ = w.join();
+            }
+        }
+    }
+}
+
 /// A reader that hashes what passes through it, so a file read once is also its manifest
 /// entry (ingest reads each log once, not once to hash and once to parse).
 pub struct HashingReader<R> {
     inner: R,
-    hasher: Hasher,
+    hasher: Hasher<Vec<u8>>,
+    /// Blocks hashed, handed back to be filled again: the copies reuse a few buffers instead
+    /// of faulting in fresh pages for every read (on a thread only).
+    hashed: Option<std::sync::mpsc::Receiver<Vec<u8>>>,
     bytes: u64,
-}
-
-enum Hasher {
-    Inline(Sha256),
-    /// Blocks go to a thread of their own, which hashes while the reader's caller parses.
-    Thread {
-        tx: std::sync::mpsc::SyncSender<Vec<u8>>,
-        /// Blocks hashed, handed back to be filled again: the copies reuse a few buffers
-        /// instead of faulting in fresh pages for every read.
-        hashed: std::sync::mpsc::Receiver<Vec<u8>>,
-        worker: std::thread::JoinHandle<Sha256>,
-    },
 }
 
 impl<R: Read> HashingReader<R> {
@@ -149,6 +224,7 @@ impl<R: Read> HashingReader<R> {
         HashingReader {
             inner,
             hasher: Hasher::Inline(Sha256::new()),
+            hashed: None,
             bytes: 0,
         }
     }
@@ -156,24 +232,13 @@ impl<R: Read> HashingReader<R> {
     /// As [`new`](Self::new), hashing on a thread of its own; for large reads (each read is
     /// copied once to the thread). Falls back to hashing inline if no thread can start.
     pub fn on_thread(inner: R) -> Self {
-        let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<u8>>(1);
         let (give_back, hashed) = std::sync::mpsc::sync_channel::<Vec<u8>>(2);
-        let worker = std::thread::Builder::new()
-            .name("sha256".into())
-            .spawn(move || {
-                let mut h = Sha256::new();
-                for block in rx {
-                    h.update(&block);
-                    let _ = give_back.try_send(block);
-                }
-                h
-            });
-        let hasher = match worker {
-            Ok(worker) => Hasher::Thread { tx, hashed, worker },
-            Err(_) => Hasher::Inline(Sha256::new()),
-        };
+        let hasher = Hasher::start(1, move |block| {
+            let _ = give_back.try_send(block);
+        });
         HashingReader {
             inner,
+            hashed: matches!(hasher, Hasher::Thread { .. }).then_some(hashed),
             hasher,
             bytes: 0,
         }
@@ -181,34 +246,21 @@ impl<R: Read> HashingReader<R> {
 
     /// The entry for `path`, covering every byte read so far.
     pub fn finish(self, path: &Path) -> InputFile {
-        let digest = match self.hasher {
-            Hasher::Inline(h) => h.finalize(),
-            Hasher::Thread { tx, worker, .. } => {
-                drop(tx);
-                worker
-                    .join()
-                    .expect("the sha256 thread only hashes")
-                    .finalize()
-            }
-        };
-        InputFile::hashed(portable_path(path), digest, self.bytes)
+        InputFile::hashed(portable_path(path), self.hasher.digest(), self.bytes)
     }
 }
 
 impl<R: Read> Read for HashingReader<R> {
     fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
         let n = self.inner.read(buf)?;
-        match &mut self.hasher {
-            Hasher::Inline(h) => h.update(&buf[..n]),
-            Hasher::Thread { tx, hashed, .. } => {
-                if n > 0 {
-                    let mut block = hashed.try_recv().unwrap_or_default();
-                    block.clear();
-                    block.extend_from_slice(&buf[..n]);
-                    // The thread lives until `finish`, so the send cannot fail before it.
-                    let _ = tx.send(block);
-                }
-            }
+        if let Some(h) = self.hasher.inline() {
+            h.update(&buf[..n]);
+        } else if n > 0 {
+            let reused = self.hashed.as_ref().and_then(|r| r.try_recv().ok());
+            let mut block = reused.unwrap_or_default();
+            block.clear();
+            block.extend_from_slice(&buf[..n]);
+            self.hasher.send(block);
         }
         self.bytes += n as u64;
         Ok(n)
@@ -218,54 +270,38 @@ impl<R: Read> Read for HashingReader<R> {
 /// Bytes shared with the hashing thread: a window of a mapped file.
 pub type SharedBytes = std::sync::Arc<dyn AsRef<[u8]> + Send + Sync>;
 
+/// A range of shared bytes, as the hashing thread reads it.
+struct SharedRange(SharedBytes, std::ops::Range<usize>);
+
+impl AsRef<[u8]> for SharedRange {
+    fn as_ref(&self) -> &[u8] {
+        &(*self.0).as_ref()[self.1.clone()]
+    }
+}
+
 /// The sha256 of a file handed over in order as ranges of shared blocks (windows of its
 /// mapping), hashed on a thread of its own where they lie: no copy of a byte, where
 /// [`HashingReader`] copies each read for its thread.
 pub struct SharedBlockHasher {
-    hasher: SharedHasher,
+    /// Two blocks queued at most besides the one being hashed, so the windows mapped at once
+    /// stay few (the thread is faster than any parser).
+    hasher: Hasher<SharedRange>,
     bytes: u64,
-}
-
-enum SharedHasher {
-    Inline(Sha256),
-    Thread {
-        /// Bounded: the thread, faster than any parser, holds at most two blocks unhashed, so
-        /// the windows mapped at once stay few.
-        tx: std::sync::mpsc::SyncSender<(SharedBytes, std::ops::Range<usize>)>,
-        worker: std::thread::JoinHandle<Sha256>,
-    },
 }
 
 impl SharedBlockHasher {
     /// Hashing on a thread of its own, or inline if no thread can start.
     pub fn start() -> Self {
-        let (tx, rx) = std::sync::mpsc::sync_channel::<(SharedBytes, std::ops::Range<usize>)>(2);
-        let worker = std::thread::Builder::new()
-            .name("sha256".into())
-            .spawn(move || {
-                let mut h = Sha256::new();
-                for (block, range) in rx {
-                    h.update(&(*block).as_ref()[range]);
-                }
-                h
-            });
-        let hasher = match worker {
-            Ok(worker) => SharedHasher::Thread { tx, worker },
-            Err(_) => SharedHasher::Inline(Sha256::new()),
-        };
-        SharedBlockHasher { hasher, bytes: 0 }
+        SharedBlockHasher {
+            hasher: Hasher::start(2, drop),
+            bytes: 0,
+        }
     }
 
     /// `range` of `block`: the file's next bytes.
     pub fn hash(&mut self, block: &SharedBytes, range: std::ops::Range<usize>) {
         self.bytes += range.len() as u64;
-        match &mut self.hasher {
-            SharedHasher::Inline(h) => h.update(&(**block).as_ref()[range]),
-            // The thread lives until `finish`, so the send cannot fail before it.
-            SharedHasher::Thread { tx, .. } => {
-                let _ = tx.send((block.clone(), range));
-            }
-        }
+        self.hasher.send(SharedRange(block.clone(), range));
     }
 
     /// Bytes handed over so far.
@@ -275,17 +311,7 @@ impl SharedBlockHasher {
 
     /// The entry for `path`, covering every byte handed over.
     pub fn finish(self, path: &Path) -> InputFile {
-        let digest = match self.hasher {
-            SharedHasher::Inline(h) => h.finalize(),
-            SharedHasher::Thread { tx, worker } => {
-                drop(tx);
-                worker
-                    .join()
-                    .expect("the sha256 thread only hashes")
-                    .finalize()
-            }
-        };
-        InputFile::hashed(portable_path(path), digest, self.bytes)
+        InputFile::hashed(portable_path(path), self.hasher.digest(), self.bytes)
     }
 }
 
