@@ -3,6 +3,7 @@
 
 use crate::compress::Compression;
 use crate::ingest_run::IngestError;
+use std::io::Read;
 use std::path::Path;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -60,36 +61,54 @@ pub fn detect_format(path: &Path) -> Result<LogFormat, IngestError> {
 
 /// The compression by its magic bytes, then the format of what it holds.
 pub fn detect(path: &Path) -> Result<Detected, IngestError> {
-    let p = path.display().to_string();
-    let compression = detect_compression(path)?;
-    let head = read_log_head(path, compression)?;
+    detect_from(|| std::fs::File::open(path), &path.display().to_string())
+}
+
+/// As [`detect`], the log read through `from_start`, which gives a reader from its first byte
+/// each time it is called (a file opened again, or a piped log's kept head).
+pub(crate) fn detect_from<R: Read>(
+    mut from_start: impl FnMut() -> std::io::Result<R>,
+    p: &str,
+) -> Result<Detected, IngestError> {
+    let compression = compression_from(&mut from_start, p)?;
+    let head = read_log_head(from_start, compression, p)?;
     Ok(Detected {
-        format: detect_head(&head, &p)?,
+        format: detect_head(&head, p)?,
         compression,
     })
 }
 
 /// The compression of the file at `path`, by its magic bytes.
 pub fn detect_compression(path: &Path) -> Result<Option<Compression>, IngestError> {
+    compression_from(|| std::fs::File::open(path), &path.display().to_string())
+}
+
+/// As [`detect_compression`], the log read through `from_start` (see [`detect_from`]).
+pub(crate) fn compression_from<R: Read>(
+    mut from_start: impl FnMut() -> std::io::Result<R>,
+    p: &str,
+) -> Result<Option<Compression>, IngestError> {
     let io = |source| IngestError::Io {
-        path: path.display().to_string(),
+        path: p.to_string(),
         source,
     };
-    let mut f = std::fs::File::open(path).map_err(io)?;
+    let mut f = from_start().map_err(io)?;
     let head = crate::compress::read_head(&mut f, 8).map_err(io)?;
     Ok(Compression::sniff(&head))
 }
 
 /// The first 8 KiB of the log, decompressed when it is compressed.
-fn read_log_head(path: &Path, compression: Option<Compression>) -> Result<Vec<u8>, IngestError> {
-    let p = path.display().to_string();
+fn read_log_head<R: Read>(
+    mut from_start: impl FnMut() -> std::io::Result<R>,
+    compression: Option<Compression>,
+    p: &str,
+) -> Result<Vec<u8>, IngestError> {
     let io = |source| IngestError::Io {
-        path: p.clone(),
+        path: p.to_string(),
         source,
     };
-    let f = std::fs::File::open(path).map_err(io)?;
+    let mut f = from_start().map_err(io)?;
     let Some(c) = compression else {
-        let mut f = f;
         return crate::compress::read_head(&mut f, 8192).map_err(io);
     };
     let mut r = crate::compress::LogStream::new(f, Some(c)).map_err(io)?;
@@ -97,7 +116,7 @@ fn read_log_head(path: &Path, compression: Option<Compression>) -> Result<Vec<u8
     if head.is_empty() {
         if let Some(why) = r.damage() {
             return Err(IngestError::Compressed {
-                path: p,
+                path: p.to_string(),
                 compression: c.name(),
                 message: why.to_string(),
             });

@@ -6,10 +6,11 @@
 
 use crate::compress::{Compression, LogStream};
 use crate::dbc::Database;
-use crate::format::{detect, detect_compression, LogFormat};
+use crate::format::{compression_from, detect, detect_compression, detect_from, LogFormat};
 use crate::frame::BusNames;
 use crate::mapped_log::MappedLines;
 use crate::measured_run::{IngestSummary, LogFacts, MeasuredRun};
+use crate::piped_log::PipedLog;
 use crate::record::{Record, Reject, RejectKind};
 use crate::source::{FrameSource, Input, Sink, SourceEnd};
 use crate::unit_map::UnitMap;
@@ -34,11 +35,15 @@ pub enum IngestError {
         compression: &'static str,
         message: String,
     },
-    #[error("{path}: a {format} log decompresses to more than {limit_gib} GiB, more than ingest holds in memory for it ({format} is read with random access); decompress it to a file first")]
+    #[error("{path}: a {format} log {held} more than {limit_gib} GiB, more than ingest holds in memory for it ({format} is read with random access); {remedy}")]
     TooLargeInMemory {
         path: String,
         format: &'static str,
+        /// "decompresses to", or "read from a pipe is"
+        held: &'static str,
         limit_gib: u64,
+        /// what to do instead: decompress it, or save it, to a file first
+        remedy: &'static str,
     },
     #[error("{path}: not a readable MCAP file: {message}")]
     Mcap { path: String, message: String },
@@ -66,10 +71,20 @@ pub struct IngestJob<'a> {
 }
 
 pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSummary, IngestError> {
-    let (format, compression) = match job.format {
-        Some(f) => (f, detect_compression(job.log)?),
-        None => {
-            let d = detect(job.log)?;
+    let p = job.log.display().to_string();
+    // A pipe or a device is opened once: what detection reads of it is kept for the read.
+    let piped = PipedLog::open(job.log).map_err(|source| IngestError::Io {
+        path: p.clone(),
+        source,
+    })?;
+    let (format, compression) = match (job.format, &piped) {
+        (Some(f), None) => (f, detect_compression(job.log)?),
+        (Some(f), Some(log)) => (f, compression_from(|| Ok(log.read_from_start()), &p)?),
+        (None, piped) => {
+            let d = match piped {
+                None => detect(job.log)?,
+                Some(log) => detect_from(|| Ok(log.read_from_start()), &p)?,
+            };
             (d.format, d.compression)
         }
     };
@@ -82,15 +97,18 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
     // The frames are decoded on a thread of their own while the next are read.
     std::thread::scope(|scope| {
         let c = MeasuredRun::create_threaded(scope, job.db, job.map.map(|m| m.0), &dir)?;
-        read_log(job, format, compression, inputs, dir, c, progress)
+        read_log(job, format, compression, piped, inputs, dir, c, progress)
     })
 }
 
-/// The log's records into the run `c`, then the run finished into `dir`.
+/// The log's records into the run `c`, then the run finished into `dir`; a piped log from
+/// the bytes detection kept on.
+#[allow(clippy::too_many_arguments)]
 fn read_log(
     job: &IngestJob,
     format: LogFormat,
     compression: Option<Compression>,
+    piped: Option<PipedLog>,
     mut inputs: Vec<InputFile>,
     // `dir` before `c`: parameters drop in reverse order, so on an error the run's tables
     // close before the failed directory is removed.
@@ -114,11 +132,14 @@ fn read_log(
             LogFormat::Mf4 => "MF4",
             other => other.name(),
         };
-        let (buf, entry) = whole_log(job.log, compression, name)?;
+        let (buf, entry) = whole_log(job.log, compression, piped, name)?;
         let (end, entry) = read_whole(job.log, &buf, entry, &mut *source, &mut sink)?;
         progress(entry.bytes);
         (end, entry)
-    } else if let Some((file, len)) = mappable(job.log, compression, &*source).map_err(io)? {
+    } else if let Some((file, len)) = match &piped {
+        None => mappable(job.log, compression, &*source).map_err(io)?,
+        Some(_) => None,
+    } {
         let read = std::cell::Cell::new(0u64);
         let mut lines = MappedLines::new(&file, job.log, len, &read);
         let end = source.for_each_record(
@@ -129,9 +150,8 @@ fn read_log(
         progress(read.get());
         (end, lines.finish()?)
     } else {
-        let file = std::fs::File::open(job.log).map_err(io)?;
         let read = std::cell::Cell::new(0u64);
-        let mut hashed = HashingReader::on_thread(file);
+        let mut hashed = HashingReader::on_thread(open_stream(job.log, piped).map_err(io)?);
         // The decompression, where there is one, sits beneath the reader.
         let mut stream = LogStream::new(
             CountingReader {
@@ -226,14 +246,24 @@ fn read_whole(
 /// Largest decompressed MCAP or MF4 log held in memory.
 const MAX_IN_MEMORY: u64 = 4 << 30;
 
-/// The bytes of a log read with random access (MCAP, MF4) and, where it is compressed, its
-/// manifest entry, hashed as it was decompressed (a plain file's is hashed by [`read_whole`]
-/// while it is parsed). A plain file is mapped; a compressed one cannot be mapped nor read
-/// backwards as a stream, so it is decompressed into memory (at most [`MAX_IN_MEMORY`]),
-/// never to disk.
+/// The log as one stream from its first byte: the file opened, or a piped log's kept head
+/// and then the rest of it.
+fn open_stream(path: &Path, piped: Option<PipedLog>) -> std::io::Result<Box<dyn Read>> {
+    Ok(match piped {
+        Some(log) => Box::new(log.into_stream()),
+        None => Box::new(std::fs::File::open(path)?),
+    })
+}
+
+/// The bytes of a log read with random access (MCAP, MF4) and, where it is compressed or
+/// piped, its manifest entry, hashed as it was read (a plain file's is hashed by
+/// [`read_whole`] while it is parsed). A plain file is mapped; a compressed or piped one
+/// cannot be mapped nor read backwards as a stream, so it is read into memory (at most
+/// [`MAX_IN_MEMORY`]), never to disk.
 fn whole_log(
     path: &Path,
     compression: Option<Compression>,
+    piped: Option<PipedLog>,
     format: &'static str,
 ) -> Result<(LogBytes, Option<InputFile>), IngestError> {
     let p = path.display().to_string();
@@ -241,22 +271,22 @@ fn whole_log(
         path: p.clone(),
         source,
     };
-    let file = std::fs::File::open(path).map_err(io)?;
-    let Some(c) = compression else {
+    if compression.is_none() && piped.is_none() {
+        let file = std::fs::File::open(path).map_err(io)?;
         // SAFETY: the map is read-only and dropped before ingest returns. A log changed
         // underneath us while it is read is not one ingest promises to read right; truncated,
         // it may end the process (SIGBUS), as it would any program reading a mapped file.
         let buf = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
         return Ok((LogBytes::Mapped(buf), None));
-    };
-    let mut hashed = HashingReader::on_thread(file);
-    let mut stream = LogStream::new(&mut hashed, Some(c)).map_err(io)?;
+    }
+    let mut hashed = HashingReader::on_thread(open_stream(path, piped).map_err(io)?);
+    let mut stream = LogStream::new(&mut hashed, compression).map_err(io)?;
     let mut buf = Vec::new();
     (&mut stream)
         .take(MAX_IN_MEMORY + 1)
         .read_to_end(&mut buf)
         .map_err(io)?;
-    if let Some(why) = stream.damage() {
+    if let (Some(why), Some(c)) = (stream.damage(), compression) {
         return Err(IngestError::Compressed {
             path: p,
             compression: c.name(),
@@ -264,10 +294,16 @@ fn whole_log(
         });
     }
     if buf.len() as u64 > MAX_IN_MEMORY {
+        let (held, remedy) = match compression {
+            Some(_) => ("decompresses to", "decompress it to a file first"),
+            None => ("read from a pipe is", "save it to a file first"),
+        };
         return Err(IngestError::TooLargeInMemory {
             path: p,
             format,
+            held,
             limit_gib: MAX_IN_MEMORY >> 30,
+            remedy,
         });
     }
     drop(stream);

@@ -25,6 +25,7 @@ pub mod mcap_export;
 pub mod mcap_ros2;
 pub mod measured_run;
 pub mod mf4;
+mod piped_log;
 pub mod record;
 pub mod replay;
 pub mod source;

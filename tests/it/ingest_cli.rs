@@ -405,3 +405,64 @@ fn trc_and_compressed_logs_from_the_command_line() {
         stderr(&o)
     );
 }
+
+/// A log piped to `ingest /dev/stdin` (`zcat run.log.gz | guidance ingest /dev/stdin`): read
+/// as its file is, detected or named by `--format`, hashed as every byte piped.
+#[cfg(target_os = "linux")]
+#[test]
+fn a_log_piped_to_stdin_reads_as_its_file() {
+    use std::io::Write;
+    let tmp = tempfile::tempdir().unwrap();
+    let log = repo().join("ingest/tests/data/peers/peer.log");
+    let bytes = std::fs::read(&log).unwrap();
+    let dbc = repo().join("ingest/tests/data/peers/peer.dbc");
+    let from_file = tmp.path().join("file");
+    let o = ingest(&log, &from_file, &["--dbc", dbc.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    for (k, extra) in [&[][..], &["--format", "candump"][..]]
+        .into_iter()
+        .enumerate()
+    {
+        let out = tmp.path().join(format!("piped{k}"));
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_guidance"))
+            .args([
+                "ingest",
+                "/dev/stdin",
+                "--out",
+                out.to_str().unwrap(),
+                "--quiet",
+            ])
+            .args(["--dbc", dbc.to_str().unwrap()])
+            .args(extra)
+            .stdin(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut stdin = child.stdin.take().unwrap();
+        let feed = {
+            let bytes = bytes.clone();
+            std::thread::spawn(move || {
+                // in pieces, as a decompressor hands them on
+                for piece in bytes.chunks(1000) {
+                    let _ = stdin.write_all(piece);
+                }
+            })
+        };
+        let o = child.wait_with_output().unwrap();
+        feed.join().unwrap();
+        assert_eq!(o.status.code(), Some(0), "{extra:?}: {}", stderr(&o));
+        let (a, b) = (manifest(&from_file), manifest(&out));
+        assert_eq!(a["counts"], b["counts"], "{extra:?}");
+        assert_eq!(b["counts"]["rejected"], 0, "{extra:?}");
+        assert_eq!(
+            a["inputs"][0]["sha256"], b["inputs"][0]["sha256"],
+            "{extra:?}"
+        );
+        assert_eq!(b["inputs"][0]["bytes"], bytes.len() as u64, "{extra:?}");
+        assert_eq!(
+            std::fs::read(from_file.join("frames.parquet")).unwrap(),
+            std::fs::read(out.join("frames.parquet")).unwrap(),
+            "{extra:?}: frames"
+        );
+    }
+}
