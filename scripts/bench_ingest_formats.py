@@ -19,7 +19,8 @@ frames, in one pass of python-can's `can.LogReader`, with python-can's writers:
           per-frame writer.
 Channels are numbered 1 and 2 in every file (candump's can0, can1).
 
-Then it times
+Then it times, in REPEAT rounds of each measure once (interleaved, so that a slow spell of this
+shared host falls on every measure alike), each figure the best of its REPEAT runs,
   1. `guidance ingest LOG --dbc peer.dbc --map none --out DIR --quiet` on each of the four logs,
      end to end into a whole run directory (frames, signals/ Parquet, rejects, manifest), best of
      REPEAT, with the peak RSS of the ingest itself (/usr/bin/time -f %M; the maximum over the
@@ -178,28 +179,6 @@ def guidance_ingest(fmt):
     return dt, rss, man, size, user + system
 
 
-g = {}
-for fmt in paths:
-    runs = [guidance_ingest(fmt) for _ in range(repeat)]
-    best = min(r[0] for r in runs)
-    rss = max(r[1] for r in runs)
-    man, size = runs[-1][2], runs[-1][3]
-    frames = man["counts"]["frames"]
-    cpu = min(r[4] for r in runs)
-    g[fmt] = {"t": best, "rss": rss, "frames": frames, "fps": frames / best, "man": man, "size": size, "cpu": cpu}
-    c = man["counts"]
-    rej = {k: v for k, v in man["details"].get("rejects_by_reason", {}).items() if v}
-    und = {k: v for k, v in man["details"].get("undecoded_by_reason", {}).items() if v}
-    say(f"guidance {fmt:7s}: {best:6.2f} s (best of {repeat}), {frames / best / 1e6:6.2f} M frames/s, "
-        f"{sizes[fmt] / best / 1e6:6.1f} MB/s, CPU {cpu:.2f} s, peak RSS {rss:.0f} MiB; frames {frames} (written {written[fmt]}), "
-        f"decoded {c['decoded_frames']}, undecoded {c['undecoded_frames']} {und}, rejected {c['rejected']} {rej}, "
-        f"signals {c['signals']}, lost {c['lost_frames']}, backwards {c['timestamps_backwards']}; "
-        f"run directory {size / 1e6:.1f} MB")
-    if frames != written[fmt]:
-        say(f"  !! {fmt}: guidance read {frames} frames, the file holds {written[fmt]}")
-for fmt in ("blf", "trc", "mf4"):
-    say(f"{fmt} frames/s over candump's: {g[fmt]['fps'] / g['candump']['fps']:.2f}x")
-
 # --- 3. asammdf on the MF4 --------------------------------------------------------------------
 ASAMMDF_CHILD = r"""
 import sys, time
@@ -234,15 +213,49 @@ def cantools_decode():
     return lean_decode(db, log)
 
 
+# Every measure once a round, REPEAT rounds: a spell of a slow host (this machine is shared)
+# falls on each measure alike instead of on whichever ran during it, so the ratios compare
+# like with like; each figure is still its best of REPEAT.
+guidance_runs = {fmt: [] for fmt in paths}
+peer_runs = {"asammdf": [], "cantools": []}
+for _ in range(repeat):
+    for fmt in paths:
+        guidance_runs[fmt].append(guidance_ingest(fmt))
+    if with_peers:
+        peer_runs["asammdf"].append(asammdf_extract())
+        peer_runs["cantools"].append(cantools_decode())
+
+g = {}
+for fmt in paths:
+    runs = guidance_runs[fmt]
+    best = min(r[0] for r in runs)
+    rss = max(r[1] for r in runs)
+    man, size = runs[-1][2], runs[-1][3]
+    frames = man["counts"]["frames"]
+    cpu = min(r[4] for r in runs)
+    g[fmt] = {"t": best, "rss": rss, "frames": frames, "fps": frames / best, "man": man, "size": size, "cpu": cpu}
+    c = man["counts"]
+    rej = {k: v for k, v in man["details"].get("rejects_by_reason", {}).items() if v}
+    und = {k: v for k, v in man["details"].get("undecoded_by_reason", {}).items() if v}
+    say(f"guidance {fmt:7s}: {best:6.2f} s (best of {repeat}), {frames / best / 1e6:6.2f} M frames/s, "
+        f"{sizes[fmt] / best / 1e6:6.1f} MB/s, CPU {cpu:.2f} s, peak RSS {rss:.0f} MiB; frames {frames} (written {written[fmt]}), "
+        f"decoded {c['decoded_frames']}, undecoded {c['undecoded_frames']} {und}, rejected {c['rejected']} {rej}, "
+        f"signals {c['signals']}, lost {c['lost_frames']}, backwards {c['timestamps_backwards']}; "
+        f"run directory {size / 1e6:.1f} MB")
+    if frames != written[fmt]:
+        say(f"  !! {fmt}: guidance read {frames} frames, the file holds {written[fmt]}")
+for fmt in ("blf", "trc", "mf4"):
+    say(f"{fmt} frames/s over candump's: {g[fmt]['fps'] / g['candump']['fps']:.2f}x")
+
 am = ct = None
 if with_peers:
-    runs = [asammdf_extract() for _ in range(repeat)]
+    runs = peer_runs["asammdf"]
     am = {"t": min(r[0] for r in runs), "rss": max(r[1] for r in runs), "channels": runs[0][2], "values": runs[0][3]}
     say(f"asammdf extract_bus_logging + every .samples: {am['t']:.2f} s (best of {repeat}), "
         f"{mf4_objects / am['t'] / 1e6:.2f} M frames/s, peak RSS {am['rss']:.0f} MiB; "
         f"{am['channels']} channels, {am['values']} values (guidance: {g['mf4']['man']['counts']['signals']} signals)")
     say(f"guidance MF4 over asammdf: {am['t'] / g['mf4']['t']:.1f}x")
-    runs = [cantools_decode() for _ in range(repeat)]
+    runs = peer_runs["cantools"]
     ct = {"t": min(r[0] for r in runs), "signals": runs[0][1]}
     say(f"cantools lean loop on the candump: {ct['t']:.2f} s (best of {repeat}), "
         f"{kinds['frames'] / ct['t'] / 1e6:.3f} M frames/s; {ct['signals']} signals "
