@@ -218,12 +218,16 @@ def cantools_decode():
 # like with like; each figure is still its best of REPEAT.
 guidance_runs = {fmt: [] for fmt in paths}
 peer_runs = {"asammdf": [], "cantools": []}
-for _ in range(repeat):
+for k in range(repeat):
     for fmt in paths:
         guidance_runs[fmt].append(guidance_ingest(fmt))
     if with_peers:
         peer_runs["asammdf"].append(asammdf_extract())
         peer_runs["cantools"].append(cantools_decode())
+    # each round's walls as they come, so a peer that fails later leaves them on record
+    walls = [f"{fmt} {guidance_runs[fmt][-1][0]:.3f}" for fmt in paths]
+    walls += [f"{p} {r[-1][0]:.2f}" for p, r in peer_runs.items() if r]
+    say(f"round {k + 1} of {repeat} (s): " + ", ".join(walls))
 
 g = {}
 for fmt in paths:

@@ -17,17 +17,29 @@ impl Progress {
         }
     }
 
+    /// A bar over `total` bytes; with `total` 0 (a pipe's, whose length is not known) a
+    /// spinner with the bytes read so far, never a bar reading 5 MiB/0 B.
     pub fn bytes(&self, total: u64, label: &str) -> ProgressBar {
         if !self.enabled {
             return ProgressBar::hidden();
         }
-        let bar = ProgressBar::new(total);
-        bar.set_style(
-            ProgressStyle::with_template(
+        let (bar, template) = if total == 0 {
+            let bar = ProgressBar::new_spinner();
+            bar.enable_steady_tick(std::time::Duration::from_millis(120));
+            (
+                bar,
+                "{prefix:>12} {spinner} {bytes} {bytes_per_sec} {elapsed}",
+            )
+        } else {
+            (
+                ProgressBar::new(total),
                 "{prefix:>12} [{bar:30}] {bytes}/{total_bytes} {bytes_per_sec} {eta}",
             )
-            .expect("valid template")
-            .progress_chars("=> "),
+        };
+        bar.set_style(
+            ProgressStyle::with_template(template)
+                .expect("valid template")
+                .progress_chars("=> "),
         );
         bar.set_prefix(label.to_string());
         bar

@@ -59,7 +59,9 @@ pub fn detect_format(path: &Path) -> Result<LogFormat, IngestError> {
     detect(path).map(|d| d.format)
 }
 
-/// The compression by its magic bytes, then the format of what it holds.
+/// The compression by its magic bytes, then the format of what it holds. The path is opened
+/// afresh for each look: a pipe's first bytes would be gone (ingest reads a piped log
+/// through [`detect_from`] instead).
 pub fn detect(path: &Path) -> Result<Detected, IngestError> {
     detect_from(|| std::fs::File::open(path), &path.display().to_string())
 }

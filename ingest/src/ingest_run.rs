@@ -39,7 +39,7 @@ pub enum IngestError {
     TooLargeInMemory {
         path: String,
         format: &'static str,
-        /// "decompresses to", or "read from a pipe is"
+        /// "decompresses to", or "read from a pipe or a device is"
         held: &'static str,
         limit_gib: u64,
         /// what to do instead: decompress it, or save it, to a file first
@@ -80,11 +80,12 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
     let (format, compression) = match (job.format, &piped) {
         (Some(f), None) => (f, detect_compression(job.log)?),
         (Some(f), Some(log)) => (f, compression_from(|| Ok(log.read_from_start()), &p)?),
-        (None, piped) => {
-            let d = match piped {
-                None => detect(job.log)?,
-                Some(log) => detect_from(|| Ok(log.read_from_start()), &p)?,
-            };
+        (None, None) => {
+            let d = detect(job.log)?;
+            (d.format, d.compression)
+        }
+        (None, Some(log)) => {
+            let d = detect_from(|| Ok(log.read_from_start()), &p)?;
             (d.format, d.compression)
         }
     };
@@ -101,8 +102,8 @@ pub fn ingest_log(job: &IngestJob, progress: &dyn Fn(u64)) -> Result<IngestSumma
     })
 }
 
-/// The log's records into the run `c`, then the run finished into `dir`; a piped log from
-/// the bytes detection kept on.
+/// The log's records into the run `c`, then the run finished into `dir`. A piped log is read
+/// from its first byte: the bytes detection read and kept, then the rest.
 #[allow(clippy::too_many_arguments)]
 fn read_log(
     job: &IngestJob,
@@ -296,7 +297,7 @@ fn whole_log(
     if buf.len() as u64 > MAX_IN_MEMORY {
         let (held, remedy) = match compression {
             Some(_) => ("decompresses to", "decompress it to a file first"),
-            None => ("read from a pipe is", "save it to a file first"),
+            None => ("read from a pipe or a device is", "save it to a file first"),
         };
         return Err(IngestError::TooLargeInMemory {
             path: p,

@@ -22,15 +22,18 @@ struct Kept {
 
 impl PipedLog {
     /// The log at `path` opened, where it is not a regular file (nor a folder): a regular
-    /// file is opened afresh by each pass instead, and mapped where it can be.
+    /// file is opened afresh by each pass instead, and mapped where it can be. Opened first
+    /// and asked what it is after: a path looked at and then opened could be two things (and
+    /// on Windows looking at a named pipe connects to it).
     pub(crate) fn open(path: &Path) -> std::io::Result<Option<PipedLog>> {
-        let meta = std::fs::metadata(path)?;
+        let file = File::open(path)?;
+        let meta = file.metadata()?;
         if meta.is_file() || meta.is_dir() {
             return Ok(None);
         }
         Ok(Some(PipedLog {
             read: RefCell::new(Kept {
-                file: File::open(path)?,
+                file,
                 head: Vec::new(),
             }),
         }))
@@ -96,8 +99,24 @@ mod tests {
         (path, writer)
     }
 
+    /// `check` on a thread given a minute: a FIFO opened again after its writer is gone
+    /// waits for ever, which fails here instead.
+    fn within_a_minute(check: impl FnOnce() + Send + 'static) {
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            check();
+            let _ = tx.send(());
+        });
+        rx.recv_timeout(std::time::Duration::from_secs(60))
+            .expect("the check ends (it panicked, or a read waits for ever)");
+    }
+
     #[test]
     fn readers_from_the_start_see_the_same_bytes_and_the_stream_all_of_them() {
+        within_a_minute(readers_from_the_start);
+    }
+
+    fn readers_from_the_start() {
         let tmp = tempfile::tempdir().unwrap();
         let data: Vec<u8> = (0..300_000u32).map(|k| (k * 7 + k / 251) as u8).collect();
         let (path, writer) = fifo_with(tmp.path(), "log", data.clone());

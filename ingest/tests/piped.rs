@@ -30,6 +30,16 @@ fn fifo_with(dir: &Path, name: &str, data: Vec<u8>) -> (PathBuf, std::thread::Jo
     (path, writer)
 }
 
+/// The FIFO's writer joined, given a minute: one whose reader never came waits for ever.
+fn join_within_a_minute(writer: std::thread::JoinHandle<()>) {
+    let until = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    while !writer.is_finished() {
+        assert!(std::time::Instant::now() < until, "the FIFO was never read");
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    writer.join().unwrap();
+}
+
 /// `log` ingested with peer.dbc into `<out>/run`, on a thread given a minute: a reader that
 /// opens a FIFO again after its writer is gone waits for ever, which fails here instead.
 fn ingest(
@@ -61,8 +71,19 @@ fn manifest(run: &Path) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(run.join("manifest.json")).unwrap()).unwrap()
 }
 
-/// `bytes` through a FIFO and from a file read alike: counts, frames and the log's hash.
+/// `bytes` through a FIFO and from a file read alike: counts, frames and the log's hash, and
+/// nothing rejected.
 fn assert_piped_as_file(what: &str, bytes: Vec<u8>, format: Option<LogFormat>) {
+    let rejects = piped_as_file(what, bytes, format);
+    assert_eq!(rejects.height(), 0, "{what}: nothing lost to detection");
+}
+
+/// As [`assert_piped_as_file`], rejects allowed (the same as the file's, returned).
+fn piped_as_file(
+    what: &str,
+    bytes: Vec<u8>,
+    format: Option<LogFormat>,
+) -> guidance_run::polars::prelude::DataFrame {
     let tmp = tempfile::tempdir().unwrap();
     let file = tmp.path().join("log.bin");
     std::fs::write(&file, &bytes).unwrap();
@@ -70,14 +91,13 @@ fn assert_piped_as_file(what: &str, bytes: Vec<u8>, format: Option<LogFormat>) {
     let sa = ingest(&file, format, &a).unwrap();
     let (fifo, writer) = fifo_with(tmp.path(), "fifo", bytes.clone());
     let sb = ingest(&fifo, format, &b).unwrap();
-    writer.join().unwrap();
+    join_within_a_minute(writer);
     assert_eq!(sa.format, sb.format, "{what}");
     assert_eq!(
         format!("{:?}", sa.counts),
         format!("{:?}", sb.counts),
         "{what}"
     );
-    assert_eq!(sb.counts.rejected, 0, "{what}: nothing lost to detection");
     let (fa, fb) = (
         guidance_run::read_table(&a.join("run/frames.parquet")).unwrap(),
         guidance_run::read_table(&b.join("run/frames.parquet")).unwrap(),
@@ -94,6 +114,10 @@ fn assert_piped_as_file(what: &str, bytes: Vec<u8>, format: Option<LogFormat>) {
         "{what}: every byte piped"
     );
     assert_eq!(log["bytes"], bytes.len() as u64, "{what}");
+    // Compared as files: the same rows make the same bytes.
+    let rejects = |run: &Path| std::fs::read(run.join("run/rejects.parquet")).unwrap();
+    assert!(rejects(&a) == rejects(&b), "{what}: rejects differ");
+    guidance_run::read_table(&b.join("run/rejects.parquet")).unwrap()
 }
 
 fn compress(c: Compression, data: &[u8]) -> Vec<u8> {
@@ -137,7 +161,10 @@ fn a_piped_compressed_or_binary_log_reads_as_its_file() {
         Some(LogFormat::Blf),
     );
     // Read with random access: held in memory, hashed as it came.
-    assert_piped_as_file("mf4", std::fs::read(peer("peer.mf4")).unwrap(), None);
+    let mf4 = std::fs::read(peer("peer.mf4")).unwrap();
+    assert_piped_as_file("mf4", mf4.clone(), None);
+    assert_piped_as_file("mf4 --format", mf4, Some(LogFormat::Mf4));
+    assert_piped_as_file("mcap", std::fs::read(peer("peer.mcap")).unwrap(), None);
     assert_piped_as_file(
         "mcap.gz",
         compress(
@@ -148,12 +175,27 @@ fn a_piped_compressed_or_binary_log_reads_as_its_file() {
     );
 }
 
+/// A cut .gz through a pipe: the frames before the cut and one reject naming the damage, as
+/// from the file; the hash is of the cut bytes piped.
+#[test]
+fn a_cut_compressed_log_through_a_pipe_ends_as_its_file_does() {
+    let text = std::fs::read(peer("peer.log")).unwrap();
+    let z = compress(Compression::Gzip, &text);
+    let cut = z[..z.len() * 2 / 3].to_vec();
+    let rejects = piped_as_file("cut candump.gz", cut, None);
+    // The line the cut ends in, then the damage.
+    assert_eq!(rejects.height(), 2);
+    let detail = rejects.column("detail").unwrap().str().unwrap();
+    let last = detail.get(1).unwrap();
+    assert!(last.contains("gzip stream is damaged or cut"), "{last}");
+}
+
 #[test]
 fn an_empty_pipe_is_an_empty_log() {
     let tmp = tempfile::tempdir().unwrap();
     let (fifo, writer) = fifo_with(tmp.path(), "fifo", Vec::new());
     let e = ingest(&fifo, None, tmp.path()).unwrap_err();
-    writer.join().unwrap();
+    join_within_a_minute(writer);
     assert!(matches!(e, IngestError::Empty { .. }), "{e}");
     assert!(e.to_string().contains("fifo: empty file"), "{e}");
 }

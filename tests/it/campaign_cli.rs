@@ -286,7 +286,20 @@ fn campaign_refuses_a_folder_it_did_not_write_and_a_missing_log() {
             d.path().join("c").to_str().unwrap(),
         ],
         66,
-        &["no/such.log"],
+        &["no/such.log", "no such file"],
+    );
+    // A pipe or a device cannot be a campaign's log (each is read twice): said so, not "no
+    // such file".
+    #[cfg(unix)]
+    crate::expect_failure(
+        &[
+            "campaign",
+            "/dev/null",
+            "--out",
+            d.path().join("c").to_str().unwrap(),
+        ],
+        66,
+        &["/dev/null: not a regular file", "reads each log twice"],
     );
     // A log that cannot be read is said, and its code is the campaign's.
     let bad = write(d.path(), "bad.log", b"hello\nworld\n");
