@@ -151,7 +151,9 @@ impl Follower {
             self.open()?;
             return Ok(Event::Replaced("replaced by another file"));
         }
-        if meta.len() < self.pos {
+        // A pipe or a device (`candump -L can0 | guidance watch --follow /dev/stdin`) has no
+        // length to be cut shorter than, and cannot be read again from its start.
+        if meta.is_file() && meta.len() < self.pos {
             let (f, _) = self.file.as_mut().expect("open");
             f.seek(SeekFrom::Start(0))?;
             self.restart();
@@ -192,6 +194,48 @@ mod tests {
             .poll(&mut |l, n| got.push((String::from_utf8_lossy(l).into_owned(), n)))
             .unwrap();
         (ev, got)
+    }
+
+    /// A FIFO followed (as `/dev/stdin` from a pipe is): its lines as they come, and once
+    /// its writer is gone, idle, not an error from seeking a pipe.
+    #[cfg(unix)]
+    #[test]
+    fn a_pipe_is_followed_to_its_end_and_then_idles() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("fifo");
+        let made = std::process::Command::new("mkfifo")
+            .arg(&p)
+            .status()
+            .unwrap();
+        assert!(made.success());
+        let writer = {
+            let p = p.clone();
+            std::thread::spawn(move || {
+                let mut w = File::create(&p).unwrap();
+                w.write_all(b"one\ntwo\nthr").unwrap();
+                w.flush().unwrap();
+                std::thread::sleep(std::time::Duration::from_millis(50));
+                w.write_all(b"ee\n").unwrap();
+            })
+        };
+        let mut f = Follower::new(&p);
+        let mut got = Vec::new();
+        let until = std::time::Instant::now() + std::time::Duration::from_secs(60);
+        while got.len() < 3 {
+            assert!(std::time::Instant::now() < until, "lines so far: {got:?}");
+            let (_, lines) = lines(&mut f);
+            got.extend(lines);
+        }
+        writer.join().unwrap();
+        assert_eq!(
+            got,
+            [("one".into(), 1), ("two".into(), 2), ("three".into(), 3)]
+        );
+        // The writer gone: the end of the pipe, read again and again, is nothing new.
+        for _ in 0..3 {
+            assert_eq!(lines(&mut f), (Event::Idle, vec![]));
+        }
+        assert_eq!(f.digest().0, 14);
     }
 
     #[test]
