@@ -404,7 +404,8 @@ mod tests {
 #[derive(clap::Args)]
 pub struct ValidateArgs {
     /// The field-test CAN log, the format detected by content: candump -l, Vector ASC or BLF,
-    /// PEAK TRC, MCAP (ROS 2 can_msgs/msg/Frame) or ASAM MF4; plain or gzip/zstd/xz/bzip2.
+    /// PEAK TRC, MCAP (ROS 2 can_msgs/msg/Frame) or ASAM MF4; plain or gzip/zstd/xz/bzip2; a
+    /// pipe as /dev/stdin (Unix).
     pub log: PathBuf,
     /// Signal database (DBC).
     #[arg(long, default_value = crate::defaults::DBC)]

@@ -11,7 +11,8 @@ use std::path::{Path, PathBuf};
 #[derive(clap::Args)]
 pub struct Args {
     /// CAN logs: candump -l, Vector ASC or BLF, PEAK TRC, MCAP (ROS 2 can_msgs/msg/Frame) or
-    /// ASAM MF4; plain or gzip/zstd/xz/bzip2-compressed (known by their magic bytes).
+    /// ASAM MF4; plain or gzip/zstd/xz/bzip2-compressed (known by their magic bytes); a pipe
+    /// as /dev/stdin (Unix).
     #[arg(required = true)]
     logs: Vec<PathBuf>,
     /// Signal database (DBC).
