@@ -405,7 +405,7 @@ mod tests {
 pub struct ValidateArgs {
     /// The field-test CAN log, the format detected by content: candump -l, Vector ASC or BLF,
     /// PEAK TRC, MCAP (ROS 2 can_msgs/msg/Frame) or ASAM MF4; plain or gzip/zstd/xz/bzip2; a
-    /// pipe as /dev/stdin (Unix).
+    /// pipe as /dev/stdin or `-` (Unix).
     pub log: PathBuf,
     /// Signal database (DBC).
     #[arg(long, default_value = crate::defaults::DBC)]
@@ -474,7 +474,8 @@ impl LoadedInputs {
 
 /// Ingest, simulate driven by the measured speed, calibrate, compare, report: the pipeline's
 /// `validate`, printed.
-pub fn validate(a: ValidateArgs, progress: &Progress) -> Result<i32> {
+pub fn validate(mut a: ValidateArgs, progress: &Progress) -> Result<i32> {
+    a.log = super::log_arg(a.log)?;
     if !a.log.exists() {
         return Err(Failure::NoInput(format!("{}: no such file", a.log.display())).into());
     }

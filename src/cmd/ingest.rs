@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 pub struct Args {
     /// CAN logs: candump -l, Vector ASC or BLF, PEAK TRC, MCAP (ROS 2 can_msgs/msg/Frame) or
     /// ASAM MF4; plain or gzip/zstd/xz/bzip2-compressed (known by their magic bytes); a pipe
-    /// as /dev/stdin (Unix).
+    /// as /dev/stdin or `-` (Unix).
     #[arg(required = true)]
     logs: Vec<PathBuf>,
     /// Signal database (DBC).
@@ -55,7 +55,11 @@ fn run_dir_name(log: &Path) -> String {
     guidance_pipeline::campaign::run_dir_name(log)
 }
 
-pub fn run(args: Args, progress: &Progress) -> Result<i32> {
+pub fn run(mut args: Args, progress: &Progress) -> Result<i32> {
+    args.logs = std::mem::take(&mut args.logs)
+        .into_iter()
+        .map(super::log_arg)
+        .collect::<Result<_>>()?;
     let (db, dbc_input) = load_dbc(&args.dbc)?;
     // The shipped map names the shipped DBC's messages: with a user's own DBC and no --map,
     // decode everything and skip the unit view rather than fail on the map. The shipped DBC

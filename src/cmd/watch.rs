@@ -16,7 +16,8 @@ use std::path::PathBuf;
 #[derive(clap::Args)]
 pub struct Args {
     /// A log to follow as it grows, like `tail -F` (candump -l, Vector ASC or PEAK TRC): a
-    /// partial last line waits for its end; a truncated or replaced file is read again.
+    /// partial last line waits for its end; a truncated or replaced file is read again; a
+    /// pipe as /dev/stdin or `-` (Unix), followed to its end.
     #[arg(long, required_unless_present = "iface", conflicts_with = "iface")]
     follow: Option<PathBuf>,
     /// A SocketCAN interface to read (Linux), as `capture` reads it.
@@ -81,7 +82,8 @@ pub struct Args {
     model: ModelArgs,
 }
 
-pub fn run(a: Args, progress: &Progress) -> Result<i32> {
+pub fn run(mut a: Args, progress: &Progress) -> Result<i32> {
+    a.follow = a.follow.map(super::log_arg).transpose()?;
     let (text, entry) = crate::defaults::read(&a.defaults)?;
     let opts = RiskOptions::parse(&text, &entry.path).map_err(exit::compare)?;
     if !(a.flush_s > 0.0 && a.flush_s.is_finite()) {

@@ -419,19 +419,18 @@ fn a_log_piped_to_stdin_reads_as_its_file() {
     let from_file = tmp.path().join("file");
     let o = ingest(&log, &from_file, &["--dbc", dbc.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
-    for (k, extra) in [&[][..], &["--format", "candump"][..]]
-        .into_iter()
-        .enumerate()
+    // `-` is standard input too
+    for (k, (log_arg, extra)) in [
+        ("/dev/stdin", &[][..]),
+        ("/dev/stdin", &["--format", "candump"][..]),
+        ("-", &[][..]),
+    ]
+    .into_iter()
+    .enumerate()
     {
         let out = tmp.path().join(format!("piped{k}"));
         let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_guidance"))
-            .args([
-                "ingest",
-                "/dev/stdin",
-                "--out",
-                out.to_str().unwrap(),
-                "--quiet",
-            ])
+            .args(["ingest", log_arg, "--out", out.to_str().unwrap(), "--quiet"])
             .args(["--dbc", dbc.to_str().unwrap()])
             .args(extra)
             .stdin(std::process::Stdio::piped())
@@ -459,6 +458,7 @@ fn a_log_piped_to_stdin_reads_as_its_file() {
             "{extra:?}"
         );
         assert_eq!(b["inputs"][0]["bytes"], bytes.len() as u64, "{extra:?}");
+        assert_eq!(b["inputs"][0]["path"], "/dev/stdin", "{log_arg}");
         assert_eq!(
             std::fs::read(from_file.join("frames.parquet")).unwrap(),
             std::fs::read(out.join("frames.parquet")).unwrap(),
