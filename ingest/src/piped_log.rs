@@ -18,7 +18,14 @@ struct Kept {
     file: File,
     /// Every byte read from `file` so far, in order.
     head: Vec<u8>,
+    /// The most `head` may hold: past it, detection has read far more than any log needs.
+    most: usize,
 }
+
+/// The most of a piped log detection keeps: a compressed log shows its first 8 KiB of text
+/// after one block (bzip2's, at most 900 kB); a stream that gives nothing for this long
+/// (millions of empty gzip members) is refused rather than held.
+const MOST_KEPT: usize = 64 << 20;
 
 impl PipedLog {
     /// The log at `path` opened, where it is not a regular file (nor a folder): a regular
@@ -26,6 +33,11 @@ impl PipedLog {
     /// and asked what it is after: a path looked at and then opened could be two things (and
     /// on Windows looking at a named pipe connects to it).
     pub(crate) fn open(path: &Path) -> std::io::Result<Option<PipedLog>> {
+        Self::open_keeping(path, MOST_KEPT)
+    }
+
+    /// As [`open`](Self::open), keeping at most `most` bytes for detection.
+    fn open_keeping(path: &Path, most: usize) -> std::io::Result<Option<PipedLog>> {
         let file = File::open(path)?;
         let meta = file.metadata()?;
         if meta.is_file() || meta.is_dir() {
@@ -35,6 +47,7 @@ impl PipedLog {
             read: RefCell::new(Kept {
                 file,
                 head: Vec::new(),
+                most,
             }),
         }))
     }
@@ -46,7 +59,7 @@ impl PipedLog {
 
     /// The whole log as one stream: the bytes kept, then the rest, no longer kept.
     pub(crate) fn into_stream(self) -> Chain<Cursor<Vec<u8>>, File> {
-        let Kept { file, head } = self.read.into_inner();
+        let Kept { file, head, .. } = self.read.into_inner();
         Cursor::new(head).chain(file)
     }
 }
@@ -65,7 +78,15 @@ impl Read for FromStart<'_> {
             buf[..n].copy_from_slice(&kept.head[self.at..self.at + n]);
             n
         } else {
-            let n = kept.file.read(buf)?;
+            let room = kept.most - kept.head.len();
+            if room == 0 {
+                return Err(std::io::Error::other(format!(
+                    "its first {} MiB did not show its format (pass --format to name it)",
+                    kept.most >> 20
+                )));
+            }
+            let want = buf.len().min(room);
+            let n = kept.file.read(&mut buf[..want])?;
             kept.head.extend_from_slice(&buf[..n]);
             n
         };
@@ -137,6 +158,35 @@ mod tests {
         writer.join().unwrap();
         assert_eq!(whole.len(), data.len());
         assert!(whole == data, "the stream is the log from its start");
+    }
+
+    /// A stream that gives detection nothing for longer than the most kept: an error, not a
+    /// head held without end.
+    #[test]
+    fn detection_keeps_at_most_its_bound() {
+        within_a_minute(|| {
+            let tmp = tempfile::tempdir().unwrap();
+            let data = vec![b' '; 5 << 20];
+            let (path, writer) = fifo_with(tmp.path(), "log", data);
+            let log = PipedLog::open_keeping(&path, 1 << 20)
+                .unwrap()
+                .expect("piped");
+            let mut r = log.read_from_start();
+            let mut got = Vec::new();
+            let e = r.read_to_end(&mut got).unwrap_err();
+            assert_eq!(got.len(), 1 << 20);
+            assert!(
+                e.to_string()
+                    .contains("first 1 MiB did not show its format"),
+                "{e}"
+            );
+            // What was kept still reads again from the start.
+            let mut again = vec![0u8; 100];
+            log.read_from_start().read_exact(&mut again).unwrap();
+            assert!(again.iter().all(|&b| b == b' '));
+            drop(log);
+            writer.join().unwrap();
+        });
     }
 
     #[test]
