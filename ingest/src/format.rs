@@ -90,13 +90,28 @@ pub(crate) fn compression_from<R: Read>(
     mut from_start: impl FnMut() -> std::io::Result<R>,
     p: &str,
 ) -> Result<Option<Compression>, IngestError> {
-    let io = |source| IngestError::Io {
-        path: p.to_string(),
-        source,
-    };
+    let io = |source| read_error(p, source);
     let mut f = from_start().map_err(io)?;
     let head = crate::compress::read_head(&mut f, 8).map_err(io)?;
     Ok(Compression::sniff(&head))
+}
+
+/// A read of the log's head that failed: bad data where a piped log showed no format within
+/// what detection keeps of it, else the read itself.
+fn read_error(p: &str, source: std::io::Error) -> IngestError {
+    match source
+        .get_ref()
+        .and_then(|e| e.downcast_ref::<crate::piped_log::NoFormatWithin>())
+    {
+        Some(why) => IngestError::UnknownFormat {
+            path: p.to_string(),
+            why: why.to_string(),
+        },
+        None => IngestError::Io {
+            path: p.to_string(),
+            source,
+        },
+    }
 }
 
 /// The first 8 KiB of the log, decompressed when it is compressed.
@@ -105,10 +120,7 @@ fn read_log_head<R: Read>(
     compression: Option<Compression>,
     p: &str,
 ) -> Result<Vec<u8>, IngestError> {
-    let io = |source| IngestError::Io {
-        path: p.to_string(),
-        source,
-    };
+    let io = |source| read_error(p, source);
     let mut f = from_start().map_err(io)?;
     let Some(c) = compression else {
         return crate::compress::read_head(&mut f, 8192).map_err(io);
@@ -176,4 +188,25 @@ pub(crate) fn detect_head(head: &[u8], p: &str) -> Result<LogFormat, IngestError
         path: p,
         why: "no line found in the first 8 KiB".into(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A piped log that showed no format within what detection keeps is bad data (exit 65
+    /// as any unknown format), not a failed read (74); any other error stays a read's.
+    #[test]
+    fn a_piped_log_past_the_bound_is_an_unknown_format() {
+        let bound = std::io::Error::other(crate::piped_log::NoFormatWithin(64 << 20));
+        let e = read_error("/dev/stdin", bound);
+        assert!(matches!(e, IngestError::UnknownFormat { .. }), "{e}");
+        assert!(
+            e.to_string()
+                .starts_with("/dev/stdin: unknown log format: its first 64 MiB show no log;"),
+            "{e}"
+        );
+        let other = std::io::Error::other("the disk went away");
+        assert!(matches!(read_error("x", other), IngestError::Io { .. }));
+    }
 }

@@ -64,6 +64,18 @@ impl PipedLog {
     }
 }
 
+/// Why detection stopped reading a piped log: this many bytes kept and still no format.
+#[derive(Debug)]
+pub(crate) struct NoFormatWithin(pub(crate) usize);
+
+impl std::fmt::Display for NoFormatWithin {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(f, "its first {} MiB show no log", self.0 >> 20)
+    }
+}
+
+impl std::error::Error for NoFormatWithin {}
+
 /// A reader of a [`PipedLog`] from its start.
 pub(crate) struct FromStart<'a> {
     log: &'a PipedLog,
@@ -80,10 +92,7 @@ impl Read for FromStart<'_> {
         } else {
             let room = kept.most - kept.head.len();
             if room == 0 {
-                return Err(std::io::Error::other(format!(
-                    "its first {} MiB did not show its format (pass --format to name it)",
-                    kept.most >> 20
-                )));
+                return Err(std::io::Error::other(NoFormatWithin(kept.most)));
             }
             let want = buf.len().min(room);
             let n = kept.file.read(&mut buf[..want])?;
@@ -175,11 +184,8 @@ mod tests {
             let mut got = Vec::new();
             let e = r.read_to_end(&mut got).unwrap_err();
             assert_eq!(got.len(), 1 << 20);
-            assert!(
-                e.to_string()
-                    .contains("first 1 MiB did not show its format"),
-                "{e}"
-            );
+            let why = e.get_ref().and_then(|e| e.downcast_ref::<NoFormatWithin>());
+            assert_eq!(why.map(|w| w.0), Some(1 << 20), "{e}");
             // What was kept still reads again from the start.
             let mut again = vec![0u8; 100];
             log.read_from_start().read_exact(&mut again).unwrap();

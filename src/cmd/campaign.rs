@@ -113,7 +113,7 @@ fn expand(logs: &[PathBuf]) -> Result<Vec<PathBuf>> {
             out.extend(files);
         } else if l.is_file() {
             out.push(l.clone());
-        } else if l.exists() {
+        } else if l.exists() || l.as_os_str() == "-" {
             // A campaign hashes each log for its key before it validates it: read twice.
             return Err(Failure::NoInput(format!(
                 "{}: not a regular file: a campaign reads each log twice, so a pipe or a device cannot be one (save it to a file, or give it to `guidance validate`)",

@@ -301,6 +301,16 @@ fn campaign_refuses_a_folder_it_did_not_write_and_a_missing_log() {
         66,
         &["/dev/null: not a regular file", "reads each log twice"],
     );
+    crate::expect_failure(
+        &[
+            "campaign",
+            "-",
+            "--out",
+            d.path().join("c").to_str().unwrap(),
+        ],
+        66,
+        &["-: not a regular file"],
+    );
     // A log that cannot be read is said, and its code is the campaign's.
     let bad = write(d.path(), "bad.log", b"hello\nworld\n");
     crate::expect_failure(

@@ -717,3 +717,67 @@ fn bad_lines_are_counted_rejects_and_a_binary_file_is_refused_by_name() {
     assert_eq!(o.status.code(), Some(65), "{}", stderr(&o));
     assert!(stderr(&o).contains("blob.log"), "{}", stderr(&o));
 }
+
+/// The sample piped to `watch --follow -` (`candump -L can0 | guidance watch --follow -`), the
+/// pipe left open and quiet once the log is through: the watch is not held in a read of the
+/// quiet pipe, `--idle-exit-s` closes it, and its run is the file's (counts, units, the log's
+/// sha256).
+#[cfg(unix)]
+#[test]
+fn a_log_piped_to_watch_is_followed_and_a_quiet_pipe_does_not_hold_it() {
+    use std::io::Write;
+    let s = shared();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("watch");
+    let log = repo().join("data/sample/fig20.log");
+    let mut child = bin()
+        .args([
+            "watch",
+            "--follow",
+            "-",
+            "--out",
+            out.to_str().unwrap(),
+            "--json",
+        ])
+        .args([
+            "--calibration",
+            s.calibration.to_str().unwrap(),
+            "--idle-exit-s",
+            "1",
+        ])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    stdin.write_all(&std::fs::read(&log).unwrap()).unwrap();
+    stdin.flush().unwrap();
+    // Kept open, quiet, until the watch has closed by itself (or a minute has gone).
+    let until = Instant::now() + Duration::from_secs(60);
+    while child.try_wait().unwrap().is_none() {
+        assert!(Instant::now() < until, "the watch waits on the quiet pipe");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    drop(stdin);
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let ingested = dir.path().join("ingested");
+    ok(&[
+        "ingest",
+        log.to_str().unwrap(),
+        "--out",
+        ingested.to_str().unwrap(),
+    ]);
+    let (w, i) = (
+        crate::json(&out.join("manifest.json")),
+        crate::json(&ingested.join("manifest.json")),
+    );
+    assert_eq!(w["counts"]["frames"], i["counts"]["frames"]);
+    assert_eq!(w["inputs"][0]["path"], "/dev/stdin");
+    assert_eq!(w["inputs"][0]["sha256"], i["inputs"][0]["sha256"]);
+    assert_eq!(
+        guidance_run::read_units(&out.join("units.parquet")).unwrap(),
+        guidance_run::read_units(&ingested.join("units.parquet")).unwrap()
+    );
+}

@@ -6,6 +6,7 @@ use sha2::{Digest, Sha256};
 use std::fs::File;
 use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
+use std::sync::mpsc::Receiver;
 
 /// What one poll of the log found.
 #[derive(Debug, PartialEq)]
@@ -44,6 +45,10 @@ fn file_id(meta: &std::fs::Metadata) -> FileId {
 pub struct Follower {
     path: PathBuf,
     file: Option<(File, FileId)>,
+    /// A pipe or a device, read on a thread of its own (a read of a quiet pipe waits for its
+    /// next byte, and the watch's loop must go on meanwhile: silent alerts, flushes, a stop):
+    /// its blocks as they come, an empty one at its end.
+    piped: Option<Receiver<std::io::Result<Vec<u8>>>>,
     /// Bytes read from the open file.
     pos: u64,
     /// A partial last line, waiting for its end.
@@ -61,6 +66,7 @@ impl Follower {
         Follower {
             path: path.to_path_buf(),
             file: None,
+            piped: None,
             pos: 0,
             pending: Vec::new(),
             lineno: 0,
@@ -72,7 +78,7 @@ impl Follower {
 
     /// Whether a file is open (the log has appeared).
     pub fn is_open(&self) -> bool {
-        self.file.is_some()
+        self.file.is_some() || self.piped.is_some()
     }
 
     /// Every byte read so far, over every file followed: its count and sha256.
@@ -84,8 +90,19 @@ impl Follower {
     /// Reads what is new and hands each complete line (without `\n`) to `line` with its line
     /// number in its file; on reaching the end, checks whether the name still holds the file.
     pub fn poll(&mut self, line: &mut dyn FnMut(&[u8], u64)) -> std::io::Result<Event> {
-        if self.file.is_none() && !self.open()? {
+        if !self.is_open() && !self.open()? {
             return Ok(Event::Idle);
+        }
+        if let Some(blocks) = &self.piped {
+            return match blocks.try_recv() {
+                Ok(Ok(block)) if !block.is_empty() => {
+                    self.take(&block, line);
+                    Ok(Event::Grew)
+                }
+                Ok(Err(e)) => Err(e),
+                // Nothing yet, or the end (a pipe is not replaced under its name).
+                Ok(Ok(_)) | Err(_) => Ok(Event::Idle),
+            };
         }
         // One block a poll: what it brought is decoded and alerted before the next is read, so
         // a long backlog (a watch started on an hour of log) neither holds back the first
@@ -93,10 +110,9 @@ impl Follower {
         let (f, _) = self.file.as_mut().expect("open");
         let n = f.read(&mut self.block)?;
         if n > 0 {
-            self.pos += n as u64;
-            self.bytes += n as u64;
-            self.hasher.update(&self.block[..n]);
-            self.split(n, line);
+            let block = std::mem::take(&mut self.block);
+            self.take(&block[..n], line);
+            self.block = block;
             return Ok(Event::Grew);
         }
         self.check_name()
@@ -120,9 +136,12 @@ impl Follower {
         Ok(Event::Idle)
     }
 
-    /// Splits the block's `n` bytes into lines after what was pending.
-    fn split(&mut self, n: usize, line: &mut dyn FnMut(&[u8], u64)) {
-        let mut rest = &self.block[..n];
+    /// Bytes read: counted, hashed and split into lines after what was pending.
+    fn take(&mut self, bytes: &[u8], line: &mut dyn FnMut(&[u8], u64)) {
+        self.pos += bytes.len() as u64;
+        self.bytes += bytes.len() as u64;
+        self.hasher.update(bytes);
+        let mut rest = bytes;
         while let Some(k) = memchr::memchr(b'\n', rest) {
             self.lineno += 1;
             if self.pending.is_empty() {
@@ -168,8 +187,17 @@ impl Follower {
         self.lineno = 0;
     }
 
-    /// Opens the file at the name, if there is one.
+    /// Opens the file at the name, if there is one; a pipe or a device on a thread that reads
+    /// it (opening a FIFO waits for its writer, too).
     fn open(&mut self) -> std::io::Result<bool> {
+        match std::fs::metadata(&self.path) {
+            Ok(m) if !m.is_file() && !m.is_dir() => {
+                self.piped = Some(read_on_a_thread(self.path.clone())?);
+                self.restart();
+                return Ok(true);
+            }
+            _ => {}
+        }
         match File::open(&self.path) {
             Ok(f) => {
                 let id = file_id(&f.metadata()?);
@@ -181,6 +209,39 @@ impl Follower {
             Err(e) => Err(e),
         }
     }
+}
+
+/// A pipe or a device at `path` opened and read on a thread of its own, its blocks sent as
+/// they come (a few ahead at most), then an empty one at its end or the error that stopped it.
+fn read_on_a_thread(path: PathBuf) -> std::io::Result<Receiver<std::io::Result<Vec<u8>>>> {
+    let (tx, rx) = std::sync::mpsc::sync_channel(4);
+    std::thread::Builder::new()
+        .name("follow-pipe".into())
+        .spawn(move || {
+            let mut f = match File::open(&path) {
+                Ok(f) => f,
+                Err(e) => {
+                    let _ = tx.send(Err(e));
+                    return;
+                }
+            };
+            loop {
+                let mut block = vec![0; 1 << 16];
+                let got = f.read(&mut block).map(|n| {
+                    block.truncate(n);
+                    block
+                });
+                let end = !matches!(&got, Ok(b) if !b.is_empty());
+                // Retried where a signal cut the read short; the watch gone, so is the thread.
+                if matches!(&got, Err(e) if e.kind() == std::io::ErrorKind::Interrupted) {
+                    continue;
+                }
+                if tx.send(got).is_err() || end {
+                    return;
+                }
+            }
+        })?;
+    Ok(rx)
 }
 
 #[cfg(test)]
@@ -196,11 +257,24 @@ mod tests {
         (ev, got)
     }
 
-    /// A FIFO followed (as `/dev/stdin` from a pipe is): its lines as they come, and once
-    /// its writer is gone, idle, not an error from seeking a pipe.
+    /// A FIFO followed (as `/dev/stdin` from a pipe is): its lines as they come; while its
+    /// writer is open and quiet, a poll is idle at once (the watch goes on: silent alerts,
+    /// flushes, a stop); once the writer is gone, idle, not an error from seeking a pipe.
     #[cfg(unix)]
     #[test]
-    fn a_pipe_is_followed_to_its_end_and_then_idles() {
+    fn a_pipe_is_followed_without_waiting_on_it_and_idles_at_its_end() {
+        let (done, finished) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            follow_a_pipe();
+            let _ = done.send(());
+        });
+        finished
+            .recv_timeout(std::time::Duration::from_secs(60))
+            .expect("the follow ends (it panicked, or a poll waited on the pipe)");
+    }
+
+    #[cfg(unix)]
+    fn follow_a_pipe() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("fifo");
         let made = std::process::Command::new("mkfifo")
@@ -208,30 +282,40 @@ mod tests {
             .status()
             .unwrap();
         assert!(made.success());
+        let (go_on, quiet) = std::sync::mpsc::channel::<()>();
         let writer = {
             let p = p.clone();
             std::thread::spawn(move || {
                 let mut w = File::create(&p).unwrap();
                 w.write_all(b"one\ntwo\nthr").unwrap();
                 w.flush().unwrap();
-                std::thread::sleep(std::time::Duration::from_millis(50));
+                // open and quiet until the test has polled
+                quiet.recv().unwrap();
                 w.write_all(b"ee\n").unwrap();
             })
         };
         let mut f = Follower::new(&p);
         let mut got = Vec::new();
-        let until = std::time::Instant::now() + std::time::Duration::from_secs(60);
-        while got.len() < 3 {
-            assert!(std::time::Instant::now() < until, "lines so far: {got:?}");
-            let (_, lines) = lines(&mut f);
-            got.extend(lines);
+        let wait_for = |f: &mut Follower, got: &mut Vec<(String, u64)>, n: usize| {
+            while got.len() < n {
+                let (_, lines) = lines(f);
+                got.extend(lines);
+                std::thread::sleep(std::time::Duration::from_millis(1));
+            }
+        };
+        wait_for(&mut f, &mut got, 2);
+        // The writer open and quiet: each poll comes back, idle.
+        for _ in 0..3 {
+            assert_eq!(lines(&mut f), (Event::Idle, vec![]));
         }
+        go_on.send(()).unwrap();
+        wait_for(&mut f, &mut got, 3);
         writer.join().unwrap();
         assert_eq!(
             got,
             [("one".into(), 1), ("two".into(), 2), ("three".into(), 3)]
         );
-        // The writer gone: the end of the pipe, read again and again, is nothing new.
+        // The writer gone: the end of the pipe, again and again, is nothing new.
         for _ in 0..3 {
             assert_eq!(lines(&mut f), (Event::Idle, vec![]));
         }
