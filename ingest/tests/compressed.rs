@@ -4,36 +4,14 @@
 
 mod common;
 
+use common::compress;
 use guidance_ingest::Compression;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 fn peer(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests/data/peers")
         .join(name)
-}
-
-/// `data` compressed with each tool's own encoder (the crates ingest decodes with).
-fn compress(c: Compression, data: &[u8]) -> Vec<u8> {
-    match c {
-        Compression::Gzip => {
-            let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
-            e.write_all(data).unwrap();
-            e.finish().unwrap()
-        }
-        Compression::Zstd => zstd::encode_all(data, 3).unwrap(),
-        Compression::Xz => {
-            let mut e = xz2::write::XzEncoder::new(Vec::new(), 6);
-            e.write_all(data).unwrap();
-            e.finish().unwrap()
-        }
-        Compression::Bzip2 => {
-            let mut e = bzip2::write::BzEncoder::new(Vec::new(), bzip2::Compression::default());
-            e.write_all(data).unwrap();
-            e.finish().unwrap()
-        }
-    }
 }
 
 const ALL: [Compression; 4] = [

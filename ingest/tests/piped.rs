@@ -3,6 +3,9 @@
 //! or `--format`; the manifest hashes every byte that came through the pipe.
 #![cfg(unix)]
 
+mod common;
+
+use common::compress;
 use guidance_ingest::{ingest_log, Compression, Database, IngestError, IngestJob, LogFormat};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -118,22 +121,6 @@ fn piped_as_file(
     let rejects = |run: &Path| std::fs::read(run.join("run/rejects.parquet")).unwrap();
     assert!(rejects(&a) == rejects(&b), "{what}: rejects differ");
     guidance_run::read_table(&b.join("run/rejects.parquet")).unwrap()
-}
-
-fn compress(c: Compression, data: &[u8]) -> Vec<u8> {
-    match c {
-        Compression::Gzip => {
-            let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
-            e.write_all(data).unwrap();
-            e.finish().unwrap()
-        }
-        Compression::Bzip2 => {
-            let mut e = bzip2::write::BzEncoder::new(Vec::new(), bzip2::Compression::default());
-            e.write_all(data).unwrap();
-            e.finish().unwrap()
-        }
-        other => unreachable!("{other:?}"),
-    }
 }
 
 #[test]

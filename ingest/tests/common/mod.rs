@@ -2,6 +2,7 @@
 #![allow(dead_code)]
 
 use guidance_ingest::{ingest_log, Database, IngestJob};
+use std::io::Write;
 use std::path::Path;
 
 /// `log` ingested with `dbc` (no unit map) into a fresh run directory `<tmp>/run`.
@@ -105,4 +106,26 @@ pub fn signal_cells(run: &Path) -> Vec<Cell> {
     }
     cells.sort_by_key(|c| c.0);
     cells.into_iter().map(|c| c.1).collect()
+}
+
+/// `data` compressed with each tool's own encoder (the crates ingest decodes with).
+pub fn compress(c: guidance_ingest::Compression, data: &[u8]) -> Vec<u8> {
+    match c {
+        guidance_ingest::Compression::Gzip => {
+            let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
+            e.write_all(data).unwrap();
+            e.finish().unwrap()
+        }
+        guidance_ingest::Compression::Zstd => zstd::encode_all(data, 3).unwrap(),
+        guidance_ingest::Compression::Xz => {
+            let mut e = xz2::write::XzEncoder::new(Vec::new(), 6);
+            e.write_all(data).unwrap();
+            e.finish().unwrap()
+        }
+        guidance_ingest::Compression::Bzip2 => {
+            let mut e = bzip2::write::BzEncoder::new(Vec::new(), bzip2::Compression::default());
+            e.write_all(data).unwrap();
+            e.finish().unwrap()
+        }
+    }
 }
